@@ -1,0 +1,28 @@
+# Two commands on a fresh machine: `make demo` and `make test` (README.md).
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PBD    := $(VENV)/bin/pbd
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test lint ui bench clean-data
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PBD) demo
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(PBD) bench all
+
+ui: $(STAMP)
+	$(VENV)/bin/dagster dev -m pipelines.definitions

@@ -1,0 +1,1 @@
+"""Figures, the static HTML report and rerun recordings, drawn from derived tables (a leaf)."""

@@ -1,0 +1,27 @@
+"""The error hierarchy: one root, `PbdError`, with specific subclasses near the code that raises them."""
+
+from __future__ import annotations
+
+__all__ = ["PbdError", "ValidationError"]
+
+
+class PbdError(Exception):
+    """Root of every error crowd-pbd raises on purpose."""
+
+
+class ValidationError(PbdError, ValueError):
+    """Input that breaks a documented rule.
+
+    The message names every problem at once; `problems` keeps them as (field, value, rule) tuples
+    so that a boundary (CLI, store) can report them in its own words.
+    """
+
+    def __init__(self, message: str, problems: list[tuple[str, object, str]] | None = None):
+        super().__init__(message)
+        self.problems = list(problems or [])
+
+    @classmethod
+    def from_problems(cls, where: str, problems: list[tuple[str, object, str]]) -> ValidationError:
+        """Build one error listing every (field, value, rule) problem of `where`."""
+        lines = "; ".join(f"{field}={value!r}: {rule}" for field, value, rule in problems)
+        return cls(f"{where}: {lines}", problems)

@@ -1,0 +1,26 @@
+"""Where things are on disk: the data directory and the 2014 dataset, resolved in one place."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["REPO_ROOT", "dataset_2014_dir", "resolve_data_dir"]
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+_DEFAULT_2014 = REPO_ROOT.parent / "shared" / "datasets" / "crowd-pbd-2014"
+
+
+def resolve_data_dir(arg: str | os.PathLike[str] | None = None) -> Path:
+    """The data directory: `--data` if given, else `$PBD_DATA`, else `./data`."""
+    if arg:
+        return Path(arg)
+    env = os.environ.get("PBD_DATA")
+    return Path(env) if env else Path("data")
+
+
+def dataset_2014_dir() -> Path:
+    """The 2014 study's folder: `$CROWD_PBD_2014`, default `../shared/datasets/crowd-pbd-2014`
+    beside this repository (it may not exist; callers say so clearly)."""
+    env = os.environ.get("CROWD_PBD_2014")
+    return Path(env) if env else _DEFAULT_2014
