@@ -1,0 +1,391 @@
+"""Build a rerun recording (`.rrd`) of one demonstration, crowd fix or execution.
+
+Static geometry (table, landmarks, robot meshes, styles) is logged once; everything that varies
+(steps per edit, the current step, joints, the step list, the unreachable count) goes through
+columnar `send_columns` calls, one per entity, never a Python loop over poses. The layout of
+entities and timelines is in `dashboards.recordings.layout`.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+
+from dashboards.recordings import layout as L
+from dashboards.recordings import style as S
+from dashboards.recordings.robot import log_robot
+from dashboards.recordings.scene import ARMS, RecordingScene, TableSurface
+from pbd_model.geometry import quat_to_matrix, transform_points
+
+__all__ = ["APPLICATION_ID", "blueprint_for", "log_scene", "recording_uuid", "write_recording"]
+
+APPLICATION_ID: Final = "crowd_pbd"
+_PARTIAL_SUFFIX: Final = ".partial"  # temp file beside the target, never matched by *.rrd
+
+# Gripper outline in the step's (end-effector) frame [m]: x forward, fingers along +-y.
+_PALM_X_M: Final = 0.08
+_TIP_X_M: Final = 0.16
+_FINGER_OPEN_Y_M: Final = 0.04
+_FINGER_CLOSED_Y_M: Final = 0.012
+
+
+def recording_uuid(recording_id: str) -> str:
+    """The rerun recording id of a crowd-pbd recording: a UUID5 of its id (stable across runs)."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"crowd-pbd:recording:{recording_id}"))
+
+
+def blueprint_for(scene: RecordingScene) -> rrb.Blueprint:
+    """3D view of `/world` beside the step list (text) over the unreachable-steps time series."""
+    timeline = L.TIMELINE_EDIT if scene.edits is not None else L.TIMELINE_STEP
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin=L.WORLD, name=scene.title),
+            rrb.Vertical(
+                rrb.TextDocumentView(origin=L.STEP_LIST, name="steps"),
+                rrb.TimeSeriesView(origin="/metrics", name="unreachable steps"),
+                row_shares=[3, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=timeline),
+        collapse_panels=False,
+    )
+
+
+def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path:
+    """Write `scene` to `path` (an `.rrd`), atomically: a complete file or none.
+
+    The file is written beside the target with a `.partial` suffix, fsynced and renamed into
+    place, so a reader (or the asset's index) never sees a torn recording.
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + _PARTIAL_SUFFIX)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_uuid(scene.recording_id))
+    try:
+        rec.save(tmp, default_blueprint=blueprint_for(scene))
+        log_scene(rec, scene)
+        rec.flush()
+    finally:
+        rec.disconnect()
+    try:
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    """Log every part of `scene` into `rec` (any sink: file, memory, viewer)."""
+    rec.send_recording_name(f"{scene.kind} {scene.recording_id}")
+    rec.send_property(
+        "crowd_pbd",
+        rr.AnyValues(
+            recording_id=scene.recording_id,
+            kind=scene.kind,
+            simulated=scene.simulated,
+            n_steps=len(scene.steps),
+            n_edits=0 if scene.edits is None else len(scene.edits) - 1,
+            outcome=scene.outcome or "not judged",
+        ),
+    )
+    rec.log(L.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    _log_table(rec, scene.table or TableSurface.under(scene.landmarks, scene.steps))
+    _log_landmarks(rec, scene)
+    _log_steps(rec, scene)
+    _log_current_step(rec, scene)
+    _log_step_list(rec, scene)
+    _log_unreachable_series(rec, scene)
+    if scene.robot is not None and len(scene.steps):
+        log_robot(rec, scene.robot, scene.steps)
+
+
+# --------------------------------------------------------------------------- static geometry
+
+
+def _log_table(rec: rr.RecordingStream, table: TableSurface) -> None:
+    rec.log(
+        L.TABLE,
+        rr.Boxes3D(
+            centers=[table.pose_base[:3]],
+            half_sizes=[table.size_m / 2.0],
+            quaternions=[rr.Quaternion(xyzw=table.pose_base[3:])],
+            colors=[S.TABLE_DARK_GREY],
+            fill_mode="solid",
+        ),
+        static=True,
+    )
+
+
+def _log_landmarks(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    lm = scene.landmarks
+    if not len(lm):
+        return
+    rec.log(
+        L.LANDMARKS,
+        rr.Boxes3D(
+            centers=lm.poses_base[:, :3],
+            half_sizes=lm.dims_m / 2.0,
+            quaternions=lm.poses_base[:, 3:],
+            colors=[S.LANDMARK_GREEN] * len(lm),
+            fill_mode="solid",
+            labels=list(lm.names),
+            show_labels=False,
+        ),
+        static=True,
+    )
+
+
+# --------------------------------------------------------------------------- steps
+
+
+def _step_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray]:
+    """Index columns and the (R, N, 7) poses / (R, N) reachability of each logged row.
+
+    Row 0 on `step` is the demonstration as executed; with edits, rows on `edit` and
+    `worker_clock` follow the session. (Timelines are separate: `step` never sees edit rows.)
+    """
+    return (
+        [rr.TimeColumn(L.TIMELINE_STEP, sequence=[0])],
+        scene.steps.poses_base[None],
+        scene.steps.reachable[None],
+    )
+
+
+def _edit_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray] | None:
+    e = scene.edits
+    if e is None:
+        return None
+    return (
+        [
+            rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
+            rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
+        ],
+        e.poses_base,
+        e.reachable,
+    )
+
+
+def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
+    """(..., 7, 3) gripper outline points in the base frame for poses (..., 7)."""
+    y = np.where(gripper_open, _FINGER_OPEN_Y_M, _FINGER_CLOSED_Y_M)[..., None]
+    zeros = np.zeros_like(y)
+    xs = np.array([_TIP_X_M, _PALM_X_M, _PALM_X_M, 0.0, _PALM_X_M, _PALM_X_M, _TIP_X_M])
+    ys = np.concatenate([y, y, zeros, zeros, zeros, -y, -y], axis=-1)
+    local = np.stack([np.broadcast_to(xs, ys.shape), ys, np.zeros_like(ys)], axis=-1)
+    return transform_points(poses[..., None, :], local)
+
+
+def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    steps = scene.steps
+    rows = [_step_rows(scene)]
+    edit_rows = _edit_rows(scene)
+    if edit_rows is not None:
+        rows.append(edit_rows)
+    lm_centres = scene.landmarks.poses_base[:, :3]
+    for arm in ARMS:
+        mask = steps.arm_mask(arm)
+        n = int(mask.sum())
+        if n == 0:
+            continue
+        labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
+        grip = steps.gripper_open[mask]
+        rel = steps.landmark_index[mask]
+        rel_mask = rel >= 0
+        # Styles that never change: static components beside the temporal geometry.
+        rec.log(
+            L.step_entity(arm, "markers"),
+            rr.Points3D.from_fields(labels=labels, radii=S.STEP_RADIUS_M, show_labels=True),
+            static=True,
+        )
+        rec.log(
+            L.step_entity(arm, "path"),
+            rr.LineStrips3D.from_fields(colors=[S.PATH_GREY], radii=S.PATH_RADIUS_M),
+            static=True,
+        )
+        rec.log(
+            L.step_entity(arm, "landmark_links"),
+            rr.LineStrips3D.from_fields(colors=[S.LANDMARK_LINK_GREEN], radii=S.LANDMARK_LINK_RADIUS_M),
+            static=True,
+        )
+        rec.log(
+            L.step_entity(arm, "grippers"), rr.LineStrips3D.from_fields(radii=S.AXIS_RADIUS_M), static=True
+        )
+        rec.log(L.step_entity(arm, "axes"), rr.Arrows3D.from_fields(radii=S.AXIS_RADIUS_M), static=True)
+        axis_colours = np.tile(
+            np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
+        )
+        for indexes, poses_all, reach_all in rows:
+            poses = poses_all[:, mask]  # (R, n, 7)
+            reach = reach_all[:, mask]  # (R, n)
+            r = poses.shape[0]
+            pos = poses[..., :3]
+            colours = S.step_colours(arm, reach)  # (R, n, 4)
+            rec.send_columns(
+                L.step_entity(arm, "markers"),
+                indexes=indexes,
+                columns=rr.Points3D.columns(
+                    positions=pos.reshape(-1, 3), colors=colours.reshape(-1, 4)
+                ).partition([n] * r),
+            )
+            axes = quat_to_matrix(poses[..., 3:]).swapaxes(-1, -2) * S.AXIS_LENGTH_M  # rows = x, y, z axes
+            rec.send_columns(
+                L.step_entity(arm, "axes"),
+                indexes=indexes,
+                columns=rr.Arrows3D.columns(
+                    origins=np.repeat(pos.reshape(-1, 3), 3, axis=0),
+                    vectors=axes.reshape(-1, 3),
+                    colors=np.tile(axis_colours, (r, 1)),
+                ).partition([3 * n] * r),
+            )
+            outline = _gripper_outline(poses, np.broadcast_to(grip, (r, n)))  # (R, n, 7, 3)
+            rec.send_columns(
+                L.step_entity(arm, "grippers"),
+                indexes=indexes,
+                columns=rr.LineStrips3D.columns(
+                    strips=list(outline.reshape(-1, 7, 3)), colors=colours.reshape(-1, 4)
+                ).partition([n] * r),
+            )
+            rec.send_columns(
+                L.step_entity(arm, "path"),
+                indexes=indexes,
+                columns=rr.LineStrips3D.columns(strips=list(pos)).partition([1] * r),
+            )
+            k = int(rel_mask.sum())
+            if k:
+                ends = np.broadcast_to(lm_centres[rel[rel_mask]], (r, k, 3))
+                links = np.stack([pos[:, rel_mask], ends], axis=2)  # (R, k, 2, 3)
+                rec.send_columns(
+                    L.step_entity(arm, "landmark_links"),
+                    indexes=indexes,
+                    columns=rr.LineStrips3D.columns(strips=list(links.reshape(-1, 2, 3))).partition([k] * r),
+                )
+
+
+def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    n = len(scene.steps)
+    if not n:
+        return
+    rec.log(
+        L.CURRENT_STEP,
+        rr.Points3D.from_fields(colors=[S.CURRENT_STEP_WHITE], radii=1.6 * S.STEP_RADIUS_M),
+        static=True,
+    )
+    rec.send_columns(
+        L.CURRENT_STEP,
+        indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(n))],
+        columns=rr.Points3D.columns(positions=scene.steps.poses_base[:, :3]),
+    )
+
+
+# --------------------------------------------------------------------------- text and series
+
+
+def _step_table_markdown(
+    scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None
+) -> str:
+    steps = scene.steps
+    lm_names = scene.landmarks.names
+    lines = ["| | # | arm | frame | gripper | reachable | x, y, z [m] |", "|---|---|---|---|---|---|---|"]
+    for i in range(len(steps)):
+        frame = "base" if steps.landmark_index[i] < 0 else lm_names[steps.landmark_index[i]]
+        mark = "▶" if i == current else ""
+        x, y, z = poses[i, :3]
+        lines.append(
+            f"| {mark} | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
+            f"{'open' if steps.gripper_open[i] else 'closed'} | {'yes' if reachable[i] else '**no**'} | "
+            f"{x:.3f}, {y:.3f}, {z:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def _header(scene: RecordingScene) -> list[str]:
+    head = [f"## {scene.title}", ""]
+    tags = [scene.kind] + (["**simulated**"] if scene.simulated else [])
+    if scene.outcome is not None:
+        tags.append(f"outcome: **{scene.outcome}**")
+    head.append(" · ".join(tags))
+    head.extend(f"- {note}" for note in scene.notes)
+    head.append("")
+    return head
+
+
+def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    n = len(scene.steps)
+    head = "\n".join(_header(scene))
+    reach = scene.steps.reachable
+    docs = [
+        f"{head}\nstep {j + 1} of {n}\n\n{_step_table_markdown(scene, scene.steps.poses_base, reach, j)}"
+        for j in range(n)
+    ]
+    if not docs:
+        docs = [f"{head}\n(no steps)"]
+    rec.send_columns(
+        L.STEP_LIST,
+        indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(len(docs)))],
+        columns=rr.TextDocument.columns(text=docs, media_type=["text/markdown"] * len(docs)),
+    )
+    e = scene.edits
+    if e is None:
+        return
+    edit_docs: Sequence[str] = [
+        f"{head}\nedit {i} of {len(e) - 1} at {e.clock_s[i]:.1f} s: {e.descriptions[i]} — "
+        f"{int((~e.reachable[i]).sum())} unreachable\n\n"
+        + _step_table_markdown(scene, e.poses_base[i], e.reachable[i], None)
+        for i in range(len(e))
+    ]
+    rec.send_columns(
+        L.STEP_LIST,
+        indexes=[
+            rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
+            rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
+        ],
+        columns=rr.TextDocument.columns(text=list(edit_docs), media_type=["text/markdown"] * len(e)),
+    )
+
+
+def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> None:
+    rec.log(
+        L.UNREACHABLE_SERIES,
+        rr.SeriesLines(names=["unreachable steps"], colors=[S.GREY_UNREACHABLE]),
+        static=True,
+    )
+    n = len(scene.steps)
+    if n:
+        rec.send_columns(
+            L.UNREACHABLE_SERIES,
+            indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(n))],
+            columns=rr.Scalars.columns(scalars=np.cumsum(~scene.steps.reachable).astype(np.float64)),
+        )
+    e = scene.edits
+    if e is not None:
+        rec.send_columns(
+            L.UNREACHABLE_SERIES,
+            indexes=[
+                rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
+                rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
+            ],
+            columns=rr.Scalars.columns(scalars=(~e.reachable).sum(axis=1).astype(np.float64)),
+        )

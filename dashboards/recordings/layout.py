@@ -1,0 +1,59 @@
+"""Entity paths and timeline names of a crowd-pbd recording: the contract tests and readers rely on.
+
+Layout (everything spatial is under `/world`, whose frame is the robot's base frame):
+
+    /world/table                      Boxes3D, static: the table top, thin dark grey
+    /world/landmarks                  Boxes3D, static: one semi-transparent green box per landmark
+    /world/steps/{arm}/markers        Points3D: one point per step of that arm, label = step index
+    /world/steps/{arm}/axes           Arrows3D: x, y, z axes (red, green, blue) of each step pose
+    /world/steps/{arm}/grippers       LineStrips3D: a small open/closed gripper outline per step
+    /world/steps/{arm}/path           LineStrips3D: thin grey line through that arm's steps in order
+    /world/steps/{arm}/landmark_links LineStrips3D: thick green line, landmark-relative step -> landmark
+    /world/current_step               Points3D on `step`: the step being executed
+    /world/{robot}/...                the URDF model (visual geometry, static), if a posture is given
+    /world/robot_joints/{joint}       Transform3D on `step`: the joint's transform (named frames)
+    /step_list                        TextDocument (markdown): the step list, current step marked
+    /metrics/unreachable_steps        Scalars: unreachable steps (so far on `step`, total on `edit`)
+
+Timelines:
+    step          sequence, one value per step 0..N-1: the execution through the steps
+    edit          sequence 0..E: the fix as opened (0) and after each edit event (crowd fixes only)
+    worker_clock  duration [s] since the task opened, on the same rows as `edit`
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+__all__ = [
+    "CURRENT_STEP",
+    "LANDMARKS",
+    "ROBOT_JOINTS",
+    "STEPS",
+    "STEP_LIST",
+    "TABLE",
+    "TIMELINE_EDIT",
+    "TIMELINE_STEP",
+    "TIMELINE_WORKER_CLOCK",
+    "UNREACHABLE_SERIES",
+    "WORLD",
+    "step_entity",
+]
+
+WORLD: Final = "/world"
+TABLE: Final = "/world/table"
+LANDMARKS: Final = "/world/landmarks"
+STEPS: Final = "/world/steps"
+CURRENT_STEP: Final = "/world/current_step"
+ROBOT_JOINTS: Final = "/world/robot_joints"
+STEP_LIST: Final = "/step_list"
+UNREACHABLE_SERIES: Final = "/metrics/unreachable_steps"
+
+TIMELINE_STEP: Final = "step"
+TIMELINE_EDIT: Final = "edit"
+TIMELINE_WORKER_CLOCK: Final = "worker_clock"
+
+
+def step_entity(arm: str, part: str) -> str:
+    """`/world/steps/{arm}/{part}` with part one of markers, axes, grippers, path, landmark_links."""
+    return f"{STEPS}/{arm}/{part}"

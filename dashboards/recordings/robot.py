@@ -1,0 +1,171 @@
+"""The robot model in a recording: URDF visual geometry (logged once per file, from a per-process
+cache) and joint transforms per step through rerun's named transform frames.
+
+The URDF's meshes are `package://` URIs; rerun resolves them through ROS_PACKAGE_PATH, which is
+set to the posture's `package_root` while the model is loaded. Collision geometry is dropped (it
+doubles the file size and the viewer hides it anyway). The model's root link is attached to the
+`/world` entity frame so that `/world` is the robot's base frame (`RobotPosture.root_link`).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import threading
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.urdf as rru
+from numpy.typing import NDArray
+
+from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_STEP, WORLD
+from dashboards.recordings.scene import RobotPosture, StepTable
+from pbd_model.errors import ValidationError
+from pbd_model.geometry import compose, from_xyz_rpy, identity, invert
+
+__all__ = ["log_robot", "ros_package_root"]
+
+_PACKAGE_URI = re.compile(r'filename="package://([^/"]+)/([^"]+)"')
+
+_ENV_LOCK = threading.Lock()
+_URDF_PREFIX = WORLD.strip("/")  # URDF entities land under /world/<robot name>/...
+
+
+def ros_package_root(urdf_path: str | os.PathLike[str]) -> Path:
+    """The folder holding the packages the URDF's `package://NAME/...` URIs name: the nearest
+    ancestor of the URDF that contains a folder NAME (the URDF's own folder when it has none).
+    """
+    urdf = Path(urdf_path)
+    names = {m.group(1) for m in _PACKAGE_URI.finditer(urdf.read_text(encoding="utf-8"))}
+    for parent in urdf.resolve().parents:
+        if names and all((parent / name).is_dir() for name in names):
+            return parent
+    return urdf.resolve().parent
+
+
+def _check_meshes(urdf_path: str, package_root: str) -> None:
+    text = Path(urdf_path).read_text(encoding="utf-8")
+    missing = sorted(
+        {
+            f"package://{m.group(1)}/{m.group(2)}"
+            for m in _PACKAGE_URI.finditer(text)
+            if not (Path(package_root) / m.group(1) / m.group(2)).is_file()
+        }
+    )
+    if missing:
+        raise ValidationError.from_problems(
+            "robot posture",
+            [("package_root", package_root, f"{len(missing)} meshes not found there, e.g. {missing[0]}")],
+        )
+
+
+@functools.lru_cache(maxsize=4)
+def _model(urdf_path: str, package_root: str) -> tuple[rru.UrdfTree, tuple[rr.chunk.Chunk, ...]]:
+    """The parsed URDF and its visual-geometry chunks (static), loaded once per process.
+
+    Raises:
+        ValidationError: no URDF at the path, or meshes it names missing under `package_root`.
+    """
+    if not Path(urdf_path).is_file():
+        raise ValidationError.from_problems("robot posture", [("urdf_path", urdf_path, "no such file")])
+    _check_meshes(urdf_path, package_root)
+    with _ENV_LOCK:
+        before = os.environ.get("ROS_PACKAGE_PATH")
+        os.environ["ROS_PACKAGE_PATH"] = package_root
+        try:
+            tree = rru.UrdfTree.from_file_path(urdf_path, entity_path_prefix=_URDF_PREFIX)
+            chunks = tuple(
+                tree.stream().drop(content=f"{WORLD}/{tree.name}/collision_geometries/**").to_chunks()
+            )
+        finally:
+            if before is None:
+                os.environ.pop("ROS_PACKAGE_PATH", None)
+            else:
+                os.environ["ROS_PACKAGE_PATH"] = before
+    return tree, chunks
+
+
+def _T_root_link(tree: rru.UrdfTree, link: str) -> NDArray[np.float64]:
+    """(7,) pose of `link` in the URDF root link, through the joints' origins at value 0."""
+    by_child = {j.child_link: j for j in tree.joints()}
+    root = tree.root_link().name
+    if tree.get_link_by_name(link) is None:
+        raise ValidationError.from_problems("robot posture", [("root_link", link, "not a link of the URDF")])
+    T = identity()
+    current = link
+    while current != root:
+        joint = by_child[current]
+        T = compose(from_xyz_rpy(np.array([*joint.origin_xyz, *joint.origin_rpy])), T)
+        current = joint.parent_link
+    return T
+
+
+def _mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
+    out = []
+    for j in tree.joints():
+        m = j.mimic
+        if m is not None and m.joint == driver:
+            out.append((j.name, float(m.multiplier), float(m.offset)))
+    return out
+
+
+def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) -> str:
+    """Log the model once (static) and its joints on the `step` timeline; return the model's name.
+
+    Joint values are drawn as given (no clamping to limits): the kinematics engine owns limits.
+    Gripper driver joints open/close with `steps.gripper_open`; their mimic joints follow the
+    URDF's `<mimic>` multiplier and offset.
+
+    Raises:
+        ValidationError: a joint name that the URDF does not have, or a missing URDF.
+    """
+    tree, chunks = _model(posture.urdf_path, posture.package_root)
+    rec.send_chunks(list(chunks))
+    T_root_base = _T_root_link(tree, posture.root_link)
+    T_base_root = invert(T_root_base)
+    rec.log(
+        f"{WORLD}/robot_mount",
+        rr.Transform3D(
+            translation=T_base_root[:3],
+            quaternion=rr.Quaternion(xyzw=T_base_root[3:]),
+            parent_frame=f"tf#{WORLD}",
+            child_frame=tree.root_link().name,
+        ),
+        static=True,
+    )
+    n = len(steps)
+    columns: dict[str, NDArray[np.float64]] = {
+        name: posture.positions[:, i] for i, name in enumerate(posture.joint_names)
+    }
+    for arm, driver in posture.gripper_joints:
+        mask = steps.arm_mask(arm)
+        # A gripper keeps its last commanded state through the other arm's steps.
+        open_now = _carry_forward(steps.gripper_open, mask)
+        value = np.where(open_now, posture.gripper_open_rad, posture.gripper_closed_rad)
+        columns[driver] = value
+        for name, mult, offset in _mimics(tree, driver):
+            columns[name] = mult * value + offset
+    unknown = [name for name in columns if tree.get_joint_by_name(name) is None]
+    if unknown:
+        raise ValidationError.from_problems(
+            "robot posture", [("joint_names", unknown, f"not joints of the URDF {tree.name!r}")]
+        )
+    index = rr.TimeColumn(TIMELINE_STEP, sequence=np.arange(n))
+    for name, values in columns.items():
+        joint = tree.get_joint_by_name(name)
+        assert joint is not None  # checked above
+        rec.send_columns(
+            f"{ROBOT_JOINTS}/{name}",
+            indexes=[index],
+            columns=joint.compute_transform_columns(values.tolist(), clamp=False),
+        )
+    return tree.name
+
+
+def _carry_forward(values: NDArray[np.bool_], mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """values[mask] carried forward over the rows where mask is False (open before the first)."""
+    idx = np.where(mask, np.arange(mask.shape[0]), -1)
+    last = np.maximum.accumulate(idx) if idx.size else idx
+    return np.where(last >= 0, values[np.maximum(last, 0)], True)
