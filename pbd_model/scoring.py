@@ -561,10 +561,10 @@ class SeedAlignment:
 
 
 def _pose_in_frame(
-    demo: Demonstration, step_id: str, frame_kind: FrameKind, target: str
+    demo: Demonstration, absolute: FloatArray, step_id: str, frame_kind: FrameKind, target: str
 ) -> FloatArray | None:
-    """demo's step `step_id` expressed in the frame (kind, target), in demo's recorded scene."""
-    absolute = demo.resolve(demo.recorded_scenario())
+    """demo's step `step_id` expressed in the frame (kind, target), in demo's recorded scene
+    (`absolute`: demo's steps resolved in it)."""
     step_abs = absolute[demo.index_of(step_id)]
     if frame_kind is FrameKind.BASE:
         frame_abs = identity()
@@ -601,6 +601,7 @@ def align_to_seed(seed: Demonstration, demonstrations: Sequence[Demonstration]) 
     for i, demo in enumerate(demonstrations):
         demo_ids = set(demo.step_ids)
         added[i] = len(demo_ids - seed_ids)
+        absolute: FloatArray | None = None  # resolved once, only if some frame differs
         for k, ss in enumerate(seed_steps):
             if ss.id not in demo_ids:
                 continue
@@ -609,7 +610,9 @@ def align_to_seed(seed: Demonstration, demonstrations: Sequence[Demonstration]) 
                 poses[i, k] = step.pose_array()
                 present[i, k] = True
             else:
-                moved = _pose_in_frame(demo, ss.id, ss.frame.kind, ss.frame.target)
+                if absolute is None:
+                    absolute = demo.resolve(demo.recorded_scenario())
+                moved = _pose_in_frame(demo, absolute, ss.id, ss.frame.kind, ss.frame.target)
                 if moved is not None:
                     poses[i, k] = moved
                     present[i, k] = True
