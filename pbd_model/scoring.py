@@ -24,23 +24,27 @@ Decisions the paper and issue 2 left open (each is a named constant or parameter
   in the seed step's frame in the scene the demonstration was recorded in (for a crowd fix: its
   query scenario), the frame taken as it is in that demonstration (a landmark at its recorded
   pose, a step frame at that demonstration's step); if the demonstration lacks the step that the
-  seed's frame names, the step counts as unmatched. A seed step the demonstration deleted, and a demonstration
-  step the seed does not have (added, e.g. duplicated), each add `UNMATCHED_STEP_TERM` = 1.0: the
+  seed's frame names, the step counts as unmatched. A seed step the demonstration deleted, and a
+  demonstration step the seed does not have (added, e.g. duplicated), each add
+  `UNMATCHED_STEP_TERM` = 1.0: the
   value equation 2 gives a step moved all the way to the origin of its frame
   (`|theta_0j - 0| / |theta_0j| = 1`). Zero distance (a demonstration equal to the seed, up to
   the round-off `ZERO_DISTANCE` of re-expressing a pose in another frame) gives `s_d = +inf`:
   equation 2 exactly, not capped, so an unchanged copy ranks above every fix and
-  copies tie with each other (broken by the random key). `seed_distance` returns the finite
-  denominator for tables that prefer it.
+  copies tie with each other (broken by the random key). This is harmless where it matters: an
+  unchanged copy is unreachable wherever the seed is, i.e. in every query and test scenario (the
+  2014 data has such submissions: 1, 1 and 6 of the fixes of actions 1-3). `seed_distance`
+  returns the finite denominator for tables that prefer it.
 - **s_c** (eq. 3) is `1 / sum_k |p_ik|` over the demonstration's steps whose frame is not the
   robot base, `|p_ik|` [m] the position offset from the step's reference frame (orientation does
   not make a pose less compact). With at least one relative step and all offsets zero, `+inf`;
   with no relative step at all, 0.0: the score measures robustness to landmark motion, and a
   demonstration without relative steps offers none (it also keeps the value finite).
 - **Selection**: among the demonstrations reachable in a scenario, highest score first, ties by
-  the tie-break key (s_d by default, higher first), remaining ties by a uniform random key drawn
-  per (scenario, demonstration) from an explicit `numpy.random.Generator`, so ties are broken
-  independently in every scenario, reproducibly from the generator's seed.
+  the tie-break key the caller passes (s_d, as the paper recommends; higher first), remaining
+  ties by a uniform random key drawn per (scenario, demonstration) from an explicit
+  `numpy.random.Generator`, so ties are broken independently in every scenario, reproducibly
+  from the generator's seed.
 """
 
 from __future__ import annotations
