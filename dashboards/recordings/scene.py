@@ -24,10 +24,12 @@ from pbd_model.geometry import as_pose_array
 
 __all__ = [
     "ARMS",
+    "OUTCOMES",
     "RECORDING_KINDS",
     "Arm",
     "EditTimeline",
     "LandmarkBoxes",
+    "Outcome",
     "RecordingKind",
     "RecordingScene",
     "RobotPosture",
@@ -39,6 +41,8 @@ Arm = Literal["right", "left"]
 ARMS: Final[tuple[Arm, ...]] = get_args(Arm)
 
 RecordingKind = Literal["seed", "fix", "execution", "demonstration"]
+Outcome = Literal["success", "failure", "unreachable"]  # an execution's judged result
+OUTCOMES: Final[tuple[Outcome, ...]] = get_args(Outcome)
 RECORDING_KINDS: Final[tuple[RecordingKind, ...]] = get_args(RecordingKind)
 
 NO_LANDMARK: Final = -1  # landmark_index of an absolute (base-frame) step
@@ -316,7 +320,7 @@ class RecordingScene:
         robot: joint angles per step, or None to draw the steps without a robot model.
         edits: the edit timeline of a fix or adaptation, or None.
         table: the table surface; None places one under the landmarks (`TableSurface.under`).
-        outcome: for an execution, "success" / "failure"; None when not judged.
+        outcome: for an execution, success / failure / unreachable; None when not judged.
         notes: extra lines for the step list (worker, confidence, score, scenario id, ...).
     """
 
@@ -329,7 +333,7 @@ class RecordingScene:
     robot: RobotPosture | None = None
     edits: EditTimeline | None = None
     table: TableSurface | None = None
-    outcome: Literal["success", "failure"] | None = None
+    outcome: Outcome | None = None
     notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -354,8 +358,8 @@ class RecordingScene:
                     f"expected {n} steps per edit (edits keep the step count)",
                 )
             )
-        if self.outcome not in (None, "success", "failure"):
-            problems.append(("outcome", self.outcome, "expected success, failure or None"))
+        if self.outcome is not None and self.outcome not in OUTCOMES:
+            problems.append(("outcome", self.outcome, f"expected one of {', '.join(OUTCOMES)} or None"))
         if problems:
             raise ValidationError.from_problems(f"recording {self.recording_id!r}", problems)
         object.__setattr__(self, "notes", tuple(self.notes))

@@ -1,0 +1,307 @@
+"""Recording scenes from the domain: a `Demonstration` resolved in a `Scenario`, its reachability
+and joint solutions from the kinematics engine, and (for a fix) its states edit by edit.
+
+Reachability is batched: `ReachabilityJob` collects every (demonstration state, scenario) of many
+recordings, `solve` calls the engine once per arm on all of their poses, and `scene` then cuts
+the answer back per recording. Decisions:
+- Step order on the `step` timeline is the demonstration's flattened order (right arm steps in
+  order, then left; `pbd_model.action.ARM_ORDER`): the domain keeps no interleaving of arms.
+- The arm of an unreachable step holds the configuration of its last reachable step (before the
+  first one: its first reachable step's; an arm with none at all rests at the middle of its
+  limits); the other arm holds its last configuration.
+- Landmarks drawn are the demonstration's landmarks, at the scenario's pose when the scenario
+  places them (else where they were recorded), with the recorded dimensions; a scenario landmark
+  the demonstration does not know is drawn too, with the dimensions the caller passes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dashboards.recordings.robot import ros_package_root
+from dashboards.recordings.scene import (
+    EditTimeline,
+    LandmarkBoxes,
+    RecordingKind,
+    RecordingScene,
+    RobotPosture,
+    StepTable,
+)
+from pbd_model.action import ARM_ORDER, Demonstration, FrameKind, Gripper, Scenario, resolve
+from pbd_model.errors import ValidationError
+
+__all__ = ["ReachFn", "ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
+
+# (arm name, (N, 7) base-frame poses) -> (ok (N,), q (N, dof) with NaN rows where not ok)
+ReachFn = Callable[[str, NDArray[np.float64]], tuple[NDArray[np.bool_], NDArray[np.float64]]]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotModel:
+    """What the recordings need of a robot: its URDF, arm joints, limits, torso and grippers.
+
+    Build one with `RobotModel.from_robot(robots.kinematics.load_robot("pr2"))`.
+    """
+
+    name: str
+    urdf_path: str
+    arm_joints: Mapping[str, tuple[str, ...]]
+    arm_rest: Mapping[str, NDArray[np.float64]]
+    fixed_joints: Mapping[str, float]
+    gripper_joints: tuple[tuple[str, str], ...]
+    root_link: str = "base_link"
+
+    @classmethod
+    def from_robot(cls, robot: object) -> RobotModel:
+        """From a `robots.kinematics.Robot` (duck-typed: name, urdf, torso, arms)."""
+        arms = robot.arms  # type: ignore[attr-defined]
+        arm_joints = {name: tuple(arm.joint_names) for name, arm in arms.items()}
+        rest = {
+            name: np.where(np.asarray(arm.continuous), 0.0, (arm.lower + arm.upper) / 2.0)
+            for name, arm in arms.items()
+        }
+        fixed: dict[str, float] = {}
+        torso = robot.torso  # type: ignore[attr-defined]
+        if torso is not None:
+            fixed["torso_lift_joint"] = float(torso)
+        grippers: list[tuple[str, str]] = []
+        text = Path(robot.urdf).read_text(encoding="utf-8")  # type: ignore[attr-defined]
+        for side, prefix in (("right", "r"), ("left", "l")):
+            if side in arms and f'name="{prefix}_gripper_l_finger_joint"' in text:
+                grippers.append((side, f"{prefix}_gripper_l_finger_joint"))
+        base = next(iter(arms.values())).base_frame if arms else "base_link"
+        return cls(robot.name, robot.urdf, arm_joints, rest, fixed, tuple(grippers), base)  # type: ignore[attr-defined]
+
+    def posture(self, arms: Sequence[str], ok: NDArray[np.bool_], q: NDArray[np.float64]) -> RobotPosture:
+        """Joint values per step (see the module's hold rules) from per-step (ok, q) of its arm.
+
+        Args:
+            arms: (N,) arm of each step.
+            ok: (N,) reachable.
+            q: (N, dof) solutions (rows of unreachable steps ignored).
+        """
+        n = len(arms)
+        names: list[str] = []
+        columns: list[NDArray[np.float64]] = []
+        arms_arr = np.asarray(arms, dtype=object)
+        for arm, joints in self.arm_joints.items():
+            mine = (arms_arr == arm) & ok
+            dof = len(joints)
+            if not mine.any():
+                values = np.broadcast_to(self.arm_rest[arm], (n, dof))
+            else:
+                idx = np.where(mine, np.arange(n), -1)
+                last = np.maximum.accumulate(idx)
+                first = int(np.argmax(mine))
+                src = np.where(last >= 0, last, first)
+                values = q[src][:, :dof]
+            names.extend(joints)
+            columns.append(np.asarray(values, dtype=np.float64))
+        for joint, value in self.fixed_joints.items():
+            names.append(joint)
+            columns.append(np.full((n, 1), value))
+        positions = np.concatenate(columns, axis=1) if columns else np.zeros((n, 0))
+        return RobotPosture(
+            urdf_path=self.urdf_path,
+            package_root=str(ros_package_root(self.urdf_path)),
+            joint_names=tuple(names),
+            positions=positions,
+            gripper_joints=self.gripper_joints,  # type: ignore[arg-type]
+            root_link=self.root_link,
+        )
+
+
+def landmark_boxes(
+    demo: Demonstration, scenario: Scenario, extra_dims: Mapping[str, NDArray] | None = None
+) -> LandmarkBoxes:
+    """The landmarks to draw (see the module's decision), in a stable order: the demonstration's
+    landmarks first, then scenario-only ones sorted by id."""
+    placed = scenario.pose_arrays()
+    extra_dims = dict(extra_dims or {})
+    names: list[str] = []
+    poses: list[NDArray] = []
+    dims: list[NDArray] = []
+    for lm in demo.landmarks:
+        names.append(lm.id)
+        poses.append(placed.get(lm.id, lm.pose.as_array()))
+        d = np.asarray(extra_dims.get(lm.id, lm.dims), dtype=np.float64)
+        dims.append(np.where(d > 0, d, 0.01))  # a placeholder landmark without dims: 1 cm
+    for lid in sorted(set(placed) - set(names)):
+        names.append(lid)
+        poses.append(placed[lid])
+        d = np.asarray(extra_dims.get(lid, np.full(3, 0.01)), dtype=np.float64)
+        dims.append(np.where(d > 0, d, 0.01))
+    if not names:
+        return LandmarkBoxes.empty()
+    return LandmarkBoxes(tuple(names), np.array(poses), np.array(dims))
+
+
+def step_table(
+    demo: Demonstration, poses_base: NDArray, reachable: NDArray, landmarks: LandmarkBoxes
+) -> StepTable:
+    """The demonstration's steps (flattened order) with their resolved poses and reachability."""
+    flat = demo.all_steps
+    index = {name: i for i, name in enumerate(landmarks.names)}
+    lm = np.array(
+        [index[s.frame.target] if s.frame.kind is FrameKind.LANDMARK else -1 for s in flat], dtype=np.int64
+    )
+    counts: dict[str, int] = {}
+    labels = []
+    for s in flat:
+        counts[str(s.arm)] = counts.get(str(s.arm), 0) + 1
+        labels.append(f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}")
+    return StepTable(
+        arms=tuple(str(s.arm) for s in flat),  # type: ignore[arg-type]
+        poses_base=poses_base,
+        reachable=reachable,
+        gripper_open=[s.gripper is Gripper.OPEN for s in flat],
+        landmark_index=lm,
+        labels=tuple(labels),
+    )
+
+
+@dataclass(slots=True)
+class _Item:
+    recording_id: str
+    kind: RecordingKind
+    title: str
+    demo: Demonstration
+    scenario: Scenario
+    states: tuple[Demonstration, ...]
+    clock_s: NDArray | None
+    descriptions: tuple[str, ...]
+    simulated: bool
+    outcome: str | None
+    notes: tuple[str, ...]
+    extra_dims: Mapping[str, NDArray]
+    rows: slice = field(default_factory=lambda: slice(0, 0))  # rows of this item in the pose table
+
+
+@dataclass(slots=True)
+class ReachabilityJob:
+    """Recordings to build together, so that the engine sees all of their poses at once.
+
+    Usage: `job.add(...)` for each recording, `job.solve(reach)`, then `job.scenes(robot)`.
+    """
+
+    items: list[_Item] = field(default_factory=list)
+    _arms: list[NDArray] = field(default_factory=list)
+    _poses: list[NDArray] = field(default_factory=list)
+    _ok: NDArray | None = None
+    _q: NDArray | None = None
+    _n: int = 0
+
+    def add(
+        self,
+        recording_id: str,
+        kind: RecordingKind,
+        title: str,
+        demo: Demonstration,
+        scenario: Scenario,
+        *,
+        edit_states: Sequence[Demonstration] = (),
+        clock_s: Sequence[float] | None = None,
+        descriptions: Sequence[str] = (),
+        simulated: bool = False,
+        outcome: str | None = None,
+        notes: Sequence[str] = (),
+        landmark_dims: Mapping[str, NDArray] | None = None,
+    ) -> None:
+        """Queue one recording: `demo` in `scenario`, and for a fix its states after each edit.
+
+        Args:
+            edit_states: the demonstration as the task opened it, then after each edit (E+1
+                states, the last normally equal to `demo`); empty for no edit timeline. Every
+                state must have the same step ids in the same order as `demo`.
+            clock_s: (E+1,) seconds since the task opened, one per state.
+            descriptions: (E+1,) what each state's edit did.
+
+        Raises:
+            ValidationError: states whose steps differ from `demo`'s, or lengths that disagree.
+        """
+        states = tuple(edit_states)
+        problems: list[tuple[str, object, str]] = []
+        for i, st in enumerate(states):
+            if st.step_ids != demo.step_ids:
+                problems.append((f"edit_states[{i}]", st.id, "steps differ from the demonstration's"))
+        if states and (clock_s is None or len(clock_s) != len(states) or len(descriptions) != len(states)):
+            problems.append(("clock_s/descriptions", len(states), "need one per edit state"))
+        if problems:
+            raise ValidationError.from_problems(f"recording {recording_id!r}", problems)
+        item = _Item(
+            recording_id,
+            kind,
+            title,
+            demo,
+            scenario,
+            states,
+            None if clock_s is None else np.asarray(clock_s, dtype=np.float64),
+            tuple(descriptions),
+            simulated,
+            outcome,
+            tuple(notes),
+            dict(landmark_dims or {}),
+        )
+        poses = [resolve(demo, scenario)] + [resolve(st, scenario) for st in states]
+        block = np.concatenate(poses, axis=0)
+        arms = np.tile(np.array([str(s.arm) for s in demo.all_steps], dtype=object), len(poses))
+        item.rows = slice(self._n, self._n + block.shape[0])
+        self._n += block.shape[0]
+        self._poses.append(block)
+        self._arms.append(arms)
+        self.items.append(item)
+
+    def solve(self, reach: ReachFn, dof: int = 8) -> None:
+        """Call `reach` once per arm on every queued pose (the engine deduplicates poses)."""
+        if not self.items:
+            self._ok, self._q = np.zeros(0, bool), np.zeros((0, dof))
+            return
+        poses = np.concatenate(self._poses, axis=0)
+        arms = np.concatenate(self._arms)
+        ok = np.zeros(len(poses), dtype=bool)
+        q = np.full((len(poses), dof), np.nan)
+        for arm in ARM_ORDER:
+            mask = arms == str(arm)
+            if mask.any():
+                a_ok, a_q = reach(str(arm), poses[mask])
+                ok[mask] = a_ok
+                q[mask, : a_q.shape[1]] = a_q
+        self._ok, self._q = ok, q
+
+    def scenes(self, robot: RobotModel | None = None) -> list[RecordingScene]:
+        """The queued recordings as scenes, in the order they were added (after `solve`)."""
+        if self._ok is None or self._q is None:
+            raise ValidationError("ReachabilityJob.scenes: call solve(reach) first")
+        poses_all = np.concatenate(self._poses, axis=0) if self._poses else np.zeros((0, 7))
+        out = []
+        for it in self.items:
+            n = len(it.demo.all_steps)
+            poses = poses_all[it.rows].reshape(-1, n, 7)
+            ok = self._ok[it.rows].reshape(-1, n)
+            q = self._q[it.rows].reshape(-1, n, self._q.shape[1])
+            boxes = landmark_boxes(it.demo, it.scenario, it.extra_dims)
+            steps = step_table(it.demo, poses[0], ok[0], boxes)
+            edits = None
+            if it.states:
+                edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions)  # type: ignore[arg-type]
+            posture = robot.posture(steps.arms, ok[0], q[0]) if robot is not None else None
+            out.append(
+                RecordingScene(
+                    recording_id=it.recording_id,
+                    kind=it.kind,
+                    title=it.title,
+                    steps=steps,
+                    landmarks=boxes,
+                    simulated=it.simulated,
+                    robot=posture,
+                    edits=edits,
+                    outcome=it.outcome,  # type: ignore[arg-type]
+                    notes=(f"scenario {it.scenario.id}", *it.notes),
+                )
+            )
+        return out
