@@ -41,6 +41,7 @@ from pbd_model.landmarks import (
     LandmarkMatching,
     UnknownLandmark,
     landmark_frame_label,
+    match_landmarks,
     nearest_landmark,
 )
 
@@ -543,6 +544,20 @@ class Demonstration:
         """A new demonstration with the same id, landmarks and matching settings."""
         return Demonstration(self.id, steps, self.landmarks, self.match_threshold_l1_m, self.dimension_order)
 
+    def match_scene(self, observed: Sequence[Landmark], scenario_id: str = "observed") -> Scenario:
+        """The scenario of a new scene: its referenced landmarks matched one-to-one to `observed`
+        with the demonstration's own threshold and dimension order (see `match_landmarks`).
+
+        Raises:
+            UnmatchedLandmark: a referenced landmark without an admissible object (named, with its
+                best candidate).
+        """
+        matching = match_landmarks(
+            self.referenced_landmarks(), observed,
+            threshold_l1_m=self.match_threshold_l1_m, order=self.dimension_order,
+        )
+        return Scenario.from_matching(scenario_id, matching)
+
     def recorded_scenario(self) -> Scenario:
         """The scene it was recorded in: its landmarks at their recorded poses."""
         return Scenario.from_landmarks(f"{self.id}/recorded", self.landmarks)
@@ -750,25 +765,24 @@ def resolve(demo: Demonstration, landmark_poses: Scenario | Mapping[str, ArrayLi
             f"{where}: landmarks {missing} are referenced by step frames but not given; "
             f"given: {sorted(given)}"
         )
-    arrays: list[FloatArray] = []
+    # The batch size comes from every entry given, referenced or not, so the output shape only
+    # depends on the shapes passed in.
     batch: int | None = None
     problems: list[tuple[str, object, str]] = []
-    for lid in plan.landmark_ids:
-        raw = np.asarray(given[lid], dtype=np.float64)
-        if raw.ndim == 2:
+    for lid, value in given.items():
+        shape = np.shape(value)
+        if len(shape) == 2:
             if batch is None:
-                batch = raw.shape[0]
-            elif raw.shape[0] != batch:
-                problems.append(
-                    (f"landmark_poses[{lid!r}]", raw.shape, f"expected ({batch}, 7) like the others")
-                )
-                continue
-        elif raw.ndim != 1:
-            problems.append((f"landmark_poses[{lid!r}]", raw.shape, "expected (7,) or (S, 7)"))
-            continue
-        arrays.append(as_pose_array(raw, where=f"{where}: landmark_poses[{lid!r}]"))
+                batch = shape[0]
+            elif shape[0] != batch:
+                problems.append((f"landmark_poses[{lid!r}]", shape, f"expected ({batch}, 7) like the others"))
+        elif len(shape) != 1:
+            problems.append((f"landmark_poses[{lid!r}]", shape, "expected (7,) or (S, 7)"))
     if problems:
         raise ValidationError.from_problems(where, problems)
+    arrays = [
+        as_pose_array(given[lid], where=f"{where}: landmark_poses[{lid!r}]") for lid in plan.landmark_ids
+    ]
     s = 1 if batch is None else batch
     n_lm = len(plan.landmark_ids)
     n = plan.local.shape[0]

@@ -17,11 +17,12 @@ Decisions:
   along its own axes, so the same box turned by 90 degrees about the vertical comes back with l
   and w swapped; boxes rest on the table, so the height never swaps. `DimensionOrder.FIXED`
   compares (l, w, h) as given, which is what the original code did.
-- "Less than the threshold" is strict, and distances within `MATCH_EPSILON_M` (1e-9 m) below the
+- "Less than the threshold" is strict, and distances within `DISTANCE_EPSILON_M` (1e-9 m) of a
   threshold count as at it: a pair whose dimensions differ by exactly 0.075 m written in decimal
   never matches, whatever the binary rounding of the subtraction.
 - The automatic frame of a recorded pose uses the distance from the gripper position to the
-  landmark's centre (`nearest_landmark`), with the radius inclusive (<= 0.40 m).
+  landmark's centre (`nearest_landmark`), with the radius inclusive (<= 0.40 m, same epsilon:
+  a gripper 0.40 m away in decimal is within it).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from pbd_model.geometry import Pose, as_pose_array
 
 __all__ = [
     "AUTO_RELATIVE_RADIUS_M",
-    "MATCH_EPSILON_M",
+    "DISTANCE_EPSILON_M",
     "MATCH_THRESHOLD_L1_M",
     "DimensionOrder",
     "Landmark",
@@ -57,7 +58,7 @@ __all__ = [
 ]
 
 MATCH_THRESHOLD_L1_M: Final = 0.075  # [m] L1 of (l, w, h) differences; adaptation paper IV-B
-MATCH_EPSILON_M: Final = 1e-9  # [m] distances this close below the threshold count as at it
+DISTANCE_EPSILON_M: Final = 1e-9  # [m] distances within this of a threshold count as at it
 AUTO_RELATIVE_RADIUS_M: Final = 0.40  # [m] a recorded pose this close to a landmark is relative to it
 
 FloatArray = NDArray[np.float64]
@@ -233,7 +234,7 @@ def match_landmarks(
     Args:
         referenced: the landmarks a demonstration references (ids unique).
         observed: the objects detected in the new scene (ids unique).
-        threshold_l1_m: a pair matches when L1 < threshold [m] (strict; see MATCH_EPSILON_M).
+        threshold_l1_m: a pair matches when L1 < threshold [m] (strict; see DISTANCE_EPSILON_M).
         order: compare dims as given (FIXED) or as a sorted footprint (FOOTPRINT, the default).
 
     Returns:
@@ -266,7 +267,7 @@ def match_landmarks(
     ref_dims = np.stack([lm.dims for lm in referenced])
     obs_dims = np.stack([lm.dims for lm in observed])
     dist = dimension_distances(ref_dims, obs_dims, order)
-    admissible = dist < threshold_l1_m - MATCH_EPSILON_M
+    admissible = dist < threshold_l1_m - DISTANCE_EPSILON_M
     big = float(dist[admissible].sum()) + 1.0 + len(referenced)
     cost = np.where(admissible, dist, big + dist)
     rows, cols = linear_sum_assignment(cost)
@@ -331,4 +332,4 @@ def nearest_landmark(
     centres = np.stack([lm.pose.position for lm in lms])
     d = np.linalg.norm(centres - p, axis=1)
     i = int(np.argmin(d))
-    return lms[i] if d[i] <= radius_m else None
+    return lms[i] if d[i] <= radius_m + DISTANCE_EPSILON_M else None
