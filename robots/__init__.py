@@ -1,1 +1,25 @@
-"""Robot models (PR2, Fetch), kinematics, the batched reachability engine and the simulated robot."""
+"""Robot models (PR2, Fetch), kinematics, the batched reachability engine and the simulated robot.
+
+Public API: `load_robot(name)` -> `Robot` (`.arms` by name), `fk(arm, q)` -> poses, and
+`reachable(arm, poses, seeds=None)` -> (ok, q). Poses are (N, 7) `x, y, z, qx, qy, qz, qw` of
+the arm's end-effector frame in its base frame (`base_link`); q is (N, arm.dof).
+"""
+
+from robots.calibration import PR2_TORSO_LIFT_M
+from robots.descriptions import ARM_SIDES, ROBOT_NAMES, ArmSide, RobotName, UnknownRobot
+from robots.kinematics import Arm, Robot, fk, load_robot
+from robots.reachability import reachable
+
+__all__ = [
+    "ARM_SIDES",
+    "PR2_TORSO_LIFT_M",
+    "ROBOT_NAMES",
+    "Arm",
+    "ArmSide",
+    "Robot",
+    "RobotName",
+    "UnknownRobot",
+    "fk",
+    "load_robot",
+    "reachable",
+]

@@ -1,0 +1,311 @@
+"""Arms as kinematic chains: loading them from Pinocchio, and batched forward kinematics in numpy.
+
+An `Arm` is the serial chain from the robot's `base_link` to its end-effector frame, read once
+from the URDF through Pinocchio (`pin.buildReducedModel` locks every joint that is not the arm's,
+the PR2's torso at its parameter value). `fk` then evaluates that chain for N configurations at
+once in float64 numpy (Pinocchio's pip wheel has no batched FK); tests check it against
+Pinocchio's own `framesForwardKinematics`.
+
+Configurations are (N, arm.dof) arrays in the order of `arm.joint_names`: radians for revolute
+joints, metres for prismatic ones (Fetch's torso is column 0 of its 8). Continuous joints
+(PR2 forearm/wrist roll, Fetch upper-arm/forearm/wrist roll) are plain angles here, any value
+allowed; at the Pinocchio edge they become the (cos, sin) pairs Pinocchio stores.
+Poses are (N, 7) `x, y, z, qx, qy, qz, qw` of the end-effector frame in `arm.base_frame`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Final, Literal
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from pbd_model import geometry
+from pbd_model.errors import ValidationError
+from robots.calibration import PR2_TORSO_LIFT_M
+from robots.descriptions import ArmDescription, RobotName, UnknownRobot, describe
+
+__all__ = [
+    "Arm",
+    "JointKind",
+    "Robot",
+    "fk",
+    "fk_matrices",
+    "load_robot",
+    "pin_model",
+    "to_pin_configuration",
+    "within_limits",
+]
+
+FloatArray = NDArray[np.float64]
+JointKind = Literal["rx", "ry", "rz", "px", "py", "pz"]
+
+_PIN_KINDS: Final[dict[str, tuple[JointKind, bool]]] = {
+    "JointModelRX": ("rx", False),
+    "JointModelRY": ("ry", False),
+    "JointModelRZ": ("rz", False),
+    "JointModelRUBX": ("rx", True),
+    "JointModelRUBY": ("ry", True),
+    "JointModelRUBZ": ("rz", True),
+    "JointModelPX": ("px", False),
+    "JointModelPY": ("py", False),
+    "JointModelPZ": ("pz", False),
+}
+_AXIS: Final = {"x": 0, "y": 1, "z": 2}
+LIMIT_TOLERANCE: Final = 1e-9  # [rad or m] solutions this close outside a limit count as inside
+
+
+def _frozen(a: ArrayLike) -> FloatArray:
+    out = np.array(a, dtype=np.float64, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Arm:
+    """One arm: its joints, limits, frames and the chain FK evaluates.
+
+    Attributes:
+        robot: "pr2" or "fetch".
+        name: "right" or "left".
+        joint_names: URDF joint names, base to tip; `dof` = their count (7 PR2, 8 Fetch).
+        lower, upper: (dof,) joint limits [rad, or m for prismatic joints]; for continuous joints
+            -pi and pi (solutions are reported wrapped into that range; no limit applies).
+        continuous: per joint, True for continuous (unlimited) revolute joints.
+        kinds: per joint, "rx"/"ry"/"rz" revolute or "px"/"py"/"pz" prismatic about/along the
+            joint frame's axis.
+        base_frame: URDF link the poses are expressed in ("base_link").
+        ee_frame: URDF link whose pose FK returns.
+        torso: the locked torso lift value [m] (PR2), or None when the torso is joint 0 (Fetch).
+        urdf: the model file.
+        placements: (dof, 4, 4) T_parent_joint of each joint at zero motion (joint 0's parent
+            is `base_frame`).
+        ee_placement: (4, 4) T_lastjoint_ee.
+    """
+
+    robot: RobotName
+    name: str
+    joint_names: tuple[str, ...]
+    lower: FloatArray
+    upper: FloatArray
+    continuous: tuple[bool, ...]
+    kinds: tuple[JointKind, ...]
+    base_frame: str
+    ee_frame: str
+    torso: float | None
+    urdf: str
+    placements: FloatArray
+    ee_placement: FloatArray
+
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def limited(self) -> NDArray[np.bool_]:
+        """(dof,) True for joints with position limits."""
+        return ~np.asarray(self.continuous)
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    """A loaded robot: its name, model file, torso value and arms by name."""
+
+    name: RobotName
+    urdf: str
+    torso: float | None
+    arms: Mapping[str, Arm] = field(default_factory=dict)
+
+    def arm(self, name: str) -> Arm:
+        """The arm called `name`. Raises UnknownRobot naming the arms this robot has."""
+        try:
+            return self.arms[name]
+        except KeyError:
+            raise UnknownRobot(
+                f"robot {self.name!r} has no arm {name!r}; its arms: {', '.join(self.arms)}"
+            ) from None
+
+
+_CACHE: dict[tuple[str, float | None], Robot] = {}
+_PIN: dict[int, tuple[pin.Model, int, pin.SE3]] = {}
+_LOCK = threading.Lock()
+
+
+def load_robot(name: str, torso: float | None = None) -> Robot:
+    """Load robot `name` ("pr2" or "fetch"); results are cached per (name, torso).
+
+    Args:
+        name: the robot.
+        torso: PR2 only: torso lift [m], default `PR2_TORSO_LIFT_M` (the value fitted to the
+            2014 data). Fetch's torso is a joint variable, so this must stay None for it.
+
+    Raises:
+        UnknownRobot: unknown name.
+        ValidationError: a torso value outside the joint's limits, or given for Fetch.
+    """
+    desc = describe(name)
+    if desc.torso_is_variable:
+        if torso is not None:
+            raise ValidationError.from_problems(
+                f"robot {name!r}", [("torso", torso, "the torso is a joint variable of this arm")]
+            )
+    elif torso is None:
+        torso = PR2_TORSO_LIFT_M
+    key = (name, None if torso is None else float(torso))
+    with _LOCK:
+        if key in _CACHE:
+            return _CACHE[key]
+    model = pin.buildModelFromUrdf(str(desc.urdf))
+    if torso is not None:
+        jid = model.getJointId(desc.torso_joint)
+        lo, hi = model.lowerPositionLimit[model.idx_qs[jid]], model.upperPositionLimit[model.idx_qs[jid]]
+        if not (np.isfinite(torso) and lo <= torso <= hi):
+            raise ValidationError.from_problems(
+                f"robot {name!r}", [("torso", torso, f"must be within [{lo}, {hi}] m")]
+            )
+    arms = {a.side: _build_arm(desc.name, str(desc.urdf), model, a, desc.torso_joint, torso)
+            for a in desc.arms}
+    robot = Robot(desc.name, str(desc.urdf), torso, MappingProxyType(arms))
+    with _LOCK:
+        _CACHE.setdefault(key, robot)
+        return _CACHE[key]
+
+
+def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescription,
+               torso_joint: str, torso: float | None) -> Arm:
+    keep = set(desc.joint_names)
+    missing = [j for j in desc.joint_names if not full.existJointName(j)]
+    if missing:
+        raise UnknownRobot(f"{robot} model {urdf} lacks joints {missing}")
+    q_ref = pin.neutral(full)
+    if torso is not None:
+        q_ref[full.idx_qs[full.getJointId(torso_joint)]] = torso
+    lock = [i for i in range(1, full.njoints) if full.names[i] not in keep]
+    model = pin.buildReducedModel(full, lock, q_ref)
+    if [model.names[i] for i in range(1, model.njoints)] != list(desc.joint_names):
+        raise UnknownRobot(f"{robot}: joints {desc.joint_names} do not form one serial chain")
+    kinds: list[JointKind] = []
+    continuous: list[bool] = []
+    lower, upper, placements = [], [], []
+    for i in range(1, model.njoints):
+        if model.parents[i] != i - 1:
+            raise UnknownRobot(f"{robot}: joint {model.names[i]} is not a child of the previous one")
+        kind, cont = _PIN_KINDS[model.joints[i].shortname()]
+        kinds.append(kind)
+        continuous.append(cont)
+        iq = model.idx_qs[i]
+        lower.append(-np.pi if cont else model.lowerPositionLimit[iq])
+        upper.append(np.pi if cont else model.upperPositionLimit[iq])
+        placements.append(model.jointPlacements[i].homogeneous)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    base_id = model.getFrameId(desc.base_frame)
+    T_universe_base = data.oMf[base_id]
+    placements[0] = (T_universe_base.inverse() * model.jointPlacements[1]).homogeneous
+    ee_id = model.getFrameId(desc.ee_frame)
+    ee_frame = model.frames[ee_id]
+    if ee_frame.parentJoint != model.njoints - 1:
+        raise UnknownRobot(f"{robot}: frame {desc.ee_frame} is not on the arm's last joint")
+    arm = Arm(
+        robot=robot, name=desc.side, joint_names=tuple(desc.joint_names),
+        lower=_frozen(lower), upper=_frozen(upper), continuous=tuple(continuous),
+        kinds=tuple(kinds), base_frame=desc.base_frame, ee_frame=desc.ee_frame,
+        torso=torso, urdf=urdf, placements=_frozen(placements),
+        ee_placement=_frozen(ee_frame.placement.homogeneous),
+    )
+    with _LOCK:
+        _PIN[id(arm)] = (model, ee_id, T_universe_base)
+    return arm
+
+
+def pin_model(arm: Arm) -> tuple[pin.Model, int, pin.SE3]:
+    """The arm's reduced Pinocchio model, its end-effector frame id, and T_universe_base.
+
+    For the reference solver and tests; the model's configuration layout is Pinocchio's
+    (use `to_pin_configuration`).
+    """
+    return _PIN[id(arm)]
+
+
+def to_pin_configuration(arm: Arm, q: ArrayLike) -> FloatArray:
+    """(N, dof) joint values -> (N, model.nq) Pinocchio configurations ((cos, sin) pairs for
+    continuous joints)."""
+    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    cols = []
+    for j, cont in enumerate(arm.continuous):
+        if cont:
+            cols += [np.cos(q[:, j]), np.sin(q[:, j])]
+        else:
+            cols.append(q[:, j])
+    return np.stack(cols, axis=1)
+
+
+def _as_configurations(arm: Arm, q: ArrayLike) -> FloatArray:
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != arm.dof:
+        raise ValidationError.from_problems(
+            f"{arm.robot} {arm.name} arm configurations",
+            [("shape", q.shape, f"expected (N, {arm.dof}) joint values")],
+        )
+    return q
+
+
+def _rotate_about(R: FloatArray, axis: int, angle: FloatArray) -> None:
+    """R <- R @ Rot(axis, angle), in place, for (N, 3, 3) R and (N,) angles."""
+    c = np.cos(angle)[:, None]
+    s = np.sin(angle)[:, None]
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    ci = R[:, :, i].copy()
+    cj = R[:, :, j]
+    R[:, :, i] = c * ci + s * cj
+    R[:, :, j] = c * cj - s * ci
+
+
+def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Batched FK: rotations (N, 3, 3) and positions (N, 3) [m] of the end effector in the base.
+
+    Raises:
+        ValidationError: q is not (N, dof).
+    """
+    q = _as_configurations(arm, q)
+    n = q.shape[0]
+    R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    p = np.zeros((n, 3))
+    for j, kind in enumerate(arm.kinds):
+        T = arm.placements[j]
+        p += R @ T[:3, 3]
+        if not np.allclose(T[:3, :3], np.eye(3), atol=0.0, rtol=0.0):
+            R = R @ T[:3, :3]
+        ax = _AXIS[kind[1]]
+        if kind[0] == "r":
+            _rotate_about(R, ax, q[:, j])
+        else:
+            p += R[:, :, ax] * q[:, j : j + 1]
+    T = arm.ee_placement
+    p += R @ T[:3, 3]
+    if not np.array_equal(T[:3, :3], np.eye(3)):
+        R = R @ T[:3, :3]
+    return R, p
+
+
+def fk(arm: Arm, q: ArrayLike) -> FloatArray:
+    """Batched FK: (N, dof) joint values -> (N, 7) end-effector poses in `arm.base_frame`
+    (`x, y, z, qx, qy, qz, qw`, metres, qw >= 0)."""
+    R, p = fk_matrices(arm, q)
+    return np.concatenate([p, geometry.quat_from_matrix(R)], axis=1)
+
+
+def within_limits(arm: Arm, q: ArrayLike, tol: float = LIMIT_TOLERANCE) -> NDArray[np.bool_]:
+    """(N,) True where every limited joint of q (N, dof) is within [lower - tol, upper + tol]."""
+    q = _as_configurations(arm, q)
+    lim = arm.limited
+    lo, hi = arm.lower[lim], arm.upper[lim]
+    ql = q[:, lim]
+    return np.all((ql >= lo - tol) & (ql <= hi + tol), axis=1)

@@ -1,0 +1,265 @@
+"""Closed-form inverse kinematics of a 7-DoF arm with the PR2 layout, for a given redundant value.
+
+The layout (PR2 arms, and the Fetch arm, whose prismatic torso moves along the pan axis):
+shoulder pan (z), shoulder lift (y) offset from the pan axis by `a1` (and by `h` along it),
+upper-arm roll (x) about the upper arm, elbow flex (y) at distance `a2` from the lift axis, forearm
+roll (x), wrist flex (y) at distance `a3` from the elbow, wrist roll (x). The last three axes meet
+at the wrist centre, and the end effector sits `d_ee` along the wrist-roll x axis.
+
+With the upper-arm roll q2 fixed (the free parameter of ROS's pr2_arm_kinematics, whose geometry
+this follows: Chitta's pr2_arm_ik), the wrist-centre position w (pan frame, the lift's z offset
+removed) decouples:
+- its projection r = w . (cos q0, sin q0, 0) is linear in cos q3: 2 a1 r = |w|^2 + a1^2 - a2^2
+  - a3^2 - 2 a2 a3 cos q3, and its orthogonal part is sin q2 a3 sin q3, so r^2 + (a3 sin q2
+  sin q3)^2 = wx^2 + wy^2 is a quadratic in cos q3 (two roots, two signs of q3);
+- q0 follows from (r, a3 sin q2 sin q3) by a 2x2 solve and q1 from one atan2;
+- the wrist angles are the X-Y-X Euler angles of R_03^T R_target (two signs of q5).
+So every (pose, free value) gives at most 8 exact branches; `evaluate` returns them all with
+their joint-limit violation (0 for a solution within limits). Derivation and vectorisation are this project's own (numpy over all pairs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pbd_model.errors import PbdError
+from robots.kinematics import LIMIT_TOLERANCE, Arm
+
+__all__ = [
+    "POSITION_SCALE",
+    "SOLVED",
+    "ArmGeometry",
+    "NotThisLayout",
+    "arm_geometry",
+    "evaluate",
+    "n_branches",
+    "wrist_targets",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+_LAYOUT: Final = ("rz", "ry", "rx", "ry", "rx", "ry", "rx")
+_TWO_PI: Final = 2.0 * np.pi
+_SINGULAR: Final = 1e-9  # [-] |sin q5| below which the wrist is singular (q4 + q6 alone matters)
+
+
+class NotThisLayout(PbdError):
+    """The arm's chain does not have the layout the closed form assumes."""
+
+
+@dataclass(frozen=True, slots=True)
+class ArmGeometry:
+    """The numbers of the closed form, read from an `Arm`'s chain.
+
+    Attributes:
+        R_base_pan, p_base_pan: pan joint frame in the base (torso at 0 when it is variable).
+        a1, h: shoulder lift offset from the pan axis, and along it [m].
+        a2: lift axis to elbow axis [m]; a3: elbow axis to wrist centre [m].
+        d_ee: wrist centre to end-effector origin along the wrist-roll x axis [m].
+        offset: column of the shoulder pan in q (1 when the torso is joint 0, else 0).
+        lower, upper, continuous: limits of the 7 arm joints (torso excluded).
+    """
+
+    R_base_pan: FloatArray
+    p_base_pan: FloatArray
+    a1: float
+    h: float
+    a2: float
+    a3: float
+    d_ee: float
+    offset: int
+    lower: FloatArray
+    upper: FloatArray
+    continuous: NDArray[np.bool_]
+
+
+def arm_geometry(arm: Arm) -> ArmGeometry:
+    """Read the closed form's numbers from `arm`, checking every assumption it makes.
+
+    Raises:
+        NotThisLayout: the chain is not pan-lift-roll-elbow-roll-flex-roll with pure offsets
+            along the arm (and, with a torso joint, a torso moving along the pan axis).
+    """
+    kinds = arm.kinds
+    off = 1 if kinds[0] == "pz" else 0
+    if tuple(kinds[off:]) != _LAYOUT or len(kinds) != 7 + off:
+        raise NotThisLayout(f"{arm.robot} {arm.name}: joint kinds {kinds}, expected {_LAYOUT}")
+    P = arm.placements
+    T_base_pan = P[0] @ P[1] if off else P[0]
+    R_bp = T_base_pan[:3, :3]
+    if off and not np.allclose(R_bp.T @ P[0][:3, 2], [0.0, 0.0, 1.0], atol=1e-12):
+        raise NotThisLayout(f"{arm.robot}: the torso does not move along the shoulder pan axis")
+    eye = np.eye(3)
+    rest = [P[off + k] for k in range(1, 7)] + [arm.ee_placement]
+    for k, T in enumerate(rest):
+        if not np.allclose(T[:3, :3], eye, atol=1e-12):
+            raise NotThisLayout(f"{arm.robot}: joint {off + k + 1} placement is rotated")
+        if k > 0 and not np.allclose(T[1:3, 3], 0.0, atol=1e-12):
+            raise NotThisLayout(f"{arm.robot}: joint {off + k + 1} offset is not along the arm")
+    t = [T[:3, 3] for T in rest]
+    if abs(t[0][1]) > 1e-12:
+        raise NotThisLayout(f"{arm.robot}: shoulder lift offset has a y component")
+    lim = slice(off, off + 7)
+    return ArmGeometry(
+        R_base_pan=R_bp.copy(), p_base_pan=T_base_pan[:3, 3].copy(),
+        a1=float(t[0][0]), h=float(t[0][2]), a2=float(t[1][0] + t[2][0]),
+        a3=float(t[3][0] + t[4][0]), d_ee=float(t[5][0] + t[6][0]), offset=off,
+        lower=arm.lower[lim].copy(), upper=arm.upper[lim].copy(),
+        continuous=np.asarray(arm.continuous[lim]),
+    )
+
+
+def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
+                  ) -> tuple[FloatArray, FloatArray]:
+    """Wrist centres (N, 3) in the pan frame (lift z offset removed, torso at 0) and target
+    rotations (N, 3, 3) in the pan frame, of end-effector targets given in the base."""
+    p_w = p_target - g.d_ee * R_target[:, :, 0]
+    w = (p_w - g.p_base_pan) @ g.R_base_pan
+    w[:, 2] -= g.h
+    R = np.einsum("ji,njk->nik", g.R_base_pan, R_target)
+    return w, R
+
+
+def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Representative of angle q for joint k and how far [rad] it lies outside the joint's range.
+
+    Continuous joints are wrapped into [-pi, pi) and never violate. A limited joint's angle is
+    moved by whole turns into [lower, lower + 2 pi); the violation is the angular distance to the
+    nearer end of [lower, upper] (0 inside, up to the tolerance, and then clipped into it).
+    """
+    if g.continuous[k]:
+        return np.mod(q + np.pi, _TWO_PI) - np.pi, np.zeros(q.shape)
+    lo, hi = g.lower[k], g.upper[k]
+    rep = lo + np.mod(q - lo + LIMIT_TOLERANCE, _TWO_PI) - LIMIT_TOLERANCE
+    over = rep - hi
+    viol = np.where(over <= LIMIT_TOLERANCE, 0.0, np.minimum(over, lo + _TWO_PI - rep))
+    return np.clip(rep, lo, hi), viol
+
+
+def _signs(g: ArmGeometry, k: int) -> tuple[float, ...]:
+    """Signs of the acos branches of joint k that its limits allow."""
+    if g.continuous[k]:
+        return (1.0, -1.0)
+    out = []
+    if g.upper[k] > 0.0:
+        out.append(1.0)
+    if g.lower[k] < 0.0:
+        out.append(-1.0)
+    return tuple(out) or (1.0,)
+
+
+def n_branches(g: ArmGeometry) -> int:
+    """Closed-form branches per (pose, free value): 2 elbow roots x elbow signs x wrist signs."""
+    return 2 * len(_signs(g, 3)) * len(_signs(g, 5))
+
+
+SOLVED: Final = 1e-7  # [rad] violation below which a branch is a solution (re-checked by FK)
+POSITION_SCALE: Final = 0.3  # [m/rad] a position miss of 0.3 m counts like 1 rad of violation
+
+
+def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
+             prune: float = np.inf) -> tuple[FloatArray, FloatArray]:
+    """Every closed-form branch of K (wrist centre, rotation, upper-arm roll) triples.
+
+    Args:
+        g: the arm geometry.
+        w: (K, 3) wrist centres in the pan frame (see `wrist_targets`; with a variable torso,
+            the torso value already subtracted from z).
+        R: (K, 3, 3) end-effector rotations in the pan frame.
+        q2: (K,) upper-arm roll values [rad], inside their limits.
+        prune: branches whose shoulder/elbow violation already exceeds this skip the wrist
+            (their q4..q6 are NaN and their violation is the shoulder/elbow one).
+
+    Returns:
+        (q, violation): q (K, B, 7) the arm joints of each branch (limited joints moved by whole
+        turns into, and clipped to, their range; continuous ones wrapped into [-pi, pi)), and
+        violation (K, B) >= 0: ~0 (<= SOLVED) for an exact solution within limits, else the
+        largest joint-limit excess [rad] or position miss / POSITION_SCALE, whichever is larger.
+        Where the wrist centre is out of reach for this roll, the branch is the nearest miss, so
+        the violation varies continuously with the roll: a search refines where it is small.
+    """
+    a1, a2, a3 = g.a1, g.a2, g.a3
+    wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+    rho2 = np.maximum(wx * wx + wy * wy, 1e-18)
+    s2 = np.sin(q2)
+    c2 = np.cos(q2)
+    B0 = (rho2 + wz * wz + a1 * a1 - a2 * a2 - a3 * a3) / (2.0 * a1)
+    B1 = -a2 * a3 / a1
+    k2 = (s2 * a3) ** 2
+    A = B1 * B1 - k2  # > 0 whenever a2 > a1, as on both robots
+    Bq = 2.0 * B0 * B1
+    C = B0 * B0 - rho2 + k2
+    sq = np.sqrt(np.maximum(Bq * Bq - 4.0 * A * C, 0.0))
+    rho = np.sqrt(rho2)
+    signs5 = _signs(g, 5)
+    qs, vs = [], []
+    for root in (1.0, -1.0):
+        c3 = np.clip((-Bq + root * sq) / (2.0 * A), -1.0, 1.0)
+        r = B0 + B1 * c3
+        sn3 = np.sqrt(np.maximum(0.0, 1.0 - c3 * c3))
+        for sg3 in _signs(g, 3):
+            s3 = sg3 * sn3
+            py = s2 * a3 * s3
+            miss = np.abs(np.sqrt(r * r + py * py) - rho) / POSITION_SCALE
+            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(r * wy - py * wx, r * wx + py * wy))
+            q1, v1 = _wrap_to_limits(
+                g, 1, np.arctan2(-c2 * a3 * s3, a2 + a3 * c3) - np.arctan2(wz, r - a1))
+            v_arm = np.maximum(np.maximum(miss, v0), np.maximum(v1, v3))
+            live = np.flatnonzero(v_arm <= prune)
+            for sg5 in signs5:
+                q = np.full((len(q2), 7), np.nan)
+                q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q0, q1, q2, q3
+                qs.append(q)
+                vs.append(v_arm.copy())
+            if live.size == 0:
+                continue
+            # wrist: M = R_03^T R = Ry(-q3) Rx(-q2) Ry(-q1) Rz(-q0) R = Rx(q4) Ry(q5) Rx(q6);
+            # only its first row and column (and M11, M21 at the singularity) are needed.
+            X = _forearm_frame(q0[live], q1[live], q2[live], q3[live])
+            Rl = R[live]
+            m00 = np.einsum("ni,ni->n", X[0], Rl[:, :, 0])
+            m10 = np.einsum("ni,ni->n", X[1], Rl[:, :, 0])
+            m20 = np.einsum("ni,ni->n", X[2], Rl[:, :, 0])
+            m01 = np.einsum("ni,ni->n", X[0], Rl[:, :, 1])
+            m02 = np.einsum("ni,ni->n", X[0], Rl[:, :, 2])
+            c5 = np.clip(m00, -1.0, 1.0)
+            sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
+            for b, sg5 in enumerate(signs5):
+                s5 = sg5 * sn5
+                q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
+                singular = np.abs(s5) < _SINGULAR
+                safe = np.where(singular, 1.0, s5)
+                q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
+                q6 = np.arctan2(m01 / safe, m02 / safe)
+                if singular.any():
+                    m11 = np.einsum("ni,ni->n", X[1], Rl[:, :, 1])
+                    m21 = np.einsum("ni,ni->n", X[2], Rl[:, :, 1])
+                    q6 = np.where(singular, np.arctan2(m21, m11), q6)
+                q4, v4 = _wrap_to_limits(g, 4, q4)
+                q6, v6 = _wrap_to_limits(g, 6, q6)
+                k = len(qs) - len(signs5) + b
+                qs[k][live, 4], qs[k][live, 5], qs[k][live, 6] = q4, q5, q6
+                vs[k][live] = np.maximum(np.maximum(vs[k][live], v5), np.maximum(v4, v6))
+    return np.stack(qs, axis=1), np.stack(vs, axis=1)
+
+
+def _forearm_frame(q0: FloatArray, q1: FloatArray, q2: FloatArray, q3: FloatArray
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Columns (x, y, z axes, each (K, 3)) of R_03 = Rz(q0) Ry(q1) Rx(q2) Ry(q3) in the pan frame."""
+    c0, s0, c1, s1 = np.cos(q0), np.sin(q0), np.cos(q1), np.sin(q1)
+    c2, s2, c3, s3 = np.cos(q2), np.sin(q2), np.cos(q3), np.sin(q3)
+    # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2, -s2, c1 c2)
+    # R_13 columns: x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz
+    x = np.stack([c3 * c1 - s3 * s1 * c2, s3 * s2, -c3 * s1 - s3 * c1 * c2], axis=1)
+    y = np.stack([s1 * s2, c2, c1 * s2], axis=1)
+    z = np.stack([s3 * c1 + c3 * s1 * c2, -c3 * s2, -s3 * s1 + c3 * c1 * c2], axis=1)
+    out = []
+    for v in (x, y, z):
+        out.append(np.stack([c0 * v[:, 0] - s0 * v[:, 1], s0 * v[:, 0] + c0 * v[:, 1], v[:, 2]],
+                            axis=1))
+    return out[0], out[1], out[2]

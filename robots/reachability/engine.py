@@ -1,0 +1,304 @@
+"""The batched reachability engine: does each of N end-effector poses have an IK solution within
+joint limits, and which one.
+
+Method (both robots share it; see `closed_form` for the geometry). An arm of the PR2 layout has
+a closed-form IK once its redundancy is fixed: the upper-arm roll for the PR2 (one free value),
+the torso lift and the upper-arm roll for Fetch (two). The engine searches that small free space
+per pose, for all poses at once, in numpy:
+1. identical poses are solved once (`np.unique` over rows);
+2. seeds first: a given seed's free values (a demonstration's recorded joint pose, or the
+   solution of a neighbouring step) are evaluated before anything else;
+3. a coarse grid of free values (cells), every closed-form branch of every cell evaluated in
+   one vectorised pass, each branch scored by its joint-limit violation (0 = solution);
+4. refinement: cells whose best violation is small enough that a solution may lie inside them
+   (violation < LIPSCHITZ x cell half-width) are split, the best BEAM of them per pose, for a
+   few levels; poses with no such cell are unreachable and leave the search early.
+Every solution reported is re-checked by float64 FK against its target (<= 1 mm,
+<= 0.01 rad) and against the joint limits: no false positive by construction. A pose the
+search misses (a feasible set narrower than the finest cell, or one whose violation rises
+faster than LIPSCHITZ allows) is a false negative; the benchmark and tests measure how often
+that happens against the reference solver.
+
+Why not iterative IK for Fetch: batched damped least squares from a pose library needs ~20-50
+Jacobian iterations per pose and still cannot prove unreachability; Fetch's wrist is spherical
+and its torso moves along the pan axis, so the closed form above applies with one more free
+value, and is exact. Poses are processed in chunks (`chunk` unique poses at a time, memory
+bounded by chunk x cells x branches) on a few threads (numpy releases the GIL).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pbd_model import geometry
+from pbd_model.errors import ValidationError
+from robots.kinematics import Arm, fk_matrices, within_limits
+from robots.reachability.closed_form import (
+    SOLVED,
+    ArmGeometry,
+    arm_geometry,
+    evaluate,
+    wrist_targets,
+)
+from robots.reachability.library import pose_library
+
+__all__ = [
+    "DEFAULT_CHUNK",
+    "POSITION_TOLERANCE_M",
+    "ROTATION_TOLERANCE_RAD",
+    "SearchPlan",
+    "pose_errors",
+    "reachable",
+    "search_plan",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+POSITION_TOLERANCE_M: Final = 1e-3  # [m] a solution's FK must be this close to the target
+ROTATION_TOLERANCE_RAD: Final = 0.01  # [rad] ... and this close in orientation
+DEFAULT_CHUNK: Final = 4096  # unique poses per chunk
+TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
+
+
+@dataclass(frozen=True, slots=True)
+class SearchPlan:
+    """How the free values are searched.
+
+    Attributes:
+        grid: level-0 cells per free dimension (PR2: roll; Fetch: torso, roll).
+        split: children per dimension when a cell is refined.
+        levels: refinement levels after level 0.
+        beam: cells kept per pose per level.
+        lipschitz: a cell is refined when its violation < lipschitz x its half-width
+            (radian-equivalent; torso metres scaled by TORSO_SCALE).
+        library_k: pose-library neighbours whose free values are tried before the grid.
+    """
+
+    grid: tuple[int, ...]
+    split: tuple[int, ...]
+    levels: int
+    beam: int
+    lipschitz: float
+    library_k: int = 1
+
+
+def search_plan(arm: Arm) -> SearchPlan:
+    """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
+    if arm.kinds[0] == "pz":  # Fetch: torso x roll
+        return SearchPlan(grid=(3, 8), split=(3, 3), levels=4, beam=3, lipschitz=3.0)
+    return SearchPlan(grid=(8,), split=(4,), levels=4, beam=3, lipschitz=3.0)
+
+
+@dataclass(frozen=True, slots=True)
+class _Space:
+    """Free values: per dimension the range; `torso` True when dimension 0 is the torso."""
+
+    lo: FloatArray
+    hi: FloatArray
+    scale: FloatArray
+    torso: bool
+
+
+def _space(arm: Arm, g: ArmGeometry) -> _Space:
+    k = g.offset + 2
+    lo2, hi2 = arm.lower[k], arm.upper[k]
+    if g.offset:
+        return _Space(np.array([arm.lower[0], lo2]), np.array([arm.upper[0], hi2]),
+                      np.array([TORSO_SCALE, 1.0]), True)
+    return _Space(np.array([lo2]), np.array([hi2]), np.array([1.0]), False)
+
+
+def pose_errors(arm: Arm, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Position [m] and rotation [rad] errors of FK(q) against targets (R (N,3,3), p (N,3))."""
+    R, p = fk_matrices(arm, q)
+    perr = np.linalg.norm(p - p_target, axis=1)
+    cos = (np.einsum("nij,nij->n", R, R_target) - 1.0) * 0.5
+    return perr, np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def _wrapped_distance(arm: Arm, a: FloatArray, b: FloatArray) -> FloatArray:
+    d = a - b
+    cont = np.asarray(arm.continuous)
+    d[:, cont] = np.mod(d[:, cont] + np.pi, 2 * np.pi) - np.pi
+    return np.sqrt(np.nansum(d * d, axis=1))
+
+
+class _Chunk:
+    """The search state of one chunk of unique poses."""
+
+    def __init__(self, arm: Arm, g: ArmGeometry, space: _Space, plan: SearchPlan,
+                 poses: FloatArray, seeds: FloatArray | None):
+        self.arm, self.g, self.space, self.plan = arm, g, space, plan
+        n = len(poses)
+        self.R = geometry.quat_to_matrix(poses[:, 3:])
+        self.p = poses[:, :3].copy()
+        self.w, self.Rp = wrist_targets(g, self.R, self.p)
+        self.seeds = seeds
+        self.free_columns = (0, g.offset + 2) if space.torso else (2,)
+        self.ok = np.zeros(n, bool)
+        self.q = np.full((n, arm.dof), np.nan)
+
+    def run(self) -> None:
+        sp, plan = self.space, self.plan
+        if self.seeds is not None:
+            has = np.flatnonzero(np.isfinite(self.seeds).all(axis=1))
+            if has.size:
+                vals = np.clip(self.seeds[has][:, list(self.free_columns)], sp.lo, sp.hi)
+                self._evaluate(has, vals, refine_half=None)
+        todo = np.flatnonzero(~self.ok)
+        if plan.library_k and todo.size:
+            lib = pose_library(self.arm, self.free_columns, self.g.d_ee)
+            guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
+            self._evaluate(np.repeat(todo, plan.library_k), guess.reshape(-1, len(sp.lo)),
+                           refine_half=None)
+        # level 0: a regular grid of cell centres
+        axes = [sp.lo[d] + (np.arange(k) + 0.5) / k * (sp.hi[d] - sp.lo[d])
+                for d, k in enumerate(plan.grid)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+        half = (sp.hi - sp.lo) / (2.0 * np.asarray(plan.grid))
+        todo = np.flatnonzero(~self.ok)
+        cell_pose = np.repeat(todo, len(grid))
+        centres = np.tile(grid, (len(todo), 1))
+        split = np.asarray(plan.split)
+        for level in range(plan.levels + 1):
+            if cell_pose.size == 0:
+                break
+            keep = self._evaluate(cell_pose, centres, refine_half=half)
+            if level == plan.levels or keep is None:
+                break
+            cell_pose, centres = cell_pose[keep], centres[keep]
+            # children: split each kept cell into prod(split) sub-cells
+            offs = [(np.arange(k) + 0.5) / k * 2.0 - 1.0 for k in split]
+            sub = np.stack(np.meshgrid(*offs, indexing="ij"), axis=-1).reshape(-1, len(offs))
+            centres = (centres[:, None, :] + sub[None, :, :] * half).reshape(-1, len(offs))
+            cell_pose = np.repeat(cell_pose, len(sub))
+            half = half / split
+
+    def _evaluate(self, cell_pose: NDArray[np.intp], centres: FloatArray,
+                  refine_half: FloatArray | None) -> NDArray[np.intp] | None:
+        """Evaluate cells; record solutions; return the cells to refine (None: none)."""
+        g, sp, plan = self.g, self.space, self.plan
+        w = self.w[cell_pose]
+        if sp.torso:
+            w[:, 2] -= centres[:, 0]
+        if refine_half is None:
+            threshold = 0.0
+        else:
+            threshold = plan.lipschitz * float(np.max(refine_half * sp.scale))
+        q, v = evaluate(g, w, self.Rp[cell_pose], centres[:, -1], prune=max(threshold, SOLVED))
+        b = np.argmin(v, axis=1)
+        rows = np.arange(len(b))
+        vmin = v[rows, b]
+        solved = vmin <= SOLVED
+        if solved.any():
+            self._record(cell_pose[solved], centres[solved], q[rows[solved], b[solved]])
+        if refine_half is None:
+            return None
+        live = (~self.ok[cell_pose]) & (vmin < threshold)
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            return None
+        # best `beam` cells per pose
+        order = idx[np.lexsort((vmin[idx], cell_pose[idx]))]
+        poses_sorted = cell_pose[order]
+        first = np.r_[0, np.flatnonzero(np.diff(poses_sorted)) + 1]
+        rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
+        return order[rank < plan.beam]
+
+    def _record(self, cell_pose: NDArray[np.intp], centres: FloatArray, q_arm: FloatArray
+                ) -> None:
+        arm, g = self.arm, self.g
+        q = np.concatenate([centres[:, :1], q_arm], axis=1) if g.offset else q_arm
+        fresh = ~self.ok[cell_pose]
+        cell_pose, q = cell_pose[fresh], q[fresh]
+        if cell_pose.size == 0:
+            return
+        if self.seeds is not None:
+            d = _wrapped_distance(arm, q, self.seeds[cell_pose])
+            d = np.where(np.isfinite(d), d, 0.0)
+            order = np.lexsort((d, cell_pose))
+        else:
+            order = np.argsort(cell_pose, kind="stable")
+        cell_pose, q = cell_pose[order], q[order]
+        # every candidate of a pose in preference order; take the first that passes the FK check
+        perr, rerr = pose_errors(arm, q, self.R[cell_pose], self.p[cell_pose])
+        good = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
+        good &= within_limits(arm, q, tol=0.0)
+        idx = np.flatnonzero(good)
+        if idx.size == 0:
+            return
+        u, first = np.unique(cell_pose[idx], return_index=True)
+        self.ok[u] = True
+        self.q[u] = q[idx[first]]
+
+
+def _validate_seeds(arm: Arm, seeds: ArrayLike | None, n: int) -> FloatArray | None:
+    if seeds is None:
+        return None
+    s = np.asarray(seeds, dtype=np.float64)
+    if s.shape != (n, arm.dof):
+        raise ValidationError.from_problems(
+            "seeds", [("shape", s.shape, f"expected ({n}, {arm.dof}), NaN rows for no seed")])
+    return s
+
+
+def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
+              chunk: int = DEFAULT_CHUNK, workers: int | None = None,
+              plan: SearchPlan | None = None) -> tuple[BoolArray, FloatArray]:
+    """Which poses the arm can reach within joint limits, with one joint solution each.
+
+    Args:
+        arm: an arm of `robots.load_robot(...)`.
+        poses: (N, 7) end-effector targets in `arm.base_frame`: x, y, z [m], qx, qy, qz, qw.
+        seeds: optional (N, arm.dof) joint values near which a solution is preferred (a recorded
+            joint pose, a neighbouring step's solution); NaN rows mean no seed.
+        chunk: unique poses solved at a time (bounds memory; the answer does not depend on it).
+        workers: threads (default: min(2, CPU count)).
+        plan: search plan (default `search_plan(arm)`).
+
+    Returns:
+        (ok, q): ok (N,) bool; q (N, arm.dof) a solution within limits whose FK matches the
+        target within 1 mm and 0.01 rad (re-checked in float64), NaN rows where ok is False.
+        Continuous joints are reported in [-pi, pi).
+
+    Raises:
+        ValidationError: poses not (N, 7), non-finite, or with non-unit quaternions (every bad
+            row named); seeds of the wrong shape.
+    """
+    P = geometry.as_pose_array(poses, where="poses")
+    n = len(P)
+    S = _validate_seeds(arm, seeds, n)
+    if chunk < 1:
+        raise ValidationError.from_problems("reachable", [("chunk", chunk, "must be >= 1")])
+    if n == 0:
+        return np.zeros(0, bool), np.zeros((0, arm.dof))
+    g = arm_geometry(arm)
+    space = _space(arm, g)
+    plan = plan or search_plan(arm)
+    uniq, first, inverse = np.unique(P, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    S_u = None if S is None else S[first]
+    bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
+
+    def solve_chunk(b: tuple[int, int]) -> tuple[BoolArray, FloatArray]:
+        c = _Chunk(arm, g, space, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]])
+        c.run()
+        return c.ok, c.q
+
+    nw = workers or min(2, os.cpu_count() or 1)
+    if nw > 1 and len(bounds) > 1:
+        with ThreadPoolExecutor(max_workers=nw) as ex:
+            parts = list(ex.map(solve_chunk, bounds))
+    else:
+        parts = [solve_chunk(b) for b in bounds]
+    ok_u = np.concatenate([p[0] for p in parts])
+    q_u = np.concatenate([p[1] for p in parts])
+    return ok_u[inverse], q_u[inverse]
