@@ -1,0 +1,508 @@
+"""The `recordings` asset: a rerun recording (`<data>/recordings/<id>.rrd`) of every seed, every
+crowd fix (in its query scenario, with its edit timeline) and every execution whose demonstration
+and scenario are known, plus the index table `derived/recordings.parquet` (`recordings` in
+`pbd sql`).
+
+What is recorded (decisions the issue left open):
+- A seed is shown in the scene it was demonstrated in (`DemonstrationStarted.scene_id` ->
+  `LandmarksObserved`); a seed without one is listed with status `skipped`.
+- A crowd fix is shown in its task's query scenario. Its edit timeline starts from the parent's
+  final steps and applies the fix's `StepMoved` / `StepFrameChanged` events in `seq` order; the
+  worker clock is `occurred_at` minus the task's first `TaskOpened` (else the first edit), made
+  non-decreasing. A fix whose edits change the step list (duplicate, delete, reorder) is recorded
+  without an edit timeline (the index says so in `note`).
+- An execution is recorded when its `demo_id` and `scenario_id` are known; the 2014 physical
+  success tests name neither (the study's files do not say which demonstration ran where), so
+  they are listed with status `skipped` and the reason.
+- Recording ids are the demonstration id (seeds, fixes) or the execution id; files are named by
+  the url-quoted id. Reachability and joint solutions come from `robots.reachability.reachable`,
+  called once per (robot, arm) over every pose of every recording.
+"""
+
+from __future__ import annotations
+
+import time
+import urllib.parse
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Final
+
+import dagster as dg
+import numpy as np
+import polars as pl
+
+from dashboards.recordings import RecordingScene, write_recording
+from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
+from pbd_model.action import Demonstration, FrameRef, Scenario
+from pbd_model.errors import ValidationError
+from pipelines.resources import EventStoreResource
+
+__all__ = [
+    "EVENT_VIEWS",
+    "INDEX_COLUMNS",
+    "RECORDINGS_DIR",
+    "RECORDING_WORKERS",
+    "build_recordings",
+    "plan_recordings",
+    "recording_file_name",
+    "recordings_asset",
+    "scene_for",
+    "write_scenes",
+]
+
+RECORDINGS_DIR: Final = "recordings"  # under the data directory
+POSE: Final = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+EVENT_VIEWS: Final = (
+    "demonstration_started",
+    "landmarks_observed",
+    "task_assigned",
+    "task_opened",
+    "fix_submitted",
+    "step_moved",
+    "step_frame_changed",
+    "step_duplicated",
+    "step_deleted",
+    "steps_reordered",
+    "execution_finished",
+)
+INDEX_COLUMNS: Final = {
+    "recording_id": pl.String,
+    "kind": pl.String,
+    "status": pl.String,  # written | skipped
+    "path": pl.String,  # relative to the data directory; null when skipped
+    "demo_id": pl.String,
+    "scenario_id": pl.String,
+    "action_id": pl.String,
+    "robot": pl.String,
+    "worker_id": pl.String,
+    "n_steps": pl.Int64,
+    "n_unreachable": pl.Int64,
+    "n_edits": pl.Int64,
+    "simulated": pl.Boolean,
+    "outcome": pl.String,
+    "bytes": pl.Int64,
+    "note": pl.String,
+}
+_STEP_LIST_EDITS: Final = ("step_duplicated", "step_deleted", "steps_reordered")
+
+
+def recording_file_name(recording_id: str) -> str:
+    """`<url-quoted id>.rrd`: any id becomes one safe file name."""
+    return urllib.parse.quote(recording_id, safe="") + ".rrd"
+
+
+@dataclass(frozen=True, slots=True)
+class _Planned:
+    """One index row before writing; `job`/`pos` locate its scene (job None: skipped)."""
+
+    row: dict
+    job: str | None = None
+    pos: int = -1
+
+
+def _get(events: Mapping[str, pl.DataFrame], view: str) -> pl.DataFrame:
+    return events.get(view, pl.DataFrame())
+
+
+def _scenarios(scen: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+    out = {}
+    if scen.height == 0:
+        return out
+    for (sid,), part in scen.group_by(["scenario_id"], maintain_order=True):
+        poses = part.select(POSE).to_numpy()
+        dims = part.select("dim_x", "dim_y", "dim_z").to_numpy()
+        ids = part["landmark_id"].to_list()
+        out[sid] = (
+            Scenario(sid, dict(zip(ids, poses, strict=True))),
+            dict(zip(ids, dims, strict=True)),
+        )
+    return out
+
+
+def _scenes(observed: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+    if observed.height == 0:
+        return {}
+    flat = observed.select("scene_id", "landmarks").explode("landmarks").unnest("landmarks")
+    flat = flat.rename({"scene_id": "scenario_id"})
+    return _scenarios(flat.unique(["scenario_id", "landmark_id"], keep="last", maintain_order=True))
+
+
+def _edit_states(
+    fix: Demonstration, parent: Demonstration | None, fix_events: list[tuple[int, str, dict]]
+) -> tuple[list[Demonstration], list[int], list[str]] | str:
+    """The fix's states (as opened, then after each pose edit), their seq numbers and
+    descriptions; or the reason there is no edit timeline."""
+    if parent is None:
+        return "no parent demonstration to start the edit timeline from"
+    if parent.step_ids != fix.step_ids or any(v in _STEP_LIST_EDITS for _, v, _ in fix_events):
+        return "edits change the step list: no edit timeline"
+    labels = {}
+    counts: dict[str, int] = {}
+    for s in fix.all_steps:
+        counts[str(s.arm)] = counts.get(str(s.arm), 0) + 1
+        labels[s.id] = f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}"
+    current = {s.id: s for s in parent.all_steps}
+    order = list(parent.step_ids)
+    states = [fix.with_steps([current[i] for i in order])]
+    seqs: list[int] = []
+    descriptions = ["task opened (the demonstration to fix)"]
+    for seq, view, r in fix_events:
+        sid = r["step_id"]
+        if sid not in current:
+            raise ValidationError.from_problems(
+                f"edits of {fix.id!r}", [(f"{view}.step_id", sid, "not a step of the demonstration")]
+            )
+        pose = np.array([r[c] for c in POSE])
+        step = current[sid]
+        if view == "step_moved":
+            current[sid] = step.with_pose(pose)
+            descriptions.append(f"moved {labels[sid]}")
+        else:
+            kind = r["frame"]
+            if kind == "landmark":
+                frame = FrameRef.landmark(r["frame_landmark_id"])
+            elif kind == "previous":
+                arm_ids = [i for i in order if current[i].arm == step.arm]
+                k = arm_ids.index(sid)
+                frame = FrameRef.step(arm_ids[k - 1]) if k else FrameRef.base()
+            else:
+                frame = FrameRef.base()
+            current[sid] = step.with_pose(pose, frame)
+            descriptions.append(f"changed the frame of {labels[sid]} to {frame.label}")
+        seqs.append(seq)
+        states.append(fix.with_steps([current[i] for i in order]))
+    return states, seqs, descriptions
+
+
+def _clock(edit_times: Sequence, opened_at) -> list[float]:
+    """Seconds since the task opened for row 0 (opening) and each edit, non-decreasing."""
+    times = [opened_at if opened_at is not None else (edit_times[0] if edit_times else None), *edit_times]
+    if times[0] is None:
+        return [0.0]
+    t0 = times[0]
+    secs = np.array([(t - t0).total_seconds() for t in times], dtype=np.float64)
+    return np.maximum.accumulate(np.maximum(secs, 0.0)).tolist()
+
+
+def plan_recordings(
+    demos: pl.DataFrame, scenarios: pl.DataFrame, events: Mapping[str, pl.DataFrame]
+) -> tuple[dict[str, ReachabilityJob], list[_Planned]]:
+    """Every recording to write, queued on one `ReachabilityJob` per robot.
+
+    Returns:
+        (jobs by robot name, planned index rows in a stable order: seeds, fixes, executions,
+        each sorted by id).
+    """
+    from assets.projections import demonstration_objects
+
+    objects = demonstration_objects(demos) if demos.height else {}
+    meta = (
+        demos.unique("demo_id", keep="first", maintain_order=True)
+        .select("demo_id", "action_id", "robot", "provider", "parent_demo_id", "task_id", "worker_id")
+        .rows_by_key("demo_id", named=True, unique=True)
+        if demos.height
+        else {}
+    )
+    scen = _scenarios(scenarios)
+    scenes = _scenes(_get(events, "landmarks_observed"))
+    started = _get(events, "demonstration_started")
+    scene_of = (
+        dict(zip(started["demo_id"].to_list(), started["scene_id"].to_list(), strict=True))
+        if started.height
+        else {}
+    )
+    tasks = _get(events, "task_assigned")
+    task_scenario = (
+        dict(zip(tasks["task_id"].to_list(), tasks["scenario_id"].to_list(), strict=True))
+        if tasks.height
+        else {}
+    )
+    opened = _get(events, "task_opened")
+    opened_at: dict[str, object] = {}
+    if opened.height:
+        for tid, at in zip(opened["task_id"].to_list(), opened["occurred_at"].to_list(), strict=True):
+            opened_at.setdefault(tid, at)
+    confidences = {}
+    submitted = _get(events, "fix_submitted")
+    if submitted.height:
+        confidences = dict(
+            zip(submitted["demo_id"].to_list(), submitted["confidence"].to_list(), strict=True)
+        )
+    edits: dict[str, list[tuple[int, str, dict]]] = {}
+    for view in ("step_moved", "step_frame_changed", *_STEP_LIST_EDITS):
+        frame = _get(events, view)
+        if frame.height:
+            for r in frame.iter_rows(named=True):
+                edits.setdefault(r["demo_id"], []).append((r["seq"], view, r))
+    for lst in edits.values():
+        lst.sort(key=lambda e: e[0])
+
+    jobs: dict[str, ReachabilityJob] = {}
+    planned: list[_Planned] = []
+
+    def queue(robot: str, row: dict, **kwargs) -> None:
+        job = jobs.setdefault(robot, ReachabilityJob())
+        job.add(**kwargs)
+        planned.append(_Planned(row | {"robot": robot}, robot, len(job.items) - 1))
+
+    def skip(row: dict, note: str) -> None:
+        planned.append(_Planned(row | {"status": "skipped", "note": note}))
+
+    def base_row(rid: str, kind: str, demo_id: str | None, scenario_id: str | None) -> dict:
+        m = meta.get(demo_id, {}) if demo_id else {}
+        return {
+            "recording_id": rid,
+            "kind": kind,
+            "demo_id": demo_id,
+            "scenario_id": scenario_id,
+            "action_id": m.get("action_id"),
+            "robot": m.get("robot") or "pr2",
+            "worker_id": m.get("worker_id"),
+        }
+
+    for demo_id in sorted(
+        d for d, m in meta.items() if m["provider"] == "local_user" and not m["parent_demo_id"]
+    ):
+        scene_id = scene_of.get(demo_id)
+        row = base_row(demo_id, "seed", demo_id, scene_id)
+        if scene_id not in scenes:
+            skip(row, f"no recorded scene for the seed (scene_id={scene_id!r})")
+            continue
+        scenario, dims = scenes[scene_id]
+        queue(
+            row["robot"],
+            row,
+            recording_id=demo_id,
+            kind="seed",
+            title=f"seed {demo_id} ({row['action_id']}) in its recorded scene",
+            demo=objects[demo_id],
+            scenario=scenario,
+            landmark_dims=dims,
+        )
+
+    for demo_id in sorted(d for d, m in meta.items() if m["provider"] == "crowd_worker"):
+        m = meta[demo_id]
+        scenario_id = task_scenario.get(m["task_id"])
+        row = base_row(demo_id, "fix", demo_id, scenario_id)
+        if scenario_id not in scen:
+            skip(
+                row, f"the task's query scenario is unknown (task {m['task_id']!r}, scenario {scenario_id!r})"
+            )
+            continue
+        scenario, dims = scen[scenario_id]
+        fix = objects[demo_id]
+        fix_events = edits.get(demo_id, [])
+        parent = objects.get(m["parent_demo_id"]) if m["parent_demo_id"] else None
+        timeline = _edit_states(fix, parent, fix_events)
+        notes = [f"worker {m['worker_id']}", f"task {m['task_id']}"]
+        if demo_id in confidences:
+            notes.append(f"confidence {confidences[demo_id]:g}")
+        kwargs: dict = {}
+        if isinstance(timeline, str):
+            row["note"] = timeline
+        else:
+            states, seqs, descriptions = timeline
+            by_seq = {e[0]: e[2]["occurred_at"] for e in fix_events}
+            kwargs = dict(
+                edit_states=states,
+                clock_s=_clock([by_seq[s] for s in seqs], opened_at.get(m["task_id"])),
+                descriptions=descriptions,
+            )
+        queue(
+            row["robot"],
+            row,
+            recording_id=demo_id,
+            kind="fix",
+            title=f"fix {demo_id} of {m['parent_demo_id']} in query scenario {scenario_id}",
+            demo=fix,
+            scenario=scenario,
+            landmark_dims=dims,
+            simulated=False,
+            notes=notes,
+            **kwargs,
+        )
+
+    executions = _get(events, "execution_finished")
+    if executions.height:
+        for r in executions.sort("execution_id").iter_rows(named=True):
+            row = base_row(r["execution_id"], "execution", r.get("demo_id"), r.get("scenario_id"))
+            row.update(outcome=r["outcome"], simulated=r.get("source") != "physical")
+            if not r.get("demo_id") or r["demo_id"] not in objects:
+                skip(row, f"the executed demonstration is unknown (demo_id={r.get('demo_id')!r})")
+                continue
+            if r.get("scenario_id") not in scen:
+                skip(row, f"the scenario it ran in is unknown (scenario_id={r.get('scenario_id')!r})")
+                continue
+            scenario, dims = scen[r["scenario_id"]]
+            label = f"{r.get('score') or ''} rank {r['rank']}" if r.get("rank") else (r.get("score") or "")
+            queue(
+                row["robot"],
+                row,
+                recording_id=r["execution_id"],
+                kind="execution",
+                title=f"execution {r['execution_id']}: {r['demo_id']} in {r['scenario_id']}",
+                demo=objects[r["demo_id"]],
+                scenario=scenario,
+                landmark_dims=dims,
+                simulated=row["simulated"],
+                outcome=r["outcome"],
+                notes=[n for n in (label.strip(), r.get("failure_reason")) if n],
+            )
+    return jobs, planned
+
+
+def _robot_inputs(name: str):
+    from robots.kinematics import load_robot
+    from robots.reachability import reachable
+
+    robot = load_robot(name)
+
+    def reach(arm: str, poses: np.ndarray):
+        return reachable(robot.arm(arm), poses)
+
+    return RobotModel.from_robot(robot), reach, max(a.dof for a in robot.arms.values())
+
+
+def _write_chunk(args: tuple[list[RecordingScene], list[str]]) -> list[int]:
+    scenes, paths = args
+    return [write_recording(s, p).stat().st_size for s, p in zip(scenes, paths, strict=True)]
+
+
+def write_scenes(scenes: Sequence[RecordingScene], paths: Sequence[Path], workers: int = 2) -> list[int]:
+    """Write each scene to its path; `workers` > 1 splits the list over spawned processes.
+
+    Returns:
+        The size in bytes of each file written, in order.
+    """
+    if workers <= 1 or len(scenes) < 8:
+        return _write_chunk((list(scenes), [str(p) for p in paths]))
+    k = -(-len(scenes) // workers)
+    chunks = [(list(scenes[i : i + k]), [str(p) for p in paths[i : i + k]]) for i in range(0, len(scenes), k)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
+        return [size for part in ex.map(_write_chunk, chunks) for size in part]
+
+
+def build_recordings(
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    events: Mapping[str, pl.DataFrame],
+    data_dir: Path,
+    *,
+    workers: int = 2,
+    with_robot: bool = True,
+) -> pl.DataFrame:
+    """Write every recording under `<data_dir>/recordings/` and return the index table.
+
+    Raises:
+        ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
+    """
+    jobs, planned = plan_recordings(demos, scenarios, events)
+    scenes_by_robot: dict[str, list[RecordingScene]] = {}
+    for name, job in jobs.items():
+        model, reach, dof = _robot_inputs(name)
+        job.solve(reach, dof)
+        scenes_by_robot[name] = job.scenes(model if with_robot else None)
+    out_dir = Path(data_dir) / RECORDINGS_DIR
+    to_write: list[RecordingScene] = []
+    paths: list[Path] = []
+    rows = []
+    for p in planned:
+        row = dict(p.row)
+        if p.job is not None:
+            scene = scenes_by_robot[p.job][p.pos]
+            path = out_dir / recording_file_name(scene.recording_id)
+            to_write.append(scene)
+            paths.append(path)
+            row.update(
+                status="written",
+                path=f"{RECORDINGS_DIR}/{path.name}",
+                n_steps=len(scene.steps),
+                n_unreachable=int((~scene.steps.reachable).sum()),
+                n_edits=0 if scene.edits is None else len(scene.edits) - 1,
+                simulated=scene.simulated,
+                outcome=scene.outcome,
+            )
+        rows.append(row)
+    sizes = iter(write_scenes(to_write, paths, workers=workers))
+    for row in rows:
+        if row.get("status") == "written":
+            row["bytes"] = next(sizes)
+    return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
+
+
+def scene_for(
+    demos: pl.DataFrame, scenarios: pl.DataFrame, demo_id: str, scenario_id: str, *, with_robot: bool = True
+) -> RecordingScene:
+    """The recording of demonstration `demo_id` in scenario `scenario_id` (any pair, built on
+    demand by `pbd replay --scenario`)."""
+    from assets.projections import demonstration_objects
+
+    d = demos.filter(pl.col("demo_id") == demo_id)
+    scen = _scenarios(scenarios.filter(pl.col("scenario_id") == scenario_id))
+    problems = []
+    if d.height == 0:
+        problems.append(("demo_id", demo_id, "no such demonstration"))
+    if scenario_id not in scen:
+        problems.append(("scenario_id", scenario_id, "no such scenario"))
+    if problems:
+        raise ValidationError.from_problems("replay", problems)
+    demo = demonstration_objects(d)[demo_id]
+    scenario, dims = scen[scenario_id]
+    robot = d["robot"][0] or "pr2"
+    job = ReachabilityJob()
+    job.add(
+        f"{demo_id}@{scenario_id}",
+        "demonstration",
+        f"{demo_id} in scenario {scenario_id}",
+        demo,
+        scenario,
+        landmark_dims=dims,
+    )
+    model, reach, dof = _robot_inputs(robot)
+    job.solve(reach, dof)
+    return job.scenes(model if with_robot else None)[0]
+
+
+# ----------------------------------------------------------------------------------- the asset
+
+
+def _materialize(store: EventStoreResource) -> tuple[pl.DataFrame, dict[str, object]]:
+    t0 = time.perf_counter()
+    demos = store.read_derived("demonstrations")
+    scenarios = store.read_derived("scenarios")
+    events = {view: store.events(view) for view in EVENT_VIEWS}
+    index = build_recordings(demos, scenarios, events, store.root, workers=RECORDING_WORKERS)
+    path = store.write_derived("recordings", index)
+    written = index.filter(pl.col("status") == "written")
+    meta = {
+        "path": str(path),
+        "recordings_dir": str(store.root / RECORDINGS_DIR),
+        "written": written.height,
+        "skipped": index.height - written.height,
+        "megabytes": round(float(written["bytes"].sum() or 0) / 1e6, 1),
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+    return index, meta
+
+
+RECORDING_WORKERS: Final = 2  # processes writing .rrd files (the target machine has 2 cores)
+
+
+@dg.asset(
+    name="recordings",
+    deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios")],
+    group_name="recordings",
+    kinds={"rerun"},
+)
+def recordings_asset(store: EventStoreResource) -> dg.MaterializeResult:
+    """A rerun recording (<data>/recordings/<id>.rrd) of every seed in its scene, every crowd
+    fix in its query scenario (with its edit timeline) and every execution whose demonstration
+    and scenario are known; the index is `derived/recordings.parquet` (`recordings` in
+    `pbd sql`). Open one with `pbd replay ID --spawn` or `rerun FILE`."""
+    index, meta = _materialize(store)
+    return dg.MaterializeResult(
+        metadata={"dagster/row_count": index.height, **meta, "path": dg.MetadataValue.path(meta["path"])}
+    )
