@@ -1,0 +1,119 @@
+"""`pbd import crowd-pbd-2014 [--data DIR] [--skip-bad] PATH`: the 2014 study into the event log.
+
+Reads and checks every file of the study first (`pipelines.importers.crowd2014.build_import`),
+then appends all its events as one atomic batch: a strict import writes everything or nothing,
+and importing twice adds nothing (the event ids derive from the source paths). Progress goes to
+stderr; the closing report (events per type, workers, fixes, scenarios, what was skipped or not
+imported and why) to stdout. docs/crowd2014.md describes the mapping from files to events.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from pipelines.cli import EXIT_BAD_INPUT
+from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
+from pipelines.paths import resolve_data_dir
+from pipelines.store import Store
+
+__all__ = ["register", "run_crowd2014"]
+
+_MAX_NOTES = 12
+
+
+def _pr2_fk():
+    """FK of the PR2 arms with the torso fitted to the 2014 data (robots/calibration.py)."""
+    from robots.kinematics import fk, load_robot
+
+    robot = load_robot("pr2")
+    return lambda arm, q: fk(robot.arm(arm), q)
+
+
+def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) -> str:
+    counts = plan.counts_by_type()
+    width = max(len(name) for name in counts)
+    new = result.appended
+    present = len(result.duplicates)
+    span = f" (seq {result.first_seq}..{result.last_seq})" if new else ""
+    lines = [
+        f"imported crowd-pbd-2014 from {root} into {data}: {new} new events{span}, "
+        f"{present} already present",
+        "events per type:",
+        *(f"  {name:<{width}} {n:>6}" for name, n in counts.items()),
+        f"  {'total':<{width}} {sum(counts.values()):>6}",
+        f"seeds: {plan.seeds}   workers: {plan.workers}   fixes: {plan.fixes}",
+        f"scenarios: {plan.query_scenarios} query, {plan.test_scenarios} test",
+        f"success tests: {plan.executions} physical executions",
+        "seed landmarks at demonstration time (recovered from the joint angles; the bags' "
+        "stored poses are off by):",
+        *(f"  seed {seed} {lm.name}: {lm.offset_m * 1000:5.0f} mm, {lm.offset_rad:.3f} rad "
+          f"(from {lm.n_states} steps, spread {lm.spread_m * 1000:.2f} mm)"
+          for seed, lm in plan.landmarks),
+        "not imported:",
+        *(f"  {folder}: {why}" for folder, why in plan.not_imported),
+    ]
+    lines.append(f"skipped: {len(plan.skipped)}" + ("" if plan.skipped else " (none)"))
+    lines += [f"  {s.path}: {s.reason}" for s in plan.skipped]
+    if plan.notes:
+        lines.append(f"notes: {len(plan.notes)}")
+        lines += [f"  {note}" for note in plan.notes[:_MAX_NOTES]]
+        if len(plan.notes) > _MAX_NOTES:
+            lines.append(f"  ... and {len(plan.notes) - _MAX_NOTES} more")
+    lines.append(f"time: {seconds:.1f} s")
+    return "\n".join(lines)
+
+
+def run_crowd2014(args: argparse.Namespace) -> int:
+    """The command's body (also used by tests)."""
+    start = time.perf_counter()
+    root = Path(args.path)
+    data = resolve_data_dir(args.data)
+
+    def progress(line: str) -> None:
+        print(f"[{time.perf_counter() - start:5.1f} s] {line}", file=sys.stderr, flush=True)
+
+    try:
+        plan = build_import(root, _pr2_fk(), skip_bad=args.skip_bad, progress=progress)
+    except StudyImportError as err:
+        print(f"pbd import: error: {len(err.problems)} bad file(s) in {root}; nothing was "
+              "written (use --skip-bad to import the rest):", file=sys.stderr)
+        for path, message, _ in err.problems:
+            print(f"  {path}: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    progress(f"appending {len(plan.envelopes)} events to {data} as one batch")
+    with Store(data) as store:
+        result = store.append(plan.envelopes)
+    progress("committed" if result.appended else "nothing new to commit")
+    print(_report(plan, result, data, root, time.perf_counter() - start))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "import",
+        help="import a study's raw data into the event log",
+        description="Example: pbd import crowd-pbd-2014 --data data "
+                    "../shared/datasets/crowd-pbd-2014",
+    )
+    sources = parser.add_subparsers(dest="source", metavar="SOURCE")
+    crowd = sources.add_parser(
+        "crowd-pbd-2014",
+        help="the 2014 crowd-fixes study (mbforbes/pr2_pbd, branch da)",
+        description="Example: pbd import crowd-pbd-2014 --data data "
+                    "../shared/datasets/crowd-pbd-2014  (PATH: the folder "
+                    "pr2_pbd_interaction/data of github.com/mbforbes/pr2_pbd, branch da)",
+    )
+    crowd.add_argument("path", metavar="PATH", help="the study's data folder")
+    crowd.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    crowd.add_argument("--skip-bad", action="store_true",
+                       help="leave bad files out (listed in the report) instead of failing")
+    crowd.set_defaults(func=run_crowd2014)
+
+    def _no_source(args: argparse.Namespace) -> int:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+
+    parser.set_defaults(func=_no_source)

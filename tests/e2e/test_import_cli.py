@@ -1,0 +1,107 @@
+"""`pbd import crowd-pbd-2014`: the report, idempotency, and all-or-nothing on bad files."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipelines.cli import main
+from pipelines.store import Store, connect
+
+pytestmark = [pytest.mark.e2e, pytest.mark.realdata, pytest.mark.slow]
+
+
+def _mirror(src: Path, dst: Path) -> Path:
+    """A copy of the study as symlinks (fast); replace one link to break that file."""
+    for dirpath, _, filenames in os.walk(src):
+        rel = Path(dirpath).relative_to(src)
+        if "figures" in rel.parts or "snapshots" in rel.parts:
+            continue
+        (dst / rel).mkdir(parents=True, exist_ok=True)
+        for name in filenames:
+            (dst / rel / name).symlink_to(Path(dirpath) / name)
+    return dst
+
+
+def _count(data: Path, sql: str) -> int:
+    return connect(data).sql(sql).fetchall()[0][0]
+
+
+def test_import_reports_and_a_second_import_adds_nothing(dataset_2014: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    data = tmp_path / "data"
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
+    out, err = capsys.readouterr()
+    assert "workers: 31/31 read" in err  # progress
+    assert re.search(r"seeds: 3 +workers: 31 +fixes: 465", out)
+    assert "scenarios: 465 query, 1500 test" in out
+    assert re.search(r"StepRecorded +66", out) and re.search(r"FixSubmitted +465", out)
+    assert "experiment1: earlier run" in out and "experiment35: query scenarios only" in out
+    assert "skipped: 0 (none)" in out
+    total = int(re.search(r"(\d+) new events", out)[1])
+    assert _count(data, "SELECT count(*) FROM events") == total
+    assert _count(data, "SELECT count(*) FROM fix_submitted") == 465
+    assert _count(data, "SELECT count(DISTINCT worker_id) FROM task_assigned") == 31
+    assert _count(data, "SELECT count(*) FROM scenario_sampled WHERE purpose = 'test'") == 1500
+    assert _count(data, "SELECT count(*) FROM study_defined WHERE NOT simulated") == 1
+
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
+    out, _ = capsys.readouterr()
+    assert f"0 new events, {total} already present" in out
+    assert _count(data, "SELECT count(*) FROM events") == total
+
+
+def test_a_truncated_bag_writes_nothing_and_skip_bad_imports_the_rest(
+    dataset_2014: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    copy = _mirror(dataset_2014, tmp_path / "study")
+    bag = copy / "experiment12" / "Action7.bag"
+    bag.unlink()
+    bag.write_bytes((dataset_2014 / "experiment12" / "Action7.bag").read_bytes()[:-200])
+    data = tmp_path / "data"
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(copy)]) == 2
+    _, err = capsys.readouterr()
+    assert "nothing was written" in err
+    assert "experiment12/Action7.bag: " in err and "truncated or corrupt" in err
+    assert Store(data).head() == 0
+
+    assert main(["import", "crowd-pbd-2014", "--skip-bad", "--data", str(data), str(copy)]) == 0
+    out, _ = capsys.readouterr()
+    assert "skipped: 1" in out and "  experiment12/Action7.bag: " in out
+    assert "fixes: 464" in out
+    assert _count(data, "SELECT count(*) FROM fix_submitted") == 464
+
+
+def test_a_malformed_line_is_named_with_file_line_and_field(
+    dataset_2014: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    copy = _mirror(dataset_2014, tmp_path / "study")
+    log = copy / "experiment20" / "actionLog.txt"
+    lines = (dataset_2014 / "experiment20" / "actionLog.txt").read_text().splitlines()
+    lines[4] = lines[4].split(",")[0] + ",sixteen"
+    log.unlink()
+    log.write_text("\n".join(lines) + "\n")
+    data = tmp_path / "data"
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(copy)]) == 2
+    _, err = capsys.readouterr()
+    assert "experiment20/actionLog.txt: " in err
+    assert "line 5 scenario='sixteen': expected an integer in [1, 15]" in err
+    assert not (data / "events").exists() or Store(data).head() == 0
+
+
+def test_the_installed_command_runs_and_bad_arguments_exit_2(dataset_2014: Path,
+                                                             tmp_path: Path) -> None:
+    pbd = Path(sys.executable).with_name("pbd")
+    done = subprocess.run([str(pbd), "import", "crowd-pbd-2014", "--data", str(tmp_path / "d"),
+                           str(tmp_path / "nowhere")], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 2
+    assert "nowhere" in done.stderr and "not a folder" in done.stderr
+    done = subprocess.run([str(pbd), "import"], capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert done.returncode == 2 and "crowd-pbd-2014" in done.stdout
