@@ -1,7 +1,9 @@
 """The 2014 crowd-PbD study (mbforbes/pr2_pbd, branch `da`): decoders and the event import.
 
 `bags` decodes the ROS 1 action bags; `files` parses the text files (scenarios, action logs,
-confidences, success tests). See docs/crowd2014.md for how files map to events.
+confidences, success tests); `seed_landmarks` recovers the seeds' demonstration-time landmark
+poses; `importer.build_import` turns the whole study into one batch of events (imported from its
+module, so that decoding the bags does not load the event vocabulary). See docs/crowd2014.md.
 """
 
 from pipelines.importers.crowd2014.bags import (
@@ -38,6 +40,7 @@ from pipelines.importers.crowd2014.files import (
     read_user_confidences,
     to_utc,
 )
+from pipelines.importers.crowd2014.seed_landmarks import RecoveredLandmark, recover_landmarks
 
 __all__ = [
     "ARMS",
@@ -53,6 +56,7 @@ __all__ = [
     "BagStep",
     "ExperimentState",
     "Gripper",
+    "RecoveredLandmark",
     "RefFrame",
     "ScenarioFile",
     "ScoreName",
@@ -68,6 +72,7 @@ __all__ = [
     "read_scenario",
     "read_success_tests",
     "read_user_confidences",
+    "recover_landmarks",
     "stack_arm_states",
     "to_utc",
 ]
