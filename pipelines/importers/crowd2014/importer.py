@@ -262,11 +262,11 @@ def _seed_events(b: _Builder, seed: int, action: BagAction, fk: ArmFk
 # --- fixes -----------------------------------------------------------------------------------
 
 
-def _moved(before: np.ndarray, after: np.ndarray) -> bool:
-    """True when a step's pose changed by more than `MOVE_TOLERANCE_M` / `MOVE_TOLERANCE_RAD`."""
-    shift = float(np.linalg.norm(after[:3] - before[:3]))
-    turn = float(geometry.angle_between(after[3:], before[3:]))
-    return shift > MOVE_TOLERANCE_M or turn > MOVE_TOLERANCE_RAD
+def _moved(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """(N,) True where a pose (N, 7) changed by more than `MOVE_TOLERANCE_M` / `_RAD`."""
+    shift = np.linalg.norm(after[:, :3] - before[:, :3], axis=1)
+    turn = geometry.angle_between(after[:, 3:], before[:, 3:])
+    return (shift > MOVE_TOLERANCE_M) | (turn > MOVE_TOLERANCE_RAD)
 
 
 def _frame_of(state: BagArmState) -> tuple[str, str | None]:
@@ -276,6 +276,11 @@ def _frame_of(state: BagArmState) -> tuple[str, str | None]:
 def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, demo: str
                ) -> list[tuple[Event, str]]:
     """The edits that turn the seed into the fix (derived from the fix's final state).
+
+    Per step and arm, in step order (right before left): a `StepFrameChanged` when the frame or
+    its landmark changed (the pose that keeps the seed step's absolute pose in the fix's query
+    scenario), then a `StepMoved` when the fix's pose differs from that by more than the move
+    tolerance. The comparison is one batch over all steps of both arms.
 
     Raises:
         BagError: an edit the vocabulary cannot express (a changed step count or gripper, a
@@ -287,46 +292,50 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
                                  f"{len(seed_action.steps)}: added or removed steps are not "
                                  "derivable from the final state")
     lm_pose = dict(zip(scenario.landmark_names, scenario.poses, strict=True))
-    derived = _has_field(StepMoved, "derived_from")
-    events: list[tuple[Event, str]] = []
-    for seed_step, fix_step in zip(seed_action.steps, fix.steps, strict=True):
-        for arm in ARMS:
-            old, new = seed_step.arm(arm), fix_step.arm(arm)
-            sid = ids.step_id(arm, fix_step.index)
-            where = f"step {fix_step.index} {arm} arm"
-            if old.gripper != new.gripper:
-                problems.append((f"{where} gripper", int(new.gripper),
-                                 f"changed from {int(old.gripper)}: no event expresses it"))
-                continue
-            gesture = f"{demo}/derived/{sid}"
-            extra = {"derived_from": f"{demo}.bag"} if derived else {}
-            current = old.ee_pose
-            old_frame, new_frame = _frame_of(old), _frame_of(new)
-            if old_frame != new_frame:
-                if "previous" in (old_frame[0], new_frame[0]):
-                    problems.append((f"{where} refFrame", new_frame[0],
-                                     f"changed from {old_frame[0]}: not supported"))
-                    continue
-                missing = [n for n in (old_frame[1], new_frame[1])
-                           if n is not None and n not in lm_pose]
-                if missing:
-                    problems.append((f"{where} refFrameObject", missing[0],
-                                     f"not a landmark of {scenario.path.name}"))
-                    continue
-                absolute = current if old_frame[1] is None else geometry.compose(
-                    lm_pose[old_frame[1]], current)
-                current = absolute if new_frame[1] is None else geometry.relative(
-                    lm_pose[new_frame[1]], absolute)
-                events.append((StepFrameChanged(
-                    demo_id=demo, step_id=sid, frame=new_frame[0],
-                    frame_landmark_id=new_frame[1], **_pose_fields(current),
-                    gesture_id=gesture + "/frame", **extra), f"{demo}/{sid}"))
-            if _moved(current, new.ee_pose):
-                events.append((StepMoved(
-                    demo_id=demo, step_id=sid, **_pose_fields(new.ee_pose),
-                    gesture_id=gesture, **extra), f"{demo}/{sid}"))
+    extra = {"derived_from": f"{demo}.bag"} if _has_field(StepMoved, "derived_from") else {}
+    pairs = [(seed_step.arm(arm), fix_step.arm(arm), arm, fix_step.index)
+             for seed_step, fix_step in zip(seed_action.steps, fix.steps, strict=True)
+             for arm in ARMS]
+    current = np.array([old.ee_pose for old, _, _, _ in pairs])
+    final = np.array([new.ee_pose for _, new, _, _ in pairs])
+    frame_events: dict[int, StepFrameChanged] = {}
+    for row, (old, new, arm, index) in enumerate(pairs):
+        where = f"step {index} {arm} arm"
+        if old.gripper != new.gripper:
+            problems.append((f"{where} gripper", int(new.gripper),
+                             f"changed from {int(old.gripper)}: no event expresses it"))
+        old_frame, new_frame = _frame_of(old), _frame_of(new)
+        if old_frame == new_frame:
+            continue
+        if "previous" in (old_frame[0], new_frame[0]):
+            problems.append((f"{where} refFrame", new_frame[0],
+                             f"changed from {old_frame[0]}: not supported"))
+            continue
+        missing = [n for n in (old_frame[1], new_frame[1]) if n is not None and n not in lm_pose]
+        if missing:
+            problems.append((f"{where} refFrameObject", missing[0],
+                             f"not a landmark of {scenario.path.name}"))
+            continue
+        absolute = current[row] if old_frame[1] is None else geometry.compose(
+            lm_pose[old_frame[1]], current[row])
+        current[row] = absolute if new_frame[1] is None else geometry.relative(
+            lm_pose[new_frame[1]], absolute)
+        frame_events[row] = StepFrameChanged(
+            demo_id=demo, step_id=ids.step_id(arm, index), frame=new_frame[0],
+            frame_landmark_id=new_frame[1], **_pose_fields(current[row]),
+            gesture_id=f"{demo}/derived/{ids.step_id(arm, index)}/frame", **extra)
     if problems:
         raise BagError(fix.path, "; ".join(f"{f}={v!r}: {r}" for f, v, r in problems), problems)
+    moved = _moved(current, final)
+    events: list[tuple[Event, str]] = []
+    for row, (_, _, arm, index) in enumerate(pairs):
+        sid = ids.step_id(arm, index)
+        if row in frame_events:
+            events.append((frame_events[row], f"{demo}/{sid}"))
+        if moved[row]:
+            events.append((StepMoved(
+                demo_id=demo, step_id=sid, **_pose_fields(final[row]),
+                gesture_id=f"{demo}/derived/{sid}", **extra), f"{demo}/{sid}"))
     return events
 
 
