@@ -1,0 +1,422 @@
+"""`pbd bench store`: ingest rate, durable single-append latency, SIGKILL crash trials, SQL group-by.
+
+Each figure comes with a baseline measured in the same run on the same disk:
+- ingest: `Store.append` of pre-built, validated envelopes in batches of 10,000, vs writing the
+  same Arrow rows with `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
+- single append: p50 / p99 of one-event `Store.append` (durable), vs a bare write + fsync +
+  rename + directory fsync of a tiny file;
+- crash trials: a child process appends in a loop (batches of 1..50, mixing two event types so
+  that batches span two files) and is SIGKILLed at a random instant; afterwards every seq it
+  reported as committed must be readable, every visible file readable, seq gap-free, and a new
+  append must succeed;
+- SQL: a group-by over N (default 10 million) events through `pbd sql`'s connection (views
+  over the files) and through the `pbd sql` command (a fresh process), vs DuckDB over one
+  `read_parquet` glob of the same files.
+The crash and concurrency machinery is shared with tests/pipelines/test_store_durability.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["check_log", "concurrent_appends", "crash_trials", "register"]
+
+_T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
+
+
+def _ctx() -> mp.context.BaseContext:
+    """A forkserver context with the store pre-imported: children start in milliseconds, and no
+    child is forked from a process whose thread pools (polars, Arrow) are already running."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["pipelines.store", "benchmarks.store"])
+    return ctx
+
+
+def _answer(worker: str, eid: str, i: int):
+    from pbd_model.events import ActorKind, Envelope, QuestionnaireAnswered
+
+    return Envelope(
+        QuestionnaireAnswered(worker_id=worker, instrument="NASA-TLX", item=f"item-{i % 6}",
+                              value=float(i % 101), scale_min=0.0, scale_max=100.0),
+        eid, _T0 + timedelta(seconds=i), ActorKind.CROWD_WORKER, worker,
+    )
+
+
+def _study(eid: str, i: int):
+    from pbd_model.events import ActorKind, Envelope, StudyDefined
+
+    return Envelope(
+        StudyDefined(study_id=f"study-{eid}", name="crash", robot="pr2", source="bench",
+                     simulated=True),
+        eid, _T0 + timedelta(seconds=i), ActorKind.SYSTEM, "bench",
+    )
+
+
+def _crash_child(root: str, tag: str, seed: int, conn) -> None:
+    """Append forever, sending (first, last) after each append returns (= acknowledged)."""
+    from pipelines.store import Store
+
+    rng = np.random.default_rng(seed)
+    store = Store(root)
+    store.append([])  # recover and catch up before the kill window opens
+    conn.send(("ready", 0))
+    n = 0
+    while True:
+        size = int(rng.integers(1, 51))
+        batch = []
+        for _ in range(size):
+            n += 1
+            eid = f"{tag}-{n}"
+            batch.append(_study(eid, n) if n % 7 == 0 else _answer(f"w-{tag}", eid, n))
+        first, last = store.append(batch)
+        conn.send((first, last))
+
+
+def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]]) -> dict:
+    """Check the invariants after crashes; return the counts (`lost`, `unreadable`, `gaps` ...).
+
+    Runs one more append first (so a batch committed but not rolled forward is recovered, as
+    any next writer would), then reads every file a DuckDB glob would see.
+    """
+    import duckdb
+    import pyarrow.parquet as pq
+
+    from pipelines.store import Store
+
+    root = Path(root)
+    unreadable = 0
+    for p in sorted((root / "events").glob("**/*.parquet")):
+        try:
+            pq.read_table(p)
+        except Exception:
+            unreadable += 1
+    store = Store(root)
+    extra = store.append([_answer("w-check", f"check-{time.time_ns()}", 0)])
+    store.close()
+    con = duckdb.connect()
+    glob = str(root / "events" / "**" / "*.parquet").replace("'", "''")
+    seqs = np.sort(np.asarray(con.execute(
+        f"SELECT seq FROM read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
+    ).fetchnumpy()["seq"]))
+    con.close()
+    present = set(seqs.tolist())
+    lost = sum(1 for a, b in acknowledged for s in range(a, b + 1) if s not in present)
+    head = int(seqs[-1]) if seqs.size else 0
+    gaps = head - int(seqs.size) if seqs.size else 0
+    duplicates = int(seqs.size - np.unique(seqs).size)
+    return {"acknowledged_events": sum(b - a + 1 for a, b in acknowledged), "lost": lost,
+            "unreadable_files": unreadable, "gaps": gaps, "duplicate_seqs": duplicates,
+            "head": head, "append_after_crash_ok": extra.appended == 1}
+
+
+def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
+                 max_delay_s: float = 0.05) -> dict:
+    """Run `trials` SIGKILL trials against one data directory and check the log afterwards."""
+    ctx = _ctx()
+    rng = np.random.default_rng(seed)
+    acknowledged: list[tuple[int, int]] = []
+    for t in range(trials):
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_crash_child, args=(str(root), f"t{seed}-{t}", seed * 100003 + t, child))
+        proc.start()
+        child.close()
+        if not parent.poll(60):
+            proc.kill()
+            raise RuntimeError("crash child did not start")
+        parent.recv()
+        time.sleep(float(rng.uniform(0, max_delay_s)))
+        proc.kill()  # SIGKILL
+        proc.join()
+        while True:
+            try:
+                msg = parent.recv()
+            except (EOFError, OSError):
+                break
+            if msg[0] != "ready":
+                acknowledged.append(msg)
+        parent.close()
+    result = check_log(root, acknowledged)
+    result["trials"] = trials
+    return result
+
+
+def _concurrent_child(root: str, tag: str, batches: int, size: int, conn) -> None:
+    from pipelines.store import Store
+
+    store = Store(root)
+    out = []
+    n = 0
+    for b in range(batches):
+        batch = []
+        for _ in range(size):
+            n += 1
+            # every process also writes to one shared stream, to exercise stream versions
+            worker = "w-shared" if n % 3 == 0 else f"w-{tag}"
+            batch.append(_answer(worker, f"{tag}-{n}", n))
+        first, last = store.append(batch)
+        out.append((first, last))
+        if b % 2:
+            time.sleep(0.001)
+    conn.send(out)
+
+
+def concurrent_appends(root: str | os.PathLike[str], processes: int, batches: int, size: int) -> dict:
+    """`processes` processes append `batches` batches of `size` events each, at once."""
+    ctx = _ctx()
+    pipes, procs = [], []
+    for p in range(processes):
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_concurrent_child, args=(str(root), f"p{p}", batches, size, child))
+        procs.append(proc)
+        pipes.append(parent)
+    for proc in procs:
+        proc.start()
+    ranges = [r for parent in pipes for r in parent.recv()]
+    for proc in procs:
+        proc.join()
+    return {"ranges": ranges, "exit_codes": [p.exitcode for p in procs]}
+
+
+# --------------------------------------------------------------------------- benchmarks
+
+
+def _percentile(ts: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(ts), q))
+
+
+def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
+    import pyarrow.parquet as pq
+
+    from pbd_model.events import ActorKind, DemonstrationStarted, Envelope, StepRecorded
+    from pipelines.store import Store
+    from pipelines.store.arrow import table_for
+
+    store = Store(root)
+    demos_per_batch = max(1, batch_size // 100)
+    starts = [Envelope(DemonstrationStarted(demo_id=f"d{b}-{k}", action_id="a", robot="pr2",
+                                            provider="local_user"),
+                       f"start-{b}-{k}", _T0, ActorKind.LOCAL_USER, "u")
+              for b in range(batches) for k in range(demos_per_batch)]
+    store.append(starts)
+    t = time.perf_counter()
+    prepared = []
+    for b in range(batches):
+        prepared.append([
+            Envelope(StepRecorded(demo_id=f"d{b}-{i % demos_per_batch}", step_id=f"s{i}", arm="right",
+                                  frame="base", frame_landmark_id=None, x=0.5, y=0.1 * (i % 7),
+                                  z=0.8, qx=0.0, qy=0.0, qz=0.0, qw=1.0, gripper="open"),
+                     f"ev-{b}-{i}", _T0, ActorKind.LOCAL_USER, "u")
+            for i in range(batch_size)
+        ])
+    build_s = time.perf_counter() - t
+    t = time.perf_counter()
+    for batch in prepared:
+        store.append(batch)
+    store_s = time.perf_counter() - t
+    store.close()
+    # baseline: the same rows straight to Parquet + fsync
+    base_dir = root / "baseline"
+    base_dir.mkdir()
+    t = time.perf_counter()
+    for b, batch in enumerate(prepared):
+        table = table_for("StepRecorded", batch, list(range(len(batch))), [1] * len(batch), _T0)
+        with open(base_dir / f"{b}.parquet", "wb") as f:
+            pq.write_table(table, f, compression="zstd", compression_level=1)
+            f.flush()
+            os.fsync(f.fileno())
+    base_s = time.perf_counter() - t
+    n = batches * batch_size
+    return {"ingest_events_per_s": n / store_s, "ingest_batch_size": batch_size,
+            "ingest_events": n, "build_validated_events_per_s": n / build_s,
+            "baseline_parquet_fsync_events_per_s": n / base_s,
+            "ingest_vs_baseline": (n / store_s) / (n / base_s)}
+
+
+def _bench_single(root: Path, n: int) -> dict:
+    from pipelines.store import Store
+
+    store = Store(root)
+    store.append([_answer("w-warm", "warm", 0)])
+    ts = []
+    for i in range(n):
+        ev = _answer("w-lat", f"lat-{i}", i)
+        t = time.perf_counter()
+        store.append([ev])
+        ts.append(time.perf_counter() - t)
+    store.close()
+    base = []
+    d = root / "raw"
+    d.mkdir()
+    for i in range(n):
+        t = time.perf_counter()
+        tmp = d / f"{i}.tmp"
+        with open(tmp, "wb") as f:
+            f.write(b"x" * 4096)
+            f.flush()
+            os.fsync(f.fileno())
+        os.rename(tmp, d / f"{i}.bin")
+        fd = os.open(d, os.O_RDONLY)
+        os.fsync(fd)
+        os.close(fd)
+        base.append(time.perf_counter() - t)
+    return {"single_append_p50_ms": _percentile(ts, 50) * 1e3,
+            "single_append_p99_ms": _percentile(ts, 99) * 1e3, "single_appends": n,
+            "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
+            "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
+
+
+def write_bench_log(root: Path, n_events: int, file_rows: int = 100_000) -> None:
+    """A log of `n_events` QuestionnaireAnswered / TaskOpened events for the SQL benchmark,
+    written in the store's exact layout (segments + manifest) with vectorised Arrow columns
+    (building 10 million validated Python objects would measure the generator, not SQL)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    from pipelines.store.arrow import schema_for
+    from pipelines.store.layout import Layout
+    from pipelines.store.manifest import Commit, append_commit
+
+    lay = Layout(root)
+    lay.tmp.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1)
+    ts0 = np.datetime64(_T0.replace(tzinfo=None), "us")
+    first = 1
+    while first <= n_events:
+        n = min(file_rows, n_events - first + 1)
+        seq = np.arange(first, first + n, dtype=np.int64)
+        workers = rng.integers(0, 1000, n)
+        event_type = "QuestionnaireAnswered" if (first // file_rows) % 4 else "TaskOpened"
+        schema = schema_for(event_type)
+        ids = pc.binary_join_element_wise("ev-", pc.cast(pa.array(seq), pa.string()), "")
+        wid = pc.binary_join_element_wise("w-", pc.cast(pa.array(workers), pa.string()), "")
+        occurred = pa.array(ts0 + seq.astype("timedelta64[s]")).cast(pa.timestamp("us", tz="UTC"))
+        cols = {
+            "seq": pa.array(seq), "event_id": ids, "event_type": pa.array([event_type] * n),
+            "stream_id": wid, "stream_version": pa.array(seq // 1000 + 1),
+            "occurred_at": occurred, "recorded_at": occurred,
+            "actor_kind": pa.array(["crowd_worker"] * n), "actor_id": wid,
+            "schema_version": pa.array(np.ones(n, dtype=np.int64)),
+        }
+        if event_type == "QuestionnaireAnswered":
+            cols |= {"worker_id": wid, "instrument": pa.array(["NASA-TLX"] * n),
+                     "item": pa.array(np.array(["mental", "physical", "temporal", "effort"])[workers % 4]),
+                     "value": pa.array(rng.uniform(0, 100, n)), "scale_min": pa.array(np.zeros(n)),
+                     "scale_max": pa.array(np.full(n, 100.0)), "study_id": pa.nulls(n, pa.string())}
+        else:
+            tid = pc.binary_join_element_wise("t-", pc.cast(pa.array(workers), pa.string()), "")
+            cols |= {"task_id": tid,
+                     "session_id": pa.nulls(n, pa.string())}
+        table = pa.Table.from_pydict(cols, schema=schema)
+        last = first + n - 1
+        final = lay.part(event_type, first, last)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, final, compression="zstd", compression_level=1)
+        append_commit(lay.manifest, Commit(first, last, (lay.relative(final),)))
+        first = last + 1
+
+
+def _bench_sql(root: Path, n_events: int, cli: bool) -> dict:
+    import duckdb
+
+    from pipelines.commands.sql import run_query
+
+    t = time.perf_counter()
+    write_bench_log(root, n_events)
+    gen_s = time.perf_counter() - t
+    query = ("SELECT worker_id, item, count(*) AS n, avg(value) AS mean_value "
+             "FROM questionnaire_answered GROUP BY ALL ORDER BY n DESC LIMIT 5")
+    query_events = "SELECT event_type, actor_kind, count(*) AS n, max(seq) FROM events GROUP BY ALL"
+    out = {"sql_events": n_events, "sql_generate_s": gen_s}
+    for name, q in (("sql_groupby_type_view_s", query), ("sql_groupby_events_view_s", query_events)):
+        run_query(root, q)  # warm the page cache
+        best = []
+        for _ in range(3):
+            t = time.perf_counter()
+            run_query(root, q)
+            best.append(time.perf_counter() - t)
+        out[name] = min(best)
+    glob = str(root / "events" / "**" / "*.parquet").replace("'", "''")
+    con = duckdb.connect()
+    base = []
+    for _ in range(3):
+        t = time.perf_counter()
+        con.sql(f"SELECT event_type, actor_kind, count(*), max(seq) FROM read_parquet('{glob}', "
+                "hive_partitioning = true, union_by_name = true) GROUP BY ALL").fetchall()
+        base.append(time.perf_counter() - t)
+    con.close()
+    out["baseline_duckdb_glob_groupby_s"] = min(base)
+    if cli:
+        pbd = Path(sys.executable).with_name("pbd")
+        cmd = [str(pbd)] if pbd.exists() else [sys.executable, "-m", "pipelines.cli"]
+        t = time.perf_counter()
+        subprocess.run([*cmd, "sql", "--data", str(root), "--format", "csv", query_events],
+                       check=True, capture_output=True)
+        out["sql_cli_wall_s"] = time.perf_counter() - t
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
+    work = Path(tempfile.mkdtemp(prefix="pbd-bench-store-", dir=args.dir))
+    results: dict = {}
+    try:
+        def step(name: str, fn) -> None:
+            d = work / name
+            d.mkdir()
+            t = time.perf_counter()
+            results.update(fn(d))
+            print(f"[{name}] done in {time.perf_counter() - t:.1f} s", file=sys.stderr, flush=True)
+
+        step("ingest", lambda d: _bench_ingest(d, args.batches, 10_000))
+        step("single", lambda d: _bench_single(d, args.single))
+        if args.crash_trials:
+            step("crash", lambda d: {f"crash_{k}": v for k, v in crash_trials(d, args.crash_trials).items()})
+        if args.sql_events:
+            step("sql", lambda d: _bench_sql(d, args.sql_events, cli=True))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    targets = {
+        "ingest_events_per_s": (">=", 200_000),
+        "single_append_p99_ms": ("<=", 10.0),
+        "crash_lost": ("<=", 0),
+        "crash_unreadable_files": ("<=", 0),
+        "sql_groupby_events_view_s": ("<=", 1.0),
+        "sql_groupby_type_view_s": ("<=", 1.0),
+    }
+    for k, v in results.items():
+        tgt = targets.get(k)
+        mark = ""
+        if tgt is not None:
+            ok = v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]
+            mark = f"   target {tgt[0]} {tgt[1]:g}: {'ok' if ok else 'MISSED'}"
+        print(f"{k:40s} {v:.4g}{mark}" if isinstance(v, float) else f"{k:40s} {v}{mark}")
+    results["note"] = "2-core shared machine; timings are noisy"
+    if args.json:
+        print(json.dumps(results))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "store", help="event store: ingest, durable append latency, crash trials, SQL group-by",
+        description="Example: pbd bench store --crash-trials 1000 --sql-events 10000000 --json",
+    )
+    p.add_argument("--crash-trials", type=int, default=100, help="SIGKILL trials (default 100)")
+    p.add_argument("--batches", type=int, default=20, help="ingest batches of 10,000 (default 20)")
+    p.add_argument("--single", type=int, default=1000, help="single-event appends timed (default 1000)")
+    p.add_argument("--sql-events", type=int, default=10_000_000, help="events for the SQL group-by")
+    p.add_argument("--dir", help="where to make the scratch data directories (default: $TMPDIR)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    p.set_defaults(func=_run)

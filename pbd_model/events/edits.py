@@ -1,0 +1,118 @@
+"""Edit events: crowd fixes and PbD+A adaptations of a demonstration's steps.
+
+Every edit carries a `gesture_id`: the edits one user gesture makes together share it (grouping
+three poses is three `StepFrameChanged` with one gesture id), so effort counts gestures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from pbd_model.events.base import EntityKind, Event, event_type
+from pbd_model.events.demonstration import frame_problems
+from pbd_model.events.words import Arm, FrameKind
+
+__all__ = ["StepDeleted", "StepDuplicated", "StepFrameChanged", "StepMoved", "StepsReordered"]
+
+_DEMO = (EntityKind.DEMONSTRATION, ("demo_id",))
+_STEP = (EntityKind.STEP, ("demo_id", "step_id"))
+
+
+@event_type(stream="demo_id", keys=("demo_id", "step_id"), references=(_DEMO, _STEP))
+@dataclass(frozen=True, slots=True)
+class StepMoved(Event):
+    """A step gets a new pose in its (unchanged) frame: a drag or a rotation in the GUI."""
+
+    demo_id: Annotated[str, "the demonstration"]
+    step_id: Annotated[str, "the step moved"]
+    x: Annotated[float, "[m] new position in the step's frame"]
+    y: Annotated[float, "[m]"]
+    z: Annotated[float, "[m]"]
+    qx: Annotated[float, "new orientation, unit quaternion, scalar last"]
+    qy: Annotated[float, ""]
+    qz: Annotated[float, ""]
+    qw: Annotated[float, ""]
+    gesture_id: Annotated[str, "the gesture this edit belongs to"]
+
+
+@event_type(stream="demo_id", keys=("demo_id", "step_id"), references=(_DEMO, _STEP))
+@dataclass(frozen=True, slots=True)
+class StepFrameChanged(Event):
+    """A step is re-expressed in another frame.
+
+    The pose columns are the step's pose in the NEW frame, computed by the editor so that the
+    absolute pose at edit time is unchanged (PbD+A's change of reference frame).
+    """
+
+    demo_id: Annotated[str, "the demonstration"]
+    step_id: Annotated[str, "the step"]
+    frame: Annotated[FrameKind, "base | landmark | previous"]
+    frame_landmark_id: Annotated[str | None, "the landmark when frame is landmark, else null"]
+    x: Annotated[float, "[m] position in the new frame"]
+    y: Annotated[float, "[m]"]
+    z: Annotated[float, "[m]"]
+    qx: Annotated[float, "orientation in the new frame, scalar last"]
+    qy: Annotated[float, ""]
+    qz: Annotated[float, ""]
+    qw: Annotated[float, ""]
+    gesture_id: Annotated[str, "the gesture this edit belongs to"]
+
+    def _check(self) -> list[tuple[str, object, str]]:
+        return frame_problems(self.frame, self.frame_landmark_id)
+
+
+@event_type(
+    stream="demo_id", keys=("demo_id", "step_id", "new_step_id"),
+    creates=((EntityKind.STEP, ("demo_id", "new_step_id")),),
+    references=(_DEMO, _STEP, (EntityKind.STEP, ("demo_id", "after_step_id"))),
+)
+@dataclass(frozen=True, slots=True)
+class StepDuplicated(Event):
+    """A copy of a step (same arm, pose, frame, gripper) gets a new id.
+
+    It is inserted right after `after_step_id` (default: right after the source step); the
+    new step belongs to the source's arm, so `after_step_id` must be a step of that arm.
+    """
+
+    demo_id: Annotated[str, "the demonstration"]
+    step_id: Annotated[str, "the source step"]
+    new_step_id: Annotated[str, "the copy's id, new in the demonstration"]
+    gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    after_step_id: Annotated[str | None, "insert after this step; null: right after the source"] = None
+
+    def _check(self) -> list[tuple[str, object, str]]:
+        if self.new_step_id == self.step_id:
+            return [("new_step_id", self.new_step_id, "must differ from step_id")]
+        return []
+
+
+@event_type(stream="demo_id", keys=("demo_id", "step_id"), references=(_DEMO, _STEP))
+@dataclass(frozen=True, slots=True)
+class StepDeleted(Event):
+    """A step is removed; steps relative to it (frame previous) keep their stored pose."""
+
+    demo_id: Annotated[str, "the demonstration"]
+    step_id: Annotated[str, "the step removed"]
+    gesture_id: Annotated[str, "the gesture this edit belongs to"]
+
+
+@event_type(
+    stream="demo_id", keys=("demo_id", "arm"),
+    references=(_DEMO, (EntityKind.STEP, ("demo_id", "step_ids"))),
+)
+@dataclass(frozen=True, slots=True)
+class StepsReordered(Event):
+    """One arm's steps get a new order: `step_ids` is a permutation of that arm's current steps."""
+
+    demo_id: Annotated[str, "the demonstration"]
+    arm: Annotated[Arm, "left | right"]
+    step_ids: Annotated[tuple[str, ...], "list<string>: every step of the arm, in the new order"]
+    gesture_id: Annotated[str, "the gesture this edit belongs to"]
+
+    def _check(self) -> list[tuple[str, object, str]]:
+        if len(set(self.step_ids)) != len(self.step_ids):
+            return [("step_ids", list(self.step_ids), "a step id is repeated")]
+        if not self.step_ids:
+            return [("step_ids", [], "must list the arm's steps")]
+        return []

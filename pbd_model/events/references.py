@@ -1,0 +1,192 @@
+"""Which ids exist: the check that an event only references ids created before it.
+
+`ReferenceIndex` is the pure state machine the store keeps beside the log (rebuilt from the log
+on open). Rules, per event type's `creates` / `references`:
+- a referenced id must have been created earlier (in the log or earlier in the same batch);
+  an optional (null) reference is not checked;
+- a created id must be new, except scenes (a scene may be observed again);
+- steps are per demonstration: `DemonstrationStarted` with a parent copies the parent's steps,
+  `StepRecorded` / `StepDuplicated` add one, `StepDeleted` removes one; `StepsReordered` must list
+  exactly the arm's current steps, and a duplicate's `after_step_id` must be on the source's arm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+from pbd_model.events.base import EVENT_TYPES, EntityKind, Event
+from pbd_model.events.demonstration import DemonstrationStarted, StepRecorded
+from pbd_model.events.edits import StepDeleted, StepDuplicated, StepsReordered
+
+__all__ = ["ReferenceIndex", "ReferenceProblem"]
+
+_REPEATABLE = frozenset({EntityKind.SCENE})
+_STEP_TYPES = (DemonstrationStarted, StepRecorded, StepDuplicated, StepDeleted)
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceProblem:
+    """Event number `index` of the batch breaks a reference rule."""
+
+    index: int
+    field: str
+    value: object
+    rule: str
+
+
+@dataclass(slots=True)
+class _Overlay:
+    ids: dict[EntityKind, set[str]] = field(default_factory=dict)
+    steps: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+class ReferenceIndex:
+    """The set of ids created so far, per kind, and each demonstration's steps (id -> arm)."""
+
+    __slots__ = ("_ids", "_steps")
+
+    def __init__(self) -> None:
+        self._ids: dict[EntityKind, set[str]] = {k: set() for k in EntityKind if k is not EntityKind.STEP}
+        self._steps: dict[str, dict[str, str]] = {}
+
+    def __contains__(self, item: tuple[EntityKind, str]) -> bool:
+        kind, key = item
+        return key in self._ids[kind]
+
+    def steps_of(self, demo_id: str) -> dict[str, str]:
+        """The demonstration's current steps (id -> arm), a copy."""
+        return dict(self._steps.get(demo_id, {}))
+
+    def check(self, events: Sequence[Event]) -> tuple[list[ReferenceProblem], _Overlay]:
+        """Check a batch in order, without changing the index.
+
+        Returns:
+            The problems (empty when the batch is valid) and the staged changes for `commit`.
+        """
+        ov = _Overlay()
+        problems: list[ReferenceProblem] = []
+        for i, e in enumerate(events):
+            problems.extend(self._apply(i, e, ov, check=True))
+        return problems, ov
+
+    def commit(self, staged: _Overlay) -> None:
+        """Make the staged changes of a checked batch permanent (after it is durable)."""
+        for kind, ids in staged.ids.items():
+            self._ids[kind] |= ids
+        self._steps.update(staged.steps)
+
+    def add_rows(self, rows: Iterable[tuple[str, dict]]) -> None:
+        """Fold log rows given as (event_type, {field: value}) in seq order (the store's
+        catch-up path: no checks, no event objects; only the fields named in `creates`,
+        `references` and the step rules are needed)."""
+        for event_type, row in rows:
+            cls = EVENT_TYPES[event_type]
+            for kind, fields in cls.creates:
+                if kind is not EntityKind.STEP and row.get(fields[0]) is not None:
+                    self._ids[kind].add(row[fields[0]])
+            if cls is DemonstrationStarted:
+                parent = row.get("parent_demo_id")
+                self._steps[row["demo_id"]] = dict(self._steps.get(parent, {})) if parent else {}
+            elif cls is StepRecorded:
+                self._steps.setdefault(row["demo_id"], {})[row["step_id"]] = row["arm"]
+            elif cls is StepDuplicated:
+                steps = self._steps.setdefault(row["demo_id"], {})
+                steps[row["new_step_id"]] = steps.get(row["step_id"], "right")
+            elif cls is StepDeleted:
+                self._steps.get(row["demo_id"], {}).pop(row["step_id"], None)
+
+    @staticmethod
+    def fields_needed(event_type: str) -> tuple[str, ...]:
+        """The payload fields `add_rows` reads for this type (empty: the type changes nothing)."""
+        cls = EVENT_TYPES[event_type]
+        names = [f for kind, fs in cls.creates for f in fs]
+        if cls in _STEP_TYPES:
+            names += [f for f in ("demo_id", "parent_demo_id", "step_id", "new_step_id", "arm")
+                      if f in {c.name for c in cls.columns}]
+        return tuple(dict.fromkeys(names))
+
+    def add(self, events: Iterable[Event]) -> None:
+        """Fold events already in the log (no checks: the log is the truth)."""
+        ov = _Overlay()
+        for e in events:
+            self._apply(0, e, ov, check=False)
+        self.commit(ov)
+
+    # ------------------------------------------------------------------ internals
+
+    def _has(self, kind: EntityKind, key: str, ov: _Overlay) -> bool:
+        return key in self._ids[kind] or key in ov.ids.get(kind, ())
+
+    def _steps_rw(self, demo: str, ov: _Overlay) -> dict[str, str]:
+        s = ov.steps.get(demo)
+        if s is None:
+            s = ov.steps[demo] = dict(self._steps.get(demo, {}))
+        return s
+
+    def _steps_ro(self, demo: str, ov: _Overlay) -> dict[str, str]:
+        s = ov.steps.get(demo)
+        return s if s is not None else self._steps.get(demo, {})
+
+    def _apply(self, i: int, e: Event, ov: _Overlay, *, check: bool) -> list[ReferenceProblem]:
+        out: list[ReferenceProblem] = []
+        if check:
+            for kind, fields in e.references:
+                values = [getattr(e, f) for f in fields]
+                if any(v is None for v in values):
+                    continue
+                if kind is EntityKind.STEP:
+                    demo, steps = values[0], values[1]
+                    have = self._steps_ro(demo, ov)
+                    for s in steps if isinstance(steps, tuple) else (steps,):
+                        if s not in have:
+                            rule = f"no step {s!r} in demonstration {demo!r}"
+                            out.append(ReferenceProblem(i, fields[1], s, rule))
+                elif not self._has(kind, values[0], ov):
+                    out.append(ReferenceProblem(i, fields[0], values[0], f"no {kind} with this id exists"))
+            if out:
+                return out
+            out.extend(self._rules(i, e, ov))
+            for kind, fields in e.creates:
+                if kind is EntityKind.STEP:
+                    demo, s = (getattr(e, f) for f in fields)
+                    if s in self._steps_ro(demo, ov):
+                        rule = f"step already exists in demonstration {demo!r}"
+                        out.append(ReferenceProblem(i, fields[1], s, rule))
+                elif kind not in _REPEATABLE and self._has(kind, getattr(e, fields[0]), ov):
+                    value = getattr(e, fields[0])
+                    out.append(ReferenceProblem(i, fields[0], value, f"{kind} already exists"))
+            if out:
+                return out
+        for kind, fields in e.creates:
+            if kind is not EntityKind.STEP:
+                ov.ids.setdefault(kind, set()).add(getattr(e, fields[0]))
+        if isinstance(e, DemonstrationStarted):
+            parent = self._steps_ro(e.parent_demo_id, ov) if e.parent_demo_id else {}
+            ov.steps[e.demo_id] = dict(parent)
+        elif isinstance(e, StepRecorded):
+            self._steps_rw(e.demo_id, ov)[e.step_id] = e.arm
+        elif isinstance(e, StepDuplicated):
+            steps = self._steps_rw(e.demo_id, ov)
+            steps[e.new_step_id] = steps.get(e.step_id, "right")
+        elif isinstance(e, StepDeleted):
+            self._steps_rw(e.demo_id, ov).pop(e.step_id, None)
+        return out
+
+    def _rules(self, i: int, e: Event, ov: _Overlay) -> list[ReferenceProblem]:
+        if isinstance(e, StepsReordered):
+            arm_steps = {s for s, a in self._steps_ro(e.demo_id, ov).items() if a == e.arm}
+            missing = sorted(arm_steps - set(e.step_ids))
+            if missing:
+                return [ReferenceProblem(i, "step_ids", list(e.step_ids),
+                                         f"must list every {e.arm}-arm step; missing {missing}")]
+            extra = sorted(set(e.step_ids) - arm_steps)
+            if extra:
+                return [ReferenceProblem(i, "step_ids", list(e.step_ids),
+                                         f"steps {extra} are not on the {e.arm} arm")]
+        if isinstance(e, StepDuplicated) and e.after_step_id is not None:
+            steps = self._steps_ro(e.demo_id, ov)
+            if steps.get(e.after_step_id) != steps.get(e.step_id):
+                return [ReferenceProblem(i, "after_step_id", e.after_step_id,
+                                         "must be a step of the source step's arm")]
+        return []

@@ -1,0 +1,42 @@
+"""Robot events: executions of a demonstration in a scenario (success tests)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from pbd_model.events.base import EntityKind, Event, event_type
+from pbd_model.events.words import ExecutionSource, Outcome, ScoreName
+
+__all__ = ["ExecutionFinished"]
+
+
+@event_type(
+    stream="execution_id", keys=("execution_id",),
+    references=(
+        (EntityKind.DEMONSTRATION, ("demo_id",)),
+        (EntityKind.SCENARIO, ("scenario_id",)),
+        (EntityKind.STUDY, ("study_id",)),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class ExecutionFinished(Event):
+    """A demonstration was executed in a scenario and judged against the action's goal."""
+
+    execution_id: Annotated[str, "the execution's id (its stream)"]
+    demo_id: Annotated[str, "the demonstration executed"]
+    scenario_id: Annotated[str, "the scenario it ran in"]
+    outcome: Annotated[Outcome, "success | failure | unreachable"]
+    score: Annotated[ScoreName | None, "s_o | s_d | s_c | manual | seed: which score chose it"] = None
+    rank: Annotated[int | None, "1-based rank under that score (1 = top-1)"] = None
+    failure_reason: Annotated[str | None, "why it failed, when it did"] = None
+    source: Annotated[ExecutionSource, "physical | simulated"] = "simulated"
+    study_id: Annotated[str | None, "the study, if any"] = None
+
+    def _check(self) -> list[tuple[str, object, str]]:
+        problems: list[tuple[str, object, str]] = []
+        if self.rank is not None and self.rank < 1:
+            problems.append(("rank", self.rank, "must be >= 1"))
+        if self.outcome == "success" and self.failure_reason is not None:
+            problems.append(("failure_reason", self.failure_reason, "must be null on success"))
+        return problems

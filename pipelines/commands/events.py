@@ -1,0 +1,110 @@
+"""`pbd events append|log`: events in and out as JSON lines (envelope + payload fields)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pbd_model.errors import PbdError, ValidationError
+from pbd_model.events import Envelope, envelope_from_record, event_type_named, record_of
+from pipelines.paths import resolve_data_dir
+from pipelines.store import Store
+
+__all__ = ["parse_lines", "register"]
+
+_MAX_REPORTED = 20
+
+
+def parse_lines(lines: list[tuple[int, str]]) -> list[Envelope]:
+    """Parse numbered JSON lines into envelopes; raise once with every bad line's problems.
+
+    Raises:
+        ValidationError: `line <n>: <field>=<value>: <rule>` for each problem (first 20 lines).
+    """
+    out: list[Envelope] = []
+    errors: list[str] = []
+    problems: list = []
+    for n, text in lines:
+        try:
+            record = json.loads(text)
+        except json.JSONDecodeError as err:
+            errors.append(f"line {n}: not JSON ({err.msg} at column {err.colno})")
+            continue
+        try:
+            out.append(envelope_from_record(record, where=f"line {n}"))
+        except ValidationError as err:
+            errors.append(str(err))
+            problems += err.problems
+    if errors:
+        more = f" (and {len(errors) - _MAX_REPORTED} more bad lines)" if len(errors) > _MAX_REPORTED else ""
+        message = "; ".join(errors[:_MAX_REPORTED]) + more + "; nothing of this batch was written"
+        raise ValidationError(message, problems)
+    return out
+
+
+def _append(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    if args.batch is not None and args.batch < 1:
+        raise PbdError(f"--batch {args.batch}: must be >= 1")
+    try:
+        text = sys.stdin.read() if args.file == "-" else path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise PbdError(f"cannot read {args.file}: {err.strerror}") from None
+    numbered = [(i, line) for i, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    size = args.batch or max(len(numbered), 1)
+    with Store(resolve_data_dir(args.data)) as store:
+        for start in range(0, len(numbered), size):
+            chunk = numbered[start:start + size]
+            envelopes = parse_lines(chunk)
+            result = store.append(envelopes, labels=[f"line {n}" for n, _ in chunk])
+            if result.appended:
+                print(f"committed {result.first_seq} {result.last_seq}", flush=True)
+            if result.duplicates:
+                print(f"skipped {len(result.duplicates)} duplicate events (already committed)",
+                      flush=True)
+    return 0
+
+
+def _log(args: argparse.Namespace) -> int:
+    event_type = event_type_named(args.type).event_type if args.type else None
+    with Store(resolve_data_dir(args.data)) as store:
+        out = sys.stdout
+        for rec in store.read(event_type=event_type, stream=args.stream, as_of=args.as_of):
+            out.write(json.dumps(record_of(rec), separators=(",", ":")) + "\n")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "events", help="append events from JSON lines, or print the log as JSON lines",
+        description="Example: pbd events append --data data --batch 10000 study.jsonl",
+    )
+    sub = p.add_subparsers(dest="events_command", metavar="{append,log}")
+    a = sub.add_parser(
+        "append", help="append JSON lines (one event per line) atomically per batch",
+        description=(
+            "Example: pbd events append --data data --batch 10000 study.jsonl\n"
+            "Each line: envelope fields (event_type, event_id, occurred_at, actor_kind, actor_id, "
+            "optional stream_id, expected_version) and the type's payload fields (docs/events.md). "
+            "Prints `committed <first_seq> <last_seq>` after each durable batch; without --batch "
+            "the whole file is one atomic batch. Bad input: exit 2 naming line, field and value; "
+            "nothing of the failing batch is written."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    a.add_argument("file", help="a .jsonl file, or - for stdin")
+    a.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    a.add_argument("--batch", type=int, help="events per atomic batch (default: the whole file)")
+    a.set_defaults(func=_append)
+    lg = sub.add_parser(
+        "log", help="print events as JSON lines (the form `pbd events append` reads)",
+        description="Example: pbd events log --data data --type StepRecorded --stream d-1 --as-of 1200",
+    )
+    lg.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    lg.add_argument("--type", help="only this event type (StepRecorded or step_recorded)")
+    lg.add_argument("--stream", help="only this stream id")
+    lg.add_argument("--as-of", type=int, dest="as_of", help="only events with seq <= AS_OF")
+    lg.set_defaults(func=_log)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

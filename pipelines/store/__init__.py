@@ -1,0 +1,34 @@
+"""The event store: an append-only Parquet log under a data directory, and its DuckDB views.
+
+- `Store(path)`: the durable log (see `log` for the commit protocol); `MemoryStore()`: the same
+  API in memory, for tests.
+- `append(events, expected_version=...) -> AppendResult` (unpacks as `first_seq, last_seq`),
+  `read(event_type=None, stream=None, as_of=None) -> list[RecordedEvent]`, `head()`,
+  `version(stream_id)`; `Store.read_table(event_type)` gives Arrow.
+- `connect(path)`: an in-memory DuckDB connection with read-only views over the files
+  (`events`, one per event type in snake_case, one per derived table).
+"""
+
+from pipelines.store.arrow import ENVELOPE_SCHEMA, arrow_type, schema_for
+from pipelines.store.catalog import connect, view_names
+from pipelines.store.errors import EventValidationError, StoreCorrupted, StreamVersionConflict
+from pipelines.store.layout import Layout
+from pipelines.store.ledger import AppendResult, ExpectedVersion
+from pipelines.store.log import Store
+from pipelines.store.memory import MemoryStore
+
+__all__ = [
+    "ENVELOPE_SCHEMA",
+    "AppendResult",
+    "EventValidationError",
+    "ExpectedVersion",
+    "Layout",
+    "MemoryStore",
+    "Store",
+    "StoreCorrupted",
+    "StreamVersionConflict",
+    "arrow_type",
+    "connect",
+    "schema_for",
+    "view_names",
+]

@@ -1,0 +1,54 @@
+"""Crash safety (SIGKILL at random instants) and concurrent appends from several processes."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from benchmarks.store import check_log, concurrent_appends, crash_trials
+from pipelines.store import Store
+
+pytestmark = pytest.mark.slow
+
+
+def test_sigkilled_appender_loses_no_acknowledged_event_and_leaves_nothing_unreadable(tmp_path):
+    result = crash_trials(tmp_path, trials=12, seed=4, max_delay_s=0.08)
+    assert result["acknowledged_events"] > 0  # the kills landed while appending
+    assert result["lost"] == 0
+    assert result["unreadable_files"] == 0
+    assert result["gaps"] == 0 and result["duplicate_seqs"] == 0
+    assert result["append_after_crash_ok"]
+
+
+def test_four_processes_appending_at_once_lose_and_duplicate_nothing(tmp_path):
+    processes, batches, size = 4, 15, 20
+    out = concurrent_appends(tmp_path, processes, batches, size)
+    assert out["exit_codes"] == [0] * processes
+    ranges = sorted(out["ranges"])
+    assert len(ranges) == processes * batches
+    # acknowledged ranges tile 1..N with no overlap and no hole
+    assert ranges[0][0] == 1
+    assert all(b[0] == a[1] + 1 for a, b in itertools.pairwise(ranges))
+    n = processes * batches * size
+    with Store(tmp_path) as s:
+        recs = s.read()
+    assert [r.seq for r in recs] == list(range(1, n + 1))
+    assert len({r.event_id for r in recs}) == n
+    # every stream's versions are 1..k, including the stream all four processes share
+    for stream in {r.stream_id for r in recs}:
+        versions = [r.stream_version for r in recs if r.stream_id == stream]
+        assert versions == list(range(1, len(versions) + 1)), stream
+    assert sum(r.stream_id == "w-shared" for r in recs) == n // 3
+    assert check_log(tmp_path, [])["gaps"] == 0
+
+
+def test_check_log_detects_a_lost_event(tmp_path):
+    with Store(tmp_path) as s:
+        from benchmarks.store import _answer
+
+        s.append([_answer("w", "a1", 1)])
+    result = check_log(tmp_path, [(1, 1), (5, 5)])  # seq 5 was never written
+    assert result["lost"] == 1
+    assert np.isfinite(result["head"])
