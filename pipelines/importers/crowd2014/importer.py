@@ -30,7 +30,6 @@ fix's save stamp.
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as dt
 import json
 from collections import Counter
@@ -156,13 +155,13 @@ class ImportPlan:
         return dict(Counter(e.event_type for e in self.envelopes))
 
 
-def _has_field(cls: type, name: str) -> bool:
-    return name in {f.name for f in dataclasses.fields(cls)}
+def _has_field(cls: type[Event], name: str) -> bool:
+    """Whether the event type has payload column `name` (the vocabulary may gain columns)."""
+    return any(c.name == name for c in cls.columns)
 
 
-def _nullable(cls: type, name: str) -> bool:
-    spec = next((s for s in cls._specs if s.name == name), None)
-    return spec is not None and spec.nullable
+def _nullable(cls: type[Event], name: str) -> bool:
+    return any(c.name == name and c.nullable for c in cls.columns)
 
 
 def _utc(ns: int) -> dt.datetime:
