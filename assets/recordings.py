@@ -146,7 +146,14 @@ def _edit_states(
         labels[s.id] = f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}"
     current = {s.id: s for s in parent.all_steps}
     order = list(parent.step_ids)
-    states = [fix.with_steps([current[i] for i in order])]
+    # Intermediate states may reference landmarks of the parent that the fix no longer does.
+    known = {lm.id: lm for lm in (*parent.landmarks, *fix.landmarks)}
+    landmarks = tuple(known.values())
+
+    def state() -> Demonstration:
+        return Demonstration(fix.id, [current[i] for i in order], landmarks)
+
+    states = [state()]
     seqs: list[int] = []
     descriptions = ["task opened (the demonstration to fix)"]
     for seq, view, r in fix_events:
@@ -173,7 +180,7 @@ def _edit_states(
             current[sid] = step.with_pose(pose, frame)
             descriptions.append(f"changed the frame of {labels[sid]} to {frame.label}")
         seqs.append(seq)
-        states.append(fix.with_steps([current[i] for i in order]))
+        states.append(state())
     return states, seqs, descriptions
 
 

@@ -1,0 +1,289 @@
+"""The Dagster assets and asset checks of the analysis graph.
+
+Each asset reads its inputs through the `store` resource, calls one builder (assets.projections,
+reachability, crowd, people), writes `derived/<asset>.parquet` (partitioned assets:
+`derived/<asset>/<action id, url-quoted>.parquet`) and returns a `MaterializeResult` with the row
+count, a markdown preview and the seconds it took.
+
+`resolved_poses` and `reachability` are partitioned by action (`ACTION_PARTITIONS`, dynamic: the
+actions of whatever study the store holds). They handle every partition key of the run in one
+invocation, so one run over the partition range of all actions carries the whole graph in
+dependency order (the sensor and `pbd materialize` launch exactly that).
+"""
+
+import time
+from pathlib import Path
+
+import dagster as dg
+import polars as pl
+from dagster import AssetExecutionContext
+
+from assets import crowd, people, projections
+from assets import reachability as reach_table
+from assets._progress import notify
+from pipelines.resources import EventStoreResource, RobotsResource
+
+__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "ALL_CHECKS", "EVENTS", "GROUP", "preview_markdown"]
+
+ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name="action")
+EVENTS = dg.AssetSpec(
+    "events",
+    description="The append-only event log (Parquet under <data>/events, written by pipelines.store); "
+    "the `new_events` sensor watches its high-water mark.",
+    group_name="store",
+    kinds={"parquet"},
+)
+GROUP = "analyses"
+
+
+def preview_markdown(frame: pl.DataFrame, n: int = 8) -> str:
+    """The first `n` rows as a markdown table (numbers to 4 significant digits)."""
+    head = frame.head(n)
+    if head.width == 0:
+        return "(no columns)"
+
+    def cell(v: object) -> str:
+        if v is None:
+            return ""
+        return f"{v:.4g}" if isinstance(v, float) else str(v).replace("|", "/")
+
+    lines = ["| " + " | ".join(head.columns) + " |", "|" + "---|" * head.width]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in head.iter_rows()]
+    return "\n".join(lines) if head.height else "(empty table)\n\n" + "\n".join(lines)
+
+
+def _result(name: str, frame: pl.DataFrame, path: Path, t0: float, **extra: object) -> dg.MaterializeResult:
+    seconds = time.perf_counter() - t0
+    notify(name, frame.height, seconds)
+    md: dict[str, object] = {
+        "dagster/row_count": frame.height,
+        "path": dg.MetadataValue.path(str(path)),
+        "preview": dg.MetadataValue.md(preview_markdown(frame)),
+        "seconds": round(seconds, 3),
+    }
+    md.update({k: v for k, v in extra.items() if v is not None})
+    return dg.MaterializeResult(metadata=md)
+
+
+def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float, **extra: object):
+    return _result(name, frame, store.write_derived(name, frame), t0, **extra)
+
+
+# ----------------------------------------------------------------------------------- projections
+
+_DEMO_VIEWS = (
+    "demonstration_started",
+    "step_recorded",
+    "step_moved",
+    "step_frame_changed",
+    "step_duplicated",
+    "step_deleted",
+    "steps_reordered",
+    "task_assigned",
+)
+
+
+@dg.asset(deps=[EVENTS], group_name=GROUP, kinds={"polars"})
+def demonstrations(store: EventStoreResource) -> dg.MaterializeResult:
+    """Every demonstration's final steps (seeds, crowd fixes, adaptations), one row per step in
+    the step's own frame: the fold of recording and edit events (assets.projections)."""
+    t0 = time.perf_counter()
+    frame = projections.build_demonstrations({v: store.events(v) for v in _DEMO_VIEWS})
+    n = frame["demo_id"].n_unique() if frame.height else 0
+    return _write(store, "demonstrations", frame, t0, demonstrations=n)
+
+
+@dg.asset(deps=[EVENTS], group_name=GROUP, kinds={"polars"})
+def scenarios(store: EventStoreResource) -> dg.MaterializeResult:
+    """Every sampled scenario (query and test), one row per (scenario, landmark), base frame."""
+    t0 = time.perf_counter()
+    frame = projections.build_scenarios(store.events("scenario_sampled"))
+    n = frame["scenario_id"].n_unique() if frame.height else 0
+    return _write(store, "scenarios", frame, t0, scenarios=n)
+
+
+def _per_action(
+    context: AssetExecutionContext, store: EventStoreResource, name: str, build
+) -> dg.MaterializeResult:
+    """Build and write each action partition of the run, then the whole table from every
+    partition on disk (so `derived/<name>.parquet` always covers all actions materialized)."""
+    t0 = time.perf_counter()
+    rows = {}
+    for key in context.partition_keys:
+        frame = build(key)
+        store.write_derived(name, frame, partition=key)
+        rows[key] = frame.height
+    path, whole = store.combine_partitions(name)
+    return _result(name, whole, path, t0, rows_per_action=dg.MetadataValue.json(rows))
+
+
+@dg.asset(
+    deps=[demonstrations, scenarios], partitions_def=ACTION_PARTITIONS, group_name=GROUP, kinds={"numpy"}
+)
+def resolved_poses(context: AssetExecutionContext, store: EventStoreResource) -> dg.MaterializeResult:
+    """Every step of every demonstration of the action resolved in every scenario of the action
+    (base frame), with `pbd_model.action.resolve` vectorized over the scenarios."""
+    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
+    return _per_action(
+        context, store, "resolved_poses", lambda a: projections.build_resolved_poses(demos, scen, a)
+    )
+
+
+@dg.asset(deps=[resolved_poses], partitions_def=ACTION_PARTITIONS, group_name=GROUP, kinds={"numpy"})
+def reachability(
+    context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource
+) -> dg.MaterializeResult:
+    """Every (demonstration, scenario) pair of the action with its unreachable steps per arm and
+    in total, from the batched engine; the full matrix over query and test scenarios, with the
+    seed's count as `difficulty` and the paper-sized test set marked (assets.reachability)."""
+    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
+
+    def build(action: str) -> pl.DataFrame:
+        robot = reach_table.robot_of_action(demos, action)
+        resolved = store.read_derived("resolved_poses", partition=action)
+        return reach_table.build_reachability(
+            resolved, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
+        )
+
+    return _per_action(context, store, "reachability", build)
+
+
+# ----------------------------------------------------------------------------------- crowd figures
+
+
+@dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
+def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration for n = 1 .. N
+    random demonstrations (100 resamples, explicit seed), mean and std, per difficulty."""
+    t0 = time.perf_counter()
+    frame = crowd.build_generalization_curve(store.read_derived("reachability"))
+    return _write(
+        store, "generalization_curve", frame, t0, seed=crowd.CURVE_SEED, resamples=crowd.CURVE_RESAMPLES
+    )
+
+
+@dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
+def coverage(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
+    crowd demonstrations reachable per test scenario, per difficulty."""
+    t0 = time.perf_counter()
+    return _write(store, "coverage", crowd.build_coverage(store.read_derived("reachability")), t0)
+
+
+@dg.asset(deps=[reachability, demonstrations], group_name=GROUP, kinds={"numpy"})
+def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 6: s_o, s_d, s_c of every reachable (crowd demonstration, test scenario) pair and its
+    rank under each score (pbd_model.scoring's selection: ties by s_d, then a seeded random key)."""
+    t0 = time.perf_counter()
+    frame = crowd.build_score_ranking(
+        store.read_derived("reachability"),
+        store.read_derived("demonstrations"),
+        store.events("fix_submitted"),
+    )
+    return _write(store, "score_ranking", frame, t0, seed=crowd.RANKING_SEED)
+
+
+@dg.asset(deps=[score_ranking, scenarios], group_name=GROUP, kinds={"polars"})
+def success_tests(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 6: the recorded executions chosen by a score (physical tests, simulated executions)
+    with their outcome and our rank of the same pair."""
+    t0 = time.perf_counter()
+    frame = crowd.build_success_tests(
+        store.events("execution_finished"),
+        store.read_derived("score_ranking"),
+        store.read_derived("scenarios"),
+    )
+    return _write(store, "success_tests", frame, t0)
+
+
+@dg.asset(deps=[reachability, scenarios], group_name=GROUP, kinds={"numpy"})
+def confidence_vs_difficulty(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 9: fixes per (action, difficulty of the query scenario, confidence decile)."""
+    t0 = time.perf_counter()
+    frame = crowd.build_confidence_vs_difficulty(
+        store.events("fix_submitted"),
+        store.events("task_assigned"),
+        store.read_derived("reachability"),
+        store.read_derived("scenarios"),
+    )
+    return _write(store, "confidence_vs_difficulty", frame, t0)
+
+
+# ----------------------------------------------------------------------------------- people
+
+
+@dg.asset(deps=[reachability, scenarios], group_name=GROUP, kinds={"numpy"})
+def worker_times(store: EventStoreResource) -> dg.MaterializeResult:
+    """Figs. 7-8: time per (worker, task) from the TaskOpened log, and per unreachable marker."""
+    t0 = time.perf_counter()
+    frame = people.build_worker_times(
+        store.events("task_opened"),
+        store.events("task_assigned"),
+        store.read_derived("reachability"),
+        store.read_derived("scenarios"),
+        store.events("worker_session_started"),
+        store.events("worker_session_ended"),
+    )
+    return _write(store, "worker_times", frame, t0)
+
+
+@dg.asset(deps=[worker_times], group_name=GROUP, kinds={"scipy"})
+def learning_effect(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 8: the power law of practice per worker and pooled, with 95 % intervals, and the
+    spikes at action switches (observed / fitted)."""
+    t0 = time.perf_counter()
+    frame = people.build_learning_effect(store.read_derived("worker_times"))
+    return _write(store, "learning_effect", frame, t0)
+
+
+@dg.asset(deps=[EVENTS], group_name=GROUP, kinds={"polars"})
+def questionnaire_summary(store: EventStoreResource) -> dg.MaterializeResult:
+    """Fig. 10: mean and std per questionnaire item (NASA-TLX, Likert); empty, with the reason,
+    when the study has no answers (the 2014 release)."""
+    t0 = time.perf_counter()
+    frame, reason = people.build_questionnaire_summary(store.events("questionnaire_answered"))
+    return _write(
+        store,
+        "questionnaire_summary",
+        frame,
+        t0,
+        empty_reason=dg.MetadataValue.text(reason) if reason else None,
+    )
+
+
+@dg.asset(deps=[EVENTS], group_name=GROUP, kinds={"polars"})
+def adaptation_effort(store: EventStoreResource) -> dg.MaterializeResult:
+    """Table I: DEMO and MOD gesture counts and programming time per locally programmed or
+    adapted demonstration."""
+    t0 = time.perf_counter()
+    views = (
+        "demonstration_started",
+        "step_recorded",
+        "demonstration_completed",
+        "step_moved",
+        "step_frame_changed",
+        "step_duplicated",
+        "step_deleted",
+        "steps_reordered",
+    )
+    frame = people.build_adaptation_effort({v: store.events(v) for v in views})
+    return _write(store, "adaptation_effort", frame, t0)
+
+
+ALL_ASSETS = [
+    demonstrations,
+    scenarios,
+    resolved_poses,
+    reachability,
+    generalization_curve,
+    coverage,
+    score_ranking,
+    success_tests,
+    confidence_vs_difficulty,
+    worker_times,
+    learning_effect,
+    questionnaire_summary,
+    adaptation_effort,
+]
+
+from assets.checks import ALL_CHECKS  # noqa: E402  (the checks target the assets above)

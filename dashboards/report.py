@@ -1,0 +1,449 @@
+"""The static HTML report `<data>/reports/index.html`: every figure of both papers re-drawn from the
+derived tables (base64 PNGs, opens from the file with no server), each beside a small table of
+what the paper reports, our corresponding numbers, and a sentence where they differ. A study
+whose `StudyDefined.simulated` is true is labelled simulated on the page and on every figure.
+
+`report` is the Dagster asset that writes it (the last node of the graph); `render_report` is the
+pure part (tables in, HTML out), tested without Dagster.
+"""
+
+import html
+import os
+import time
+import uuid
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import dagster as dg
+import polars as pl
+
+from assets import defs as asset_defs
+from assets._progress import notify
+from dashboards import figures as F
+from pipelines.resources import EventStoreResource, StoreUnavailable
+
+__all__ = ["PAPER", "REPORT_TABLES", "render_report", "report", "write_report"]
+
+REPORT_TABLES = (
+    "generalization_curve",
+    "coverage",
+    "score_ranking",
+    "success_tests",
+    "confidence_vs_difficulty",
+    "worker_times",
+    "learning_effect",
+    "questionnaire_summary",
+    "adaptation_effort",
+    "reachability",
+)
+
+# What the papers report, figure by figure (crowd-action-fixes.txt; demonstration-and-adaptation.txt).
+PAPER: Mapping[str, list[tuple[str, str]]] = {
+    "fig4": [
+        ("test scenarios with 1 unreachable pose, all actions", "nearly all reachable with ~40 demos"),
+        ("2 unreachable poses, Action 1", "nearly all reachable with ~40 demos"),
+        (">= 3 unreachable poses", "more demonstrations needed"),
+        ("resamples", "100 runs, error bars = std"),
+    ],
+    "fig5": [
+        ("Action 2, 5 unreachable poses, full crowd data", "80 % of tests reachable"),
+        ("Action 3, 5 unreachable poses, full crowd data", "< 40 % of tests reachable"),
+        ("trend", "less coverage and smaller reachable share for harder scenarios"),
+    ],
+    "fig6": [
+        ("Action 1, success in top-5, each score", "9 / 10"),
+        ("Action 1, top-1", "s_d best"),
+        ("Actions 2 and 3, top-1, s_o", "7 / 10"),
+        ("Actions 2 and 3, top-1, s_d", "6 / 10"),
+        ("all actions", "s_c least effective"),
+    ],
+    "fig7": [("instructions", "~15 min"), ("task after the instructions", "48 min on average")],
+    "fig8": [
+        ("learning effect", "time per marker falls over the task for most workers"),
+        ("spikes", "after switching action and on the hardest scenarios"),
+    ],
+    "fig9": [
+        ("1 unreachable pose", "most fixes rated 90-100 %"),
+        ("more unreachable poses", "lower confidence"),
+        ("distribution", "high density at 100 %, little in 10-90"),
+    ],
+    "fig10": [
+        ("NASA TLX mental demand", "3.23 (1.02)"),
+        ("performance", "3.16 (0.86)"),
+        ("effort", "3.42 (1.03)"),
+        ("frustration", "2.61 (1.15)"),
+        ("challenge: Action 1 / 2 / 3", "2.06 / 3.65 / 3.45"),
+        ("how well fixed: Action 1 / 2 / 3", "4.13 / 2.94 / 3.03"),
+        ("visualizations represent actions", "3.65 (0.80)"),
+    ],
+    "table1": [
+        ("1 source, baseline / PbD+A", "6 DEMO; 124.0 / 131.0 s (non-expert)"),
+        ("1 target, baseline", "12 DEMO; 245.8 s non-expert, 88.3 s expert"),
+        ("1 target, PbD+A", "6 MOD; 190.6 s non-expert, 29.0 s expert"),
+        ("2 target, baseline / PbD+A", "6 DEMO 118.6 s / 2 MOD 56.6 s (non-expert)"),
+        ("3 target, baseline / PbD+A", "21 DEMO 90.0 s / 2 MOD 32.0 s (expert)"),
+        ("4 target, baseline / PbD+A", "12 DEMO 89.3 s / 1 MOD 18.7 s (expert)"),
+    ],
+}
+
+_CSS = """body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em;color:#222}
+section{border-top:1px solid #ccc;padding:.6em 0}
+.row{display:flex;gap:1.2em;align-items:flex-start;flex-wrap:wrap}
+img{max-width:760px;border:1px solid #eee}table{border-collapse:collapse;font-size:12px}
+td,th{border:1px solid #ccc;padding:2px 6px;text-align:left}th{background:#f4f4f4}
+.sim{color:#b00;font-weight:bold}.diff{background:#fff8e0;padding:.4em;font-size:13px}.note{font-size:12px;color:#555}"""
+
+
+def _table(rows: list[tuple[str, str]], head: tuple[str, str]) -> str:
+    body = "".join(f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td></tr>" for a, b in rows)
+    return f"<table><tr><th>{html.escape(head[0])}</th><th>{html.escape(head[1])}</th></tr>{body}</table>"
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.0f} %"
+
+
+def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    rows, notes = [], []
+    c = curve.filter(pl.col("test_set") == "all")
+    for (a, d), part in c.sort("n").group_by(["action_id", "difficulty"], maintain_order=True):
+        hit = part.filter(pl.col("mean") >= 0.95)
+        n95 = str(hit["n"][0]) if hit.height else f"not within {part['n'].max()}"
+        rows.append((f"{F.action_label(a)}, {d} unreachable: demos for 95 %", n95))
+        if d == 1 and hit.height and hit["n"][0] > 60:
+            notes.append(f"{F.action_label(a)} needs {hit['n'][0]} demonstrations for 95 % at difficulty 1")
+    text = (
+        ("; ".join(notes) + " (the paper: about 40).")
+        if notes
+        else (
+            "Consistent with the paper where the difficulty-1 curves reach 95 % within about 40-60 "
+            "demonstrations."
+            if rows
+            else "No curve: the store holds no crowd demonstrations with test scenarios."
+        )
+    )
+    return rows, text
+
+
+def _ours_coverage(cov: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    rows, text = [], ""
+    for test_set in ("all", "paper"):
+        c = cov.filter(pl.col("test_set") == test_set)
+        for a, d, n, s in c.select("action_id", "difficulty", "scenarios", "covered_share").iter_rows():
+            rows.append((f"{F.action_label(a)}, difficulty {d} ({test_set}, {n} tests)", _pct(s)))
+    c = cov.filter(pl.col("test_set") == "all")
+    got = {}
+    for a in c["action_id"].unique().to_list():
+        part = c.filter(pl.col("action_id") == a).sort("difficulty")
+        got[F.action_label(a)] = (part["difficulty"][-1], part["covered_share"][-1])
+    if "Action 2" in got and "Action 3" in got:
+        (d2, s2), (d3, s3) = got["Action 2"], got["Action 3"]
+        text = (
+            f"At the hardest difficulty we measure {_pct(s2)} (Action 2, difficulty {d2}) and {_pct(s3)} "
+            f"(Action 3, difficulty {d3}) against the paper's 80 % and < 40 %."
+        )
+        if abs(s2 - 0.8) > 0.1 or s3 >= 0.4:
+            text += (
+                " The difference comes from reachability itself: ours is the exact closed-form engine on the "
+                "URDF PR2 with the torso height fitted to the recorded joint states, the paper's the PR2's "
+                "own IK service at the study's torso height, and the test set here holds every scenario "
+                "of the 100 test folders (5 per action each), not one per folder."
+            )
+    return rows, text or "No coverage: no crowd demonstrations with test scenarios."
+
+
+def _ours_success(tests: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    counts = F.success_counts(tests)
+    rows = [
+        (f"{F.action_label(a)}, {s}: top-1 / success in top-5", f"{t1} / {t5} of {n}")
+        for a, s, n, t1, t5 in counts.select("action_id", "score", "tests", "top1", "top5").iter_rows()
+    ]
+    if not rows:
+        return rows, "No success tests in the store."
+    src = ", ".join(sorted(tests["source"].drop_nulls().unique().to_list()))
+    return rows, (
+        f"Counted from the recorded executions ({src}); a test counts for top-5 when any of its "
+        "ranked demonstrations succeeded, and empty cells of the 2014 files are tests not run."
+    )
+
+
+def _ours_times(times: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    if times.height == 0:
+        return [], "No task-opening log in the store."
+    per = times.group_by("worker_id").agg(minutes=pl.col("seconds").sum() / 60)
+    m, s = per["minutes"].mean(), per["minutes"].std()
+    rows = [
+        ("workers", str(per.height)),
+        ("minutes per worker, mean (std)", f"{m:.1f} ({(s or 0):.1f})"),
+        ("open-ended scenarios (last of a session, not counted)", str(int(times["open_ended"].sum()))),
+    ]
+    text = (
+        f"We measure {m:.0f} min per worker between the first and the last scenario selection, against the "
+        "paper's 48 min: the log has no end-of-session entry, so the time after each worker's last "
+        "selection (and the instructions) is not counted."
+    )
+    return rows, text
+
+
+def _ours_learning(fits: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    pooled = fits.filter(pl.col("scope") == "all")
+    rows = []
+    for r in pooled.iter_rows(named=True):
+        rows.append(
+            (
+                f"{r['measure']}: T = a n^-b",
+                f"a = {r['a']:.0f} s [{r['a_low']:.0f}, {r['a_high']:.0f}], "
+                f"b = {r['b']:.2f} [{r['b_low']:.2f}, {r['b_high']:.2f}] ({100 * r['level']:.0f} %), "
+                f"n = {r['n_obs']}",
+            )
+        )
+        rows.append(
+            (
+                f"{r['measure']}: observed / fitted at switches vs elsewhere",
+                f"{r['mean_ratio_switch']:.2f} vs {r['mean_ratio_other']:.2f}",
+            )
+        )
+    per = fits.filter((pl.col("scope") != "all") & (pl.col("measure") == "seconds_per_marker"))
+    if per.height:
+        rows.append(("workers with b > 0 (improving)", f"{int((per['b'] > 0).sum())} of {per.height}"))
+    if not pooled.height:
+        return rows, "No learning-effect fit: too few timed scenarios."
+    b = pooled.filter(pl.col("measure") == "seconds_per_marker")
+    text = (
+        (
+            "A positive exponent b with an interval above 0 is the learning effect the paper describes; a "
+            "switch ratio above the elsewhere ratio is its spikes at action switches."
+        )
+        if b.height
+        else ""
+    )
+    return rows, text
+
+
+def _ours_confidence(conf: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    if conf.height == 0:
+        return [], "No fixes with a confidence."
+    rows = []
+    for (d,), part in conf.group_by(["difficulty"], maintain_order=True):
+        tot = part["fixes"].sum()
+        high = part.filter(pl.col("bin_low") >= 90)["fixes"].sum()
+        rows.append(
+            (
+                f"difficulty {d}: fixes rated 90-100 %",
+                f"{high} of {tot} ({_pct(high / tot if tot else None)})",
+            )
+        )
+    rows.sort()
+    return rows, "Shares per difficulty of the fixes' own confidence; the paper shows the same as a heat map."
+
+
+def _ours_questionnaire(q: pl.DataFrame, reason: str | None) -> tuple[list[tuple[str, str]], str]:
+    if q.height == 0:
+        return [], f"Our table is empty: {reason or 'no answers'}."
+    return [
+        (f"{i}: {t}", f"{m:.2f} ({(s or 0):.2f}), n = {n}")
+        for i, t, m, s, n in q.select("instrument", "item", "mean", "std", "answers").iter_rows()
+    ], ""
+
+
+def _ours_effort(e: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+    if e.height == 0:
+        return [], "No adaptation study in the store."
+    rows = [
+        (f"{F.action_label(a)} {d}", f"{dg_} DEMO, {mg} MOD, {s:.1f} s")
+        for a, d, dg_, mg, s in e.select("action_id", "demo_id", "demo_gestures", "mod_gestures", "seconds")
+        .head(20)
+        .iter_rows()
+    ]
+    crowd_only = e.height <= 3 and int(e["mod_gestures"].sum()) == 0
+    text = (
+        (
+            "Only the seeds of a crowd study are locally programmed demonstrations here; Table I needs an "
+            "adaptation study (baseline and PbD+A sessions), which the 2014 data is not."
+        )
+        if crowd_only
+        else ""
+    )
+    return rows, text
+
+
+def render_report(
+    tables: Mapping[str, pl.DataFrame],
+    *,
+    studies: pl.DataFrame,
+    questionnaire_reason: str | None,
+    data_dir: str,
+    high_water_mark: int,
+) -> str:
+    """The report's HTML from the derived tables (missing tables count as empty)."""
+    get: Callable[[str], pl.DataFrame] = lambda n: tables.get(n, pl.DataFrame())  # noqa: E731
+    simulated = bool(studies.height and studies["simulated"].any())
+    names = (
+        ", ".join(f"{n} ({s})" for n, s in studies.select("name", "source").iter_rows()) or "no study defined"
+    )
+    reach = get("reachability")
+    test_note = ""
+    if reach.height:
+        t = reach.filter(pl.col("purpose") == "test")
+        per = t.group_by("action_id").agg(
+            n=pl.col("scenario_id").n_unique(),
+            p=pl.col("scenario_id").filter(pl.col("paper_test_set")).n_unique(),
+        )
+        test_note = "; ".join(
+            f"{F.action_label(a)}: {n} test scenarios ({p} in the paper-sized set)"
+            for a, n, p in per.sort("action_id").iter_rows()
+        )
+    empty = pl.DataFrame()
+
+    def col(name: str) -> pl.DataFrame:
+        f = get(name)
+        return f if f.height else empty
+
+    sections = [
+        (
+            "fig4",
+            "Fig. 4: generalization of reachability vs number of crowd demonstrations",
+            F.fig_curve(
+                get("generalization_curve")
+                if get("generalization_curve").height
+                else pl.DataFrame(schema={"test_set": pl.String}),
+                simulated,
+            ),
+            _ours_curve(get("generalization_curve"))
+            if get("generalization_curve").height
+            else ([], "No curve."),
+        ),
+        (
+            "fig5",
+            "Fig. 5: full-data coverage and reachable share per difficulty",
+            F.fig_coverage(
+                get("coverage") if get("coverage").height else pl.DataFrame(schema={"test_set": pl.String}),
+                simulated,
+            ),
+            _ours_coverage(get("coverage")) if get("coverage").height else ([], "No coverage."),
+        ),
+        (
+            "fig6",
+            "Fig. 6: success of the demonstration chosen by s_o, s_d, s_c",
+            F.fig_success(col("success_tests"), simulated),
+            _ours_success(col("success_tests")),
+        ),
+        (
+            "fig7",
+            "Fig. 7: time per action",
+            F.fig_times(col("worker_times"), simulated)
+            if col("worker_times").height
+            else F._empty("no task-opening log", simulated),
+            _ours_times(col("worker_times")),
+        ),
+        (
+            "fig8",
+            "Fig. 8: time per unreachable marker and the learning effect",
+            F.fig_learning(col("worker_times"), get("learning_effect"), simulated)
+            if col("worker_times").height
+            else F._empty("no task-opening log", simulated),
+            _ours_learning(get("learning_effect")) if get("learning_effect").height else ([], "No fit."),
+        ),
+        (
+            "fig9",
+            "Fig. 9: difficulty vs the worker's confidence",
+            F.fig_confidence(col("confidence_vs_difficulty"), simulated),
+            _ours_confidence(col("confidence_vs_difficulty")),
+        ),
+        (
+            "fig10",
+            "Fig. 10: questionnaire",
+            F.fig_questionnaire(col("questionnaire_summary"), simulated, questionnaire_reason),
+            _ours_questionnaire(col("questionnaire_summary"), questionnaire_reason),
+        ),
+        (
+            "table1",
+            "Table I (adaptation paper): programming effort",
+            F.fig_effort(col("adaptation_effort"), simulated),
+            _ours_effort(col("adaptation_effort")),
+        ),
+    ]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>crowd-pbd report</title>",
+        f"<style>{_CSS}</style></head><body>",
+        "<h1>crowd-pbd: the papers' analyses from the event log</h1>",
+        f"<p>Studies: {html.escape(names)}. Events up to seq {high_water_mark}. "
+        f"Data: <code>{html.escape(data_dir)}</code>.</p>",
+        "<p class='sim'>SIMULATED STUDY: every number below comes from simulated events.</p>"
+        if simulated
+        else "",
+        "<p class='note'>Test sets: the figures use every test scenario; "
+        f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action;"
+        " the 2014 data "
+        "holds 100 test folders with 5 scenarios per action each, so the paper-sized set takes the first "
+        "scenario of each folder and the coverage table "
+        "reports both. Scenarios the seed reaches (difficulty 0) are left out of Figs. 4-6, as the paper's "
+        "sampler discards them.</p>",
+    ]
+    for key, title, png, (ours, diff) in sections:
+        parts.append(f"<section id='{key}'><h2>{html.escape(title)}</h2><div class='row'>")
+        parts.append(f"<img alt='{html.escape(title)}' src='data:image/png;base64,{png}'>")
+        parts.append("<div>" + _table(PAPER[key], ("the paper reports", "")) + "<br>")
+        parts.append(_table(ours, ("ours", "")) if ours else "<p class='note'>(no numbers of ours)</p>")
+        parts.append("</div></div>")
+        if diff:
+            parts.append(f"<p class='diff'>{html.escape(diff)}</p>")
+        parts.append("</section>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_report(html_text: str, path: Path) -> Path:
+    """Write the report atomically (temp file beside it, fsync, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(html_text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+@dg.asset(
+    deps=[
+        asset_defs.generalization_curve,
+        asset_defs.coverage,
+        asset_defs.success_tests,
+        asset_defs.confidence_vs_difficulty,
+        asset_defs.learning_effect,
+        asset_defs.questionnaire_summary,
+        asset_defs.adaptation_effort,
+    ],
+    group_name=asset_defs.GROUP,
+    kinds={"html"},
+)
+def report(store: EventStoreResource) -> dg.MaterializeResult:
+    """The static HTML report `<data>/reports/index.html` (every figure with the paper's numbers)."""
+    t0 = time.perf_counter()
+    tables = {}
+    for name in REPORT_TABLES:
+        try:
+            tables[name] = store.read_derived(name)
+        except StoreUnavailable:
+            continue
+    from assets.people import NO_QUESTIONNAIRE_REASON
+
+    q = tables.get("questionnaire_summary")
+    text = render_report(
+        tables,
+        studies=store.events("study_defined"),
+        questionnaire_reason=NO_QUESTIONNAIRE_REASON if q is None or q.height == 0 else None,
+        data_dir=str(store.root),
+        high_water_mark=store.high_water_mark(),
+    )
+    path = write_report(text, store.root / "reports" / "index.html")
+    seconds = time.perf_counter() - t0
+    notify("report", len(REPORT_TABLES), seconds)
+    return dg.MaterializeResult(
+        metadata={
+            "path": dg.MetadataValue.path(str(path)),
+            "bytes": path.stat().st_size,
+            "seconds": round(seconds, 3),
+        }
+    )

@@ -1,0 +1,248 @@
+"""Dagster resources: the event store rooted at a data directory, and the robot models.
+
+Both are `ConfigurableResource`s chosen in one place (`pipelines.definitions`). Assets only talk to
+these interfaces:
+
+- `EventStoreResource.events(view)` returns one event type's rows (envelope + payload columns) as
+  a polars DataFrame, `high_water_mark()` the last committed visible `seq` (0 for an empty
+  store); both read through `pipelines.store.Store`, which never shows half a batch.
+- `write_derived(name, frame)` writes `derived/<name>.parquet` atomically (temp file with a
+  non-`.parquet` suffix, fsync, rename, fsync the folder) so `pbd sql` views (one per file stem)
+  and concurrent readers never see a torn table. A partition of a partitioned table goes to
+  `derived/_partitions/<name>/<key>.parquet` (the catalog skips `_` folders) and
+  `combine_partitions(name)` rewrites the whole `derived/<name>.parquet` from them.
+- `RobotsResource.reachable(robot, arm, poses)` calls the batched engine of `robots/`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import urllib.parse
+import uuid
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+import duckdb
+import numpy as np
+import polars as pl
+import pyarrow.parquet as pq
+
+from pbd_model.errors import PbdError
+
+__all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
+
+EVENTS_DIR = "events"  # under the data directory (DESIGN.md: one dataset per event type)
+DERIVED_DIR = "derived"  # derived tables: derived/<asset>.parquet
+PARTITIONS_DIR = "_partitions"  # derived/_partitions/<asset>/<key>.parquet, hidden from the catalog
+_TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet glob
+
+
+class StoreUnavailable(PbdError):
+    """The data directory has no readable event store (the message says where it looked)."""
+
+
+def _polars_dtype(column_type: str) -> pl.DataType:
+    from pbd_model.events.schema import LANDMARK_POSE_FIELDS
+
+    scalar = {
+        "string": pl.String(),
+        "float64": pl.Float64(),
+        "int64": pl.Int64(),
+        "bool": pl.Boolean(),
+        "timestamp": pl.Datetime("us", "UTC"),
+        "list<string>": pl.List(pl.String()),
+        "list<float64>": pl.List(pl.Float64()),
+    }
+    if column_type in scalar:
+        return scalar[column_type]
+    fields = [pl.Field(name, _polars_dtype(str(t))) for name, t in LANDMARK_POSE_FIELDS]
+    return pl.List(pl.Struct(fields))
+
+
+def empty_event_frame(view: str) -> pl.DataFrame:
+    """A 0-row frame with the envelope and payload columns of the event type named `view`."""
+    from pbd_model.events.base import event_type_named
+    from pbd_model.events.schema import ENVELOPE_COLUMNS
+
+    cls = event_type_named(view)
+    cols = [*ENVELOPE_COLUMNS, *cls.columns]
+    return pl.DataFrame(schema={c.name: _polars_dtype(str(c.type)) for c in cols})
+
+
+def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
+    """Write `frame` to `path` so that readers see either the old file or the whole new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+    try:
+        frame.write_parquet(tmp, compression="zstd", statistics=True)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return path
+
+
+class EventStoreResource(dg.ConfigurableResource):
+    """The event store and the derived tables under one data directory.
+
+    Attributes:
+        data_dir: the data directory (`--data`, `$PBD_DATA`, else `./data`, resolved by
+            `pipelines.definitions`).
+    """
+
+    data_dir: str
+
+    @property
+    def root(self) -> Path:
+        return Path(self.data_dir)
+
+    @property
+    def derived_dir(self) -> Path:
+        return self.root / DERIVED_DIR
+
+    def _store(self):
+        from pipelines.store import Store
+
+        return Store(self.root)
+
+    def _has_events(self) -> bool:
+        return (self.root / EVENTS_DIR).is_dir()
+
+    def high_water_mark(self) -> int:
+        """The largest committed, visible `seq` (0 when the store holds no event)."""
+        if not self._has_events():
+            return 0
+        with self._store() as store:
+            return int(store.head())
+
+    def event_types_since(self, seq: int) -> dict[str, int]:
+        """{event_type: events with seq > `seq`} over the visible batches (what arrived since a
+        cursor), counted from the segment files' seq ranges (no Parquet is read)."""
+        from pipelines.store.layout import PART_RE
+
+        if not self._has_events():
+            return {}
+        out: dict[str, int] = {}
+        with self._store() as store:
+            for path in store.files():
+                m = PART_RE.match(path.name)
+                if m and int(m.group(2)) > seq:
+                    t = path.parent.name.removeprefix("event_type=")
+                    out[t] = out.get(t, 0) + pq.ParquetFile(path).metadata.num_rows
+        return out
+
+    def envelope_stats(self) -> dict[str, int]:
+        """Counts over every visible event: events, distinct event ids, distinct seq, min and max seq."""
+        keys = ("events", "distinct_event_ids", "distinct_seq", "min_seq", "max_seq")
+        if not self._has_events():
+            return dict.fromkeys(keys, 0)
+        with self._store() as store:
+            files = [str(p) for p in store.files()]
+        if not files:
+            return dict.fromkeys(keys, 0)
+        con = duckdb.connect()
+        try:
+            row = con.execute(
+                "SELECT count(*), count(DISTINCT event_id), count(DISTINCT seq), min(seq), max(seq) "
+                "FROM read_parquet(?, union_by_name = true)",
+                [files],
+            ).fetchone()
+        finally:
+            con.close()
+        return {k: int(v or 0) for k, v in zip(keys, row, strict=True)}
+
+    def events(self, view: str, *, as_of: int | None = None) -> pl.DataFrame:
+        """Rows of one event type (CamelCase or snake_case name), envelope and payload columns,
+        in `seq` order; `as_of` keeps seq <= as_of (time travel). A type without events gives a
+        0-row frame with the type's columns."""
+        from pbd_model.events.base import event_type_named
+
+        cls = event_type_named(view)
+        if not self._has_events():
+            return empty_event_frame(view)
+        with self._store() as store:
+            table = store.read_table(cls.event_type, as_of=as_of)
+        return pl.from_arrow(table)
+
+    def write_derived(self, name: str, frame: pl.DataFrame, partition: str | None = None) -> Path:
+        """Atomically (re)write the derived table `derived/<name>.parquet`, or one partition of a
+        partitioned table, `derived/<name>/<partition, url-quoted>.parquet`."""
+        return atomic_write_parquet(frame, self.derived_path(name, partition))
+
+    def derived_path(self, name: str, partition: str | None = None) -> Path:
+        if partition is None:
+            return self.derived_dir / f"{name}.parquet"
+        return self.derived_dir / PARTITIONS_DIR / name / f"{urllib.parse.quote(partition, safe='')}.parquet"
+
+    def combine_partitions(self, name: str) -> tuple[Path, pl.DataFrame]:
+        """Rewrite `derived/<name>.parquet` as the union of every partition file of `name`."""
+        files = sorted((self.derived_dir / PARTITIONS_DIR / name).glob("*.parquet"))
+        frame = (
+            pl.concat([pl.read_parquet(f) for f in files], how="diagonal_relaxed")
+            if files
+            else pl.DataFrame()
+        )
+        return self.write_derived(name, frame), frame
+
+    def read_derived(self, name: str, partition: str | None = None) -> pl.DataFrame:
+        """A derived table written by an upstream asset (one partition of it with `partition`).
+
+        Raises:
+            StoreUnavailable: the table (or partition) has not been materialized yet.
+        """
+        path = self.derived_path(name, partition)
+        if path.is_file():
+            return pl.read_parquet(path)
+        raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
+
+    def action_ids(self) -> list[str]:
+        """Distinct action ids of the demonstrations and scenarios in the store (sorted)."""
+        ids: set[str] = set()
+        for view in ("demonstration_started", "scenario_sampled"):
+            frame = self.events(view)
+            if frame.height:
+                ids.update(frame["action_id"].drop_nulls().unique().to_list())
+        return sorted(ids)
+
+
+class RobotsResource(dg.ConfigurableResource):
+    """The robot models and the batched reachability engine (`robots/`).
+
+    Attributes:
+        chunk: poses per engine call (bounded memory for any N).
+    """
+
+    chunk: int = 200_000
+
+    def reachable(self, robot: str, arm: str, poses: np.ndarray) -> np.ndarray:
+        """(N,) bool: pose i (base frame, (N, 7) x, y, z, qx, qy, qz, qw) has an IK solution
+        within joint limits for `arm` of `robot`."""
+        import robots
+
+        model = _load_robot(robot)
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        out = np.zeros(len(poses), dtype=bool)
+        for i in range(0, len(poses), self.chunk):  # chunks of poses, not a loop over poses
+            ok, _q = robots.reachable(model.arm(arm), poses[i : i + self.chunk])
+            out[i : i + self.chunk] = ok
+        return out
+
+
+_ROBOTS: dict[str, Any] = {}
+
+
+def _load_robot(name: str) -> Any:
+    import robots
+
+    if name not in _ROBOTS:
+        _ROBOTS[name] = robots.load_robot(name)
+    return _ROBOTS[name]

@@ -1,0 +1,58 @@
+"""The Definitions load, hold every asset, check, the job and the sensor, and validate."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import dagster as dg
+
+from pipelines.definitions import JOB_NAME, build_definitions
+
+EXPECTED_ASSETS = {
+    "events",
+    "demonstrations",
+    "scenarios",
+    "resolved_poses",
+    "reachability",
+    "generalization_curve",
+    "coverage",
+    "score_ranking",
+    "success_tests",
+    "confidence_vs_difficulty",
+    "worker_times",
+    "learning_effect",
+    "questionnaire_summary",
+    "adaptation_effort",
+    "report",
+}
+
+
+def test_definitions_load_with_every_asset_check_job_and_sensor(tmp_path):
+    defs = build_definitions(tmp_path)
+    graph = defs.resolve_asset_graph()
+    assert {k.to_user_string() for k in graph.get_all_asset_keys()} == EXPECTED_ASSETS
+    assert len(graph.asset_check_keys) == 5
+    assert defs.resolve_job_def(JOB_NAME) is not None
+    assert defs.resolve_sensor_def("new_events").default_status == dg.DefaultSensorStatus.RUNNING
+    assert defs.resources["store"].data_dir == str(tmp_path.resolve())
+    parts = graph.get(dg.AssetKey("reachability")).partitions_def
+    assert isinstance(parts, dg.DynamicPartitionsDefinition) and parts.name == "action"
+
+
+def test_store_follows_pbd_data(monkeypatch, tmp_path):
+    monkeypatch.setenv("PBD_DATA", str(tmp_path))
+    assert build_definitions().resources["store"].data_dir == str(tmp_path.resolve())
+
+
+def test_dagster_definitions_validate_passes(tmp_path):
+    cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "pipelines.definitions"]
+    out = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "PBD_DATA": str(tmp_path), "DAGSTER_HOME": str(tmp_path)},
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "All code locations passed validation" in out.stderr + out.stdout
