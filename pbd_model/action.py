@@ -669,7 +669,10 @@ class Scenario:
                 if pose.frame != "base":
                     problems.append((f"landmark_poses[{lid!r}].frame", pose.frame, "must be 'base'"))
                     continue
-                out[lid] = pose.in_frame("base", landmark_frame_label(lid))
+                # An already-labelled pose is kept as is: relabelling re-normalises its quaternion,
+                # which may move the last bit and make "unchanged" landmarks differ.
+                label = landmark_frame_label(lid)
+                out[lid] = pose if pose.child == label else pose.in_frame("base", label)
             else:
                 try:
                     arr = as_pose_array(pose, where=f"{where}: landmark_poses[{lid!r}]")
