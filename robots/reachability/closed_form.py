@@ -2,20 +2,23 @@
 
 The layout (PR2 arms, and the Fetch arm, whose prismatic torso moves along the pan axis):
 shoulder pan (z), shoulder lift (y) offset from the pan axis by `a1` (and by `h` along it),
-upper-arm roll (x) about the upper arm, elbow flex (y) at distance `a2` from the lift axis, forearm
-roll (x), wrist flex (y) at distance `a3` from the elbow, wrist roll (x). The last three axes meet
-at the wrist centre, and the end effector sits `d_ee` along the wrist-roll x axis.
+upper-arm roll (x) about the upper arm, elbow flex (y) at distance `a2` from the lift axis,
+forearm roll (x), wrist flex (y) at distance `a3` from the elbow, wrist roll (x). The last three
+axes meet at the wrist centre; the end effector sits `d_ee` along the wrist-roll x axis.
 
-With the upper-arm roll q2 fixed (the free parameter of ROS's pr2_arm_kinematics, whose geometry
-this follows: Chitta's pr2_arm_ik), the wrist-centre position w (pan frame, the lift's z offset
-removed) decouples:
+`evaluate`: the upper-arm roll q2 is the free value (as in ROS's pr2_arm_kinematics, whose
+geometry this follows: Chitta's pr2_arm_ik). The wrist-centre position w (pan frame, the lift's
+z offset removed) then decouples:
 - its projection r = w . (cos q0, sin q0, 0) is linear in cos q3: 2 a1 r = |w|^2 + a1^2 - a2^2
-  - a3^2 - 2 a2 a3 cos q3, and its orthogonal part is sin q2 a3 sin q3, so r^2 + (a3 sin q2
-  sin q3)^2 = wx^2 + wy^2 is a quadratic in cos q3 (two roots, two signs of q3);
-- q0 follows from (r, a3 sin q2 sin q3) by a 2x2 solve and q1 from one atan2;
-- the wrist angles are the X-Y-X Euler angles of R_03^T R_target (two signs of q5).
-So every (pose, free value) gives at most 8 exact branches; `evaluate` returns them all with
-their joint-limit violation (0 for a solution within limits). Derivation and vectorisation are this project's own (numpy over all pairs).
+  - a3^2 - 2 a2 a3 cos q3, and its orthogonal part is a3 sin q2 sin q3, so r^2 + (a3 sin q2
+  sin q3)^2 = wx^2 + wy^2 is a quadratic in cos q3 (two roots, and the signs of q3 the elbow's
+  limits allow);
+- q0 follows from (r, a3 sin q2 sin q3) by a 2x2 solve, and q1 from one atan2;
+- the wrist angles are the X-Y-X Euler angles of R_03^T R_target (the signs of q5 allowed).
+`evaluate_pan`: the shoulder pan is the free value instead (better conditioned where the wrist
+centre is near the pan axis). Both return every branch with its joint-limit violation (0 for a
+solution within limits), so a search can tell near misses from hopeless values.
+Derivation and vectorisation are this project's own (numpy over all pairs).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ __all__ = [
     "NotThisLayout",
     "arm_geometry",
     "evaluate",
+    "evaluate_pan",
     "n_branches",
     "wrist_targets",
 ]
@@ -195,8 +199,8 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
     C = B0 * B0 - rho2 + k2
     sq = np.sqrt(np.maximum(Bq * Bq - 4.0 * A * C, 0.0))
     rho = np.sqrt(rho2)
-    signs5 = _signs(g, 5)
-    qs, vs = [], []
+    qs: list[FloatArray] = []
+    vs: list[FloatArray] = []
     for root in (1.0, -1.0):
         c3 = np.clip((-Bq + root * sq) / (2.0 * A), -1.0, 1.0)
         r = B0 + B1 * c3
@@ -210,42 +214,93 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
             q1, v1 = _wrap_to_limits(
                 g, 1, np.arctan2(-c2 * a3 * s3, a2 + a3 * c3) - np.arctan2(wz, r - a1))
             v_arm = np.maximum(np.maximum(miss, v0), np.maximum(v1, v3))
-            live = np.flatnonzero(v_arm <= prune)
-            for sg5 in signs5:
-                q = np.full((len(q2), 7), np.nan)
-                q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q0, q1, q2, q3
-                qs.append(q)
-                vs.append(v_arm.copy())
-            if live.size == 0:
-                continue
-            # wrist: M = R_03^T R = Ry(-q3) Rx(-q2) Ry(-q1) Rz(-q0) R = Rx(q4) Ry(q5) Rx(q6);
-            # only its first row and column (and M11, M21 at the singularity) are needed.
-            X = _forearm_frame(q0[live], q1[live], q2[live], q3[live])
-            Rl = R[live]
-            m00 = np.einsum("ni,ni->n", X[0], Rl[:, :, 0])
-            m10 = np.einsum("ni,ni->n", X[1], Rl[:, :, 0])
-            m20 = np.einsum("ni,ni->n", X[2], Rl[:, :, 0])
-            m01 = np.einsum("ni,ni->n", X[0], Rl[:, :, 1])
-            m02 = np.einsum("ni,ni->n", X[0], Rl[:, :, 2])
-            c5 = np.clip(m00, -1.0, 1.0)
-            sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
-            for b, sg5 in enumerate(signs5):
-                s5 = sg5 * sn5
-                q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
-                singular = np.abs(s5) < _SINGULAR
-                safe = np.where(singular, 1.0, s5)
-                q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
-                q6 = np.arctan2(m01 / safe, m02 / safe)
-                if singular.any():
-                    m11 = np.einsum("ni,ni->n", X[1], Rl[:, :, 1])
-                    m21 = np.einsum("ni,ni->n", X[2], Rl[:, :, 1])
-                    q6 = np.where(singular, np.arctan2(m21, m11), q6)
-                q4, v4 = _wrap_to_limits(g, 4, q4)
-                q6, v6 = _wrap_to_limits(g, 6, q6)
-                k = len(qs) - len(signs5) + b
-                qs[k][live, 4], qs[k][live, 5], qs[k][live, 6] = q4, q5, q6
-                vs[k][live] = np.maximum(np.maximum(vs[k][live], v5), np.maximum(v4, v6))
+            _wrist_branches(g, R, q0, q1, q2, q3, v_arm, prune, qs, vs)
     return np.stack(qs, axis=1), np.stack(vs, axis=1)
+
+
+def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
+                 prune: float = np.inf) -> tuple[FloatArray, FloatArray]:
+    """As `evaluate`, with the shoulder pan q0 (K,) as the free value instead of the roll.
+
+    With the pan fixed the lift axis is known: the wrist centre's distance from it gives cos q3,
+    its offset from the lift's xz plane gives sin q2 = P_y / (a3 sin q3) (two roll branches), and
+    q1 one atan2. This parameterisation is well conditioned exactly where the roll one is not
+    (wrist centre near the pan axis, where q0 moves fast with q2), so the engine uses both.
+    """
+    a1, a2, a3 = g.a1, g.a2, g.a3
+    wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+    c0, s0 = np.cos(q0), np.sin(q0)
+    px = c0 * wx + s0 * wy - a1
+    py = -s0 * wx + c0 * wy
+    d = np.sqrt(px * px + py * py + wz * wz)
+    d_in = np.clip(d, abs(a2 - a3), a2 + a3)
+    miss_d = np.abs(d - d_in) / POSITION_SCALE
+    c3 = np.clip((d_in * d_in - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), -1.0, 1.0)
+    sn3 = np.sqrt(np.maximum(0.0, 1.0 - c3 * c3))
+    q0w, v0 = _wrap_to_limits(g, 0, q0)
+    qs: list[FloatArray] = []
+    vs: list[FloatArray] = []
+    for sg3 in _signs(g, 3):
+        s3 = sg3 * sn3
+        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+        den = a3 * s3
+        safe = np.where(np.abs(den) < 1e-12, 1e-12, den)
+        s2_raw = py / safe
+        s2 = np.clip(s2_raw, -1.0, 1.0)
+        miss = np.maximum(miss_d, (np.abs(s2_raw) - 1.0).clip(0.0) * np.abs(den) / POSITION_SCALE)
+        a_s2 = np.arcsin(s2)
+        vx = a2 + a3 * c3
+        vz = -a3 * s3
+        for q2_raw in (a_s2, np.pi - a_s2):
+            q2, v2 = _wrap_to_limits(g, 2, q2_raw)
+            q1, v1 = _wrap_to_limits(
+                g, 1, np.arctan2(np.cos(q2_raw) * vz, vx) - np.arctan2(wz, px))
+            v_arm = np.maximum(np.maximum(miss, np.maximum(v0, v1)), np.maximum(v2, v3))
+            _wrist_branches(g, R, q0w, q1, q2, q3, v_arm, prune, qs, vs)
+    return np.stack(qs, axis=1), np.stack(vs, axis=1)
+
+
+def _wrist_branches(g: ArmGeometry, R: FloatArray, q0: FloatArray, q1: FloatArray,
+                    q2: FloatArray, q3: FloatArray, v_arm: FloatArray, prune: float,
+                    qs: list[FloatArray], vs: list[FloatArray]) -> None:
+    """Append the wrist branches (one per allowed sign of q5) of shoulder/elbow solutions."""
+    signs5 = _signs(g, 5)
+    live = np.flatnonzero(v_arm <= prune)
+    base = len(qs)
+    for _ in signs5:
+        q = np.full((len(q0), 7), np.nan)
+        q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q0, q1, q2, q3
+        qs.append(q)
+        vs.append(v_arm.copy())
+    if live.size == 0:
+        return
+    # M = R_03^T R = Rx(q4) Ry(q5) Rx(q6): only its first row and column (and M11, M21 at the
+    # singularity sin q5 = 0) are needed.
+    X = _forearm_frame(q0[live], q1[live], q2[live], q3[live])
+    Rl = R[live]
+    m00 = np.einsum("ni,ni->n", X[0], Rl[:, :, 0])
+    m10 = np.einsum("ni,ni->n", X[1], Rl[:, :, 0])
+    m20 = np.einsum("ni,ni->n", X[2], Rl[:, :, 0])
+    m01 = np.einsum("ni,ni->n", X[0], Rl[:, :, 1])
+    m02 = np.einsum("ni,ni->n", X[0], Rl[:, :, 2])
+    c5 = np.clip(m00, -1.0, 1.0)
+    sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
+    for b, sg5 in enumerate(signs5):
+        s5 = sg5 * sn5
+        q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
+        singular = np.abs(s5) < _SINGULAR
+        safe = np.where(singular, 1.0, s5)
+        q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
+        q6 = np.arctan2(m01 / safe, m02 / safe)
+        if singular.any():
+            m11 = np.einsum("ni,ni->n", X[1], Rl[:, :, 1])
+            m21 = np.einsum("ni,ni->n", X[2], Rl[:, :, 1])
+            q6 = np.where(singular, np.arctan2(m21, m11), q6)
+        q4, v4 = _wrap_to_limits(g, 4, q4)
+        q6, v6 = _wrap_to_limits(g, 6, q6)
+        k = base + b
+        qs[k][live, 4], qs[k][live, 5], qs[k][live, 6] = q4, q5, q6
+        vs[k][live] = np.maximum(np.maximum(vs[k][live], v5), np.maximum(v4, v6))
 
 
 def _forearm_frame(q0: FloatArray, q1: FloatArray, q2: FloatArray, q3: FloatArray

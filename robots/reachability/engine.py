@@ -29,6 +29,7 @@ bounded by chunk x cells x branches) on a few threads (numpy releases the GIL).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Final
@@ -44,6 +45,7 @@ from robots.reachability.closed_form import (
     ArmGeometry,
     arm_geometry,
     evaluate,
+    evaluate_pan,
     wrist_targets,
 )
 from robots.reachability.library import pose_library
@@ -72,7 +74,9 @@ class SearchPlan:
     """How the free values are searched.
 
     Attributes:
-        grid: level-0 cells per free dimension (PR2: roll; Fetch: torso, roll).
+        grid: level-0 cells per free dimension of the roll search (PR2: roll; Fetch: torso,
+            roll).
+        pan_grid: the same for the pan search, run on the poses the roll search leaves.
         split: children per dimension when a cell is refined.
         levels: refinement levels after level 0.
         beam: cells kept per pose per level.
@@ -82,6 +86,7 @@ class SearchPlan:
     """
 
     grid: tuple[int, ...]
+    pan_grid: tuple[int, ...]
     split: tuple[int, ...]
     levels: int
     beam: int
@@ -92,27 +97,36 @@ class SearchPlan:
 def search_plan(arm: Arm) -> SearchPlan:
     """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
-        return SearchPlan(grid=(3, 8), split=(3, 3), levels=4, beam=3, lipschitz=3.0)
-    return SearchPlan(grid=(8,), split=(4,), levels=4, beam=3, lipschitz=3.0)
+        return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
+                          lipschitz=3.0)
+    return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0)
 
 
 @dataclass(frozen=True, slots=True)
-class _Space:
-    """Free values: per dimension the range; `torso` True when dimension 0 is the torso."""
+class _Search:
+    """One parameterisation of the free values: per dimension the range and scale, the q
+    columns they are, and the closed form that takes them (its last free value)."""
 
+    name: str
     lo: FloatArray
     hi: FloatArray
     scale: FloatArray
     torso: bool
+    columns: tuple[int, ...]
+    solve: Callable[..., tuple[FloatArray, FloatArray]]
 
 
-def _space(arm: Arm, g: ArmGeometry) -> _Space:
-    k = g.offset + 2
-    lo2, hi2 = arm.lower[k], arm.upper[k]
-    if g.offset:
-        return _Space(np.array([arm.lower[0], lo2]), np.array([arm.upper[0], hi2]),
-                      np.array([TORSO_SCALE, 1.0]), True)
-    return _Space(np.array([lo2]), np.array([hi2]), np.array([1.0]), False)
+def _searches(arm: Arm, g: ArmGeometry) -> tuple[_Search, _Search]:
+    out = []
+    for name, k, fn in (("roll", g.offset + 2, evaluate), ("pan", g.offset, evaluate_pan)):
+        if g.offset:
+            out.append(_Search(name, np.array([arm.lower[0], arm.lower[k]]),
+                               np.array([arm.upper[0], arm.upper[k]]),
+                               np.array([TORSO_SCALE, 1.0]), True, (0, k), fn))
+        else:
+            out.append(_Search(name, np.array([arm.lower[k]]), np.array([arm.upper[k]]),
+                               np.array([1.0]), False, (k,), fn))
+    return out[0], out[1]
 
 
 def pose_errors(arm: Arm, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
@@ -134,66 +148,77 @@ def _wrapped_distance(arm: Arm, a: FloatArray, b: FloatArray) -> FloatArray:
 class _Chunk:
     """The search state of one chunk of unique poses."""
 
-    def __init__(self, arm: Arm, g: ArmGeometry, space: _Space, plan: SearchPlan,
-                 poses: FloatArray, seeds: FloatArray | None):
-        self.arm, self.g, self.space, self.plan = arm, g, space, plan
+    def __init__(self, arm: Arm, g: ArmGeometry, searches: tuple[_Search, _Search],
+                 plan: SearchPlan, poses: FloatArray, seeds: FloatArray | None):
+        self.arm, self.g, self.searches, self.plan = arm, g, searches, plan
         n = len(poses)
         self.R = geometry.quat_to_matrix(poses[:, 3:])
         self.p = poses[:, :3].copy()
         self.w, self.Rp = wrist_targets(g, self.R, self.p)
         self.seeds = seeds
-        self.free_columns = (0, g.offset + 2) if space.torso else (2,)
         self.ok = np.zeros(n, bool)
         self.q = np.full((n, arm.dof), np.nan)
 
     def run(self) -> None:
-        sp, plan = self.space, self.plan
+        plan = self.plan
         if self.seeds is not None:
             has = np.flatnonzero(np.isfinite(self.seeds).all(axis=1))
-            if has.size:
-                vals = np.clip(self.seeds[has][:, list(self.free_columns)], sp.lo, sp.hi)
-                self._evaluate(has, vals, refine_half=None)
-        todo = np.flatnonzero(~self.ok)
-        if plan.library_k and todo.size:
-            lib = pose_library(self.arm, self.free_columns, self.g.d_ee)
-            guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
-            self._evaluate(np.repeat(todo, plan.library_k), guess.reshape(-1, len(sp.lo)),
-                           refine_half=None)
-        # level 0: a regular grid of cell centres
-        axes = [sp.lo[d] + (np.arange(k) + 0.5) / k * (sp.hi[d] - sp.lo[d])
-                for d, k in enumerate(plan.grid)]
+            for sr in self.searches:
+                has = has[~self.ok[has]]
+                if has.size:
+                    vals = np.clip(self.seeds[has][:, list(sr.columns)], sr.lo, sr.hi)
+                    self._evaluate(sr, has, vals, refine_half=None)
+        if plan.library_k:
+            columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
+            lib = pose_library(self.arm, columns, self.g.d_ee)
+            for sr in self.searches:
+                todo = np.flatnonzero(~self.ok)
+                if todo.size == 0:
+                    break
+                guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
+                pick = [columns.index(c) for c in sr.columns]
+                self._evaluate(sr, np.repeat(todo, plan.library_k),
+                               guess[:, :, pick].reshape(-1, len(pick)), refine_half=None)
+        for sr, grid_size in zip(self.searches, (plan.grid, plan.pan_grid), strict=True):
+            todo = np.flatnonzero(~self.ok)
+            if todo.size == 0:
+                break
+            self._grid_search(sr, todo, grid_size)
+
+    def _grid_search(self, sr: _Search, todo: NDArray[np.intp], grid_size: tuple[int, ...]
+                     ) -> None:
+        """Level 0: a regular grid of cell centres; then refine the promising cells."""
+        plan = self.plan
+        axes = [sr.lo[d] + (np.arange(k) + 0.5) / k * (sr.hi[d] - sr.lo[d])
+                for d, k in enumerate(grid_size)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
-        half = (sp.hi - sp.lo) / (2.0 * np.asarray(plan.grid))
-        todo = np.flatnonzero(~self.ok)
+        half = (sr.hi - sr.lo) / (2.0 * np.asarray(grid_size))
         cell_pose = np.repeat(todo, len(grid))
         centres = np.tile(grid, (len(todo), 1))
         split = np.asarray(plan.split)
+        offs = [(np.arange(k) + 0.5) / k * 2.0 - 1.0 for k in split]
+        sub = np.stack(np.meshgrid(*offs, indexing="ij"), axis=-1).reshape(-1, len(offs))
         for level in range(plan.levels + 1):
-            if cell_pose.size == 0:
-                break
-            keep = self._evaluate(cell_pose, centres, refine_half=half)
+            keep = self._evaluate(sr, cell_pose, centres, refine_half=half)
             if level == plan.levels or keep is None:
                 break
             cell_pose, centres = cell_pose[keep], centres[keep]
             # children: split each kept cell into prod(split) sub-cells
-            offs = [(np.arange(k) + 0.5) / k * 2.0 - 1.0 for k in split]
-            sub = np.stack(np.meshgrid(*offs, indexing="ij"), axis=-1).reshape(-1, len(offs))
             centres = (centres[:, None, :] + sub[None, :, :] * half).reshape(-1, len(offs))
             cell_pose = np.repeat(cell_pose, len(sub))
             half = half / split
 
-    def _evaluate(self, cell_pose: NDArray[np.intp], centres: FloatArray,
+    def _evaluate(self, sr: _Search, cell_pose: NDArray[np.intp], centres: FloatArray,
                   refine_half: FloatArray | None) -> NDArray[np.intp] | None:
         """Evaluate cells; record solutions; return the cells to refine (None: none)."""
-        g, sp, plan = self.g, self.space, self.plan
+        plan = self.plan
         w = self.w[cell_pose]
-        if sp.torso:
+        if sr.torso:
             w[:, 2] -= centres[:, 0]
-        if refine_half is None:
-            threshold = 0.0
-        else:
-            threshold = plan.lipschitz * float(np.max(refine_half * sp.scale))
-        q, v = evaluate(g, w, self.Rp[cell_pose], centres[:, -1], prune=max(threshold, SOLVED))
+        threshold = 0.0 if refine_half is None else \
+            plan.lipschitz * float(np.max(refine_half * sr.scale))
+        q, v = sr.solve(self.g, w, self.Rp[cell_pose], centres[:, -1],
+                        prune=max(threshold, SOLVED))
         b = np.argmin(v, axis=1)
         rows = np.arange(len(b))
         vmin = v[rows, b]
@@ -281,7 +306,7 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     if n == 0:
         return np.zeros(0, bool), np.zeros((0, arm.dof))
     g = arm_geometry(arm)
-    space = _space(arm, g)
+    searches = _searches(arm, g)
     plan = plan or search_plan(arm)
     uniq, first, inverse = np.unique(P, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
@@ -289,7 +314,7 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
 
     def solve_chunk(b: tuple[int, int]) -> tuple[BoolArray, FloatArray]:
-        c = _Chunk(arm, g, space, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]])
+        c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]])
         c.run()
         return c.ok, c.q
 

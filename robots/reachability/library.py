@@ -1,10 +1,11 @@
 """A precomputed pose library per arm: FK of random joint configurations, looked up by nearest
-neighbour to give each target a first guess of the free values (roll; torso and roll).
+neighbour to give each target a first guess of the free values (pan, roll, and Fetch's torso).
 
-The library is a pure function of the arm and a fixed seed (built on first use, ~50 ms): LIBRARY_SIZE configurations uniform within the joint limits (continuous joints as angles in
-[-pi, pi)). Features are the wrist centre [m] (see `features`). A neighbour's free
-values are only a guess: the closed form at those values is exact, and a miss falls through to
-the grid search.
+The library is a pure function of the arm and a fixed seed, built on first use (~50 ms):
+LIBRARY_SIZE configurations uniform within the joint limits (continuous joints as angles in
+[-pi, pi)), indexed by their wrist centre [m] (see `features`). A neighbour's free values are
+only a guess: the closed form at those values is exact, and a miss falls through to the grid
+search.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ def mixed_targets(arm: Arm, n: int, rng: np.random.Generator, reachable_share: f
     """
     q = rng.uniform(arm.lower, arm.upper, (n, arm.dof))
     poses = fk(arm, q)
-    n_fk = int(round(reachable_share * n))
+    n_fk = round(reachable_share * n)
     from_fk = np.zeros(n, bool)
     from_fk[:n_fk] = True
     m = n - n_fk

@@ -1,0 +1,130 @@
+"""`pbd bench reachability`: the reachability engine against the naive per-pose Pinocchio loop.
+
+Builds a mixed target set (`robots.reachability.targets.mixed_targets`: about two thirds FK of
+random valid configurations, the rest perturbed out of reach), runs the engine on all of it
+(after one small warm-up call that builds the arm's pose library, a once-per-process cost that is
+reported separately), and, on subsamples in the same run, the naive per-pose Pinocchio CLIK loop
+a user would write and the reference solver (multi-start CLIK, then a dense closed-form sweep).
+Prints queries/s of engine and naive loop, their ratio, agreement with the reference and false
+positives (engine solutions that fail Pinocchio's own FK check or the limits: all of them are
+checked, not just the subsample). With --json the last line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from robots import ROBOT_NAMES, load_robot, reachable
+from robots.kinematics import within_limits
+from robots.reachability import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, search_plan
+from robots.reachability.reference import naive_reachable, pin_pose_errors, reference_reachable
+from robots.reachability.targets import mixed_targets
+
+__all__ = ["TARGETS", "register", "run"]
+
+TARGETS = {  # the issue's targets on this machine's 2 cores at N = 100,000
+    "pr2": {"queries_per_s": 150_000, "agreement": 0.999, "false_positives": 0, "ratio": 150},
+    "fetch": {"queries_per_s": 50_000, "agreement": 0.999, "false_positives": 0},
+}
+
+
+def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed: int) -> dict:
+    """Run the benchmark and return its figures."""
+    arm = load_robot(robot).arm(arm_name)
+    rng = np.random.default_rng(seed)
+    poses, from_fk, _ = mixed_targets(arm, n, rng)
+    t = time.perf_counter()
+    reachable(arm, poses[:64])
+    warmup_s = time.perf_counter() - t
+    t = time.perf_counter()
+    ok, q = reachable(arm, poses)
+    engine_s = time.perf_counter() - t
+    perr, rerr = pin_pose_errors(arm, q[ok], poses[ok])
+    certified = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
+    certified &= within_limits(arm, q[ok], tol=0.0)
+    false_positives = int((~certified).sum())
+    sub_rng = np.random.default_rng(seed + 1)
+    naive_idx = sub_rng.choice(n, size=min(naive_n, n), replace=False)
+    t = time.perf_counter()
+    naive_ok, _ = naive_reachable(arm, poses[naive_idx], np.random.default_rng(seed + 2))
+    naive_s = time.perf_counter() - t
+    ref_idx = sub_rng.choice(n, size=min(reference_n, n), replace=False)
+    dense = {"dense_roll": 2048, "dense_torso": 1} if arm.torso is not None else \
+        {"dense_roll": 512, "dense_torso": 24}
+    t = time.perf_counter()
+    ref_ok, _ = reference_reachable(arm, poses[ref_idx], np.random.default_rng(seed + 3), **dense)
+    reference_s = time.perf_counter() - t
+    engine_qps = n / engine_s
+    naive_qps = len(naive_idx) / naive_s
+    agree = ok[ref_idx] == ref_ok
+    return {
+        "benchmark": "reachability",
+        "robot": robot,
+        "arm": arm.name,
+        "n": n,
+        "cpus": os.cpu_count(),
+        "engine_s": round(engine_s, 4),
+        "engine_queries_per_s": round(engine_qps, 1),
+        "engine_warmup_s": round(warmup_s, 4),
+        "engine_reachable_share": round(float(ok.mean()), 5),
+        "engine_reachable_share_of_fk_targets": round(float(ok[from_fk].mean()), 5),
+        "naive_n": len(naive_idx),
+        "naive_queries_per_s": round(naive_qps, 2),
+        "ratio_engine_to_naive": round(engine_qps / naive_qps, 1),
+        "reference_n": len(ref_idx),
+        "reference_s": round(reference_s, 2),
+        "agreement_with_reference": round(float(agree.mean()), 5),
+        "engine_misses_vs_reference": int((ref_ok & ~ok[ref_idx]).sum()),
+        "engine_only_vs_reference": int((ok[ref_idx] & ~ref_ok).sum()),
+        "false_positives": false_positives,
+        "naive_reachable_share": round(float(naive_ok.mean()), 4),
+        "plan": repr(search_plan(arm)),
+        "targets": TARGETS[robot],
+    }
+
+
+def _run(args: argparse.Namespace) -> int:
+    r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed)
+    target = r["targets"]
+    lines = [
+        f"reachability benchmark: {r['robot']} {r['arm']} arm, N = {r['n']:,} mixed targets "
+        f"({r['engine_reachable_share']:.1%} reachable)",
+        f"  engine        {r['engine_queries_per_s']:>12,.0f} queries/s  "
+        f"({r['engine_s']:.3f} s; one-time warm-up {r['engine_warmup_s']:.3f} s)"
+        f"   target >= {target['queries_per_s']:,}",
+        f"  naive loop    {r['naive_queries_per_s']:>12,.1f} queries/s  "
+        f"(Pinocchio CLIK per pose, {r['naive_n']} poses)",
+        f"  ratio         {r['ratio_engine_to_naive']:>12,.1f} x"
+        + (f"   target >= {target['ratio']}" if "ratio" in target else ""),
+        f"  agreement     {r['agreement_with_reference']:>12.3%}  with the reference on "
+        f"{r['reference_n']} poses ({r['engine_misses_vs_reference']} missed, "
+        f"{r['engine_only_vs_reference']} found only by the engine)   target >= "
+        f"{target['agreement']:.1%}",
+        f"  false positives {r['false_positives']:>10d}  (all {int(r['engine_reachable_share'] * r['n'])}"
+        f" engine solutions checked by Pinocchio FK and limits)   target 0",
+    ]
+    print("\n".join(lines))
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "reachability",
+        help="reachability engine vs the naive per-pose Pinocchio loop and the reference",
+        description="Example: pbd bench reachability --robot pr2 --n 100000 --json",
+    )
+    p.add_argument("--robot", choices=ROBOT_NAMES, default="pr2")
+    p.add_argument("--arm", default="right")
+    p.add_argument("--n", type=int, default=100_000, help="targets for the engine (default 100000)")
+    p.add_argument("--naive-n", type=int, default=200, help="subsample for the naive loop")
+    p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
+    p.add_argument("--seed", type=int, default=2014)
+    p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.set_defaults(func=_run)

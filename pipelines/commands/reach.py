@@ -1,0 +1,158 @@
+"""`pbd reach`: which poses of a file an arm can reach, with one joint solution each.
+
+Input: CSV or Parquet (by extension: .csv, .parquet, .pq) with columns x, y, z, qx, qy, qz, qw:
+end-effector poses (metres, unit quaternions, scalar last) in the robot's base frame
+(`base_link`; for the PR2 the wrist roll link's pose, as in the 2014 data). Other columns are
+ignored. Output (same choice of formats, by the output's extension): one row per input row,
+`reachable` (bool) and `q0..q{dof-1}` (rad, or m for Fetch's torso q0; NaN where unreachable).
+Bad input names the row (0-based data row), the column and the value, and writes nothing; the
+output is written to a temporary file in the target folder and renamed into place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from pbd_model.errors import PbdError, ValidationError
+from pbd_model.geometry import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
+from robots import ARM_SIDES, ROBOT_NAMES, load_robot, reachable
+
+__all__ = ["read_poses", "register", "write_result"]
+
+_FORMATS: Final = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}
+_MAX_REPORTED: Final = 20
+
+
+def _format(path: Path, role: str) -> str:
+    fmt = _FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise ValidationError.from_problems(
+            role, [(str(path), path.suffix, f"expected one of {', '.join(_FORMATS)}")])
+    return fmt
+
+
+def read_poses(path: Path) -> np.ndarray:
+    """Read and validate the (N, 7) poses of a CSV or Parquet file.
+
+    Raises:
+        ValidationError: unreadable file, missing columns, non-numeric or non-finite values,
+            non-unit quaternions; every problem named by row, column and value (first 20).
+    """
+    fmt = _format(path, "--in")
+    try:
+        table = pacsv.read_csv(path) if fmt == "csv" else pq.read_table(path)
+    except (OSError, pa.ArrowException) as err:
+        raise ValidationError.from_problems("--in", [(str(path), "", f"cannot read: {err}")]) \
+            from None
+    missing = [c for c in POSE_COLUMNS if c not in table.column_names]
+    if missing:
+        raise ValidationError.from_problems(
+            f"--in {path}", [("columns", table.column_names,
+                              f"missing {', '.join(missing)}; need {', '.join(POSE_COLUMNS)}")])
+    problems: list[tuple[str, object, str]] = []
+    cols = []
+    for c in POSE_COLUMNS:
+        col = table.column(c)
+        try:
+            arr = pc.cast(col, pa.float64()).to_numpy(zero_copy_only=False)
+        except pa.ArrowException:
+            values = col.to_pylist()
+            for i, v in enumerate(values):
+                try:
+                    float(v)
+                except (TypeError, ValueError):
+                    problems.append((f"row {i} column {c}", v, "not a number"))
+            arr = np.full(len(values), np.nan)
+        else:
+            arr = np.where(np.asarray(pc.is_null(col)), np.nan, arr) if col.null_count else arr
+            for i in np.flatnonzero(~np.isfinite(arr)):
+                problems.append((f"row {i} column {c}", table.column(c)[int(i)].as_py(),
+                                 "must be a finite number"))
+        cols.append(arr)
+    poses = np.stack(cols, axis=1) if cols else np.zeros((0, 7))
+    if not problems:
+        norm = np.linalg.norm(poses[:, 3:], axis=1)
+        for i in np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE):
+            problems.append((f"row {i} columns qx..qw", poses[i, 3:].tolist(),
+                             f"quaternion norm {norm[i]:.6g}, expected 1 +/- "
+                             f"{QUATERNION_NORM_TOLERANCE:g}"))
+    if problems:
+        more = len(problems) - _MAX_REPORTED
+        head = problems[:_MAX_REPORTED]
+        if more > 0:
+            head.append(("...", more, "more problems"))
+        raise ValidationError.from_problems(f"--in {path}", head)
+    return poses
+
+
+def write_result(path: Path, ok: np.ndarray, q: np.ndarray) -> None:
+    """Write `reachable` and q0.. atomically (temporary file in the same folder, then rename)."""
+    fmt = _format(path, "--out")
+    table = pa.table({"reachable": pa.array(ok, pa.bool_()),
+                      **{f"q{j}": pa.array(q[:, j], pa.float64()) for j in range(q.shape[1])}})
+    folder = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        if fmt == "csv":
+            pacsv.write_csv(table, tmp)
+        else:
+            pq.write_table(table, tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dfd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def _run(args: argparse.Namespace) -> int:
+    src, dst = Path(args.inp), Path(args.out)
+    _format(dst, "--out")
+    if not dst.parent.is_dir() and str(dst.parent):
+        raise PbdError(f"--out {dst}: folder {dst.parent} does not exist")
+    robot = load_robot(args.robot)
+    arm = robot.arm(args.arm)
+    poses = read_poses(src)
+    t0 = time.perf_counter()
+    ok, q = reachable(arm, poses)
+    dt = time.perf_counter() - t0
+    write_result(dst, ok, q)
+    share = f" ({100.0 * ok.mean():.1f} %)" if len(ok) else ""
+    print(f"{args.robot} {arm.name} arm: {int(ok.sum())} of {len(ok)} poses reachable{share} "
+          f"in {dt:.2f} s -> {dst}", file=sys.stdout)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "reach",
+        help="reachability and joint solutions of end-effector poses (CSV or Parquet)",
+        description="Example: pbd reach --robot pr2 --arm right --in poses.csv --out reach.parquet"
+                    "  (columns x, y, z, qx, qy, qz, qw in base_link; output: reachable, q0..)",
+    )
+    p.add_argument("--robot", required=True, choices=ROBOT_NAMES)
+    p.add_argument("--arm", default="right", choices=ARM_SIDES,
+                   help="arm (Fetch's single arm is 'right'); default right")
+    p.add_argument("--in", dest="inp", required=True, metavar="POSES",
+                   help="CSV or Parquet with columns x, y, z, qx, qy, qz, qw")
+    p.add_argument("--out", required=True, metavar="RESULT",
+                   help="CSV or Parquet to write: reachable, q0..")
+    p.set_defaults(func=_run)
