@@ -236,6 +236,7 @@ class Step:
             problems.append(("frame", frame, "expected a FrameRef"))
             frame = None
         pose = self.pose
+        arr = None if isinstance(pose, Pose) else _one_pose(pose, problems)
         if isinstance(pose, Pose):
             if frame is None:
                 try:
@@ -250,14 +251,10 @@ class Step:
         if problems:
             raise ValidationError.from_problems(where, problems)
         frame = frame or _BASE
-        if isinstance(pose, Pose):
-            if pose.child != step_frame_label(self.id):
-                pose = pose.in_frame(frame.label, step_frame_label(self.id))
-        else:
-            arr = as_pose_array(pose, where=f"{where}: pose")
-            if arr.shape[0] != 1:
-                raise ValidationError(f"{where}: pose: expected one pose (7,), got shape {arr.shape}")
-            pose = Pose.from_array(arr[0], frame.label, step_frame_label(self.id))
+        if arr is not None:
+            pose = Pose.from_array(arr, frame.label, step_frame_label(self.id))
+        elif pose.child != step_frame_label(self.id):
+            pose = pose.in_frame(frame.label, step_frame_label(self.id))
         object.__setattr__(self, "arm", arm)
         object.__setattr__(self, "gripper", gripper)
         object.__setattr__(self, "joints", joints)
@@ -295,6 +292,19 @@ def _plain(v: object) -> object:
         return np.asarray(v).tolist()
     except Exception:
         return repr(v)
+
+
+def _one_pose(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
+    """A (7,) pose array of `value`, or None with its problems appended (listed with the rest)."""
+    try:
+        arr = as_pose_array(value, where="pose")
+    except ValidationError as err:
+        problems.extend(err.problems or [("pose", _plain(value), str(err))])
+        return None
+    if arr.shape[0] != 1:
+        problems.append(("pose", arr.shape, "expected one pose (7,)"))
+        return None
+    return arr[0]
 
 
 # --------------------------------------------------------------------------- resolution plan

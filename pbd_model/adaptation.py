@@ -355,6 +355,28 @@ class ChangeFrame(_EditBase):
         _scenario(self.scenario, p)
         _raise(self, p)
 
+    @classmethod
+    def to_predecessor(
+        cls, demo: Demonstration, step_id: str, gesture_id: str, scenario: Scenario | None = None
+    ) -> ChangeFrame:
+        """The default step frame of PbD+A: relative to the step before it in its arm's order.
+
+        The predecessor's id is fixed in the edit now, so a later reorder does not change it.
+
+        Raises:
+            InvalidEdit: an unknown step, or the first step of its arm (it has no predecessor).
+        """
+        try:
+            prev = demo.predecessor(step_id)
+        except ValidationError as err:
+            raise InvalidEdit(f"change_frame edit (gesture {gesture_id!r}): {err}") from None
+        if prev is None:
+            raise InvalidEdit(
+                f"change_frame edit (gesture {gesture_id!r}) on demonstration {demo.id!r}: "
+                f"step_id={step_id!r}: the first step of its arm has no predecessor"
+            )
+        return cls(step_id, FrameRef.step(prev.id), gesture_id, scenario)
+
     def apply(self, demo: Demonstration) -> Demonstration:
         _require(demo, self, "step_id", (self.step_id,))
         f = self.frame

@@ -131,15 +131,16 @@ class Landmark:
         elif (dims < 0).any():
             problems.append(("dims", dims.tolist(), "must be >= 0 m"))
         pose = self.pose
-        if isinstance(pose, Pose) and pose.frame != "base":
-            problems.append(("pose.frame", pose.frame, "a landmark pose is expressed in 'base'"))
+        arr = None
+        if isinstance(pose, Pose):
+            if pose.frame != "base":
+                problems.append(("pose.frame", pose.frame, "a landmark pose is expressed in 'base'"))
+        else:
+            arr = _one_pose(pose, problems)
         if problems:
             raise ValidationError.from_problems(where, problems)
-        if not isinstance(pose, Pose):
-            arr = as_pose_array(pose, where=f"{where}: pose")
-            if arr.shape[0] != 1:
-                raise ValidationError(f"{where}: pose: expected one pose (7,), got shape {arr.shape}")
-            pose = Pose.from_array(arr[0], "base", landmark_frame_label(self.id))
+        if arr is not None:
+            pose = Pose.from_array(arr, "base", landmark_frame_label(self.id))
         elif pose.child != landmark_frame_label(self.id):
             pose = pose.in_frame("base", landmark_frame_label(self.id))
         object.__setattr__(self, "dims", _readonly(dims))
@@ -174,6 +175,19 @@ def _plain(v: object) -> object:
         return np.asarray(v).tolist()
     except Exception:
         return repr(v)
+
+
+def _one_pose(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
+    """A (7,) pose array of `value`, or None with its problems appended (listed with the rest)."""
+    try:
+        arr = as_pose_array(value, where="pose")
+    except ValidationError as err:
+        problems.extend(err.problems or [("pose", _plain(value), str(err))])
+        return None
+    if arr.shape[0] != 1:
+        problems.append(("pose", arr.shape, "expected one pose (7,)"))
+        return None
+    return arr[0]
 
 
 # --------------------------------------------------------------------------- matching

@@ -337,3 +337,12 @@ def test_match_scene_uses_the_stored_threshold_and_places_matched_objects():
     strict = Demonstration("d", demo.all_steps, demo.landmarks, match_threshold_l1_m=0.001)
     with pytest.raises(UnmatchedLandmark, match=r"'box'.*best candidate 'obj7'"):
         strict.match_scene([seen])
+
+
+def test_step_and_landmark_list_every_problem_at_once():
+    with pytest.raises(ValidationError) as err:
+        Step("", "middle", [0, 0, np.nan, 0, 0, 0, 1])
+    assert {p[0] for p in err.value.problems} == {"id", "arm", "pose[0].z"}
+    with pytest.raises(ValidationError) as err:
+        Landmark("box", (0.1, -0.2, 0.1), [0, 0, 0, 0, 0, 0, 0.5])
+    assert "dims=" in str(err.value) and "norm 0.5" in str(err.value)

@@ -412,3 +412,15 @@ def test_change_frame_defaults_to_the_recorded_scene():
     shifted = after.resolve(demo.recorded_scenario().moved("box", from_xyz_rpy([0.5, 0.2, 0.75, 0, 0, 0])))
     np.testing.assert_allclose(shifted[0, :3], [0.6, 0.2, 0.9], atol=1e-12)
 
+
+
+def test_to_predecessor_fixes_the_predecessor_id_so_reorder_does_not_change_it():
+    demo = pick_and_place()
+    edit = ChangeFrame.to_predecessor(demo, "s3", "g")
+    assert edit.frame == FrameRef.step("s2")
+    after = apply_edits(demo, [edit, Reorder("right", ("s2", "s1", "s4", "s3", "s5", "s6"), "g2")])
+    assert after.step("s3").frame == FrameRef.step("s2")  # still s2, now two steps before it
+    with pytest.raises(InvalidEdit, match="no predecessor"):
+        ChangeFrame.to_predecessor(demo, "s1", "g")
+    with pytest.raises(InvalidEdit, match="'zz'"):
+        ChangeFrame.to_predecessor(demo, "zz", "g")
