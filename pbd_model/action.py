@@ -894,7 +894,14 @@ def auto_frame(
 ) -> FrameRef:
     """The frame a pose saved at T_base_gripper gets: the nearest landmark within radius_m
     (distance from the gripper position to the landmark centre, inclusive), else the base."""
-    p = T_base_gripper.position if isinstance(T_base_gripper, Pose) else as_pose_array(T_base_gripper)[0, :3]
+    if isinstance(T_base_gripper, Pose):
+        if T_base_gripper.frame != "base":
+            raise ValidationError(
+                f"auto_frame: T_base_gripper.frame={T_base_gripper.frame!r}: must be 'base'"
+            )
+        p = T_base_gripper.position
+    else:
+        p = as_pose_array(T_base_gripper, where="T_base_gripper")[0, :3]
     lm = nearest_landmark(p, landmarks, radius_m)
     return _BASE if lm is None else FrameRef.landmark(lm.id)
 

@@ -17,6 +17,8 @@ Decisions:
 - Change frame, group and move group keep absolute poses in one scenario: the one given, else the
   demonstration's recorded scene (its landmarks as recorded). In another scenario the result
   differs wherever the old and new frames move differently, which is the point of changing it.
+- `ChangeFrame.to_predecessor` builds the paper's default step frame (the step before it) with
+  the predecessor's id fixed in the edit, so a later reorder does not silently change it.
 - Group takes a run of consecutive steps of one arm; the first keeps its frame (the anchor), each
   other step becomes relative to its predecessor (`FrameRef.step(previous id)`).
 - Move group applies one rigid motion in the base frame to the steps listed: a translation

@@ -346,3 +346,8 @@ def test_step_and_landmark_list_every_problem_at_once():
     with pytest.raises(ValidationError) as err:
         Landmark("box", (0.1, -0.2, 0.1), [0, 0, 0, 0, 0, 0, 0.5])
     assert "dims=" in str(err.value) and "norm 0.5" in str(err.value)
+
+
+def test_auto_frame_needs_a_pose_in_base():
+    with pytest.raises(ValidationError, match=r"T_base_gripper\.frame='landmark:box'"):
+        auto_frame(Pose.from_array(IDENTITY, frame="landmark:box"), [make_landmark()])
