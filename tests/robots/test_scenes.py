@@ -1,0 +1,75 @@
+"""Scenes: the 2014 tabletop's numbers recomputed from the data; the PbD+A Fetch setup."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbd_model.landmarks import dimension_distances
+from robots import pbda, scenes
+
+
+@pytest.mark.realdata
+def test_the_2014_table_height_and_region_are_what_the_data_says(dataset_2014):
+    rows = []
+    for path in dataset_2014.glob("**/Action*.txt"):
+        for line in path.read_text().splitlines():
+            if line.strip():
+                rows.append([float(v) for v in line.split(",")])
+    a = np.array(rows)
+    assert len(a) == 4450
+    assert np.abs(a[:, 3:5]).max() == 0.0  # upright boxes: bottom = z - h/2
+    bottoms = np.unique(np.round(a[:, 2] - a[:, 9] / 2, 6))
+    assert len(bottoms) == 5
+    assert np.median(bottoms) == pytest.approx(scenes.TABLE_2014_HEIGHT_M, abs=1e-6)
+    assert np.ptp(bottoms) / 2 < scenes.TABLE_2014_TOLERANCE_M
+    yaw = 2 * np.arctan2(a[:, 5], a[:, 6])
+    hx = np.abs(np.cos(yaw)) * a[:, 7] / 2 + np.abs(np.sin(yaw)) * a[:, 8] / 2
+    hy = np.abs(np.sin(yaw)) * a[:, 7] / 2 + np.abs(np.cos(yaw)) * a[:, 8] / 2
+    assert (a[:, 0] - hx).min() == pytest.approx(scenes.TABLE_2014_X_M[0], abs=1e-4)
+    assert (a[:, 0] + hx).max() == pytest.approx(scenes.TABLE_2014_X_M[1], abs=1e-4)
+    assert (a[:, 1] - hy).min() == pytest.approx(scenes.TABLE_2014_Y_M[0], abs=1e-4)
+    assert (a[:, 1] + hy).max() == pytest.approx(scenes.TABLE_2014_Y_M[1], abs=1e-4)
+
+
+def test_the_pbda_setup_has_the_papers_dimensions():
+    b, surface = scenes.pbda_bin("right")
+    assert b.dims_m == (0.47, 0.32, 0.20) and b.bottom_m == surface.height_m == 0.365
+    assert b.xy_m[1] < 0  # to the robot's right
+    table = scenes.pbda_table()
+    assert table.height_m == 0.745
+    box = scenes.box("b", (0.7, 0.0))
+    np.testing.assert_allclose(box.dims, [0.075, 0.065, 0.07])
+    assert box.pose[2] - box.dims[2] / 2 == pytest.approx(0.745)
+
+
+def test_boxes_are_ten_cm_apart_left_to_right():
+    ys = [o.pose[1] for o in scenes.pbda_boxes(3)]
+    np.testing.assert_allclose(np.diff(ys), [-0.10, -0.10])
+
+
+def test_the_bath_toy_matches_a_box_landmark_but_is_not_a_box():
+    toy = scenes.bath_toy("toy", (0.7, 0.1))
+    d = dimension_distances(toy.dims, np.array(scenes.BOX_DIMS_M))[0, 0]
+    assert d < 0.075
+    assert len(toy.parts) == 2
+    corners = toy.corners_base()
+    assert corners[:, 2].min() == pytest.approx(0.745) and corners[:, 2].max() == pytest.approx(0.745 + 0.085)
+
+
+def test_objects_dropped_in_the_bin_stack_and_objects_on_the_table_rest_on_it():
+    scene = pbda.start_scene(1, "target")
+    b = scene.bin("bin_right")
+    assert scene.support_height(b.xy_m) == pytest.approx(b.floor_m)
+    assert scene.support_height((0.7, 0.1)) == pytest.approx(0.745 + 0.07)  # on top of box1
+    assert scene.support_height((0.7, 0.3)) == pytest.approx(0.745)
+    assert scene.support_height((-1.0, 0.0)) == 0.0
+
+
+def test_the_scenes_reject_bad_input():
+    with pytest.raises(Exception, match="dims"):
+        scenes.SceneObject("x", np.array([0.1, -0.1, 0.1]), np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    with pytest.raises(Exception, match="used more than once"):
+        scenes.Scene("s", (scenes.pbda_table(),), (), (scenes.box("a", (0.7, 0)), scenes.box("a", (0.7, 0.1))))
+    with pytest.raises(Exception, match="side"):
+        scenes.pbda_bin("up")
