@@ -19,11 +19,10 @@ What is recorded (decisions the issue left open):
   called once per (robot, arm) over every pose of every recording.
 """
 
-from __future__ import annotations
 
 import time
 import urllib.parse
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -44,7 +43,7 @@ __all__ = [
     "EVENT_VIEWS",
     "INDEX_COLUMNS",
     "RECORDINGS_DIR",
-    "RECORDING_WORKERS",
+    "RecordingsConfig",
     "build_recordings",
     "plan_recordings",
     "recording_file_name",
@@ -195,7 +194,11 @@ def _clock(edit_times: Sequence, opened_at) -> list[float]:
 
 
 def plan_recordings(
-    demos: pl.DataFrame, scenarios: pl.DataFrame, events: Mapping[str, pl.DataFrame]
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    events: Mapping[str, pl.DataFrame],
+    *,
+    only: Collection[str] | None = None,
 ) -> tuple[dict[str, ReachabilityJob], list[_Planned]]:
     """Every recording to write, queued on one `ReachabilityJob` per robot.
 
@@ -250,12 +253,18 @@ def plan_recordings(
     jobs: dict[str, ReachabilityJob] = {}
     planned: list[_Planned] = []
 
+    wanted = None if only is None else set(only)
+
     def queue(robot: str, row: dict, **kwargs) -> None:
+        if wanted is not None and row["recording_id"] not in wanted:
+            return
         job = jobs.setdefault(robot, ReachabilityJob())
         job.add(**kwargs)
         planned.append(_Planned(row | {"robot": robot}, robot, len(job.items) - 1))
 
     def skip(row: dict, note: str) -> None:
+        if wanted is not None and row["recording_id"] not in wanted:
+            return
         planned.append(_Planned(row | {"status": "skipped", "note": note}))
 
     def base_row(rid: str, kind: str, demo_id: str | None, scenario_id: str | None) -> dict:
@@ -400,13 +409,19 @@ def build_recordings(
     *,
     workers: int = 2,
     with_robot: bool = True,
+    only: Collection[str] | None = None,
 ) -> pl.DataFrame:
     """Write every recording under `<data_dir>/recordings/` and return the index table.
+
+    Args:
+        workers: processes writing files (1: in this process).
+        with_robot: draw the robot model (its meshes are ~1.1 MB of each PR2 file).
+        only: restrict to these recording ids (None: all).
 
     Raises:
         ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
     """
-    jobs, planned = plan_recordings(demos, scenarios, events)
+    jobs, planned = plan_recordings(demos, scenarios, events, only=only)
     scenes_by_robot: dict[str, list[RecordingScene]] = {}
     for name, job in jobs.items():
         model, reach, dof = _robot_inputs(name)
@@ -476,12 +491,28 @@ def scene_for(
 # ----------------------------------------------------------------------------------- the asset
 
 
-def _materialize(store: EventStoreResource) -> tuple[pl.DataFrame, dict[str, object]]:
+class RecordingsConfig(dg.Config):
+    """Run configuration of the `recordings` asset.
+
+    Attributes:
+        robot_meshes: draw the robot model (URDF meshes, ~1.1 MB of every PR2 file).
+        workers: processes writing the files.
+    """
+
+    robot_meshes: bool = True
+    workers: int = 2
+
+
+def _materialize(
+    store: EventStoreResource, config: RecordingsConfig
+) -> tuple[pl.DataFrame, dict[str, object]]:
     t0 = time.perf_counter()
     demos = store.read_derived("demonstrations")
     scenarios = store.read_derived("scenarios")
     events = {view: store.events(view) for view in EVENT_VIEWS}
-    index = build_recordings(demos, scenarios, events, store.root, workers=RECORDING_WORKERS)
+    index = build_recordings(
+        demos, scenarios, events, store.root, workers=config.workers, with_robot=config.robot_meshes
+    )
     path = store.write_derived("recordings", index)
     written = index.filter(pl.col("status") == "written")
     meta = {
@@ -495,21 +526,18 @@ def _materialize(store: EventStoreResource) -> tuple[pl.DataFrame, dict[str, obj
     return index, meta
 
 
-RECORDING_WORKERS: Final = 2  # processes writing .rrd files (the target machine has 2 cores)
-
-
 @dg.asset(
     name="recordings",
     deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios")],
     group_name="recordings",
     kinds={"rerun"},
 )
-def recordings_asset(store: EventStoreResource) -> dg.MaterializeResult:
+def recordings_asset(config: RecordingsConfig, store: EventStoreResource) -> dg.MaterializeResult:
     """A rerun recording (<data>/recordings/<id>.rrd) of every seed in its scene, every crowd
     fix in its query scenario (with its edit timeline) and every execution whose demonstration
     and scenario are known; the index is `derived/recordings.parquet` (`recordings` in
     `pbd sql`). Open one with `pbd replay ID --spawn` or `rerun FILE`."""
-    index, meta = _materialize(store)
+    index, meta = _materialize(store, config)
     return dg.MaterializeResult(
         metadata={"dagster/row_count": index.height, **meta, "path": dg.MetadataValue.path(meta["path"])}
     )

@@ -11,7 +11,8 @@ Layout (everything spatial is under `/world`, whose frame is the robot's base fr
     /world/steps/{arm}/landmark_links LineStrips3D: thick green line, landmark-relative step -> landmark
     /world/current_step               Points3D on `step`: the step being executed
     /world/{robot}/...                the URDF model (visual geometry, static), if a posture is given
-    /world/robot_joints/{joint}       Transform3D on `step`: the joint's transform (named frames)
+    /world/robot_joints               Transform3D on `step`: one row per (step, joint), each the
+                                      joint's parent -> child link transform (named frames)
     /step_list                        TextDocument (markdown): the step list, current step marked
     /metrics/unreachable_steps        Scalars: unreachable steps (so far on `step`, total on `edit`)
 

@@ -25,7 +25,7 @@ from dashboards.recordings.scene import RobotPosture, StepTable
 from pbd_model.errors import ValidationError
 from pbd_model.geometry import compose, from_xyz_rpy, identity, invert
 
-__all__ = ["log_robot", "ros_package_root"]
+__all__ = ["joint_transforms", "log_robot", "ros_package_root"]
 
 _PACKAGE_URI = re.compile(r'filename="package://([^/"]+)/([^"]+)"')
 
@@ -152,16 +152,43 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         raise ValidationError.from_problems(
             "robot posture", [("joint_names", unknown, f"not joints of the URDF {tree.name!r}")]
         )
-    index = rr.TimeColumn(TIMELINE_STEP, sequence=np.arange(n))
-    for name, values in columns.items():
-        joint = tree.get_joint_by_name(name)
-        assert joint is not None  # checked above
-        rec.send_columns(
-            f"{ROBOT_JOINTS}/{name}",
-            indexes=[index],
-            columns=joint.compute_transform_columns(values.tolist(), clamp=False),
-        )
+    names = list(columns)
+    joints = [tree.get_joint_by_name(name) for name in names]
+    values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
+    T = joint_transforms(joints, values)  # (n, J, 7) T_parent_child of each joint at each step
+    # One entity, one row per (step, joint): rerun resolves named-frame transforms per child frame.
+    rec.send_columns(
+        ROBOT_JOINTS,
+        indexes=[rr.TimeColumn(TIMELINE_STEP, sequence=np.repeat(np.arange(n), len(names)))],
+        columns=rr.Transform3D.columns(
+            translation=T[..., :3].reshape(-1, 3),
+            quaternion=T[..., 3:].reshape(-1, 4),
+            parent_frame=[j.parent_link for j in joints] * n,
+            child_frame=[j.child_link for j in joints] * n,
+        ),
+    )
     return tree.name
+
+
+def joint_transforms(joints: list[rru.UrdfJoint], values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, J, 7) T_parent_child of J URDF joints at n values each: origin * motion, in numpy.
+
+    Revolute and continuous joints rotate about their axis by the value [rad]; prismatic joints
+    translate along it [m]; fixed joints ignore the value. Values are not clamped to limits.
+    """
+    origins = from_xyz_rpy(np.array([[*j.origin_xyz, *j.origin_rpy] for j in joints]))  # (J, 7)
+    axes = np.array([j.axis for j in joints], dtype=np.float64)
+    axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+    kind = np.array([j.joint_type for j in joints])
+    rotates = np.isin(kind, ("revolute", "continuous"))
+    slides = kind == "prismatic"
+    v = np.asarray(values, dtype=np.float64)
+    half = np.where(rotates, v, 0.0) / 2.0
+    motion = np.zeros((*v.shape, 7))
+    motion[..., :3] = axes * np.where(slides, v, 0.0)[..., None]
+    motion[..., 3:6] = axes * np.sin(half)[..., None]
+    motion[..., 6] = np.cos(half)
+    return compose(np.broadcast_to(origins, motion.shape), motion)
 
 
 def _carry_forward(values: NDArray[np.bool_], mask: NDArray[np.bool_]) -> NDArray[np.bool_]:

@@ -311,7 +311,8 @@ class RecordingScene:
     """Everything one `.rrd` shows.
 
     Attributes:
-        recording_id: the id the recording is written and looked up under (`seed-1`, `fix-...`).
+        recording_id: the id the recording is looked up under (a demonstration or execution id;
+            any one-line string: files are named by its url-quoted form).
         kind: seed demonstration, crowd fix, success-test execution or any other demonstration.
         title: one line shown on top of the step list.
         steps: the steps as executed (for a fix: as submitted).
@@ -338,8 +339,12 @@ class RecordingScene:
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, object, str]] = []
-        if not self.recording_id or "/" in self.recording_id or self.recording_id.startswith("."):
-            problems.append(("recording_id", self.recording_id, "must be a non-empty file name without '/'"))
+        if (
+            not isinstance(self.recording_id, str)
+            or not self.recording_id.strip()
+            or "\n" in self.recording_id
+        ):
+            problems.append(("recording_id", self.recording_id, "must be a non-empty one-line string"))
         if self.kind not in RECORDING_KINDS:
             problems.append(("kind", self.kind, f"expected one of {', '.join(RECORDING_KINDS)}"))
         n = len(self.steps)

@@ -8,7 +8,7 @@ import pytest
 from dashboards.recordings import RobotPosture, write_recording
 from dashboards.recordings import layout as L
 from dashboards.recordings.readback import read_recording
-from dashboards.recordings.robot import ros_package_root
+from dashboards.recordings.robot import _model, joint_transforms, ros_package_root
 from pbd_model.errors import ValidationError
 
 descriptions = pytest.importorskip("robots.descriptions")
@@ -27,6 +27,13 @@ def _pr2_posture(n: int, joints=("r_shoulder_pan_joint", "r_elbow_flex_joint", "
     )
 
 
+def _joint_rows(rec, child_link: str) -> list[tuple[int, list[float]]]:
+    """(step, quaternion) of the joint whose child is `child_link`, from /world/robot_joints."""
+    children = rec.rows(L.ROBOT_JOINTS, "Transform3D:child_frame", L.TIMELINE_STEP)
+    quats = rec.rows(L.ROBOT_JOINTS, "Transform3D:quaternion", L.TIMELINE_STEP)
+    return [(t, q[0]) for (t, c), (_, q) in zip(children, quats, strict=True) if c == [child_link]]
+
+
 def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, scene_factory):
     scene = scene_factory(robot=_pr2_posture(6))
     rec = read_recording(write_recording(scene, tmp_path / "demo-1.rrd"))
@@ -36,14 +43,11 @@ def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, s
     assert not [p for p in paths if "collision_geometries" in p]
     blobs = [p for p in meshes if rec.static(p, "Asset3D:blob") is not None]
     assert blobs, "the URDF meshes were not found (package:// resolution)"
-    pan = rec.rows(f"{L.ROBOT_JOINTS}/r_shoulder_pan_joint", "Transform3D:child_frame", L.TIMELINE_STEP)
-    assert [t for t, _ in pan] == list(range(6)) and pan[0][1] == ["r_shoulder_pan_link"]
-    quats = rec.rows(f"{L.ROBOT_JOINTS}/r_shoulder_pan_joint", "Transform3D:quaternion", L.TIMELINE_STEP)
-    assert not np.allclose(quats[0][1], quats[-1][1])  # the joint turns from -0.5 to 0.2 rad
+    pan = _joint_rows(rec, "r_shoulder_pan_link")
+    assert [t for t, _ in pan] == list(range(6))
+    assert not np.allclose(pan[0][1], pan[-1][1])  # the joint turns from -0.5 to 0.2 rad
     # The right gripper opens and closes with the steps; its mimic fingers follow.
-    tip = rec.rows(
-        f"{L.ROBOT_JOINTS}/r_gripper_r_finger_tip_joint", "Transform3D:quaternion", L.TIMELINE_STEP
-    )
+    tip = _joint_rows(rec, "r_gripper_r_finger_tip_link")
     assert not np.allclose(tip[0][1], tip[1][1])  # step 1 open, step 2 closed
     mount = rec.static("/world/robot_mount", "Transform3D:parent_frame")
     assert mount == ["tf#/world"]
@@ -61,3 +65,27 @@ def test_missing_meshes_are_refused_naming_the_package_root(tmp_path, scene_fact
     bad = RobotPosture(posture.urdf_path, str(tmp_path), posture.joint_names, posture.positions)
     with pytest.raises(ValidationError, match="meshes not found"):
         write_recording(scene_factory(robot=bad), tmp_path / "demo-1.rrd")
+
+
+def test_numpy_joint_transforms_match_rerun_s_own_urdf_joints():
+    urdf = descriptions.pr2_urdf_path()
+    tree, _ = _model(str(urdf), str(ros_package_root(urdf)))
+    joints = [
+        tree.get_joint_by_name(n)
+        for n in (
+            "torso_lift_joint",
+            "r_shoulder_pan_joint",
+            "r_forearm_roll_joint",
+            "l_gripper_r_parallel_root_joint",
+        )
+    ]
+    values = np.array([[0.1, -0.4, 2.5, 0.3], [0.25, 0.5, -3.0, 0.1]])
+    ours = joint_transforms(joints, values)
+    for i in range(values.shape[0]):
+        for k, joint in enumerate(joints):
+            ref = joint.compute_transform(float(values[i, k]), clamp=False)
+            np.testing.assert_allclose(
+                ours[i, k, :3], ref.translation.as_arrow_array().to_pylist()[0], atol=1e-6
+            )
+            q_ref = np.array(ref.quaternion.as_arrow_array().to_pylist()[0])
+            assert min(np.abs(ours[i, k, 3:] - q_ref).max(), np.abs(ours[i, k, 3:] + q_ref).max()) < 1e-6

@@ -65,8 +65,10 @@ def test_steps_relative_to_a_landmark_moved_out_of_reach_are_grey(tmp_path, pr2,
     assert colours[:2] == [GREY_UNREACHABLE] * 2 and colours[2] != GREY_UNREACHABLE
     assert rec.static(L.step_entity("right", "markers"), "Points3D:labels") == ["R1", "R2", "R3"]
     # The arm holds the last reachable configuration: before step 3, that of step 3 (the first).
-    pan = rec.rows(f"{L.ROBOT_JOINTS}/r_elbow_flex_joint", "Transform3D:quaternion", L.TIMELINE_STEP)
-    assert len(pan) == 3 and np.allclose(pan[0][1], pan[2][1])
+    children = rec.rows(L.ROBOT_JOINTS, "Transform3D:child_frame", L.TIMELINE_STEP)
+    quats = rec.rows(L.ROBOT_JOINTS, "Transform3D:quaternion", L.TIMELINE_STEP)
+    elbow = [q[0] for (_, c), (_, q) in zip(children, quats, strict=True) if c == ["r_elbow_flex_link"]]
+    assert len(elbow) == 3 and np.allclose(elbow[0], elbow[2])
     assert rec.timeline_values(L.TIMELINE_STEP) == [0, 1, 2]
 
 
