@@ -19,7 +19,6 @@ What is recorded (decisions the issue left open):
   called once per (robot, arm) over every pose of every recording.
 """
 
-
 import time
 import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
