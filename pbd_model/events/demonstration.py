@@ -19,13 +19,23 @@ __all__ = ["DemonstrationCompleted", "DemonstrationStarted", "StepRecorded", "fr
 _DEMO = (EntityKind.DEMONSTRATION, ("demo_id",))
 
 
-def frame_problems(frame: str, frame_landmark_id: str | None) -> list[tuple[str, object, str]]:
-    """`frame_landmark_id` is required exactly when `frame` is `landmark`."""
+def frame_problems(
+    frame: str, frame_landmark_id: str | None, frame_step_id: str | None, step_id: str
+) -> list[tuple[str, object, str]]:
+    """`frame_landmark_id` is set exactly when `frame` is `landmark`, `frame_step_id` exactly
+    when it is `step` (and never the step itself)."""
+    out: list[tuple[str, object, str]] = []
     if frame == "landmark" and frame_landmark_id is None:
-        return [("frame_landmark_id", None, "required when frame is landmark")]
+        out.append(("frame_landmark_id", None, "required when frame is landmark"))
     if frame != "landmark" and frame_landmark_id is not None:
-        return [("frame_landmark_id", frame_landmark_id, f"must be null when frame is {frame}")]
-    return []
+        out.append(("frame_landmark_id", frame_landmark_id, f"must be null when frame is {frame}"))
+    if frame == "step" and frame_step_id is None:
+        out.append(("frame_step_id", None, "required when frame is step"))
+    if frame != "step" and frame_step_id is not None:
+        out.append(("frame_step_id", frame_step_id, f"must be null when frame is {frame}"))
+    if frame_step_id is not None and frame_step_id == step_id:
+        out.append(("frame_step_id", frame_step_id, "a step cannot be relative to itself"))
+    return out
 
 
 @event_type(
@@ -58,7 +68,8 @@ class DemonstrationStarted(Event):
 
 @event_type(
     stream="demo_id", keys=("demo_id", "step_id"),
-    creates=((EntityKind.STEP, ("demo_id", "step_id")),), references=(_DEMO,),
+    creates=((EntityKind.STEP, ("demo_id", "step_id")),),
+    references=(_DEMO, (EntityKind.STEP, ("demo_id", "frame_step_id"))),
 )
 @dataclass(frozen=True, slots=True)
 class StepRecorded(Event):
@@ -67,7 +78,7 @@ class StepRecorded(Event):
     demo_id: Annotated[str, "the demonstration"]
     step_id: Annotated[str, "unique within the demonstration"]
     arm: Annotated[Arm, "left | right"]
-    frame: Annotated[FrameKind, "base | landmark | previous (the preceding step of the same arm)"]
+    frame: Annotated[FrameKind, "base | landmark | step | previous (see words.FrameKind)"]
     frame_landmark_id: Annotated[str | None, "the landmark when frame is landmark, else null"]
     x: Annotated[float, "[m] end-effector position in the frame"]
     y: Annotated[float, "[m]"]
@@ -78,9 +89,10 @@ class StepRecorded(Event):
     qw: Annotated[float, ""]
     gripper: Annotated[Gripper, "open | closed"]
     joint_angles: Annotated[tuple[float, ...] | None, "[rad] the arm's recorded joint angles, if any"] = None
+    frame_step_id: Annotated[str | None, "the step (same arm) when frame is step, else null"] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
-        return frame_problems(self.frame, self.frame_landmark_id)
+        return frame_problems(self.frame, self.frame_landmark_id, self.frame_step_id, self.step_id)
 
 
 @event_type(stream="demo_id", keys=("demo_id",), references=(_DEMO,))

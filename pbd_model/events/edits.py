@@ -36,7 +36,8 @@ class StepMoved(Event):
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
 
 
-@event_type(stream="demo_id", keys=("demo_id", "step_id"), references=(_DEMO, _STEP))
+@event_type(stream="demo_id", keys=("demo_id", "step_id"),
+            references=(_DEMO, _STEP, (EntityKind.STEP, ("demo_id", "frame_step_id"))))
 @dataclass(frozen=True, slots=True)
 class StepFrameChanged(Event):
     """A step is re-expressed in another frame.
@@ -47,7 +48,7 @@ class StepFrameChanged(Event):
 
     demo_id: Annotated[str, "the demonstration"]
     step_id: Annotated[str, "the step"]
-    frame: Annotated[FrameKind, "base | landmark | previous"]
+    frame: Annotated[FrameKind, "base | landmark | step | previous"]
     frame_landmark_id: Annotated[str | None, "the landmark when frame is landmark, else null"]
     x: Annotated[float, "[m] position in the new frame"]
     y: Annotated[float, "[m]"]
@@ -57,29 +58,32 @@ class StepFrameChanged(Event):
     qz: Annotated[float, ""]
     qw: Annotated[float, ""]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    frame_step_id: Annotated[str | None, "the step (same arm) when frame is step, else null"] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
-        return frame_problems(self.frame, self.frame_landmark_id)
+        return frame_problems(self.frame, self.frame_landmark_id, self.frame_step_id, self.step_id)
 
 
 @event_type(
     stream="demo_id", keys=("demo_id", "step_id", "new_step_id"),
     creates=((EntityKind.STEP, ("demo_id", "new_step_id")),),
-    references=(_DEMO, _STEP, (EntityKind.STEP, ("demo_id", "after_step_id"))),
+    references=(_DEMO, _STEP),
 )
 @dataclass(frozen=True, slots=True)
 class StepDuplicated(Event):
-    """A copy of a step (same arm, pose, frame, gripper) gets a new id.
+    """A copy of a step (same arm, pose, frame, gripper, joints) gets a new id.
 
-    It is inserted right after `after_step_id` (default: right after the source step); the
-    new step belongs to the source's arm, so `after_step_id` must be a step of that arm.
+    As the domain's `adaptation.Duplicate`: the copy is appended at the end of its arm.
+    Consecutive `StepDuplicated` events of one demonstration with one `gesture_id` are one
+    duplicate edit: copies appended in event order, and a copy whose frame is (`step`) another
+    step copied by the same gesture is made relative to that step's copy, so a copied group
+    stays a group.
     """
 
     demo_id: Annotated[str, "the demonstration"]
     step_id: Annotated[str, "the source step"]
     new_step_id: Annotated[str, "the copy's id, new in the demonstration"]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
-    after_step_id: Annotated[str | None, "insert after this step; null: right after the source"] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
         if self.new_step_id == self.step_id:
@@ -90,7 +94,9 @@ class StepDuplicated(Event):
 @event_type(stream="demo_id", keys=("demo_id", "step_id"), references=(_DEMO, _STEP))
 @dataclass(frozen=True, slots=True)
 class StepDeleted(Event):
-    """A step is removed; steps relative to it (frame previous) keep their stored pose."""
+    """A step is removed (as the domain's `adaptation.Delete`): a step relative to it takes the
+    deleted step's frame and the composed pose, so its absolute pose is unchanged. The last
+    step of a demonstration cannot be deleted."""
 
     demo_id: Annotated[str, "the demonstration"]
     step_id: Annotated[str, "the step removed"]

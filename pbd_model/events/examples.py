@@ -65,7 +65,7 @@ def example_event(event_type: str, **overrides: Any) -> Event:
 
 
 def example_study() -> list[Envelope]:
-    """A coherent log touching every event type (26 envelopes, ids `ex-001` ...)."""
+    """A coherent log touching every event type (27 envelopes, ids `ex-001` ...)."""
     e = example_event
     events: list[tuple[ActorKind, str, Event]] = [
         (ActorKind.SYSTEM, "examples", e("StudyDefined")),
@@ -76,6 +76,8 @@ def example_study() -> list[Envelope]:
                                            frame_landmark_id=None, gripper="closed", joint_angles=None)),
         (ActorKind.LOCAL_USER, "user-1", e("StepRecorded", step_id="l1", arm="left", frame="base",
                                            frame_landmark_id=None, joint_angles=None)),
+        (ActorKind.LOCAL_USER, "user-1", e("StepRecorded", step_id="l2", arm="left", frame="step",
+                                           frame_landmark_id=None, frame_step_id="l1", joint_angles=None)),
         (ActorKind.LOCAL_USER, "user-1", e("DemonstrationCompleted")),
         (ActorKind.SYSTEM, "sampler", e("ScenarioSampled")),
         (ActorKind.SYSTEM, "crowd", e("TaskAssigned")),

@@ -7,7 +7,8 @@ on open). Rules, per event type's `creates` / `references`:
 - a created id must be new, except scenes (a scene may be observed again);
 - steps are per demonstration: `DemonstrationStarted` with a parent copies the parent's steps,
   `StepRecorded` / `StepDuplicated` add one, `StepDeleted` removes one; `StepsReordered` must list
-  exactly the arm's current steps, and a duplicate's `after_step_id` must be on the source's arm.
+  exactly the arm's current steps; a `step` frame names a step of the same arm; a `previous`
+  frame in `StepRecorded` needs an earlier step on that arm; the last step cannot be deleted.
 """
 
 from __future__ import annotations
@@ -184,9 +185,17 @@ class ReferenceIndex:
             if extra:
                 return [ReferenceProblem(i, "step_ids", list(e.step_ids),
                                          f"steps {extra} are not on the {e.arm} arm")]
-        if isinstance(e, StepDuplicated) and e.after_step_id is not None:
-            steps = self._steps_ro(e.demo_id, ov)
-            if steps.get(e.after_step_id) != steps.get(e.step_id):
-                return [ReferenceProblem(i, "after_step_id", e.after_step_id,
-                                         "must be a step of the source step's arm")]
+        steps = self._steps_ro(getattr(e, "demo_id", ""), ov)
+        frame_step = getattr(e, "frame_step_id", None)
+        if frame_step is not None:
+            arm = e.arm if isinstance(e, StepRecorded) else steps.get(e.step_id)
+            if steps.get(frame_step) != arm:
+                return [ReferenceProblem(i, "frame_step_id", frame_step,
+                                         f"must be a step of the same arm ({arm})")]
+        if isinstance(e, StepRecorded) and e.frame == "previous" and e.arm not in steps.values():
+            return [ReferenceProblem(i, "frame", "previous",
+                                     f"no earlier step on the {e.arm} arm to be relative to")]
+        if isinstance(e, StepDeleted) and set(steps) == {e.step_id}:
+            return [ReferenceProblem(i, "step_id", e.step_id,
+                                     "the last step of a demonstration cannot be deleted")]
         return []

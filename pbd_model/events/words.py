@@ -32,8 +32,10 @@ class ActorKind(StrEnum):
 
 Arm = Literal["left", "right"]
 # base: the robot base; landmark: a landmark of the demonstration (frame_landmark_id);
-# previous: the preceding step of the same arm (PbD+A).
-FrameKind = Literal["base", "landmark", "previous"]
+# step: another step of the same arm, by id (frame_step_id; PbD+A's relative poses, the domain's
+# FrameRef.step); previous: the step preceding it on the same arm when the event happens (the
+# 2014 PR2 "previous target" frame), bound to that step's id by the projection.
+FrameKind = Literal["base", "landmark", "step", "previous"]
 Gripper = Literal["open", "closed"]
 Provider = Literal["local_user", "crowd_worker", "adaptation"]
 Purpose = Literal["query", "test"]

@@ -33,12 +33,12 @@ def test_append_prints_each_commit_and_log_reproduces_the_events(tmp_path, capsy
     src = tmp_path / "study.jsonl"
     src.write_text("\n".join(study_lines()) + "\n")
     assert main(["events", "append", "--data", str(tmp_path / "a"), "--batch", "10", str(src)]) == 0
-    assert capsys.readouterr().out.splitlines() == ["committed 1 10", "committed 11 20", "committed 21 26"]
+    assert capsys.readouterr().out.splitlines() == ["committed 1 10", "committed 11 20", "committed 21 27"]
     assert main(["events", "log", "--data", str(tmp_path / "a")]) == 0
     exported = capsys.readouterr().out
     (tmp_path / "export.jsonl").write_text(exported)
     assert main(["events", "append", "--data", str(tmp_path / "b"), str(tmp_path / "export.jsonl")]) == 0
-    assert capsys.readouterr().out == "committed 1 26\n"
+    assert capsys.readouterr().out == "committed 1 27\n"
     assert main(["events", "log", "--data", str(tmp_path / "b")]) == 0
     again = capsys.readouterr().out
 
@@ -51,7 +51,7 @@ def test_append_prints_each_commit_and_log_reproduces_the_events(tmp_path, capsy
     assert strip(again) == strip(exported)
     # re-appending is a no-op
     assert main(["events", "append", "--data", str(tmp_path / "b"), str(tmp_path / "export.jsonl")]) == 0
-    assert capsys.readouterr().out == "skipped 26 duplicate events (already committed)\n"
+    assert capsys.readouterr().out == "skipped 27 duplicate events (already committed)\n"
 
 
 def test_log_filters_by_type_stream_and_seq(tmp_path, capsys):
@@ -110,11 +110,11 @@ def test_sql_formats_and_parameters(tmp_path, capsys):
     q = "SELECT step_id, x FROM step_recorded WHERE demo_id = ? ORDER BY seq"
     assert main(["sql", "--data", str(tmp_path), "--format", "csv", q, "--param", "demo-seed"]) == 0
     rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))
-    assert rows[0] == ["step_id", "x"] and [r[0] for r in rows[1:]] == ["s1", "s2", "l1"]
+    assert rows[0] == ["step_id", "x"] and [r[0] for r in rows[1:]] == ["s1", "s2", "l1", "l2"]
     assert main(["sql", "--data", str(tmp_path), "--format", "json",
                  "SELECT event_type, count(*) AS n FROM events GROUP BY 1 ORDER BY 1"]) == 0
     got = json.loads(capsys.readouterr().out)
-    assert {"event_type": "StepRecorded", "n": 3} in got
+    assert {"event_type": "StepRecorded", "n": 4} in got
     assert main(["sql", "--data", str(tmp_path), "SELECT count(*) AS n FROM fix_submitted"]) == 0
     assert "(1 row)" in capsys.readouterr().out
 

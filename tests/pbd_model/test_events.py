@@ -165,14 +165,15 @@ def test_reference_index_copies_parent_steps_and_checks_reorders():
     problems, staged = idx.check(study)
     assert problems == []
     idx.commit(staged)
-    assert idx.steps_of("demo-fix") == {"s1": "right", "s2": "right", "l1": "left"}
+    assert idx.steps_of("demo-fix") == {"s1": "right", "s2": "right", "l1": "left", "l2": "left"}
     problems, _ = idx.check([example_event("StepsReordered", demo_id="demo-fix", step_ids=("s1",))])
     assert problems and "missing ['s2']" in problems[0].rule
     wrong_arm = example_event("StepsReordered", demo_id="demo-fix", step_ids=("s2", "s1", "l1"))
     problems, _ = idx.check([wrong_arm])
     assert problems and "not on the right arm" in problems[0].rule
-    problems, _ = idx.check([example_event("StepDuplicated", demo_id="demo-fix", after_step_id="l1")])
-    assert problems and problems[0].field == "after_step_id"
+    problems, _ = idx.check([example_event("StepFrameChanged", demo_id="demo-fix", step_id="s2",
+                                           frame="step", frame_step_id="l1")])
+    assert problems and problems[0].field == "frame_step_id"
 
 
 def test_reference_index_from_rows_equals_from_events():

@@ -243,7 +243,7 @@ def test_sql_views_cover_events_types_and_derived_tables(tmp_path):
     con = connect(tmp_path)
     assert con.execute("SELECT count(*) FROM events").fetchall() == [(len(example_study()),)]
     q = "SELECT count(*) FROM step_recorded WHERE demo_id = ?"
-    assert con.execute(q, ["demo-seed"]).fetchall() == [(3,)]
+    assert con.execute(q, ["demo-seed"]).fetchall() == [(4,)]
     assert con.execute("SELECT count(*) FROM fix_submitted").fetchall() == [(1,)]
     assert con.execute("SELECT reachable FROM reachability_matrix").fetchall() == [(True,)]
     lm = con.sql("SELECT lm.landmark_id, lm.dim_z FROM "
