@@ -63,7 +63,8 @@ def test_targets_build_on_their_source_where_the_paper_says(programs):
 @pytest.mark.parametrize("system", ["baseline", "pbda"])
 def test_every_program_reaches_its_goal_in_the_fetch_scene(scenario, system):
     for prog in program_scenario(pbda.layout(), scenario, system):
-        res = execute(prog.demonstration, pbda.start_scene(scenario, prog.phase), pbda.goal(scenario, prog.phase))
+        scene, goal = pbda.start_scene(scenario, prog.phase), pbda.goal(scenario, prog.phase)
+        res = execute(prog.demonstration, scene, goal)
         assert res.success, (prog.demo_id, res.failure_reason, res.detail)
 
 

@@ -26,11 +26,12 @@ IN_BIN = Goal((ObjectGoal("box1", Region.in_bin(pbda_bin("right")[0])),))
 def pick_to_bin(landmark: Landmark, offset=(0.0, 0.0, 0.0), demo_id: str = "d") -> Demonstration:
     """A six-step pick-and-drop whose grasp point is the landmark centre + offset [m]."""
     grasp = landmark.pose.position + np.asarray(offset)
-    above = grasp + [0.0, 0.0, 0.12]
+    above = grasp + np.array([0.0, 0.0, 0.12])
     drop = LAYOUT.bin_drop["right"]
     plan = [(above, Gripper.CLOSED), (above, Gripper.OPEN), (grasp, Gripper.OPEN), (grasp, Gripper.CLOSED),
             (drop, Gripper.CLOSED), (drop, Gripper.OPEN)]
-    steps = [record_step(f"s{k}", Arm.RIGHT, LAYOUT.ee_pose(p), g, [landmark]) for k, (p, g) in enumerate(plan)]
+    steps = [record_step(f"s{k}", Arm.RIGHT, LAYOUT.ee_pose(p), g, [landmark])
+             for k, (p, g) in enumerate(plan)]
     return Demonstration(demo_id, steps, (landmark,))
 
 
@@ -109,7 +110,8 @@ def test_an_unreachable_step_makes_the_outcome_unreachable():
 def test_a_missing_landmark_fails_before_moving():
     demo = pick_to_bin(one_box_scene().landmarks()[0])
     big = SceneObject("big", np.array([0.3, 0.3, 0.3]), np.array([0.7, 0, 0.9, 0, 0, 0, 1.0]))
-    res = execute(demo, pbda_scene("no-box", (big,)), Goal((ObjectGoal("big", Region.in_bin(pbda_bin()[0])),)))
+    goal = Goal((ObjectGoal("big", Region.in_bin(pbda_bin()[0])),))
+    res = execute(demo, pbda_scene("no-box", (big,)), goal)
     assert res.failure_reason is FailureReason.LANDMARK_MISSING and res.events == ()
     assert "box1" in res.detail
 

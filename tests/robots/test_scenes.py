@@ -70,6 +70,7 @@ def test_the_scenes_reject_bad_input():
     with pytest.raises(Exception, match="dims"):
         scenes.SceneObject("x", np.array([0.1, -0.1, 0.1]), np.array([0, 0, 0, 0, 0, 0, 1.0]))
     with pytest.raises(Exception, match="used more than once"):
-        scenes.Scene("s", (scenes.pbda_table(),), (), (scenes.box("a", (0.7, 0)), scenes.box("a", (0.7, 0.1))))
+        twins = (scenes.box("a", (0.7, 0)), scenes.box("a", (0.7, 0.1)))
+        scenes.Scene("s", (scenes.pbda_table(),), (), twins)
     with pytest.raises(Exception, match="side"):
         scenes.pbda_bin("up")
