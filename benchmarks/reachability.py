@@ -7,7 +7,9 @@ reported separately), and, on subsamples in the same run, the naive per-pose Pin
 a user would write and the reference solver (multi-start CLIK, then a dense closed-form sweep).
 Prints queries/s of engine and naive loop, their ratio, agreement with the reference and false
 positives (engine solutions that fail Pinocchio's own FK check or the limits: all of them are
-checked, not just the subsample). With --json the last line is one JSON object.
+checked, not just the subsample). Wall and CPU time are both reported: on a shared machine the
+CPU share (CPU s / wall s, up to the thread count) shows how much of the cores the run had.
+With --json the last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -41,18 +43,18 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
     t = time.perf_counter()
     reachable(arm, poses[:64])
     warmup_s = time.perf_counter() - t
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     ok, q = reachable(arm, poses)
-    engine_s = time.perf_counter() - t
+    engine_s, engine_cpu_s = time.perf_counter() - t, time.process_time() - c
     perr, rerr = pin_pose_errors(arm, q[ok], poses[ok])
     certified = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
     certified &= within_limits(arm, q[ok], tol=0.0)
     false_positives = int((~certified).sum())
     sub_rng = np.random.default_rng(seed + 1)
     naive_idx = sub_rng.choice(n, size=min(naive_n, n), replace=False)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     naive_ok, _ = naive_reachable(arm, poses[naive_idx], np.random.default_rng(seed + 2))
-    naive_s = time.perf_counter() - t
+    naive_s, naive_cpu_s = time.perf_counter() - t, time.process_time() - c
     ref_idx = sub_rng.choice(n, size=min(reference_n, n), replace=False)
     dense = {"dense_roll": 2048, "dense_torso": 1} if arm.torso is not None else \
         {"dense_roll": 512, "dense_torso": 24}
@@ -70,12 +72,16 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "cpus": os.cpu_count(),
         "engine_s": round(engine_s, 4),
         "engine_queries_per_s": round(engine_qps, 1),
+        "engine_cpu_s": round(engine_cpu_s, 4),
+        "engine_cpu_share": round(engine_cpu_s / engine_s, 2),
         "engine_warmup_s": round(warmup_s, 4),
         "engine_reachable_share": round(float(ok.mean()), 5),
         "engine_reachable_share_of_fk_targets": round(float(ok[from_fk].mean()), 5),
         "naive_n": len(naive_idx),
         "naive_queries_per_s": round(naive_qps, 2),
+        "naive_cpu_s": round(naive_cpu_s, 4),
         "ratio_engine_to_naive": round(engine_qps / naive_qps, 1),
+        "ratio_engine_to_naive_cpu": round((n / engine_cpu_s) / (len(naive_idx) / naive_cpu_s), 1),
         "reference_n": len(ref_idx),
         "reference_s": round(reference_s, 2),
         "agreement_with_reference": round(float(agree.mean()), 5),
@@ -95,11 +101,12 @@ def _run(args: argparse.Namespace) -> int:
         f"reachability benchmark: {r['robot']} {r['arm']} arm, N = {r['n']:,} mixed targets "
         f"({r['engine_reachable_share']:.1%} reachable)",
         f"  engine        {r['engine_queries_per_s']:>12,.0f} queries/s  "
-        f"({r['engine_s']:.3f} s; one-time warm-up {r['engine_warmup_s']:.3f} s)"
-        f"   target >= {target['queries_per_s']:,}",
+        f"({r['engine_s']:.3f} s wall, {r['engine_cpu_s']:.3f} s CPU; one-time warm-up "
+        f"{r['engine_warmup_s']:.3f} s)   target >= {target['queries_per_s']:,}",
         f"  naive loop    {r['naive_queries_per_s']:>12,.1f} queries/s  "
         f"(Pinocchio CLIK per pose, {r['naive_n']} poses)",
-        f"  ratio         {r['ratio_engine_to_naive']:>12,.1f} x"
+        f"  ratio         {r['ratio_engine_to_naive']:>12,.1f} x  "
+        f"(by CPU time {r['ratio_engine_to_naive_cpu']:,.1f} x)"
         + (f"   target >= {target['ratio']}" if "ratio" in target else ""),
         f"  agreement     {r['agreement_with_reference']:>12.3%}  with the reference on "
         f"{r['reference_n']} poses ({r['engine_misses_vs_reference']} missed, "

@@ -57,6 +57,7 @@ _PIN_KINDS: Final[dict[str, tuple[JointKind, bool]]] = {
     "JointModelPZ": ("pz", False),
 }
 _AXIS: Final = {"x": 0, "y": 1, "z": 2}
+_EYE: Final = np.eye(3)
 LIMIT_TOLERANCE: Final = 1e-9  # [rad or m] solutions this close outside a limit count as inside
 
 
@@ -281,7 +282,7 @@ def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     for j, kind in enumerate(arm.kinds):
         T = arm.placements[j]
         p += R @ T[:3, 3]
-        if not np.allclose(T[:3, :3], np.eye(3), atol=0.0, rtol=0.0):
+        if not (T[:3, :3] == _EYE).all():
             R = R @ T[:3, :3]
         ax = _AXIS[kind[1]]
         if kind[0] == "r":
@@ -290,7 +291,7 @@ def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
             p += R[:, :, ax] * q[:, j : j + 1]
     T = arm.ee_placement
     p += R @ T[:3, 3]
-    if not np.array_equal(T[:3, :3], np.eye(3)):
+    if not (T[:3, :3] == _EYE).all():
         R = R @ T[:3, :3]
     return R, p
 

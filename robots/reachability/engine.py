@@ -23,7 +23,8 @@ Why not iterative IK for Fetch: batched damped least squares from a pose library
 Jacobian iterations per pose and still cannot prove unreachability; Fetch's wrist is spherical
 and its torso moves along the pan axis, so the closed form above applies with one more free
 value, and is exact. Poses are processed in chunks (`chunk` unique poses at a time, memory
-bounded by chunk x cells x branches) on a few threads (numpy releases the GIL).
+bounded by chunk x cells x branches: ~100 MB at the defaults) on a few threads (numpy releases
+the GIL).
 """
 
 from __future__ import annotations
@@ -51,7 +52,6 @@ from robots.reachability.closed_form import (
 from robots.reachability.library import pose_library
 
 __all__ = [
-    "DEFAULT_CHUNK",
     "POSITION_TOLERANCE_M",
     "ROTATION_TOLERANCE_RAD",
     "SearchPlan",
@@ -65,7 +65,6 @@ BoolArray = NDArray[np.bool_]
 
 POSITION_TOLERANCE_M: Final = 1e-3  # [m] a solution's FK must be this close to the target
 ROTATION_TOLERANCE_RAD: Final = 0.01  # [rad] ... and this close in orientation
-DEFAULT_CHUNK: Final = 4096  # unique poses per chunk
 TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
 
 
@@ -83,6 +82,10 @@ class SearchPlan:
         lipschitz: a cell is refined when its violation < lipschitz x its half-width
             (radian-equivalent; torso metres scaled by TORSO_SCALE).
         library_k: pose-library neighbours whose free values are tried before the grid.
+        chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
+            per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
+        pan_radius: [m] the pan search runs only where the wrist centre is this close to the
+            pan axis (measured: all poses it rescued on 100k PR2 targets were within 0.48 m).
     """
 
     grid: tuple[int, ...]
@@ -92,13 +95,15 @@ class SearchPlan:
     beam: int
     lipschitz: float
     library_k: int = 1
+    pan_radius: float = 0.55
+    chunk: int = 16384
 
 
 def search_plan(arm: Arm) -> SearchPlan:
     """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
-                          lipschitz=3.0)
+                          lipschitz=3.0, chunk=4096)
     return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0)
 
 
@@ -171,18 +176,25 @@ class _Chunk:
         if plan.library_k:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
+            todo = np.flatnonzero(~self.ok)
+            guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
             for sr in self.searches:
-                todo = np.flatnonzero(~self.ok)
-                if todo.size == 0:
+                left = ~self.ok[todo]
+                if not left.any():
                     break
-                guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
                 pick = [columns.index(c) for c in sr.columns]
-                self._evaluate(sr, np.repeat(todo, plan.library_k),
-                               guess[:, :, pick].reshape(-1, len(pick)), refine_half=None)
+                cells = guess[left][:, :, pick].reshape(-1, len(pick))
+                cell_pose = np.repeat(todo[left], plan.library_k)
+                known = np.isfinite(cells).all(axis=1)
+                self._evaluate(sr, cell_pose[known], cells[known], refine_half=None)
         for sr, grid_size in zip(self.searches, (plan.grid, plan.pan_grid), strict=True):
             todo = np.flatnonzero(~self.ok)
+            if sr.name == "pan":
+                # the pan search is for wrist centres near the pan axis, where the roll search
+                # is ill-conditioned (q0 moves ~1/rho as fast as q2)
+                todo = todo[np.hypot(self.w[todo, 0], self.w[todo, 1]) < plan.pan_radius]
             if todo.size == 0:
-                break
+                continue
             self._grid_search(sr, todo, grid_size)
 
     def _grid_search(self, sr: _Search, todo: NDArray[np.intp], grid_size: tuple[int, ...]
@@ -250,9 +262,10 @@ class _Chunk:
             d = _wrapped_distance(arm, q, self.seeds[cell_pose])
             d = np.where(np.isfinite(d), d, 0.0)
             order = np.lexsort((d, cell_pose))
-        else:
+            cell_pose, q = cell_pose[order], q[order]
+        elif np.any(np.diff(cell_pose) < 0):
             order = np.argsort(cell_pose, kind="stable")
-        cell_pose, q = cell_pose[order], q[order]
+            cell_pose, q = cell_pose[order], q[order]
         # every candidate of a pose in preference order; take the first that passes the FK check
         perr, rerr = pose_errors(arm, q, self.R[cell_pose], self.p[cell_pose])
         good = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
@@ -260,9 +273,10 @@ class _Chunk:
         idx = np.flatnonzero(good)
         if idx.size == 0:
             return
-        u, first = np.unique(cell_pose[idx], return_index=True)
-        self.ok[u] = True
-        self.q[u] = q[idx[first]]
+        cp = cell_pose[idx]
+        first = np.r_[True, cp[1:] != cp[:-1]]
+        self.ok[cp[first]] = True
+        self.q[cp[first]] = q[idx[first]]
 
 
 def _validate_seeds(arm: Arm, seeds: ArrayLike | None, n: int) -> FloatArray | None:
@@ -275,8 +289,28 @@ def _validate_seeds(arm: Arm, seeds: ArrayLike | None, n: int) -> FloatArray | N
     return s
 
 
+def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp]]:
+    """Identical rows grouped: (unique rows, index of each one's first row, inverse map).
+
+    Sorting by a random projection (equal rows project equally) and comparing neighbours
+    exactly is 30x faster than `np.unique(axis=0)`; a projection tie between different rows
+    only leaves them as separate groups.
+    """
+    key = P @ np.array([0.7548776662, 0.5698402910, 0.4301597090, 0.3247179572,
+                        0.2451223338, 0.1850404160, 0.1396818124])
+    order = np.argsort(key, kind="stable")
+    Ps = P[order]
+    ks = key[order]
+    same = (ks[1:] == ks[:-1]) & (Ps[1:] == Ps[:-1]).all(axis=1)
+    start = np.r_[True, ~same]
+    gid = np.cumsum(start) - 1
+    inverse = np.empty(len(P), np.intp)
+    inverse[order] = gid
+    return Ps[start], order[start], inverse
+
+
 def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
-              chunk: int = DEFAULT_CHUNK, workers: int | None = None,
+              chunk: int | None = None, workers: int | None = None,
               plan: SearchPlan | None = None) -> tuple[BoolArray, FloatArray]:
     """Which poses the arm can reach within joint limits, with one joint solution each.
 
@@ -285,7 +319,8 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
         poses: (N, 7) end-effector targets in `arm.base_frame`: x, y, z [m], qx, qy, qz, qw.
         seeds: optional (N, arm.dof) joint values near which a solution is preferred (a recorded
             joint pose, a neighbouring step's solution); NaN rows mean no seed.
-        chunk: unique poses solved at a time (bounds memory; the answer does not depend on it).
+        chunk: unique poses solved at a time (bounds memory; the answer does not depend on
+            it); default: the plan's.
         workers: threads (default: min(2, CPU count)).
         plan: search plan (default `search_plan(arm)`).
 
@@ -301,15 +336,15 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     P = geometry.as_pose_array(poses, where="poses")
     n = len(P)
     S = _validate_seeds(arm, seeds, n)
+    plan = plan or search_plan(arm)
+    chunk = plan.chunk if chunk is None else chunk
     if chunk < 1:
         raise ValidationError.from_problems("reachable", [("chunk", chunk, "must be >= 1")])
     if n == 0:
         return np.zeros(0, bool), np.zeros((0, arm.dof))
     g = arm_geometry(arm)
     searches = _searches(arm, g)
-    plan = plan or search_plan(arm)
-    uniq, first, inverse = np.unique(P, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    uniq, first, inverse = _unique_rows(P)
     S_u = None if S is None else S[first]
     bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
 

@@ -3,9 +3,9 @@ neighbour to give each target a first guess of the free values (pan, roll, and F
 
 The library is a pure function of the arm and a fixed seed, built on first use (~50 ms):
 LIBRARY_SIZE configurations uniform within the joint limits (continuous joints as angles in
-[-pi, pi)), indexed by their wrist centre [m] (see `features`). A neighbour's free values are
-only a guess: the closed form at those values is exact, and a miss falls through to the grid
-search.
+[-pi, pi)), indexed by the voxel of their wrist centre [m] (see `features`, `PoseLibrary`).
+A neighbour's free values are only a guess: the closed form at those values is exact, and a
+miss falls through to the grid search.
 """
 
 from __future__ import annotations
@@ -16,11 +16,10 @@ from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from robots.kinematics import Arm, fk_matrices
 
-__all__ = ["LIBRARY_SIZE", "PoseLibrary", "features", "pose_library"]
+__all__ = ["LIBRARY_SIZE", "VOXEL_M", "PoseLibrary", "features", "pose_library"]
 
 LIBRARY_SIZE: Final = 50_000
 _SEED: Final = 20140228  # fixed: the library is the same on every run
@@ -36,17 +35,54 @@ def features(R: FloatArray, p: FloatArray, d_ee: float) -> FloatArray:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class PoseLibrary:
-    """Random reachable configurations of one arm, indexed by pose features."""
+    """Random configurations of one arm, looked up by the voxel of the target's wrist centre.
 
-    tree: cKDTree
+    A nearest-neighbour query (scipy's cKDTree) cost ~2 us per pose, as much as a closed-form
+    evaluation; a dense voxel table (VOXEL_M cells over the library's bounding box, each holding
+    one library entry, empty cells filled from their neighbours) costs ~0.1 us.
+    """
+
+    table: NDArray[np.int32]  # (nx, ny, nz) library entry per voxel, -1 where none
+    origin: FloatArray  # (3,) [m] corner of voxel (0, 0, 0)
     free: FloatArray  # (LIBRARY_SIZE, D) free values of each entry
     d_ee: float
 
-    def guesses(self, R: FloatArray, p: FloatArray, k: int) -> FloatArray:
-        """(N, k, D) free values of the k library entries nearest to each target."""
-        _, idx = self.tree.query(features(R, p, self.d_ee), k=k)
-        idx = np.asarray(idx).reshape(len(p), k)
-        return self.free[idx]
+    def guesses(self, R: FloatArray, p: FloatArray, k: int = 1) -> FloatArray:
+        """(N, k, D) free values of the library entry in each target's voxel (k copies; NaN
+        where the voxel has none)."""
+        ijk = np.floor((features(R, p, self.d_ee) - self.origin) / VOXEL_M).astype(np.intp)
+        shape = np.asarray(self.table.shape)
+        inside = ((ijk >= 0) & (ijk < shape)).all(axis=1)
+        ijk = np.clip(ijk, 0, shape - 1)
+        entry = self.table[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+        out = np.full((len(p), self.free.shape[1]), np.nan)
+        hit = inside & (entry >= 0)
+        out[hit] = self.free[entry[hit]]
+        return np.repeat(out[:, None, :], k, axis=1)
+
+
+VOXEL_M: Final = 0.03  # [m] voxel edge of the lookup table
+_FILL_PASSES: Final = 3  # empty voxels within 3 voxels of an entry borrow its values
+
+
+def _voxel_table(x: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
+    origin = x.min(axis=0) - VOXEL_M
+    ijk = np.floor((x - origin) / VOXEL_M).astype(np.intp)
+    shape = tuple(ijk.max(axis=0) + 2)
+    table = np.full(shape, -1, np.int32)
+    table[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = np.arange(len(x), dtype=np.int32)
+    for _ in range(_FILL_PASSES):
+        empty = table < 0
+        if not empty.any():
+            break
+        grown = table.copy()
+        for axis in range(3):
+            for shift in (1, -1):
+                moved = np.roll(table, shift, axis=axis)
+                take = empty & (grown < 0) & (moved >= 0)
+                grown[take] = moved[take]
+        table = grown
+    return table, origin
 
 
 _CACHE: dict[int, PoseLibrary] = {}
@@ -62,6 +98,7 @@ def pose_library(arm: Arm, free_columns: tuple[int, ...], d_ee: float) -> PoseLi
         rng = np.random.default_rng(_SEED)
         q = rng.uniform(arm.lower, arm.upper, (LIBRARY_SIZE, arm.dof))
         R, p = fk_matrices(arm, q)
-        lib = PoseLibrary(cKDTree(features(R, p, d_ee)), q[:, list(free_columns)].copy(), d_ee)
+        table, origin = _voxel_table(features(R, p, d_ee))
+        lib = PoseLibrary(table, origin, q[:, list(free_columns)].copy(), d_ee)
         _CACHE[id(arm)] = lib
         return lib
