@@ -2,8 +2,8 @@
 polars around `pbd_model.analysis` and `pbd_model.scoring`.
 
 Crowd demonstrations are every demonstration of the action except its seed. Figures use every
-test scenario (`test_set = "all"`) and the tables add the paper-sized set (`"paper"`: the first
-test scenario of each test group, see `assets.reachability`).
+test scenario (`test_set = "all"`; see `assets.reachability` on the 2014 test strata), grouped by
+the difficulty the engine computes.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ __all__ = [
 CURVE_RESAMPLES = 100  # the paper's 100 random draws
 CURVE_SEED = 20140301  # explicit seed of the curve's Generator (reproducible figures)
 RANKING_SEED = 6  # explicit seed of the random tie-break key of the score rankings
-TEST_SETS = ("all", "paper")
+TEST_SETS = ("all",)  # the column stays so that subsets can be added without a schema change
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
 
 
@@ -45,8 +45,8 @@ def crowd_matrix(
         & ~pl.col("is_seed")
         & (pl.col("difficulty") > 0)
     )
-    if test_set == "paper":
-        r = r.filter(pl.col("paper_test_set"))
+    if test_set != "all":
+        raise ValueError(f"test_set={test_set!r}: only 'all' is defined")
     demos = r["demo_id"].unique().sort().to_list()
     scen = r.select("scenario_id", "difficulty").unique("scenario_id").sort("scenario_id")
     di = {d: i for i, d in enumerate(demos)}
@@ -212,7 +212,7 @@ def build_score_ranking(
         crowd, scen, mat, diff = crowd_matrix(reach, action, "all")
         if not crowd:
             continue
-        paper = set(r.filter(pl.col("paper_test_set"))["scenario_id"].to_list())
+        strata = dict(r.filter(pl.col("is_seed")).select("scenario_id", "test_stratum").iter_rows())
         scores = _demo_scores(demos, fixes, action, seeds[0], crowd)
         ranks = {}
         for s_i, name in enumerate(("s_o", "s_d", "s_c")):
@@ -230,7 +230,7 @@ def build_score_ranking(
                     "scenario_id": np.array(scen, dtype=object)[si],
                     "demo_id": np.array(crowd, dtype=object)[di],
                     "difficulty": diff[si],
-                    "paper_test_set": np.isin(np.array(scen, dtype=object)[si], list(paper)),
+                    "test_stratum": [strata.get(x) for x in np.array(scen, dtype=object)[si]],
                     **{name: scores[name][di] for name in ("s_o", "s_d", "s_c")},
                     **{f"rank_{name}": ranks[name][di, si] for name in ("s_o", "s_d", "s_c")},
                 }
@@ -241,7 +241,7 @@ def build_score_ranking(
         "scenario_id": pl.String,
         "demo_id": pl.String,
         "difficulty": pl.Int64,
-        "paper_test_set": pl.Boolean,
+        "test_stratum": pl.Int64,
         "s_o": pl.Float64,
         "s_d": pl.Float64,
         "s_c": pl.Float64,

@@ -108,12 +108,12 @@ def _per_action(
     """Build and write each action partition of the run, then the whole table from every
     partition on disk (so `derived/<name>.parquet` always covers all actions materialized)."""
     t0 = time.perf_counter()
-    rows = {}
+    fresh = {}
     for key in context.partition_keys:
-        frame = build(key)
-        store.write_derived(name, frame, partition=key)
-        rows[key] = frame.height
-    path, whole = store.combine_partitions(name)
+        fresh[key] = build(key)
+        store.write_derived(name, fresh[key], partition=key)
+    rows = {k: f.height for k, f in fresh.items()}
+    path, whole = store.combine_partitions(name, fresh)
     return _result(name, whole, path, t0, rows_per_action=dg.MetadataValue.json(rows))
 
 
@@ -135,7 +135,7 @@ def reachability(
 ) -> dg.MaterializeResult:
     """Every (demonstration, scenario) pair of the action with its unreachable steps per arm and
     in total, from the batched engine; the full matrix over query and test scenarios, with the
-    seed's count as `difficulty` and the paper-sized test set marked (assets.reachability)."""
+    seed's count as `difficulty` and each test scenario's stratum (assets.reachability)."""
     demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
 
     def build(action: str) -> pl.DataFrame:

@@ -183,7 +183,7 @@ def build_scenarios(sampled: pl.DataFrame) -> pl.DataFrame:
     """One row per (scenario, landmark) of every `ScenarioSampled`, with the scenario's fields.
 
     `test_group` is the scenario id up to its last "/" (the 2014 data's `test/gentest_N` folder);
-    the paper-sized test set takes the first scenario per group and action (see `reachability`).
+    the position within the group is a difficulty stratum (see `assets.reachability`).
     """
     if sampled.height == 0:
         return pl.DataFrame(schema=SCENARIO_COLUMNS)
@@ -277,30 +277,46 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
             )
         arr = part.select(POSE).to_numpy()
         poses_by_landmark[lid] = arr[[index[s] for s in scenario_ids]]
-    frames = []
     n_s = len(scenario_ids)
+    names = {"demo_id": [], "arm": [], "step_id": []}
+    codes = {"demo_id": [], "arm": [], "step_id": []}
+    scen_code, index_code, poses = [], [], []
+    arm_names = {"left": 0, "right": 1}
+    names["arm"] = ["left", "right"]
     for demo_id, demo in demonstration_objects(d).items():
         absolute = resolve_demo(demo, poses_by_landmark)  # (S, n, 7)
-        if absolute.ndim == 2:
-            absolute = np.broadcast_to(absolute, (n_s, *absolute.shape))
         flat = demo.all_steps
         n = len(flat)
-        index_in_arm = []
-        counts: dict[str, int] = {}
-        for s in flat:
-            index_in_arm.append(counts.get(str(s.arm), 0))
-            counts[str(s.arm)] = index_in_arm[-1] + 1
-        block = pl.DataFrame(
-            {
-                "action_id": action_id,
-                "demo_id": demo_id,
-                "scenario_id": np.repeat(np.array(scenario_ids, dtype=object), n),
-                "arm": np.tile(np.array([str(s.arm) for s in flat], dtype=object), n_s),
-                "step_index": np.tile(np.array(index_in_arm, dtype=np.int64), n_s),
-                "step_id": np.tile(np.array([s.id for s in flat], dtype=object), n_s),
-                **{c: absolute.reshape(-1, 7)[:, k] for k, c in enumerate(POSE)},
-            },
-            schema=RESOLVED_COLUMNS,
-        )
-        frames.append(block)
-    return pl.concat(frames)
+        if absolute.ndim == 2:
+            absolute = np.broadcast_to(absolute, (n_s, n, 7))
+        arms = np.array([arm_names[str(s.arm)] for s in flat], dtype=np.int32)
+        index_in_arm = np.zeros(n, dtype=np.int64)
+        for arm in (0, 1):
+            sel = arms == arm
+            index_in_arm[sel] = np.arange(int(sel.sum()))
+        step0 = len(names["step_id"])
+        names["step_id"].extend(s.id for s in flat)
+        names["demo_id"].append(demo_id)
+        codes["demo_id"].append(np.full(n_s * n, len(names["demo_id"]) - 1, dtype=np.int32))
+        codes["arm"].append(np.tile(arms, n_s))
+        codes["step_id"].append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), n_s))
+        index_code.append(np.tile(index_in_arm, n_s))
+        scen_code.append(np.repeat(np.arange(n_s, dtype=np.int32), n))
+        poses.append(absolute.reshape(-1, 7))
+    pose = np.concatenate(poses)
+
+    def gather(values: list[str], idx: list[np.ndarray]) -> pl.Series:
+        return pl.Series(values, dtype=pl.String).gather(pl.Series(np.concatenate(idx)))
+
+    frame = pl.DataFrame(
+        {
+            "action_id": pl.repeat(action_id, len(pose), dtype=pl.String, eager=True),
+            "demo_id": gather(names["demo_id"], codes["demo_id"]),
+            "scenario_id": gather(scenario_ids, scen_code),
+            "arm": gather(names["arm"], codes["arm"]),
+            "step_index": np.concatenate(index_code),
+            "step_id": gather(names["step_id"], codes["step_id"]),
+            **{c: pose[:, k] for k, c in enumerate(POSE)},
+        }
+    )
+    return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])

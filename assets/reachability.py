@@ -4,10 +4,13 @@ of unreachable steps per arm and in total, from the batched engine of `robots/`.
 Identical base-frame poses (base-relative steps repeat in every scenario) are solved once.
 `difficulty` is the seed's unreachable step count in the scenario, computed here with the same
 engine (the scenario's recorded difficulty is kept as `difficulty_recorded` for comparison).
-`paper_test_set` marks the first test scenario of each test group (the 2014 data's
-`test/gentest_N` folder holds 5 scenarios per action; the paper speaks of 100 test scenarios per
-action, i.e. one per folder). The figures use every test scenario (500 per action in 2014, the
-same sampler, five times the statistics) and the tables also report the paper-sized set.
+`test_stratum` is the 1-based position of a test scenario within its test group in natural id
+order (null for query scenarios). The 2014 data's `test/gentest_N` folder holds 5 scenarios per
+action, and the position is a difficulty stratum: e.g. Action 2's fourth file (`Action9`) is of
+difficulty 5 in 92 of the 100 folders by our engine, its first (`Action6`) of difficulty 4 in 64.
+So the paper's "100 test scenarios" are 100 per difficulty stratum, and the figures use every
+test scenario (500 per action), grouped by the difficulty our engine computes; the full matrix,
+query scenarios included, is kept.
 """
 
 from __future__ import annotations
@@ -33,10 +36,21 @@ REACHABILITY_COLUMNS = {
     "reachable": pl.Boolean,
     "difficulty": pl.Int64,
     "difficulty_recorded": pl.Int64,
-    "paper_test_set": pl.Boolean,
+    "test_stratum": pl.Int64,
 }
 
 ReachFn = Callable[[str, np.ndarray], np.ndarray]  # (arm, (N, 7) base-frame poses) -> (N,) bool
+
+
+def _distinct_rows(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first index of each distinct row, inverse map) of an (N, 7) float array."""
+    h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
+    _u, first, inverse = np.unique(h, return_index=True, return_inverse=True)
+    if np.array_equal(pose[first][inverse], pose, equal_nan=True):
+        return first, inverse
+    rows = pose.view(np.dtype((np.void, pose.dtype.itemsize * pose.shape[1]))).ravel()
+    _u, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    return first, inverse
 
 
 def robot_of_action(demos: pl.DataFrame, action_id: str) -> str:
@@ -69,29 +83,35 @@ def build_reachability(
     """
     if resolved.height == 0:
         return pl.DataFrame(schema=REACHABILITY_COLUMNS)
-    parts = []
-    for (arm,), part in resolved.group_by(["arm"], maintain_order=True):
-        uniq = part.select(POSE).unique(maintain_order=True)
-        ok = reachable(str(arm), uniq.to_numpy())
-        parts.append(
-            part.join(
-                uniq.with_columns(ok=pl.Series(ok, dtype=pl.Boolean)), on=POSE, how="left", nulls_equal=True
-            )
+    # Distinct poses per arm solved once (exact float equality, which resolution yields for
+    # base-frame steps and for steps a fix left unchanged): rows keyed by a 64-bit row hash,
+    # verified exactly; on a hash collision the exact (slower) byte-wise unique is used.
+    pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
+    ok = np.zeros(len(pose), dtype=bool)
+    for name in resolved["arm"].unique().sort().to_list():
+        sel = np.flatnonzero((resolved["arm"] == name).to_numpy())
+        first, inverse = _distinct_rows(pose[sel])
+        ok[sel] = np.asarray(reachable(str(name), pose[sel][first]), dtype=bool)[inverse]
+    miss = ~ok
+    counts = (
+        resolved.select("demo_id", "scenario_id", "arm")
+        .with_columns(miss=pl.Series(miss))
+        .group_by("demo_id", "scenario_id")
+        .agg(
+            unreachable_left=(pl.col("miss") & (pl.col("arm") == "left")).sum().cast(pl.Int64),
+            unreachable_right=(pl.col("miss") & (pl.col("arm") == "right")).sum().cast(pl.Int64),
+            unreachable_total=pl.col("miss").sum().cast(pl.Int64),
         )
-    flags = pl.concat(parts)
-    counts = flags.group_by("demo_id", "scenario_id").agg(
-        unreachable_left=((~pl.col("ok")) & (pl.col("arm") == "left")).sum().cast(pl.Int64),
-        unreachable_right=((~pl.col("ok")) & (pl.col("arm") == "right")).sum().cast(pl.Int64),
-        unreachable_total=(~pl.col("ok")).sum().cast(pl.Int64),
     )
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
-    first_in_group = (
+    strata = (
         scen.filter(pl.col("purpose") == "test")
-        .sort("scenario_id")
-        .group_by("test_group")
-        .agg(pl.col("scenario_id").first())
-    )["scenario_id"]
+        .with_columns(_n=pl.col("scenario_id").str.extract(r"(\d+)$").cast(pl.Int64).fill_null(0))
+        .sort("test_group", "_n", "scenario_id")
+        .with_columns(test_stratum=(pl.int_range(pl.len()).over("test_group") + 1).cast(pl.Int64))
+        .select("scenario_id", "test_stratum")
+    )
     seed_diff = counts.filter(pl.col("demo_id") == seed).select(
         "scenario_id", difficulty=pl.col("unreachable_total")
     )
@@ -100,11 +120,11 @@ def build_reachability(
         counts.join(info, on="demo_id", how="left")
         .join(scen.select("scenario_id", "purpose", "difficulty_recorded"), on="scenario_id", how="left")
         .join(seed_diff, on="scenario_id", how="left")
+        .join(strata, on="scenario_id", how="left")
         .with_columns(
             action_id=pl.lit(action_id),
             is_seed=pl.col("demo_id") == pl.lit(seed),
             reachable=pl.col("unreachable_total") == 0,
-            paper_test_set=pl.col("scenario_id").is_in(first_in_group.implode()),
         )
     )
     return out.select([pl.col(c).cast(t) for c, t in REACHABILITY_COLUMNS.items()]).sort(

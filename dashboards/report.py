@@ -127,10 +127,9 @@ def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
 
 def _ours_coverage(cov: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     rows, text = [], ""
-    for test_set in ("all", "paper"):
-        c = cov.filter(pl.col("test_set") == test_set)
-        for a, d, n, s in c.select("action_id", "difficulty", "scenarios", "covered_share").iter_rows():
-            rows.append((f"{F.action_label(a)}, difficulty {d} ({test_set}, {n} tests)", _pct(s)))
+    c = cov.filter(pl.col("test_set") == "all")
+    for a, d, n, s in c.select("action_id", "difficulty", "scenarios", "covered_share").iter_rows():
+        rows.append((f"{F.action_label(a)}, difficulty {d} ({n} tests)", _pct(s)))
     c = cov.filter(pl.col("test_set") == "all")
     got = {}
     for a in c["action_id"].unique().to_list():
@@ -287,11 +286,11 @@ def render_report(
         t = reach.filter(pl.col("purpose") == "test")
         per = t.group_by("action_id").agg(
             n=pl.col("scenario_id").n_unique(),
-            p=pl.col("scenario_id").filter(pl.col("paper_test_set")).n_unique(),
+            zero=pl.col("scenario_id").filter(pl.col("is_seed") & (pl.col("difficulty") == 0)).n_unique(),
         )
         test_note = "; ".join(
-            f"{F.action_label(a)}: {n} test scenarios ({p} in the paper-sized set)"
-            for a, n, p in per.sort("action_id").iter_rows()
+            f"{F.action_label(a)}: {n} test scenarios, {z} of them reachable by the seed"
+            for a, n, z in per.sort("action_id").iter_rows()
         )
     empty = pl.DataFrame()
 
@@ -373,12 +372,13 @@ def render_report(
         if simulated
         else "",
         "<p class='note'>Test sets: the figures use every test scenario; "
-        f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action;"
-        " the 2014 data "
-        "holds 100 test folders with 5 scenarios per action each, so the paper-sized set takes the first "
-        "scenario of each folder and the coverage table "
-        "reports both. Scenarios the seed reaches (difficulty 0) are left out of Figs. 4-6, as the paper's "
-        "sampler discards them.</p>",
+        f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action; the "
+        "2014 data holds 100 test folders with 5 scenarios per action each, and the position of a file in "
+        "its folder is a difficulty stratum (column test_stratum of the reachability table), i.e. about 100 "
+        "test scenarios per difficulty, which is how the paper's Fig. 5 counts them. Scenarios the seed "
+        "reaches by our engine (difficulty 0) are left out of Figs. 4-6: the paper's sampler discarded "
+        "them with its IK, and a seed-reachable test scenario under ours shows that our reachability "
+        "model (URDF PR2 + closed-form IK at the fitted torso height) reaches more than the 2014 IK did.</p>",
     ]
     for key, title, png, (ours, diff) in sections:
         parts.append(f"<section id='{key}'><h2>{html.escape(title)}</h2><div class='row'>")

@@ -20,6 +20,7 @@ import contextlib
 import os
 import urllib.parse
 import uuid
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -183,14 +184,17 @@ class EventStoreResource(dg.ConfigurableResource):
             return self.derived_dir / f"{name}.parquet"
         return self.derived_dir / PARTITIONS_DIR / name / f"{urllib.parse.quote(partition, safe='')}.parquet"
 
-    def combine_partitions(self, name: str) -> tuple[Path, pl.DataFrame]:
-        """Rewrite `derived/<name>.parquet` as the union of every partition file of `name`."""
-        files = sorted((self.derived_dir / PARTITIONS_DIR / name).glob("*.parquet"))
-        frame = (
-            pl.concat([pl.read_parquet(f) for f in files], how="diagonal_relaxed")
-            if files
-            else pl.DataFrame()
-        )
+    def combine_partitions(
+        self, name: str, fresh: Mapping[str, pl.DataFrame] | None = None
+    ) -> tuple[Path, pl.DataFrame]:
+        """Rewrite `derived/<name>.parquet` as the union of every partition of `name`: the frames
+        in `fresh` (partition key -> frame just written) as given, the others read from disk."""
+        fresh = dict(fresh or {})
+        folder = self.derived_dir / PARTITIONS_DIR / name
+        mine = {self.derived_path(name, k).name for k in fresh}
+        frames = list(fresh.values())
+        frames += [pl.read_parquet(f) for f in sorted(folder.glob("*.parquet")) if f.name not in mine]
+        frame = pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
         return self.write_derived(name, frame), frame
 
     def read_derived(self, name: str, partition: str | None = None) -> pl.DataFrame:

@@ -108,6 +108,7 @@ def materialize(
                 instance=instance,
                 tags=tags,
                 raise_on_error=False,
+                run_config={"loggers": {"console": {"config": {"log_level": "WARNING"}}}},
             )
     seconds = time.perf_counter() - t0
     checks = tuple(
