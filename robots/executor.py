@@ -27,8 +27,9 @@ the closing axis c its y axis; the palm is `finger_depth_m` behind t along a and
    `search_radius_m` (0.15 m) and the arm's next step keeps the gripper closed (it meant to carry
    something), this is "the grasping pose was too far away for the gripper to grasp the object"
    (`GRASP_TOO_FAR`); a close on air that the next step opens again is no grasp attempt;
-2. the palm more than `CONTACT_EPSILON_M` (2 mm) inside a part, or the parts between the fingers
-   wider along c than `max_opening_m` (PR2 0.09 m, Fetch 0.10 m): "the grasping pose was in the
+2. the palm more than `CONTACT_EPSILON_M` (2 mm) inside a part, or the object wider along c at
+   the tool point (the chord of the line through t along c, longest over the parts) than
+   `max_opening_m` (PR2 0.09 m, Fetch 0.10 m): "the grasping pose was in the
    middle of the object, causing the gripper to collide with the object" (`GRASP_COLLISION`); the
    execution stops there;
 3. the finger segment (palm to tips) runs through the object for less than `min_grip_depth_m`
@@ -92,6 +93,7 @@ Outcome = Literal["success", "failure", "unreachable"]
 
 CONTACT_EPSILON_M: Final = 0.002  # [m] the palm counts as inside a part only beyond this depth
 DISPLACEMENT_TIE_BREAK: Final = 1e-6  # [m of L1 per m of displacement] identical objects' tie-break
+_CHORD_LINE_M: Final = 2.0  # [m] length of the closing-axis line whose chord through a part is measured
 
 
 class FailureReason(StrEnum):
@@ -385,15 +387,17 @@ def _grasp_check(objects: Mapping[str, SceneObject], held: set[str], tool: Float
         return _Grasp("miss", best if near else None, FailureReason.GRASP_TOO_FAR if near else None)
     obj = objects[best]
     c, h = obj.part_arrays()
-    pts = _to_object(obj, np.stack([palm, tip]))
+    q = obj.pose[3:]
+    pts = np.vstack([_to_object(obj, np.stack([palm, tip])),
+                     quat_rotate(np.array([-q[0], -q[1], -q[2], q[3]]), closing)])
     through = _segment_in_boxes(pts[0], pts[1], c, h)
     if (_depth_inside(pts[0], c, h) > CONTACT_EPSILON_M).any():
         return _Grasp("collision", best, FailureReason.GRASP_COLLISION)
-    c_obj = quat_rotate(np.array([-obj.pose[3], -obj.pose[4], -obj.pose[5], obj.pose[6]]), closing)
-    between = through > 0.0
-    if not between.any():
-        between = _box_distance(_to_object(obj, tool[None])[0], c, h) <= g.grasp_tolerance_m
-    width = float((2.0 * h @ np.abs(c_obj))[between].max())  # extent of each part along c
+    # The span the fingers must open to: the chord of the line through the tool point along the
+    # closing axis through each part (a tilted gripper spans a box's width, not its diagonal).
+    t_obj = _to_object(obj, tool[None])[0]
+    reach = np.array([t_obj - 0.5 * _CHORD_LINE_M * pts[2], t_obj + 0.5 * _CHORD_LINE_M * pts[2]])
+    width = float(_segment_in_boxes(reach[0], reach[1], c, h).max())
     if width > g.max_opening_m:
         return _Grasp("collision", best, FailureReason.GRASP_COLLISION)
     if float(through.max()) < g.min_grip_depth_m:

@@ -15,9 +15,12 @@ Two setups:
   file: 0.589083, 0.592187, 0.594533, 0.601345, 0.605031 m. The segmented point clouds' bottoms
   sit on the table, so `TABLE_2014_HEIGHT_M` is their median, 0.594533 m, and the spread
   (+-0.008 m) sets its tolerance (`TABLE_2014_TOLERANCE_M` = 0.02 m: the spread plus 12 mm for the
-  PR2 fingertips that touch the table when grasping flat objects). The table region is the union
-  of the objects' footprints (centre +- the rotated half extents) over all files: x 0.2242 ..
-  1.1052 m, y -0.6074 .. 0.7389 m (centres alone: x 0.400 .. 0.999, y -0.480 .. 0.570).
+  PR2 fingertips that touch the table when grasping flat objects). The table region is the range
+  of the landmark centres over all files, x 0.4000 .. 0.9987 m, y -0.4797 .. 0.5695 m: an object
+  stands on the table when its centre is over it, so the table covers at least that. The union of
+  the objects' footprints reaches further (x 0.2242 .. 1.1052 m, y -0.6074 .. 0.7389 m), but some
+  sampled footprints overhang what the real table held: seed 1's parked left arm has its tool
+  point at (0.32, 0.65, 0.57) m, 2 cm below the table height, and that seed ran on the robot.
   `tests/robots/test_scenes.py` recomputes all of these from the data.
 - The PbD+A Fetch setup (adaptation paper, V-A and Fig. 3): boxes 7.5 x 6.5 x 7 cm on a table
   74.5 cm high in front of the robot, a bin 47 x 32 x 20 cm on a 36.5 cm surface (another robot)
@@ -80,8 +83,8 @@ FloatArray = NDArray[np.float64]
 # --- the 2014 tabletop (derivation in the module docstring) -------------------------------------
 TABLE_2014_HEIGHT_M: Final = 0.594533  # [m] median bottom z - h/2 of the five 2014 landmarks
 TABLE_2014_TOLERANCE_M: Final = 0.02  # [m] +-0.008 spread of those bottoms + 12 mm fingertip margin
-TABLE_2014_X_M: Final = (0.2242, 1.1052)  # [m] x range of every landmark footprint in the data
-TABLE_2014_Y_M: Final = (-0.6074, 0.7389)  # [m] y range of every landmark footprint in the data
+TABLE_2014_X_M: Final = (0.4000, 0.9987)  # [m] x range of the landmark centres in the data
+TABLE_2014_Y_M: Final = (-0.4797, 0.5695)  # [m] y range of the landmark centres in the data
 
 # --- the PbD+A Fetch setup (adaptation paper V-A; positions are this module's assumptions) ------
 BOX_DIMS_M: Final = (0.075, 0.065, 0.070)  # [m] l, w, h of the study's boxes

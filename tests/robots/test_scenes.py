@@ -23,14 +23,16 @@ def test_the_2014_table_height_and_region_are_what_the_data_says(dataset_2014):
     assert len(bottoms) == 5
     assert np.median(bottoms) == pytest.approx(scenes.TABLE_2014_HEIGHT_M, abs=1e-6)
     assert np.ptp(bottoms) / 2 < scenes.TABLE_2014_TOLERANCE_M
+    assert a[:, 0].min() == pytest.approx(scenes.TABLE_2014_X_M[0], abs=1e-4)
+    assert a[:, 0].max() == pytest.approx(scenes.TABLE_2014_X_M[1], abs=1e-4)
+    assert a[:, 1].min() == pytest.approx(scenes.TABLE_2014_Y_M[0], abs=1e-4)
+    assert a[:, 1].max() == pytest.approx(scenes.TABLE_2014_Y_M[1], abs=1e-4)
+    # the footprints reach further (documented, not used: sampled boxes overhang the real table)
     yaw = 2 * np.arctan2(a[:, 5], a[:, 6])
     hx = np.abs(np.cos(yaw)) * a[:, 7] / 2 + np.abs(np.sin(yaw)) * a[:, 8] / 2
     hy = np.abs(np.sin(yaw)) * a[:, 7] / 2 + np.abs(np.cos(yaw)) * a[:, 8] / 2
-    assert (a[:, 0] - hx).min() == pytest.approx(scenes.TABLE_2014_X_M[0], abs=1e-4)
-    assert (a[:, 0] + hx).max() == pytest.approx(scenes.TABLE_2014_X_M[1], abs=1e-4)
-    assert (a[:, 1] - hy).min() == pytest.approx(scenes.TABLE_2014_Y_M[0], abs=1e-4)
-    assert (a[:, 1] + hy).max() == pytest.approx(scenes.TABLE_2014_Y_M[1], abs=1e-4)
-
+    np.testing.assert_allclose([(a[:, 0] - hx).min(), (a[:, 0] + hx).max(), (a[:, 1] - hy).min(),
+                                (a[:, 1] + hy).max()], [0.2242, 1.1052, -0.6074, 0.7389], atol=1e-4)
 
 def test_the_pbda_setup_has_the_papers_dimensions():
     b, surface = scenes.pbda_bin("right")
