@@ -252,3 +252,24 @@ def test_a_malformed_scenario_line_names_file_and_line(dataset_2014: Path, tmp_p
 
     plan = build_import(copy, pr2_fk, skip_bad=True)
     assert plan.test_scenarios == 1499 and plan.fixes == 464 and plan.query_scenarios == 464
+
+
+def test_skip_bad_drops_what_depends_on_a_bad_seed_and_reports_it(dataset_2014: Path,
+                                                                  tmp_path: Path,
+                                                                  pr2_fk) -> None:
+    copy = mirror(dataset_2014, tmp_path / "data")
+    _replace(copy / "seed" / "1" / "Action2.bag", b"#ROSBAG V2.0\n" + bytes(100))
+    _replace(copy / "user_confidences.txt", b"4\t1\n")
+    plan = build_import(copy, pr2_fk, skip_bad=True)
+    assert (plan.seeds, plan.fixes, plan.query_scenarios, plan.test_scenarios) == (
+        2, 310, 310, 1500)
+    assert FixSubmitted.event_type not in plan.counts_by_type()  # no confidences to submit
+    skipped = {s.path: s.reason for s in plan.skipped}
+    assert set(skipped) == {"seed/1/Action2.bag", "user_confidences.txt",
+                            "experiment4..34/Action6..10.bag and objects/Action6..10.txt"}
+    assert skipped["user_confidences.txt"].startswith("line 1=")  # no absolute path prefix
+    seeds = {e.demo_id for e in _events(plan, DemonstrationStarted) if e.parent_demo_id is None}
+    assert seeds == {"seed/1/Action1", "seed/1/Action3"}
+    tests_of_2 = [s for s in _events(plan, ScenarioSampled)
+                  if s.purpose == "test" and s.action_id.endswith("action2")]
+    assert len(tests_of_2) == 500 and all(s.seed_demo_id is None for s in tests_of_2)

@@ -8,7 +8,8 @@ strict import either writes everything or nothing.
 Strict by default: every problem of every file is collected and raised together in one
 `StudyImportError` (each naming the file and, where there is one, line, step and field). With
 `skip_bad=True` a bad file is left out with what depends on it, and listed in `plan.skipped`:
-- a bad seed bag: that seed and its scenarios, tasks and fixes;
+- a bad seed bag: that seed and its 155 query scenarios, tasks and fixes (its test scenarios
+  stay, without `seed_demo_id`);
 - a bad query scenario: its task and fix;  a bad fix bag: that fix (the task stays);
 - a bad action log: that worker's `TaskOpened` events (times fall back to the bags' clock);
 - a bad `user_confidences.txt`: every `FixSubmitted` (no confidence to submit);
@@ -180,6 +181,12 @@ def _pose_fields(pose: np.ndarray) -> dict[str, float]:
     return dict(zip(geometry.POSE_COLUMNS, (float(v) for v in pose), strict=True))
 
 
+def _without_prefix(err: ValidationError, path: Any) -> str:
+    """The error's message without its leading absolute `path: ` (the report names the file)."""
+    message, prefix = str(err), f"{path}: "
+    return message[len(prefix):] if message.startswith(prefix) else message
+
+
 @dataclass(slots=True)
 class _Builder:
     """Accumulates envelopes and problems while the files are read (one per import)."""
@@ -209,7 +216,7 @@ class _Builder:
         try:
             return read()
         except ValidationError as err:
-            self.fail(self.study.relative(path), err)
+            self.fail(self.study.relative(Path(path)), _without_prefix(err, path))
             return None
 
 
@@ -447,7 +454,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
                     confidence=float(conf_row.confidences[fix.k - 1]),
                     confidence_scale="percent"), demo, saved_at))
         except ValidationError as err:
-            b.fail(study.relative(fix.bag.path), err)
+            b.fail(study.relative(fix.bag.path), _without_prefix(err, fix.bag.path))
             continue
         for event, source, when in events:
             b.emit(event, source, when, *worker)
@@ -548,10 +555,19 @@ def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
         try:
             recovered = _seed_events(b, seed, action, fk)
         except ValidationError as err:
-            b.fail(study.relative(action.path), err)
+            b.fail(study.relative(action.path), _without_prefix(err, action.path))
             del seeds[seed]
             continue
         landmarks += [(seed, lm) for lm in recovered]
+
+    for seed in SEEDS:
+        if seed not in seeds and skip_bad:
+            first, last = (seed - 1) * 5 + 1, seed * 5
+            b.skipped.append(Skipped(
+                f"experiment{WORKER_EXPERIMENTS[0]}..{WORKER_EXPERIMENTS[-1]}/"
+                f"Action{first}..{last}.bag and objects/Action{first}..{last}.txt",
+                f"the fixes of seed {seed} and their query scenarios and tasks: their seed "
+                f"{ids.seed_id(seed)}.bag was skipped"))
 
     confidences = b.attempt(study.user_confidences,
                             lambda: read_user_confidences(study.user_confidences))
