@@ -285,18 +285,23 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 
 
 def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
-    n = len(scene.steps)
-    if not n:
+    """At tick k of `step`, a white point on each arm's step k (both arms move together)."""
+    steps = scene.steps
+    if not len(steps):
         return
     rec.log(
         L.CURRENT_STEP,
         rr.Points3D.from_fields(colors=[S.CURRENT_STEP_WHITE], radii=1.6 * S.STEP_RADIUS_M),
         static=True,
     )
+    ticks = steps.ticks
+    order = np.argsort(ticks, kind="stable")
     rec.send_columns(
         L.CURRENT_STEP,
-        indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(n))],
-        columns=rr.Points3D.columns(positions=scene.steps.poses_base[:, :3]),
+        indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
+        columns=rr.Points3D.columns(positions=steps.poses_base[order, :3]).partition(
+            np.bincount(ticks, minlength=steps.n_ticks)
+        ),
     )
 
 
@@ -306,12 +311,14 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 def _step_table_markdown(
     scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None
 ) -> str:
+    """The step list, rows by tick then arm; rows of tick `current` marked with ▶."""
     steps = scene.steps
     lm_names = scene.landmarks.names
+    ticks = steps.ticks
     lines = ["| | # | arm | frame | gripper | reachable | x, y, z [m] |", "|---|---|---|---|---|---|---|"]
-    for i in range(len(steps)):
+    for i in np.argsort(ticks, kind="stable"):
         frame = "base" if steps.landmark_index[i] < 0 else lm_names[steps.landmark_index[i]]
-        mark = "▶" if i == current else ""
+        mark = "▶" if ticks[i] == current else ""
         x, y, z = poses[i, :3]
         lines.append(
             f"| {mark} | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
@@ -333,12 +340,12 @@ def _header(scene: RecordingScene) -> list[str]:
 
 
 def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
-    n = len(scene.steps)
+    n = scene.steps.n_ticks
     head = "\n".join(_header(scene))
     reach = scene.steps.reachable
     docs = [
-        f"{head}\nstep {j + 1} of {n}\n\n{_step_table_markdown(scene, scene.steps.poses_base, reach, j)}"
-        for j in range(n)
+        f"{head}\nstep {k + 1} of {n}\n\n{_step_table_markdown(scene, scene.steps.poses_base, reach, k)}"
+        for k in range(n)
     ]
     if not docs:
         docs = [f"{head}\n(no steps)"]
@@ -372,12 +379,14 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
         rr.SeriesLines(names=["unreachable steps"], colors=[S.GREY_UNREACHABLE]),
         static=True,
     )
-    n = len(scene.steps)
-    if n:
+    steps = scene.steps
+    if len(steps):
+        # Unreachable steps reached so far: those of ticks <= k, both arms.
+        per_tick = np.bincount(steps.ticks[~steps.reachable], minlength=steps.n_ticks)
         rec.send_columns(
             L.UNREACHABLE_SERIES,
-            indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(n))],
-            columns=rr.Scalars.columns(scalars=np.cumsum(~scene.steps.reachable).astype(np.float64)),
+            indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
+            columns=rr.Scalars.columns(scalars=np.cumsum(per_tick).astype(np.float64)),
         )
     e = scene.edits
     if e is not None:

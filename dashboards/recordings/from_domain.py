@@ -4,11 +4,11 @@ and joint solutions from the kinematics engine, and (for a fix) its states edit 
 Reachability is batched: `ReachabilityJob` collects every (demonstration state, scenario) of many
 recordings, `solve` calls the engine once per arm on all of their poses, and `scene` then cuts
 the answer back per recording. Decisions:
-- Step order on the `step` timeline is the demonstration's flattened order (right arm steps in
-  order, then left; `pbd_model.action.ARM_ORDER`): the domain keeps no interleaving of arms.
+- On the `step` timeline both arms advance together: tick k shows step k of each arm
+  (`StepTable.ticks`), as the PR2 executed one recorded action step holding both arms' targets.
 - The arm of an unreachable step holds the configuration of its last reachable step (before the
   first one: its first reachable step's; an arm with none at all rests at the middle of its
-  limits); the other arm holds its last configuration.
+  limits); an arm past its last step holds it.
 - Landmarks drawn are the demonstration's landmarks, at the scenario's pose when the scenario
   places them (else where they were recorded), with the recorded dimensions; a scenario landmark
   the demonstration does not know is drawn too, with the dimensions the caller passes.
@@ -77,29 +77,30 @@ class RobotModel:
         base = next(iter(arms.values())).base_frame if arms else "base_link"
         return cls(robot.name, robot.urdf, arm_joints, rest, fixed, tuple(grippers), base)  # type: ignore[attr-defined]
 
-    def posture(self, arms: Sequence[str], ok: NDArray[np.bool_], q: NDArray[np.float64]) -> RobotPosture:
-        """Joint values per step (see the module's hold rules) from per-step (ok, q) of its arm.
+    def posture(self, steps: StepTable, ok: NDArray[np.bool_], q: NDArray[np.float64]) -> RobotPosture:
+        """Joint values at each tick of the `step` timeline (see the module's hold rules).
 
         Args:
-            arms: (N,) arm of each step.
-            ok: (N,) reachable.
-            q: (N, dof) solutions (rows of unreachable steps ignored).
+            steps: the steps (arms and ticks).
+            ok: (N,) reachable per step.
+            q: (N, dof) joint solution per step (rows of unreachable steps ignored).
         """
-        n = len(arms)
+        n = steps.n_ticks
+        ticks = np.arange(n)
         names: list[str] = []
         columns: list[NDArray[np.float64]] = []
-        arms_arr = np.asarray(arms, dtype=object)
         for arm, joints in self.arm_joints.items():
-            mine = (arms_arr == arm) & ok
             dof = len(joints)
-            if not mine.any():
+            mask = steps.arm_mask(arm)  # type: ignore[arg-type]
+            arm_ok, arm_q = ok[mask], q[mask][:, :dof]
+            if not arm_ok.any():
                 values = np.broadcast_to(self.arm_rest[arm], (n, dof))
             else:
-                idx = np.where(mine, np.arange(n), -1)
-                last = np.maximum.accumulate(idx)
-                first = int(np.argmax(mine))
-                src = np.where(last >= 0, last, first)
-                values = q[src][:, :dof]
+                k = np.minimum(ticks, arm_ok.size - 1)  # after its last step an arm holds it
+                idx = np.where(arm_ok, np.arange(arm_ok.size), -1)
+                last = np.maximum.accumulate(idx)  # last reachable step <= k
+                src = np.where(last >= 0, last, int(np.argmax(arm_ok)))[k]
+                values = arm_q[src]
             names.extend(joints)
             columns.append(np.asarray(values, dtype=np.float64))
         for joint, value in self.fixed_joints.items():
@@ -289,7 +290,7 @@ class ReachabilityJob:
             edits = None
             if it.states:
                 edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions)  # type: ignore[arg-type]
-            posture = robot.posture(steps.arms, ok[0], q[0]) if robot is not None else None
+            posture = robot.posture(steps, ok[0], q[0]) if robot is not None else None
             out.append(
                 RecordingScene(
                     recording_id=it.recording_id,

@@ -135,14 +135,16 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         ),
         static=True,
     )
-    n = len(steps)
+    n = steps.n_ticks
     columns: dict[str, NDArray[np.float64]] = {
         name: posture.positions[:, i] for i, name in enumerate(posture.joint_names)
     }
     for arm, driver in posture.gripper_joints:
         mask = steps.arm_mask(arm)
-        # A gripper keeps its last commanded state through the other arm's steps.
-        open_now = _carry_forward(steps.gripper_open, mask)
+        # At tick k the gripper has the state of the arm's step k; after its last step it keeps
+        # that state; an arm without steps keeps its gripper open.
+        grip = steps.gripper_open[mask]
+        open_now = grip[np.minimum(np.arange(n), grip.size - 1)] if grip.size else np.ones(n, dtype=bool)
         value = np.where(open_now, posture.gripper_open_rad, posture.gripper_closed_rad)
         columns[driver] = value
         for name, mult, offset in _mimics(tree, driver):
@@ -189,10 +191,3 @@ def joint_transforms(joints: list[rru.UrdfJoint], values: NDArray[np.float64]) -
     motion[..., 3:6] = axes * np.sin(half)[..., None]
     motion[..., 6] = np.cos(half)
     return compose(np.broadcast_to(origins, motion.shape), motion)
-
-
-def _carry_forward(values: NDArray[np.bool_], mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """values[mask] carried forward over the rows where mask is False (open before the first)."""
-    idx = np.where(mask, np.arange(mask.shape[0]), -1)
-    last = np.maximum.accumulate(idx) if idx.size else idx
-    return np.where(last >= 0, values[np.maximum(last, 0)], True)

@@ -117,7 +117,7 @@ class LandmarkBoxes:
 
 @dataclass(frozen=True, slots=True)
 class StepTable:
-    """The demonstration's steps in execution order, one row per step of either arm.
+    """The demonstration's steps, one row per step of either arm, each arm's steps in order.
 
     Attributes:
         arms: (N,) arm of each step (`right` / `left`).
@@ -172,6 +172,25 @@ class StepTable:
     def arm_mask(self, arm: Arm) -> NDArray[np.bool_]:
         return np.array([a == arm for a in self.arms], dtype=bool)
 
+    @property
+    def ticks(self) -> NDArray[np.int64]:
+        """(N,) each step's value on the `step` timeline: its 0-based position within its arm.
+
+        Decision: both arms advance together, step k of the right arm and step k of the left arm
+        at tick k, as the PR2 executed a recorded step (one action step holds both arms' targets in
+        the 2014 study). A single-arm demonstration is simply its step order.
+        """
+        ticks = np.zeros(len(self.arms), dtype=np.int64)
+        for arm in ARMS:
+            mask = self.arm_mask(arm)
+            ticks[mask] = np.arange(int(mask.sum()))
+        return ticks
+
+    @property
+    def n_ticks(self) -> int:
+        """Length of the `step` timeline: the most steps any arm has."""
+        return int(self.ticks.max()) + 1 if len(self.arms) else 0
+
 
 @dataclass(frozen=True, slots=True)
 class RobotPosture:
@@ -182,9 +201,9 @@ class RobotPosture:
         package_root: the folder that holds the URDF's `package://` packages (ROS_PACKAGE_PATH);
             see `dashboards.recordings.robot.ros_package_root`.
         joint_names: (J,) URDF joint names that move (arm joints, torso).
-        positions: (N, J) joint values at each step [rad or m for prismatic]; the arm of an
-            unreachable step keeps the configuration of the last reachable one (the caller's
-            choice; the builder draws whatever it is given).
+        positions: (T, J) joint values at each tick of the `step` timeline (`StepTable.ticks`)
+            [rad, or m for prismatic joints]; what an arm does at an unreachable step is the
+            caller's choice (the builder draws whatever it is given).
         gripper_joints: per arm, the URDF driver joint of its gripper (mimic joints follow).
         gripper_open_rad / gripper_closed_rad: driver joint value of an open / closed gripper.
         root_link: the URDF link that the base frame of the poses is (PR2: `base_link`).
@@ -351,9 +370,13 @@ class RecordingScene:
         lm = self.steps.landmark_index
         if n and lm.max(initial=-1) >= len(self.landmarks):
             problems.append(("steps.landmark_index", lm.tolist(), f"only {len(self.landmarks)} landmarks"))
-        if self.robot is not None and self.robot.positions.shape[0] != n:
+        if self.robot is not None and self.robot.positions.shape[0] != self.steps.n_ticks:
             problems.append(
-                ("robot.positions", self.robot.positions.shape[0], f"expected {n} rows (one per step)")
+                (
+                    "robot.positions",
+                    self.robot.positions.shape[0],
+                    f"expected {self.steps.n_ticks} rows (one per tick of the step timeline)",
+                )
             )
         if self.edits is not None and self.edits.poses_base.shape[1] != n:
             problems.append(

@@ -35,7 +35,7 @@ def _joint_rows(rec, child_link: str) -> list[tuple[int, list[float]]]:
 
 
 def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, scene_factory):
-    scene = scene_factory(robot=_pr2_posture(6))
+    scene = scene_factory(robot=_pr2_posture(3))
     rec = read_recording(write_recording(scene, tmp_path / "demo-1.rrd"))
     paths = rec.entity_paths()
     meshes = [p for p in paths if p.startswith("/world/pr2/visual_geometries/")]
@@ -44,24 +44,24 @@ def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, s
     blobs = [p for p in meshes if rec.static(p, "Asset3D:blob") is not None]
     assert blobs, "the URDF meshes were not found (package:// resolution)"
     pan = _joint_rows(rec, "r_shoulder_pan_link")
-    assert [t for t, _ in pan] == list(range(6))
+    assert [t for t, _ in pan] == [0, 1, 2]  # one tick per step of each arm
     assert not np.allclose(pan[0][1], pan[-1][1])  # the joint turns from -0.5 to 0.2 rad
     # The right gripper opens and closes with the steps; its mimic fingers follow.
     tip = _joint_rows(rec, "r_gripper_r_finger_tip_link")
-    assert not np.allclose(tip[0][1], tip[1][1])  # step 1 open, step 2 closed
+    assert not np.allclose(tip[0][1], tip[1][1])  # right step 1 open, step 2 closed
     mount = rec.static("/world/robot_mount", "Transform3D:parent_frame")
     assert mount == ["tf#/world"]
 
 
 def test_a_joint_the_urdf_does_not_have_is_refused(tmp_path, scene_factory):
-    scene = scene_factory(robot=_pr2_posture(6, joints=("r_shoulder_pan_joint", "r_tail_joint")))
+    scene = scene_factory(robot=_pr2_posture(3, joints=("r_shoulder_pan_joint", "r_tail_joint")))
     with pytest.raises(ValidationError, match="r_tail_joint"):
         write_recording(scene, tmp_path / "demo-1.rrd")
     assert not (tmp_path / "demo-1.rrd").exists()
 
 
 def test_missing_meshes_are_refused_naming_the_package_root(tmp_path, scene_factory):
-    posture = _pr2_posture(6)
+    posture = _pr2_posture(3)
     bad = RobotPosture(posture.urdf_path, str(tmp_path), posture.joint_names, posture.positions)
     with pytest.raises(ValidationError, match="meshes not found"):
         write_recording(scene_factory(robot=bad), tmp_path / "demo-1.rrd")

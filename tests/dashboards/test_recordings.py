@@ -57,16 +57,26 @@ def test_the_ramp_reaches_red_on_the_last_reachable_right_step():
     assert tuple(step_colours("left", np.array([True]))[0]) == (173, 216, 230, 255)
 
 
-def test_the_step_timeline_has_one_value_per_step(tmp_path, scene_factory):
+def test_the_step_timeline_advances_both_arms_together_one_tick_per_step(tmp_path, scene_factory):
     rec = read_recording(write_recording(scene_factory(), tmp_path / "demo-1.rrd"))
-    assert rec.timeline_values(L.TIMELINE_STEP) == list(range(6))
+    assert rec.timeline_values(L.TIMELINE_STEP) == [0, 1, 2]  # 3 right and 3 left steps
     assert L.TIMELINE_EDIT not in rec.timelines()
     current = rec.rows(L.CURRENT_STEP, "Points3D:positions", L.TIMELINE_STEP)
-    np.testing.assert_allclose([r[1][0][0] for r in current], np.linspace(0.5, 0.7, 6), atol=1e-6)
+    assert [len(points) for _, points in current] == [2, 2, 2]  # step k of each arm
+    np.testing.assert_allclose([point[1] for point in current[0][1]], [-0.2, 0.2], atol=1e-6)  # y: R1, L1
     series = rec.rows(L.UNREACHABLE_SERIES, "Scalars:scalars", L.TIMELINE_STEP)
-    assert [r[1][0] for r in series] == [0, 0, 1, 1, 2, 2]  # unreachable so far
+    assert [r[1][0] for r in series] == [0, 1, 2]  # left step 2 at tick 1, right step 3 at tick 2
     docs = rec.rows(L.STEP_LIST, "TextDocument:text", L.TIMELINE_STEP)
-    assert len(docs) == 6 and "step 3 of 6" in docs[2][1][0] and "**no**" in docs[2][1][0]
+    assert len(docs) == 3 and "step 3 of 3" in docs[2][1][0] and "**no**" in docs[2][1][0]
+    assert docs[0][1][0].count("▶") == 2
+
+
+def test_a_single_arm_demonstration_has_one_tick_per_step(tmp_path, scene_factory, steps_factory):
+    base = steps_factory()
+    steps = steps_factory(arms=("right",) * 6, landmark_index=[0, 0, -1, 0, 0, -1])
+    rec = read_recording(write_recording(scene_factory(steps=steps), tmp_path / "one-arm.rrd"))
+    assert rec.timeline_values(L.TIMELINE_STEP) == list(range(6))
+    assert len(base) == 6 and L.step_entity("left", "markers") not in rec.entity_paths()
 
 
 def test_a_fix_replays_its_edits_on_the_edit_and_worker_clock_timelines(
@@ -86,8 +96,8 @@ def test_a_fix_replays_its_edits_on_the_edit_and_worker_clock_timelines(
     assert [_rgba(right[e][1][2]) == GREY_UNREACHABLE for e in range(3)] == [True, False, False]
     moved = rec.rows(L.step_entity("right", "markers"), "Points3D:positions", L.TIMELINE_EDIT)
     assert moved[1][1][2][0] == pytest.approx(0.58 - 0.1, abs=1e-6)
-    # The step timeline still shows the submitted fix, once per step.
-    assert rec.timeline_values(L.TIMELINE_STEP) == list(range(6))
+    # The step timeline still shows the submitted fix, one tick per step of each arm.
+    assert rec.timeline_values(L.TIMELINE_STEP) == [0, 1, 2]
     assert rec.property("crowd_pbd")["simulated"] is True
 
 
