@@ -1,8 +1,10 @@
 """`pbd bench store`: ingest rate, durable single-append latency, SIGKILL crash trials, SQL group-by.
 
 Each figure comes with a baseline measured in the same run on the same disk:
-- ingest: `Store.append` of pre-built, validated envelopes in batches of 10,000, vs writing the
-  same Arrow rows with `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
+- ingest: `Store.append` of pre-built, validated envelopes (StepRecorded) in batches of
+  10,000, per wall-clock second and per CPU second of this process (the wall figure drops
+  when other work shares the cores), vs writing the same Arrow rows with
+  `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
 - single append: p50 / p99 of one-event `Store.append` (durable), vs a bare write + fsync +
   rename + directory fsync of a tiny file;
 - crash trials: a child process appends in a loop (batches of 1..50, mixing two event types so
@@ -221,10 +223,10 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
             for i in range(batch_size)
         ])
     build_s = time.perf_counter() - t
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for batch in prepared:
         store.append(batch)
-    store_s = time.perf_counter() - t
+    store_s, store_cpu_s = time.perf_counter() - t, time.process_time() - c
     store.close()
     # baseline: the same rows straight to Parquet + fsync
     base_dir = root / "baseline"
@@ -239,6 +241,7 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
     base_s = time.perf_counter() - t
     n = batches * batch_size
     return {"ingest_events_per_s": n / store_s, "ingest_batch_size": batch_size,
+            "ingest_events_per_cpu_s": n / store_cpu_s,
             "ingest_events": n, "build_validated_events_per_s": n / build_s,
             "baseline_parquet_fsync_events_per_s": n / base_s,
             "ingest_vs_baseline": (n / store_s) / (n / base_s)}

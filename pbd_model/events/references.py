@@ -26,6 +26,12 @@ _REPEATABLE = frozenset({EntityKind.SCENE})
 _STEP_TYPES = (DemonstrationStarted, StepRecorded, StepDuplicated, StepDeleted)
 
 
+def _is_simple(cls: type[Event]) -> bool:
+    """Its creates/references are single non-step ids and it has no extra rule."""
+    return cls not in (*_STEP_TYPES, StepsReordered) and all(
+        k is not EntityKind.STEP and len(f) == 1 for k, f in (*cls.creates, *cls.references))
+
+
 @dataclass(frozen=True, slots=True)
 class ReferenceProblem:
     """Event number `index` of the batch breaks a reference rule."""
@@ -67,9 +73,69 @@ class ReferenceIndex:
         """
         ov = _Overlay()
         problems: list[ReferenceProblem] = []
-        for i, e in enumerate(events):
-            problems.extend(self._apply(i, e, ov, check=True))
+        i, n = 0, len(events)
+        while i < n:  # runs of one type: bulk paths for the common ones, else event by event
+            cls = type(events[i])
+            j = i + 1
+            while j < n and type(events[j]) is cls:
+                j += 1
+            if cls is StepRecorded:
+                problems.extend(self._recorded_run(i, events[i:j], ov))
+            elif _is_simple(cls):
+                problems.extend(self._simple_run(i, events[i:j], ov))
+            else:
+                for k in range(i, j):
+                    problems.extend(self._apply(k, events[k], ov, check=True))
+            i = j
         return problems, ov
+
+    def _simple_run(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
+        """A run of a type whose ids are not steps: set operations instead of per-event checks."""
+        out: list[ReferenceProblem] = []
+        cls = type(run[0])
+        for kind, (f,) in cls.references:
+            values = [getattr(e, f) for e in run]
+            missing = {v for v in set(values) if v is not None and not self._has(kind, v, ov)}
+            out += [ReferenceProblem(start + k, f, v, f"no {kind} with this id exists")
+                    for k, v in enumerate(values) if v in missing]
+        if out:
+            return out
+        for kind, (f,) in cls.creates:
+            values = [getattr(e, f) for e in run]
+            seen: set[str] = set()
+            for k, v in enumerate(values):
+                if kind not in _REPEATABLE and (v in seen or self._has(kind, v, ov)):
+                    out.append(ReferenceProblem(start + k, f, v, f"{kind} already exists"))
+                seen.add(v)
+            if not out:
+                ov.ids.setdefault(kind, set()).update(values)
+        return out
+
+    def _recorded_run(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
+        """A run of StepRecorded (the bulk of a recorded study), checked in one tight loop."""
+        out: list[ReferenceProblem] = []
+        for k, e in enumerate(run):
+            demo = e.demo_id
+            if not self._has(EntityKind.DEMONSTRATION, demo, ov):
+                rule = "no demonstration with this id exists"
+                out.append(ReferenceProblem(start + k, "demo_id", demo, rule))
+                continue
+            steps = self._steps_rw(demo, ov)
+            if e.step_id in steps:
+                out.append(ReferenceProblem(start + k, "step_id", e.step_id,
+                                            f"step already exists in demonstration {demo!r}"))
+                continue
+            if e.frame_step_id is not None and steps.get(e.frame_step_id) != e.arm:
+                rule = (f"no step {e.frame_step_id!r} in demonstration {demo!r}"
+                        if e.frame_step_id not in steps else f"must be a step of the same arm ({e.arm})")
+                out.append(ReferenceProblem(start + k, "frame_step_id", e.frame_step_id, rule))
+                continue
+            if e.frame == "previous" and e.arm not in steps.values():
+                out.append(ReferenceProblem(start + k, "frame", "previous",
+                                            f"no earlier step on the {e.arm} arm to be relative to"))
+                continue
+            steps[e.step_id] = e.arm
+        return out
 
     def commit(self, staged: _Overlay) -> None:
         """Make the staged changes of a checked batch permanent (after it is durable)."""

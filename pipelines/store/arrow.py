@@ -4,10 +4,11 @@ conversions between envelopes, Arrow tables and `RecordedEvent`s."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import UTC, datetime, timedelta
 from functools import cache
 from operator import attrgetter
 
+import numpy as np
 import pyarrow as pa
 
 from pbd_model.events import (
@@ -38,6 +39,8 @@ _TYPES = {
     ColumnType.LANDMARK_LIST: pa.list_(_LANDMARK_STRUCT),
 }
 _LM_FIELDS = tuple(n for n, _ in LANDMARK_POSE_FIELDS)
+_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+_US = timedelta(microseconds=1)
 
 
 def arrow_type(t: ColumnType) -> pa.DataType:
@@ -63,6 +66,13 @@ def _landmarks(col: list) -> list:
             for v in col]
 
 
+def _timestamps(values: Sequence[datetime]) -> pa.Array:
+    """UTC microsecond timestamps; integer arithmetic (pyarrow converts aware datetimes one
+    Python call at a time, ~25 us each)."""
+    us = [(v - _EPOCH) // _US for v in values]
+    return pa.array(us, pa.int64()).cast(_TS)
+
+
 def table_for(
     event_type: str,
     envelopes: Sequence[Envelope],
@@ -73,29 +83,32 @@ def table_for(
     """One type's rows of a batch as a table with `schema_for(event_type)`."""
     cls = EVENT_TYPES[event_type]
     n = len(envelopes)
+    env = attrgetter("event_id", "stream_id", "occurred_at", "actor_kind", "actor_id", "event")
+    cols_env = list(zip(*map(env, envelopes), strict=True)) if n else [()] * 6
+    event_ids, stream_ids, occurred, actor_kinds, actor_ids, events = cols_env
+    recorded = pa.array(np.full(n, (recorded_at - _EPOCH) // _US, dtype=np.int64)).cast(_TS)
     arrays = [
         pa.array(seqs, pa.int64()),
-        pa.array([e.event_id for e in envelopes], pa.string()),
+        pa.array(event_ids, pa.string()),
         pa.array([event_type] * n, pa.string()),
-        pa.array([e.stream_id for e in envelopes], pa.string()),
+        pa.array(stream_ids, pa.string()),
         pa.array(stream_versions, pa.int64()),
-        pa.array([e.occurred_at for e in envelopes], _TS),
-        pa.array([recorded_at] * n, _TS),
-        pa.array([str(e.actor_kind) for e in envelopes], pa.string()),
-        pa.array([e.actor_id for e in envelopes], pa.string()),
-        pa.array([SCHEMA_VERSION] * n, pa.int64()),
+        _timestamps(occurred),
+        recorded,
+        pa.array([str(k) for k in actor_kinds], pa.string()),
+        pa.array(actor_ids, pa.string()),
+        pa.array(np.full(n, SCHEMA_VERSION, dtype=np.int64)),
     ]
     names = [c.name for c in cls.columns]
     if names:
         get = attrgetter(*names)
-        rows = [get(e.event) for e in envelopes]
+        rows = list(map(get, events))
         cols = list(zip(*rows, strict=True)) if len(names) > 1 else [rows]
         if not rows:
             cols = [[] for _ in names]
         for c, values in zip(cls.columns, cols, strict=True):
-            values = list(values)
             if c.type is ColumnType.LANDMARK_LIST:
-                values = _landmarks(values)
+                values = _landmarks(list(values))
             arrays.append(pa.array(values, arrow_type(c.type)))
     return pa.Table.from_arrays(arrays, schema=schema_for(event_type))
 
