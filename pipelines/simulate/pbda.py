@@ -49,11 +49,26 @@ from pbd_model.events import (
 )
 from pbd_model.events.words import ActorKind
 from pbd_model.landmarks import Landmark
-from pbd_model.pbda_study import DemoGesture, OperatorModel, Program, fit_operator_model, program_study
+from pbd_model.pbda_study import (
+    TABLE_I,
+    DemoGesture,
+    OperatorModel,
+    Program,
+    fit_operator_model,
+    program_study,
+)
 from robots import pbda
 from robots.executor import ExecutionResult, execute
 
-__all__ = ["EXPERT_TRIALS", "NOVICES", "PbdaSession", "pbda_events", "write_pbda_study"]
+__all__ = [
+    "EXPERT_TRIALS",
+    "NOVICES",
+    "PbdaSession",
+    "PbdaStudyReport",
+    "pbda_events",
+    "simulate_pbda_study",
+    "write_pbda_study",
+]
 
 EXPERT_TRIALS: Final = 3
 NOVICES: Final = 5
@@ -276,3 +291,40 @@ def write_pbda_study(store, **kwargs) -> tuple[object, list[PbdaSession]]:
     in one batch; keyword arguments as `pbda_events`. Returns the store's append result."""
     envelopes, sessions = pbda_events(**kwargs)
     return store.append(envelopes), sessions
+
+
+@dataclass(frozen=True, slots=True)
+class PbdaStudyReport:
+    """What `simulate_pbda_study` wrote: counts, the Table I check and the modelled times."""
+
+    study_id: str
+    events_appended: int
+    sessions: int
+    executions_succeeded: int
+    table_i_rows_matching: int
+    operator_models: tuple[OperatorModel, ...]
+
+    def __str__(self) -> str:
+        models = "; ".join(
+            f"{m.group}: {m.overhead_s:.1f} s + {m.per_demo_s:.1f} s/DEMO + {m.per_mod_s:.1f} s/MOD "
+            f"(rms {m.fit_rms_s:.1f} s, sigma {m.sigma:.2f})" for m in self.operator_models)
+        return (f"{self.study_id} (simulated): {self.events_appended} events appended, {self.sessions} "
+                f"sessions, {self.executions_succeeded}/{self.sessions} simulated executions reached their "
+                f"goal, Table I DEMO/MOD counts match in {self.table_i_rows_matching}/{len(TABLE_I)} rows; "
+                f"modelled operator times: {models}")
+
+
+def simulate_pbda_study(store, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
+    """`pbd study simulate --study pbda`: write the simulated PbD+A study and summarise it."""
+    result, sessions = write_pbda_study(store, seed=seed, study_id=study_id)
+    rows = 0
+    for row in TABLE_I:
+        key = (row.scenario, row.phase, row.system)
+        mine = [s for s in sessions if (s.program.scenario, s.program.phase, s.program.system) == key]
+        rows += bool(mine) and all((s.program.demo_count, s.program.mod_count) == (row.demo, row.mod)
+                                   for s in mine)
+    return PbdaStudyReport(
+        study_id, int(getattr(result, "appended", 0)), len(sessions),
+        sum(s.execution.success for s in sessions), rows,
+        tuple(fit_operator_model(g) for g in ("expert", "novice")),  # type: ignore[arg-type]
+    )

@@ -84,3 +84,12 @@ def test_folding_the_events_gives_the_scripted_demonstrations():
     proj = project(store.read())
     for s in sessions:
         assert proj.demonstration(s.demo_id).is_close(s.program.demonstration), s.demo_id
+
+
+def test_the_study_command_entry_point_reports_the_table_i_check():
+    from pipelines.simulate.pbda import simulate_pbda_study
+
+    report = simulate_pbda_study(MemoryStore(), seed=1)
+    assert report.table_i_rows_matching == len(TABLE_I)
+    assert report.executions_succeeded == report.sessions == 88
+    assert "simulated" in str(report) and "modelled" in str(report)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pbd_model.action import Arm, Demonstration, Gripper, record_step
 from pbd_model.landmarks import Landmark
@@ -145,3 +147,39 @@ def test_goal_records_round_trip():
     assert [o.object_id for o in back.objects] == [o.object_id for o in g.objects]
     with pytest.raises(Exception, match="order"):
         Goal((ObjectGoal("a", Region.in_bin(pbda_bin()[0])),), ("b",))
+
+
+def test_the_joint_path_is_within_limits_and_reaches_every_step():
+    from pbd_model.action import resolve
+    from robots import fk, load_robot
+    from robots.kinematics import within_limits
+
+    scene = pbda.start_scene(3, "source")
+    from pbd_model.pbda_study import program_scenario
+
+    source, _ = program_scenario(LAYOUT, 3, "pbda")
+    res = execute(source.demonstration, scene, pbda.goal(3, "source"))
+    arm = load_robot("fetch").arm("right")
+    q = res.joint_path["right"]
+    assert q.shape == (21, arm.dof) and within_limits(arm, q).all()
+    target = resolve(source.demonstration, source.demonstration.recorded_scenario())
+    got = fk(arm, q)
+    assert np.abs(got[:, :3] - target[:, :3]).max() < 1e-3
+    # consecutive waypoints take the short way round on continuous joints
+    cont = np.asarray(arm.continuous)
+    assert np.abs(np.diff(q[:, cont], axis=0)).max() <= np.pi + 1e-9
+
+
+@given(st.lists(st.floats(-0.2, 0.2), min_size=6, max_size=6), st.lists(st.floats(0.01, 0.1), min_size=3,
+                                                                          max_size=3))
+@settings(max_examples=60, deadline=None)
+def test_the_length_of_a_segment_inside_a_box_matches_dense_sampling(ends, half):
+    from robots.executor import _segment_in_boxes
+
+    p0, p1 = np.array(ends[:3]), np.array(ends[3:])
+    h = np.array(half)
+    got = _segment_in_boxes(p0, p1, np.zeros((1, 3)), h[None])[0]
+    t = np.linspace(0.0, 1.0, 20001)
+    pts = p0 + t[:, None] * (p1 - p0)
+    inside = np.all(np.abs(pts) <= h, axis=1).mean() * np.linalg.norm(p1 - p0)
+    assert got == pytest.approx(inside, abs=2e-4 * max(1.0, np.linalg.norm(p1 - p0)) + 1e-4)
