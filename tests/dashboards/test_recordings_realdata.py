@@ -1,0 +1,77 @@
+"""Recordings of the 2014 study agree with the reachability matrix of the asset graph."""
+
+from __future__ import annotations
+
+import polars as pl
+import pytest
+
+from dashboards.recordings import layout as L
+from dashboards.recordings.readback import read_recording
+from dashboards.recordings.style import GREY_UNREACHABLE
+
+pytestmark = [pytest.mark.realdata, pytest.mark.slow]
+
+_GREY = (GREY_UNREACHABLE[0] << 24) | (GREY_UNREACHABLE[1] << 16) | (GREY_UNREACHABLE[2] << 8) | 255
+
+
+@pytest.fixture(scope="module")
+def study(dataset_2014, tmp_path_factory):
+    from pipelines.cli import main
+    from pipelines.resources import EventStoreResource
+
+    data = tmp_path_factory.mktemp("data2014")
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
+    assert (
+        main(
+            [
+                "materialize",
+                "--data",
+                str(data),
+                "--select",
+                "demonstrations",
+                "scenarios",
+                "resolved_poses",
+                "reachability",
+            ]
+        )
+        == 0
+    )
+    from assets.recordings import EVENT_VIEWS, build_recordings
+
+    store = EventStoreResource(data_dir=str(data))
+    demos, scenarios = store.read_derived("demonstrations"), store.read_derived("scenarios")
+    events = {v: store.events(v) for v in EVENT_VIEWS}
+    fixes = sorted(demos.filter(pl.col("provider") == "crowd_worker")["demo_id"].unique().to_list())
+    seeds = sorted(demos.filter(pl.col("provider") == "local_user")["demo_id"].unique().to_list())
+    index = build_recordings(demos, scenarios, events, data, workers=1, only=[*seeds, *fixes[::40]])
+    return data, index, store.read_derived("reachability")
+
+
+def test_the_three_seeds_are_recorded_with_8_11_and_14_steps_per_arm(study):
+    data, index, _ = study
+    seeds = index.filter(pl.col("kind") == "seed").sort("recording_id")
+    assert seeds["status"].to_list() == ["written"] * 3
+    lengths = [len(read_recording(data / p).timeline_values(L.TIMELINE_STEP)) for p in seeds["path"]]
+    assert lengths == [8, 11, 14]  # the seed bags' 8, 11 and 14 action steps (both arms per step)
+
+
+def test_each_fix_opens_at_the_seed_difficulty_and_ends_at_its_own_unreachable_count(study):
+    data, index, reach = study
+    fixes = index.filter(pl.col("kind") == "fix")
+    assert fixes.height >= 10 and set(fixes["status"]) == {"written"}
+    for row in fixes.iter_rows(named=True):
+        in_scenario = reach.filter(pl.col("scenario_id") == row["scenario_id"])
+        seed_count = in_scenario.filter(pl.col("is_seed"))["unreachable_total"].item()
+        fix_count = in_scenario.filter(pl.col("demo_id") == row["demo_id"])["unreachable_total"].item()
+        rec = read_recording(data / row["path"])
+        series = [r[1][0] for r in rec.rows(L.UNREACHABLE_SERIES, "Scalars:scalars", L.TIMELINE_EDIT)]
+        assert len(series) == row["n_edits"] + 1
+        assert series[0] == seed_count, row["recording_id"]
+        assert series[-1] == row["n_unreachable"] == fix_count, row["recording_id"]
+        grey = sum(
+            c == _GREY
+            for arm in ("right", "left")
+            for _, colours in rec.rows(L.step_entity(arm, "markers"), "Points3D:colors", L.TIMELINE_STEP)
+            for c in colours
+        )
+        assert grey == fix_count, row["recording_id"]
