@@ -210,11 +210,15 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
             py = s2 * a3 * s3
             miss = np.abs(np.sqrt(r * r + py * py) - rho) / POSITION_SCALE
             q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
-            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(r * wy - py * wx, r * wx + py * wy))
-            q1, v1 = _wrap_to_limits(
-                g, 1, np.arctan2(-c2 * a3 * s3, a2 + a3 * c3) - np.arctan2(wz, r - a1))
+            x0, y0 = r * wx + py * wy, r * wy - py * wx
+            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0))
+            ax, ay, bx, by = a2 + a3 * c3, -c2 * a3 * s3, r - a1, wz
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx))
             v_arm = np.maximum(np.maximum(miss, v0), np.maximum(v1, v3))
-            _wrist_branches(g, R, q0, q1, q2, q3, v_arm, prune, qs, vs)
+            n0 = np.maximum(np.hypot(x0, y0), 1e-300)
+            c1, s1 = _difference(ax, ay, bx, by)
+            trig = (x0 / n0, y0 / n0, c1, s1, c2, s2, c3, s3)
+            _wrist_branches(g, R, trig, (q0, q1, q2, q3), v_arm, prune, qs, vs)
     return np.stack(qs, axis=1), np.stack(vs, axis=1)
 
 
@@ -249,40 +253,64 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
         s2 = np.clip(s2_raw, -1.0, 1.0)
         miss = np.maximum(miss_d, (np.abs(s2_raw) - 1.0).clip(0.0) * np.abs(den) / POSITION_SCALE)
         a_s2 = np.arcsin(s2)
+        cn2 = np.sqrt(np.maximum(0.0, 1.0 - s2 * s2))
         vx = a2 + a3 * c3
         vz = -a3 * s3
-        for q2_raw in (a_s2, np.pi - a_s2):
+        for q2_raw, c2 in ((a_s2, cn2), (np.pi - a_s2, -cn2)):
             q2, v2 = _wrap_to_limits(g, 2, q2_raw)
-            q1, v1 = _wrap_to_limits(
-                g, 1, np.arctan2(np.cos(q2_raw) * vz, vx) - np.arctan2(wz, px))
+            ay = c2 * vz
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px))
             v_arm = np.maximum(np.maximum(miss, np.maximum(v0, v1)), np.maximum(v2, v3))
-            _wrist_branches(g, R, q0w, q1, q2, q3, v_arm, prune, qs, vs)
+            c1, s1 = _difference(vx, ay, px, wz)
+            trig = (c0, s0, c1, s1, c2, s2, c3, s3)
+            _wrist_branches(g, R, trig, (q0w, q1, q2, q3), v_arm, prune, qs, vs)
     return np.stack(qs, axis=1), np.stack(vs, axis=1)
 
 
-def _wrist_branches(g: ArmGeometry, R: FloatArray, q0: FloatArray, q1: FloatArray,
-                    q2: FloatArray, q3: FloatArray, v_arm: FloatArray, prune: float,
+def _difference(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """cos and sin of atan2(ay, ax) - atan2(by, bx), without trigonometric calls."""
+    n = np.maximum(np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by)), 1e-300)
+    return (ax * bx + ay * by) / n, (ay * bx - ax * by) / n
+
+
+def _wrist_branches(g: ArmGeometry, R: FloatArray, trig: tuple[FloatArray, ...],
+                    q_arm: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+                    v_arm: FloatArray, prune: float,
                     qs: list[FloatArray], vs: list[FloatArray]) -> None:
-    """Append the wrist branches (one per allowed sign of q5) of shoulder/elbow solutions."""
+    """Append the wrist branches (one per allowed sign of q5) of shoulder/elbow solutions.
+
+    `trig` holds cos and sin of q0..q3 (as computed, before clipping to limits: they only
+    differ where the branch already violates a limit); `q_arm` the reported angles.
+    """
     signs5 = _signs(g, 5)
     live = np.flatnonzero(v_arm <= prune)
     base = len(qs)
     for _ in signs5:
-        q = np.full((len(q0), 7), np.nan)
-        q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q0, q1, q2, q3
+        q = np.full((len(v_arm), 7), np.nan)
+        q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q_arm
         qs.append(q)
         vs.append(v_arm.copy())
     if live.size == 0:
         return
     # M = R_03^T R = Rx(q4) Ry(q5) Rx(q6): only its first row and column (and M11, M21 at the
-    # singularity sin q5 = 0) are needed.
-    X = _forearm_frame(q0[live], q1[live], q2[live], q3[live])
+    # singularity sin q5 = 0) are needed; M[a, b] = (column a of R_03) . (column b of R).
+    c0, s0, c1, s1, c2, s2, c3, s3 = (t[live] for t in trig)
     Rl = R[live]
-    m00 = np.einsum("ni,ni->n", X[0], Rl[:, :, 0])
-    m10 = np.einsum("ni,ni->n", X[1], Rl[:, :, 0])
-    m20 = np.einsum("ni,ni->n", X[2], Rl[:, :, 0])
-    m01 = np.einsum("ni,ni->n", X[0], Rl[:, :, 1])
-    m02 = np.einsum("ni,ni->n", X[0], Rl[:, :, 2])
+    # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2, -s2,
+    # c1 c2); R_13 = B Ry(q3): x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz; R_03 = Rz(q0) R_13.
+    xx, xy, xz = c3 * c1 - s3 * s1 * c2, s3 * s2, -c3 * s1 - s3 * c1 * c2
+    yx, yy, yz = s1 * s2, c2, c1 * s2
+    zx, zy, zz = s3 * c1 + c3 * s1 * c2, -c3 * s2, -s3 * s1 + c3 * c1 * c2
+    cols = []
+    for vx_, vy_, vz_ in ((xx, xy, xz), (yx, yy, yz), (zx, zy, zz)):
+        cols.append((c0 * vx_ - s0 * vy_, s0 * vx_ + c0 * vy_, vz_))
+
+    def dot(a: int, b: int) -> FloatArray:
+        u = cols[a]
+        return u[0] * Rl[:, 0, b] + u[1] * Rl[:, 1, b] + u[2] * Rl[:, 2, b]
+
+    m00, m10, m20, m01, m02 = dot(0, 0), dot(1, 0), dot(2, 0), dot(0, 1), dot(0, 2)
     c5 = np.clip(m00, -1.0, 1.0)
     sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
     for b, sg5 in enumerate(signs5):
@@ -293,28 +321,9 @@ def _wrist_branches(g: ArmGeometry, R: FloatArray, q0: FloatArray, q1: FloatArra
         q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
         q6 = np.arctan2(m01 / safe, m02 / safe)
         if singular.any():
-            m11 = np.einsum("ni,ni->n", X[1], Rl[:, :, 1])
-            m21 = np.einsum("ni,ni->n", X[2], Rl[:, :, 1])
-            q6 = np.where(singular, np.arctan2(m21, m11), q6)
+            q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
         q4, v4 = _wrap_to_limits(g, 4, q4)
         q6, v6 = _wrap_to_limits(g, 6, q6)
         k = base + b
         qs[k][live, 4], qs[k][live, 5], qs[k][live, 6] = q4, q5, q6
         vs[k][live] = np.maximum(np.maximum(vs[k][live], v5), np.maximum(v4, v6))
-
-
-def _forearm_frame(q0: FloatArray, q1: FloatArray, q2: FloatArray, q3: FloatArray
-                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Columns (x, y, z axes, each (K, 3)) of R_03 = Rz(q0) Ry(q1) Rx(q2) Ry(q3) in the pan frame."""
-    c0, s0, c1, s1 = np.cos(q0), np.sin(q0), np.cos(q1), np.sin(q1)
-    c2, s2, c3, s3 = np.cos(q2), np.sin(q2), np.cos(q3), np.sin(q3)
-    # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2, -s2, c1 c2)
-    # R_13 columns: x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz
-    x = np.stack([c3 * c1 - s3 * s1 * c2, s3 * s2, -c3 * s1 - s3 * c1 * c2], axis=1)
-    y = np.stack([s1 * s2, c2, c1 * s2], axis=1)
-    z = np.stack([s3 * c1 + c3 * s1 * c2, -c3 * s2, -s3 * s1 + c3 * c1 * c2], axis=1)
-    out = []
-    for v in (x, y, z):
-        out.append(np.stack([c0 * v[:, 0] - s0 * v[:, 1], s0 * v[:, 0] + c0 * v[:, 1], v[:, 2]],
-                            axis=1))
-    return out[0], out[1], out[2]
