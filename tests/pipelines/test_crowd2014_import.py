@@ -24,7 +24,8 @@ from pbd_model.events import (
     TaskAssigned,
     TaskOpened,
 )
-from pipelines.importers.crowd2014.bags import read_action_bag
+from pbd_model.projection import project
+from pipelines.importers.crowd2014.bags import BagAction, read_action_bag
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.store import MemoryStore
 
@@ -175,8 +176,43 @@ def test_every_seed_step_in_its_demonstration_time_scene_matches_fk(plan: Import
     assert off == [("seed/1/Action1", "right/5"), ("seed/1/Action1", "right/6")]
 
 
-def test_the_derived_edits_turn_each_seed_into_its_fix(plan: ImportPlan, dataset_2014: Path
-                                                       ) -> None:
+@pytest.fixture(scope="module")
+def fix_bags(dataset_2014: Path) -> dict[str, BagAction]:
+    return {f"experiment{e}/Action{k}": read_action_bag(dataset_2014 / f"experiment{e}" /
+                                                        f"Action{k}.bag")
+            for e in range(4, 35) for k in range(1, 16)}
+
+
+def test_the_projected_fixes_resolve_to_the_bags_poses_in_their_query_scenes(
+    plan: ImportPlan, fix_bags: dict[str, BagAction]
+) -> None:
+    """Folded from the stored events (store + projection), each fix resolved in its query
+    scene gives the absolute poses its bag holds (within the GUI's float32 round-off)."""
+    store = MemoryStore()
+    store.append(plan.envelopes)
+    projection = project(store.read())
+    worst = 0.0
+    for demo_id, bag in fix_bags.items():
+        state = projection.demonstrations[demo_id]
+        assert state.scene_id == demo_id.replace("/Action", "/objects/Action")
+        scene = {lm.id: lm.pose.as_array() for lm in projection.scenes[state.scene_id]}
+        demo = projection.demonstration(demo_id)
+        expected = {}
+        for step in bag.steps:
+            for arm in ("right", "left"):
+                s = step.arm(arm)
+                expected[f"{arm}/{step.index}"] = (
+                    s.ee_pose if s.ref_object is None
+                    else geometry.compose(scene[s.ref_object.name], s.ee_pose))
+        resolved = demo.resolve(scene)
+        wanted = np.array([expected[sid] for sid in demo.step_ids])
+        worst = max(worst, float(np.abs(resolved[:, :3] - wanted[:, :3]).max()))
+        assert geometry.angle_between(resolved[:, 3:], wanted[:, 3:]).max() < 1e-5, demo_id
+    assert worst < 1e-6
+
+
+def test_the_derived_edits_turn_each_seed_into_its_fix(plan: ImportPlan,
+                                                       fix_bags: dict[str, BagAction]) -> None:
     seeds: dict[str, dict[str, tuple]] = {}
     for s in _events(plan, StepRecorded):
         seeds.setdefault(s.demo_id, {})[s.step_id] = (
@@ -194,7 +230,7 @@ def test_the_derived_edits_turn_each_seed_into_its_fix(plan: ImportPlan, dataset
         fixes[event.demo_id][event.step_id] = (frame, lm, pose)
     assert frame_changes == 3
     for demo, steps in fixes.items():
-        bag = read_action_bag(dataset_2014 / f"{demo}.bag")
+        bag = fix_bags[demo]
         for step in bag.steps:
             for arm in ("right", "left"):
                 frame, lm, pose = steps[f"{arm}/{step.index}"]

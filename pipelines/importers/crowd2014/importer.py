@@ -416,8 +416,12 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
                                 study_id=STUDY_ID), session, start, *worker)
     for fix in fixes:
         sid = ids.query_scenario_id(e, fix.k)
-        b.emit(_scenario_event(fix.scenario, sid, seed_of_fix(fix.k), "query",
-                               study.relative(fix.scenario.path), True), sid, start, *system)
+        scenario_event = _scenario_event(fix.scenario, sid, seed_of_fix(fix.k), "query",
+                                         study.relative(fix.scenario.path), True)
+        b.emit(scenario_event, sid, start, *system)
+        # the scene the worker saw and the fix keeps (its bag stores these poses and dims)
+        b.emit(LandmarksObserved(scene_id=sid, landmarks=scenario_event.landmarks,
+                                 study_id=STUDY_ID), sid, start, *system)
         tid = ids.task_id(e, fix.k)
         b.emit(TaskAssigned(task_id=tid, scenario_id=sid, worker_id=ids.worker_id(e),
                             demo_id=ids.seed_id(seed_of_fix(fix.k)), study_id=STUDY_ID),
@@ -444,8 +448,8 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
             events = [(DemonstrationStarted(
                 demo_id=demo, action_id=ids.action_id(seed), robot="pr2",
                 provider="crowd_worker", parent_demo_id=ids.seed_id(seed),
-                task_id=ids.task_id(e, fix.k), study_id=STUDY_ID), demo, min(opened[0],
-                                                                              saved_at))]
+                scene_id=ids.query_scenario_id(e, fix.k), task_id=ids.task_id(e, fix.k),
+                study_id=STUDY_ID), demo, min(opened[0], saved_at))]
             events += [(ev, src, edit_time) for ev, src in edits]
             events.append((DemonstrationCompleted(demo_id=demo), demo, saved_at))
             if conf_row is not None:
