@@ -13,7 +13,10 @@ per DEMO gesture, the edit events of each MOD gesture sharing its `gesture_id`
 (`OperatorModel`, fitted to Table I); the study is `StudyDefined(simulated=True)`. Each
 demonstration is then executed in its start scene by the simulated Fetch (`robots.executor`):
 one `ExecutionFinished(source="simulated")` per session, on the scenario of its action's start
-scene (`ScenarioSampled`, purpose `test`, sampler `pbda-paper`).
+scene (`ScenarioSampled`, purpose `test`, sampler `pbda-paper`, the goal in its settings JSON).
+A scenario places the action's landmarks (the ids its demonstrations reference, each at the
+object it registers to: scenario 2's PbD+A target calls the bath toy `box1`, as its steps do);
+`LandmarksObserved` keeps what was perceived, under the objects' own ids.
 
 Event ids are derived from the stream and position, so writing the same study twice appends
 nothing the second time.
@@ -58,7 +61,8 @@ from pbd_model.pbda_study import (
     program_study,
 )
 from robots import pbda
-from robots.executor import ExecutionResult, execute
+from robots.executor import ExecutionResult, execute, register
+from robots.scenes import Scene
 
 __all__ = [
     "EXPERT_TRIALS",
@@ -105,6 +109,20 @@ def _frame(step: Step) -> dict[str, object]:
         "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
         "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
     }
+
+
+def _action_landmarks(scene: Scene, programs: Sequence[Program]) -> tuple[LandmarkPose, ...]:
+    """The scene in the action's landmark ids: each landmark its programs reference, placed at
+    (and sized as) the perceived object it registers to (`robots.executor.register`); the
+    scene's own objects under their ids as well. Scenario 2's PbD+A target references `box1`,
+    which registers to the bath toy."""
+    observed = scene.landmarks()
+    by_id = {lm.id: lm for lm in observed}
+    placed = dict(by_id)
+    for prog in programs:
+        for ref, obs in register(prog.demonstration, observed).items():
+            placed.setdefault(ref, Landmark(ref, by_id[obs].dims, by_id[obs].pose_array()))
+    return _landmark_poses(tuple(placed.values()))
 
 
 def _edit_events(demo_id: str, before: Demonstration, edit: Edit, after: Demonstration) -> list:
@@ -192,12 +210,14 @@ def pbda_events(
                 f"scene/{scene.id}",
                 t0,
             )
+            mine = [p for p in programs if (p.scenario, p.phase) == (s, phase)]
+            action_lms = _action_landmarks(scene, mine)
             add(
                 ScenarioSampled(
                     scenario_id=f"{study_id}/{scene.id}",
                     action_id=f"pbda/s{s}/{phase}",
                     purpose="test",
-                    landmarks=lms,
+                    landmarks=action_lms,
                     sampler="pbda-paper",
                     sampler_settings_json=json.dumps({"goal": pbda.goal(s, phase).to_record()}),
                     seed=0,
