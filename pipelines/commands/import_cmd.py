@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from pipelines.cli import EXIT_BAD_INPUT
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
@@ -32,6 +34,16 @@ def _pr2_fk():
     return lambda arm, q: fk(robot.arm(arm), q)
 
 
+def _edits_line(plan: ImportPlan, counts: dict[str, int]) -> str:
+    moves = len(plan.move_shifts_m)
+    if not moves:
+        return "derived edits: no step moved"
+    shift, turn = np.median(plan.move_shifts_m), np.median(plan.move_turns_rad)
+    return (f"derived edits: {moves} steps moved (median {shift:.3f} m, {turn:.3f} rad; "
+            f"max {max(plan.move_shifts_m):.3f} m), "
+            f"{counts.get('StepFrameChanged', 0)} frame changes")
+
+
 def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) -> str:
     counts = plan.counts_by_type()
     width = max(len(name) for name in counts)
@@ -47,6 +59,7 @@ def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) ->
         f"seeds: {plan.seeds}   workers: {plan.workers}   fixes: {plan.fixes}",
         f"scenarios: {plan.query_scenarios} query, {plan.test_scenarios} test",
         f"success tests: {plan.executions} physical executions",
+        _edits_line(plan, counts),
         "seed landmarks at demonstration time (recovered from the joint angles; the bags' "
         "stored poses are off by):",
         *(f"  seed {seed} {lm.name}: {lm.offset_m * 1000:5.0f} mm, {lm.offset_rad:.3f} rad "

@@ -40,6 +40,8 @@ def test_import_reports_and_a_second_import_adds_nothing(dataset_2014: Path, tmp
     assert "workers: 31/31 read" in err  # progress
     assert re.search(r"seeds: 3 +workers: 31 +fixes: 465", out)
     assert "scenarios: 465 query, 1500 test" in out
+    assert re.search(r"derived edits: 1350 steps moved \(median 0\.1\d\d m", out)
+    assert "3 frame changes" in out
     assert re.search(r"StepRecorded +66", out) and re.search(r"FixSubmitted +465", out)
     assert "experiment1: earlier run" in out and "experiment35: query scenarios only" in out
     assert "skipped: 0 (none)" in out

@@ -137,6 +137,8 @@ class ImportPlan:
         seeds, workers, fixes, query_scenarios, test_scenarios, executions: counts imported.
         landmarks: (seed, recovered landmark) for every seed landmark (the trap; see docs).
         notes: observations about the data worth a line in the report.
+        move_shifts_m, move_turns_rad: per derived `StepMoved`, how far the step moved [m] and
+            turned [rad] in its frame.
     """
 
     envelopes: tuple[Envelope, ...]
@@ -150,6 +152,8 @@ class ImportPlan:
     executions: int
     landmarks: tuple[tuple[int, RecoveredLandmark], ...]
     notes: tuple[str, ...]
+    move_shifts_m: tuple[float, ...] = ()
+    move_turns_rad: tuple[float, ...] = ()
 
     def counts_by_type(self) -> dict[str, int]:
         """Events per event type, in first-appearance order."""
@@ -198,6 +202,8 @@ class _Builder:
     problems: list[tuple[str, object, str]] = field(default_factory=list)
     skipped: list[Skipped] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    move_shifts_m: list[float] = field(default_factory=list)
+    move_turns_rad: list[float] = field(default_factory=list)
 
     def emit(self, event: Event, source_id: str, when: dt.datetime, actor_kind: ActorKind,
              actor_id: str) -> None:
@@ -279,7 +285,8 @@ def _frame_of(state: BagArmState) -> tuple[str, str | None]:
     return _FRAME_KIND[state.ref_frame], state.ref_object.name if state.ref_object else None
 
 
-def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, demo: str
+def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, demo: str,
+               shifts: list[float] | None = None, turns: list[float] | None = None
                ) -> list[tuple[Event, str]]:
     """The edits that turn the seed into the fix (derived from the fix's final state).
 
@@ -287,6 +294,9 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
     its landmark changed (the pose that keeps the seed step's absolute pose in the fix's query
     scenario), then a `StepMoved` when the fix's pose differs from that by more than the move
     tolerance. The comparison is one batch over all steps of both arms.
+
+    `shifts` / `turns`, when given, receive how far each moved step moved [m] and turned [rad]
+    (in its frame, from the seed's pose or the frame-changed one).
 
     Raises:
         BagError: an edit the vocabulary cannot express (a changed step count or gripper, a
@@ -333,6 +343,9 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
     if problems:
         raise BagError(fix.path, "; ".join(f"{f}={v!r}: {r}" for f, v, r in problems), problems)
     moved = _moved(current, final)
+    if shifts is not None:
+        shifts.extend(np.linalg.norm(final[moved, :3] - current[moved, :3], axis=1).tolist())
+        turns.extend(geometry.angle_between(final[moved, 3:], current[moved, 3:]).tolist())
     events: list[tuple[Event, str]] = []
     for row, (_, _, arm, index) in enumerate(pairs):
         sid = ids.step_id(arm, index)
@@ -441,7 +454,9 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
         demo = ids.fix_id(e, fix.k)
         seed = seed_of_fix(fix.k)
         try:
-            edits = _fix_edits(seeds[seed], fix.bag, fix.scenario, demo)
+            shifts: list[float] = []
+            turns: list[float] = []
+            edits = _fix_edits(seeds[seed], fix.bag, fix.scenario, demo, shifts, turns)
             saved_at = _utc(fix.bag.saved_at_ns)
             opened = visits.get(fix.k, [saved_at])
             edit_time = min(opened[-1], saved_at)
@@ -462,6 +477,8 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
             continue
         for event, source, when in events:
             b.emit(event, source, when, *worker)
+        b.move_shifts_m += shifts
+        b.move_turns_rad += turns
         imported += 1
         if not edits:
             b.notes.append(f"{demo}: identical to the seed (no edit)")
@@ -619,7 +636,8 @@ def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
         envelopes=tuple(b.envelopes), skipped=tuple(b.skipped),
         not_imported=tuple(study.other_folders()), seeds=len(seeds), workers=workers,
         fixes=fixes, query_scenarios=queries, test_scenarios=tests, executions=executions,
-        landmarks=tuple(landmarks), notes=tuple(b.notes))
+        landmarks=tuple(landmarks), notes=tuple(b.notes),
+        move_shifts_m=tuple(b.move_shifts_m), move_turns_rad=tuple(b.move_turns_rad))
 
 
 def describe_error(err: PbdError) -> str:
