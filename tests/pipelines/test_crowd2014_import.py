@@ -15,6 +15,7 @@ from pbd_model import geometry
 from pbd_model.events import (
     DemonstrationStarted,
     Envelope,
+    ExecutionFinished,
     FixSubmitted,
     LandmarksObserved,
     ScenarioSampled,
@@ -309,3 +310,17 @@ def test_skip_bad_drops_what_depends_on_a_bad_seed_and_reports_it(dataset_2014: 
     tests_of_2 = [s for s in _events(plan, ScenarioSampled)
                   if s.purpose == "test" and s.action_id.endswith("action2")]
     assert len(tests_of_2) == 500 and all(s.seed_demo_id is None for s in tests_of_2)
+
+
+def test_success_tests_become_physical_executions_or_are_reported(plan: ImportPlan) -> None:
+    """Once `ExecutionFinished` accepts unknown demo and scenario ids (the files name neither),
+    every non-empty cell is one physical execution; until then the report says why not."""
+    columns = {c.name: c for c in ExecutionFinished.columns}
+    if columns["demo_id"].nullable and columns["scenario_id"].nullable:
+        assert plan.executions == 144 + 30 + 30  # task1: 150 cells, 6 empty (not run)
+        env = _envelope(plan, "crowd-pbd-2014:ExecutionFinished:"
+                              "experimentTesting/graphing/task1/s_d/test4/rank1")
+        assert (env.event.outcome, env.event.source, env.event.rank) == ("success", "physical", 1)
+    else:
+        assert plan.executions == 0
+        assert sum("task" in n and "not imported" in n for n in plan.notes) == 3
