@@ -147,7 +147,7 @@ def simulate_crowd(
         axis=1,
     )
     total = np.sum([np.bincount(tw[a], weights=secs[a], minlength=w_n) for a in range(len(seeds))], axis=0)
-    answers = simulate_questionnaire(incomplete, total, params.questionnaire, rng)
+    answers = simulate_questionnaire(incomplete, total, params.questionnaire, rng, action_numbers=numbers)
     return SimulatedCrowd(
         skill=skill,
         fixes=tuple(fixes),

@@ -8,6 +8,7 @@ the simulated workers (0 when all workers are equal).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,8 @@ def simulate_questionnaire(
     total_seconds: ArrayLike,
     params: QuestionnaireParameters,
     rng: np.random.Generator,
+    *,
+    action_numbers: Sequence[int] | None = None,
 ) -> QuestionnaireAnswers:
     """Answers of W workers.
 
@@ -45,6 +48,8 @@ def simulate_questionnaire(
         total_seconds: (W,) the worker's total task time [s].
         params: the items and rho.
         rng: the randomness.
+        action_numbers: the action number of each column of `incomplete_share` (default 1, 2, ...);
+            an item about an action the crowd did not do gets no signal (0).
     """
     inc = np.asarray(incomplete_share, dtype=np.float64)
     tot = np.asarray(total_seconds, dtype=np.float64)
@@ -57,9 +62,14 @@ def simulate_questionnaire(
     signals: dict[str, NDArray[np.float64]] = {"": np.zeros(w), "effort": _z(np.log(np.maximum(tot, 1.0)))}
     signals["difficulty:all"] = _z(inc0.mean(axis=1))
     signals["success:all"] = -signals["difficulty:all"]
-    for a in range(inc.shape[1]):
-        signals[f"difficulty:{a + 1}"] = _z(inc0[:, a])
-        signals[f"success:{a + 1}"] = -signals[f"difficulty:{a + 1}"]
+    numbers = list(action_numbers or range(1, inc.shape[1] + 1))
+    for a, number in enumerate(numbers):
+        signals[f"difficulty:{number}"] = _z(inc0[:, a])
+        signals[f"success:{number}"] = -signals[f"difficulty:{number}"]
+    for item in params.items:
+        kind, _, number = item.follows.partition(":")
+        if kind in ("difficulty", "success") and number.isdigit():
+            signals.setdefault(item.follows, np.zeros(w))
     unknown = sorted({i.follows for i in params.items} - set(signals))
     if unknown:
         raise ValidationError.from_problems(

@@ -16,9 +16,11 @@ Decisions:
 - Seeds: the 2014 seeds when the dataset is given, else the built-in seeds (`seeds`).
 - Scenarios: the prior's table rectangle is the range of landmark centres in the 2014 scenario
   files (x 0.400 .. 0.999 m, y -0.480 .. 0.570 m; `robots.scenes` documents the derivation),
-  on the 2014 table height. Test scenarios: with the dataset, its 500 test scenarios per action
-  (gentest_1..100); without, 100 per action drawn by the same sampler with another random
-  stream, balanced over the action's difficulty levels.
+  on the 2014 table height. Test scenarios: with the dataset, the paper's 100 per action (the
+  first of each action in gentest_1..100; the reachability matrix grows with fixes x tests, so
+  the full 500 would make a 100x crowd five times dearer to analyse); without, 100 per action
+  drawn by the same sampler with another random stream, balanced over the action's difficulty
+  levels.
 - Success tests: 10 test scenarios per action balanced over difficulty as in the paper (action 1:
   5, 3, 2 of difficulty 1, 2, 3; actions 2-3: 2 of each of 1-5), top-5 for action 1 and top-1
   for actions 2-3 under each score, ties broken by s_d then randomly (`scoring.select_top_k`).
@@ -234,9 +236,9 @@ def plan_crowd_study(
     if root is not None:
         from pipelines.simulate.data2014 import load_seeds, load_test_scenarios
 
-        tests = load_test_scenarios(root, load_seeds(root))
+        tests = load_test_scenarios(root, load_seeds(root), per_set=1)
         test_list = tuple(tests[sd.action] for sd in seeds)
-        source = "crowd-pbd-2014 objects/test/gentest_1..100"
+        source = "crowd-pbd-2014 objects/test/gentest_1..100, first scenario of each action"
     else:
         test_list = tuple(_sample_tests(sd, oracle, cfg, streams[3]) for sd in seeds)
         source = "uniform-table"
@@ -298,8 +300,11 @@ def _choose_success_tests(action: int, difficulty: np.ndarray, rng: np.random.Ge
 def _events(
     cfg: CrowdStudyConfig, plan: _Plan, oracle: RobotOracle, say: Progress
 ) -> tuple[list[Envelope], int]:
+    import robots
     from robots.executor import execute
     from robots.scenes import tabletop_2014
+
+    pr2 = robots.load_robot("pr2")  # loaded once: loading by name per execution re-reads the model
 
     sid = cfg.resolved_study_id()
     out = _Out(sid)
@@ -572,7 +577,7 @@ def _events(
                         ),
                         scene,
                         sd.goal,
-                        "pr2",
+                        pr2,
                     )
                     eid = f"{sid}/action{a}/success/{score}/test{ti + 1}/rank{rank}"
                     out.emit(

@@ -232,13 +232,15 @@ def _abs(seed: SeedArrays, scenarios: np.ndarray, local: np.ndarray) -> np.ndarr
 
 
 def load_test_scenarios(
-    root: str | Path, seeds: dict[int, Seed2014], sets: int = N_TEST_SETS
+    root: str | Path, seeds: dict[int, Seed2014], sets: int = N_TEST_SETS, *, per_set: int = ACTIONS_PER_SEED
 ) -> dict[int, np.ndarray]:
-    """Per seed, the (S, L, 7) test scenarios of gentest_1..sets (5 per set and seed)."""
+    """Per seed, the (S, L, 7) test scenarios of gentest_1..sets: the first `per_set` of the 5
+    per set and seed (1: the paper's 100 test scenarios per action)."""
     lay = StudyLayout(Path(root))
     out = {}
     for s in seeds:
-        ks = range((s - 1) * ACTIONS_PER_SEED + 1, s * ACTIONS_PER_SEED + 1)
+        first = (s - 1) * ACTIONS_PER_SEED + 1
+        ks = range(first, first + per_set)
         out[s] = np.stack(
             [read_scenario(lay.test_scenario(t, k)).poses for t in range(1, sets + 1) for k in ks]
         )

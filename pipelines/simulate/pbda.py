@@ -327,11 +327,15 @@ class PbdaStudyReport:
     def __str__(self) -> str:
         models = "; ".join(
             f"{m.group}: {m.overhead_s:.1f} s + {m.per_demo_s:.1f} s/DEMO + {m.per_mod_s:.1f} s/MOD "
-            f"(rms {m.fit_rms_s:.1f} s, sigma {m.sigma:.2f})" for m in self.operator_models)
-        return (f"{self.study_id} (simulated): {self.events_appended} events appended, {self.sessions} "
-                f"sessions, {self.executions_succeeded}/{self.sessions} simulated executions reached their "
-                f"goal, Table I DEMO/MOD counts match in {self.table_i_rows_matching}/{len(TABLE_I)} rows; "
-                f"modelled operator times: {models}")
+            f"(rms {m.fit_rms_s:.1f} s, sigma {m.sigma:.2f})"
+            for m in self.operator_models
+        )
+        return (
+            f"{self.study_id} (simulated): {self.events_appended} events appended, {self.sessions} "
+            f"sessions, {self.executions_succeeded}/{self.sessions} simulated executions reached their "
+            f"goal, Table I DEMO/MOD counts match in {self.table_i_rows_matching}/{len(TABLE_I)} rows; "
+            f"modelled operator times: {models}"
+        )
 
 
 def simulate_pbda_study(store, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
@@ -341,10 +345,14 @@ def simulate_pbda_study(store, *, seed: int = 0, study_id: str = "pbda-sim") -> 
     for row in TABLE_I:
         key = (row.scenario, row.phase, row.system)
         mine = [s for s in sessions if (s.program.scenario, s.program.phase, s.program.system) == key]
-        rows += bool(mine) and all((s.program.demo_count, s.program.mod_count) == (row.demo, row.mod)
-                                   for s in mine)
+        rows += bool(mine) and all(
+            (s.program.demo_count, s.program.mod_count) == (row.demo, row.mod) for s in mine
+        )
     return PbdaStudyReport(
-        study_id, int(getattr(result, "appended", 0)), len(sessions),
-        sum(s.execution.success for s in sessions), rows,
+        study_id,
+        int(getattr(result, "appended", 0)),
+        len(sessions),
+        sum(s.execution.success for s in sessions),
+        rows,
         tuple(fit_operator_model(g) for g in ("expert", "novice")),  # type: ignore[arg-type]
     )
