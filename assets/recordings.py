@@ -22,9 +22,7 @@ What is recorded (decisions the issue left open):
 import time
 import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
 
@@ -32,7 +30,7 @@ import dagster as dg
 import numpy as np
 import polars as pl
 
-from dashboards.recordings import RecordingScene, write_recording
+from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, FrameRef, Scenario
 from pbd_model.errors import ValidationError
@@ -48,7 +46,6 @@ __all__ = [
     "recording_file_name",
     "recordings_asset",
     "scene_for",
-    "write_scenes",
 ]
 
 RECORDINGS_DIR: Final = "recordings"  # under the data directory
@@ -381,25 +378,6 @@ def _robot_inputs(name: str):
     return RobotModel.from_robot(robot), reach, max(a.dof for a in robot.arms.values())
 
 
-def _write_chunk(args: tuple[list[RecordingScene], list[str]]) -> list[int]:
-    scenes, paths = args
-    return [write_recording(s, p).stat().st_size for s, p in zip(scenes, paths, strict=True)]
-
-
-def write_scenes(scenes: Sequence[RecordingScene], paths: Sequence[Path], workers: int = 2) -> list[int]:
-    """Write each scene to its path; `workers` > 1 splits the list over spawned processes.
-
-    Returns:
-        The size in bytes of each file written, in order.
-    """
-    if workers <= 1 or len(scenes) < 8:
-        return _write_chunk((list(scenes), [str(p) for p in paths]))
-    k = -(-len(scenes) // workers)
-    chunks = [(list(scenes[i : i + k]), [str(p) for p in paths[i : i + k]]) for i in range(0, len(scenes), k)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
-        return [size for part in ex.map(_write_chunk, chunks) for size in part]
-
-
 def build_recordings(
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
@@ -447,7 +425,7 @@ def build_recordings(
                 outcome=scene.outcome,
             )
         rows.append(row)
-    sizes = iter(write_scenes(to_write, paths, workers=workers))
+    sizes = iter(write_recordings(to_write, paths, workers=workers))
     for row in rows:
         if row.get("status") == "written":
             row["bytes"] = next(sizes)

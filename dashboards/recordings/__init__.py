@@ -11,6 +11,7 @@ from dashboards.recordings.builder import (
     log_scene,
     recording_uuid,
     write_recording,
+    write_recordings,
 )
 from dashboards.recordings.scene import (
     ARMS,
@@ -41,4 +42,5 @@ __all__ = [
     "log_scene",
     "recording_uuid",
     "write_recording",
+    "write_recordings",
 ]

@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import uuid
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
 
@@ -25,7 +27,14 @@ from dashboards.recordings.robot import log_robot
 from dashboards.recordings.scene import ARMS, RecordingScene, TableSurface
 from pbd_model.geometry import quat_to_matrix, transform_points
 
-__all__ = ["APPLICATION_ID", "blueprint_for", "log_scene", "recording_uuid", "write_recording"]
+__all__ = [
+    "APPLICATION_ID",
+    "blueprint_for",
+    "log_scene",
+    "recording_uuid",
+    "write_recording",
+    "write_recordings",
+]
 
 APPLICATION_ID: Final = "crowd_pbd"
 _PARTIAL_SUFFIX: Final = ".partial"  # temp file beside the target, never matched by *.rrd
@@ -95,6 +104,30 @@ def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def _write_chunk(args: tuple[list[RecordingScene], list[str]]) -> list[int]:
+    scenes, paths = args
+    return [write_recording(s, p).stat().st_size for s, p in zip(scenes, paths, strict=True)]
+
+
+def write_recordings(
+    scenes: Sequence[RecordingScene], paths: Sequence[str | os.PathLike[str]], workers: int = 1
+) -> list[int]:
+    """Write each scene to its path (`write_recording`); `workers` > 1 splits the list over that
+    many spawned processes (they import only this package, rerun and numpy).
+
+    Returns:
+        The size in bytes of each file, in order.
+    """
+    if len(scenes) != len(paths):
+        raise ValueError(f"write_recordings: {len(scenes)} scenes but {len(paths)} paths")
+    if workers <= 1 or len(scenes) < 8:
+        return _write_chunk((list(scenes), [str(p) for p in paths]))
+    k = -(-len(scenes) // workers)
+    chunks = [(list(scenes[i : i + k]), [str(p) for p in paths[i : i + k]]) for i in range(0, len(scenes), k)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
+        return [size for part in ex.map(_write_chunk, chunks) for size in part]
 
 
 def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
