@@ -451,9 +451,13 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
     """
     rob = load_robot(robot) if isinstance(robot, str) else robot
     g = gripper or GRIPPERS[rob.name]
-    missing = [o.object_id for o in goal.objects if o.object_id not in {x.id for x in scene.objects}]
+    known = {x.id for x in scene.objects}
+    missing = [o.object_id for o in goal.objects if o.object_id not in known]
+    refs = [o.region.reference for o in goal.objects if o.region.reference]
+    missing += [r for r in refs if r not in known]
     if missing:
-        raise ValidationError(f"execute: goal objects {missing} are not in scene {scene.id!r}")
+        raise ValidationError(f"execute: goal objects {sorted(set(missing))} are not in scene {scene.id!r}; "
+                              f"its objects: {sorted(known)}")
     arms = {a: rob.arm(a.value) for a in demo.arms}
     try:
         assignment = register(demo, scene.landmarks())
@@ -463,7 +467,8 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
     scenario = Scenario(f"{scene.id}/registered", {ref: observed[obs] for ref, obs in assignment.items()})
     T_base_ee = resolve(demo, scenario)  # (n, 7), flattened arm by arm
     ids = demo.step_ids
-    # IK per arm: one batched call with recorded joints as seeds, one seeded by the predecessor.
+    # IK per arm: one batched call seeded by the recorded joints; steps without recorded joints
+    # once more, seeded by their predecessor's solution.
     paths: dict[str, FloatArray] = {}
     unreachable: list[str] = []
     offset = 0
@@ -478,10 +483,11 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
             if s.joints is not None and len(s.joints) == arm.dof:
                 seeds[k] = s.joints
         ok, q = reachable(arm, poses, seeds)
-        if ok.all() and n > 1:
-            prev = np.vstack([q[:1], q[:-1]])
-            ok2, q2 = reachable(arm, poses, prev)
-            q = np.where(ok2[:, None], q2, q)
+        free = np.flatnonzero(~np.isfinite(seeds).all(axis=1))[1:]  # steps without recorded joints
+        if ok.all() and free.size:
+            # re-solve them near the predecessor's solution, for a short joint path
+            ok2, q2 = reachable(arm, poses[free], q[free - 1])
+            q[free[ok2]] = q2[ok2]
         unreachable += [s.id for s, good in zip(steps, ok, strict=True) if not good]
         cont = np.asarray(arm.continuous)
         q = q.copy()

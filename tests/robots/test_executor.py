@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pbd_model.action import Arm, Demonstration, Gripper, record_step
+from pbd_model.errors import ValidationError
 from pbd_model.landmarks import Landmark
 from robots import pbda
 from robots.executor import (
@@ -183,3 +184,25 @@ def test_the_length_of_a_segment_inside_a_box_matches_dense_sampling(ends, half)
     pts = p0 + t[:, None] * (p1 - p0)
     inside = np.all(np.abs(pts) <= h, axis=1).mean() * np.linalg.norm(p1 - p0)
     assert got == pytest.approx(inside, abs=2e-4 * max(1.0, np.linalg.norm(p1 - p0)) + 1e-4)
+
+
+def test_a_goal_naming_an_object_the_scene_lacks_is_refused():
+    scene = one_box_scene()
+    goal = Goal((ObjectGoal("box1", Region.moved("box9", [0.0, 0.1, 0.0])),))
+    with pytest.raises(ValidationError, match="box9"):
+        execute(pick_to_bin(scene.landmarks()[0]), scene, goal)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize(("action", "outcome"), [(1, None), (2, FailureReason.GRASP_TOO_FAR), (3, None)])
+def test_the_2014_seeds_in_their_own_scene(dataset_2014, action, outcome):
+    """Seeds 1 and 3 succeed. Seed 2 props the plate up with the left gripper and grasps the raised
+    edge 3.6 cm above the flat plate's top: a rigid geometric check cannot tilt the plate, so the
+    right gripper closes too far from it (a documented limit of the simulation)."""
+    from pipelines.simulate.seeds import seeds_2014
+    from robots.scenes import tabletop_2014
+
+    seed = next(s for s in seeds_2014(dataset_2014) if s.action == action)
+    scene = tabletop_2014(seed.scene_objects(seed.scene_poses))
+    res = execute(seed.demonstration(f"seed{action}"), scene, seed.goal, "pr2")
+    assert res.failure_reason is outcome, res.detail
