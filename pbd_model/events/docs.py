@@ -25,6 +25,51 @@ quaternion, scalar last) columns; ids are strings. List-valued payloads are Arro
 
 The same names are the keys of the JSON lines of `pbd events append|log`.
 
+## Using the log
+
+```sh
+pbd events append --data data --batch 10000 study.jsonl   # prints "committed <first> <last>" per batch
+pbd events log --data data --type StepRecorded --stream demo-1 --as-of 1200 > part.jsonl
+pbd sql --data data "SELECT event_type, count(*) FROM events GROUP BY 1"
+pbd sql --data data --format csv "SELECT * FROM step_recorded WHERE demo_id = ?" --param demo-1
+```
+
+```python
+from pipelines.store import Store, MemoryStore      # MemoryStore: same API, for tests
+from pbd_model.events import Envelope, StepMoved, ActorKind
+store = Store("data")
+first, last = store.append([Envelope(StepMoved(...), "ev-1", occurred_at, ActorKind.CROWD_WORKER, "w-7")],
+                           expected_version={"demo-1": 12})  # optional optimistic concurrency
+store.read(event_type="StepMoved", stream="demo-1", as_of=last)   # -> [RecordedEvent]
+from pbd_model.projection import project
+project(store.read(as_of=last)).demonstration("demo-1")            # -> pbd_model.action.Demonstration
+```
+
+Rules (decisions the issue left open):
+- `event_id` is chosen by the client; appending an id that is already in the log is a no-op
+  (reported as a duplicate, `skipped N duplicate events`); the same id twice in one batch is an
+  error. A bare event (no envelope) gets a uuid4 id, the store's clock and actor `system/pbd`.
+- `stream_id` defaults to the type's stream field (shown per type below). `stream_version`
+  is 1 for a stream's first event. `expected_version` (per envelope / JSON line, or per append
+  as an int for a single-stream batch or a mapping stream -> version) is the version the
+  stream must have before the event; 0 means "the stream must not exist". A mismatch refuses
+  the whole batch: `stream 'demo-1': expected version 12, current version 14`.
+- References are checked at append (the type's stream field and the `*_id` fields it names,
+  listed in `pbd_model/events/references.py`): a referenced id must exist earlier in the log or
+  the batch; a created id must be new (a scene may be observed again); steps are per
+  demonstration, a demonstration with a parent starts with the parent's steps.
+- Frames: `previous` is bound by the projection to the step then preceding it on the same arm
+  (the 2014 PR2 "previous target"), `step` names the step (`frame_step_id`) as the domain's
+  `FrameRef.step`. Duplicates, deletes and reorders fold exactly as `pbd_model.adaptation`.
+- Timestamps are timezone-aware ISO 8601 in JSON (`2014-02-28T13:46:06Z`), stored in UTC [us].
+- On disk: `data/events/event_type=<Type>/part-<first seq>-<last seq>.parquet` (immutable, one
+  file per type per batch), `data/store/` (lock, manifest, temporaries; outside the glob root).
+  A returned append is durable (fsync, atomic rename, directory fsync); see
+  `pipelines/store/log.py` for the commit protocol and crash recovery. Readers see whole batches
+  only (`pbd sql`, `Store.read`); a raw `read_parquet('data/events/**/*.parquet',
+  hive_partitioning = true, union_by_name = true)` also works but may, for a moment, show part of
+  a batch that is being committed.
+
 ## Envelope (every view)
 
 | column | type | meaning |
@@ -34,12 +79,17 @@ The same names are the keys of the JSON lines of `pbd events append|log`.
 
 def render_markdown() -> str:
     """The markdown of docs/events.md."""
-    out = [_HEADER.format(version=SCHEMA_VERSION)]
+    out = [_HEADER.replace("{version}", str(SCHEMA_VERSION))]
     out += [f"| `{c.name}` | {c.type} | {c.doc.replace('|', '/')} |\n" for c in ENVELOPE_COLUMNS]
     for name in sorted(EVENT_TYPES):
         cls = EVENT_TYPES[name]
         summary = inspect.cleandoc(cls.__doc__ or "").replace("\n", " ")
         out.append(f"\n## {name} (view `{cls.view_name}`, stream `{cls.stream_field}`)\n\n{summary}\n\n")
+        refs = [f"{'creates' if i < len(cls.creates) else 'references'} {kind} "
+                f"`{', '.join(fields)}`"
+                for i, (kind, fields) in enumerate((*cls.creates, *cls.references))]
+        if refs:
+            out.append("Ids: " + "; ".join(refs) + " (a null optional reference is not checked).\n\n")
         out.append("| column | type | meaning |\n| --- | --- | --- |\n")
         for c in cls.columns:
             t = f"{c.type}{' (nullable)' if c.nullable else ''}"

@@ -95,13 +95,15 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
     limit = head if as_of is None else min(head, int(as_of))
     for p in store.files(as_of=limit):
         by_type[p.parent.name.removeprefix("event_type=")].append(p)
-    cut = f" WHERE seq <= {int(limit)}"
+    # files are chosen by their batch's first seq and batches are whole, so only a time-travel
+    # cut inside the last chosen batch needs a row filter
+    cut = f" WHERE seq <= {int(limit)}" if as_of is not None else ""
     all_files: list[Path] = []
     for t, cls in sorted(EVENT_TYPES.items()):
         files = by_type.get(t, [])
         all_files += files
         if files:
-            body = f"SELECT * FROM read_parquet({_file_list(files)}, union_by_name = true){cut}"
+            body = f"SELECT * FROM read_parquet({_file_list(files)}){cut}"  # one schema per type
         else:
             body = _empty(ENVELOPE_COLUMNS + cls.columns)
         con.execute(f"CREATE VIEW {cls.view_name} AS {body}")
