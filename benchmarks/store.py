@@ -124,11 +124,12 @@ def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]])
 
 
 def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
-                 max_delay_s: float = 0.05) -> dict:
+                 max_delay_s: float = 0.15) -> dict:
     """Run `trials` SIGKILL trials against one data directory and check the log afterwards."""
     ctx = _ctx()
     rng = np.random.default_rng(seed)
     acknowledged: list[tuple[int, int]] = []
+    states = {"killed_mid_commit": 0, "killed_with_temporaries": 0, "killed_with_torn_manifest": 0}
     for t in range(trials):
         parent, child = ctx.Pipe(duplex=False)
         proc = ctx.Process(target=_crash_child, args=(str(root), f"t{seed}-{t}", seed * 100003 + t, child))
@@ -141,6 +142,7 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
         time.sleep(float(rng.uniform(0, max_delay_s)))
         proc.kill()  # SIGKILL
         proc.join()
+        _note_crash_state(Path(root), states)
         while True:
             try:
                 msg = parent.recv()
@@ -151,7 +153,22 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
         parent.close()
     result = check_log(root, acknowledged)
     result["trials"] = trials
+    result.update(states)
     return result
+
+
+def _note_crash_state(root: Path, states: dict) -> None:
+    """What the kill left for the next writer to recover (counts which recovery paths ran)."""
+    from pipelines.store.layout import Layout
+    from pipelines.store.manifest import read_commits
+
+    lay = Layout(root)
+    if lay.lock.exists() and lay.lock.stat().st_size:
+        states["killed_mid_commit"] += 1  # a renamed segment whose manifest line may be missing
+    if lay.tmp.exists() and any(lay.tmp.iterdir()):
+        states["killed_with_temporaries"] += 1
+    if read_commits(lay.manifest)[2]:
+        states["killed_with_torn_manifest"] += 1
 
 
 def _concurrent_child(root: str, tag: str, batches: int, size: int, conn) -> None:
