@@ -194,8 +194,9 @@ def _log_landmarks(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 # --------------------------------------------------------------------------- steps
 
 
-def _step_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray]:
-    """Index columns and the (R, N, 7) poses / (R, N) reachability of each logged row.
+def _step_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray, NDArray]:
+    """Index columns, the (R, N, 7) poses, (R, N) reachability and (R, N) landmark index of each
+    logged row.
 
     Row 0 on `step` is the demonstration as executed; with edits, rows on `edit` and
     `worker_clock` follow the session. (Timelines are separate: `step` never sees edit rows.)
@@ -204,10 +205,11 @@ def _step_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDA
         [rr.TimeColumn(L.TIMELINE_STEP, sequence=[0])],
         scene.steps.poses_base[None],
         scene.steps.reachable[None],
+        scene.steps.landmark_index[None],
     )
 
 
-def _edit_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray] | None:
+def _edit_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDArray, NDArray] | None:
     e = scene.edits
     if e is None:
         return None
@@ -218,7 +220,18 @@ def _edit_rows(scene: RecordingScene) -> tuple[list[rr.TimeColumn], NDArray, NDA
         ],
         e.poses_base,
         e.reachable,
+        _edit_landmarks(scene),
     )
+
+
+def _edit_landmarks(scene: RecordingScene) -> NDArray[np.int64]:
+    """(E+1, N) landmark index of every step after each edit."""
+    e = scene.edits
+    if e is None:
+        return scene.steps.landmark_index[None]
+    if e.landmark_index is not None:
+        return e.landmark_index
+    return np.broadcast_to(scene.steps.landmark_index, e.reachable.shape)
 
 
 def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
@@ -245,8 +258,6 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             continue
         labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
         grip = steps.gripper_open[mask]
-        rel = steps.landmark_index[mask]
-        rel_mask = rel >= 0
         # Styles that never change: static components beside the temporal geometry.
         rec.log(
             L.step_entity(arm, "markers"),
@@ -270,7 +281,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
         axis_colours = np.tile(
             np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
         )
-        for indexes, poses_all, reach_all in rows:
+        for indexes, poses_all, reach_all, lm_all in rows:
             poses = poses_all[:, mask]  # (R, n, 7)
             reach = reach_all[:, mask]  # (R, n)
             r = poses.shape[0]
@@ -306,14 +317,15 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                 indexes=indexes,
                 columns=rr.LineStrips3D.columns(strips=list(pos)).partition([1] * r),
             )
-            k = int(rel_mask.sum())
-            if k:
-                ends = np.broadcast_to(lm_centres[rel[rel_mask]], (r, k, 3))
-                links = np.stack([pos[:, rel_mask], ends], axis=2)  # (R, k, 2, 3)
+            rel = lm_all[:, mask]  # (R, n)
+            rel_mask = rel >= 0
+            if rel_mask.any():
+                # Row-major selection keeps each row's links together; rows may differ in count.
+                links = np.stack([pos[rel_mask], lm_centres[rel[rel_mask]]], axis=1)  # (M, 2, 3)
                 rec.send_columns(
                     L.step_entity(arm, "landmark_links"),
                     indexes=indexes,
-                    columns=rr.LineStrips3D.columns(strips=list(links.reshape(-1, 2, 3))).partition([k] * r),
+                    columns=rr.LineStrips3D.columns(strips=list(links)).partition(rel_mask.sum(axis=1)),
                 )
 
 
@@ -342,15 +354,16 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 
 
 def _step_table_markdown(
-    scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None
+    scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None, lm: NDArray | None = None
 ) -> str:
     """The step list, rows by tick then arm; rows of tick `current` marked with ▶."""
     steps = scene.steps
+    lm = steps.landmark_index if lm is None else lm
     lm_names = scene.landmarks.names
     ticks = steps.ticks
     lines = ["| | # | arm | frame | gripper | reachable | x, y, z [m] |", "|---|---|---|---|---|---|---|"]
     for i in np.argsort(ticks, kind="stable"):
-        frame = "base" if steps.landmark_index[i] < 0 else lm_names[steps.landmark_index[i]]
+        frame = "base" if lm[i] < 0 else lm_names[lm[i]]
         mark = "▶" if ticks[i] == current else ""
         x, y, z = poses[i, :3]
         lines.append(
@@ -390,10 +403,11 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     e = scene.edits
     if e is None:
         return
+    edit_lm = _edit_landmarks(scene)
     edit_docs: Sequence[str] = [
         f"{head}\nedit {i} of {len(e) - 1} at {e.clock_s[i]:.1f} s: {e.descriptions[i]} — "
         f"{int((~e.reachable[i]).sum())} unreachable\n\n"
-        + _step_table_markdown(scene, e.poses_base[i], e.reachable[i], None)
+        + _step_table_markdown(scene, e.poses_base[i], e.reachable[i], None, edit_lm[i])
         for i in range(len(e))
     ]
     rec.send_columns(

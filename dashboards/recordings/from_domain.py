@@ -142,15 +142,22 @@ def landmark_boxes(
     return LandmarkBoxes(tuple(names), np.array(poses), np.array(dims))
 
 
+def _landmark_indices(demo: Demonstration, names: Sequence[str]) -> NDArray[np.int64]:
+    """(N,) index into `names` of each step's landmark frame, -1 for other frames (or a landmark
+    not drawn)."""
+    index = {name: i for i, name in enumerate(names)}
+    return np.array(
+        [index.get(s.frame.target, -1) if s.frame.kind is FrameKind.LANDMARK else -1 for s in demo.all_steps],
+        dtype=np.int64,
+    )
+
+
 def step_table(
     demo: Demonstration, poses_base: NDArray, reachable: NDArray, landmarks: LandmarkBoxes
 ) -> StepTable:
     """The demonstration's steps (flattened order) with their resolved poses and reachability."""
     flat = demo.all_steps
-    index = {name: i for i, name in enumerate(landmarks.names)}
-    lm = np.array(
-        [index[s.frame.target] if s.frame.kind is FrameKind.LANDMARK else -1 for s in flat], dtype=np.int64
-    )
+    lm = _landmark_indices(demo, landmarks.names)
     counts: dict[str, int] = {}
     labels = []
     for s in flat:
@@ -289,7 +296,8 @@ class ReachabilityJob:
             steps = step_table(it.demo, poses[0], ok[0], boxes)
             edits = None
             if it.states:
-                edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions)  # type: ignore[arg-type]
+                lm = np.stack([_landmark_indices(st, boxes.names) for st in it.states])
+                edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions, lm)  # type: ignore[arg-type]
             posture = robot.posture(steps, ok[0], q[0]) if robot is not None else None
             out.append(
                 RecordingScene(

@@ -247,12 +247,15 @@ class EditTimeline:
         poses_base: (E+1, N, 7) every step's pose after each edit, base frame.
         reachable: (E+1, N) reachability of every step after each edit.
         descriptions: (E+1,) what each edit did ("opened", "moved step 3", ...).
+        landmark_index: (E+1, N) each step's landmark after each edit (-1 absolute), or None when
+            no edit changes a frame (the scene's `StepTable.landmark_index` is used for all rows).
     """
 
     clock_s: NDArray[np.float64]
     poses_base: NDArray[np.float64]
     reachable: NDArray[np.bool_]
     descriptions: tuple[str, ...]
+    landmark_index: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         clock = np.asarray(self.clock_s, dtype=np.float64).reshape(-1)
@@ -271,8 +274,15 @@ class EditTimeline:
         desc = tuple(str(d) for d in self.descriptions)
         if len(desc) != e:
             problems.append(("descriptions", len(desc), f"expected {e} (one per row)"))
+        lm = None if self.landmark_index is None else np.asarray(self.landmark_index, dtype=np.int64)
+        if lm is not None and poses.ndim == 3 and (lm.shape != poses.shape[:2] or (lm < NO_LANDMARK).any()):
+            problems.append(
+                ("landmark_index", f"shape {lm.shape}", f"expected {poses.shape[:2]} of ints >= -1")
+            )
         if problems:
             raise ValidationError.from_problems("edit timeline", problems)
+        if lm is not None:
+            object.__setattr__(self, "landmark_index", _frozen(lm))
         flat = as_pose_array(poses.reshape(-1, 7), where="edit timeline poses_base")
         object.__setattr__(self, "clock_s", _frozen(clock))
         object.__setattr__(self, "poses_base", _frozen(flat.reshape(poses.shape)))
@@ -377,6 +387,11 @@ class RecordingScene:
                     self.robot.positions.shape[0],
                     f"expected {self.steps.n_ticks} rows (one per tick of the step timeline)",
                 )
+            )
+        e_lm = None if self.edits is None else self.edits.landmark_index
+        if e_lm is not None and e_lm.size and e_lm.max() >= len(self.landmarks):
+            problems.append(
+                ("edits.landmark_index", int(e_lm.max()), f"only {len(self.landmarks)} landmarks")
             )
         if self.edits is not None and self.edits.poses_base.shape[1] != n:
             problems.append(

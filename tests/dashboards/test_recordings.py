@@ -7,7 +7,7 @@ from datetime import timedelta
 import numpy as np
 import pytest
 
-from dashboards.recordings import RecordingScene, StepTable, write_recording
+from dashboards.recordings import EditTimeline, RecordingScene, StepTable, write_recording
 from dashboards.recordings import layout as L
 from dashboards.recordings.readback import read_recording
 from dashboards.recordings.style import GREY_UNREACHABLE, step_colours
@@ -27,6 +27,18 @@ def test_a_seed_recording_has_every_entity_of_the_layout(tmp_path, scene_factory
     }
     assert expected <= rec.entity_paths()
     assert rec.property("crowd_pbd")["n_steps"] == 6
+
+
+def test_the_file_carries_a_blueprint_with_the_3d_view_step_list_and_series(tmp_path, scene_factory):
+    import rerun as rr
+
+    path = write_recording(scene_factory(), tmp_path / "demo-1.rrd")
+    (blueprint,) = rr.chunk.RrdReader(path).blueprints()
+    chunks = rr.chunk.RrdReader(path).stream(store=blueprint).to_chunks()
+    text = " ".join(str(c.to_record_batch().to_pylist()) for c in chunks)
+    for origin in (L.WORLD, L.STEP_LIST, "/metrics"):
+        assert origin in text
+    assert "3D" in text or "Spatial3D" in text
 
 
 def test_each_arm_draws_one_marker_per_step_labelled_with_its_index(tmp_path, scene_factory):
@@ -142,3 +154,20 @@ def test_a_written_recording_leaves_no_partial_file(tmp_path, scene_factory):
     write_recording(scene_factory(), target)
     write_recording(scene_factory(), target)  # overwrite in place
     assert sorted(p.name for p in target.parent.iterdir()) == ["demo-1.rrd"]
+
+
+def test_a_frame_change_during_the_session_moves_the_green_lines(
+    tmp_path, scene_factory, edits_for, steps_factory
+):
+    steps = steps_factory()
+    e = edits_for(steps)
+    lm = np.array([steps.landmark_index] * 3)
+    lm[2, 0] = -1  # the last edit makes right step 1 absolute
+    edits = EditTimeline(e.clock_s, e.poses_base, e.reachable, e.descriptions, lm)
+    rec = read_recording(write_recording(scene_factory(kind="fix", edits=edits), tmp_path / "fix.rrd"))
+    links = rec.rows(L.step_entity("right", "landmark_links"), "LineStrips3D:strips", L.TIMELINE_EDIT)
+    assert [len(strips) for _, strips in links] == [2, 2, 1]
+    docs = rec.rows(L.STEP_LIST, "TextDocument:text", L.TIMELINE_EDIT)
+    assert "| 1 | right | thing0 |" in docs[0][1][0] and "| 1 | right | base |" in docs[2][1][0]
+    with pytest.raises(ValidationError, match="landmark_index"):
+        EditTimeline(e.clock_s, e.poses_base, e.reachable, e.descriptions, lm[:2])
