@@ -338,10 +338,10 @@ def _segment_in_boxes(p0: FloatArray, p1: FloatArray, centres: FloatArray, half:
     """(P,) length [m] of the segment p0 -> p1 (object frame) inside each box (slab method)."""
     d = p1 - p0
     length = float(np.linalg.norm(d))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = (centres - half - p0) / d
-        t1 = (centres + half - p0) / d
     flat = np.abs(d) < 1e-15  # parallel to a slab: inside it for all t, or never
+    safe = np.where(flat, 1.0, d)
+    t0 = (centres - half - p0) / safe
+    t1 = (centres + half - p0) / safe
     within = np.abs(p0 - centres) <= half
     lo = np.where(flat, np.where(within, -np.inf, np.inf), np.minimum(t0, t1))
     hi = np.where(flat, np.where(within, np.inf, -np.inf), np.maximum(t0, t1))
