@@ -15,14 +15,17 @@ cannot change a choice between dims that differ by more than a few micrometres).
 Motion: both arms of a bimanual demonstration move in lockstep, waypoint k being each arm's k-th
 step (an arm with fewer steps holds its last); the gripper starts in the state of the arm's first
 step and changes after a step is reached when the step's state differs. Between steps the arm
-follows the straight joint-space segment between solutions (continuous joints the short way
+follows the straight joint-space segment between solutions (IK seeded by the recorded joints,
+and for steps without them by the predecessor's solution) (continuous joints the short way
 round), so the path stays within the joint limits, which are a box; only the step poses are
 checked against the scene: the paper's robot planned around the table with MoveIt.
 
 Grasp check, when a gripper closes (tolerances are fields of `GripperModel`, values below):
 the tool point t sits between the finger pads; the approach axis a is the end-effector x axis,
 the closing axis c its y axis; the palm is `finger_depth_m` behind t along a and the fingertips
-`tip_beyond_m` ahead of it. For the object nearest to t (distance from t to its solid parts):
+`tip_beyond_m` ahead of it (modelled, not measured: Fetch tool point at gripper_link, palm 4.5 cm
+behind, tips 1.5 cm ahead; PR2 tool point 0.18 m ahead of the wrist roll link, palm 6 cm behind,
+tips 1 cm ahead). For the object nearest to t (distance from t to its solid parts):
 1. farther than `grasp_tolerance_m` (0.02 m): nothing is grasped; if an object is within
    `search_radius_m` (0.15 m) and the arm's next step keeps the gripper closed (it meant to carry
    something), this is "the grasping pose was too far away for the gripper to grasp the object"
