@@ -69,7 +69,10 @@ def _append(args: argparse.Namespace) -> int:
 
 def _log(args: argparse.Namespace) -> int:
     event_type = event_type_named(args.type).event_type if args.type else None
-    with Store(resolve_data_dir(args.data)) as store:
+    root = resolve_data_dir(args.data)
+    if not root.is_dir():
+        raise PbdError(f"data directory {root} does not exist (--data, else $PBD_DATA, else ./data)")
+    with Store(root) as store:
         out = sys.stdout
         for rec in store.read(event_type=event_type, stream=args.stream, as_of=args.as_of):
             out.write(json.dumps(record_of(rec), separators=(",", ":")) + "\n")

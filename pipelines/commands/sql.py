@@ -91,7 +91,10 @@ def _print(cols: list[str], rows: list[tuple], fmt: str, out=None) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    cols, rows = run_query(resolve_data_dir(args.data), args.query, args.param)
+    root = resolve_data_dir(args.data)
+    if not root.is_dir():
+        raise SqlError(f"data directory {root} does not exist (--data, else $PBD_DATA, else ./data)")
+    cols, rows = run_query(root, args.query, args.param)
     _print(cols, rows, args.format)
     return 0
 

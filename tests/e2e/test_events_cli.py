@@ -76,8 +76,7 @@ def test_bad_line_exits_2_naming_line_field_and_value_and_writes_nothing(tmp_pat
     assert main(["events", "append", "--data", str(tmp_path / "d"), str(src)]) == 2
     err = capsys.readouterr().err
     assert "line 5" in err and "qx,qy,qz,qw" in err and "0.2" in err and "line 7: not JSON" in err
-    assert main(["events", "log", "--data", str(tmp_path / "d")]) == 0
-    assert capsys.readouterr().out == ""
+    assert not list((tmp_path / "d").rglob("*.parquet"))
     # with --batch, the batches before the bad one are committed, the bad one is not
     assert main(["events", "append", "--data", str(tmp_path / "e"), "--batch", "4", str(src)]) == 2
     out = capsys.readouterr()
@@ -117,6 +116,12 @@ def test_sql_formats_and_parameters(tmp_path, capsys):
     assert {"event_type": "StepRecorded", "n": 4} in got
     assert main(["sql", "--data", str(tmp_path), "SELECT count(*) AS n FROM fix_submitted"]) == 0
     assert "(1 row)" in capsys.readouterr().out
+
+
+def test_a_missing_data_directory_is_an_error_not_an_empty_result(tmp_path, capsys):
+    assert main(["sql", "--data", str(tmp_path / "typo"), "SELECT 1"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["events", "log", "--data", str(tmp_path / "typo")]) == 2
 
 
 def test_sql_refuses_writes_and_reports_duckdb_errors(tmp_path, capsys):
