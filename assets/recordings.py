@@ -393,7 +393,8 @@ def build_recordings(
     Args:
         workers: processes writing files (1: in this process).
         with_robot: draw the robot model (its meshes are ~1.1 MB of each PR2 file).
-        only: restrict to these recording ids (None: all).
+        only: restrict to these recording ids (None: all, and `.rrd` files in the folder that
+            belong to no recording any more are removed).
 
     Raises:
         ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
@@ -425,10 +426,23 @@ def build_recordings(
                 outcome=scene.outcome,
             )
         rows.append(row)
+    ids = [r["recording_id"] for r in rows]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ValidationError.from_problems(
+            "recordings",
+            [("recording_id", dup, "an execution id equals a demonstration id: ids must be unique")],
+        )
     sizes = iter(write_recordings(to_write, paths, workers=workers))
     for row in rows:
         if row.get("status") == "written":
             row["bytes"] = next(sizes)
+    if only is None and out_dir.is_dir():
+        # The folder is this asset's output: files of recordings that no longer exist go.
+        keep = {p.name for p in paths}
+        for stale in out_dir.glob("*.rrd"):
+            if stale.name not in keep:
+                stale.unlink()
     return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
 
 

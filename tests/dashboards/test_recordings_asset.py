@@ -73,3 +73,15 @@ def test_the_dagster_asset_writes_the_index_as_a_derived_table(tmp_path):
     # An empty event log: the seed has no recorded scene and the fix no task, both listed as skipped.
     assert sorted(index["recording_id"].to_list()) == ["fix-1", "seed-1"]
     assert set(index["status"].to_list()) == {"skipped"}
+
+
+def test_a_rebuild_removes_files_of_recordings_that_no_longer_exist(tmp_path):
+    demos, scenarios, _events = study_factory.study_tables()
+    stale = tmp_path / "recordings" / "gone.rrd"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"old")
+    keep = tmp_path / "recordings" / "adhoc" / "mine.rrd"
+    keep.parent.mkdir()
+    keep.write_bytes(b"ad hoc")
+    build_recordings(demos, scenarios, {}, tmp_path, workers=1, with_robot=False)
+    assert not stale.exists() and keep.exists()
