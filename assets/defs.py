@@ -1,9 +1,9 @@
 """The Dagster assets and asset checks of the analysis graph.
 
 Each asset reads its inputs through the `store` resource, calls one builder (assets.projections,
-reachability, crowd, people), writes `derived/<asset>.parquet` (partitioned assets:
-`derived/<asset>/<action id, url-quoted>.parquet`) and returns a `MaterializeResult` with the row
-count, a markdown preview and the seconds it took.
+reachability, crowd, people), writes `derived/<asset>.parquet` and returns a `MaterializeResult` with the row
+count, a markdown preview and the seconds it took. A partitioned asset's table is one file
+holding every partition (column `action_id`); a run replaces the rows of its partitions.
 
 `resolved_poses` and `reachability` are partitioned by action (`ACTION_PARTITIONS`, dynamic: the
 actions of whatever study the store holds). They handle every partition key of the run in one
@@ -108,12 +108,9 @@ def _per_action(
     """Build and write each action partition of the run, then the whole table from every
     partition on disk (so `derived/<name>.parquet` always covers all actions materialized)."""
     t0 = time.perf_counter()
-    fresh = {}
-    for key in context.partition_keys:
-        fresh[key] = build(key)
-        store.write_derived(name, fresh[key], partition=key)
+    fresh = {key: build(key) for key in context.partition_keys}
     rows = {k: f.height for k, f in fresh.items()}
-    path, whole = store.combine_partitions(name, fresh)
+    path, whole = store.write_partitions(name, "action_id", fresh)
     return _result(name, whole, path, t0, rows_per_action=dg.MetadataValue.json(rows))
 
 
@@ -140,7 +137,7 @@ def reachability(
 
     def build(action: str) -> pl.DataFrame:
         robot = reach_table.robot_of_action(demos, action)
-        resolved = store.read_derived("resolved_poses", partition=action)
+        resolved = store.read_derived("resolved_poses", where={"action_id": action})
         return reach_table.build_reachability(
             resolved, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
         )

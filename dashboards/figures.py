@@ -221,7 +221,7 @@ def fig_learning(times: pl.DataFrame, fits: pl.DataFrame, simulated: bool, worke
     pooled = fits.filter((pl.col("scope") == "all") & (pl.col("measure") == "seconds_per_marker"))
     cols = min(3, len(top))
     rows = int(np.ceil(len(top) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.6 * rows), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.6 * rows), squeeze=False)
     for ax, w in zip(axes.ravel(), top.to_list(), strict=False):
         part = t.filter(pl.col("worker_id") == w).sort("position")
         ax.plot(part["position"].to_numpy(), part["seconds_per_marker"].to_numpy(), "o-", ms=3)

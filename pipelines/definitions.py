@@ -21,6 +21,7 @@ import dagster as dg
 from dagster import SensorEvaluationContext
 
 from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, ALL_CHECKS, EVENTS
+from assets.recordings import recordings_asset
 from dashboards.report import report
 from pipelines.paths import resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
@@ -29,6 +30,7 @@ __all__ = [
     "AFFECTED_BY_EVENT_TYPE",
     "ASSETS",
     "JOB_NAME",
+    "OPT_IN_ASSETS",
     "affected_assets",
     "build_definitions",
     "defs",
@@ -36,7 +38,9 @@ __all__ = [
 ]
 
 JOB_NAME = "materialize_everything"
-ASSETS = [*ALL_ASSETS, report]
+ASSETS = [*ALL_ASSETS, report, recordings_asset]
+# Left out of `pbd materialize` unless selected: rerun files of every demonstration (slow, large).
+OPT_IN_ASSETS = ("recordings",)
 SENSOR_INTERVAL_S = 30  # [s] between high-water-mark polls
 
 # Which assets read an event type directly; everything downstream of them is affected too.
@@ -62,10 +66,10 @@ AFFECTED_BY_EVENT_TYPE: Mapping[str, tuple[str, ...]] = {
         t: ("worker_times",)
         for t in ("TaskOpened", "WorkerSessionStarted", "WorkerSessionEnded", "InstructionsViewed")
     },
-    "ExecutionFinished": ("success_tests",),
+    "ExecutionFinished": ("success_tests", "recordings"),
     "QuestionnaireAnswered": ("questionnaire_summary",),
     "StudyDefined": ("report",),
-    "LandmarksObserved": ("report",),
+    "LandmarksObserved": ("report", "recordings"),
 }
 
 

@@ -8,9 +8,8 @@ these interfaces:
   store); both read through `pipelines.store.Store`, which never shows half a batch.
 - `write_derived(name, frame)` writes `derived/<name>.parquet` atomically (temp file with a
   non-`.parquet` suffix, fsync, rename, fsync the folder) so `pbd sql` views (one per file stem)
-  and concurrent readers never see a torn table. A partition of a partitioned table goes to
-  `derived/_partitions/<name>/<key>.parquet` (the catalog skips `_` folders) and
-  `combine_partitions(name)` rewrites the whole `derived/<name>.parquet` from them.
+  and concurrent readers never see a torn table. A partitioned table is still one file:
+  `write_partitions` replaces the rows of the partitions given and keeps the others.
 - `RobotsResource.reachable(robot, arm, poses)` calls the batched engine of `robots/`.
 """
 
@@ -18,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import urllib.parse
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,7 +34,6 @@ __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", 
 
 EVENTS_DIR = "events"  # under the data directory (DESIGN.md: one dataset per event type)
 DERIVED_DIR = "derived"  # derived tables: derived/<asset>.parquet
-PARTITIONS_DIR = "_partitions"  # derived/_partitions/<asset>/<key>.parquet, hidden from the catalog
 _TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet glob
 
 
@@ -77,7 +74,7 @@ def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
     try:
-        frame.write_parquet(tmp, compression="zstd", statistics=True)
+        frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -174,39 +171,44 @@ class EventStoreResource(dg.ConfigurableResource):
             table = store.read_table(cls.event_type, as_of=as_of)
         return pl.from_arrow(table)
 
-    def write_derived(self, name: str, frame: pl.DataFrame, partition: str | None = None) -> Path:
-        """Atomically (re)write the derived table `derived/<name>.parquet`, or one partition of a
-        partitioned table, `derived/<name>/<partition, url-quoted>.parquet`."""
-        return atomic_write_parquet(frame, self.derived_path(name, partition))
+    def write_derived(self, name: str, frame: pl.DataFrame) -> Path:
+        """Atomically (re)write the derived table `derived/<name>.parquet`."""
+        return atomic_write_parquet(frame, self.derived_path(name))
 
-    def derived_path(self, name: str, partition: str | None = None) -> Path:
-        if partition is None:
-            return self.derived_dir / f"{name}.parquet"
-        return self.derived_dir / PARTITIONS_DIR / name / f"{urllib.parse.quote(partition, safe='')}.parquet"
+    def derived_path(self, name: str) -> Path:
+        return self.derived_dir / f"{name}.parquet"
 
-    def combine_partitions(
-        self, name: str, fresh: Mapping[str, pl.DataFrame] | None = None
+    def write_partitions(
+        self, name: str, column: str, fresh: Mapping[str, pl.DataFrame]
     ) -> tuple[Path, pl.DataFrame]:
-        """Rewrite `derived/<name>.parquet` as the union of every partition of `name`: the frames
-        in `fresh` (partition key -> frame just written) as given, the others read from disk."""
-        fresh = dict(fresh or {})
-        folder = self.derived_dir / PARTITIONS_DIR / name
-        mine = {self.derived_path(name, k).name for k in fresh}
+        """Replace the partitions `fresh` (value of `column` -> its rows) of the partitioned table
+        `derived/<name>.parquet`, keeping the rows of every other partition, in one atomic write
+        (one file per table, so `pbd sql` has one view of it)."""
         frames = list(fresh.values())
-        frames += [pl.read_parquet(f) for f in sorted(folder.glob("*.parquet")) if f.name not in mine]
+        path = self.derived_path(name)
+        if path.is_file():
+            keep = pl.scan_parquet(path).filter(~pl.col(column).is_in(list(fresh))).collect()
+            if keep.height:
+                frames.append(keep)
         frame = pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
         return self.write_derived(name, frame), frame
 
-    def read_derived(self, name: str, partition: str | None = None) -> pl.DataFrame:
-        """A derived table written by an upstream asset (one partition of it with `partition`).
+    def read_derived(self, name: str, *, where: Mapping[str, str] | None = None) -> pl.DataFrame:
+        """A derived table written by an upstream asset; `where` keeps rows whose columns equal
+        the given values (one partition: `where={"action_id": key}`, pushed down to Parquet).
 
         Raises:
-            StoreUnavailable: the table (or partition) has not been materialized yet.
+            StoreUnavailable: the table has not been materialized yet.
         """
-        path = self.derived_path(name, partition)
-        if path.is_file():
+        path = self.derived_path(name)
+        if not path.is_file():
+            raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
+        if not where:
             return pl.read_parquet(path)
-        raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
+        lazy = pl.scan_parquet(path)
+        for col, value in where.items():
+            lazy = lazy.filter(pl.col(col) == value)
+        return lazy.collect()
 
     def action_ids(self) -> list[str]:
         """Distinct action ids of the demonstrations and scenarios in the store (sorted)."""

@@ -56,7 +56,8 @@ def materialize(
 
     Args:
         data_dir: the data directory (`--data`, else `$PBD_DATA`, else `./data`).
-        select: asset names; unknown names are an error naming them and the known ones.
+        select: asset names; unknown names are an error naming them and the known ones. Default:
+            every asset except `OPT_IN_ASSETS` (the rerun recordings: `--select recordings`).
         resources: overrides of the Definitions' resources (tests pass a stand-in robot).
         progress: called with (asset, rows, seconds) as each asset finishes.
 
@@ -67,11 +68,11 @@ def materialize(
 
     from assets._progress import listening
     from assets.defs import ACTION_PARTITIONS
-    from pipelines.definitions import ASSETS, build_definitions, run_tags_for_actions
+    from pipelines.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
 
     defs = build_definitions(data_dir)
     known = sorted(a.key.to_user_string() for a in ASSETS)
-    wanted = list(select) if select else known
+    wanted = list(select) if select else [n for n in known if n not in OPT_IN_ASSETS]
     unknown = [n for n in wanted if n not in known]
     if unknown:
         raise PbdError(f"--select: unknown assets {unknown}; known: {', '.join(known)}")

@@ -36,13 +36,14 @@ def test_sensor_skips_on_an_empty_store_and_fires_once_per_new_batch(tmp_path, c
         # nothing new since the cursor: no run
         quiet = _evaluate(defs, instance, first.cursor)
         assert quiet.run_requests == []
-        # one ExecutionFinished arrives: only the success tests and the report are affected
+        # one ExecutionFinished arrives: only the success tests, the report and the recordings
         with Store(tmp_path) as store:
             store.append(events[-1:])
         last = _evaluate(defs, instance, first.cursor)
         assert {k.to_user_string() for k in last.run_requests[0].asset_selection} == {
             "success_tests",
             "report",
+            "recordings",
         }
         assert last.run_requests[0].run_key == f"events-{len(events)}-{len(events)}"
 

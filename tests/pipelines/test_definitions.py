@@ -25,6 +25,7 @@ EXPECTED_ASSETS = {
     "questionnaire_summary",
     "adaptation_effort",
     "report",
+    "recordings",
 }
 
 

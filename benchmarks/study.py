@@ -1,0 +1,145 @@
+"""`pbd bench study`: import the 2014 study and materialize the whole analysis graph on it, timed
+per asset, against the target (<= 60 s for import + graph on 2 cores).
+
+Baseline measured in the same run: resolving steps one (demonstration, scenario) pair at a time
+with `pbd_model.action.resolve` (the loop a user would write) on a random sample of pairs,
+extrapolated to the full matrix, against the batched `resolved_poses` asset. Wall and CPU
+seconds are both reported: the wall figure grows when other work shares the cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["register", "run_study_benchmark"]
+
+TARGET_S = 60.0  # [s] import + materialize on 2 cores (issue 6)
+BASELINE_PAIRS = 300  # (demonstration, scenario) pairs resolved one at a time for the baseline
+
+
+def _cpu() -> float:
+    return time.process_time()
+
+
+def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) -> tuple[float, int]:
+    """Seconds per pair of the per-pair loop, and the number of pairs of the full matrix."""
+    import polars as pl
+
+    from assets.projections import demonstration_objects
+    from pbd_model.action import resolve
+    from pipelines.resources import EventStoreResource
+
+    store = EventStoreResource(data_dir=str(data))
+    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
+    objects = demonstration_objects(demos)
+    demo_action = dict(demos.select("demo_id", "action_id").unique().iter_rows())
+    by_action = {a: part for (a,), part in scen.group_by(["action_id"])}
+    total = sum(
+        len([d for d, a in demo_action.items() if a == act]) * part["scenario_id"].n_unique()
+        for act, part in by_action.items()
+    )
+    ids = list(objects)
+    t0 = time.perf_counter()
+    for _ in range(pairs):  # the baseline loop, on purpose
+        demo_id = ids[int(rng.integers(len(ids)))]
+        part = by_action[demo_action[demo_id]]
+        sid = part["scenario_id"][int(rng.integers(part.height))]
+        rows = part.filter(pl.col("scenario_id") == sid)
+        lms = {
+            r["landmark_id"]: np.array([r[c] for c in ("x", "y", "z", "qx", "qy", "qz", "qw")])
+            for r in rows.iter_rows(named=True)
+        }
+        resolve(objects[demo_id], lms)
+    return (time.perf_counter() - t0) / pairs, total
+
+
+def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 0) -> dict:
+    """Import + materialize into `data` (a fresh temporary folder by default) and time it."""
+    from pipelines.cli import main as pbd_main
+    from pipelines.commands.materialize import materialize
+
+    own = data is None
+    data = Path(tempfile.mkdtemp(prefix="pbd-bench-study-")) if own else data
+    try:
+        w0, c0 = time.perf_counter(), _cpu()
+        with contextlib.redirect_stdout(sys.stderr):
+            code = pbd_main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset)])
+        if code != 0:
+            raise SystemExit(f"pbd bench study: the import failed with exit code {code}")
+        import_wall, import_cpu = time.perf_counter() - w0, _cpu() - c0
+        w1, c1 = time.perf_counter(), _cpu()
+        summary = materialize(
+            data,
+            progress=lambda a, r, s: print(
+                f"  {a:<26} {r:>10} rows {s:>7.2f} s", file=sys.stderr, flush=True
+            ),
+        )
+        mat_wall, mat_cpu = time.perf_counter() - w1, _cpu() - c1
+        per_pair, pairs = _resolution_loop_baseline(data, BASELINE_PAIRS, np.random.default_rng(seed))
+        resolved_s = next(s for a, _r, s in summary.assets if a == "resolved_poses")
+        total = import_wall + mat_wall
+        return {
+            "import_s": round(import_wall, 2),
+            "import_cpu_s": round(import_cpu, 2),
+            "materialize_s": round(mat_wall, 2),
+            "materialize_cpu_s": round(mat_cpu, 2),
+            "total_s": round(total, 2),
+            "target_s": TARGET_S,
+            "meets_target": total <= TARGET_S,
+            "assets": {a: {"rows": r, "seconds": round(s, 3)} for a, r, s in summary.assets},
+            "checks_passed": all(ok for _n, ok in summary.checks),
+            "baseline_loop_resolution_s_extrapolated": round(per_pair * pairs, 1),
+            "resolved_poses_s": round(resolved_s, 2),
+            "resolution_speedup_vs_loop": round(per_pair * pairs / resolved_s, 1) if resolved_s else None,
+            "matrix_pairs": pairs,
+        }
+    finally:
+        if own:
+            shutil.rmtree(data, ignore_errors=True)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pipelines.paths import dataset_2014_dir
+
+    dataset = Path(args.dataset) if args.dataset else dataset_2014_dir()
+    if not (dataset / "seed" / "1" / "Action1.bag").is_file():
+        print(f"pbd bench study: the 2014 dataset is not at {dataset} (set $CROWD_PBD_2014)", file=sys.stderr)
+        return 2
+    out = run_study_benchmark(dataset, Path(args.data) if args.data else None)
+    print(f"import            {out['import_s']:7.2f} s wall  {out['import_cpu_s']:7.2f} s cpu")
+    print(f"materialize       {out['materialize_s']:7.2f} s wall  {out['materialize_cpu_s']:7.2f} s cpu")
+    for a, v in out["assets"].items():
+        print(f"  {a:<26} {v['rows']:>10} rows {v['seconds']:>8.2f} s")
+    print(
+        f"total             {out['total_s']:7.2f} s (target <= {TARGET_S:.0f} s: "
+        f"{'met' if out['meets_target'] else 'NOT met'})"
+    )
+    print(
+        f"resolution: batched {out['resolved_poses_s']:.2f} s vs per-pair loop "
+        f"{out['baseline_loop_resolution_s_extrapolated']:.1f} s (extrapolated from {BASELINE_PAIRS} of "
+        f"{out['matrix_pairs']} pairs): {out['resolution_speedup_vs_loop']}x"
+    )
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "study",
+        help="import the 2014 study and materialize every analysis, timed per asset",
+        description="Example: pbd bench study --json",
+    )
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    p.add_argument("--dataset", help="the 2014 study folder (default $CROWD_PBD_2014)")
+    p.add_argument("--data", help="data directory to fill (default: a temporary folder, removed after)")
+    p.set_defaults(func=_run)
