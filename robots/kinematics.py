@@ -35,6 +35,7 @@ __all__ = [
     "JointKind",
     "Robot",
     "fk",
+    "fk_jacobian",
     "fk_matrices",
     "load_robot",
     "pin_model",
@@ -294,6 +295,41 @@ def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if not (T[:3, :3] == _EYE).all():
         R = R @ T[:3, :3]
     return R, p
+
+
+def fk_jacobian(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Batched FK with the geometric Jacobian: R (N, 3, 3), p (N, 3) [m] of the end effector in
+    the base, and J (N, 6, dof): rows vx, vy, vz (linear, [m/rad] or [-] for prismatic joints),
+    wx, wy, wz (angular), both in the base frame at the end-effector origin."""
+    q = _as_configurations(arm, q)
+    n = q.shape[0]
+    R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    p = np.zeros((n, 3))
+    axes, origins = [], []
+    for j, kind in enumerate(arm.kinds):
+        T = arm.placements[j]
+        p += R @ T[:3, 3]
+        if not (T[:3, :3] == _EYE).all():
+            R = R @ T[:3, :3]
+        ax = _AXIS[kind[1]]
+        axes.append(R[:, :, ax].copy())
+        origins.append(p.copy())
+        if kind[0] == "r":
+            _rotate_about(R, ax, q[:, j])
+        else:
+            p += R[:, :, ax] * q[:, j : j + 1]
+    T = arm.ee_placement
+    p += R @ T[:3, 3]
+    if not (T[:3, :3] == _EYE).all():
+        R = R @ T[:3, :3]
+    J = np.zeros((n, 6, arm.dof))
+    for j, kind in enumerate(arm.kinds):
+        if kind[0] == "r":
+            J[:, :3, j] = np.cross(axes[j], p - origins[j])
+            J[:, 3:, j] = axes[j]
+        else:
+            J[:, :3, j] = axes[j]
+    return R, p, J
 
 
 def fk(arm: Arm, q: ArrayLike) -> FloatArray:

@@ -14,7 +14,10 @@ per pose, for all poses at once, in numpy:
    (violation < LIPSCHITZ x cell half-width) are split, the best BEAM of them per pose, for a
    few levels; poses with no such cell are unreachable and leave the search early.
 Every solution reported is re-checked by float64 FK against its target (<= 1 mm,
-<= 0.01 rad) and against the joint limits: no false positive by construction. A pose the
+<= 0.01 rad) and against the joint limits: no false positive by construction. Reachable means
+that tolerance, so branches within ACCEPT of an exact solution (a joint up to 3.3 mrad past a
+limit, clipped to it, or a wrist centre up to 1 mm out of reach, e.g. with the elbow straight
+at its limit) are candidates too; the FK check decides, and exact candidates are preferred. A pose the
 search misses (a feasible set narrower than the finest cell, or one whose violation rises
 faster than LIPSCHITZ allows) is a false negative; the benchmark and tests measure how often
 that happens against the reference solver.
@@ -40,8 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from pbd_model import geometry
 from pbd_model.errors import ValidationError
-from robots.kinematics import Arm, fk_matrices, within_limits
+from robots.kinematics import Arm, fk_jacobian, fk_matrices, within_limits
 from robots.reachability.closed_form import (
+    POSITION_SCALE,
     SOLVED,
     ArmGeometry,
     arm_geometry,
@@ -65,6 +69,12 @@ BoolArray = NDArray[np.bool_]
 
 POSITION_TOLERANCE_M: Final = 1e-3  # [m] a solution's FK must be this close to the target
 ROTATION_TOLERANCE_RAD: Final = 0.01  # [rad] ... and this close in orientation
+# [rad-eq] branches this close to a solution are FK-checked as candidates (a position miss of
+# one POSITION_TOLERANCE_M, or a joint that far past a limit)
+ACCEPT: Final = POSITION_TOLERANCE_M / POSITION_SCALE
+POLISH_BELOW: Final = 0.05  # [rad-eq] closest misses below this get the final DLS polish
+POLISH_STEPS: Final = 12
+POLISH_DAMPING: Final = 1e-6  # [m^2] DLS damping (the start is within a few cm and mrad)
 TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
 
 
@@ -85,7 +95,8 @@ class SearchPlan:
         chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
             per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
-            pan axis (measured: all poses it rescued on 100k PR2 targets were within 0.48 m).
+            pan axis (measured: all poses it rescued on 100k PR2 targets were within 0.48 m),
+            or where the roll search came within `pan_near_miss` [rad-eq] of a solution.
     """
 
     grid: tuple[int, ...]
@@ -96,6 +107,7 @@ class SearchPlan:
     lipschitz: float
     library_k: int = 1
     pan_radius: float = 0.55
+    pan_near_miss: float = 0.05
     chunk: int = 16384
 
 
@@ -163,6 +175,9 @@ class _Chunk:
         self.seeds = seeds
         self.ok = np.zeros(n, bool)
         self.q = np.full((n, arm.dof), np.nan)
+        self.best = np.full(n, np.inf)  # smallest violation seen per pose
+        self.closest_v = np.full(n, np.inf)  # closest miss below POLISH_BELOW, and its q
+        self.closest_q = np.full((n, arm.dof), np.nan)
 
     def run(self) -> None:
         plan = self.plan
@@ -191,11 +206,15 @@ class _Chunk:
             todo = np.flatnonzero(~self.ok)
             if sr.name == "pan":
                 # the pan search is for wrist centres near the pan axis, where the roll search
-                # is ill-conditioned (q0 moves ~1/rho as fast as q2)
-                todo = todo[np.hypot(self.w[todo, 0], self.w[todo, 1]) < plan.pan_radius]
+                # is ill-conditioned (q0 moves ~1/rho as fast as q2), and for near misses of
+                # the roll search (e.g. an elbow straight at its limit, where the roll does
+                # not move the wrist centre and the pan form's nearest miss is the exact one)
+                near = np.hypot(self.w[todo, 0], self.w[todo, 1]) < plan.pan_radius
+                todo = todo[near | (self.best[todo] < plan.pan_near_miss)]
             if todo.size == 0:
                 continue
             self._grid_search(sr, todo, grid_size)
+        self.polish()
 
     def _grid_search(self, sr: _Search, todo: NDArray[np.intp], grid_size: tuple[int, ...]
                      ) -> None:
@@ -234,9 +253,15 @@ class _Chunk:
         b = np.argmin(v, axis=1)
         rows = np.arange(len(b))
         vmin = v[rows, b]
-        solved = vmin <= SOLVED
+        np.minimum.at(self.best, cell_pose, vmin)
+        close = np.flatnonzero((vmin < POLISH_BELOW) & (vmin > SOLVED))
+        close = close[np.isfinite(q[close, b[close], 4])]  # wrist evaluated (not pruned)
+        if close.size:
+            self._keep_closest(cell_pose[close], centres[close], q[close, b[close]], vmin[close])
+        solved = vmin <= ACCEPT
         if solved.any():
-            self._record(cell_pose[solved], centres[solved], q[rows[solved], b[solved]])
+            self._record(cell_pose[solved], centres[solved], q[rows[solved], b[solved]],
+                         vmin[solved] > SOLVED)
         if refine_half is None:
             return None
         live = (~self.ok[cell_pose]) & (vmin < threshold)
@@ -250,21 +275,72 @@ class _Chunk:
         rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
         return order[rank < plan.beam]
 
-    def _record(self, cell_pose: NDArray[np.intp], centres: FloatArray, q_arm: FloatArray
-                ) -> None:
+    def _keep_closest(self, cell_pose: NDArray[np.intp], centres: FloatArray,
+                      q_arm: FloatArray, v: FloatArray) -> None:
+        """Remember each pose's closest miss so far (for the final polish)."""
+        order = np.lexsort((v, cell_pose))
+        cp = cell_pose[order]
+        first = order[np.r_[True, cp[1:] != cp[:-1]]]
+        better = v[first] < self.closest_v[cell_pose[first]]
+        first = first[better]
+        q = q_arm[first]
+        if self.g.offset:
+            q = np.concatenate([centres[first, :1], q], axis=1)
+        self.closest_v[cell_pose[first]] = v[first]
+        self.closest_q[cell_pose[first]] = q
+
+    def polish(self) -> None:
+        """Damped least squares from the closest misses of still-unsolved poses.
+
+        The closed form is exact, but reachable means within tolerance: a wrist centre just past
+        full extension (< 1 mm) is reachable with the elbow straight at its limit, and no exact
+        branch exists. A few batched DLS steps with limits clamped settle such poses; the FK
+        check decides as for every other candidate.
+        """
+        todo = np.flatnonzero(~self.ok & np.isfinite(self.closest_v))
+        if todo.size == 0:
+            return
+        arm = self.arm
+        q = self.closest_q[todo].copy()
+        R_t, p_t = self.R[todo], self.p[todo]
+        lim = arm.limited
+        lo = np.where(lim, arm.lower, -np.inf)
+        hi = np.where(lim, arm.upper, np.inf)
+        for _ in range(POLISH_STEPS):
+            R, p, J = fk_jacobian(arm, q)
+            e = np.concatenate([p_t - p, _rotation_error(R_t, R)], axis=1)
+            step = _dls_step(J, e)
+            # joints at a limit that the step pushes outward are held (active set), so the
+            # others do the work instead of fighting the clamp
+            held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
+            if held.any():
+                step = _dls_step(J * ~held[:, None, :], e)
+            q = np.clip(q + step, lo, hi)
+        cont = np.asarray(arm.continuous)
+        q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
+        self._record(todo, np.zeros((len(todo), 1)), q[:, self.g.offset:] if self.g.offset
+                     else q, np.ones(len(todo), bool), q_full=q)
+
+    def _record(self, cell_pose: NDArray[np.intp], centres: FloatArray, q_arm: FloatArray,
+                approximate: BoolArray, q_full: FloatArray | None = None) -> None:
+        """Keep, per pose, the first candidate (exact before approximate, then nearest the
+        seed, then in cell order) that passes the FK and limit check."""
         arm, g = self.arm, self.g
-        q = np.concatenate([centres[:, :1], q_arm], axis=1) if g.offset else q_arm
+        if q_full is not None:
+            q = q_full
+        else:
+            q = np.concatenate([centres[:, :1], q_arm], axis=1) if g.offset else q_arm
         fresh = ~self.ok[cell_pose]
-        cell_pose, q = cell_pose[fresh], q[fresh]
+        cell_pose, q, approximate = cell_pose[fresh], q[fresh], approximate[fresh]
         if cell_pose.size == 0:
             return
         if self.seeds is not None:
             d = _wrapped_distance(arm, q, self.seeds[cell_pose])
             d = np.where(np.isfinite(d), d, 0.0)
-            order = np.lexsort((d, cell_pose))
+            order = np.lexsort((d, approximate, cell_pose))
             cell_pose, q = cell_pose[order], q[order]
-        elif np.any(np.diff(cell_pose) < 0):
-            order = np.argsort(cell_pose, kind="stable")
+        elif approximate.any() or np.any(np.diff(cell_pose) < 0):
+            order = np.lexsort((approximate, cell_pose))
             cell_pose, q = cell_pose[order], q[order]
         # every candidate of a pose in preference order; take the first that passes the FK check
         perr, rerr = pose_errors(arm, q, self.R[cell_pose], self.p[cell_pose])
@@ -277,6 +353,23 @@ class _Chunk:
         first = np.r_[True, cp[1:] != cp[:-1]]
         self.ok[cp[first]] = True
         self.q[cp[first]] = q[idx[first]]
+
+
+def _dls_step(J: FloatArray, e: FloatArray) -> FloatArray:
+    """Damped least-squares joint steps (N, dof) for Jacobians (N, 6, dof), errors (N, 6)."""
+    Jt = J.transpose(0, 2, 1)
+    JJt = J @ Jt + POLISH_DAMPING * np.eye(6)
+    return (Jt @ np.linalg.solve(JJt, e[:, :, None]))[:, :, 0]
+
+
+def _rotation_error(R_target: FloatArray, R: FloatArray) -> FloatArray:
+    """(N, 3) rotation vectors [rad] of R_target R^T (base frame)."""
+    quat = geometry.quat_from_matrix(R_target @ R.transpose(0, 2, 1))
+    v = quat[:, :3]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, quat[:, 3])
+    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 2.0)
+    return v * scale[:, None]
 
 
 def _validate_seeds(arm: Arm, seeds: ArrayLike | None, n: int) -> FloatArray | None:

@@ -102,3 +102,19 @@ def test_limits_are_those_of_the_urdf_and_continuous_joints_are_flagged() -> Non
     q[1, 3] = 0.1  # elbow beyond its upper limit 0
     q[0, 4] = 40.0  # continuous: anything goes
     assert within_limits(arm, q).tolist() == [True, False]
+
+
+@pytest.mark.parametrize(("robot", "side"), ARMS)
+def test_jacobian_matches_pinocchio_frame_jacobian(robot: str, side: str) -> None:
+    from robots.kinematics import fk_jacobian
+
+    arm = load_robot(robot).arms[side]
+    q = _random_q(arm, np.random.default_rng(12), 20)
+    _, _, J = fk_jacobian(arm, q)
+    model, fid, T_ub = pin_model(arm)
+    data = model.createData()
+    for k, x in enumerate(to_pin_configuration(arm, q)):
+        ref = pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED)
+        Rb = T_ub.rotation.T  # universe -> base (identity for both robots, but say it)
+        ref = np.vstack([Rb @ ref[:3], Rb @ ref[3:]])
+        np.testing.assert_allclose(J[k], ref, atol=1e-10)

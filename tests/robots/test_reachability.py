@@ -138,3 +138,27 @@ def test_bad_input_is_rejected_naming_the_row() -> None:
         reachable(arm, good, seeds=np.zeros((3, 6)))
     ok, q = reachable(arm, np.zeros((0, 7)))
     assert ok.shape == (0,) and q.shape == (0, 7)
+
+
+def test_a_pose_just_past_full_extension_is_reachable_within_tolerance() -> None:
+    """No exact branch exists 0.5 mm beyond a straight elbow; the tolerance (1 mm) makes it
+    reachable, and the engine's final polish finds it (the CLIK reference does too)."""
+    arm = _arm("pr2", "right")
+    rng = np.random.default_rng(21)
+    q = rng.uniform(arm.lower, arm.upper, (200, 7))
+    q[:, 3] = 0.0  # elbow straight, at its limit
+    poses = fk(arm, q)
+    g = arm_geometry(arm)
+    # push the target outward along the lift-axis-to-wrist direction by 0.5 mm
+    from robots.kinematics import fk_matrices
+
+    R, p = fk_matrices(arm, q)
+    w_base = p - g.d_ee * R[:, :, 0]
+    c0, s0 = np.cos(q[:, 0]), np.sin(q[:, 0])
+    lift = g.p_base_pan + (np.stack([g.a1 * c0, g.a1 * s0, np.full(len(q), g.h)], 1)
+                           @ g.R_base_pan.T)
+    out = (w_base - lift) / np.linalg.norm(w_base - lift, axis=1)[:, None]
+    poses[:, :3] += 0.0005 * out
+    ok, sol = reachable(arm, poses)
+    _assert_certified(arm, poses, ok, sol)
+    assert ok.mean() >= 0.95
