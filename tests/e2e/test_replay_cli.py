@@ -39,6 +39,7 @@ def data_dir(tmp_path_factory) -> Path:
 
 def _pbd(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     full_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    full_env["RERUN_STRICT"] = "1"  # rerun strict mode in the command's process too
     full_env.update(env or {})
     return subprocess.run(
         [sys.executable, "-m", "pipelines.cli", "replay", *args],
