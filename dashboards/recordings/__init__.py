@@ -1,7 +1,9 @@
 """Rerun recordings of demonstrations, crowd fixes and executions (a leaf: only assets and the
 `pbd replay` command import it).
 
-Build a `RecordingScene` from plain arrays (or with `from_domain`), then `write_recording`.
+Build a `RecordingScene` from plain arrays, or from domain objects with a `ReachabilityJob`
+(one engine call per arm for many recordings), then `write_recording(s)`; `read_recording`
+reads a file back with rerun's own reader.
 The entity and timeline layout is documented in `dashboards.recordings.layout`.
 """
 
@@ -13,6 +15,8 @@ from dashboards.recordings.builder import (
     write_recording,
     write_recordings,
 )
+from dashboards.recordings.from_domain import ReachabilityJob, ReachFn, RobotModel
+from dashboards.recordings.readback import RecordingContents, read_recording
 from dashboards.recordings.scene import (
     ARMS,
     RECORDING_KINDS,
@@ -33,13 +37,18 @@ __all__ = [
     "Arm",
     "EditTimeline",
     "LandmarkBoxes",
+    "ReachFn",
+    "ReachabilityJob",
+    "RecordingContents",
     "RecordingKind",
     "RecordingScene",
+    "RobotModel",
     "RobotPosture",
     "StepTable",
     "TableSurface",
     "blueprint_for",
     "log_scene",
+    "read_recording",
     "recording_uuid",
     "write_recording",
     "write_recordings",
