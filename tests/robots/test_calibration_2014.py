@@ -58,3 +58,22 @@ def test_the_gripper_tool_frame_would_not_fit(base_states) -> None:
     R = geometry.quat_to_matrix(fk(arm, q)[:, 3:])
     tool = fk(arm, q)[:, :3] + 0.18 * R[:, :, 0]
     assert np.median(np.linalg.norm(tool - ee[:, :3], axis=1)) > 0.1
+
+
+def test_every_recorded_base_pose_the_robot_held_is_reachable(base_states) -> None:
+    """Each consistent record (FK of its joints within tolerance of its pose, joints within
+    limits) proves its pose reachable: the engine must say so, with and without the seed."""
+    from robots import reachable
+    from robots.kinematics import within_limits
+
+    for side, (q, ee) in base_states.items():
+        arm = load_robot("pr2").arms[side]
+        pred = fk(arm, q)
+        proof = (np.linalg.norm(pred[:, :3] - ee[:, :3], axis=1) <= 1e-3)
+        proof &= geometry.angle_between(pred[:, 3:], ee[:, 3:]) <= 0.01
+        proof &= within_limits(arm, q, tol=0.0)
+        assert proof.mean() > 0.9
+        ok, _ = reachable(arm, ee)
+        ok_seeded, _ = reachable(arm, ee, seeds=q)
+        assert ok[proof].all() and ok_seeded[proof].all()
+        assert ok.mean() > 0.99
