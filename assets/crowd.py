@@ -1,7 +1,8 @@
 """The crowd-fixes analyses on the reachability matrix (Figs. 4, 5, 6 and 9): thin table work in
 polars around `pbd_model.analysis` and `pbd_model.scoring`.
 
-Crowd demonstrations are every demonstration of the action except its seed. Figures use every
+Crowd demonstrations are the action's demonstrations provided by crowd workers (fixes); seeds,
+local users' and adaptation sessions are not part of these figures. Figures use every
 test scenario (`test_set = "all"`; see `assets.reachability` on the 2014 test strata), grouped by
 the difficulty the engine computes.
 """
@@ -43,10 +44,13 @@ def crowd_matrix(
         (pl.col("action_id") == action_id)
         & (pl.col("purpose") == "test")
         & ~pl.col("is_seed")
+        & (pl.col("provider") == "crowd_worker")
         & (pl.col("difficulty") > 0)
     )
     if test_set != "all":
         raise ValueError(f"test_set={test_set!r}: only 'all' is defined")
+    if r.height == 0:
+        return [], [], np.zeros((0, 0), dtype=bool), np.zeros(0, dtype=np.int64)
     demos = r["demo_id"].unique().sort().to_list()
     scen = r.select("scenario_id", "difficulty").unique("scenario_id").sort("scenario_id")
     di = {d: i for i, d in enumerate(demos)}

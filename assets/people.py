@@ -195,19 +195,31 @@ EFFORT_COLUMNS = {
     "demo_id": pl.String,
     "provider": pl.String,
     "actor_id": pl.String,
+    "scenario": pl.Int64,
+    "phase": pl.String,
+    "system": pl.String,
+    "user_group": pl.String,
+    "trial": pl.Int64,
     "demo_gestures": pl.Int64,
     "mod_gestures": pl.Int64,
     "seconds": pl.Float64,
 }
+# Table I's grouping (scenario, source/target, system, user group) is not in the event vocabulary
+# yet; PbD+A study sessions carry it in their demonstration id, the convention of
+# pipelines/simulate/pbda.py: "<study>/.../s<scenario>/<phase>/<system>/<user>/t<trial>", user
+# "expert" or a non-expert's id. Other demonstrations get nulls there.
+_SESSION_ID_RE = (
+    r"/s(?<scenario>\d+)/(?<phase>source|target)/(?<system>baseline|pbda)/(?<user>[^/]+)/t(?<trial>\d+)$"
+)
 _EDIT_VIEWS = ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered")
 
 
 def build_adaptation_effort(events: dict[str, pl.DataFrame]) -> pl.DataFrame:
     """Table I: per demonstration programmed by a local user or by adaptation (not crowd fixes),
     DEMO gestures (steps recorded), MOD gestures (distinct `gesture_id`s of its edit events) and
-    programming time from its start to its last event [s]. Aggregation per scenario, system and
-    user group is left to the report: the event vocabulary does not name system or user group
-    yet, so they are grouped by study and action here."""
+    programming time from its start to its last event [s], with the Table I grouping parsed from
+    PbD+A session ids (`_SESSION_ID_RE`; null elsewhere). The report aggregates it per row of
+    Table I (mean and sample std over sessions)."""
     started = events.get("demonstration_started", pl.DataFrame())
     if started.height == 0:
         return pl.DataFrame(schema=EFFORT_COLUMNS)
@@ -240,4 +252,16 @@ def build_adaptation_effort(events: dict[str, pl.DataFrame]) -> pl.DataFrame:
             "seconds": eff.seconds,
         }
     ).join(keep.select("demo_id", "study_id", "action_id", "provider", "actor_id"), on="demo_id", how="left")
+    parsed = pl.col("demo_id").str.extract_groups(_SESSION_ID_RE)
+    out = out.with_columns(
+        scenario=parsed.struct.field("scenario").cast(pl.Int64),
+        phase=parsed.struct.field("phase"),
+        system=parsed.struct.field("system"),
+        user_group=pl.when(parsed.struct.field("user").is_null())
+        .then(None)
+        .when(parsed.struct.field("user") == "expert")
+        .then(pl.lit("expert"))
+        .otherwise(pl.lit("non-expert")),
+        trial=parsed.struct.field("trial").cast(pl.Int64),
+    )
     return out.select([pl.col(c).cast(t) for c, t in EFFORT_COLUMNS.items()]).sort("action_id", "demo_id")

@@ -250,25 +250,51 @@ def _ours_questionnaire(q: pl.DataFrame, reason: str | None) -> tuple[list[tuple
     ], ""
 
 
+def effort_table(e: pl.DataFrame) -> pl.DataFrame:
+    """Table I from the per-demonstration effort: per (scenario, phase, system, user group) the
+    sessions, mean DEMO and MOD gestures, and mean / sample std of the programming time [s]."""
+    g = e.filter(pl.col("system").is_not_null())
+    return (
+        g.group_by("scenario", "phase", "system", "user_group")
+        .agg(
+            sessions=pl.len(),
+            demo=pl.col("demo_gestures").mean(),
+            mod=pl.col("mod_gestures").mean(),
+            mean_s=pl.col("seconds").mean(),
+            std_s=pl.col("seconds").std(),
+        )
+        .sort("scenario", "phase", "system", "user_group")
+    )
+
+
 def _ours_effort(e: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     if e.height == 0:
         return [], "No adaptation study in the store."
-    rows = [
-        (f"{F.action_label(a)} {d}", f"{dg_} DEMO, {mg} MOD, {s:.1f} s")
-        for a, d, dg_, mg, s in e.select("action_id", "demo_id", "demo_gestures", "mod_gestures", "seconds")
-        .head(20)
-        .iter_rows()
-    ]
-    crowd_only = e.height <= 3 and int(e["mod_gestures"].sum()) == 0
-    text = (
-        (
-            "Only the seeds of a crowd study are locally programmed demonstrations here; Table I needs an "
-            "adaptation study (baseline and PbD+A sessions), which the 2014 data is not."
+    t = effort_table(e)
+    if t.height == 0:
+        rows = [
+            (f"{F.action_label(a)} {d}", f"{dg_} DEMO, {mg} MOD, {s:.1f} s")
+            for a, d, dg_, mg, s in e.select(
+                "action_id", "demo_id", "demo_gestures", "mod_gestures", "seconds"
+            )
+            .head(20)
+            .iter_rows()
+        ]
+        return rows, (
+            "These are locally programmed demonstrations outside a PbD+A study (for the 2014 data: "
+            "the seeds); Table I needs an adaptation study with baseline and PbD+A sessions."
         )
-        if crowd_only
-        else ""
+    rows = [
+        (
+            f"{sc}, {ph}, {'PbD+A' if sy == 'pbda' else 'Baseline'}, {ug}",
+            f"{d:.0f} DEMO, {m:.0f} MOD, {ms:.1f} s ({(ss or 0):.1f}), {n} sessions",
+        )
+        for sc, ph, sy, ug, n, d, m, ms, ss in t.iter_rows()
+    ]
+    return rows, (
+        "Gesture counts are counted from the events (edits sharing a gesture id are one MOD); "
+        "times are first to last event of each session."
     )
-    return rows, text
 
 
 def render_report(
