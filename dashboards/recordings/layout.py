@@ -11,8 +11,8 @@ Layout (everything spatial is under `/world`, whose frame is the robot's base fr
     /world/steps/{arm}/landmark_links LineStrips3D: thick green line, landmark-relative step -> landmark
     /world/current_step               Points3D on `step`: the step being executed
     /world/{robot}/...                the URDF model (visual geometry, static), if a posture is given
-    /world/robot_joints               Transform3D on `step`: one row per (step, joint), each the
-                                      joint's parent -> child link transform (named frames)
+    /world/robot_joints               Transform3D on `step` and `motion`: one row per (sample,
+                                      joint), the joint's parent -> child link transform (named frames)
     /step_list                        TextDocument (markdown): the step list, current step marked
     /metrics/unreachable_steps        Scalars: unreachable steps (so far on `step`, total on `edit`)
 
@@ -20,6 +20,8 @@ Timelines:
     step          sequence, one value per step 0..N-1: the execution through the steps
     edit          sequence 0..E: the fix as opened (0) and after each edit event (crowd fixes only)
     worker_clock  duration [s] since the task opened, on the same rows as `edit`
+    motion        duration [s]: the robot moving along its joint path between steps (linear in
+                  joint space, MOTION_SAMPLES_PER_STEP samples and a nominal 2 s per step)
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ __all__ = [
     "STEP_LIST",
     "TABLE",
     "TIMELINE_EDIT",
+    "TIMELINE_MOTION",
     "TIMELINE_STEP",
     "TIMELINE_WORKER_CLOCK",
     "UNREACHABLE_SERIES",
@@ -53,6 +56,7 @@ UNREACHABLE_SERIES: Final = "/metrics/unreachable_steps"
 TIMELINE_STEP: Final = "step"
 TIMELINE_EDIT: Final = "edit"
 TIMELINE_WORKER_CLOCK: Final = "worker_clock"
+TIMELINE_MOTION: Final = "motion"
 
 
 def step_entity(arm: str, part: str) -> str:

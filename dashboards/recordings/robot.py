@@ -14,18 +14,29 @@ import os
 import re
 import threading
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 import rerun as rr
 import rerun.urdf as rru
 from numpy.typing import NDArray
 
-from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_STEP, WORLD
+from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_MOTION, TIMELINE_STEP, WORLD
 from dashboards.recordings.scene import RobotPosture, StepTable
 from pbd_model.errors import ValidationError
 from pbd_model.geometry import compose, from_xyz_rpy, identity, invert
 
-__all__ = ["joint_transforms", "log_robot", "ros_package_root"]
+__all__ = [
+    "MOTION_SAMPLES_PER_STEP",
+    "MOTION_SECONDS_PER_STEP",
+    "joint_path",
+    "joint_transforms",
+    "log_robot",
+    "ros_package_root",
+]
+
+MOTION_SAMPLES_PER_STEP: Final = 10  # samples of the joint path between two ticks
+MOTION_SECONDS_PER_STEP: Final = 2.0  # [s] nominal time per step on `motion` (not the robot's timing)
 
 _PACKAGE_URI = re.compile(r'filename="package://([^/"]+)/([^"]+)"')
 
@@ -112,7 +123,8 @@ def _mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
 
 
 def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) -> str:
-    """Log the model once (static) and its joints on the `step` timeline; return the model's name.
+    """Log the model once (static), its joints at each tick of `step`, and the joint path between
+    ticks on the `motion` duration timeline; return the model's name.
 
     Joint values are drawn as given (no clamping to limits): the kinematics engine owns limits.
     Gripper driver joints open/close with `steps.gripper_open`; their mimic joints follow the
@@ -157,11 +169,29 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     names = list(columns)
     joints = [tree.get_joint_by_name(name) for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
-    T = joint_transforms(joints, values)  # (n, J, 7) T_parent_child of each joint at each step
-    # One entity, one row per (step, joint): rerun resolves named-frame transforms per child frame.
+    gripper = np.zeros(len(names), dtype=bool)
+    for _arm, driver in posture.gripper_joints:
+        gripper |= np.array(
+            [name == driver or name in {m[0] for m in _mimics(tree, driver)} for name in names]
+        )
+    _send_joints(
+        rec, joints, values, rr.TimeColumn(TIMELINE_STEP, sequence=np.repeat(np.arange(n), len(names)))
+    )
+    path = joint_path(joints, values, gripper)
+    times = np.arange(path.shape[0]) * (MOTION_SECONDS_PER_STEP / MOTION_SAMPLES_PER_STEP)
+    _send_joints(rec, joints, path, rr.TimeColumn(TIMELINE_MOTION, duration=np.repeat(times, len(names))))
+    return tree.name
+
+
+def _send_joints(
+    rec: rr.RecordingStream, joints: list[rru.UrdfJoint], values: NDArray, index: rr.TimeColumn
+) -> None:
+    """One entity, one row per (sample, joint): rerun resolves named-frame transforms per child frame."""
+    n = values.shape[0]
+    T = joint_transforms(joints, values)  # (n, J, 7) T_parent_child of each joint at each sample
     rec.send_columns(
         ROBOT_JOINTS,
-        indexes=[rr.TimeColumn(TIMELINE_STEP, sequence=np.repeat(np.arange(n), len(names)))],
+        indexes=[index],
         columns=rr.Transform3D.columns(
             translation=T[..., :3].reshape(-1, 3),
             quaternion=T[..., 3:].reshape(-1, 4),
@@ -169,7 +199,30 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
             child_frame=[j.child_link for j in joints] * n,
         ),
     )
-    return tree.name
+
+
+def joint_path(
+    joints: list[rru.UrdfJoint], values: NDArray[np.float64], gripper: NDArray[np.bool_]
+) -> NDArray[np.float64]:
+    """((n-1) K + 1, J) the arm moving from each tick's configuration to the next, K =
+    MOTION_SAMPLES_PER_STEP samples per step, linear in joint space (continuous joints the short
+    way round); gripper joints (`gripper` mask) change only on arrival, as the PR2 did.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    n = v.shape[0]
+    if n < 2:
+        return v.copy()
+    continuous = np.array([j.joint_type == "continuous" for j in joints])
+    v = v.copy()
+    v[:, continuous] = np.unwrap(v[:, continuous], axis=0)
+    k = MOTION_SAMPLES_PER_STEP
+    t = np.arange((n - 1) * k + 1) / k  # in ticks
+    lo = np.minimum(np.floor(t).astype(int), n - 2)
+    frac = (t - lo)[:, None]
+    path = v[lo] * (1.0 - frac) + v[lo + 1] * frac
+    arrived = np.where(frac[:, 0] >= 1.0, lo + 1, lo)
+    path[:, gripper] = v[arrived][:, gripper]
+    return path
 
 
 def joint_transforms(joints: list[rru.UrdfJoint], values: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -89,3 +89,26 @@ def test_numpy_joint_transforms_match_rerun_s_own_urdf_joints():
             )
             q_ref = np.array(ref.quaternion.as_arrow_array().to_pylist()[0])
             assert min(np.abs(ours[i, k, 3:] - q_ref).max(), np.abs(ours[i, k, 3:] + q_ref).max()) < 1e-6
+
+
+def test_the_motion_timeline_moves_the_arm_between_steps_and_the_gripper_on_arrival(tmp_path, scene_factory):
+    from datetime import timedelta
+
+    from dashboards.recordings.robot import MOTION_SAMPLES_PER_STEP, joint_path
+
+    rec = read_recording(write_recording(scene_factory(robot=_pr2_posture(3)), tmp_path / "demo-1.rrd"))
+    motion = rec.timeline_values(L.TIMELINE_MOTION)
+    assert len(motion) == 2 * MOTION_SAMPLES_PER_STEP + 1
+    assert timedelta(seconds=motion[-1].total_seconds()) == timedelta(seconds=4.0)
+    urdf = descriptions.pr2_urdf_path()
+    tree, _ = _model(str(urdf), str(ros_package_root(urdf)))
+    joints = [
+        tree.get_joint_by_name(n)
+        for n in ("r_shoulder_pan_joint", "r_forearm_roll_joint", "r_gripper_l_finger_joint")
+    ]
+    values = np.array([[0.0, 3.0, 0.5], [1.0, -3.0, 0.0]])
+    path = joint_path(joints, values, np.array([False, False, True]))
+    half = MOTION_SAMPLES_PER_STEP // 2
+    assert path[half, 0] == pytest.approx(0.5)
+    assert abs(path[half, 1]) == pytest.approx(np.pi, abs=1e-9)  # the short way round, through pi
+    assert (path[:-1, 2] == 0.5).all() and path[-1, 2] == 0.0  # the gripper closes on arrival
