@@ -49,7 +49,7 @@ def _png(fig, simulated: bool) -> str:
             rotation=20,
             transform=fig.transFigure,
         )
-        fig.suptitle("simulated study", color="red")
+        fig.suptitle("simulated study", color="red", y=1.04)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=_DPI, bbox_inches="tight")
     plt.close(fig)

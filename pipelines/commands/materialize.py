@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pbd_model.errors import PbdError
 
-__all__ = ["MaterializeSummary", "materialize", "register"]
+__all__ = ["MaterializeSummary", "key_figures", "materialize", "register", "run_analyses"]
 
 
 class MaterializeFailed(PbdError):
@@ -139,6 +139,8 @@ def _run(args: argparse.Namespace) -> int:
     report = summary.data_dir / "reports" / "index.html"
     if report.exists():
         print(f"report: {report}")
+    for line in key_figures(summary.data_dir):
+        print(f"  {line}")
     return 0 if all(ok for _, ok in summary.checks) else 1
 
 
@@ -151,3 +153,96 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
     p.add_argument("--select", nargs="+", metavar="ASSET", help="asset names (default: every asset)")
     p.set_defaults(func=_run)
+
+
+def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
+    """One line per headline number of the derived tables (for `pbd demo` and the CLI summary)."""
+    import polars as pl
+
+    root = Path(data_dir) / "derived"
+
+    def table(name: str) -> pl.DataFrame:
+        p = root / f"{name}.parquet"
+        return pl.read_parquet(p) if p.is_file() else pl.DataFrame()
+
+    lines: list[str] = []
+    reach = table("reachability")
+    if reach.height:
+        pairs = reach.filter(pl.col("purpose") == "test")
+        lines.append(
+            f"reachability: {reach.height} (demonstration, scenario) pairs, {pairs.height} on test scenarios"
+        )
+    cov = table("coverage")
+    if cov.height:
+        big = cov.filter(pl.col("scenarios") >= 10)  # a group of a handful of tests says little
+        top = big.filter(pl.col("difficulty") == pl.col("difficulty").max().over("action_id"))
+        for a, d, s in top.sort("action_id").select("action_id", "difficulty", "covered_share").iter_rows():
+            lines.append(
+                f"coverage (Fig. 5): {a} at difficulty {d}: {100 * s:.0f} % of test scenarios reachable"
+            )
+    curve = table("generalization_curve")
+    if curve.height:
+        hit = (
+            curve.filter((pl.col("difficulty") == 1) & (pl.col("mean") >= 0.95))
+            .group_by("action_id")
+            .agg(pl.col("n").min())
+        )
+        for a, n in hit.sort("action_id").iter_rows():
+            lines.append(f"generalization (Fig. 4): {a}: {n} crowd demos reach 95 % of difficulty-1 tests")
+    fits = table("learning_effect")
+    pooled = (
+        fits.filter((pl.col("scope") == "all") & (pl.col("measure") == "seconds_per_marker"))
+        if fits.height
+        else fits
+    )
+    if pooled.height:
+        r = pooled.row(0, named=True)
+        lines.append(
+            f"learning effect (Fig. 8): T = {r['a']:.0f} s * n^-{r['b']:.2f} per marker, "
+            f"b in [{r['b_low']:.2f}, {r['b_high']:.2f}]"
+        )
+    effort = table("adaptation_effort")
+    if effort.height and effort["system"].drop_nulls().len():
+        lines.append(f"Table I: {effort['system'].drop_nulls().len()} PbD+A study sessions")
+    return lines
+
+
+def run_analyses(
+    data_dir: str | os.PathLike[str] | None = None,
+    *,
+    dataset: str | os.PathLike[str] | None = None,
+    out=sys.stdout,
+) -> int:
+    """What `pbd demo` runs for the analyses: import the 2014 study when its folder is there
+    (else say so and how to get it, or to simulate one), materialize the graph, and print where
+    the report, the SQL views and the Dagster UI are, with the key figures. Returns an exit code."""
+    from pipelines.cli import main as pbd_main
+    from pipelines.paths import dataset_2014_dir, resolve_data_dir
+
+    data = Path(resolve_data_dir(data_dir))
+    folder = Path(dataset) if dataset else dataset_2014_dir()
+    if (folder / "seed" / "1" / "Action1.bag").is_file():
+        print(f"importing the 2014 study from {folder} ...", file=out, flush=True)
+        code = pbd_main(["import", "crowd-pbd-2014", "--data", str(data), str(folder)])
+        if code != 0:
+            return code
+    else:
+        print(
+            f"the 2014 study is not at {folder}: set $CROWD_PBD_2014 to the folder pr2_pbd_interaction/data "
+            "of mbforbes/pr2_pbd (branch da), or write a simulated study with "
+            f"`pbd study simulate --data {data} --study both`",
+            file=out,
+        )
+    summary = materialize(
+        data, progress=lambda a, r, s: print(f"  done {a:<26} {r:>10} rows {s:>7.2f} s", file=out, flush=True)
+    )
+    print(summary.table(), file=out)
+    print(f"report:        {(data / 'reports' / 'index.html').resolve()}", file=out)
+    print(
+        f'SQL views:     pbd sql --data {data} "SELECT * FROM coverage"  (one view per derived table)',
+        file=out,
+    )
+    print(f"Dagster UI:    PBD_DATA={data} make ui   (then http://127.0.0.1:3000)", file=out)
+    for line in key_figures(data):
+        print(f"  {line}", file=out)
+    return 0 if all(ok for _n, ok in summary.checks) else 1

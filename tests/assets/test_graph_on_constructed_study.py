@@ -121,3 +121,12 @@ def test_confidence_histogram_and_worker_times(derived):
 def test_questionnaire_is_empty_and_effort_counts_the_seed(derived):
     assert derived("questionnaire_summary").height == 0
     assert derived("adaptation_effort")["demo_id"].to_list() == ["seed"]
+
+
+def test_key_figures_name_the_headline_numbers(materialized_study):
+    from pipelines.commands.materialize import key_figures
+
+    path, _ = materialized_study
+    lines = key_figures(path)
+    assert "reachability: 20 (demonstration, scenario) pairs, 16 on test scenarios" in lines
+    assert any(line.startswith("generalization (Fig. 4): a1: 3 crowd demos") for line in lines)
