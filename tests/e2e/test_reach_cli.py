@@ -126,3 +126,18 @@ def test_robots_lists_every_arm_with_frames_limits_and_torso(capsys) -> None:
     assert by["pr2", "right"]["joints"][4]["type"] == "continuous"
     assert main(["robots"]) == 0
     assert "r_wrist_roll_link" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("robot", ["pr2", "fetch"])
+def test_bench_reachability_prints_its_figures_and_json_last(capsys, robot) -> None:
+    code = main(["bench", "reachability", "--robot", robot, "--n", "400", "--naive-n", "4",
+                 "--reference-n", "8", "--repeat", "1", "--json"])
+    assert code == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    for key in ("engine_queries_per_s", "naive_queries_per_s", "ratio_engine_to_naive",
+                "agreement_with_reference", "false_positives"):
+        assert key in figures
+    assert figures["false_positives"] == 0
+    assert figures["n"] == 400 and figures["robot"] == robot
+    assert any("queries/s" in line for line in lines[:-1])
