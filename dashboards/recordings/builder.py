@@ -8,15 +8,18 @@ entities and timelines is in `dashboards.recordings.layout`.
 
 from __future__ import annotations
 
+import functools
 import os
 import uuid
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
@@ -234,6 +237,40 @@ def _edit_landmarks(scene: RecordingScene) -> NDArray[np.int64]:
     return np.broadcast_to(scene.steps.landmark_index, e.reachable.shape)
 
 
+@dataclass(frozen=True, slots=True)
+class _ArrowBatch:
+    """A component batch already in Arrow (rerun's ComponentBatchLike protocol)."""
+
+    descriptor: object
+    array: pa.Array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+    def component_descriptor(self) -> object:
+        return self.descriptor
+
+
+@functools.cache
+def _strips_spec() -> tuple[object, pa.DataType]:
+    """Descriptor and Arrow type of `LineStrips3D:strips`, taken from rerun itself once."""
+    (column,) = list(rr.LineStrips3D.columns(strips=[np.zeros((2, 3), np.float32)]))
+    return column.component_descriptor(), column.component_batch.as_arrow_array().type
+
+
+def _strips_column(strips: NDArray, lengths: Sequence[int] | NDArray) -> rr.ComponentColumn:
+    """`LineStrips3D:strips` of M strips of k points each ((M, k, 3) [m]) as one Arrow column,
+    partitioned into rows of `lengths` strips: the same data `LineStrips3D.columns` builds, without
+    its per-strip Python conversion (30x faster here)."""
+    descriptor, arrow_type = _strips_spec()
+    m, k, _ = strips.shape
+    points = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(strips, dtype=np.float32).reshape(-1), type=pa.float32()), 3
+    )
+    array = pa.ListArray.from_arrays(pa.array(np.arange(0, (m + 1) * k, k, dtype=np.int32)), points)
+    return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, array.cast(arrow_type)), lengths=lengths)
+
+
 def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     """(..., 7, 3) gripper outline points in the base frame for poses (..., 7)."""
     y = np.where(gripper_open, _FINGER_OPEN_Y_M, _FINGER_CLOSED_Y_M)[..., None]
@@ -308,14 +345,15 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             rec.send_columns(
                 L.step_entity(arm, "grippers"),
                 indexes=indexes,
-                columns=rr.LineStrips3D.columns(
-                    strips=list(outline.reshape(-1, 7, 3)), colors=colours.reshape(-1, 4)
-                ).partition([n] * r),
+                columns=[
+                    _strips_column(outline.reshape(-1, 7, 3), [n] * r),
+                    *rr.LineStrips3D.columns(colors=colours.reshape(-1, 4)).partition([n] * r),
+                ],
             )
             rec.send_columns(
                 L.step_entity(arm, "path"),
                 indexes=indexes,
-                columns=rr.LineStrips3D.columns(strips=list(pos)).partition([1] * r),
+                columns=[_strips_column(pos, [1] * r)],
             )
             rel = lm_all[:, mask]  # (R, n)
             rel_mask = rel >= 0
@@ -325,7 +363,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                 rec.send_columns(
                     L.step_entity(arm, "landmark_links"),
                     indexes=indexes,
-                    columns=rr.LineStrips3D.columns(strips=list(links)).partition(rel_mask.sum(axis=1)),
+                    columns=[_strips_column(links, rel_mask.sum(axis=1))],
                 )
 
 

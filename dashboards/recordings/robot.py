@@ -113,13 +113,20 @@ def _T_root_link(tree: rru.UrdfTree, link: str) -> NDArray[np.float64]:
     return T
 
 
+_MIMICS: dict[int, dict[str, list[tuple[str, float, float]]]] = {}
+
+
 def _mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
-    out = []
-    for j in tree.joints():
-        m = j.mimic
-        if m is not None and m.joint == driver:
-            out.append((j.name, float(m.multiplier), float(m.offset)))
-    return out
+    """(joint, multiplier, offset) of the joints that mimic `driver` (computed once per tree)."""
+    table = _MIMICS.get(id(tree))
+    if table is None:
+        table = {}
+        for j in tree.joints():
+            m = j.mimic
+            if m is not None:
+                table.setdefault(m.joint, []).append((j.name, float(m.multiplier), float(m.offset)))
+        _MIMICS[id(tree)] = table  # trees live in the lru cache of _model for the process
+    return table.get(driver, [])
 
 
 def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) -> str:
@@ -169,11 +176,8 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     names = list(columns)
     joints = [tree.get_joint_by_name(name) for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
-    gripper = np.zeros(len(names), dtype=bool)
-    for _arm, driver in posture.gripper_joints:
-        gripper |= np.array(
-            [name == driver or name in {m[0] for m in _mimics(tree, driver)} for name in names]
-        )
+    gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
+    gripper = np.array([name in gripper_names for name in names], dtype=bool)
     _send_joints(
         rec, joints, values, rr.TimeColumn(TIMELINE_STEP, sequence=np.repeat(np.arange(n), len(names)))
     )
