@@ -103,16 +103,23 @@ def _get(events: Mapping[str, pl.DataFrame], view: str) -> pl.DataFrame:
 
 
 def _scenarios(scen: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
-    out = {}
+    """scenario id -> (Scenario, landmark id -> dims) from rows (scenario_id, landmark_id, dim_*,
+    pose): one sort and numpy slices, a loop over scenarios (not rows)."""
     if scen.height == 0:
-        return out
-    for (sid,), part in scen.group_by(["scenario_id"], maintain_order=True):
-        poses = part.select(POSE).to_numpy()
-        dims = part.select("dim_x", "dim_y", "dim_z").to_numpy()
-        ids = part["landmark_id"].to_list()
-        out[sid] = (
-            Scenario(sid, dict(zip(ids, poses, strict=True))),
-            dict(zip(ids, dims, strict=True)),
+        return {}
+    rows = scen.sort("scenario_id", maintain_order=True)
+    sids = rows["scenario_id"].to_numpy()
+    lids = rows["landmark_id"].to_list()
+    poses = rows.select(POSE).to_numpy()
+    dims = rows.select("dim_x", "dim_y", "dim_z").to_numpy()
+    starts = np.flatnonzero(np.r_[True, sids[1:] != sids[:-1]])
+    ends = np.r_[starts[1:], len(sids)]
+    out = {}
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        ids = lids[a:b]
+        out[str(sids[a])] = (
+            Scenario(str(sids[a]), dict(zip(ids, poses[a:b], strict=True))),
+            dict(zip(ids, dims[a:b], strict=True)),
         )
     return out
 
