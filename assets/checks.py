@@ -54,7 +54,11 @@ def fixes_reference_known_entities(store: EventStoreResource) -> dg.AssetCheckRe
 
 
 @dg.asset_check(
-    asset=defs.reachability, description="every (demonstration, scenario) pair of every action has a row"
+    asset=defs.reachability,
+    description=(
+        "every (demonstration, test scenario) pair, the seed in every query scenario and each fix "
+        "in its own query scenario have a row"
+    ),
 )
 def reachability_matrix_complete(store: EventStoreResource) -> dg.AssetCheckResult:
     try:
@@ -62,10 +66,29 @@ def reachability_matrix_complete(store: EventStoreResource) -> dg.AssetCheckResu
     except StoreUnavailable as err:
         return dg.AssetCheckResult(passed=False, description=str(err))
     demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
+    demo_ids = demos.select("action_id", "demo_id", "provider", "parent_demo_id", "task_scenario_id").unique(
+        "demo_id"
+    )
+    scen_ids = scen.select("action_id", "scenario_id", "purpose").unique("scenario_id")
+    seeds = reach.filter(pl.col("is_seed")).select("action_id", "demo_id").unique()
     expected = (
-        demos.select("action_id", "demo_id")
+        pl.concat(
+            [
+                # every demonstration in every test scenario of its action
+                demo_ids.join(scen_ids.filter(pl.col("purpose") == "test"), on="action_id").select(
+                    "action_id", "demo_id", "scenario_id"
+                ),
+                # the seed in every query scenario (their difficulty)
+                seeds.join(scen_ids.filter(pl.col("purpose") != "test"), on="action_id").select(
+                    "action_id", "demo_id", "scenario_id"
+                ),
+                # each fix in the query scenario it was made in
+                demo_ids.filter(pl.col("task_scenario_id").is_in(scen_ids["scenario_id"].implode())).select(
+                    "action_id", "demo_id", scenario_id=pl.col("task_scenario_id")
+                ),
+            ]
+        )
         .unique()
-        .join(scen.select("action_id", "scenario_id").unique(), on="action_id")
         .filter(pl.col("action_id").is_in(reach["action_id"].unique().implode()))
     )
     missing = expected.join(

@@ -40,6 +40,7 @@ DEMONSTRATION_COLUMNS = {
     "parent_demo_id": pl.String,
     "task_id": pl.String,
     "worker_id": pl.String,
+    "task_scenario_id": pl.String,
     "study_id": pl.String,
     "arm": pl.String,
     "step_index": pl.Int64,
@@ -71,9 +72,10 @@ def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
     started = _rows(get("demonstration_started"))
     if not started:
         return pl.DataFrame(schema=DEMONSTRATION_COLUMNS)
-    workers = {}
+    workers, task_scenarios = {}, {}
     if get("task_assigned").height:
         workers = dict(get("task_assigned").select("task_id", "worker_id").iter_rows())
+        task_scenarios = dict(get("task_assigned").select("task_id", "scenario_id").iter_rows())
     steps: dict[str, list[dict]] = {s["demo_id"]: [] for s in started}
     edited: dict[str, set[str]] = {s["demo_id"]: set() for s in started}
     for r in _rows(get("step_recorded")):
@@ -150,6 +152,7 @@ def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
                     "parent_demo_id": m.get("parent_demo_id"),
                     "task_id": m.get("task_id"),
                     "worker_id": workers.get(m.get("task_id")),
+                    "task_scenario_id": task_scenarios.get(m.get("task_id")),
                     "study_id": m.get("study_id"),
                     "step_index": k,
                     **s,
@@ -253,9 +256,20 @@ RESOLVED_COLUMNS = {
 }
 
 
+def _seed_id(demos: pl.DataFrame, scenarios: pl.DataFrame) -> str | None:
+    """The action's seed: the scenarios' `seed_demo_id` when recorded, else its local-user
+    demonstration without a parent (the first by id)."""
+    rec = scenarios.filter(pl.col("seed_demo_id").is_not_null())
+    if rec.height:
+        return rec["seed_demo_id"][0]
+    cand = demos.filter((pl.col("provider") == "local_user") & pl.col("parent_demo_id").is_null())
+    return cand["demo_id"].sort()[0] if cand.height else None
+
+
 def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> pl.DataFrame:
-    """Every step of every demonstration of `action_id`, resolved in every scenario of that
-    action (query and test) with `pbd_model.action.resolve`, vectorized over the scenarios.
+    """Every step of every demonstration of `action_id` resolved with `pbd_model.action.resolve`
+    (vectorized over scenarios) in every test scenario of the action; in the query scenarios,
+    only the seed (their difficulty) and each fix in the query scenario it was made in.
 
     Raises:
         ValidationError: a scenario lacking a landmark a demonstration's steps reference.
@@ -283,12 +297,26 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
     scen_code, index_code, poses = [], [], []
     arm_names = {"left": 0, "right": 1}
     names["arm"] = ["left", "right"]
+    purpose = sc.unique("scenario_id", keep="first").select("scenario_id", "purpose")
+    kinds = dict(purpose.iter_rows())
+    test_idx = np.array([i for i, sid in enumerate(scenario_ids) if kinds.get(sid) == "test"], dtype=np.int64)
+    position = {sid: i for i, sid in enumerate(scenario_ids)}
+    seed = _seed_id(d, sc)
+    own = dict(d.select("demo_id", "task_scenario_id").unique("demo_id").iter_rows())
     for demo_id, demo in demonstration_objects(d).items():
-        absolute = resolve_demo(demo, poses_by_landmark)  # (S, n, 7)
+        # test scenarios for every demonstration; query scenarios for the seed (difficulty) and,
+        # for a fix, the query scenario it was made in
+        if demo_id == seed:
+            idx = np.arange(n_s)
+        else:
+            mine = [position[own[demo_id]]] if own.get(demo_id) in position else []
+            idx = np.sort(np.concatenate([test_idx, np.array(mine, dtype=np.int64)]))
+        absolute = resolve_demo(demo, {k: v[idx] for k, v in poses_by_landmark.items()})  # (S', n, 7)
         flat = demo.all_steps
         n = len(flat)
+        m = len(idx)
         if absolute.ndim == 2:
-            absolute = np.broadcast_to(absolute, (n_s, n, 7))
+            absolute = np.broadcast_to(absolute, (m, n, 7))
         arms = np.array([arm_names[str(s.arm)] for s in flat], dtype=np.int32)
         index_in_arm = np.zeros(n, dtype=np.int64)
         for arm in (0, 1):
@@ -297,11 +325,11 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
         step0 = len(names["step_id"])
         names["step_id"].extend(s.id for s in flat)
         names["demo_id"].append(demo_id)
-        codes["demo_id"].append(np.full(n_s * n, len(names["demo_id"]) - 1, dtype=np.int32))
-        codes["arm"].append(np.tile(arms, n_s))
-        codes["step_id"].append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), n_s))
-        index_code.append(np.tile(index_in_arm, n_s))
-        scen_code.append(np.repeat(np.arange(n_s, dtype=np.int32), n))
+        codes["demo_id"].append(np.full(m * n, len(names["demo_id"]) - 1, dtype=np.int32))
+        codes["arm"].append(np.tile(arms, m))
+        codes["step_id"].append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), m))
+        index_code.append(np.tile(index_in_arm, m))
+        scen_code.append(np.repeat(idx.astype(np.int32), n))
         poses.append(absolute.reshape(-1, 7))
     pose = np.concatenate(poses)
 

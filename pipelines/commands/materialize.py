@@ -172,6 +172,12 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
         lines.append(
             f"reachability: {reach.height} (demonstration, scenario) pairs, {pairs.height} on test scenarios"
         )
+        own = reach.filter((pl.col("purpose") == "query") & ~pl.col("is_seed"))
+        if own.height:
+            lines.append(
+                f"fixes reachable in the query scenario they were made in: {int(own['reachable'].sum())} "
+                f"of {own.height}"
+            )
     cov = table("coverage")
     if cov.height:
         big = cov.filter(pl.col("scenarios") >= 10)  # a group of a handful of tests says little

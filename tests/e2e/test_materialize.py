@@ -44,7 +44,8 @@ def test_projections_hold_the_whole_study(materialized):
 
 def test_reachability_matrix_is_complete_and_consistent(materialized):
     r = materialized("reachability")
-    assert r.height == 3 * 156 * (155 + 500)
+    # every demonstration x 500 test scenarios; the seed x 155 query scenarios; each fix in its own
+    assert r.height == 3 * (156 * 500 + 155 + 155)
     assert r.select("demo_id", "scenario_id").n_unique() == r.height
     assert (r["unreachable_total"] == r["unreachable_left"] + r["unreachable_right"]).all()
     assert (r["reachable"] == (r["unreachable_total"] == 0)).all()
@@ -113,3 +114,5 @@ def test_report_and_sql_views(study, materialized, capsys):
     )
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert json.loads(out) == [{"n": 3 * (155 + 500)}]
+    own = materialized("reachability").filter((pl.col("purpose") == "query") & ~pl.col("is_seed"))
+    assert own.height == 465 and own["reachable"].mean() > 0.5  # most fixes reach their own scenario
