@@ -9,8 +9,10 @@ order (null for query scenarios). The 2014 data's `test/gentest_N` folder holds 
 action, and the position is a difficulty stratum: e.g. Action 2's fourth file (`Action9`) is of
 difficulty 5 in 92 of the 100 folders by our engine, its first (`Action6`) of difficulty 4 in 64.
 So the paper's "100 test scenarios" are 100 per difficulty stratum, and the figures use every
-test scenario (500 per action), grouped by the difficulty our engine computes; the full matrix,
-query scenarios included, is kept.
+test scenario (500 per action), grouped by the difficulty our engine computes. The matrix is
+complete over test scenarios; of the query scenarios it holds the seed (their difficulty, for
+Fig. 9 and time per marker) and each fix in the query scenario it was made in (did the fix reach
+where the worker made it?), see `assets.projections.build_resolved_poses`.
 """
 
 from __future__ import annotations

@@ -127,8 +127,11 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
         new = [a for a in store.action_ids() if a not in known]
         selection = affected_assets(types)
         tags = {"crowd_pbd/events": f"{cursor + 1}-{hwm}"}
-        if {"resolved_poses", "reachability"} & set(selection):
-            tags |= run_tags_for_actions(known + new)
+        partitioned = {"resolved_poses", "reachability"}
+        if known + new:
+            tags |= run_tags_for_actions(known + new) if partitioned & set(selection) else {}
+        else:  # no action yet: nothing to partition, the per-action assets have nothing to do
+            selection = [n for n in selection if n not in partitioned]
         return dg.SensorResult(
             run_requests=[
                 dg.RunRequest(

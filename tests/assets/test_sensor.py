@@ -56,3 +56,15 @@ def test_affected_assets_follow_the_graph():
 
 def test_high_water_mark_of_an_empty_directory_is_zero(tmp_path):
     assert EventStoreResource(data_dir=str(tmp_path)).high_water_mark() == 0
+
+
+def test_a_study_without_actions_requests_no_per_action_assets(tmp_path, constructed_events):
+    defs = build_definitions(tmp_path)
+    with dg.DagsterInstance.ephemeral() as instance:
+        with Store(tmp_path) as store:
+            store.append(constructed_events[:1])  # StudyDefined only
+        tick = _evaluate(defs, instance, None)
+        req = tick.run_requests[0]
+        assert [k.to_user_string() for k in req.asset_selection] == ["report"]
+        assert "dagster/asset_partition_range_start" not in req.tags
+        assert tick.dynamic_partitions_requests == []
