@@ -41,6 +41,7 @@ __all__ = [
     "evaluate",
     "evaluate_pan",
     "n_branches",
+    "out_of_reach",
     "wrist_targets",
 ]
 
@@ -142,6 +143,44 @@ def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, 
     over = rep - hi
     viol = np.where(over <= LIMIT_TOLERANCE, 0.0, np.minimum(over, lo + _TWO_PI - rep))
     return np.clip(rep, lo, hi), viol
+
+
+def _cos_range(g: ArmGeometry, k: int) -> tuple[float, float]:
+    """Smallest and largest cos q over joint k's range."""
+    lo, hi = float(g.lower[k]), float(g.upper[k])
+    if g.continuous[k] or hi - lo >= _TWO_PI:
+        return -1.0, 1.0
+    def has(a: float) -> bool:  # some a + 2 pi k in [lo, hi]
+        return lo + np.mod(a - lo, _TWO_PI) <= hi
+    ends = (np.cos(lo), np.cos(hi))
+    return (-1.0 if has(np.pi) else min(ends)), (1.0 if has(0.0) else max(ends))
+
+
+def out_of_reach(g: ArmGeometry, w: FloatArray, torso: tuple[float, float] | None,
+                 margin: float) -> NDArray[np.bool_]:
+    """(K,) True where no pan, torso and elbow angle within limits puts the wrist centre at w.
+
+    The lift axis passes through (a1 cos q0, a1 sin q0, t) in the pan frame (w as from
+    `wrist_targets`, torso at 0), so over all pans and torso values its distance to w spans
+    [sqrt((rho - a1)^2 + dz_min^2), sqrt((rho + a1)^2 + dz_max^2)]; the elbow allows distances
+    sqrt(a2^2 + a3^2 + 2 a2 a3 cos q3) for q3 within its limits. No overlap (by more than
+    `margin` [m]) means unreachable whatever the orientation: a necessary condition only, so a
+    pose it rejects is certainly unreachable, and the others go on to the search.
+    """
+    rho = np.hypot(w[:, 0], w[:, 1])
+    if torso is None:
+        dz_min = dz_max = np.abs(w[:, 2])
+    else:
+        t_lo, t_hi = torso
+        dz_min = np.abs(w[:, 2] - np.clip(w[:, 2], t_lo, t_hi))
+        dz_max = np.maximum(np.abs(w[:, 2] - t_lo), np.abs(w[:, 2] - t_hi))
+    d_min = np.hypot(rho - g.a1, dz_min)
+    d_max = np.hypot(rho + g.a1, dz_max)
+    c_lo, c_hi = _cos_range(g, 3)
+    base = g.a2 * g.a2 + g.a3 * g.a3
+    r_lo = np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_lo, 0.0))
+    r_hi = np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_hi, 0.0))
+    return (d_min > r_hi + margin) | (d_max < r_lo - margin)
 
 
 def _signs(g: ArmGeometry, k: int) -> tuple[float, ...]:

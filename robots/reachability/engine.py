@@ -5,13 +5,15 @@ Method (both robots; the geometry is in `closed_form`). An arm of the PR2 layout
 closed-form IK once its redundancy is fixed: one free value for the PR2 (the upper-arm roll, or
 the shoulder pan), two for Fetch (the torso lift, and the roll or the pan). The engine searches
 that small free space per pose, for all poses at once, in numpy:
-1. identical poses are solved once (rows grouped exactly, `_unique_rows`);
+1. identical poses are solved once (rows grouped exactly, `_unique_rows`), and poses whose wrist
+   centre is out of reach of every pan, torso and elbow angle (`closed_form.out_of_reach`, a
+   necessary condition with the tolerance as margin) are unreachable without a search;
 2. seeds first: a given seed's free values (a demonstration's recorded joint pose, or the
    solution of a neighbouring step) are evaluated before anything else, and among solutions the
    one nearest the seed is kept;
-3. the pose library (`library`): the free values of a random configuration whose wrist centre
-   lies in the target's 3 cm voxel, one closed-form evaluation (solves ~85 % of reachable
-   targets);
+3. the pose library (`library`): the free values of up to three random configurations whose
+   wrist centre lies in the target's 3 cm voxel, one closed-form evaluation each, tried in turn
+   (the first alone solves ~90 % of reachable targets);
 4. the roll search: a coarse grid of roll values (cells), every closed-form branch of every cell
    evaluated in one vectorised pass and scored by its joint-limit violation (0 = solution);
    cells whose best violation is small enough that a solution may lie inside them (violation <
@@ -63,6 +65,7 @@ from robots.reachability.closed_form import (
     arm_geometry,
     evaluate,
     evaluate_pan,
+    out_of_reach,
     wrist_targets,
 )
 from robots.reachability.library import pose_library
@@ -103,7 +106,9 @@ class SearchPlan:
         beam: cells kept per pose per level.
         lipschitz: a cell is refined when its violation < lipschitz x its half-width
             (radian-equivalent; torso metres scaled by TORSO_SCALE).
-        library_k: pose-library neighbours whose free values are tried before the grid.
+        library_k: pose-library guesses (entries of the target's voxel in independent tables)
+            tried one after the other, each in both searches, before the grids (measured on
+            100k Fetch targets: closed-form evaluations per pose 10.3 with 1 guess, 7.0 with 3).
         chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
             per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
@@ -117,7 +122,7 @@ class SearchPlan:
     levels: int
     beam: int
     lipschitz: float
-    library_k: int = 1
+    library_k: int = 3
     pan_radius: float = 0.55
     pan_near_miss: float = 0.05
     chunk: int = 16384
@@ -187,6 +192,11 @@ class _Chunk:
         self.seeds = seeds
         self.ok = np.zeros(n, bool)
         self.q = np.full((n, arm.dof), np.nan)
+        # poses whose wrist centre no pan, torso and elbow can place are not searched at all;
+        # the margin covers the tolerance (1 mm, plus 0.01 rad over the wrist-to-tool offset)
+        margin = POSITION_TOLERANCE_M + ROTATION_TOLERANCE_RAD * g.d_ee + 1e-3
+        torso = (float(arm.lower[0]), float(arm.upper[0])) if g.offset else None
+        self.live = ~out_of_reach(g, self.w, torso, margin)
         self.best = np.full(n, np.inf)  # smallest violation seen per pose
         self.closest_v = np.full(n, np.inf)  # closest miss below POLISH_BELOW, and its q
         self.closest_q = np.full((n, arm.dof), np.nan)
@@ -194,7 +204,7 @@ class _Chunk:
     def run(self) -> None:
         plan = self.plan
         if self.seeds is not None:
-            has = np.flatnonzero(np.isfinite(self.seeds).all(axis=1))
+            has = np.flatnonzero(np.isfinite(self.seeds).all(axis=1) & self.live)
             for sr in self.searches:
                 has = has[~self.ok[has]]
                 if has.size:
@@ -203,19 +213,20 @@ class _Chunk:
         if plan.library_k:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
-            todo = np.flatnonzero(~self.ok)
+            todo = np.flatnonzero(~self.ok & self.live)
             guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
-            for sr in self.searches:
-                left = ~self.ok[todo]
-                if not left.any():
-                    break
-                pick = [columns.index(c) for c in sr.columns]
-                cells = guess[left][:, :, pick].reshape(-1, len(pick))
-                cell_pose = np.repeat(todo[left], plan.library_k)
-                known = np.isfinite(cells).all(axis=1)
-                self._evaluate(sr, cell_pose[known], cells[known], refine_half=None)
+            # guess by guess, each tried in both searches, each only where still unsolved
+            for j in range(guess.shape[1]):
+                for sr in self.searches:
+                    left = ~self.ok[todo]
+                    if not left.any():
+                        break
+                    pick = [columns.index(c) for c in sr.columns]
+                    cells = guess[left, j][:, pick]
+                    known = np.isfinite(cells).all(axis=1)
+                    self._evaluate(sr, todo[left][known], cells[known], refine_half=None)
         for sr, grid_size in zip(self.searches, (plan.grid, plan.pan_grid), strict=True):
-            todo = np.flatnonzero(~self.ok)
+            todo = np.flatnonzero(~self.ok & self.live)
             if sr.name == "pan":
                 # the pan search is for wrist centres near the pan axis, where the roll search
                 # is ill-conditioned (q0 moves ~1/rho as fast as q2), and for near misses of

@@ -21,7 +21,7 @@ from robots.kinematics import Arm, fk_matrices
 
 __all__ = ["LIBRARY_SIZE", "VOXEL_M", "PoseLibrary", "features", "pose_library"]
 
-LIBRARY_SIZE: Final = 50_000
+LIBRARY_SIZE: Final = 90_000
 _SEED: Final = 20140228  # fixed: the library is the same on every run
 FloatArray = NDArray[np.float64]
 
@@ -42,35 +42,48 @@ class PoseLibrary:
     one library entry, empty cells filled from their neighbours) costs ~0.1 us.
     """
 
-    table: NDArray[np.int32]  # (nx, ny, nz) library entry per voxel, -1 where none
+    table: NDArray[np.int32]  # (TABLES, nx, ny, nz) library entry per voxel, -1 where none
     origin: FloatArray  # (3,) [m] corner of voxel (0, 0, 0)
     free: FloatArray  # (LIBRARY_SIZE, D) free values of each entry
     d_ee: float
 
     def guesses(self, R: FloatArray, p: FloatArray, k: int = 1) -> FloatArray:
-        """(N, k, D) free values of the library entry in each target's voxel (k copies; NaN
-        where the voxel has none)."""
+        """(N, k, D) free values of k library entries in each target's voxel (from k of the
+        TABLES independent tables; NaN where a voxel has none)."""
+        k = min(k, self.table.shape[0])
         ijk = np.floor((features(R, p, self.d_ee) - self.origin) / VOXEL_M).astype(np.intp)
-        shape = np.asarray(self.table.shape)
+        shape = np.asarray(self.table.shape[1:])
         inside = ((ijk >= 0) & (ijk < shape)).all(axis=1)
         ijk = np.clip(ijk, 0, shape - 1)
-        entry = self.table[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
-        out = np.full((len(p), self.free.shape[1]), np.nan)
-        hit = inside & (entry >= 0)
-        out[hit] = self.free[entry[hit]]
-        return np.repeat(out[:, None, :], k, axis=1)
+        out = np.full((len(p), k, self.free.shape[1]), np.nan)
+        for j in range(k):
+            entry = self.table[j, ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+            hit = inside & (entry >= 0)
+            out[hit, j] = self.free[entry[hit]]
+        return out
 
 
 VOXEL_M: Final = 0.03  # [m] voxel edge of the lookup table
 _FILL_PASSES: Final = 3  # empty voxels within 3 voxels of an entry borrow its values
+TABLES: Final = 3  # independent tables: up to 3 different guesses per voxel
 
 
-def _voxel_table(x: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
+def _voxel_tables(x: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
+    """TABLES voxel tables, table j from library entries j, j + TABLES, ..."""
     origin = x.min(axis=0) - VOXEL_M
     ijk = np.floor((x - origin) / VOXEL_M).astype(np.intp)
     shape = tuple(ijk.max(axis=0) + 2)
-    table = np.full(shape, -1, np.int32)
-    table[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = np.arange(len(x), dtype=np.int32)
+    ids = np.arange(len(x), dtype=np.int32)
+    tables = []
+    for j in range(TABLES):
+        table = np.full(shape, -1, np.int32)
+        sel = slice(j, None, TABLES)
+        table[ijk[sel, 0], ijk[sel, 1], ijk[sel, 2]] = ids[sel]
+        tables.append(_fill(table))
+    return np.stack(tables), origin
+
+
+def _fill(table: NDArray[np.int32]) -> NDArray[np.int32]:
     for _ in range(_FILL_PASSES):
         empty = table < 0
         if not empty.any():
@@ -82,7 +95,7 @@ def _voxel_table(x: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
                 take = empty & (grown < 0) & (moved >= 0)
                 grown[take] = moved[take]
         table = grown
-    return table, origin
+    return table
 
 
 _CACHE: dict[int, PoseLibrary] = {}
@@ -98,7 +111,7 @@ def pose_library(arm: Arm, free_columns: tuple[int, ...], d_ee: float) -> PoseLi
         rng = np.random.default_rng(_SEED)
         q = rng.uniform(arm.lower, arm.upper, (LIBRARY_SIZE, arm.dof))
         R, p = fk_matrices(arm, q)
-        table, origin = _voxel_table(features(R, p, d_ee))
+        table, origin = _voxel_tables(features(R, p, d_ee))
         lib = PoseLibrary(table, origin, q[:, list(free_columns)].copy(), d_ee)
         _CACHE[id(arm)] = lib
         return lib
