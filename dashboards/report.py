@@ -160,7 +160,11 @@ def _ours_success(tests: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
         for a, s, n, t1, t5 in counts.select("action_id", "score", "tests", "top1", "top5").iter_rows()
     ]
     if not rows:
-        return rows, "No success tests in the store."
+        return rows, (
+            "No success tests (executions chosen by a score) in the store. For the 2014 release the "
+            "importer leaves the physical tests out: ExecutionFinished requires demo_id and scenario_id, "
+            "which the success-test files do not record; the paper's numbers are on the left."
+        )
     src = ", ".join(sorted(tests["source"].drop_nulls().unique().to_list()))
     return rows, (
         f"Counted from the recorded executions ({src}); a test counts for top-5 when any of its "
@@ -213,14 +217,21 @@ def _ours_learning(fits: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     if not pooled.height:
         return rows, "No learning-effect fit: too few timed scenarios."
     b = pooled.filter(pl.col("measure") == "seconds_per_marker")
-    text = (
-        (
-            "A positive exponent b with an interval above 0 is the learning effect the paper describes; a "
-            "switch ratio above the elsewhere ratio is its spikes at action switches."
-        )
-        if b.height
-        else ""
+    if not b.height:
+        return rows, ""
+    r = b.row(0, named=True)
+    learning = (
+        f"a learning effect: b = {r['b']:.2f} with its {100 * r['level']:.0f} % interval above 0"
+        if r["b_low"] > 0
+        else f"no significant learning effect (b = {r['b']:.2f}, "
+        f"interval [{r['b_low']:.2f}, {r['b_high']:.2f}])"
     )
+    ratio = r["mean_ratio_switch"] / r["mean_ratio_other"] if r["mean_ratio_other"] else float("nan")
+    spikes = (
+        f"the first scenario after an action switch takes {ratio:.2f}x the time of the others relative "
+        "to the fit" + (", the spikes the paper describes" if ratio > 1.2 else ", no marked spike")
+    )
+    text = f"Per unreachable marker we find {learning}; {spikes}."
     return rows, text
 
 
