@@ -162,3 +162,20 @@ def test_a_pose_just_past_full_extension_is_reachable_within_tolerance() -> None
     ok, sol = reachable(arm, poses)
     _assert_certified(arm, poses, ok, sol)
     assert ok.mean() >= 0.95
+
+
+@pytest.mark.parametrize(("robot", "side"), ARMS)
+def test_the_out_of_reach_bound_never_rejects_a_reachable_pose(robot, side) -> None:
+    from pbd_model import geometry
+    from robots.reachability.closed_form import out_of_reach
+
+    arm = _arm(robot, side)
+    g = arm_geometry(arm)
+    q = np.random.default_rng(13).uniform(arm.lower, arm.upper, (20_000, arm.dof))
+    poses = fk(arm, q)
+    w, _ = wrist_targets(g, geometry.quat_to_matrix(poses[:, 3:]), poses[:, :3])
+    torso = (arm.lower[0], arm.upper[0]) if g.offset else None
+    assert not out_of_reach(g, w, torso, margin=0.0).any()
+    far = w.copy()
+    far[:, :2] *= 3.0  # three times as far from the pan axis: beyond a2 + a3 + a1
+    assert out_of_reach(g, far, torso, margin=0.0)[np.hypot(w[:, 0], w[:, 1]) > 0.5].all()
