@@ -43,10 +43,7 @@ def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) 
     objects = demonstration_objects(demos)
     demo_action = dict(demos.select("demo_id", "action_id").unique().iter_rows())
     by_action = {a: part for (a,), part in scen.group_by(["action_id"])}
-    total = sum(
-        len([d for d, a in demo_action.items() if a == act]) * part["scenario_id"].n_unique()
-        for act, part in by_action.items()
-    )
+    total = store.read_derived("reachability").height  # the pairs the batched asset resolved
     ids = list(objects)
     t0 = time.perf_counter()
     for _ in range(pairs):  # the baseline loop, on purpose
