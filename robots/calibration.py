@@ -9,8 +9,9 @@ offset: the torso height. `fit_torso_lift` takes the median of that offset over 
 Fitted value (all 7,606 base-relative arm states of all bags: seed, experiment1..34, both arms;
 `tests/robots/test_calibration_2014.py` re-fits it): 0.0115071 m. With it, FK of the recorded
 joint angles reproduces the recorded `ee_pose` with median errors of 2e-16 m and 8e-16 rad; 94 %
-of the states match to within 2 mm (the others were recorded with the torso at 0.0096 m or
-with `ee_pose` and `joint_pose` taken at different instants). It is used wherever 2014 data
+of the states match to within 2 mm. Of the others, about 1 % fit a torso of 0.0096 m instead;
+the rest have `ee_pose` and `joint_pose` that disagree by more than a torso offset (presumably
+read at different instants). It is used wherever 2014 data
 meets the robot: it is the default torso value of `robots.load_robot("pr2")`.
 """
 

@@ -98,14 +98,14 @@ def _fill(table: NDArray[np.int32]) -> NDArray[np.int32]:
     return table
 
 
-_CACHE: dict[int, PoseLibrary] = {}
+_CACHE: dict[tuple[int, tuple[int, ...]], PoseLibrary] = {}
 _LOCK = threading.Lock()
 
 
 def pose_library(arm: Arm, free_columns: tuple[int, ...], d_ee: float) -> PoseLibrary:
     """The (cached) library of `arm`; `free_columns` are the q columns of the free values."""
     with _LOCK:
-        lib = _CACHE.get(id(arm))
+        lib = _CACHE.get((id(arm), free_columns))
         if lib is not None:
             return lib
         rng = np.random.default_rng(_SEED)
@@ -113,5 +113,5 @@ def pose_library(arm: Arm, free_columns: tuple[int, ...], d_ee: float) -> PoseLi
         R, p = fk_matrices(arm, q)
         table, origin = _voxel_tables(features(R, p, d_ee))
         lib = PoseLibrary(table, origin, q[:, list(free_columns)].copy(), d_ee)
-        _CACHE[id(arm)] = lib
+        _CACHE[(id(arm), free_columns)] = lib
         return lib
