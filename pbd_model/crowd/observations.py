@@ -3,7 +3,9 @@ fit reads one and the validation compares both with the same code.
 
 Per fix (row i): worker, action, position in the worker's order, seconds spent, difficulty (seed
 steps unreachable in its query scenario), markers edited, complete (every step reachable in the
-query scenario), confidence [percent], whether the approach direction was turned.
+query scenario), confidence [percent], whether the approach direction was turned
+(at least two landmark-relative steps whose position AND orientation turned about the landmark's
+vertical axis by the same angle, more than `APPROACH_MIN_YAW_RAD`: what `worker` does).
 Per step of a fix (row k, `step_fix[k]` = its fix): was the seed step unreachable, is it adjacent
 (same arm and frame, next to) a seed-unreachable step, did it move, by how much (translation [m]
 in the base frame, rotation [rad]) and at what angle to the direction toward its arm's shoulder.
@@ -33,6 +35,7 @@ MOVE_EPS_M = 1e-6  # [m] smaller position changes are round-off of the GUI, not 
 ROTATION_EPS_RAD = 1e-3  # [rad] a moved step "turned" when its orientation changed by more
 APPROACH_MIN_YAW_RAD = 0.5  # [rad] landmark-relative positions turned this far about the landmark z
 _APPROACH_MIN_RADIUS_M = 0.05  # [m] positions this close to the landmark axis say nothing about yaw
+_APPROACH_MATCH_RAD = 0.3  # [rad] the orientation turned about z with the position, within this
 
 
 def _frozen(a: ArrayLike, dtype: type) -> np.ndarray:
@@ -110,10 +113,19 @@ def observe_steps(
     local_seed = np.broadcast_to(seed.local, (t_n, j_n, 7))
     ang_seed = np.arctan2(local_seed[..., 1], local_seed[..., 0])
     ang_fix = np.arctan2(fl[..., 1], fl[..., 0])
-    dyaw = np.abs(np.angle(np.exp(1j * (ang_fix - ang_seed))))
+    signed = np.angle(np.exp(1j * (ang_fix - ang_seed)))
     radius = np.minimum(np.hypot(local_seed[..., 0], local_seed[..., 1]), np.hypot(fl[..., 0], fl[..., 1]))
+    # ... and the orientation turned with them: the change is a rotation about z by the same angle
+    q_rel = geometry.quat_multiply(fl[..., 3:], geometry.quat_conjugate(local_seed[..., 3:]))
+    rpy = geometry.quat_to_rpy(q_rel)
+    about_z = (np.abs(rpy[..., 0]) < _APPROACH_MATCH_RAD) & (np.abs(rpy[..., 1]) < _APPROACH_MATCH_RAD)
+    same = np.abs(np.angle(np.exp(1j * (rpy[..., 2] - signed)))) < _APPROACH_MATCH_RAD
     turned = (
-        (dyaw > APPROACH_MIN_YAW_RAD) & (radius > _APPROACH_MIN_RADIUS_M) & (seed.frame_landmark >= 0)[None]
+        (np.abs(signed) > APPROACH_MIN_YAW_RAD)
+        & (radius > _APPROACH_MIN_RADIUS_M)
+        & about_z
+        & same
+        & (seed.frame_landmark >= 0)[None]
     )
     approach = turned.sum(axis=1) >= 2
     return StepObservations(

@@ -17,6 +17,7 @@ from typing import Any
 from pbd_model.errors import ValidationError
 
 __all__ = [
+    "DEFAULTS_FITTED_ON",
     "ConfidenceParameters",
     "CrowdParameters",
     "EditParameters",
@@ -24,6 +25,15 @@ __all__ = [
     "QuestionnaireParameters",
     "TimeParameters",
 ]
+
+
+DEFAULTS_FITTED_ON = (
+    "crowd-pbd-2014 experiment4..19 (defaults: fit_parameters on that data, rounded to 6 digits; "
+    "tests/pipelines/test_simulate_fit.py re-fits and compares)"
+)
+
+
+DRAG_ENDS = ("first", "full")
 
 
 def _check(obj: object, where: str, rules: dict[str, tuple[float, float]]) -> None:
@@ -66,22 +76,27 @@ class EditParameters:
             at the first reachable one, as when the marker's colour turns (STATED: 5).
         approach_candidates: yaw angles the worker tries when turning the approach (STATED: 8,
             every 45 degrees).
+        drag_end: "first" - stop dragging as soon as the marker turns reachable; "full" - finish
+            the drawn drag when its end is reachable (else stop at the first reachable point).
+            A model choice the data cannot fit continuously: SELECTED on the fit workers
+            (`fit.select_drag_end`), never on the held-out ones.
     """
 
-    drag_log_mean_m: float = -2.5
-    drag_log_sd_m: float = 0.8
-    direction_noise: float = 0.6
-    p_rotate: float = 0.5
-    rotate_log_mean_rad: float = -1.5
-    rotate_log_sd_rad: float = 1.0
-    p_approach: float = 0.05
-    p_neighbour: float = 0.3
-    p_other: float = 0.05
-    give_up_logit: float = -2.5
-    give_up_skill: float = 0.0
+    drag_log_mean_m: float = -2.008405
+    drag_log_sd_m: float = 0.86181
+    direction_noise: float = 0.69359
+    p_rotate: float = 0.603896
+    rotate_log_mean_rad: float = -0.837013
+    rotate_log_sd_rad: float = 1.06089
+    p_approach: float = 0.051282
+    p_neighbour: float = 0.175676
+    p_other: float = 0.039066
+    give_up_logit: float = -2.967859
+    give_up_skill: float = -0.805991
     max_attempts: int = 4
     drag_increments: int = 5
     approach_candidates: int = 8
+    drag_end: str = "full"
 
     def __post_init__(self) -> None:
         _check(
@@ -104,6 +119,10 @@ class EditParameters:
                 "approach_candidates": (1, 360),
             },
         )
+        if self.drag_end not in DRAG_ENDS:
+            raise ValidationError.from_problems(
+                "EditParameters", [("drag_end", self.drag_end, f"expected one of {DRAG_ENDS}")]
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,12 +137,12 @@ class TimeParameters:
     it was recorded only in some instances; the data holds none).
     """
 
-    intercept: float = 4.5
-    per_marker: float = 0.5
-    practice: float = -0.3
-    switch: float = 0.3
-    worker_sd: float = 0.3
-    residual_sd: float = 0.7
+    intercept: float = 3.412497
+    per_marker: float = 1.351286
+    practice: float = -0.121872
+    switch: float = 0.283275
+    worker_sd: float = 0.232295
+    residual_sd: float = 0.629283
     instructions_s: float = 900.0
 
     def __post_init__(self) -> None:
@@ -154,11 +173,11 @@ class ConfidenceParameters:
     in-between answers that are multiples of 5).
     """
 
-    zero_coef: tuple[float, float, float] = (-1.0, 0.3, -1.5)
-    full_coef: tuple[float, float, float] = (0.0, -0.3, 0.5)
-    mid_a: float = 4.0
-    mid_b: float = 1.5
-    p_round5: float = 0.9
+    zero_coef: tuple[float, float, float] = (6.530969, 0.767744, -11.768101)
+    full_coef: tuple[float, float, float] = (-1.123997, -0.373525, 0.862088)
+    mid_a: float = 2.124127
+    mid_b: float = 0.80346
+    p_round5: float = 0.951389
 
     def __post_init__(self) -> None:
         problems = []
@@ -237,7 +256,7 @@ class CrowdParameters:
     time: TimeParameters = field(default_factory=TimeParameters)
     confidence: ConfidenceParameters = field(default_factory=ConfidenceParameters)
     questionnaire: QuestionnaireParameters = field(default_factory=QuestionnaireParameters)
-    fitted_on: str = "defaults (not fitted)"
+    fitted_on: str = DEFAULTS_FITTED_ON
 
     def as_record(self) -> dict[str, Any]:
         """Nested plain values (JSON-serialisable)."""

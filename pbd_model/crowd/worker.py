@@ -13,7 +13,9 @@ Python loops are over attempt rounds, a handful):
 2. Drag rounds (at most `max_attempts`): each unreachable marker is dragged toward the arm's
    shoulder (a person sees where the robot is) with direction noise, by a LogNormal length,
    sometimes also turned about one of its own axes (the GUI's rings); the colour is checked at
-   `drag_increments` points along the drag and the worker stops at the first reachable one.
+   `drag_increments` points along the drag; the worker stops at the first reachable one
+   (`drag_end="first"`) or finishes the drag when its end is reachable (`"full"`, else backs off
+   to the first reachable point).
    Before starting on a marker the worker may give up on the task (chance from
    `give_up_logit` + `give_up_skill` * skill): the rest stays unreachable, as the paper allowed.
 3. Neighbours (chance `p_neighbour` per fixed marker): the adjacent steps of the same arm and
@@ -338,6 +340,22 @@ def _sigmoid(x: FloatArray) -> FloatArray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
+def _seed_reachability(seed: SeedArrays, T_abs: FloatArray, call: PoseOracle) -> BoolArray:
+    """(T, J) reachability of resolved seed poses (T, J, 7): base-frame steps are the same in
+    every scenario, so they are asked once, the landmark-relative ones per scenario."""
+    t_n, j_n = T_abs.shape[:2]
+    out = np.empty((t_n, j_n), dtype=bool)
+    base = seed.frame_landmark < 0
+    if base.any():
+        out[:, base] = np.asarray(call(seed.arm[base], seed.local[base]), dtype=bool)[None]
+    rel = ~base
+    if rel.any():
+        out[:, rel] = np.asarray(
+            call(np.tile(seed.arm[rel], t_n), T_abs[:, rel].reshape(-1, 7)), dtype=bool
+        ).reshape(t_n, -1)
+    return out
+
+
 class _Log:
     def __init__(self) -> None:
         self.parts: list[tuple[IntArray, IntArray, IntArray, IntArray, FloatArray]] = []
@@ -405,7 +423,7 @@ def simulate_fixes(
     log = _Log()
     arm = seed.arm
     T_abs = seed.resolve(lm)
-    reach0 = call(np.tile(arm, t_n), T_abs.reshape(-1, 7)).reshape(t_n, j_n)
+    reach0 = _seed_reachability(seed, T_abs, call)
     reach = reach0.copy()
     moved = np.zeros((t_n, j_n), dtype=bool)
 
@@ -484,7 +502,13 @@ def simulate_fixes(
         cand[..., 3:] = geometry.quat_multiply(np.broadcast_to(p0[:, None, 3:], (m, n_inc, 4)), rot)
         ok = call(np.repeat(arm[jj], n_inc), cand.reshape(-1, 7)).reshape(m, n_inc)
         hit = ok.any(axis=1)
-        stop = np.where(hit, np.argmax(ok, axis=1), n_inc - 1)
+        first = np.argmax(ok, axis=1)
+        if (
+            params.drag_end == "full"
+        ):  # finish the drag if it ends reachable, else back to the first good point
+            stop = np.where(ok[:, -1], n_inc - 1, np.where(hit, first, n_inc - 1))
+        else:  # "first": stop as soon as the colour turns
+            stop = np.where(hit, first, n_inc - 1)
         newp = cand[np.arange(m), stop]
         T_abs[tt, jj] = newp
         reach[tt, jj] = hit

@@ -44,7 +44,7 @@ from typing import Final
 import numpy as np
 
 from pbd_model import active, scoring
-from pbd_model.crowd import CrowdParameters, GestureKind, SimulatedCrowd, fit_parameters, simulate_crowd
+from pbd_model.crowd import CrowdParameters, GestureKind, SimulatedCrowd, simulate_crowd
 from pbd_model.events import (
     ActorKind,
     DemonstrationCompleted,
@@ -85,6 +85,11 @@ TABLE_CENTRES_Y_M: Final = (-0.480, 0.570)
 SUCCESS_TESTS: Final = {1: (5, 3, 2), 2: (2, 2, 2, 2, 2), 3: (2, 2, 2, 2, 2)}  # per difficulty 1..
 TOP_K: Final = {1: 5, 2: 1, 3: 1}
 SCORES: Final = ("s_o", "s_d", "s_c")
+# Sampling stops after max(MIN_DRAWS, DRAWS_PER_CANDIDATE x candidates wanted per level) draws: a
+# rare difficulty then holds fewer and the balanced batch gives its share to the others.
+MIN_DRAWS: Final = 50_000
+DRAWS_PER_CANDIDATE: Final = 30
+_FIRST_CANDIDATES: Final = 64  # success tests: reachability checked for the best 64 first
 _SYSTEM: Final = "crowd-simulator"
 
 Progress = Callable[[str], None]
@@ -157,7 +162,7 @@ def _settings(seed: int, per_level: int) -> active.SamplerSettings:
         table_height_m=TABLE_2014_HEIGHT_M,
         per_difficulty=per_level,
         random_seed=seed,
-        max_draws=max(200_000, 400 * per_level),
+        max_draws=max(MIN_DRAWS, DRAWS_PER_CANDIDATE * per_level),
     )
 
 
@@ -184,12 +189,10 @@ def plan_crowd_study(
     ss = np.random.SeedSequence(cfg.seed)
     streams = [np.random.default_rng(s) for s in ss.spawn(6)]  # pool, batch, crowd, tests, scoring, inc
     if root is not None:
-        from pipelines.simulate.data2014 import FIT_WORKERS, load_seeds, load_worker_fixes, observations_2014
+        from pipelines.simulate.validation import fit_2014
 
         say("fit: the 2014 workers experiment4..19")
-        s14 = load_seeds(root)
-        obs = observations_2014(s14, load_worker_fixes(root, s14, FIT_WORKERS), oracle)
-        params = cfg.params or fit_parameters(obs, fitted_on="crowd-pbd-2014 experiment4..19").parameters
+        params = cfg.params or fit_2014(root, seed=cfg.seed, oracle=oracle).parameters
         seeds = seeds_2014(root)
     else:
         params = cfg.params or CrowdParameters()
@@ -287,6 +290,41 @@ def _sample_tests(
         pool.difficulty, cfg.test_scenarios_per_action, rng, levels=np.array(list(levels))
     )
     return pool.landmark_poses[np.sort(pick)]
+
+
+def _top_reachable(
+    seed,
+    fix_local: np.ndarray,
+    tests: np.ndarray,
+    score: np.ndarray,
+    tiebreak: np.ndarray,
+    k: int,
+    oracle: RobotOracle,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(S, k) the k best reachable fixes per test, as `scoring.select_top_k` over all fixes.
+
+    Reachability is checked in order of (score, s_d tie-break), in chunks that double in size,
+    and only in the tests that still lack k reachable fixes: only ties at the cut could differ
+    from checking every fix, and with the continuous s_d as tie-break there are none in practice.
+    """
+    d_n, s_n = score.shape[0], tests.shape[0]
+    key_s = np.where(np.isnan(score), -np.inf, score)
+    key_t = np.where(np.isnan(tiebreak), -np.inf, tiebreak)
+    order = np.lexsort((-key_t, -key_s))
+    reach = np.zeros((d_n, s_n), dtype=bool)
+    lo, size = 0, _FIRST_CANDIDATES
+    while lo < d_n:
+        need = np.flatnonzero(reach[order[:lo]].sum(axis=0) < k)
+        if need.size == 0:
+            break
+        chunk = order[lo : lo + size]
+        reach[np.ix_(chunk, need)] = fix_reachability(seed, fix_local[chunk], tests[need], oracle)
+        lo += chunk.size
+        size *= 2
+    cand = order[:lo]
+    top = scoring.select_top_k(score[cand], tiebreak[cand], reach[cand], k, rng)
+    return np.where(top >= 0, cand[np.maximum(top, 0)], -1)
 
 
 def _choose_success_tests(action: int, difficulty: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -553,7 +591,6 @@ def _events(
         chosen = _choose_success_tests(a, test_diff[a], rng)
         if chosen.size == 0:
             continue
-        reach = fix_reachability(ar, fx.local, plan.tests[ai][chosen], oracle)  # (F, 10)
         kinds = np.where(ar.frame_landmark >= 0, "landmark", "base")
         scores = {
             "s_o": scoring.s_o(crowd.confidence[ai]),
@@ -561,7 +598,9 @@ def _events(
             "s_c": scoring.s_c(fx.local, kinds),
         }
         for score in SCORES:
-            top = scoring.select_top_k(scores[score], scores["s_d"], reach, TOP_K[a], rng)  # (10, k)
+            top = _top_reachable(
+                ar, fx.local, plan.tests[ai][chosen], scores[score], scores["s_d"], TOP_K[a], oracle, rng
+            )  # (10, k)
             for ti, t in enumerate(chosen):
                 tests = plan.tests[ai][t]
                 scene = tabletop_2014(sd.scene_objects(tests), scene_id=test_ids[a][t])

@@ -54,9 +54,10 @@ class QueryPool:
 
 
 def _seed_reach(seed: SeedArrays, poses: np.ndarray, oracle: PoseOracle) -> np.ndarray:
-    t = poses.shape[0]
-    flat = seed.resolve(poses).reshape(-1, 7)
-    return np.asarray(oracle(np.tile(seed.arm, t), flat), dtype=bool).reshape(t, seed.n_steps)
+    """(T, J) seed reachability; base-frame steps (equal in every scenario) asked once."""
+    from pbd_model.crowd.worker import _seed_reachability
+
+    return _seed_reachability(seed, seed.resolve(poses), oracle)
 
 
 def sample_pool(
@@ -114,16 +115,19 @@ def assign_batch(
 ) -> np.ndarray:
     """(W, K) pool indices: a balanced batch dealt to workers (module docstring).
 
+    When the pool holds fewer candidates than W * K (sampling stopped at its draw limit), the
+    balanced selection is repeated: several workers fix the same scenario.
+
     Raises:
-        ValidationError: the pool holds fewer than W * K candidates of the levels.
+        ValidationError: the pool holds no candidate of the levels.
     """
     budget = workers * per_worker
     chosen = active.select_balanced(pool.difficulty, budget, rng, levels=np.array(list(levels)))
+    if chosen.size == 0:
+        raise ValidationError.from_problems("assign_batch", [("candidates", 0, f"levels {list(levels)}")])
     if chosen.size < budget:
-        raise ValidationError.from_problems(
-            "assign_batch",
-            [("candidates", int(chosen.size), f">= {budget} needed (W={workers} x K={per_worker})")],
-        )
+        reps = -(-budget // chosen.size)
+        chosen = np.concatenate([rng.permutation(chosen) for _ in range(reps)])[:budget]
     order = chosen[np.argsort(pool.difficulty[chosen], kind="stable")]
     slots = order.reshape(per_worker, workers)  # slot k: the k-th fifth of the difficulty order
     return np.stack([rng.permutation(s) for s in slots], axis=1)  # (W, K)
@@ -132,18 +136,34 @@ def assign_batch(
 def fix_reachability(
     seed: SeedArrays, fix_local: np.ndarray, targets: np.ndarray, oracle: PoseOracle
 ) -> np.ndarray:
-    """(F, S) fix f reachable (every step) in target scenario s; one oracle call."""
-    f_n, j_n = fix_local.shape[:2]
+    """(F, S) fix f reachable (every step) in target scenario s.
+
+    A fix's base-frame steps are the same in every target: they are asked once per fix, and only
+    fixes whose base steps are all reachable have their landmark-relative steps asked per target.
+    """
+    from pbd_model import geometry
+
+    f_n = fix_local.shape[0]
     s_n = targets.shape[0]
     rel = seed.frame_landmark >= 0
-    out = np.broadcast_to(fix_local[:, None], (f_n, s_n, j_n, 7)).copy()
-    if rel.any():
-        lm = targets[:, seed.frame_landmark[rel]]  # (S, R, 7)
-        from pbd_model import geometry
-
-        out[:, :, rel] = geometry.compose(lm[None], fix_local[:, None][:, :, rel])
-    ok = np.asarray(oracle(np.tile(seed.arm, f_n * s_n), out.reshape(-1, 7)), dtype=bool)
-    return ok.reshape(f_n, s_n, j_n).all(axis=2)
+    base = ~rel
+    ok_base = np.ones(f_n, dtype=bool)
+    if base.any():
+        b = np.asarray(oracle(np.tile(seed.arm[base], f_n), fix_local[:, base].reshape(-1, 7)), dtype=bool)
+        ok_base = b.reshape(f_n, -1).all(axis=1)
+    out = np.zeros((f_n, s_n), dtype=bool)
+    live = np.flatnonzero(ok_base)
+    if not rel.any():
+        out[live] = True
+        return out
+    if live.size == 0:
+        return out
+    lm = targets[:, seed.frame_landmark[rel]]  # (S, R, 7)
+    poses = geometry.compose(lm[None], fix_local[live][:, None][:, :, rel])  # (F', S, R, 7)
+    arm = np.tile(seed.arm[rel], live.size * s_n)
+    ok = np.asarray(oracle(arm, poses.reshape(-1, 7)), dtype=bool)
+    out[live] = ok.reshape(live.size, s_n, -1).all(axis=2)
+    return out
 
 
 @dataclass(frozen=True, slots=True)

@@ -27,7 +27,7 @@ from pipelines.simulate.data2014 import (
 from pipelines.simulate.oracle import RobotOracle, robot_oracle
 from pipelines.simulate.queries import fix_reachability
 
-__all__ = ["CrowdValidation", "crowd_validation"]
+__all__ = ["CrowdValidation", "crowd_validation", "fit_2014", "select_drag_end"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,10 +49,7 @@ def crowd_validation(
     """Fit on `fit_workers`, validate on `held_out` with `test_sets` gentest folders (<= 100)."""
     oracle = oracle or robot_oracle()
     seeds = load_seeds(root)
-    fit = fit_parameters(
-        observations_2014(seeds, load_worker_fixes(root, seeds, fit_workers), oracle),
-        fitted_on=f"crowd-pbd-2014 experiment{fit_workers[0]}..{fit_workers[-1]}",
-    )
+    fit = fit_2014(root, fit_workers=fit_workers, seed=seed, oracle=oracle)
     hx = load_worker_fixes(root, seeds, held_out)
     hobs = observations_2014(seeds, hx, oracle)
     actions = sorted(hx)
@@ -81,3 +78,88 @@ def crowd_validation(
         curves[s] = (ro, rs, diff[keep])
     rows = validation_table(hobs, sim.observations, curves, rng=rng)
     return CrowdValidation(fit, tuple(rows), test_sets)
+
+
+def select_drag_end(
+    root: str | Path,
+    fit: CrowdFit,
+    *,
+    seed: int = 0,
+    test_sets: int = 20,
+    fit_workers: tuple[int, ...] = FIT_WORKERS,
+    oracle: RobotOracle | None = None,
+) -> tuple[str, dict[str, float]]:
+    """Choose `EditParameters.drag_end` on the FIT workers (never the held-out ones).
+
+    Each variant simulates one worker per fit worker in that worker's own query scenarios; the
+    criterion is the mean over actions of |observed - simulated| per-demonstration reachable
+    share in the first `test_sets` test sets ("which fixes became reachable in test scenarios").
+
+    Returns:
+        (the chosen variant, criterion per variant).
+    """
+    from dataclasses import replace
+
+    from pbd_model.crowd.params import DRAG_ENDS
+
+    oracle = oracle or robot_oracle()
+    seeds = load_seeds(root)
+    fx = load_worker_fixes(root, seeds, fit_workers)
+    tests = load_test_scenarios(root, seeds, test_sets)
+    actions = sorted(fx)
+    n_w = len(fit_workers)
+    q = [fx[s].scenarios.reshape(n_w, -1, *fx[s].scenarios.shape[1:]) for s in actions]
+    observed = {}
+    for s in actions:
+        sa = seeds[s].arrays
+        t = tests[s]
+        seed_reach = oracle(np.tile(sa.arm, t.shape[0]), sa.resolve(t).reshape(-1, 7)).reshape(t.shape[0], -1)
+        tests[s] = t[(~seed_reach).sum(1) > 0]
+        observed[s] = float(fix_reachability(sa, fx[s].fix_local, tests[s], oracle).mean())
+    score = {}
+    for variant in DRAG_ENDS:
+        params = replace(fit.parameters, edit=replace(fit.parameters.edit, drag_end=variant))
+        sim = simulate_crowd(
+            [seeds[s].arrays for s in actions],
+            q,
+            oracle,
+            oracle.shoulders_m,
+            params,
+            np.random.default_rng(seed),
+            action_numbers=actions,
+        )
+        score[variant] = float(
+            np.mean(
+                [
+                    abs(
+                        observed[s]
+                        - float(
+                            fix_reachability(seeds[s].arrays, sim.fixes[ai].local, tests[s], oracle).mean()
+                        )
+                    )
+                    for ai, s in enumerate(actions)
+                ]
+            )
+        )
+    return min(score, key=lambda v: (score[v], DRAG_ENDS.index(v))), score
+
+
+def fit_2014(
+    root: str | Path,
+    *,
+    fit_workers: tuple[int, ...] = FIT_WORKERS,
+    seed: int = 0,
+    oracle: RobotOracle | None = None,
+) -> CrowdFit:
+    """`fit_parameters` on the fit workers, then `drag_end` selected on the same workers."""
+    from dataclasses import replace
+
+    oracle = oracle or robot_oracle()
+    seeds = load_seeds(root)
+    fit = fit_parameters(
+        observations_2014(seeds, load_worker_fixes(root, seeds, fit_workers), oracle),
+        fitted_on=f"crowd-pbd-2014 experiment{fit_workers[0]}..{fit_workers[-1]}",
+    )
+    variant, _ = select_drag_end(root, fit, seed=seed, fit_workers=fit_workers, oracle=oracle)
+    params = replace(fit.parameters, edit=replace(fit.parameters.edit, drag_end=variant))
+    return replace(fit, parameters=params)
