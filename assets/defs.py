@@ -20,6 +20,7 @@ from dagster import AssetExecutionContext
 
 from assets import crowd, people, projections
 from assets import reachability as reach_table
+from assets._plots import lines_markdown
 from assets._progress import notify
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -154,8 +155,17 @@ def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
     random demonstrations (100 resamples, explicit seed), mean and std, per difficulty."""
     t0 = time.perf_counter()
     frame = crowd.build_generalization_curve(store.read_derived("reachability"))
+    plot = lines_markdown(
+        frame, "n", "mean", ("action_id", "difficulty"), "share of test scenarios reachable"
+    )
     return _write(
-        store, "generalization_curve", frame, t0, seed=crowd.CURVE_SEED, resamples=crowd.CURVE_RESAMPLES
+        store,
+        "generalization_curve",
+        frame,
+        t0,
+        seed=crowd.CURVE_SEED,
+        resamples=crowd.CURVE_RESAMPLES,
+        plot=dg.MetadataValue.md(plot) if plot else None,
     )
 
 
@@ -164,7 +174,11 @@ def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
     crowd demonstrations reachable per test scenario, per difficulty."""
     t0 = time.perf_counter()
-    return _write(store, "coverage", crowd.build_coverage(store.read_derived("reachability")), t0)
+    frame = crowd.build_coverage(store.read_derived("reachability"))
+    plot = lines_markdown(
+        frame, "difficulty", "covered_share", ("action_id",), "covered share per difficulty"
+    )
+    return _write(store, "coverage", frame, t0, plot=dg.MetadataValue.md(plot) if plot else None)
 
 
 @dg.asset(deps=[reachability, demonstrations], group_name=GROUP, kinds={"numpy"})
