@@ -110,7 +110,8 @@ class CrowdStudyConfig:
 
     def resolved_study_id(self) -> str:
         mode = "incremental" if self.incremental else "batch"
-        return self.study_id or f"sim-crowd-w{self.workers}-s{self.seed}-{mode}"
+        seeds = "2014" if self.data_2014 else "builtin"
+        return self.study_id or f"sim-crowd-{seeds}-w{self.workers}-s{self.seed}-{mode}"
 
 
 @dataclass(frozen=True, slots=True)

@@ -27,7 +27,7 @@ def study():
 
 @pytest.mark.slow
 def test_the_study_is_defined_simulated_and_complete(study):
-    store, cfg, report = study
+    store, _, report = study
     defined = store.read("StudyDefined")
     assert len(defined) == 1 and defined[0].event.simulated is True
     counts = {}
@@ -57,7 +57,7 @@ def test_the_same_seed_gives_the_same_study_and_rerunning_appends_nothing(study)
 
 @pytest.mark.slow
 def test_another_seed_gives_another_crowd(study):
-    store, cfg, _ = study
+    store, _, _ = study
     other = MemoryStore()
     simulate_crowd_study(other, CrowdStudyConfig(workers=2, seed=6, test_scenarios_per_action=20))
     conf = [r.event.confidence for r in store.read("FixSubmitted")]
