@@ -217,11 +217,13 @@ def run_analyses(
     data_dir: str | os.PathLike[str] | None = None,
     *,
     dataset: str | os.PathLike[str] | None = None,
+    simulate_if_missing: bool = True,
     out=sys.stdout,
 ) -> int:
-    """What `pbd demo` runs for the analyses: import the 2014 study when its folder is there
-    (else say so and how to get it, or to simulate one), materialize the graph, and print where
-    the report, the SQL views and the Dagster UI are, with the key figures. Returns an exit code."""
+    """What `pbd demo` runs for the analyses: import the 2014 study when its folder is there, else
+    say so (and, with `simulate_if_missing`, write a simulated crowd + PbD+A study instead, seed
+    0, labelled simulated everywhere); materialize the graph; print where the report, the SQL
+    views and the Dagster UI are, with the key figures. Returns an exit code (1: a check failed)."""
     from pipelines.cli import main as pbd_main
     from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
@@ -234,11 +236,17 @@ def run_analyses(
             return code
     else:
         print(
-            f"the 2014 study is not at {folder}: set $CROWD_PBD_2014 to the folder pr2_pbd_interaction/data "
-            "of mbforbes/pr2_pbd (branch da), or write a simulated study with "
-            f"`pbd study simulate --data {data} --study both`",
+            f"the 2014 study is not at {folder}: set $CROWD_PBD_2014 to the folder "
+            "pr2_pbd_interaction/data of mbforbes/pr2_pbd (branch da) to analyse the real data",
             file=out,
         )
+        if simulate_if_missing:
+            print(
+                "writing a SIMULATED study instead (pbd study simulate --study both --seed 0) ...", file=out
+            )
+            code = pbd_main(["study", "simulate", "--data", str(data), "--study", "both", "--seed", "0"])
+            if code != 0:
+                return code
     summary = materialize(
         data, progress=lambda a, r, s: print(f"  done {a:<26} {r:>10} rows {s:>7.2f} s", file=out, flush=True)
     )
