@@ -1,10 +1,13 @@
-"""`pbd demo`: the main job, end to end on what exists so far.
+"""`pbd demo`: the main job, end to end.
 
-Today it runs in memory and writes no file: it records a small pick-and-place seed (one box on the
-table, a bin at the robot's right), matches the box in a new scene where it has moved and turned,
-adapts the action the PbD+A way (copy it, group the copied grasp, move that group) and prints
-the resolved poses of every stage. Later issues add stages (importing the 2014 study,
-materializing the analyses); each stage is one function so the job stays readable.
+Stage 1 runs in memory: it records a small pick-and-place seed (one box on the table, a bin at the
+robot's right), matches the box in a new scene where it has moved and turned, adapts the action
+the PbD+A way (copy it, group the copied grasp, move that group) and prints the resolved poses of
+every stage. Stage 2 is the study: it imports the 2014 crowd study when its folder is there
+(`$CROWD_PBD_2014`, default `../shared/datasets/crowd-pbd-2014`), otherwise writes a SIMULATED
+crowd + PbD+A study (labelled simulated everywhere), materializes the whole asset graph into the
+data directory and prints where the report, the SQL views and the Dagster UI are, with the key
+figures (`pipelines.commands.materialize.run_analyses`). Each stage is one function.
 """
 
 from __future__ import annotations
@@ -125,13 +128,24 @@ def run(out: TextIO = sys.stdout) -> DemoRun:
 
 def _main(args: argparse.Namespace) -> int:
     run(sys.stdout)
-    return 0
+    if args.skip_study:
+        return 0
+    from pipelines.commands.materialize import run_analyses
+
+    print("\nthe study: import (or simulate), then materialize every analysis", flush=True)
+    return run_analyses(args.data)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="the main job end to end: record, match, adapt and resolve a small action",
-        description="Example: pbd demo   (prints the resolved poses of each stage; writes no file)",
+        help="the main job end to end: a small adapted action, then the study and its analyses",
+        description="Example: pbd demo --data data   (prints the resolved poses of a small adapted "
+        "action, imports the 2014 study or simulates one, materializes the analyses, and prints "
+        "where the report, SQL views and Dagster UI are)",
+    )
+    parser.add_argument("--data", default=None, help="data directory (default $PBD_DATA, else ./data)")
+    parser.add_argument(
+        "--skip-study", action="store_true", help="run only the in-memory stage (writes no file)"
     )
     parser.set_defaults(func=_main)

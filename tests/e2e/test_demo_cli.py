@@ -34,7 +34,7 @@ def _tables(text: str) -> list[dict[str, dict[str, str]]]:
 
 
 def test_pbd_demo_prints_the_seed_the_moved_box_and_the_adaptation(capsys):
-    assert main(["demo"]) == 0
+    assert main(["demo", "--skip-study"]) == 0
     out = capsys.readouterr().out
     seed, moved, adapted = _tables(out)
     assert list(seed) == ["s1", "s2", "s3", "s4", "s5"]
