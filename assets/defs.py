@@ -73,7 +73,9 @@ def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float,
 # ----------------------------------------------------------------------------------- projections
 
 _DEMO_VIEWS = (
+    "landmarks_observed",
     "demonstration_started",
+    "demonstration_completed",
     "step_recorded",
     "step_moved",
     "step_frame_changed",

@@ -2,13 +2,14 @@
 steps after its edits), `scenarios` (every sampled scenario's landmark poses) and, per action,
 `resolved_poses` (every step of every demonstration in every scenario, in the base frame).
 
-Folding rule for `demonstrations` (DESIGN.md's event log): a demonstration's steps are its own
-`StepRecorded` events; a demonstration with none that names a `parent_demo_id` (a crowd fix or
-an adaptation) starts from its parent's final steps. Its edit events then apply in `seq` order:
-`StepMoved` sets the pose, `StepFrameChanged` the frame and pose, `StepDuplicated` inserts a copy
-(new id, same frame, pose and gripper) after the source (or `after_step_id`), `StepDeleted`
-removes the step, `StepsReordered` sets an arm's order. The fold is a loop over events per
-demonstration (some ten thousand events in the 2014 study), never over poses.
+Folding rule for `demonstrations`: the domain's (`pbd_model.projection.project`, which applies
+`pbd_model.adaptation`'s edits), not a re-implementation: a child (a crowd fix or an
+adaptation) starts from its parent's steps as of its start and appends the steps it records;
+edits apply in `seq` order; consecutive `StepDuplicated` of one gesture append their copies at
+the end of the arm (`adaptation.Duplicate`); `StepDeleted` splices the frame chain so that
+dependents keep their absolute pose (`adaptation.Delete`); a `previous` frame is bound to the
+step id it followed, so it survives reorder. The fold loops over events (some ten thousand in
+the 2014 study), never over poses.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from collections.abc import Mapping
 import numpy as np
 import polars as pl
 
-from pbd_model.action import Demonstration, FrameRef, Step
+from pbd_model.action import Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
+from pbd_model.adaptation import Delete, Duplicate, Reorder
 from pbd_model.errors import ValidationError
 from pbd_model.landmarks import Landmark
 
@@ -47,121 +49,245 @@ DEMONSTRATION_COLUMNS = {
     "step_id": pl.String,
     "frame": pl.String,
     "frame_landmark_id": pl.String,
+    "frame_step_id": pl.String,
     **{c: pl.Float64 for c in POSE},
     "gripper": pl.String,
     "edited": pl.Boolean,
 }
+# The event views the domain fold reads (scenes give a demonstration its landmarks).
+_FOLD_VIEWS = (
+    "landmarks_observed",
+    "demonstration_started",
+    "step_recorded",
+    "step_moved",
+    "step_frame_changed",
+    "step_duplicated",
+    "step_deleted",
+    "steps_reordered",
+    "demonstration_completed",
+)
 
 
-def _rows(frame: pl.DataFrame) -> list[dict]:
-    return frame.sort("seq").to_dicts() if frame.height else []
+_EDIT_VIEWS = ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered")
+_PLACEHOLDER_POSE = np.array([0, 0, 0, 0, 0, 0, 1.0])
 
 
-def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
-    """One row per step of each demonstration's final state.
+class _DemoFold:
+    """One demonstration's steps while its events are folded (arm -> steps in order)."""
 
-    Args:
-        events: view name -> that event type's rows (`demonstration_started`, `step_recorded`,
-            `step_moved`, `step_frame_changed`, `step_duplicated`, `step_deleted`,
-            `steps_reordered`, `task_assigned`); missing views count as empty.
+    __slots__ = ("demo_id", "dup", "steps")
 
-    Raises:
-        ValidationError: an edit or parent naming an unknown step or demonstration (all listed).
-    """
-    get = lambda v: events.get(v, pl.DataFrame())  # noqa: E731
-    started = _rows(get("demonstration_started"))
-    if not started:
-        return pl.DataFrame(schema=DEMONSTRATION_COLUMNS)
-    workers, task_scenarios = {}, {}
-    if get("task_assigned").height:
-        workers = dict(get("task_assigned").select("task_id", "worker_id").iter_rows())
-        task_scenarios = dict(get("task_assigned").select("task_id", "scenario_id").iter_rows())
-    steps: dict[str, list[dict]] = {s["demo_id"]: [] for s in started}
-    edited: dict[str, set[str]] = {s["demo_id"]: set() for s in started}
-    for r in _rows(get("step_recorded")):
-        steps.setdefault(r["demo_id"], []).append(
-            {k: r[k] for k in ["step_id", "arm", "frame", "frame_landmark_id", *POSE, "gripper"]}
+    def __init__(self, demo_id: str, steps: dict[Arm, list[Step]] | None = None) -> None:
+        self.demo_id = demo_id
+        self.steps = {a: list((steps or {}).get(a, ())) for a in Arm}
+        self.dup: tuple[str, list[str], list[str]] | None = None  # gesture, sources, copies
+
+    def build(self) -> Demonstration:
+        """The domain demonstration (placeholder landmarks for the ids its frames name: the
+        edits here never read a landmark's pose)."""
+        ids = sorted(
+            {s.frame.target for v in self.steps.values() for s in v if s.frame.kind.value == "landmark"}
         )
-    edits: dict[str, list[tuple[int, str, dict]]] = {}
-    for view in ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered"):
-        for r in _rows(get(view)):
-            edits.setdefault(r["demo_id"], []).append((r["seq"], view, r))
-    problems: list[tuple[str, object, str]] = []
-    meta = {s["demo_id"]: s for s in started}
-    final: dict[str, list[dict]] = {}
+        lms = tuple(Landmark(i, np.zeros(3), _PLACEHOLDER_POSE) for i in ids)
+        return Demonstration(self.demo_id, {a: tuple(v) for a, v in self.steps.items() if v}, lms)
 
-    def fold(demo_id: str, trail: tuple[str, ...] = ()) -> list[dict]:
-        if demo_id in final:
-            return final[demo_id]
-        base = [dict(s) for s in steps.get(demo_id, [])]
-        parent = meta.get(demo_id, {}).get("parent_demo_id")
-        if not base and parent:
-            if parent not in meta or parent in trail:
-                problems.append((f"{demo_id}.parent_demo_id", parent, "unknown demonstration or a cycle"))
+    def load(self, demo: Demonstration) -> None:
+        self.steps = {a: list(demo.steps.get(a, ())) for a in Arm}
+
+    def flush(self) -> None:
+        if self.dup is not None:
+            gesture, sources, copies = self.dup
+            self.dup = None
+            self.load(Duplicate(tuple(sources), tuple(copies), gesture).apply(self.build()))
+
+    def find(self, step_id: str) -> tuple[Arm, int] | None:
+        for arm, steps in self.steps.items():
+            for i, s in enumerate(steps):
+                if s.id == step_id:
+                    return arm, i
+        return None
+
+    def frame(self, arm: Arm, r: dict, before: str | None) -> FrameRef:
+        kind = r["frame"]
+        if kind == "landmark":
+            return FrameRef.landmark(r["frame_landmark_id"] or "")
+        if kind == "step":
+            return FrameRef.step(r.get("frame_step_id") or "")
+        if kind == "previous":  # bound to the step then before it on its arm (survives reorder)
+            ids = [s.id for s in self.steps[arm]]
+            i = ids.index(before) if before in ids else len(ids)
+            return FrameRef.step(ids[i - 1]) if i > 0 else FrameRef.base()
+        return FrameRef.base()
+
+
+def _fold_rows(events: Mapping[str, pl.DataFrame]) -> list[tuple[int, str, dict]]:
+    out = []
+    for view in ("demonstration_started", "step_recorded", *_EDIT_VIEWS):
+        frame = events.get(view)
+        if frame is not None and frame.height:
+            out.extend((r["seq"], view, r) for r in frame.to_dicts())
+    out.sort(key=lambda e: e[0])
+    return out
+
+
+def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, Demonstration]]:
+    """(demo id -> its DemonstrationStarted row, demo id -> final Demonstration) in seq order."""
+    meta: dict[str, dict] = {}
+    state: dict[str, _DemoFold] = {}
+    problems: list[tuple[str, object, str]] = []
+    for seq, view, r in _fold_rows(events):
+        demo_id = r["demo_id"]
+        if view == "demonstration_started":
+            parent = state.get(r.get("parent_demo_id") or "")
+            if r.get("parent_demo_id") and parent is None:
+                problems.append(
+                    (f"seq {seq} {view}.parent_demo_id", r["parent_demo_id"], "unknown demonstration")
+                )
+            if parent is not None:
+                parent.flush()
+            meta[demo_id] = r
+            state[demo_id] = _DemoFold(demo_id, parent.steps if parent is not None else None)
+            continue
+        d = state.get(demo_id)
+        if d is None:
+            problems.append((f"seq {seq} {view}.demo_id", demo_id, "no such demonstration"))
+            continue
+        if view == "step_duplicated":
+            if d.dup is not None and d.dup[0] != r["gesture_id"]:
+                d.flush()
+            if d.dup is None:
+                d.dup = (r["gesture_id"], [], [])
+            d.dup[1].append(r["step_id"])
+            d.dup[2].append(r["new_step_id"])
+            continue
+        d.flush()
+        try:
+            if view == "step_recorded":
+                arm = Arm(r["arm"])
+                pose = np.array([r[c] for c in POSE])
+                d.steps[arm].append(Step(r["step_id"], arm, pose, d.frame(arm, r, None), r["gripper"]))
+            elif view == "steps_reordered":
+                d.load(Reorder(Arm(r["arm"]), tuple(r["step_ids"]), r["gesture_id"]).apply(d.build()))
             else:
-                base = [dict(s) for s in fold(parent, (*trail, demo_id))]
-        for _seq, view, r in sorted(edits.get(demo_id, []), key=lambda e: e[0]):
-            ids = [s["step_id"] for s in base]
-            target = r.get("step_id")
-            if view != "steps_reordered" and target not in ids:
-                problems.append((f"{view}(demo_id={demo_id!r}).step_id", target, "not a step of the demo"))
-                continue
-            i = ids.index(target) if target in ids else -1
-            edited[demo_id].add(target or "")
-            if view == "step_moved":
-                base[i].update({k: r[k] for k in POSE})
-            elif view == "step_frame_changed":
-                base[i].update({k: r[k] for k in ["frame", "frame_landmark_id", *POSE]})
-            elif view == "step_deleted":
-                base.pop(i)
-            elif view == "step_duplicated":
-                copy = dict(base[i], step_id=r["new_step_id"])
-                after = r.get("after_step_id") or target
-                j = ids.index(after) if after in ids else i
-                base.insert(j + 1, copy)
-                edited[demo_id].add(r["new_step_id"])
-            else:  # steps_reordered: every step of one arm in its new order
-                arm, order = r["arm"], list(r["step_ids"])
-                arm_steps = {s["step_id"]: s for s in base if s["arm"] == arm}
-                if sorted(order) != sorted(arm_steps):
+                at = d.find(r["step_id"])
+                if at is None:
                     problems.append(
                         (
-                            f"steps_reordered(demo_id={demo_id!r}).step_ids",
-                            order,
-                            "must list every step of the arm",
+                            f"seq {seq} {view}(demo_id={demo_id!r}).step_id",
+                            r["step_id"],
+                            "not a step of the demonstration",
                         )
                     )
                     continue
-                it = iter(order)
-                base = [arm_steps[next(it)] if s["arm"] == arm else s for s in base]
-        final[demo_id] = base
-        return base
-
-    rows = []
-    for demo_id, m in meta.items():
-        per_arm: dict[str, int] = {}
-        for s in fold(demo_id):
-            k = per_arm.get(s["arm"], 0)
-            per_arm[s["arm"]] = k + 1
-            rows.append(
-                {
-                    "demo_id": demo_id,
-                    "action_id": m["action_id"],
-                    "robot": m["robot"],
-                    "provider": m["provider"],
-                    "parent_demo_id": m.get("parent_demo_id"),
-                    "task_id": m.get("task_id"),
-                    "worker_id": workers.get(m.get("task_id")),
-                    "task_scenario_id": task_scenarios.get(m.get("task_id")),
-                    "study_id": m.get("study_id"),
-                    "step_index": k,
-                    **s,
-                    "edited": s["step_id"] in edited[demo_id],
-                }
-            )
+                arm, i = at
+                if view == "step_deleted":
+                    d.load(Delete((r["step_id"],), r["gesture_id"]).apply(d.build()))
+                elif view == "step_moved":
+                    d.steps[arm][i] = d.steps[arm][i].with_pose(np.array([r[c] for c in POSE]))
+                else:  # step_frame_changed: the new frame and the pose in it
+                    frame = d.frame(arm, r, r["step_id"])
+                    d.steps[arm][i] = d.steps[arm][i].with_pose(np.array([r[c] for c in POSE]), frame)
+        except (ValidationError, ValueError, KeyError) as err:
+            problems.append((f"seq {seq} {view}(demo_id={demo_id!r})", r.get("step_id"), str(err)))
     if problems:
         raise ValidationError.from_problems("demonstrations projection", problems)
-    return pl.DataFrame(rows, schema=DEMONSTRATION_COLUMNS).sort("action_id", "demo_id", "arm", "step_index")
+    final = {}
+    for demo_id, d in state.items():
+        d.flush()
+        if any(d.steps.values()):
+            final[demo_id] = d.build()
+    return meta, final
+
+
+def _edited(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
+    """(demo_id, step_id) of every step an edit event names (its target, a duplicate's copy)."""
+    parts = []
+    for view in ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted"):
+        frame = events.get(view)
+        if frame is not None and frame.height:
+            parts.append(frame.select("demo_id", "step_id"))
+            if view == "step_duplicated":
+                parts.append(frame.select("demo_id", step_id=pl.col("new_step_id")))
+    if not parts:
+        return pl.DataFrame(schema={"demo_id": pl.String, "step_id": pl.String})
+    return pl.concat(parts).unique()
+
+
+def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
+    """One row per step of each demonstration's final state, folded by the domain.
+
+    The fold applies `pbd_model.adaptation`'s edits (`Duplicate`, `Delete`, `Reorder`) to domain
+    `Demonstration`s in seq order, as `pbd_model.projection.project` does, but with placeholder
+    landmarks for the ids frames name (edits never read a landmark pose; `project` refuses a
+    child whose scene lacks a landmark its inherited steps name, which the simulated PbD+A
+    study has): a child
+    starts from its parent's steps and appends its own `StepRecorded`; `StepDuplicated` of one
+    gesture appends the copies at the end of the arm; `StepDeleted` splices the frame chain so
+    dependents keep their absolute pose; `previous` frames are bound to the step id they
+    followed when recorded (column `frame` = "step", `frame_step_id`), so they survive reorder.
+    Pose columns are T_frame_step [m, unit quaternion] in the step's own frame. `edited` marks
+    the steps an edit event names (and duplicates' copies).
+
+    Args:
+        events: view name -> that event type's rows (envelope + payload columns, as
+            `EventStoreResource.events` gives them) of `_FOLD_VIEWS` plus `task_assigned`;
+            missing views count as empty.
+
+    Raises:
+        ValidationError: an event that does not apply to the state before it (the domain's
+            `ProjectionError`, naming the seq, the event and the field).
+    """
+    meta, final = _fold(events)
+    if not final:
+        return pl.DataFrame(schema=DEMONSTRATION_COLUMNS)
+    tasks = events.get("task_assigned")
+    workers, task_scenarios = {}, {}
+    if tasks is not None and tasks.height:
+        workers = dict(tasks.select("task_id", "worker_id").iter_rows())
+        task_scenarios = dict(tasks.select("task_id", "scenario_id").iter_rows())
+    cols: dict[str, list] = {c: [] for c in DEMONSTRATION_COLUMNS if c not in (*POSE, "edited")}
+    poses = []
+    for demo_id, demo in final.items():
+        m = meta[demo_id]
+        flat = demo.all_steps
+        n = len(flat)
+        for c, v in (
+            ("demo_id", demo_id),
+            ("action_id", m["action_id"]),
+            ("robot", m["robot"]),
+            ("provider", m["provider"]),
+            ("parent_demo_id", m.get("parent_demo_id")),
+            ("task_id", m.get("task_id")),
+            ("worker_id", workers.get(m.get("task_id"))),
+            ("task_scenario_id", task_scenarios.get(m.get("task_id"))),
+            ("study_id", m.get("study_id")),
+        ):
+            cols[c].extend([v] * n)
+        per_arm: dict[str, int] = {}
+        for s in flat:
+            arm = str(s.arm.value)
+            k = per_arm.get(arm, 0)
+            per_arm[arm] = k + 1
+            kind = s.frame.kind.value
+            cols["arm"].append(arm)
+            cols["step_index"].append(k)
+            cols["step_id"].append(s.id)
+            cols["frame"].append(kind)
+            cols["frame_landmark_id"].append(s.frame.target if kind == "landmark" else None)
+            cols["frame_step_id"].append(s.frame.target if kind == "step" else None)
+            cols["gripper"].append(str(s.gripper.value))
+        poses.append(np.asarray(demo.local_poses, dtype=np.float64).reshape(n, 7))
+    if not poses:
+        return pl.DataFrame(schema=DEMONSTRATION_COLUMNS)
+    pose = np.concatenate(poses)
+    frame = pl.DataFrame(
+        {**cols, **{c: pose[:, k] for k, c in enumerate(POSE)}},
+        schema={c: t for c, t in DEMONSTRATION_COLUMNS.items() if c != "edited"},
+    )
+    frame = frame.join(
+        _edited(events).with_columns(edited=pl.lit(True)), on=["demo_id", "step_id"], how="left"
+    ).with_columns(pl.col("edited").fill_null(False))
+    return frame.select(list(DEMONSTRATION_COLUMNS)).sort("action_id", "demo_id", "arm", "step_index")
 
 
 SCENARIO_COLUMNS = {
@@ -224,24 +350,54 @@ def demonstration_objects(
     """
     out = {}
     landmarks = dict(landmarks or {})
-    for (demo_id,), part in demos.sort("arm", "step_index").group_by(["demo_id"], maintain_order=True):
+    if demos.height == 0:
+        return out
+    d = demos.sort("demo_id", "arm", "step_index")
+    if "frame_step_id" not in d.columns:  # a table written before frames named their step
+        d = d.with_columns(frame_step_id=pl.lit(None, dtype=pl.String))
+    # `previous` (tables of older versions): the step before it on its arm, else the base
+    d = d.with_columns(_prev=pl.col("step_id").shift(1).over("demo_id", "arm"))
+    d = d.with_columns(
+        _target=pl.when(pl.col("frame") == "landmark")
+        .then(pl.col("frame_landmark_id"))
+        .when(pl.col("frame") == "step")
+        .then(pl.col("frame_step_id"))
+        .when(pl.col("frame") == "previous")
+        .then(pl.col("_prev"))
+        .otherwise(pl.lit(None, dtype=pl.String)),
+    )
+    d = d.with_columns(
+        _kind=pl.when(pl.col("_target").is_null())
+        .then(pl.lit("base"))
+        .when(pl.col("frame") == "landmark")
+        .then(pl.lit("landmark"))
+        .otherwise(pl.lit("step"))
+    )
+    ids = d["demo_id"].to_list()
+    step_ids, arms, grippers = d["step_id"].to_list(), d["arm"].to_list(), d["gripper"].to_list()
+    kinds, targets = d["_kind"].to_list(), d["_target"].to_list()
+    poses = d.select(POSE).to_numpy()
+    bounds = np.flatnonzero(np.r_[True, np.array(ids[1:], dtype=object) != np.array(ids[:-1], dtype=object)])
+    ends = np.r_[bounds[1:], len(ids)]
+    base = FrameRef.base()
+    for start, end in zip(bounds.tolist(), ends.tolist(), strict=True):
         steps = []
-        for r in part.iter_rows(named=True):
-            if r["frame"] == "landmark":
-                frame = FrameRef.landmark(r["frame_landmark_id"])
-            elif r["frame"] == "previous":
-                prev = part.filter(
-                    (pl.col("arm") == r["arm"]) & (pl.col("step_index") == r["step_index"] - 1)
-                )
-                frame = FrameRef.step(prev["step_id"][0]) if prev.height else FrameRef.base()
+        lm_ids = set()
+        for i in range(start, end):
+            kind, target = kinds[i], targets[i]
+            if kind == "landmark":
+                frame = FrameRef.landmark(target)
+                lm_ids.add(target)
+            elif kind == "step":
+                frame = FrameRef.step(target)
             else:
-                frame = FrameRef.base()
-            steps.append(Step(r["step_id"], r["arm"], np.array([r[c] for c in POSE]), frame, r["gripper"]))
-        ids = sorted({r for r in part["frame_landmark_id"].drop_nulls().to_list()})
+                frame = base
+            steps.append(Step(step_ids[i], arms[i], poses[i], frame, grippers[i]))
         lms = tuple(
-            landmarks.get(i) or Landmark(i, np.zeros(3), np.array([0, 0, 0, 0, 0, 0, 1.0])) for i in ids
+            landmarks.get(i) or Landmark(i, np.zeros(3), np.array([0, 0, 0, 0, 0, 0, 1.0]))
+            for i in sorted(lm_ids)
         )
-        out[demo_id] = Demonstration(demo_id, steps, lms)
+        out[ids[start]] = Demonstration(ids[start], steps, lms)
     return out
 
 
