@@ -18,6 +18,7 @@ work for both robots.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import importlib.resources
 from dataclasses import dataclass
@@ -132,8 +133,13 @@ def fetch_urdf_path() -> Path:
     return path
 
 
+@functools.cache
 def describe(name: str) -> RobotDescription:
     """The description of robot `name` ("pr2" or "fetch").
+
+    Cached per name (the description is immutable): locating the PR2 URDF scans the installed
+    package's file list (`importlib.metadata`), ~10-60 ms, which `load_robot` paid on every call
+    before looking at its model cache. A failed lookup raises and is not cached.
 
     Raises:
         UnknownRobot: `name` is not a known robot.
