@@ -114,7 +114,8 @@ def build_reachability(
         .with_columns(test_stratum=(pl.int_range(pl.len()).over("test_group") + 1).cast(pl.Int64))
         .select("scenario_id", "test_stratum")
     )
-    seed_diff = counts.filter(pl.col("demo_id") == seed).select(
+    # no seed known (a PbD+A-only action): no difficulty, and no demonstration is the seed
+    seed_diff = counts.filter(pl.col("demo_id") == pl.lit(seed or "", dtype=pl.String)).select(
         "scenario_id", difficulty=pl.col("unreachable_total")
     )
     info = demos.filter(pl.col("action_id") == action_id).unique("demo_id").select("demo_id", "provider")
@@ -125,7 +126,7 @@ def build_reachability(
         .join(strata, on="scenario_id", how="left")
         .with_columns(
             action_id=pl.lit(action_id),
-            is_seed=pl.col("demo_id") == pl.lit(seed),
+            is_seed=pl.col("demo_id") == pl.lit(seed or "", dtype=pl.String),
             reachable=pl.col("unreachable_total") == 0,
         )
     )

@@ -30,6 +30,7 @@ import dagster as dg
 import numpy as np
 import polars as pl
 
+from assets._progress import notify
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, FrameRef, Scenario
@@ -536,6 +537,7 @@ def recordings_asset(config: RecordingsConfig, store: EventStoreResource) -> dg.
     and scenario are known; the index is `derived/recordings.parquet` (`recordings` in
     `pbd sql`). Open one with `pbd replay ID --spawn` or `rerun FILE`."""
     index, meta = _materialize(store, config)
+    notify("recordings", index.height, float(meta["seconds"]))  # the row count of `pbd materialize`
     return dg.MaterializeResult(
         metadata={"dagster/row_count": index.height, **meta, "path": dg.MetadataValue.path(meta["path"])}
     )

@@ -63,3 +63,47 @@ def test_a_study_without_crowd_fixes_gives_empty_crowd_tables():
     )
     assert crowd.build_coverage(reach).height == 0
     assert crowd.build_generalization_curve(reach).height == 0
+
+
+def test_crowd_matrix_of_an_action_without_crowd_demonstrations_on_hard_tests():
+    reach = pl.DataFrame(
+        {
+            "action_id": ["a", "a", "a", "b"],
+            "demo_id": ["seed", "c1", "c1", "x"],
+            "scenario_id": ["t1", "t1", "t2", "u1"],
+            "purpose": ["test"] * 4,
+            "is_seed": [True, False, False, None],  # b: a PbD+A action, no seed known
+            "provider": ["local_user", "crowd_worker", "crowd_worker", "adaptation"],
+            "reachable": [True, True, True, True],
+            "difficulty": [0, 0, 0, None],
+            "test_stratum": [1, 1, 2, 1],
+        }
+    )
+    for action in ("a", "b", "unknown"):
+        demos, scen, mat, diff = crowd.crowd_matrix(reach, action, "all")
+        assert (demos, scen, mat.shape, diff.shape) == ([], [], (0, 0), (0,))
+    empty_demos = pl.DataFrame(schema={"demo_id": pl.String, "action_id": pl.String})
+    assert crowd.build_score_ranking(reach, empty_demos, pl.DataFrame()).height == 0
+
+
+def test_a_pbda_only_store_materializes_every_crowd_table_empty(tmp_path):
+    """The simulated PbD+A study alone (Fetch, no crowd): the crowd figures are empty tables and
+    success_tests still joins its executions."""
+    from pipelines.cli import main as pbd_main
+    from pipelines.commands.materialize import materialize
+
+    assert pbd_main(["study", "simulate", "--data", str(tmp_path), "--study", "pbda", "--seed", "0"]) == 0
+    summary = materialize(tmp_path)
+    rows = {a: r for a, r, _s in summary.assets}
+    assert all(ok for _n, ok in summary.checks)
+    for name in ("coverage", "generalization_curve", "score_ranking"):
+        assert rows[name] == 0
+    assert rows["reachability"] > 0 and "success_tests" in rows
+    demos = pl.read_parquet(tmp_path / "derived" / "demonstrations.parquet")
+    s1 = demos.filter(pl.col("demo_id").str.contains("/s1/target/baseline"))
+    assert s1.height and set(s1.group_by("demo_id").len()["len"].to_list()) == {18}
+    # the opt-in recordings asset reports its row count to `pbd materialize`'s summary too
+    rec = materialize(tmp_path, ["recordings"])
+    rec_rows = {a: r for a, r, _s in rec.assets}
+    assert rec_rows["recordings"] == pl.read_parquet(tmp_path / "derived" / "recordings.parquet").height > 0
+    assert "recordings" in rec.table()
