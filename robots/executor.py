@@ -41,9 +41,24 @@ tips 1 cm ahead). For the object nearest to t (distance from t to its solid part
 4. otherwise the grasp holds: the object moves rigidly with the tool until the gripper opens,
    then drops straight down onto the highest support under its centre (table, bin floor, another
    object), keeping its yaw.
-A step whose tool point or fingertips, or whose held object, is more than the surface's tolerance
-below a surface it is over (`Surface.tolerance_m`: 5 mm in the Fetch setup, 20 mm on the 2014
-table) is `BELOW_TABLE`, and the execution stops.
+Prop (crowd-fixes action 2: "props up a plastic plate with one gripper and grasps the elevated
+side with the other"): when a gripper closes while another arm's gripper is closed, holds nothing
+and its finger segment (tool point to tips) touches an object (presses on it or reaches into it,
+`CONTACT_EPSILON_M`), that object is pinned there and checked in its propped pose: tilted about
+the horizontal axis through the pinning tool point, perpendicular to the horizontal direction to
+the grasping tool point, the grasp side rising (a lever: only when the object's centre lies
+horizontally between the pin and the grasping tool point), by the smallest tilt in
+[0, `MAX_PROP_TILT_RAD`] that brings its mid-surface (its box flattened to zero height) nearest to
+the grasping tool point. 45 degrees: beyond tan(theta) = 1, the friction coefficient assumed for
+a rubber fingertip on plastic, the pinned object slides out (modelled, not measured). A
+first-order kinematic model: the real plate pivots on its foot ring and its pressed rim sinks a
+few mm, which this ignores. A grasp that holds takes the object in its propped pose; released, it
+drops flat (below).
+A step whose tool point is more than the surface's tolerance below a surface whose footprint it
+is over (`Surface.tolerance_m`: 5 mm in the Fetch setup, 20 mm on the 2014 table, which includes
+the fingertips' 1 cm beyond the tool point) is `BELOW_TABLE`, and the execution stops. Only the
+tool point is checked: a held object or fingertips pressed onto the table while putting an
+object down settle on it rather than pass through it.
 
 Success: every object's centre ends in its goal region and objects with a goal order were last
 released in that order (`Goal`); otherwise the failure reason is the first one recorded during
@@ -66,7 +81,7 @@ from scipy.optimize import linear_sum_assignment
 
 from pbd_model.action import Demonstration, Gripper, Scenario, resolve
 from pbd_model.errors import ValidationError
-from pbd_model.geometry import compose, quat_from_rpy, quat_rotate, quat_to_matrix, relative
+from pbd_model.geometry import compose, quat_from_matrix, quat_from_rpy, quat_rotate, quat_to_matrix, relative
 from pbd_model.landmarks import DISTANCE_EPSILON_M, Landmark, UnmatchedLandmark, dimension_distances
 from robots.kinematics import Robot, load_robot
 from robots.reachability import reachable
@@ -77,6 +92,7 @@ __all__ = [
     "DISPLACEMENT_TIE_BREAK",
     "FETCH_GRIPPER",
     "GRIPPERS",
+    "MAX_PROP_TILT_RAD",
     "PAPER_WORDING",
     "PR2_GRIPPER",
     "ExecutionResult",
@@ -97,6 +113,8 @@ Outcome = Literal["success", "failure", "unreachable"]
 CONTACT_EPSILON_M: Final = 0.002  # [m] the palm counts as inside a part only beyond this depth
 DISPLACEMENT_TIE_BREAK: Final = 1e-6  # [m of L1 per m of displacement] identical objects' tie-break
 _CHORD_LINE_M: Final = 2.0  # [m] length of the closing-axis line whose chord through a part is measured
+MAX_PROP_TILT_RAD: Final = float(np.pi / 4)  # [rad] steepest tilt of a propped object (docstring)
+_PROP_TILT_STEPS: Final = 181  # tilts tried from 0 to MAX_PROP_TILT_RAD (0.25 degree apart)
 
 
 class FailureReason(StrEnum):
@@ -368,6 +386,51 @@ def _to_object(obj: SceneObject, points_base: FloatArray) -> FloatArray:
     return quat_rotate(np.array([-q[0], -q[1], -q[2], q[3]]), points_base - obj.pose[:3])
 
 
+def _pins(obj: SceneObject, tool: FloatArray, tip: FloatArray) -> bool:
+    """True when a closed gripper's finger segment (tool point to fingertips, base) touches a
+    part of the object: it presses on it or reaches into it (within `CONTACT_EPSILON_M`)."""
+    c, h = obj.part_arrays()
+    a, b = _to_object(obj, np.stack([tool, tip]))
+    if (_segment_in_boxes(a, b, c, h) > 0).any():
+        return True
+    return bool(min(_box_distance(a, c, h).min(), _box_distance(b, c, h).min()) <= CONTACT_EPSILON_M)
+
+
+def _propped(obj: SceneObject, pin: FloatArray, tool: FloatArray) -> SceneObject:
+    """The object tilted about the pin towards the grasping tool point (module docstring, "Prop").
+
+    The tilt axis is horizontal through `pin` (3,), perpendicular to the horizontal direction u
+    from the pin to `tool` (3,) [m, base]; the side towards the tool rises. Only an object whose
+    centre lies on the tool's side of the pin (the pin is on the far half: a lever) tilts. The
+    tilt is the smallest of `_PROP_TILT_STEPS` angles in [0, MAX_PROP_TILT_RAD] that brings the
+    object's mid-surface (its box flattened to zero height, where the fingers of a grasp across
+    its thickness close) nearest to the tool point; 0 leaves the object as it is.
+    """
+    d = tool - pin
+    u = np.array([d[0], d[1], 0.0])
+    n = float(np.linalg.norm(u))
+    if n < 1e-6:
+        return obj
+    u /= n
+    if float(np.dot(obj.pose[:3] - pin, u)) <= 0.0 or float(np.dot(tool - obj.pose[:3], u)) <= 0.0:
+        return obj  # no lever: the centre is not between the pin and the grasp
+    axis = np.cross(u, [0.0, 0.0, 1.0])
+    theta = np.linspace(0.0, MAX_PROP_TILT_RAD, _PROP_TILT_STEPS)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    R = (np.eye(3)[None] + np.sin(theta)[:, None, None] * K[None]
+         + (1.0 - np.cos(theta))[:, None, None] * (K @ K)[None])  # (G, 3, 3) Rodrigues
+    R_obj = quat_to_matrix(obj.pose[3:])
+    # tool in the tilted object frame: R_obj^T (R^T (tool - pin) - (c - pin))
+    local = (np.einsum("gji,j->gi", R, d) - (obj.pose[:3] - pin)) @ R_obj
+    half = np.array([obj.dims[0] / 2, obj.dims[1] / 2, 0.0])
+    dist = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+    g = int(np.argmin(dist))
+    if g == 0:
+        return obj
+    centre = pin + R[g] @ (obj.pose[:3] - pin)
+    return obj.moved_to(np.concatenate([centre, quat_from_matrix(R[g] @ R_obj)]))
+
+
 @dataclass(frozen=True, slots=True)
 class _Grasp:
     kind: Literal["grasp", "miss", "fell", "collision"]
@@ -528,10 +591,7 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
             if arm_name in held:
                 oid, T_tool_obj = held[arm_name]
                 objects[oid] = objects[oid].moved_to(compose(T_base_tool[i], T_tool_obj))
-            below = _below(scene, np.stack([tool[i], tip[i]]))
-            if arm_name in held:
-                below = below or _below(scene, objects[held[arm_name][0]].corners_base())
-            if below:
+            if _below(scene, tool[i][None]):
                 stop = (FailureReason.BELOW_TABLE, f"step {sid!r} ({arm_name} arm) is below a surface")
                 break
             if k >= n:
@@ -548,7 +608,17 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
                     events.append(GraspEvent(k, arm_name, sid, "release", oid))
                 continue
             busy = {o for o, _ in held.values()}
-            res = _grasp_check(objects, busy, tool[i], palm[i], tip[i], closing[i], g)
+            view = dict(objects)
+            for other, (off_b, n_b) in per_arm.items():
+                if other == arm_name or other in held or state[other] is not Gripper.CLOSED:
+                    continue
+                j = off_b + min(k, n_b - 1)
+                for oid, obj in objects.items():
+                    if oid not in busy and _pins(obj, tool[j], tip[j]):
+                        view[oid] = _propped(view[oid], tool[j], tool[i])
+            res = _grasp_check(view, busy, tool[i], palm[i], tip[i], closing[i], g)
+            if res.kind == "grasp":
+                objects[res.object_id] = view[res.object_id]  # taken in its propped pose
             carry = k + 1 < n and demo.step(ids[i + 1]).gripper is Gripper.CLOSED
             if res.kind == "miss" and not carry:
                 res = _Grasp("miss", res.object_id, None)  # closed on air, opened again: no grasp meant

@@ -15,12 +15,23 @@ Two setups:
   file: 0.589083, 0.592187, 0.594533, 0.601345, 0.605031 m. The segmented point clouds' bottoms
   sit on the table, so `TABLE_2014_HEIGHT_M` is their median, 0.594533 m, and the spread
   (+-0.008 m) sets its tolerance (`TABLE_2014_TOLERANCE_M` = 0.02 m: the spread plus 12 mm for the
-  PR2 fingertips that touch the table when grasping flat objects). The table region is the range
-  of the landmark centres over all files, x 0.4000 .. 0.9987 m, y -0.4797 .. 0.5695 m: an object
-  stands on the table when its centre is over it, so the table covers at least that. The union of
-  the objects' footprints reaches further (x 0.2242 .. 1.1052 m, y -0.6074 .. 0.7389 m), but some
-  sampled footprints overhang what the real table held: seed 1's parked left arm has its tool
-  point at (0.32, 0.65, 0.57) m, 2 cm below the table height, and that seed ran on the robot.
+  PR2 fingertips, 1 cm beyond the tool point, that touch the table when grasping flat objects; the
+  executor checks the tool point only). The table's footprint (`TABLE_2014_X_M`, `TABLE_2014_Y_M`)
+  is bounded by what the robot physically did (the seeds ran on the PR2) and by what the study
+  put on the table (an object stands when its centre is over the table; sampled footprints
+  overhang by up to 18 cm, so footprints bound nothing):
+  - covered: every landmark centre of the 2,670 scenario files, x 0.4000 .. 0.9987 m,
+    y -0.4797 .. 0.5695 m (the sampler's "anywhere on the table"); the demonstration-time
+    landmarks of the three seeds (footprints x 0.436 .. 0.781, y -0.398 .. 0.275 m); and seed 2's
+    placement of the plate, centre (0.392, -0.529) m (wrist-rigid transport of the recovered
+    plate pose, `pipelines.simulate.seeds`), which the paper says is "on the table";
+  - not covered: seed 1's parked left arm, tool point (0.323, 0.651, 0.572) m, fingertips at
+    x 0.332 m, 2.2 cm below the table top: the arm was in front of the near edge (or beside it).
+  So the near edge lies in (0.332, 0.392) m: `TABLE_2014_X_M[0]` = 0.36 m, the middle, rounded to
+  the cm (just ahead of the PR2 base's front face, about 0.33 m: half its ~0.67 m); the far edge is the
+  largest centre x rounded up to the cm, 1.00 m; the right edge seed 2's placement rounded out to
+  5 cm, -0.55 m; the left edge the largest centre y rounded up to the cm, 0.57 m (the parked arm
+  at y 0.651 m is beside it as well).
   `tests/robots/test_scenes.py` recomputes all of these from the data.
 - The PbD+A Fetch setup (adaptation paper, V-A and Fig. 3): boxes 7.5 x 6.5 x 7 cm on a table
   74.5 cm high in front of the robot, a bin 47 x 32 x 20 cm on a 36.5 cm surface (another robot)
@@ -83,8 +94,8 @@ FloatArray = NDArray[np.float64]
 # --- the 2014 tabletop (derivation in the module docstring) -------------------------------------
 TABLE_2014_HEIGHT_M: Final = 0.594533  # [m] median bottom z - h/2 of the five 2014 landmarks
 TABLE_2014_TOLERANCE_M: Final = 0.02  # [m] +-0.008 spread of those bottoms + 12 mm fingertip margin
-TABLE_2014_X_M: Final = (0.4000, 0.9987)  # [m] x range of the landmark centres in the data
-TABLE_2014_Y_M: Final = (-0.4797, 0.5695)  # [m] y range of the landmark centres in the data
+TABLE_2014_X_M: Final = (0.36, 1.00)  # [m] near edge: between parked fingertips and placed plate
+TABLE_2014_Y_M: Final = (-0.55, 0.57)  # [m] right edge: seed 2's placement; left: largest centre y
 
 # --- the PbD+A Fetch setup (adaptation paper V-A; positions are this module's assumptions) ------
 BOX_DIMS_M: Final = (0.075, 0.065, 0.070)  # [m] l, w, h of the study's boxes

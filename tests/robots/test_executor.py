@@ -193,16 +193,83 @@ def test_a_goal_naming_an_object_the_scene_lacks_is_refused():
         execute(pick_to_bin(scene.landmarks()[0]), scene, goal)
 
 
+def _plate_prop_demo(pin: bool):
+    """A constructed prop-up on the PR2 (two arms): a 20 x 15 x 3 cm plate; the left gripper
+    (closed, tool point pointing down) presses 5 mm into its +y end when `pin`, else waits 10 cm
+    above it; the right gripper approaches along +y and closes 3.5 cm above the flat plate's top,
+    6 cm in from its -y edge, lifts 10 cm and releases it 10 cm further right (-y)."""
+    from pbd_model.action import Demonstration, FrameRef, Step
+    from pbd_model.geometry import quat_from_rpy, quat_rotate
+    from robots.executor import PR2_GRIPPER
+
+    plate = SceneObject("plate", np.array([0.15, 0.20, 0.03]),
+                        np.array([0.60, 0.0, 0.745 + 0.015, 0, 0, 0, 1.0]))
+    down = quat_from_rpy(0.0, np.pi / 2, 0.0)  # ee x axis along -z
+    side = quat_from_rpy(np.pi / 2, 0.0, np.pi / 2)  # ee x along +y, closing axis (ee y) vertical
+    top = 0.745 + 0.03
+    press = np.array([0.60, 0.085, top - 0.005 if pin else top + 0.10])
+    grasp = np.array([0.60, -0.04, top + 0.035])
+    lift = grasp + np.array([0.0, 0.0, 0.10])
+    right = [grasp - [0, 0.10, 0], grasp, lift, lift - [0, 0.10, 0]]
+    rg = [Gripper.OPEN, Gripper.CLOSED, Gripper.CLOSED, Gripper.OPEN]
+    off = PR2_GRIPPER.tool_offset_m  # poses are of the wrist, the tool point ahead along its x
+
+    def wrist(tool_point, q):
+        return np.concatenate([tool_point - quat_rotate(q, np.array([off, 0.0, 0.0])), q])
+
+    steps = [Step(f"r{k}", Arm.RIGHT, wrist(p, side), FrameRef.base(), g)
+             for k, (p, g) in enumerate(zip(right, rg, strict=True))]
+    steps += [Step(f"l{k}", Arm.LEFT, wrist(press, down), FrameRef.base(), Gripper.CLOSED) for k in range(4)]
+    return Demonstration("prop", steps, (plate.landmark(),)), pbda_scene("prop", (plate,))
+
+
+def test_a_plate_pinned_by_one_gripper_tilts_up_into_the_other_grippers_grasp():
+    from robots.executor import MAX_PROP_TILT_RAD
+
+    goal = Goal((ObjectGoal("plate", Region.moved("plate", [0.0, -0.10, 0.0], 0.03)),))
+    demo, scene = _plate_prop_demo(pin=True)
+    res = execute(demo, scene, goal, "pr2")
+    assert res.success and [e.kind for e in res.events] == ["grasp", "release"], res.detail
+    # without the pin the plate stays flat and the same grasp is too far above it
+    demo2, scene2 = _plate_prop_demo(pin=False)
+    res2 = execute(demo2, scene2, goal, "pr2")
+    assert res2.failure_reason is FailureReason.GRASP_TOO_FAR and res2.events[0].kind == "miss"
+    assert 0.0 < MAX_PROP_TILT_RAD <= np.pi / 4
+
+
+def test_a_propped_tilt_is_the_least_that_reaches_the_grasp_and_raises_the_far_side():
+    from robots.executor import _propped
+
+    plate = SceneObject("plate", np.array([0.15, 0.20, 0.03]), np.array([0.60, 0.0, 0.76, 0, 0, 0, 1.0]))
+    pin = np.array([0.60, 0.085, 0.77])
+    tool = np.array([0.60, -0.04, 0.81])
+    tilted = _propped(plate, pin, tool)
+    assert tilted.pose[2] > plate.pose[2]  # the centre, on the grasp side, rose
+    corners = tilted.corners_base()
+    assert corners[corners[:, 1] < -0.05, 2].max() > 0.80  # the far edge is up at the grasp
+    # the pin stays where it is; a pin on the grasp's side of the centre levers nothing up
+    from robots.executor import _to_object
+
+    np.testing.assert_allclose(_to_object(tilted, pin[None])[0], _to_object(plate, pin[None])[0], atol=1e-9)
+    assert _propped(plate, np.array([0.60, -0.09, 0.77]), tool) is plate
+    # an already reached tool point needs no tilt
+    assert _propped(plate, pin, np.array([0.60, -0.04, 0.76])) is plate
+
+
 @pytest.mark.realdata
-@pytest.mark.parametrize(("action", "outcome"), [(1, None), (2, FailureReason.GRASP_TOO_FAR), (3, None)])
-def test_the_2014_seeds_in_their_own_scene(dataset_2014, action, outcome):
-    """Seeds 1 and 3 succeed. Seed 2 props the plate up with the left gripper and grasps the raised
-    edge 3.6 cm above the flat plate's top: a rigid geometric check cannot tilt the plate, so the
-    right gripper closes too far from it (a documented limit of the simulation)."""
+@pytest.mark.parametrize("action", [1, 2, 3])
+def test_the_2014_seeds_succeed_in_their_own_scene(dataset_2014, action):
+    """Each 2014 seed, with its landmarks recovered at demonstration time
+    (`pipelines.importers.crowd2014.seed_landmarks`), reaches its goal on the 2014 table. Seed 2
+    grasps the plate in its propped pose (the left gripper pins its +y end)."""
     from pipelines.simulate.seeds import seeds_2014
     from robots.scenes import tabletop_2014
 
     seed = next(s for s in seeds_2014(dataset_2014) if s.action == action)
     scene = tabletop_2014(seed.scene_objects(seed.scene_poses))
     res = execute(seed.demonstration(f"seed{action}"), scene, seed.goal, "pr2")
-    assert res.failure_reason is outcome, res.detail
+    assert res.success, res.detail
+    assert res.events and res.events[0].kind == "grasp"
+    if action == 2:
+        q = res.final_poses["thing0"][3:]
+        assert abs(q[0]) < 1e-9 and abs(q[1]) < 1e-9  # released, it lies flat again

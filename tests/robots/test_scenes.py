@@ -23,16 +23,43 @@ def test_the_2014_table_height_and_region_are_what_the_data_says(dataset_2014):
     assert len(bottoms) == 5
     assert np.median(bottoms) == pytest.approx(scenes.TABLE_2014_HEIGHT_M, abs=1e-6)
     assert np.ptp(bottoms) / 2 < scenes.TABLE_2014_TOLERANCE_M
-    assert a[:, 0].min() == pytest.approx(scenes.TABLE_2014_X_M[0], abs=1e-4)
-    assert a[:, 0].max() == pytest.approx(scenes.TABLE_2014_X_M[1], abs=1e-4)
-    assert a[:, 1].min() == pytest.approx(scenes.TABLE_2014_Y_M[0], abs=1e-4)
-    assert a[:, 1].max() == pytest.approx(scenes.TABLE_2014_Y_M[1], abs=1e-4)
-    # the footprints reach further (documented, not used: sampled boxes overhang the real table)
+    # every sampled centre stands on the table; its far and left edges are the largest centres
+    table = scenes.tabletop_2014().surfaces[0]
+    assert table.covers(a[:, :2]).all()
+    assert 0.0 <= scenes.TABLE_2014_X_M[1] - a[:, 0].max() < 0.01
+    assert 0.0 <= scenes.TABLE_2014_Y_M[1] - a[:, 1].max() < 0.01
+    # the footprints reach further (documented, not used: sampled boxes overhang the table)
     yaw = 2 * np.arctan2(a[:, 5], a[:, 6])
     hx = np.abs(np.cos(yaw)) * a[:, 7] / 2 + np.abs(np.sin(yaw)) * a[:, 8] / 2
     hy = np.abs(np.sin(yaw)) * a[:, 7] / 2 + np.abs(np.cos(yaw)) * a[:, 8] / 2
     np.testing.assert_allclose([(a[:, 0] - hx).min(), (a[:, 0] + hx).max(), (a[:, 1] - hy).min(),
                                 (a[:, 1] + hy).max()], [0.2242, 1.1052, -0.6074, 0.7389], atol=1e-4)
+
+
+@pytest.mark.realdata
+def test_the_2014_table_footprint_is_consistent_with_what_the_seeds_did_on_the_robot(dataset_2014):
+    """The near and right edges (module docstring): the seeds' demonstration-time objects and seed
+    2's placed plate stand on the table; every seed tool point below the table top is off it."""
+    from pbd_model.geometry import quat_rotate
+    from pipelines.simulate.seeds import PR2_TOOL_OFFSET_M, seeds_2014
+
+    table = scenes.tabletop_2014().surfaces[0]
+    low = []
+    for seed in seeds_2014(dataset_2014):
+        assert table.covers(seed.scene_poses[:, :2]).all()
+        for og in seed.goal.objects:
+            if og.region.frame == "base":
+                assert table.covers(og.region.centre[:2]).all()  # where the seed put its objects
+        T = seed.arrays.resolve(seed.scene_poses[None])[0]
+        tool = T[:, :3] + quat_rotate(T[:, 3:], np.array([PR2_TOOL_OFFSET_M, 0.0, 0.0]))
+        below = tool[:, 2] < table.height_m - table.tolerance_m
+        assert not table.covers(tool[below, :2]).any()
+        low += tool[below].tolist()
+    # seed 1's parked left arm is the one tool point below the top; the near edge is between it
+    # and seed 2's placement at x 0.392 m
+    low = np.array(low)
+    np.testing.assert_allclose(low, np.tile([0.323, 0.651, 0.572], (len(low), 1)), atol=2e-3)
+    assert low[0, 0] + 0.01 < scenes.TABLE_2014_X_M[0] < 0.392
 
 def test_the_pbda_setup_has_the_papers_dimensions():
     b, surface = scenes.pbda_bin("right")
