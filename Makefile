@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 PBD    := $(VENV)/bin/pbd
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint ui bench clean-data
+.PHONY: demo test lint ui
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -20,9 +20,6 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
-
-bench: $(STAMP)
-	$(PBD) bench all
 
 ui: $(STAMP)
 	$(VENV)/bin/dagster dev -m pipelines.definitions
