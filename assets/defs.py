@@ -121,28 +121,42 @@ def _per_action(
     deps=[demonstrations, scenarios], partitions_def=ACTION_PARTITIONS, group_name=GROUP, kinds={"numpy"}
 )
 def resolved_poses(context: AssetExecutionContext, store: EventStoreResource) -> dg.MaterializeResult:
-    """Every step of every demonstration of the action resolved in every scenario of the action
-    (base frame), with `pbd_model.action.resolve` vectorized over the scenarios."""
+    """The seed's steps resolved in every scenario of the action and every other demonstration's
+    in the query scenario it was made in (base frame; `pbd_model.action.resolve` vectorized over
+    scenarios): what the figures and recordings show. The full (demonstration x test scenario)
+    resolution is streamed by `reachability` in batches and not stored: it grows with fixes x
+    test scenarios (10 M rows at 310 workers)."""
     demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
     return _per_action(
-        context, store, "resolved_poses", lambda a: projections.build_resolved_poses(demos, scen, a)
+        context,
+        store,
+        "resolved_poses",
+        lambda a: projections.build_resolved_poses(demos, scen, a, pairs="figures"),
     )
 
 
-@dg.asset(deps=[resolved_poses], partitions_def=ACTION_PARTITIONS, group_name=GROUP, kinds={"numpy"})
+@dg.asset(
+    deps=[resolved_poses, demonstrations, scenarios],
+    partitions_def=ACTION_PARTITIONS,
+    group_name=GROUP,
+    kinds={"numpy"},
+)
 def reachability(
     context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource
 ) -> dg.MaterializeResult:
     """Every (demonstration, scenario) pair of the action with its unreachable steps per arm and
-    in total, from the batched engine; the full matrix over query and test scenarios, with the
-    seed's count as `difficulty` and each test scenario's stratum (assets.reachability)."""
+    in total, from the batched engine; the full matrix over test scenarios (and the seed and each
+    fix in the query scenarios), with the seed's count as `difficulty` and each test scenario's
+    stratum (assets.reachability). The steps are resolved in batches of whole demonstrations
+    (`projections.resolved_batches`, about `projections.BATCH_ROWS` rows) and each batch is
+    reduced to pair counts before the next, so memory stays bounded as the crowd grows."""
     demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
 
     def build(action: str) -> pl.DataFrame:
         robot = reach_table.robot_of_action(demos, action)
-        resolved = store.read_derived("resolved_poses", where={"action_id": action})
+        batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
         return reach_table.build_reachability(
-            resolved, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
+            batches, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
         )
 
     return _per_action(context, store, "reachability", build)

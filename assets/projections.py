@@ -14,7 +14,8 @@ the 2014 study), never over poses.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from typing import Literal
 
 import numpy as np
 import polars as pl
@@ -31,6 +32,7 @@ __all__ = [
     "build_resolved_poses",
     "build_scenarios",
     "demonstration_objects",
+    "resolved_batches",
 ]
 
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
@@ -422,10 +424,28 @@ def _seed_id(demos: pl.DataFrame, scenarios: pl.DataFrame) -> str | None:
     return cand["demo_id"].sort()[0] if cand.height else None
 
 
-def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> pl.DataFrame:
-    """Every step of every demonstration of `action_id` resolved with `pbd_model.action.resolve`
-    (vectorized over scenarios) in every test scenario of the action; in the query scenarios,
-    only the seed (their difficulty) and each fix in the query scenario it was made in.
+Pairs = Literal["matrix", "figures"]
+BATCH_ROWS = 2_000_000  # resolved step rows per batch (~120 MB of poses and codes)
+
+
+def resolved_batches(
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    *,
+    pairs: Pairs = "matrix",
+    batch_rows: int = BATCH_ROWS,
+) -> Iterator[pl.DataFrame]:
+    """The resolved steps of `action_id` in batches of whole demonstrations (each batch about
+    `batch_rows` rows, at least one demonstration), `RESOLVED_COLUMNS`, base frame.
+
+    Args:
+        pairs: "matrix": every demonstration in every test scenario of the action, plus, in the
+            query scenarios, the seed (their difficulty) and each fix in the query scenario it was
+            made in (what `reachability` needs); "figures": the seed in every scenario and every
+            other demonstration in its own query scenario only (what the recordings and figures
+            show; the stored `resolved_poses` table).
+        batch_rows: rows per yielded batch (memory bound; the answer does not depend on it).
 
     Raises:
         ValidationError: a scenario lacking a landmark a demonstration's steps reference.
@@ -433,7 +453,7 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
     d = demos.filter(pl.col("action_id") == action_id)
     sc = scenarios.filter(pl.col("action_id") == action_id)
     if d.height == 0 or sc.height == 0:
-        return pl.DataFrame(schema=RESOLVED_COLUMNS)
+        return
     scenario_ids = sc["scenario_id"].unique(maintain_order=True).to_list()
     poses_by_landmark = {}
     for (lid,), part in sc.group_by(["landmark_id"], maintain_order=True):
@@ -448,29 +468,61 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
         arr = part.select(POSE).to_numpy()
         poses_by_landmark[lid] = arr[[index[s] for s in scenario_ids]]
     n_s = len(scenario_ids)
-    names = {"demo_id": [], "arm": [], "step_id": []}
-    codes = {"demo_id": [], "arm": [], "step_id": []}
-    scen_code, index_code, poses = [], [], []
-    arm_names = {"left": 0, "right": 1}
-    names["arm"] = ["left", "right"]
     purpose = sc.unique("scenario_id", keep="first").select("scenario_id", "purpose")
     kinds = dict(purpose.iter_rows())
     test_idx = np.array([i for i, sid in enumerate(scenario_ids) if kinds.get(sid) == "test"], dtype=np.int64)
+    if pairs == "figures":
+        test_idx = np.zeros(0, dtype=np.int64)
     position = {sid: i for i, sid in enumerate(scenario_ids)}
     seed = _seed_id(d, sc)
     own = dict(d.select("demo_id", "task_scenario_id").unique("demo_id").iter_rows())
+    arm_names = {"left": 0, "right": 1}
+    scenario_series = pl.Series(scenario_ids, dtype=pl.String)
+    arm_series = pl.Series(["left", "right"], dtype=pl.String)
+    batch: list[tuple[str, list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    rows = 0
+
+    def flush() -> pl.DataFrame:
+        demo_names = pl.Series([b[0] for b in batch], dtype=pl.String)
+        step_names = pl.Series([i for b in batch for i in b[1]], dtype=pl.String)
+        demo_code, step_code, arm_code, index_code, scen_code, pose_parts = [], [], [], [], [], []
+        step0 = 0
+        for k, (_demo_id, step_ids, arms, index_in_arm, idx, absolute) in enumerate(batch):
+            n, m = len(step_ids), len(idx)
+            demo_code.append(np.full(m * n, k, dtype=np.int32))
+            step_code.append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), m))
+            arm_code.append(np.tile(arms, m))
+            index_code.append(np.tile(index_in_arm, m))
+            scen_code.append(np.repeat(idx.astype(np.int32), n))
+            pose_parts.append(absolute.reshape(-1, 7))
+            step0 += n
+        pose = np.concatenate(pose_parts)
+        frame = pl.DataFrame(
+            {
+                "action_id": pl.repeat(action_id, len(pose), dtype=pl.String, eager=True),
+                "demo_id": demo_names.gather(pl.Series(np.concatenate(demo_code))),
+                "scenario_id": scenario_series.gather(pl.Series(np.concatenate(scen_code))),
+                "arm": arm_series.gather(pl.Series(np.concatenate(arm_code))),
+                "step_index": np.concatenate(index_code),
+                "step_id": step_names.gather(pl.Series(np.concatenate(step_code))),
+                **{c: pose[:, k] for k, c in enumerate(POSE)},
+            }
+        )
+        return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
+
     for demo_id, demo in demonstration_objects(d).items():
-        # test scenarios for every demonstration; query scenarios for the seed (difficulty) and,
-        # for a fix, the query scenario it was made in
+        # test scenarios for every demonstration ("matrix"); query scenarios for the seed
+        # (difficulty) and, for a fix, the query scenario it was made in
         if demo_id == seed:
             idx = np.arange(n_s)
         else:
             mine = [position[own[demo_id]]] if own.get(demo_id) in position else []
             idx = np.sort(np.concatenate([test_idx, np.array(mine, dtype=np.int64)]))
+        if len(idx) == 0:
+            continue
         absolute = resolve_demo(demo, {k: v[idx] for k, v in poses_by_landmark.items()})  # (S', n, 7)
         flat = demo.all_steps
-        n = len(flat)
-        m = len(idx)
+        n, m = len(flat), len(idx)
         if absolute.ndim == 2:
             absolute = np.broadcast_to(absolute, (m, n, 7))
         arms = np.array([arm_names[str(s.arm)] for s in flat], dtype=np.int32)
@@ -478,29 +530,19 @@ def build_resolved_poses(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id
         for arm in (0, 1):
             sel = arms == arm
             index_in_arm[sel] = np.arange(int(sel.sum()))
-        step0 = len(names["step_id"])
-        names["step_id"].extend(s.id for s in flat)
-        names["demo_id"].append(demo_id)
-        codes["demo_id"].append(np.full(m * n, len(names["demo_id"]) - 1, dtype=np.int32))
-        codes["arm"].append(np.tile(arms, m))
-        codes["step_id"].append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), m))
-        index_code.append(np.tile(index_in_arm, m))
-        scen_code.append(np.repeat(idx.astype(np.int32), n))
-        poses.append(absolute.reshape(-1, 7))
-    pose = np.concatenate(poses)
+        batch.append((demo_id, [s.id for s in flat], arms, index_in_arm, idx, absolute))
+        rows += m * n
+        if rows >= batch_rows:
+            yield flush()
+            batch, rows = [], 0
+    if batch:
+        yield flush()
 
-    def gather(values: list[str], idx: list[np.ndarray]) -> pl.Series:
-        return pl.Series(values, dtype=pl.String).gather(pl.Series(np.concatenate(idx)))
 
-    frame = pl.DataFrame(
-        {
-            "action_id": pl.repeat(action_id, len(pose), dtype=pl.String, eager=True),
-            "demo_id": gather(names["demo_id"], codes["demo_id"]),
-            "scenario_id": gather(scenario_ids, scen_code),
-            "arm": gather(names["arm"], codes["arm"]),
-            "step_index": np.concatenate(index_code),
-            "step_id": gather(names["step_id"], codes["step_id"]),
-            **{c: pose[:, k] for k, c in enumerate(POSE)},
-        }
-    )
-    return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
+def build_resolved_poses(
+    demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, *, pairs: Pairs = "matrix"
+) -> pl.DataFrame:
+    """Every batch of `resolved_batches` in one table (small studies and tests; the assets
+    stream the batches)."""
+    frames = list(resolved_batches(demos, scenarios, action_id, pairs=pairs))
+    return pl.concat(frames) if frames else pl.DataFrame(schema=RESOLVED_COLUMNS)

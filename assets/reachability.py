@@ -17,12 +17,12 @@ where the worker made it?), see `assets.projections.build_resolved_poses`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import polars as pl
 
-__all__ = ["REACHABILITY_COLUMNS", "build_reachability", "robot_of_action", "seed_of_action"]
+__all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
 
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
 REACHABILITY_COLUMNS = {
@@ -75,29 +75,61 @@ def seed_of_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str)
     return cand["demo_id"].sort()[0] if cand.height else None
 
 
-def build_reachability(
-    resolved: pl.DataFrame, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, reachable: ReachFn
-) -> pl.DataFrame:
-    """Args:
-    resolved: `resolved_poses` rows of the action.
-    demos, scenarios: the projection tables.
-    reachable: the engine for the action's robot, called once per arm on the distinct poses.
-    """
-    if resolved.height == 0:
-        return pl.DataFrame(schema=REACHABILITY_COLUMNS)
-    # Distinct poses per arm solved once (exact float equality, which resolution yields for
-    # base-frame steps and for steps a fix left unchanged): rows keyed by a 64-bit row hash,
-    # verified exactly; on a hash collision the exact (slower) byte-wise unique is used.
+CACHE_CAP = 4_000_000  # distinct poses per arm remembered across batches (~260 MB at most)
+
+
+class PoseCache:
+    """Engine answers of poses seen more than once in a batch, remembered for later batches (a
+    fix's unchanged steps resolve to the seed's exact poses, base-frame steps repeat in every
+    scenario), keyed by a 64-bit row hash and verified exactly; bounded by `cap` rows."""
+
+    def __init__(self, cap: int = CACHE_CAP) -> None:
+        self.cap = cap
+        self.hashes = np.zeros(0, dtype=np.uint64)
+        self.poses = np.zeros((0, 7))
+        self.ok = np.zeros(0, dtype=bool)
+        self.solved = 0  # distinct poses sent to the engine
+
+    def reachable(self, pose: np.ndarray, solve: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """(N,) bool for (N, 7) base-frame poses, solving only the distinct ones not cached."""
+        first, inverse = _distinct_rows(pose)
+        uniq = pose[first]
+        h = pl.DataFrame(uniq, schema=POSE).hash_rows(seed=0).to_numpy()
+        pos = np.searchsorted(self.hashes, h)
+        hit = pos < len(self.hashes)
+        hit[hit] = self.hashes[pos[hit]] == h[hit]
+        hit[hit] = (self.poses[pos[hit]] == uniq[hit]).all(axis=1)
+        ok = np.zeros(len(uniq), dtype=bool)
+        ok[hit] = self.ok[pos[hit]]
+        new = np.flatnonzero(~hit)
+        if len(new):
+            ok[new] = np.asarray(solve(uniq[new]), dtype=bool)
+            self.solved += len(new)
+            shared = new[np.bincount(inverse, minlength=len(uniq))[new] >= 2]
+            room = self.cap - len(self.hashes)
+            if len(shared) and room > 0:
+                _u, keep = np.unique(h[shared], return_index=True)
+                add = shared[keep][: room]
+                add = add[~np.isin(h[add], self.hashes)]  # a hash collision stays uncached
+                hashes = np.concatenate([self.hashes, h[add]])
+                order = np.argsort(hashes, kind="stable")
+                self.hashes = hashes[order]
+                self.poses = np.concatenate([self.poses, uniq[add]])[order]
+                self.ok = np.concatenate([self.ok, ok[add]])[order]
+        return ok[inverse]
+
+
+def _counts(resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCache]) -> pl.DataFrame:
     pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
     ok = np.zeros(len(pose), dtype=bool)
-    for name in resolved["arm"].unique().sort().to_list():
-        sel = np.flatnonzero((resolved["arm"] == name).to_numpy())
-        first, inverse = _distinct_rows(pose[sel])
-        ok[sel] = np.asarray(reachable(str(name), pose[sel][first]), dtype=bool)[inverse]
-    miss = ~ok
-    counts = (
+    arm_col = resolved["arm"]
+    for name in arm_col.unique().sort().to_list():
+        sel = np.flatnonzero((arm_col == name).to_numpy())
+        cache = caches.setdefault(str(name), PoseCache())
+        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable(arm, p))
+    return (
         resolved.select("demo_id", "scenario_id", "arm")
-        .with_columns(miss=pl.Series(miss))
+        .with_columns(miss=pl.Series(~ok))
         .group_by("demo_id", "scenario_id")
         .agg(
             unreachable_left=(pl.col("miss") & (pl.col("arm") == "left")).sum().cast(pl.Int64),
@@ -105,6 +137,29 @@ def build_reachability(
             unreachable_total=pl.col("miss").sum().cast(pl.Int64),
         )
     )
+
+
+def build_reachability(
+    resolved: pl.DataFrame | Iterable[pl.DataFrame],
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    reachable: ReachFn,
+) -> pl.DataFrame:
+    """Args:
+    resolved: `resolved_poses` rows of the action (`pairs="matrix"`), one table or batches of
+        whole demonstrations (`assets.projections.resolved_batches`): each batch is solved and
+        reduced to its pair counts before the next is made, so memory is bounded by a batch.
+    demos, scenarios: the projection tables.
+    reachable: the engine for the action's robot, called per arm and batch on the distinct poses
+        not already answered (`PoseCache`).
+    """
+    batches = [resolved] if isinstance(resolved, pl.DataFrame) else resolved
+    caches: dict[str, PoseCache] = {}
+    parts = [_counts(b, reachable, caches) for b in batches if b.height]
+    if not parts:
+        return pl.DataFrame(schema=REACHABILITY_COLUMNS)
+    counts = pl.concat(parts)
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
     strata = (

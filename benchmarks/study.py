@@ -1,6 +1,14 @@
 """`pbd bench study`: import the 2014 study and materialize the whole analysis graph on it, timed
 per asset, against the target (<= 60 s for import + graph on 2 cores).
 
+With `--workers N ...`: for each crowd size, a simulated crowd study (`pbd study simulate --study
+crowd --workers N`) then the whole graph, each in a fresh child process, reporting wall and CPU
+seconds and peak RSS for the simulation, per asset and in total, against issue 7's scale target
+(3,100 workers: simulate + materialize <= 10 min on 2 cores, peak memory <= 4 GB, cost linear
+in workers: CPU seconds per worker printed for each size). Per-asset peak RSS is the
+materializing process's high-water mark when the asset finished (a running maximum: an asset
+that raises it is the one that needed the memory).
+
 Baseline measured in the same run: resolving steps one (demonstration, scenario) pair at a time
 with `pbd_model.action.resolve` (the loop a user would write) on a random sample of pairs,
 extrapolated to the full matrix, against the batched `resolved_poses` asset. Wall and CPU
@@ -23,6 +31,9 @@ import numpy as np
 __all__ = ["register", "run_study_benchmark"]
 
 TARGET_S = 60.0  # [s] import + materialize on 2 cores (issue 6)
+SCALE_TARGET_S = 600.0  # [s] simulate + materialize 3,100 workers on 2 cores (issue 7)
+SCALE_TARGET_RSS_MB = 4096.0  # [MB] peak memory of either process (issue 7)
+SCALE_TARGET_WORKERS = 3100
 BASELINE_PAIRS = 300  # (demonstration, scenario) pairs resolved one at a time for the baseline
 
 
@@ -104,8 +115,166 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
             shutil.rmtree(data, ignore_errors=True)
 
 
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+def _child_main(argv: list[str]) -> int:
+    """`python -m benchmarks.study simulate|materialize DATA OUT.json [WORKERS SEED]`: one timed
+    step in its own process (its own peak RSS), figures written to OUT.json."""
+    kind, data, out = argv[0], Path(argv[1]), Path(argv[2])
+    w0, c0 = time.perf_counter(), _cpu()
+    result: dict = {}
+    if kind == "simulate":
+        from pipelines.cli import main as pbd_main
+
+        with contextlib.redirect_stdout(sys.stderr):
+            code = pbd_main(
+                [
+                    "study",
+                    "simulate",
+                    "--data",
+                    str(data),
+                    "--study",
+                    "crowd",
+                    "--workers",
+                    argv[3],
+                    "--seed",
+                    argv[4],
+                ]
+            )
+        if code != 0:
+            return code
+    else:
+        from pipelines.commands.materialize import materialize
+
+        last = [w0, c0]
+        assets = []
+
+        def progress(asset: str, rows: int, seconds: float) -> None:
+            w, c = time.perf_counter(), _cpu()
+            assets.append(
+                {
+                    "asset": asset,
+                    "rows": rows,
+                    "seconds": round(seconds, 3),
+                    "cpu_s": round(c - last[1], 3),
+                    "peak_rss_mb": round(_peak_rss_mb(), 1),
+                }
+            )
+            last[:] = [w, c]
+            print(f"  {asset:<26} {rows:>10} rows {seconds:>7.2f} s", file=sys.stderr, flush=True)
+
+        summary = materialize(data, progress=progress)
+        result["assets"] = assets
+        result["checks_passed"] = all(ok for _n, ok in summary.checks)
+    result.update(
+        wall_s=round(time.perf_counter() - w0, 2),
+        cpu_s=round(_cpu() - c0, 2),
+        peak_rss_mb=round(_peak_rss_mb(), 1),
+    )
+    out.write_text(json.dumps(result))
+    return 0
+
+
+def _child(args: list[str]) -> dict:
+    import subprocess
+
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+        out = Path(f.name)
+    try:
+        cmd = [sys.executable, "-m", "benchmarks.study", args[0], args[1], str(out), *args[2:]]
+        proc = subprocess.run(cmd, stdout=sys.stderr, check=False)
+        if proc.returncode != 0:
+            raise SystemExit(f"pbd bench study: {' '.join(args[:1])} failed with exit code {proc.returncode}")
+        return json.loads(out.read_text())
+    finally:
+        out.unlink(missing_ok=True)
+
+
+def run_scale_benchmark(workers: list[int], *, seed: int = 0, keep: Path | None = None) -> dict:
+    """Simulate + materialize for each crowd size in fresh folders (under `keep` when given, else
+    temporary and removed), each step in a child process; the figures per size."""
+    sizes = []
+    for n in workers:
+        data = (keep / f"workers-{n}") if keep else Path(tempfile.mkdtemp(prefix=f"pbd-bench-{n}-"))
+        if keep and data.exists():
+            shutil.rmtree(data)
+        try:
+            print(f"{n} workers: simulating ...", file=sys.stderr, flush=True)
+            sim = _child(["simulate", str(data), str(n), str(seed)])
+            print(f"{n} workers: materializing ...", file=sys.stderr, flush=True)
+            mat = _child(["materialize", str(data)])
+        finally:
+            if not keep:
+                shutil.rmtree(data, ignore_errors=True)
+        total_wall = sim["wall_s"] + mat["wall_s"]
+        total_cpu = sim["cpu_s"] + mat["cpu_s"]
+        peak = max(sim["peak_rss_mb"], mat["peak_rss_mb"])
+        sizes.append(
+            {
+                "workers": n,
+                "simulate": sim,
+                "materialize": mat,
+                "total_wall_s": round(total_wall, 2),
+                "total_cpu_s": round(total_cpu, 2),
+                "cpu_s_per_worker": round(total_cpu / n, 4),
+                "peak_rss_mb": peak,
+                "meets_target": (total_wall <= SCALE_TARGET_S and peak <= SCALE_TARGET_RSS_MB)
+                if n >= SCALE_TARGET_WORKERS
+                else None,
+            }
+        )
+    return {
+        "target_s": SCALE_TARGET_S,
+        "target_rss_mb": SCALE_TARGET_RSS_MB,
+        "target_workers": SCALE_TARGET_WORKERS,
+        "sizes": sizes,
+    }
+
+
+def _print_scale(out: dict) -> None:
+    for z in out["sizes"]:
+        sim, mat = z["simulate"], z["materialize"]
+        print(f"workers {z['workers']}")
+        print(
+            f"  simulate      {sim['wall_s']:8.2f} s wall {sim['cpu_s']:8.2f} s cpu "
+            f"{sim['peak_rss_mb']:8.0f} MB peak"
+        )
+        print(
+            f"  materialize   {mat['wall_s']:8.2f} s wall {mat['cpu_s']:8.2f} s cpu "
+            f"{mat['peak_rss_mb']:8.0f} MB peak"
+        )
+        for a in mat["assets"]:
+            print(
+                f"    {a['asset']:<26} {a['rows']:>10} rows {a['seconds']:>8.2f} s {a['cpu_s']:>8.2f} s cpu "
+                f"{a['peak_rss_mb']:>7.0f} MB"
+            )
+        verdict = (
+            ""
+            if z["meets_target"] is None
+            else (
+                f" (target <= {out['target_s']:.0f} s and <= {out['target_rss_mb']:.0f} MB: "
+                f"{'met' if z['meets_target'] else 'NOT met'})"
+            )
+        )
+        print(
+            f"  total         {z['total_wall_s']:8.2f} s wall {z['total_cpu_s']:8.2f} s cpu "
+            f"{z['peak_rss_mb']:8.0f} MB peak, {z['cpu_s_per_worker']:.4f} cpu s per worker{verdict}"
+        )
+
+
 def _run(args: argparse.Namespace) -> int:
     from pipelines.paths import dataset_2014_dir
+
+    if args.workers:
+        out = run_scale_benchmark(args.workers, seed=args.seed, keep=Path(args.data) if args.data else None)
+        _print_scale(out)
+        if args.json:
+            print(json.dumps(out))
+        return 0 if all(z["meets_target"] is not False for z in out["sizes"]) else 1
 
     dataset = Path(args.dataset) if args.dataset else dataset_2014_dir()
     if not (dataset / "seed" / "1" / "Action1.bag").is_file():
@@ -134,9 +303,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "study",
         help="import the 2014 study and materialize every analysis, timed per asset",
-        description="Example: pbd bench study --json",
+        description="Example: pbd bench study --json; pbd bench study --workers 31 310 3100",
     )
     p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     p.add_argument("--dataset", help="the 2014 study folder (default $CROWD_PBD_2014)")
     p.add_argument("--data", help="data directory to fill (default: a temporary folder, removed after)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        nargs="+",
+        metavar="N",
+        help="simulated crowd sizes instead of the 2014 import (e.g. 31 310 3100; issue 7's scale target)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="simulation seed with --workers")
     p.set_defaults(func=_run)
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main(sys.argv[1:]))
