@@ -2,6 +2,9 @@
 
 Every edit carries a `gesture_id`: the edits one user gesture makes together share it (grouping
 three poses is three `StepFrameChanged` with one gesture id), so effort counts gestures.
+Every edit also carries `derived_from`: null for an edit recorded live (a GUI gesture, a PbD+A
+command), else the source it was reconstructed from (the 2014 import derives a fix's edits from
+the final bag, e.g. `experiment7/Action4.bag`, since the bags keep only the result).
 """
 
 from __future__ import annotations
@@ -34,6 +37,10 @@ class StepMoved(Event):
     qz: Annotated[float, ""]
     qw: Annotated[float, ""]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    derived_from: Annotated[
+        str | None,
+        "the source this edit was reconstructed from, e.g. experiment7/Action4.bag; null if recorded live",
+    ] = None
 
 
 @event_type(stream="demo_id", keys=("demo_id", "step_id"),
@@ -59,6 +66,10 @@ class StepFrameChanged(Event):
     qw: Annotated[float, ""]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
     frame_step_id: Annotated[str | None, "the step (same arm) when frame is step, else null"] = None
+    derived_from: Annotated[
+        str | None,
+        "the source this edit was reconstructed from, e.g. experiment7/Action4.bag; null if recorded live",
+    ] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
         return frame_problems(self.frame, self.frame_landmark_id, self.frame_step_id, self.step_id)
@@ -84,6 +95,10 @@ class StepDuplicated(Event):
     step_id: Annotated[str, "the source step"]
     new_step_id: Annotated[str, "the copy's id, new in the demonstration"]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    derived_from: Annotated[
+        str | None,
+        "the source this edit was reconstructed from, e.g. experiment7/Action4.bag; null if recorded live",
+    ] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
         if self.new_step_id == self.step_id:
@@ -101,6 +116,10 @@ class StepDeleted(Event):
     demo_id: Annotated[str, "the demonstration"]
     step_id: Annotated[str, "the step removed"]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    derived_from: Annotated[
+        str | None,
+        "the source this edit was reconstructed from, e.g. experiment7/Action4.bag; null if recorded live",
+    ] = None
 
 
 @event_type(
@@ -115,6 +134,10 @@ class StepsReordered(Event):
     arm: Annotated[Arm, "left | right"]
     step_ids: Annotated[tuple[str, ...], "list<string>: every step of the arm, in the new order"]
     gesture_id: Annotated[str, "the gesture this edit belongs to"]
+    derived_from: Annotated[
+        str | None,
+        "the source this edit was reconstructed from, e.g. experiment7/Action4.bag; null if recorded live",
+    ] = None
 
     def _check(self) -> list[tuple[str, object, str]]:
         if len(set(self.step_ids)) != len(self.step_ids):

@@ -23,7 +23,8 @@ class ScenarioSampled(Event):
 
     `sampler_settings_json` is a JSON object of the sampler's settings (query it with DuckDB's
     json functions: `sampler_settings_json->>'$.max_tries'`); `seed` is the random seed that,
-    with those settings, reproduces the scenario.
+    with those settings, reproduces the scenario; null when the scenario was not drawn by this
+    code (imported or hand-picked scenarios have no random seed).
     """
 
     scenario_id: Annotated[str, "the scenario's id (its stream)"]
@@ -35,7 +36,7 @@ class ScenarioSampled(Event):
     ]
     sampler: Annotated[str, "the sampler's name, e.g. uniform-table or imported"]
     sampler_settings_json: Annotated[str, "JSON object of the sampler's settings"]
-    seed: Annotated[int, "the random seed"]
+    seed: Annotated[int | None, "the random seed; null when there is none (imported scenarios)"]
     seed_demo_id: Annotated[str | None, "the seed demonstration difficulty refers to"] = None
     difficulty: Annotated[int | None, "number of seed poses unreachable here; null if unknown"] = None
     unreachable_step_ids: Annotated[tuple[str, ...], "list<string>: the seed's unreachable steps"] = ()

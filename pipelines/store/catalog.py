@@ -103,7 +103,8 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
         files = by_type.get(t, [])
         all_files += files
         if files:
-            body = f"SELECT * FROM read_parquet({_file_list(files)}){cut}"  # one schema per type
+            # union_by_name: files written before a nullable column was added lack it (null there)
+            body = f"SELECT * FROM read_parquet({_file_list(files)}, union_by_name = true){cut}"
         else:
             body = _empty(ENVELOPE_COLUMNS + cls.columns)
         con.execute(f"CREATE VIEW {cls.view_name} AS {body}")

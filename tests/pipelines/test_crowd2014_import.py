@@ -312,15 +312,39 @@ def test_skip_bad_drops_what_depends_on_a_bad_seed_and_reports_it(dataset_2014: 
     assert len(tests_of_2) == 500 and all(s.seed_demo_id is None for s in tests_of_2)
 
 
-def test_success_tests_become_physical_executions_or_are_reported(plan: ImportPlan) -> None:
-    """Once `ExecutionFinished` accepts unknown demo and scenario ids (the files name neither),
-    every non-empty cell is one physical execution; until then the report says why not."""
-    columns = {c.name: c for c in ExecutionFinished.columns}
-    if columns["demo_id"].nullable and columns["scenario_id"].nullable:
-        assert plan.executions == 144 + 30 + 30  # task1: 150 cells, 6 empty (not run)
-        env = _envelope(plan, "crowd-pbd-2014:ExecutionFinished:"
-                              "experimentTesting/graphing/task1/s_d/test4/rank1")
-        assert (env.event.outcome, env.event.source, env.event.rank) == ("success", "physical", 1)
-    else:
-        assert plan.executions == 0
-        assert sum("task" in n and "not imported" in n for n in plan.notes) == 3
+def test_success_tests_become_physical_executions(plan: ImportPlan,
+                                                   dataset_2014: Path) -> None:
+    """Every non-empty cell of task{1,2,3}.txt is one physical execution (empty: not run); the
+    files record action, score, test number and rank, neither the demonstration nor the layout."""
+    runs = _events(plan, ExecutionFinished)
+    assert plan.executions == len(runs) == 144 + 30 + 30  # task1: 150 cells, 6 empty (not run)
+    assert {(e.source, e.demo_id, e.scenario_id, e.study_id) for e in runs} == {
+        ("physical", None, None, "crowd-pbd-2014")}
+    per_cell = Counter((e.action_id, e.score, e.test_number) for e in runs)
+    for a, ranks in ((1, 5), (2, 1), (3, 1)):
+        cells = {k: n for k, n in per_cell.items() if k[0] == f"crowd-pbd-2014/action{a}"}
+        assert len(cells) == 30  # 3 scores x 10 tests, each with up to `ranks` outcomes
+        assert {k[2] for k in cells} == set(range(1, 11))
+        assert max(cells.values()) == ranks
+    # spot check against the file: task1's 9th row "9,1,1,0,," (s_o test 9): ranks 4, 5 not run
+    row9 = {e.rank: e.outcome for e in runs
+            if (e.action_id, e.score, e.test_number) == ("crowd-pbd-2014/action1", "s_o", 9)}
+    assert row9 == {1: "success", 2: "success", 3: "failure"}
+    assert "9,1,1,0,," in (dataset_2014 / "experimentTesting/graphing/task1.txt").read_text()
+    env = _envelope(plan, "crowd-pbd-2014:ExecutionFinished:"
+                          "experimentTesting/graphing/task1/s_d/test4/rank1")
+    assert (env.event.outcome, env.event.source, env.event.rank) == ("success", "physical", 1)
+    top1 = Counter((e.action_id[-1], e.score) for e in runs
+                   if e.rank == 1 and e.outcome == "success")
+    assert top1 == {("1", "s_o"): 6, ("1", "s_d"): 9, ("1", "s_c"): 4, ("2", "s_o"): 7,
+                    ("2", "s_d"): 6, ("2", "s_c"): 5, ("3", "s_o"): 7, ("3", "s_d"): 6,
+                    ("3", "s_c"): 5}
+
+
+def test_derived_edits_name_their_bag_and_imported_scenarios_have_no_seed(
+        plan: ImportPlan) -> None:
+    edits = [e for e in (e.event for e in plan.envelopes)
+             if isinstance(e, StepMoved | StepFrameChanged)]
+    assert edits and all(e.derived_from == f"{e.demo_id}.bag" for e in edits)
+    assert any(e.derived_from == "experiment7/Action4.bag" for e in edits)
+    assert {s.seed for s in _events(plan, ScenarioSampled)} == {None}

@@ -160,15 +160,6 @@ class ImportPlan:
         return dict(Counter(e.event_type for e in self.envelopes))
 
 
-def _has_field(cls: type[Event], name: str) -> bool:
-    """Whether the event type has payload column `name` (the vocabulary may gain columns)."""
-    return any(c.name == name for c in cls.columns)
-
-
-def _nullable(cls: type[Event], name: str) -> bool:
-    return any(c.name == name and c.nullable for c in cls.columns)
-
-
 def _utc(ns: int) -> dt.datetime:
     return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC)
 
@@ -308,7 +299,7 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
                                  f"{len(seed_action.steps)}: added or removed steps are not "
                                  "derivable from the final state")
     lm_pose = dict(zip(scenario.landmark_names, scenario.poses, strict=True))
-    extra = {"derived_from": f"{demo}.bag"} if _has_field(StepMoved, "derived_from") else {}
+    source = f"{demo}.bag"  # derived_from: the fix's final bag, e.g. experiment7/Action4.bag
     pairs = [(seed_step.arm(arm), fix_step.arm(arm), arm, fix_step.index)
              for seed_step, fix_step in zip(seed_action.steps, fix.steps, strict=True)
              for arm in ARMS]
@@ -339,7 +330,7 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
         frame_events[row] = StepFrameChanged(
             demo_id=demo, step_id=ids.step_id(arm, index), frame=new_frame[0],
             frame_landmark_id=new_frame[1], **_pose_fields(current[row]),
-            gesture_id=f"{demo}/derived/{ids.step_id(arm, index)}/frame", **extra)
+            gesture_id=f"{demo}/derived/{ids.step_id(arm, index)}/frame", derived_from=source)
     if problems:
         raise BagError(fix.path, "; ".join(f"{f}={v!r}: {r}" for f, v, r in problems), problems)
     moved = _moved(current, final)
@@ -354,7 +345,7 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
         if moved[row]:
             events.append((StepMoved(
                 demo_id=demo, step_id=sid, **_pose_fields(final[row]),
-                gesture_id=f"{demo}/derived/{sid}", **extra), f"{demo}/{sid}"))
+                gesture_id=f"{demo}/derived/{sid}", derived_from=source), f"{demo}/{sid}"))
     return events
 
 
@@ -365,7 +356,7 @@ def _scenario_event(scenario: ScenarioFile, scenario_id: str, seed: int, purpose
         scenario_id=scenario_id, action_id=ids.action_id(seed), purpose=purpose,
         landmarks=_landmark_poses(scenario.landmark_names, scenario.poses, scenario.dims),
         sampler="imported", sampler_settings_json=json.dumps(settings, sort_keys=True),
-        seed=None if _nullable(ScenarioSampled, "seed") else 0,
+        seed=None,  # no random seed: the scenarios were drawn by the 2014 code
         seed_demo_id=ids.seed_id(seed) if seed_known else None, difficulty=None,
         study_id=STUDY_ID)
 
@@ -502,29 +493,23 @@ def _read_checked(path: Any, seed_action: BagAction) -> ScenarioFile:
 
 def _execution_events(b: _Builder, task: int, rows: tuple[SuccessTestRow, ...],
                       when: dt.datetime) -> int:
-    if not (_nullable(ExecutionFinished, "demo_id") and _nullable(ExecutionFinished,
-                                                                   "scenario_id")):
-        b.notes.append(f"{b.study.relative(b.study.success_tests(task))}: not imported: "
-                       "ExecutionFinished requires demo_id and scenario_id, which the "
-                       "success-test files do not record")
-        return 0
-    extra_action = _has_field(ExecutionFinished, "action_id")
-    extra_test = _has_field(ExecutionFinished, "test_number")
+    """One `ExecutionFinished` (source physical) per non-empty cell of task{task}.txt.
+
+    The files record action, score, test number and rank, but neither the demonstration run
+    nor the physical test layout: `demo_id` and `scenario_id` are null (not recorded), and
+    `action_id` / `test_number` identify the test. An empty cell is a test not run: no event.
+    """
     n = 0
     for row in rows:
         for rank, outcome in enumerate(row.outcomes, start=1):
             if outcome is None:
                 continue  # an empty cell: this test was not run
             eid = ids.execution_id(task, row.score, row.test_number, rank)
-            kwargs: dict[str, Any] = {}
-            if extra_action:
-                kwargs["action_id"] = ids.action_id(task)
-            if extra_test:
-                kwargs["test_number"] = row.test_number
             b.emit(ExecutionFinished(
                 execution_id=eid, demo_id=None, scenario_id=None,
+                action_id=ids.action_id(task), test_number=row.test_number,
                 outcome="success" if outcome else "failure", score=row.score, rank=rank,
-                source="physical", study_id=STUDY_ID, **kwargs),
+                source="physical", study_id=STUDY_ID),
                 eid, when, ActorKind.ROBOT, _ROBOT_ACTOR)
             n += 1
     return n
