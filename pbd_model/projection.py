@@ -3,8 +3,13 @@
 `project(events, as_of=N)` replays `RecordedEvent`s (in seq order, those with seq <= N) into the
 domain's own values, so a demonstration folded from its events equals the `Demonstration` the
 domain API (`pbd_model.action`, `pbd_model.adaptation`) builds from the same gestures:
-- `DemonstrationStarted`: landmarks from its scene (`LandmarksObserved` of `scene_id`), else
-  its parent's; with a `parent_demo_id` it starts with the parent's steps as of that seq.
+- `DemonstrationStarted`: with a `parent_demo_id` it starts with the parent's steps as of that
+  seq and the parent's landmarks, plus those of its own scene (`LandmarksObserved` of
+  `scene_id`) whose ids the parent lacks; without a parent, its scene's landmarks. Decision on a
+  landmark id both know: the parent's pose is kept, as the domain does
+  (`pbda_study._Session`): the inherited steps were recorded relative to the parent's
+  landmarks, and `Demonstration.landmarks` is the recorded scene. The child's own scene stays
+  in `Projection.scenes[scene_id]` (resolve a fix in the scene it was made in with it).
 - `StepRecorded`: a `Step` appended to its arm. Frames: base, landmark (`frame_landmark_id`),
   step (`frame_step_id`) and previous, which is bound to the step then last on that arm, as a
   `FrameRef.step` (so, as in the domain, it survives reorder).
@@ -317,12 +322,12 @@ class _Fold:
         parent = self.demos.get(e.parent_demo_id) if e.parent_demo_id else None
         if e.parent_demo_id and parent is None:
             raise self._error(rec, "parent_demo_id", e.parent_demo_id, "no such demonstration")
-        if e.scene_id is not None:
-            if e.scene_id not in self.scenes:
-                raise self._error(rec, "scene_id", e.scene_id, "no such scene")
-            landmarks = self.scenes[e.scene_id]
-        else:
-            landmarks = parent.landmarks if parent is not None else ()
+        if e.scene_id is not None and e.scene_id not in self.scenes:
+            raise self._error(rec, "scene_id", e.scene_id, "no such scene")
+        scene = self.scenes[e.scene_id] if e.scene_id is not None else ()
+        inherited = parent.landmarks if parent is not None else ()
+        known = {lm.id for lm in inherited}
+        landmarks = inherited + tuple(lm for lm in scene if lm.id not in known)
         meta = DemonstrationState(e.demo_id, e.action_id, e.robot, e.provider, e.parent_demo_id,
                                   e.scene_id, e.task_id, e.study_id, rec.seq, rec.seq, None)
         d = _Demo(meta, landmarks, last_seq=rec.seq)

@@ -73,9 +73,6 @@ def test_the_events_depend_only_on_the_seed():
     assert [e.occurred_at for e in a] != [e.occurred_at for e in c]
 
 
-@pytest.mark.xfail(strict=True, raises=Exception, reason=(
-    "pbd_model.projection takes a child demonstration's landmarks from its scene instead of its parent's "
-    "plus its scene's: scenario 2's PbD+A target (steps relative to box1, scene with only the toy) fails"))
 def test_folding_the_events_gives_the_scripted_demonstrations():
     from pbd_model.projection import project
 
@@ -83,7 +80,10 @@ def test_folding_the_events_gives_the_scripted_demonstrations():
     _, sessions = write_pbda_study(store, expert_trials=1, novices=0)
     proj = project(store.read())
     for s in sessions:
-        assert proj.demonstration(s.demo_id).is_close(s.program.demonstration), s.demo_id
+        folded = proj.demonstration(s.demo_id)
+        assert folded.is_close(s.program.demonstration), s.demo_id
+        # a child's landmarks: its parent's, plus those of its own scene the parent lacks
+        assert folded.landmarks == s.program.demonstration.landmarks, s.demo_id
 
 
 def test_the_study_command_entry_point_reports_the_table_i_check():
