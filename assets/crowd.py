@@ -193,10 +193,11 @@ def _demo_scores(
     )
     s_o = np.full(n, np.nan)
     if fixes.height:
+        where = {x: i for i, x in enumerate(crowd)}  # (not list.index: quadratic in the crowd)
         f = fixes.filter(pl.col("demo_id").is_in(crowd)).unique("demo_id", keep="last")
         for (scale,), part in f.group_by(["confidence_scale"]):
             vals = scoring.s_o(part["confidence"].to_numpy(), scale)
-            idx = [crowd.index(x) for x in part["demo_id"].to_list()]
+            idx = [where[x] for x in part["demo_id"].to_list()]
             s_o[idx] = vals
     return {"s_o": s_o, "s_d": s_d, "s_c": s_c}
 

@@ -32,6 +32,7 @@ __all__ = [
     "build_resolved_poses",
     "build_scenarios",
     "demonstration_objects",
+    "iter_demonstration_objects",
     "resolved_batches",
 ]
 
@@ -339,21 +340,14 @@ def build_scenarios(sampled: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def demonstration_objects(
+def iter_demonstration_objects(
     demos: pl.DataFrame, landmarks: Mapping[str, Landmark] | None = None
-) -> dict[str, Demonstration]:
-    """Domain `Demonstration`s from the `demonstrations` table (for resolution and scoring).
-
-    Args:
-        demos: rows of `build_demonstrations`.
-        landmarks: landmark id -> Landmark of the recorded scene; a placeholder landmark (zero
-            dims, identity pose) is used for referenced ids not given, which resolution in a
-            scenario never reads (the scenario places every landmark).
-    """
-    out = {}
+) -> Iterator[tuple[str, Demonstration]]:
+    """(demo id, domain `Demonstration`) of the `demonstrations` table, in demo id order (see
+    `demonstration_objects`)."""
     landmarks = dict(landmarks or {})
     if demos.height == 0:
-        return out
+        return
     d = demos.sort("demo_id", "arm", "step_index")
     if "frame_step_id" not in d.columns:  # a table written before frames named their step
         d = d.with_columns(frame_step_id=pl.lit(None, dtype=pl.String))
@@ -382,6 +376,9 @@ def demonstration_objects(
     bounds = np.flatnonzero(np.r_[True, np.array(ids[1:], dtype=object) != np.array(ids[:-1], dtype=object)])
     ends = np.r_[bounds[1:], len(ids)]
     base = FrameRef.base()
+    # Steps are frozen values: a fix's unchanged steps are its parent's, built once and shared
+    # (Step validation is what costs, some 80 us a step).
+    made: dict[tuple, Step] = {}
     for start, end in zip(bounds.tolist(), ends.tolist(), strict=True):
         steps = []
         lm_ids = set()
@@ -394,13 +391,31 @@ def demonstration_objects(
                 frame = FrameRef.step(target)
             else:
                 frame = base
-            steps.append(Step(step_ids[i], arms[i], poses[i], frame, grippers[i]))
+            key = (step_ids[i], arms[i], kind, target, grippers[i], poses[i].tobytes())
+            step = made.get(key)
+            if step is None:
+                step = made[key] = Step(step_ids[i], arms[i], poses[i], frame, grippers[i])
+            steps.append(step)
         lms = tuple(
             landmarks.get(i) or Landmark(i, np.zeros(3), np.array([0, 0, 0, 0, 0, 0, 1.0]))
             for i in sorted(lm_ids)
         )
-        out[ids[start]] = Demonstration(ids[start], steps, lms)
-    return out
+        yield ids[start], Demonstration(ids[start], steps, lms)
+
+
+def demonstration_objects(
+    demos: pl.DataFrame, landmarks: Mapping[str, Landmark] | None = None
+) -> dict[str, Demonstration]:
+    """Domain `Demonstration`s from the `demonstrations` table (for resolution and scoring), by
+    demo id; `iter_demonstration_objects` yields them one at a time (bounded memory).
+
+    Args:
+        demos: rows of `build_demonstrations`.
+        landmarks: landmark id -> Landmark of the recorded scene; a placeholder landmark (zero
+            dims, identity pose) is used for referenced ids not given, which resolution in a
+            scenario never reads (the scenario places every landmark).
+    """
+    return dict(iter_demonstration_objects(demos, landmarks))
 
 
 RESOLVED_COLUMNS = {
@@ -425,7 +440,7 @@ def _seed_id(demos: pl.DataFrame, scenarios: pl.DataFrame) -> str | None:
 
 
 Pairs = Literal["matrix", "figures"]
-BATCH_ROWS = 2_000_000  # resolved step rows per batch (~120 MB of poses and codes)
+BATCH_ROWS = 1_000_000  # resolved step rows per batch (the engine's working set follows it)
 
 
 def resolved_batches(
@@ -510,7 +525,7 @@ def resolved_batches(
         )
         return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
 
-    for demo_id, demo in demonstration_objects(d).items():
+    for demo_id, demo in iter_demonstration_objects(d):
         # test scenarios for every demonstration ("matrix"); query scenarios for the seed
         # (difficulty) and, for a fix, the query scenario it was made in
         if demo_id == seed:
