@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from operator import attrgetter
 
 from pbd_model.events.base import EVENT_TYPES, EntityKind, Event
 from pbd_model.events.demonstration import DemonstrationStarted, StepRecorded
@@ -23,6 +24,7 @@ from pbd_model.events.edits import StepDeleted, StepDuplicated, StepsReordered
 __all__ = ["ReferenceIndex", "ReferenceProblem"]
 
 _REPEATABLE = frozenset({EntityKind.SCENE})
+_RECORDED_FIELDS = attrgetter("demo_id", "step_id", "arm", "frame", "frame_step_id")
 _STEP_TYPES = (DemonstrationStarted, StepRecorded, StepDuplicated, StepDeleted)
 
 
@@ -112,7 +114,35 @@ class ReferenceIndex:
         return out
 
     def _recorded_run(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
-        """A run of StepRecorded (the bulk of a recorded study), checked in one tight loop."""
+        """A run of StepRecorded (the bulk of a recorded study): set operations over its columns
+        when the run is valid and has no `step` frame; else (or to name the problems) the event
+        by event check of `_recorded_loop`, which gives the same result."""
+        demos, steps, arms, frames, frame_steps = map(list, zip(*map(_RECORDED_FIELDS, run),
+                                                                  strict=True))
+        n = len(run)
+        if frame_steps.count(None) != n:
+            return self._recorded_loop(start, run, ov)
+        udemos = set(demos)
+        if not all(self._has(EntityKind.DEMONSTRATION, d, ov) for d in udemos):
+            return self._recorded_loop(start, run, ov)
+        pairs = list(zip(demos, steps, strict=True))
+        have = {d: self._steps_ro(d, ov) for d in udemos}
+        if len(set(pairs)) != n or any(s in have[d] for d, s in pairs if have[d]):
+            return self._recorded_loop(start, run, ov)
+        if "previous" in frames:  # needs an earlier step on its arm: in the log or the run
+            arms_of = {d: set(h.values()) for d, h in have.items()}
+            keyed = list(zip(demos, arms, strict=True))
+            first = dict(zip(reversed(keyed), range(n - 1, -1, -1), strict=True))  # first per (demo, arm)
+            for k, f in enumerate(frames):
+                if f == "previous" and arms[k] not in arms_of[demos[k]] and first[keyed[k]] >= k:
+                    return self._recorded_loop(start, run, ov)
+        rw = {d: self._steps_rw(d, ov) for d in udemos}
+        for d, s, a in zip(demos, steps, arms, strict=True):
+            rw[d][s] = a
+        return []
+
+    def _recorded_loop(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
+        """`_recorded_run` event by event (every problem named; valid steps staged)."""
         out: list[ReferenceProblem] = []
         for k, e in enumerate(run):
             demo = e.demo_id

@@ -43,7 +43,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
-from pipelines.store.arrow import events_from_table, schema_for, table_for
+from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
 from pipelines.store.errors import StoreCorrupted
 from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.layout import PART_RE, Layout
@@ -73,6 +73,21 @@ def _gc_paused(n: int):
         gc.enable()
 
 
+def _by_type(plan, types: list[str]):
+    """(event type, envelopes, seqs, stream versions) per type of the batch, in first-seen order;
+    a single-type batch (the bulk case) without per-event index lists."""
+    first = plan.first_seq
+    if len(set(types)) == 1:
+        yield types[0], plan.envelopes, range(first, plan.last_seq + 1), plan.stream_versions
+        return
+    groups: dict[str, list[int]] = defaultdict(list)
+    for j, t in enumerate(types):
+        groups[t].append(j)
+    for t, idx in groups.items():
+        yield (t, [plan.envelopes[j] for j in idx], [first + j for j in idx],
+               [plan.stream_versions[j] for j in idx])
+
+
 def _tmp_name(rel: str) -> str:
     return rel.replace("/", "__") + ".tmp"
 
@@ -98,6 +113,7 @@ class Store:
         self._ids = HashedIdSet()
         self._offset = 0
         self._lock_fd: int | None = None
+        self._batch_hashes = hash_ids([])
 
     @property
     def root(self) -> Path:
@@ -136,27 +152,26 @@ class Store:
                 return AppendResult(None, None, 0, plan.duplicates)
             self._write(plan)
             ledger.commit(plan)
-            self._ids.add(hash_ids([e.event_id for e in plan.envelopes]))
+            hashes = self._batch_hashes
+            if plan.duplicates:  # the hashes of the new events only
+                hashes = hash_ids([e.event_id for e in plan.envelopes])
+            self._ids.add(hashes)
             return AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes), plan.duplicates)
 
     def _write(self, plan) -> None:
         lay = self.layout
         first, last = plan.first_seq, plan.last_seq
         recorded_at = self._clock()
-        groups: dict[str, list[int]] = defaultdict(list)
-        for j, e in enumerate(plan.envelopes):
-            groups[e.event_type].append(j)
+        types = [e.event.event_type for e in plan.envelopes]
         pending: list[tuple[Path, Path]] = []
         try:
-            for event_type, idx in groups.items():
-                table = table_for(
-                    event_type, [plan.envelopes[j] for j in idx], [first + j for j in idx],
-                    [plan.stream_versions[j] for j in idx], recorded_at,
-                )
+            for event_type, envelopes, seqs, versions in _by_type(plan, types):
+                table = table_for(event_type, envelopes, seqs, versions, recorded_at)
                 final = lay.part(event_type, first, last)
                 tmp = lay.tmp / _tmp_name(lay.relative(final))
                 with open(tmp, "wb") as f:
-                    pq.write_table(table, f, compression="zstd", compression_level=1)
+                    pq.write_table(table, f, compression="zstd", compression_level=1,
+                                   use_dictionary=list(dictionary_columns(event_type)))
                     f.flush()
                     os.fsync(f.fileno())
                 pending.append((tmp, final))
@@ -316,7 +331,10 @@ class Store:
         ledger.refs.add_rows((t, r) for _, t, r in ref_rows)
 
     def _is_duplicate(self, ids: list[str]) -> list[bool]:
-        mask = self._ids.maybe_contains(hash_ids(ids))
+        """Which ids the log holds (a hash hit confirmed against the files). Keeps the batch's
+        hashes in `_batch_hashes` for the id set once the batch is committed."""
+        hashes = self._batch_hashes = hash_ids(ids)
+        mask = self._ids.maybe_contains(hashes)
         if not mask.any():
             return [False] * len(ids)
         candidates = [i for i, m in zip(ids, mask, strict=True) if m]

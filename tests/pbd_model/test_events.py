@@ -13,6 +13,7 @@ from pbd_model.events import (
     EVENT_TYPES,
     ActorKind,
     ColumnType,
+    DemonstrationStarted,
     Envelope,
     EventValidationError,
     LandmarkPose,
@@ -197,3 +198,42 @@ def test_docs_events_md_is_current():
 def test_step_recorded_keeps_joint_angles_as_a_tuple():
     e = example_event("StepRecorded", joint_angles=[0.1, 0.2])
     assert isinstance(e, StepRecorded) and e.joint_angles == (0.1, 0.2)
+
+
+def test_the_columnar_step_check_agrees_with_the_event_by_event_one():
+    """Random StepRecorded runs (unknown demos, repeated steps, previous / step frames, steps
+    already in the log): the set-based path gives the loop's problems and staged steps."""
+    import random
+
+    from pbd_model.events.references import _Overlay
+
+    valid = invalid = 0
+    for seed in range(300):
+        rng = random.Random(seed)
+        idx = ReferenceIndex()
+        idx.add([DemonstrationStarted(demo_id=d, action_id="a", robot="pr2",
+                                      provider="local_user") for d in ("d0", "d1")])
+        idx.add([_step("d0", "old", "left", "base")])
+        run = []
+        for k in range(rng.randint(1, 12)):
+            demo = rng.choice(["d0", "d1", "d1", "ghost"] if seed % 4 == 0 else ["d0", "d1"])
+            step = rng.choice([f"s{k}", f"s{k}", "old", "s0"] if seed % 3 == 0 else [f"s{k}"])
+            frame = rng.choice(["base", "base", "base", "previous"]
+                               + (["step"] if seed % 5 == 0 else []))
+            if frame == "step" and step == "old":
+                frame = "base"  # a step cannot be relative to itself
+            run.append(_step(demo, step, rng.choice(["left", "right"]), frame,
+                             frame_step="old" if frame == "step" else None))
+        fast, fast_staged = idx.check(run)
+        slow_ov = _Overlay()
+        assert fast == idx._recorded_loop(0, run, slow_ov), seed
+        if not fast:
+            assert fast_staged.steps == slow_ov.steps, seed
+        valid, invalid = valid + (not fast), invalid + bool(fast)
+    assert valid > 50 and invalid > 50  # both outcomes exercised
+
+
+def _step(demo: str, step: str, arm: str, frame: str, frame_step: str | None = None):
+    return StepRecorded(demo_id=demo, step_id=step, arm=arm, frame=frame, frame_landmark_id=None,
+                        frame_step_id=frame_step, x=0.0, y=0.0, z=0.0, qx=0.0, qy=0.0, qz=0.0,
+                        qw=1.0, gripper="open")
