@@ -35,6 +35,9 @@ EVENTS = dg.AssetSpec(
     kinds={"parquet"},
 )
 GROUP = "analyses"
+# The slices of `reachability` the figures read (pushed down to Parquet: bounded memory).
+CROWD_TESTS = (pl.col("purpose") == "test") & ((pl.col("provider") == "crowd_worker") | pl.col("is_seed"))
+SEED_ROWS = pl.col("is_seed")
 
 
 def preview_markdown(frame: pl.DataFrame, n: int = 8) -> str:
@@ -170,7 +173,7 @@ def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration for n = 1 .. N
     random demonstrations (100 resamples, explicit seed), mean and std, per difficulty."""
     t0 = time.perf_counter()
-    frame = crowd.build_generalization_curve(store.read_derived("reachability"))
+    frame = crowd.build_generalization_curve(store.read_derived("reachability", rows=CROWD_TESTS))
     plot = lines_markdown(
         frame, "n", "mean", ("action_id", "difficulty"), "share of test scenarios reachable"
     )
@@ -190,7 +193,7 @@ def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
     crowd demonstrations reachable per test scenario, per difficulty."""
     t0 = time.perf_counter()
-    frame = crowd.build_coverage(store.read_derived("reachability"))
+    frame = crowd.build_coverage(store.read_derived("reachability", rows=CROWD_TESTS))
     plot = lines_markdown(
         frame, "difficulty", "covered_share", ("action_id",), "covered share per difficulty"
     )
@@ -203,7 +206,7 @@ def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
     rank under each score (pbd_model.scoring's selection: ties by s_d, then a seeded random key)."""
     t0 = time.perf_counter()
     frame = crowd.build_score_ranking(
-        store.read_derived("reachability"),
+        store.read_derived("reachability", rows=CROWD_TESTS),
         store.read_derived("demonstrations"),
         store.events("fix_submitted"),
     )
@@ -230,7 +233,7 @@ def confidence_vs_difficulty(store: EventStoreResource) -> dg.MaterializeResult:
     frame = crowd.build_confidence_vs_difficulty(
         store.events("fix_submitted"),
         store.events("task_assigned"),
-        store.read_derived("reachability"),
+        store.read_derived("reachability", rows=SEED_ROWS),
         store.read_derived("scenarios"),
     )
     return _write(store, "confidence_vs_difficulty", frame, t0)
@@ -246,7 +249,7 @@ def worker_times(store: EventStoreResource) -> dg.MaterializeResult:
     frame = people.build_worker_times(
         store.events("task_opened"),
         store.events("task_assigned"),
-        store.read_derived("reachability"),
+        store.read_derived("reachability", rows=SEED_ROWS),
         store.read_derived("scenarios"),
         store.events("worker_session_started"),
         store.events("worker_session_ended"),

@@ -1,6 +1,8 @@
 """Projection tables the rest of the graph reads: `demonstrations` (every demonstration's final
 steps after its edits), `scenarios` (every sampled scenario's landmark poses) and, per action,
-`resolved_poses` (every step of every demonstration in every scenario, in the base frame).
+`resolved_poses` (steps in the base frame: the seed in every scenario, every other demonstration
+in its own query scenario; `resolved_batches` streams the full demonstration x test scenario
+resolution that `reachability` needs, in batches of whole demonstrations, never stored whole).
 
 Folding rule for `demonstrations`: the domain's (`pbd_model.projection.project`, which applies
 `pbd_model.adaptation`'s edits), not a re-implementation: a child (a crowd fix or an
@@ -123,14 +125,27 @@ class _DemoFold:
         return FrameRef.base()
 
 
-def _fold_rows(events: Mapping[str, pl.DataFrame]) -> list[tuple[int, str, dict]]:
-    out = []
+_FOLD_COLUMNS = (
+    "seq", "demo_id", "parent_demo_id", "action_id", "robot", "provider", "task_id", "study_id",
+    "step_id", "arm", "frame", "frame_landmark_id", "frame_step_id", *POSE, "gripper",
+    "new_step_id", "gesture_id", "step_ids",
+)
+
+
+def _fold_rows(events: Mapping[str, pl.DataFrame]) -> Iterator[tuple[int, str, dict]]:
+    """(seq, view, row) of every demonstration event in seq order, one row at a time (one
+    frame of the columns the fold reads, not a dict per event held at once)."""
+    parts = []
     for view in ("demonstration_started", "step_recorded", *_EDIT_VIEWS):
         frame = events.get(view)
         if frame is not None and frame.height:
-            out.extend((r["seq"], view, r) for r in frame.to_dicts())
-    out.sort(key=lambda e: e[0])
-    return out
+            cols = [c for c in _FOLD_COLUMNS if c in frame.columns]
+            parts.append(frame.select(cols).with_columns(_view=pl.lit(view)))
+    if not parts:
+        return
+    merged = pl.concat(parts, how="diagonal_relaxed").sort("seq")
+    for r in merged.iter_rows(named=True):
+        yield r["seq"], r["_view"], r
 
 
 def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, Demonstration]]:

@@ -11,7 +11,8 @@ that raises it is the one that needed the memory).
 
 Baseline measured in the same run: resolving steps one (demonstration, scenario) pair at a time
 with `pbd_model.action.resolve` (the loop a user would write) on a random sample of pairs,
-extrapolated to the full matrix, against the batched `resolved_poses` asset. Wall and CPU
+extrapolated to the full matrix, against the batched resolution of the same matrix
+(`assets.projections.resolved_batches`, what `reachability` streams). Wall and CPU
 seconds are both reported: the wall figure grows when other work shares the cores.
 """
 
@@ -70,6 +71,21 @@ def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) 
     return (time.perf_counter() - t0) / pairs, total
 
 
+def _batched_resolution_s(data: Path) -> float:
+    """Seconds to resolve the full matrix (every pair `reachability` holds) with the batched
+    `assets.projections.resolved_batches`, the batches consumed and dropped as the asset does."""
+    from assets.projections import resolved_batches
+    from pipelines.resources import EventStoreResource
+
+    store = EventStoreResource(data_dir=str(data))
+    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
+    t0 = time.perf_counter()
+    for action in store.action_ids():
+        for _batch in resolved_batches(demos, scen, action, pairs="matrix"):
+            pass
+    return time.perf_counter() - t0
+
+
 def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 0) -> dict:
     """Import + materialize into `data` (a fresh temporary folder by default) and time it."""
     from pipelines.cli import main as pbd_main
@@ -93,7 +109,7 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
         )
         mat_wall, mat_cpu = time.perf_counter() - w1, _cpu() - c1
         per_pair, pairs = _resolution_loop_baseline(data, BASELINE_PAIRS, np.random.default_rng(seed))
-        resolved_s = next(s for a, _r, s in summary.assets if a == "resolved_poses")
+        resolved_s = _batched_resolution_s(data)
         total = import_wall + mat_wall
         return {
             "import_s": round(import_wall, 2),
@@ -106,7 +122,7 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
             "assets": {a: {"rows": r, "seconds": round(s, 3)} for a, r, s in summary.assets},
             "checks_passed": all(ok for _n, ok in summary.checks),
             "baseline_loop_resolution_s_extrapolated": round(per_pair * pairs, 1),
-            "resolved_poses_s": round(resolved_s, 2),
+            "batched_resolution_s": round(resolved_s, 2),
             "resolution_speedup_vs_loop": round(per_pair * pairs / resolved_s, 1) if resolved_s else None,
             "matrix_pairs": pairs,
         }
@@ -290,7 +306,7 @@ def _run(args: argparse.Namespace) -> int:
         f"{'met' if out['meets_target'] else 'NOT met'})"
     )
     print(
-        f"resolution: batched {out['resolved_poses_s']:.2f} s vs per-pair loop "
+        f"resolution: batched {out['batched_resolution_s']:.2f} s vs per-pair loop "
         f"{out['baseline_loop_resolution_s_extrapolated']:.1f} s (extrapolated from {BASELINE_PAIRS} of "
         f"{out['matrix_pairs']} pairs): {out['resolution_speedup_vs_loop']}x"
     )

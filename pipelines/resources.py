@@ -193,9 +193,13 @@ class EventStoreResource(dg.ConfigurableResource):
         frame = pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
         return self.write_derived(name, frame), frame
 
-    def read_derived(self, name: str, *, where: Mapping[str, str] | None = None) -> pl.DataFrame:
+    def read_derived(
+        self, name: str, *, where: Mapping[str, str] | None = None, rows: pl.Expr | None = None
+    ) -> pl.DataFrame:
         """A derived table written by an upstream asset; `where` keeps rows whose columns equal
-        the given values (one partition: `where={"action_id": key}`, pushed down to Parquet).
+        the given values (one partition: `where={"action_id": key}`, pushed down to Parquet);
+        `rows` keeps the rows of a polars predicate (pushed down too: a 100x crowd's
+        `reachability` is millions of rows, and most readers need a slice).
 
         Raises:
             StoreUnavailable: the table has not been materialized yet.
@@ -203,11 +207,13 @@ class EventStoreResource(dg.ConfigurableResource):
         path = self.derived_path(name)
         if not path.is_file():
             raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
-        if not where:
+        if not where and rows is None:
             return pl.read_parquet(path)
         lazy = pl.scan_parquet(path)
-        for col, value in where.items():
+        for col, value in (where or {}).items():
             lazy = lazy.filter(pl.col(col) == value)
+        if rows is not None:
+            lazy = lazy.filter(rows)
         return lazy.collect()
 
     def action_ids(self) -> list[str]:
