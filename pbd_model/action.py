@@ -32,7 +32,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.errors import ValidationError
-from pbd_model.geometry import Pose, as_pose_array, compose, identity, relative
+from pbd_model.geometry import (
+    Pose,
+    as_pose_array,
+    compose,
+    identity,
+    one_pose_or_problems,
+    plain_value,
+    relative,
+)
 from pbd_model.landmarks import (
     AUTO_RELATIVE_RADIUS_M,
     MATCH_THRESHOLD_L1_M,
@@ -228,7 +236,7 @@ class Step:
             except (TypeError, ValueError):
                 j = np.full(1, np.nan)
             if j.ndim != 1 or not np.isfinite(j).all():
-                problems.append(("joints", _plain(joints), "expected a sequence of finite angles [rad]"))
+                problems.append(("joints", plain_value(joints), "expected a sequence of finite angles [rad]"))
             else:
                 joints = tuple(float(v) for v in j)
         frame = self.frame
@@ -236,7 +244,7 @@ class Step:
             problems.append(("frame", frame, "expected a FrameRef"))
             frame = None
         pose = self.pose
-        arr = None if isinstance(pose, Pose) else _one_pose(pose, problems)
+        arr = None if isinstance(pose, Pose) else one_pose_or_problems(pose, problems)
         if isinstance(pose, Pose):
             if frame is None:
                 try:
@@ -285,26 +293,6 @@ class Step:
         )
 
     __hash__ = None  # type: ignore[assignment]
-
-
-def _plain(v: object) -> object:
-    try:
-        return np.asarray(v).tolist()
-    except Exception:
-        return repr(v)
-
-
-def _one_pose(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
-    """A (7,) pose array of `value`, or None with its problems appended (listed with the rest)."""
-    try:
-        arr = as_pose_array(value, where="pose")
-    except ValidationError as err:
-        problems.extend(err.problems or [("pose", _plain(value), str(err))])
-        return None
-    if arr.shape[0] != 1:
-        problems.append(("pose", arr.shape, "expected one pose (7,)"))
-        return None
-    return arr[0]
 
 
 # --------------------------------------------------------------------------- resolution plan
@@ -687,7 +675,7 @@ class Scenario:
                 try:
                     arr = as_pose_array(pose, where=f"{where}: landmark_poses[{lid!r}]")
                 except ValidationError as err:
-                    problems.append((f"landmark_poses[{lid!r}]", _plain(pose), str(err)))
+                    problems.append((f"landmark_poses[{lid!r}]", plain_value(pose), str(err)))
                     continue
                 if arr.shape[0] != 1:
                     problems.append((f"landmark_poses[{lid!r}]", arr.shape, "expected one pose (7,)"))

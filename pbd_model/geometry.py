@@ -36,6 +36,8 @@ __all__ = [
     "from_xyz_rpy",
     "identity",
     "invert",
+    "one_pose_or_problems",
+    "plain_value",
     "quat_conjugate",
     "quat_from_matrix",
     "quat_from_rpy",
@@ -113,6 +115,28 @@ def as_pose_array(poses: ArrayLike, *, where: str = "poses") -> FloatArray:
         raise ValidationError.from_problems(where, problems)
     arr[:, 3:] = validate_quaternions(arr[:, 3:], where=f"{where} quaternion")
     return arr
+
+
+def plain_value(v: object) -> object:
+    """`v` as plain Python lists/numbers for an error message (repr when it is not array-like)."""
+    try:
+        return np.asarray(v).tolist()
+    except Exception:
+        return repr(v)
+
+
+def one_pose_or_problems(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
+    """A (7,) pose array of `value`, or None with its problems appended, so that a constructor can
+    list them with the rest of its problems."""
+    try:
+        arr = as_pose_array(value, where="pose")
+    except ValidationError as err:
+        problems.extend(err.problems or [("pose", plain_value(value), str(err))])
+        return None
+    if arr.shape[0] != 1:
+        problems.append(("pose", arr.shape, "expected one pose (7,)"))
+        return None
+    return arr[0]
 
 
 # --------------------------------------------------------------------------- quaternions

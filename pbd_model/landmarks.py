@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 from pbd_model.errors import PbdError, ValidationError
-from pbd_model.geometry import Pose, as_pose_array
+from pbd_model.geometry import Pose, one_pose_or_problems, plain_value
 
 __all__ = [
     "AUTO_RELATIVE_RADIUS_M",
@@ -125,7 +125,7 @@ class Landmark:
         except (TypeError, ValueError):
             dims = np.full(1, np.nan)
         if dims.shape != (3,):
-            problems.append(("dims", _plain(self.dims), "expected 3 values (l, w, h) in metres"))
+            problems.append(("dims", plain_value(self.dims), "expected 3 values (l, w, h) in metres"))
         elif not np.isfinite(dims).all():
             problems.append(("dims", dims.tolist(), "must be finite"))
         elif (dims < 0).any():
@@ -136,7 +136,7 @@ class Landmark:
             if pose.frame != "base":
                 problems.append(("pose.frame", pose.frame, "a landmark pose is expressed in 'base'"))
         else:
-            arr = _one_pose(pose, problems)
+            arr = one_pose_or_problems(pose, problems)
         if problems:
             raise ValidationError.from_problems(where, problems)
         if arr is not None:
@@ -168,26 +168,6 @@ class Landmark:
         )
 
     __hash__ = None  # type: ignore[assignment]
-
-
-def _plain(v: object) -> object:
-    try:
-        return np.asarray(v).tolist()
-    except Exception:
-        return repr(v)
-
-
-def _one_pose(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
-    """A (7,) pose array of `value`, or None with its problems appended (listed with the rest)."""
-    try:
-        arr = as_pose_array(value, where="pose")
-    except ValidationError as err:
-        problems.extend(err.problems or [("pose", _plain(value), str(err))])
-        return None
-    if arr.shape[0] != 1:
-        problems.append(("pose", arr.shape, "expected one pose (7,)"))
-        return None
-    return arr[0]
 
 
 # --------------------------------------------------------------------------- matching
@@ -338,7 +318,7 @@ def nearest_landmark(
     lms = list(landmarks)
     p = np.asarray(position_base, dtype=np.float64)
     if p.shape != (3,) or not np.isfinite(p).all():
-        raise ValidationError(f"position_base={_plain(position_base)!r}: expected 3 finite values [m]")
+        raise ValidationError(f"position_base={plain_value(position_base)!r}: expected 3 finite values [m]")
     if not math.isfinite(radius_m) or radius_m < 0:
         raise ValidationError(f"radius_m={radius_m!r}: must be a finite number >= 0 [m]")
     if not lms:
