@@ -164,12 +164,18 @@ def _demo_scores(
     sc_kinds = np.full(sc_poses.shape[:2], "base", dtype=object)
     sc_present = np.zeros(sc_poses.shape[:2], dtype=bool)
     seed_frames = dict(zip(seed["step_id"].to_list(), seed["frame"].to_list(), strict=True))
-    by_demo = {key[0]: part for key, part in d.filter(pl.col("demo_id").is_in(crowd)).group_by(["demo_id"])}
-    for i, demo_id in enumerate(crowd):
-        part = by_demo[demo_id].sort("arm", "step_index")
-        ids = part["step_id"].to_list()
-        arr = part.select(POSE).to_numpy()
-        frames = part["frame"].to_list()
+    # one sorted frame sliced per demonstration (not a polars group per demonstration, whose
+    # per-frame overhead is gigabytes for a 100x crowd)
+    mine = d.filter(pl.col("demo_id").is_in(crowd)).sort("demo_id", "arm", "step_index")
+    all_ids = mine["demo_id"].to_numpy()
+    starts = np.searchsorted(all_ids, np.array(crowd, dtype=object), side="left")
+    ends = np.searchsorted(all_ids, np.array(crowd, dtype=object), side="right")
+    step_col, frame_col = mine["step_id"].to_list(), mine["frame"].to_list()
+    pose_all = mine.select(POSE).to_numpy()
+    for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        ids = step_col[a:b]
+        arr = pose_all[a:b]
+        frames = frame_col[a:b]
         pos = {s: j for j, s in enumerate(ids)}
         for j, sid in enumerate(seed_ids):
             if sid in pos and frames[pos[sid]] == seed_frames[sid]:  # a re-framed step counts as unmatched
