@@ -155,6 +155,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
+def _simulated_studies(data_dir: Path) -> set[str]:
+    """Ids of the studies whose `StudyDefined` says simulated (read from the event files)."""
+    import polars as pl
+
+    files = sorted((data_dir / "events" / "event_type=StudyDefined").glob("*.parquet"))
+    if not files:
+        return set()
+    studies = pl.concat([pl.read_parquet(f, columns=["study_id", "simulated"]) for f in files])
+    return set(studies.filter(pl.col("simulated"))["study_id"].to_list())
+
+
 def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     """One line per headline number of the derived tables (for `pbd demo` and the CLI summary)."""
     import polars as pl
@@ -165,7 +176,16 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
         p = root / f"{name}.parquet"
         return pl.read_parquet(p) if p.is_file() else pl.DataFrame()
 
+    simulated = _simulated_studies(Path(data_dir))
+
+    def tag(action_id: str) -> str:
+        """The action id, marked SIMULATED when its study is (ids are `<study>/<action>`)."""
+        return f"SIMULATED {action_id}" if action_id.rsplit("/", 1)[0] in simulated else action_id
+
+    pooled_tag = "SIMULATED (pooled) " if simulated else ""  # figures pooled over every study
     lines: list[str] = []
+    if simulated:
+        lines.append(f"SIMULATED studies (numbers below marked so): {', '.join(sorted(simulated))}")
     reach = table("reachability")
     if reach.height:
         pairs = reach.filter(pl.col("purpose") == "test")
@@ -184,7 +204,7 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
         top = big.filter(pl.col("difficulty") == pl.col("difficulty").max().over("action_id"))
         for a, d, s in top.sort("action_id").select("action_id", "difficulty", "covered_share").iter_rows():
             lines.append(
-                f"coverage (Fig. 5): {a} at difficulty {d}: {100 * s:.0f} % of test scenarios reachable"
+                f"coverage (Fig. 5): {tag(a)} at difficulty {d}: {100 * s:.0f} % of test scenarios reachable"
             )
     curve = table("generalization_curve")
     if curve.height:
@@ -194,7 +214,9 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
             .agg(pl.col("n").min())
         )
         for a, n in hit.sort("action_id").iter_rows():
-            lines.append(f"generalization (Fig. 4): {a}: {n} crowd demos reach 95 % of difficulty-1 tests")
+            lines.append(
+                f"generalization (Fig. 4): {tag(a)}: {n} crowd demos reach 95 % of difficulty-1 tests"
+            )
     fits = table("learning_effect")
     pooled = (
         fits.filter((pl.col("scope") == "all") & (pl.col("measure") == "seconds_per_marker"))
@@ -204,12 +226,12 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     if pooled.height:
         r = pooled.row(0, named=True)
         lines.append(
-            f"learning effect (Fig. 8): T = {r['a']:.0f} s * n^-{r['b']:.2f} per marker, "
+            f"{pooled_tag}learning effect (Fig. 8): T = {r['a']:.0f} s * n^-{r['b']:.2f} per marker, "
             f"b in [{r['b_low']:.2f}, {r['b_high']:.2f}]"
         )
     effort = table("adaptation_effort")
     if effort.height and effort["system"].drop_nulls().len():
-        lines.append(f"Table I: {effort['system'].drop_nulls().len()} PbD+A study sessions")
+        lines.append(f"{pooled_tag}Table I: {effort['system'].drop_nulls().len()} PbD+A study sessions")
     return lines
 
 
