@@ -61,51 +61,57 @@ def fixes_reference_known_entities(store: EventStoreResource) -> dg.AssetCheckRe
     ),
 )
 def reachability_matrix_complete(store: EventStoreResource) -> dg.AssetCheckResult:
+    """Counted one action at a time, reading only the id columns of each table (a 100x crowd's
+    matrix is millions of rows). Duplicates are pairs (demonstration, scenario) with more than
+    one row within an action (a demonstration and a scenario belong to one action)."""
     try:
-        reach = store.read_derived("reachability")
+        actions = store.read_derived("reachability", columns=["action_id"], distinct=True)
     except StoreUnavailable as err:
         return dg.AssetCheckResult(passed=False, description=str(err))
-    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
-    demo_ids = demos.select("action_id", "demo_id", "provider", "parent_demo_id", "task_scenario_id").unique(
-        "demo_id"
-    )
-    scen_ids = scen.select("action_id", "scenario_id", "purpose").unique("scenario_id")
-    seeds = reach.filter(pl.col("is_seed")).select("action_id", "demo_id").unique()
-    expected = (
-        pl.concat(
+    demo_ids = store.read_derived(
+        "demonstrations",
+        columns=["action_id", "demo_id", "provider", "parent_demo_id", "task_scenario_id"],
+        distinct=True,
+    ).unique("demo_id")
+    scen_ids = store.read_derived(
+        "scenarios", columns=["action_id", "scenario_id", "purpose"], distinct=True
+    ).unique("scenario_id")
+    expected_n = rows_n = dupes = 0
+    missing_n, first_missing = 0, []
+    for action in sorted(actions["action_id"].drop_nulls().to_list()):
+        reach = store.read_derived(
+            "reachability", where={"action_id": action}, columns=["demo_id", "scenario_id", "is_seed"]
+        )
+        d = demo_ids.filter(pl.col("action_id") == action)
+        s = scen_ids.filter(pl.col("action_id") == action)
+        seeds = reach.filter(pl.col("is_seed")).select("demo_id").unique()
+        expected = pl.concat(
             [
                 # every demonstration in every test scenario of its action
-                demo_ids.join(scen_ids.filter(pl.col("purpose") == "test"), on="action_id").select(
-                    "action_id", "demo_id", "scenario_id"
+                d.select("demo_id").join(
+                    s.filter(pl.col("purpose") == "test").select("scenario_id"), how="cross"
                 ),
                 # the seed in every query scenario (their difficulty)
-                seeds.join(scen_ids.filter(pl.col("purpose") != "test"), on="action_id").select(
-                    "action_id", "demo_id", "scenario_id"
-                ),
+                seeds.join(s.filter(pl.col("purpose") != "test").select("scenario_id"), how="cross"),
                 # each fix in the query scenario it was made in
-                demo_ids.filter(pl.col("task_scenario_id").is_in(scen_ids["scenario_id"].implode())).select(
-                    "action_id", "demo_id", scenario_id=pl.col("task_scenario_id")
+                d.filter(pl.col("task_scenario_id").is_in(s["scenario_id"].implode())).select(
+                    "demo_id", scenario_id=pl.col("task_scenario_id")
                 ),
             ]
+        ).unique()
+        missing = expected.join(
+            reach.select("demo_id", "scenario_id"), on=["demo_id", "scenario_id"], how="anti"
         )
-        .unique()
-        .filter(pl.col("action_id").is_in(reach["action_id"].unique().implode()))
-    )
-    missing = expected.join(
-        reach.select("action_id", "demo_id", "scenario_id"),
-        on=["action_id", "demo_id", "scenario_id"],
-        how="anti",
-    )
-    dupes = reach.height - reach.select("demo_id", "scenario_id").n_unique()
+        expected_n += expected.height
+        rows_n += reach.height
+        dupes += reach.height - reach.select("demo_id", "scenario_id").n_unique()
+        missing_n += missing.height
+        first_missing += [(action, *r) for r in missing.head(5 - len(first_missing)).rows()]
+        del reach, expected, missing
     return dg.AssetCheckResult(
-        passed=missing.height == 0 and dupes == 0,
-        description=None if missing.height == 0 else f"missing pairs, first: {missing.head(5).rows()}",
-        metadata={
-            "expected_pairs": expected.height,
-            "rows": reach.height,
-            "missing": missing.height,
-            "duplicates": dupes,
-        },
+        passed=missing_n == 0 and dupes == 0,
+        description=None if missing_n == 0 else f"missing pairs, first: {first_missing}",
+        metadata={"expected_pairs": expected_n, "rows": rows_n, "missing": missing_n, "duplicates": dupes},
     )
 
 

@@ -9,6 +9,9 @@ the difficulty the engine computes.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
 import numpy as np
 import polars as pl
 
@@ -18,7 +21,9 @@ from pbd_model.analysis import confidence_histogram, coverage_by_difficulty, gen
 __all__ = [
     "CURVE_RESAMPLES",
     "CURVE_SEED",
+    "FIGURE_COLUMNS",
     "RANKING_SEED",
+    "ReachByAction",
     "build_confidence_vs_difficulty",
     "build_coverage",
     "build_generalization_curve",
@@ -32,6 +37,48 @@ CURVE_SEED = 20140301  # explicit seed of the curve's Generator (reproducible fi
 RANKING_SEED = 6  # explicit seed of the random tie-break key of the score rankings
 TEST_SETS = ("all",)  # the column stays so that subsets can be added without a schema change
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+# The columns of `reachability` the figures read (`ReachByAction` readers need no others).
+FIGURE_COLUMNS = (
+    "action_id",
+    "demo_id",
+    "scenario_id",
+    "purpose",
+    "is_seed",
+    "provider",
+    "reachable",
+    "difficulty",
+    "test_stratum",
+)
+# The columns of `demonstrations` the scores read.
+SCORE_DEMO_COLUMNS = ("action_id", "demo_id", "arm", "step_index", "step_id", "frame", *POSE)
+
+
+@dataclass(frozen=True, slots=True)
+class ReachByAction:
+    """The reachability table read one action at a time (bounded memory at 100x the crowd).
+
+    Attributes:
+        actions: the action ids, in the order the builders number them (sorted, as
+            `_actions` sorts a whole table's: the seeded generators are keyed by that index).
+        load: action id -> that action's rows (at least `FIGURE_COLUMNS`).
+    """
+
+    actions: tuple[str, ...]
+    load: Callable[[str], pl.DataFrame]
+
+
+Reach = pl.DataFrame | ReachByAction
+
+
+def _by_action(reach: Reach) -> Iterator[tuple[int, str, pl.DataFrame]]:
+    """(index, action id, the action's rows) for a whole table or a `ReachByAction`; each
+    slice is loaded when its turn comes and dropped by the caller before the next."""
+    if isinstance(reach, ReachByAction):
+        for a_i, action in enumerate(reach.actions):
+            yield a_i, action, reach.load(action)
+        return
+    for a_i, action in enumerate(_actions(reach)):
+        yield a_i, action, reach.filter(pl.col("action_id") == action)
 
 
 def crowd_matrix(
@@ -67,13 +114,16 @@ def _actions(reach: pl.DataFrame) -> list[str]:
 
 
 def build_generalization_curve(
-    reach: pl.DataFrame, *, resamples: int = CURVE_RESAMPLES, seed: int = CURVE_SEED
+    reach: Reach, *, resamples: int = CURVE_RESAMPLES, seed: int = CURVE_SEED
 ) -> pl.DataFrame:
-    """Fig. 4: one row per (action, test set, difficulty, n) with mean and std over resamples."""
+    """Fig. 4: one row per (action, test set, difficulty, n) with mean and std over resamples.
+    `reach`: the table, or a `ReachByAction` reading one action at a time (same result)."""
     frames = []
-    for a_i, action in enumerate(_actions(reach)):
+    for a_i, action, part in _by_action(reach):
         for t_i, test_set in enumerate(TEST_SETS):
-            demos, _s, mat, diff = crowd_matrix(reach, action, test_set)
+            demos, _s, mat, diff = crowd_matrix(part, action, test_set)
+            if t_i == len(TEST_SETS) - 1:
+                del part  # (the next action's slice is read without this one held)
             if not demos or mat.shape[1] == 0:
                 continue
             rng = np.random.default_rng([seed, a_i, t_i])
@@ -108,13 +158,16 @@ def build_generalization_curve(
     return pl.concat(frames).cast(schema) if frames else pl.DataFrame(schema=schema)
 
 
-def build_coverage(reach: pl.DataFrame) -> pl.DataFrame:
+def build_coverage(reach: Reach) -> pl.DataFrame:
     """Fig. 5: per (action, test set, difficulty) the share of test scenarios reachable by the
-    full crowd data, and the per-scenario share of crowd demonstrations reachable (mean, std)."""
+    full crowd data, and the per-scenario share of crowd demonstrations reachable (mean, std).
+    `reach`: the table, or a `ReachByAction` reading one action at a time (same result)."""
     rows = []
-    for action in _actions(reach):
-        for test_set in TEST_SETS:
-            demos, _s, mat, diff = crowd_matrix(reach, action, test_set)
+    for _a_i, action, part in _by_action(reach):
+        for t_i, test_set in enumerate(TEST_SETS):
+            demos, _s, mat, diff = crowd_matrix(part, action, test_set)
+            if t_i == len(TEST_SETS) - 1:
+                del part  # (the next action's slice is read without this one held)
             if not demos or mat.shape[1] == 0:
                 continue
             c = coverage_by_difficulty(mat, diff)
@@ -209,22 +262,37 @@ def _demo_scores(
 
 
 def build_score_ranking(
-    reach: pl.DataFrame, demos: pl.DataFrame, fixes: pl.DataFrame, *, seed: int = RANKING_SEED
+    reach: Reach,
+    demos: pl.DataFrame | Callable[[str], pl.DataFrame],
+    fixes: pl.DataFrame,
+    *,
+    seed: int = RANKING_SEED,
 ) -> pl.DataFrame:
     """Every reachable (crowd demonstration, test scenario) pair with s_o, s_d, s_c and the rank
     1 .. of the demonstration in the scenario under each score (`pbd_model.scoring.select_top_k`:
-    higher first, ties by s_d, then a random key from a Generator seeded with `seed`)."""
+    higher first, ties by s_d, then a random key from a Generator seeded with `seed`).
+
+    Args:
+        reach: the table, or a `ReachByAction` reading one action at a time (same result).
+        demos: the `demonstrations` table (at least `SCORE_DEMO_COLUMNS`), or action id -> that
+            action's rows (read when the action's turn comes).
+        fixes: the `FixSubmitted` events (confidence for s_o).
+    """
     frames = []
-    for a_i, action in enumerate(_actions(reach)):
-        r = reach.filter((pl.col("action_id") == action) & (pl.col("purpose") == "test"))
+    for a_i, action, part in _by_action(reach):
+        r = part.filter((pl.col("action_id") == action) & (pl.col("purpose") == "test"))
         seeds = r.filter(pl.col("is_seed"))["demo_id"].unique().to_list()
         if not seeds:
             continue
-        crowd, scen, mat, diff = crowd_matrix(reach, action, "all")
+        crowd, scen, mat, diff = crowd_matrix(part, action, "all")
+        del part
         if not crowd:
             continue
         strata = dict(r.filter(pl.col("is_seed")).select("scenario_id", "test_stratum").iter_rows())
-        scores = _demo_scores(demos, fixes, action, seeds[0], crowd)
+        del r
+        action_demos = demos if isinstance(demos, pl.DataFrame) else demos(action)
+        scores = _demo_scores(action_demos, fixes, action, seeds[0], crowd)
+        del action_demos
         ranks = {}
         for s_i, name in enumerate(("s_o", "s_d", "s_c")):
             rng = np.random.default_rng([seed, a_i, s_i])

@@ -20,6 +20,7 @@ from dagster import AssetExecutionContext
 
 from assets import crowd, people, projections
 from assets import reachability as reach_table
+from assets._memory import release
 from assets._plots import lines_markdown
 from assets._progress import notify
 from pipelines.resources import EventStoreResource, RobotsResource
@@ -56,13 +57,16 @@ def preview_markdown(frame: pl.DataFrame, n: int = 8) -> str:
     return "\n".join(lines) if head.height else "(empty table)\n\n" + "\n".join(lines)
 
 
-def _result(name: str, frame: pl.DataFrame, path: Path, t0: float, **extra: object) -> dg.MaterializeResult:
+def _result(
+    name: str, rows: int, head: pl.DataFrame, path: Path, t0: float, **extra: object
+) -> dg.MaterializeResult:
+    release()  # what the asset freed goes back to the OS before the next asset runs
     seconds = time.perf_counter() - t0
-    notify(name, frame.height, seconds)
+    notify(name, rows, seconds)
     md: dict[str, object] = {
-        "dagster/row_count": frame.height,
+        "dagster/row_count": rows,
         "path": dg.MetadataValue.path(str(path)),
-        "preview": dg.MetadataValue.md(preview_markdown(frame)),
+        "preview": dg.MetadataValue.md(preview_markdown(head)),
         "seconds": round(seconds, 3),
     }
     md.update({k: v for k, v in extra.items() if v is not None})
@@ -70,7 +74,20 @@ def _result(name: str, frame: pl.DataFrame, path: Path, t0: float, **extra: obje
 
 
 def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float, **extra: object):
-    return _result(name, frame, store.write_derived(name, frame), t0, **extra)
+    path = store.write_derived(name, frame)
+    return _result(name, frame.height, frame.head(8), path, t0, **extra)
+
+
+def _reach_by_action(
+    store: EventStoreResource, rows: pl.Expr, columns: tuple[str, ...] = crowd.FIGURE_COLUMNS
+) -> crowd.ReachByAction:
+    """The `rows` slice of `reachability`, `columns` only, read one action at a time (a 100x
+    crowd's matrix is millions of rows: a figure holds one action's slice, not the table)."""
+    actions = store.read_derived("reachability", rows=rows, columns=["action_id"], distinct=True)
+    return crowd.ReachByAction(
+        tuple(sorted(actions["action_id"].drop_nulls().to_list())),
+        lambda a: store.read_derived("reachability", rows=rows & (pl.col("action_id") == a), columns=columns),
+    )
 
 
 # ----------------------------------------------------------------------------------- projections
@@ -111,13 +128,28 @@ def scenarios(store: EventStoreResource) -> dg.MaterializeResult:
 def _per_action(
     context: AssetExecutionContext, store: EventStoreResource, name: str, build
 ) -> dg.MaterializeResult:
-    """Build and write each action partition of the run, then the whole table from every
-    partition on disk (so `derived/<name>.parquet` always covers all actions materialized)."""
+    """Build and write each action partition of the run, then keep the rows of every other
+    partition on disk (so `derived/<name>.parquet` always covers all actions materialized).
+    Partitions are built one at a time and streamed into the file: one is held, not the table."""
     t0 = time.perf_counter()
-    fresh = {key: build(key) for key in context.partition_keys}
-    rows = {k: f.height for k, f in fresh.items()}
-    path, whole = store.write_partitions(name, "action_id", fresh)
-    return _result(name, whole, path, t0, rows_per_action=dg.MetadataValue.json(rows))
+    rows: dict[str, int] = {}
+
+    def built():
+        for key in context.partition_keys:
+            frame = build(key)
+            rows[key] = frame.height
+            yield key, frame
+            del frame
+            release()
+
+    path, total, head = store.write_partitions(name, "action_id", built())
+    return _result(name, total, head, path, t0, rows_per_action=dg.MetadataValue.json(rows))
+
+
+def _action_inputs(store: EventStoreResource, action: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """One action's rows of `demonstrations` and `scenarios` (pushed down to Parquet)."""
+    where = {"action_id": action}
+    return store.read_derived("demonstrations", where=where), store.read_derived("scenarios", where=where)
 
 
 @dg.asset(
@@ -129,12 +161,11 @@ def resolved_poses(context: AssetExecutionContext, store: EventStoreResource) ->
     scenarios): what the figures and recordings show. The full (demonstration x test scenario)
     resolution is streamed by `reachability` in batches and not stored: it grows with fixes x
     test scenarios (10 M rows at 310 workers)."""
-    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
     return _per_action(
         context,
         store,
         "resolved_poses",
-        lambda a: projections.build_resolved_poses(demos, scen, a, pairs="figures"),
+        lambda a: projections.build_resolved_poses(*_action_inputs(store, a), a, pairs="figures"),
     )
 
 
@@ -153,9 +184,9 @@ def reachability(
     stratum (assets.reachability). The steps are resolved in batches of whole demonstrations
     (`projections.resolved_batches`, about `projections.BATCH_ROWS` rows) and each batch is
     reduced to pair counts before the next, so memory stays bounded as the crowd grows."""
-    demos, scen = store.read_derived("demonstrations"), store.read_derived("scenarios")
 
     def build(action: str) -> pl.DataFrame:
+        demos, scen = _action_inputs(store, action)
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
         return reach_table.build_reachability(
@@ -173,7 +204,7 @@ def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration for n = 1 .. N
     random demonstrations (100 resamples, explicit seed), mean and std, per difficulty."""
     t0 = time.perf_counter()
-    frame = crowd.build_generalization_curve(store.read_derived("reachability", rows=CROWD_TESTS))
+    frame = crowd.build_generalization_curve(_reach_by_action(store, CROWD_TESTS))
     plot = lines_markdown(
         frame, "n", "mean", ("action_id", "difficulty"), "share of test scenarios reachable"
     )
@@ -193,7 +224,7 @@ def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
     crowd demonstrations reachable per test scenario, per difficulty."""
     t0 = time.perf_counter()
-    frame = crowd.build_coverage(store.read_derived("reachability", rows=CROWD_TESTS))
+    frame = crowd.build_coverage(_reach_by_action(store, CROWD_TESTS))
     plot = lines_markdown(
         frame, "difficulty", "covered_share", ("action_id",), "covered share per difficulty"
     )
@@ -206,8 +237,10 @@ def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
     rank under each score (pbd_model.scoring's selection: ties by s_d, then a seeded random key)."""
     t0 = time.perf_counter()
     frame = crowd.build_score_ranking(
-        store.read_derived("reachability", rows=CROWD_TESTS),
-        store.read_derived("demonstrations"),
+        _reach_by_action(store, CROWD_TESTS),
+        lambda a: store.read_derived(
+            "demonstrations", where={"action_id": a}, columns=crowd.SCORE_DEMO_COLUMNS
+        ),
         store.events("fix_submitted"),
     )
     return _write(store, "score_ranking", frame, t0, seed=crowd.RANKING_SEED)

@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 import polars as pl
 
-from pbd_model.action import Arm, Demonstration, FrameRef, Step
+from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
 from pbd_model.adaptation import Delete, Duplicate, Reorder
 from pbd_model.errors import ValidationError
@@ -148,8 +148,14 @@ def _fold_rows(events: Mapping[str, pl.DataFrame]) -> Iterator[tuple[int, str, d
         yield r["seq"], r["_view"], r
 
 
-def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, Demonstration]]:
-    """(demo id -> its DemonstrationStarted row, demo id -> final Demonstration) in seq order."""
+_META_KEYS = ("action_id", "robot", "provider", "parent_demo_id", "task_id", "study_id")
+
+
+def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, _DemoFold]]:
+    """(demo id -> its DemonstrationStarted fields `_META_KEYS`, demo id -> its folded state,
+    flushed, for the demonstrations with at least one step) in seq order. The final domain
+    `Demonstration` of a state is `state.build()` (built one at a time by the caller: 46,500
+    of them at 100x the crowd)."""
     meta: dict[str, dict] = {}
     state: dict[str, _DemoFold] = {}
     problems: list[tuple[str, object, str]] = []
@@ -163,7 +169,7 @@ def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str
                 )
             if parent is not None:
                 parent.flush()
-            meta[demo_id] = r
+            meta[demo_id] = {k: r.get(k) for k in _META_KEYS}
             state[demo_id] = _DemoFold(demo_id, parent.steps if parent is not None else None)
             continue
         d = state.get(demo_id)
@@ -213,7 +219,7 @@ def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str
     for demo_id, d in state.items():
         d.flush()
         if any(d.steps.values()):
-            final[demo_id] = d.build()
+            final[demo_id] = d
     return meta, final
 
 
@@ -263,49 +269,87 @@ def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
     if tasks is not None and tasks.height:
         workers = dict(tasks.select("task_id", "worker_id").iter_rows())
         task_scenarios = dict(tasks.select("task_id", "scenario_id").iter_rows())
-    cols: dict[str, list] = {c: [] for c in DEMONSTRATION_COLUMNS if c not in (*POSE, "edited")}
-    poses = []
-    for demo_id, demo in final.items():
-        m = meta[demo_id]
-        flat = demo.all_steps
-        n = len(flat)
-        for c, v in (
-            ("demo_id", demo_id),
-            ("action_id", m["action_id"]),
-            ("robot", m["robot"]),
-            ("provider", m["provider"]),
-            ("parent_demo_id", m.get("parent_demo_id")),
-            ("task_id", m.get("task_id")),
-            ("worker_id", workers.get(m.get("task_id"))),
-            ("task_scenario_id", task_scenarios.get(m.get("task_id"))),
-            ("study_id", m.get("study_id")),
-        ):
-            cols[c].extend([v] * n)
-        per_arm: dict[str, int] = {}
-        for s in flat:
-            arm = str(s.arm.value)
-            k = per_arm.get(arm, 0)
-            per_arm[arm] = k + 1
-            kind = s.frame.kind.value
-            cols["arm"].append(arm)
-            cols["step_index"].append(k)
-            cols["step_id"].append(s.id)
-            cols["frame"].append(kind)
-            cols["frame_landmark_id"].append(s.frame.target if kind == "landmark" else None)
-            cols["frame_step_id"].append(s.frame.target if kind == "step" else None)
-            cols["gripper"].append(str(s.gripper.value))
-        poses.append(np.asarray(demo.local_poses, dtype=np.float64).reshape(n, 7))
-    if not poses:
-        return pl.DataFrame(schema=DEMONSTRATION_COLUMNS)
+    # Rows come out in the table's order (action, demo, arm, step index) and are assembled from
+    # arrays: per demonstration its fields once, per distinct Step object (a fix shares its
+    # parent's unchanged steps) its fields once, then gathered by index. No per-row lists.
+    order = sorted(final, key=lambda i: (meta[i]["action_id"] is not None, meta[i]["action_id"] or "", i))
+    arm_order = sorted(Arm, key=lambda a: a.value)  # the table sorts arms by name
+    code_of: dict[int, int] = {}
+    distinct: list[Step] = []
+    codes, counts, arm_runs, poses = [], np.zeros(len(order), dtype=np.int64), [], []
+    for k, demo_id in enumerate(order):
+        demo = final.pop(demo_id).build()  # validated; dropped after its rows are taken
+        offsets, start = {}, 0
+        for arm in ARM_ORDER:
+            offsets[arm] = start
+            start += len(demo.steps.get(arm, ()))
+        local = np.asarray(demo.local_poses, dtype=np.float64).reshape(-1, 7)
+        perm = []
+        for arm in arm_order:
+            steps = demo.steps.get(arm, ())
+            if not steps:
+                continue
+            perm.extend(range(offsets[arm], offsets[arm] + len(steps)))
+            arm_runs.append(len(steps))
+            for st in steps:
+                c = code_of.get(id(st))
+                if c is None:
+                    c = code_of[id(st)] = len(distinct)
+                    distinct.append(st)  # (kept alive: ids stay unique)
+                codes.append(c)
+        counts[k] = len(perm)
+        poses.append(local[perm])
+    del final
+    n = int(counts.sum())
+    demo_k = pl.Series(np.repeat(np.arange(len(order), dtype=np.int32), counts))
+    step_k = pl.Series(np.asarray(codes, dtype=np.int32))
+    del codes
+    runs = np.asarray(arm_runs, dtype=np.int64)
+    step_index = np.arange(n, dtype=np.int64) - np.repeat(np.cumsum(runs) - runs, runs)
     pose = np.concatenate(poses)
-    frame = pl.DataFrame(
-        {**cols, **{c: pose[:, k] for k, c in enumerate(POSE)}},
-        schema={c: t for c, t in DEMONSTRATION_COLUMNS.items() if c != "edited"},
+    del poses
+    per_demo = {
+        "demo_id": order,
+        **{c: [meta[i][c] for i in order] for c in ("action_id", "robot", "provider", "parent_demo_id")},
+        "task_id": [meta[i]["task_id"] for i in order],
+        "worker_id": [workers.get(meta[i]["task_id"]) for i in order],
+        "task_scenario_id": [task_scenarios.get(meta[i]["task_id"]) for i in order],
+        "study_id": [meta[i]["study_id"] for i in order],
+    }
+    kinds = [st.frame.kind.value for st in distinct]
+    per_step = {
+        "arm": [str(st.arm.value) for st in distinct],
+        "step_id": [st.id for st in distinct],
+        "frame": kinds,
+        "frame_landmark_id": [
+            st.frame.target if k == "landmark" else None for st, k in zip(distinct, kinds, strict=True)
+        ],
+        "frame_step_id": [
+            st.frame.target if k == "step" else None for st, k in zip(distinct, kinds, strict=True)
+        ],
+        "gripper": [str(st.gripper.value) for st in distinct],
+    }
+    del distinct, kinds
+    columns: dict[str, pl.Series] = {}
+    for c, t in DEMONSTRATION_COLUMNS.items():
+        if c in per_demo:
+            columns[c] = pl.Series(c, per_demo[c], dtype=t).gather(demo_k)
+        elif c in per_step:
+            columns[c] = pl.Series(c, per_step[c], dtype=t).gather(step_k)
+        elif c == "step_index":
+            columns[c] = pl.Series(c, step_index)
+        elif c in POSE:
+            columns[c] = pl.Series(c, pose[:, POSE.index(c)])
+    del per_demo, per_step, pose, step_index
+    frame = pl.DataFrame(list(columns.values()))
+    del columns
+    edited = _edited(events).with_columns(edited=pl.lit(True))
+    flag = (
+        frame.select("demo_id", "step_id")
+        .join(edited, on=["demo_id", "step_id"], how="left", maintain_order="left")["edited"]
+        .fill_null(False)
     )
-    frame = frame.join(
-        _edited(events).with_columns(edited=pl.lit(True)), on=["demo_id", "step_id"], how="left"
-    ).with_columns(pl.col("edited").fill_null(False))
-    return frame.select(list(DEMONSTRATION_COLUMNS)).sort("action_id", "demo_id", "arm", "step_index")
+    return frame.with_columns(flag).select(list(DEMONSTRATION_COLUMNS))
 
 
 SCENARIO_COLUMNS = {

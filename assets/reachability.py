@@ -22,6 +22,8 @@ from collections.abc import Callable, Iterable
 import numpy as np
 import polars as pl
 
+from pbd_model.errors import ValidationError
+
 __all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
 
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
@@ -119,7 +121,11 @@ class PoseCache:
         return ok[inverse]
 
 
-def _counts(resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCache]) -> pl.DataFrame:
+def _counts(
+    resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCache], ids: tuple[pl.Enum, pl.Enum]
+) -> pl.DataFrame:
+    """The batch's pair counts, demo and scenario ids as the action's `ids` Enums (4 bytes a
+    row instead of a string: the counts of every batch are held until the table is built)."""
     pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
     ok = np.zeros(len(pose), dtype=bool)
     arm_col = resolved["arm"]
@@ -127,7 +133,8 @@ def _counts(resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCa
         sel = np.flatnonzero((arm_col == name).to_numpy())
         cache = caches.setdefault(str(name), PoseCache())
         ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable(arm, p))
-    return (
+    del pose
+    counts = (
         resolved.select("demo_id", "scenario_id", "arm")
         .with_columns(miss=pl.Series(~ok))
         .group_by("demo_id", "scenario_id")
@@ -137,6 +144,14 @@ def _counts(resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCa
             unreachable_total=pl.col("miss").sum().cast(pl.Int64),
         )
     )
+    for col, dtype, what in (("demo_id", ids[0], "demonstrations"), ("scenario_id", ids[1], "scenarios")):
+        unknown = counts.filter(~pl.col(col).is_in(pl.Series(dtype.categories).implode()))[col]
+        if unknown.len():
+            first = unknown.unique().sort().head(5).to_list()
+            raise ValidationError.from_problems(
+                "reachability", [(f"resolved.{col}", first, f"not in the action's {what}")]
+            )
+    return counts.with_columns(pl.col("demo_id").cast(ids[0]), pl.col("scenario_id").cast(ids[1]))
 
 
 def build_reachability(
@@ -150,30 +165,50 @@ def build_reachability(
     resolved: `resolved_poses` rows of the action (`pairs="matrix"`), one table or batches of
         whole demonstrations (`assets.projections.resolved_batches`): each batch is solved and
         reduced to its pair counts before the next is made, so memory is bounded by a batch.
-    demos, scenarios: the projection tables.
+        Their demo and scenario ids must be the action's in `demos` and `scenarios`.
+    demos, scenarios: the projection tables (of this action, or all).
     reachable: the engine for the action's robot, called per arm and batch on the distinct poses
         not already answered (`PoseCache`).
+
+    While the table is built, demo and scenario ids are Enums of the action's sorted ids (the
+    pair counts of a 100x crowd are millions of rows); the returned columns are strings.
+
+    Raises:
+        ValidationError: a resolved row whose demonstration or scenario is not the action's.
     """
     batches = [resolved] if isinstance(resolved, pl.DataFrame) else resolved
+    d_act = demos.filter(pl.col("action_id") == action_id)
+    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
+    ids = (
+        pl.Enum(d_act["demo_id"].unique().sort().to_list()),
+        pl.Enum(scen["scenario_id"].unique().sort().to_list()),
+    )
     caches: dict[str, PoseCache] = {}
-    parts = [_counts(b, reachable, caches) for b in batches if b.height]
+    parts = [_counts(b, reachable, caches, ids) for b in batches if b.height]
+    del caches
     if not parts:
         return pl.DataFrame(schema=REACHABILITY_COLUMNS)
-    counts = pl.concat(parts)
+    counts = pl.concat(parts, rechunk=True)
+    del parts
     seed = seed_of_action(demos, scenarios, action_id)
-    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
+    scen = scen.with_columns(pl.col("scenario_id").cast(ids[1]))
     strata = (
         scen.filter(pl.col("purpose") == "test")
-        .with_columns(_n=pl.col("scenario_id").str.extract(r"(\d+)$").cast(pl.Int64).fill_null(0))
+        .with_columns(
+            _n=pl.col("scenario_id").cast(pl.String).str.extract(r"(\d+)$").cast(pl.Int64).fill_null(0)
+        )
         .sort("test_group", "_n", "scenario_id")
         .with_columns(test_stratum=(pl.int_range(pl.len()).over("test_group") + 1).cast(pl.Int64))
         .select("scenario_id", "test_stratum")
     )
     # no seed known (a PbD+A-only action): no difficulty, and no demonstration is the seed
-    seed_diff = counts.filter(pl.col("demo_id") == pl.lit(seed or "", dtype=pl.String)).select(
-        "scenario_id", difficulty=pl.col("unreachable_total")
+    is_seed = (pl.col("demo_id") == seed) if seed in set(ids[0].categories.to_list()) else pl.lit(False)
+    seed_diff = counts.filter(is_seed).select("scenario_id", difficulty=pl.col("unreachable_total"))
+    info = (
+        d_act.unique("demo_id")
+        .select("demo_id", "provider")
+        .with_columns(pl.col("demo_id").cast(ids[0]))
     )
-    info = demos.filter(pl.col("action_id") == action_id).unique("demo_id").select("demo_id", "provider")
     out = (
         counts.join(info, on="demo_id", how="left")
         .join(scen.select("scenario_id", "purpose", "difficulty_recorded"), on="scenario_id", how="left")
@@ -181,10 +216,10 @@ def build_reachability(
         .join(strata, on="scenario_id", how="left")
         .with_columns(
             action_id=pl.lit(action_id),
-            is_seed=pl.col("demo_id") == pl.lit(seed or "", dtype=pl.String),
+            is_seed=is_seed,
             reachable=pl.col("unreachable_total") == 0,
         )
+        .sort("demo_id", "scenario_id")  # the Enums' order is the ids' sorted order
     )
-    return out.select([pl.col(c).cast(t) for c, t in REACHABILITY_COLUMNS.items()]).sort(
-        "demo_id", "scenario_id"
-    )
+    del counts
+    return out.select([pl.col(c).cast(t) for c, t in REACHABILITY_COLUMNS.items()])

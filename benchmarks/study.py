@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -137,6 +138,16 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
 
 
+def _rss_mb() -> float | None:
+    """The resident set now [MB] (Linux /proc; None elsewhere): what the allocators kept."""
+    try:
+        with open("/proc/self/statm") as fh:
+            pages = int(fh.read().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
 def _child_main(argv: list[str]) -> int:
     """`python -m benchmarks.study simulate|materialize DATA OUT.json [WORKERS SEED]`: one timed
     step in its own process (its own peak RSS), figures written to OUT.json."""
@@ -178,6 +189,7 @@ def _child_main(argv: list[str]) -> int:
                     "seconds": round(seconds, 3),
                     "cpu_s": round(c - last[1], 3),
                     "peak_rss_mb": round(_peak_rss_mb(), 1),
+                    "rss_mb": None if (now := _rss_mb()) is None else round(now, 1),
                 }
             )
             last[:] = [w, c]
@@ -186,7 +198,10 @@ def _child_main(argv: list[str]) -> int:
         summary = materialize(data, progress=progress)
         result["assets"] = assets
         result["checks_passed"] = all(ok for _n, ok in summary.checks)
+    from assets._memory import jemalloc_return_at_once
+
     result.update(
+        jemalloc_return_at_once=jemalloc_return_at_once(),
         wall_s=round(time.perf_counter() - w0, 2),
         cpu_s=round(_cpu() - c0, 2),
         peak_rss_mb=round(_peak_rss_mb(), 1),
@@ -196,13 +211,24 @@ def _child_main(argv: list[str]) -> int:
 
 
 def _child(args: list[str]) -> dict:
+    """Run one step as `python -m benchmarks.study ...` and read its figures. The child's
+    polars jemalloc returns freed pages at once (`assets._memory.JEMALLOC_RETURN_AT_ONCE`,
+    appended to the variable in its environment, read when polars loads): the graph runs in one
+    process, and pages an asset freed but jemalloc kept (polars' default decay is 0.5 s and
+    runs only while jemalloc allocates) would add to the next asset's peak."""
     import subprocess
+
+    from assets._memory import JEMALLOC_CONF_VAR, JEMALLOC_RETURN_AT_ONCE
 
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
         out = Path(f.name)
     try:
         cmd = [sys.executable, "-m", "benchmarks.study", args[0], args[1], str(out), *args[2:]]
-        proc = subprocess.run(cmd, stdout=sys.stderr, check=False)
+        env = {**os.environ}
+        # polars' own default (set in this process's environment when it was imported here)
+        # stays in front; jemalloc lets the last setting of an option win
+        env[JEMALLOC_CONF_VAR] = ",".join(filter(None, [env.get(JEMALLOC_CONF_VAR), JEMALLOC_RETURN_AT_ONCE]))
+        proc = subprocess.run(cmd, stdout=sys.stderr, check=False, env=env)
         if proc.returncode != 0:
             raise SystemExit(f"pbd bench study: {' '.join(args[:1])} failed with exit code {proc.returncode}")
         return json.loads(out.read_text())
@@ -266,7 +292,7 @@ def _print_scale(out: dict) -> None:
         for a in mat["assets"]:
             print(
                 f"    {a['asset']:<26} {a['rows']:>10} rows {a['seconds']:>8.2f} s {a['cpu_s']:>8.2f} s cpu "
-                f"{a['peak_rss_mb']:>7.0f} MB"
+                f"{a['peak_rss_mb']:>7.0f} MB peak {a.get('rss_mb') or 0:>7.0f} MB now"
             )
         verdict = (
             ""

@@ -36,6 +36,10 @@ REPORT_TABLES = (
     "adaptation_effort",
     "reachability",
 )
+# What `render_report` reads of `reachability`: its test rows' distinct (scenario, is_seed,
+# difficulty), read as such (difficulty is the seed's per scenario, so at most two rows per
+# scenario instead of one per demonstration: millions of rows at 100x the crowd).
+REPORT_REACH_COLUMNS = ("action_id", "scenario_id", "purpose", "is_seed", "difficulty")
 
 # What the papers report, figure by figure (crowd-action-fixes.txt; demonstration-and-adaptation.txt).
 PAPER: Mapping[str, list[tuple[str, str]]] = {
@@ -466,7 +470,12 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
     tables = {}
     for name in REPORT_TABLES:
         try:
-            tables[name] = store.read_derived(name)
+            if name == "reachability":  # the test note needs one row per (scenario, is_seed)
+                tables[name] = store.read_derived(
+                    name, rows=pl.col("purpose") == "test", columns=REPORT_REACH_COLUMNS, distinct=True
+                )
+            else:
+                tables[name] = store.read_derived(name)
         except StoreUnavailable:
             continue
     from assets.people import NO_QUESTIONNAIRE_REASON

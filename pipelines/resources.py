@@ -9,7 +9,8 @@ these interfaces:
 - `write_derived(name, frame)` writes `derived/<name>.parquet` atomically (temp file with a
   non-`.parquet` suffix, fsync, rename, fsync the folder) so `pbd sql` views (one per file stem)
   and concurrent readers never see a torn table. A partitioned table is still one file:
-  `write_partitions` replaces the rows of the partitions given and keeps the others.
+  `write_partitions` replaces the rows of the partitions given and keeps the others, streaming
+  them into the file one partition at a time.
 - `RobotsResource.reachable(robot, arm, poses)` calls the batched engine of `robots/`.
 """
 
@@ -18,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", 
 EVENTS_DIR = "events"  # under the data directory (DESIGN.md: one dataset per event type)
 DERIVED_DIR = "derived"  # derived tables: derived/<asset>.parquet
 _TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet glob
+PARTITION_SLICE_ROWS = 500_000  # rows per row group streamed by `write_partitions` (bounded copies)
 
 
 class StoreUnavailable(PbdError):
@@ -179,27 +181,120 @@ class EventStoreResource(dg.ConfigurableResource):
         return self.derived_dir / f"{name}.parquet"
 
     def write_partitions(
-        self, name: str, column: str, fresh: Mapping[str, pl.DataFrame]
-    ) -> tuple[Path, pl.DataFrame]:
-        """Replace the partitions `fresh` (value of `column` -> its rows) of the partitioned table
-        `derived/<name>.parquet`, keeping the rows of every other partition, in one atomic write
-        (one file per table, so `pbd sql` has one view of it)."""
-        frames = list(fresh.values())
+        self,
+        name: str,
+        column: str,
+        fresh: Mapping[str, pl.DataFrame] | Iterable[tuple[str, pl.DataFrame]],
+    ) -> tuple[Path, int, pl.DataFrame]:
+        """Replace the partitions `fresh` (value of `column` -> its rows, a mapping or an
+        iterable of pairs built one at a time) of the partitioned table `derived/<name>.parquet`,
+        keeping the rows of every other partition, in one atomic write (one file per table, so
+        `pbd sql` has one view of it).
+
+        The partitions are streamed into the file as they come (row groups of at most
+        `PARTITION_SLICE_ROWS` rows), so an iterable that builds each partition on demand and
+        drops it holds one partition at a time, never the whole table. The first partition's
+        columns (the first with any columns) are the table's; later partitions and the kept rows are cast to
+        them (a kept column the table no longer has is dropped, a missing one is null).
+
+        Returns:
+            (path, total rows written, the first rows (at most 8) as a preview frame).
+
+        Raises:
+            ValueError: a fresh partition with columns the first one does not have (named), or
+                a fresh partition given twice; nothing is written then.
+        """
         path = self.derived_path(name)
-        if path.is_file():
-            keep = pl.scan_parquet(path).filter(~pl.col(column).is_in(list(fresh))).collect()
-            if keep.height:
-                frames.append(keep)
-        frame = pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
-        return self.write_derived(name, frame), frame
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+        items = fresh.items() if isinstance(fresh, Mapping) else fresh
+        state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
+        keys: list[str] = []
+
+        def put(frame: pl.DataFrame, where: str) -> None:
+            if state["schema"] is None:
+                if frame.width == 0:
+                    return
+                state["schema"] = frame.schema
+            schema = state["schema"]
+            extra = [c for c in frame.columns if c not in schema]
+            if extra and where != "kept":
+                raise ValueError(
+                    f"write_partitions({name!r}): partition {where} has columns {extra} "
+                    f"the table ({list(schema)}) does not"
+                )
+            if list(frame.columns) != list(schema) or frame.schema != schema:
+                frame = frame.select(
+                    [
+                        (pl.col(c) if c in frame.columns else pl.lit(None)).cast(t).alias(c)
+                        for c, t in schema.items()
+                    ]
+                )
+            if state["head"] is None or state["head"].height < 8:
+                # a copy: a slice would keep the whole partition's buffers alive
+                top = pl.DataFrame(frame.head(8).rows(), schema=frame.schema, orient="row")
+                state["head"] = top if state["head"] is None else pl.concat([state["head"], top]).head(8)
+            for off in range(0, max(frame.height, 1), PARTITION_SLICE_ROWS):
+                table = frame.slice(off, PARTITION_SLICE_ROWS).to_arrow()
+                if state["writer"] is None:
+                    state["writer"] = pq.ParquetWriter(
+                        tmp, table.schema, compression="zstd", compression_level=1, write_statistics=True
+                    )
+                elif table.schema != state["writer"].schema:
+                    table = table.cast(state["writer"].schema)
+                if table.num_rows or state["rows"] == 0:
+                    state["writer"].write_table(table)
+                state["rows"] += table.num_rows
+                del table
+
+        try:
+            for key, frame in items:
+                if key in keys:
+                    raise ValueError(f"write_partitions({name!r}): partition {key!r} given twice")
+                keys.append(key)
+                put(frame, repr(key))
+                del frame  # (the next partition is built without this one alive)
+            if path.is_file():
+                kept = pl.scan_parquet(path).filter(~pl.col(column).is_in(keys)).collect()
+                if kept.height:
+                    put(kept, "kept")
+                del kept
+            if state["writer"] is None:  # nothing with columns: an empty table
+                pl.DataFrame().write_parquet(tmp)
+            else:
+                state["writer"].close()
+                state["writer"] = None
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        finally:
+            if state["writer"] is not None:
+                state["writer"].close()
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+        return path, state["rows"], state["head"] if state["head"] is not None else pl.DataFrame()
 
     def read_derived(
-        self, name: str, *, where: Mapping[str, str] | None = None, rows: pl.Expr | None = None
+        self,
+        name: str,
+        *,
+        where: Mapping[str, str] | None = None,
+        rows: pl.Expr | None = None,
+        columns: Sequence[str] | None = None,
+        distinct: bool = False,
     ) -> pl.DataFrame:
         """A derived table written by an upstream asset; `where` keeps rows whose columns equal
         the given values (one partition: `where={"action_id": key}`, pushed down to Parquet);
         `rows` keeps the rows of a polars predicate (pushed down too: a 100x crowd's
-        `reachability` is millions of rows, and most readers need a slice).
+        `reachability` is millions of rows, and most readers need a slice); `columns` reads only
+        those columns (in that order); `distinct` keeps one row of each distinct combination,
+        in no particular order (computed by the streaming engine, so only the distinct rows
+        are held).
 
         Raises:
             StoreUnavailable: the table has not been materialized yet.
@@ -207,13 +302,17 @@ class EventStoreResource(dg.ConfigurableResource):
         path = self.derived_path(name)
         if not path.is_file():
             raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
-        if not where and rows is None:
+        if not where and rows is None and columns is None and not distinct:
             return pl.read_parquet(path)
         lazy = pl.scan_parquet(path)
         for col, value in (where or {}).items():
             lazy = lazy.filter(pl.col(col) == value)
         if rows is not None:
             lazy = lazy.filter(rows)
+        if columns is not None:
+            lazy = lazy.select(list(columns))
+        if distinct:  # streamed: only the distinct rows are held
+            return lazy.unique().collect(engine="streaming")
         return lazy.collect()
 
     def action_ids(self) -> list[str]:
