@@ -22,4 +22,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 ui: $(STAMP)
-	$(VENV)/bin/dagster dev -m pipelines.definitions
+	$(VENV)/bin/dagster dev -m assets.definitions

@@ -13,7 +13,7 @@ what each heap retained. Three heaps are involved:
   in `JEMALLOC_CONF_VAR` makes it return them at once (polars appends the variable's value to
   its own defaults, and the last setting wins); jemalloc reads it when polars is first
   imported, so a process that wants it must set it before that (the benchmark's child
-  processes do, see `benchmarks.study`; `jemalloc_return_at_once()` tells whether the running
+  processes do, see `pbd.benchmarks.study`; `jemalloc_return_at_once()` tells whether the running
   process has it). Measured: a 30 M-row frame freed leaves RSS at its peak with polars'
   defaults and back to the baseline with `JEMALLOC_RETURN_AT_ONCE`.
 """

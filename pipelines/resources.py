@@ -1,6 +1,6 @@
 """Dagster resources: the event store rooted at a data directory, and the robot models.
 
-Both are `ConfigurableResource`s chosen in one place (`pipelines.definitions`). Assets only talk to
+Both are `ConfigurableResource`s chosen in one place (`assets.definitions`). Assets only talk to
 these interfaces:
 
 - `EventStoreResource.events(view)` returns one event type's rows (envelope + payload columns) as
@@ -96,7 +96,7 @@ class EventStoreResource(dg.ConfigurableResource):
 
     Attributes:
         data_dir: the data directory (`--data`, `$PBD_DATA`, else `./data`, resolved by
-            `pipelines.definitions`).
+            `assets.definitions`).
     """
 
     data_dir: str

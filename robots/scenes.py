@@ -10,7 +10,8 @@ by default the bounding box itself. Every pose is in the robot's `base_link`, me
 Two setups:
 
 - The 2014 tabletop (crowd-fixes paper, PR2). Its numbers are read off the 2014 data: all 4,450
-  landmark lines of the 2,670 scenario files (`**/Action*.txt`) place five distinct objects whose
+  landmark lines of the 2,670 scenario files (`**/Action*.txt`, without the 30 physical-test
+  copies under `experimentTesting/`) place five distinct objects whose
   boxes are upright (qx = qy = 0), and each object keeps one bottom height z - h/2 in every
   file: 0.589083, 0.592187, 0.594533, 0.601345, 0.605031 m. The segmented point clouds' bottoms
   sit on the table, so `TABLE_2014_HEIGHT_M` is their median, 0.594533 m, and the spread

@@ -227,7 +227,7 @@ def study_dir(tmp_path):
 @pytest.fixture(scope="module")
 def materialized_study(tmp_path_factory):
     """The constructed study with the whole graph materialized once per test module."""
-    from pipelines.commands.materialize import materialize
+    from pbd.commands.materialize import materialize
 
     path = write_study(tmp_path_factory.mktemp("study"))
     summary = materialize(path, resources={"robots": BallRobots()})

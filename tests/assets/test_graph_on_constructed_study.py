@@ -6,7 +6,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from pipelines.commands.materialize import materialize
+from pbd.commands.materialize import materialize
 
 
 @pytest.fixture
@@ -124,7 +124,7 @@ def test_questionnaire_is_empty_and_effort_counts_the_seed(derived):
 
 
 def test_key_figures_name_the_headline_numbers(materialized_study):
-    from pipelines.commands.materialize import key_figures
+    from pbd.commands.materialize import key_figures
 
     path, _ = materialized_study
     lines = key_figures(path)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dagster as dg
 
-from pipelines.definitions import affected_assets, build_definitions
+from assets.definitions import affected_assets, build_definitions
 from pipelines.resources import EventStoreResource
 from pipelines.store import Store
 

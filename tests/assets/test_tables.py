@@ -89,8 +89,8 @@ def test_crowd_matrix_of_an_action_without_crowd_demonstrations_on_hard_tests():
 def test_a_pbda_only_store_materializes_every_crowd_table_empty(tmp_path):
     """The simulated PbD+A study alone (Fetch, no crowd): the crowd figures are empty tables and
     success_tests still joins its executions."""
-    from pipelines.cli import main as pbd_main
-    from pipelines.commands.materialize import materialize
+    from pbd.cli import main as pbd_main
+    from pbd.commands.materialize import materialize
 
     assert pbd_main(["study", "simulate", "--data", str(tmp_path), "--study", "pbda", "--seed", "0"]) == 0
     summary = materialize(tmp_path)

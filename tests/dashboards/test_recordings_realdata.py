@@ -16,7 +16,7 @@ _GREY = (GREY_UNREACHABLE[0] << 24) | (GREY_UNREACHABLE[1] << 16) | (GREY_UNREAC
 
 @pytest.fixture(scope="module")
 def study(dataset_2014, tmp_path_factory):
-    from pipelines.cli import main
+    from pbd.cli import main
     from pipelines.resources import EventStoreResource
 
     data = tmp_path_factory.mktemp("data2014")

@@ -1,4 +1,4 @@
-"""`pbd demo` end to end: the command through `pipelines.cli.main`, its printed poses checked."""
+"""`pbd demo` end to end: the command through `pbd.cli.main`, its printed poses checked."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from pbd_model.action import FrameRef, resolve
-from pipelines.cli import main
-from pipelines.commands import demo as demo_cmd
+from pbd.cli import main
+from pbd.commands import demo as demo_cmd
 
 pytestmark = pytest.mark.e2e
 

@@ -12,7 +12,7 @@ import pytest
 
 from pbd_model.events import example_study, record_of
 from pbd_model.events.envelope import RecordedEvent
-from pipelines.cli import main
+from pbd.cli import main
 
 pytestmark = pytest.mark.e2e
 
@@ -135,7 +135,7 @@ def test_pbd_data_environment_variable_is_the_default(tmp_path):
     env = {"PBD_DATA": str(tmp_path), "PATH": "/usr/bin:/bin"}
     src = tmp_path / "study.jsonl"
     src.write_text("\n".join(study_lines()[:1]))
-    run = subprocess.run([sys.executable, "-m", "pipelines.cli", "events", "append", str(src)],
+    run = subprocess.run([sys.executable, "-m", "pbd.cli", "events", "append", str(src)],
                          env=env, capture_output=True, text=True, check=False)
     assert run.returncode == 0, run.stderr
     assert run.stdout == "committed 1 1\n"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pipelines.cli import main
+from pbd.cli import main
 from pipelines.store import Store, connect
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realdata, pytest.mark.slow]

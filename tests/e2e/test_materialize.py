@@ -7,7 +7,7 @@ import json
 import polars as pl
 import pytest
 
-from pipelines.cli import main
+from pbd.cli import main
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.realdata]
 

@@ -11,7 +11,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from pipelines.cli import main
+from pbd.cli import main
 from robots import fk, load_robot
 
 pytestmark = pytest.mark.e2e

@@ -42,7 +42,7 @@ def _pbd(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     full_env["RERUN_STRICT"] = "1"  # rerun strict mode in the command's process too
     full_env.update(env or {})
     return subprocess.run(
-        [sys.executable, "-m", "pipelines.cli", "replay", *args],
+        [sys.executable, "-m", "pbd.cli", "replay", *args],
         capture_output=True,
         text=True,
         env=full_env,

@@ -7,7 +7,7 @@ import sys
 
 import dagster as dg
 
-from pipelines.definitions import JOB_NAME, build_definitions
+from assets.definitions import JOB_NAME, build_definitions
 
 EXPECTED_ASSETS = {
     "events",
@@ -47,7 +47,7 @@ def test_store_follows_pbd_data(monkeypatch, tmp_path):
 
 
 def test_dagster_definitions_validate_passes(tmp_path):
-    cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "pipelines.definitions"]
+    cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "assets.definitions"]
     out = subprocess.run(
         cmd,
         capture_output=True,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import polars as pl
 
 from pbd_model.events.examples import example_event
-from pipelines.commands.materialize import key_figures
+from pbd.commands.materialize import key_figures
 from pipelines.store import Store
 
 

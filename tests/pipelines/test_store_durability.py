@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from benchmarks.store import check_log, concurrent_appends, crash_trials
+from pbd.benchmarks.store import check_log, concurrent_appends, crash_trials
 from pipelines.store import Store
 
 pytestmark = pytest.mark.slow
@@ -46,7 +46,7 @@ def test_four_processes_appending_at_once_lose_and_duplicate_nothing(tmp_path):
 
 def test_check_log_detects_a_lost_event(tmp_path):
     with Store(tmp_path) as s:
-        from benchmarks.store import _answer
+        from pbd.benchmarks.store import _answer
 
         s.append([_answer("w", "a1", 1)])
     result = check_log(tmp_path, [(1, 1), (5, 5)])  # seq 5 was never written

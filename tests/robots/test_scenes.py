@@ -11,8 +11,16 @@ from robots import pbda, scenes
 
 @pytest.mark.realdata
 def test_the_2014_table_height_and_region_are_what_the_data_says(dataset_2014):
+    # experimentTesting/task*/objects/ holds the 30 physical-test layouts: copies of test scenario
+    # files (their notes.txt names the source), so they are left out of the count and checked
+    # to be copies instead.
+    copies = sorted(dataset_2014.glob("experimentTesting/**/Action*.txt"))
+    sources = [p for p in dataset_2014.glob("**/Action*.txt") if "experimentTesting" not in p.parts]
+    assert len(copies) == 30
+    contents = {p.read_text().strip() for p in sources}
+    assert all(c.read_text().strip() in contents for c in copies)
     rows = []
-    for path in dataset_2014.glob("**/Action*.txt"):
+    for path in sources:
         for line in path.read_text().splitlines():
             if line.strip():
                 rows.append([float(v) for v in line.split(",")])

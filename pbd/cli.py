@@ -1,7 +1,7 @@
 """The `pbd` command.
 
-Each subcommand lives in its own module under `pipelines/commands/` and each benchmark under
-`benchmarks/`; a module there defines `register(subparsers)` which adds its parser and sets
+Each subcommand lives in its own module under `pbd/commands/` and each benchmark under
+`pbd/benchmarks/`; a module there defines `register(subparsers)` which adds its parser and sets
 `func` (a callable taking the parsed args and returning an exit code). Modules are discovered,
 so adding a command never edits this file.
 """
@@ -38,14 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="crowd-pbd: programming by demonstration with crowd fixes and adaptation.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    _register_package("pipelines.commands", sub)
+    _register_package("pbd.commands", sub)
     bench = sub.add_parser(
         "bench",
         help="benchmarks of the hot paths, each against a baseline measured in the same run",
         description="Example: pbd bench reachability --robot pr2 --n 100000",
     )
     bench_sub = bench.add_subparsers(dest="bench", metavar="BENCHMARK")
-    _register_package("benchmarks", bench_sub)
+    _register_package("pbd.benchmarks", bench_sub)
     bench.set_defaults(func=lambda args: (bench.print_help(), EXIT_BAD_INPUT)[1])
     return parser
 

@@ -68,7 +68,7 @@ def materialize(
 
     from assets._progress import listening
     from assets.defs import ACTION_PARTITIONS
-    from pipelines.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
+    from assets.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
 
     defs = build_definitions(data_dir)
     known = sorted(a.key.to_user_string() for a in ASSETS)
@@ -246,7 +246,7 @@ def run_analyses(
     say so (and, with `simulate_if_missing`, write a simulated crowd + PbD+A study instead, seed
     0, labelled simulated everywhere); materialize the graph; print where the report, the SQL
     views and the Dagster UI are, with the key figures. Returns an exit code (1: a check failed)."""
-    from pipelines.cli import main as pbd_main
+    from pbd.cli import main as pbd_main
     from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
     data = Path(resolve_data_dir(data_dir))

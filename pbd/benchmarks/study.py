@@ -89,8 +89,8 @@ def _batched_resolution_s(data: Path) -> float:
 
 def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 0) -> dict:
     """Import + materialize into `data` (a fresh temporary folder by default) and time it."""
-    from pipelines.cli import main as pbd_main
-    from pipelines.commands.materialize import materialize
+    from pbd.cli import main as pbd_main
+    from pbd.commands.materialize import materialize
 
     own = data is None
     data = Path(tempfile.mkdtemp(prefix="pbd-bench-study-")) if own else data
@@ -149,13 +149,13 @@ def _rss_mb() -> float | None:
 
 
 def _child_main(argv: list[str]) -> int:
-    """`python -m benchmarks.study simulate|materialize DATA OUT.json [WORKERS SEED]`: one timed
+    """`python -m pbd.benchmarks.study simulate|materialize DATA OUT.json [WORKERS SEED]`: one timed
     step in its own process (its own peak RSS), figures written to OUT.json."""
     kind, data, out = argv[0], Path(argv[1]), Path(argv[2])
     w0, c0 = time.perf_counter(), _cpu()
     result: dict = {}
     if kind == "simulate":
-        from pipelines.cli import main as pbd_main
+        from pbd.cli import main as pbd_main
 
         with contextlib.redirect_stdout(sys.stderr):
             code = pbd_main(
@@ -175,7 +175,7 @@ def _child_main(argv: list[str]) -> int:
         if code != 0:
             return code
     else:
-        from pipelines.commands.materialize import materialize
+        from pbd.commands.materialize import materialize
 
         last = [w0, c0]
         assets = []
@@ -211,7 +211,7 @@ def _child_main(argv: list[str]) -> int:
 
 
 def _child(args: list[str]) -> dict:
-    """Run one step as `python -m benchmarks.study ...` and read its figures. The child's
+    """Run one step as `python -m pbd.benchmarks.study ...` and read its figures. The child's
     polars jemalloc returns freed pages at once (`assets._memory.JEMALLOC_RETURN_AT_ONCE`,
     appended to the variable in its environment, read when polars loads): the graph runs in one
     process, and pages an asset freed but jemalloc kept (polars' default decay is 0.5 s and
@@ -223,7 +223,7 @@ def _child(args: list[str]) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
         out = Path(f.name)
     try:
-        cmd = [sys.executable, "-m", "benchmarks.study", args[0], args[1], str(out), *args[2:]]
+        cmd = [sys.executable, "-m", "pbd.benchmarks.study", args[0], args[1], str(out), *args[2:]]
         env = {**os.environ}
         # polars' own default (set in this process's environment when it was imported here)
         # stays in front; jemalloc lets the last setting of an option win

@@ -9,8 +9,8 @@ materializes everything, the `new_events` sensor, and the resources, chosen here
   When events arrived, it registers actions it has not seen as partitions and requests one run
   of the assets those event types affect and everything downstream of them; otherwise it skips.
 
-`make ui` runs `dagster dev -m pipelines.definitions`; `dagster definitions validate -m
-pipelines.definitions` checks this module.
+`make ui` runs `dagster dev -m assets.definitions`; `dagster definitions validate -m
+assets.definitions` checks this module.
 """
 
 import os

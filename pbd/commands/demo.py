@@ -7,7 +7,7 @@ every stage. Stage 2 is the study: it imports the 2014 crowd study when its fold
 (`$CROWD_PBD_2014`, default `../shared/datasets/crowd-pbd-2014`), otherwise writes a SIMULATED
 crowd + PbD+A study (labelled simulated everywhere), materializes the whole asset graph into the
 data directory and prints where the report, the SQL views and the Dagster UI are, with the key
-figures (`pipelines.commands.materialize.run_analyses`). Each stage is one function.
+figures (`pbd.commands.materialize.run_analyses`). Each stage is one function.
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def _main(args: argparse.Namespace) -> int:
     run(sys.stdout)
     if args.skip_study:
         return 0
-    from pipelines.commands.materialize import run_analyses
+    from pbd.commands.materialize import run_analyses
 
     print("\nthe study: import (or simulate), then materialize every analysis", flush=True)
     return run_analyses(args.data)

@@ -42,7 +42,7 @@ def _ctx() -> mp.context.BaseContext:
     """A forkserver context with the store pre-imported: children start in milliseconds, and no
     child is forked from a process whose thread pools (polars, Arrow) are already running."""
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["pipelines.store", "benchmarks.store"])
+    ctx.set_forkserver_preload(["pipelines.store", "pbd.benchmarks.store"])
     return ctx
 
 
@@ -351,7 +351,7 @@ def write_bench_log(root: Path, n_events: int, file_rows: int = 100_000) -> None
 def _bench_sql(root: Path, n_events: int, cli: bool) -> dict:
     import duckdb
 
-    from pipelines.commands.sql import run_query
+    from pbd.commands.sql import run_query
 
     t = time.perf_counter()
     write_bench_log(root, n_events)
@@ -380,7 +380,7 @@ def _bench_sql(root: Path, n_events: int, cli: bool) -> dict:
     out["baseline_duckdb_glob_groupby_s"] = min(base)
     if cli:
         pbd = Path(sys.executable).with_name("pbd")
-        cmd = [str(pbd)] if pbd.exists() else [sys.executable, "-m", "pipelines.cli"]
+        cmd = [str(pbd)] if pbd.exists() else [sys.executable, "-m", "pbd.cli"]
         t = time.perf_counter()
         subprocess.run([*cmd, "sql", "--data", str(root), "--format", "csv", query_events],
                        check=True, capture_output=True)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipelines.cli import EXIT_BAD_INPUT
+from pbd.cli import EXIT_BAD_INPUT
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
 from pipelines.store import Store

@@ -1,0 +1,1 @@
+"""Subcommands of `pbd`: one module each, discovered by `pbd.cli`."""

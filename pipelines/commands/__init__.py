@@ -1,1 +1,0 @@
-"""Subcommands of `pbd`: one module each, discovered by `pipelines.cli`."""
