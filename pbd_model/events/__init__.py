@@ -36,6 +36,14 @@ from pbd_model.events.robot import ExecutionFinished
 from pbd_model.events.scenarios import ScenarioSampled
 from pbd_model.events.schema import ENVELOPE_COLUMNS, LANDMARK_POSE_FIELDS, SCHEMA_VERSION, Column, ColumnType
 from pbd_model.events.study import StudyDefined
+from pbd_model.events.web import (
+    EditReverted,
+    Platform,
+    QuestionnaireTextAnswered,
+    StudyPublished,
+    TaskSkipped,
+    WebSessionEntered,
+)
 from pbd_model.events.words import (
     ActorKind,
     Arm,
@@ -65,6 +73,7 @@ __all__ = [
     "ConfidenceScale",
     "DemonstrationCompleted",
     "DemonstrationStarted",
+    "EditReverted",
     "EntityKind",
     "Envelope",
     "Event",
@@ -78,9 +87,11 @@ __all__ = [
     "LandmarkPose",
     "LandmarksObserved",
     "Outcome",
+    "Platform",
     "Provider",
     "Purpose",
     "QuestionnaireAnswered",
+    "QuestionnaireTextAnswered",
     "RecordedEvent",
     "ReferenceIndex",
     "ReferenceProblem",
@@ -95,8 +106,11 @@ __all__ = [
     "StepRecorded",
     "StepsReordered",
     "StudyDefined",
+    "StudyPublished",
     "TaskAssigned",
     "TaskOpened",
+    "TaskSkipped",
+    "WebSessionEntered",
     "WorkerSessionEnded",
     "WorkerSessionStarted",
     "envelope_from_record",

@@ -54,6 +54,16 @@ _EXAMPLES: dict[str, dict[str, Any]] = {
     "ExecutionFinished": dict(execution_id="exec-1", demo_id="demo-fix", scenario_id="scenario-1",
                               score="s_o", rank=1, outcome="success", source="simulated",
                               study_id="study-1"),
+    "StudyPublished": dict(study_id="study-1", platform="prolific", seed_demo_ids=("demo-seed",),
+                           tasks_per_action=5, confidence_scale="ordinal", completion_code="C0DE1",
+                           sampler_settings_json="{}"),
+    "WebSessionEntered": dict(session_id="session-1", token_sha256="0" * 64, platform="prolific",
+                              platform_worker_id="pid-1", platform_study_id="st-1",
+                              platform_session_id="se-1"),
+    "TaskSkipped": dict(task_id="task-1", reason="cannot be fixed"),
+    "EditReverted": dict(demo_id="demo-fix", gesture_id="g7", reverted_gesture_id="g1", kind="undo"),
+    "QuestionnaireTextAnswered": dict(worker_id="worker-1", instrument="free-text", item="comments",
+                                      text="the rings were hard to grab", study_id="study-1"),
     "QuestionnaireAnswered": dict(worker_id="worker-1", instrument="NASA-TLX", item="mental-demand",
                                   value=35.0, scale_min=0.0, scale_max=100.0, study_id="study-1"),
 }
@@ -65,10 +75,11 @@ def example_event(event_type: str, **overrides: Any) -> Event:
 
 
 def example_study() -> list[Envelope]:
-    """A coherent log touching every event type (27 envelopes, ids `ex-001` ...)."""
+    """A coherent log touching every event type (33 envelopes, ids `ex-001` ...)."""
     e = example_event
     events: list[tuple[ActorKind, str, Event]] = [
         (ActorKind.SYSTEM, "examples", e("StudyDefined")),
+        (ActorKind.LOCAL_USER, "researcher", e("StudyPublished")),
         (ActorKind.ROBOT, "pr2", e("LandmarksObserved")),
         (ActorKind.LOCAL_USER, "user-1", e("DemonstrationStarted")),
         (ActorKind.LOCAL_USER, "user-1", e("StepRecorded")),
@@ -82,6 +93,7 @@ def example_study() -> list[Envelope]:
         (ActorKind.SYSTEM, "sampler", e("ScenarioSampled")),
         (ActorKind.SYSTEM, "crowd", e("TaskAssigned")),
         (ActorKind.CROWD_WORKER, "worker-1", e("WorkerSessionStarted")),
+        (ActorKind.CROWD_WORKER, "worker-1", e("WebSessionEntered")),
         (ActorKind.CROWD_WORKER, "worker-1", e("InstructionsViewed")),
         (ActorKind.CROWD_WORKER, "worker-1", e("TaskOpened")),
         (ActorKind.CROWD_WORKER, "worker-1", e("DemonstrationStarted", demo_id="demo-fix",
@@ -89,6 +101,8 @@ def example_study() -> list[Envelope]:
                                                task_id="task-1")),
         (ActorKind.CROWD_WORKER, "worker-1", e("StepMoved")),
         (ActorKind.CROWD_WORKER, "worker-1", e("StepMoved", x=0.62, gesture_id="g1")),
+        (ActorKind.CROWD_WORKER, "worker-1", e("StepMoved", x=0.6, gesture_id="g7")),
+        (ActorKind.CROWD_WORKER, "worker-1", e("EditReverted")),
         (ActorKind.CROWD_WORKER, "worker-1", e("StepFrameChanged")),
         (ActorKind.CROWD_WORKER, "worker-1", e("StepDuplicated")),
         (ActorKind.CROWD_WORKER, "worker-1", e("StepDeleted")),
@@ -98,6 +112,8 @@ def example_study() -> list[Envelope]:
         (ActorKind.CROWD_WORKER, "worker-1", e("FixSubmitted")),
         (ActorKind.CROWD_WORKER, "worker-1", e("WorkerSessionEnded")),
         (ActorKind.CROWD_WORKER, "worker-1", e("QuestionnaireAnswered")),
+        (ActorKind.CROWD_WORKER, "worker-1", e("QuestionnaireTextAnswered")),
+        (ActorKind.CROWD_WORKER, "worker-1", e("TaskSkipped")),
         (ActorKind.ROBOT, "pr2", e("ExecutionFinished")),
         (ActorKind.ROBOT, "pr2", e("ExecutionFinished", execution_id="exec-2", rank=2,
                                    outcome="failure", failure_reason="grasp missed")),
