@@ -85,8 +85,9 @@ class TaskSkipped(Event):
     reason: Annotated[str, "the worker's reason, e.g. cannot be fixed"] = ""
 
 
-@event_type(stream="demo_id", keys=("demo_id", "gesture_id"),
-            references=((EntityKind.DEMONSTRATION, ("demo_id",)),))
+@event_type(
+    stream="demo_id", keys=("demo_id", "gesture_id"), references=((EntityKind.DEMONSTRATION, ("demo_id",)),)
+)
 @dataclass(frozen=True, slots=True)
 class EditReverted(Event):
     """An undo or redo: the `StepMoved` of gesture `gesture_id` (same batch) puts the step back
@@ -98,8 +99,11 @@ class EditReverted(Event):
     kind: Annotated[Literal["undo", "redo"], "undo | redo"]
 
 
-@event_type(stream="worker_id", keys=("worker_id", "instrument", "item"),
-            references=((EntityKind.STUDY, ("study_id",)),))
+@event_type(
+    stream="worker_id",
+    keys=("worker_id", "instrument", "item"),
+    references=((EntityKind.STUDY, ("study_id",)),),
+)
 @dataclass(frozen=True, slots=True)
 class QuestionnaireTextAnswered(Event):
     """A free-text questionnaire answer (numeric answers are `QuestionnaireAnswered`)."""

@@ -1,0 +1,84 @@
+"""The Starlette app of `pbd serve`: routes grouped by who calls them, the security middleware,
+and error handlers that answer `{"error": {"field", "value", "message"}}` (never a stack trace)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.exceptions import HTTPException
+from starlette.middleware import Middleware
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response
+
+from pbd.web.errors import ApiError
+from pbd.web.routes import admin, assets, worker
+from pbd.web.security import MAX_BODY_BYTES, RateLimiter, SecurityMiddleware
+from pbd.web.state import WebState
+
+__all__ = ["create_app"]
+
+_log = logging.getLogger("pbd.web")
+
+
+async def _api_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, ApiError)
+    return JSONResponse(exc.body(), status_code=exc.status)
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, HTTPException)
+    return JSONResponse(
+        {"error": {"field": "path", "value": request.url.path[:200], "message": exc.detail or "error"}},
+        status_code=exc.status_code,
+        headers=getattr(exc, "headers", None),
+    )
+
+
+async def _server_error(request: Request, exc: Exception) -> Response:
+    _log.exception("unhandled error on %s %s", request.method, request.url.path)
+    return JSONResponse(
+        {"error": {"field": "server", "value": None, "message": "internal error (logged on the server)"}},
+        status_code=500,
+    )
+
+
+def create_app(
+    data_dir: str | Path,
+    *,
+    state: WebState | None = None,
+    rate: float = 30.0,
+    burst: int = 120,
+    max_body: int = MAX_BODY_BYTES,
+    **state_kwargs,
+) -> Starlette:
+    """The app over the event log of `data_dir`.
+
+    Args:
+        data_dir: the data directory (the store, and `web/` for the admin token hash).
+        state: read models to serve (default: folded from the store of `data_dir`).
+        rate, burst: requests per second and burst per session token (or client address).
+        max_body: largest request body [bytes].
+        state_kwargs: passed to `WebState` (e.g. `per_level` for small candidate pools in tests).
+    """
+    from pipelines.store import Store
+
+    data_dir = Path(data_dir)
+    web = state or WebState(Store(data_dir), **state_kwargs)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        yield
+        web.close()
+
+    app = Starlette(
+        routes=[*worker.routes, *admin.routes, *assets.routes],
+        middleware=[Middleware(SecurityMiddleware, max_body=max_body, limiter=RateLimiter(rate, burst))],
+        exception_handlers={ApiError: _api_error, HTTPException: _http_error, Exception: _server_error},
+        lifespan=lifespan,
+    )
+    app.state.web = web
+    app.state.data_dir = data_dir
+    return app

@@ -1,0 +1,154 @@
+"""Reachability of a fix's steps for the task page: the batched engine, a per-pose cache, and
+the reason a step is unreachable.
+
+`StepChecker.check(arms, poses, seeds)` answers every step of a fix in its scenario. Results are
+cached per (arm, exact pose): an edit moves one step (and, through step frames, its dependents),
+so only those poses miss the cache and reach the engine, in one batched call per arm.
+
+Reasons: the `limits` work adds the engine's own reasons for unreachable poses
+(`robots.reachability.unreachable_reasons`); until it is merged this adapter gives
+`beyond_reach` from the arm's workspace distance (how far the wrist centre lies beyond the
+shoulder's reach sphere, `closed_form` geometry) and otherwise a joint-limit reason without
+naming the joint. Merging is one edit: `_engine_reasons` finds the function when it exists.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+
+import robots
+from pbd_model import geometry
+from robots.reachability.closed_form import arm_geometry
+
+__all__ = ["CACHE_SIZE", "StepChecker", "StepReach", "reason_beyond_reach"]
+
+CACHE_SIZE: Final = 200_000  # poses kept (about 200 B each)
+
+
+@dataclass(frozen=True, slots=True)
+class StepReach:
+    """One step's answer: reachable, a joint solution [rad] (or None) and the reason (or None)."""
+
+    reachable: bool
+    joints: tuple[float, ...] | None
+    reason: dict[str, Any] | None
+
+
+def reason_beyond_reach(arm: robots.Arm, poses: np.ndarray) -> np.ndarray:
+    """(N,) metres by which each pose's wrist centre lies beyond the arm's reach (<= 0: within).
+
+    The wrist centre is `d_ee` behind the end-effector along its x axis; the arm reaches at most
+    `a2 + a3` from the shoulder lift axis, which circles the pan axis at radius `a1`, height `h`.
+    """
+    g = arm_geometry(arm)
+    P = np.asarray(poses, dtype=np.float64).reshape(-1, 7)
+    x_axis = geometry.quat_to_matrix(P[:, 3:])[:, :, 0]
+    wrist = P[:, :3] - g.d_ee * x_axis
+    w = (wrist - g.p_base_pan) @ g.R_base_pan  # in the pan frame
+    radial = np.hypot(w[:, 0], w[:, 1])
+    return np.hypot(radial - g.a1, w[:, 2] - g.h) - (g.a2 + g.a3)
+
+
+def _engine_reasons():
+    """The engine's reasons function once the limits work provides it, else None."""
+    import robots.reachability as rr
+
+    return getattr(rr, "unreachable_reasons", None)
+
+
+def _fallback_reasons(arm: robots.Arm, poses: np.ndarray) -> list[dict[str, Any]]:
+    by = reason_beyond_reach(arm, poses)
+    out = []
+    for d in by:
+        if d > 0:
+            out.append(
+                {
+                    "kind": "beyond_reach",
+                    "by_m": round(float(d), 3),
+                    "text": f"beyond the {arm.name} arm's reach by {d:.2f} m",
+                }
+            )
+        else:
+            out.append(
+                {
+                    "kind": "joint_limit",
+                    "joints": [],
+                    "text": "within reach, but blocked by the joint limits at this orientation",
+                }
+            )
+    return out
+
+
+def _reasons(arm: robots.Arm, poses: np.ndarray) -> list[dict[str, Any]]:
+    fn = _engine_reasons()
+    if fn is not None:
+        got = fn(arm, poses)
+        return [r if isinstance(r, dict) else getattr(r, "as_record", lambda r=r: dict(r))() for r in got]
+    return _fallback_reasons(arm, poses)
+
+
+class StepChecker:
+    """Reachability of steps with a bounded per-pose cache (thread-safe).
+
+    Args:
+        robot: robot name (`robots.load_robot`).
+        cache_size: poses remembered.
+    """
+
+    def __init__(self, robot: str = "pr2", cache_size: int = CACHE_SIZE):
+        self.robot = robots.load_robot(robot)
+        self._cache: OrderedDict[tuple[str, bytes], StepReach] = OrderedDict()
+        self._size = cache_size
+        self._lock = threading.Lock()
+        self.solved = 0  # poses sent to the engine (for tests and the benchmark)
+
+    def check(
+        self, arms: Sequence[str], poses: np.ndarray, seeds: Sequence[tuple[float, ...] | None] | None = None
+    ) -> list[StepReach]:
+        """Every step's answer; `poses` (N, 7) base frame, `arms` (N,) arm names."""
+        P = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 7))
+        keys = [(a, P[i].tobytes()) for i, a in enumerate(arms)]
+        out: list[StepReach | None] = [None] * len(keys)
+        with self._lock:
+            for i, k in enumerate(keys):
+                hit = self._cache.get(k)
+                if hit is not None:
+                    self._cache.move_to_end(k)
+                    out[i] = hit
+        missing = [i for i, r in enumerate(out) if r is None]
+        by_arm: dict[str, list[int]] = {}
+        for i in missing:
+            by_arm.setdefault(arms[i], []).append(i)
+        solved: dict[int, StepReach] = {}
+        for name, rows in by_arm.items():
+            arm = self.robot.arm(name)
+            S = None
+            if seeds is not None:
+                S = np.full((len(rows), arm.dof), np.nan)
+                for k, i in enumerate(rows):
+                    s = seeds[i]
+                    if s is not None and len(s) == arm.dof:
+                        S[k] = s
+            ok, q = robots.reachable(arm, P[rows], S, workers=1)
+            bad = [k for k in range(len(rows)) if not ok[k]]
+            reasons = _reasons(arm, P[[rows[k] for k in bad]]) if bad else []
+            it = iter(reasons)
+            for k, i in enumerate(rows):
+                if ok[k]:
+                    solved[i] = StepReach(True, tuple(float(v) for v in q[k]), None)
+                else:
+                    solved[i] = StepReach(False, None, next(it))
+            self.solved += len(rows)
+        with self._lock:
+            for i, r in solved.items():
+                out[i] = r
+                self._cache[keys[i]] = r
+            while len(self._cache) > self._size:
+                self._cache.popitem(last=False)
+        return out  # type: ignore[return-value]
