@@ -70,6 +70,12 @@ AFFECTED_BY_EVENT_TYPE: Mapping[str, tuple[str, ...]] = {
     "QuestionnaireAnswered": ("questionnaire_summary",),
     "StudyDefined": ("report",),
     "LandmarksObserved": ("report", "recordings"),
+    # the crowd task on the web (pbd serve)
+    "EditReverted": ("demonstrations", "adaptation_effort"),
+    "TaskSkipped": ("worker_times",),
+    "QuestionnaireTextAnswered": ("questionnaire_summary",),
+    "StudyPublished": ("report",),
+    "WebSessionEntered": (),
 }
 
 
