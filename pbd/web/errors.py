@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pbd_model.errors import PbdError
@@ -26,4 +27,6 @@ class ApiError(PbdError):
             value = repr(value)[:200]
         elif isinstance(value, str):
             value = value[:200]
+        elif isinstance(value, float) and not math.isfinite(value):
+            value = repr(value)  # JSON has no NaN / Infinity
         return {"error": {"field": self.field, "value": value, "message": self.message}, **self.extra}
