@@ -1,0 +1,141 @@
+"""Read models: a restarted server rebuilds the same state from the log; edits are converted
+from the base frame into the step's frame; reachability is cached per pose; the robot learns
+(live coverage from the batched engine, queries chosen by the incremental strategy)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbd.web.reach import StepChecker, reason_beyond_reach
+from pbd.web.state import WebState
+from pbd.web.testing import new_id
+from pipelines.simulate.queries import fix_reachability
+from pipelines.store import Store
+
+
+def _snapshot(state: WebState) -> dict:
+    out = {}
+    for tid, t in state.tasks.items():
+        d = state.demo_of(t)
+        out[tid] = (t.worker_id, t.action, t.index, t.scenario_id, t.candidate, t.status, t.version,
+                    [(g.gesture_id, g.step_id, g.before.round(9).tolist(), g.after.round(9).tolist()) for g in t.undo],
+                    [g.gesture_id for g in t.redo], d.local_poses.round(9).tolist(), sorted(t.opened_by))
+    sessions = {k: (s.worker_id, s.phase, list(s.task_ids), s.platform, s.platform_worker_id, s.assignment_id,
+                    s.turk_submit_to) for k, s in state.sessions.items()}
+    studies = {k: (s.platform, s.tasks_per_action, s.confidence_scale, s.completion_code, s.seed_ids,
+                   [lr.asked.tolist() for lr in s.learners], [sorted(lr.open.items()) for lr in s.learners],
+                   [lr.covered.tolist() for lr in s.learners]) for k, s in state.studies.items()}
+    return {"tasks": out, "sessions": sessions, "studies": studies, "tokens": dict(state.tokens),
+            "seen": set(state.seen), "versions": dict(state.versions)}
+
+
+def test_a_restarted_server_rebuilds_the_same_state(web, join, fix_pose):
+    w = join("prolific", "PROLIFIC_PID=restart1")
+    w.view_instructions()
+    s = w.session()
+    t0 = w.task(s["tasks"][0]["task_id"])
+    step, pose = fix_pose(t0)
+    t1 = w.move(t0, step, pose).json()
+    w.post(f"/api/w/tasks/{t0['task_id']}/undo", {"client_event_id": new_id(), "expected_version": t1["version"]})
+    w.submit(s["tasks"][1]["task_id"], 2)
+    w.skip(s["tasks"][2]["task_id"])
+    live = web.state
+    live.wait_coverage()
+    again = WebState(Store(web.data), checker=live.checker, oracle=live.oracle, background=False)
+    assert _snapshot(again) == _snapshot(live)
+    # and the worker resumes against the restarted server with the cookie they hold
+    token = w.c.cookies["pbd_session"]
+    assert again.session_for(token).worker_id == s["worker_id"]
+
+
+def test_an_edit_is_stored_in_the_steps_frame(web, join):
+    w = join("link", f"worker=frames-{new_id()[:8]}")
+    w.view_instructions()
+    state = web.state
+    tid = w.session()["tasks"][2]["task_id"]  # action 2: steps relative to the plate and the base
+    task = w.task(tid)
+    rel = next(s for s in task["demo"]["steps"] if s["frame"]["kind"] == "landmark")
+    target = list(rel["pose_base"])
+    target[0] += 0.03
+    target[2] += 0.02
+    r = w.move(task, rel["step_id"], target)
+    assert r.status_code == 200
+    moved = state.store.read(event_type="StepMoved", stream=f"{tid}/fix")[-1].event
+    t = state.tasks[tid]
+    lm = t.scenario.pose_arrays()[rel["frame"]["landmark_id"]]
+    from pbd_model import geometry
+
+    local = np.array([moved.x, moved.y, moved.z, moved.qx, moved.qy, moved.qz, moved.qw])
+    np.testing.assert_allclose(geometry.compose(lm, local)[:3], target[:3], atol=1e-9)
+    got = next(s for s in r.json()["demo"]["steps"] if s["step_id"] == rel["step_id"])
+    np.testing.assert_allclose(got["pose_base"][:3], target[:3], atol=1e-6)
+    np.testing.assert_allclose(got["pose_in_frame"], local, atol=1e-6)
+
+
+def test_reachability_is_cached_per_pose_so_an_edit_resolves_only_the_moved_step(web, join, fix_pose):
+    w = join("link", f"worker=cache-{new_id()[:8]}")
+    w.view_instructions()
+    task = w.task(w.session()["tasks"][0]["task_id"])
+    checker = web.state.checker
+    before = checker.solved
+    w.task(task["task_id"])
+    assert checker.solved == before  # nothing moved: every pose from the cache
+    step, pose = fix_pose(task)
+    pose = [pose[0] + 1e-4, *pose[1:]]  # a pose never seen
+    w.move(task, step, pose)
+    assert checker.solved == before + 1  # the moved step only (no step hangs off it in this seed)
+
+
+def test_unreachable_steps_say_why():
+    checker = StepChecker("pr2")
+    far = np.array([[2.0, -0.2, 0.8, 0, 0, 0, 1.0]])
+    [ans] = checker.check(["right"], far)
+    assert not ans.reachable and ans.reason["kind"] == "beyond_reach"
+    by = reason_beyond_reach(checker.robot.arm("right"), far)[0]
+    assert ans.reason["by_m"] == pytest.approx(by, abs=1e-3) and 1.0 < by < 1.5
+    assert ans.reason["text"] == f"beyond the right arm's reach by {by:.2f} m"
+    near = np.array([[0.6, -0.2, 0.8, 0, 0, 0, 1.0]])
+    assert reason_beyond_reach(checker.robot.arm("right"), near)[0] < 0
+
+
+def test_live_coverage_is_the_batched_engines_answer_for_each_fix(web):
+    state = web.state
+    state.wait_coverage()
+    st = state.studies[web.studies["link"]]
+    for learner in st.learners:
+        fixes = [state.demo_of(t) for t in state.tasks.values()
+                 if t.study_id == st.study_id and t.action == learner.action and t.status == "submitted"]
+        assert learner.fixes_checked == len(fixes)
+        if not fixes:
+            continue
+        local = np.stack([f.local_poses for f in fixes])
+        want = fix_reachability(learner.arrays, local, learner.tests, learner.oracle).any(axis=0)
+        assert learner.covered.tolist() == want.tolist()
+
+
+def test_queries_go_to_unasked_candidates_first_and_follow_the_model(web):
+    learner = web.state.studies[web.studies["link"]].learners[1]
+    rng = np.random.default_rng(0)
+    picks = learner.choose(3, rng)
+    assert len(set(picks)) == 3
+    if (learner.asked == 0).sum() >= 3:
+        assert all(learner.asked[p] == 0 for p in picks)
+    # the first pick maximises the expected new coverage among the least-asked candidates
+    weight = (~learner.covered).astype(float)
+    for q in learner.open.values():
+        weight *= 1 - learner.g[q]
+    gain = learner.g @ weight
+    free = learner.asked == learner.asked.min()
+    assert gain[picks[0]] == pytest.approx(gain[free].max())
+
+
+def test_the_sensor_requests_the_assets_of_the_webs_event_types():
+    from assets.definitions import AFFECTED_BY_EVENT_TYPE, affected_assets
+    from pbd_model.events.web import __all__ as web_types
+
+    for name in web_types:
+        if name != "Platform":
+            assert name in AFFECTED_BY_EVENT_TYPE, name
+    assert "demonstrations" in affected_assets(["EditReverted", "StepMoved"])
+    assert "questionnaire_summary" in affected_assets(["QuestionnaireTextAnswered"])
