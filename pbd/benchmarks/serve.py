@@ -1,0 +1,437 @@
+"""`pbd bench serve`: the crowd task's web server under a simulated crowd, over loopback.
+
+What it measures (every figure from this run, on this machine, labelled SIMULATED workers):
+1. Baselines, in the same scratch directory: a single-event durable `Store.append` (what every
+   edit must pay), and the reachability of one new pose (what an edit re-solves).
+2. The load run: a server (`pbd serve`'s app under uvicorn, in a child process bound to
+   127.0.0.1) with a study of the built-in seeds; simulated workers arrive in waves of
+   `--concurrency` and each does the whole task over HTTP: enter through the link, read the
+   instructions, open every task, move steps, submit (or skip), answer the questionnaire. Their
+   edits come from the fitted crowd simulator (`pbd_model.crowd.simulate_fixes`, the 2014 fit's
+   parameters): every gesture it makes is one POST of the step's base-frame pose, with
+   `--think` seconds between a worker's requests (the page sends drag ends and throttled
+   mid-drag updates; a person does not click 50 times a second). Reported: edit round trip
+   p50 / p99 (append + reachability of the fix + answer, as the client sees it), errors,
+   acknowledged events missing from the log afterwards, and whether seq is gap-free.
+   Bounded: at most `--workers` workers and `--timeout` seconds.
+3. Next query after a submission with the 2014 study in the store (`--with-2014`, when the
+   dataset is present): the 2014 import (465 fixes, 1,500 test scenarios), a study published
+   from its seeds, a worker's fix submitted, then the time to check the fix against every test
+   scenario of its action (batched engine), update coverage and choose the next worker's
+   queries.
+
+Targets (the issue; the lead measures them on a quiet machine): edit p99 <= 50 ms with 50
+concurrent workers on 2 cores; next query <= 1 s; 200 workers with 0 errors, 0 missing, gap-free.
+The default run is short (50 workers, 2 tasks per action); `--workers 200 --tasks-per-action 5`
+is the issue's full load run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TARGETS", "register", "run"]
+
+TARGETS = {"edit_p99_ms": 50.0, "next_query_s": 1.0, "errors": 0, "missing": 0}
+
+
+def _pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
+
+
+# ---------------------------------------------------------------------- baselines
+
+
+def _baselines(root: Path, n: int = 40) -> dict[str, float]:
+    from pbd_model.events import ActorKind, Envelope, StudyDefined
+    from pipelines.store import Store
+    from pbd.web.reach import StepChecker
+
+    store = Store(root / "baseline")
+    now = __import__("datetime").datetime.now(__import__("datetime").UTC)
+    lat = []
+    for i in range(n):
+        env = Envelope(StudyDefined(study_id=f"b{i}", name="b", robot="pr2", source="bench", simulated=True),
+                       f"bench-{i}", now, ActorKind.SYSTEM, "bench")
+        t = time.perf_counter()
+        store.append([env])
+        lat.append((time.perf_counter() - t) * 1000)
+    store.close()
+    checker = StepChecker("pr2")
+    rng = np.random.default_rng(0)
+    checker.check(["right"], np.array([[0.6, -0.2, 0.8, 0, 0, 0, 1.0]]))  # warm-up (pose library)
+    reach = []
+    for _ in range(n):
+        p = np.array([[0.5 + rng.uniform(0, 0.3), -0.2 + rng.uniform(-0.2, 0.2), 0.8, 0, 0, 0, 1.0]])
+        t = time.perf_counter()
+        checker.check(["right"], p)
+        reach.append((time.perf_counter() - t) * 1000)
+    return {"append_p50_ms": _pct(lat, 50), "append_p99_ms": _pct(lat, 99),
+            "reach_one_pose_p50_ms": _pct(reach, 50), "reach_one_pose_p99_ms": _pct(reach, 99)}
+
+
+# ---------------------------------------------------------------------- the server child
+
+
+def _serve_child(data: str, port: int, per_level: int, max_draws: int) -> None:
+    """Child process: serve `data` on 127.0.0.1:`port` until killed."""
+    import uvicorn
+
+    from pbd.web.app import create_app
+
+    app = create_app(data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000)
+    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---------------------------------------------------------------------- simulated workers
+
+
+class _Tally:
+    def __init__(self) -> None:
+        self.edit_ms: list[float] = []
+        self.submit_ms: list[float] = []
+        self.errors: list[str] = []
+        self.acked: set[str] = set()
+        self.requests = 0
+
+
+async def _call(client, tally: _Tally, method: str, path: str, body: dict | None = None, kind: str = "",
+                ok=(200, 303)) -> Any:
+    headers = {}
+    if method == "POST":
+        headers["X-CSRF-Token"] = client.cookies.get("pbd_csrf", "")
+    t = time.perf_counter()
+    try:
+        r = await client.request(method, path, json=body, headers=headers)
+    except Exception as err:  # a refused or dropped connection is an error of the run
+        tally.errors.append(f"{method} {path}: {type(err).__name__}: {err}")
+        return None
+    ms = (time.perf_counter() - t) * 1000
+    tally.requests += 1
+    if r.status_code not in ok:
+        tally.errors.append(f"{method} {path}: {r.status_code} {r.text[:200]}")
+        return None
+    if kind == "edit":
+        tally.edit_ms.append(ms)
+    elif kind == "submit":
+        tally.submit_ms.append(ms)
+    if method == "POST" and body and "client_event_id" in body:
+        tally.acked.add(body["client_event_id"].replace("-", ""))
+    return r.json() if r.headers.get("content-type", "").startswith("application/json") else None
+
+
+def _seed_of(task: dict[str, Any]):
+    """SeedArrays of a task's demonstration (as the page shows it) and its landmark poses."""
+    from pbd_model.crowd import SeedArrays
+
+    steps = task["demo"]["steps"]
+    order = ("right", "left")
+    lm_ids = sorted({s["frame"]["landmark_id"] for s in steps if s["frame"]["kind"] == "landmark"})
+    arrays = SeedArrays(
+        step_ids=tuple(s["step_id"] for s in steps), arm_names=order,
+        arm=np.array([order.index(s["arm"]) for s in steps]), landmark_ids=tuple(lm_ids),
+        frame_landmark=np.array([lm_ids.index(s["frame"]["landmark_id"]) if s["frame"]["kind"] == "landmark"
+                                 else -1 for s in steps]),
+        local=np.array([s["pose_in_frame"] for s in steps]))
+    scene = {lm["landmark_id"]: lm["pose_base"] for lm in task["scene"]["landmarks"]}
+    poses = np.array([scene[lid] for lid in lm_ids]).reshape(len(lm_ids), 7)
+    return arrays, poses
+
+
+def _plan_wave(tasks: list[dict[str, Any]], oracle, rng: np.random.Generator) -> dict[str, dict[str, Any]]:
+    """The simulated crowd's gestures for every task of a wave: task id -> {edits, complete, gave_up}."""
+    from pbd_model import geometry
+    from pbd_model.crowd import CrowdParameters, simulate_fixes
+
+    params = CrowdParameters()
+    out: dict[str, dict[str, Any]] = {}
+    by_action: dict[int, list[dict[str, Any]]] = {}
+    for t in tasks:
+        by_action.setdefault(t["action"], []).append(t)
+    for group in by_action.values():
+        arrays, _ = _seed_of(group[0])
+        lms = np.stack([_seed_of(t)[1] for t in group])
+        batch = simulate_fixes(arrays, lms, rng.standard_normal(len(group)), oracle, oracle.shoulders_m,
+                               params.edit, rng)
+        g = batch.gestures
+        rows = g.sorted_rows()
+        for k, t in enumerate(group):
+            mine = rows[g.task[rows] == k]
+            edits = []
+            for r in mine:
+                j = int(g.step[r])
+                local = g.local[r]
+                f = arrays.frame_landmark[j]
+                pose = geometry.compose(lms[k, f], local) if f >= 0 else local
+                edits.append((arrays.step_ids[j], [float(v) for v in pose]))
+            out[t["task_id"]] = {"edits": edits, "complete": bool(batch.complete[k]),
+                                 "gave_up": bool(batch.gave_up[k])}
+    return out
+
+
+async def _worker(base: str, study_id: str, name: str, tally: _Tally, think: float, wave_tasks: list,
+                  entered: list[int], ready: asyncio.Event, plans: dict, rng: np.random.Generator) -> None:
+    import httpx
+
+    async with httpx.AsyncClient(base_url=base, timeout=60.0, follow_redirects=False) as c:
+        await _call(c, tally, "GET", f"/s/{study_id}?worker={name}")
+        s = await _call(c, tally, "GET", "/api/w/session")
+        if s is None:
+            entered[0] += 1
+            return
+        await _call(c, tally, "GET", "/api/w/instructions")
+        await _call(c, tally, "POST", "/api/w/instructions/viewed", {"client_event_id": str(uuid.uuid4())})
+        tasks = []
+        for t in s["tasks"]:
+            task = await _call(c, tally, "GET", f"/api/w/tasks/{t['task_id']}")
+            if task is not None:
+                tasks.append(task)
+        wave_tasks.extend(tasks)
+        entered[0] += 1
+        await ready.wait()  # the wave's fixes are simulated in one batch per action
+        for task in tasks:
+            plan = plans.get(task["task_id"], {"edits": [], "complete": False, "gave_up": True})
+            version = task["version"]
+            for step_id, pose in plan["edits"]:
+                await asyncio.sleep(think * rng.uniform(0.5, 1.5))
+                got = await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/edits",
+                                  {"client_event_id": str(uuid.uuid4()), "expected_version": version,
+                                   "step_id": step_id, "pose_base": pose, "final": True,
+                                   "worker_clock_ms": int(time.time() * 1000)}, kind="edit")
+                if got is not None:
+                    version = got["version"]
+            await asyncio.sleep(think * rng.uniform(0.5, 1.5))
+            if plan["gave_up"] and not plan["edits"]:
+                await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/skip",
+                            {"client_event_id": str(uuid.uuid4()), "reason": "cannot be fixed"})
+            else:
+                conf = 2 if plan["complete"] else 1
+                await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/submit",
+                            {"client_event_id": str(uuid.uuid4()), "confidence": conf}, kind="submit")
+        q = await _call(c, tally, "GET", "/api/w/questionnaire")
+        if q is None:
+            return
+        answers = {i["key"]: (float(rng.integers(int(i["min"]), int(i["max"]) + 1)) if i["kind"] != "text"
+                              else "simulated worker") for i in q["items"]}
+        answers = {k: (round(v / 5) * 5 if k.startswith("tlx.") else v) for k, v in answers.items()}
+        done = await _call(c, tally, "POST", "/api/w/questionnaire",
+                           {"client_event_id": str(uuid.uuid4()), "answers": answers})
+        if done is not None and done["session"]["phase"] != "done":
+            tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
+
+
+async def _load(base: str, study_id: str, workers: int, concurrency: int, think: float, timeout: float,
+                seed: int) -> tuple[_Tally, float, int]:
+    from pipelines.simulate.oracle import robot_oracle
+
+    oracle = robot_oracle()
+    tally = _Tally()
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    done = 0
+    while done < workers and time.perf_counter() - t0 < timeout:
+        n = min(concurrency, workers - done)
+        wave_tasks: list = []
+        entered = [0]
+        ready = asyncio.Event()
+        plans: dict = {}
+        jobs = [asyncio.create_task(_worker(base, study_id, f"sim{done + i:05d}", tally, think, wave_tasks, entered,
+                                            ready, plans, np.random.default_rng(rng.integers(2**63))))
+                for i in range(n)]
+        while entered[0] < n and not all(j.done() for j in jobs):  # every worker opened its tasks
+            await asyncio.sleep(0.05)
+        plans.update(await asyncio.to_thread(_plan_wave, wave_tasks, oracle, rng))
+        ready.set()
+        left = timeout - (time.perf_counter() - t0)
+        finished, pending = await asyncio.wait(jobs, timeout=max(left, 1.0))
+        for j in pending:
+            j.cancel()
+            tally.errors.append("a worker did not finish within --timeout")
+        done += n
+    return tally, time.perf_counter() - t0, done
+
+
+def _check_log(data: Path, acked: set[str]) -> dict[str, Any]:
+    from pipelines.store import Store
+
+    store = Store(data)
+    recs = store.read()
+    seqs = [r.seq for r in recs]
+    ids = {r.event_id.split(":")[2] for r in recs if r.event_id.startswith("web:c:")}
+    store.close()
+    return {"events": len(recs), "gap_free": seqs == list(range(1, len(seqs) + 1)),
+            "missing": len(acked - ids)}
+
+
+# ---------------------------------------------------------------------- next query with 2014
+
+
+def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
+    from pbd.web.routes.admin import parse_publish
+    from pbd.web.state import WebState
+    from pbd.web.testing import new_id
+    from pipelines.store import Store
+
+    data = root / "with-2014"
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pbd.cli", "import", "crowd-pbd-2014", "--data", str(data),
+                        str(dataset)], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2])
+    if r.returncode != 0:
+        return {"error": f"import failed: {r.stderr.strip()[-300:]}"}
+    import_s = time.perf_counter() - t
+    t = time.perf_counter()
+    state = WebState(Store(data), background=False, per_level=10, max_draws=3000)
+    fold_s = time.perf_counter() - t
+    fixes = sum(1 for x in state.proj.tasks.values() if x.fix_demo_id)
+    tests = sum(1 for x in state.proj.scenarios.values() if x.purpose == "test")
+    src = next(s["study_id"] for s in state.seeds_available() if s["tests"])
+    t = time.perf_counter()
+    sid = state.publish(parse_publish(state, {"seeds": f"study:{src}", "platform": "link", "completion_code": "B",
+                                              "tasks_per_action": 5, "random_seed": 1}))
+    publish_s = time.perf_counter() - t
+    _, s = state.enter(sid, {"worker": "bench"})
+    state.instructions_viewed(s, {"client_event_id": new_id()})
+    task = state.tasks[s.task_ids[0]]
+    learner = state.studies[sid].learners[0]
+    t = time.perf_counter()
+    state.submit(s, task, {"client_event_id": new_id(), "confidence": 2})  # coverage checked inline
+    learner.choose(5, np.random.default_rng(0))
+    next_s = time.perf_counter() - t
+    return {"fixes_in_store": fixes, "test_scenarios_in_store": tests, "tests_of_action": len(learner.test_ids),
+            "import_s": import_s, "fold_s": fold_s, "publish_s": publish_s, "next_query_s": next_s}
+
+
+# ---------------------------------------------------------------------- the run
+
+
+def run(workers: int, concurrency: int, tasks_per_action: int, think: float, timeout: float, seed: int,
+        root: Path, with_2014: Path | None) -> dict[str, Any]:
+    from pbd.web.routes.admin import parse_publish
+    from pbd.web.state import WebState
+    from pbd.web.testing import SMALL_POOL
+    from pipelines.store import Store
+
+    out: dict[str, Any] = {"simulated": True, "workers": workers, "concurrency": concurrency,
+                           "tasks_per_action": tasks_per_action, "think_s": think, "cpus": os.cpu_count()}
+    out |= _baselines(root)
+    data = root / "load"
+    state = WebState(Store(data), background=False, **SMALL_POOL)
+    study_id = state.publish(parse_publish(state, {"seeds": "builtin", "platform": "link", "completion_code": "SIM",
+                                                   "tasks_per_action": tasks_per_action, "random_seed": seed}))
+    state.store.close()
+    port = _free_port()
+    child = subprocess.Popen([sys.executable, "-c", "import sys; from pbd.benchmarks.serve import _serve_child; "
+                              f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, "
+                              f"{SMALL_POOL['max_draws']})"], cwd=Path(__file__).resolve().parents[2])
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                    break
+            except OSError:
+                if child.poll() is not None:
+                    raise RuntimeError("the server child exited") from None
+                time.sleep(0.3)
+        tally, wall, n = asyncio.run(_load(base, study_id, workers, concurrency, think, timeout, seed))
+    finally:
+        child.terminate()
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+    out |= {"load_wall_s": wall, "workers_run": n, "requests": tally.requests, "edits": len(tally.edit_ms),
+            "edit_p50_ms": _pct(tally.edit_ms, 50), "edit_p99_ms": _pct(tally.edit_ms, 99),
+            "submit_p99_ms": _pct(tally.submit_ms, 99), "errors": len(tally.errors),
+            "first_errors": tally.errors[:5], "acknowledged": len(tally.acked)}
+    out |= _check_log(data, tally.acked)
+    if with_2014 is not None:
+        out["with_2014"] = _next_query_2014(root, with_2014)
+    return out
+
+
+def _print(r: dict[str, Any]) -> None:
+    print(f"pbd bench serve (SIMULATED workers: the fitted crowd simulator over HTTP on 127.0.0.1; "
+          f"{r['cpus']} CPUs, shared machine)")
+    print(f"  baseline: durable single-event append p50 {r['append_p50_ms']:.1f} ms, p99 {r['append_p99_ms']:.1f} ms; "
+          f"reachability of one new pose p50 {r['reach_one_pose_p50_ms']:.1f} ms, "
+          f"p99 {r['reach_one_pose_p99_ms']:.1f} ms")
+    print(f"  load: {r['workers_run']} workers in waves of {r['concurrency']}, {r['tasks_per_action']} tasks per "
+          f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s")
+    print(f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms over {r['edits']} edits "
+          f"(target p99 <= {TARGETS['edit_p99_ms']:.0f} ms); submit p99 {r['submit_p99_ms']:.1f} ms")
+    print(f"  errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
+          f"log gap-free {r['gap_free']} ({r['events']} events)")
+    for e in r["first_errors"]:
+        print(f"    error: {e}")
+    w = r.get("with_2014")
+    if w:
+        if "error" in w:
+            print(f"  next query with the 2014 study: {w['error']}")
+        else:
+            print(f"  next query with the 2014 study in the store ({w['fixes_in_store']} fixes, "
+                  f"{w['test_scenarios_in_store']} test scenarios; {w['tests_of_action']} of the action): "
+                  f"{w['next_query_s']:.2f} s after the submission (target <= {TARGETS['next_query_s']:.0f} s); "
+                  f"import {w['import_s']:.0f} s, fold at start {w['fold_s']:.1f} s, publish {w['publish_s']:.1f} s")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pipelines.paths import dataset_2014_dir
+
+    if not 1 <= args.workers <= 1000:
+        print(f"--workers={args.workers}: expected 1..1000", file=sys.stderr)
+        return 2
+    if not 1 <= args.concurrency <= 200:
+        print(f"--concurrency={args.concurrency}: expected 1..200", file=sys.stderr)
+        return 2
+    ds = None
+    if args.with_2014:
+        ds = dataset_2014_dir()
+        if not (ds / "seed").is_dir():
+            print(f"--with-2014: the dataset is missing at {ds}", file=sys.stderr)
+            return 2
+    with tempfile.TemporaryDirectory(prefix="pbd-bench-serve-", dir=args.dir) as tmp:
+        r = run(args.workers, args.concurrency, args.tasks_per_action, args.think, args.timeout, args.seed,
+                Path(tmp), ds)
+    _print(r)
+    if args.json:
+        print(json.dumps(r, default=str))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "serve", help="web server: edit round trip under simulated workers, next query, load run",
+        description="Example: pbd bench serve --workers 200 --concurrency 50 --tasks-per-action 5 --with-2014",
+    )
+    p.add_argument("--workers", type=int, default=50, help="simulated workers in all (default 50)")
+    p.add_argument("--concurrency", type=int, default=50, help="workers at once (default 50)")
+    p.add_argument("--tasks-per-action", type=int, default=2, help="tasks per action (default 2; the paper: 5)")
+    p.add_argument("--think", type=float, default=1.0, help="[s] mean pause between a worker's requests")
+    p.add_argument("--timeout", type=float, default=300.0, help="[s] bound of the load run (default 300)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--with-2014", action="store_true",
+                   help="also time the next query with the 2014 study imported (needs the dataset)")
+    p.add_argument("--dir", help="scratch directory parent (default $TMPDIR)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    p.set_defaults(func=_run)
