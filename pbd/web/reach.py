@@ -46,13 +46,24 @@ def reason_beyond_reach(arm: robots.Arm, poses: np.ndarray) -> np.ndarray:
     The wrist centre is `d_ee` behind the end-effector along its x axis; the arm reaches at most
     `a2 + a3` from the shoulder lift axis, which circles the pan axis at radius `a1`, height `h`.
     """
-    g = arm_geometry(arm)
+    g = _geometry(arm)
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 7)
     x_axis = geometry.quat_to_matrix(P[:, 3:])[:, :, 0]
     wrist = P[:, :3] - g.d_ee * x_axis
     w = (wrist - g.p_base_pan) @ g.R_base_pan  # in the pan frame
     radial = np.hypot(w[:, 0], w[:, 1])
     return np.hypot(radial - g.a1, w[:, 2] - g.h) - (g.a2 + g.a3)
+
+
+_GEOMETRY: dict[tuple[str, str], Any] = {}
+
+
+def _geometry(arm: robots.Arm):
+    key = (arm.robot, arm.name)
+    g = _GEOMETRY.get(key)
+    if g is None:
+        g = _GEOMETRY[key] = arm_geometry(arm)
+    return g
 
 
 def _engine_reasons():

@@ -416,7 +416,16 @@ class WebState:
         e = rec.event
         t.version = rec.stream_version
         t.events.append(rec)
-        t._demo = None
+        if isinstance(e, StepMoved) and t._demo is not None and t.version > 1:
+            # the fold's StepMoved, applied to the cached fold: the step's pose in its frame
+            # (`Step.with_pose`); a restart folds all of it with `project` (tests compare both)
+            d = t._demo
+            arm = d.step(e.step_id).arm
+            moved = d.step(e.step_id).with_pose(np.array([e.x, e.y, e.z, e.qx, e.qy, e.qz, e.qw]))
+            t._demo = d.with_steps({a: tuple(moved if s.id == e.step_id else s for s in steps) if a == arm
+                                    else steps for a, steps in d.steps.items()})
+        elif not isinstance(e, DemonstrationCompleted | EditReverted):
+            t._demo = None
         if isinstance(e, EditReverted):
             t.pending_revert = (e.gesture_id, e.reverted_gesture_id, e.kind)
             return

@@ -45,8 +45,10 @@ def scene(landmarks, labels: dict[str, str] | None = None) -> dict[str, Any]:
     }
 
 
-def demo(d: Demonstration, scenario: Scenario | None, demo_id: str, version: int) -> dict[str, Any]:
-    resolved = d.resolve(scenario) if scenario is not None else d.resolve(d.recorded_scenario())
+def demo(d: Demonstration, scenario: Scenario | None, demo_id: str, version: int,
+         resolved: np.ndarray | None = None) -> dict[str, Any]:
+    if resolved is None:
+        resolved = d.resolve(scenario) if scenario is not None else d.resolve(d.recorded_scenario())
     steps = []
     arm_index: dict[str, int] = {}
     for i, s in enumerate(d.all_steps):
@@ -78,8 +80,10 @@ def demo(d: Demonstration, scenario: Scenario | None, demo_id: str, version: int
     return {"demo_id": demo_id, "version": version, "steps": steps}
 
 
-def reachability(state: WebState, d: Demonstration, scenario: Scenario) -> list[dict[str, Any]]:
-    resolved = d.resolve(scenario)
+def reachability(state: WebState, d: Demonstration, scenario: Scenario,
+                 resolved: np.ndarray | None = None) -> list[dict[str, Any]]:
+    if resolved is None:
+        resolved = d.resolve(scenario)
     steps = d.all_steps
     answers = state.checker.check([s.arm.value for s in steps], resolved, [s.joints for s in steps])
     return [
@@ -98,7 +102,8 @@ def task(state: WebState, t: TaskRt) -> dict[str, Any]:
         d = state.demo_of(t)
         version, status = t.version, t.status
         can_undo, can_redo = bool(t.undo), bool(t.redo)
-    reach = reachability(state, d, t.scenario)
+    resolved = d.resolve(t.scenario)
+    reach = reachability(state, d, t.scenario, resolved)
     t.unreachable = sum(1 for r in reach if not r["reachable"])
     labels = {lid: lid for lid in (lm.id for lm in t.landmarks)}
     return {
@@ -108,7 +113,7 @@ def task(state: WebState, t: TaskRt) -> dict[str, Any]:
         "status": status,
         "version": version,
         "scene": scene(t.landmarks, labels),
-        "demo": demo(d, t.scenario, t.fix_id, version),
+        "demo": demo(d, t.scenario, t.fix_id, version, resolved),
         "reachability": reach,
         "unreachable": t.unreachable,
         "can_undo": can_undo,

@@ -139,3 +139,22 @@ def test_the_sensor_requests_the_assets_of_the_webs_event_types():
             assert name in AFFECTED_BY_EVENT_TYPE, name
     assert "demonstrations" in affected_assets(["EditReverted", "StepMoved"])
     assert "questionnaire_summary" in affected_assets(["QuestionnaireTextAnswered"])
+
+
+def test_the_live_fix_equals_the_projections_fold_of_its_events(web, join, fix_pose):
+    from pbd_model.projection import project
+
+    w = join("link", f"worker=fold-{new_id()[:8]}")
+    w.view_instructions()
+    task = w.task(w.session()["tasks"][3]["task_id"])
+    state = web.state
+    for dz in (0.01, 0.02, -0.01):
+        step = task["demo"]["steps"][1]
+        pose = list(step["pose_base"])
+        pose[2] += dz
+        task = w.move(task, step["step_id"], pose).json()
+    t = state.tasks[task["task_id"]]
+    live = state.demo_of(t)
+    seed_id = state.studies[t.study_id].seed_ids[t.action - 1]
+    folded = project([*state._seed_prefix(seed_id), *state.store.read(stream=t.fix_id)]).demonstration(t.fix_id)
+    assert live.is_close(folded, atol_m=1e-12, atol_rad=1e-12)
