@@ -22,7 +22,7 @@ What it measures (every figure from this run, on this machine, labelled SIMULATE
 
 Targets (the issue; the lead measures them on a quiet machine): edit p99 <= 50 ms with 50
 concurrent workers on 2 cores; next query <= 1 s; 200 workers with 0 errors, 0 missing, gap-free.
-The default run is short (50 workers, 2 tasks per action); `--workers 200 --tasks-per-action 5`
+The default run is short on a quiet machine (50 workers, 1 task per action); `--workers 200 --tasks-per-action 5`
 is the issue's full load run.
 """
 
@@ -56,16 +56,21 @@ def _pct(xs: list[float], q: float) -> float:
 
 
 def _baselines(root: Path, n: int = 40) -> dict[str, float]:
+    from pbd.web.reach import StepChecker
     from pbd_model.events import ActorKind, Envelope, StudyDefined
     from pipelines.store import Store
-    from pbd.web.reach import StepChecker
 
     store = Store(root / "baseline")
     now = __import__("datetime").datetime.now(__import__("datetime").UTC)
     lat = []
     for i in range(n):
-        env = Envelope(StudyDefined(study_id=f"b{i}", name="b", robot="pr2", source="bench", simulated=True),
-                       f"bench-{i}", now, ActorKind.SYSTEM, "bench")
+        env = Envelope(
+            StudyDefined(study_id=f"b{i}", name="b", robot="pr2", source="bench", simulated=True),
+            f"bench-{i}",
+            now,
+            ActorKind.SYSTEM,
+            "bench",
+        )
         t = time.perf_counter()
         store.append([env])
         lat.append((time.perf_counter() - t) * 1000)
@@ -79,8 +84,12 @@ def _baselines(root: Path, n: int = 40) -> dict[str, float]:
         t = time.perf_counter()
         checker.check(["right"], p)
         reach.append((time.perf_counter() - t) * 1000)
-    return {"append_p50_ms": _pct(lat, 50), "append_p99_ms": _pct(lat, 99),
-            "reach_one_pose_p50_ms": _pct(reach, 50), "reach_one_pose_p99_ms": _pct(reach, 99)}
+    return {
+        "append_p50_ms": _pct(lat, 50),
+        "append_p99_ms": _pct(lat, 99),
+        "reach_one_pose_p50_ms": _pct(reach, 50),
+        "reach_one_pose_p99_ms": _pct(reach, 99),
+    }
 
 
 # ---------------------------------------------------------------------- the server child
@@ -114,8 +123,9 @@ class _Tally:
         self.requests = 0
 
 
-async def _call(client, tally: _Tally, method: str, path: str, body: dict | None = None, kind: str = "",
-                ok=(200, 303)) -> Any:
+async def _call(
+    client, tally: _Tally, method: str, path: str, body: dict | None = None, kind: str = "", ok=(200, 303)
+) -> Any:
     headers = {}
     if method == "POST":
         headers["X-CSRF-Token"] = client.cookies.get("pbd_csrf", "")
@@ -147,11 +157,18 @@ def _seed_of(task: dict[str, Any]):
     order = ("right", "left")
     lm_ids = sorted({s["frame"]["landmark_id"] for s in steps if s["frame"]["kind"] == "landmark"})
     arrays = SeedArrays(
-        step_ids=tuple(s["step_id"] for s in steps), arm_names=order,
-        arm=np.array([order.index(s["arm"]) for s in steps]), landmark_ids=tuple(lm_ids),
-        frame_landmark=np.array([lm_ids.index(s["frame"]["landmark_id"]) if s["frame"]["kind"] == "landmark"
-                                 else -1 for s in steps]),
-        local=np.array([s["pose_in_frame"] for s in steps]))
+        step_ids=tuple(s["step_id"] for s in steps),
+        arm_names=order,
+        arm=np.array([order.index(s["arm"]) for s in steps]),
+        landmark_ids=tuple(lm_ids),
+        frame_landmark=np.array(
+            [
+                lm_ids.index(s["frame"]["landmark_id"]) if s["frame"]["kind"] == "landmark" else -1
+                for s in steps
+            ]
+        ),
+        local=np.array([s["pose_in_frame"] for s in steps]),
+    )
     scene = {lm["landmark_id"]: lm["pose_base"] for lm in task["scene"]["landmarks"]}
     poses = np.array([scene[lid] for lid in lm_ids]).reshape(len(lm_ids), 7)
     return arrays, poses
@@ -170,8 +187,9 @@ def _plan_wave(tasks: list[dict[str, Any]], oracle, rng: np.random.Generator) ->
     for group in by_action.values():
         arrays, _ = _seed_of(group[0])
         lms = np.stack([_seed_of(t)[1] for t in group])
-        batch = simulate_fixes(arrays, lms, rng.standard_normal(len(group)), oracle, oracle.shoulders_m,
-                               params.edit, rng)
+        batch = simulate_fixes(
+            arrays, lms, rng.standard_normal(len(group)), oracle, oracle.shoulders_m, params.edit, rng
+        )
         g = batch.gestures
         rows = g.sorted_rows()
         for k, t in enumerate(group):
@@ -183,13 +201,26 @@ def _plan_wave(tasks: list[dict[str, Any]], oracle, rng: np.random.Generator) ->
                 f = arrays.frame_landmark[j]
                 pose = geometry.compose(lms[k, f], local) if f >= 0 else local
                 edits.append((arrays.step_ids[j], [float(v) for v in pose]))
-            out[t["task_id"]] = {"edits": edits, "complete": bool(batch.complete[k]),
-                                 "gave_up": bool(batch.gave_up[k])}
+            out[t["task_id"]] = {
+                "edits": edits,
+                "complete": bool(batch.complete[k]),
+                "gave_up": bool(batch.gave_up[k]),
+            }
     return out
 
 
-async def _worker(base: str, study_id: str, name: str, tally: _Tally, think: float, wave_tasks: list,
-                  entered: list[int], ready: asyncio.Event, plans: dict, rng: np.random.Generator) -> None:
+async def _worker(
+    base: str,
+    study_id: str,
+    name: str,
+    tally: _Tally,
+    think: float,
+    wave_tasks: list,
+    entered: list[int],
+    ready: asyncio.Event,
+    plans: dict,
+    rng: np.random.Generator,
+) -> None:
     import httpx
 
     async with httpx.AsyncClient(base_url=base, timeout=60.0, follow_redirects=False) as c:
@@ -213,34 +244,68 @@ async def _worker(base: str, study_id: str, name: str, tally: _Tally, think: flo
             version = task["version"]
             for step_id, pose in plan["edits"]:
                 await asyncio.sleep(think * rng.uniform(0.5, 1.5))
-                got = await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/edits",
-                                  {"client_event_id": str(uuid.uuid4()), "expected_version": version,
-                                   "step_id": step_id, "pose_base": pose, "final": True,
-                                   "worker_clock_ms": int(time.time() * 1000)}, kind="edit")
+                got = await _call(
+                    c,
+                    tally,
+                    "POST",
+                    f"/api/w/tasks/{task['task_id']}/edits",
+                    {
+                        "client_event_id": str(uuid.uuid4()),
+                        "expected_version": version,
+                        "step_id": step_id,
+                        "pose_base": pose,
+                        "final": True,
+                        "worker_clock_ms": int(time.time() * 1000),
+                    },
+                    kind="edit",
+                )
                 if got is not None:
                     version = got["version"]
             await asyncio.sleep(think * rng.uniform(0.5, 1.5))
             if plan["gave_up"] and not plan["edits"]:
-                await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/skip",
-                            {"client_event_id": str(uuid.uuid4()), "reason": "cannot be fixed"})
+                await _call(
+                    c,
+                    tally,
+                    "POST",
+                    f"/api/w/tasks/{task['task_id']}/skip",
+                    {"client_event_id": str(uuid.uuid4()), "reason": "cannot be fixed"},
+                )
             else:
                 conf = 2 if plan["complete"] else 1
-                await _call(c, tally, "POST", f"/api/w/tasks/{task['task_id']}/submit",
-                            {"client_event_id": str(uuid.uuid4()), "confidence": conf}, kind="submit")
+                await _call(
+                    c,
+                    tally,
+                    "POST",
+                    f"/api/w/tasks/{task['task_id']}/submit",
+                    {"client_event_id": str(uuid.uuid4()), "confidence": conf},
+                    kind="submit",
+                )
         q = await _call(c, tally, "GET", "/api/w/questionnaire")
         if q is None:
             return
-        answers = {i["key"]: (float(rng.integers(int(i["min"]), int(i["max"]) + 1)) if i["kind"] != "text"
-                              else "simulated worker") for i in q["items"]}
+        answers = {
+            i["key"]: (
+                float(rng.integers(int(i["min"]), int(i["max"]) + 1))
+                if i["kind"] != "text"
+                else "simulated worker"
+            )
+            for i in q["items"]
+        }
         answers = {k: (round(v / 5) * 5 if k.startswith("tlx.") else v) for k, v in answers.items()}
-        done = await _call(c, tally, "POST", "/api/w/questionnaire",
-                           {"client_event_id": str(uuid.uuid4()), "answers": answers})
+        done = await _call(
+            c,
+            tally,
+            "POST",
+            "/api/w/questionnaire",
+            {"client_event_id": str(uuid.uuid4()), "answers": answers},
+        )
         if done is not None and done["session"]["phase"] != "done":
             tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
 
 
-async def _load(base: str, study_id: str, workers: int, concurrency: int, think: float, timeout: float,
-                seed: int) -> tuple[_Tally, float, int]:
+async def _load(
+    base: str, study_id: str, workers: int, concurrency: int, think: float, timeout: float, seed: int
+) -> tuple[_Tally, float, int]:
     from pipelines.simulate.oracle import robot_oracle
 
     oracle = robot_oracle()
@@ -254,15 +319,29 @@ async def _load(base: str, study_id: str, workers: int, concurrency: int, think:
         entered = [0]
         ready = asyncio.Event()
         plans: dict = {}
-        jobs = [asyncio.create_task(_worker(base, study_id, f"sim{done + i:05d}", tally, think, wave_tasks, entered,
-                                            ready, plans, np.random.default_rng(rng.integers(2**63))))
-                for i in range(n)]
+        jobs = [
+            asyncio.create_task(
+                _worker(
+                    base,
+                    study_id,
+                    f"sim{done + i:05d}",
+                    tally,
+                    think,
+                    wave_tasks,
+                    entered,
+                    ready,
+                    plans,
+                    np.random.default_rng(rng.integers(2**63)),
+                )
+            )
+            for i in range(n)
+        ]
         while entered[0] < n and not all(j.done() for j in jobs):  # every worker opened its tasks
             await asyncio.sleep(0.05)
         plans.update(await asyncio.to_thread(_plan_wave, wave_tasks, oracle, rng))
         ready.set()
         left = timeout - (time.perf_counter() - t0)
-        finished, pending = await asyncio.wait(jobs, timeout=max(left, 1.0))
+        _, pending = await asyncio.wait(jobs, timeout=max(left, 1.0))
         for j in pending:
             j.cancel()
             tally.errors.append("a worker did not finish within --timeout")
@@ -278,8 +357,11 @@ def _check_log(data: Path, acked: set[str]) -> dict[str, Any]:
     seqs = [r.seq for r in recs]
     ids = {r.event_id.split(":")[2] for r in recs if r.event_id.startswith("web:c:")}
     store.close()
-    return {"events": len(recs), "gap_free": seqs == list(range(1, len(seqs) + 1)),
-            "missing": len(acked - ids)}
+    return {
+        "events": len(recs),
+        "gap_free": seqs == list(range(1, len(seqs) + 1)),
+        "missing": len(acked - ids),
+    }
 
 
 # ---------------------------------------------------------------------- next query with 2014
@@ -293,8 +375,12 @@ def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
 
     data = root / "with-2014"
     t = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "pbd.cli", "import", "crowd-pbd-2014", "--data", str(data),
-                        str(dataset)], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2])
+    r = subprocess.run(
+        [sys.executable, "-m", "pbd.cli", "import", "crowd-pbd-2014", "--data", str(data), str(dataset)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[2],
+    )
     if r.returncode != 0:
         return {"error": f"import failed: {r.stderr.strip()[-300:]}"}
     import_s = time.perf_counter() - t
@@ -305,8 +391,18 @@ def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
     tests = sum(1 for x in state.proj.scenarios.values() if x.purpose == "test")
     src = next(s["study_id"] for s in state.seeds_available() if s["tests"])
     t = time.perf_counter()
-    sid = state.publish(parse_publish(state, {"seeds": f"study:{src}", "platform": "link", "completion_code": "B",
-                                              "tasks_per_action": 5, "random_seed": 1}))
+    sid = state.publish(
+        parse_publish(
+            state,
+            {
+                "seeds": f"study:{src}",
+                "platform": "link",
+                "completion_code": "B",
+                "tasks_per_action": 5,
+                "random_seed": 1,
+            },
+        )
+    )
     publish_s = time.perf_counter() - t
     _, s = state.enter(sid, {"worker": "bench"})
     state.instructions_viewed(s, {"client_event_id": new_id()})
@@ -316,32 +412,70 @@ def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
     state.submit(s, task, {"client_event_id": new_id(), "confidence": 2})  # coverage checked inline
     learner.choose(5, np.random.default_rng(0))
     next_s = time.perf_counter() - t
-    return {"fixes_in_store": fixes, "test_scenarios_in_store": tests, "tests_of_action": len(learner.test_ids),
-            "import_s": import_s, "fold_s": fold_s, "publish_s": publish_s, "next_query_s": next_s}
+    return {
+        "fixes_in_store": fixes,
+        "test_scenarios_in_store": tests,
+        "tests_of_action": len(learner.test_ids),
+        "import_s": import_s,
+        "fold_s": fold_s,
+        "publish_s": publish_s,
+        "next_query_s": next_s,
+    }
 
 
 # ---------------------------------------------------------------------- the run
 
 
-def run(workers: int, concurrency: int, tasks_per_action: int, think: float, timeout: float, seed: int,
-        root: Path, with_2014: Path | None) -> dict[str, Any]:
+def run(
+    workers: int,
+    concurrency: int,
+    tasks_per_action: int,
+    think: float,
+    timeout: float,
+    seed: int,
+    root: Path,
+    with_2014: Path | None,
+) -> dict[str, Any]:
     from pbd.web.routes.admin import parse_publish
     from pbd.web.state import WebState
     from pbd.web.testing import SMALL_POOL
     from pipelines.store import Store
 
-    out: dict[str, Any] = {"simulated": True, "workers": workers, "concurrency": concurrency,
-                           "tasks_per_action": tasks_per_action, "think_s": think, "cpus": os.cpu_count()}
+    out: dict[str, Any] = {
+        "simulated": True,
+        "workers": workers,
+        "concurrency": concurrency,
+        "tasks_per_action": tasks_per_action,
+        "think_s": think,
+        "cpus": os.cpu_count(),
+    }
     out |= _baselines(root)
     data = root / "load"
     state = WebState(Store(data), background=False, **SMALL_POOL)
-    study_id = state.publish(parse_publish(state, {"seeds": "builtin", "platform": "link", "completion_code": "SIM",
-                                                   "tasks_per_action": tasks_per_action, "random_seed": seed}))
+    study_id = state.publish(
+        parse_publish(
+            state,
+            {
+                "seeds": "builtin",
+                "platform": "link",
+                "completion_code": "SIM",
+                "tasks_per_action": tasks_per_action,
+                "random_seed": seed,
+            },
+        )
+    )
     state.store.close()
     port = _free_port()
-    child = subprocess.Popen([sys.executable, "-c", "import sys; from pbd.benchmarks.serve import _serve_child; "
-                              f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, "
-                              f"{SMALL_POOL['max_draws']})"], cwd=Path(__file__).resolve().parents[2])
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from pbd.benchmarks.serve import _serve_child; "
+            f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, "
+            f"{SMALL_POOL['max_draws']})",
+        ],
+        cwd=Path(__file__).resolve().parents[2],
+    )
     base = f"http://127.0.0.1:{port}"
     try:
         deadline = time.time() + 120
@@ -360,10 +494,18 @@ def run(workers: int, concurrency: int, tasks_per_action: int, think: float, tim
             child.wait(timeout=10)
         except subprocess.TimeoutExpired:
             child.kill()
-    out |= {"load_wall_s": wall, "workers_run": n, "requests": tally.requests, "edits": len(tally.edit_ms),
-            "edit_p50_ms": _pct(tally.edit_ms, 50), "edit_p99_ms": _pct(tally.edit_ms, 99),
-            "submit_p99_ms": _pct(tally.submit_ms, 99), "errors": len(tally.errors),
-            "first_errors": tally.errors[:5], "acknowledged": len(tally.acked)}
+    out |= {
+        "load_wall_s": wall,
+        "workers_run": n,
+        "requests": tally.requests,
+        "edits": len(tally.edit_ms),
+        "edit_p50_ms": _pct(tally.edit_ms, 50),
+        "edit_p99_ms": _pct(tally.edit_ms, 99),
+        "submit_p99_ms": _pct(tally.submit_ms, 99),
+        "errors": len(tally.errors),
+        "first_errors": tally.errors[:5],
+        "acknowledged": len(tally.acked),
+    }
     out |= _check_log(data, tally.acked)
     if with_2014 is not None:
         out["with_2014"] = _next_query_2014(root, with_2014)
@@ -371,17 +513,30 @@ def run(workers: int, concurrency: int, tasks_per_action: int, think: float, tim
 
 
 def _print(r: dict[str, Any]) -> None:
-    print(f"pbd bench serve (SIMULATED workers: the fitted crowd simulator over HTTP on 127.0.0.1; "
-          f"{r['cpus']} CPUs, shared machine)")
-    print(f"  baseline: durable single-event append p50 {r['append_p50_ms']:.1f} ms, p99 {r['append_p99_ms']:.1f} ms; "
-          f"reachability of one new pose p50 {r['reach_one_pose_p50_ms']:.1f} ms, "
-          f"p99 {r['reach_one_pose_p99_ms']:.1f} ms")
-    print(f"  load: {r['workers_run']} workers in waves of {r['concurrency']}, {r['tasks_per_action']} tasks per "
-          f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s")
-    print(f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms over {r['edits']} edits "
-          f"(target p99 <= {TARGETS['edit_p99_ms']:.0f} ms); submit p99 {r['submit_p99_ms']:.1f} ms")
-    print(f"  errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
-          f"log gap-free {r['gap_free']} ({r['events']} events)")
+    print(
+        f"pbd bench serve (SIMULATED workers: the fitted crowd simulator over HTTP on 127.0.0.1; "
+        f"{r['cpus']} CPUs, shared machine)"
+    )
+    print(
+        f"  baseline: durable single-event append p50 {r['append_p50_ms']:.1f} ms, "
+        f"p99 {r['append_p99_ms']:.1f} ms; "
+        f"reachability of one new pose p50 {r['reach_one_pose_p50_ms']:.1f} ms, "
+        f"p99 {r['reach_one_pose_p99_ms']:.1f} ms"
+    )
+    print(
+        f"  load: {r['workers_run']} workers in waves of {r['concurrency']}, "
+        f"{r['tasks_per_action']} tasks per "
+        f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s"
+    )
+    print(
+        f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms "
+        f"over {r['edits']} edits "
+        f"(target p99 <= {TARGETS['edit_p99_ms']:.0f} ms); submit p99 {r['submit_p99_ms']:.1f} ms"
+    )
+    print(
+        f"  errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
+        f"log gap-free {r['gap_free']} ({r['events']} events)"
+    )
     for e in r["first_errors"]:
         print(f"    error: {e}")
     w = r.get("with_2014")
@@ -389,10 +544,14 @@ def _print(r: dict[str, Any]) -> None:
         if "error" in w:
             print(f"  next query with the 2014 study: {w['error']}")
         else:
-            print(f"  next query with the 2014 study in the store ({w['fixes_in_store']} fixes, "
-                  f"{w['test_scenarios_in_store']} test scenarios; {w['tests_of_action']} of the action): "
-                  f"{w['next_query_s']:.2f} s after the submission (target <= {TARGETS['next_query_s']:.0f} s); "
-                  f"import {w['import_s']:.0f} s, fold at start {w['fold_s']:.1f} s, publish {w['publish_s']:.1f} s")
+            print(
+                f"  next query with the 2014 study in the store ({w['fixes_in_store']} fixes, "
+                f"{w['test_scenarios_in_store']} test scenarios; {w['tests_of_action']} of the action): "
+                f"{w['next_query_s']:.2f} s after the submission "
+                f"(target <= {TARGETS['next_query_s']:.0f} s); "
+                f"import {w['import_s']:.0f} s, fold at start {w['fold_s']:.1f} s, "
+                f"publish {w['publish_s']:.1f} s"
+            )
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -411,8 +570,16 @@ def _run(args: argparse.Namespace) -> int:
             print(f"--with-2014: the dataset is missing at {ds}", file=sys.stderr)
             return 2
     with tempfile.TemporaryDirectory(prefix="pbd-bench-serve-", dir=args.dir) as tmp:
-        r = run(args.workers, args.concurrency, args.tasks_per_action, args.think, args.timeout, args.seed,
-                Path(tmp), ds)
+        r = run(
+            args.workers,
+            args.concurrency,
+            args.tasks_per_action,
+            args.think,
+            args.timeout,
+            args.seed,
+            Path(tmp),
+            ds,
+        )
     _print(r)
     if args.json:
         print(json.dumps(r, default=str))
@@ -421,17 +588,24 @@ def _run(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "serve", help="web server: edit round trip under simulated workers, next query, load run",
-        description="Example: pbd bench serve --workers 200 --concurrency 50 --tasks-per-action 5 --with-2014",
+        "serve",
+        help="web server: edit round trip under simulated workers, next query, load run",
+        description="Example: pbd bench serve --workers 200 --concurrency 50 --tasks-per-action 5 "
+        "--with-2014",
     )
     p.add_argument("--workers", type=int, default=50, help="simulated workers in all (default 50)")
     p.add_argument("--concurrency", type=int, default=50, help="workers at once (default 50)")
-    p.add_argument("--tasks-per-action", type=int, default=2, help="tasks per action (default 2; the paper: 5)")
+    p.add_argument(
+        "--tasks-per-action", type=int, default=1, help="tasks per action (default 1; the paper: 5)"
+    )
     p.add_argument("--think", type=float, default=1.0, help="[s] mean pause between a worker's requests")
     p.add_argument("--timeout", type=float, default=300.0, help="[s] bound of the load run (default 300)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--with-2014", action="store_true",
-                   help="also time the next query with the 2014 study imported (needs the dataset)")
+    p.add_argument(
+        "--with-2014",
+        action="store_true",
+        help="also time the next query with the 2014 study imported (needs the dataset)",
+    )
     p.add_argument("--dir", help="scratch directory parent (default $TMPDIR)")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     p.set_defaults(func=_run)

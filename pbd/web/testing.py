@@ -26,17 +26,30 @@ def new_id() -> str:
     return str(uuid.uuid4())
 
 
-def published_study(data_dir: str | Path, *, platform: str = "link", completion_code: str = "DONE1",
-                    tasks_per_action: int = 5, confidence_scale: str = "ordinal", random_seed: int = 7,
-                    app_kwargs: dict[str, Any] | None = None, **pool: int):
+def published_study(
+    data_dir: str | Path,
+    *,
+    platform: str = "link",
+    completion_code: str = "DONE1",
+    tasks_per_action: int = 5,
+    confidence_scale: str = "ordinal",
+    random_seed: int = 7,
+    app_kwargs: dict[str, Any] | None = None,
+    **pool: int,
+):
     """(app, study_id, admin token) over `data_dir` with one study of the built-in seeds published."""
     token = ensure_admin_token(Path(data_dir))
     if token is None:
         raise FileExistsError(f"{data_dir}: already has an admin token; use a fresh directory")
     app = create_app(data_dir, **{**SMALL_POOL, **pool}, **(app_kwargs or {}))
-    spec = {"seeds": "builtin", "platform": platform, "completion_code": completion_code,
-            "tasks_per_action": tasks_per_action, "confidence_scale": confidence_scale,
-            "random_seed": random_seed}
+    spec = {
+        "seeds": "builtin",
+        "platform": platform,
+        "completion_code": completion_code,
+        "tasks_per_action": tasks_per_action,
+        "confidence_scale": confidence_scale,
+        "random_seed": random_seed,
+    }
     from pbd.web.routes.admin import parse_publish
 
     state = app.state.web

@@ -45,8 +45,13 @@ def scene(landmarks, labels: dict[str, str] | None = None) -> dict[str, Any]:
     }
 
 
-def demo(d: Demonstration, scenario: Scenario | None, demo_id: str, version: int,
-         resolved: np.ndarray | None = None) -> dict[str, Any]:
+def demo(
+    d: Demonstration,
+    scenario: Scenario | None,
+    demo_id: str,
+    version: int,
+    resolved: np.ndarray | None = None,
+) -> dict[str, Any]:
     if resolved is None:
         resolved = d.resolve(scenario) if scenario is not None else d.resolve(d.recorded_scenario())
     steps = []
@@ -80,8 +85,9 @@ def demo(d: Demonstration, scenario: Scenario | None, demo_id: str, version: int
     return {"demo_id": demo_id, "version": version, "steps": steps}
 
 
-def reachability(state: WebState, d: Demonstration, scenario: Scenario,
-                 resolved: np.ndarray | None = None) -> list[dict[str, Any]]:
+def reachability(
+    state: WebState, d: Demonstration, scenario: Scenario, resolved: np.ndarray | None = None
+) -> list[dict[str, Any]]:
     if resolved is None:
         resolved = d.resolve(scenario)
     steps = d.all_steps

@@ -37,14 +37,25 @@ class Web:
 @pytest.fixture(scope="session")
 def web(tmp_path_factory) -> Web:
     data = tmp_path_factory.mktemp("web")
-    app, link_id, token = published_study(data, platform="link", tasks_per_action=2,
-                                          app_kwargs={"background": False})
+    app, link_id, token = published_study(
+        data, platform="link", tasks_per_action=2, app_kwargs={"background": False}
+    )
     state = app.state.web
     studies = {"link": link_id}
     for platform, scale in (("prolific", "ordinal"), ("mturk", "percent")):
-        studies[platform] = state.publish(parse_publish(state, {
-            "seeds": "builtin", "platform": platform, "completion_code": f"CODE-{platform}",
-            "tasks_per_action": 2, "confidence_scale": scale, "random_seed": 11}))
+        studies[platform] = state.publish(
+            parse_publish(
+                state,
+                {
+                    "seeds": "builtin",
+                    "platform": platform,
+                    "completion_code": f"CODE-{platform}",
+                    "tasks_per_action": 2,
+                    "confidence_scale": scale,
+                    "random_seed": 11,
+                },
+            )
+        )
     return Web(app, data, token, studies)
 
 
@@ -59,7 +70,9 @@ class Worker:
         return self.c.cookies["pbd_csrf"]
 
     def post(self, path: str, body: dict[str, Any], **kw):
-        return self.c.post(path, json=body, headers={"X-CSRF-Token": self.csrf, **kw.pop("headers", {})}, **kw)
+        return self.c.post(
+            path, json=body, headers={"X-CSRF-Token": self.csrf, **kw.pop("headers", {})}, **kw
+        )
 
     def session(self) -> dict[str, Any]:
         r = self.c.get("/api/w/session")
@@ -76,17 +89,27 @@ class Worker:
         return r.json()
 
     def move(self, task: dict[str, Any], step_id: str, pose_base: list[float], final: bool = True, **kw):
-        body = {"client_event_id": new_id(), "expected_version": task["version"], "step_id": step_id,
-                "pose_base": pose_base, "final": final, **kw}
+        body = {
+            "client_event_id": new_id(),
+            "expected_version": task["version"],
+            "step_id": step_id,
+            "pose_base": pose_base,
+            "final": final,
+            **kw,
+        }
         return self.post(f"/api/w/tasks/{task['task_id']}/edits", body)
 
     def submit(self, task_id: str, confidence) -> dict[str, Any]:
-        r = self.post(f"/api/w/tasks/{task_id}/submit", {"client_event_id": new_id(), "confidence": confidence})
+        r = self.post(
+            f"/api/w/tasks/{task_id}/submit", {"client_event_id": new_id(), "confidence": confidence}
+        )
         assert r.status_code == 200, r.text
         return r.json()["session"]
 
     def skip(self, task_id: str) -> dict[str, Any]:
-        r = self.post(f"/api/w/tasks/{task_id}/skip", {"client_event_id": new_id(), "reason": "cannot be fixed"})
+        r = self.post(
+            f"/api/w/tasks/{task_id}/skip", {"client_event_id": new_id(), "reason": "cannot be fixed"}
+        )
         assert r.status_code == 200, r.text
         return r.json()["session"]
 
@@ -98,7 +121,9 @@ class Worker:
         return out
 
     def questionnaire(self, answers: dict[str, Any] | None = None):
-        return self.post("/api/w/questionnaire", {"client_event_id": new_id(), "answers": answers or self.answers()})
+        return self.post(
+            "/api/w/questionnaire", {"client_event_id": new_id(), "answers": answers or self.answers()}
+        )
 
 
 def enter(web: Web, platform: str, query: str, **kw) -> Worker:

@@ -30,7 +30,12 @@ def test_static_serves_dist_files_and_nothing_outside(web, monkeypatch, tmp_path
     c = web.client()
     r = c.get("/static/main.js")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/javascript")
-    for bad in ("/static/../secret.txt", "/static/%2e%2e/secret.txt", "/static/..%2fsecret.txt", "/static/nope.js"):
+    for bad in (
+        "/static/../secret.txt",
+        "/static/%2e%2e/secret.txt",
+        "/static/..%2fsecret.txt",
+        "/static/nope.js",
+    ):
         assert c.get(bad).status_code == 404, bad
     w = c.get(f"/s/{web.studies['link']}?worker=page-viewer")
     assert w.status_code == 200 and "main.js" in w.text  # /w/ after the 303 is task.html
@@ -58,15 +63,40 @@ def test_pbd_serve_refuses_bad_arguments(capsys):
 
 
 _JSON = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**12, 10**12) | st.floats(allow_nan=True) | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**12), 10**12)
+    | st.floats(allow_nan=True)
+    | st.text(max_size=20),
     lambda inner: st.lists(inner, max_size=8) | st.dictionaries(st.text(max_size=12), inner, max_size=6),
-    max_leaves=20)
-_KEYS = ["client_event_id", "expected_version", "step_id", "pose_base", "final", "confidence", "reason",
-         "answers", "worker_clock_ms", "gesture_id", "duration_s", "seeds", "platform", "completion_code",
-         "tasks_per_action", "confidence_scale", "study_id", "random_seed", "name"]
+    max_leaves=20,
+)
+_KEYS = [
+    "client_event_id",
+    "expected_version",
+    "step_id",
+    "pose_base",
+    "final",
+    "confidence",
+    "reason",
+    "answers",
+    "worker_clock_ms",
+    "gesture_id",
+    "duration_s",
+    "seeds",
+    "platform",
+    "completion_code",
+    "tasks_per_action",
+    "confidence_scale",
+    "study_id",
+    "random_seed",
+    "name",
+]
 _BODY = st.one_of(
     _JSON,
-    st.dictionaries(st.sampled_from(_KEYS), _JSON | st.sampled_from([new_id(), 0, 2, "builtin", "link"]), max_size=8),
+    st.dictionaries(
+        st.sampled_from(_KEYS), _JSON | st.sampled_from([new_id(), 0, 2, "builtin", "link"]), max_size=8
+    ),
 )
 
 
@@ -78,8 +108,11 @@ def fuzz_worker(web, tmp_path_factory):
     mp.setattr(assets, "DIST", dist)  # a built frontend: a missing one is the documented 503
     c = web.client()
     c.get(f"/s/{web.studies['link']}?worker=fuzzer")
-    c.post("/api/w/instructions/viewed", json={"client_event_id": new_id()},
-           headers={"X-CSRF-Token": c.cookies["pbd_csrf"]})
+    c.post(
+        "/api/w/instructions/viewed",
+        json={"client_event_id": new_id()},
+        headers={"X-CSRF-Token": c.cookies["pbd_csrf"]},
+    )
     tasks = [t["task_id"] for t in c.get("/api/w/session").json()["tasks"]]
     yield c, tasks
     mp.undo()
@@ -88,18 +121,35 @@ def fuzz_worker(web, tmp_path_factory):
 def _paths(web, tasks):
     sid = web.studies["link"]
     t = tasks[0]
-    return [("GET", f"/s/{sid}"), ("GET", "/w/"), ("GET", "/api/w/session"), ("GET", "/api/w/instructions"),
-            ("POST", "/api/w/instructions/viewed"), ("GET", f"/api/w/tasks/{t}"),
-            *(("POST", f"/api/w/tasks/{t}/{a}") for a in ("edits", "undo", "redo", "submit", "skip")),
-            ("GET", "/api/w/questionnaire"), ("POST", "/api/w/questionnaire"), ("GET", "/admin"),
-            ("POST", "/admin/login"), ("GET", "/admin/studies"), ("POST", "/admin/studies"),
-            ("GET", f"/admin/studies/{sid}"), ("GET", "/api/admin/studies"), ("POST", "/api/admin/studies"),
-            ("GET", f"/api/admin/studies/{sid}"), ("GET", "/static/x.js"), ("GET", "/robot/pr2/robot.urdf")]
+    return [
+        ("GET", f"/s/{sid}"),
+        ("GET", "/w/"),
+        ("GET", "/api/w/session"),
+        ("GET", "/api/w/instructions"),
+        ("POST", "/api/w/instructions/viewed"),
+        ("GET", f"/api/w/tasks/{t}"),
+        *(("POST", f"/api/w/tasks/{t}/{a}") for a in ("edits", "undo", "redo", "submit", "skip")),
+        ("GET", "/api/w/questionnaire"),
+        ("POST", "/api/w/questionnaire"),
+        ("GET", "/admin"),
+        ("POST", "/admin/login"),
+        ("GET", "/admin/studies"),
+        ("POST", "/admin/studies"),
+        ("GET", f"/admin/studies/{sid}"),
+        ("GET", "/api/admin/studies"),
+        ("POST", "/api/admin/studies"),
+        ("GET", f"/api/admin/studies/{sid}"),
+        ("GET", "/static/x.js"),
+        ("GET", "/robot/pr2/robot.urdf"),
+    ]
 
 
 @pytest.mark.slow
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                  HealthCheck.too_slow])
+@settings(
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(data=st.data())
 def test_no_route_answers_5xx_under_fuzzed_input(web, fuzz_worker, data):
     c, tasks = fuzz_worker
@@ -107,8 +157,13 @@ def test_no_route_answers_5xx_under_fuzzed_input(web, fuzz_worker, data):
     if data.draw(st.booleans()):  # a random path segment or query instead of the real one
         junk = data.draw(st.text(st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=30))
         path = path.rsplit("/", 1)[0] + "/" + quote(junk, safe="")
-    query = data.draw(st.dictionaries(st.sampled_from(["worker", "PROLIFIC_PID", "assignmentId", "workerId",
-                                                       "turkSubmitTo", "hitId"]), st.text(max_size=40), max_size=3))
+    query = data.draw(
+        st.dictionaries(
+            st.sampled_from(["worker", "PROLIFIC_PID", "assignmentId", "workerId", "turkSubmitTo", "hitId"]),
+            st.text(max_size=40),
+            max_size=3,
+        )
+    )
     headers = {"X-CSRF-Token": c.cookies.get("pbd_csrf") or ""} if data.draw(st.booleans()) else {}
     if data.draw(st.booleans()) and not (method == "POST" and "studies" in path):  # publishing takes seconds
         headers["Authorization"] = f"Bearer {web.token}"
@@ -122,9 +177,16 @@ def test_no_route_answers_5xx_under_fuzzed_input(web, fuzz_worker, data):
         elif kind == "form":
             content, ctype = b"token=x&seeds=builtin&csrf=1", "application/x-www-form-urlencoded"
         else:
-            content, ctype = data.draw(st.binary(max_size=200)), data.draw(st.sampled_from(
-                ["application/json", "text/plain", ""]))
-        r = c.post(path, content=content, headers={**headers, "content-type": ctype}, params=query,
-                   follow_redirects=False)
+            content, ctype = (
+                data.draw(st.binary(max_size=200)),
+                data.draw(st.sampled_from(["application/json", "text/plain", ""])),
+            )
+        r = c.post(
+            path,
+            content=content,
+            headers={**headers, "content-type": ctype},
+            params=query,
+            follow_redirects=False,
+        )
     assert r.status_code < 500, (method, path, r.status_code, r.text[:300])
     assert "Traceback" not in r.text

@@ -3,6 +3,8 @@ each answers 4xx naming the field and the value, and writes nothing."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from pbd.web.testing import new_id
@@ -17,21 +19,33 @@ def ready(web, join):
 
 
 def test_another_workers_task_is_404_and_untouched(web, join, ready):
-    w, s, task = ready
+    _, _, task = ready
     other = join("link", f"worker=other-{new_id()[:8]}")
     other.view_instructions()
     head = web.store.head()
     tid = task["task_id"]
     assert other.c.get(f"/api/w/tasks/{tid}").status_code == 404
     step = task["demo"]["steps"][0]
-    for path, body in ((f"/api/w/tasks/{tid}/edits", {"client_event_id": new_id(), "expected_version": 0,
-                                                       "step_id": step["step_id"], "pose_base": step["pose_base"]}),
-                       (f"/api/w/tasks/{tid}/submit", {"client_event_id": new_id(), "confidence": 1}),
-                       (f"/api/w/tasks/{tid}/skip", {"client_event_id": new_id()}),
-                       (f"/api/w/tasks/{tid}/undo", {"client_event_id": new_id(), "expected_version": 0})):
+    for path, body in (
+        (
+            f"/api/w/tasks/{tid}/edits",
+            {
+                "client_event_id": new_id(),
+                "expected_version": 0,
+                "step_id": step["step_id"],
+                "pose_base": step["pose_base"],
+            },
+        ),
+        (f"/api/w/tasks/{tid}/submit", {"client_event_id": new_id(), "confidence": 1}),
+        (f"/api/w/tasks/{tid}/skip", {"client_event_id": new_id()}),
+        (f"/api/w/tasks/{tid}/undo", {"client_event_id": new_id(), "expected_version": 0}),
+    ):
         r = other.post(path, body)
         assert r.status_code == 404 and r.json()["error"] == {
-            "field": "task_id", "value": tid, "message": "no such task in your session"}
+            "field": "task_id",
+            "value": tid,
+            "message": "no such task in your session",
+        }
     assert web.store.head() == head
 
 
@@ -44,7 +58,7 @@ def test_no_cookie_is_401_and_the_page_says_open_the_link_again(web):
 
 
 def test_csrf_header_is_required_on_posts(web, ready):
-    w, s, task = ready
+    w, _, task = ready
     head = web.store.head()
     body = {"client_event_id": new_id(), "confidence": 1}
     r = w.c.post(f"/api/w/tasks/{task['task_id']}/submit", json=body)
@@ -92,10 +106,16 @@ BAD_EDITS = [
 
 @pytest.mark.parametrize(("change", "field"), BAD_EDITS)
 def test_bad_edit_bodies_are_refused_naming_the_field(web, ready, change, field):
-    w, s, task = ready
+    w, _, task = ready
     step = task["demo"]["steps"][0]
-    body = {"client_event_id": new_id(), "expected_version": task["version"], "step_id": step["step_id"],
-            "pose_base": step["pose_base"], "final": True, **change}
+    body = {
+        "client_event_id": new_id(),
+        "expected_version": task["version"],
+        "step_id": step["step_id"],
+        "pose_base": step["pose_base"],
+        "final": True,
+        **change,
+    }
     head = web.store.head()
     r = w.post(f"/api/w/tasks/{task['task_id']}/edits", body)
     assert r.status_code == 400, r.text
@@ -106,31 +126,45 @@ def test_bad_edit_bodies_are_refused_naming_the_field(web, ready, change, field)
 
 
 def test_nan_in_a_pose_is_refused(web, ready):
-    w, s, task = ready
+    w, _, task = ready
     step = task["demo"]["steps"][0]
-    raw = ('{"client_event_id": "%s", "expected_version": 0, "step_id": "%s", '
-           '"pose_base": [NaN, 0, 0.8, 0, 0, 0, 1]}' % (new_id(), step["step_id"]))
-    r = w.c.post(f"/api/w/tasks/{task['task_id']}/edits", content=raw,
-                 headers={"X-CSRF-Token": w.csrf, "content-type": "application/json"})
+    body = {
+        "client_event_id": new_id(),
+        "expected_version": 0,
+        "step_id": step["step_id"],
+        "pose_base": ["NAN", 0, 0.8, 0, 0, 0, 1],
+    }
+    raw = json.dumps(body).replace('"NAN"', "NaN")  # what a browser's JSON cannot say, a client can
+    r = w.c.post(
+        f"/api/w/tasks/{task['task_id']}/edits",
+        content=raw,
+        headers={"X-CSRF-Token": w.csrf, "content-type": "application/json"},
+    )
     assert r.status_code == 400 and r.json()["error"]["field"] == "pose_base[0]"
 
 
-@pytest.mark.parametrize(("content", "ctype", "status", "field"), [
-    (b"{not json", "application/json", 400, "body"),
-    (b"[1, 2]", "application/json", 400, "body"),
-    (b"confidence=1", "application/x-www-form-urlencoded", 415, "content-type"),
-])
+@pytest.mark.parametrize(
+    ("content", "ctype", "status", "field"),
+    [
+        (b"{not json", "application/json", 400, "body"),
+        (b"[1, 2]", "application/json", 400, "body"),
+        (b"confidence=1", "application/x-www-form-urlencoded", 415, "content-type"),
+    ],
+)
 def test_bodies_that_are_not_a_json_object_are_refused(web, ready, content, ctype, status, field):
-    w, s, task = ready
+    w, _, task = ready
     head = web.store.head()
-    r = w.c.post(f"/api/w/tasks/{task['task_id']}/submit", content=content,
-                 headers={"X-CSRF-Token": w.csrf, "content-type": ctype})
+    r = w.c.post(
+        f"/api/w/tasks/{task['task_id']}/submit",
+        content=content,
+        headers={"X-CSRF-Token": w.csrf, "content-type": ctype},
+    )
     assert r.status_code == status and r.json()["error"]["field"] == field
     assert web.store.head() == head
 
 
 def test_oversized_bodies_are_413(web, ready):
-    w, s, task = ready
+    w, _, task = ready
     head = web.store.head()
     r = w.post(f"/api/w/tasks/{task['task_id']}/skip", {"client_event_id": new_id(), "reason": "x" * 70_000})
     assert r.status_code == 413 and r.json()["error"]["field"] == "body"
@@ -138,7 +172,7 @@ def test_oversized_bodies_are_413(web, ready):
 
 
 def test_confidence_outside_the_scale_is_refused(web, ready):
-    w, s, task = ready
+    w, _, task = ready
     head = web.store.head()
     for c in (3, -1, 1.5, "2", True, None):
         r = w.post(f"/api/w/tasks/{task['task_id']}/submit", {"client_event_id": new_id(), "confidence": c})
@@ -147,7 +181,7 @@ def test_confidence_outside_the_scale_is_refused(web, ready):
 
 
 def test_a_stale_version_is_409_with_the_current_task(web, join, ready, fix_pose):
-    w, s, task = ready
+    w, _, task = ready
     step, pose = fix_pose(task)
     assert w.move(task, step, pose).status_code == 200
     head = web.store.head()
@@ -159,7 +193,7 @@ def test_a_stale_version_is_409_with_the_current_task(web, join, ready, fix_pose
 
 
 def test_a_retried_request_is_not_a_duplicate(web, ready, fix_pose):
-    w, s, task = ready
+    w, _, task = ready
     step, pose = fix_pose(task)
     body = {"client_event_id": new_id(), "expected_version": 0, "step_id": step, "pose_base": pose}
     first = w.post(f"/api/w/tasks/{task['task_id']}/edits", body)
@@ -176,13 +210,15 @@ def test_a_retried_request_is_not_a_duplicate(web, ready, fix_pose):
 
 
 def test_answered_tasks_refuse_edits(web, ready):
-    w, s, task = ready
+    w, _, task = ready
     w.submit(task["task_id"], 1)
     step = task["demo"]["steps"][0]
     r = w.move(task, step["step_id"], step["pose_base"])
     assert r.status_code == 409 and r.json()["error"] == {
-        "field": "status", "value": "submitted", "message": "this task is already answered"} | \
-        {"field": "status", "value": "submitted", "message": r.json()["error"]["message"]}
+        "field": "status",
+        "value": "submitted",
+        "message": "this task is already answered",
+    } | {"field": "status", "value": "submitted", "message": r.json()["error"]["message"]}
 
 
 def test_questionnaire_answers_are_validated_and_only_after_the_tasks(web, join):
@@ -194,9 +230,12 @@ def test_questionnaire_answers_are_validated_and_only_after_the_tasks(web, join)
         w.skip(t["task_id"])
     good = w.answers()
     head = web.store.head()
-    for key, value, field in (("tlx.mental", 101, "answers.tlx.mental"), ("likert.visualizations", 0,
-                              "answers.likert.visualizations"), ("nope", 1, "answers.nope"),
-                              ("free_text", 5, "answers.free_text")):
+    for key, value, field in (
+        ("tlx.mental", 101, "answers.tlx.mental"),
+        ("likert.visualizations", 0, "answers.likert.visualizations"),
+        ("nope", 1, "answers.nope"),
+        ("free_text", 5, "answers.free_text"),
+    ):
         r = w.questionnaire({**good, key: value})
         assert r.status_code == 400 and r.json()["error"]["field"] == field
     missing = {k: v for k, v in good.items() if k != "tlx.effort"}
@@ -214,7 +253,9 @@ def test_admin_routes_need_the_token(web):
     r = c.post("/api/admin/studies", json={"seeds": "builtin", "platform": "link", "completion_code": "X"})
     assert r.status_code == 401 and r.json()["error"]["field"] == "admin_token"
     ok = c.get("/api/admin/studies", headers={"Authorization": f"Bearer {web.token}"})
-    assert ok.status_code == 200 and {s["study_id"] for s in ok.json()["studies"]} >= set(web.studies.values())
+    assert ok.status_code == 200 and {s["study_id"] for s in ok.json()["studies"]} >= set(
+        web.studies.values()
+    )
 
 
 def test_admin_login_page_and_status_page(web):
@@ -225,20 +266,30 @@ def test_admin_login_page_and_status_page(web):
     assert r.status_code == 303 and "HttpOnly" in r.headers["set-cookie"]
     page = c.get(f"/admin/studies/{web.studies['prolific']}")
     assert page.status_code == 200
-    assert f"/s/{web.studies['prolific']}?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}" in page.text.replace("&amp;", "&")
+    assert f"/s/{web.studies['prolific']}?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}" in page.text.replace(
+        "&amp;", "&"
+    )
     assert "Live coverage" in page.text
     listing = c.get("/admin/studies")
     assert "Publish a study" in listing.text and "<script" not in listing.text
-    r = c.post("/admin/studies", data={"seeds": "builtin", "platform": "link", "completion_code": "X",
-                                       "csrf": "wrong"})
+    r = c.post(
+        "/admin/studies",
+        data={"seeds": "builtin", "platform": "link", "completion_code": "X", "csrf": "wrong"},
+    )
     assert r.status_code == 403 and r.json()["error"]["field"] == "csrf"
 
 
-@pytest.mark.parametrize(("change", "field"), [
-    ({"platform": "facebook"}, "platform"), ({"completion_code": ""}, "completion_code"),
-    ({"tasks_per_action": 0}, "tasks_per_action"), ({"confidence_scale": "stars"}, "confidence_scale"),
-    ({"seeds": ["no-such-seed"]}, "seeds"), ({"study_id": "Bad Id"}, "study_id"),
-])
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"platform": "facebook"}, "platform"),
+        ({"completion_code": ""}, "completion_code"),
+        ({"tasks_per_action": 0}, "tasks_per_action"),
+        ({"confidence_scale": "stars"}, "confidence_scale"),
+        ({"seeds": ["no-such-seed"]}, "seeds"),
+        ({"study_id": "Bad Id"}, "study_id"),
+    ],
+)
 def test_bad_publish_specs_are_refused_naming_the_field(web, change, field):
     c = web.client()
     head = web.store.head()

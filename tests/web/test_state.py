@@ -18,16 +18,55 @@ def _snapshot(state: WebState) -> dict:
     out = {}
     for tid, t in state.tasks.items():
         d = state.demo_of(t)
-        out[tid] = (t.worker_id, t.action, t.index, t.scenario_id, t.candidate, t.status, t.version,
-                    [(g.gesture_id, g.step_id, g.before.round(9).tolist(), g.after.round(9).tolist()) for g in t.undo],
-                    [g.gesture_id for g in t.redo], d.local_poses.round(9).tolist(), sorted(t.opened_by))
-    sessions = {k: (s.worker_id, s.phase, list(s.task_ids), s.platform, s.platform_worker_id, s.assignment_id,
-                    s.turk_submit_to) for k, s in state.sessions.items()}
-    studies = {k: (s.platform, s.tasks_per_action, s.confidence_scale, s.completion_code, s.seed_ids,
-                   [lr.asked.tolist() for lr in s.learners], [sorted(lr.open.items()) for lr in s.learners],
-                   [lr.covered.tolist() for lr in s.learners]) for k, s in state.studies.items()}
-    return {"tasks": out, "sessions": sessions, "studies": studies, "tokens": dict(state.tokens),
-            "seen": set(state.seen), "versions": dict(state.versions)}
+        out[tid] = (
+            t.worker_id,
+            t.action,
+            t.index,
+            t.scenario_id,
+            t.candidate,
+            t.status,
+            t.version,
+            [
+                (g.gesture_id, g.step_id, g.before.round(9).tolist(), g.after.round(9).tolist())
+                for g in t.undo
+            ],
+            [g.gesture_id for g in t.redo],
+            d.local_poses.round(9).tolist(),
+            sorted(t.opened_by),
+        )
+    sessions = {
+        k: (
+            s.worker_id,
+            s.phase,
+            list(s.task_ids),
+            s.platform,
+            s.platform_worker_id,
+            s.assignment_id,
+            s.turk_submit_to,
+        )
+        for k, s in state.sessions.items()
+    }
+    studies = {
+        k: (
+            s.platform,
+            s.tasks_per_action,
+            s.confidence_scale,
+            s.completion_code,
+            s.seed_ids,
+            [lr.asked.tolist() for lr in s.learners],
+            [sorted(lr.open.items()) for lr in s.learners],
+            [lr.covered.tolist() for lr in s.learners],
+        )
+        for k, s in state.studies.items()
+    }
+    return {
+        "tasks": out,
+        "sessions": sessions,
+        "studies": studies,
+        "tokens": dict(state.tokens),
+        "seen": set(state.seen),
+        "versions": dict(state.versions),
+    }
 
 
 def test_a_restarted_server_rebuilds_the_same_state(web, join, fix_pose):
@@ -37,7 +76,9 @@ def test_a_restarted_server_rebuilds_the_same_state(web, join, fix_pose):
     t0 = w.task(s["tasks"][0]["task_id"])
     step, pose = fix_pose(t0)
     t1 = w.move(t0, step, pose).json()
-    w.post(f"/api/w/tasks/{t0['task_id']}/undo", {"client_event_id": new_id(), "expected_version": t1["version"]})
+    w.post(
+        f"/api/w/tasks/{t0['task_id']}/undo", {"client_event_id": new_id(), "expected_version": t1["version"]}
+    )
     w.submit(s["tasks"][1]["task_id"], 2)
     w.skip(s["tasks"][2]["task_id"])
     live = web.state
@@ -104,8 +145,11 @@ def test_live_coverage_is_the_batched_engines_answer_for_each_fix(web):
     state.wait_coverage()
     st = state.studies[web.studies["link"]]
     for learner in st.learners:
-        fixes = [state.demo_of(t) for t in state.tasks.values()
-                 if t.study_id == st.study_id and t.action == learner.action and t.status == "submitted"]
+        fixes = [
+            state.demo_of(t)
+            for t in state.tasks.values()
+            if t.study_id == st.study_id and t.action == learner.action and t.status == "submitted"
+        ]
         assert learner.fixes_checked == len(fixes)
         if not fixes:
             continue
@@ -156,5 +200,7 @@ def test_the_live_fix_equals_the_projections_fold_of_its_events(web, join, fix_p
     t = state.tasks[task["task_id"]]
     live = state.demo_of(t)
     seed_id = state.studies[t.study_id].seed_ids[t.action - 1]
-    folded = project([*state._seed_prefix(seed_id), *state.store.read(stream=t.fix_id)]).demonstration(t.fix_id)
+    folded = project([*state._seed_prefix(seed_id), *state.store.read(stream=t.fix_id)]).demonstration(
+        t.fix_id
+    )
     assert live.is_close(folded, atol_m=1e-12, atol_rad=1e-12)

@@ -37,10 +37,15 @@ def test_plain_link_worker_completes_the_whole_task(web, join, fix_pose):
     s = w.session()
     assert s["platform"] == "link" and s["phase"] == "instructions" and not s["preview"]
     assert [(t["action"], t["index"]) for t in s["tasks"]] == [(a, k) for a in (1, 2, 3) for k in (1, 2)]
-    assert s["confidence"]["scale"] == "ordinal" and [c["label"] for c in s["confidence"]["choices"]] == \
-        ["succeed", "maybe", "fail"]
+    assert s["confidence"]["scale"] == "ordinal" and [c["label"] for c in s["confidence"]["choices"]] == [
+        "succeed",
+        "maybe",
+        "fail",
+    ]
     ins = w.c.get("/api/w/instructions").json()["actions"]
-    assert [a["action"] for a in ins] == [1, 2, 3] and all(a["demo"]["steps"] and a["scene"]["landmarks"] for a in ins)
+    assert [a["action"] for a in ins] == [1, 2, 3] and all(
+        a["demo"]["steps"] and a["scene"]["landmarks"] for a in ins
+    )
     w.view_instructions()
     s = _do_tasks(w, fix_pose, 2)
     assert s["phase"] == "questionnaire" and s["completion"] is None
@@ -66,10 +71,16 @@ def test_prolific_worker_gets_the_completion_url(web, join, fix_pose):
     w.view_instructions()
     _do_tasks(w, fix_pose, 0)
     s = w.questionnaire().json()["session"]
-    assert s["completion"] == {"code": "CODE-prolific", "kind": "prolific",
-                               "url": "https://app.prolific.com/submissions/complete?cc=CODE-prolific"}
-    entered = [r.event for r in web.store.read(event_type="WebSessionEntered")
-               if r.event.platform_worker_id == "pid-flow"]
+    assert s["completion"] == {
+        "code": "CODE-prolific",
+        "kind": "prolific",
+        "url": "https://app.prolific.com/submissions/complete?cc=CODE-prolific",
+    }
+    entered = [
+        r.event
+        for r in web.store.read(event_type="WebSessionEntered")
+        if r.event.platform_worker_id == "pid-flow"
+    ]
     assert [(e.platform_study_id, e.platform_session_id) for e in entered] == [("st1", "se1")]
 
 
@@ -90,13 +101,22 @@ def test_mturk_preview_shows_tasks_and_accepts_nothing(web, join):
     assert task["reachability"] and task["scene"]["landmarks"]
     r = w.post("/api/w/instructions/viewed", {"client_event_id": new_id()})
     assert r.status_code == 403
-    assert r.json() == {"error": {"field": "assignmentId", "value": "ASSIGNMENT_ID_NOT_AVAILABLE",
-                                  "message": "preview: accept the HIT to work on it"}}
+    assert r.json() == {
+        "error": {
+            "field": "assignmentId",
+            "value": "ASSIGNMENT_ID_NOT_AVAILABLE",
+            "message": "preview: accept the HIT to work on it",
+        }
+    }
     step = task["demo"]["steps"][0]
     r = w.move(task, step["step_id"], step["pose_base"])
     assert r.status_code == 403
-    assert w.post(f"/api/w/tasks/{task['task_id']}/submit",
-                                        {"client_event_id": new_id(), "confidence": 50}).status_code == 403
+    assert (
+        w.post(
+            f"/api/w/tasks/{task['task_id']}/submit", {"client_event_id": new_id(), "confidence": 50}
+        ).status_code
+        == 403
+    )
     assert web.store.head() == head  # a preview records nothing
 
 
@@ -107,17 +127,22 @@ def test_mturk_worker_submits_to_the_external_submit_form(web, join, fix_pose):
     s = _do_tasks(w, fix_pose, 75)
     assert s["confidence"] == {"scale": "percent", "min": 0, "max": 100}
     s = w.questionnaire().json()["session"]
-    assert s["completion"] == {"code": "CODE-mturk", "kind": "mturk",
-                               "url": "https://workersandbox.mturk.com/mturk/externalSubmit",
-                               "fields": {"assignmentId": "ASN1", "completion_code": "CODE-mturk"}}
+    assert s["completion"] == {
+        "code": "CODE-mturk",
+        "kind": "mturk",
+        "url": "https://workersandbox.mturk.com/mturk/externalSubmit",
+        "fields": {"assignmentId": "ASN1", "completion_code": "CODE-mturk"},
+    }
     fixes = [r.event for r in web.store.read(event_type="FixSubmitted") if r.actor_id == s["worker_id"]]
     assert {f.confidence for f in fixes} == {75.0} and {f.confidence_scale for f in fixes} == {"percent"}
 
 
 def test_mturk_cookies_are_samesite_none_secure_over_https(web):
     c = web.client(base_url="https://testserver")
-    r = c.get(f"/s/{web.studies['mturk']}?workerId=AW2&assignmentId=A2&hitId=H&"
-              "turkSubmitTo=https://www.mturk.com", follow_redirects=False)
+    r = c.get(
+        f"/s/{web.studies['mturk']}?workerId=AW2&assignmentId=A2&hitId=H&turkSubmitTo=https://www.mturk.com",
+        follow_redirects=False,
+    )
     cookies = r.headers.get_list("set-cookie")
     session = next(h for h in cookies if h.startswith("pbd_session="))
     assert "HttpOnly" in session and "SameSite=none" in session and "Secure" in session
@@ -125,8 +150,10 @@ def test_mturk_cookies_are_samesite_none_secure_over_https(web):
 
 def test_mturk_submit_target_outside_mturk_is_refused(web):
     c = web.client()
-    r = c.get(f"/s/{web.studies['mturk']}?workerId=AW3&assignmentId=A3&hitId=H&turkSubmitTo=https://evil.example",
-              follow_redirects=False)
+    r = c.get(
+        f"/s/{web.studies['mturk']}?workerId=AW3&assignmentId=A3&hitId=H&turkSubmitTo=https://evil.example",
+        follow_redirects=False,
+    )
     assert r.status_code == 400 and r.json()["error"]["field"] == "turkSubmitTo"
 
 
@@ -146,7 +173,9 @@ def test_the_same_link_resumes_and_never_duplicates(web, join, fix_pose):
     assert again["version"] == 2 and again["can_undo"]
     after = _events(web, s1["worker_id"])
     assert after - before == Counter({"WebSessionEntered": 1})  # one session: the task was opened already
-    assert sum(1 for r in web.store.read(event_type="TaskAssigned") if r.event.worker_id == s1["worker_id"]) == 6
+    assert (
+        sum(1 for r in web.store.read(event_type="TaskAssigned") if r.event.worker_id == s1["worker_id"]) == 6
+    )
     assert w1.session()["worker_id"] == s1["worker_id"]  # the first tab still works
 
 
@@ -171,12 +200,21 @@ def test_undo_and_redo_are_new_events(web, join, fix_pose):
     got = next(s["pose_base"] for s in t3["demo"]["steps"] if s["step_id"] == step)
     assert max(abs(a - b) for a, b in zip(got, orig, strict=True)) < 1e-6  # back before the whole drag
     assert t3["can_redo"] and not t3["can_undo"] and t3["unreachable"] == task["unreachable"]
-    t4 = w.post(f"/api/w/tasks/{tid}/redo", {"client_event_id": new_id(), "expected_version": t3["version"]}).json()
+    t4 = w.post(
+        f"/api/w/tasks/{tid}/redo", {"client_event_id": new_id(), "expected_version": t3["version"]}
+    ).json()
     got = next(s["pose_base"] for s in t4["demo"]["steps"] if s["step_id"] == step)
     assert max(abs(a - b) for a, b in zip(got, pose, strict=True)) < 1e-6
     r = w.post(f"/api/w/tasks/{tid}/redo", {"client_event_id": new_id(), "expected_version": t4["version"]})
     assert r.status_code == 409 and r.json()["error"]["field"] == "redo" and r.json()["task"]["version"] == 7
     fix = f"{tid}/fix"
     kinds = [(r.event_type, getattr(r.event, "kind", None)) for r in web.store.read(stream=fix)]
-    assert kinds == [("DemonstrationStarted", None), ("StepMoved", None), ("StepMoved", None),
-                     ("EditReverted", "undo"), ("StepMoved", None), ("EditReverted", "redo"), ("StepMoved", None)]
+    assert kinds == [
+        ("DemonstrationStarted", None),
+        ("StepMoved", None),
+        ("StepMoved", None),
+        ("EditReverted", "undo"),
+        ("StepMoved", None),
+        ("EditReverted", "redo"),
+        ("StepMoved", None),
+    ]

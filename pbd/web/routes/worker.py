@@ -113,8 +113,9 @@ async def get_instructions(request: Request) -> Response:
 
 async def post_instructions_viewed(request: Request) -> Response:
     s, body = await _post_session(request)
-    await run_in_threadpool(_state(request).instructions_viewed, s, body)
-    return JSONResponse({"phase": s.phase})
+    state = _state(request)
+    await run_in_threadpool(state.instructions_viewed, s, body)
+    return JSONResponse({"phase": state.fresh(s, None)[0].phase})
 
 
 async def get_task(request: Request) -> Response:
@@ -143,15 +144,16 @@ def _task_post(action: str):
                     state.revert(s, t, body, action)
                 elif action == "submit":
                     state.submit(s, t, body)
-                    return {"session": views.session(state, s)}
                 elif action == "skip":
                     state.skip(s, t, body)
-                    return {"session": views.session(state, s)}
             except ApiError as err:
                 if err.status == 409 and action in ("edits", "undo", "redo"):
-                    err.extra["task"] = views.task(state, t)
+                    err.extra["task"] = views.task(state, state.fresh(s, t)[1])
                 raise
-            return views.task(state, t)
+            s2, t2 = state.fresh(s, t)  # the current objects (a reload of the log replaces them)
+            if action in ("submit", "skip"):
+                return {"session": views.session(state, s2)}
+            return views.task(state, t2)
 
         return JSONResponse(await run_in_threadpool(run))
 
@@ -169,7 +171,8 @@ async def post_questionnaire(request: Request) -> Response:
     s, body = await _post_session(request)
     state = _state(request)
     await run_in_threadpool(state.answer_questionnaire, s, body)
-    return JSONResponse({"session": await run_in_threadpool(views.session, state, s)})
+    s2 = state.fresh(s, None)[0]
+    return JSONResponse({"session": await run_in_threadpool(views.session, state, s2)})
 
 
 routes = [
