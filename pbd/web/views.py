@@ -104,10 +104,7 @@ def reachability(
 
 
 def task(state: WebState, t: TaskRt) -> dict[str, Any]:
-    with state.lock:
-        d = state.demo_of(t)
-        version, status = t.version, t.status
-        can_undo, can_redo = bool(t.undo), bool(t.redo)
+    d, version, status, can_undo, can_redo = _snapshot(state, t)
     resolved = d.resolve(t.scenario)
     reach = reachability(state, d, t.scenario, resolved)
     t.unreachable = sum(1 for r in reach if not r["reachable"])
@@ -127,10 +124,22 @@ def task(state: WebState, t: TaskRt) -> dict[str, Any]:
     }
 
 
+def _snapshot(state: WebState, t: TaskRt) -> tuple[Demonstration, int, str, bool, bool]:
+    """A consistent (demonstration, version, ...) of a task without waiting for a write's fsync:
+    read twice and compare the version; under the lock only if a write applied in between."""
+    for _ in range(3):
+        v = t.version
+        d = state.demo_of(t)
+        out = (d, v, t.status, bool(t.undo), bool(t.redo))
+        if t.version == v and t._demo is d:
+            return out
+    with state.lock:
+        return state.demo_of(t), t.version, t.status, bool(t.undo), bool(t.redo)
+
+
 def _unreachable(state: WebState, t: TaskRt) -> int:
     if t.unreachable is None:
-        with state.lock:
-            d = state.demo_of(t)
+        d = _snapshot(state, t)[0]
         t.unreachable = sum(1 for r in reachability(state, d, t.scenario) if not r["reachable"])
     return t.unreachable
 
