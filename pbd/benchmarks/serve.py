@@ -221,7 +221,7 @@ async def _worker(
     plans: dict,
     rng: np.random.Generator,
 ) -> None:
-    import httpx
+    import httpx2 as httpx
 
     async with httpx.AsyncClient(base_url=base, timeout=60.0, follow_redirects=False) as c:
         await _call(c, tally, "GET", f"/s/{study_id}?worker={name}")
