@@ -22,8 +22,8 @@ What it measures (every figure from this run, on this machine, labelled SIMULATE
 
 Targets (the issue; the lead measures them on a quiet machine): edit p99 <= 50 ms with 50
 concurrent workers on 2 cores; next query <= 1 s; 200 workers with 0 errors, 0 missing, gap-free.
-The default run is short on a quiet machine (50 workers, 1 task per action); `--workers 200 --tasks-per-action 5`
-is the issue's full load run.
+The default run is short on a quiet machine (50 workers, 1 task per action);
+`--workers 200 --tasks-per-action 5` is the issue's full load run.
 """
 
 from __future__ import annotations
