@@ -20,9 +20,10 @@ from pathlib import Path
 import dagster as dg
 from dagster import SensorEvaluationContext
 
-from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, ALL_CHECKS, EVENTS
+from assets.checks import ALL_CHECKS
+from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, EVENTS
 from assets.recordings import recordings_asset
-from dashboards.report import report
+from assets.report import report
 from pipelines.paths import resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 

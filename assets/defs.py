@@ -1,4 +1,4 @@
-"""The Dagster assets and asset checks of the analysis graph.
+"""The Dagster assets of the analysis graph (their checks: `assets.checks`).
 
 Each asset reads its inputs through the `store` resource, calls one builder (assets.projections,
 reachability, crowd, people), writes `derived/<asset>.parquet` and returns a `MaterializeResult` with the row
@@ -20,12 +20,12 @@ from dagster import AssetExecutionContext
 
 from assets import crowd, people, projections
 from assets import reachability as reach_table
-from assets._memory import release
 from assets._plots import lines_markdown
-from assets._progress import notify
+from assets.memory import release
+from assets.progress import notify
 from pipelines.resources import EventStoreResource, RobotsResource
 
-__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "ALL_CHECKS", "EVENTS", "GROUP", "preview_markdown"]
+__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
 ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name="action")
 EVENTS = dg.AssetSpec(
@@ -348,5 +348,3 @@ ALL_ASSETS = [
     questionnaire_summary,
     adaptation_effort,
 ]
-
-from assets.checks import ALL_CHECKS  # noqa: E402  (the checks target the assets above)

@@ -30,7 +30,7 @@ import dagster as dg
 import numpy as np
 import polars as pl
 
-from assets._progress import notify
+from assets.progress import notify
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, FrameRef, Scenario

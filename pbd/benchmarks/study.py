@@ -198,7 +198,7 @@ def _child_main(argv: list[str]) -> int:
         summary = materialize(data, progress=progress)
         result["assets"] = assets
         result["checks_passed"] = all(ok for _n, ok in summary.checks)
-    from assets._memory import jemalloc_return_at_once
+    from assets.memory import jemalloc_return_at_once
 
     result.update(
         jemalloc_return_at_once=jemalloc_return_at_once(),
@@ -212,13 +212,13 @@ def _child_main(argv: list[str]) -> int:
 
 def _child(args: list[str]) -> dict:
     """Run one step as `python -m pbd.benchmarks.study ...` and read its figures. The child's
-    polars jemalloc returns freed pages at once (`assets._memory.JEMALLOC_RETURN_AT_ONCE`,
+    polars jemalloc returns freed pages at once (`assets.memory.JEMALLOC_RETURN_AT_ONCE`,
     appended to the variable in its environment, read when polars loads): the graph runs in one
     process, and pages an asset freed but jemalloc kept (polars' default decay is 0.5 s and
     runs only while jemalloc allocates) would add to the next asset's peak."""
     import subprocess
 
-    from assets._memory import JEMALLOC_CONF_VAR, JEMALLOC_RETURN_AT_ONCE
+    from assets.memory import JEMALLOC_CONF_VAR, JEMALLOC_RETURN_AT_ONCE
 
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
         out = Path(f.name)

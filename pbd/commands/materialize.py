@@ -66,9 +66,9 @@ def materialize(
     """
     import dagster as dg
 
-    from assets._progress import listening
-    from assets.defs import ACTION_PARTITIONS
     from assets.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
+    from assets.defs import ACTION_PARTITIONS
+    from assets.progress import listening
 
     defs = build_definitions(data_dir)
     known = sorted(a.key.to_user_string() for a in ASSETS)

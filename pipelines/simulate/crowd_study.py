@@ -67,14 +67,14 @@ from pbd_model.events import (
     WorkerSessionStarted,
 )
 from pbd_model.geometry import POSE_COLUMNS
-from pipelines.simulate.oracle import RobotOracle, robot_oracle
-from pipelines.simulate.queries import (
+from pbd_model.queries import (
     QueryPool,
     assign_batch,
     fix_reachability,
     incremental_queries,
     sample_pool,
 )
+from pipelines.simulate.oracle import RobotOracle, robot_oracle
 from pipelines.simulate.seeds import MAX_DIFFICULTY, StudySeed, builtin_seeds, seeds_2014
 
 __all__ = ["START", "CrowdStudyConfig", "CrowdStudyReport", "plan_crowd_study", "simulate_crowd_study"]

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pbd_model.crowd import CrowdFit, ValidationRow, fit_parameters, simulate_crowd, validation_table
+from pbd_model.queries import fix_reachability
 from pipelines.simulate.data2014 import (
     FIT_WORKERS,
     HELD_OUT_WORKERS,
@@ -25,7 +26,6 @@ from pipelines.simulate.data2014 import (
     observations_2014,
 )
 from pipelines.simulate.oracle import RobotOracle, robot_oracle
-from pipelines.simulate.queries import fix_reachability
 
 __all__ = ["CrowdValidation", "crowd_validation", "fit_2014", "select_drag_end"]
 

@@ -9,7 +9,7 @@ import weakref
 import polars as pl
 import pytest
 
-from assets._memory import JEMALLOC_CONF_VAR, jemalloc_return_at_once, release
+from assets.memory import JEMALLOC_CONF_VAR, jemalloc_return_at_once, release
 from pipelines.resources import EventStoreResource
 
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from pbd_model.crowd import CrowdParameters
+from pbd_model.queries import assign_batch, fix_reachability, incremental_queries, sample_pool
 from pipelines.simulate.crowd_study import CrowdStudyConfig, simulate_crowd_study
 from pipelines.simulate.oracle import robot_oracle
-from pipelines.simulate.queries import assign_batch, fix_reachability, incremental_queries, sample_pool
 from pipelines.simulate.seeds import builtin_seeds
 from pipelines.store import MemoryStore
 

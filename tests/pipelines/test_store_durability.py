@@ -45,10 +45,14 @@ def test_four_processes_appending_at_once_lose_and_duplicate_nothing(tmp_path):
 
 
 def test_check_log_detects_a_lost_event(tmp_path):
-    with Store(tmp_path) as s:
-        from pbd.benchmarks.store import _answer
+    from datetime import UTC, datetime
 
-        s.append([_answer("w", "a1", 1)])
+    from pbd_model.events import ActorKind, Envelope, QuestionnaireAnswered
+
+    answer = QuestionnaireAnswered(worker_id="w", instrument="NASA-TLX", item="item-1", value=1.0,
+                                   scale_min=0.0, scale_max=100.0)
+    with Store(tmp_path) as s:
+        s.append([Envelope(answer, "a1", datetime(2014, 2, 28, tzinfo=UTC), ActorKind.CROWD_WORKER, "w")])
     result = check_log(tmp_path, [(1, 1), (5, 5)])  # seq 5 was never written
     assert result["lost"] == 1
     assert np.isfinite(result["head"])

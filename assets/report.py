@@ -1,0 +1,78 @@
+"""The `report` asset (the last node of the graph): reads the derived tables the report shows
+and the studies, renders them with `dashboards.report.render_report` (pure: tables in, HTML
+out) and writes `<data>/reports/index.html` atomically."""
+
+import os
+import time
+import uuid
+from pathlib import Path
+
+import dagster as dg
+import polars as pl
+
+from assets import defs as asset_defs
+from assets.people import NO_QUESTIONNAIRE_REASON
+from assets.progress import notify
+from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, render_report
+from pipelines.resources import EventStoreResource, StoreUnavailable
+
+__all__ = ["report", "write_report"]
+
+
+def write_report(html_text: str, path: Path) -> Path:
+    """Write the report atomically (temp file beside it, fsync, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(html_text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+@dg.asset(
+    deps=[
+        asset_defs.generalization_curve,
+        asset_defs.coverage,
+        asset_defs.success_tests,
+        asset_defs.confidence_vs_difficulty,
+        asset_defs.learning_effect,
+        asset_defs.questionnaire_summary,
+        asset_defs.adaptation_effort,
+    ],
+    group_name=asset_defs.GROUP,
+    kinds={"html"},
+)
+def report(store: EventStoreResource) -> dg.MaterializeResult:
+    """The static HTML report `<data>/reports/index.html` (every figure with the paper's numbers)."""
+    t0 = time.perf_counter()
+    tables = {}
+    for name in REPORT_TABLES:
+        try:
+            if name == "reachability":  # the test note needs one row per (scenario, is_seed)
+                tables[name] = store.read_derived(
+                    name, rows=pl.col("purpose") == "test", columns=REPORT_REACH_COLUMNS, distinct=True
+                )
+            else:
+                tables[name] = store.read_derived(name)
+        except StoreUnavailable:
+            continue
+    q = tables.get("questionnaire_summary")
+    text = render_report(
+        tables,
+        studies=store.events("study_defined"),
+        questionnaire_reason=NO_QUESTIONNAIRE_REASON if q is None or q.height == 0 else None,
+        data_dir=str(store.root),
+        high_water_mark=store.high_water_mark(),
+    )
+    path = write_report(text, store.root / "reports" / "index.html")
+    seconds = time.perf_counter() - t0
+    notify("report", len(REPORT_TABLES), seconds)
+    return dg.MaterializeResult(
+        metadata={
+            "path": dg.MetadataValue.path(str(path)),
+            "bytes": path.stat().st_size,
+            "seconds": round(seconds, 3),
+        }
+    )
