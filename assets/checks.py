@@ -6,6 +6,7 @@ import dagster as dg
 import polars as pl
 
 from assets import defs
+from pbd_model.events.words import Purpose
 from pipelines.resources import EventStoreResource, StoreUnavailable
 
 __all__ = ["ALL_CHECKS"]
@@ -89,10 +90,10 @@ def reachability_matrix_complete(store: EventStoreResource) -> dg.AssetCheckResu
             [
                 # every demonstration in every test scenario of its action
                 d.select("demo_id").join(
-                    s.filter(pl.col("purpose") == "test").select("scenario_id"), how="cross"
+                    s.filter(pl.col("purpose") == Purpose.TEST).select("scenario_id"), how="cross"
                 ),
                 # the seed in every query scenario (their difficulty)
-                seeds.join(s.filter(pl.col("purpose") != "test").select("scenario_id"), how="cross"),
+                seeds.join(s.filter(pl.col("purpose") != Purpose.TEST).select("scenario_id"), how="cross"),
                 # each fix in the query scenario it was made in
                 d.filter(pl.col("task_scenario_id").is_in(s["scenario_id"].implode())).select(
                     "demo_id", scenario_id=pl.col("task_scenario_id")

@@ -17,6 +17,7 @@ import polars as pl
 
 from pbd_model import scoring
 from pbd_model.analysis import confidence_histogram, coverage_by_difficulty, generalization_curve
+from pbd_model.events.words import POSE_COLUMNS, Provider, Purpose
 
 __all__ = [
     "CURVE_RESAMPLES",
@@ -36,7 +37,7 @@ CURVE_RESAMPLES = 100  # the paper's 100 random draws
 CURVE_SEED = 20140301  # explicit seed of the curve's Generator (reproducible figures)
 RANKING_SEED = 6  # explicit seed of the random tie-break key of the score rankings
 TEST_SETS = ("all",)  # the column stays so that subsets can be added without a schema change
-POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+POSE = list(POSE_COLUMNS)
 # The columns of `reachability` the figures read (`ReachByAction` readers need no others).
 FIGURE_COLUMNS = (
     "action_id",
@@ -89,9 +90,9 @@ def crowd_matrix(
     (the seed already reaches them; the paper's sampler discards these) are left out."""
     r = reach.filter(
         (pl.col("action_id") == action_id)
-        & (pl.col("purpose") == "test")
+        & (pl.col("purpose") == Purpose.TEST)
         & ~pl.col("is_seed")
-        & (pl.col("provider") == "crowd_worker")
+        & (pl.col("provider") == Provider.CROWD_WORKER)
         & (pl.col("difficulty") > 0)
     )
     if test_set != "all":
@@ -280,7 +281,7 @@ def build_score_ranking(
     """
     frames = []
     for a_i, action, part in _by_action(reach):
-        r = part.filter((pl.col("action_id") == action) & (pl.col("purpose") == "test"))
+        r = part.filter((pl.col("action_id") == action) & (pl.col("purpose") == Purpose.TEST))
         seeds = r.filter(pl.col("is_seed"))["demo_id"].unique().to_list()
         if not seeds:
             continue

@@ -23,6 +23,7 @@ from assets import reachability as reach_table
 from assets._plots import lines_markdown
 from assets.memory import release
 from assets.progress import notify
+from pbd_model.events.words import Provider, Purpose
 from pipelines.resources import EventStoreResource, RobotsResource
 
 __all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
@@ -37,7 +38,9 @@ EVENTS = dg.AssetSpec(
 )
 GROUP = "analyses"
 # The slices of `reachability` the figures read (pushed down to Parquet: bounded memory).
-CROWD_TESTS = (pl.col("purpose") == "test") & ((pl.col("provider") == "crowd_worker") | pl.col("is_seed"))
+CROWD_TESTS = (pl.col("purpose") == Purpose.TEST) & (
+    (pl.col("provider") == Provider.CROWD_WORKER) | pl.col("is_seed")
+)
 SEED_ROWS = pl.col("is_seed")
 
 

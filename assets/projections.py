@@ -26,6 +26,7 @@ from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
 from pbd_model.adaptation import Delete, Duplicate, Reorder
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import POSE_COLUMNS, FrameKind, Provider
 from pbd_model.landmarks import Landmark
 
 __all__ = [
@@ -38,7 +39,7 @@ __all__ = [
     "resolved_batches",
 ]
 
-POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+POSE = list(POSE_COLUMNS)
 DEMONSTRATION_COLUMNS = {
     "demo_id": pl.String,
     "action_id": pl.String,
@@ -413,18 +414,18 @@ def iter_demonstration_objects(
     # `previous` (tables of older versions): the step before it on its arm, else the base
     d = d.with_columns(_prev=pl.col("step_id").shift(1).over("demo_id", "arm"))
     d = d.with_columns(
-        _target=pl.when(pl.col("frame") == "landmark")
+        _target=pl.when(pl.col("frame") == FrameKind.LANDMARK)
         .then(pl.col("frame_landmark_id"))
-        .when(pl.col("frame") == "step")
+        .when(pl.col("frame") == FrameKind.STEP)
         .then(pl.col("frame_step_id"))
-        .when(pl.col("frame") == "previous")
+        .when(pl.col("frame") == FrameKind.PREVIOUS)
         .then(pl.col("_prev"))
         .otherwise(pl.lit(None, dtype=pl.String)),
     )
     d = d.with_columns(
         _kind=pl.when(pl.col("_target").is_null())
         .then(pl.lit("base"))
-        .when(pl.col("frame") == "landmark")
+        .when(pl.col("frame") == FrameKind.LANDMARK)
         .then(pl.lit("landmark"))
         .otherwise(pl.lit("step"))
     )
@@ -494,7 +495,7 @@ def _seed_id(demos: pl.DataFrame, scenarios: pl.DataFrame) -> str | None:
     rec = scenarios.filter(pl.col("seed_demo_id").is_not_null())
     if rec.height:
         return rec["seed_demo_id"][0]
-    cand = demos.filter((pl.col("provider") == "local_user") & pl.col("parent_demo_id").is_null())
+    cand = demos.filter((pl.col("provider") == Provider.LOCAL_USER) & pl.col("parent_demo_id").is_null())
     return cand["demo_id"].sort()[0] if cand.height else None
 
 

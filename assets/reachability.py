@@ -23,10 +23,11 @@ import numpy as np
 import polars as pl
 
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import POSE_COLUMNS, Arm, Provider, Purpose
 
 __all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
 
-POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+POSE = list(POSE_COLUMNS)
 REACHABILITY_COLUMNS = {
     "action_id": pl.String,
     "demo_id": pl.String,
@@ -71,7 +72,7 @@ def seed_of_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str)
         return rec["seed_demo_id"][0]
     cand = demos.filter(
         (pl.col("action_id") == action_id)
-        & (pl.col("provider") == "local_user")
+        & (pl.col("provider") == Provider.LOCAL_USER)
         & pl.col("parent_demo_id").is_null()
     )
     return cand["demo_id"].sort()[0] if cand.height else None
@@ -139,8 +140,8 @@ def _counts(
         .with_columns(miss=pl.Series(~ok))
         .group_by("demo_id", "scenario_id")
         .agg(
-            unreachable_left=(pl.col("miss") & (pl.col("arm") == "left")).sum().cast(pl.Int64),
-            unreachable_right=(pl.col("miss") & (pl.col("arm") == "right")).sum().cast(pl.Int64),
+            unreachable_left=(pl.col("miss") & (pl.col("arm") == Arm.LEFT)).sum().cast(pl.Int64),
+            unreachable_right=(pl.col("miss") & (pl.col("arm") == Arm.RIGHT)).sum().cast(pl.Int64),
             unreachable_total=pl.col("miss").sum().cast(pl.Int64),
         )
     )
@@ -193,7 +194,7 @@ def build_reachability(
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scen.with_columns(pl.col("scenario_id").cast(ids[1]))
     strata = (
-        scen.filter(pl.col("purpose") == "test")
+        scen.filter(pl.col("purpose") == Purpose.TEST)
         .with_columns(
             _n=pl.col("scenario_id").cast(pl.String).str.extract(r"(\d+)$").cast(pl.Int64).fill_null(0)
         )

@@ -35,6 +35,7 @@ from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, FrameRef, Scenario
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import POSE_COLUMNS
 from pipelines.resources import EventStoreResource
 
 __all__ = [
@@ -50,7 +51,7 @@ __all__ = [
 ]
 
 RECORDINGS_DIR: Final = "recordings"  # under the data directory
-POSE: Final = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+POSE: Final = list(POSE_COLUMNS)
 EVENT_VIEWS: Final = (
     "demonstration_started",
     "landmarks_observed",

@@ -14,6 +14,7 @@ from assets import defs as asset_defs
 from assets.people import NO_QUESTIONNAIRE_REASON
 from assets.progress import notify
 from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, render_report
+from pbd_model.events.words import Purpose
 from pipelines.resources import EventStoreResource, StoreUnavailable
 
 __all__ = ["report", "write_report"]
@@ -52,7 +53,7 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
         try:
             if name == "reachability":  # the test note needs one row per (scenario, is_seed)
                 tables[name] = store.read_derived(
-                    name, rows=pl.col("purpose") == "test", columns=REPORT_REACH_COLUMNS, distinct=True
+                    name, rows=pl.col("purpose") == Purpose.TEST, columns=REPORT_REACH_COLUMNS, distinct=True
                 )
             else:
                 tables[name] = store.read_derived(name)

@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping
 import polars as pl
 
 from dashboards import figures as F
+from pbd_model.events.words import Purpose
 
 __all__ = ["PAPER", "REPORT_REACH_COLUMNS", "REPORT_TABLES", "render_report"]
 
@@ -321,7 +322,7 @@ def render_report(
     reach = get("reachability")
     test_note = ""
     if reach.height:
-        t = reach.filter(pl.col("purpose") == "test")
+        t = reach.filter(pl.col("purpose") == Purpose.TEST)
         per = t.group_by("action_id").agg(
             n=pl.col("scenario_id").n_unique(),
             zero=pl.col("scenario_id").filter(pl.col("is_seed") & (pl.col("difficulty") == 0)).n_unique(),

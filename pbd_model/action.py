@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from enum import StrEnum
 from types import MappingProxyType
 from typing import Final
 
@@ -32,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import STEP_FRAME_KINDS, Arm, FrameKind, Gripper
 from pbd_model.geometry import (
     Pose,
     as_pose_array,
@@ -77,29 +77,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-class Arm(StrEnum):
-    """An arm of the robot (PR2 has both, Fetch only `RIGHT`: its single arm)."""
-
-    RIGHT = "right"
-    LEFT = "left"
-
-
 ARM_ORDER: Final = (Arm.RIGHT, Arm.LEFT)  # the order of arms in flattened step arrays
-
-
-class Gripper(StrEnum):
-    """The binary gripper state saved with a step."""
-
-    OPEN = "open"
-    CLOSED = "closed"
-
-
-class FrameKind(StrEnum):
-    """What a step's pose is relative to."""
-
-    BASE = "base"
-    LANDMARK = "landmark"
-    STEP = "step"
 
 
 class UnknownFrameReference(ValidationError):
@@ -138,9 +116,11 @@ class FrameRef:
         try:
             kind = FrameKind(self.kind)
         except ValueError:
+            kind = None
+        if kind not in STEP_FRAME_KINDS:  # `previous` is an event's word, bound to a step by the fold
             raise ValidationError(
-                f"frame: kind={self.kind!r}: expected one of {[k.value for k in FrameKind]}"
-            ) from None
+                f"frame: kind={self.kind!r}: expected one of {[k.value for k in STEP_FRAME_KINDS]}"
+            )
         if not isinstance(self.target, str):
             raise ValidationError(f"frame {kind.value}: target={self.target!r}: must be a string")
         if kind is FrameKind.BASE and self.target:

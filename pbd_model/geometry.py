@@ -16,12 +16,12 @@ Conventions (everywhere in crowd-pbd):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.errors import PbdError, ValidationError
+from pbd_model.events.words import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "POSE_COLUMNS",
@@ -52,8 +52,6 @@ __all__ = [
     "validate_quaternions",
 ]
 
-POSE_COLUMNS: Final = ("x", "y", "z", "qx", "qy", "qz", "qw")
-QUATERNION_NORM_TOLERANCE: Final = 1e-3  # [-] accepted | |q| - 1 |; text files carry ~1e-12
 
 FloatArray = NDArray[np.float64]
 

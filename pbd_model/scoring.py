@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.action import Demonstration, FrameKind
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import POSE_COLUMNS, STEP_FRAME_KINDS, ConfidenceScale
 from pbd_model.geometry import angle_between, identity, relative, validate_quaternions
 
 __all__ = [
@@ -99,8 +100,8 @@ STUDY_BASE_STEP_WEIGHT: Final = 6.0  # [1/m] weight of base-relative steps in th
 UNMATCHED_STEP_TERM: Final = 1.0  # [-] s_d term of a deleted or added step (eq. 2 at the frame origin)
 ZERO_DISTANCE: Final = 1e-9  # [-] seed distances at or below this are round-off of an exact copy
 
-FRAME_KINDS: Final = tuple(k.value for k in FrameKind)
-"""The frame kinds the array functions accept ("base", "landmark", "step"): `action.FrameKind`."""
+FRAME_KINDS: Final = tuple(k.value for k in STEP_FRAME_KINDS)
+"""The frame kinds the array functions accept ("base", "landmark", "step"): `words.STEP_FRAME_KINDS`."""
 
 
 class SeedDistance(StrEnum):
@@ -108,13 +109,6 @@ class SeedDistance(StrEnum):
 
     POSE = "pose"
     STUDY_POSITIONS = "study_positions"
-
-
-class ConfidenceScale(StrEnum):
-    """How a worker's confidence was asked: a percentage 0-100, or fail / maybe / success."""
-
-    PERCENT = "percent"
-    ORDINAL = "ordinal"
 
 
 class OrdinalConfidence(StrEnum):
@@ -162,7 +156,7 @@ def _finite_rows(arr: FloatArray, mask: BoolArray, field: str, cols: tuple[str, 
     return problems
 
 
-_POSE_COLS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+_POSE_COLS = POSE_COLUMNS
 
 
 def _pose_stack(value: ArrayLike, field: str, where: str, lead: tuple[int | None, ...]) -> FloatArray:

@@ -7,14 +7,14 @@ the arm's end-effector frame in its base frame (`base_link`); q is (N, arm.dof).
 
 from robots.calibration import PR2_TORSO_LIFT_M
 from robots.descriptions import ARM_SIDES, ROBOT_NAMES, ArmSide, RobotName, UnknownRobot
-from robots.kinematics import Arm, Robot, fk, load_robot
+from robots.kinematics import ArmChain, Robot, fk, load_robot
 from robots.reachability import reachable
 
 __all__ = [
     "ARM_SIDES",
     "PR2_TORSO_LIFT_M",
     "ROBOT_NAMES",
-    "Arm",
+    "ArmChain",
     "ArmSide",
     "Robot",
     "RobotName",

@@ -1,6 +1,6 @@
 """Arms as kinematic chains: loading them from Pinocchio, and batched forward kinematics in numpy.
 
-An `Arm` is the serial chain from the robot's `base_link` to its end-effector frame, read once
+An `ArmChain` is the serial chain from the robot's `base_link` to its end-effector frame, read once
 from the URDF through Pinocchio (`pin.buildReducedModel` locks every joint that is not the arm's,
 the PR2's torso at its parameter value). `fk` then evaluates that chain for N configurations at
 once in float64 numpy (Pinocchio's pip wheel has no batched FK); tests check it against
@@ -31,7 +31,7 @@ from robots.calibration import PR2_TORSO_LIFT_M
 from robots.descriptions import ArmDescription, RobotName, UnknownRobot, describe
 
 __all__ = [
-    "Arm",
+    "ArmChain",
     "JointKind",
     "Robot",
     "fk",
@@ -69,7 +69,7 @@ def _frozen(a: ArrayLike) -> FloatArray:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class Arm:
+class ArmChain:
     """One arm: its joints, limits, frames and the chain FK evaluates.
 
     Attributes:
@@ -121,9 +121,9 @@ class Robot:
     name: RobotName
     urdf: str
     torso: float | None
-    arms: Mapping[str, Arm] = field(default_factory=dict)
+    arms: Mapping[str, ArmChain] = field(default_factory=dict)
 
-    def arm(self, name: str) -> Arm:
+    def arm(self, name: str) -> ArmChain:
         """The arm called `name`. Raises UnknownRobot naming the arms this robot has."""
         try:
             return self.arms[name]
@@ -179,7 +179,7 @@ def load_robot(name: str, torso: float | None = None) -> Robot:
 
 
 def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescription,
-               torso_joint: str, torso: float | None) -> Arm:
+               torso_joint: str, torso: float | None) -> ArmChain:
     keep = set(desc.joint_names)
     missing = [j for j in desc.joint_names if not full.existJointName(j)]
     if missing:
@@ -213,7 +213,7 @@ def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescriptio
     ee_frame = model.frames[ee_id]
     if ee_frame.parentJoint != model.njoints - 1:
         raise UnknownRobot(f"{robot}: frame {desc.ee_frame} is not on the arm's last joint")
-    arm = Arm(
+    arm = ArmChain(
         robot=robot, name=desc.side, joint_names=tuple(desc.joint_names),
         lower=_frozen(lower), upper=_frozen(upper), continuous=tuple(continuous),
         kinds=tuple(kinds), base_frame=desc.base_frame, ee_frame=desc.ee_frame,
@@ -225,7 +225,7 @@ def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescriptio
     return arm
 
 
-def pin_model(arm: Arm) -> tuple[pin.Model, int, pin.SE3]:
+def pin_model(arm: ArmChain) -> tuple[pin.Model, int, pin.SE3]:
     """The arm's reduced Pinocchio model, its end-effector frame id, and T_universe_base.
 
     For the reference solver and tests; the model's configuration layout is Pinocchio's
@@ -234,7 +234,7 @@ def pin_model(arm: Arm) -> tuple[pin.Model, int, pin.SE3]:
     return _PIN[id(arm)]
 
 
-def to_pin_configuration(arm: Arm, q: ArrayLike) -> FloatArray:
+def to_pin_configuration(arm: ArmChain, q: ArrayLike) -> FloatArray:
     """(N, dof) joint values -> (N, model.nq) Pinocchio configurations ((cos, sin) pairs for
     continuous joints)."""
     q = np.atleast_2d(np.asarray(q, dtype=np.float64))
@@ -247,7 +247,7 @@ def to_pin_configuration(arm: Arm, q: ArrayLike) -> FloatArray:
     return np.stack(cols, axis=1)
 
 
-def _as_configurations(arm: Arm, q: ArrayLike) -> FloatArray:
+def _as_configurations(arm: ArmChain, q: ArrayLike) -> FloatArray:
     q = np.asarray(q, dtype=np.float64)
     if q.ndim == 1:
         q = q[None, :]
@@ -270,7 +270,7 @@ def _rotate_about(R: FloatArray, axis: int, angle: FloatArray) -> None:
     R[:, :, j] = c * cj - s * ci
 
 
-def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def fk_matrices(arm: ArmChain, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Batched FK: rotations (N, 3, 3) and positions (N, 3) [m] of the end effector in the base.
 
     Raises:
@@ -297,7 +297,7 @@ def fk_matrices(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     return R, p
 
 
-def fk_jacobian(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+def fk_jacobian(arm: ArmChain, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Batched FK with the geometric Jacobian: R (N, 3, 3), p (N, 3) [m] of the end effector in
     the base, and J (N, 6, dof): rows vx, vy, vz (linear, [m/rad] or [-] for prismatic joints),
     wx, wy, wz (angular), both in the base frame at the end-effector origin."""
@@ -332,14 +332,14 @@ def fk_jacobian(arm: Arm, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatAr
     return R, p, J
 
 
-def fk(arm: Arm, q: ArrayLike) -> FloatArray:
+def fk(arm: ArmChain, q: ArrayLike) -> FloatArray:
     """Batched FK: (N, dof) joint values -> (N, 7) end-effector poses in `arm.base_frame`
     (`x, y, z, qx, qy, qz, qw`, metres, qw >= 0)."""
     R, p = fk_matrices(arm, q)
     return np.concatenate([p, geometry.quat_from_matrix(R)], axis=1)
 
 
-def within_limits(arm: Arm, q: ArrayLike, tol: float = LIMIT_TOLERANCE) -> NDArray[np.bool_]:
+def within_limits(arm: ArmChain, q: ArrayLike, tol: float = LIMIT_TOLERANCE) -> NDArray[np.bool_]:
     """(N,) True where every limited joint of q (N, dof) is within [lower - tol, upper + tol]."""
     q = _as_configurations(arm, q)
     lim = arm.limited

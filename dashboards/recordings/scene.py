@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import Arm
 from pbd_model.geometry import as_pose_array
 
 __all__ = [
@@ -37,8 +38,7 @@ __all__ = [
     "TableSurface",
 ]
 
-Arm = Literal["right", "left"]
-ARMS: Final[tuple[Arm, ...]] = get_args(Arm)
+ARMS: Final[tuple[Arm, ...]] = (Arm.RIGHT, Arm.LEFT)
 
 RecordingKind = Literal["seed", "fix", "execution", "demonstration"]
 Outcome = Literal["success", "failure", "unreachable"]  # an execution's judged result

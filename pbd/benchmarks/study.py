@@ -49,6 +49,7 @@ def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) 
 
     from assets.projections import demonstration_objects
     from pbd_model.action import resolve
+    from pbd_model.events.words import POSE_COLUMNS
     from pipelines.resources import EventStoreResource
 
     store = EventStoreResource(data_dir=str(data))
@@ -65,7 +66,7 @@ def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) 
         sid = part["scenario_id"][int(rng.integers(part.height))]
         rows = part.filter(pl.col("scenario_id") == sid)
         lms = {
-            r["landmark_id"]: np.array([r[c] for c in ("x", "y", "z", "qx", "qy", "qz", "qw")])
+            r["landmark_id"]: np.array([r[c] for c in POSE_COLUMNS])
             for r in rows.iter_rows(named=True)
         }
         resolve(objects[demo_id], lms)

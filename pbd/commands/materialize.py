@@ -159,6 +159,7 @@ def _simulated_studies(data_dir: Path) -> set[str]:
     """Ids of the studies whose `StudyDefined` says simulated (read from the event files)."""
     import polars as pl
 
+
     files = sorted((data_dir / "events" / "event_type=StudyDefined").glob("*.parquet"))
     if not files:
         return set()
@@ -169,6 +170,8 @@ def _simulated_studies(data_dir: Path) -> set[str]:
 def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     """One line per headline number of the derived tables (for `pbd demo` and the CLI summary)."""
     import polars as pl
+
+    from pbd_model.events.words import Purpose
 
     root = Path(data_dir) / "derived"
 
@@ -188,11 +191,11 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
         lines.append(f"SIMULATED studies (numbers below marked so): {', '.join(sorted(simulated))}")
     reach = table("reachability")
     if reach.height:
-        pairs = reach.filter(pl.col("purpose") == "test")
+        pairs = reach.filter(pl.col("purpose") == Purpose.TEST)
         lines.append(
             f"reachability: {reach.height} (demonstration, scenario) pairs, {pairs.height} on test scenarios"
         )
-        own = reach.filter((pl.col("purpose") == "query") & ~pl.col("is_seed"))
+        own = reach.filter((pl.col("purpose") == Purpose.QUERY) & ~pl.col("is_seed"))
         if own.height:
             lines.append(
                 f"fixes reachable in the query scenario they were made in: {int(own['reachable'].sum())} "

@@ -6,12 +6,12 @@ import argparse
 import json
 
 from robots import ROBOT_NAMES, load_robot
-from robots.kinematics import Arm
+from robots.kinematics import ArmChain
 
 __all__ = ["describe_arms", "register"]
 
 
-def _arm_record(arm: Arm) -> dict:
+def _arm_record(arm: ArmChain) -> dict:
     joints = []
     for name, lo, hi, cont, kind in zip(arm.joint_names, arm.lower, arm.upper, arm.continuous,
                                         arm.kinds, strict=True):

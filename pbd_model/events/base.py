@@ -8,6 +8,7 @@ docs/events.md):
 | annotation                      | column type       |
 | ------------------------------- | ----------------- |
 | `str`, a `Literal[...]` of str  | string            |
+| a StrEnum of `words`            | string (one of its values) |
 | `float` / `int` / `bool`        | float64 / int64 / bool |
 | `tuple[str, ...]`               | list<string>      |
 | `tuple[float, ...]`             | list<float64>     |
@@ -15,9 +16,9 @@ docs/events.md):
 | `X | None`                      | the same, nullable |
 
 Validation at construction (every problem listed at once, naming the event, field and value):
-strings are strings and `*_id` fields are non-empty, `Literal` fields hold one of their words,
+strings are strings and `*_id` fields are non-empty, `Literal` and StrEnum fields hold one of their words,
 numbers are finite, `qx, qy, qz, qw` fields form a unit quaternion within
-`pbd_model.geometry.QUATERNION_NORM_TOLERANCE` (quaternions are kept as given, not normalised:
+`pbd_model.events.words.QUATERNION_NORM_TOLERANCE` (quaternions are kept as given, not normalised:
 the log records what was observed), plus each type's own rules (`_check`).
 """
 
@@ -36,7 +37,7 @@ import numpy as np
 
 from pbd_model.errors import ValidationError
 from pbd_model.events.schema import ENVELOPE_COLUMNS, Column, ColumnType
-from pbd_model.geometry import QUATERNION_NORM_TOLERANCE
+from pbd_model.events.words import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "EVENT_TYPES",
@@ -50,7 +51,7 @@ __all__ = [
     "snake_case",
 ]
 
-POSE_FIELDS: Final = ("x", "y", "z", "qx", "qy", "qz", "qw")
+POSE_FIELDS: Final = POSE_COLUMNS  # the pose fields of an event (`words.POSE_COLUMNS`)
 _QUAT_FIELDS: Final = ("qx", "qy", "qz", "qw")
 _NUMBER = (int, float, np.integer, np.floating)
 
@@ -109,6 +110,8 @@ def _spec_of(name: str, hint: Any, doc: str, has_default: bool) -> _FieldSpec:
         ctype = ColumnType.STRING
     elif origin is Literal:
         ctype, choices = ColumnType.STRING, tuple(typing.get_args(hint))
+    elif isinstance(hint, type) and issubclass(hint, StrEnum):  # a word of `words`: its values
+        ctype, choices = ColumnType.STRING, tuple(m.value for m in hint)
     elif hint is bool:
         ctype = ColumnType.BOOL
     elif hint is int:

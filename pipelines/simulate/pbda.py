@@ -50,7 +50,7 @@ from pbd_model.events import (
     StepsReordered,
     StudyDefined,
 )
-from pbd_model.events.words import ActorKind
+from pbd_model.events.words import POSE_COLUMNS, ActorKind
 from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import (
     TABLE_I,
@@ -99,13 +99,13 @@ def _landmark_poses(landmarks: Sequence[Landmark]) -> tuple[LandmarkPose, ...]:
 
 def _pose(step: Step) -> dict[str, float]:
     a = step.pose_array()
-    return dict(zip(("x", "y", "z", "qx", "qy", "qz", "qw"), map(float, a), strict=True))
+    return dict(zip(POSE_COLUMNS, map(float, a), strict=True))
 
 
 def _frame(step: Step) -> dict[str, object]:
     f = step.frame
     return {
-        "frame": {FrameKind.BASE: "base", FrameKind.LANDMARK: "landmark", FrameKind.STEP: "step"}[f.kind],
+        "frame": f.kind.value,
         "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
         "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
     }

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pbd_model.errors import PbdError
-from robots.kinematics import LIMIT_TOLERANCE, Arm
+from robots.kinematics import LIMIT_TOLERANCE, ArmChain
 
 __all__ = [
     "POSITION_SCALE",
@@ -58,7 +58,7 @@ class NotThisLayout(PbdError):
 
 @dataclass(frozen=True, slots=True)
 class ArmGeometry:
-    """The numbers of the closed form, read from an `Arm`'s chain.
+    """The numbers of the closed form, read from an `ArmChain`'s chain.
 
     Attributes:
         R_base_pan, p_base_pan: pan joint frame in the base (torso at 0 when it is variable).
@@ -82,7 +82,7 @@ class ArmGeometry:
     continuous: NDArray[np.bool_]
 
 
-def arm_geometry(arm: Arm) -> ArmGeometry:
+def arm_geometry(arm: ArmChain) -> ArmGeometry:
     """Read the closed form's numbers from `arm`, checking every assumption it makes.
 
     Raises:

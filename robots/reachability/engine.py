@@ -57,7 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pbd_model import geometry
 from pbd_model.errors import ValidationError
-from robots.kinematics import Arm, fk_jacobian, fk_matrices, within_limits
+from robots.kinematics import ArmChain, fk_jacobian, fk_matrices, within_limits
 from robots.reachability.closed_form import (
     POSITION_SCALE,
     SOLVED,
@@ -128,7 +128,7 @@ class SearchPlan:
     chunk: int = 16384
 
 
-def search_plan(arm: Arm) -> SearchPlan:
+def search_plan(arm: ArmChain) -> SearchPlan:
     """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
@@ -150,7 +150,7 @@ class _Search:
     solve: Callable[..., tuple[FloatArray, FloatArray]]
 
 
-def _searches(arm: Arm, g: ArmGeometry) -> tuple[_Search, _Search]:
+def _searches(arm: ArmChain, g: ArmGeometry) -> tuple[_Search, _Search]:
     out = []
     for name, k, fn in (("roll", g.offset + 2, evaluate), ("pan", g.offset, evaluate_pan)):
         if g.offset:
@@ -163,7 +163,7 @@ def _searches(arm: Arm, g: ArmGeometry) -> tuple[_Search, _Search]:
     return out[0], out[1]
 
 
-def pose_errors(arm: Arm, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
+def pose_errors(arm: ArmChain, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
                 ) -> tuple[FloatArray, FloatArray]:
     """Position [m] and rotation [rad] errors of FK(q) against targets (R (N,3,3), p (N,3))."""
     R, p = fk_matrices(arm, q)
@@ -172,7 +172,7 @@ def pose_errors(arm: Arm, q: ArrayLike, R_target: FloatArray, p_target: FloatArr
     return perr, np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def _wrapped_distance(arm: Arm, a: FloatArray, b: FloatArray) -> FloatArray:
+def _wrapped_distance(arm: ArmChain, a: FloatArray, b: FloatArray) -> FloatArray:
     d = a - b
     cont = np.asarray(arm.continuous)
     d[:, cont] = np.mod(d[:, cont] + np.pi, 2 * np.pi) - np.pi
@@ -182,7 +182,7 @@ def _wrapped_distance(arm: Arm, a: FloatArray, b: FloatArray) -> FloatArray:
 class _Chunk:
     """The search state of one chunk of unique poses."""
 
-    def __init__(self, arm: Arm, g: ArmGeometry, searches: tuple[_Search, _Search],
+    def __init__(self, arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search],
                  plan: SearchPlan, poses: FloatArray, seeds: FloatArray | None):
         self.arm, self.g, self.searches, self.plan = arm, g, searches, plan
         n = len(poses)
@@ -395,7 +395,7 @@ def _rotation_error(R_target: FloatArray, R: FloatArray) -> FloatArray:
     return v * scale[:, None]
 
 
-def _validate_seeds(arm: Arm, seeds: ArrayLike | None, n: int) -> FloatArray | None:
+def _validate_seeds(arm: ArmChain, seeds: ArrayLike | None, n: int) -> FloatArray | None:
     if seeds is None:
         return None
     s = np.asarray(seeds, dtype=np.float64)
@@ -425,7 +425,7 @@ def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[n
     return Ps[start], order[start], inverse
 
 
-def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
+def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
               chunk: int | None = None, workers: int | None = None,
               plan: SearchPlan | None = None) -> tuple[BoolArray, FloatArray]:
     """Which poses the arm can reach within joint limits, with one joint solution each.

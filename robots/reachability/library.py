@@ -17,7 +17,7 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from robots.kinematics import Arm, fk_matrices
+from robots.kinematics import ArmChain, fk_matrices
 
 __all__ = ["LIBRARY_SIZE", "VOXEL_M", "PoseLibrary", "features", "pose_library"]
 
@@ -102,7 +102,7 @@ _CACHE: dict[tuple[int, tuple[int, ...]], PoseLibrary] = {}
 _LOCK = threading.Lock()
 
 
-def pose_library(arm: Arm, free_columns: tuple[int, ...], d_ee: float) -> PoseLibrary:
+def pose_library(arm: ArmChain, free_columns: tuple[int, ...], d_ee: float) -> PoseLibrary:
     """The (cached) library of `arm`; `free_columns` are the q columns of the free values."""
     with _LOCK:
         lib = _CACHE.get((id(arm), free_columns))

@@ -19,7 +19,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from pbd_model import geometry
-from robots.kinematics import Arm, pin_model, to_pin_configuration, within_limits
+from robots.kinematics import ArmChain, pin_model, to_pin_configuration, within_limits
 from robots.reachability.closed_form import SOLVED, arm_geometry, evaluate, wrist_targets
 from robots.reachability.engine import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD
 
@@ -31,7 +31,7 @@ _STEP: Final = 1.0
 _CONVERGED: Final = 1e-8  # |log6 error| at which CLIK stops
 
 
-def _from_pin(arm: Arm, x: FloatArray) -> FloatArray:
+def _from_pin(arm: ArmChain, x: FloatArray) -> FloatArray:
     """Pinocchio configuration -> joint values (angles for continuous joints)."""
     out, i = [], 0
     for cont in arm.continuous:
@@ -44,7 +44,7 @@ def _from_pin(arm: Arm, x: FloatArray) -> FloatArray:
     return np.array(out)
 
 
-def pin_pose_errors(arm: Arm, q: ArrayLike, poses: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def pin_pose_errors(arm: ArmChain, q: ArrayLike, poses: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Position [m] and rotation [rad] errors of Pinocchio's FK of q (N, dof) against poses."""
     model, fid, T_ub = pin_model(arm)
     data = model.createData()
@@ -61,7 +61,7 @@ def pin_pose_errors(arm: Arm, q: ArrayLike, poses: ArrayLike) -> tuple[FloatArra
     return perr, rerr
 
 
-def clik(arm: Arm, pose: ArrayLike, starts: FloatArray, iterations: int = 100
+def clik(arm: ArmChain, pose: ArrayLike, starts: FloatArray, iterations: int = 100
          ) -> FloatArray | None:
     """Pinocchio CLIK towards one pose (7,) from each start (S, dof) in turn.
 
@@ -97,11 +97,11 @@ def clik(arm: Arm, pose: ArrayLike, starts: FloatArray, iterations: int = 100
     return None
 
 
-def _random_starts(arm: Arm, rng: np.random.Generator, n: int) -> FloatArray:
+def _random_starts(arm: ArmChain, rng: np.random.Generator, n: int) -> FloatArray:
     return rng.uniform(arm.lower, arm.upper, (n, arm.dof))
 
 
-def _dense(arm: Arm, pose: FloatArray, dense_roll: int, dense_torso: int) -> FloatArray | None:
+def _dense(arm: ArmChain, pose: FloatArray, dense_roll: int, dense_torso: int) -> FloatArray | None:
     g = arm_geometry(arm)
     k = g.offset + 2
     rolls = arm.lower[k] + (np.arange(dense_roll) + 0.5) / dense_roll * (arm.upper[k] - arm.lower[k])
@@ -123,7 +123,7 @@ def _dense(arm: Arm, pose: FloatArray, dense_roll: int, dense_torso: int) -> Flo
     return None
 
 
-def reference_reachable(arm: Arm, poses: ArrayLike, rng: np.random.Generator, *,
+def reference_reachable(arm: ArmChain, poses: ArrayLike, rng: np.random.Generator, *,
                         restarts: int = 20, iterations: int = 100, dense_roll: int = 2048,
                         dense_torso: int = 48) -> tuple[NDArray[np.bool_], FloatArray]:
     """Per-pose reference: multi-start CLIK, then (if CLIK fails) the dense closed-form sweep.
@@ -146,7 +146,7 @@ def reference_reachable(arm: Arm, poses: ArrayLike, rng: np.random.Generator, *,
     return ok, q
 
 
-def naive_reachable(arm: Arm, poses: ArrayLike, rng: np.random.Generator, *,
+def naive_reachable(arm: ArmChain, poses: ArrayLike, rng: np.random.Generator, *,
                     restarts: int = 5, iterations: int = 100
                     ) -> tuple[NDArray[np.bool_], FloatArray]:
     """The per-pose Pinocchio loop a user would write: CLIK from the middle of the joint ranges,

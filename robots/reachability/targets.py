@@ -13,12 +13,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pbd_model import geometry
-from robots.kinematics import Arm, fk
+from robots.kinematics import ArmChain, fk
 
 __all__ = ["mixed_targets"]
 
 
-def mixed_targets(arm: Arm, n: int, rng: np.random.Generator, reachable_share: float = 2 / 3
+def mixed_targets(arm: ArmChain, n: int, rng: np.random.Generator, reachable_share: float = 2 / 3
                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """n targets (N, 7) in the arm's base frame, a mask of those made by FK (known reachable),
     and the configurations (N, dof) they were made from (before any perturbation).

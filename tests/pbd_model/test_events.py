@@ -73,7 +73,7 @@ def test_events_are_frozen():
     ("x", math.nan, "must be finite"),
     ("z", math.inf, "must be finite"),
     ("x", "0.5", "must be a number"),
-    ("arm", "middle", "must be one of left, right"),
+    ("arm", "middle", "must be one of right, left"),
     ("gripper", True, "must be a string"),
     ("demo_id", "", "must be a non-empty id"),
     ("joint_angles", (0.1, math.nan), "must be finite"),

@@ -8,14 +8,14 @@ import pytest
 
 from pbd_model import geometry
 from pbd_model.errors import ValidationError
-from robots import Arm, fk, load_robot
+from robots import ArmChain, fk, load_robot
 from robots.descriptions import UnknownRobot
 from robots.kinematics import pin_model, to_pin_configuration, within_limits
 
 ARMS = [("pr2", "right"), ("pr2", "left"), ("fetch", "right")]
 
 
-def _pinocchio_fk(arm: Arm, q: np.ndarray) -> np.ndarray:
+def _pinocchio_fk(arm: ArmChain, q: np.ndarray) -> np.ndarray:
     model, fid, T_ub = pin_model(arm)
     data = model.createData()
     out = []
@@ -26,7 +26,7 @@ def _pinocchio_fk(arm: Arm, q: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _random_q(arm: Arm, rng: np.random.Generator, n: int) -> np.ndarray:
+def _random_q(arm: ArmChain, rng: np.random.Generator, n: int) -> np.ndarray:
     q = rng.uniform(arm.lower, arm.upper, (n, arm.dof))
     cont = np.asarray(arm.continuous)
     q[:, cont] = rng.uniform(-4 * np.pi, 4 * np.pi, (n, int(cont.sum())))  # several turns

@@ -7,7 +7,7 @@ import pytest
 
 from pbd_model.errors import ValidationError
 from robots import fk, load_robot, reachable
-from robots.kinematics import Arm, within_limits
+from robots.kinematics import ArmChain, within_limits
 from robots.reachability.closed_form import SOLVED, arm_geometry, evaluate, wrist_targets
 from robots.reachability.reference import pin_pose_errors, reference_reachable
 from robots.reachability.targets import mixed_targets
@@ -15,11 +15,11 @@ from robots.reachability.targets import mixed_targets
 ARMS = [("pr2", "right"), ("pr2", "left"), ("fetch", "right")]
 
 
-def _arm(robot: str, side: str) -> Arm:
+def _arm(robot: str, side: str) -> ArmChain:
     return load_robot(robot).arms[side]
 
 
-def _exhaustive(arm: Arm, poses: np.ndarray, n_roll: int, n_torso: int) -> np.ndarray:
+def _exhaustive(arm: ArmChain, poses: np.ndarray, n_roll: int, n_torso: int) -> np.ndarray:
     """Reachable by a dense closed-form sweep over every free value (vectorised, exact)."""
     from pbd_model import geometry
 
@@ -41,7 +41,7 @@ def _exhaustive(arm: Arm, poses: np.ndarray, n_roll: int, n_torso: int) -> np.nd
     return found
 
 
-def _assert_certified(arm: Arm, poses: np.ndarray, ok: np.ndarray, q: np.ndarray) -> None:
+def _assert_certified(arm: ArmChain, poses: np.ndarray, ok: np.ndarray, q: np.ndarray) -> None:
     """Zero false positives: every reported solution checked by Pinocchio's FK and the limits."""
     assert np.isnan(q[~ok]).all()
     assert np.isfinite(q[ok]).all()

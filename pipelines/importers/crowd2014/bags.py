@@ -31,8 +31,8 @@ Decisions (the issue left them open):
   2*pi-periodic in them, so no wrapping is applied here.
 - The empty `refFrameObject` of a non-object step (name '', zero quaternion) becomes `None`.
   An OBJECT step must name its object with a unit quaternion and positive dimensions.
-- Quaternions must have norm 1 +/- 1e-6 (the study's bags are within 7e-13); they are stored
-  as recorded, not renormalised.
+- Quaternions must have norm 1 +/- `QUATERNION_NORM_TOLERANCE` (1e-3, the project's one tolerance;
+  the study's bags are within 7e-13); they are stored as recorded, not renormalised.
 - `BagAction.landmarks` lists each referenced object once, sorted by name (`thing0`, `thing1`,
   ...: the order of the scenario files' lines), with the pose of its first reference. Every arm
   state keeps its own copy: in one bag outside the N = 31 study (experiment1/Action21.bag) the
@@ -51,7 +51,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,6 +59,7 @@ from rosbags.rosbag1 import Reader, ReaderError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import QUATERNION_NORM_TOLERANCE, Arm
 
 __all__ = [
     "ACTION_MSGTYPE",
@@ -81,10 +82,7 @@ __all__ = [
 
 ACTION_TOPIC: Final = "sequence"
 ACTION_MSGTYPE: Final = "pr2_pbd_interaction/msg/ActionStepSequence"
-QUATERNION_NORM_TOLERANCE: Final = 1e-6  # [-] accepted | |q| - 1 |
-
-Arm = Literal["right", "left"]
-ARMS: Final[tuple[Arm, Arm]] = ("right", "left")
+ARMS: Final[tuple[Arm, Arm]] = (Arm.RIGHT, Arm.LEFT)
 
 FloatArray = NDArray[np.float64]
 

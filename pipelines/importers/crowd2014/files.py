@@ -9,7 +9,7 @@ Formats (README of the dataset; decisions the issue left open are marked "decisi
   bounding box pose in the robot base frame [m] and its dimensions [m]. Line i is landmark
   `thing{i}` of the seed (verified on the data: every fix bag that was edited stores exactly
   the lines of its scenario file as `thing0`, `thing1`, ...). Quaternions must have norm
-  1 +/- 1e-6 (the files carry ~1e-12), dimensions must be positive.
+  1 +/- `QUATERNION_NORM_TOLERANCE` (1e-3; the files carry ~1e-12), dimensions must be positive.
 - `actionLog.txt`: `Fri Feb 28 13:46:06 2014,1`: the local wall-clock time a scenario was
   selected, then the scenario number (decision: 1 .. `max_scenario`, default 15; the earlier
   runs experiment1-3 had up to 30). The weekday must agree with the date. Times are returned
@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "LOCAL_TIME_ZONE",
@@ -65,7 +66,6 @@ __all__ = [
 # 2014-03-09 02:00, PDT, UTC-7 after: the logs span Feb 27 - Mar 14 2014, on both sides of the
 # switch). The bags' UTC time stamps confirm it (docs/crowd2014.md).
 LOCAL_TIME_ZONE: Final = ZoneInfo("America/Los_Angeles")
-QUATERNION_NORM_TOLERANCE: Final = 1e-6  # [-]
 N_CONFIDENCES: Final = 15
 TESTS_PER_SCORE: Final = 10
 MAX_RANKS: Final = 5
