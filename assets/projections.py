@@ -4,8 +4,9 @@ steps after its edits), `scenarios` (every sampled scenario's landmark poses) an
 in its own query scenario; `resolved_batches` streams the full demonstration x test scenario
 resolution that `reachability` needs, in batches of whole demonstrations, never stored whole).
 
-Folding rule for `demonstrations`: the domain's (`pbd_model.projection.project`, which applies
-`pbd_model.adaptation`'s edits), not a re-implementation: a child (a crowd fix or an
+Folding rule for `demonstrations`: the domain's one fold (`pbd_model.projection.
+DemonstrationFold`, which `project` and the recordings' edit timelines run too), fed the rows of
+the event views: a child (a crowd fix or an
 adaptation) starts from its parent's steps as of its start and appends the steps it records;
 edits apply in `seq` order; consecutive `StepDuplicated` of one gesture append their copies at
 the end of the arm (`adaptation.Duplicate`); `StepDeleted` splices the frame chain so that
@@ -24,13 +25,14 @@ import polars as pl
 
 from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
-from pbd_model.adaptation import Delete, Duplicate, Reorder
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, FrameKind, Provider
 from pbd_model.landmarks import Landmark
+from pbd_model.projection import DemonstrationFold, fold_demonstration_rows
 
 __all__ = [
     "DEMONSTRATION_COLUMNS",
+    "FOLD_VIEWS",
     "build_demonstrations",
     "build_resolved_poses",
     "build_scenarios",
@@ -58,10 +60,11 @@ DEMONSTRATION_COLUMNS = {
     "frame_step_id": pl.String,
     **{c: pl.Float64 for c in POSE},
     "gripper": pl.String,
+    "joint_angles": pl.List(pl.Float64),
     "edited": pl.Boolean,
 }
 # The event views the domain fold reads (scenes give a demonstration its landmarks).
-_FOLD_VIEWS = (
+FOLD_VIEWS = (
     "landmarks_observed",
     "demonstration_started",
     "step_recorded",
@@ -75,61 +78,12 @@ _FOLD_VIEWS = (
 
 
 _EDIT_VIEWS = ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered")
-_PLACEHOLDER_POSE = np.array([0, 0, 0, 0, 0, 0, 1.0])
-
-
-class _DemoFold:
-    """One demonstration's steps while its events are folded (arm -> steps in order)."""
-
-    __slots__ = ("demo_id", "dup", "steps")
-
-    def __init__(self, demo_id: str, steps: dict[Arm, list[Step]] | None = None) -> None:
-        self.demo_id = demo_id
-        self.steps = {a: list((steps or {}).get(a, ())) for a in Arm}
-        self.dup: tuple[str, list[str], list[str]] | None = None  # gesture, sources, copies
-
-    def build(self) -> Demonstration:
-        """The domain demonstration (placeholder landmarks for the ids its frames name: the
-        edits here never read a landmark's pose)."""
-        ids = sorted(
-            {s.frame.target for v in self.steps.values() for s in v if s.frame.kind.value == "landmark"}
-        )
-        lms = tuple(Landmark(i, np.zeros(3), _PLACEHOLDER_POSE) for i in ids)
-        return Demonstration(self.demo_id, {a: tuple(v) for a, v in self.steps.items() if v}, lms)
-
-    def load(self, demo: Demonstration) -> None:
-        self.steps = {a: list(demo.steps.get(a, ())) for a in Arm}
-
-    def flush(self) -> None:
-        if self.dup is not None:
-            gesture, sources, copies = self.dup
-            self.dup = None
-            self.load(Duplicate(tuple(sources), tuple(copies), gesture).apply(self.build()))
-
-    def find(self, step_id: str) -> tuple[Arm, int] | None:
-        for arm, steps in self.steps.items():
-            for i, s in enumerate(steps):
-                if s.id == step_id:
-                    return arm, i
-        return None
-
-    def frame(self, arm: Arm, r: dict, before: str | None) -> FrameRef:
-        kind = r["frame"]
-        if kind == "landmark":
-            return FrameRef.landmark(r["frame_landmark_id"] or "")
-        if kind == "step":
-            return FrameRef.step(r.get("frame_step_id") or "")
-        if kind == "previous":  # bound to the step then before it on its arm (survives reorder)
-            ids = [s.id for s in self.steps[arm]]
-            i = ids.index(before) if before in ids else len(ids)
-            return FrameRef.step(ids[i - 1]) if i > 0 else FrameRef.base()
-        return FrameRef.base()
 
 
 _FOLD_COLUMNS = (
     "seq", "demo_id", "parent_demo_id", "action_id", "robot", "provider", "task_id", "study_id",
     "step_id", "arm", "frame", "frame_landmark_id", "frame_step_id", *POSE, "gripper",
-    "new_step_id", "gesture_id", "step_ids",
+    "joint_angles", "new_step_id", "gesture_id", "step_ids",
 )
 
 
@@ -149,79 +103,12 @@ def _fold_rows(events: Mapping[str, pl.DataFrame]) -> Iterator[tuple[int, str, d
         yield r["seq"], r["_view"], r
 
 
-_META_KEYS = ("action_id", "robot", "provider", "parent_demo_id", "task_id", "study_id")
-
-
-def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, _DemoFold]]:
-    """(demo id -> its DemonstrationStarted fields `_META_KEYS`, demo id -> its folded state,
-    flushed, for the demonstrations with at least one step) in seq order. The final domain
-    `Demonstration` of a state is `state.build()` (built one at a time by the caller: 46,500
-    of them at 100x the crowd)."""
-    meta: dict[str, dict] = {}
-    state: dict[str, _DemoFold] = {}
-    problems: list[tuple[str, object, str]] = []
-    for seq, view, r in _fold_rows(events):
-        demo_id = r["demo_id"]
-        if view == "demonstration_started":
-            parent = state.get(r.get("parent_demo_id") or "")
-            if r.get("parent_demo_id") and parent is None:
-                problems.append(
-                    (f"seq {seq} {view}.parent_demo_id", r["parent_demo_id"], "unknown demonstration")
-                )
-            if parent is not None:
-                parent.flush()
-            meta[demo_id] = {k: r.get(k) for k in _META_KEYS}
-            state[demo_id] = _DemoFold(demo_id, parent.steps if parent is not None else None)
-            continue
-        d = state.get(demo_id)
-        if d is None:
-            problems.append((f"seq {seq} {view}.demo_id", demo_id, "no such demonstration"))
-            continue
-        if view == "step_duplicated":
-            if d.dup is not None and d.dup[0] != r["gesture_id"]:
-                d.flush()
-            if d.dup is None:
-                d.dup = (r["gesture_id"], [], [])
-            d.dup[1].append(r["step_id"])
-            d.dup[2].append(r["new_step_id"])
-            continue
-        d.flush()
-        try:
-            if view == "step_recorded":
-                arm = Arm(r["arm"])
-                pose = np.array([r[c] for c in POSE])
-                d.steps[arm].append(Step(r["step_id"], arm, pose, d.frame(arm, r, None), r["gripper"]))
-            elif view == "steps_reordered":
-                d.load(Reorder(Arm(r["arm"]), tuple(r["step_ids"]), r["gesture_id"]).apply(d.build()))
-            else:
-                at = d.find(r["step_id"])
-                if at is None:
-                    problems.append(
-                        (
-                            f"seq {seq} {view}(demo_id={demo_id!r}).step_id",
-                            r["step_id"],
-                            "not a step of the demonstration",
-                        )
-                    )
-                    continue
-                arm, i = at
-                if view == "step_deleted":
-                    d.load(Delete((r["step_id"],), r["gesture_id"]).apply(d.build()))
-                elif view == "step_moved":
-                    d.steps[arm][i] = d.steps[arm][i].with_pose(np.array([r[c] for c in POSE]))
-                else:  # step_frame_changed: the new frame and the pose in it
-                    frame = d.frame(arm, r, r["step_id"])
-                    d.steps[arm][i] = d.steps[arm][i].with_pose(np.array([r[c] for c in POSE]), frame)
-        except (ValidationError, ValueError, KeyError) as err:
-            problems.append((f"seq {seq} {view}(demo_id={demo_id!r})", r.get("step_id"), str(err)))
-    if problems:
-        raise ValidationError.from_problems("demonstrations projection", problems)
-    final = {}
-    for demo_id, d in state.items():
-        d.flush()
-        if any(d.steps.values()):
-            final[demo_id] = d
-    return meta, final
+def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[dict[str, dict], dict[str, DemonstrationFold]]:
+    """(demo id -> its DemonstrationStarted fields, demo id -> its folded state) by the one
+    fold, `pbd_model.projection.fold_demonstration_rows`. The final domain `Demonstration` of a
+    state is `state.build()` (built one at a time by the caller: 46,500 of them at 100x the
+    crowd)."""
+    return fold_demonstration_rows(_fold_rows(events))
 
 
 def _edited(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
@@ -241,21 +128,21 @@ def _edited(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
 def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
     """One row per step of each demonstration's final state, folded by the domain.
 
-    The fold applies `pbd_model.adaptation`'s edits (`Duplicate`, `Delete`, `Reorder`) to domain
-    `Demonstration`s in seq order, as `pbd_model.projection.project` does, but with placeholder
-    landmarks for the ids frames name (edits never read a landmark pose; `project` refuses a
-    child whose scene lacks a landmark its inherited steps name, which the simulated PbD+A
-    study has): a child
+    The fold is the domain's one (`pbd_model.projection.DemonstrationFold`, which `project`
+    runs too), here with placeholder landmarks for the ids frames name (edits never read a
+    landmark pose): a child
     starts from its parent's steps and appends its own `StepRecorded`; `StepDuplicated` of one
     gesture appends the copies at the end of the arm; `StepDeleted` splices the frame chain so
     dependents keep their absolute pose; `previous` frames are bound to the step id they
     followed when recorded (column `frame` = "step", `frame_step_id`), so they survive reorder.
-    Pose columns are T_frame_step [m, unit quaternion] in the step's own frame. `edited` marks
-    the steps an edit event names (and duplicates' copies).
+    Pose columns are T_frame_step [m, unit quaternion] in the step's own frame; `joint_angles`
+    the recorded joint angles [rad] (null when none were recorded). `edited` marks the steps an
+    edit event names (and duplicates' copies). A `previous` frame with no step before it on its
+    arm is refused (it used to become the base frame here, unlike the domain).
 
     Args:
         events: view name -> that event type's rows (envelope + payload columns, as
-            `EventStoreResource.events` gives them) of `_FOLD_VIEWS` plus `task_assigned`;
+            `EventStoreResource.events` gives them) of `FOLD_VIEWS` plus `task_assigned`;
             missing views count as empty.
 
     Raises:
@@ -329,6 +216,7 @@ def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
             st.frame.target if k == "step" else None for st, k in zip(distinct, kinds, strict=True)
         ],
         "gripper": [str(st.gripper.value) for st in distinct],
+        "joint_angles": [None if st.joints is None else list(st.joints) for st in distinct],
     }
     del distinct, kinds
     columns: dict[str, pl.Series] = {}
@@ -432,6 +320,7 @@ def iter_demonstration_objects(
     ids = d["demo_id"].to_list()
     step_ids, arms, grippers = d["step_id"].to_list(), d["arm"].to_list(), d["gripper"].to_list()
     kinds, targets = d["_kind"].to_list(), d["_target"].to_list()
+    joints = d["joint_angles"].to_list() if "joint_angles" in d.columns else [None] * d.height
     poses = d.select(POSE).to_numpy()
     bounds = np.flatnonzero(np.r_[True, np.array(ids[1:], dtype=object) != np.array(ids[:-1], dtype=object)])
     ends = np.r_[bounds[1:], len(ids)]
@@ -451,10 +340,11 @@ def iter_demonstration_objects(
                 frame = FrameRef.step(target)
             else:
                 frame = base
-            key = (step_ids[i], arms[i], kind, target, grippers[i], poses[i].tobytes())
+            q = None if joints[i] is None else tuple(joints[i])
+            key = (step_ids[i], arms[i], kind, target, grippers[i], poses[i].tobytes(), q)
             step = made.get(key)
             if step is None:
-                step = made[key] = Step(step_ids[i], arms[i], poses[i], frame, grippers[i])
+                step = made[key] = Step(step_ids[i], arms[i], poses[i], frame, grippers[i], q)
             steps.append(step)
         lms = tuple(
             landmarks.get(i) or Landmark(i, np.zeros(3), np.array([0, 0, 0, 0, 0, 0, 1.0]))

@@ -33,9 +33,10 @@ import polars as pl
 from assets.progress import notify
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
-from pbd_model.action import Demonstration, FrameRef, Scenario
+from pbd_model.action import Demonstration, Scenario
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS
+from pbd_model.projection import DemonstrationFold
 from pipelines.resources import EventStoreResource
 
 __all__ = [
@@ -148,43 +149,27 @@ def _edit_states(
     for s in fix.all_steps:
         counts[str(s.arm)] = counts.get(str(s.arm), 0) + 1
         labels[s.id] = f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}"
-    current = {s.id: s for s in parent.all_steps}
-    order = list(parent.step_ids)
     # Intermediate states may reference landmarks of the parent that the fix no longer does.
     known = {lm.id: lm for lm in (*parent.landmarks, *fix.landmarks)}
-    landmarks = tuple(known.values())
-
-    def state() -> Demonstration:
-        return Demonstration(fix.id, [current[i] for i in order], landmarks)
-
-    states = [state()]
+    fold = DemonstrationFold(fix.id, parent.steps, tuple(known.values()))  # the one fold
+    states = [fold.build()]
     seqs: list[int] = []
     descriptions = ["task opened (the demonstration to fix)"]
     for seq, view, r in fix_events:
         sid = r["step_id"]
-        if sid not in current:
+        try:
+            fold.apply(view, r)
+        except KeyError as err:  # an unknown step, a `previous` frame with nothing before it
             raise ValidationError.from_problems(
-                f"edits of {fix.id!r}", [(f"{view}.step_id", sid, "not a step of the demonstration")]
-            )
-        pose = np.array([r[c] for c in POSE])
-        step = current[sid]
+                f"edits of {fix.id!r}", [(f"{view}.step_id", sid, str(err.args[0]))]
+            ) from None
         if view == "step_moved":
-            current[sid] = step.with_pose(pose)
             descriptions.append(f"moved {labels[sid]}")
         else:
-            kind = r["frame"]
-            if kind == "landmark":
-                frame = FrameRef.landmark(r["frame_landmark_id"])
-            elif kind == "previous":
-                arm_ids = [i for i in order if current[i].arm == step.arm]
-                k = arm_ids.index(sid)
-                frame = FrameRef.step(arm_ids[k - 1]) if k else FrameRef.base()
-            else:
-                frame = FrameRef.base()
-            current[sid] = step.with_pose(pose, frame)
-            descriptions.append(f"changed the frame of {labels[sid]} to {frame.label}")
+            arm, i = fold.find(sid)
+            descriptions.append(f"changed the frame of {labels[sid]} to {fold.steps[arm][i].frame.label}")
         seqs.append(seq)
-        states.append(state())
+        states.append(fold.build())
     return states, seqs, descriptions
 
 

@@ -27,13 +27,14 @@ Pure: no I/O; the caller reads the events (`pipelines.store.Store.read(as_of=...
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
+from typing import Any, Final
 
 import numpy as np
 
-from pbd_model.action import Action, Arm, Demonstration, FrameRef, Scenario, Step
+from pbd_model.action import Action, Arm, Demonstration, FrameKind, FrameRef, Scenario, Step
 from pbd_model.adaptation import Delete, Duplicate, Reorder
 from pbd_model.errors import ValidationError
 from pbd_model.events import (
@@ -58,12 +59,16 @@ from pbd_model.events import (
 from pbd_model.landmarks import Landmark
 
 __all__ = [
+    "DEMO_META_KEYS",
+    "DemonstrationFold",
     "DemonstrationState",
     "Projection",
     "ProjectionError",
     "ScenarioState",
     "StudyState",
     "TaskState",
+    "event_row",
+    "fold_demonstration_rows",
     "landmark_of",
     "project",
 ]
@@ -198,61 +203,216 @@ def landmark_of(lm: LandmarkPose) -> Landmark:
     return Landmark(lm.landmark_id, np.array([lm.dim_x, lm.dim_y, lm.dim_z]), lm.pose)
 
 
-def _pose(e: object) -> np.ndarray:
-    return np.array([getattr(e, f) for f in POSE_FIELDS], dtype=np.float64)
+_DEMO_VIEWS: Final = ("step_recorded", "step_moved", "step_frame_changed", "step_duplicated",
+                      "step_deleted", "steps_reordered", "demonstration_completed")
+_EDIT_VIEWS: Final = frozenset({"step_moved", "step_frame_changed", "step_duplicated", "step_deleted",
+                                "steps_reordered"})
+_PLACEHOLDER_POSE: Final = np.array([0, 0, 0, 0, 0, 0, 1.0])
+
+
+def _row_pose(r: Mapping[str, Any]) -> np.ndarray:
+    return np.array([r[f] for f in POSE_FIELDS], dtype=np.float64)
+
+
+class DemonstrationFold:
+    """THE row-level fold of one demonstration's events: its steps (arm -> steps in order) as its
+    events apply one at a time, by the domain's rules (`pbd_model.adaptation`'s `Duplicate`,
+    `Delete`, `Reorder`; `Step.with_pose`).
+
+    Every reader of demonstrations folds with it: `project` (events as `RecordedEvent`s), the
+    `demonstrations` table (`fold_demonstration_rows`, rows of the event views) and the
+    recordings' edit timelines (the states after each edit). A row is a mapping with the
+    fields of the event (`step_id`, `arm`, `frame`, `frame_landmark_id`, `frame_step_id`, the
+    pose columns, `gripper`, `joint_angles`, `new_step_id`, `gesture_id`, `step_ids`), keyed by
+    the event's view name (`step_recorded`, ...).
+
+    Rules: `previous` is bound to the step then before it on its arm (the arm's last step for a
+    new one), as a `FrameRef.step`, so it survives reorder; a `previous` frame with no step before
+    it is refused; `StepRecorded` keeps its joint angles; consecutive `StepDuplicated` of one
+    gesture are one `Duplicate` (copies appended at the end of the arm), applied at the next
+    other event (`flush`).
+
+    Args:
+        landmarks: the demonstration's landmarks (validated by `build`); None: placeholders (zero
+            dims, identity pose) for the ids its frames name, which the edits never read.
+    """
+
+    __slots__ = ("completed", "demo_id", "edits", "gestures", "landmarks", "pending", "steps")
+
+    def __init__(self, demo_id: str, steps: Mapping[Arm, Sequence[Step]] | None = None,
+                 landmarks: tuple[Landmark, ...] | None = None) -> None:
+        self.demo_id = demo_id
+        self.landmarks = landmarks
+        self.steps: dict[Arm, list[Step]] = {a: list((steps or {}).get(a, ())) for a in Arm}
+        self.pending: tuple[str, list[str], list[str]] | None = None  # gesture, sources, copies
+        self.edits = 0
+        self.gestures: set[str] = set()
+        self.completed = False
+
+    def child(self, demo_id: str, landmarks: tuple[Landmark, ...] | None = None) -> DemonstrationFold:
+        """A demonstration started from this one's steps as of now (a fix, an adaptation)."""
+        self.flush()
+        return DemonstrationFold(demo_id, self.steps, landmarks)
+
+    def has_steps(self) -> bool:
+        return any(self.steps.values())
+
+    def build(self) -> Demonstration:
+        """The domain demonstration of the steps so far.
+
+        Raises:
+            ValidationError: no step yet, or a frame naming a landmark it does not have.
+        """
+        if not self.has_steps():
+            raise ValidationError(f"demonstration {self.demo_id!r} has no step to edit")
+        lms = self.landmarks
+        if lms is None:
+            ids = sorted({s.frame.target for v in self.steps.values() for s in v
+                          if s.frame.kind is FrameKind.LANDMARK})
+            lms = tuple(Landmark(i, np.zeros(3), _PLACEHOLDER_POSE) for i in ids)
+        return Demonstration(self.demo_id, {a: tuple(v) for a, v in self.steps.items() if v}, lms)
+
+    def load(self, demo: Demonstration) -> None:
+        self.steps = {a: list(demo.steps.get(a, ())) for a in Arm}
+
+    def flush(self) -> None:
+        """Apply the pending duplicates (one `Duplicate` per gesture)."""
+        if self.pending is not None:
+            gesture, sources, copies = self.pending
+            self.pending = None
+            self.load(Duplicate(tuple(sources), tuple(copies), gesture).apply(self.build()))
+
+    def find(self, step_id: str) -> tuple[Arm, int]:
+        """(arm, index) of a step. Raises KeyError: not a step of the demonstration."""
+        for arm, steps in self.steps.items():
+            for i, s in enumerate(steps):
+                if s.id == step_id:
+                    return arm, i
+        raise KeyError(f"no step {step_id!r} in demonstration {self.demo_id!r}")
+
+    def frame(self, arm: Arm, r: Mapping[str, Any], before: str | None) -> FrameRef:
+        """The frame of a row (`before`: the step whose frame changes; None: a new step)."""
+        kind = r["frame"]
+        if kind == FrameKind.BASE:
+            return FrameRef.base()
+        if kind == FrameKind.LANDMARK:
+            return FrameRef.landmark(r.get("frame_landmark_id") or "")
+        if kind == FrameKind.STEP:
+            return FrameRef.step(r.get("frame_step_id") or "")
+        if kind != FrameKind.PREVIOUS:
+            raise ValidationError(f"frame={kind!r}: expected one of {[k.value for k in FrameKind]}")
+        ids = [s.id for s in self.steps[arm]]
+        i = ids.index(before) if before in ids else len(ids)
+        if i == 0:
+            raise KeyError(f"no step precedes it on the {arm.value} arm for frame previous")
+        return FrameRef.step(ids[i - 1])
+
+    def apply(self, view: str, r: Mapping[str, Any]) -> None:
+        """Fold one event (its view name and fields) into the steps.
+
+        Raises:
+            KeyError: a step id the demonstration does not have, a `previous` frame with no step
+                before it.
+            ValidationError: an edit the domain refuses.
+        """
+        if view == "step_duplicated":
+            if self.pending is not None and self.pending[0] != r["gesture_id"]:
+                self.flush()
+            if self.pending is None:
+                self.pending = (r["gesture_id"], [], [])
+            self.pending[1].append(r["step_id"])
+            self.pending[2].append(r["new_step_id"])
+        else:
+            self.flush()
+        if view in _EDIT_VIEWS:
+            self.edits += 1
+            if r.get("gesture_id") is not None:
+                self.gestures.add(r["gesture_id"])
+        if view == "step_recorded":
+            arm = Arm(r["arm"])
+            joints = r.get("joint_angles")
+            self.steps[arm].append(Step(r["step_id"], arm, _row_pose(r), self.frame(arm, r, None),
+                                        r["gripper"], None if joints is None else tuple(joints)))
+        elif view == "steps_reordered":
+            self.load(Reorder(Arm(r["arm"]), tuple(r["step_ids"]), r["gesture_id"]).apply(self.build()))
+        elif view in ("step_moved", "step_frame_changed", "step_deleted"):
+            arm, i = self.find(r["step_id"])
+            if view == "step_deleted":
+                self.load(Delete((r["step_id"],), r["gesture_id"]).apply(self.build()))
+            elif view == "step_moved":
+                self.steps[arm][i] = self.steps[arm][i].with_pose(_row_pose(r))
+            else:  # the new frame and the pose in it, as the editor computed it
+                frame = self.frame(arm, r, r["step_id"])
+                self.steps[arm][i] = self.steps[arm][i].with_pose(_row_pose(r), frame)
+        elif view == "demonstration_completed":
+            self.completed = True
+
+
+def event_row(event: object) -> dict[str, Any]:
+    """The fields of an event as the row `DemonstrationFold.apply` reads."""
+    return {f.name: getattr(event, f.name) for f in fields(event)}  # type: ignore[arg-type]
+
+
+def _message(err: Exception) -> str:
+    """An error's text (a KeyError's own message, not its repr)."""
+    return str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+
+
+DEMO_META_KEYS: Final = ("action_id", "robot", "provider", "parent_demo_id", "task_id", "study_id")
+
+
+def fold_demonstration_rows(
+    rows: Iterable[tuple[int, str, Mapping[str, Any]]],
+) -> tuple[dict[str, dict[str, Any]], dict[str, DemonstrationFold]]:
+    """Fold (seq, view name, fields) rows of `demonstration_started` and the demonstration
+    events, in seq order, with `DemonstrationFold` (placeholder landmarks): the demonstrations
+    table's fold (`assets.projections`).
+
+    Returns:
+        (demo id -> its `DemonstrationStarted` fields `DEMO_META_KEYS`, demo id -> its state,
+        flushed, for the demonstrations with at least one step).
+
+    Raises:
+        ValidationError: every event that does not apply to the state before it, listed (seq,
+            view, demonstration, field and value).
+    """
+    meta: dict[str, dict[str, Any]] = {}
+    state: dict[str, DemonstrationFold] = {}
+    problems: list[tuple[str, object, str]] = []
+    for seq, view, r in rows:
+        demo_id = r["demo_id"]
+        if view == "demonstration_started":
+            parent_id = r.get("parent_demo_id")
+            parent = state.get(parent_id) if parent_id else None
+            if parent_id and parent is None:
+                problems.append((f"seq {seq} {view}.parent_demo_id", parent_id, "unknown demonstration"))
+            meta[demo_id] = {k: r.get(k) for k in DEMO_META_KEYS}
+            state[demo_id] = parent.child(demo_id) if parent is not None else DemonstrationFold(demo_id)
+            continue
+        d = state.get(demo_id)
+        if d is None:
+            problems.append((f"seq {seq} {view}.demo_id", demo_id, "no such demonstration"))
+            continue
+        try:
+            d.apply(view, r)
+        except (ValidationError, ValueError, KeyError) as err:
+            problems.append((f"seq {seq} {view}(demo_id={demo_id!r})", r.get("step_id"),
+                             _message(err)))
+    if problems:
+        raise ValidationError.from_problems("demonstrations projection", problems)
+    final = {}
+    for demo_id, d in state.items():
+        d.flush()
+        if d.has_steps():
+            final[demo_id] = d
+    return meta, final
 
 
 @dataclass(slots=True)
 class _Demo:
     meta: DemonstrationState
-    landmarks: tuple[Landmark, ...]
-    steps: dict[Arm, list[Step]] = field(default_factory=lambda: {a: [] for a in Arm})
-    gestures: set[str] = field(default_factory=set)
-    edits: int = 0
-    completed: bool = False
-    last_seq: int = 0
-    pending_dup: tuple[str, list[str], list[str]] | None = None  # gesture, sources, copies
-
-    def build(self) -> Demonstration | None:
-        if not any(self.steps.values()):
-            return None
-        return Demonstration(self.meta.demo_id, {a: tuple(s) for a, s in self.steps.items() if s},
-                             self.landmarks)
-
-    def load(self, demo: Demonstration) -> None:
-        self.steps = {a: list(demo.steps.get(a, ())) for a in Arm}
-
-    def find(self, step_id: str) -> tuple[Arm, int]:
-        for arm, steps in self.steps.items():
-            for i, s in enumerate(steps):
-                if s.id == step_id:
-                    return arm, i
-        raise KeyError(f"no step {step_id!r} in demonstration {self.meta.demo_id!r}")
-
-    def flush(self) -> None:
-        if self.pending_dup is None:
-            return
-        gesture, sources, copies = self.pending_dup
-        self.pending_dup = None
-        demo = self.build()
-        assert demo is not None
-        self.load(Duplicate(tuple(sources), tuple(copies), gesture).apply(demo))
-
-
-def _frame(d: _Demo, arm: Arm, frame: str, landmark_id: str | None, step_id: str | None,
-           before: str | None) -> FrameRef:
-    if frame == "base":
-        return FrameRef.base()
-    if frame == "landmark":
-        return FrameRef.landmark(landmark_id or "")
-    if frame == "step":
-        return FrameRef.step(step_id or "")
-    # previous: the step before `before` on the arm (or the arm's last step for a new one)
-    ids = [s.id for s in d.steps[arm]]
-    i = ids.index(before) if before in ids else len(ids)
-    if i == 0:
-        raise KeyError(f"no step precedes it on the {arm.value} arm for frame previous")
-    return FrameRef.step(ids[i - 1])
+    fold: DemonstrationFold
+    last_seq: int
 
 
 class _Fold:
@@ -302,9 +462,9 @@ class _Fold:
             if d is None:
                 raise self._error(rec, "demo_id", e.demo_id, "no such demonstration")
             try:
-                self._demo_event(d, e)
+                d.fold.apply(e.view_name, event_row(e))
             except (KeyError, ValidationError) as err:
-                raise self._error(rec, "", "", str(err).strip("'\"")) from None
+                raise self._error(rec, "", "", _message(err)) from None
             d.last_seq = rec.seq
 
     def _task(self, rec: RecordedEvent, task_id: str) -> TaskState:
@@ -325,62 +485,24 @@ class _Fold:
         if e.scene_id is not None and e.scene_id not in self.scenes:
             raise self._error(rec, "scene_id", e.scene_id, "no such scene")
         scene = self.scenes[e.scene_id] if e.scene_id is not None else ()
-        inherited = parent.landmarks if parent is not None else ()
+        inherited = (parent.fold.landmarks or ()) if parent is not None else ()
         known = {lm.id for lm in inherited}
         landmarks = inherited + tuple(lm for lm in scene if lm.id not in known)
         meta = DemonstrationState(e.demo_id, e.action_id, e.robot, e.provider, e.parent_demo_id,
                                   e.scene_id, e.task_id, e.study_id, rec.seq, rec.seq, None)
-        d = _Demo(meta, landmarks, last_seq=rec.seq)
-        if parent is not None:
-            parent.flush()
-            d.steps = {a: list(s) for a, s in parent.steps.items()}
-        self.demos[e.demo_id] = d
+        fold = (parent.fold.child(e.demo_id, landmarks) if parent is not None
+                else DemonstrationFold(e.demo_id, landmarks=landmarks))
+        self.demos[e.demo_id] = _Demo(meta, fold, rec.seq)
         self._study_add(e.study_id, "demo_ids", e.demo_id)
-
-    def _demo_event(self, d: _Demo, e: object) -> None:
-        if isinstance(e, StepDuplicated):
-            if d.pending_dup is not None and d.pending_dup[0] != e.gesture_id:
-                d.flush()
-            if d.pending_dup is None:
-                d.pending_dup = (e.gesture_id, [], [])
-            d.pending_dup[1].append(e.step_id)
-            d.pending_dup[2].append(e.new_step_id)
-        else:
-            d.flush()
-        if isinstance(e, _EDITS):
-            d.edits += 1
-            d.gestures.add(e.gesture_id)
-        if isinstance(e, StepRecorded):
-            arm = Arm(e.arm)
-            frame = _frame(d, arm, e.frame, e.frame_landmark_id, e.frame_step_id, None)
-            d.steps[arm].append(Step(e.step_id, arm, _pose(e), frame, e.gripper, e.joint_angles))
-        elif isinstance(e, StepMoved):
-            arm, i = d.find(e.step_id)
-            d.steps[arm][i] = d.steps[arm][i].with_pose(_pose(e))
-        elif isinstance(e, StepFrameChanged):
-            arm, i = d.find(e.step_id)
-            frame = _frame(d, arm, e.frame, e.frame_landmark_id, e.frame_step_id, e.step_id)
-            d.steps[arm][i] = d.steps[arm][i].with_pose(_pose(e), frame)
-        elif isinstance(e, StepsReordered):
-            d.load(Reorder(Arm(e.arm), e.step_ids, e.gesture_id).apply(self._built(d)))
-        elif isinstance(e, StepDeleted):
-            d.load(Delete((e.step_id,), e.gesture_id).apply(self._built(d)))
-        elif isinstance(e, DemonstrationCompleted):
-            d.completed = True
-
-    @staticmethod
-    def _built(d: _Demo) -> Demonstration:
-        demo = d.build()
-        if demo is None:
-            raise ValidationError(f"demonstration {d.meta.demo_id!r} has no step to edit")
-        return demo
 
     def result(self, as_of: int) -> Projection:
         demos = {}
         for demo_id, d in self.demos.items():
-            d.flush()
-            demos[demo_id] = replace(d.meta, last_seq=d.last_seq, demonstration=d.build(),
-                                     completed=d.completed, edits=d.edits, gestures=len(d.gestures))
+            f = d.fold
+            f.flush()
+            demos[demo_id] = replace(d.meta, last_seq=d.last_seq,
+                                     demonstration=f.build() if f.has_steps() else None,
+                                     completed=f.completed, edits=f.edits, gestures=len(f.gestures))
         ro = MappingProxyType
         return Projection(as_of, ro(demos), ro(dict(self.tasks)), ro(dict(self.scenarios)),
                           ro(dict(self.studies)), ro(dict(self.scenes)))

@@ -19,3 +19,29 @@ def dataset_2014() -> Path:
             "(set CROWD_PBD_2014 to the folder pr2_pbd_interaction/data of mbforbes/pr2_pbd, branch da)"
         )
     return path
+
+
+@pytest.fixture(scope="session")
+def pr2_fk():
+    """Forward kinematics of the PR2's arms, `(arm, q) -> poses` (loaded once per session)."""
+    from robots.kinematics import fk, load_robot
+
+    robot = load_robot("pr2")
+    return lambda arm, q: fk(robot.arm(arm), q)
+
+
+@pytest.fixture(scope="session")
+def import_plan_2014(dataset_2014: Path, pr2_fk):
+    """The 2014 study's import plan (every envelope), built once per session: tests read it,
+    never change it."""
+    from pipelines.importers.crowd2014.importer import build_import
+
+    return build_import(dataset_2014, pr2_fk)
+
+
+@pytest.fixture(scope="session")
+def pbda_study():
+    """The simulated PbD+A study (envelopes, sessions), built once per session (seed 0)."""
+    from pipelines.simulate.pbda import pbda_events
+
+    return pbda_events()

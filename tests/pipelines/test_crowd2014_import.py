@@ -34,16 +34,8 @@ pytestmark = [pytest.mark.realdata, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
-def pr2_fk():
-    from robots.kinematics import fk, load_robot
-
-    robot = load_robot("pr2")
-    return lambda arm, q: fk(robot.arm(arm), q)
-
-
-@pytest.fixture(scope="module")
-def plan(dataset_2014: Path, pr2_fk) -> ImportPlan:
-    return build_import(dataset_2014, pr2_fk)
+def plan(import_plan_2014) -> ImportPlan:
+    return import_plan_2014  # built once per session (tests/conftest.py)
 
 
 def _events(plan: ImportPlan, cls: type) -> list:
