@@ -1,4 +1,5 @@
-# Two commands on a fresh machine: `make demo` and `make test` (README.md).
+# Two commands on a fresh machine: `make demo` and `make test` (README.md). `make lint`: ruff and
+# pyright (basic mode, [tool.pyright] in pyproject.toml).
 VENV   := .venv
 PY     := $(VENV)/bin/python
 PBD    := $(VENV)/bin/pbd
@@ -20,6 +21,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/pyright
 
 ui: $(STAMP)
 	$(VENV)/bin/dagster dev -m assets.definitions

@@ -224,9 +224,10 @@ def study_dir(tmp_path):
     return write_study(tmp_path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def materialized_study(tmp_path_factory):
-    """The constructed study with the whole graph materialized once per test module."""
+    """The constructed study with the whole graph materialized once per session (tests read it;
+    one re-materializes a table, which must come out the same)."""
     from pbd.commands.materialize import materialize
 
     path = write_study(tmp_path_factory.mktemp("study"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 import polars as pl
+import pytest
 
 from assets import crowd, people
 
@@ -86,6 +87,7 @@ def test_crowd_matrix_of_an_action_without_crowd_demonstrations_on_hard_tests():
     assert crowd.build_score_ranking(reach, empty_demos, pl.DataFrame()).height == 0
 
 
+@pytest.mark.slow  # simulates the PbD+A study and materializes the whole graph
 def test_a_pbda_only_store_materializes_every_crowd_table_empty(tmp_path):
     """The simulated PbD+A study alone (Fetch, no crowd): the crowd figures are empty tables and
     success_tests still joins its executions."""

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import dagster as dg
+import pytest
 
 from assets.definitions import JOB_NAME, build_definitions
 
@@ -46,6 +47,7 @@ def test_store_follows_pbd_data(monkeypatch, tmp_path):
     assert build_definitions().resources["store"].data_dir == str(tmp_path.resolve())
 
 
+@pytest.mark.slow  # a dagster subprocess that imports the whole code location
 def test_dagster_definitions_validate_passes(tmp_path):
     cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "assets.definitions"]
     out = subprocess.run(
