@@ -17,6 +17,7 @@ import polars as pl
 
 from pbd_model import scoring
 from pbd_model.analysis import confidence_histogram, coverage_by_difficulty, generalization_curve
+from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, Provider, Purpose
 
 __all__ = [
@@ -96,7 +97,7 @@ def crowd_matrix(
         & (pl.col("difficulty") > 0)
     )
     if test_set != "all":
-        raise ValueError(f"test_set={test_set!r}: only 'all' is defined")
+        raise ValidationError(f"test_set={test_set!r}: only 'all' is defined")
     if r.height == 0:
         return [], [], np.zeros((0, 0), dtype=bool), np.zeros(0, dtype=np.int64)
     demos = r["demo_id"].unique().sort().to_list()

@@ -38,6 +38,7 @@ from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS
 from pbd_model.projection import DemonstrationFold
 from pipelines.resources import EventStoreResource
+from pipelines.store.layout import Layout
 
 __all__ = [
     "EVENT_VIEWS",
@@ -399,7 +400,7 @@ def build_recordings(
         model, reach, dof = _robot_inputs(name)
         job.solve(reach, dof)
         scenes_by_robot[name] = job.scenes(model if with_robot else None)
-    out_dir = Path(data_dir) / RECORDINGS_DIR
+    out_dir = Layout(Path(data_dir)).recordings
     to_write: list[RecordingScene] = []
     paths: list[Path] = []
     rows = []

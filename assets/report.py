@@ -2,9 +2,7 @@
 and the studies, renders them with `dashboards.report.render_report` (pure: tables in, HTML
 out) and writes `<data>/reports/index.html` atomically."""
 
-import os
 import time
-import uuid
 from pathlib import Path
 
 import dagster as dg
@@ -16,20 +14,16 @@ from assets.progress import notify
 from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, render_report
 from pbd_model.events.words import Purpose
 from pipelines.resources import EventStoreResource, StoreUnavailable
+from pipelines.store.atomic import atomic_write_text
+from pipelines.store.layout import Layout
 
 __all__ = ["report", "write_report"]
 
 
 def write_report(html_text: str, path: Path) -> Path:
-    """Write the report atomically (temp file beside it, fsync, rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(html_text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
+    """Write the report atomically (the store's one helper: temp file beside it, fsync, rename,
+    fsync the folder)."""
+    return atomic_write_text(path, html_text)
 
 
 @dg.asset(
@@ -67,7 +61,7 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
         data_dir=str(store.root),
         high_water_mark=store.high_water_mark(),
     )
-    path = write_report(text, store.root / "reports" / "index.html")
+    path = write_report(text, Layout(store.root).report)
     seconds = time.perf_counter() - t0
     notify("report", len(REPORT_TABLES), seconds)
     return dg.MaterializeResult(

@@ -29,7 +29,7 @@ import numpy as np
 import polars as pl
 import pyarrow.parquet as pq
 
-from pbd_model.errors import PbdError
+from pbd_model.errors import PbdError, ValidationError
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
@@ -73,22 +73,12 @@ def empty_event_frame(view: str) -> pl.DataFrame:
 
 def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
     """Write `frame` to `path` so that readers see either the old file or the whole new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
-    try:
-        frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-    return path
+    from pipelines.store.atomic import atomic_write
+
+    return atomic_write(
+        path, lambda tmp: frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True),
+        suffix=_TMP_SUFFIX,
+    )
 
 
 class EventStoreResource(dg.ConfigurableResource):
@@ -219,7 +209,7 @@ class EventStoreResource(dg.ConfigurableResource):
             schema = state["schema"]
             extra = [c for c in frame.columns if c not in schema]
             if extra and where != "kept":
-                raise ValueError(
+                raise ValidationError(
                     f"write_partitions({name!r}): partition {where} has columns {extra} "
                     f"the table ({list(schema)}) does not"
                 )
@@ -250,7 +240,7 @@ class EventStoreResource(dg.ConfigurableResource):
         try:
             for key, frame in items:
                 if key in keys:
-                    raise ValueError(f"write_partitions({name!r}): partition {key!r} given twice")
+                    raise ValidationError(f"write_partitions({name!r}): partition {key!r} given twice")
                 keys.append(key)
                 put(frame, repr(key))
                 del frame  # (the next partition is built without this one alive)

@@ -28,6 +28,7 @@ from dashboards.recordings import layout as L
 from dashboards.recordings import style as S
 from dashboards.recordings.robot import log_robot
 from dashboards.recordings.scene import ARMS, RecordingScene, TableSurface
+from pbd_model.errors import ValidationError
 from pbd_model.geometry import quat_to_matrix, transform_points
 
 __all__ = [
@@ -124,7 +125,7 @@ def write_recordings(
         The size in bytes of each file, in order.
     """
     if len(scenes) != len(paths):
-        raise ValueError(f"write_recordings: {len(scenes)} scenes but {len(paths)} paths")
+        raise ValidationError(f"write_recordings: {len(scenes)} scenes but {len(paths)} paths")
     if workers <= 1 or len(scenes) < 8:
         return _write_chunk((list(scenes), [str(p) for p in paths]))
     k = -(-len(scenes) // workers)

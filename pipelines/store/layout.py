@@ -6,7 +6,9 @@ DATA/
   store/lock            fcntl.flock'ed by the one writer at a time
   store/manifest.log    one checksummed line per committed batch (the commit record)
   store/tmp/            segments being written (<name>.parquet.tmp), outside every glob root
-  derived/**/*.parquet  derived tables (later issues), one SQL view per file name
+  derived/**/*.parquet  derived tables, one SQL view per file name
+  reports/index.html    the static report (the `report` asset)
+  recordings/<id>.rrd   rerun recordings (the `recordings` asset)
 ```
 
 `first seq` / `last seq` are the seq range of the BATCH a file belongs to (zero-padded to 12
@@ -45,6 +47,18 @@ class Layout:
     @property
     def derived(self) -> Path:
         return self.root / "derived"
+
+    @property
+    def reports(self) -> Path:
+        return self.root / "reports"
+
+    @property
+    def report(self) -> Path:
+        return self.reports / "index.html"
+
+    @property
+    def recordings(self) -> Path:
+        return self.root / "recordings"
 
     @property
     def store(self) -> Path:

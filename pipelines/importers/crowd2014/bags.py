@@ -129,7 +129,7 @@ class BagError(ValidationError):
 def _frozen(values: Any, shape: tuple[int, ...]) -> FloatArray:
     array = np.array(values, dtype=np.float64, copy=True)
     if array.shape != shape:
-        raise ValueError(f"expected shape {shape}, got {array.shape}")
+        raise ValidationError(f"expected shape {shape}, got {array.shape}")
     array.setflags(write=False)
     return array
 
@@ -208,7 +208,7 @@ class BagStep:
             return self.right
         if arm == "left":
             return self.left
-        raise ValueError(f"arm {arm!r}: expected one of {ARMS}")
+        raise ValidationError(f"arm {arm!r}: expected one of {ARMS}")
 
 
 @dataclass(frozen=True, slots=True)

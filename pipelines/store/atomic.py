@@ -1,0 +1,46 @@
+"""The one atomic-write helper of the data directory: a file appears whole or not at all, and
+survives a crash once the call returns.
+
+The bytes go to a dot-prefixed temporary file beside the target (same file system, so the
+rename is atomic; a suffix no reader's glob matches), which is fsynced, renamed over the target
+(`os.replace`) and then the directory is fsynced so the rename itself is durable. On an error
+the temporary file is removed and the target is untouched. Used by the derived tables
+(`pipelines.resources.atomic_write_parquet`) and the report (`assets.report.write_report`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+from pipelines.store.manifest import fsync_dir
+
+__all__ = ["TMP_SUFFIX", "atomic_write", "atomic_write_text"]
+
+TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet or *.html glob
+
+
+def atomic_write(path: Path, write: Callable[[Path], None], *, suffix: str = TMP_SUFFIX) -> Path:
+    """Make `path` by `write(tmp)` on a temporary file beside it, then fsync, rename, fsync the
+    directory. Returns `path`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{suffix}")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """`atomic_write` of a UTF-8 text."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
