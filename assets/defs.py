@@ -192,9 +192,7 @@ def reachability(
         demos, scen = _action_inputs(store, action)
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        return reach_table.build_reachability(
-            batches, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
-        )
+        return reach_table.build_reachability(batches, demos, scen, action, robots.reachability(robot))
 
     return _per_action(context, store, "reachability", build)
 

@@ -24,6 +24,7 @@ import polars as pl
 
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, Arm, Provider, Purpose
+from pbd_model.protocols import Reachability
 
 __all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
 
@@ -44,7 +45,6 @@ REACHABILITY_COLUMNS = {
     "test_stratum": pl.Int64,
 }
 
-ReachFn = Callable[[str, np.ndarray], np.ndarray]  # (arm, (N, 7) base-frame poses) -> (N,) bool
 
 
 def _distinct_rows(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +123,10 @@ class PoseCache:
 
 
 def _counts(
-    resolved: pl.DataFrame, reachable: ReachFn, caches: dict[str, PoseCache], ids: tuple[pl.Enum, pl.Enum]
+    resolved: pl.DataFrame,
+    reachable: Reachability,
+    caches: dict[str, PoseCache],
+    ids: tuple[pl.Enum, pl.Enum],
 ) -> pl.DataFrame:
     """The batch's pair counts, demo and scenario ids as the action's `ids` Enums (4 bytes a
     row instead of a string: the counts of every batch are held until the table is built)."""
@@ -133,7 +136,7 @@ def _counts(
     for name in arm_col.unique().sort().to_list():
         sel = np.flatnonzero((arm_col == name).to_numpy())
         cache = caches.setdefault(str(name), PoseCache())
-        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable(arm, p))
+        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable.reach(arm, p).reachable)
     del pose
     counts = (
         resolved.select("demo_id", "scenario_id", "arm")
@@ -160,7 +163,7 @@ def build_reachability(
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
     action_id: str,
-    reachable: ReachFn,
+    reachable: Reachability,
 ) -> pl.DataFrame:
     """Args:
     resolved: `resolved_poses` rows of the action (`pairs="matrix"`), one table or batches of
@@ -168,8 +171,8 @@ def build_reachability(
         reduced to its pair counts before the next is made, so memory is bounded by a batch.
         Their demo and scenario ids must be the action's in `demos` and `scenarios`.
     demos, scenarios: the projection tables (of this action, or all).
-    reachable: the engine for the action's robot, called per arm and batch on the distinct poses
-        not already answered (`PoseCache`).
+    reachable: the action's robot (a `pbd_model.protocols.Reachability`), asked per arm and
+        batch about the distinct poses not already answered (`PoseCache`).
 
     While the table is built, demo and scenario ids are Enums of the action's sorted ids (the
     pair counts of a 100x crowd are millions of rows); the returned columns are strings.

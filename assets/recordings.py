@@ -363,14 +363,11 @@ def plan_recordings(
 
 def _robot_inputs(name: str):
     from robots.kinematics import load_robot
-    from robots.reachability import reachable
+    from robots.reachability import EngineReachability
 
     robot = load_robot(name)
-
-    def reach(arm: str, poses: np.ndarray):
-        return reachable(robot.arm(arm), poses)
-
-    return RobotModel.from_robot(robot), reach, max(a.dof for a in robot.arms.values())
+    reach = EngineReachability(robot)
+    return RobotModel.from_robot(robot), reach, reach.dof
 
 
 def build_recordings(

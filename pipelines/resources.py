@@ -30,6 +30,7 @@ import polars as pl
 import pyarrow.parquet as pq
 
 from pbd_model.errors import PbdError, ValidationError
+from pbd_model.protocols import Reachability
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
@@ -324,18 +325,17 @@ class RobotsResource(dg.ConfigurableResource):
 
     chunk: int = 200_000
 
+    def reachability(self, robot: str) -> Reachability:
+        """`robot`'s engine as a `pbd_model.protocols.Reachability` (chunks of `chunk` poses);
+        a stand-in robot overrides this one method."""
+        from robots.reachability import EngineReachability
+
+        return EngineReachability(_load_robot(robot), self.chunk)
+
     def reachable(self, robot: str, arm: str, poses: np.ndarray) -> np.ndarray:
         """(N,) bool: pose i (base frame, (N, 7) x, y, z, qx, qy, qz, qw) has an IK solution
         within joint limits for `arm` of `robot`."""
-        import robots
-
-        model = _load_robot(robot)
-        poses = np.ascontiguousarray(poses, dtype=np.float64)
-        out = np.zeros(len(poses), dtype=bool)
-        for i in range(0, len(poses), self.chunk):  # chunks of poses, not a loop over poses
-            ok, _q = robots.reachable(model.arm(arm), poses[i : i + self.chunk])
-            out[i : i + self.chunk] = ok
-        return out
+        return self.reachability(robot).reach(arm, np.ascontiguousarray(poses, dtype=np.float64)).reachable
 
 
 _ROBOTS: dict[str, Any] = {}

@@ -15,7 +15,7 @@ from dashboards.recordings.builder import (
     write_recording,
     write_recordings,
 )
-from dashboards.recordings.from_domain import ReachabilityJob, ReachFn, RobotModel
+from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from dashboards.recordings.readback import RecordingContents, read_recording
 from dashboards.recordings.scene import (
     ARMS,
@@ -37,7 +37,6 @@ __all__ = [
     "Arm",
     "EditTimeline",
     "LandmarkBoxes",
-    "ReachFn",
     "ReachabilityJob",
     "RecordingContents",
     "RecordingKind",

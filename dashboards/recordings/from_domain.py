@@ -16,7 +16,7 @@ the answer back per recording. Decisions:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,11 +34,11 @@ from dashboards.recordings.scene import (
 )
 from pbd_model.action import ARM_ORDER, Demonstration, FrameKind, Gripper, Scenario, resolve
 from pbd_model.errors import ValidationError
+from pbd_model.protocols import Reachability
 
-__all__ = ["ReachFn", "ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
+__all__ = ["ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
 
 # (arm name, (N, 7) base-frame poses) -> (ok (N,), q (N, dof) with NaN rows where not ok)
-ReachFn = Callable[[str, NDArray[np.float64]], tuple[NDArray[np.bool_], NDArray[np.float64]]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -264,8 +264,9 @@ class ReachabilityJob:
         self._arms.append(arms)
         self.items.append(item)
 
-    def solve(self, reach: ReachFn, dof: int = 8) -> None:
-        """Call `reach` once per arm on every queued pose (the engine deduplicates poses)."""
+    def solve(self, reach: Reachability, dof: int = 8) -> None:
+        """Ask `reach` (a `pbd_model.protocols.Reachability`) once per arm about every queued
+        pose (the engine deduplicates poses)."""
         if not self.items:
             self._ok, self._q = np.zeros(0, bool), np.zeros((0, dof))
             return
@@ -276,7 +277,8 @@ class ReachabilityJob:
         for arm in ARM_ORDER:
             mask = arms == str(arm)
             if mask.any():
-                a_ok, a_q = reach(str(arm), poses[mask])
+                answer = reach.reach(str(arm), poses[mask])
+                a_ok, a_q = answer.reachable, answer.joints
                 ok[mask] = a_ok
                 q[mask, : a_q.shape[1]] = a_q
         self._ok, self._q = ok, q

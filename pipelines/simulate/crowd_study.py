@@ -67,6 +67,7 @@ from pbd_model.events import (
     WorkerSessionStarted,
 )
 from pbd_model.geometry import POSE_COLUMNS
+from pbd_model.protocols import EventStore
 from pbd_model.queries import (
     QueryPool,
     assign_batch,
@@ -642,7 +643,7 @@ def _events(
 
 
 def simulate_crowd_study(
-    store: object, cfg: CrowdStudyConfig, *, progress: Progress | None = None, chunk: int = 100_000
+    store: EventStore, cfg: CrowdStudyConfig, *, progress: Progress | None = None, chunk: int = 100_000
 ) -> CrowdStudyReport:
     """Simulate the study of `cfg` and append it to `store` (a `Store` or `MemoryStore`).
 

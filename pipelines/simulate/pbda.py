@@ -60,6 +60,7 @@ from pbd_model.pbda_study import (
     fit_operator_model,
     program_study,
 )
+from pbd_model.protocols import EventStore
 from robots import pbda
 from robots.executor import ExecutionResult, execute, register
 from robots.scenes import Scene
@@ -306,7 +307,7 @@ def pbda_events(
     return out, sessions
 
 
-def write_pbda_study(store, **kwargs) -> tuple[object, list[PbdaSession]]:
+def write_pbda_study(store: EventStore, **kwargs) -> tuple[object, list[PbdaSession]]:
     """Append the simulated PbD+A study to `store` (a `pipelines.store.Store` or `MemoryStore`)
     in one batch; keyword arguments as `pbda_events`. Returns the store's append result."""
     envelopes, sessions = pbda_events(**kwargs)
@@ -338,7 +339,7 @@ class PbdaStudyReport:
         )
 
 
-def simulate_pbda_study(store, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
+def simulate_pbda_study(store: EventStore, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
     """`pbd study simulate --study pbda`: write the simulated PbD+A study and summarise it."""
     result, sessions = write_pbda_study(store, seed=seed, study_id=study_id)
     rows = 0

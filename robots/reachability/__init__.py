@@ -1,5 +1,6 @@
 """The batched reachability engine (closed-form search per arm) and the reference solver."""
 
+from robots.reachability.adapter import EngineReachability
 from robots.reachability.engine import (
     POSITION_TOLERANCE_M,
     ROTATION_TOLERANCE_RAD,
@@ -12,6 +13,7 @@ from robots.reachability.engine import (
 __all__ = [
     "POSITION_TOLERANCE_M",
     "ROTATION_TOLERANCE_RAD",
+    "EngineReachability",
     "SearchPlan",
     "pose_errors",
     "reachable",

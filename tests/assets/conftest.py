@@ -33,6 +33,7 @@ from pbd_model.events import (
     TaskAssigned,
     TaskOpened,
 )
+from pbd_model.protocols import ReachAnswer
 from pipelines.resources import RobotsResource
 from pipelines.store import Store
 
@@ -42,13 +43,26 @@ FIX_OFFSETS = {"f1": ("s1", (-0.4, 0.0, 0.1)), "f2": ("s1", (0.0, -0.5, 0.1)), "
 CONFIDENCE = {"f1": 100.0, "f2": 100.0, "f3": 50.0}
 
 
+class BallReach:
+    """A `pbd_model.protocols.Reachability`: reachable iff the position lies within `radius_m`
+    of the base origin (any orientation); no joints, the reason named."""
+
+    def __init__(self, radius_m: float) -> None:
+        self.radius_m = radius_m
+
+    def reach(self, arm: str, poses: np.ndarray) -> ReachAnswer:
+        ok = np.linalg.norm(np.asarray(poses)[:, :3], axis=1) <= self.radius_m
+        reasons = tuple("" if k else f"farther than {self.radius_m} m from the base" for k in ok)
+        return ReachAnswer(ok, np.zeros((len(ok), 0)), reasons)
+
+
 class BallRobots(RobotsResource):
-    """Reachable iff the position lies within `radius_m` of the base origin (any orientation)."""
+    """The test robot: every robot's reachability is a `BallReach` of `radius_m`."""
 
     radius_m: float = 1.0
 
-    def reachable(self, robot: str, arm: str, poses: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(np.asarray(poses)[:, :3], axis=1) <= self.radius_m
+    def reachability(self, robot: str) -> BallReach:
+        return BallReach(self.radius_m)
 
 
 def _env(event, k: int, actor="system", kind="system", minutes: float = 0.0) -> Envelope:

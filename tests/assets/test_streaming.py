@@ -26,9 +26,12 @@ def test_batches_of_one_demonstration_give_the_same_matrix(study_dir):
     robots = BallRobots()
     calls = []
 
-    def reach(arm, poses):
-        calls.append(len(poses))
-        return robots.reachable("pr2", arm, poses)
+    class Counting:
+        def reach(self, arm, poses):
+            calls.append(len(poses))
+            return robots.reachability("pr2").reach(arm, poses)
+
+    reach = Counting()
 
     whole = build_reachability(
         projections.build_resolved_poses(demos, scen, "a1"), demos, scen, "a1", reach

@@ -43,7 +43,7 @@ def seed(pr2):
 
 
 def _reach(pr2):
-    return lambda arm, poses: reachability.reachable(pr2.arm(arm), poses)
+    return reachability.EngineReachability(pr2)
 
 
 def _rgba(packed: int) -> tuple[int, int, int, int]:
