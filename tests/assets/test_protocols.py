@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pbd_model.errors import ValidationError
-from pbd_model.protocols import EventStore, ReachAnswer, Reachability
+from pbd_model.protocols import EventStore, Reachability, ReachAnswer
 from pipelines.store import MemoryStore, Store
 
 from .conftest import BallRobots
