@@ -45,3 +45,16 @@ def pbda_study():
     from pipelines.simulate.pbda import pbda_events
 
     return pbda_events()
+
+
+@pytest.fixture(scope="session")
+def materialized_2014(tmp_path_factory, dataset_2014: Path) -> Path:
+    """A data directory holding the 2014 study imported by `pbd import` and the whole graph
+    materialized by `pbd materialize` (exit 0: every asset check passed), built once per
+    session. Tests read it; the recordings tests add `.rrd` files under `recordings/`."""
+    from pbd.cli import main
+
+    data = tmp_path_factory.mktemp("pbd2014")
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
+    assert main(["materialize", "--data", str(data)]) == 0
+    return data

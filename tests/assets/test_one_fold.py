@@ -43,8 +43,12 @@ def _assert_same(domain, table) -> int:
 
 
 @pytest.mark.realdata
-def test_the_2014_import_folds_the_same_both_ways(tmp_path, import_plan_2014):
-    domain, table = _both_ways(tmp_path, import_plan_2014.envelopes)
+def test_the_2014_import_folds_the_same_both_ways(materialized_2014):
+    """The derived `demonstrations` table `pbd materialize` wrote against `project` of the log."""
+    with Store(materialized_2014) as store:
+        domain = project(store.read())
+    derived = EventStoreResource(data_dir=str(materialized_2014)).read_derived("demonstrations")
+    table = demonstration_objects(derived)
     assert len(table) > 100  # seeds and every crowd fix
     assert _assert_same(domain, table) > 0  # the 2014 steps carry their recorded joint angles
 

@@ -15,27 +15,10 @@ _GREY = (GREY_UNREACHABLE[0] << 24) | (GREY_UNREACHABLE[1] << 16) | (GREY_UNREAC
 
 
 @pytest.fixture(scope="module")
-def study(dataset_2014, tmp_path_factory):
-    from pbd.cli import main
+def study(materialized_2014):
     from pipelines.resources import EventStoreResource
 
-    data = tmp_path_factory.mktemp("data2014")
-    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
-    assert (
-        main(
-            [
-                "materialize",
-                "--data",
-                str(data),
-                "--select",
-                "demonstrations",
-                "scenarios",
-                "resolved_poses",
-                "reachability",
-            ]
-        )
-        == 0
-    )
+    data = materialized_2014  # the 2014 import with the whole graph, once per session
     from assets.recordings import EVENT_VIEWS, build_recordings
 
     store = EventStoreResource(data_dir=str(data))

@@ -15,16 +15,12 @@ ACTIONS = ["crowd-pbd-2014/action1", "crowd-pbd-2014/action2", "crowd-pbd-2014/a
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory, dataset_2014):
-    data = tmp_path_factory.mktemp("pbd2014")
-    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
-    return data
+def study(materialized_2014):
+    return materialized_2014  # imported and materialized (exit 0) once per session: tests/conftest.py
 
 
 @pytest.fixture(scope="module")
 def materialized(study):
-    code = main(["materialize", "--data", str(study)])
-    assert code == 0  # 0 = every asset check passed
     return lambda name: pl.read_parquet(study / "derived" / f"{name}.parquet")
 
 
