@@ -348,9 +348,9 @@ class DemonstrationFold:
             self.completed = True
 
 
-def event_row(event: object) -> dict[str, Any]:
-    """The fields of an event as the row `DemonstrationFold.apply` reads."""
-    return {f.name: getattr(event, f.name) for f in fields(event)}  # type: ignore[arg-type]
+def event_row(event: Any) -> dict[str, Any]:
+    """The fields of an event (a dataclass) as the row `DemonstrationFold.apply` reads."""
+    return {f.name: getattr(event, f.name) for f in fields(event)}
 
 
 def _message(err: Exception) -> str:

@@ -662,7 +662,7 @@ def simulate_crowd_study(
     t = time.perf_counter()
     say(f"store: appending {len(envelopes)} events")
     for i in range(0, len(envelopes), chunk):
-        store.append(envelopes[i : i + chunk])  # type: ignore[attr-defined]
+        store.append(envelopes[i : i + chunk])
     times["append"] = time.perf_counter() - t
     return CrowdStudyReport(
         study_id=cfg.resolved_study_id(),
