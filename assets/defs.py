@@ -1,4 +1,4 @@
-"""The Dagster assets and asset checks of the analysis graph.
+"""The Dagster assets of the analysis graph (their checks: `assets.checks`).
 
 Each asset reads its inputs through the `store` resource, calls one builder (assets.projections,
 reachability, crowd, people), writes `derived/<asset>.parquet` and returns a `MaterializeResult` with the row
@@ -20,12 +20,13 @@ from dagster import AssetExecutionContext
 
 from assets import crowd, people, projections
 from assets import reachability as reach_table
-from assets._memory import release
 from assets._plots import lines_markdown
-from assets._progress import notify
+from assets.memory import release
+from assets.progress import notify
+from pbd_model.events.words import Provider, Purpose
 from pipelines.resources import EventStoreResource, RobotsResource
 
-__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "ALL_CHECKS", "EVENTS", "GROUP", "preview_markdown"]
+__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
 ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name="action")
 EVENTS = dg.AssetSpec(
@@ -37,7 +38,9 @@ EVENTS = dg.AssetSpec(
 )
 GROUP = "analyses"
 # The slices of `reachability` the figures read (pushed down to Parquet: bounded memory).
-CROWD_TESTS = (pl.col("purpose") == "test") & ((pl.col("provider") == "crowd_worker") | pl.col("is_seed"))
+CROWD_TESTS = (pl.col("purpose") == Purpose.TEST) & (
+    (pl.col("provider") == Provider.CROWD_WORKER) | pl.col("is_seed")
+)
 SEED_ROWS = pl.col("is_seed")
 
 
@@ -189,9 +192,7 @@ def reachability(
         demos, scen = _action_inputs(store, action)
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        return reach_table.build_reachability(
-            batches, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
-        )
+        return reach_table.build_reachability(batches, demos, scen, action, robots.reachability(robot))
 
     return _per_action(context, store, "reachability", build)
 
@@ -348,5 +349,3 @@ ALL_ASSETS = [
     questionnaire_summary,
     adaptation_effort,
 ]
-
-from assets.checks import ALL_CHECKS  # noqa: E402  (the checks target the assets above)

@@ -29,7 +29,8 @@ import numpy as np
 import polars as pl
 import pyarrow.parquet as pq
 
-from pbd_model.errors import PbdError
+from pbd_model.errors import PbdError, ValidationError
+from pbd_model.protocols import Reachability
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
@@ -73,22 +74,12 @@ def empty_event_frame(view: str) -> pl.DataFrame:
 
 def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
     """Write `frame` to `path` so that readers see either the old file or the whole new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
-    try:
-        frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-    return path
+    from pipelines.store.atomic import atomic_write
+
+    return atomic_write(
+        path, lambda tmp: frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True),
+        suffix=_TMP_SUFFIX,
+    )
 
 
 class EventStoreResource(dg.ConfigurableResource):
@@ -219,7 +210,7 @@ class EventStoreResource(dg.ConfigurableResource):
             schema = state["schema"]
             extra = [c for c in frame.columns if c not in schema]
             if extra and where != "kept":
-                raise ValueError(
+                raise ValidationError(
                     f"write_partitions({name!r}): partition {where} has columns {extra} "
                     f"the table ({list(schema)}) does not"
                 )
@@ -250,7 +241,7 @@ class EventStoreResource(dg.ConfigurableResource):
         try:
             for key, frame in items:
                 if key in keys:
-                    raise ValueError(f"write_partitions({name!r}): partition {key!r} given twice")
+                    raise ValidationError(f"write_partitions({name!r}): partition {key!r} given twice")
                 keys.append(key)
                 put(frame, repr(key))
                 del frame  # (the next partition is built without this one alive)
@@ -334,18 +325,17 @@ class RobotsResource(dg.ConfigurableResource):
 
     chunk: int = 200_000
 
+    def reachability(self, robot: str) -> Reachability:
+        """`robot`'s engine as a `pbd_model.protocols.Reachability` (chunks of `chunk` poses);
+        a stand-in robot overrides this one method."""
+        from robots.reachability import EngineReachability
+
+        return EngineReachability(_load_robot(robot), self.chunk)
+
     def reachable(self, robot: str, arm: str, poses: np.ndarray) -> np.ndarray:
         """(N,) bool: pose i (base frame, (N, 7) x, y, z, qx, qy, qz, qw) has an IK solution
         within joint limits for `arm` of `robot`."""
-        import robots
-
-        model = _load_robot(robot)
-        poses = np.ascontiguousarray(poses, dtype=np.float64)
-        out = np.zeros(len(poses), dtype=bool)
-        for i in range(0, len(poses), self.chunk):  # chunks of poses, not a loop over poses
-            ok, _q = robots.reachable(model.arm(arm), poses[i : i + self.chunk])
-            out[i : i + self.chunk] = ok
-        return out
+        return self.reachability(robot).reach(arm, np.ascontiguousarray(poses, dtype=np.float64)).reachable
 
 
 _ROBOTS: dict[str, Any] = {}

@@ -67,14 +67,15 @@ from pbd_model.events import (
     WorkerSessionStarted,
 )
 from pbd_model.geometry import POSE_COLUMNS
-from pipelines.simulate.oracle import RobotOracle, robot_oracle
-from pipelines.simulate.queries import (
+from pbd_model.protocols import EventStore
+from pbd_model.queries import (
     QueryPool,
     assign_batch,
     fix_reachability,
     incremental_queries,
     sample_pool,
 )
+from pipelines.simulate.oracle import RobotOracle, robot_oracle
 from pipelines.simulate.seeds import MAX_DIFFICULTY, StudySeed, builtin_seeds, seeds_2014
 
 __all__ = ["START", "CrowdStudyConfig", "CrowdStudyReport", "plan_crowd_study", "simulate_crowd_study"]
@@ -642,7 +643,7 @@ def _events(
 
 
 def simulate_crowd_study(
-    store: object, cfg: CrowdStudyConfig, *, progress: Progress | None = None, chunk: int = 100_000
+    store: EventStore, cfg: CrowdStudyConfig, *, progress: Progress | None = None, chunk: int = 100_000
 ) -> CrowdStudyReport:
     """Simulate the study of `cfg` and append it to `store` (a `Store` or `MemoryStore`).
 
@@ -661,7 +662,7 @@ def simulate_crowd_study(
     t = time.perf_counter()
     say(f"store: appending {len(envelopes)} events")
     for i in range(0, len(envelopes), chunk):
-        store.append(envelopes[i : i + chunk])  # type: ignore[attr-defined]
+        store.append(envelopes[i : i + chunk])
     times["append"] = time.perf_counter() - t
     return CrowdStudyReport(
         study_id=cfg.resolved_study_id(),

@@ -50,7 +50,7 @@ from pbd_model.events import (
     StepsReordered,
     StudyDefined,
 )
-from pbd_model.events.words import ActorKind
+from pbd_model.events.words import POSE_COLUMNS, ActorKind
 from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import (
     TABLE_I,
@@ -60,6 +60,7 @@ from pbd_model.pbda_study import (
     fit_operator_model,
     program_study,
 )
+from pbd_model.protocols import EventStore
 from robots import pbda
 from robots.executor import ExecutionResult, execute, register
 from robots.scenes import Scene
@@ -99,13 +100,13 @@ def _landmark_poses(landmarks: Sequence[Landmark]) -> tuple[LandmarkPose, ...]:
 
 def _pose(step: Step) -> dict[str, float]:
     a = step.pose_array()
-    return dict(zip(("x", "y", "z", "qx", "qy", "qz", "qw"), map(float, a), strict=True))
+    return dict(zip(POSE_COLUMNS, map(float, a), strict=True))
 
 
 def _frame(step: Step) -> dict[str, object]:
     f = step.frame
     return {
-        "frame": {FrameKind.BASE: "base", FrameKind.LANDMARK: "landmark", FrameKind.STEP: "step"}[f.kind],
+        "frame": f.kind.value,
         "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
         "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
     }
@@ -306,7 +307,7 @@ def pbda_events(
     return out, sessions
 
 
-def write_pbda_study(store, **kwargs) -> tuple[object, list[PbdaSession]]:
+def write_pbda_study(store: EventStore, **kwargs) -> tuple[object, list[PbdaSession]]:
     """Append the simulated PbD+A study to `store` (a `pipelines.store.Store` or `MemoryStore`)
     in one batch; keyword arguments as `pbda_events`. Returns the store's append result."""
     envelopes, sessions = pbda_events(**kwargs)
@@ -338,7 +339,7 @@ class PbdaStudyReport:
         )
 
 
-def simulate_pbda_study(store, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
+def simulate_pbda_study(store: EventStore, *, seed: int = 0, study_id: str = "pbda-sim") -> PbdaStudyReport:
     """`pbd study simulate --study pbda`: write the simulated PbD+A study and summarise it."""
     result, sessions = write_pbda_study(store, seed=seed, study_id=study_id)
     rows = 0
