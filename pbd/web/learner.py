@@ -3,7 +3,7 @@ next query scenarios, chosen by `pbd_model.active`'s incremental strategy.
 
 Per action of a published study (`ActionLearner`):
 - candidates: a query pool drawn from the prior with the paper's discard rules
-  (`pipelines.simulate.queries.sample_pool`, settings stored in `StudyPublished`, so a restarted
+  (`pbd_model.queries.sample_pool`, settings stored in `StudyPublished`, so a restarted
   server draws the same pool);
 - targets: the action's test scenarios (ScenarioSampled, purpose test);
 - the model: `active.pattern_generalisation` of the seed's unreachable-step patterns;
@@ -30,7 +30,7 @@ from pbd_model.crowd import SeedArrays
 from pbd_model.errors import ValidationError
 from pipelines.simulate.crowd_study import TABLE_CENTRES_X_M, TABLE_CENTRES_Y_M
 from pipelines.simulate.oracle import RobotOracle
-from pipelines.simulate.queries import QueryPool, fix_reachability, sample_pool
+from pbd_model.queries import QueryPool, fix_reachability, sample_pool
 from robots.scenes import TABLE_2014_HEIGHT_M
 
 __all__ = ["DEFAULT_PER_LEVEL", "ActionLearner", "default_settings", "pool_for"]

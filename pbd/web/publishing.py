@@ -185,7 +185,7 @@ class Publishing:
     def _draw_tests(self, study_id: str, seed_id: str, builtin, rng_seed: int) -> list:
         """Test scenarios for a seed without any: the prior and discard rules, another stream."""
         from pbd_model.crowd import SeedArrays
-        from pipelines.simulate.queries import sample_pool
+        from pbd_model.queries import sample_pool
 
         if builtin is not None:
             arrays, dims, action_id = (

@@ -10,7 +10,7 @@ import pytest
 from pbd.web.reach import StepChecker, reason_beyond_reach
 from pbd.web.state import WebState
 from pbd.web.testing import new_id
-from pipelines.simulate.queries import fix_reachability
+from pbd_model.queries import fix_reachability
 from pipelines.store import Store
 
 
