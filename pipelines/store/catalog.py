@@ -1,59 +1,38 @@
-"""The DuckDB catalog: an in-memory connection with views over the Parquet files.
+"""The DuckDB catalog: an in-memory connection with read-only views over the Parquet files.
 
 Nothing is stored in DuckDB (the files are the truth, and a DuckDB file held by one process
-cannot be opened by another: DESIGN.md pitfalls). Views, all rebuilt per connection:
+cannot be opened by another: DESIGN.md pitfalls). Tables, all rebuilt per connection:
 - `events`: the envelope columns of every visible event;
-- one view per event type in snake_case (`step_recorded`): envelope + payload columns;
-- one view per Parquet file under `derived/` (recursively), named after the file's stem
+- one per event type in snake_case (`step_recorded`): envelope + payload columns;
+- one per Parquet file under `derived/` (recursively), named after the file's stem
   (`derived/reachability_matrix.parquet` -> `reachability_matrix`; a stem that clashes with an
   event view or is not an identifier gets the prefix `derived_` and non-identifier characters
   become `_`). Files and folders starting with `.` or `_` are skipped.
-Views list their files explicitly (the batches visible when the connection opened, see
-`Store.visible_head`), so a query never sees half a batch.
+Each is an Arrow dataset (`pyarrow.dataset`) over an explicit list of files (the batches visible
+when the connection opened, see `Store.visible_head`), registered from Python; then the
+connection turns off every file access (`enable_external_access = false`) and locks its
+configuration. So the connection is read-only by construction, not by a parser: `COPY`,
+`read_csv`, `read_text`, `ATTACH`, `INSTALL` fail whatever statement wraps them (issue 12:
+`EXPLAIN ANALYZE COPY ... TO 'store/manifest.log'`), and only the registered tables are readable.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from collections import defaultdict
 from pathlib import Path
 
 import duckdb
+import pyarrow as pa
+import pyarrow.dataset as ds
 
-from pbd_model.events import ENVELOPE_COLUMNS, EVENT_TYPES, LANDMARK_POSE_FIELDS, ColumnType
+from pbd_model.events import EVENT_TYPES
+from pipelines.store.arrow import ENVELOPE_SCHEMA, schema_for
 from pipelines.store.log import Store
 
 __all__ = ["connect", "view_names"]
 
-_SQL_TYPES = {
-    ColumnType.STRING: "VARCHAR",
-    ColumnType.FLOAT64: "DOUBLE",
-    ColumnType.INT64: "BIGINT",
-    ColumnType.BOOL: "BOOLEAN",
-    ColumnType.TIMESTAMP: "TIMESTAMPTZ",
-    ColumnType.STRING_LIST: "VARCHAR[]",
-    ColumnType.FLOAT64_LIST: "DOUBLE[]",
-    ColumnType.LANDMARK_LIST: "STRUCT("
-    + ", ".join(f"{n} {'VARCHAR' if t is ColumnType.STRING else 'DOUBLE'}" for n, t in LANDMARK_POSE_FIELDS)
-    + ")[]",
-}
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_ENVELOPE = ", ".join(c.name for c in ENVELOPE_COLUMNS)
-
-
-def _lit(path: Path | str) -> str:
-    """A SQL string literal of a path we found on disk (quotes doubled; never user values)."""
-    return "'" + str(path).replace("'", "''") + "'"
-
-
-def _file_list(paths: list[Path]) -> str:
-    return "[" + ", ".join(_lit(p) for p in paths) + "]"
-
-
-def _empty(columns) -> str:
-    cols = ", ".join(f"CAST(NULL AS {_SQL_TYPES[c.type]}) AS {c.name}" for c in columns)
-    return f"SELECT {cols} LIMIT 0"
 
 
 def _derived_files(root: Path) -> list[Path]:
@@ -81,8 +60,28 @@ def _derived_name(stem: str, taken) -> str:
     return name
 
 
+def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Dataset | pa.Table:
+    """The files as one dataset with `schema` (a file lacking a nullable column added later
+    reads null there, like `union_by_name`; columns outside `schema` are left out), rows with
+    seq <= `cut` only when given; an empty table of that schema when there is no file."""
+    if not paths:
+        return schema.empty_table()
+    dataset = ds.dataset([str(p) for p in paths], format="parquet", schema=schema)
+    return dataset if cut is None else dataset.filter(ds.field("seq") <= cut)
+
+
+def lock_down(con: duckdb.DuckDBPyConnection) -> duckdb.DuckDBPyConnection:
+    """Turn off every file access of `con` for good (registered Arrow data stays readable)."""
+    con.execute("SET enable_external_access = false")
+    con.execute("SET lock_configuration = true")
+    return con
+
+
 def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb.DuckDBPyConnection:
-    """An in-memory DuckDB connection with the views over the data directory `root`.
+    """An in-memory DuckDB connection with read-only tables over the data directory `root`.
+
+    The connection can read the registered tables only: no file, no setting change (see the
+    module docstring). Query with `con.execute(sql, params)` / `con.sql(sql)`.
 
     Args:
         root: the data directory.
@@ -90,34 +89,30 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
     """
     store = Store(root)
     con = duckdb.connect(":memory:")
-    by_type: dict[str, list[Path]] = defaultdict(list)
-    head = store.visible_head()
-    limit = head if as_of is None else min(head, int(as_of))
-    for p in store.files(as_of=limit):
-        by_type[p.parent.name.removeprefix("event_type=")].append(p)
-    # files are chosen by their batch's first seq and batches are whole, so only a time-travel
-    # cut inside the last chosen batch needs a row filter
-    cut = f" WHERE seq <= {int(limit)}" if as_of is not None else ""
-    all_files: list[Path] = []
-    for t, cls in sorted(EVENT_TYPES.items()):
-        files = by_type.get(t, [])
-        all_files += files
-        if files:
-            # union_by_name: files written before a nullable column was added lack it (null there)
-            body = f"SELECT * FROM read_parquet({_file_list(files)}, union_by_name = true){cut}"
-        else:
-            body = _empty(ENVELOPE_COLUMNS + cls.columns)
-        con.execute(f"CREATE VIEW {cls.view_name} AS {body}")
-    if all_files:
-        body = (f"SELECT {_ENVELOPE} FROM read_parquet({_file_list(all_files)}, "
-                f"union_by_name = true){cut}")
-    else:
-        body = _empty(ENVELOPE_COLUMNS)
-    con.execute(f"CREATE VIEW events AS {body}")
-    taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
-    for p in _derived_files(store.layout.derived):
-        name = _derived_name(p.stem, taken)
-        taken.add(name)
-        con.execute(f"CREATE VIEW {name} AS SELECT * FROM read_parquet({_lit(p)})")
-    store.close()
+    try:
+        by_type: dict[str, list[Path]] = {t: [] for t in EVENT_TYPES}
+        head = store.visible_head()
+        limit = head if as_of is None else min(head, int(as_of))
+        for p in store.files(as_of=limit):
+            by_type[p.parent.name.removeprefix("event_type=")].append(p)
+        # files are chosen by their batch's first seq and batches are whole, so only a
+        # time-travel cut inside the last chosen batch needs a row filter
+        cut = int(limit) if as_of is not None else None
+        all_files: list[Path] = []
+        for t, cls in sorted(EVENT_TYPES.items()):
+            all_files += by_type[t]
+            con.register(cls.view_name, _dataset(by_type[t], schema_for(t), cut))
+        con.register("events", _dataset(sorted(all_files, key=lambda p: p.name), ENVELOPE_SCHEMA,
+                                         cut))
+        taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
+        for p in _derived_files(store.layout.derived):
+            name = _derived_name(p.stem, taken)
+            taken.add(name)
+            con.register(name, ds.dataset(str(p), format="parquet"))
+        lock_down(con)
+    except BaseException:
+        con.close()
+        raise
+    finally:
+        store.close()
     return con

@@ -249,11 +249,14 @@ def test_sql_views_cover_events_types_and_derived_tables(tmp_path):
     lm = con.sql("SELECT lm.landmark_id, lm.dim_z FROM "
                  "(SELECT unnest(landmarks) AS lm FROM scenario_sampled)")
     assert lm.fetchall() == [("thing0", 0.2)]
-    # the documented external query works too
+    # the documented external query works from any DuckDB client (not from the locked one)
+    import duckdb
+
     glob = str(tmp_path / "events" / "**" / "*.parquet")
-    n = con.sql(f"SELECT count(*) FROM read_parquet('{glob}', hive_partitioning = true, "
-                "union_by_name = true)").fetchall()[0]
-    assert n == (len(example_study()),)
+    q = f"SELECT count(*) FROM read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
+    assert duckdb.connect().sql(q).fetchall()[0] == (len(example_study()),)
+    with pytest.raises(duckdb.PermissionException):
+        con.sql(q)
     assert connect(tmp_path, as_of=3).execute("SELECT max(seq) FROM events").fetchall() == [(3,)]
 
 
