@@ -9,16 +9,19 @@ so adding a command never edits this file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
 
 from pbd_model.errors import PbdError
 
-__all__ = ["EXIT_BAD_INPUT", "main"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_ENVIRONMENT", "exit_code_of", "main"]
 
 EXIT_BAD_INPUT = 2  # exit code of every command on bad input (argparse uses it too)
+EXIT_ENVIRONMENT = 1  # the environment failed: busy, damaged, read-only or full data directory
 
 
 def _register_package(package_name: str, subparsers: argparse._SubParsersAction) -> None:
@@ -50,18 +53,53 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    return text or type(err).__name__
+
+
+def exit_code_of(err: BaseException) -> int:
+    """The exit code for an error a command raised: its `exit_code` (2 for bad input, the
+    default of `PbdError`; 1 for the environment: busy, damaged, read-only or full store), 1 for
+    any other failure of the environment (`OSError`, `MemoryError`)."""
+    if isinstance(err, PbdError):
+        return int(getattr(err, "exit_code", EXIT_BAD_INPUT))
+    return EXIT_ENVIRONMENT
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command. Every failure becomes one line on stderr and an exit code, never a
+    traceback: 2 for bad input (a `PbdError`, naming the field and value), 1 for the
+    environment (a busy, damaged, read-only or full data directory, an unreadable file) or an
+    internal error (`PBD_DEBUG=1` shows its traceback)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()
         return EXIT_BAD_INPUT
+    name = f"pbd {args.command}"
     try:
         return int(func(args) or 0)
     except PbdError as err:
-        print(f"pbd {args.command}: error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        print(f"{name}: error: {err}", file=sys.stderr)
+        return exit_code_of(err)
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `pbd sql ... | head`: the reader left; not an error of ours
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - so the exit flush stays quiet
+        return 0
+    except (OSError, MemoryError) as err:
+        print(f"{name}: error: {_one_line(err)}", file=sys.stderr)
+        return EXIT_ENVIRONMENT
+    except Exception as err:
+        if os.environ.get("PBD_DEBUG"):
+            raise
+        print(f"{name}: internal error: {type(err).__name__}: {_one_line(err)[:500]} "
+              "(set PBD_DEBUG=1 for the traceback)", file=sys.stderr)
+        return EXIT_ENVIRONMENT
 
 
 if __name__ == "__main__":

@@ -139,6 +139,10 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
             proc.kill()
             raise RuntimeError("crash child did not start")
         parent.recv()
+        # the kill lands at a random instant after the first acknowledged append (on a loaded
+        # machine a fixed delay from the start could end every trial before any commit)
+        if parent.poll(60):
+            acknowledged.append(parent.recv())
         time.sleep(float(rng.uniform(0, max_delay_s)))
         proc.kill()  # SIGKILL
         proc.join()
@@ -163,8 +167,9 @@ def _note_crash_state(root: Path, states: dict) -> None:
     from pipelines.store.manifest import read_commits
 
     lay = Layout(root)
-    if lay.lock.exists() and lay.lock.stat().st_size:
-        states["killed_mid_commit"] += 1  # a renamed segment whose manifest line may be missing
+    commits = read_commits(lay.manifest)[0]
+    if commits and not all((root / rel).exists() for rel in commits[-1].files):
+        states["killed_mid_commit"] += 1  # a manifest line whose segments are not in place
     if lay.tmp.exists() and any(lay.tmp.iterdir()):
         states["killed_with_temporaries"] += 1
     if read_commits(lay.manifest)[2]:

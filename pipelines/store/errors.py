@@ -1,11 +1,14 @@
-"""Errors of the store (all `PbdError`s, so the `pbd` command exits 2 with the message)."""
+"""Errors of the store (all `PbdError`s: the `pbd` command prints the message and exits with
+the error's `exit_code`: 2 for bad input, 1 for the environment: a damaged, busy, read-only
+or full data directory)."""
 
 from __future__ import annotations
 
 from pbd_model.errors import PbdError
 from pbd_model.events import EventValidationError
 
-__all__ = ["EventValidationError", "StoreCorrupted", "StreamVersionConflict"]
+__all__ = ["EventValidationError", "StoreBusy", "StoreCorrupted", "StoreUnavailable",
+           "StreamVersionConflict"]
 
 
 class StreamVersionConflict(PbdError):
@@ -21,3 +24,16 @@ class StreamVersionConflict(PbdError):
 
 class StoreCorrupted(PbdError):
     """The data directory breaks an invariant the store keeps (a committed file is missing)."""
+
+    exit_code = 1
+
+
+class StoreUnavailable(PbdError):
+    """The data directory cannot be written (read-only, full disk, I/O error); says whether
+    anything of the batch was written."""
+
+    exit_code = 1
+
+
+class StoreBusy(StoreUnavailable):
+    """Another writer held the lock longer than the store's lock timeout (names its pid)."""

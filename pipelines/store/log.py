@@ -1,24 +1,42 @@
 """The append-only event log on Parquet: durable, crash-safe, safe for concurrent processes.
 
-An append, under an exclusive `fcntl.flock` on `store/lock`:
+The lock: an exclusive `fcntl.flock` on the data directory itself (a directory in use cannot
+be deleted, so no operator's "stale lock" cleanup can let two writers in). Each writer re-checks
+after acquiring that the directory it locked is the one at its path. A second writer waits up
+to `lock_timeout_s` (default 60 s), then fails with `StoreBusy` naming the holder's pid, which
+the holder writes into `store/lock` (information only: deleting that file changes nothing).
+
+An append, under the lock:
 1. catches up with batches other processes committed (the manifest since the last offset),
-   finishing a batch whose writer died after its commit point;
+   finishing or dropping what a dead writer left (below);
 2. plans the batch (duplicates skipped, stream versions, references; see `ledger`) - any
    problem raises before a byte is written;
-3. writes one Parquet segment per event type of the batch to `store/tmp/` and fsyncs it;
+3. writes one Parquet segment per event type of the batch to `store/tmp/`, each completely
+   (short writes looped) and fsynced;
 4. commits, in one of two ways:
-   - one segment (the common case, e.g. every single-event append): notes the batch in the lock
-     file (an intent, not fsynced), renames the segment into `events/event_type=<T>/` and fsyncs
-     that directory - the durable rename is the commit point - then appends the batch's line
-     to `store/manifest.log` (not fsynced) and clears the intent. Two fsyncs in all;
-   - several segments: fsyncs `store/tmp/`, appends the batch's checksummed line to the
-     manifest and fsyncs it - the commit point - then renames the segments into place and
-     fsyncs their directories;
-5. returns. So a returned append is durable. After a crash at any instant every returned event
-   is readable, no torn file is visible, and seq stays gap-free: the next writer adds the
-   manifest line of a renamed single segment (from the intent after a kill; from a scan of the
-   event directories when a store is opened, after a power loss), rolls a multi-segment batch
-   with a durable line forward, truncates a torn last line, and deletes leftover temporaries.
+   - one segment (the common case, e.g. every single-event append): appends the batch's line
+     to `store/manifest.log` (complete, read back, not fsynced), renames the segment into
+     `events/event_type=<T>/` and fsyncs that directory - the durable rename is the commit
+     point. Two fsyncs in all;
+   - several segments: fsyncs `store/tmp/`, appends the batch's line and fsyncs the manifest -
+     the commit point - then renames the segments into place and fsyncs their directories;
+5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
+   If any step fails (ENOSPC, EIO, a short write that cannot complete), the batch is rolled back
+   (renamed segments back to `tmp/`, the manifest truncated to its size before, temporaries
+   deleted) and `StoreUnavailable` says nothing of it was written; if the roll-back itself
+   fails, it says the next writer finishes or drops the batch, and the store re-reads its state.
+
+Recovery (the next writer, under the lock): a torn or corrupt last manifest line is truncated
+(that batch was never acknowledged); the last batch's segments still in `tmp/` are renamed into
+place (a writer killed after its line); a one-file last batch whose segment exists nowhere (a
+power loss before the rename was durable, never acknowledged) loses its line; a multi-file
+batch is finished only with all its files, else `StoreCorrupted`. A new `Store` also scans the
+event folders for segments past the manifest (a power loss that kept a rename but not its line)
+and adopts them only as whole batches that pass the log's rules (every file of the batch, seqs
+exactly the batch's range, ids new, stream versions continuing); anything else is moved to
+`store/quarantine/` and never read. Leftover temporaries are deleted (the lock guarantees no
+live writer owns them). So after a crash at any instant every acknowledged event is readable,
+no torn file is visible, seq stays gap-free and no event id is in the log twice.
 
 Readers take no lock: they see the batches up to the last one whose files are all in place
 (`visible_head`), so a reader never sees half a batch or a seq gap.
@@ -31,11 +49,13 @@ import fcntl
 import gc
 import os
 import threading
+import time
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -43,17 +63,18 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
+from pipelines.store import durable
 from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
-from pipelines.store.errors import StoreCorrupted
+from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.layout import PART_RE, Layout
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_envelopes, utc_now
-from pipelines.store.manifest import Commit, append_commit, fsync_dir, read_commits, tail_commits
+from pipelines.store.manifest import Commit, CommitIndex, append_commit, read_commits, tail_commits
 
-__all__ = ["Store"]
+__all__ = ["DEFAULT_LOCK_TIMEOUT_S", "Store"]
 
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
-
+DEFAULT_LOCK_TIMEOUT_S = 60.0  # [s] how long a second writer waits for the lock
 
 _GC_PAUSE_MIN = 1000  # events; below this a collection pass costs less than it would save
 
@@ -92,12 +113,26 @@ def _tmp_name(rel: str) -> str:
     return rel.replace("/", "__") + ".tmp"
 
 
+def _type_of(rel: str) -> str:
+    return rel.split("/")[1].removeprefix("event_type=")
+
+
+def _os_problem(err: OSError) -> str:
+    what = err.strerror or str(err)
+    return f"{what} ({err.filename})" if err.filename else what
+
+
+class _InTheWay(Exception):
+    """A file sat where a segment was to go (rolled back; `append` re-reads and retries)."""
+
+
 class Store:
     """The event log of one data directory.
 
     Args:
         root: the data directory (created if missing).
         clock: the store's clock for `recorded_at` (UTC, timezone-aware).
+        lock_timeout_s: how long an append waits for another writer's lock [s].
 
     Example:
         >>> store = Store("data")                                       # doctest: +SKIP
@@ -105,14 +140,21 @@ class Store:
         >>> store.read(event_type="StepRecorded", as_of=last)           # doctest: +SKIP
     """
 
-    def __init__(self, root: str | os.PathLike[str], *, clock: Callable[[], datetime] = utc_now):
+    def __init__(self, root: str | os.PathLike[str], *, clock: Callable[[], datetime] = utc_now,
+                 lock_timeout_s: float = DEFAULT_LOCK_TIMEOUT_S):
         self.layout = Layout(Path(root))
         self._clock = clock
+        self._lock_timeout_s = lock_timeout_s
         self._mutex = threading.Lock()
+        self._dir_fd: int | None = None
+        self._reset()
+
+    def _reset(self) -> None:
+        """Forget the writer's view: the next append re-reads the log from its files."""
         self._ledger: Ledger | None = None
         self._ids = HashedIdSet()
+        self._commits = CommitIndex()
         self._offset = 0
-        self._lock_fd: int | None = None
         self._batch_hashes = hash_ids([])
 
     @property
@@ -143,165 +185,315 @@ class Store:
         Raises:
             EventValidationError: bad reference, id repeated within the batch (nothing written).
             StreamVersionConflict: an expected version mismatch (nothing written).
+            StoreUnavailable: the data directory cannot be written (read-only, full, I/O
+                error; the message says whether anything of the batch was written).
+            StoreBusy: another writer held the lock longer than `lock_timeout_s`.
+            StoreCorrupted: the log breaks an invariant recovery cannot restore.
         """
         envelopes = as_envelopes(items, self._clock)
+        try:
+            return self._append(envelopes, expected_version, labels)
+        except _InTheWay:
+            # a segment past the manifest sat where ours goes (a planted file, or one a power
+            # loss left that this long-lived store never scanned): re-read the log, adopting or
+            # quarantining it, and plan again
+            self._reset()
+            return self._append(envelopes, expected_version, labels)
+
+    def _append(self, envelopes, expected_version, labels) -> AppendResult:
         with self._mutex, _gc_paused(len(envelopes)), self._locked():
-            ledger = self._sync()
+            try:
+                ledger = self._sync()
+            except OSError as err:
+                self._reset()
+                raise StoreUnavailable(f"cannot recover the log in {self.root}: "
+                                       f"{_os_problem(err)}; nothing was written") from None
             plan = ledger.plan(envelopes, expected_version, self._is_duplicate, labels)
             if not plan.envelopes:
                 return AppendResult(None, None, 0, plan.duplicates)
-            self._write(plan)
+            try:
+                commit = self._write(plan)
+            except StoreUnavailable as err:
+                if not getattr(err, "rolled_back", False):
+                    self._reset()
+                raise
+            except BaseException:
+                self._reset()
+                raise
             ledger.commit(plan)
+            self._commits.add([commit])
             hashes = self._batch_hashes
             if plan.duplicates:  # the hashes of the new events only
                 hashes = hash_ids([e.event_id for e in plan.envelopes])
-            self._ids.add(hashes)
+            self._ids.add(hashes, np.arange(plan.first_seq, plan.last_seq + 1, dtype=np.int64))
             return AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes), plan.duplicates)
 
-    def _write(self, plan) -> None:
+    def _write(self, plan) -> Commit:
+        """Steps 3-4 of the protocol; on failure roll back and raise `StoreUnavailable`."""
         lay = self.layout
         first, last = plan.first_seq, plan.last_seq
         recorded_at = self._clock()
         types = [e.event.event_type for e in plan.envelopes]
         pending: list[tuple[Path, Path]] = []
+        renamed: list[tuple[Path, Path]] = []
+        line_from: int | None = None
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan, types):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
                 final = lay.part(event_type, first, last)
                 tmp = lay.tmp / _tmp_name(lay.relative(final))
-                with open(tmp, "wb") as f:
-                    pq.write_table(table, f, compression="zstd", compression_level=1,
-                                   use_dictionary=list(dictionary_columns(event_type)))
-                    f.flush()
-                    os.fsync(f.fileno())
+                sink = pa.BufferOutputStream()
+                pq.write_table(table, sink, compression="zstd", compression_level=1,
+                               use_dictionary=list(dictionary_columns(event_type)))
+                tmp.unlink(missing_ok=True)  # a dead writer's, for the same seqs
                 pending.append((tmp, final))
-            if len(pending) > 1:
-                fsync_dir(lay.tmp)
-        except BaseException:
+                durable.write_file(tmp, sink.getvalue().to_pybytes())
+            multi = len(pending) > 1
+            if multi:
+                durable.fsync_dir(lay.tmp, "tmp_dir_fsync")
+            commit = Commit(first, last, tuple(lay.relative(f) for _, f in pending))
+            line_from = self._offset
+            self._offset = append_commit(lay.manifest, commit, durable_line=multi)
+            dirs: set[Path] = set()
+            for tmp, final in pending:
+                self._make_type_dir(final.parent)
+                durable.rename(tmp, final)
+                renamed.append((tmp, final))
+                dirs.add(final.parent)
+            for d in sorted(dirs):
+                durable.fsync_dir(d)
+            return commit
+        except OSError as err:
+            rolled_back = self._roll_back(pending, renamed, line_from)
+            if rolled_back and isinstance(err, FileExistsError) and line_from is not None:
+                raise _InTheWay(str(err)) from None
+            if rolled_back and line_from is not None:
+                self._offset = line_from
+            outcome = ("nothing of it was written" if rolled_back else
+                       "it could not be rolled back: the next append finishes or drops it")
+            failure = StoreUnavailable(f"cannot write batch seq {first}..{last} to {self.root}: "
+                                       f"{_os_problem(err)}; {outcome}")
+            failure.rolled_back = rolled_back
+            raise failure from None
+
+    def _roll_back(self, pending, renamed, line_from: int | None) -> bool:
+        """Undo a failed commit; True when nothing of it is left."""
+        ok = True
+        for tmp, final in reversed(renamed):
+            try:
+                os.rename(final, tmp)
+            except OSError:
+                ok = False
+        if ok and line_from is not None:
+            try:
+                with open(self.layout.manifest, "rb+") as f:
+                    f.truncate(line_from)
+                    os.fsync(f.fileno())
+            except FileNotFoundError:
+                pass
+            except OSError:
+                ok = False
+        if ok:
             for tmp, _ in pending:
-                tmp.unlink(missing_ok=True)
-            raise
-        commit = Commit(first, last, tuple(lay.relative(f) for _, f in pending))
-        if len(pending) == 1:
-            # one file: its durable rename is the commit point (2 fsyncs in all); the intent in
-            # the lock file lets the next writer add the manifest line if we die before it does
-            self._set_intent(commit)
-            self._roll_forward(commit)
-            self._offset = append_commit(lay.manifest, commit, durable=False)
-            self._set_intent(None)
-        else:
-            # several files: the durable manifest line is the commit point, renames follow
-            self._offset = append_commit(lay.manifest, commit)
-            self._roll_forward(commit)
+                with contextlib.suppress(OSError):
+                    tmp.unlink(missing_ok=True)
+        return ok
 
-    def _set_intent(self, commit: Commit | None) -> None:
-        fd = self._lock_fd
-        assert fd is not None
-        if commit is None:
-            os.ftruncate(fd, 0)
-        else:
-            os.pwrite(fd, f"{commit.first} {commit.last} {commit.files[0]}\n".encode(), 0)
+    def _make_type_dir(self, d: Path) -> None:
+        if not d.is_dir():
+            d.mkdir(parents=True, exist_ok=True)
+            durable.fsync_dir(d.parent)
 
-    def _read_intent(self) -> Commit | None:
-        assert self._lock_fd is not None
-        data = os.pread(self._lock_fd, 4096, 0)
-        if not data.endswith(b"\n"):
-            return None
-        first, last, rel = data.decode().split(" ", 2)
-        return Commit(int(first), int(last), (rel.strip(),))
+    # ------------------------------------------------------------------ the lock
 
-    def _orphans(self, after: int) -> list[Commit]:
-        """Single-file batches whose rename is durable but whose manifest line is missing."""
-        found = []
-        for d in sorted(self.layout.events.glob("event_type=*")):
-            for entry in os.scandir(d):
-                m = PART_RE.match(entry.name)
-                if m and int(m.group(1)) > after:
-                    found.append(Commit(int(m.group(1)), int(m.group(2)),
-                                        (self.layout.relative(Path(entry.path)),)))
-        found.sort(key=lambda c: c.first)
-        return found
+    @contextlib.contextmanager
+    def _locked(self):
+        fd = self._acquire()
+        try:
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
 
-    def _roll_forward(self, commit: Commit) -> None:
-        """Move a committed batch's segments into place (idempotent; also crash recovery)."""
+    def _open_dir(self) -> int:
         lay = self.layout
+        try:
+            if not lay.tmp.is_dir():
+                lay.tmp.mkdir(parents=True, exist_ok=True)
+                durable.fsync_dir(lay.store)
+                durable.fsync_dir(lay.root)
+            lay.events.mkdir(exist_ok=True)
+            return os.open(lay.root, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError as err:
+            raise StoreUnavailable(f"cannot write to the data directory {lay.root}: "
+                                   f"{_os_problem(err)}; nothing was written") from None
+
+    def _acquire(self) -> int:
+        """flock the data directory (waiting up to the timeout), re-check it is still the one
+        at the path, write our pid into `store/lock` for whoever waits."""
+        deadline = time.monotonic() + self._lock_timeout_s
+        pause = 0.0005
+        while True:
+            if self._dir_fd is None:
+                self._dir_fd = self._open_dir()
+            fd = self._dir_fd
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise StoreBusy(
+                        f"{self.root} is locked by another writer ({self._holder()}) for more "
+                        f"than {self._lock_timeout_s:g} s; nothing was written (retry later)"
+                    ) from None
+                time.sleep(pause)
+                pause = min(pause * 2, 0.02)
+                continue
+            try:
+                same = os.stat(self.root).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            # the directory was replaced under us: lock the new one and forget the old state
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+            self._dir_fd = None
+            self._reset()
+        try:
+            lock = os.open(self.layout.lock, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                os.write(lock, f"{os.getpid()}\n".encode())
+            finally:
+                os.close(lock)
+        except OSError as err:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            raise StoreUnavailable(f"cannot write {self.layout.lock}: {_os_problem(err)}; "
+                                   "nothing was written") from None
+        return fd
+
+    def _holder(self) -> str:
+        try:
+            text = self.layout.lock.read_bytes()[:64].decode("ascii").strip()
+        except (OSError, UnicodeDecodeError):
+            text = ""
+        if text.isdigit():
+            return f"pid {int(text)}"
+        return f"pid unknown: {self.layout.lock} holds no pid"
+
+    # ------------------------------------------------------------------ recovery
+
+    def _sync(self) -> Ledger:
+        """Under the lock: recover and catch up with batches committed since the last look."""
+        lay = self.layout
+        first_look = self._ledger is None
+        if first_look:
+            self._reset()
+            self._ledger = Ledger()
+        ledger = self._ledger
+        starts: list[int] = []
+        commits, end, torn = read_commits(lay.manifest, self._offset, starts=starts)
+        if torn:  # a crash or failed write while writing the last line: never acknowledged
+            with open(lay.manifest, "rb+") as f:
+                f.truncate(end)
+                os.fsync(f.fileno())
+        if commits and not self._roll_forward(commits[-1]):
+            # a one-file batch whose segment exists nowhere: its rename never became durable,
+            # so it was never acknowledged; its line goes
+            end = starts[-1]
+            with open(lay.manifest, "rb+") as f:
+                f.truncate(end)
+                os.fsync(f.fileno())
+            commits.pop()
+        self._offset = end
+        if commits:
+            self._catch_up(commits)
+        if first_look:
+            self._adopt_orphans()
+        for leftover in os.scandir(lay.tmp):  # segments of batches that never committed
+            if leftover.is_file():
+                os.unlink(leftover.path)
+        return ledger
+
+    def _roll_forward(self, commit: Commit) -> bool:
+        """Move a committed batch's segments into place (idempotent). False for a one-file
+        batch whose segment is nowhere (see `_sync`)."""
+        lay = self.layout
+        missing = [rel for rel in commit.files
+                   if not (lay.root / rel).exists() and not (lay.tmp / _tmp_name(rel)).exists()]
+        if missing:
+            if len(commit.files) == 1:
+                return False
+            raise StoreCorrupted(
+                f"batch seq {commit.first}..{commit.last} is committed in {lay.manifest} but "
+                f"{', '.join(missing)} exists neither in place nor in {lay.tmp}")
         dirs: set[Path] = set()
         for rel in commit.files:
             final = lay.root / rel
             if final.exists():
                 continue
-            tmp = lay.tmp / _tmp_name(rel)
-            if not tmp.exists():
-                raise StoreCorrupted(
-                    f"batch seq {commit.first}..{commit.last} is committed in {lay.manifest} "
-                    f"but neither {final} nor its temporary file {tmp} exists"
-                )
-            if not final.parent.exists():
-                final.parent.mkdir(parents=True)
-                fsync_dir(final.parent.parent)
-            os.rename(tmp, final)
+            self._make_type_dir(final.parent)
+            durable.rename(lay.tmp / _tmp_name(rel), final)
             dirs.add(final.parent)
-        for d in dirs:
-            fsync_dir(d)
+        for d in sorted(dirs):
+            durable.fsync_dir(d)
+        return True
 
-    def _locked(self):
-        store = self
+    def _adopt_orphans(self) -> None:
+        """Segments past the manifest (a power loss kept their rename, not their line): adopt
+        whole valid batches in seq order, quarantine everything else."""
+        ledger = self._ledger
+        assert ledger is not None
+        groups: dict[tuple[int, int], list[Path]] = defaultdict(list)
+        for d in sorted(self.layout.events.glob("event_type=*")):
+            for entry in os.scandir(d):
+                m = PART_RE.match(entry.name)
+                if m and int(m.group(1)) > ledger.head:
+                    groups[(int(m.group(1)), int(m.group(2)))].append(Path(entry.path))
+        for (first, last), paths in sorted(groups.items()):
+            why = None if first == ledger.head + 1 else f"starts at seq {first}, after {ledger.head}"
+            why = why or self._orphan_problem(first, last, paths)
+            if why is not None:
+                self._quarantine(paths, why)
+                continue
+            commit = Commit(first, last, tuple(self.layout.relative(p) for p in sorted(paths)))
+            self._offset = append_commit(self.layout.manifest, commit)
+            self._catch_up([commit])
 
-        class _Lock:
-            def __enter__(self):
-                fd = store._open_lock()
-                fcntl.flock(fd, fcntl.LOCK_EX)
+    def _orphan_problem(self, first: int, last: int, paths: list[Path]) -> str | None:
+        """Why these files are not one whole batch the log may take (None: they are)."""
+        ledger = self._ledger
+        assert ledger is not None
+        frames = []
+        for p in paths:
+            t = p.parent.name.removeprefix("event_type=")
+            if t not in EVENT_TYPES:
+                return f"{p}: unknown event type {t!r}"
+            try:
+                tbl = pq.read_table(p, schema=schema_for(t), columns=_ENV_COLS + ["event_type"])
+            except (OSError, pa.ArrowException) as err:
+                return f"{p}: unreadable or not the schema of {t} ({err})"
+            frames.append(pl.from_arrow(tbl))
+        df = pl.concat(frames).sort("seq")
+        if df["seq"].to_list() != list(range(first, last + 1)):
+            return f"seqs are not exactly {first}..{last} (some file of the batch is missing?)"
+        if df["event_id"].n_unique() != df.height or any(self._is_duplicate(df["event_id"].to_list())):
+            return "an event id is already in the log"
+        for (stream,), g in df.group_by(["stream_id"]):
+            v = g.sort("seq")["stream_version"].to_list()
+            start = ledger.versions.get(stream, 0) + 1
+            if v != list(range(start, start + len(v))):
+                return f"stream {stream!r}: versions {v[:3]}... do not continue from {start - 1}"
+        return None
 
-            def __exit__(self, *exc):
-                fcntl.flock(store._lock_fd, fcntl.LOCK_UN)
-
-        return _Lock()
-
-    def _open_lock(self) -> int:
-        if self._lock_fd is None:
-            lay = self.layout
-            if not lay.tmp.exists():
-                lay.tmp.mkdir(parents=True, exist_ok=True)
-                fsync_dir(lay.store)
-                fsync_dir(lay.root)
-            lay.events.mkdir(exist_ok=True)
-            self._lock_fd = os.open(lay.lock, os.O_RDWR | os.O_CREAT, 0o644)
-        return self._lock_fd
-
-    def _sync(self) -> Ledger:
-        """Under the lock: recover and catch up with batches committed since the last look."""
-        lay = self.layout
-        ledger_is_new = self._ledger is None
-        if self._ledger is None:
-            self._ledger = Ledger()
-            self._offset = 0
-        first_look = self._offset == 0 and ledger_is_new
-        commits, end, torn = read_commits(lay.manifest, self._offset)
-        if torn:  # a crash while writing the last line: that batch never committed
-            os.truncate(lay.manifest, end)
-            with open(lay.manifest, "rb+") as f:
-                os.fsync(f.fileno())
-        last = commits[-1].last if commits else self._ledger.head
-        intent = self._read_intent()
-        if first_look or intent is not None:
-            # a single-file batch is committed once renamed; add the line its writer did not
-            # get to write (killed: the intent says which; power loss: the scan on open finds it)
-            if commits:
-                self._roll_forward(commits[-1])
-            for orphan in self._orphans(last):
-                if orphan.first != last + 1:
-                    raise StoreCorrupted(f"{orphan.files[0]}: starts at seq {orphan.first}, after seq {last}")
-                end = append_commit(lay.manifest, orphan)
-                commits.append(orphan)
-                last = orphan.last
-            self._set_intent(None)
-        if commits:
-            self._roll_forward(commits[-1])
-            self._catch_up(commits)
-        self._offset = end
-        for leftover in os.scandir(lay.tmp):  # segments of batches that never committed
-            os.unlink(leftover.path)
-        return self._ledger
+    def _quarantine(self, paths: list[Path], why: str) -> None:
+        q = self.layout.store / "quarantine"
+        q.mkdir(exist_ok=True)
+        for p in paths:
+            os.rename(p, q / f"{_tmp_name(self.layout.relative(p))}.{time.time_ns()}")
+        with open(q / "README.txt", "a", encoding="utf-8") as f:
+            f.write(f"{', '.join(p.name for p in paths)}: {why}\n")
+        durable.fsync_dir(q)
+        for d in {p.parent for p in paths}:
+            durable.fsync_dir(d)
 
     def _catch_up(self, commits: list[Commit]) -> None:
         ledger = self._ledger
@@ -312,14 +504,15 @@ class Store:
                 raise StoreCorrupted(
                     f"{self.layout.manifest}: batch {c.first}..{c.last} follows seq {ledger.head}")
             for rel in c.files:
-                files[rel.split("/")[1].removeprefix("event_type=")].append(str(self.root / rel))
+                files[_type_of(rel)].append(str(self.root / rel))
             ledger.head = c.last
+        self._commits.add(commits)
         ref_rows = []
         for event_type, paths in files.items():
             extra = ReferenceIndex.fields_needed(event_type)
             t = ds.dataset(paths, format="parquet").to_table(columns=_ENV_COLS + list(extra))
             df = pl.from_arrow(t)
-            self._ids.add(hash_ids(df["event_id"]))
+            self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
             top = df.group_by("stream_id").agg(pl.col("stream_version").max())
             for s, v in top.iter_rows():
                 if v > ledger.versions.get(s, 0):
@@ -331,14 +524,16 @@ class Store:
         ledger.refs.add_rows((t, r) for _, t, r in ref_rows)
 
     def _is_duplicate(self, ids: list[str]) -> list[bool]:
-        """Which ids the log holds (a hash hit confirmed against the files). Keeps the batch's
-        hashes in `_batch_hashes` for the id set once the batch is committed."""
+        """Which ids the log holds: a hash hit confirmed against only the segments that hold
+        the hit seqs. Keeps the batch's hashes in `_batch_hashes` for the id set once the
+        batch is committed."""
         hashes = self._batch_hashes = hash_ids(ids)
         mask = self._ids.maybe_contains(hashes)
         if not mask.any():
             return [False] * len(ids)
         candidates = [i for i, m in zip(ids, mask, strict=True) if m]
-        paths = [str(p) for p in self.files()]
+        rels = self._commits.files_holding(self._ids.seqs_of(hashes[mask]).tolist())
+        paths = [str(self.root / r) for r in rels]
         t = ds.dataset(paths, format="parquet", schema=pa.schema([("event_id", pa.string())])).to_table(
             columns=["event_id"], filter=pc.field("event_id").isin(candidates)
         ) if paths else pa.table({"event_id": pa.array([], pa.string())})
@@ -432,9 +627,9 @@ class Store:
         return iter(self.read(as_of=as_of))
 
     def close(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        if self._dir_fd is not None:
+            os.close(self._dir_fd)
+            self._dir_fd = None
 
     def __enter__(self) -> Store:
         return self
@@ -443,7 +638,8 @@ class Store:
         self.close()
 
     def __del__(self) -> None:
-        fd = getattr(self, "_lock_fd", None)
+        fd = getattr(self, "_dir_fd", None)
         if fd is not None:
-            os.close(fd)
+            with contextlib.suppress(OSError):
+                os.close(fd)
 

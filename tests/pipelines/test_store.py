@@ -287,13 +287,12 @@ def _rename_without_manifest_line(tmp_path, eid, seq):
     return lay.relative(final)
 
 
-def test_a_renamed_segment_without_its_manifest_line_is_recovered_from_the_intent(tmp_path):
+def test_a_long_lived_store_never_overwrites_a_segment_past_the_manifest(tmp_path):
     s = Store(tmp_path)
     s.append([answer("a1")])
-    rel = _rename_without_manifest_line(tmp_path, "a2", 2)
-    (tmp_path / "store" / "lock").write_text(f"2 2 {rel}\n")  # the dead writer's intent
+    _rename_without_manifest_line(tmp_path, "a2", 2)  # where this store's next segment goes
     assert s.head() == 1  # readers: not visible until its line exists
-    r = s.append([answer("a3")])  # the same (long-lived) store notices the intent
+    r = s.append([answer("a3")])  # the link into place fails; the store re-reads and adopts it
     assert r.first_seq == 3
     assert [x.event_id for x in s.read()] == ["a1", "a2", "a3"]
     assert [x.stream_version for x in s.read()] == [1, 2, 3]

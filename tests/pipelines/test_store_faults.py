@@ -1,0 +1,376 @@
+"""Torn commits, injected faults at every commit step, recovery, and the lock (issue 12)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import resource
+import subprocess
+import sys
+import threading
+import time
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from pbd_model.events import ActorKind, Envelope, example_event
+from pipelines.store import Store, StoreCorrupted, connect
+from pipelines.store import durable
+from pipelines.store.arrow import table_for
+from pipelines.store.errors import StoreBusy, StoreUnavailable
+from pipelines.store.layout import Layout
+
+T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
+
+
+def answer(eid: str, worker: str = "w-1", i: int = 0) -> Envelope:
+    ev = example_event("QuestionnaireAnswered", worker_id=worker, value=float(i % 100), study_id=None)
+    return Envelope(ev, eid, T0 + timedelta(seconds=i), ActorKind.CROWD_WORKER, worker)
+
+
+def study(eid: str) -> Envelope:
+    return Envelope(example_event("StudyDefined", study_id=f"study-{eid}"), eid, T0,
+                    ActorKind.SYSTEM, "test")
+
+
+def batch(tag: str, n: int, multi: bool) -> list[Envelope]:
+    out = [answer(f"{tag}-{i}", i=i) for i in range(n)]
+    if multi:  # two event types: two segments, the manifest line is the commit point
+        out.append(study(f"{tag}-s"))
+    return out
+
+
+def snapshot(root: Path) -> dict[str, bytes]:
+    """Every file under the data dir except the lock (pid), with its content."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "lock"}
+
+
+def check(root: Path, expected_ids: list[str]) -> None:
+    """The log holds exactly `expected_ids`, in order, seq 1..n, every file readable."""
+    with Store(root) as s:
+        recs = s.read()
+    assert [r.event_id for r in recs] == expected_ids
+    assert [r.seq for r in recs] == list(range(1, len(recs) + 1))
+    for p in (root / "events").rglob("*.parquet"):
+        pq.read_table(p)
+    assert connect(root).execute("SELECT count(*), count(DISTINCT event_id) FROM events").fetchall() \
+        == [(len(expected_ids), len(expected_ids))]
+
+
+@pytest.fixture(autouse=True)
+def _no_faults_after():
+    yield
+    durable.inject()
+
+
+class Fault:
+    """Fail the n-th call of `step` (ENOSPC, or a short write then EFBIG as under ulimit -f)."""
+
+    def __init__(self, step: str, kind: str = "enospc", nth: int = 1, rollback_fails: bool = False):
+        self.step, self.kind, self.nth, self.rollback_fails = step, kind, nth, rollback_fails
+        self.seen = 0
+        self.fired = False
+        self._armed_write = False
+
+    def hook(self, name: str) -> None:
+        if name != self.step or self.fired:
+            return
+        self.seen += 1
+        if self.seen < self.nth:
+            return
+        self.fired = True
+        if self.kind == "short" and name.endswith("_write"):
+            self._armed_write = True
+            return
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def write(self, fd: int, view: memoryview) -> int:
+        if self._armed_write:
+            if len(view) > 1 and not getattr(self, "_cut", False):
+                self._cut = True
+                return os.write(fd, view[: len(view) // 2])  # a short write ...
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))  # ... then the limit
+        return os.write(fd, view)
+
+    def install(self) -> None:
+        durable.inject(self.hook, self.write)
+
+
+STEPS_SINGLE = [s for s in durable.STEPS if s not in ("tmp_dir_fsync", "manifest_fsync")]
+
+
+@pytest.mark.parametrize("multi", [False, True], ids=["one-file", "multi-file"])
+@pytest.mark.parametrize("step", durable.STEPS)
+@pytest.mark.parametrize("kind", ["enospc", "short"])
+def test_a_fault_at_any_commit_step_writes_nothing_and_the_retry_commits_once(
+        tmp_path, multi, step, kind):
+    if kind == "short" and not step.endswith("_write"):
+        pytest.skip("short writes happen in write steps only")
+    if not multi and step not in STEPS_SINGLE:
+        pytest.skip("a one-file batch has no such step")
+    root = tmp_path / "d"
+    first = batch("a", 3, multi)
+    s = Store(root)
+    s.append(first)
+    before = snapshot(root)
+    second = batch("b", 4, multi)
+    fault = Fault(step, kind)
+    fault.install()
+    with pytest.raises(StoreUnavailable, match="nothing of it was written"):
+        s.append(second)
+    durable.inject()
+    assert fault.fired
+    assert snapshot(root) == before  # no byte of the failed batch anywhere, manifest included
+    assert Store(root).head() == len(first)
+    # the same (long-lived) store and a new one both go on; the retry commits each id once
+    r = s.append(second)
+    assert (r.first_seq, r.last_seq) == (len(first) + 1, len(first) + len(second))
+    assert Store(root).append(second).appended == 0
+    s.close()
+    check(root, [e.event_id for e in first + second])
+
+
+@pytest.mark.parametrize("step", ["manifest_fsync", "rename", "dir_fsync"])
+def test_a_fault_whose_roll_back_also_fails_leaves_all_or_nothing_for_the_next_writer(
+        tmp_path, step, monkeypatch):
+    root = tmp_path / "d"
+    s = Store(root)
+    s.append(batch("a", 2, True))
+    fault = Fault(step)
+    fault.install()
+    real_rename, real_open = os.rename, open
+
+    def failing_rename(a, b):
+        raise OSError(errno.EIO, "rollback rename fails")
+
+    monkeypatch.setattr(os, "rename", failing_rename)
+    import builtins
+
+    def failing_open(path, mode="r", *a, **k):
+        if str(path).endswith("manifest.log") and "+" in mode:
+            raise OSError(errno.EIO, "rollback truncate fails")
+        return real_open(path, mode, *a, **k)
+
+    monkeypatch.setattr(builtins, "open", failing_open)
+    second = batch("b", 3, True)
+    with pytest.raises(StoreUnavailable, match="next append finishes or drops it"):
+        s.append(second)
+    monkeypatch.undo()
+    durable.inject()
+    # a reader sees the first batch, and the second whole or not at all
+    seen = [r.event_id for r in Store(root).read()]
+    ids1, ids2 = [e.event_id for e in batch("a", 2, True)], [e.event_id for e in second]
+    assert seen in (ids1, ids1 + ids2)
+    Store(root).append(second)  # recovery, then the retry adds only what is missing
+    s.append([answer("c-1")])
+    check(root, ids1 + ids2 + ["c-1"])
+    assert real_rename is os.rename
+
+
+def test_a_short_write_under_a_file_size_limit_is_never_acknowledged(tmp_path):
+    """The issue's `ulimit -f 48` run: the manifest hits the limit mid-line."""
+    root = tmp_path / "d"
+    src = tmp_path / "in.jsonl"
+    import json
+
+    from pbd_model.events import record_of
+    from pbd_model.events.envelope import RecordedEvent
+
+    lines = []
+    for i in range(300):
+        env = answer(f"e-{i}", worker=f"w-{i % 3}", i=i)
+        d = record_of(RecordedEvent(1, env.event_id, env.stream_id, 1, env.occurred_at,
+                                    env.occurred_at, env.actor_kind, env.actor_id, 1, env.event))
+        lines.append(json.dumps({k: v for k, v in d.items()
+                                 if k not in ("seq", "stream_version", "recorded_at")}))
+    src.write_text("\n".join(lines) + "\n")
+    with Store(root) as s:
+        s.append([answer(f"pre-{i}") for i in range(1)])
+        for i in range(150):
+            s.append([answer(f"pad-{i}", i=i)])
+    limit = (root / "store" / "manifest.log").stat().st_size + 2000
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    cmd = [sys.executable, "-m", "pbd.cli", "events", "append", "--data", str(root),
+           "--batch", "10", str(src)]
+    out = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=cap, cwd=Path.cwd(),
+                         timeout=300)
+    assert out.returncode == 1, out.stderr
+    assert "Traceback" not in out.stderr and "nothing of it was written" in out.stderr
+    acked = [tuple(map(int, line.split()[1:])) for line in out.stdout.splitlines()
+             if line.startswith("committed")]
+    assert acked  # some batches fitted under the limit
+    with Store(root) as s:
+        seqs = {r.seq for r in s.read()}
+    assert all(q in seqs for a, b in acked for q in range(a, b + 1))  # every ack readable
+    # without the limit, re-appending the whole file adds each id exactly once
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=Path.cwd(), timeout=300)
+    assert out.returncode == 0, out.stderr
+    ids = ["pre-0"] + [f"pad-{i}" for i in range(150)] + [f"e-{i}" for i in range(300)]
+    check(root, ids)
+
+
+def _orphan(root: Path, event_type: str, envelopes, first: int, last: int, seqs, versions):
+    lay = Layout(root)
+    final = lay.part(event_type, first, last)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table_for(event_type, envelopes, seqs, versions, T0), final)
+    return final
+
+
+def test_a_torn_multi_file_batch_is_adopted_whole_or_quarantined(tmp_path):
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+    # a two-file batch 2..3 whose files are in place but whose line was lost (power loss)
+    _orphan(root, "QuestionnaireAnswered", [answer("a2")], 2, 3, [2], [2])
+    _orphan(root, "StudyDefined", [study("s3")], 2, 3, [3], [1])
+    with Store(root) as s:
+        assert s.append([answer("a4")]).first_seq == 4
+    check(root, ["a1", "a2", "s3", "a4"])
+    # the same with one of its two files missing: never half a batch; the ids stay appendable
+    root2 = tmp_path / "d2"
+    with Store(root2) as s:
+        s.append([answer("a1")])
+    _orphan(root2, "QuestionnaireAnswered", [answer("a2")], 2, 3, [2], [2])
+    with Store(root2) as s:
+        assert s.append([answer("a2"), study("s3")]).first_seq == 2
+    check(root2, ["a1", "a2", "s3"])
+    assert "seqs are not exactly 2..3" in (root2 / "store" / "quarantine" / "README.txt").read_text()
+
+
+def test_an_orphan_holding_an_id_already_in_the_log_is_never_adopted(tmp_path):
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1"), answer("a2")])
+    _orphan(root, "QuestionnaireAnswered", [answer("a1")], 3, 3, [3], [3])  # a1 again
+    with Store(root) as s:
+        s.append([answer("a3")])
+    check(root, ["a1", "a2", "a3"])
+    assert "already in the log" in (root / "store" / "quarantine" / "README.txt").read_text()
+
+
+def test_a_damaged_manifest_is_reported_and_never_truncated(tmp_path):
+    root = tmp_path / "d"
+    with Store(root) as s:
+        for i in range(3):
+            s.append([answer(f"a{i}")])
+    m = root / "store" / "manifest.log"
+    data = bytearray(m.read_bytes())
+    data[5] ^= 0xFF  # the first line's json, with two good lines after it
+    m.write_bytes(bytes(data))
+    with Store(root) as s, pytest.raises(StoreCorrupted, match="restore the file"):
+        s.append([answer("x")])
+    assert m.read_bytes() == bytes(data)
+
+
+def test_a_second_writer_waits_then_names_the_holder(tmp_path):
+    root = tmp_path / "d"
+    holder = Store(root)
+    holder.append([answer("a1")])
+    started = threading.Event()
+    release = threading.Event()
+
+    def hold():
+        with holder._mutex, holder._locked():
+            started.set()
+            release.wait(10)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    started.wait(5)
+    waiting = Store(root, lock_timeout_s=0.3)
+    t0 = time.monotonic()
+    with pytest.raises(StoreBusy, match=rf"locked by another writer \(pid {os.getpid()}\)"):
+        waiting.append([answer("a2")])
+    assert time.monotonic() - t0 >= 0.3
+    release.set()
+    t.join()
+    assert waiting.append([answer("a2")]).first_seq == 2
+
+
+def test_garbage_in_the_lock_file_changes_nothing(tmp_path):
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+    (root / "store" / "lock").write_bytes(b"\xff\x00garbage 1 2 x\n" * 100)
+    with Store(root) as s:
+        assert s.append([answer("a2")]).first_seq == 2
+    check(root, ["a1", "a2"])
+
+
+def _writer(root: str, tag: str, n: int) -> None:
+    with Store(root) as s:
+        for i in range(n):
+            s.append([answer(f"{tag}-{i}-{k}", worker=f"w-{tag}", i=k) for k in range(5)]
+                     + ([study(f"{tag}-{i}-s")] if i % 3 == 0 else []))
+
+
+def test_deleting_the_lock_file_under_live_writers_loses_and_duplicates_nothing(tmp_path):
+    import multiprocessing as mp
+
+    root = tmp_path / "d"
+    Store(root).append([answer("first")])
+    ctx = mp.get_context("forkserver")
+    procs = [ctx.Process(target=_writer, args=(str(root), f"p{p}", 30)) for p in range(3)]
+    for p in procs:
+        p.start()
+    deleted = 0
+    while any(p.is_alive() for p in procs):
+        for name in ("lock", "tmp"):  # what an operator "cleaning a stale lock" removes
+            target = root / "store" / name
+            if name == "lock" and target.exists():
+                target.unlink(missing_ok=True)
+                deleted += 1
+        time.sleep(0.002)
+    assert [p.exitcode for p in procs] == [0, 0, 0]
+    assert deleted > 0
+    expected = {"first"} | {f"p{p}-{i}-{k}" for p in range(3) for i in range(30) for k in range(5)} \
+        | {f"p{p}-{i}-s" for p in range(3) for i in range(0, 30, 3)}
+    with Store(root) as s:
+        recs = s.read()
+    assert len(recs) == len(expected) and {r.event_id for r in recs} == expected
+    assert [r.seq for r in recs] == list(range(1, len(expected) + 1))
+    for stream in {r.stream_id for r in recs}:
+        v = [r.stream_version for r in recs if r.stream_id == stream]
+        assert v == list(range(1, len(v) + 1))
+
+
+@pytest.mark.parametrize("fresh", [True, False], ids=["new-directory", "existing-log"])
+def test_a_read_only_data_directory_is_a_one_line_error_with_exit_1(tmp_path, monkeypatch, capsys,
+                                                                     fresh):
+    """EROFS from every call that creates or writes (we run as root, so chmod cannot show it)."""
+    from pbd.cli import main
+
+    root = tmp_path / "d"
+    if not fresh:
+        Store(root).append([answer("a1")])
+    before = snapshot(root) if root.exists() else {}
+    real_open, real_mkdir = os.open, os.mkdir
+
+    def ro_open(path, flags, *a, **k):
+        if flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT) and str(path).startswith(str(root)):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_open(path, flags, *a, **k)
+
+    def ro_mkdir(path, *a, **k):
+        if str(path).startswith(str(root)):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_mkdir(path, *a, **k)
+
+    monkeypatch.setattr(os, "open", ro_open)
+    monkeypatch.setattr(os, "mkdir", ro_mkdir)
+    src = tmp_path / "in.jsonl"
+    src.write_text('{"event_type": "StudyDefined", "event_id": "x", "occurred_at": '
+                   '"2014-02-28T13:46:06Z", "actor_kind": "system", "actor_id": "t", '
+                   '"study_id": "s", "name": "n", "robot": "pr2", "source": "t", "simulated": true}\n')
+    assert main(["events", "append", "--data", str(root), str(src)]) == 1
+    err = capsys.readouterr().err
+    assert "Read-only file system" in err and "Traceback" not in err and len(err.splitlines()) == 1
+    monkeypatch.undo()
+    assert (snapshot(root) if root.exists() else {}) == before
