@@ -102,15 +102,14 @@ class Fault:
 STEPS_SINGLE = [s for s in durable.STEPS if s not in ("tmp_dir_fsync", "manifest_fsync")]
 
 
-@pytest.mark.parametrize("multi", [False, True], ids=["one-file", "multi-file"])
-@pytest.mark.parametrize("step", durable.STEPS)
-@pytest.mark.parametrize("kind", ["enospc", "short"])
+FAULTS = [pytest.param(multi, step, kind, id=f"{'multi' if multi else 'one'}-file-{step}-{kind}")
+          for multi in (False, True) for step in (durable.STEPS if multi else STEPS_SINGLE)
+          for kind in (("enospc", "short") if step.endswith("_write") else ("enospc",))]
+
+
+@pytest.mark.parametrize("multi, step, kind", FAULTS)
 def test_a_fault_at_any_commit_step_writes_nothing_and_the_retry_commits_once(
         tmp_path, multi, step, kind):
-    if kind == "short" and not step.endswith("_write"):
-        pytest.skip("short writes happen in write steps only")
-    if not multi and step not in STEPS_SINGLE:
-        pytest.skip("a one-file batch has no such step")
     root = tmp_path / "d"
     first = batch("a", 3, multi)
     s = Store(root)
