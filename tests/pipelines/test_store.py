@@ -307,3 +307,27 @@ def test_a_new_store_finds_renamed_segments_missing_from_the_manifest(tmp_path):
         assert tuple(s.append([answer("a3")])) == (3, 3)
         assert s.append([answer("a2")]).duplicates == ("a2",)
         assert s.head() == 3
+
+
+def test_re_appending_a_committed_file_reads_only_the_segments_holding_its_ids(tmp_path, monkeypatch):
+    """Issue 12: each duplicate batch used to rescan every segment (50.6 s vs 4.8 s)."""
+    import pipelines.store.log as log
+
+    batches = [[answer(f"e-{b}-{i}", worker=f"w-{i % 7}") for i in range(200)] for b in range(30)]
+    with Store(tmp_path) as s:
+        for b in batches:
+            s.append(b)
+    read: list[int] = []
+    real = log.ds.dataset
+
+    def counting(paths, *a, **k):
+        read.append(len(paths) if isinstance(paths, list) else 1)
+        return real(paths, *a, **k)
+
+    with Store(tmp_path) as s:
+        s.append([])  # the catch-up reads every segment once
+        monkeypatch.setattr(log.ds, "dataset", counting)
+        for b in batches:
+            assert s.append(b).duplicates == tuple(e.event_id for e in b)
+        assert s.append([answer("new"), *batches[3][:5]]).first_seq == 30 * 200 + 1
+    assert max(read) == 1 and len(read) == 31  # one segment per duplicate batch
