@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_log", "concurrent_appends", "crash_trials", "register"]
+__all__ = ["check_log", "concurrent_appends", "crash_trials", "fault_trials", "recovery_bench",
+           "register"]
 
 _T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
 
@@ -66,14 +67,10 @@ def _study(eid: str, i: int):
     )
 
 
-def _crash_child(root: str, tag: str, seed: int, conn) -> None:
-    """Append forever, sending (first, last) after each append returns (= acknowledged)."""
-    from pipelines.store import Store
-
+def _crash_batches(tag: str, seed: int):
+    """The batches a crash child appends, in order: 1..50 events, every 7th a StudyDefined
+    (so most batches span two files), deterministic in (tag, seed) so a retry can rebuild one."""
     rng = np.random.default_rng(seed)
-    store = Store(root)
-    store.append([])  # recover and catch up before the kill window opens
-    conn.send(("ready", 0))
     n = 0
     while True:
         size = int(rng.integers(1, 51))
@@ -82,6 +79,27 @@ def _crash_child(root: str, tag: str, seed: int, conn) -> None:
             n += 1
             eid = f"{tag}-{n}"
             batch.append(_study(eid, n) if n % 7 == 0 else _answer(f"w-{tag}", eid, n))
+        yield batch
+
+
+def _crash_child(root: str, tag: str, seed: int, retry, conn) -> None:
+    """Append forever, sending (first, last) after each append returns (= acknowledged).
+
+    `retry` = (tag, seed, k): first re-append batch k of that earlier child, the one its kill
+    interrupted (a client retrying an unacknowledged append: its ids must not go in twice)."""
+    import itertools
+
+    from pipelines.store import Store
+
+    store = Store(root)
+    if retry is not None:
+        r_tag, r_seed, k = retry
+        res = store.append(next(itertools.islice(_crash_batches(r_tag, r_seed), k, None)))
+        if res.appended:
+            conn.send((res.first_seq, res.last_seq))
+    store.append([])  # recover and catch up before the kill window opens
+    conn.send(("ready", 0))
+    for batch in _crash_batches(tag, seed):
         first, last = store.append(batch)
         conn.send((first, last))
 
@@ -109,9 +127,11 @@ def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]])
     store.close()
     con = duckdb.connect()
     glob = str(root / "events" / "**" / "*.parquet").replace("'", "''")
-    seqs = np.sort(np.asarray(con.execute(
-        f"SELECT seq FROM read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
-    ).fetchnumpy()["seq"]))
+    cols = con.execute(
+        f"SELECT seq, event_id FROM read_parquet('{glob}', hive_partitioning = true, "
+        "union_by_name = true)").fetchnumpy()
+    seqs = np.sort(np.asarray(cols["seq"]))
+    n_ids = len(set(cols["event_id"].tolist()))
     con.close()
     present = set(seqs.tolist())
     lost = sum(1 for a, b in acknowledged for s in range(a, b + 1) if s not in present)
@@ -120,45 +140,71 @@ def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]])
     duplicates = int(seqs.size - np.unique(seqs).size)
     return {"acknowledged_events": sum(b - a + 1 for a, b in acknowledged), "lost": lost,
             "unreadable_files": unreadable, "gaps": gaps, "duplicate_seqs": duplicates,
+            "duplicate_event_ids": int(seqs.size - n_ids),
             "head": head, "append_after_crash_ok": extra.appended == 1}
 
 
 def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
-                 max_delay_s: float = 0.15) -> dict:
-    """Run `trials` SIGKILL trials against one data directory and check the log afterwards."""
+                 max_delay_s: float = 0.15, per_dir: int = 100) -> dict:
+    """Run `trials` SIGKILL trials and check the log afterwards (a fresh data directory under
+    `root` every `per_dir` trials, so a trial costs the same whatever `trials` is).
+
+    Each trial starts a child that first retries the batch the previous kill interrupted, then
+    appends in a loop; the kill lands at a random instant (up to `max_delay_s`) after its first
+    acknowledged append."""
+    root = Path(root)
     ctx = _ctx()
     rng = np.random.default_rng(seed)
-    acknowledged: list[tuple[int, int]] = []
+    totals: dict = {}
     states = {"killed_mid_commit": 0, "killed_with_temporaries": 0, "killed_with_torn_manifest": 0}
-    for t in range(trials):
-        parent, child = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_crash_child, args=(str(root), f"t{seed}-{t}", seed * 100003 + t, child))
-        proc.start()
-        child.close()
-        if not parent.poll(60):
-            proc.kill()
-            raise RuntimeError("crash child did not start")
-        parent.recv()
-        # the kill lands at a random instant after the first acknowledged append (on a loaded
-        # machine a fixed delay from the start could end every trial before any commit)
-        if parent.poll(60):
-            acknowledged.append(parent.recv())
-        time.sleep(float(rng.uniform(0, max_delay_s)))
-        proc.kill()  # SIGKILL
-        proc.join()
-        _note_crash_state(Path(root), states)
-        while True:
-            try:
+    for block in range(0, trials, per_dir):
+        d = root / f"block-{block // per_dir:04d}"
+        d.mkdir(parents=True, exist_ok=True)
+        acknowledged: list[tuple[int, int]] = []
+        retry = None
+        for t in range(block, min(trials, block + per_dir)):
+            tag, child_seed = f"t{seed}-{t}", seed * 100003 + t
+            parent, child = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_crash_child, args=(str(d), tag, child_seed, retry, child))
+            proc.start()
+            child.close()
+            acked_batches = 0
+            while True:  # the retry's ack (if any), then ready
+                if not parent.poll(120):
+                    proc.kill()
+                    raise RuntimeError("crash child did not start")
                 msg = parent.recv()
-            except (EOFError, OSError):
-                break
-            if msg[0] != "ready":
+                if msg[0] == "ready":
+                    break
                 acknowledged.append(msg)
-        parent.close()
-    result = check_log(root, acknowledged)
-    result["trials"] = trials
-    result.update(states)
-    return result
+            # the kill lands at a random instant after the first acknowledged append (on a
+            # loaded machine a fixed delay from the start could end every trial before any commit)
+            if parent.poll(60):
+                acknowledged.append(parent.recv())
+                acked_batches += 1
+            time.sleep(float(rng.uniform(0, max_delay_s)))
+            proc.kill()  # SIGKILL
+            proc.join()
+            _note_crash_state(d, states)
+            while True:
+                try:
+                    msg = parent.recv()
+                except (EOFError, OSError):
+                    break
+                acknowledged.append(msg)
+                acked_batches += 1
+            parent.close()
+            retry = (tag, child_seed, acked_batches)
+        result = check_log(d, acknowledged)
+        for k, v in result.items():
+            if k == "append_after_crash_ok":
+                totals[k] = totals.get(k, True) and v
+            elif k != "head":
+                totals[k] = totals.get(k, 0) + v
+        shutil.rmtree(d, ignore_errors=True)
+    totals["trials"] = trials
+    totals.update(states)
+    return totals
 
 
 def _note_crash_state(root: Path, states: dict) -> None:
@@ -174,6 +220,165 @@ def _note_crash_state(root: Path, states: dict) -> None:
         states["killed_with_temporaries"] += 1
     if read_commits(lay.manifest)[2]:
         states["killed_with_torn_manifest"] += 1
+
+
+class _Fault:
+    """Fail one commit step once: ENOSPC, or (write steps) a short write then EFBIG."""
+
+    def __init__(self, step: str, kind: str):
+        self.step, self.kind, self.fired, self.cut = step, kind, False, False
+
+    def hook(self, name: str) -> None:
+        if name == self.step and not self.fired:
+            self.fired = True
+            if self.kind == "enospc":
+                import errno
+
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def write(self, fd: int, view) -> int:
+        if self.fired and self.kind == "short":
+            if not self.cut and len(view) > 1:
+                self.cut = True
+                return os.write(fd, view[: len(view) // 2])
+            import errno
+
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+        return os.write(fd, view)
+
+
+def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
+    """Inject ENOSPC and short writes at every step of a commit, for one-file and two-file
+    batches, `rounds` times each: the append must fail with StoreUnavailable, leave every file
+    as it was, and its retry must commit each event once."""
+    from pipelines.store import Store
+    from pipelines.store import durable
+    from pipelines.store.errors import StoreUnavailable
+
+    root = Path(root)
+    cases = [(multi, step, kind) for multi in (False, True) for step in durable.STEPS
+             for kind in ("enospc", "short")
+             if (kind == "enospc" or step.endswith("_write"))
+             and (multi or step not in ("tmp_dir_fsync", "manifest_fsync"))]
+    out = {"fault_trials": 0, "fault_not_refused": 0, "fault_changed_files": 0,
+           "fault_lost": 0, "fault_duplicates": 0}
+    store = Store(root)
+    n = 0
+    expected: list[str] = []
+    for r in range(rounds):
+        for multi, step, kind in cases:
+            n += 1
+            batch = [_answer("w-fault", f"f{n}-{i}", i) for i in range(1 + n % 20)]
+            if multi:
+                batch.append(_study(f"f{n}-s", n))
+            before = _snapshot(root)
+            fault = _Fault(step, kind)
+            durable.inject(fault.hook, fault.write)
+            try:
+                store.append(batch)
+                out["fault_not_refused"] += 1
+            except StoreUnavailable:
+                pass
+            finally:
+                durable.inject()
+            out["fault_trials"] += 1
+            if _snapshot(root) != before:
+                out["fault_changed_files"] += 1
+            retry = Store(root) if r % 2 else store  # a new writer, or the same long-lived one
+            retry.append(batch)  # commits the batch, each event once
+            if retry is not store:
+                retry.close()
+            expected += [e.event_id for e in batch]
+    store.close()
+    with Store(root) as s:
+        ids = [rec.event_id for rec in s.read()]
+    out["fault_lost"] = len(set(expected) - set(ids)) + len(set(ids) - set(expected))
+    out["fault_duplicates"] = len(ids) - len(set(ids))
+    return out
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "lock"}
+
+
+def _crash_at_child(root: str, step: str, n: int, conn) -> None:
+    """Append the recovery bench's batch and die (os._exit: no clean-up, like SIGKILL) just
+    before `step`."""
+    from pipelines.store import Store
+    from pipelines.store import durable
+
+    batch = _recovery_batch(n)
+    store = Store(root)
+    store.append([])
+
+    def die(name: str) -> None:
+        if name == step:
+            os._exit(9)
+
+    conn.send("ready")
+    durable.inject(die)
+    store.append(batch)
+    conn.send("no crash")
+
+
+def _recovery_batch(n: int) -> list:
+    out = [_answer(f"w-{i % 50}", f"r-{i}", i) for i in range(n)]
+    return out + [_study(f"r-s{k}", k) for k in range(max(1, n // 100))]
+
+
+def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 20) -> dict:
+    """Recovery after a crash at each commit step vs a first append of the same batch.
+
+    A log of `prior` batches; then a batch of `n` two-type events appended by a new `Store`
+    (the first append, catch-up included) vs: a child dies just before each commit step while
+    appending it, and a new `Store` appends it again (recovery + retry, catch-up included).
+    """
+    from pipelines.store import Store
+    from pipelines.store import durable
+
+    root = Path(root)
+    base = root / "base"
+    with Store(base) as s:
+        for b in range(prior):
+            s.append([_answer(f"w-{i % 50}", f"p{b}-{i}", i) for i in range(n // 10)])
+    batch = _recovery_batch(n)
+
+    def first_append() -> float:
+        d = root / "first"
+        shutil.rmtree(d, ignore_errors=True)
+        shutil.copytree(base, d)
+        t = time.perf_counter()
+        with Store(d) as s:
+            s.append(batch)
+        return time.perf_counter() - t
+
+    first = min(first_append() for _ in range(3))
+    ctx = _ctx()
+    out: dict = {"recovery_batch_events": len(batch), "recovery_first_append_s": first}
+    worst = 0.0
+    for step in durable.STEPS:
+        d = root / f"crash-{step}"
+        shutil.copytree(base, d)
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_crash_at_child, args=(str(d), step, n, child))
+        proc.start()
+        child.close()
+        parent.recv()
+        proc.join()
+        parent.close()
+        t = time.perf_counter()
+        with Store(d) as s:
+            s.append(batch)
+        dt = time.perf_counter() - t
+        with Store(d) as s:
+            ok = s.head() == prior * (n // 10) + len(batch)
+        out[f"recovery_after_{step}_s"] = dt
+        out["recovery_all_ok"] = out.get("recovery_all_ok", True) and ok and proc.exitcode == 9
+        worst = max(worst, dt)
+        shutil.rmtree(d, ignore_errors=True)
+    out["recovery_vs_first_append_max"] = worst / first
+    return out
 
 
 def _concurrent_child(root: str, tag: str, batches: int, size: int, conn) -> None:
@@ -408,6 +613,10 @@ def _run(args: argparse.Namespace) -> int:
         step("single", lambda d: _bench_single(d, args.single))
         if args.crash_trials:
             step("crash", lambda d: {f"crash_{k}": v for k, v in crash_trials(d, args.crash_trials).items()})
+        if args.fault_rounds:
+            step("faults", lambda d: fault_trials(d, args.fault_rounds))
+        if args.recovery_events:
+            step("recovery", lambda d: recovery_bench(d, args.recovery_events))
         if args.sql_events:
             step("sql", lambda d: _bench_sql(d, args.sql_events, cli=True))
     finally:
@@ -415,8 +624,17 @@ def _run(args: argparse.Namespace) -> int:
     targets = {
         "ingest_events_per_s": (">=", 200_000),
         "single_append_p99_ms": ("<=", 10.0),
+        "crash_trials": (">=", 1000),
         "crash_lost": ("<=", 0),
         "crash_unreadable_files": ("<=", 0),
+        "crash_duplicate_seqs": ("<=", 0),
+        "crash_duplicate_event_ids": ("<=", 0),
+        "crash_gaps": ("<=", 0),
+        "fault_not_refused": ("<=", 0),
+        "fault_changed_files": ("<=", 0),
+        "fault_lost": ("<=", 0),
+        "fault_duplicates": ("<=", 0),
+        "recovery_vs_first_append_max": ("<=", 2.0),
         "sql_groupby_events_view_s": ("<=", 1.0),
         "sql_groupby_type_view_s": ("<=", 1.0),
     }
@@ -438,7 +656,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "store", help="event store: ingest, durable append latency, crash trials, SQL group-by",
         description="Example: pbd bench store --crash-trials 1000 --sql-events 10000000 --json",
     )
-    p.add_argument("--crash-trials", type=int, default=100, help="SIGKILL trials (default 100)")
+    p.add_argument("--crash-trials", type=int, default=1000,
+                   help="SIGKILL trials on the append path (default 1000; 0 skips them)")
+    p.add_argument("--fault-rounds", type=int, default=3,
+                   help="rounds of injected ENOSPC / short writes at every commit step (default 3)")
+    p.add_argument("--recovery-events", type=int, default=10_000,
+                   help="batch size of the recovery-vs-first-append comparison (default 10000)")
     p.add_argument("--batches", type=int, default=20, help="ingest batches of 10,000 (default 20)")
     p.add_argument("--single", type=int, default=1000, help="single-event appends timed (default 1000)")
     p.add_argument("--sql-events", type=int, default=10_000_000, help="events for the SQL group-by")

@@ -7,19 +7,34 @@ import itertools
 import numpy as np
 import pytest
 
-from pbd.benchmarks.store import check_log, concurrent_appends, crash_trials
+from pbd.benchmarks.store import check_log, concurrent_appends, crash_trials, fault_trials, recovery_bench
 from pipelines.store import Store
 
 pytestmark = pytest.mark.slow
 
 
 def test_sigkilled_appender_loses_no_acknowledged_event_and_leaves_nothing_unreadable(tmp_path):
-    result = crash_trials(tmp_path, trials=12, seed=4, max_delay_s=0.08)
+    """50 kill -9 trials, each child first retrying the batch the previous kill interrupted."""
+    result = crash_trials(tmp_path, trials=50, seed=4, max_delay_s=0.08, per_dir=25)
+    assert result["trials"] == 50
     assert result["acknowledged_events"] > 0  # the kills landed while appending
     assert result["lost"] == 0
     assert result["unreadable_files"] == 0
     assert result["gaps"] == 0 and result["duplicate_seqs"] == 0
+    assert result["duplicate_event_ids"] == 0
     assert result["append_after_crash_ok"]
+
+
+def test_injected_faults_at_every_commit_step_are_refused_change_nothing_and_retry_once(tmp_path):
+    result = fault_trials(tmp_path, rounds=2)
+    assert result["fault_trials"] == 32
+    assert result["fault_not_refused"] == 0 and result["fault_changed_files"] == 0
+    assert result["fault_lost"] == 0 and result["fault_duplicates"] == 0
+
+
+def test_a_crash_at_any_commit_step_is_recovered_and_the_retry_commits_the_batch_once(tmp_path):
+    result = recovery_bench(tmp_path, n=500, prior=3)
+    assert result["recovery_all_ok"]  # each child died at its step; the log is whole after
 
 
 def test_four_processes_appending_at_once_lose_and_duplicate_nothing(tmp_path):
