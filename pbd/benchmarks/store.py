@@ -251,8 +251,7 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     """Inject ENOSPC and short writes at every step of a commit, for one-file and two-file
     batches, `rounds` times each: the append must fail with StoreUnavailable, leave every file
     as it was, and its retry must commit each event once."""
-    from pipelines.store import Store
-    from pipelines.store import durable
+    from pipelines.store import Store, durable
     from pipelines.store.errors import StoreUnavailable
 
     root = Path(root)
@@ -305,8 +304,7 @@ def _snapshot(root: Path) -> dict[str, bytes]:
 def _crash_at_child(root: str, step: str, n: int, conn) -> None:
     """Append the recovery bench's batch and die (os._exit: no clean-up, like SIGKILL) just
     before `step`."""
-    from pipelines.store import Store
-    from pipelines.store import durable
+    from pipelines.store import Store, durable
 
     batch = _recovery_batch(n)
     store = Store(root)
@@ -334,8 +332,7 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     (the first append, catch-up included) vs: a child dies just before each commit step while
     appending it, and a new `Store` appends it again (recovery + retry, catch-up included).
     """
-    from pipelines.store import Store
-    from pipelines.store import durable
+    from pipelines.store import Store, durable
 
     root = Path(root)
     base = root / "base"

@@ -17,8 +17,17 @@ __all__ = ["parse_lines", "register"]
 _MAX_REPORTED = 20
 
 
-def parse_lines(lines: list[tuple[int, str]]) -> list[Envelope]:
-    """Parse numbered JSON lines into envelopes; raise once with every bad line's problems.
+def _clip(text: str, limit: int = 300) -> str:
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
+def parse_lines(lines: list[tuple[int, str | bytes]]) -> list[Envelope]:
+    """Parse numbered JSON lines (UTF-8 bytes or text) into envelopes; raise once with every
+    bad line's problems.
+
+    `seq`, `stream_version` and `recorded_at` (what `pbd events log` prints) are output-only:
+    the store assigns them, so on input they are ignored; `schema_version` must be this
+    store's.
 
     Raises:
         ValidationError: `line <n>: <field>=<value>: <rule>` for each problem (first 20 lines).
@@ -26,16 +35,28 @@ def parse_lines(lines: list[tuple[int, str]]) -> list[Envelope]:
     out: list[Envelope] = []
     errors: list[str] = []
     problems: list = []
-    for n, text in lines:
+    for n, raw in lines:
+        try:
+            text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+        except UnicodeDecodeError as err:
+            errors.append(f"line {n}: not UTF-8 (byte 0x{raw[err.start]:02x} at column "
+                          f"{err.start + 1})")
+            continue
         try:
             record = json.loads(text)
         except json.JSONDecodeError as err:
             errors.append(f"line {n}: not JSON ({err.msg} at column {err.colno})")
             continue
+        except RecursionError:
+            errors.append(f"line {n}: not JSON this program reads (nested too deeply)")
+            continue
+        except ValueError as err:  # e.g. an integer of more than 4300 digits
+            errors.append(f"line {n}: not JSON this program reads ({_clip(str(err))})")
+            continue
         try:
             out.append(envelope_from_record(record, where=f"line {n}"))
         except ValidationError as err:
-            errors.append(str(err))
+            errors.append(_clip(str(err), 2000))
             problems += err.problems
     if errors:
         more = f" (and {len(errors) - _MAX_REPORTED} more bad lines)" if len(errors) > _MAX_REPORTED else ""
@@ -49,10 +70,10 @@ def _append(args: argparse.Namespace) -> int:
     if args.batch is not None and args.batch < 1:
         raise PbdError(f"--batch {args.batch}: must be >= 1")
     try:
-        text = sys.stdin.read() if args.file == "-" else path.read_text(encoding="utf-8")
+        data = sys.stdin.buffer.read() if args.file == "-" else path.read_bytes()
     except OSError as err:
         raise PbdError(f"cannot read {args.file}: {err.strerror}") from None
-    numbered = [(i, line) for i, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    numbered = [(i, line) for i, line in enumerate(data.splitlines(), start=1) if line.strip()]
     size = args.batch or max(len(numbered), 1)
     with Store(resolve_data_dir(args.data)) as store:
         for start in range(0, len(numbered), size):
@@ -90,7 +111,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Example: pbd events append --data data --batch 10000 study.jsonl\n"
             "Each line: envelope fields (event_type, event_id, occurred_at, actor_kind, actor_id, "
-            "optional stream_id, expected_version) and the type's payload fields (docs/events.md). "
+            "optional stream_id, expected_version) and the type's payload fields (docs/events.md); "
+            "seq, stream_version and recorded_at are output-only (the store assigns them; on "
+            "input they are ignored, so `pbd events log` output appends as is). "
             "Prints `committed <first_seq> <last_seq>` after each durable batch; without --batch "
             "the whole file is one atomic batch. Bad input: exit 2 naming line, field and value; "
             "nothing of the failing batch is written."

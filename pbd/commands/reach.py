@@ -6,15 +6,18 @@ end-effector poses (metres, unit quaternions, scalar last) in the robot's base f
 ignored. Output (same choice of formats, by the output's extension): one row per input row,
 `reachable` (bool) and `q0..q{dof-1}` (rad, or m for Fetch's torso q0; NaN where unreachable).
 Bad input names the row (0-based data row), the column and the value, and writes nothing; the
-output is written to a temporary file in the target folder and renamed into place.
+output is written to a temporary file in the target folder and renamed into place (removed
+on error, Ctrl-C, SIGTERM, or by the next run after a kill -9), with the mode any new file
+gets (0666 less the umask).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import secrets
+import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Final
@@ -25,7 +28,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from pbd_model.errors import PbdError, ValidationError
+from pbd_model.errors import ValidationError
 from pbd_model.geometry import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 from robots import ARM_SIDES, ROBOT_NAMES, load_robot, reachable
 
@@ -51,11 +54,25 @@ def read_poses(path: Path) -> np.ndarray:
             non-unit quaternions; every problem named by row, column and value (first 20).
     """
     fmt = _format(path, "--in")
+    if path.is_dir():
+        raise ValidationError.from_problems("--in", [(str(path), "", "is a directory, not a file")])
     try:
         table = pacsv.read_csv(path) if fmt == "csv" else pq.read_table(path)
+        table.column_names  # noqa: B018 - decodes every column name (raises on bad UTF-8)
     except (OSError, pa.ArrowException) as err:
         raise ValidationError.from_problems("--in", [(str(path), "", f"cannot read: {err}")]) \
             from None
+    except UnicodeDecodeError as err:  # a column name that is not UTF-8
+        raise ValidationError.from_problems("--in", [(
+            str(path), "", f"cannot read: the header is not UTF-8 (byte 0x{err.object[err.start]:02x} "
+                           f"at byte {err.start} of a column name)")]) from None
+    repeated = sorted({c for c in table.column_names if c in POSE_COLUMNS
+                       and table.column_names.count(c) > 1})
+    if repeated:
+        raise ValidationError.from_problems(f"--in {path}", [(
+            "columns", table.column_names,
+            f"{', '.join(repeated)} appear(s) more than once in the header; each of "
+            f"{', '.join(POSE_COLUMNS)} must appear exactly once")])
     missing = [c for c in POSE_COLUMNS if c not in table.column_names]
     if missing:
         raise ValidationError.from_problems(
@@ -97,24 +114,52 @@ def read_poses(path: Path) -> np.ndarray:
     return poses
 
 
+def _check_out(path: Path) -> None:
+    """Refuse an output path that cannot be a file: a directory, or in a missing folder."""
+    _format(path, "--out")
+    if path.is_dir():
+        raise ValidationError.from_problems("--out", [(str(path), "", "is a directory; name a "
+                                                       "file to write (.csv or .parquet)")])
+    if str(path.parent) and not path.parent.is_dir():
+        raise ValidationError.from_problems("--out", [(str(path), "", f"folder {path.parent} "
+                                                       "does not exist")])
+
+
+def _stale_temporaries(path: Path) -> list[Path]:
+    """Named temporaries of earlier runs for `path` whose process is gone (a kill -9)."""
+    out = []
+    for p in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = p.name[len(path.name) + 2:].split(".", 1)[0]
+        if pid.isdigit() and not Path(f"/proc/{pid}").exists():
+            out.append(p)
+    return out
+
+
 def write_result(path: Path, ok: np.ndarray, q: np.ndarray) -> None:
-    """Write `reachable` and q0.. atomically (temporary file in the same folder, then rename)."""
+    """Write `reachable` and q0.. atomically: a temporary `.<name>.<pid>.<token>.tmp` in the
+    target folder, fsynced and renamed over `path`. It is removed on any error, Ctrl-C or
+    SIGTERM; after a kill -9 (nothing runs), the next run for the same output removes it. The
+    mode is 0666 less the umask, like any new file."""
+    _check_out(path)
     fmt = _format(path, "--out")
     table = pa.table({"reachable": pa.array(ok, pa.bool_()),
                       **{f"q{j}": pa.array(q[:, j], pa.float64()) for j in range(q.shape[1])}})
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
+    for stale in _stale_temporaries(path if str(path.parent) else folder / path.name):
+        stale.unlink(missing_ok=True)
+    tmp = folder / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
     try:
-        if fmt == "csv":
-            pacsv.write_csv(table, tmp)
-        else:
-            pq.write_table(table, tmp)
-        with open(tmp, "rb+") as f:
+        with os.fdopen(fd, "wb") as f:
+            if fmt == "csv":
+                pacsv.write_csv(table, f)
+            else:
+                pq.write_table(table, f)
+            f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     dfd = os.open(folder, os.O_RDONLY)
     try:
@@ -125,9 +170,16 @@ def write_result(path: Path, ok: np.ndarray, q: np.ndarray) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     src, dst = Path(args.inp), Path(args.out)
-    _format(dst, "--out")
-    if not dst.parent.is_dir() and str(dst.parent):
-        raise PbdError(f"--out {dst}: folder {dst.parent} does not exist")
+    _check_out(dst)
+    # SIGTERM ends the command through SystemExit, so the temporary output is removed
+    previous = signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+    try:
+        return _reach(args, src, dst)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _reach(args: argparse.Namespace, src: Path, dst: Path) -> int:
     robot = load_robot(args.robot)
     arm = robot.arm(args.arm)
     poses = read_poses(src)

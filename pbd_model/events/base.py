@@ -129,6 +129,27 @@ def _spec_of(name: str, hint: Any, doc: str, has_default: bool) -> _FieldSpec:
     return _FieldSpec(name, ctype, nullable, choices, doc, has_default)
 
 
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
+def is_text(v: str) -> bool:
+    """True when `v` can be stored (encoded as UTF-8): no lone surrogate from a JSON escape."""
+    if v.isascii():
+        return True
+    try:
+        v.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _short(v: Any) -> Any:
+    """A value as an error message shows it: a huge integer by its digit count."""
+    if isinstance(v, int) and abs(v) > 10**30:
+        return f"<an integer of {len(str(abs(v)))} digits>"
+    return v
+
+
 def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     """Check one value against its spec; return the value coerced to its canonical Python form."""
     name, t = spec.name, spec.type
@@ -139,6 +160,8 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     if t is ColumnType.STRING:
         if not isinstance(v, str):
             problems.append((name, v, "must be a string"))
+        elif not is_text(v):
+            problems.append((name, v, "must be valid Unicode text (a lone surrogate is not)"))
         elif spec.choices is not None and v not in spec.choices:
             problems.append((name, v, f"must be one of {', '.join(spec.choices)}"))
         elif not v and name.endswith("_id"):
@@ -156,6 +179,9 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
         if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
             problems.append((name, v, "must be an integer"))
             return v
+        if not INT64_MIN <= int(v) <= INT64_MAX:
+            problems.append((name, _short(v), "must fit in 64 bits (-2**63 .. 2**63-1)"))
+            return v
         return int(v)
     if t is ColumnType.BOOL:
         if not isinstance(v, bool | np.bool_):
@@ -166,7 +192,7 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
         problems.append((name, v, "must be a list"))
         return v
     if t is ColumnType.STRING_LIST:
-        bad = [x for x in v if not isinstance(x, str) or not x]
+        bad = [x for x in v if not isinstance(x, str) or not x or not is_text(x)]
         if bad:
             problems.append((name, bad[0], "every element must be a non-empty string"))
         return tuple(v)
@@ -362,6 +388,9 @@ def event_type_named(name: str) -> type[Event]:
     Raises:
         EventValidationError: unknown name (the message lists the known ones).
     """
+    if not isinstance(name, str):
+        raise EventValidationError.from_problems(
+            "event", [("event_type", name, "must be a string naming an event type")])
     cls = EVENT_TYPES.get(name)
     if cls is None:
         cls = next((c for c in EVENT_TYPES.values() if c.view_name == name), None)

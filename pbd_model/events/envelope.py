@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from pbd_model.events.base import Event, EventValidationError
+from pbd_model.events.base import INT64_MAX, Event, EventValidationError, is_text
 from pbd_model.events.words import ActorKind
 
 __all__ = ["Envelope", "RecordedEvent", "check_timestamp"]
@@ -58,6 +58,10 @@ class Envelope:
             problems.append(("event", self.event, "must be a registered event type"))
         if not isinstance(self.event_id, str) or not self.event_id:
             problems.append(("event_id", self.event_id, "must be a non-empty string"))
+        for field in ("event_id", "actor_id", "stream_id"):
+            v = getattr(self, field)
+            if isinstance(v, str) and not is_text(v):
+                problems.append((field, v, "must be valid Unicode text (a lone surrogate is not)"))
         ts = check_timestamp("occurred_at", self.occurred_at, problems)
         if ts is not None:
             object.__setattr__(self, "occurred_at", ts)
@@ -72,8 +76,11 @@ class Envelope:
         elif not isinstance(self.stream_id, str):
             problems.append(("stream_id", self.stream_id, "must be a string"))
         ev = self.expected_version
-        if ev is not None and (isinstance(ev, bool) or not isinstance(ev, int) or ev < 0):
-            problems.append(("expected_version", ev, "must be an integer >= 0"))
+        if ev is not None and (isinstance(ev, bool) or not isinstance(ev, int) or not
+                               0 <= ev <= INT64_MAX):
+            problems.append(("expected_version", ev if not isinstance(ev, int) or ev < 10**30
+                             else f"<an integer of {len(str(ev))} digits>",
+                             "must be an integer >= 0 (64 bits)"))
         if problems:
             what = self.event.describe() if isinstance(self.event, Event) else "event"
             raise EventValidationError.from_problems(f"{what} event_id={self.event_id!r}", problems)

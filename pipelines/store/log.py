@@ -468,7 +468,7 @@ class Store:
             if t not in EVENT_TYPES:
                 return f"{p}: unknown event type {t!r}"
             try:
-                tbl = pq.read_table(p, schema=schema_for(t), columns=_ENV_COLS + ["event_type"])
+                tbl = pq.read_table(p, schema=schema_for(t), columns=[*_ENV_COLS, "event_type"])
             except (OSError, pa.ArrowException) as err:
                 return f"{p}: unreadable or not the schema of {t} ({err})"
             frames.append(pl.from_arrow(tbl))

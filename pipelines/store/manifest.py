@@ -151,7 +151,7 @@ class CommitIndex:
     """The committed batches in seq order, compact (two int64 per batch, the files of a
     one-file batch stored once per distinct folder): which files hold a given seq."""
 
-    __slots__ = ("_firsts", "_folders", "_folder_of", "_lasts", "_multi")
+    __slots__ = ("_firsts", "_folder_of", "_folders", "_lasts", "_multi")
 
     def __init__(self) -> None:
         self._firsts = array("q")

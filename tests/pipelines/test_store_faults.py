@@ -16,8 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pbd_model.events import ActorKind, Envelope, example_event
-from pipelines.store import Store, StoreCorrupted, connect
-from pipelines.store import durable
+from pipelines.store import Store, StoreCorrupted, connect, durable
 from pipelines.store.arrow import table_for
 from pipelines.store.errors import StoreBusy, StoreUnavailable
 from pipelines.store.layout import Layout

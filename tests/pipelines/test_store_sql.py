@@ -86,9 +86,9 @@ def test_the_command_reports_a_refused_statement_with_exit_2(data, capsys):
 
 
 def test_explain_and_explain_analyze_of_a_query_still_work(data):
-    cols, rows = run_query(data, "EXPLAIN SELECT count(*) FROM events")
+    _, rows = run_query(data, "EXPLAIN SELECT count(*) FROM events")
     assert rows
-    cols, rows = run_query(data, "EXPLAIN ANALYZE SELECT count(*) FROM step_recorded")
+    _, rows = run_query(data, "EXPLAIN ANALYZE SELECT count(*) FROM step_recorded")
     assert rows
 
 
@@ -114,7 +114,8 @@ def test_json_output_handles_every_duckdb_type_and_nan(data, capsys):
 
     q = ("SELECT 1.5::DECIMAL(10,2) AS d, uuid() AS u, INTERVAL 3 DAY AS i, 'ab'::BLOB AS b, "
          "TIME '12:34:56' AS t, 'nan'::DOUBLE AS nan, 'inf'::DOUBLE AS inf, [1.5, 'nan'::DOUBLE] AS l, "
-         "{'k': 'nan'::DOUBLE} AS s, TIMESTAMPTZ '2014-02-28 13:46:06+00' AS ts, 12345678901234567890123::HUGEINT AS h")
+         "{'k': 'nan'::DOUBLE} AS s, TIMESTAMPTZ '2014-02-28 13:46:06+00' AS ts, "
+         "12345678901234567890123::HUGEINT AS h")
     assert main(["sql", "--data", str(data), "--format", "json", q]) == 0
     row = json.loads(capsys.readouterr().out)[0]  # strict JSON: no bare NaN
     assert row["d"] == "1.50" and len(row["u"]) == 36 and row["b"] == "ab"
