@@ -61,10 +61,15 @@ Rules (decisions the issue left open):
 - Frames: `previous` is bound by the projection to the step then preceding it on the same arm
   (the 2014 PR2 "previous target"), `step` names the step (`frame_step_id`) as the domain's
   `FrameRef.step`. Duplicates, deletes and reorders fold exactly as `pbd_model.adaptation`.
+- `seq`, `stream_version` and `recorded_at` are output-only: the store assigns them; in JSON
+  input they are ignored (so `pbd events log` output appends as is).
 - Timestamps are timezone-aware ISO 8601 in JSON (`2014-02-28T13:46:06Z`), stored in UTC [us].
 - On disk: `data/events/event_type=<Type>/part-<first seq>-<last seq>.parquet` (immutable, one
   file per type per batch), `data/store/` (lock, manifest, temporaries; outside the glob root).
-  A returned append is durable (fsync, atomic rename, directory fsync); see
+  A returned append is durable (fsync, atomic rename, directory fsync); an append that fails
+  (full disk, read-only directory, I/O error) writes nothing of its batch and says so (exit 1).
+  One writer at a time: a flock on the data directory itself (deleting `store/lock` changes
+  nothing); a second writer waits up to 60 s, then fails naming the holder's pid. See
   `pipelines/store/log.py` for the commit protocol and crash recovery. Readers see whole batches
   only (`pbd sql`, `Store.read`); a raw `read_parquet('data/events/**/*.parquet',
   hive_partitioning = true, union_by_name = true)` also works but may, for a moment, show part of
