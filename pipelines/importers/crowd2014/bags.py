@@ -46,7 +46,6 @@ Decisions (the issue left them open):
 from __future__ import annotations
 
 import functools
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -55,8 +54,8 @@ from typing import Any, Final, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.rosbag1 import Reader, ReaderError
-from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
+from rosbags.rosbag1 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from pbd_model.errors import ValidationError
 
@@ -386,7 +385,7 @@ def read_action_bag(path: str | Path) -> BagAction:
     """
     path = Path(path)
     if not path.is_file():
-        raise BagError(path, "bag file not found")
+        raise BagError(path, "bag file not found" if not path.exists() else "not a file")
     try:
         with Reader(path) as reader:
             connections = [c for c in reader.connections
@@ -401,22 +400,32 @@ def read_action_bag(path: str | Path) -> BagAction:
                 messages.append((timestamp, store.deserialize_ros1(raw, connection.msgtype)))
     except BagError:
         raise
-    except (ReaderError, TypesysError, struct.error, IndexError, ValueError, UnicodeDecodeError,
-            OSError) as err:
+    except Exception as err:
+        # Decoding is rosbags' black box: a corrupt file can fail it in any way (ReaderError,
+        # SerdeError, AssertionError, KeyError for a mangled type name, struct.error,
+        # UnicodeDecodeError, MemoryError for a huge length ...). Each is this file's error.
         raise BagError(path, f"unreadable, truncated or corrupt bag "
-                             f"({type(err).__name__}: {err})") from err
+                             f"({type(err).__name__}: {_clip(str(err))})") from err
     if len(messages) != 1:
         raise BagError(path, f"expected 1 message on topic {ACTION_TOPIC!r}, "
                              f"found {len(messages)}")
     timestamp, message = messages[0]
     problems: list[tuple[str, object, str]] = []
-    steps = _steps(message, problems)
+    try:
+        steps = _steps(message, problems)
+    except Exception as err:
+        raise BagError(path, f"corrupt action message ({type(err).__name__}: "
+                             f"{_clip(str(err))})") from err
     if problems:
         raise BagError(path, "; ".join(f"{field}={value!r}: {rule}"
                                        for field, value, rule in problems), problems)
     if not steps:
         raise BagError(path, "the action has no steps")
     return BagAction(path=path, saved_at_ns=int(timestamp), steps=steps)
+
+
+def _clip(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def read_action_bags(paths: Iterable[str | Path]) -> tuple[BagAction, ...]:

@@ -131,7 +131,7 @@ def _float(text: str, where: str, problems: list[Problem]) -> float:
 
 def _int(text: str, where: str, problems: list[Problem], low: int, high: int) -> int | None:
     stripped = text.strip()
-    if not re.fullmatch(r"[+-]?\d+", stripped):
+    if not re.fullmatch(r"[+-]?\d{1,18}", stripped):  # more digits: out of every range here
         problems.append((where, text, f"expected an integer in [{low}, {high}]"))
         return None
     value = int(stripped)
@@ -441,7 +441,7 @@ def read_experiment_state(path: str | Path) -> ExperimentState:
     data = _data_lines(path, problems)
     text = " ".join(line.strip() for _, line in data)
     match = re.fullmatch(
-        r"\{\s*currentProgrammedActionIndex:\s*(\d+)\s*,\s*nProgrammedActions:\s*(\d+)\s*\}", text)
+        r"\{\s*currentProgrammedActionIndex:\s*(\d{1,9})\s*,\s*nProgrammedActions:\s*(\d{1,9})\s*\}", text)
     if match is None:
         problems.append(("line 1", text, "expected '{currentProgrammedActionIndex: I, "
                                          "nProgrammedActions: N}'"))
