@@ -1,6 +1,8 @@
 """`pbd import crowd-pbd-2014 [--data DIR] [--skip-bad] PATH`: the 2014 study into the event log.
 
-Reads and checks every file of the study first (`pipelines.importers.crowd2014.build_import`),
+Verifies the copy against the published files' sha256 (`crowd2014/dataset.sha256`: each
+differing, missing or extra file is reported; `--require-checksums` refuses a modified copy),
+then reads and checks every file of the study (`pipelines.importers.crowd2014.build_import`),
 then appends all its events as one atomic batch: a strict import writes everything or nothing,
 and importing twice adds nothing (the event ids derive from the source paths). Progress goes to
 stderr; the closing report (events per type, workers, fixes, scenarios, what was skipped or not
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pbd.cli import EXIT_BAD_INPUT
+from pipelines.importers.crowd2014.checksums import verify_checksums
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
 from pipelines.store import Store
@@ -88,6 +91,18 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f"[{time.perf_counter() - start:5.1f} s] {line}", file=sys.stderr, flush=True)
 
+    if not root.is_dir():
+        print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    checks = verify_checksums(root)
+    progress(checks.lines(1)[0])
+    if not checks.ok:
+        for line in checks.lines()[1:]:
+            print(f"pbd import: warning: {line.strip()}", file=sys.stderr)
+        if args.require_checksums:
+            print(f"pbd import: error: {root} is not the published dataset (--require-checksums); "
+                  "nothing was written", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         plan = build_import(root, _pr2_fk(), skip_bad=args.skip_bad, progress=progress)
     except StudyImportError as err:
@@ -100,6 +115,7 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     with Store(data) as store:
         result = store.append(plan.envelopes)
     progress("committed" if result.appended else "nothing new to commit")
+    print("\n".join(checks.lines()))
     print(_report(plan, result, data, root, time.perf_counter() - start))
     return 0
 
@@ -123,6 +139,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     crowd.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
     crowd.add_argument("--skip-bad", action="store_true",
                        help="leave bad files out (listed in the report) instead of failing")
+    crowd.add_argument("--require-checksums", action="store_true",
+                       help="refuse a copy whose files differ from the published dataset's "
+                            "sha256 (default: report each difference and import)")
     crowd.set_defaults(func=run_crowd2014)
 
     def _no_source(args: argparse.Namespace) -> int:

@@ -107,3 +107,34 @@ def test_the_installed_command_runs_and_bad_arguments_exit_2(dataset_2014: Path,
     done = subprocess.run([str(pbd), "import"], capture_output=True, text=True, timeout=120,
                           check=False)
     assert done.returncode == 2 and "crowd-pbd-2014" in done.stdout
+
+
+def test_a_silently_changed_bag_is_reported_by_its_checksum_and_refused_on_request(
+    dataset_2014: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """Issue 12: 4 bytes at offset 9353 of experiment14/Action1.bag decode into an extra
+    StepMoved; the dataset's sha256 manifest names the file."""
+    copy = _mirror(dataset_2014, tmp_path / "study")
+    bag = copy / "experiment14" / "Action1.bag"
+    data_bytes = bytearray((dataset_2014 / "experiment14" / "Action1.bag").read_bytes())
+    data_bytes[9353:9357] = b"\x12\x34\x56\x78"
+    bag.unlink()
+    bag.write_bytes(bytes(data_bytes))
+    data = tmp_path / "data"
+    assert main(["import", "crowd-pbd-2014", "--require-checksums", "--data", str(data),
+                 str(copy)]) == 2
+    _, err = capsys.readouterr()
+    assert "experiment14/Action1.bag: differs" in err and "nothing was written" in err
+    assert not (data / "events").exists() or Store(data).head() == 0
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(copy)]) == 0
+    out, err = capsys.readouterr()
+    assert "experiment14/Action1.bag: differs" in out and "warning" in err
+    assert re.search(r"checksums: 1 file\(s\) differ from the published dataset", out)
+
+
+def test_the_published_dataset_passes_its_checksums(dataset_2014: Path) -> None:
+    from pipelines.importers.crowd2014.checksums import verify_checksums
+
+    report = verify_checksums(dataset_2014)
+    assert report.ok, report.lines()
+    assert report.checked == 3368
