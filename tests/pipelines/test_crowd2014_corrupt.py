@@ -75,3 +75,36 @@ def test_corrupt_text_files_are_that_files_error(tmp_path, reader, content):
     p.write_bytes(content)
     with pytest.raises(StudyFileError, match="f.txt"):
         reader(p)
+
+
+def _with_joints(action, step: int, arm: str, joints):
+    import dataclasses
+
+    steps = list(action.steps)
+    state = dataclasses.replace(steps[step].arm(arm), joint_pose=np.asarray(joints))
+    steps[step] = dataclasses.replace(steps[step], **{arm: state})
+    return dataclasses.replace(action, steps=tuple(steps))
+
+
+def test_content_checks_hold_on_the_study_and_catch_changed_joint_angles(dataset_2014):
+    from pbd.commands.import_cmd import _pr2_fk
+    from pipelines.importers.crowd2014.bags import check_fix_against_seed, check_seed_fk
+
+    fk = _pr2_fk()
+    seeds = {k: read_action_bag(dataset_2014 / "seed" / "1" / f"Action{k}.bag") for k in (1, 2, 3)}
+    assert all(check_seed_fk(a, fk) == [] for a in seeds.values())
+    for e in (4, 14, 34):
+        for n in range(1, 16):
+            fix = read_action_bag(dataset_2014 / f"experiment{e}" / f"Action{n}.bag")
+            assert check_fix_against_seed(fix, seeds[(n - 1) // 5 + 1]) == []
+    seed = seeds[1]
+    base_step = next(s.index for s in seed.steps if s.right.ref_frame == 0)
+    joints = seed.steps[base_step].right.joint_pose.copy()
+    joints[3] += 0.3  # elbow flex: the wrist moves by centimetres
+    problems = check_seed_fk(_with_joints(seed, base_step, "right", joints), fk)
+    assert [p[0] for p in problems] == [f"step {base_step} right arm ee_pose"]
+    fix = read_action_bag(dataset_2014 / "experiment14" / "Action1.bag")
+    joints = fix.steps[2].left.joint_pose.copy()
+    joints[0] = np.nextafter(joints[0], 10.0)  # one bit
+    problems = check_fix_against_seed(_with_joints(fix, 2, "left", joints), seed)
+    assert [p[0] for p in problems] == ["step 2 left arm joint_pose"]

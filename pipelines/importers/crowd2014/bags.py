@@ -73,6 +73,8 @@ __all__ = [
     "Gripper",
     "RefFrame",
     "StepType",
+    "check_fix_against_seed",
+    "check_seed_fk",
     "read_action_bag",
     "read_action_bags",
     "stack_arm_states",
@@ -81,6 +83,11 @@ __all__ = [
 ACTION_TOPIC: Final = "sequence"
 ACTION_MSGTYPE: Final = "pr2_pbd_interaction/msg/ActionStepSequence"
 QUATERNION_NORM_TOLERANCE: Final = 1e-6  # [-] accepted | |q| - 1 |
+# content checks (issue 12: a few changed bytes can still decode): measured on the study, the
+# base-frame seed steps' FK(joint_pose) is within 0.07 mm / 3e-4 rad of `ee_pose` except two
+# steps of seed 1's right arm (27.7 mm, 0.115 rad): the tolerance sits above those
+SEED_FK_TOLERANCE_M: Final = 0.05  # [m]
+SEED_FK_TOLERANCE_RAD: Final = 0.2  # [rad]
 
 Arm = Literal["right", "left"]
 ARMS: Final[tuple[Arm, Arm]] = ("right", "left")
@@ -422,6 +429,55 @@ def read_action_bag(path: str | Path) -> BagAction:
     if not steps:
         raise BagError(path, "the action has no steps")
     return BagAction(path=path, saved_at_ns=int(timestamp), steps=steps)
+
+
+def check_seed_fk(action: BagAction, fk: Any) -> list[tuple[str, object, str]]:
+    """Base-frame steps whose recorded joint angles do not give their recorded pose.
+
+    Args:
+        fk: (arm, (N, 7) joint angles [rad]) -> (N, 7) poses in the base frame.
+
+    Returns:
+        One problem per step and arm off by more than `SEED_FK_TOLERANCE_M` / `_RAD`.
+    """
+    problems = []
+    for arm in ARMS:
+        arrays = action.arm_arrays(arm)
+        rows = np.flatnonzero(arrays.ref_frames == RefFrame.ROBOT_BASE)
+        if not rows.size:
+            continue
+        got = np.asarray(fk(arm, arrays.joint_poses[rows]))
+        want = arrays.ee_poses[rows]
+        dist = np.linalg.norm(got[:, :3] - want[:, :3], axis=1)
+        dot = np.clip(np.abs(np.sum(got[:, 3:] * want[:, 3:], axis=1)), 0.0, 1.0)
+        angle = 2.0 * np.arccos(dot)
+        for r, d, a in zip(rows, dist, angle, strict=True):
+            if not (d <= SEED_FK_TOLERANCE_M and a <= SEED_FK_TOLERANCE_RAD):
+                problems.append((f"step {action.steps[r].index} {arm} arm ee_pose",
+                                 want[np.flatnonzero(rows == r)[0]].round(6).tolist(),
+                                 f"{d * 1000:.1f} mm / {a:.3f} rad from the FK of its recorded "
+                                 f"joint_pose (tolerance {SEED_FK_TOLERANCE_M * 1000:g} mm / "
+                                 f"{SEED_FK_TOLERANCE_RAD:g} rad): the file was changed"))
+    return problems
+
+
+def check_fix_against_seed(fix: BagAction, seed: BagAction) -> list[tuple[str, object, str]]:
+    """Fix steps whose recorded joint angles are not the seed's.
+
+    The 2014 GUI moved the markers, never the joint angles: in every fix of the N = 31 study
+    each step's `joint_pose` equals the seed step's, bit for bit. A different one means the file
+    was changed (a pose moved by a worker is indistinguishable from a changed pose; the
+    dataset's checksums catch those).
+    """
+    problems = []
+    for step, seed_step in zip(fix.steps, seed.steps, strict=False):
+        for arm in ARMS:
+            got, want = step.arm(arm).joint_pose, seed_step.arm(arm).joint_pose
+            if not np.array_equal(got, want):
+                problems.append((f"step {step.index} {arm} arm joint_pose", got.tolist(),
+                                 "differs from the seed's recorded joint angles (the 2014 GUI "
+                                 "never changed them): the file was changed"))
+    return problems
 
 
 def _clip(text: str, limit: int = 200) -> str:

@@ -71,6 +71,8 @@ from pipelines.importers.crowd2014.bags import (
     BagError,
     Gripper,
     RefFrame,
+    check_fix_against_seed,
+    check_seed_fk,
     read_action_bag,
 )
 from pipelines.importers.crowd2014.files import (
@@ -222,6 +224,10 @@ class _Builder:
 
 def _seed_events(b: _Builder, seed: int, action: BagAction, fk: ArmFk
                  ) -> tuple[RecoveredLandmark, ...]:
+    fk_problems = check_seed_fk(action, fk)
+    if fk_problems:
+        raise BagError(action.path, "; ".join(f"{f}={v!r}: {r}" for f, v, r in fk_problems),
+                       fk_problems)
     recovered = recover_landmarks(action, fk)
     when = _utc(action.saved_at_ns)
     names = tuple(lm.name for lm in recovered)
@@ -293,7 +299,7 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
         BagError: an edit the vocabulary cannot express (a changed step count or gripper, a
             frame change from or to `previous`) or a frame landmark the scenario lacks.
     """
-    problems: list[tuple[str, object, str]] = []
+    problems: list[tuple[str, object, str]] = check_fix_against_seed(fix, seed_action)
     if len(fix.steps) != len(seed_action.steps):
         raise BagError(fix.path, f"{len(fix.steps)} steps, the seed has "
                                  f"{len(seed_action.steps)}: added or removed steps are not "
