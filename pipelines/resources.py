@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -71,10 +72,25 @@ def empty_event_frame(view: str) -> pl.DataFrame:
     return pl.DataFrame(schema={c.name: _polars_dtype(str(c.type)) for c in cols})
 
 
+def _temporary_for(path: Path) -> Path:
+    """A fresh `.<stem>.<pid>.<uuid>.tmp-write` beside `path`, after removing the ones a killed
+    earlier run left (their pid is gone; a name without a pid: older than an hour)."""
+    for old in path.parent.glob(f".*{_TMP_SUFFIX}"):
+        parts = old.name.removesuffix(_TMP_SUFFIX).rsplit(".", 2)  # [.stem, pid, uuid]
+        pid = parts[1] if len(parts) == 3 else ""
+        with contextlib.suppress(OSError):
+            if pid.isdigit():
+                if not Path(f"/proc/{pid}").exists():
+                    old.unlink()
+            elif time.time() - old.stat().st_mtime > 3600:
+                old.unlink()
+    return path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+
+
 def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
     """Write `frame` to `path` so that readers see either the old file or the whole new one."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+    tmp = _temporary_for(path)
     try:
         frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True)
         with open(tmp, "rb+") as fh:
@@ -206,7 +222,7 @@ class EventStoreResource(dg.ConfigurableResource):
         """
         path = self.derived_path(name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+        tmp = _temporary_for(path)
         items = fresh.items() if isinstance(fresh, Mapping) else fresh
         state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
         keys: list[str] = []
