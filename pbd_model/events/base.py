@@ -17,8 +17,8 @@ docs/events.md):
 Validation at construction (every problem listed at once, naming the event, field and value):
 strings are strings and `*_id` fields are non-empty, `Literal` fields hold one of their words,
 numbers are finite, `qx, qy, qz, qw` fields form a unit quaternion within
-`pbd_model.geometry.QUATERNION_NORM_TOLERANCE` (quaternions are kept as given, not normalised:
-the log records what was observed), plus each type's own rules (`_check`).
+`pbd_model.geometry.QUATERNION_NORM_TOLERANCE` and are stored normalised (as the README says;
+one within 1e-12 of unit norm is left bit for bit), plus each type's own rules (`_check`).
 """
 
 from __future__ import annotations
@@ -222,6 +222,10 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     return tuple(out)
 
 
+_UNIT_NORM_EPS = 1e-12  # [-] a norm this close to 1 is unit to float precision: left as is
+# (so normalising is idempotent: a normalised quaternion read back is not changed again)
+
+
 def _check_quaternion(obj: Any, problems: list, prefix: str = "") -> None:
     q = [getattr(obj, f) for f in _QUAT_FIELDS]
     if not all(isinstance(c, float) and math.isfinite(c) for c in q):
@@ -232,6 +236,9 @@ def _check_quaternion(obj: Any, problems: list, prefix: str = "") -> None:
             f"{prefix}qx,qy,qz,qw", q,
             f"quaternion norm {norm:.6g}, expected 1 +/- {QUATERNION_NORM_TOLERANCE:g}",
         ))
+    elif abs(norm - 1.0) > _UNIT_NORM_EPS:  # within tolerance: stored normalised
+        for f, c in zip(_QUAT_FIELDS, q, strict=True):
+            object.__setattr__(obj, f, c / norm)
 
 
 def _validate(obj: Any, specs: tuple[_FieldSpec, ...]) -> list[tuple[str, object, str]]:

@@ -331,3 +331,19 @@ def test_re_appending_a_committed_file_reads_only_the_segments_holding_its_ids(t
             assert s.append(b).duplicates == tuple(e.event_id for e in b)
         assert s.append([answer("new"), *batches[3][:5]]).first_seq == 30 * 200 + 1
     assert max(read) == 1 and len(read) == 31  # one segment per duplicate batch
+
+
+def test_a_quaternion_within_tolerance_is_stored_normalised(store):
+    """The README's promise (issue 12 found it stored un-normalised)."""
+    import math
+
+    study = example_study()
+    store.append(study[:3])
+    q = (0.0, 0.7075, 0.0, 0.7075)  # norm 1.0006: within 1e-3, accepted
+    ev = example_event("StepRecorded", step_id="s-q", qx=q[0], qy=q[1], qz=q[2], qw=q[3])
+    store.append([envelope(ev, "q-1")])
+    rec = store.read(event_type="StepRecorded")[-1].event
+    norm = math.sqrt(rec.qx**2 + rec.qy**2 + rec.qz**2 + rec.qw**2)
+    assert abs(norm - 1.0) < 1e-15 and rec.qy == rec.qw == pytest.approx(0.7071067811865476)
+    # already unit (to float precision): left bit for bit, so a read-back never changes it
+    assert example_event("StepRecorded").qw == 0.7071067811865476
