@@ -31,15 +31,20 @@ Decisions (the issue left them open):
   2*pi-periodic in them, so no wrapping is applied here.
 - The empty `refFrameObject` of a non-object step (name '', zero quaternion) becomes `None`.
   An OBJECT step must name its object with a unit quaternion and positive dimensions.
-- Quaternions must have norm 1 +/- 1e-6 (the study's bags are within 7e-13); they are stored
-  as recorded, not renormalised.
+- Quaternions must have norm 1 +/- 1e-6 (the study's bags are within 7e-13); these records keep
+  them as recorded (the events built from them are normalised by the vocabulary).
+- Content checks (`check_seed_fk`, `check_fix_against_seed`, run by the importer): a changed
+  byte can still decode, so a seed's base-frame steps must match the FK of their joint angles
+  and a fix's joint angles must be the seed's. A changed pose of a fix cannot be told from a
+  worker's move: the dataset's checksums (`checksums.py`) report those.
 - `BagAction.landmarks` lists each referenced object once, sorted by name (`thing0`, `thing1`,
   ...: the order of the scenario files' lines), with the pose of its first reference. Every arm
   state keeps its own copy: in one bag outside the N = 31 study (experiment1/Action21.bag) the
   stored pose of `thing0` differs between steps.
 - `saved_at_ns` is the bag's message time stamp (nanoseconds since the Unix epoch, UTC): when
   the action was saved.
-- Any unreadable, truncated or corrupt file raises `BagError` naming the file; content problems
+- Any unreadable, truncated or corrupt file raises `BagError` naming the file (whatever the
+  decoder raised: each decoding error of one file is that file's error); content problems
   list every problem of the file at once, each naming the step (0-based, as in the bag) and arm.
 """
 
