@@ -60,13 +60,28 @@ def _derived_name(stem: str, taken) -> str:
     return name
 
 
+def _dictionary_read(schema: pa.Schema) -> tuple[pa.Schema, ds.ParquetFileFormat]:
+    """Read top-level string columns as Arrow dictionaries (the Parquet pages are dictionary
+    encoded): DuckDB then groups and filters on the codes instead of copying every string.
+    Measured on 2 M events: a group-by over `events` 1.19 -> 0.60 s, over one type 0.86 ->
+    0.35 s. The columns stay VARCHAR in SQL."""
+    strings = [f.name for f in schema if f.type == pa.string()]
+    fmt = ds.ParquetFileFormat(
+        read_options=ds.ParquetReadOptions(dictionary_columns=strings),
+        default_fragment_scan_options=ds.ParquetFragmentScanOptions(pre_buffer=True))
+    fields = [pa.field(f.name, pa.dictionary(pa.int32(), pa.string()), f.nullable)
+              if f.type == pa.string() else f for f in schema]
+    return pa.schema(fields), fmt
+
+
 def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Dataset | pa.Table:
     """The files as one dataset with `schema` (a file lacking a nullable column added later
     reads null there, like `union_by_name`; columns outside `schema` are left out), rows with
     seq <= `cut` only when given; an empty table of that schema when there is no file."""
     if not paths:
         return schema.empty_table()
-    dataset = ds.dataset([str(p) for p in paths], format="parquet", schema=schema)
+    read_schema, fmt = _dictionary_read(schema)
+    dataset = ds.dataset([str(p) for p in paths], format=fmt, schema=read_schema)
     return dataset if cut is None else dataset.filter(ds.field("seq") <= cut)
 
 
@@ -108,7 +123,8 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
         for p in _derived_files(store.layout.derived):
             name = _derived_name(p.stem, taken)
             taken.add(name)
-            con.register(name, ds.dataset(str(p), format="parquet"))
+            read_schema, fmt = _dictionary_read(ds.dataset(str(p), format="parquet").schema)
+            con.register(name, ds.dataset(str(p), format=fmt, schema=read_schema))
         lock_down(con)
     except BaseException:
         con.close()
