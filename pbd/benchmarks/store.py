@@ -7,10 +7,16 @@ Each figure comes with a baseline measured in the same run on the same disk:
   `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
 - single append: p50 / p99 of one-event `Store.append` (durable), vs a bare write + fsync +
   rename + directory fsync of a tiny file;
-- crash trials: a child process appends in a loop (batches of 1..50, mixing two event types so
-  that batches span two files) and is SIGKILLed at a random instant; afterwards every seq it
-  reported as committed must be readable, every visible file readable, seq gap-free, and a new
-  append must succeed;
+- crash trials (`--crash-trials`, default 1000; a fresh directory every 100): a child process
+  first retries the batch the previous kill interrupted, then appends in a loop (batches of
+  1..50, mixing two event types so that batches span two files) and is SIGKILLed at a random
+  instant; afterwards every seq it reported as committed must be readable, every visible file
+  readable, seq gap-free, no event id twice, and a new append must succeed;
+- fault trials (`--fault-rounds`): ENOSPC and short writes injected at every commit step
+  (`pipelines.store.durable.STEPS`), one- and two-file batches: refused, no file changed, the
+  retry commits each event once;
+- recovery (`--recovery-events`): a child dies just before each commit step while appending a
+  batch; a new writer's recovery + retry of it vs a first append of the same batch (<= 2x);
 - SQL: a group-by over N (default 10 million) events through `pbd sql`'s connection (views
   over the files) and through the `pbd sql` command (a fresh process), vs DuckDB over one
   `read_parquet` glob of the same files.

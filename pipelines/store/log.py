@@ -384,6 +384,7 @@ class Store:
     def _sync(self) -> Ledger:
         """Under the lock: recover and catch up with batches committed since the last look."""
         lay = self.layout
+        lay.tmp.mkdir(parents=True, exist_ok=True)  # an operator may have removed it
         first_look = self._ledger is None
         if first_look:
             self._reset()

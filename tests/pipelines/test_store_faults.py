@@ -372,3 +372,14 @@ def test_a_read_only_data_directory_is_a_one_line_error_with_exit_1(tmp_path, mo
     assert "Read-only file system" in err and "Traceback" not in err and len(err.splitlines()) == 1
     monkeypatch.undo()
     assert (snapshot(root) if root.exists() else {}) == before
+
+
+def test_removing_store_tmp_under_a_long_lived_writer_is_harmless(tmp_path):
+    import shutil
+
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+        shutil.rmtree(root / "store" / "tmp")
+        s.append([answer("a2"), study("s3")])
+    check(root, ["a1", "a2", "s3"])
