@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import pyarrow.parquet as pq
 
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.protocols import Reachability
+from pipelines.store.atomic import atomic_write, temporary_for
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
@@ -74,7 +74,7 @@ def empty_event_frame(view: str) -> pl.DataFrame:
 
 def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
     """Write `frame` to `path` so that readers see either the old file or the whole new one."""
-    from pipelines.store.atomic import atomic_write
+
 
     return atomic_write(
         path, lambda tmp: frame.write_parquet(tmp, compression="zstd", compression_level=1, statistics=True),
@@ -197,7 +197,7 @@ class EventStoreResource(dg.ConfigurableResource):
         """
         path = self.derived_path(name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{_TMP_SUFFIX}")
+        tmp = temporary_for(path, _TMP_SUFFIX)
         items = fresh.items() if isinstance(fresh, Mapping) else fresh
         state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
         keys: list[str] = []

@@ -18,8 +18,8 @@ docs/events.md):
 Validation at construction (every problem listed at once, naming the event, field and value):
 strings are strings and `*_id` fields are non-empty, `Literal` and StrEnum fields hold one of their words,
 numbers are finite, `qx, qy, qz, qw` fields form a unit quaternion within
-`pbd_model.events.words.QUATERNION_NORM_TOLERANCE` (quaternions are kept as given, not normalised:
-the log records what was observed), plus each type's own rules (`_check`).
+`pbd_model.events.words.QUATERNION_NORM_TOLERANCE` and are stored normalised (as the README says;
+one within 1e-12 of unit norm is left bit for bit), plus each type's own rules (`_check`).
 """
 
 from __future__ import annotations
@@ -132,6 +132,27 @@ def _spec_of(name: str, hint: Any, doc: str, has_default: bool) -> _FieldSpec:
     return _FieldSpec(name, ctype, nullable, choices, doc, has_default)
 
 
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
+def is_text(v: str) -> bool:
+    """True when `v` can be stored (encoded as UTF-8): no lone surrogate from a JSON escape."""
+    if v.isascii():
+        return True
+    try:
+        v.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _short(v: Any) -> Any:
+    """A value as an error message shows it: a huge integer by its digit count."""
+    if isinstance(v, int) and abs(v) > 10**30:
+        return f"<an integer of {len(str(abs(v)))} digits>"
+    return v
+
+
 def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     """Check one value against its spec; return the value coerced to its canonical Python form."""
     name, t = spec.name, spec.type
@@ -142,6 +163,8 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     if t is ColumnType.STRING:
         if not isinstance(v, str):
             problems.append((name, v, "must be a string"))
+        elif not is_text(v):
+            problems.append((name, v, "must be valid Unicode text (a lone surrogate is not)"))
         elif spec.choices is not None and v not in spec.choices:
             problems.append((name, v, f"must be one of {', '.join(spec.choices)}"))
         elif not v and name.endswith("_id"):
@@ -159,6 +182,9 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
         if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
             problems.append((name, v, "must be an integer"))
             return v
+        if not INT64_MIN <= int(v) <= INT64_MAX:
+            problems.append((name, _short(v), "must fit in 64 bits (-2**63 .. 2**63-1)"))
+            return v
         return int(v)
     if t is ColumnType.BOOL:
         if not isinstance(v, bool | np.bool_):
@@ -169,7 +195,7 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
         problems.append((name, v, "must be a list"))
         return v
     if t is ColumnType.STRING_LIST:
-        bad = [x for x in v if not isinstance(x, str) or not x]
+        bad = [x for x in v if not isinstance(x, str) or not x or not is_text(x)]
         if bad:
             problems.append((name, bad[0], "every element must be a non-empty string"))
         return tuple(v)
@@ -199,6 +225,10 @@ def _check_field(spec: _FieldSpec, v: Any, problems: list) -> Any:
     return tuple(out)
 
 
+_UNIT_NORM_EPS = 1e-12  # [-] a norm this close to 1 is unit to float precision: left as is
+# (so normalising is idempotent: a normalised quaternion read back is not changed again)
+
+
 def _check_quaternion(obj: Any, problems: list, prefix: str = "") -> None:
     q = [getattr(obj, f) for f in _QUAT_FIELDS]
     if not all(isinstance(c, float) and math.isfinite(c) for c in q):
@@ -209,6 +239,9 @@ def _check_quaternion(obj: Any, problems: list, prefix: str = "") -> None:
             f"{prefix}qx,qy,qz,qw", q,
             f"quaternion norm {norm:.6g}, expected 1 +/- {QUATERNION_NORM_TOLERANCE:g}",
         ))
+    elif abs(norm - 1.0) > _UNIT_NORM_EPS:  # within tolerance: stored normalised
+        for f, c in zip(_QUAT_FIELDS, q, strict=True):
+            object.__setattr__(obj, f, c / norm)
 
 
 def _validate(obj: Any, specs: tuple[_FieldSpec, ...]) -> list[tuple[str, object, str]]:
@@ -365,6 +398,9 @@ def event_type_named(name: str) -> type[Event]:
     Raises:
         EventValidationError: unknown name (the message lists the known ones).
     """
+    if not isinstance(name, str):
+        raise EventValidationError.from_problems(
+            "event", [("event_type", name, "must be a string naming an event type")])
     cls = EVENT_TYPES.get(name)
     if cls is None:
         cls = next((c for c in EVENT_TYPES.values() if c.view_name == name), None)

@@ -12,15 +12,32 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
 
 from pipelines.store.manifest import fsync_dir
 
-__all__ = ["TMP_SUFFIX", "atomic_write", "atomic_write_text"]
+__all__ = ["TMP_SUFFIX", "atomic_write", "atomic_write_text", "temporary_for"]
 
 TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet or *.html glob
+
+
+def temporary_for(path: Path, suffix: str = TMP_SUFFIX) -> Path:
+    """A fresh `.<stem>.<pid>.<uuid><suffix>` beside `path`, after removing the ones a killed
+    earlier writer left (their pid is gone; a name without a pid: older than an hour). A live
+    writer's temporary file is never removed."""
+    for old in path.parent.glob(f".*{suffix}"):
+        parts = old.name.removesuffix(suffix).rsplit(".", 2)  # [.stem, pid, uuid]
+        pid = parts[1] if len(parts) == 3 else ""
+        with contextlib.suppress(OSError):
+            if pid.isdigit():
+                if not Path(f"/proc/{pid}").exists():
+                    old.unlink()
+            elif time.time() - old.stat().st_mtime > 3600:
+                old.unlink()
+    return path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex}{suffix}")
 
 
 def atomic_write(path: Path, write: Callable[[Path], None], *, suffix: str = TMP_SUFFIX) -> Path:
@@ -28,7 +45,7 @@ def atomic_write(path: Path, write: Callable[[Path], None], *, suffix: str = TMP
     directory. Returns `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}{suffix}")
+    tmp = temporary_for(path, suffix)
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:

@@ -249,11 +249,14 @@ def test_sql_views_cover_events_types_and_derived_tables(tmp_path):
     lm = con.sql("SELECT lm.landmark_id, lm.dim_z FROM "
                  "(SELECT unnest(landmarks) AS lm FROM scenario_sampled)")
     assert lm.fetchall() == [("thing0", 0.2)]
-    # the documented external query works too
+    # the documented external query works from any DuckDB client (not from the locked one)
+    import duckdb
+
     glob = str(tmp_path / "events" / "**" / "*.parquet")
-    n = con.sql(f"SELECT count(*) FROM read_parquet('{glob}', hive_partitioning = true, "
-                "union_by_name = true)").fetchall()[0]
-    assert n == (len(example_study()),)
+    q = f"SELECT count(*) FROM read_parquet('{glob}', hive_partitioning = true, union_by_name = true)"
+    assert duckdb.connect().sql(q).fetchall()[0] == (len(example_study()),)
+    with pytest.raises(duckdb.PermissionException):
+        con.sql(q)
     assert connect(tmp_path, as_of=3).execute("SELECT max(seq) FROM events").fetchall() == [(3,)]
 
 
@@ -284,13 +287,12 @@ def _rename_without_manifest_line(tmp_path, eid, seq):
     return lay.relative(final)
 
 
-def test_a_renamed_segment_without_its_manifest_line_is_recovered_from_the_intent(tmp_path):
+def test_a_long_lived_store_never_overwrites_a_segment_past_the_manifest(tmp_path):
     s = Store(tmp_path)
     s.append([answer("a1")])
-    rel = _rename_without_manifest_line(tmp_path, "a2", 2)
-    (tmp_path / "store" / "lock").write_text(f"2 2 {rel}\n")  # the dead writer's intent
+    _rename_without_manifest_line(tmp_path, "a2", 2)  # where this store's next segment goes
     assert s.head() == 1  # readers: not visible until its line exists
-    r = s.append([answer("a3")])  # the same (long-lived) store notices the intent
+    r = s.append([answer("a3")])  # the link into place fails; the store re-reads and adopts it
     assert r.first_seq == 3
     assert [x.event_id for x in s.read()] == ["a1", "a2", "a3"]
     assert [x.stream_version for x in s.read()] == [1, 2, 3]
@@ -305,3 +307,43 @@ def test_a_new_store_finds_renamed_segments_missing_from_the_manifest(tmp_path):
         assert tuple(s.append([answer("a3")])) == (3, 3)
         assert s.append([answer("a2")]).duplicates == ("a2",)
         assert s.head() == 3
+
+
+def test_re_appending_a_committed_file_reads_only_the_segments_holding_its_ids(tmp_path, monkeypatch):
+    """Issue 12: each duplicate batch used to rescan every segment (50.6 s vs 4.8 s)."""
+    import pipelines.store.log as log
+
+    batches = [[answer(f"e-{b}-{i}", worker=f"w-{i % 7}") for i in range(200)] for b in range(30)]
+    with Store(tmp_path) as s:
+        for b in batches:
+            s.append(b)
+    read: list[int] = []
+    real = log.ds.dataset
+
+    def counting(paths, *a, **k):
+        read.append(len(paths) if isinstance(paths, list) else 1)
+        return real(paths, *a, **k)
+
+    with Store(tmp_path) as s:
+        s.append([])  # the catch-up reads every segment once
+        monkeypatch.setattr(log.ds, "dataset", counting)
+        for b in batches:
+            assert s.append(b).duplicates == tuple(e.event_id for e in b)
+        assert s.append([answer("new"), *batches[3][:5]]).first_seq == 30 * 200 + 1
+    assert max(read) == 1 and len(read) == 31  # one segment per duplicate batch
+
+
+def test_a_quaternion_within_tolerance_is_stored_normalised(store):
+    """The README's promise (issue 12 found it stored un-normalised)."""
+    import math
+
+    study = example_study()
+    store.append(study[:3])
+    q = (0.0, 0.7075, 0.0, 0.7075)  # norm 1.0006: within 1e-3, accepted
+    ev = example_event("StepRecorded", step_id="s-q", qx=q[0], qy=q[1], qz=q[2], qw=q[3])
+    store.append([envelope(ev, "q-1")])
+    rec = store.read(event_type="StepRecorded")[-1].event
+    norm = math.sqrt(rec.qx**2 + rec.qy**2 + rec.qz**2 + rec.qw**2)
+    assert abs(norm - 1.0) < 1e-15 and rec.qy == rec.qw == pytest.approx(0.7071067811865476)
+    # already unit (to float precision): left bit for bit, so a read-back never changes it
+    assert example_event("StepRecorded").qw == 0.7071067811865476

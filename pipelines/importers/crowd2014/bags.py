@@ -32,21 +32,26 @@ Decisions (the issue left them open):
 - The empty `refFrameObject` of a non-object step (name '', zero quaternion) becomes `None`.
   An OBJECT step must name its object with a unit quaternion and positive dimensions.
 - Quaternions must have norm 1 +/- `QUATERNION_NORM_TOLERANCE` (1e-3, the project's one tolerance;
-  the study's bags are within 7e-13); they are stored as recorded, not renormalised.
+  the study's bags are within 7e-13); these records keep them as recorded (the events
+  built from them are stored normalised).
+- Content checks (`check_seed_fk`, `check_fix_against_seed`, run by the importer): a changed
+  byte can still decode, so a seed's base-frame steps must match the FK of their joint angles
+  and a fix's joint angles must be the seed's. A changed pose of a fix cannot be told from a
+  worker's move: the dataset's checksums (`checksums.py`) report those.
 - `BagAction.landmarks` lists each referenced object once, sorted by name (`thing0`, `thing1`,
   ...: the order of the scenario files' lines), with the pose of its first reference. Every arm
   state keeps its own copy: in one bag outside the N = 31 study (experiment1/Action21.bag) the
   stored pose of `thing0` differs between steps.
 - `saved_at_ns` is the bag's message time stamp (nanoseconds since the Unix epoch, UTC): when
   the action was saved.
-- Any unreadable, truncated or corrupt file raises `BagError` naming the file; content problems
+- Any unreadable, truncated or corrupt file raises `BagError` naming the file (whatever the
+  decoder raised: each decoding error of one file is that file's error); content problems
   list every problem of the file at once, each naming the step (0-based, as in the bag) and arm.
 """
 
 from __future__ import annotations
 
 import functools
-import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -55,8 +60,8 @@ from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.rosbag1 import Reader, ReaderError
-from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
+from rosbags.rosbag1 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import QUATERNION_NORM_TOLERANCE, Arm
@@ -75,6 +80,8 @@ __all__ = [
     "Gripper",
     "RefFrame",
     "StepType",
+    "check_fix_against_seed",
+    "check_seed_fk",
     "read_action_bag",
     "read_action_bags",
     "stack_arm_states",
@@ -82,6 +89,12 @@ __all__ = [
 
 ACTION_TOPIC: Final = "sequence"
 ACTION_MSGTYPE: Final = "pr2_pbd_interaction/msg/ActionStepSequence"
+# content checks (issue 12: a few changed bytes can still decode): measured on the study, the
+# base-frame seed steps' FK(joint_pose) is within 0.07 mm / 3e-4 rad of `ee_pose` except two
+# steps of seed 1's right arm (27.7 mm, 0.115 rad): the tolerance sits above those
+SEED_FK_TOLERANCE_M: Final = 0.05  # [m]
+SEED_FK_TOLERANCE_RAD: Final = 0.2  # [rad]
+
 ARMS: Final[tuple[Arm, Arm]] = (Arm.RIGHT, Arm.LEFT)
 
 FloatArray = NDArray[np.float64]
@@ -384,7 +397,7 @@ def read_action_bag(path: str | Path) -> BagAction:
     """
     path = Path(path)
     if not path.is_file():
-        raise BagError(path, "bag file not found")
+        raise BagError(path, "bag file not found" if not path.exists() else "not a file")
     try:
         with Reader(path) as reader:
             connections = [c for c in reader.connections
@@ -399,22 +412,81 @@ def read_action_bag(path: str | Path) -> BagAction:
                 messages.append((timestamp, store.deserialize_ros1(raw, connection.msgtype)))
     except BagError:
         raise
-    except (ReaderError, TypesysError, struct.error, IndexError, ValueError, UnicodeDecodeError,
-            OSError) as err:
+    except Exception as err:
+        # Decoding is rosbags' black box: a corrupt file can fail it in any way (ReaderError,
+        # SerdeError, AssertionError, KeyError for a mangled type name, struct.error,
+        # UnicodeDecodeError, MemoryError for a huge length ...). Each is this file's error.
         raise BagError(path, f"unreadable, truncated or corrupt bag "
-                             f"({type(err).__name__}: {err})") from err
+                             f"({type(err).__name__}: {_clip(str(err))})") from err
     if len(messages) != 1:
         raise BagError(path, f"expected 1 message on topic {ACTION_TOPIC!r}, "
                              f"found {len(messages)}")
     timestamp, message = messages[0]
     problems: list[tuple[str, object, str]] = []
-    steps = _steps(message, problems)
+    try:
+        steps = _steps(message, problems)
+    except Exception as err:
+        raise BagError(path, f"corrupt action message ({type(err).__name__}: "
+                             f"{_clip(str(err))})") from err
     if problems:
         raise BagError(path, "; ".join(f"{field}={value!r}: {rule}"
                                        for field, value, rule in problems), problems)
     if not steps:
         raise BagError(path, "the action has no steps")
     return BagAction(path=path, saved_at_ns=int(timestamp), steps=steps)
+
+
+def check_seed_fk(action: BagAction, fk: Any) -> list[tuple[str, object, str]]:
+    """Base-frame steps whose recorded joint angles do not give their recorded pose.
+
+    Args:
+        fk: (arm, (N, 7) joint angles [rad]) -> (N, 7) poses in the base frame.
+
+    Returns:
+        One problem per step and arm off by more than `SEED_FK_TOLERANCE_M` / `_RAD`.
+    """
+    problems = []
+    for arm in ARMS:
+        arrays = action.arm_arrays(arm)
+        rows = np.flatnonzero(arrays.ref_frames == RefFrame.ROBOT_BASE)
+        if not rows.size:
+            continue
+        got = np.asarray(fk(arm, arrays.joint_poses[rows]))
+        want = arrays.ee_poses[rows]
+        dist = np.linalg.norm(got[:, :3] - want[:, :3], axis=1)
+        dot = np.clip(np.abs(np.sum(got[:, 3:] * want[:, 3:], axis=1)), 0.0, 1.0)
+        angle = 2.0 * np.arccos(dot)
+        for r, d, a in zip(rows, dist, angle, strict=True):
+            if not (d <= SEED_FK_TOLERANCE_M and a <= SEED_FK_TOLERANCE_RAD):
+                problems.append((f"step {action.steps[r].index} {arm} arm ee_pose",
+                                 want[np.flatnonzero(rows == r)[0]].round(6).tolist(),
+                                 f"{d * 1000:.1f} mm / {a:.3f} rad from the FK of its recorded "
+                                 f"joint_pose (tolerance {SEED_FK_TOLERANCE_M * 1000:g} mm / "
+                                 f"{SEED_FK_TOLERANCE_RAD:g} rad): the file was changed"))
+    return problems
+
+
+def check_fix_against_seed(fix: BagAction, seed: BagAction) -> list[tuple[str, object, str]]:
+    """Fix steps whose recorded joint angles are not the seed's.
+
+    The 2014 GUI moved the markers, never the joint angles: in every fix of the N = 31 study
+    each step's `joint_pose` equals the seed step's, bit for bit. A different one means the file
+    was changed (a pose moved by a worker is indistinguishable from a changed pose; the
+    dataset's checksums catch those).
+    """
+    problems = []
+    for step, seed_step in zip(fix.steps, seed.steps, strict=False):
+        for arm in ARMS:
+            got, want = step.arm(arm).joint_pose, seed_step.arm(arm).joint_pose
+            if not np.array_equal(got, want):
+                problems.append((f"step {step.index} {arm} arm joint_pose", got.tolist(),
+                                 "differs from the seed's recorded joint angles (the 2014 GUI "
+                                 "never changed them): the file was changed"))
+    return problems
+
+
+def _clip(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def read_action_bags(paths: Iterable[str | Path]) -> tuple[BagAction, ...]:
