@@ -71,6 +71,7 @@ __all__ = [
     "PBDA_TABLE_HEIGHT_M",
     "PBDA_TABLE_X_M",
     "PBDA_TABLE_Y_M",
+    "STRATA_2014",
     "TABLE_2014_HEIGHT_M",
     "TABLE_2014_TOLERANCE_M",
     "TABLE_2014_X_M",
@@ -87,6 +88,7 @@ __all__ = [
     "pbda_scene",
     "pbda_table",
     "pose_of",
+    "stratum_2014",
     "tabletop_2014",
 ]
 
@@ -97,6 +99,27 @@ TABLE_2014_HEIGHT_M: Final = 0.594533  # [m] median bottom z - h/2 of the five 2
 TABLE_2014_TOLERANCE_M: Final = 0.02  # [m] +-0.008 spread of those bottoms + 12 mm fingertip margin
 TABLE_2014_X_M: Final = (0.36, 1.00)  # [m] near edge: between parked fingertips and placed plate
 TABLE_2014_Y_M: Final = (-0.55, 0.57)  # [m] right edge: seed 2's placement; left: largest centre y
+
+# The 2014 generator's target: each scenario file `ActionK.txt` (K = 1..15; 1-5 seed 1, 6-10 seed 2,
+# 11-15 seed 3) was re-sampled until the seed had exactly this many unreachable poses in it (the
+# study's `generate-objects` code; issue 11 item 2). The figures group scenarios by it ("stratum").
+STRATA_2014: Final = (2, 1, 3, 1, 2, 4, 2, 3, 5, 1, 3, 1, 2, 5, 4)
+
+
+def stratum_2014(file_index: int) -> int:
+    """The 2014 generator's target unreachable-seed-pose count of scenario file `ActionK.txt`,
+    K = `file_index` (1-15), for the test sets (`objects/test/gentest_N/ActionK.txt`) and the query
+    scenarios (`experimentN/objects/ActionK.txt`, copies of the pools' `generated_M/ActionK.txt`).
+
+    Raises:
+        ValidationError: `file_index` is not an int in 1..15.
+    """
+    if isinstance(file_index, bool) or not isinstance(file_index, (int, np.integer)) or not (
+        1 <= file_index <= len(STRATA_2014)
+    ):
+        raise ValidationError(f"file_index={file_index!r}: expected an integer 1..{len(STRATA_2014)}")
+    return STRATA_2014[int(file_index) - 1]
+
 
 # --- the PbD+A Fetch setup (adaptation paper V-A; positions are this module's assumptions) ------
 BOX_DIMS_M: Final = (0.075, 0.065, 0.070)  # [m] l, w, h of the study's boxes

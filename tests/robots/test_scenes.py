@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pbd_model.errors import ValidationError
 from pbd_model.landmarks import dimension_distances
 from robots import pbda, scenes
 
@@ -111,3 +112,14 @@ def test_the_scenes_reject_bad_input():
         scenes.Scene("s", (scenes.pbda_table(),), (), twins)
     with pytest.raises(Exception, match="side"):
         scenes.pbda_bin("up")
+
+
+def test_the_2014_strata_are_the_generators_per_file_targets():
+    # issue 11 item 2: Action 1 (files 1-5), Action 2 (6-10), Action 3 (11-15)
+    assert [scenes.stratum_2014(k) for k in range(1, 6)] == [2, 1, 3, 1, 2]
+    assert [scenes.stratum_2014(k) for k in range(6, 11)] == [4, 2, 3, 5, 1]
+    assert [scenes.stratum_2014(k) for k in range(11, 16)] == [3, 1, 2, 5, 4]
+    assert scenes.stratum_2014(np.int64(9)) == 5
+    for bad in (0, 16, -1, 2.0, "3", True, None):
+        with pytest.raises(ValidationError, match="file_index"):
+            scenes.stratum_2014(bad)
