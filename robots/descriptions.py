@@ -14,6 +14,16 @@ the recorded joint angles reproduces it to 1e-16 m, see `tests/robots/test_calib
 and `gripper_link` for Fetch (the end effector of Fetch's own MoveIt configuration).
 Fetch has one arm; it answers to the name "right" so that single-arm code and `--arm right`
 work for both robots.
+
+Limit sets (`LimitSet`): every joint has its hard `<limit lower upper>` and, where the URDF
+says so, the `<safety_controller soft_lower_limit soft_upper_limit>` inside them. "soft" is the
+default (`DEFAULT_LIMITS`): the PR2's safety controller holds the joints there, and the IK the
+2014 system used (`pr2_arm_kinematics`) accepts only configurations inside them; "hard" is
+there for comparison. A joint without soft values keeps its hard ones in the soft set (the PR2
+forearm and wrist rolls are continuous; Fetch's description has no `safety_controller`
+soft limits on its torso and arm joints, so Fetch's soft set equals its hard one; see
+`robots/models/fetch.urdf`). `urdf_joint_limits` reads both sets straight from the XML
+(Pinocchio reads only the hard ones).
 """
 
 from __future__ import annotations
@@ -21,6 +31,9 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import importlib.resources
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final, Literal, get_args
@@ -29,21 +42,30 @@ from pbd_model.errors import PbdError
 
 __all__ = [
     "ARM_SIDES",
+    "DEFAULT_LIMITS",
+    "LIMIT_SETS",
     "ROBOT_NAMES",
     "ArmDescription",
     "ArmSide",
+    "JointLimits",
+    "LimitSet",
     "RobotDescription",
     "RobotName",
     "UnknownRobot",
+    "check_limit_set",
     "describe",
     "fetch_urdf_path",
     "pr2_urdf_path",
+    "urdf_joint_limits",
 ]
 
 RobotName = Literal["pr2", "fetch"]
 ArmSide = Literal["right", "left"]
+LimitSet = Literal["soft", "hard"]
 ROBOT_NAMES: Final[tuple[str, ...]] = get_args(RobotName)
 ARM_SIDES: Final[tuple[str, ...]] = get_args(ArmSide)
+LIMIT_SETS: Final[tuple[str, ...]] = get_args(LimitSet)
+DEFAULT_LIMITS: Final = "soft"
 
 _PR2_ARM_JOINTS: Final = (
     "shoulder_pan_joint",
@@ -68,6 +90,112 @@ _FETCH_JOINTS: Final = (
 
 class UnknownRobot(PbdError):
     """A robot or arm name that is not one of the known ones."""
+
+
+def check_limit_set(limits: object) -> LimitSet:
+    """`limits` if it names a limit set ("soft", "hard").
+
+    Raises:
+        UnknownRobot: any other value, naming it and the known sets.
+    """
+    if not isinstance(limits, str) or limits not in LIMIT_SETS:
+        raise UnknownRobot(f"limits={limits!r}: unknown limit set, expected one of "
+                           f"{', '.join(LIMIT_SETS)}")
+    return limits  # type: ignore[return-value]
+
+
+@dataclass(frozen=True, slots=True)
+class JointLimits:
+    """One joint's limits as its URDF gives them [rad, or m for prismatic joints].
+
+    Attributes:
+        name: the URDF joint.
+        type: the URDF joint type ("revolute", "prismatic", "continuous", ...).
+        hard_lower, hard_upper: `<limit lower upper>` (-inf, inf for continuous joints).
+        soft_lower, soft_upper: `<safety_controller soft_lower_limit soft_upper_limit>`, each
+            the hard value where the URDF gives none.
+        soft_source: where the soft values come from: "safety_controller", or "hard" when the
+            joint has no safety_controller soft limits (the soft set is the hard one there).
+    """
+
+    name: str
+    type: str
+    hard_lower: float
+    hard_upper: float
+    soft_lower: float
+    soft_upper: float
+    soft_source: str
+
+    def bounds(self, limits: LimitSet) -> tuple[float, float]:
+        """(lower, upper) of the named set."""
+        if check_limit_set(limits) == "soft":
+            return self.soft_lower, self.soft_upper
+        return self.hard_lower, self.hard_upper
+
+
+def _float_attr(el: ET.Element, attr: str, where: str) -> float | None:
+    raw = el.get(attr)
+    if raw is None:
+        return None
+    try:
+        v = float(raw)
+    except ValueError:
+        raise UnknownRobot(f"{where}: {attr}={raw!r} is not a number") from None
+    if not math.isfinite(v):
+        raise UnknownRobot(f"{where}: {attr}={raw!r} is not finite")
+    return v
+
+
+@functools.cache
+def _joint_limits(urdf: str) -> Mapping[str, JointLimits]:
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as err:
+        raise UnknownRobot(f"cannot read joint limits from {urdf}: {err}") from None
+    out: dict[str, JointLimits] = {}
+    for joint in root.findall("joint"):  # top-level joints (transmissions name joints too)
+        name, jtype = joint.get("name"), joint.get("type", "")
+        if not name or jtype in ("fixed", "floating", "planar"):
+            continue
+        where = f"{urdf}: joint {name}"
+        limit = joint.find("limit")
+        if jtype == "continuous":
+            lo, hi = -math.inf, math.inf
+        else:
+            lo = _float_attr(limit, "lower", where) if limit is not None else None
+            hi = _float_attr(limit, "upper", where) if limit is not None else None
+            lo = 0.0 if lo is None else lo  # the URDF default
+            hi = 0.0 if hi is None else hi
+        soft_lo, soft_hi, source = lo, hi, "hard"
+        safety = joint.find("safety_controller")
+        if safety is not None and jtype != "continuous":
+            s_lo = _float_attr(safety, "soft_lower_limit", where)
+            s_hi = _float_attr(safety, "soft_upper_limit", where)
+            if s_lo is not None or s_hi is not None:
+                soft_lo = lo if s_lo is None else s_lo
+                soft_hi = hi if s_hi is None else s_hi
+                source = "safety_controller"
+                if not (lo <= soft_lo < soft_hi <= hi):
+                    raise UnknownRobot(
+                        f"{where}: soft limits [{soft_lo}, {soft_hi}] are not inside the hard "
+                        f"limits [{lo}, {hi}]")
+        out[name] = JointLimits(name, jtype, lo, hi, soft_lo, soft_hi, source)
+    return out
+
+
+def urdf_joint_limits(urdf: str | Path, joints: Iterable[str]) -> tuple[JointLimits, ...]:
+    """The hard and soft limits of `joints`, in that order, read from the URDF's XML.
+
+    Raises:
+        UnknownRobot: an unreadable file, a joint it lacks, non-numeric limit values, or soft
+            limits outside the hard ones.
+    """
+    table = _joint_limits(str(urdf))
+    names = list(joints)
+    missing = [j for j in names if j not in table]
+    if missing:
+        raise UnknownRobot(f"{urdf}: no joints {missing}")
+    return tuple(table[j] for j in names)
 
 
 @dataclass(frozen=True, slots=True)

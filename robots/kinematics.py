@@ -2,7 +2,11 @@
 
 An `Arm` is the serial chain from the robot's `base_link` to its end-effector frame, read once
 from the URDF through Pinocchio (`pin.buildReducedModel` locks every joint that is not the arm's,
-the PR2's torso at its parameter value). `fk` then evaluates that chain for N configurations at
+the PR2's torso at its parameter value). An arm carries one limit set (`Arm.limits`, "soft" by
+default: the URDF's safety-controller limits; "hard": its `<limit>`s; see
+`robots.descriptions`): `lower`/`upper` are that set's, and everything that asks an arm for its
+limits (the reachability engine, the reference solver, the executor, the recordings) uses them;
+`hard_lower`/`hard_upper` stay available for comparison. `fk` then evaluates that chain for N configurations at
 once in float64 numpy (Pinocchio's pip wheel has no batched FK); tests check it against
 Pinocchio's own `framesForwardKinematics`.
 
@@ -28,7 +32,16 @@ from numpy.typing import ArrayLike, NDArray
 from pbd_model import geometry
 from pbd_model.errors import ValidationError
 from robots.calibration import PR2_TORSO_LIFT_M
-from robots.descriptions import ArmDescription, RobotName, UnknownRobot, describe
+from robots.descriptions import (
+    DEFAULT_LIMITS,
+    ArmDescription,
+    LimitSet,
+    RobotName,
+    UnknownRobot,
+    check_limit_set,
+    describe,
+    urdf_joint_limits,
+)
 
 __all__ = [
     "Arm",
@@ -40,6 +53,7 @@ __all__ = [
     "load_robot",
     "pin_model",
     "to_pin_configuration",
+    "with_limits",
     "within_limits",
 ]
 
@@ -76,8 +90,11 @@ class Arm:
         robot: "pr2" or "fetch".
         name: "right" or "left".
         joint_names: URDF joint names, base to tip; `dof` = their count (7 PR2, 8 Fetch).
-        lower, upper: (dof,) joint limits [rad, or m for prismatic joints]; for continuous joints
-            -pi and pi (solutions are reported wrapped into that range; no limit applies).
+        limits: the limit set `lower`/`upper` are ("soft" or "hard").
+        lower, upper: (dof,) joint limits of that set [rad, or m for prismatic joints]; for
+            continuous joints -pi and pi (solutions are reported wrapped into that range; no
+            limit applies).
+        hard_lower, hard_upper: (dof,) the URDF's hard `<limit>`s, the same way.
         continuous: per joint, True for continuous (unlimited) revolute joints.
         kinds: per joint, "rx"/"ry"/"rz" revolute or "px"/"py"/"pz" prismatic about/along the
             joint frame's axis.
@@ -93,8 +110,11 @@ class Arm:
     robot: RobotName
     name: str
     joint_names: tuple[str, ...]
+    limits: LimitSet
     lower: FloatArray
     upper: FloatArray
+    hard_lower: FloatArray
+    hard_upper: FloatArray
     continuous: tuple[bool, ...]
     kinds: tuple[JointKind, ...]
     base_frame: str
@@ -116,12 +136,13 @@ class Arm:
 
 @dataclass(frozen=True, slots=True)
 class Robot:
-    """A loaded robot: its name, model file, torso value and arms by name."""
+    """A loaded robot: its name, model file, torso value, limit set and arms by name."""
 
     name: RobotName
     urdf: str
     torso: float | None
     arms: Mapping[str, Arm] = field(default_factory=dict)
+    limits: LimitSet = DEFAULT_LIMITS
 
     def arm(self, name: str) -> Arm:
         """The arm called `name`. Raises UnknownRobot naming the arms this robot has."""
@@ -133,23 +154,26 @@ class Robot:
             ) from None
 
 
-_CACHE: dict[tuple[str, float | None], Robot] = {}
+_CACHE: dict[tuple[str, float | None, str], Robot] = {}
 _PIN: dict[int, tuple[pin.Model, int, pin.SE3]] = {}
 _LOCK = threading.Lock()
 
 
-def load_robot(name: str, torso: float | None = None) -> Robot:
-    """Load robot `name` ("pr2" or "fetch"); results are cached per (name, torso).
+def load_robot(name: str, torso: float | None = None, limits: str = DEFAULT_LIMITS) -> Robot:
+    """Load robot `name` ("pr2" or "fetch"); results are cached per (name, torso, limits).
 
     Args:
         name: the robot.
         torso: PR2 only: torso lift [m], default `PR2_TORSO_LIFT_M` (the value fitted to the
-            2014 data). Fetch's torso is a joint variable, so this must stay None for it.
+            2014 data), checked against the joint's hard limits (it is a fixed parameter, not a
+            joint the arm moves). Fetch's torso is a joint variable, so this must stay None.
+        limits: the arms' limit set, "soft" (default: the safety controller's) or "hard".
 
     Raises:
-        UnknownRobot: unknown name.
+        UnknownRobot: unknown name or limit set.
         ValidationError: a torso value outside the joint's limits, or given for Fetch.
     """
+    limits = check_limit_set(limits)
     desc = describe(name)
     if desc.torso_is_variable:
         if torso is not None:
@@ -158,7 +182,7 @@ def load_robot(name: str, torso: float | None = None) -> Robot:
             )
     elif torso is None:
         torso = PR2_TORSO_LIFT_M
-    key = (name, None if torso is None else float(torso))
+    key = (name, None if torso is None else float(torso), limits)
     with _LOCK:
         if key in _CACHE:
             return _CACHE[key]
@@ -170,16 +194,23 @@ def load_robot(name: str, torso: float | None = None) -> Robot:
             raise ValidationError.from_problems(
                 f"robot {name!r}", [("torso", torso, f"must be within [{lo}, {hi}] m")]
             )
-    arms = {a.side: _build_arm(desc.name, str(desc.urdf), model, a, desc.torso_joint, torso)
+    arms = {a.side: _build_arm(desc.name, str(desc.urdf), model, a, desc.torso_joint, torso, limits)
             for a in desc.arms}
-    robot = Robot(desc.name, str(desc.urdf), torso, MappingProxyType(arms))
+    robot = Robot(desc.name, str(desc.urdf), torso, MappingProxyType(arms), limits)
     with _LOCK:
         _CACHE.setdefault(key, robot)
         return _CACHE[key]
 
 
+def with_limits(arm: Arm, limits: str) -> Arm:
+    """The same arm (robot, side, torso) with the limit set `limits` ("soft" or "hard")."""
+    if limits == arm.limits:
+        return arm
+    return load_robot(arm.robot, arm.torso, limits).arm(arm.name)
+
+
 def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescription,
-               torso_joint: str, torso: float | None) -> Arm:
+               torso_joint: str, torso: float | None, limits: LimitSet) -> Arm:
     keep = set(desc.joint_names)
     missing = [j for j in desc.joint_names if not full.existJointName(j)]
     if missing:
@@ -193,7 +224,8 @@ def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescriptio
         raise UnknownRobot(f"{robot}: joints {desc.joint_names} do not form one serial chain")
     kinds: list[JointKind] = []
     continuous: list[bool] = []
-    lower, upper, placements = [], [], []
+    lower, upper, hard_lower, hard_upper, placements = [], [], [], [], []
+    urdf_limits = urdf_joint_limits(urdf, desc.joint_names)
     for i in range(1, model.njoints):
         if model.parents[i] != i - 1:
             raise UnknownRobot(f"{robot}: joint {model.names[i]} is not a child of the previous one")
@@ -201,8 +233,27 @@ def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescriptio
         kinds.append(kind)
         continuous.append(cont)
         iq = model.idx_qs[i]
-        lower.append(-np.pi if cont else model.lowerPositionLimit[iq])
-        upper.append(np.pi if cont else model.upperPositionLimit[iq])
+        jl = urdf_limits[i - 1]
+        if cont:
+            lower.append(-np.pi)
+            upper.append(np.pi)
+            hard_lower.append(-np.pi)
+            hard_upper.append(np.pi)
+        else:
+            if (jl.hard_lower, jl.hard_upper) != (model.lowerPositionLimit[iq],
+                                                  model.upperPositionLimit[iq]):
+                raise UnknownRobot(
+                    f"{robot}: joint {jl.name}: the URDF's limits [{jl.hard_lower}, "
+                    f"{jl.hard_upper}] differ from Pinocchio's [{model.lowerPositionLimit[iq]}, "
+                    f"{model.upperPositionLimit[iq]}]")
+            lo, hi = jl.bounds(limits)
+            lower.append(lo)
+            upper.append(hi)
+            hard_lower.append(jl.hard_lower)
+            hard_upper.append(jl.hard_upper)
+            # the reduced model carries the arm's set, so Pinocchio-side users see it too
+            model.lowerPositionLimit[iq] = lo
+            model.upperPositionLimit[iq] = hi
         placements.append(model.jointPlacements[i].homogeneous)
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
@@ -214,8 +265,9 @@ def _build_arm(robot: RobotName, urdf: str, full: pin.Model, desc: ArmDescriptio
     if ee_frame.parentJoint != model.njoints - 1:
         raise UnknownRobot(f"{robot}: frame {desc.ee_frame} is not on the arm's last joint")
     arm = Arm(
-        robot=robot, name=desc.side, joint_names=tuple(desc.joint_names),
-        lower=_frozen(lower), upper=_frozen(upper), continuous=tuple(continuous),
+        robot=robot, name=desc.side, joint_names=tuple(desc.joint_names), limits=limits,
+        lower=_frozen(lower), upper=_frozen(upper), hard_lower=_frozen(hard_lower),
+        hard_upper=_frozen(hard_upper), continuous=tuple(continuous),
         kinds=tuple(kinds), base_frame=desc.base_frame, ee_frame=desc.ee_frame,
         torso=torso, urdf=urdf, placements=_frozen(placements),
         ee_placement=_frozen(ee_frame.placement.homogeneous),

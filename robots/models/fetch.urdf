@@ -11,6 +11,11 @@
   One simplification: the torso origin's roll there is -6.123E-17 rad (a float artefact of
   pi/2 arithmetic in the generator); it is written as 0 here.
   Links carry a tiny inertia only because some URDF loaders want one on moving links.
+
+  Limit sets: that fetch.urdf has no safety_controller element (hence no soft_lower_limit /
+  soft_upper_limit) on the torso or any arm joint, so for Fetch the soft set equals the hard one
+  (robots.descriptions reads both sets from this file; the PR2's soft limits come from the
+  safety_controller elements of its pr2.urdf).
 -->
 <robot name="fetch">
   <link name="base_link"/>

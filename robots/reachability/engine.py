@@ -209,7 +209,7 @@ class _Chunk:
                 has = has[~self.ok[has]]
                 if has.size:
                     vals = np.clip(self.seeds[has][:, list(sr.columns)], sr.lo, sr.hi)
-                    self._evaluate(sr, has, vals, refine_half=None)
+                    self._evaluate(sr, has, vals, refine_half=None, all_branches=True)
         if plan.library_k:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
@@ -263,8 +263,13 @@ class _Chunk:
             half = half / split
 
     def _evaluate(self, sr: _Search, cell_pose: NDArray[np.intp], centres: FloatArray,
-                  refine_half: FloatArray | None) -> NDArray[np.intp] | None:
-        """Evaluate cells; record solutions; return the cells to refine (None: none)."""
+                  refine_half: FloatArray | None, all_branches: bool = False
+                  ) -> NDArray[np.intp] | None:
+        """Evaluate cells; record solutions; return the cells to refine (None: none).
+
+        A cell records its best branch; with `all_branches` (the seed's own free values) every
+        branch that solves it, so the one nearest the seed wins (at a seed's free values
+        several branches can be exact: elbow up / down, wrist flipped)."""
         plan = self.plan
         w = self.w[cell_pose]
         if sr.torso:
@@ -281,10 +286,15 @@ class _Chunk:
         close = close[np.isfinite(q[close, b[close], 4])]  # wrist evaluated (not pruned)
         if close.size:
             self._keep_closest(cell_pose[close], centres[close], q[close, b[close]], vmin[close])
-        solved = vmin <= ACCEPT
-        if solved.any():
-            self._record(cell_pose[solved], centres[solved], q[rows[solved], b[solved]],
-                         vmin[solved] > SOLVED)
+        if all_branches:
+            ci, bi = np.nonzero(v <= ACCEPT)
+            if ci.size:
+                self._record(cell_pose[ci], centres[ci], q[ci, bi], v[ci, bi] > SOLVED)
+        else:
+            solved = vmin <= ACCEPT
+            if solved.any():
+                self._record(cell_pose[solved], centres[solved], q[rows[solved], b[solved]],
+                             vmin[solved] > SOLVED)
         if refine_half is None:
             return None
         live = (~self.ok[cell_pose]) & (vmin < threshold)

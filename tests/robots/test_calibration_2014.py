@@ -77,3 +77,65 @@ def test_every_recorded_base_pose_the_robot_held_is_reachable(base_states) -> No
         ok_seeded, _ = reachable(arm, ee, seeds=q)
         assert ok[proof].all() and ok_seeded[proof].all()
         assert ok.mean() > 0.99
+
+
+@pytest.fixture(scope="module")
+def recorded_joints(dataset_2014: Path) -> dict[str, list[tuple[str, int, np.ndarray]]]:
+    """(bag, step, joint_pose) of every step of every bag (seed and all experiments), per arm."""
+    from pipelines.importers.crowd2014.bags import read_action_bags
+
+    bags = sorted(dataset_2014.glob("*/*.bag")) + sorted(dataset_2014.glob("seed/*/*.bag"))
+    out: dict[str, list[tuple[str, int, np.ndarray]]] = {"right": [], "left": []}
+    for action in read_action_bags(bags):
+        name = action.path.relative_to(dataset_2014).as_posix()
+        for side, rows in out.items():
+            for i, q in enumerate(action.arm_arrays(side).joint_poses):
+                rows.append((name, i, q))
+    return out
+
+
+def test_recorded_joints_lie_inside_the_soft_limits_up_to_the_recording_tolerance(
+        recorded_joints) -> None:
+    """The 2014 robot held its joints inside the soft limits (its IK accepted nothing else);
+    every recorded angle beyond one is listed (bag, step, joint, value, limit) and none is beyond
+    by more than RECORDED_SOFT_LIMIT_TOLERANCE_RAD, nor beyond a hard limit."""
+    from robots.calibration import RECORDED_SOFT_LIMIT_TOLERANCE_RAD
+    from robots.kinematics import within_limits
+
+    beyond = []
+    for side, rows in recorded_joints.items():
+        arm = load_robot("pr2").arm(side)
+        q = np.array([r[2] for r in rows])
+        assert within_limits(load_robot("pr2", limits="hard").arm(side), q, tol=0.0).all()
+        excess = np.maximum(arm.lower - q, q - arm.upper)
+        excess[:, ~arm.limited] = -np.inf
+        for i, j in np.argwhere(excess > 0.0):
+            limit = arm.lower[j] if q[i, j] < arm.lower[j] else arm.upper[j]
+            beyond.append((rows[i][0], rows[i][1], arm.joint_names[j], float(q[i, j]),
+                           float(limit), float(excess[i, j])))
+    distinct = sorted({(b[2], b[3], b[4]) for b in beyond})
+    print(f"{len(beyond)} recorded angles beyond a soft limit, {len(distinct)} distinct:")
+    for joint, value, limit in distinct:
+        bags = sorted({b[0] for b in beyond if (b[2], b[3]) == (joint, value)})
+        steps = sorted({b[1] for b in beyond if (b[2], b[3]) == (joint, value)})
+        print(f"  {joint} = {value:.6f} (soft limit {limit}), step {steps}, {len(bags)} bags "
+              f"incl. {[b for b in bags if b.startswith('seed')]}")
+    assert max((b[5] for b in beyond), default=0.0) <= RECORDED_SOFT_LIMIT_TOLERANCE_RAD
+    # where they are (calibration.py lists them): only seed 3's left arm and its copies
+    assert {b[2] for b in beyond} <= {"l_shoulder_lift_joint", "l_wrist_flex_joint"}
+    assert any(b[0] == "seed/1/Action3.bag" for b in beyond)
+    assert all(b[0] != "seed/1/Action1.bag" and b[0] != "seed/1/Action2.bag" for b in beyond)
+
+
+def test_fk_of_every_recorded_configuration_is_reachable_under_the_soft_limits(
+        recorded_joints) -> None:
+    """They were executed on the real robot: the engine with the soft limits must reach each
+    one's FK (those a few mrad beyond a soft limit through another configuration inside it)."""
+    from robots import reachable
+
+    for side, rows in recorded_joints.items():
+        arm = load_robot("pr2").arm(side)
+        q = np.unique(np.array([r[2] for r in rows]), axis=0)
+        ok, sol = reachable(arm, fk(arm, q))
+        unreachable = [np.round(x, 5).tolist() for x in q[~ok]]
+        assert not unreachable, f"{side}: recorded configurations not reachable: {unreachable}"

@@ -97,9 +97,14 @@ def test_unknown_robot_and_bad_shapes_are_rejected() -> None:
 def test_limits_are_those_of_the_urdf_and_continuous_joints_are_flagged() -> None:
     arm = load_robot("pr2").arms["right"]
     assert arm.continuous == (False, False, False, False, True, False, True)
-    assert arm.lower[2] == pytest.approx(-3.9) and arm.upper[2] == pytest.approx(0.8)
+    assert arm.limits == "soft"  # the safety controller's, by default
+    assert arm.lower[2] == pytest.approx(-3.75) and arm.upper[2] == pytest.approx(0.65)
+    assert arm.hard_lower[2] == pytest.approx(-3.9) and arm.hard_upper[2] == pytest.approx(0.8)
+    hard = load_robot("pr2", limits="hard").arms["right"]
+    assert hard.limits == "hard"
+    assert hard.lower[2] == pytest.approx(-3.9) and hard.upper[2] == pytest.approx(0.8)
     q = 0.5 * (arm.lower + arm.upper)[None].repeat(2, axis=0)
-    q[1, 3] = 0.1  # elbow beyond its upper limit 0
+    q[1, 3] = -0.1  # elbow beyond its soft upper limit -0.15
     q[0, 4] = 40.0  # continuous: anything goes
     assert within_limits(arm, q).tolist() == [True, False]
 

@@ -142,8 +142,9 @@ def test_bad_input_is_rejected_naming_the_row() -> None:
 
 def test_a_pose_just_past_full_extension_is_reachable_within_tolerance() -> None:
     """No exact branch exists 0.5 mm beyond a straight elbow; the tolerance (1 mm) makes it
-    reachable, and the engine's final polish finds it (the CLIK reference does too)."""
-    arm = _arm("pr2", "right")
+    reachable, and the engine's final polish finds it (the CLIK reference does too). The elbow
+    straightens only within the hard limits (its soft upper limit is -0.15 rad)."""
+    arm = load_robot("pr2", limits="hard").arm("right")
     rng = np.random.default_rng(21)
     q = rng.uniform(arm.lower, arm.upper, (200, 7))
     q[:, 3] = 0.0  # elbow straight, at its limit
