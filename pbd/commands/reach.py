@@ -28,6 +28,7 @@ import pyarrow.parquet as pq
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.geometry import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 from robots import ARM_SIDES, ROBOT_NAMES, load_robot, reachable
+from robots.descriptions import DEFAULT_LIMITS, LIMIT_SETS
 
 __all__ = ["read_poses", "register", "write_result"]
 
@@ -128,7 +129,7 @@ def _run(args: argparse.Namespace) -> int:
     _format(dst, "--out")
     if not dst.parent.is_dir() and str(dst.parent):
         raise PbdError(f"--out {dst}: folder {dst.parent} does not exist")
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, limits=args.limits)
     arm = robot.arm(args.arm)
     poses = read_poses(src)
     t0 = time.perf_counter()
@@ -136,7 +137,8 @@ def _run(args: argparse.Namespace) -> int:
     dt = time.perf_counter() - t0
     write_result(dst, ok, q)
     share = f" ({100.0 * ok.mean():.1f} %)" if len(ok) else ""
-    print(f"{args.robot} {arm.name} arm: {int(ok.sum())} of {len(ok)} poses reachable{share} "
+    print(f"{args.robot} {arm.name} arm ({arm.limits} limits): {int(ok.sum())} of {len(ok)} "
+          f"poses reachable{share} "
           f"in {dt:.2f} s -> {dst}", file=sys.stdout)
     return 0
 
@@ -151,6 +153,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", required=True, choices=ROBOT_NAMES)
     p.add_argument("--arm", default="right", choices=ARM_SIDES,
                    help="arm (Fetch's single arm is 'right'); default right")
+    p.add_argument("--limits", default=DEFAULT_LIMITS, choices=LIMIT_SETS,
+                   help="joint limit set: soft (the safety controller's, default) or hard")
     p.add_argument("--in", dest="inp", required=True, metavar="POSES",
                    help="CSV or Parquet with columns x, y, z, qx, qy, qz, qw")
     p.add_argument("--out", required=True, metavar="RESULT",
