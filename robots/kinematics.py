@@ -2,13 +2,14 @@
 
 An `Arm` is the serial chain from the robot's `base_link` to its end-effector frame, read once
 from the URDF through Pinocchio (`pin.buildReducedModel` locks every joint that is not the arm's,
-the PR2's torso at its parameter value). An arm carries one limit set (`Arm.limits`, "soft" by
-default: the URDF's safety-controller limits; "hard": its `<limit>`s; see
-`robots.descriptions`): `lower`/`upper` are that set's, and everything that asks an arm for its
-limits (the reachability engine, the reference solver, the executor, the recordings) uses them;
-`hard_lower`/`hard_upper` stay available for comparison. `fk` then evaluates that chain for N configurations at
+the PR2's torso at its parameter value). `fk` then evaluates that chain for N configurations at
 once in float64 numpy (Pinocchio's pip wheel has no batched FK); tests check it against
 Pinocchio's own `framesForwardKinematics`.
+
+An arm carries one limit set (`Arm.limits`: "soft" by default, the URDF's safety-controller
+limits; "hard", its `<limit>`s; see `robots.descriptions`): `lower`/`upper` are that set's, and
+everything that asks an arm for its limits (the reachability engine, the reference solver, the
+executor, the recordings) uses them; `hard_lower`/`hard_upper` stay available for comparison.
 
 Configurations are (N, arm.dof) arrays in the order of `arm.joint_names`: radians for revolute
 joints, metres for prismatic ones (Fetch's torso is column 0 of its 8). Continuous joints

@@ -52,6 +52,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         cpus.append(time.process_time() - c)
     best = int(np.argmin(walls))
     engine_s, engine_cpu_s = walls[best], cpus[best]
+    reasons = _reasons_cost(arm, poses, ok, repeat, engine_s, engine_cpu_s)
     perr, rerr = pin_pose_errors(arm, q[ok], poses[ok])
     certified = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
     certified &= within_limits(arm, q[ok], tol=0.0)
@@ -97,7 +98,30 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "false_positives": false_positives,
         "naive_reachable_share": round(float(naive_ok.mean()), 4),
         "plan": repr(search_plan(arm)),
+        "limits": arm.limits,
+        **reasons,
         "targets": TARGETS[robot],
+    }
+
+
+def _reasons_cost(arm, poses: np.ndarray, ok: np.ndarray, repeat: int, engine_s: float,
+                  engine_cpu_s: float) -> dict:
+    """The same targets with `reasons=True` (why each unreachable one is): the fastest of
+    `repeat` runs, its ratio to the plain answer's, and the reason kinds found."""
+    walls, cpus = [], []
+    for _ in range(max(1, repeat)):
+        t, c = time.perf_counter(), time.process_time()
+        ok_r, _, why = reachable(arm, poses, reasons=True)
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    kinds = why.kind_names()
+    return {
+        "reasons_s": round(min(walls), 4),
+        "reasons_cpu_s": round(cpus[int(np.argmin(walls))], 4),
+        "reasons_ratio": round(min(walls) / engine_s, 3),
+        "reasons_ratio_cpu": round(cpus[int(np.argmin(walls))] / engine_cpu_s, 3),
+        "reasons_same_answer": bool((ok_r == ok).all()),
+        "reasons_kinds": {k: kinds.count(k) for k in ("reach", "limits", "unexplained")},
     }
 
 
@@ -105,7 +129,8 @@ def _run(args: argparse.Namespace) -> int:
     r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat)
     target = r["targets"]
     lines = [
-        f"reachability benchmark: {r['robot']} {r['arm']} arm, N = {r['n']:,} mixed targets "
+        f"reachability benchmark: {r['robot']} {r['arm']} arm ({r['limits']} limits), "
+        f"N = {r['n']:,} mixed targets "
         f"({r['engine_reachable_share']:.1%} reachable)",
         f"  engine        {r['engine_queries_per_s']:>12,.0f} queries/s  "
         f"(best of {len(r['engine_s_all_runs'])}: {r['engine_s']:.3f} s wall, "
@@ -122,6 +147,8 @@ def _run(args: argparse.Namespace) -> int:
         f"{target['agreement']:.1%}",
         f"  false positives {r['false_positives']:>10d}  (all {int(r['engine_reachable_share'] * r['n'])}"
         f" engine solutions checked by Pinocchio FK and limits)   target 0",
+        f"  with reasons  {r['reasons_ratio']:>12.3f} x the plain answer's time (by CPU "
+        f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= 1.2",
     ]
     print("\n".join(lines))
     if args.json:

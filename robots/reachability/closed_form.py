@@ -38,10 +38,12 @@ __all__ = [
     "ArmGeometry",
     "NotThisLayout",
     "arm_geometry",
+    "elbow_reach",
     "evaluate",
     "evaluate_pan",
     "n_branches",
     "out_of_reach",
+    "reach_gap",
     "wrist_targets",
 ]
 
@@ -156,6 +158,31 @@ def _cos_range(g: ArmGeometry, k: int) -> tuple[float, float]:
     return (-1.0 if has(np.pi) else min(ends)), (1.0 if has(0.0) else max(ends))
 
 
+def reach_gap(g: ArmGeometry, w: FloatArray, torso: tuple[float, float] | None) -> FloatArray:
+    """(K,) [m] how far the wrist centre w lies outside what any pan, torso and elbow angle
+    within limits can place it at (<= 0: inside that shell; see `out_of_reach`)."""
+    rho = np.hypot(w[:, 0], w[:, 1])
+    if torso is None:
+        dz_min = dz_max = np.abs(w[:, 2])
+    else:
+        t_lo, t_hi = torso
+        dz_min = np.abs(w[:, 2] - np.clip(w[:, 2], t_lo, t_hi))
+        dz_max = np.maximum(np.abs(w[:, 2] - t_lo), np.abs(w[:, 2] - t_hi))
+    d_min = np.hypot(rho - g.a1, dz_min)
+    d_max = np.hypot(rho + g.a1, dz_max)
+    r_lo, r_hi = elbow_reach(g)
+    return np.maximum(d_min - r_hi, r_lo - d_max)
+
+
+def elbow_reach(g: ArmGeometry) -> tuple[float, float]:
+    """[m] the smallest and largest lift-axis-to-wrist-centre distance the elbow's limits allow."""
+    c_lo, c_hi = _cos_range(g, 3)
+    base = g.a2 * g.a2 + g.a3 * g.a3
+    r_lo = float(np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_lo, 0.0)))
+    r_hi = float(np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_hi, 0.0)))
+    return r_lo, r_hi
+
+
 def out_of_reach(g: ArmGeometry, w: FloatArray, torso: tuple[float, float] | None,
                  margin: float) -> NDArray[np.bool_]:
     """(K,) True where no pan, torso and elbow angle within limits puts the wrist centre at w.
@@ -167,20 +194,7 @@ def out_of_reach(g: ArmGeometry, w: FloatArray, torso: tuple[float, float] | Non
     `margin` [m]) means unreachable whatever the orientation: a necessary condition only, so a
     pose it rejects is certainly unreachable, and the others go on to the search.
     """
-    rho = np.hypot(w[:, 0], w[:, 1])
-    if torso is None:
-        dz_min = dz_max = np.abs(w[:, 2])
-    else:
-        t_lo, t_hi = torso
-        dz_min = np.abs(w[:, 2] - np.clip(w[:, 2], t_lo, t_hi))
-        dz_max = np.maximum(np.abs(w[:, 2] - t_lo), np.abs(w[:, 2] - t_hi))
-    d_min = np.hypot(rho - g.a1, dz_min)
-    d_max = np.hypot(rho + g.a1, dz_max)
-    c_lo, c_hi = _cos_range(g, 3)
-    base = g.a2 * g.a2 + g.a3 * g.a3
-    r_lo = np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_lo, 0.0))
-    r_hi = np.sqrt(max(base + 2.0 * g.a2 * g.a3 * c_hi, 0.0))
-    return (d_min > r_hi + margin) | (d_max < r_lo - margin)
+    return reach_gap(g, w, torso) > margin
 
 
 def _signs(g: ArmGeometry, k: int) -> tuple[float, ...]:

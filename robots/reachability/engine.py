@@ -40,6 +40,12 @@ the same pose library's full configurations) ran at 5.6k queries/s and found 60 
 known to be reachable; the closed-form search ran at 23k queries/s and found 100 % of them, and
 proves the rest unreachable up to its resolution instead of giving up after N iterations.
 
+Limits: the arm's own set (`Arm.lower`/`upper`: the soft, safety-controller limits by default),
+in the search's ranges, the pose library's samples, the closed form's branch choice and the final
+check. Reasons (`reasons=True`, `robots.reachability.reasons`): each unsolved pose is outside the
+arm's reach by so many metres, or blocked by named joint limits (the nearest miss of the grid
+search, relaxed), at the cost of a little bookkeeping in the grids and one batched evaluation.
+
 Poses are processed in chunks (`chunk` unique poses at a time; memory is bounded by chunk x
 cells x branches, ~100 MB at the defaults) on a few threads (numpy releases the GIL).
 """
@@ -69,6 +75,7 @@ from robots.reachability.closed_form import (
     wrist_targets,
 )
 from robots.reachability.library import pose_library
+from robots.reachability.reasons import Reasons, empty_reasons, explain
 
 __all__ = [
     "POSITION_TOLERANCE_M",
@@ -183,7 +190,8 @@ class _Chunk:
     """The search state of one chunk of unique poses."""
 
     def __init__(self, arm: Arm, g: ArmGeometry, searches: tuple[_Search, _Search],
-                 plan: SearchPlan, poses: FloatArray, seeds: FloatArray | None):
+                 plan: SearchPlan, poses: FloatArray, seeds: FloatArray | None,
+                 track: bool = False):
         self.arm, self.g, self.searches, self.plan = arm, g, searches, plan
         n = len(poses)
         self.R = geometry.quat_to_matrix(poses[:, 3:])
@@ -200,6 +208,13 @@ class _Chunk:
         self.best = np.full(n, np.inf)  # smallest violation seen per pose
         self.closest_v = np.full(n, np.inf)  # closest miss below POLISH_BELOW, and its q
         self.closest_q = np.full((n, arm.dof), np.nan)
+        # with `track` (reasons asked for): the search and free values of each pose's best grid
+        # cell (the grids see every pose that the seed and library guesses leave unsolved)
+        self.track = track
+        if track:
+            self.grid_best = np.full(n, np.inf)
+            self.best_search = np.full(n, -1, np.int8)
+            self.best_centre = np.full((n, len(searches[0].lo)), np.nan)
 
     def run(self) -> None:
         plan = self.plan
@@ -282,6 +297,11 @@ class _Chunk:
         rows = np.arange(len(b))
         vmin = v[rows, b]
         np.minimum.at(self.best, cell_pose, vmin)
+        if self.track and refine_half is not None:  # the grids cover every unsolved pose
+            np.minimum.at(self.grid_best, cell_pose, vmin)
+            hit = np.flatnonzero(vmin <= self.grid_best[cell_pose])
+            self.best_search[cell_pose[hit]] = 0 if sr.name == "roll" else 1
+            self.best_centre[cell_pose[hit]] = centres[hit]
         close = np.flatnonzero((vmin < POLISH_BELOW) & (vmin > SOLVED))
         close = close[np.isfinite(q[close, b[close], 4])]  # wrist evaluated (not pruned)
         if close.size:
@@ -388,6 +408,27 @@ class _Chunk:
         self.q[cp[first]] = q[idx[first]]
 
 
+    def explain(self) -> tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]:
+        """Reasons (kind, reach_m, excess, beyond_hard, q_nearest) of the chunk's poses."""
+        n = len(self.ok)
+        kind = np.zeros(n, np.int8)
+        reach_m = np.full(n, np.nan)
+        excess = np.full((n, self.arm.dof), np.nan)
+        beyond_hard = np.zeros((n, self.arm.dof), bool)
+        q_near = np.full((n, self.arm.dof), np.nan)
+        u = np.flatnonzero(~self.ok)
+
+        def check(rows: NDArray[np.intp], q: FloatArray) -> BoolArray:
+            perr, rerr = pose_errors(self.arm, q, self.R[u[rows]], self.p[u[rows]])
+            return (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
+
+        out = explain(self.arm, self.g, self.w[u], self.Rp[u], self.best_search[u],
+                      self.best_centre[u], check)
+        for full, part in zip((kind, reach_m, excess, beyond_hard, q_near), out, strict=True):
+            full[u] = part
+        return kind, reach_m, excess, beyond_hard, q_near
+
+
 def _dls_step(J: FloatArray, e: FloatArray) -> FloatArray:
     """Damped least-squares joint steps (N, dof) for Jacobians (N, 6, dof), errors (N, 6)."""
     Jt = J.transpose(0, 2, 1)
@@ -437,8 +478,10 @@ def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[n
 
 def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
               chunk: int | None = None, workers: int | None = None,
-              plan: SearchPlan | None = None) -> tuple[BoolArray, FloatArray]:
-    """Which poses the arm can reach within joint limits, with one joint solution each.
+              plan: SearchPlan | None = None, reasons: bool = False
+              ) -> tuple[BoolArray, FloatArray] | tuple[BoolArray, FloatArray, Reasons]:
+    """Which poses the arm can reach within joint limits, with one joint solution each, and on
+    request why the others are not reachable.
 
     Args:
         arm: an arm of `robots.load_robot(...)`.
@@ -450,11 +493,14 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
             it); default: the plan's.
         workers: threads (default: min(2, CPU count)).
         plan: search plan (default `search_plan(arm)`).
+        reasons: also return a `Reasons` (robots.reachability.reasons): for each unreachable
+            pose, outside the arm's reach by how many metres, or the joint limits that block
+            it. ok and q are the same either way.
 
     Returns:
         (ok, q): ok (N,) bool; q (N, arm.dof) a solution within limits whose FK matches the
         target within 1 mm and 0.01 rad (re-checked in float64), NaN rows where ok is False.
-        Continuous joints are reported in [-pi, pi).
+        Continuous joints are reported in [-pi, pi). With `reasons`: (ok, q, Reasons).
 
     Raises:
         ValidationError: poses not (N, 7), non-finite, or with non-unit quaternions (every bad
@@ -468,17 +514,19 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     if chunk < 1:
         raise ValidationError.from_problems("reachable", [("chunk", chunk, "must be >= 1")])
     if n == 0:
-        return np.zeros(0, bool), np.zeros((0, arm.dof))
+        empty = (np.zeros(0, bool), np.zeros((0, arm.dof)))
+        return (*empty, empty_reasons(arm, 0)) if reasons else empty
     g = arm_geometry(arm)
     searches = _searches(arm, g)
     uniq, first, inverse = _unique_rows(P)
     S_u = None if S is None else S[first]
     bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
 
-    def solve_chunk(b: tuple[int, int]) -> tuple[BoolArray, FloatArray]:
-        c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]])
+    def solve_chunk(b: tuple[int, int]) -> tuple:
+        c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]],
+                   track=reasons)
         c.run()
-        return c.ok, c.q
+        return (c.ok, c.q, *c.explain()) if reasons else (c.ok, c.q)
 
     nw = workers or min(2, os.cpu_count() or 1)
     if nw > 1 and len(bounds) > 1:
@@ -488,4 +536,9 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
         parts = [solve_chunk(b) for b in bounds]
     ok_u = np.concatenate([p[0] for p in parts])
     q_u = np.concatenate([p[1] for p in parts])
-    return ok_u[inverse], q_u[inverse]
+    if not reasons:
+        return ok_u[inverse], q_u[inverse]
+    kind, reach_m, excess, beyond_hard, q_near = (
+        np.concatenate([p[k] for p in parts])[inverse] for k in range(2, 7))
+    return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind, reach_m,
+                                                excess, beyond_hard, q_near)

@@ -21,7 +21,8 @@ def _beyond_soft_poses(tmp_path):
     q = q[~within_limits(soft, q)]
     poses = fk(hard, q)
     src = tmp_path / "poses.parquet"
-    pq.write_table(pa.table({c: poses[:, i] for i, c in enumerate(["x", "y", "z", "qx", "qy", "qz", "qw"])}), src)
+    cols = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+    pq.write_table(pa.table({c: poses[:, i] for i, c in enumerate(cols)}), src)
     return src, soft
 
 

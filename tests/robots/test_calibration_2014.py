@@ -136,6 +136,6 @@ def test_fk_of_every_recorded_configuration_is_reachable_under_the_soft_limits(
     for side, rows in recorded_joints.items():
         arm = load_robot("pr2").arm(side)
         q = np.unique(np.array([r[2] for r in rows]), axis=0)
-        ok, sol = reachable(arm, fk(arm, q))
+        ok, _ = reachable(arm, fk(arm, q))
         unreachable = [np.round(x, 5).tolist() for x in q[~ok]]
         assert not unreachable, f"{side}: recorded configurations not reachable: {unreachable}"
