@@ -127,7 +127,7 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
         new = [a for a in store.action_ids() if a not in known]
         selection = affected_assets(types)
         tags = {"crowd_pbd/events": f"{cursor + 1}-{hwm}"}
-        partitioned = {"resolved_poses", "reachability"}
+        partitioned = {"resolved_poses", "reachability", "step_reachability"}
         if known + new:
             tags |= run_tags_for_actions(known + new) if partitioned & set(selection) else {}
         else:  # no action yet: nothing to partition, the per-action assets have nothing to do

@@ -20,6 +20,7 @@ from dagster import AssetExecutionContext
 
 from assets import crowd, people, projections
 from assets import reachability as reach_table
+from assets import step_reachability as step_table
 from assets._memory import release
 from assets._plots import lines_markdown
 from assets._progress import notify
@@ -196,6 +197,36 @@ def reachability(
     return _per_action(context, store, "reachability", build)
 
 
+@dg.asset(
+    deps=[reachability, resolved_poses, demonstrations, scenarios],
+    partitions_def=ACTION_PARTITIONS,
+    group_name=GROUP,
+    kinds={"numpy"},
+)
+def step_reachability(
+    context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource
+) -> dg.MaterializeResult:
+    """Per step of a demonstration in a scenario: reachable, and if not why (outside the arm's
+    reach by how much, or the joint limits that block it). Grain (assets.step_reachability):
+    the seed's steps in every scenario and each fix's in its own query scenario, all of them;
+    of the other (fix, test scenario) pairs only the unreachable steps."""
+
+    def build(action: str) -> pl.DataFrame:
+        demos, scen = _action_inputs(store, action)
+        robot = reach_table.robot_of_action(demos, action)
+        figures = store.read_derived("resolved_poses", where={"action_id": action})
+        matrix = projections.resolved_batches(demos, scen, action, pairs="matrix")
+        seed = reach_table.seed_of_action(demos, scen, action)
+        counts = store.read_derived(
+            "reachability", where={"action_id": action},
+            columns=["demo_id", "scenario_id", "unreachable_left", "unreachable_right"])
+        return step_table.build_step_reachability(
+            figures, matrix, demos, scen, action, seed,
+            lambda arm, p: robots.reasons(robot, arm, p), counts)
+
+    return _per_action(context, store, "step_reachability", build)
+
+
 # ----------------------------------------------------------------------------------- crowd figures
 
 
@@ -338,6 +369,7 @@ ALL_ASSETS = [
     scenarios,
     resolved_poses,
     reachability,
+    step_reachability,
     generalization_curve,
     coverage,
     score_ranking,

@@ -6,10 +6,16 @@ Identical base-frame poses (base-relative steps repeat in every scenario) are so
 engine (the scenario's recorded difficulty is kept as `difficulty_recorded` for comparison).
 `test_stratum` is the 1-based position of a test scenario within its test group in natural id
 order (null for query scenarios). The 2014 data's `test/gentest_N` folder holds 5 scenarios per
-action, and the position is a difficulty stratum: e.g. Action 2's fourth file (`Action9`) is of
-difficulty 5 in 92 of the 100 folders by our engine, its first (`Action6`) of difficulty 4 in 64.
-So the paper's "100 test scenarios" are 100 per difficulty stratum, and the figures use every
-test scenario (500 per action), grouped by the difficulty our engine computes. The matrix is
+action, and the position is a difficulty stratum: the 2014 generator re-sampled each file
+`ActionK.txt` until the seed had exactly `robots.scenes.stratum_2014(K)` unreachable poses (the
+same per-K targets for the query scenarios, copies of the pools' `generated_M/ActionK.txt`).
+With the soft joint limits (the robot's default) our engine's difficulty equals that target in
+1,441 of the 1,500 test scenarios and 453 of the 465 query scenarios (e.g. Action 2's fourth
+file, `Action9`, is of difficulty 5 in 100 of the 100 folders, its first, `Action6`, of
+difficulty 4 in 99); the others are poses within ~0.05 rad of a soft limit (with the limits
+narrowed by 0.05 rad the 15 differing Action2 files of Action 1 all reach their target), which
+the 2014 IK's discretised search missed. So the paper's "100 test scenarios" are 100 per
+difficulty stratum, and the figures use every test scenario (500 per action). The matrix is
 complete over test scenarios; of the query scenarios it holds the seed (their difficulty, for
 Fig. 9 and time per marker) and each fix in the query scenario it was made in (did the fix reach
 where the worker made it?), see `assets.projections.build_resolved_poses`.

@@ -348,6 +348,28 @@ class RobotsResource(dg.ConfigurableResource):
         return out
 
 
+    def reasons(self, robot: str, arm: str, poses: np.ndarray
+                ) -> tuple[np.ndarray, list[str], list[str], np.ndarray, list[tuple[str, ...]]]:
+        """As `reachable`, with why each unreachable pose is (`robots.reachability.reasons`):
+        (ok (N,), kind (N,) "reachable"/"reach"/"limits"/"unexplained", detail (N,) one line,
+        reach_m (N,) [m] beyond reach or NaN, blocking (N,) joint names)."""
+        import robots
+
+        model = _load_robot(robot)
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        out: tuple[list, list, list, list, list] = ([], [], [], [], [])
+        for i in range(0, len(poses), self.chunk):
+            ok, _q, why = robots.reachable(model.arm(arm), poses[i : i + self.chunk], reasons=True)
+            for part, value in zip(out, (ok, why.kind_names(), why.details(), why.reach_m,
+                                         [why.blocking(k) for k in range(len(why))]), strict=True):
+                part.append(value)
+        if not len(poses):
+            return np.zeros(0, bool), [], [], np.zeros(0), []
+        return (np.concatenate(out[0]), [k for p in out[1] for k in p],
+                [d for p in out[2] for d in p], np.concatenate(out[3]),
+                [b for p in out[4] for b in p])
+
+
 _ROBOTS: dict[str, Any] = {}
 
 

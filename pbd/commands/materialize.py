@@ -67,8 +67,8 @@ def materialize(
     import dagster as dg
 
     from assets._progress import listening
-    from assets.defs import ACTION_PARTITIONS
     from assets.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
+    from assets.defs import ACTION_PARTITIONS
 
     defs = build_definitions(data_dir)
     known = sorted(a.key.to_user_string() for a in ASSETS)
@@ -91,7 +91,8 @@ def materialize(
         tags = run_tags_for_actions(parts) if parts else {}
         selection = [dg.AssetKey(n) for n in wanted]
         if not parts:
-            selection = [k for k in selection if k.to_user_string() not in ("resolved_poses", "reachability")]
+            selection = [k for k in selection if k.to_user_string() not in
+                         ("resolved_poses", "reachability", "step_reachability")]
         done: list[tuple[str, int, float]] = []
 
         def on_done(asset: str, rows: int, seconds: float) -> None:

@@ -1,0 +1,222 @@
+"""The `step_reachability` table of one action: per step of a demonstration resolved in a
+scenario, whether the arm reaches it and, if not, why (`robots.reachability.reasons`: outside
+the arm's reach by so many metres, or the joint limits that block it).
+
+Grain (what a row is; column `grain`), chosen to keep the table small as the crowd grows:
+- "seed": every step of the action's seed in every scenario (test and query): what "which seed
+  steps are most often unreachable" needs, and each scenario's difficulty step by step;
+- "own_scenario": every step of every other demonstration (a fix) in the query scenario it was
+  made in (did the fix reach where the worker made it);
+- "unreachable" (with `misses=True`): of every other (demonstration, test scenario) pair of the
+  `reachability` matrix, only the unreachable steps. A reachable step of such a pair is not
+  stored; the pair's per-arm counts are in `reachability`, and they equal this grain's rows.
+Reachability is the engine's answer with the robot's default (soft) limits, the same as
+`reachability`'s; a row's reason columns are null when it is reachable.
+
+SQL (the catalog's view `step_reachability`): which seed steps are most often unreachable in
+the test scenarios, and why:
+    SELECT action_id, arm, step_id, count(*) FILTER (NOT reachable) AS unreachable,
+           count(*) FILTER (reason_kind = 'limits') AS by_limits
+    FROM step_reachability WHERE grain = 'seed' AND purpose = 'test'
+    GROUP BY ALL ORDER BY unreachable DESC
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import numpy as np
+import polars as pl
+
+__all__ = ["GRAINS", "STEP_REACHABILITY_COLUMNS", "ReasonCache", "ReasonsFn", "build_step_reachability"]
+
+POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+GRAINS = ("seed", "own_scenario", "unreachable")
+STEP_REACHABILITY_COLUMNS = {
+    "action_id": pl.String,
+    "demo_id": pl.String,
+    "scenario_id": pl.String,
+    "purpose": pl.String,
+    "is_seed": pl.Boolean,
+    "grain": pl.String,
+    "arm": pl.String,
+    "step_index": pl.Int64,
+    "step_id": pl.String,
+    "reachable": pl.Boolean,
+    "reason_kind": pl.String,
+    "reason_detail": pl.String,
+    "reach_m": pl.Float64,
+    "blocking_joints": pl.String,  # comma-separated joint names, largest excess first
+}
+
+# (arm, (N, 7) base-frame poses) -> (ok (N,), kind (N,) str, detail (N,) str, reach_m (N,),
+# blocking (N,) list of joint names); see `pipelines.resources.RobotsResource.reasons`
+ReasonsFn = Callable[[str, np.ndarray], tuple[np.ndarray, list[str], list[str], np.ndarray, list]]
+
+
+CACHE_CAP = 4_000_000  # distinct poses per arm remembered across batches
+
+
+class ReasonCache:
+    """Engine answers with reasons of every distinct pose seen, per arm, across batches (a fix's
+    unmoved steps resolve to the seed's exact poses in the same scenario, so most matrix rows are
+    answered without the engine), keyed by a 64-bit row hash and verified exactly."""
+
+    def __init__(self, solve: ReasonsFn, cap: int = CACHE_CAP) -> None:
+        self.solve, self.cap = solve, cap
+        self.arms: dict[str, dict[str, np.ndarray]] = {}
+        self.solved = 0
+
+    def peek(self, arm: str, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(known (N,), ok (N,)) from the cache alone: which poses it holds, and their answer."""
+        c = self.arms.get(arm)
+        if c is None:
+            return np.zeros(len(pose), bool), np.zeros(len(pose), bool)
+        h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
+        pos = np.minimum(np.searchsorted(c["hash"], h), len(c["hash"]) - 1)
+        hit = (c["hash"][pos] == h) & (c["pose"][pos] == pose).all(axis=1)
+        return hit, hit & c["ok"][pos]
+
+    def lookup(self, arm: str, pose: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """(the arm's cache columns, (N,) row of each pose in them), solving the new ones."""
+        c = self.arms.get(arm)
+        h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
+        if c is None:
+            pos = np.zeros(len(pose), np.intp)
+            hit = np.zeros(len(pose), bool)
+        else:
+            pos = np.minimum(np.searchsorted(c["hash"], h), len(c["hash"]) - 1)
+            hit = (c["hash"][pos] == h) & (c["pose"][pos] == pose).all(axis=1)
+        new = np.flatnonzero(~hit)
+        if new.size:
+            _u, first, inv = np.unique(h[new], return_index=True, return_inverse=True)
+            cand = new[first]
+            ok, kind, detail, reach_m, blocking = self.solve(arm, pose[cand])
+            self.solved += len(cand)
+            fresh = {"hash": h[cand], "pose": pose[cand], "ok": np.asarray(ok, bool),
+                     "kind": np.array(kind, dtype=object), "detail": np.array(detail, dtype=object),
+                     "reach_m": np.asarray(reach_m, float),
+                     "blocking": np.array([",".join(b) for b in blocking], dtype=object)}
+            if c is None or len(c["hash"]) + len(cand) <= self.cap:
+                merged = fresh if c is None else {k: np.concatenate([c[k], fresh[k]]) for k in c}
+                order = np.argsort(merged["hash"], kind="stable")
+                c = self.arms[arm] = {k: v[order] for k, v in merged.items()}
+                pos = np.minimum(np.searchsorted(c["hash"], h), len(c["hash"]) - 1)
+                ok_rows = (c["hash"][pos] == h) & (c["pose"][pos] == pose).all(axis=1)
+                if ok_rows.all():
+                    return c, pos
+            # full (or a hash collision): answer this batch from the fresh solve, uncached
+            out = {k: np.concatenate([c[k], fresh[k]]) if c is not None else fresh[k] for k in fresh}
+            pos = pos.copy()
+            base = 0 if c is None else len(c["hash"])
+            pos[new] = base + inv.ravel()
+            return out, pos
+        return c, pos
+
+
+def _solve(frame: pl.DataFrame, cache: ReasonCache, only_misses: bool) -> pl.DataFrame:
+    """The frame's rows with their reachability and reasons (string columns built for the
+    unreachable rows only, by gathering from the cache)."""
+    n = frame.height
+    ok = np.zeros(n, bool)
+    pose = np.ascontiguousarray(frame.select(POSE).to_numpy(), dtype=np.float64)
+    arm_col = frame["arm"]
+    miss_rows, miss_parts = [], []
+    for name in arm_col.unique().sort().to_list():
+        sel = np.flatnonzero((arm_col == name).to_numpy())
+        c, pos = cache.lookup(str(name), pose[sel])
+        hit = c["ok"][pos]
+        ok[sel] = hit
+        mpos = pos[~hit]
+        miss_rows.append(sel[~hit])
+        miss_parts.append(pl.DataFrame({
+            "reason_kind": pl.Series(c["kind"][mpos].tolist(), dtype=pl.String),
+            "reason_detail": pl.Series(c["detail"][mpos].tolist(), dtype=pl.String),
+            "reach_m": pl.Series(c["reach_m"][mpos]).fill_nan(None),
+            "blocking_joints": pl.Series(c["blocking"][mpos].tolist(), dtype=pl.String),
+        }))
+    reasons = pl.concat(miss_parts).with_columns(_row=pl.Series(np.concatenate(miss_rows)))
+    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok), _row=pl.int_range(n, dtype=pl.Int64))
+    if only_misses:
+        base = base.filter(~pl.col("reachable"))
+    return base.join(reasons, on="_row", how="left").drop("_row")
+
+
+def _needing_a_solve(rest: pl.DataFrame, cache: ReasonCache, counts: pl.DataFrame) -> pl.DataFrame:
+    """The rows of `rest` that must be solved: those already known (cached), and the unknown
+    ones of (pair, arm)s whose known misses fall short of `reachability`'s count."""
+    pose = np.ascontiguousarray(rest.select(POSE).to_numpy(), dtype=np.float64)
+    known = np.zeros(rest.height, bool)
+    miss = np.zeros(rest.height, bool)
+    arm_col = rest["arm"]
+    for name in arm_col.unique().to_list():
+        sel = np.flatnonzero((arm_col == name).to_numpy())
+        k, ok = cache.peek(str(name), pose[sel])
+        known[sel], miss[sel] = k, k & ~ok
+    need = (
+        counts.select("demo_id", "scenario_id", left="unreachable_left", right="unreachable_right")
+        .unpivot(index=["demo_id", "scenario_id"], variable_name="arm", value_name="count")
+    )
+    tagged = rest.with_columns(_known=pl.Series(known), _miss=pl.Series(miss))
+    short = (
+        tagged.group_by("demo_id", "scenario_id", "arm")
+        .agg(known_misses=pl.col("_miss").sum())
+        .join(need, on=["demo_id", "scenario_id", "arm"], how="left")
+        .filter(pl.col("count").is_null() | (pl.col("count") > pl.col("known_misses")))
+        .select("demo_id", "scenario_id", "arm", _short=pl.lit(True))
+    )
+    return (
+        tagged.join(short, on=["demo_id", "scenario_id", "arm"], how="left")
+        .filter(pl.col("_known") | pl.col("_short").fill_null(False))
+        .drop("_known", "_miss", "_short")
+    )
+
+
+def build_step_reachability(
+    figures: pl.DataFrame,
+    matrix: Iterable[pl.DataFrame],
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    seed_id: str | None,
+    solve: ReasonsFn,
+    counts: pl.DataFrame | None = None,
+) -> pl.DataFrame:
+    """Args:
+    figures: the action's `resolved_poses` rows (the seed in every scenario, every other
+        demonstration in its own query scenario): stored whole (grains "seed", "own_scenario").
+    matrix: batches of `projections.resolved_batches(..., pairs="matrix")`, or () to leave the
+        "unreachable" grain out: of their rows, those of pairs not in `figures` are solved and
+        only the unreachable ones kept.
+    demos, scenarios: the action's projection tables (for `purpose`).
+    seed_id: the action's seed (`assets.reachability.seed_of_action`).
+    solve: the engine with reasons for the action's robot.
+    counts: the action's `reachability` rows (demo_id, scenario_id, unreachable_left,
+        unreachable_right), from the same engine and limits: a matrix pair whose steps already
+        answered (the seed's exact poses: a fix's unmoved steps) account for all its unreachable
+        ones has the rest reachable, and they are not solved again. None: solve every row.
+    """
+    purpose = scenarios.unique("scenario_id", keep="first").select("scenario_id", "purpose")
+    cache = ReasonCache(solve)
+    parts = []
+    if figures.height:
+        part = _solve(figures, cache, only_misses=False)
+        parts.append(part.with_columns(
+            grain=pl.when(pl.col("demo_id") == seed_id).then(pl.lit("seed"))
+            .otherwise(pl.lit("own_scenario"))))
+    have = figures.select("demo_id", "scenario_id").unique() if figures.height else None
+    for batch in matrix:
+        rest = batch if have is None else batch.join(have, on=["demo_id", "scenario_id"], how="anti")
+        if counts is not None and rest.height:
+            rest = _needing_a_solve(rest, cache, counts)
+        if rest.height:
+            parts.append(_solve(rest, cache, only_misses=True).with_columns(grain=pl.lit("unreachable")))
+    if not parts:
+        return pl.DataFrame(schema=STEP_REACHABILITY_COLUMNS)
+    out = (
+        pl.concat(parts, how="diagonal_relaxed")
+        .join(purpose, on="scenario_id", how="left")
+        .with_columns(action_id=pl.lit(action_id), is_seed=pl.col("demo_id") == (seed_id or ""))
+        .sort("demo_id", "scenario_id", "arm", "step_index")
+    )
+    return out.select([pl.col(c).cast(t) for c, t in STEP_REACHABILITY_COLUMNS.items()])
