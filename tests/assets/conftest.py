@@ -50,6 +50,14 @@ class BallRobots(RobotsResource):
     def reachable(self, robot: str, arm: str, poses: np.ndarray) -> np.ndarray:
         return np.linalg.norm(np.asarray(poses)[:, :3], axis=1) <= self.radius_m
 
+    def reasons(self, robot: str, arm: str, poses: np.ndarray):
+        d = np.linalg.norm(np.asarray(poses)[:, :3], axis=1)
+        ok = d <= self.radius_m
+        kind = ["reachable" if o else "reach" for o in ok]
+        detail = ["" if o else f"outside the arm's reach by {x - self.radius_m:.3g} m"
+                  for o, x in zip(ok, d, strict=True)]
+        return ok, kind, detail, np.where(ok, np.nan, d - self.radius_m), [() for _ in ok]
+
 
 def _env(event, k: int, actor="system", kind="system", minutes: float = 0.0) -> Envelope:
     return Envelope(

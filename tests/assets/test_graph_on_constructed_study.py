@@ -18,7 +18,7 @@ def derived(materialized_study):
 def test_every_asset_ran_and_every_check_passed(materialized_study):
     _path, summary = materialized_study
     names = [a for a, _, _ in summary.assets]
-    assert len(names) == len(set(names)) == 14
+    assert len(names) == len(set(names)) == 15
     assert names[:2] != ["report", "report"] and names[-1] == "report"
     assert dict(summary.checks) == {
         "event_log_consistent": True,
@@ -130,3 +130,20 @@ def test_key_figures_name_the_headline_numbers(materialized_study):
     lines = key_figures(path)
     assert "reachability: 20 (demonstration, scenario) pairs, 16 on test scenarios" in lines
     assert any(line.startswith("generalization (Fig. 4): a1: 3 crowd demos") for line in lines)
+
+
+def test_step_reachability_gives_the_seeds_difficulty_step_by_step_and_why(derived):
+    """The ball robot misses the seed's s1 in t1, t3, t4 (difficulty 1), nothing in t2."""
+    steps = derived("step_reachability")
+    seed = steps.filter(pl.col("is_seed") & (pl.col("purpose") == "test"))
+    assert set(seed["grain"]) == {"seed"}
+    misses = dict(seed.group_by("scenario_id").agg((~pl.col("reachable")).sum()).iter_rows())
+    reach = derived("reachability").filter(pl.col("is_seed") & (pl.col("purpose") == "test"))
+    assert misses == dict(reach.select("scenario_id", "difficulty").iter_rows())
+    miss = seed.filter(~pl.col("reachable"))
+    assert set(miss["reason_kind"]) == {"reach"} and (miss["reach_m"] > 0).all()
+    # every unreachable step of the matrix is there: per pair, the rows equal reachability's count
+    per_pair = steps.filter(~pl.col("reachable")).group_by("demo_id", "scenario_id").len()
+    counts = derived("reachability").filter(pl.col("unreachable_total") > 0)
+    joined = counts.join(per_pair, on=["demo_id", "scenario_id"], how="left")
+    assert (joined["len"] == joined["unreachable_total"]).all()

@@ -15,6 +15,7 @@ EXPECTED_ASSETS = {
     "scenarios",
     "resolved_poses",
     "reachability",
+    "step_reachability",
     "generalization_curve",
     "coverage",
     "score_ranking",
