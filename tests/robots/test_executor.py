@@ -195,9 +195,10 @@ def test_a_goal_naming_an_object_the_scene_lacks_is_refused():
 
 def _plate_prop_demo(pin: bool):
     """A constructed prop-up on the PR2 (two arms): a 20 x 15 x 3 cm plate; the left gripper
-    (closed, tool point pointing down) presses 5 mm into its +y end when `pin`, else waits 10 cm
-    above it; the right gripper approaches along +y and closes 3.5 cm above the flat plate's top,
-    6 cm in from its -y edge, lifts 10 cm and releases it 10 cm further right (-y)."""
+    (closed, tool point pointing down) presses 5 mm into its +y end when `pin`, else waits 5 cm
+    above it (at 10 cm the soft limits of wrist flex and shoulder lift block it, by 0.05 rad);
+    the right gripper approaches along +y and closes 3.5 cm above the flat plate's top, 6 cm in
+    from its -y edge, lifts 10 cm and releases it 10 cm further right (-y)."""
     from pbd_model.action import Demonstration, FrameRef, Step
     from pbd_model.geometry import quat_from_rpy, quat_rotate
     from robots.executor import PR2_GRIPPER
@@ -207,7 +208,7 @@ def _plate_prop_demo(pin: bool):
     down = quat_from_rpy(0.0, np.pi / 2, 0.0)  # ee x axis along -z
     side = quat_from_rpy(np.pi / 2, 0.0, np.pi / 2)  # ee x along +y, closing axis (ee y) vertical
     top = 0.745 + 0.03
-    press = np.array([0.60, 0.085, top - 0.005 if pin else top + 0.10])
+    press = np.array([0.60, 0.085, top - 0.005 if pin else top + 0.05])
     grasp = np.array([0.60, -0.04, top + 0.035])
     lift = grasp + np.array([0.0, 0.0, 0.10])
     right = [grasp - [0, 0.10, 0], grasp, lift, lift - [0, 0.10, 0]]
