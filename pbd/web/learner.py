@@ -28,9 +28,9 @@ from pbd_model import active
 from pbd_model.action import Demonstration, Scenario
 from pbd_model.crowd import SeedArrays
 from pbd_model.errors import ValidationError
+from pbd_model.queries import QueryPool, fix_reachability, sample_pool
 from pipelines.simulate.crowd_study import TABLE_CENTRES_X_M, TABLE_CENTRES_Y_M
 from pipelines.simulate.oracle import RobotOracle
-from pbd_model.queries import QueryPool, fix_reachability, sample_pool
 from robots.scenes import TABLE_2014_HEIGHT_M
 
 __all__ = ["DEFAULT_PER_LEVEL", "ActionLearner", "default_settings", "pool_for"]

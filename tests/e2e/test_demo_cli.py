@@ -8,9 +8,9 @@ import re
 import numpy as np
 import pytest
 
-from pbd_model.action import FrameRef, resolve
 from pbd.cli import main
 from pbd.commands import demo as demo_cmd
+from pbd_model.action import FrameRef, resolve
 
 pytestmark = pytest.mark.e2e
 

@@ -10,9 +10,9 @@ import sys
 
 import pytest
 
+from pbd.cli import main
 from pbd_model.events import example_study, record_of
 from pbd_model.events.envelope import RecordedEvent
-from pbd.cli import main
 
 pytestmark = pytest.mark.e2e
 

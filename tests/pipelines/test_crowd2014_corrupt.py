@@ -3,8 +3,6 @@ traceback, and the import names it (exit 2) or skips and lists it (`--skip-bad`)
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -73,7 +71,7 @@ def test_a_bag_that_is_a_directory_or_empty_is_that_files_error(tmp_path):
 def test_corrupt_text_files_are_that_files_error(tmp_path, reader, content):
     p = tmp_path / "f.txt"
     p.write_bytes(content)
-    with pytest.raises(StudyFileError, match="f.txt"):
+    with pytest.raises(StudyFileError, match=r"f\.txt"):
         reader(p)
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import polars as pl
 
-from pbd_model.events.examples import example_event
 from pbd.commands.materialize import key_figures
+from pbd_model.events.examples import example_event
 from pipelines.store import Store
 
 
