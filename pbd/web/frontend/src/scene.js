@@ -1,0 +1,215 @@
+// The 3D view: renderer, camera and orbit navigation (move, pan, tilt, zoom), lights, the table
+// as a thin dark grey surface, landmarks as semi-transparent green labelled boxes, and the robot
+// from its URDF (urdf-loader, meshes served by the app under /robot/<name>/meshes/...) with the
+// joints of SCENE.joints. World coordinates are the robot's base_link: metres, z up.
+
+import * as THREE from 'three';
+import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
+import URDFLoader from 'urdf-loader';
+import {
+  BACKGROUND,
+  LABEL_HEIGHT_M,
+  LANDMARK_GREEN,
+  LANDMARK_OPACITY,
+  TABLE_DARK_GREY,
+  TABLE_THICKNESS_M,
+} from './style.js';
+
+THREE.Object3D.DEFAULT_UP.set(0, 0, 1);
+
+const CAMERA_POSITION = [-0.75, -0.55, 1.55]; // [m] behind and above the robot's right shoulder
+const CAMERA_TARGET = [0.7, 0.05, 0.6]; // [m] over the table
+const FOCUS_DISTANCE_M = 0.55; // camera distance after focusing on a step
+
+/** [x, y, z, qx, qy, qz, qw] -> (Vector3, Quaternion). */
+export function poseParts(pose) {
+  return [new THREE.Vector3(pose[0], pose[1], pose[2]), new THREE.Quaternion(pose[3], pose[4], pose[5], pose[6])];
+}
+
+export function objectPose(obj) {
+  const p = obj.position;
+  const q = obj.quaternion;
+  return [p.x, p.y, p.z, q.x, q.y, q.z, q.w];
+}
+
+/** A camera-facing text label (a sprite with a canvas texture: no image is fetched). */
+export function textSprite(text, { height = LABEL_HEIGHT_M, color = '#111', background = 'rgba(255,255,255,0.85)', border = null } = {}) {
+  const px = 48;
+  const pad = 10;
+  const canvas = document.createElement('canvas');
+  const ctx = canvas.getContext('2d');
+  ctx.font = `bold ${px}px sans-serif`;
+  const w = Math.ceil(ctx.measureText(text).width) + 2 * pad;
+  canvas.width = w;
+  canvas.height = px + 2 * pad;
+  ctx.font = `bold ${px}px sans-serif`;
+  ctx.fillStyle = background;
+  ctx.fillRect(0, 0, canvas.width, canvas.height);
+  if (border) {
+    ctx.strokeStyle = border;
+    ctx.lineWidth = 8;
+    ctx.strokeRect(0, 0, canvas.width, canvas.height);
+  }
+  ctx.fillStyle = color;
+  ctx.textBaseline = 'middle';
+  ctx.fillText(text, pad, canvas.height / 2 + 2);
+  const texture = new THREE.CanvasTexture(canvas);
+  texture.colorSpace = THREE.SRGBColorSpace;
+  const material = new THREE.SpriteMaterial({ map: texture, depthTest: false, transparent: true });
+  const sprite = new THREE.Sprite(material);
+  sprite.scale.set((height * canvas.width) / canvas.height, height, 1);
+  sprite.renderOrder = 10;
+  return sprite;
+}
+
+export class View {
+  /** @param {HTMLElement} container the element the canvas fills */
+  constructor(container) {
+    this.container = container;
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    container.appendChild(this.renderer.domElement);
+    this.scene = new THREE.Scene();
+    this.scene.background = new THREE.Color(BACKGROUND);
+    this.camera = new THREE.PerspectiveCamera(45, 1, 0.02, 30);
+    this.camera.position.set(...CAMERA_POSITION);
+    this.orbit = new OrbitControls(this.camera, this.renderer.domElement);
+    this.orbit.target.set(...CAMERA_TARGET);
+    this.orbit.enableDamping = false;
+    this.orbit.update();
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x707070, 2.2));
+    const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+    sun.position.set(1.5, -1.0, 3.0);
+    this.scene.add(sun);
+    this.world = new THREE.Group(); // table, landmarks, robot: replaced with each scene
+    this.scene.add(this.world);
+    this.landmarks = new Map(); // landmark_id -> box mesh
+    this.robot = null;
+    this.onFrame = []; // callbacks (dt seconds) run before each render
+    this._resize = () => this.resize();
+    new ResizeObserver(this._resize).observe(container);
+    this.resize();
+    this._last = performance.now();
+    this.renderer.setAnimationLoop(() => this.frame());
+  }
+
+  resize() {
+    const w = Math.max(this.container.clientWidth, 1);
+    const h = Math.max(this.container.clientHeight, 1);
+    this.renderer.setSize(w, h, false);
+    this.renderer.domElement.classList.add('view-canvas');
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+  }
+
+  frame() {
+    const now = performance.now();
+    const dt = (now - this._last) / 1000;
+    this._last = now;
+    for (const f of this.onFrame) f(dt);
+    this.renderer.render(this.scene, this.camera);
+  }
+
+  /** Table, landmarks and robot of SCENE (pbd/web/API.md); resolves once the robot is loaded. */
+  async setScene(scene) {
+    this.world.clear();
+    this.landmarks.clear();
+    const t = scene.table;
+    if (t) {
+      const [x0, x1] = t.x;
+      const [y0, y1] = t.y;
+      const table = new THREE.Mesh(
+        new THREE.BoxGeometry(x1 - x0, y1 - y0, TABLE_THICKNESS_M),
+        new THREE.MeshStandardMaterial({ color: TABLE_DARK_GREY, roughness: 0.9 }),
+      );
+      table.position.set((x0 + x1) / 2, (y0 + y1) / 2, t.height - TABLE_THICKNESS_M / 2);
+      table.name = 'table';
+      this.world.add(table);
+    }
+    for (const lm of scene.landmarks ?? []) {
+      const [l, w, h] = lm.dims;
+      const box = new THREE.Mesh(
+        new THREE.BoxGeometry(l, w, h),
+        new THREE.MeshStandardMaterial({ color: LANDMARK_GREEN, transparent: true, opacity: LANDMARK_OPACITY, depthWrite: false }),
+      );
+      const edges = new THREE.LineSegments(new THREE.EdgesGeometry(box.geometry), new THREE.LineBasicMaterial({ color: 0x1a7a28 }));
+      box.add(edges);
+      const [p, q] = poseParts(lm.pose_base);
+      box.position.copy(p);
+      box.quaternion.copy(q);
+      box.name = `landmark:${lm.landmark_id}`;
+      const label = textSprite(lm.label ?? lm.landmark_id, { color: '#0b4d16' });
+      label.position.set(0, 0, h / 2 + LABEL_HEIGHT_M);
+      box.add(label);
+      this.world.add(box);
+      this.landmarks.set(lm.landmark_id, box);
+    }
+    await this.loadRobot(scene);
+  }
+
+  loadRobot(scene) {
+    if (!scene.urdf) return Promise.resolve(null);
+    return new Promise((resolve) => {
+      const manager = new THREE.LoadingManager();
+      const loader = new URDFLoader(manager);
+      loader.parseCollision = false;
+      let robot = null;
+      manager.onLoad = () => resolve(robot);
+      manager.onError = (url) => console.warn(`robot mesh not loaded: ${url}`);
+      loader.load(
+        scene.urdf,
+        (r) => {
+          robot = r;
+          robot.name = 'robot';
+          for (const [name, value] of Object.entries(scene.joints ?? {})) {
+            if (robot.joints[name]) robot.joints[name].setJointValue(value);
+          }
+          robot.traverse((o) => {
+            if (o.isMesh) o.raycast = () => {}; // the robot is scenery: clicks go to the markers
+          });
+          this.world.add(robot);
+          this.robot = robot;
+        },
+        undefined,
+        (err) => {
+          console.warn(`robot not loaded: ${err}`);
+          resolve(null);
+        },
+      );
+    });
+  }
+
+  /** Moves the orbit target onto `point` (Vector3) and the camera to FOCUS_DISTANCE_M from it. */
+  focusOn(point) {
+    const dir = this.camera.position.clone().sub(this.orbit.target).normalize();
+    this.orbit.target.copy(point);
+    this.camera.position.copy(point).addScaledVector(dir, FOCUS_DISTANCE_M);
+    this.orbit.update();
+  }
+
+  resetCamera() {
+    this.camera.position.set(...CAMERA_POSITION);
+    this.orbit.target.set(...CAMERA_TARGET);
+    this.orbit.update();
+  }
+
+  /** Page (client) coordinates [x, y] in CSS pixels of a world point (Vector3). */
+  toClient(point) {
+    const v = point.clone().project(this.camera);
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    return [rect.left + ((v.x + 1) / 2) * rect.width, rect.top + ((1 - v.y) / 2) * rect.height];
+  }
+
+  /** Normalised device coordinates of a pointer event. */
+  ndc(event) {
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    return new THREE.Vector2(((event.clientX - rect.left) / rect.width) * 2 - 1, -((event.clientY - rect.top) / rect.height) * 2 + 1);
+  }
+
+  dispose() {
+    this.renderer.setAnimationLoop(null);
+    this.orbit.dispose();
+    this.renderer.dispose();
+    this.renderer.domElement.remove();
+  }
+}
