@@ -4,7 +4,13 @@ PY     := $(VENV)/bin/python
 PBD    := $(VENV)/bin/pbd
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint ui
+.PHONY: demo test lint ui web
+
+# The worker web app (pbd/web/frontend): npm ci when the lock changes, esbuild when a source does.
+FRONTEND := pbd/web/frontend
+NPM_STAMP := $(FRONTEND)/node_modules/.ci-installed
+WEB_STAMP := $(FRONTEND)/dist/.built
+WEB_SOURCES := $(wildcard $(FRONTEND)/src/*) $(wildcard $(FRONTEND)/pages/*) $(FRONTEND)/build.mjs
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -12,10 +18,20 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+$(NPM_STAMP): $(FRONTEND)/package.json $(FRONTEND)/package-lock.json
+	cd $(FRONTEND) && npm ci --no-audit --no-fund --loglevel=error
+	touch $(NPM_STAMP)
+
+$(WEB_STAMP): $(NPM_STAMP) $(WEB_SOURCES)
+	cd $(FRONTEND) && node build.mjs
+	touch $(WEB_STAMP)
+
+web: $(WEB_STAMP)
+
+demo: $(STAMP) web
 	$(PBD) demo
 
-test: $(STAMP)
+test: $(STAMP) web
 	$(PY) -m pytest
 
 lint: $(STAMP)
