@@ -23,4 +23,5 @@ await build({
 });
 await copyFile(join(here, 'pages/task.html'), join(dist, 'task.html'));
 await copyFile(join(here, 'src/task.css'), join(dist, 'task.css'));
+await copyFile(join(here, 'pages/favicon.svg'), join(dist, 'favicon.svg'));
 console.log(`built ${dist}`);

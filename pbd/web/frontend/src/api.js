@@ -75,13 +75,14 @@ export const getInstructions = () => request('GET', '/api/w/instructions');
 export const markInstructionsViewed = () => post('/api/w/instructions/viewed');
 export const getTask = (taskId) => request('GET', task(taskId));
 /** pose_base: [x, y, z, qx, qy, qz, qw] in base_link [m]; final: false mid-drag, true at its end. */
-export const postEdit = (taskId, { expectedVersion, stepId, poseBase, workerClockMs, final }) =>
+export const postEdit = (taskId, { expectedVersion, stepId, poseBase, workerClockMs, final, gestureId }) =>
   post(`${task(taskId)}/edits`, {
     expected_version: expectedVersion,
     step_id: stepId,
     pose_base: poseBase,
-    worker_clock_ms: workerClockMs,
+    worker_clock_ms: workerClockMs, // Date.now() of the worker's browser [ms]
     final,
+    ...(gestureId ? { gesture_id: gestureId } : {}), // the drag this edit belongs to
   });
 export const undo = (taskId, expectedVersion) => post(`${task(taskId)}/undo`, { expected_version: expectedVersion });
 export const redo = (taskId, expectedVersion) => post(`${task(taskId)}/redo`, { expected_version: expectedVersion });

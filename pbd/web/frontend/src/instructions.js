@@ -31,7 +31,7 @@ function ghostGripper(g) {
 }
 
 export class Instructions {
-  constructor(container, data, { preview, onDone }) {
+  constructor(container, data, { preview, onDone, tasksPerAction = 5 }) {
     this.data = data;
     this.container = container;
     this.onDone = onDone;
@@ -52,7 +52,7 @@ export class Instructions {
           { class: 'demo-right' },
           h('h1', {}, 'Help the robot reach'),
           h('p', {}, 'A robot was shown how to do three actions. In new arrangements of the objects some of its gripper poses are out of its reach (grey). Move those poses, with the arrows and rings around a selected pose, until every pose is reachable, while keeping the action correct.'),
-          h('p', {}, 'You get five arrangements per action. For each, say whether you think the robot will now succeed. The system cannot check success for you.'),
+          h('p', {}, `You get ${tasksPerAction === 1 ? 'one arrangement' : `${tasksPerAction} arrangements`} per action. For each, say whether you think the robot will now succeed. The system cannot check success for you.`),
           this.text,
           this.start,
           this.status,

@@ -14,6 +14,12 @@ import { DRAG_SEND_INTERVAL_MS } from './style.js';
 const $ = (id) => document.getElementById(id);
 const pages = ['instructions', 'tasks', 'questionnaire', 'done'];
 
+function countBy(items, key) {
+  const out = new Map();
+  for (const x of items) out.set(key(x), (out.get(key(x)) ?? 0) + 1);
+  return out;
+}
+
 function showPage(name) {
   for (const p of pages) $(`page-${p}`).hidden = p !== name;
   document.body.dataset.phase = name;
@@ -32,12 +38,15 @@ class TaskPage {
     this.queue = []; // edits waiting: {stepId, pose, final}; at most one non-final per step
     this.inflight = false;
     this.lastSent = 0;
-    this.t0 = performance.now();
+    this.gesture = null;
     this.view = new View($('view'));
     this.markers = new Markers(this.view, {
       onSelect: (id) => this.selected(id),
+      onDragStart: () => {
+        this.gesture = api.uuid(); // one gesture per drag: undo takes back the whole drag
+      },
       onDragMove: (id, pose) => this.dragMove(id, pose),
-      onDragEnd: (id, pose) => this.enqueue({ stepId: id, pose, final: true }),
+      onDragEnd: (id, pose) => this.enqueue({ stepId: id, pose, final: true, gesture: this.gesture }),
     });
     this.getConfidence = () => null;
     this.wire();
@@ -94,7 +103,8 @@ class TaskPage {
     this.view.resetCamera();
     this.getConfidence = renderConfidence($('confidence'), this.app.session.confidence, () => this.refreshButtons());
     document.body.classList.toggle('read-only', readOnly);
-    $('task-title').textContent = `Action ${task.action}, arrangement ${task.index} of 5`;
+    const ofAction = this.app.session.tasks.filter((t) => t.action === task.action).length;
+    $('task-title').textContent = `Action ${task.action}, arrangement ${task.index} of ${ofAction}`;
     this.refresh();
     this.setStatus(readOnly ? (this.app.session.preview ? 'Preview: accept the HIT to work on it.' : `This task is ${task.status}.`) : 'Select a grey pose, then drag its arrows or rings.');
   }
@@ -166,7 +176,7 @@ class TaskPage {
     const now = performance.now();
     if (now - this.lastSent < DRAG_SEND_INTERVAL_MS) return;
     this.lastSent = now;
-    this.enqueue({ stepId, pose, final: false });
+    this.enqueue({ stepId, pose, final: false, gesture: this.gesture });
   }
 
   enqueue(edit) {
@@ -187,8 +197,9 @@ class TaskPage {
         expectedVersion: this.task.version,
         stepId: edit.stepId,
         poseBase: edit.pose,
-        workerClockMs: Math.round(performance.now() - this.t0),
+        workerClockMs: Date.now(), // the worker's clock, epoch [ms]
         final: edit.final,
+        gestureId: edit.gesture,
       });
       this.apply(task);
       if (edit.final && !this.queue.length) this.setStatus(this.savedText());
@@ -315,6 +326,7 @@ class App {
     const data = await api.getInstructions();
     this.intro = new Instructions($('instructions'), data, {
       preview: this.session.preview,
+      tasksPerAction: Math.max(1, ...countBy(this.session.tasks, (t) => t.action).values()),
       onDone: async () => {
         await api.markInstructionsViewed();
         this.session = await api.getSession();
@@ -365,7 +377,8 @@ window.__pbd = {
   },
   idle: () => Boolean(app.page) && !app.page.inflight && app.page.queue.length === 0,
   task: () => app.page?.task ?? null,
-  robotLoaded: () => Boolean(app.page?.view.robot ?? app.intro?.view.robot),
+  /** The task page's scene (table, landmarks, robot and its meshes) is drawn. */
+  ready: () => Boolean(app.page?.task && app.page.view.ready),
 };
 
 app.start().catch((err) => fatal(`Something went wrong: ${err.message}`));

@@ -15,13 +15,14 @@ import {
   FINGER_THICKNESS_M,
   GREY_UNREACHABLE,
   HOVER_WHITE,
-  LABEL_FAN_M,
+  LABEL_FAN_SCREEN,
+  LABEL_SCREEN,
   LANDMARK_LINK_GREEN,
   LANDMARK_LINK_RADIUS_M,
   PALM_LENGTH_M,
   PATH_GREY,
   PATH_RADIUS_M,
-  REASON_HEIGHT_M,
+  REASON_SCREEN,
   TOOL_POINT_RADIUS_M,
   WRIST_RADIUS_M,
   gripperOf,
@@ -93,7 +94,8 @@ export class Markers {
   /**
    * @param {import('./scene.js').View} view
    * @param {{onSelect?: Function, onDragMove?: Function, onDragEnd?: Function}} hooks
-   *   onSelect(stepId | null); onDragMove(stepId, pose) during a drag; onDragEnd(stepId, pose).
+   *   onSelect(stepId | null); onDragStart(stepId); onDragMove(stepId, pose) during a drag;
+   *   onDragEnd(stepId, pose). Poses: the end-effector's [x, y, z, qx, qy, qz, qw] in base_link.
    */
   constructor(view, hooks = {}) {
     this.view = view;
@@ -133,6 +135,7 @@ export class Markers {
         other.enabled = false;
         orbit.enabled = false;
         this.dragging = this.selected;
+        if (this.dragging) this.hooks.onDragStart?.(this.dragging);
       });
       c.addEventListener('objectChange', () => {
         if (this.dragging) {
@@ -202,7 +205,7 @@ export class Markers {
         group.add(mesh);
       }
       group.name = `step:${step.step_id}`;
-      const label = textSprite(String(step.index + 1), { background: '#ffffff', color: '#111111' });
+      const label = textSprite(String(step.index + 1), { height: LABEL_SCREEN, background: '#ffffff', color: '#111111' });
       label.userData.stepId = step.step_id;
       const path = segment(PATH_RADIUS_M, PATH_GREY);
       const link = segment(LANDMARK_LINK_RADIUS_M, LANDMARK_LINK_GREEN);
@@ -226,7 +229,7 @@ export class Markers {
       const reason = m.reachable ? null : shortReason(r?.reason);
       if (reason !== m.reason) {
         if (m.reasonTag) this._disposeSprite(m.reasonTag);
-        m.reasonTag = reason ? textSprite(reason, { height: REASON_HEIGHT_M, background: '#fff3f3', color: '#b00020', border: '#b00020' }) : null;
+        m.reasonTag = reason ? textSprite(reason, { height: REASON_SCREEN, background: '#fff3f3', color: '#b00020', border: '#b00020' }) : null;
         if (m.reasonTag) {
           m.reasonTag.userData.stepId = step.step_id;
           this.group.add(m.reasonTag);
@@ -306,12 +309,14 @@ export class Markers {
     const cam = this.view.camera;
     const right = new THREE.Vector3().setFromMatrixColumn(cam.matrixWorld, 0);
     const up = new THREE.Vector3().setFromMatrixColumn(cam.matrixWorld, 1);
+    const perScreen = 2 * Math.tan((cam.fov * Math.PI) / 360); // view height per metre of depth
     for (const m of this.byId.values()) {
       const a = ((m.step.index % 8) * Math.PI) / 4 + Math.PI / 4;
       const t = this.toolPoint(m);
-      const off = right.clone().multiplyScalar(Math.cos(a)).addScaledVector(up, Math.sin(a)).multiplyScalar(LABEL_FAN_M);
-      m.label.position.copy(t).add(off);
-      if (m.reasonTag) m.reasonTag.position.copy(t).addScaledVector(up, -LABEL_FAN_M * 0.9);
+      const metresPerScreen = t.distanceTo(cam.position) * perScreen;
+      const off = right.clone().multiplyScalar(Math.cos(a)).addScaledVector(up, Math.sin(a));
+      m.label.position.copy(t).addScaledVector(off, LABEL_FAN_SCREEN * metresPerScreen);
+      if (m.reasonTag) m.reasonTag.position.copy(m.label.position).addScaledVector(up, -0.6 * (LABEL_SCREEN + REASON_SCREEN) * metresPerScreen);
     }
   }
 

@@ -60,6 +60,7 @@ export function renderProgress(container, tasks, currentId, onPick) {
 
 /** The count of unreachable poses, red when non-zero. */
 export function renderUnreachable(container, n) {
+  container.classList.add('unreachable-count');
   container.classList.toggle('nonzero', n > 0);
   container.textContent = n === 0 ? 'All poses are reachable.' : `${n} pose${n === 1 ? ' is' : 's are'} unreachable.`;
   container.dataset.count = String(n);
@@ -79,7 +80,7 @@ export function renderStepList(container, markers, selectedId, { onSelect, onFoc
       const id = m.step.step_id;
       const key = stepKey(m.step);
       const swatch = h('span', { class: `swatch ${m.reachable ? '' : 'grey'}`, 'aria-hidden': 'true' });
-      swatch.dataset.colour = m.reachable ? `#${m.ramp.toString(16).padStart(6, '0')}` : 'grey';
+      if (m.reachable) swatch.style.backgroundColor = `#${m.ramp.toString(16).padStart(6, '0')}`; // CSSOM: allowed by the CSP
       items.push(
         h(
           'li',

@@ -8,7 +8,7 @@ import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import URDFLoader from 'urdf-loader';
 import {
   BACKGROUND,
-  LABEL_HEIGHT_M,
+  LANDMARK_LABEL_SCREEN,
   LANDMARK_GREEN,
   LANDMARK_OPACITY,
   TABLE_DARK_GREY,
@@ -17,9 +17,13 @@ import {
 
 THREE.Object3D.DEFAULT_UP.set(0, 0, 1);
 
-const CAMERA_POSITION = [-0.75, -0.55, 1.55]; // [m] behind and above the robot's right shoulder
-const CAMERA_TARGET = [0.7, 0.05, 0.6]; // [m] over the table
-const FOCUS_DISTANCE_M = 0.55; // camera distance after focusing on a step
+const CAMERA_POSITION = [0.05, -1.55, 1.85]; // [m] right of the robot, above: the table and both arms in view
+const CAMERA_TARGET = [0.72, 0.05, 0.62]; // [m] over the table
+const ROBOT_OPACITY = 0.55; // the robot is drawn see-through so markers behind an arm stay visible
+const FOCUS_DISTANCE_M = 0.8; // camera distance after focusing on a step
+const FOV_DEG = 45;
+// A sprite without size attenuation of scale s spans s / (2 tan(fov / 2)) of the view's height.
+const SPRITE_SCALE_PER_SCREEN = 2 * Math.tan((FOV_DEG * Math.PI) / 360);
 
 /** [x, y, z, qx, qy, qz, qw] -> (Vector3, Quaternion). */
 export function poseParts(pose) {
@@ -32,8 +36,11 @@ export function objectPose(obj) {
   return [p.x, p.y, p.z, q.x, q.y, q.z, q.w];
 }
 
-/** A camera-facing text label (a sprite with a canvas texture: no image is fetched). */
-export function textSprite(text, { height = LABEL_HEIGHT_M, color = '#111', background = 'rgba(255,255,255,0.85)', border = null } = {}) {
+/**
+ * A camera-facing text label of constant size on screen (`height`: a fraction of the view's
+ * height), a sprite with a canvas texture: no image is fetched.
+ */
+export function textSprite(text, { height, color = '#111', background = 'rgba(255,255,255,0.85)', border = null } = {}) {
   const px = 48;
   const pad = 10;
   const canvas = document.createElement('canvas');
@@ -55,11 +62,25 @@ export function textSprite(text, { height = LABEL_HEIGHT_M, color = '#111', back
   ctx.fillText(text, pad, canvas.height / 2 + 2);
   const texture = new THREE.CanvasTexture(canvas);
   texture.colorSpace = THREE.SRGBColorSpace;
-  const material = new THREE.SpriteMaterial({ map: texture, depthTest: false, transparent: true });
+  const material = new THREE.SpriteMaterial({ map: texture, depthTest: false, transparent: true, sizeAttenuation: false });
   const sprite = new THREE.Sprite(material);
-  sprite.scale.set((height * canvas.width) / canvas.height, height, 1);
+  const s = height * SPRITE_SCALE_PER_SCREEN;
+  sprite.scale.set((s * canvas.width) / canvas.height, s, 1);
   sprite.renderOrder = 10;
   return sprite;
+}
+
+/** The robot is scenery: see-through, and clicks pass to the markers. */
+function seeThrough(robot) {
+  robot.traverse((o) => {
+    if (!o.isMesh) return;
+    o.raycast = () => {};
+    for (const m of Array.isArray(o.material) ? o.material : [o.material]) {
+      m.transparent = true;
+      m.opacity = ROBOT_OPACITY;
+      m.depthWrite = false;
+    }
+  });
 }
 
 export class View {
@@ -71,7 +92,7 @@ export class View {
     container.appendChild(this.renderer.domElement);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(BACKGROUND);
-    this.camera = new THREE.PerspectiveCamera(45, 1, 0.02, 30);
+    this.camera = new THREE.PerspectiveCamera(FOV_DEG, 1, 0.02, 30);
     this.camera.position.set(...CAMERA_POSITION);
     this.orbit = new OrbitControls(this.camera, this.renderer.domElement);
     this.orbit.target.set(...CAMERA_TARGET);
@@ -112,6 +133,7 @@ export class View {
 
   /** Table, landmarks and robot of SCENE (pbd/web/API.md); resolves once the robot is loaded. */
   async setScene(scene) {
+    this.ready = false;
     this.world.clear();
     this.landmarks.clear();
     const t = scene.table;
@@ -138,13 +160,14 @@ export class View {
       box.position.copy(p);
       box.quaternion.copy(q);
       box.name = `landmark:${lm.landmark_id}`;
-      const label = textSprite(lm.label ?? lm.landmark_id, { color: '#0b4d16' });
-      label.position.set(0, 0, h / 2 + LABEL_HEIGHT_M);
+      const label = textSprite(lm.label ?? lm.landmark_id, { color: '#0b4d16', height: LANDMARK_LABEL_SCREEN });
+      label.position.set(0, 0, h / 2 + 0.02);
       box.add(label);
       this.world.add(box);
       this.landmarks.set(lm.landmark_id, box);
     }
     await this.loadRobot(scene);
+    this.ready = true;
   }
 
   loadRobot(scene) {
@@ -154,7 +177,10 @@ export class View {
       const loader = new URDFLoader(manager);
       loader.parseCollision = false;
       let robot = null;
-      manager.onLoad = () => resolve(robot);
+      manager.onLoad = () => {
+        if (robot) seeThrough(robot); // the meshes arrive after the URDF
+        resolve(robot);
+      };
       manager.onError = (url) => console.warn(`robot mesh not loaded: ${url}`);
       loader.load(
         scene.urdf,
@@ -164,9 +190,7 @@ export class View {
           for (const [name, value] of Object.entries(scene.joints ?? {})) {
             if (robot.joints[name]) robot.joints[name].setJointValue(value);
           }
-          robot.traverse((o) => {
-            if (o.isMesh) o.raycast = () => {}; // the robot is scenery: clicks go to the markers
-          });
+          seeThrough(robot);
           this.world.add(robot);
           this.robot = robot;
         },

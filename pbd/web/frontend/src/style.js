@@ -22,10 +22,14 @@ export const LANDMARK_LINK_RADIUS_M = 0.006; // [m] thick green line
 export const TABLE_THICKNESS_M = 0.02; // [m] thin surface, its top at the table height
 export const TOOL_POINT_RADIUS_M = 0.008; // [m] sphere at the tool point
 
-/** Label sprites: index labels fan out in eight directions around their marker (paper, GUI). */
-export const LABEL_HEIGHT_M = 0.035; // [m] world height of an index label
-export const LABEL_FAN_M = 0.05; // [m] distance of a label from its marker's tool point
-export const REASON_HEIGHT_M = 0.022; // [m] world height of the unreachable reason tag
+/**
+ * Labels keep their size on screen whatever the zoom (fractions of the view's height): index
+ * labels fan out in eight directions around their marker (paper, GUI), the reason tag under it.
+ */
+export const LABEL_SCREEN = 0.028; // index label height
+export const LABEL_FAN_SCREEN = 0.035; // a label's distance from its marker's tool point
+export const REASON_SCREEN = 0.022; // unreachable reason tag height
+export const LANDMARK_LABEL_SCREEN = 0.026;
 
 /**
  * Parallel grippers to scale, relative to the arm's end-effector frame (x: approach, y: closing),

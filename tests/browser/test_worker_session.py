@@ -1,0 +1,161 @@
+"""A scripted crowd worker does the whole task in headless Chromium against the real server:
+opens the study link, sees the unreachable count, selects a grey step from the step list, drags
+it with the gizmo's arrow (real mouse events) until it turns reachable, submits with a
+confidence, moves on from the other tasks as "cannot be fixed", answers the questionnaire and
+receives the completion code. Then the log, not the page, is checked: exactly the events of
+the requests the page made are in the store."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections import Counter
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+COMPLETION_CODE = "PBD-E2E-7F3A"
+MAX_DRAGS = 10  # drags of one step before the test gives up on making it reachable
+DRAG_STEP_M = 0.05  # [m] the longest single drag
+SHOULDER_Z_M = 0.74  # [m] PR2 shoulder height over base_link at zero torso lift (pr2.urdf)
+SHOULDER_Y_M = 0.188  # [m] |y| of either shoulder in base_link (pr2.urdf)
+
+
+def cid_of(post: dict) -> str:
+    """The client_event_id of a request as the server keys its events (hex, no dashes)."""
+    return uuid.UUID(post["body"]["client_event_id"]).hex
+
+
+class Stopwatch:
+    """Prints how long each stage of the session took (the machine may be loaded)."""
+
+    def __init__(self) -> None:
+        self.t = time.monotonic()
+
+    def lap(self, stage: str) -> None:
+        now = time.monotonic()
+        print(f"stage {stage}: {now - self.t:.1f} s")
+        self.t = now
+
+
+def toward_shoulder(pose_base: list[float], arm: str, torso: float) -> tuple[str, float]:
+    """The base axis and signed distance [m] of one drag that brings a pose nearer its shoulder."""
+    shoulder = np.array([-0.05, -SHOULDER_Y_M if arm == "right" else SHOULDER_Y_M, SHOULDER_Z_M + torso])
+    d = shoulder - np.asarray(pose_base[:3])
+    k = int(np.argmax(np.abs(d[:2])))  # along the table: x or y (z would push into it or lift away)
+    return "xy"[k], float(np.sign(d[k]) * min(DRAG_STEP_M, abs(d[k])))
+
+
+def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_code(server, worker_factory):
+    clock = Stopwatch()
+    study = server.publish(
+        name="browser test", platform="link", tasks_per_action=1, completion_code=COMPLETION_CODE,
+        study_id="browser-e2e", random_seed=7,
+    )
+    clock.lap("publish")
+    w = worker_factory("worker")
+    w.open_task_link(f"{server.base}/s/{study['study_id']}?worker=e2e-worker-1")
+    assert w.phase() == "instructions"
+    w.page.wait_for_timeout(1500)  # the seed's animation runs
+    w.shot("instructions")
+    clock.lap("instructions")
+    w.start_tasks()
+    w.shot("task")
+    clock.lap("first task loaded")
+
+    n_grey = w.unreachable_count()
+    assert n_grey > 0, "a query scenario of the active learner has unreachable poses"
+    assert "unreachable" in w.page.inner_text("#unreachable")
+    assert "nonzero" in w.page.get_attribute("#unreachable", "class")  # shown in red
+    grey = w.unreachable_steps()
+    assert len(grey) == n_grey
+
+    task = w.page.evaluate("() => window.__pbd.task()")
+    torso = float(task["scene"]["joints"].get("torso_lift_joint", 0.0))
+    fixed = None
+    for key in grey:
+        w.select_step(key)
+        arm = key.split("/")[0]
+        start = w.selected_pose()
+        for _ in range(MAX_DRAGS):
+            axis, metres = toward_shoulder(w.selected_pose(), arm, torso)
+            before = w.selected_pose()
+            w.drag_gizmo_arrow(axis, metres)
+            after = w.selected_pose()
+            moved = np.subtract(after[:3], before[:3])
+            k = "xyz".index(axis)
+            assert abs(moved[k]) > 0.5 * abs(metres), f"the drag moved the pose along {axis} ({moved})"
+            assert np.abs(np.delete(moved, k)).max() < 1e-6, "an arrow moves along its own axis only"
+            if w.step_is_reachable(key):
+                fixed = key
+                break
+        if fixed:
+            break
+    assert fixed, f"no grey step became reachable by dragging toward its shoulder (tried {grey})"
+    w.shot("fixed")
+    clock.lap("drags")
+    assert w.unreachable_count() == n_grey - 1 or w.unreachable_count() < n_grey
+    assert np.linalg.norm(np.subtract(w.selected_pose()[:3], start[:3])) > 0.0
+
+    first_task = w.current_task_id()
+    w.submit(confidence="maybe")
+    n_skipped = 0
+    while w.phase() == "tasks":
+        w.shot("next-task")
+        w.skip()
+        n_skipped += 1
+    clock.lap("submit and skips")
+    answers = w.answer_questionnaire(text="the grey poses were behind the box")
+    w.shot("done")
+    clock.lap("questionnaire")
+    assert w.completion_code() == COMPLETION_CODE
+    assert not w.errors, w.errors
+
+    # ---- the log is the truth: exactly the page's requests, as events
+    from pipelines.store import Store
+
+    store = Store(server.data_dir)
+    events = store.read()
+    mine = [e for e in events if e.event_id.startswith("web:c:")]
+    by_cid: dict[str, list] = {}
+    for e in mine:
+        by_cid.setdefault(e.event_id.split(":")[2], []).append(e)
+    posted = {uuid.UUID(p["body"]["client_event_id"]).hex: p for p in w.posts}
+    strays = {cid: [type(e.event).__name__ for e in evs] for cid, evs in by_cid.items() if cid not in posted}
+    assert not strays, f"every web:c: event comes from a request the page made: {strays}"
+
+    def types(route_part: str) -> Counter:
+        return Counter(
+            type(e.event).__name__ for cid, p in posted.items() if route_part in p["url"] for e in by_cid.get(cid, [])
+        )
+
+    edits = [p for p in w.posts if p["url"].endswith("/edits")]
+    assert edits and all(p["body"]["step_id"] == edits[0]["body"]["step_id"] for p in edits)
+    finals = [p for p in edits if p["body"]["final"]]
+    assert 1 <= len(finals) <= MAX_DRAGS * len(grey)
+    assert types("/edits")["StepMoved"] == len(edits), "one StepMoved per edit request"
+    moved = [e.event for cid in map(cid_of, edits) for e in by_cid[cid]
+             if type(e.event).__name__ == "StepMoved"]
+    assert {m.step_id for m in moved} == {edits[0]["body"]["step_id"]}
+    assert {m.gesture_id.split("/")[-1] for m in moved} == {p["body"]["gesture_id"] for p in edits}
+
+    submits = [p for p in w.posts if p["url"].endswith("/submit")]
+    assert len(submits) == 1 and first_task in submits[0]["url"]
+    (fix,) = [e.event for e in by_cid[cid_of(submits[0])] if type(e.event).__name__ == "FixSubmitted"]
+    assert fix.task_id == first_task and fix.confidence == 1 and fix.confidence_scale == "ordinal"  # "maybe"
+
+    assert types("/skip")["TaskSkipped"] == n_skipped == len([p for p in w.posts if p["url"].endswith("/skip")])
+    assert types("/instructions/viewed")["InstructionsViewed"] == 1
+
+    (q_post,) = [p for p in w.posts if p["url"].endswith("/api/w/questionnaire")]
+    q_events = by_cid[cid_of(q_post)]
+    numeric = {e.event.item: e.event.value for e in q_events if type(e.event).__name__ == "QuestionnaireAnswered"}
+    texts = [e.event.text for e in q_events if type(e.event).__name__ == "QuestionnaireTextAnswered"]
+    assert len(numeric) == sum(1 for v in answers.values() if isinstance(v, float))
+    assert sorted(numeric.values()) == sorted(v for v in answers.values() if isinstance(v, float))
+    assert texts == ["the grey poses were behind the box"]
+
+    # a retried request is not a duplicate: the event ids of the page's requests are unique
+    assert len({e.event_id for e in mine}) == len(mine)
