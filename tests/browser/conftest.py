@@ -159,6 +159,7 @@ class Worker:
     name: str
     posts: list[dict[str, Any]] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    timings: list[tuple[str, str, float]] = field(default_factory=list)  # method, path, [ms] to the answer
     _n: int = 0
 
     @classmethod
@@ -173,7 +174,12 @@ class Worker:
             if req.method == "POST" and "/api/" in req.url:
                 w.posts.append({"url": req.url.removeprefix(base), "body": json.loads(req.post_data or "{}")})
 
+        def on_finished(req):
+            if "/api/" in req.url:
+                w.timings.append((req.method, req.url.removeprefix(base).split("?")[0], req.timing["responseEnd"]))
+
         page.on("request", on_request)
+        page.on("requestfinished", on_finished)
         return w
 
     # ------------------------------------------------------------------ what a worker does
@@ -215,10 +221,10 @@ class Worker:
         mouse.move(h["x"], h["y"])
         self.page.wait_for_timeout(50)  # hover: the gizmo picks its axis on pointer move
         mouse.down()
-        steps = 12
+        steps = 8
         for k in range(1, steps + 1):
             mouse.move(h["x"] + h["dx"] * k / steps, h["y"] + h["dy"] * k / steps)
-            self.page.wait_for_timeout(30)
+            self.page.wait_for_timeout(40)
         mouse.up()
         self.page.wait_for_function("() => window.__pbd.idle()")
 
@@ -289,6 +295,16 @@ class Worker:
         self.page.screenshot(path=str(path))
         print(f"screenshot: {path}")
         return path
+
+    def print_timings(self) -> None:
+        """Round trips of the page's API calls as the browser measured them (loaded machine)."""
+        by: dict[str, list[float]] = {}
+        for method, path, ms in self.timings:
+            kind = path.rsplit("/", 1)[-1] if "/tasks/" in path else path
+            by.setdefault(f"{method} {kind}", []).append(ms)
+        for k, v in sorted(by.items()):
+            v = sorted(v)
+            print(f"round trip {k}: n={len(v)} median={v[len(v) // 2]:.0f} ms max={v[-1]:.0f} ms")
 
     def close(self) -> None:
         self.page.context.close()

@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 COMPLETION_CODE = "PBD-E2E-7F3A"
 MAX_DRAGS = 10  # drags of one step before the test gives up on making it reachable
-DRAG_STEP_M = 0.05  # [m] the longest single drag
+DRAG_STEP_M = 0.08  # [m] the longest single drag
 SHOULDER_Z_M = 0.74  # [m] PR2 shoulder height over base_link at zero torso lift (pr2.urdf)
 SHOULDER_Y_M = 0.188  # [m] |y| of either shoulder in base_link (pr2.urdf)
 
@@ -48,13 +48,19 @@ def toward_shoulder(pose_base: list[float], arm: str, torso: float) -> tuple[str
     return "xy"[k], float(np.sign(d[k]) * min(DRAG_STEP_M, abs(d[k])))
 
 
-def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_code(server, worker_factory):
+@pytest.fixture(scope="module")
+def study(server) -> dict:
     clock = Stopwatch()
-    study = server.publish(
+    out = server.publish(
         name="browser test", platform="link", tasks_per_action=1, completion_code=COMPLETION_CODE,
         study_id="browser-e2e", random_seed=7,
     )
     clock.lap("publish")
+    return out
+
+
+def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_code(server, study, worker_factory):
+    clock = Stopwatch()
     w = worker_factory("worker")
     w.open_task_link(f"{server.base}/s/{study['study_id']}?worker=e2e-worker-1")
     assert w.phase() == "instructions"
@@ -75,6 +81,7 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
     task = w.page.evaluate("() => window.__pbd.task()")
     torso = float(task["scene"]["joints"].get("torso_lift_joint", 0.0))
     fixed = None
+    drags = 0
     for key in grey:
         w.select_step(key)
         arm = key.split("/")[0]
@@ -83,6 +90,7 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
             axis, metres = toward_shoulder(w.selected_pose(), arm, torso)
             before = w.selected_pose()
             w.drag_gizmo_arrow(axis, metres)
+            drags += 1
             after = w.selected_pose()
             moved = np.subtract(after[:3], before[:3])
             k = "xyz".index(axis)
@@ -95,7 +103,7 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
             break
     assert fixed, f"no grey step became reachable by dragging toward its shoulder (tried {grey})"
     w.shot("fixed")
-    clock.lap("drags")
+    clock.lap(f"{drags} drags")
     assert w.unreachable_count() == n_grey - 1 or w.unreachable_count() < n_grey
     assert np.linalg.norm(np.subtract(w.selected_pose()[:3], start[:3])) > 0.0
 
@@ -110,6 +118,7 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
     answers = w.answer_questionnaire(text="the grey poses were behind the box")
     w.shot("done")
     clock.lap("questionnaire")
+    w.print_timings()
     assert w.completion_code() == COMPLETION_CODE
     assert not w.errors, w.errors
 
@@ -151,11 +160,61 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
 
     (q_post,) = [p for p in w.posts if p["url"].endswith("/api/w/questionnaire")]
     q_events = by_cid[cid_of(q_post)]
-    numeric = {e.event.item: e.event.value for e in q_events if type(e.event).__name__ == "QuestionnaireAnswered"}
+    numeric = [e.event for e in q_events if type(e.event).__name__ == "QuestionnaireAnswered"]
     texts = [e.event.text for e in q_events if type(e.event).__name__ == "QuestionnaireTextAnswered"]
-    assert len(numeric) == sum(1 for v in answers.values() if isinstance(v, float))
-    assert sorted(numeric.values()) == sorted(v for v in answers.values() if isinstance(v, float))
+    given = sorted(v for v in answers.values() if isinstance(v, float))
+    assert len(numeric) == len(given) == 13, "six TLX scales, two Likert items per action, one overall"
+    assert sorted(e.value for e in numeric) == given
+    assert sum(e.instrument == "NASA-TLX" for e in numeric) == 6
     assert texts == ["the grey poses were behind the box"]
 
     # a retried request is not a duplicate: the event ids of the page's requests are unique
     assert len({e.event_id for e in mine}) == len(mine)
+
+
+def test_the_keyboard_selects_from_the_step_list_toggles_hide_markers_and_undo_is_an_event(
+    server, study, worker_factory
+):
+    w = worker_factory("keyboard")
+    w.open_task_link(f"{server.base}/s/{study['study_id']}?worker=e2e-worker-2")
+    w.start_tasks()
+    keys = w.page.eval_on_selector_all(".step-item", "els => els.map(e => e.dataset.step)")
+    assert len(keys) >= 3
+
+    # keyboard: Tab into the list, arrows select, Enter focuses the view on the selected step
+    w.page.focus(".step-item[tabindex='0']")
+    for _ in range(3):  # nothing selected: the first press selects the first step
+        w.page.keyboard.press("ArrowDown")
+    assert w.page.evaluate("() => window.__pbd.selectedStep().key") == keys[2]
+    w.page.keyboard.press("Enter")
+    assert w.page.evaluate("() => document.activeElement.dataset.step") == keys[2]
+    w.shot("keyboard-selected")
+
+    # visibility: only unreachable poses (the selected one stays), then one arm only
+    grey = set(w.unreachable_steps())
+    w.page.check("#only-unreachable")
+    visible = set(w.page.evaluate("() => window.__pbd.visibleSteps()"))
+    assert visible == grey | {keys[2]}
+    w.shot("only-unreachable")
+    w.page.uncheck("#only-unreachable")
+    w.page.select_option("#arm-filter", "left")
+    visible = set(w.page.evaluate("() => window.__pbd.visibleSteps()"))
+    assert {k for k in visible if k != keys[2]} == {k for k in keys if k.startswith("left/")}
+    w.page.select_option("#arm-filter", "both")
+
+    # a drag, then Ctrl+Z: the pose returns, as new events (StepMoved + EditReverted), not a deletion
+    key = sorted(grey)[0]
+    w.select_step(key)
+    before = w.selected_pose()
+    w.drag_gizmo_arrow("z", 0.04)
+    assert w.selected_pose()[2] > before[2] + 0.02
+    w.page.locator("body").press("Control+z")
+    w.page.wait_for_function("() => window.__pbd.idle() && window.__pbd.task().can_redo")
+    assert np.allclose(w.selected_pose()[:3], before[:3], atol=1e-6)
+    (undo,) = [p for p in w.posts if p["url"].endswith("/undo")]
+
+    from pipelines.store import Store
+
+    evs = [e for e in Store(server.data_dir).read() if e.event_id.startswith(f"web:c:{cid_of(undo)}:")]
+    assert sorted(type(e.event).__name__ for e in evs) == ["EditReverted", "StepMoved"]
+    assert not w.errors, w.errors

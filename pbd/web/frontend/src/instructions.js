@@ -60,6 +60,7 @@ export class Instructions {
       ),
     );
     this.view = new View(this.viewBox);
+    this.view.animating = true; // the seed's gripper moves
     this.markers = new Markers(this.view);
     this.markers.setEditable(false);
     this.ghosts = [];

@@ -376,6 +376,8 @@ window.__pbd = {
     return m ? app.page.view.toClient(m.group.position) : null;
   },
   idle: () => Boolean(app.page) && !app.page.inflight && app.page.queue.length === 0,
+  frames: () => app.page?.view.frames ?? 0,
+  visibleSteps: () => [...(app.page?.markers.byId.values() ?? [])].filter((m) => m.group.visible).map((m) => stepKey(m.step)),
   task: () => app.page?.task ?? null,
   /** The task page's scene (table, landmarks, robot and its meshes) is drawn. */
   ready: () => Boolean(app.page?.task && app.page.view.ready),

@@ -30,8 +30,10 @@ import {
   rgbHex,
 } from './style.js';
 
-const TRANSLATE_GIZMO_SIZE = 0.62; // arrows end inside the rings, so a click picks one handle
-const ROTATE_GIZMO_SIZE = 1.1;
+// Arrows (picker to 0.6 x size) end inside the rings (radius 0.5 x size, picker tube 0.1 x size),
+// so a press picks one handle.
+const TRANSLATE_GIZMO_SIZE = 0.8;
+const ROTATE_GIZMO_SIZE = 1.3;
 const CLICK_SLOP_PX = 5; // a press that moves less than this is a click, not an orbit
 
 /** "right/3": the arm and the 1-based number a worker sees on the label. */
@@ -126,6 +128,7 @@ export class Markers {
         for (const child of [...group.children]) if (drop.includes(child.name)) group.remove(child);
       }
       scene.add(c.getHelper());
+      c.addEventListener('change', () => this.view.requestRender());
       return c;
     };
     this.translate = make('translate', TRANSLATE_GIZMO_SIZE, ['XYZ', 'XY', 'YZ', 'XZ']);
@@ -258,6 +261,7 @@ export class Markers {
   }
 
   _paintAll() {
+    this.view.requestRender();
     for (const m of this.byId.values()) {
       const c = this.colourOf(m);
       m.material.color.setHex(c);
@@ -286,6 +290,7 @@ export class Markers {
   }
 
   _layoutLines() {
+    this.view.requestRender();
     const arms = { right: [], left: [] };
     for (const m of this.byId.values()) (arms[m.step.arm] ??= []).push(m);
     for (const list of Object.values(arms)) {

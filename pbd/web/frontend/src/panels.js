@@ -174,7 +174,7 @@ export function renderQuestionnaire(container, items, onSubmit) {
       return h('label', { class: 'q-item q-text', dataset: { key: item.key } }, h('span', { class: 'q-label' }, item.label), ta);
     }
     if (item.kind === 'tlx') {
-      const input = h('input', { type: 'range', name: item.key, min: item.min, max: item.max, step: 5, value: Math.round((item.min + item.max) / 2), 'aria-label': item.label });
+      const input = h('input', { type: 'range', name: item.key, min: item.min, max: item.max, step: item.step ?? 5, value: Math.round((item.min + item.max) / 2), 'aria-label': item.label });
       const out = h('output', { class: 'q-value' }, '\u2013');
       input.addEventListener('input', () => {
         answers[item.key] = Number(input.value);
@@ -225,10 +225,10 @@ export function renderDone(container, completion) {
   }
   const parts = [h('h2', {}, 'Thank you!'), h('p', {}, 'Your completion code:'), h('p', { class: 'completion-code', id: 'completion-code' }, completion.code)];
   if (completion.kind === 'prolific' && completion.url) {
-    parts.push(h('p', {}, h('a', { class: 'button primary', id: 'completion-link', href: completion.url }, 'Return to Prolific')));
+    parts.push(h('p', {}, h('a', { class: 'button primary', id: 'completion-link', href: completion.url, target: '_top' }, 'Return to Prolific')));
   } else if (completion.kind === 'mturk' && completion.url) {
     const fields = Object.entries(completion.fields ?? {}).map(([k, v]) => h('input', { type: 'hidden', name: k, value: v }));
-    parts.push(h('form', { method: 'POST', action: completion.url, id: 'mturk-submit' }, fields, h('button', { type: 'submit', class: 'primary' }, 'Submit the HIT')));
+    parts.push(h('form', { method: 'POST', action: completion.url, target: '_top', id: 'mturk-submit' }, fields, h('button', { type: 'submit', class: 'primary' }, 'Submit the HIT')));
   } else {
     parts.push(h('p', {}, 'Paste this code where your study asks for it.'));
   }

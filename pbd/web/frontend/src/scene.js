@@ -97,6 +97,7 @@ export class View {
     this.orbit = new OrbitControls(this.camera, this.renderer.domElement);
     this.orbit.target.set(...CAMERA_TARGET);
     this.orbit.enableDamping = false;
+    this.orbit.addEventListener('change', () => this.requestRender());
     this.orbit.update();
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x707070, 2.2));
     const sun = new THREE.DirectionalLight(0xffffff, 1.6);
@@ -107,6 +108,8 @@ export class View {
     this.landmarks = new Map(); // landmark_id -> box mesh
     this.robot = null;
     this.onFrame = []; // callbacks (dt seconds) run before each render
+    this.animating = false; // true: render every frame (the instructions' animation)
+    this.dirty = true; // else render only after a change: a still view costs no CPU
     this._resize = () => this.resize();
     new ResizeObserver(this._resize).observe(container);
     this.resize();
@@ -121,14 +124,22 @@ export class View {
     this.renderer.domElement.classList.add('view-canvas');
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
+    this.requestRender();
+  }
+
+  requestRender() {
+    this.dirty = true;
   }
 
   frame() {
     const now = performance.now();
     const dt = (now - this._last) / 1000;
     this._last = now;
+    if (!this.dirty && !this.animating) return;
+    this.dirty = false;
     for (const f of this.onFrame) f(dt);
     this.renderer.render(this.scene, this.camera);
+    this.frames = (this.frames ?? 0) + 1;
   }
 
   /** Table, landmarks and robot of SCENE (pbd/web/API.md); resolves once the robot is loaded. */
@@ -168,10 +179,30 @@ export class View {
     }
     await this.loadRobot(scene);
     this.ready = true;
+    this.requestRender();
   }
 
-  loadRobot(scene) {
-    if (!scene.urdf) return Promise.resolve(null);
+  /** The robot of SCENE with its joints; loaded once per URDF and kept across scenes. */
+  async loadRobot(scene) {
+    if (!scene.urdf) {
+      this.robot?.removeFromParent();
+      return null;
+    }
+    if (this.robotUrl !== scene.urdf) {
+      this.robot?.removeFromParent();
+      this.robot = await this._fetchRobot(scene.urdf);
+      this.robotUrl = scene.urdf;
+    }
+    if (this.robot) {
+      for (const [name, value] of Object.entries(scene.joints ?? {})) {
+        if (this.robot.joints[name]) this.robot.joints[name].setJointValue(value);
+      }
+      this.scene.add(this.robot);
+    }
+    return this.robot;
+  }
+
+  _fetchRobot(url) {
     return new Promise((resolve) => {
       const manager = new THREE.LoadingManager();
       const loader = new URDFLoader(manager);
@@ -183,16 +214,11 @@ export class View {
       };
       manager.onError = (url) => console.warn(`robot mesh not loaded: ${url}`);
       loader.load(
-        scene.urdf,
+        url,
         (r) => {
           robot = r;
           robot.name = 'robot';
-          for (const [name, value] of Object.entries(scene.joints ?? {})) {
-            if (robot.joints[name]) robot.joints[name].setJointValue(value);
-          }
           seeThrough(robot);
-          this.world.add(robot);
-          this.robot = robot;
         },
         undefined,
         (err) => {
