@@ -125,7 +125,8 @@ def server(tmp_path_factory) -> Iterator[Server]:
                 break  # it answers (401 without a session): up
             except OSError:
                 if time.monotonic() > deadline:
-                    pytest.fail(f"the server did not answer within {SERVER_START_S:.0f} s:\n{srv.log_text()[-3000:]}")
+                    tail = srv.log_text()[-3000:]
+                    pytest.fail(f"the server did not answer within {SERVER_START_S:.0f} s:\n{tail}")
                 time.sleep(0.25)
         yield srv
     finally:
@@ -176,7 +177,8 @@ class Worker:
 
         def on_finished(req):
             if "/api/" in req.url:
-                w.timings.append((req.method, req.url.removeprefix(base).split("?")[0], req.timing["responseEnd"]))
+                path = req.url.removeprefix(base).split("?")[0]
+                w.timings.append((req.method, path, req.timing["responseEnd"]))
 
         page.on("request", on_request)
         page.on("requestfinished", on_finished)
@@ -186,7 +188,7 @@ class Worker:
 
     def open_task_link(self, link: str) -> None:
         self.page.goto(link)
-        self.page.wait_for_function("() => document.body.dataset.phase && document.body.dataset.phase !== 'loading'")
+        self.page.wait_for_function("() => (document.body.dataset.phase ?? 'loading') !== 'loading'")
 
     def start_tasks(self) -> None:
         self.page.click("#start-tasks")
@@ -215,7 +217,8 @@ class Worker:
     def drag_gizmo_arrow(self, axis: str, metres: float) -> None:
         """Drags the selected step's arrow along `axis` of the base frame by about `metres`, with
         real mouse events on the arrow's projected screen position, and waits for the answer."""
-        h = self.page.evaluate("([a, d]) => window.__pbd.gizmoHandleScreen(a, 'translate', d)", [axis, metres])
+        js = "([a, d]) => window.__pbd.gizmoHandleScreen(a, 'translate', d)"
+        h = self.page.evaluate(js, [axis, metres])
         assert h, f"no {axis} arrow on screen: is a step selected?"
         mouse = self.page.mouse
         mouse.move(h["x"], h["y"])
@@ -232,7 +235,7 @@ class Worker:
         self.page.check(f'input[name="confidence"][data-label="{confidence}"]')
         self.page.click("#submit")
         self.page.wait_for_function(
-            "t => !window.__pbd.task() || window.__pbd.task().task_id !== t || document.body.dataset.phase !== 'tasks'",
+            "t => window.__pbd.task()?.task_id !== t || document.body.dataset.phase !== 'tasks'",
             arg=self.current_task_id(),
         )
 

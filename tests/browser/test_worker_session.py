@@ -59,7 +59,9 @@ def study(server) -> dict:
     return out
 
 
-def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_code(server, study, worker_factory):
+def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_code(
+    server, study, worker_factory
+):
     clock = Stopwatch()
     w = worker_factory("worker")
     w.open_task_link(f"{server.base}/s/{study['study_id']}?worker=e2e-worker-1")
@@ -137,7 +139,10 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
 
     def types(route_part: str) -> Counter:
         return Counter(
-            type(e.event).__name__ for cid, p in posted.items() if route_part in p["url"] for e in by_cid.get(cid, [])
+            type(e.event).__name__
+            for cid, p in posted.items()
+            if route_part in p["url"]
+            for e in by_cid.get(cid, [])
         )
 
     edits = [p for p in w.posts if p["url"].endswith("/edits")]
@@ -155,7 +160,8 @@ def test_a_worker_fixes_a_grey_pose_by_dragging_submits_and_gets_the_completion_
     (fix,) = [e.event for e in by_cid[cid_of(submits[0])] if type(e.event).__name__ == "FixSubmitted"]
     assert fix.task_id == first_task and fix.confidence == 1 and fix.confidence_scale == "ordinal"  # "maybe"
 
-    assert types("/skip")["TaskSkipped"] == n_skipped == len([p for p in w.posts if p["url"].endswith("/skip")])
+    skips = [p for p in w.posts if p["url"].endswith("/skip")]
+    assert types("/skip")["TaskSkipped"] == n_skipped == len(skips)
     assert types("/instructions/viewed")["InstructionsViewed"] == 1
 
     (q_post,) = [p for p in w.posts if p["url"].endswith("/api/w/questionnaire")]
