@@ -323,6 +323,30 @@ export class Markers {
       m.label.position.copy(t).addScaledVector(off, LABEL_FAN_SCREEN * metresPerScreen);
       if (m.reasonTag) m.reasonTag.position.copy(m.label.position).addScaledVector(up, -0.6 * (LABEL_SCREEN + REASON_SCREEN) * metresPerScreen);
     }
+    this._declutterReasons();
+  }
+
+  /**
+   * Reason tags that would overlap on screen: the selected or hovered step's tag wins, then the
+   * lower step number; a hidden tag shows when its step is hovered or selected (and the list
+   * always has every reason).
+   */
+  _declutterReasons() {
+    const cam = this.view.camera;
+    const aspect = cam.aspect || 1;
+    const rank = (m) => (m.step.step_id === this.selected ? 0 : m.step.step_id === this.hovered ? 1 : 2);
+    const tagged = [...this.byId.values()].filter((m) => m.reasonTag && m.group.visible);
+    tagged.sort((a, b) => rank(a) - rank(b) || a.step.index - b.step.index);
+    const placed = [];
+    for (const m of tagged) {
+      const p = m.reasonTag.position.clone().project(cam);
+      const h = REASON_SCREEN * 2; // NDC spans 2 per view height
+      const w = (h * m.reasonTag.scale.x) / m.reasonTag.scale.y / aspect;
+      const box = [p.x - w / 2, p.y - h / 2, p.x + w / 2, p.y + h / 2];
+      const clash = placed.some((b) => box[0] < b[2] && b[0] < box[2] && box[1] < b[3] && b[1] < box[3]);
+      m.reasonTag.visible = !clash;
+      if (!clash) placed.push(box);
+    }
   }
 
   /** Visibility: `filter(marker)` -> bool; the selected step stays visible. */
@@ -338,6 +362,7 @@ export class Markers {
       m.label.visible = v;
       if (m.reasonTag) m.reasonTag.visible = v;
     }
+    this._declutterReasons();
     this._layoutLines();
   }
 

@@ -27,7 +27,7 @@ export const TOOL_POINT_RADIUS_M = 0.008; // [m] sphere at the tool point
  * labels fan out in eight directions around their marker (paper, GUI), the reason tag under it.
  */
 export const LABEL_SCREEN = 0.028; // index label height
-export const LABEL_FAN_SCREEN = 0.035; // a label's distance from its marker's tool point
+export const LABEL_FAN_SCREEN = 0.045; // a label's distance from its marker's tool point
 export const REASON_SCREEN = 0.022; // unreachable reason tag height
 export const LANDMARK_LABEL_SCREEN = 0.026;
 
