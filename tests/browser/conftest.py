@@ -224,7 +224,7 @@ class Worker:
         mouse.move(h["x"], h["y"])
         self.page.wait_for_timeout(50)  # hover: the gizmo picks its axis on pointer move
         mouse.down()
-        steps = 8
+        steps = 5  # each move redraws the view: slow under software GL, so few
         for k in range(1, steps + 1):
             mouse.move(h["x"] + h["dx"] * k / steps, h["y"] + h["dy"] * k / steps)
             self.page.wait_for_timeout(40)

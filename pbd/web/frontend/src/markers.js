@@ -421,7 +421,6 @@ export class Markers {
     for (const mesh of c._gizmo.picker[mode].children) {
       if (mesh.name !== name) continue;
       mesh.geometry.computeBoundingBox();
-      const centre = mesh.geometry.boundingBox.getCenter(new THREE.Vector3()).applyMatrix4(mesh.matrixWorld);
       if (mode === 'rotate') {
         // the ring's picker: a point on the ring (radius from the box), nearest the camera
         const size = mesh.geometry.boundingBox.getSize(new THREE.Vector3()).applyMatrix4(new THREE.Matrix4().extractRotation(mesh.matrixWorld));
@@ -431,8 +430,15 @@ export class Markers {
         best = origin.clone().addScaledVector(inPlane, r * 0.98);
         break;
       }
-      const score = centre.clone().sub(origin).dot(dir);
-      if (!best || score > best.score) best = Object.assign(centre, { score });
+      // the arrow's head (0.5 of the picker's 0.6 along its axis, in gizmo units): away from the
+      // origin, where the other axes' pickers do not reach
+      const local = mesh.geometry.boundingBox.getCenter(new THREE.Vector3());
+      const k = 'XYZ'.indexOf(name);
+      const head = new THREE.Vector3();
+      head.setComponent(k, Math.sign(local.getComponent(k)) * 0.5);
+      head.applyMatrix4(mesh.matrixWorld);
+      const score = this.view.toClient(head).reduce((s, v, i) => s + (v - this.view.toClient(origin)[i]) ** 2, 0);
+      if (!best || score > best.score) best = Object.assign(head, { score }); // the longer on screen
     }
     if (!best) return null;
     const [hx, hy] = this.view.toClient(best);

@@ -87,7 +87,7 @@ export class View {
   /** @param {HTMLElement} container the element the canvas fills */
   constructor(container) {
     this.container = container;
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer = new THREE.WebGLRenderer({ antialias: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     container.appendChild(this.renderer.domElement);
     this.scene = new THREE.Scene();
@@ -108,13 +108,15 @@ export class View {
     this.landmarks = new Map(); // landmark_id -> box mesh
     this.robot = null;
     this.onFrame = []; // callbacks (dt seconds) run before each render
-    this.animating = false; // true: render every frame (the instructions' animation)
-    this.dirty = true; // else render only after a change: a still view costs no CPU
+    // Frames are drawn on demand (requestRender), or every frame while `animating` (the
+    // instructions' animation): a still view schedules nothing and costs no CPU or GPU.
+    this._animating = false;
     this._resize = () => this.resize();
     new ResizeObserver(this._resize).observe(container);
     this.resize();
     this._last = performance.now();
-    this.renderer.setAnimationLoop(() => this.frame());
+    this._scheduled = false;
+    this.requestRender();
   }
 
   resize() {
@@ -127,19 +129,31 @@ export class View {
     this.requestRender();
   }
 
+  get animating() {
+    return this._animating;
+  }
+
+  set animating(on) {
+    this._animating = on;
+    if (on) this.requestRender();
+  }
+
   requestRender() {
-    this.dirty = true;
+    if (this._scheduled || this._disposed) return;
+    this._scheduled = true;
+    requestAnimationFrame(() => this.frame());
   }
 
   frame() {
+    this._scheduled = false;
+    if (this._disposed) return;
     const now = performance.now();
-    const dt = (now - this._last) / 1000;
+    const dt = Math.min((now - this._last) / 1000, 0.1);
     this._last = now;
-    if (!this.dirty && !this.animating) return;
-    this.dirty = false;
     for (const f of this.onFrame) f(dt);
     this.renderer.render(this.scene, this.camera);
     this.frames = (this.frames ?? 0) + 1;
+    if (this._animating) this.requestRender();
   }
 
   /** Table, landmarks and robot of SCENE (pbd/web/API.md); resolves once the robot is loaded. */
@@ -257,7 +271,7 @@ export class View {
   }
 
   dispose() {
-    this.renderer.setAnimationLoop(null);
+    this._disposed = true;
     this.orbit.dispose();
     this.renderer.dispose();
     this.renderer.domElement.remove();
