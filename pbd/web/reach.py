@@ -5,11 +5,8 @@ the reason a step is unreachable.
 cached per (arm, exact pose): an edit moves one step (and, through step frames, its dependents),
 so only those poses miss the cache and reach the engine, in one batched call per arm.
 
-Reasons: the `limits` work adds the engine's own reasons for unreachable poses
-(`robots.reachability.unreachable_reasons`); until it is merged this adapter gives
-`beyond_reach` from the arm's workspace distance (how far the wrist centre lies beyond the
-shoulder's reach sphere, `closed_form` geometry) and otherwise a joint-limit reason without
-naming the joint. Merging is one edit: `_engine_reasons` finds the function when it exists.
+Reasons: the engine's own (`robots.reachability.reachable(..., reasons=True)`): outside the
+arm's reach by how many metres, or the joint limits that block the pose, named.
 """
 
 from __future__ import annotations
@@ -40,7 +37,7 @@ class StepReach:
     reason: dict[str, Any] | None
 
 
-def reason_beyond_reach(arm: robots.Arm, poses: np.ndarray) -> np.ndarray:
+def reason_beyond_reach(arm: robots.ArmChain, poses: np.ndarray) -> np.ndarray:
     """(N,) metres by which each pose's wrist centre lies beyond the arm's reach (<= 0: within).
 
     The wrist centre is `d_ee` behind the end-effector along its x axis; the arm reaches at most
@@ -58,7 +55,7 @@ def reason_beyond_reach(arm: robots.Arm, poses: np.ndarray) -> np.ndarray:
 _GEOMETRY: dict[tuple[str, str], Any] = {}
 
 
-def _geometry(arm: robots.Arm):
+def _geometry(arm: robots.ArmChain):
     key = (arm.robot, arm.name)
     g = _GEOMETRY.get(key)
     if g is None:
@@ -66,42 +63,27 @@ def _geometry(arm: robots.Arm):
     return g
 
 
-def _engine_reasons():
-    """The engine's reasons function once the limits work provides it, else None."""
-    import robots.reachability as rr
+def _reasons(arm: robots.ArmChain, poses: np.ndarray) -> list[dict[str, Any]]:
+    """The engine's reasons (`robots.reachability.reachable(..., reasons=True)`) as the task
+    page's records: `beyond_reach` with the metres, `joint_limit` naming the blocking joints."""
+    from robots.reachability import reachable
 
-    return getattr(rr, "unreachable_reasons", None)
-
-
-def _fallback_reasons(arm: robots.Arm, poses: np.ndarray) -> list[dict[str, Any]]:
-    by = reason_beyond_reach(arm, poses)
-    out = []
-    for d in by:
-        if d > 0:
-            out.append(
-                {
-                    "kind": "beyond_reach",
-                    "by_m": round(float(d), 3),
-                    "text": f"beyond the {arm.name} arm's reach by {d:.2f} m",
-                }
-            )
-        else:
-            out.append(
-                {
-                    "kind": "joint_limit",
-                    "joints": [],
-                    "text": "within reach, but blocked by the joint limits at this orientation",
-                }
-            )
+    if len(poses) == 0:
+        return []
+    _, _, why = reachable(arm, poses, reasons=True)
+    out: list[dict[str, Any]] = []
+    for i, kind in enumerate(why.kind_names()):
+        text = why.detail(i)
+        if kind == "reach":
+            out.append({"kind": "beyond_reach", "by_m": round(float(why.reach_m[i]), 3),
+                        "text": f"beyond the {arm.name} arm's reach by {why.reach_m[i]:.2f} m"})
+        elif kind == "limits":
+            out.append({"kind": "joint_limit", "joints": list(why.blocking(i)), "text": text})
+        elif kind == "unexplained":
+            out.append({"kind": "unexplained", "text": text})
+        else:  # solved on this call (the search is deterministic per pose; kept for safety)
+            out.append({"kind": "joint_limit", "joints": [], "text": "at the edge of the joint limits"})
     return out
-
-
-def _reasons(arm: robots.Arm, poses: np.ndarray) -> list[dict[str, Any]]:
-    fn = _engine_reasons()
-    if fn is not None:
-        got = fn(arm, poses)
-        return [r if isinstance(r, dict) else getattr(r, "as_record", lambda r=r: dict(r))() for r in got]
-    return _fallback_reasons(arm, poses)
 
 
 class StepChecker:

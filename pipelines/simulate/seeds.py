@@ -11,7 +11,8 @@ PR2 model and to succeed in its own scene under the simulated robot's success ch
 - action 2, constrained pick-up-and-place: a plate (20 x 15 x 3 cm); the left gripper, closed
   throughout, presses on its far-left part (relative to the plate) while the right gripper
   takes the near edge from the front with its fingers closing vertically (relative to the
-  plate), lifts it and puts it down 20 cm to the right (base frame).
+  plate), lifts it and puts it down 20 cm to the right and 6 cm further out (base frame: within
+  the soft joint limits, as a real PR2 would; directly in front of the shoulder it was not).
 - action 3, multi-object pick-up-and-place: a toy (5 x 5 x 10 cm) and a small box (5 x 4 x 3 cm)
   picked by the right gripper and dropped into a large box (26 x 26 x 15 cm): grasp steps
   relative to each object, drop steps relative to the large box.
@@ -238,7 +239,7 @@ def _builtin_specs() -> list[
         ("left", 0, _top(0.05, 0.05, 0.015 + 0.01), True),
         ("left", 0, _top(0.05, 0.05, 0.015 + 0.10), True),
         ("left", -1, _LEFT_SIDE, True),
-        ("right", 0, front(edge - 0.08, 0.0), False),
+        ("right", 0, front(edge - 0.04, 0.0), False),
         ("right", 0, front(edge, 0.0), False),
         ("right", 0, front(edge, 0.0), True),
         ("right", 0, front(edge, 0.10), True),
@@ -246,19 +247,19 @@ def _builtin_specs() -> list[
         (
             "right",
             -1,
-            [0.62 + edge - PR2_TOOL_OFFSET_M, -0.20, TABLE_2014_HEIGHT_M + 0.015 + 0.10, *_FRONT_VERTICAL],
+            [0.68 + edge - PR2_TOOL_OFFSET_M, -0.20, TABLE_2014_HEIGHT_M + 0.015 + 0.10, *_FRONT_VERTICAL],
             True,
         ),
         (
             "right",
             -1,
-            [0.62 + edge - PR2_TOOL_OFFSET_M, -0.20, TABLE_2014_HEIGHT_M + 0.02, *_FRONT_VERTICAL],
+            [0.68 + edge - PR2_TOOL_OFFSET_M, -0.20, TABLE_2014_HEIGHT_M + 0.02, *_FRONT_VERTICAL],
             False,
         ),
         (
             "right",
             -1,
-            [0.62 + edge - PR2_TOOL_OFFSET_M - 0.10, -0.20, TABLE_2014_HEIGHT_M + 0.02, *_FRONT_VERTICAL],
+            [0.68 + edge - PR2_TOOL_OFFSET_M - 0.04, -0.20, TABLE_2014_HEIGHT_M + 0.08, *_FRONT_VERTICAL],
             False,
         ),
     ]
@@ -278,8 +279,8 @@ def _builtin_specs() -> list[
         ("right", 2, _top(0.0, 0.0, -0.005 + 0.10), False),
         ("right", 2, _top(0.0, 0.0, -0.005), True),
         ("right", 2, _top(0.0, 0.0, -0.005 + 0.15), True),
-        ("right", 0, _top(0.03, -0.06, drop), True),
-        ("right", 0, _top(0.03, -0.06, drop), False),
+        ("right", 0, _top(0.0, -0.09, drop), True),
+        ("right", 0, _top(0.0, -0.09, drop), False),
         ("right", -1, _RIGHT_SIDE, False),
         ("left", -1, _LEFT_SIDE, False),
     ]
