@@ -40,6 +40,24 @@ Decisions the paper and issue 2 left open (each is a named constant or parameter
   not make a pose less compact). With at least one relative step and all offsets zero, `+inf`;
   with no relative step at all, 0.0: the score measures robustness to landmark motion, and a
   demonstration without relative steps offers none (it also keeps the value finite).
+- **Score functions as a whole** (`ScoreFunction`): two named variants of s_d and s_c.
+    * `PAPER_EQUATIONS` ("paper_equations"): equations 2 and 3 as printed: `1 / distance`,
+      higher = better, poses at the end-effector frame's origin, distance `pose`; s_o's ties
+      are broken by s_d (the paper's recommendation).
+    * `STUDY_CODE_2014` ("study_code_2014"): what the 2014 study's code computed for its
+      success tests (`success-testing`, `ProgrammedAction.py` / `ActionStepMarker.py`, issue 11):
+      both measured at the gripper's marker point (`marker_points`: the end-effector pose moved
+      `MARKER_OFFSET_M` = 0.09 m along the gripper's own x axis, so orientation counts through a
+      9 cm lever), positions only; s_d = `sum_j w_j |m_0j - m_ij|` with `w_j = 1 / |m_0j|`
+      (floored at `MIN_OFFSET_M`) when the seed's step is landmark-relative and
+      `STUDY_BASE_STEP_WEIGHT` = 6.0 [1/m] otherwise; s_c = `sum_k |m_ik|` over the steps not
+      relative to the base. Both are the totals, LOWER = better (no reciprocal), and ties of
+      every score are broken at random (the paper: "ties in the score function were broken
+      randomly"), not by s_d. A re-framed or deleted step adds `UNMATCHED_STEP_TERM` as above
+      (the 2014 fixes never delete steps; 3 of their 6,000 arm states changed frame).
+  `ScoreFunction.scores` computes s_d and s_c of a variant from the aligned arrays and
+  `ScoreFunction.ranking_key` turns any score into the higher-is-better key `select_top_k`
+  takes.
 - **Selection**: among the demonstrations reachable in a scenario, highest score first, ties by
   the tie-break key the caller passes (s_d, as the paper recommends; higher first), remaining
   ties by a uniform random key drawn per (scenario, demonstration) from an explicit
@@ -59,10 +77,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from pbd_model.action import Demonstration, FrameKind
 from pbd_model.errors import ValidationError
-from pbd_model.geometry import angle_between, identity, relative, validate_quaternions
+from pbd_model.geometry import angle_between, identity, quat_to_matrix, relative, validate_quaternions
 
 __all__ = [
     "FRAME_KINDS",
+    "MARKER_OFFSET_M",
+    "PAPER_EQUATIONS",
+    "SCORE_FUNCTIONS",
+    "STUDY_CODE_2014",
     "MIN_OFFSET_M",
     "ORDINAL_CONFIDENCE",
     "ROTATION_WEIGHT_M_PER_RAD",
@@ -71,12 +93,15 @@ __all__ = [
     "ZERO_DISTANCE",
     "ConfidenceScale",
     "OrdinalConfidence",
+    "ScoreFunction",
+    "ScorePoint",
     "SeedAlignment",
     "SeedDistance",
     "align_to_seed",
     "compactness_sum",
     "demonstration_s_c",
     "demonstration_s_d",
+    "marker_points",
     "s_c",
     "s_d",
     "s_d_from_distance",
@@ -97,6 +122,7 @@ ROTATION_WEIGHT_M_PER_RAD: Final = 0.10  # [m/rad]: 1 rad of gripper rotation co
 MIN_OFFSET_M: Final = 0.01  # [m] floor on |p_0j| so a seed pose at its frame's origin has a finite weight
 STUDY_BASE_STEP_WEIGHT: Final = 6.0  # [1/m] weight of base-relative steps in the 2014 study's s_d
 UNMATCHED_STEP_TERM: Final = 1.0  # [-] s_d term of a deleted or added step (eq. 2 at the frame origin)
+MARKER_OFFSET_M: Final = 0.09  # [m] the 2014 GUI's gripper marker: 9 cm along the gripper's x axis
 ZERO_DISTANCE: Final = 1e-9  # [-] seed distances at or below this are round-off of an exact copy
 
 FRAME_KINDS: Final = tuple(k.value for k in FrameKind)
@@ -104,10 +130,26 @@ FRAME_KINDS: Final = tuple(k.value for k in FrameKind)
 
 
 class SeedDistance(StrEnum):
-    """The distance on poses used by s_d (equation 2)."""
+    """The distance on poses used by s_d (equation 2).
+
+    `POSE`: position + weighted geodesic angle at the end-effector origin, every step weighted
+    by 1 / |p_0j|. `STUDY_POSITIONS`: positions of the end-effector origin with the 2014
+    weights (landmark- and step-relative 1 / |p_0j|, base 6.0): the first round's reading of the
+    2014 code, kept for comparison. `STUDY_MARKER`: what the 2014 code measured, positions of
+    the marker point (`marker_points`), landmark-relative steps 1 / |m_0j|, all others 6.0.
+    """
 
     POSE = "pose"
     STUDY_POSITIONS = "study_positions"
+    STUDY_MARKER = "study_marker"
+
+
+class ScorePoint(StrEnum):
+    """Where on the gripper a step's position is taken: the end-effector frame's origin, or
+    the 2014 GUI's marker point `MARKER_OFFSET_M` along the gripper's x axis."""
+
+    END_EFFECTOR = "end_effector"
+    MARKER = "marker"
 
 
 class ConfidenceScale(StrEnum):
@@ -217,6 +259,24 @@ def _positive_finite(value: object, field: str, where: str, *, allow_zero: bool 
         rule = "expected a finite number >= 0" if allow_zero else "expected a finite number > 0"
         raise ValidationError.from_problems(where, [(field, value, rule)])
     return v
+
+
+def marker_points(poses: ArrayLike, offset_m: float = MARKER_OFFSET_M) -> FloatArray:
+    """The 2014 GUI's gripper marker of each pose: position + R(q) @ (offset_m, 0, 0).
+
+    Args:
+        poses: (..., 7) x, y, z [m], qx, qy, qz, qw (unit), in any frame.
+        offset_m: [m] distance along the gripper's own x axis.
+
+    Returns:
+        (..., 3) the marker point in the same frame [m].
+    """
+    arr = np.asarray(poses, dtype=np.float64)
+    if arr.shape[-1:] != (7,):
+        raise ValidationError.from_problems(
+            "marker_points", [("poses.shape", arr.shape, "expected (..., 7): x, y, z, qx, qy, qz, qw")]
+        )
+    return arr[..., :3] + offset_m * quat_to_matrix(arr[..., 3:])[..., :, 0]
 
 
 # --------------------------------------------------------------------------- s_o (equation 1)
@@ -331,14 +391,21 @@ def seed_distance_terms(
     demo = np.where(mask[..., None], demo, seed[None])  # deleted rows: placeholder, term replaced below
     demo[..., 3:] = validate_quaternions(demo[..., 3:], where=f"{where}: demo_poses quaternion")
 
-    dp = np.linalg.norm(demo[..., :3] - seed[None, :, :3], axis=-1)  # (D, J) [m]
-    offset = np.maximum(np.linalg.norm(seed[:, :3], axis=-1), MIN_OFFSET_M)  # (J,) [m]
+    if variant is SeedDistance.STUDY_MARKER:
+        seed_p, demo_p = marker_points(seed), marker_points(demo)
+    else:
+        seed_p, demo_p = seed[:, :3], demo[..., :3]
+    dp = np.linalg.norm(demo_p - seed_p[None], axis=-1)  # (D, J) [m]
+    offset = np.maximum(np.linalg.norm(seed_p, axis=-1), MIN_OFFSET_M)  # (J,) [m]
     weight = 1.0 / offset
     if variant is SeedDistance.POSE:
         dist = dp + w_rot * angle_between(seed[None, :, 3:], demo[..., 3:])
-    else:
+    elif variant is SeedDistance.STUDY_POSITIONS:
         dist = dp
         weight = np.where(kinds == "base", w_base, weight)
+    else:
+        dist = dp
+        weight = np.where(kinds == "landmark", weight, w_base)
     return np.where(mask, weight[None, :] * dist, UNMATCHED_STEP_TERM)
 
 
@@ -399,7 +466,11 @@ def s_d(
 
 
 def compactness_sum(
-    demo_poses: ArrayLike, frame_kinds: ArrayLike, *, present: ArrayLike | None = None
+    demo_poses: ArrayLike,
+    frame_kinds: ArrayLike,
+    *,
+    present: ArrayLike | None = None,
+    point: ScorePoint | str = ScorePoint.END_EFFECTOR,
 ) -> tuple[FloatArray, IntArray]:
     """Equation 3's denominator: sum of |p| [m] over steps not relative to the base.
 
@@ -408,6 +479,7 @@ def compactness_sum(
             `present` is False are ignored and may hold NaN).
         frame_kinds: (D, K) or (K,) frame kind per step.
         present: (D, K) bool, False on padding.
+        point: measure |p| at the end-effector origin or at the 2014 marker point.
 
     Returns:
         ((D,) sum of offsets [m], (D,) number of relative steps counted).
@@ -421,7 +493,12 @@ def compactness_sum(
     if problems:
         raise ValidationError.from_problems(where, problems)
     counted = mask & (kinds != "base")
-    offsets = np.linalg.norm(np.where(counted[..., None], poses[..., :3], 0.0), axis=-1)
+    if ScorePoint(point) is ScorePoint.MARKER:
+        safe = np.where(counted[..., None], poses, np.array([0, 0, 0, 0, 0, 0, 1.0]))
+        where_p = marker_points(safe)
+    else:
+        where_p = poses[..., :3]
+    offsets = np.linalg.norm(np.where(counted[..., None], where_p, 0.0), axis=-1)
     return offsets.sum(axis=1), counted.sum(axis=1).astype(np.int64)
 
 
@@ -435,6 +512,95 @@ def s_c(demo_poses: ArrayLike, frame_kinds: ArrayLike, *, present: ArrayLike | N
     with np.errstate(divide="ignore"):
         inv = np.where(total == 0.0, np.inf, 1.0 / total)
     return np.where(count == 0, 0.0, inv)
+
+
+# --------------------------------------------------------------------------- score functions
+
+
+@dataclass(frozen=True, slots=True)
+class ScoreFunction:
+    """One variant of s_d and s_c (s_o is the worker's confidence in every variant).
+
+    Attributes:
+        name: the variant's name, stored beside the scores it produced.
+        distance: the pose distance s_d uses (`SeedDistance`).
+        point: where s_c measures a step's offset (`ScorePoint`).
+        higher_is_better: True for the reciprocal form (equations 2-3), False for the 2014
+            code's totals (lower = better).
+        s_o_tiebreak_by_s_d: ties of s_o are broken by s_d before the random key (the paper's
+            recommendation) or only at random (how the 2014 success tests were run).
+        description: one line for reports.
+    """
+
+    name: str
+    distance: SeedDistance
+    point: ScorePoint
+    higher_is_better: bool
+    s_o_tiebreak_by_s_d: bool
+    description: str
+
+    def scores(
+        self,
+        seed_poses: ArrayLike,
+        demo_poses: ArrayLike,
+        frame_kinds: ArrayLike,
+        *,
+        present: ArrayLike | None = None,
+        n_added: ArrayLike | None = None,
+        sc_poses: ArrayLike,
+        sc_kinds: ArrayLike,
+        sc_present: ArrayLike | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """(s_d, s_c), each (D,), in this variant's own orientation (`higher_is_better`).
+
+        Args:
+            seed_poses, demo_poses, frame_kinds, present, n_added: as for `seed_distance`.
+            sc_poses, sc_kinds, sc_present: as `demo_poses`, `frame_kinds`, `present` of
+                `compactness_sum` (each demonstration's own steps).
+        """
+        dist = seed_distance(
+            seed_poses, demo_poses, frame_kinds, present=present, n_added=n_added, variant=self.distance
+        )
+        total, count = compactness_sum(sc_poses, sc_kinds, present=sc_present, point=self.point)
+        if not self.higher_is_better:
+            return dist, np.where(count == 0, np.inf, total)  # no relative step: least compact
+        with np.errstate(divide="ignore"):
+            inv = np.where(total == 0.0, np.inf, 1.0 / total)
+        return s_d_from_distance(dist), np.where(count == 0, 0.0, inv)
+
+    def ranking_key(self, values: ArrayLike, score: str) -> FloatArray:
+        """The higher-is-better key `select_top_k` takes for `score` ("s_o", "s_d", "s_c")
+        computed by this variant (s_o is always higher-is-better); NaN stays NaN."""
+        v = np.asarray(values, dtype=np.float64)
+        return v if score == "s_o" or self.higher_is_better else -v
+
+    def tiebreak(self, score: str, s_d_values: ArrayLike) -> FloatArray | None:
+        """The second key among equal `score` values (higher first), or None (random only)."""
+        if score == "s_o" and self.s_o_tiebreak_by_s_d:
+            return self.ranking_key(s_d_values, "s_d")
+        return None
+
+
+PAPER_EQUATIONS: Final = ScoreFunction(
+    name="paper_equations",
+    distance=SeedDistance.POSE,
+    point=ScorePoint.END_EFFECTOR,
+    higher_is_better=True,
+    s_o_tiebreak_by_s_d=True,
+    description="equations 1-3 as printed: s_d = 1/sum w|dpose|, s_c = 1/sum|p| at the end "
+    "effector, higher = better, s_o ties by s_d then at random",
+)
+STUDY_CODE_2014: Final = ScoreFunction(
+    name="study_code_2014",
+    distance=SeedDistance.STUDY_MARKER,
+    point=ScorePoint.MARKER,
+    higher_is_better=False,
+    s_o_tiebreak_by_s_d=False,
+    description="the 2014 study's code: s_d = sum w|dm|, s_c = sum|m| at the marker point "
+    "(0.09 m along the gripper's x axis), positions only, w = 1/|m_0| for landmark-relative "
+    "seed steps and 6.0 otherwise, lower = better, ties at random",
+)
+SCORE_FUNCTIONS: Final = {f.name: f for f in (PAPER_EQUATIONS, STUDY_CODE_2014)}
 
 
 # --------------------------------------------------------------------------- selection

@@ -128,10 +128,10 @@ def test_a_seed_step_at_its_frames_origin_is_weighted_by_the_offset_floor():
     np.testing.assert_allclose(seed_distance(seed, demo, ["landmark"]), [0.001 / MIN_OFFSET_M])
 
 
-def test_step_relative_steps_are_weighted_by_their_offset_in_both_variants():
+def test_step_relative_steps_are_weighted_by_their_offset_in_the_end_effector_variants():
     seed = pose(0.2)[None]
     demo = pose(0.25)[None, None]
-    for variant in SeedDistance:
+    for variant in (SeedDistance.POSE, SeedDistance.STUDY_POSITIONS):
         np.testing.assert_allclose(seed_distance(seed, demo, ["step"], variant=variant), [0.25])
 
 
@@ -336,3 +336,67 @@ def test_selection_scales_to_the_study_size():
     reach = rng.random((465, 1500)) < 0.1
     top = select_top_k(scores, np.zeros(465), reach, 5, rng)
     assert top.shape == (1500, 5)
+
+
+# --------------------------------------------------------------------------- score-function variants
+
+from pbd_model.scoring import (  # noqa: E402
+    MARKER_OFFSET_M,
+    PAPER_EQUATIONS,
+    SCORE_FUNCTIONS,
+    STUDY_CODE_2014,
+    marker_points,
+)
+
+
+def test_the_marker_point_sits_9_cm_along_the_grippers_own_x_axis():
+    p = np.stack([pose(1.0, 2.0, 3.0), pose(1.0, 2.0, 3.0, yaw=np.pi / 2)])
+    np.testing.assert_allclose(marker_points(p), [[1.09, 2.0, 3.0], [1.0, 2.09, 3.0]], atol=1e-12)
+    assert MARKER_OFFSET_M == 0.09
+
+
+def test_the_2014_s_d_counts_a_pure_rotation_through_the_marker_lever():
+    seed = np.stack([pose(0.1, 0.0, 0.0), pose(0.5, 0.0, 0.0)])  # a landmark step, a base step
+    turned = np.stack([pose(0.1, 0.0, 0.0, yaw=np.pi), pose(0.5, 0.0, 0.0)])[None]
+    kinds = ["landmark", "base"]
+    d_2014, _ = STUDY_CODE_2014.scores(seed, turned, kinds, sc_poses=turned, sc_kinds=np.array(kinds))
+    # marker moves from (0.19, 0) to (0.01, 0): 0.18 m, weighted by 1 / |m_0| = 1 / 0.19
+    np.testing.assert_allclose(d_2014, [0.18 / 0.19])
+    # the end-effector-origin reading of the same weights sees no change at all
+    d_ee = seed_distance(seed, turned, kinds, variant=SeedDistance.STUDY_POSITIONS)
+    np.testing.assert_allclose(d_ee, [0.0])
+
+
+def test_the_2014_s_d_weights_base_steps_by_six_and_landmark_steps_by_inverse_marker_offset():
+    seed = np.stack([pose(0.21, 0.0, 0.0), pose(0.5, 0.0, 0.0)])
+    moved = np.stack([pose(0.26, 0.0, 0.0), pose(0.5, 0.1, 0.0)])[None]
+    terms = seed_distance_terms(seed, moved, ["landmark", "base"], variant="study_marker")
+    np.testing.assert_allclose(terms, [[0.05 / 0.30, STUDY_BASE_STEP_WEIGHT * 0.1]])
+    # a step relative to the previous step is not object-relative: weight 6.0 in the 2014 code
+    terms = seed_distance_terms(seed, moved, ["step", "base"], variant="study_marker")
+    np.testing.assert_allclose(terms[0, 0], STUDY_BASE_STEP_WEIGHT * 0.05)
+
+
+def test_the_2014_variant_ranks_lower_totals_first_and_the_paper_variant_higher_reciprocals():
+    seed = np.stack([pose(0.2, 0.0, 0.0)])
+    demos = np.stack([pose(0.25, 0.0, 0.0), pose(0.2, 0.0, 0.0), pose(0.4, 0.0, 0.0)])[:, None]
+    kinds = np.array(["landmark"])
+    reach = np.ones((3, 1), dtype=bool)
+    for fn in (PAPER_EQUATIONS, STUDY_CODE_2014):
+        s_d_v, s_c_v = fn.scores(seed, demos, kinds, sc_poses=demos, sc_kinds=np.broadcast_to(kinds, (3, 1)))
+        rng = np.random.default_rng(0)
+        top = select_top_k(fn.ranking_key(s_d_v, "s_d"), None, reach, 3, rng)
+        assert top[0].tolist() == [1, 0, 2], fn.name  # the copy, the small move, the big move
+        top_c = select_top_k(fn.ranking_key(s_c_v, "s_c"), None, reach, 3, rng)
+        assert top_c[0].tolist() == [1, 0, 2], fn.name  # the most compact first
+    assert STUDY_CODE_2014.tiebreak("s_o", np.zeros(3)) is None
+    np.testing.assert_array_equal(PAPER_EQUATIONS.tiebreak("s_o", [1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
+    assert set(SCORE_FUNCTIONS) == {"paper_equations", "study_code_2014"}
+
+
+def test_the_2014_s_c_of_a_demonstration_without_relative_steps_is_the_worst():
+    demos = np.stack([pose(0.5, 0.0, 0.0)])[None]
+    _, s_c_v = STUDY_CODE_2014.scores(
+        demos[0], demos, ["base"], sc_poses=demos, sc_kinds=np.array([["base"]])
+    )
+    assert s_c_v[0] == np.inf
