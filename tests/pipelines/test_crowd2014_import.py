@@ -315,11 +315,13 @@ def test_skip_bad_drops_what_depends_on_a_bad_seed_and_reports_it(dataset_2014: 
 def test_success_tests_become_physical_executions(plan: ImportPlan,
                                                    dataset_2014: Path) -> None:
     """Every non-empty cell of task{1,2,3}.txt is one physical execution (empty: not run); the
-    files record action, score, test number and rank, neither the demonstration nor the layout."""
+    files record action, score, test number and rank, not the demonstration; the layout's test
+    scenario comes from notes.txt (tests/pipelines/test_crowd2014_physical_tests.py)."""
     runs = _events(plan, ExecutionFinished)
     assert plan.executions == len(runs) == 144 + 30 + 30  # task1: 150 cells, 6 empty (not run)
-    assert {(e.source, e.demo_id, e.scenario_id, e.study_id) for e in runs} == {
-        ("physical", None, None, "crowd-pbd-2014")}
+    assert {(e.source, e.demo_id, e.study_id) for e in runs} == {
+        ("physical", None, "crowd-pbd-2014")}
+    assert all(e.scenario_id and e.scenario_id.startswith("test/gentest_") for e in runs)
     per_cell = Counter((e.action_id, e.score, e.test_number) for e in runs)
     for a, ranks in ((1, 5), (2, 1), (3, 1)):
         cells = {k: n for k, n in per_cell.items() if k[0] == f"crowd-pbd-2014/action{a}"}

@@ -76,6 +76,7 @@ from pipelines.importers.crowd2014.bags import (
 from pipelines.importers.crowd2014.files import (
     ActionLogEntry,
     ScenarioFile,
+    StudyFileError,
     SuccessTestRow,
     WorkerConfidences,
     read_action_log,
@@ -83,6 +84,7 @@ from pipelines.importers.crowd2014.files import (
     read_success_tests,
     read_user_confidences,
 )
+from pipelines.importers.crowd2014.physical_tests import physical_tests
 from pipelines.importers.crowd2014.layout import (
     FIXES_PER_WORKER,
     N_TEST_SETS,
@@ -492,12 +494,14 @@ def _read_checked(path: Any, seed_action: BagAction) -> ScenarioFile:
 
 
 def _execution_events(b: _Builder, task: int, rows: tuple[SuccessTestRow, ...],
-                      when: dt.datetime) -> int:
+                      when: dt.datetime, scenario_of: dict[int, str] | None = None) -> int:
     """One `ExecutionFinished` (source physical) per non-empty cell of task{task}.txt.
 
-    The files record action, score, test number and rank, but neither the demonstration run
-    nor the physical test layout: `demo_id` and `scenario_id` are null (not recorded), and
-    `action_id` / `test_number` identify the test. An empty cell is a test not run: no event.
+    The files record action, score, test number and rank; the test's layout is the test scenario
+    `scenario_of[test_number]` names (`physical_tests`: from the task's `notes.txt`; null when
+    that file was skipped). The demonstration run is not recorded: `demo_id` stays null (the
+    `success_tests` table reconstructs it from the ranking, see docs/crowd2014.md). An empty
+    cell is a test not run: no event.
     """
     n = 0
     for row in rows:
@@ -506,13 +510,25 @@ def _execution_events(b: _Builder, task: int, rows: tuple[SuccessTestRow, ...],
                 continue  # an empty cell: this test was not run
             eid = ids.execution_id(task, row.score, row.test_number, rank)
             b.emit(ExecutionFinished(
-                execution_id=eid, demo_id=None, scenario_id=None,
+                execution_id=eid, demo_id=None,
+                scenario_id=(scenario_of or {}).get(row.test_number),
                 action_id=ids.action_id(task), test_number=row.test_number,
                 outcome="success" if outcome else "failure", score=row.score, rank=rank,
                 source="physical", study_id=STUDY_ID),
                 eid, when, ActorKind.ROBOT, _ROBOT_ACTOR)
             n += 1
     return n
+
+
+def _physical_layouts(b: _Builder, task: int) -> dict[int, str]:
+    """{test number: test scenario id} of the task's physical tests (`physical_tests`); a bad
+    notes.txt or layout is a problem of that file (strict) or leaves the ids null (skip_bad)."""
+    try:
+        tests = physical_tests(b.study, task)
+    except StudyFileError as err:  # reported against the file at fault: notes.txt or a layout
+        b.fail(b.study.relative(err.path), _without_prefix(err, err.path))
+        return {}
+    return {t.test_number: t.scenario_id for t in tests}
 
 
 # --- the whole study -------------------------------------------------------------------------
@@ -609,8 +625,9 @@ def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
     for task in SUCCESS_TASKS:
         path = study.success_tests(task)
         rows = b.attempt(path, lambda p=path: read_success_tests(p))
+        layouts = _physical_layouts(b, task)
         if rows is not None:
-            executions += _execution_events(b, task, rows, test_clock)
+            executions += _execution_events(b, task, rows, test_clock, layouts)
     say(f"success tests: {executions} executions read")
 
     if b.problems:
