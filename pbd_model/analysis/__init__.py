@@ -1,6 +1,7 @@
 """The pure analysis math of the papers' figures, on numpy arrays (no I/O, no Dagster).
 
-- `generalization`: Fig. 4, the curve of test-scenario coverage vs random crowd demonstrations.
+- `generalization`: Fig. 4, the curve of test-scenario coverage vs random crowd demonstrations
+  (ours, and the 2014 analysis' protocol: 10 sizes, subsets drawn per test scenario).
 - `coverage`: Fig. 5, full-data coverage and per-scenario reachable share per difficulty.
 - `ranking`: Fig. 6, per-scenario ranking by a score with the domain's tie-breaks, top-k hits.
 - `timing`, `learning`: Figs. 7-8, time per scenario from selection logs, the power law of
@@ -11,7 +12,14 @@
 
 from pbd_model.analysis.coverage import Coverage, coverage_by_difficulty
 from pbd_model.analysis.effort import ProgrammingEffort, programming_effort
-from pbd_model.analysis.generalization import GeneralizationCurve, first_covering_draw, generalization_curve
+from pbd_model.analysis.generalization import (
+    FRACTIONS_2014,
+    GeneralizationCurve,
+    first_covering_draw,
+    generalization_curve,
+    generalization_curve_2014,
+    sizes_2014,
+)
 from pbd_model.analysis.learning import PowerLawFit, SwitchSpikes, fit_power_law, switch_spikes
 from pbd_model.analysis.ranking import rank_within_groups, tie_sizes, top_k_hits
 from pbd_model.analysis.summaries import (
@@ -24,6 +32,7 @@ from pbd_model.analysis.timing import ScenarioTimes, scenario_times
 
 __all__ = [
     "CONFIDENCE_BIN_EDGES_PERCENT",
+    "FRACTIONS_2014",
     "Coverage",
     "GeneralizationCurve",
     "GroupStats",
@@ -36,6 +45,8 @@ __all__ = [
     "first_covering_draw",
     "fit_power_law",
     "generalization_curve",
+    "generalization_curve_2014",
+    "sizes_2014",
     "group_stats",
     "programming_effort",
     "rank_within_groups",
