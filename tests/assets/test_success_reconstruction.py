@@ -1,0 +1,101 @@
+"""success_tests: the demonstration each physical (test, score, rank) executed, reconstructed from
+the ranking; tie sizes; the agreement check of repeated demonstrations; the 2014 strata."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+
+from assets import crowd
+
+
+def _ranking() -> pl.DataFrame:
+    # scenario test/gentest_1/Action2 (stratum 1): demos a, b, c reachable; s_o ties a and b
+    return pl.DataFrame(
+        {
+            "action_id": "crowd-pbd-2014/action1",
+            "scenario_id": "test/gentest_1/Action2",
+            "demo_id": ["a", "b", "c"],
+            "difficulty": 1,
+            "test_stratum": 2,
+            "stratum_2014": 1,
+            "score_function": "study_code_2014",
+            "s_o": [1.0, 1.0, 0.5],
+            "s_d": [0.3, 0.1, 0.2],
+            "s_c": [0.1, 0.2, 0.3],
+            "rank_s_o": [2, 1, 3],
+            "rank_s_d": [3, 1, 2],
+            "rank_s_c": [1, 2, 3],
+            "tie_s_o": [2, 2, 1],
+            "tie_s_d": [1, 1, 1],
+            "tie_s_c": [1, 1, 1],
+        }
+    ).cast(crowd.RANKING_COLUMNS)
+
+
+def _executions(rows: list[tuple[str, int, str]]) -> pl.DataFrame:
+    return pl.DataFrame(
+        {
+            "execution_id": [f"e/{s}/{r}" for s, r, _ in rows],
+            "demo_id": pl.Series([None] * len(rows), dtype=pl.String),
+            "scenario_id": "test/gentest_1/Action2",
+            "action_id": "crowd-pbd-2014/action1",
+            "test_number": 1,
+            "score": [s for s, _, _ in rows],
+            "rank": [r for _, r, _ in rows],
+            "outcome": [o for _, _, o in rows],
+            "source": "physical",
+        }
+    )
+
+
+SCEN = pl.DataFrame({"scenario_id": ["test/gentest_1/Action2"], "action_id": ["crowd-pbd-2014/action1"]})
+
+
+def test_the_rank_r_execution_ran_the_r_th_reachable_demonstration_of_that_score():
+    ex = _executions([("s_o", 1, "success"), ("s_d", 2, "failure"), ("s_c", 3, "success"),
+                      ("s_c", 4, "failure")])
+    t = crowd.build_success_tests(ex, _ranking(), SCEN)
+    got = {(s, r): (d, src, tie) for s, r, d, src, tie in
+           t.select("score", "rank", "demo_id", "demo_source", "tied").iter_rows()}
+    assert got[("s_o", 1)] == ("b", "reconstructed", 2)  # tied with a: one of 2 equal picks
+    assert got[("s_d", 2)] == ("c", "reconstructed", 1)
+    assert got[("s_c", 3)] == ("c", "reconstructed", 1)
+    assert got[("s_c", 4)] == (None, None, None)  # only 3 reachable by our engine
+    assert t["reachable_demos"].to_list() == [3, 3, 3, 3]
+    assert t["stratum_2014"].unique().to_list() == [1]
+
+
+def test_a_recorded_demonstration_is_kept_and_ranked():
+    ex = _executions([("s_d", 1, "success")]).with_columns(demo_id=pl.lit("c"))
+    t = crowd.build_success_tests(ex, _ranking(), SCEN)
+    assert t.select("demo_id", "demo_source", "our_rank").row(0) == ("c", "recorded", 2)
+
+
+def test_repeated_demonstrations_are_counted_as_agreeing_or_conflicting():
+    # c runs as s_d rank 2 (failure) and s_c rank 3 (success): a conflict; b as s_o 1 and s_d 1
+    ex = _executions([("s_o", 1, "success"), ("s_d", 1, "success"), ("s_d", 2, "failure"),
+                      ("s_c", 3, "success")])
+    t = crowd.build_success_tests(ex, _ranking(), SCEN)
+    a = crowd.execution_agreement(t)
+    rows = {w: (n, ok, bad) for w, n, ok, bad in a.select("which", "repeated", "agreements", "conflicts").iter_rows()}
+    assert rows["all"] == (2, 1, 1)
+    assert rows["untied"] == (1, 0, 1)  # b's s_o pick was a draw among tied scores
+
+
+def test_top1_ties_count_scenarios_whose_best_pick_was_a_draw():
+    ties = crowd.top1_ties(_ranking())
+    assert dict(zip(ties["score"], ties["tied_top1"], strict=True)) == {"s_c": 0, "s_d": 0, "s_o": 1}
+
+
+def test_the_2014_strata_follow_the_file_index_of_test_and_query_scenarios():
+    assert crowd.scenario_stratum_2014("test/gentest_7/Action9") == 5
+    assert crowd.scenario_stratum_2014("experiment12/objects/Action11") == 3
+    assert crowd.scenario_stratum_2014("sim/test/3") is None
+    assert crowd.scenario_stratum_2014(None) is None
+
+
+def test_tie_sizes_count_equal_scores_among_the_reachable_only():
+    mat = np.array([[True, True], [True, False], [False, True]])
+    sizes = crowd._tie_sizes(np.array([1.0, 1.0, 1.0]), mat)
+    assert sizes.tolist() == [[2, 2], [2, 0], [0, 2]]
