@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import polars as pl
 
+from assets.crowd import scenario_stratum_2014
 from pbd_model.analysis import fit_power_law, group_stats, programming_effort, scenario_times, switch_spikes
 from pbd_model.errors import ValidationError
 
@@ -26,7 +27,10 @@ WORKER_TIME_COLUMNS = {
     "seconds": pl.Float64,
     "open_ended": pl.Boolean,
     "difficulty": pl.Int64,
+    "stratum_2014": pl.Int64,
+    "markers": pl.Int64,
     "seconds_per_marker": pl.Float64,
+    "seconds_per_marker_difficulty": pl.Float64,
     "action_switch": pl.Boolean,
 }
 
@@ -46,7 +50,10 @@ def build_worker_times(
     """Time per (worker, task) from the `TaskOpened` log: the intervals between a worker's
     consecutive openings summed per task (`pbd_model.analysis.scenario_times`); the session's
     last opening is closed by `WorkerSessionEnded` when recorded, else left uncounted
-    (`open_ended`). `seconds_per_marker` divides by the task scenario's difficulty (Fig. 8)."""
+    (`open_ended`). `seconds_per_marker` divides by `markers`: for a 2014 query scenario file
+    (`experimentN/objects/ActionK`) its target `stratum_2014` (the 2014 analysis' protocol: the
+    unreachable count the file was generated for), else the difficulty our engine computes;
+    `seconds_per_marker_difficulty` always divides by our difficulty (our protocol) (Fig. 8)."""
     if opened.height == 0 or tasks.height == 0:
         return pl.DataFrame(schema=WORKER_TIME_COLUMNS)
     o = opened.select("task_id", t=_epoch_s("occurred_at")).join(
@@ -77,10 +84,15 @@ def build_worker_times(
         .join(tasks.select("task_id", "scenario_id"), on="task_id", how="left")
         .join(scen, on="scenario_id", how="left")
         .join(seed_diff, on="scenario_id", how="left")
-        .with_columns(difficulty=pl.coalesce("difficulty", "difficulty_recorded"))
+        .with_columns(
+            difficulty=pl.coalesce("difficulty", "difficulty_recorded"),
+            stratum_2014=pl.col("scenario_id").map_elements(scenario_stratum_2014, return_dtype=pl.Int64),
+        )
+        .with_columns(markers=pl.coalesce("stratum_2014", "difficulty"))
         .sort("worker_id", "position")
         .with_columns(
-            seconds_per_marker=pl.when(pl.col("difficulty") > 0).then(
+            seconds_per_marker=pl.when(pl.col("markers") > 0).then(pl.col("seconds") / pl.col("markers")),
+            seconds_per_marker_difficulty=pl.when(pl.col("difficulty") > 0).then(
                 pl.col("seconds") / pl.col("difficulty")
             ),
             action_switch=(pl.col("action_id") != pl.col("action_id").shift(1).over("worker_id")).fill_null(
@@ -110,13 +122,16 @@ LEARNING_COLUMNS = {
 
 def build_learning_effect(times: pl.DataFrame, *, level: float = 0.95) -> pl.DataFrame:
     """The power law of practice T = a n^-b fitted to seconds per scenario and per unreachable
-    marker against the position n: pooled over workers (`scope = "all"`) and per worker, with
+    marker (`seconds_per_marker`: the 2014 protocol's markers; `seconds_per_marker_difficulty`:
+    ours) against the position n: pooled over workers (`scope = "all"`) and per worker, with
     `level` confidence intervals, and the mean ratio observed / fitted at action switches vs
     elsewhere (the spikes of Fig. 8). Open-ended and zero-time rows are left out; a worker with
     fewer than 3 usable rows gets no fit."""
     rows = []
     t = times.filter(~pl.col("open_ended") & (pl.col("seconds") > 0))
-    for measure in ("seconds", "seconds_per_marker"):
+    for measure in ("seconds", "seconds_per_marker", "seconds_per_marker_difficulty"):
+        if measure not in t.columns:
+            continue
         m = t.filter(pl.col(measure).is_not_null() & (pl.col(measure) > 0))
         scopes = [("all", m)] + [(w, part) for (w,), part in m.group_by(["worker_id"], maintain_order=True)]
         for scope, part in scopes:
