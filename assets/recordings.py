@@ -11,9 +11,10 @@ What is recorded (decisions the issue left open):
   worker clock is `occurred_at` minus the task's first `TaskOpened` (else the first edit), made
   non-decreasing. A fix whose edits change the step list (duplicate, delete, reorder) is recorded
   without an edit timeline (the index says so in `note`).
-- An execution is recorded when its `demo_id` and `scenario_id` are known; the 2014 physical
-  success tests name neither (the study's files do not say which demonstration ran where), so
-  they are listed with status `skipped` and the reason.
+- An execution is recorded when its `demo_id` and `scenario_id` are known. The 2014 physical
+  success tests carry their test scenario but not the demonstration: they are recorded with the
+  one `success_tests` reconstructs (the r-th reachable by that score; the note says so, and
+  how many were tied), and skipped with the reason where none was found.
 - Recording ids are the demonstration id (seeds, fixes) or the execution id; files are named by
   the url-quoted id. Reachability and joint solutions come from `robots.reachability.reachable`,
   called once per (robot, arm) over every pose of every recording.
@@ -35,7 +36,7 @@ from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, FrameRef, Scenario
 from pbd_model.errors import ValidationError
-from pipelines.resources import EventStoreResource
+from pipelines.resources import EventStoreResource, StoreUnavailable
 
 __all__ = [
     "EVENT_VIEWS",
@@ -358,6 +359,10 @@ def plan_recordings(
                 continue
             scenario, dims = scen[r["scenario_id"]]
             label = f"{r.get('score') or ''} rank {r['rank']}" if r.get("rank") else (r.get("score") or "")
+            if r.get("reconstructed"):
+                tied = r.get("rec_tied") or 1
+                label += (" (demonstration reconstructed from the ranking"
+                          + (f", one of {tied} tied" if tied > 1 else "") + ")")
             queue(
                 row["robot"],
                 row,
@@ -502,6 +507,30 @@ class RecordingsConfig(dg.Config):
     workers: int = 2
 
 
+def _success_tests(store: EventStoreResource) -> pl.DataFrame | None:
+    try:
+        return store.read_derived("success_tests", columns=["scenario_id", "score", "rank", "demo_id",
+                                                             "demo_source", "tied", "source"])
+    except StoreUnavailable:  # not materialized yet: executions without a demonstration are skipped
+        return None
+
+
+def with_reconstructed_demos(executions: pl.DataFrame, tests: pl.DataFrame | None) -> pl.DataFrame:
+    """Executions whose `demo_id` is null get the demonstration `success_tests` reconstructed
+    for their (scenario, score, rank); `reconstructed` marks them and `rec_tied` is the number
+    of tied demonstrations the 2014 code drew among."""
+    if tests is None or executions.height == 0 or "scenario_id" not in executions.columns:
+        return executions
+    rec = tests.filter(pl.col("demo_source") == "reconstructed").select(
+        "scenario_id", "score", "rank", rec_demo="demo_id", rec_tied="tied"
+    ).unique(["scenario_id", "score", "rank"])
+    out = executions.join(rec, on=["scenario_id", "score", "rank"], how="left")
+    return out.with_columns(
+        reconstructed=pl.col("demo_id").is_null() & pl.col("rec_demo").is_not_null(),
+        demo_id=pl.coalesce("demo_id", "rec_demo"),
+    ).drop("rec_demo")
+
+
 def _materialize(
     store: EventStoreResource, config: RecordingsConfig
 ) -> tuple[pl.DataFrame, dict[str, object]]:
@@ -509,6 +538,9 @@ def _materialize(
     demos = store.read_derived("demonstrations")
     scenarios = store.read_derived("scenarios")
     events = {view: store.events(view) for view in EVENT_VIEWS}
+    events["execution_finished"] = with_reconstructed_demos(
+        events["execution_finished"], _success_tests(store)
+    )
     index = build_recordings(
         demos, scenarios, events, store.root, workers=config.workers, with_robot=config.robot_meshes
     )
@@ -527,7 +559,7 @@ def _materialize(
 
 @dg.asset(
     name="recordings",
-    deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios")],
+    deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios"), dg.AssetKey("success_tests")],
     group_name="recordings",
     kinds={"rerun"},
 )
