@@ -15,7 +15,9 @@ import numpy as np
 import polars as pl
 
 __all__ = [
+    "PROTOCOL_TITLES",
     "action_label",
+    "protocols_of",
     "fig_confidence",
     "fig_coverage",
     "fig_curve",
@@ -63,14 +65,38 @@ def _empty(text: str, simulated: bool) -> str:
     return _png(fig, simulated)
 
 
+# What each protocol of the Fig. 4 / Fig. 5 tables is (assets.crowd's `protocol` column).
+PROTOCOL_TITLES = {
+    "study_2014": "2014 protocol: tests grouped by their file's stratum (target), all tests",
+    "ours": "our protocol: tests grouped by our engine's difficulty, seed-reachable ones left out",
+}
+_GROUP_WORD = {"study_2014": "stratum", "ours": "difficulty"}
+
+
+def protocols_of(frame: pl.DataFrame) -> list[str]:
+    """The protocols a Fig. 4 / 5 table holds, the 2014 one first (tables without the column:
+    one protocol, "ours")."""
+    if "protocol" not in frame.columns:
+        return ["ours"] if frame.height else []
+    got = frame["protocol"].unique().to_list()
+    return [p for p in ("study_2014", "ours") if p in got] + sorted(set(got) - {"study_2014", "ours"})
+
+
+def _of_protocol(frame: pl.DataFrame, protocol: str) -> pl.DataFrame:
+    c = frame.filter(pl.col("test_set") == "all") if "test_set" in frame.columns else frame
+    return c.filter(pl.col("protocol") == protocol) if "protocol" in c.columns else c
+
+
 def _actions(frame: pl.DataFrame) -> list[str]:
     return frame["action_id"].unique().sort().to_list() if frame.height else []
 
 
-def fig_curve(curve: pl.DataFrame, simulated: bool) -> str:
-    """Fig. 4: share of test scenarios with a reachable crowd demonstration vs n, per difficulty."""
-    c = curve.filter(pl.col("test_set") == "all")
+def fig_curve(curve: pl.DataFrame, simulated: bool, protocol: str = "ours") -> str:
+    """Fig. 4: share of test scenarios with a reachable crowd demonstration vs n, one line per
+    group (stratum or difficulty, by `protocol`), error bars one std over the runs."""
+    c = _of_protocol(curve, protocol)
     acts = _actions(c)
+    word = _GROUP_WORD.get(protocol, "difficulty")
     if not acts:
         return _empty("no generalization curve (no crowd demonstrations or test scenarios)", simulated)
     fig, axes = plt.subplots(1, len(acts), figsize=(4.2 * len(acts), 3.4), sharey=True, squeeze=False)
@@ -79,7 +105,7 @@ def fig_curve(curve: pl.DataFrame, simulated: bool) -> str:
             c.filter(pl.col("action_id") == a).sort("n").group_by(["difficulty"], maintain_order=True)
         ):
             n, m, s = part["n"].to_numpy(), part["mean"].to_numpy(), part["std"].to_numpy()
-            line = ax.plot(n, m, label=f"{d} unreachable")[0]
+            line = ax.plot(n, m, "o-" if len(n) <= 12 else "-", ms=3, label=f"{word} {d}")[0]
             step = max(1, len(n) // 15)
             ax.errorbar(n[::step], m[::step], yerr=s[::step], fmt="none", ecolor=line.get_color(), capsize=2)
         ax.set_title(action_label(a))
@@ -88,13 +114,15 @@ def fig_curve(curve: pl.DataFrame, simulated: bool) -> str:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("share of test scenarios reachable")
     axes[0][-1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(PROTOCOL_TITLES.get(protocol, protocol), fontsize=9, y=1.0)
     return _png(fig, simulated)
 
 
-def fig_coverage(cov: pl.DataFrame, simulated: bool) -> str:
+def fig_coverage(cov: pl.DataFrame, simulated: bool, protocol: str = "ours") -> str:
     """Fig. 5: (left) share of test scenarios reachable with all crowd data, (right) share of
-    crowd demonstrations reachable per test scenario (mean and std), per difficulty."""
-    c = cov.filter(pl.col("test_set") == "all")
+    crowd demonstrations reachable per test scenario (mean and std), per group (stratum or
+    difficulty, by `protocol`)."""
+    c = _of_protocol(cov, protocol)
     acts = _actions(c)
     if not acts:
         return _empty("no coverage (no crowd demonstrations or test scenarios)", simulated)
@@ -115,10 +143,15 @@ def fig_coverage(cov: pl.DataFrame, simulated: bool) -> str:
     l.set_ylabel("share of test scenarios reachable")
     r.set_ylabel("share of crowd demos reachable")
     for ax in (l, r):
-        ax.set_xlabel("unreachable seed poses (difficulty)")
+        ax.set_xlabel(
+            "stratum: unreachable seed poses the file was generated for"
+            if protocol == "study_2014"
+            else "unreachable seed poses by our engine (difficulty)"
+        )
         ax.set_ylim(0, 1.02)
         ax.grid(axis="y", alpha=0.3)
     l.legend(fontsize=7)
+    fig.suptitle(PROTOCOL_TITLES.get(protocol, protocol), fontsize=9, y=1.0)
     return _png(fig, simulated)
 
 

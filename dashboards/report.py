@@ -107,73 +107,167 @@ def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{100 * x:.0f} %"
 
 
+def _n95(part: pl.DataFrame) -> int | None:
+    hit = part.sort("n").filter(pl.col("mean") >= 0.95)
+    return int(hit["n"][0]) if hit.height else None
+
+
+def _protocol_rows(frame: pl.DataFrame, protocol: str) -> pl.DataFrame:
+    c = frame.filter(pl.col("test_set") == "all") if "test_set" in frame.columns else frame
+    if "protocol" in c.columns:
+        c = c.filter(pl.col("protocol") == protocol)
+    elif protocol != "ours":
+        return c.clear()
+    return c
+
+
 def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
-    rows, n1 = [], []
-    c = curve.filter(pl.col("test_set") == "all")
-    for (a, d), part in c.sort("n").group_by(["action_id", "difficulty"], maintain_order=True):
-        hit = part.filter(pl.col("mean") >= 0.95)
-        n95 = str(hit["n"][0]) if hit.height else f"not within {part['n'].max()}"
-        rows.append((f"{F.action_label(a)}, {d} unreachable: demos for 95 %", n95))
-        if d == 1 and hit.height:
-            n1.append(int(hit["n"][0]))
+    """Rows per protocol and the explanation, from the numbers (nothing fixed in advance)."""
+    rows: list[tuple[str, str]] = []
+    texts = []
+    for protocol in F.protocols_of(curve):
+        c = _protocol_rows(curve, protocol)
+        word = "stratum" if protocol == "study_2014" else "difficulty"
+        tag = "2014 protocol" if protocol == "study_2014" else "our protocol"
+        first_group: dict[str, int | None] = {}
+        low: dict[tuple[str, int], float] = {}
+        for (a, d), part in c.sort("n").group_by(["action_id", "difficulty"], maintain_order=True):
+            n95 = _n95(part)
+            rows.append((f"{tag}: {F.action_label(a)}, {word} {d}: demos for 95 %",
+                         str(n95) if n95 is not None else f"not within {part['n'].max()}"))
+            if d == 1:
+                first_group[F.action_label(a)] = n95
+            low[(F.action_label(a), int(d))] = float(part.sort("n")["mean"][0])
+        got = [v for v in first_group.values() if v is not None]
+        if got:
+            lo, hi = min(got), max(got)
+            cmp = ("about the paper's ~40" if 25 <= lo and hi <= 60 else
+                   "fewer than the paper's ~40" if hi < 25 else "more than the paper's ~40")
+            texts.append(f"{tag}: the {word}-1 tests reach 95 % with {lo}-{hi} crowd demonstrations, {cmp}"
+                         + (" (the 2014 protocol samples only 10 sizes, so its figure is the first size "
+                            "at 95 %)" if protocol == "study_2014" else "") + ".")
+        elif first_group:
+            texts.append(f"{tag}: the {word}-1 tests do not reach 95 % with all crowd demonstrations.")
+        pairs = [(d, low[("Action 2", d)], low[("Action 3", d)])
+                 for (a, d) in low if a == "Action 2" and ("Action 3", d) in low]
+        if pairs:
+            above = sum(1 for _d, m2, m3 in pairs if m2 > m3)
+            texts.append(f"At the smallest sample Action 2's curve lies above Action 3's in {above} of "
+                         f"{len(pairs)} {word} groups (the paper: Action 2 rises faster).")
     if not rows:
         return rows, "No curve: the store holds no crowd demonstrations with test scenarios."
-    if n1 and max(n1) < 30:
-        text = (
-            f"Our difficulty-1 curves reach 95 % after {min(n1)}-{max(n1)} demonstrations, faster than the "
-            "paper's ~40: our reachability model reaches more than the 2014 IK did (some test scenarios "
-            "are even reachable by the seed under ours, see the note above), so each fix also covers more "
-            "scenarios; the ordering by difficulty and by action is the paper's."
-        )
-    else:
-        text = "The difficulty-1 curves reach 95 % within about the paper's 40 demonstrations."
-    return rows, text
+    return rows, " ".join(texts)
 
 
-def _ours_coverage(cov: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
-    rows, text = [], ""
-    c = cov.filter(pl.col("test_set") == "all")
-    for a, d, n, s in c.select("action_id", "difficulty", "scenarios", "covered_share").iter_rows():
-        rows.append((f"{F.action_label(a)}, difficulty {d} ({n} tests)", _pct(s)))
-    c = cov.filter(pl.col("test_set") == "all")
-    got = {}
-    for a in c["action_id"].unique().to_list():
-        part = c.filter((pl.col("action_id") == a) & (pl.col("difficulty") == 5))
-        if part.height:
-            got[F.action_label(a)] = part["covered_share"][0]
-    if "Action 2" in got and "Action 3" in got:
-        s2, s3 = got["Action 2"], got["Action 3"]
-        text = (
-            f"At difficulty 5 we measure {_pct(s2)} (Action 2) and {_pct(s3)} (Action 3) against the "
-            "paper's 80 % and < 40 %."
-        )
-        if abs(s2 - 0.8) > 0.1 or s3 >= 0.4:
-            text += (
-                " Where ours is higher, the cause is reachability itself: ours is the exact closed-form "
-                "engine on the URDF PR2 at the torso height fitted to the recorded joint states, the "
-                "paper's the PR2's own IK of 2014, and difficulty is recomputed with ours, so a scenario "
-                "moves between difficulty groups when the two disagree on a seed pose."
-            )
-    return rows, text or "No coverage: no crowd demonstrations with test scenarios."
+def _agreement_with_strata(reach: pl.DataFrame) -> dict[str, tuple[int, int, int]]:
+    """Per action: (test scenarios that are 2014 files, of them with our seed difficulty equal to
+    the file's target, of them seed-reachable by our engine)."""
+    from assets.crowd import scenario_stratum_2014
+
+    if reach.height == 0:
+        return {}
+    seeds = reach.filter((pl.col("purpose") == "test") & pl.col("is_seed")).unique("scenario_id")
+    seeds = seeds.with_columns(
+        target=pl.col("scenario_id").map_elements(scenario_stratum_2014, return_dtype=pl.Int64)
+    ).filter(pl.col("target").is_not_null())
+    out = {}
+    for (a,), part in seeds.group_by(["action_id"], maintain_order=True):
+        out[a] = (part.height, int((part["difficulty"] == part["target"]).sum()),
+                  int((part["difficulty"] == 0).sum()))
+    return dict(sorted(out.items()))
 
 
-def _ours_success(tests: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+def _ours_coverage(cov: pl.DataFrame, reach: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
+    rows: list[tuple[str, str]] = []
+    texts = []
+    for protocol in F.protocols_of(cov):
+        c = _protocol_rows(cov, protocol)
+        word = "stratum" if protocol == "study_2014" else "difficulty"
+        tag = "2014 protocol" if protocol == "study_2014" else "our protocol"
+        got = {}
+        for a, d, n, s_ in c.select("action_id", "difficulty", "scenarios", "covered_share").iter_rows():
+            rows.append((f"{tag}: {F.action_label(a)}, {word} {d} ({n} tests)", _pct(s_)))
+            if d == 5:
+                got[F.action_label(a)] = s_
+        if "Action 2" in got and "Action 3" in got:
+            s2, s3 = got["Action 2"], got["Action 3"]
+            ok2, ok3 = abs(s2 - 0.8) <= 0.1, s3 < 0.4
+            verdict = ("both hold" if ok2 and ok3 else
+                       "Action 2's holds, Action 3's does not" if ok2 else
+                       "Action 3's holds, Action 2's does not" if ok3 else "neither holds")
+            texts.append(f"{tag}, {word} 5: {_pct(s2)} of Action 2's tests and {_pct(s3)} of Action 3's "
+                         f"are reachable with all crowd data, against the paper's 80 % and < 40 %: {verdict}"
+                         + (f" (Action 3: {100 * (s3 - 0.4):+.0f} points from the bound)." if not ok3 else "."))
+    agree = _agreement_with_strata(reach) if reach is not None else {}
+    if agree:
+        parts = [f"{F.action_label(a)} {k} of {n}" + (f", {z} seed-reachable" if z else "")
+                 for a, (n, k, z) in agree.items()]
+        texts.append("Our engine gives the seed exactly its file's target number of unreachable poses in "
+                     + "; ".join(parts) + " test scenarios: where these differ, the two protocols group "
+                     "the same tests differently.")
+    if not rows:
+        return rows, "No coverage: no crowd demonstrations with test scenarios."
+    return rows, " ".join(texts)
+
+
+def _ours_success(tests: pl.DataFrame, ranking: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
+    from assets.crowd import execution_agreement, top1_ties
+
     counts = F.success_counts(tests)
     rows = [
         (f"{F.action_label(a)}, {s}: top-1 / success in top-5", f"{t1} / {t5} of {n}")
         for a, s, n, t1, t5 in counts.select("action_id", "score", "tests", "top1", "top5").iter_rows()
     ]
     if not rows:
-        return rows, (
-            "No success tests (executions chosen by a score) in the store. For the 2014 release the "
-            "importer leaves the physical tests out: ExecutionFinished requires demo_id and scenario_id, "
-            "which the success-test files do not record; the paper's numbers are on the left."
-        )
+        return rows, "No success tests (executions chosen by a score) in the store."
     src = ", ".join(sorted(tests["source"].drop_nulls().unique().to_list()))
-    return rows, (
+    texts = [
         f"Counted from the recorded executions ({src}); a test counts for top-5 when any of its "
         "ranked demonstrations succeeded, and empty cells of the 2014 files are tests not run."
-    )
+    ]
+    if "demo_source" in tests.columns:
+        n = tests.height
+        rec = int((tests["demo_source"] == "reconstructed").sum())
+        recorded = int((tests["demo_source"] == "recorded").sum())
+        tied = int(((tests["demo_source"] == "reconstructed") & (tests["tied"] > 1)).sum())
+        missing = n - rec - recorded
+        fns = ", ".join(sorted(tests["score_function"].drop_nulls().unique().to_list())) or "none"
+        rows.append(("executions: demonstration recorded / reconstructed / not found",
+                     f"{recorded} / {rec} / {missing} of {n}"))
+        rows.append(("reconstructed picks drawn among tied scores", f"{tied} of {rec}"))
+        if rec:
+            texts.append(
+                f"{rec} of {n} executions name no demonstration; each is reconstructed as the r-th "
+                f"demonstration reachable in its test scenario under its score (score variant: {fns}); "
+                f"{tied} of them were a random draw among demonstrations with the same score, so the "
+                "reconstruction is one of the equally likely picks."
+                + (f" {missing} find fewer demonstrations reachable by our engine than their rank."
+                   if missing else "")
+            )
+        agree = execution_agreement(tests)
+        for a, which, rep, ok, bad in agree.select("action_id", "which", "repeated", "agreements",
+                                                   "conflicts").iter_rows():
+            rows.append((f"{F.action_label(a)}: repeated demonstrations ({which}) agree / conflict",
+                         f"{ok} / {bad} of {rep}"))
+        if agree.height:
+            al = agree.filter(pl.col("which") == "all")
+            texts.append(
+                f"A demonstration executed twice in one test should succeed or fail alike: "
+                f"{int(al['agreements'].sum())} such repeats agree and {int(al['conflicts'].sum())} "
+                "conflict (all reconstructions; the rows give the untied ones)."
+            )
+    if ranking is not None and ranking.height and "tie_s_o" in ranking.columns:
+        phys = tests.filter(pl.col("source") == "physical")["scenario_id"].drop_nulls().unique().to_list()
+        ties = top1_ties(ranking, phys) if phys else top1_ties(ranking)
+        for a, sc, n_s, t in ties.select("action_id", "score", "scenarios", "tied_top1").iter_rows():
+            rows.append((f"{F.action_label(a)}, {sc}: top-1 tied with another reachable demo",
+                         f"{t} of {n_s} {'physical tests' if phys else 'test scenarios'}"))
+        so = ties.filter(pl.col("score") == "s_o")
+        if so.height:
+            texts.append(f"s_o's top-1 pick was tied in {int(so['tied_top1'].sum())} of "
+                         f"{int(so['scenarios'].sum())} {'physical tests' if phys else 'test scenarios'} "
+                         "(the paper: ties in s_o were common).")
+    return rows, " ".join(texts)
 
 
 def _ours_times(times: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
@@ -235,7 +329,9 @@ def _ours_learning(fits: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
         f"the first scenario after an action switch takes {ratio:.2f}x the time of the others relative "
         "to the fit" + (", the spikes the paper describes" if ratio > 1.2 else ", no marked spike")
     )
-    text = f"Per unreachable marker we find {learning}; {spikes}."
+    text = (f"Per unreachable marker (the scenario's time divided by its file's target, the 2014 "
+            f"protocol; the seconds_per_marker_difficulty rows divide by our engine's difficulty) we "
+            f"find {learning}; {spikes}.")
     return rows, text
 
 
@@ -312,6 +408,45 @@ def _ours_effort(e: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     )
 
 
+# The 2014 study's own images (dataset folders figures/, experimentCrowd/snapshots/,
+# experimentTesting/graphing/snapshots/), and where ours are drawn differently. No Fig. 4 or
+# Fig. 5 image is in the release, so those two are compared with the paper's text only.
+STUDY_IMAGES_2014: Mapping[str, tuple[str, str]] = {
+    "fig6": (
+        "experimentTesting/graphing/snapshots/success_t1.png .. success_t3.png (and "
+        "figures/success/task*_top1.pdf)",
+        "one panel per task, stacked bars (top-1, then top-5 on top of it, task 1 only), "
+        "counts out of 10; ours puts top-1 and top-5 side by side for every action, from the same "
+        "files, so the counts are the same bars drawn differently.",
+    ),
+    "fig8": (
+        "experimentCrowd/snapshots/seconds_per_fix.png",
+        "the mean and std over workers of seconds per unreachable marker for each of the 15 "
+        "scenarios in scenario order (1-15); ours plots single workers against their own order of "
+        "work with the pooled power-law fit, and divides by the file's target in the 2014 "
+        "protocol as that figure does.",
+    ),
+    "fig9": (
+        "experimentCrowd/snapshots/unreachable_vs_confidence.png, n-unreachable-vs-conf_lines.png",
+        "a heat map of confidence (y, 10-point bins) against the start number of unreachable "
+        "poses (x, 1-5, all tasks pooled), and per task the mean and std of confidence; ours "
+        "transposes the heat map (difficulty on y) and groups by our engine's difficulty.",
+    ),
+}
+
+
+def _is_2014(studies: pl.DataFrame) -> bool:
+    return bool(studies.height and "study_id" in studies.columns
+                and (studies["study_id"] == "crowd-pbd-2014").any())
+
+
+def _study_images_note(studies: pl.DataFrame) -> str:
+    if not _is_2014(studies):
+        return ""
+    return ("<p class='note'>The 2014 release ships some of the study's own figures; each section "
+            "that has one names it and says how ours is drawn differently.</p>")
+
+
 def render_report(
     tables: Mapping[str, pl.DataFrame],
     *,
@@ -334,8 +469,11 @@ def render_report(
             n=pl.col("scenario_id").n_unique(),
             zero=pl.col("scenario_id").filter(pl.col("is_seed") & (pl.col("difficulty") == 0)).n_unique(),
         )
+        agree = _agreement_with_strata(reach)
         test_note = "; ".join(
-            f"{F.action_label(a)}: {n} test scenarios, {z} of them reachable by the seed"
+            f"{F.action_label(a)}: {n} test scenarios, {z} of them reachable by the seed under our engine"
+            + (f", {agree[a][1]} with the seed's unreachable count equal to the file's target"
+               if a in agree else "")
             for a, n, z in per.sort("action_id").iter_rows()
         )
     empty = pl.DataFrame()
@@ -344,34 +482,32 @@ def render_report(
         f = get(name)
         return f if f.height else empty
 
+    curve = get("generalization_curve")
+    cov = get("coverage")
+    curve_pngs = [F.fig_curve(curve, simulated, p) for p in F.protocols_of(curve)] or [
+        F._empty("no generalization curve", simulated)
+    ]
+    cov_pngs = [F.fig_coverage(cov, simulated, p) for p in F.protocols_of(cov)] or [
+        F._empty("no coverage", simulated)
+    ]
     sections = [
         (
             "fig4",
             "Fig. 4: generalization of reachability vs number of crowd demonstrations",
-            F.fig_curve(
-                get("generalization_curve")
-                if get("generalization_curve").height
-                else pl.DataFrame(schema={"test_set": pl.String}),
-                simulated,
-            ),
-            _ours_curve(get("generalization_curve"))
-            if get("generalization_curve").height
-            else ([], "No curve."),
+            curve_pngs,
+            _ours_curve(curve) if curve.height else ([], "No curve."),
         ),
         (
             "fig5",
             "Fig. 5: full-data coverage and reachable share per difficulty",
-            F.fig_coverage(
-                get("coverage") if get("coverage").height else pl.DataFrame(schema={"test_set": pl.String}),
-                simulated,
-            ),
-            _ours_coverage(get("coverage")) if get("coverage").height else ([], "No coverage."),
+            cov_pngs,
+            _ours_coverage(cov, reach) if cov.height else ([], "No coverage."),
         ),
         (
             "fig6",
             "Fig. 6: success of the demonstration chosen by s_o, s_d, s_c",
             F.fig_success(col("success_tests"), simulated),
-            _ours_success(col("success_tests")),
+            _ours_success(col("success_tests"), get("score_ranking")),
         ),
         (
             "fig7",
@@ -417,23 +553,32 @@ def render_report(
         "<p class='sim'>SIMULATED STUDY: every number below comes from simulated events.</p>"
         if simulated
         else "",
-        "<p class='note'>Test sets: the figures use every test scenario; "
+        "<p class='note'>Test sets: "
         f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action; the "
-        "2014 data holds 100 test folders with 5 scenarios per action each, and the position of a file in "
-        "its folder is a difficulty stratum (column test_stratum of the reachability table), i.e. about 100 "
-        "test scenarios per difficulty, which is how the paper's Fig. 5 counts them. Scenarios the seed "
-        "reaches by our engine (difficulty 0) are left out of Figs. 4-6: the paper's sampler discarded "
-        "them with its IK, and a seed-reachable test scenario under ours shows that our reachability "
-        "model (URDF PR2 + closed-form IK at the fitted torso height) reaches more than the 2014 IK did.</p>",
+        "2014 data holds 100 test folders with 5 scenarios per action each, and each file was generated "
+        "for a target number of unreachable seed poses that depends only on its position in the folder "
+        "(its stratum, robots.scenes.stratum_2014), i.e. 100 test scenarios per stratum. Figs. 4 and 5 "
+        "are drawn twice where both apply: the 2014 protocol (the default for the 2014 study: tests "
+        "grouped by stratum, all of them; Fig. 4 as the 2014 analysis drew it, 10 sizes of 10-100 % of "
+        "the fixes, 100 runs, a subset drawn independently per test scenario) and our protocol (tests "
+        "grouped by the seed's unreachable count under our engine, the seed-reachable ones left out, one "
+        "draw order per run). Scores are the 2014 code's for the 2014 study "
+        "(pbd_model.scoring.STUDY_CODE_2014), the paper's equations otherwise.</p>",
+        _study_images_note(studies),
     ]
     for key, title, png, (ours, diff) in sections:
         parts.append(f"<section id='{key}'><h2>{html.escape(title)}</h2><div class='row'>")
-        parts.append(f"<img alt='{html.escape(title)}' src='data:image/png;base64,{png}'>")
+        for one in [png] if isinstance(png, str) else png:
+            parts.append(f"<img alt='{html.escape(title)}' src='data:image/png;base64,{one}'>")
         parts.append("<div>" + _table(PAPER[key], ("the paper reports", "")) + "<br>")
         parts.append(_table(ours, ("ours", "")) if ours else "<p class='note'>(no numbers of ours)</p>")
         parts.append("</div></div>")
         if diff:
             parts.append(f"<p class='diff'>{html.escape(diff)}</p>")
+        if key in STUDY_IMAGES_2014 and _is_2014(studies):
+            img, differs = STUDY_IMAGES_2014[key]
+            parts.append(f"<p class='note'>The study's own figure <code>{html.escape(img)}</code>: "
+                         f"{html.escape(differs)}</p>")
         parts.append("</section>")
     parts.append("</body></html>")
     return "\n".join(parts)
