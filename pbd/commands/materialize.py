@@ -198,24 +198,37 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
                 f"fixes reachable in the query scenario they were made in: {int(own['reachable'].sum())} "
                 f"of {own.height}"
             )
+    def default_protocol(frame: pl.DataFrame) -> pl.DataFrame:
+        """Each action's rows of its default protocol: the 2014 one where computed, else ours."""
+        if "protocol" not in frame.columns:
+            return frame.with_columns(protocol=pl.lit("ours"))
+        first = pl.when(pl.col("protocol") == "study_2014").then(0).otherwise(1)
+        return frame.filter(first == first.min().over("action_id"))
+
+    group = {"study_2014": "stratum", "ours": "difficulty"}
     cov = table("coverage")
     if cov.height:
-        big = cov.filter(pl.col("scenarios") >= 10)  # a group of a handful of tests says little
+        big = default_protocol(cov).filter(pl.col("scenarios") >= 10)  # a handful of tests says little
         top = big.filter(pl.col("difficulty") == pl.col("difficulty").max().over("action_id"))
-        for a, d, s in top.sort("action_id").select("action_id", "difficulty", "covered_share").iter_rows():
+        for a, p, d, s in top.sort("action_id").select(
+            "action_id", "protocol", "difficulty", "covered_share"
+        ).iter_rows():
             lines.append(
-                f"coverage (Fig. 5): {tag(a)} at difficulty {d}: {100 * s:.0f} % of test scenarios reachable"
+                f"coverage (Fig. 5, {p}): {tag(a)} at {group.get(p, p)} {d}: {100 * s:.0f} % of test "
+                "scenarios reachable"
             )
     curve = table("generalization_curve")
     if curve.height:
         hit = (
-            curve.filter((pl.col("difficulty") == 1) & (pl.col("mean") >= 0.95))
-            .group_by("action_id")
+            default_protocol(curve)
+            .filter((pl.col("difficulty") == 1) & (pl.col("mean") >= 0.95))
+            .group_by("action_id", "protocol")
             .agg(pl.col("n").min())
         )
-        for a, n in hit.sort("action_id").iter_rows():
+        for a, p, n in hit.sort("action_id").iter_rows():
             lines.append(
-                f"generalization (Fig. 4): {tag(a)}: {n} crowd demos reach 95 % of difficulty-1 tests"
+                f"generalization (Fig. 4, {p}): {tag(a)}: {n} crowd demos reach 95 % of "
+                f"{group.get(p, p)}-1 tests"
             )
     fits = table("learning_effect")
     pooled = (

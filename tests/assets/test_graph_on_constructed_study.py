@@ -129,4 +129,4 @@ def test_key_figures_name_the_headline_numbers(materialized_study):
     path, _ = materialized_study
     lines = key_figures(path)
     assert "reachability: 20 (demonstration, scenario) pairs, 16 on test scenarios" in lines
-    assert any(line.startswith("generalization (Fig. 4): a1: 3 crowd demos") for line in lines)
+    assert any(line.startswith("generalization (Fig. 4, ours): a1: 3 crowd demos") for line in lines)

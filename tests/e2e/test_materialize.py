@@ -57,22 +57,29 @@ def test_reachability_matrix_is_complete_and_consistent(materialized):
 def test_figure_tables_lie_in_their_ranges(materialized):
     curve = materialized("generalization_curve")
     assert curve["mean"].is_between(0, 1).all() and (curve["std"] >= 0).all()
+    assert set(curve["protocol"]) == {"study_2014", "ours"}
+    # the 2014 protocol: 10 sizes (10 % .. 100 % of the 155 fixes), 5 strata per action 2 and 3
+    sizes = curve.filter(pl.col("protocol") == "study_2014")["n"].unique().sort().to_list()
+    assert sizes == [16, 31, 46, 62, 78, 93, 108, 124, 140, 155]
     last = curve.filter(pl.col("n") == 155)
-    assert last.height == curve.select("action_id", "difficulty").n_unique()
+    assert last.height == curve.select("action_id", "protocol", "difficulty").n_unique()
     mono = (
-        curve.sort("action_id", "difficulty", "n")
-        .group_by("action_id", "difficulty")
+        curve.sort("action_id", "protocol", "difficulty", "n")
+        .group_by("action_id", "protocol", "difficulty")
         .agg(ok=(pl.col("mean").diff().fill_null(0) >= -1e-12).all())
     )
     assert mono["ok"].all()
     cov = materialized("coverage")
     assert cov["covered_share"].is_between(0, 1).all() and cov["demo_share_mean"].is_between(0, 1).all()
     assert (cov["demonstrations"] == 155).all()
-    # the paper: Action 2 at difficulty 5 about 80 % (we measure within 10 points of it)
-    a2 = cov.filter((pl.col("action_id") == ACTIONS[1]) & (pl.col("difficulty") == 5))["covered_share"][0]
+    strata = cov.filter(pl.col("protocol") == "study_2014")
+    assert (strata.group_by("action_id").agg(pl.col("scenarios").sum())["scenarios"] == 500).all()
+    # the paper: Action 2 at difficulty 5 about 80 % (the 2014 protocol: stratum 5; within 10 points)
+    a2 = strata.filter((pl.col("action_id") == ACTIONS[1]) & (pl.col("difficulty") == 5))["covered_share"][0]
     assert abs(a2 - 0.8) < 0.1
     sr = materialized("score_ranking")
-    assert sr["s_o"].is_between(0, 1).all() and (sr["s_d"] > 0).all() and (sr["s_c"] >= 0).all()
+    assert set(sr["score_function"]) == {"study_code_2014"}  # lower s_d, s_c = better
+    assert sr["s_o"].is_between(0, 1).all() and (sr["s_d"] >= 0).all() and (sr["s_c"] >= 0).all()
     for c in ("rank_s_o", "rank_s_d", "rank_s_c"):
         per = sr.group_by("scenario_id").agg(
             n=pl.len(), lo=pl.col(c).min(), hi=pl.col(c).max(), u=pl.col(c).n_unique()
@@ -88,7 +95,7 @@ def test_people_tables(materialized):
     assert (w["seconds"] >= 0).all() and w["position"].is_between(1, 15).all()
     fits = materialized("learning_effect")
     pooled = fits.filter(pl.col("scope") == "all")
-    assert pooled.height == 2
+    assert set(pooled["measure"]) == {"seconds", "seconds_per_marker", "seconds_per_marker_difficulty"}
     assert (pooled["b_low"] <= pooled["b"]).all() and (pooled["b"] <= pooled["b_high"]).all()
     assert materialized("questionnaire_summary").height == 0
     assert set(materialized("adaptation_effort")["provider"]) == {"local_user"}

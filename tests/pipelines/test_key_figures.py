@@ -29,4 +29,4 @@ def test_figures_of_a_simulated_study_are_marked_simulated(tmp_path):
 def test_figures_of_a_real_study_are_not_marked(tmp_path):
     lines = _study_with_coverage(tmp_path, simulated=False)
     assert not any("SIMULATED" in line for line in lines)
-    assert any(line.startswith("coverage (Fig. 5): st/action1 at difficulty 2: 50 %") for line in lines)
+    assert any(line.startswith("coverage (Fig. 5, ours): st/action1 at difficulty 2: 50 %") for line in lines)
