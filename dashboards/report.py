@@ -139,13 +139,17 @@ def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
                 first_group[F.action_label(a)] = n95
             low[(F.action_label(a), int(d))] = float(part.sort("n")["mean"][0])
         got = [v for v in first_group.values() if v is not None]
+        smallest = int(c["n"].min()) if c.height else None
         if got:
             lo, hi = min(got), max(got)
+            span = str(lo) if lo == hi else f"{lo}-{hi}"
             cmp = ("about the paper's ~40" if 25 <= lo and hi <= 60 else
                    "fewer than the paper's ~40" if hi < 25 else "more than the paper's ~40")
-            texts.append(f"{tag}: the {word}-1 tests reach 95 % with {lo}-{hi} crowd demonstrations, {cmp}"
-                         + (" (the 2014 protocol samples only 10 sizes, so its figure is the first size "
-                            "at 95 %)" if protocol == "study_2014" else "") + ".")
+            firsts = [low[(a, 1)] for a in first_group if (a, 1) in low]
+            at_first = (f"; at the smallest size ({smallest} demonstrations) they stand at "
+                        f"{_pct(min(firsts))}-{_pct(max(firsts))}" if firsts and lo == smallest else "")
+            texts.append(f"{tag}: the {word}-1 tests reach 95 % with {span} crowd demonstrations, {cmp}"
+                         f"{at_first}.")
         elif first_group:
             texts.append(f"{tag}: the {word}-1 tests do not reach 95 % with all crowd demonstrations.")
         pairs = [(d, low[("Action 2", d)], low[("Action 3", d)])
