@@ -42,7 +42,9 @@ __all__ = [
     "PROTOCOL_OURS",
     "SCORE_FUNCTION_OF_STUDY",
     "execution_agreement",
+    "report_summaries",
     "scenario_stratum_2014",
+    "strata_agreement",
     "top1_ties",
     "CURVE_RESAMPLES",
     "CURVE_SEED",
@@ -651,3 +653,44 @@ def build_confidence_vs_difficulty(
         .agg(pl.col("fixes").sum())
         .sort("action_id", "difficulty", "bin_low")
     )
+
+
+def strata_agreement(reach: pl.DataFrame) -> pl.DataFrame:
+    """Per action: test scenarios that are 2014 files (`tests`), of them those whose seed
+    difficulty by our engine equals the file's target (`equal`), and the seed-reachable ones.
+    `reach`: at least action_id, scenario_id, purpose, is_seed, difficulty."""
+    schema = {"action_id": pl.String, "tests": pl.Int64, "equal": pl.Int64, "seed_reachable": pl.Int64}
+    if reach.height == 0:
+        return pl.DataFrame(schema=schema)
+    seeds = reach.filter((pl.col("purpose") == "test") & pl.col("is_seed")).unique("scenario_id")
+    seeds = seeds.with_columns(
+        target=pl.col("scenario_id").map_elements(scenario_stratum_2014, return_dtype=pl.Int64)
+    ).filter(pl.col("target").is_not_null())
+    out = seeds.group_by("action_id").agg(
+        tests=pl.len(),
+        equal=(pl.col("difficulty") == pl.col("target")).sum(),
+        seed_reachable=(pl.col("difficulty") == 0).sum(),
+    )
+    return out.select([pl.col(c).cast(t) for c, t in schema.items()]).sort("action_id")
+
+
+def report_summaries(tables: dict[str, pl.DataFrame]) -> dict[str, pl.DataFrame]:
+    """The summaries the report shows beside the derived tables: `execution_agreement` and
+    `top1_ties` (over the physical tests' scenarios when there are any) of `success_tests` and
+    `score_ranking`, `strata_agreement` of `reachability`; missing inputs give no summary."""
+    out: dict[str, pl.DataFrame] = {}
+    tests = tables.get("success_tests")
+    if tests is not None and tests.height and "demo_source" in tests.columns:
+        out["execution_agreement"] = execution_agreement(tests)
+    ranking = tables.get("score_ranking")
+    if ranking is not None and ranking.height and "tie_s_o" in ranking.columns:
+        phys = (
+            tests.filter(pl.col("source") == "physical")["scenario_id"].drop_nulls().unique().to_list()
+            if tests is not None and tests.height
+            else []
+        )
+        out["top1_ties"] = top1_ties(ranking, phys) if phys else top1_ties(ranking)
+    reach = tables.get("reachability")
+    if reach is not None and reach.height:
+        out["strata_agreement"] = strata_agreement(reach)
+    return out

@@ -163,25 +163,16 @@ def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     return rows, " ".join(texts)
 
 
-def _agreement_with_strata(reach: pl.DataFrame) -> dict[str, tuple[int, int, int]]:
-    """Per action: (test scenarios that are 2014 files, of them with our seed difficulty equal to
-    the file's target, of them seed-reachable by our engine)."""
-    from assets.crowd import scenario_stratum_2014
-
-    if reach.height == 0:
+def _agreement_with_strata(agree: pl.DataFrame | None) -> dict[str, tuple[int, int, int]]:
+    """Per action from the `strata_agreement` table (assets.crowd): (test scenarios that are 2014
+    files, of them with our seed difficulty equal to the file's target, seed-reachable ones)."""
+    if agree is None or agree.height == 0:
         return {}
-    seeds = reach.filter((pl.col("purpose") == "test") & pl.col("is_seed")).unique("scenario_id")
-    seeds = seeds.with_columns(
-        target=pl.col("scenario_id").map_elements(scenario_stratum_2014, return_dtype=pl.Int64)
-    ).filter(pl.col("target").is_not_null())
-    out = {}
-    for (a,), part in seeds.group_by(["action_id"], maintain_order=True):
-        out[a] = (part.height, int((part["difficulty"] == part["target"]).sum()),
-                  int((part["difficulty"] == 0).sum()))
-    return dict(sorted(out.items()))
+    return {a: (int(n), int(k), int(z)) for a, n, k, z in
+            agree.sort("action_id").select("action_id", "tests", "equal", "seed_reachable").iter_rows()}
 
 
-def _ours_coverage(cov: pl.DataFrame, reach: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
+def _ours_coverage(cov: pl.DataFrame, strata: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
     rows: list[tuple[str, str]] = []
     texts = []
     for protocol in F.protocols_of(cov):
@@ -202,7 +193,7 @@ def _ours_coverage(cov: pl.DataFrame, reach: pl.DataFrame | None = None) -> tupl
             texts.append(f"{tag}, {word} 5: {_pct(s2)} of Action 2's tests and {_pct(s3)} of Action 3's "
                          f"are reachable with all crowd data, against the paper's 80 % and < 40 %: {verdict}"
                          + (f" (Action 3: {100 * (s3 - 0.4):+.0f} points from the bound)." if not ok3 else "."))
-    agree = _agreement_with_strata(reach) if reach is not None else {}
+    agree = _agreement_with_strata(strata)
     if agree:
         parts = [f"{F.action_label(a)} {k} of {n}" + (f", {z} seed-reachable" if z else "")
                  for a, (n, k, z) in agree.items()]
@@ -214,9 +205,11 @@ def _ours_coverage(cov: pl.DataFrame, reach: pl.DataFrame | None = None) -> tupl
     return rows, " ".join(texts)
 
 
-def _ours_success(tests: pl.DataFrame, ranking: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
-    from assets.crowd import execution_agreement, top1_ties
-
+def _ours_success(
+    tests: pl.DataFrame, agree: pl.DataFrame | None = None, ties: pl.DataFrame | None = None
+) -> tuple[list[tuple[str, str]], str]:
+    """Fig. 6 rows and text; `agree` and `ties` are the `execution_agreement` and `top1_ties`
+    summaries (assets.crowd) when the report asset computed them."""
     counts = F.success_counts(tests)
     rows = [
         (f"{F.action_label(a)}, {s}: top-1 / success in top-5", f"{t1} / {t5} of {n}")
@@ -248,7 +241,7 @@ def _ours_success(tests: pl.DataFrame, ranking: pl.DataFrame | None = None) -> t
                 + (f" {missing} find fewer demonstrations reachable by our engine than their rank."
                    if missing else "")
             )
-        agree = execution_agreement(tests)
+    if agree is not None and agree.height:
         for a, which, rep, ok, bad in agree.select("action_id", "which", "repeated", "agreements",
                                                    "conflicts").iter_rows():
             rows.append((f"{F.action_label(a)}: repeated demonstrations ({which}) agree / conflict",
@@ -260,9 +253,8 @@ def _ours_success(tests: pl.DataFrame, ranking: pl.DataFrame | None = None) -> t
                 f"{int(al['agreements'].sum())} such repeats agree and {int(al['conflicts'].sum())} "
                 "conflict (all reconstructions; the rows give the untied ones)."
             )
-    if ranking is not None and ranking.height and "tie_s_o" in ranking.columns:
-        phys = tests.filter(pl.col("source") == "physical")["scenario_id"].drop_nulls().unique().to_list()
-        ties = top1_ties(ranking, phys) if phys else top1_ties(ranking)
+    if ties is not None and ties.height:
+        phys = bool(tests.filter(pl.col("source") == "physical").height)
         for a, sc, n_s, t in ties.select("action_id", "score", "scenarios", "tied_top1").iter_rows():
             rows.append((f"{F.action_label(a)}, {sc}: top-1 tied with another reachable demo",
                          f"{t} of {n_s} {'physical tests' if phys else 'test scenarios'}"))
@@ -473,7 +465,7 @@ def render_report(
             n=pl.col("scenario_id").n_unique(),
             zero=pl.col("scenario_id").filter(pl.col("is_seed") & (pl.col("difficulty") == 0)).n_unique(),
         )
-        agree = _agreement_with_strata(reach)
+        agree = _agreement_with_strata(get("strata_agreement"))
         test_note = "; ".join(
             f"{F.action_label(a)}: {n} test scenarios, {z} of them reachable by the seed under our engine"
             + (f", {agree[a][1]} with the seed's unreachable count equal to the file's target"
@@ -505,13 +497,13 @@ def render_report(
             "fig5",
             "Fig. 5: full-data coverage and reachable share per difficulty",
             cov_pngs,
-            _ours_coverage(cov, reach) if cov.height else ([], "No coverage."),
+            _ours_coverage(cov, get("strata_agreement")) if cov.height else ([], "No coverage."),
         ),
         (
             "fig6",
             "Fig. 6: success of the demonstration chosen by s_o, s_d, s_c",
             F.fig_success(col("success_tests"), simulated),
-            _ours_success(col("success_tests"), get("score_ranking")),
+            _ours_success(col("success_tests"), get("execution_agreement"), get("top1_ties")),
         ),
         (
             "fig7",
@@ -627,7 +619,10 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
                 tables[name] = store.read_derived(name)
         except StoreUnavailable:
             continue
+    from assets.crowd import report_summaries
     from assets.people import NO_QUESTIONNAIRE_REASON
+
+    tables.update(report_summaries(tables))
 
     q = tables.get("questionnaire_summary")
     text = render_report(
