@@ -99,3 +99,47 @@ def test_tie_sizes_count_equal_scores_among_the_reachable_only():
     mat = np.array([[True, True], [True, False], [False, True]])
     sizes = crowd._tie_sizes(np.array([1.0, 1.0, 1.0]), mat)
     assert sizes.tolist() == [[2, 2], [2, 0], [0, 2]]
+
+
+def test_strata_agreement_counts_seed_difficulty_equal_to_the_files_target():
+    reach = pl.DataFrame(
+        {
+            "action_id": ["a", "a", "a", "a"],
+            "scenario_id": ["test/gentest_1/Action1", "test/gentest_1/Action2", "test/gentest_1/Action3",
+                            "sim/test/1"],
+            "purpose": ["test"] * 4,
+            "is_seed": [True] * 4,
+            "difficulty": [2, 0, 1, 4],  # targets 2, 1, 3; the last is no 2014 file
+        }
+    )
+    got = crowd.strata_agreement(reach).row(0, named=True)
+    assert got == {"action_id": "a", "tests": 3, "equal": 1, "seed_reachable": 1}
+
+
+def test_the_report_shows_both_protocols_and_the_reconstruction(tmp_path):
+    from dashboards.report import render_report
+
+    cov = pl.DataFrame(
+        {
+            "action_id": ["crowd-pbd-2014/action2", "crowd-pbd-2014/action3"] * 2,
+            "protocol": ["study_2014", "study_2014", "ours", "ours"],
+            "test_set": "all",
+            "difficulty": 5,
+            "scenarios": 100,
+            "demonstrations": 155,
+            "covered_share": [0.80, 0.34, 0.70, 0.50],
+            "demo_share_mean": 0.03,
+            "demo_share_std": 0.01,
+        }
+    )
+    ex = _executions([("s_o", 1, "success"), ("s_d", 1, "success")])
+    tests = crowd.build_success_tests(ex, _ranking(), SCEN)
+    tables = {"coverage": cov, "success_tests": tests, "score_ranking": _ranking()}
+    tables.update(crowd.report_summaries(tables))
+    studies = pl.DataFrame({"study_id": ["crowd-pbd-2014"], "name": ["s"], "source": ["x"], "simulated": [False]})
+    html = render_report(tables, studies=studies, questionnaire_reason=None, data_dir=str(tmp_path),
+                         high_water_mark=0)
+    assert "2014 protocol, stratum 5: 80 % of Action 2" in html and "both hold" in html
+    assert "our protocol, difficulty 5: 70 % of Action 2" in html and "neither holds" in html
+    assert "2 of 2 executions name no demonstration" in html
+    assert "1 of them were a random draw" in html  # s_o's pick b is tied with a
