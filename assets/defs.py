@@ -201,8 +201,9 @@ def reachability(
 
 @dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
 def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
-    """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration for n = 1 .. N
-    random demonstrations (100 resamples, explicit seed), mean and std, per difficulty."""
+    """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration vs n random
+    demonstrations (100 runs, explicit seed), mean and std, per group: the 2014 protocol (strata,
+    10 sizes, subsets per test scenario) and ours (difficulty, every n), column protocol."""
     t0 = time.perf_counter()
     frame = crowd.build_generalization_curve(_reach_by_action(store, CROWD_TESTS))
     plot = lines_markdown(
@@ -222,7 +223,8 @@ def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
 @dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
 def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
-    crowd demonstrations reachable per test scenario, per difficulty."""
+    crowd demonstrations reachable per test scenario, per stratum (the 2014 protocol) and per
+    difficulty (ours), column protocol."""
     t0 = time.perf_counter()
     frame = crowd.build_coverage(_reach_by_action(store, CROWD_TESTS))
     plot = lines_markdown(
@@ -234,7 +236,9 @@ def coverage(store: EventStoreResource) -> dg.MaterializeResult:
 @dg.asset(deps=[reachability, demonstrations], group_name=GROUP, kinds={"numpy"})
 def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 6: s_o, s_d, s_c of every reachable (crowd demonstration, test scenario) pair and its
-    rank under each score (pbd_model.scoring's selection: ties by s_d, then a seeded random key)."""
+    rank under each score, in the action's score variant (column score_function: the 2014 code's,
+    STUDY_CODE_2014, for the 2014 study; the paper's equations elsewhere), ties by a seeded random
+    key (and s_o's by s_d first in the paper's variant); tie_<score> counts the tied."""
     t0 = time.perf_counter()
     frame = crowd.build_score_ranking(
         _reach_by_action(store, CROWD_TESTS),
@@ -249,7 +253,8 @@ def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
 @dg.asset(deps=[score_ranking, scenarios], group_name=GROUP, kinds={"polars"})
 def success_tests(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 6: the recorded executions chosen by a score (physical tests, simulated executions)
-    with their outcome and our rank of the same pair."""
+    with their outcome, the demonstration executed (recorded, or reconstructed from the ranking
+    for the 2014 physical tests, with its tie size) and our rank of the same pair."""
     t0 = time.perf_counter()
     frame = crowd.build_success_tests(
         store.events("execution_finished"),
