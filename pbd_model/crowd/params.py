@@ -28,8 +28,8 @@ __all__ = [
 
 
 DEFAULTS_FITTED_ON = (
-    "crowd-pbd-2014 experiment4..19 (defaults: fit_parameters on that data, rounded to 6 digits; "
-    "tests/pipelines/test_simulate_fit.py re-fits and compares)"
+    "crowd-pbd-2014 experiment4..19 (defaults: fit_parameters on that data with the PR2's soft "
+    "joint limits, rounded to 6 digits; tests/pipelines/test_simulate_fit.py re-fits and compares)"
 )
 
 
@@ -82,21 +82,21 @@ class EditParameters:
             (`fit.select_drag_end`), never on the held-out ones.
     """
 
-    drag_log_mean_m: float = -2.008405
-    drag_log_sd_m: float = 0.86181
-    direction_noise: float = 0.69359
+    drag_log_mean_m: float = -2.186088
+    drag_log_sd_m: float = 0.9499
+    direction_noise: float = 0.812449
     p_rotate: float = 0.603896
     rotate_log_mean_rad: float = -0.837013
     rotate_log_sd_rad: float = 1.06089
-    p_approach: float = 0.051282
-    p_neighbour: float = 0.175676
-    p_other: float = 0.039066
-    give_up_logit: float = -2.967859
-    give_up_skill: float = -0.805991
+    p_approach: float = 0.042373
+    p_neighbour: float = 0.101382
+    p_other: float = 0.013377
+    give_up_logit: float = -3.04858
+    give_up_skill: float = -0.682893
     max_attempts: int = 4
     drag_increments: int = 5
     approach_candidates: int = 8
-    drag_end: str = "full"
+    drag_end: str = "first"
 
     def __post_init__(self) -> None:
         _check(
@@ -173,8 +173,8 @@ class ConfidenceParameters:
     in-between answers that are multiples of 5).
     """
 
-    zero_coef: tuple[float, float, float] = (6.530969, 0.767744, -11.768101)
-    full_coef: tuple[float, float, float] = (-1.123997, -0.373525, 0.862088)
+    zero_coef: tuple[float, float, float] = (-1.149101, 0.984054, -5.411561)
+    full_coef: tuple[float, float, float] = (-5.665864, -0.508079, 5.929547)
     mid_a: float = 2.124127
     mid_b: float = 0.80346
     p_round5: float = 0.951389
