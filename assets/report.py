@@ -9,6 +9,7 @@ import dagster as dg
 import polars as pl
 
 from assets import defs as asset_defs
+from assets.crowd import report_summaries
 from assets.people import NO_QUESTIONNAIRE_REASON
 from assets.progress import notify
 from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, render_report
@@ -53,6 +54,7 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
                 tables[name] = store.read_derived(name)
         except StoreUnavailable:
             continue
+    tables.update(report_summaries(tables))
     q = tables.get("questionnaire_summary")
     text = render_report(
         tables,
