@@ -30,7 +30,6 @@ __all__ = [
     "AFFECTED_BY_EVENT_TYPE",
     "ASSETS",
     "JOB_NAME",
-    "OPT_IN_ASSETS",
     "affected_assets",
     "build_definitions",
     "defs",
@@ -39,8 +38,6 @@ __all__ = [
 
 JOB_NAME = "materialize_everything"
 ASSETS = [*ALL_ASSETS, report, recordings_asset]
-# Left out of `pbd materialize` unless selected: rerun files of every demonstration (slow, large).
-OPT_IN_ASSETS = ("recordings",)
 SENSOR_INTERVAL_S = 30  # [s] between high-water-mark polls
 
 # Which assets read an event type directly; everything downstream of them is affected too.

@@ -14,11 +14,17 @@ What is recorded (decisions the issue left open):
 - An execution is recorded when its `demo_id` and `scenario_id` are known; the 2014 physical
   success tests name neither (the study's files do not say which demonstration ran where), so
   they are listed with status `skipped` and the reason.
-- Recording ids are the demonstration id (seeds, fixes) or the execution id; files are named by
-  the url-quoted id. Reachability and joint solutions come from `robots.reachability.reachable`,
-  called once per (robot, arm) over every pose of every recording.
+- Recording ids are the demonstration id (seeds, fixes) or the execution id; a file's path is the
+  id with its "/" as folders (`recordings/experiment7/Action4.rrd`); only a path component that
+  is not a plain name (characters outside letters, digits and `._+=@-`, or `.`/`..`) is
+  percent-quoted. `pbd replay ID` builds one recording on demand from the event log
+  (`replay_from_events`: the events of that demonstration and its ancestors, folded as the
+  `demonstrations` asset does) into the same file. Reachability and joint solutions come from
+  `robots.reachability.reachable`, called once per (robot, arm) over every pose of every
+  recording.
 """
 
+import re
 import time
 import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
@@ -42,10 +48,13 @@ __all__ = [
     "INDEX_COLUMNS",
     "RECORDINGS_DIR",
     "RecordingsConfig",
+    "ReplayWarning",
+    "UnknownRecording",
     "build_recordings",
     "plan_recordings",
     "recording_file_name",
     "recordings_asset",
+    "replay_from_events",
     "scene_for",
 ]
 
@@ -85,9 +94,51 @@ INDEX_COLUMNS: Final = {
 _STEP_LIST_EDITS: Final = ("step_duplicated", "step_deleted", "steps_reordered")
 
 
+_PLAIN: Final = re.compile(r"[A-Za-z0-9._+=@-]+")
+ADHOC_DIR: Final = "adhoc"  # recordings/adhoc/: `pbd replay --scenario`, never removed by the asset
+
+
+class UnknownRecording(ValidationError):
+    """An id that names no recording (demonstration or execution) or no scenario."""
+
+
+class ReplayWarning(UserWarning):
+    """A replay that works but is likely not what was meant (a fix in another action's scenario)."""
+
+
+def _path_component(part: str) -> str:
+    if _PLAIN.fullmatch(part) and part not in (".", ".."):
+        return part
+    if part in ("", ".", ".."):  # quote() keeps dots: spell them out
+        return "".join(f"%{ord(c):02X}" for c in part) or "%00"
+    return urllib.parse.quote(part, safe="")
+
+
 def recording_file_name(recording_id: str) -> str:
-    """`<url-quoted id>.rrd`: any id becomes one safe file name."""
-    return urllib.parse.quote(recording_id, safe="") + ".rrd"
+    """`<id>.rrd` relative to the recordings folder, its "/" kept as folders: a readable path
+    (`experiment7/Action4.rrd`). A component that is not a plain name is percent-quoted, so
+    distinct ids give distinct paths and none escapes the folder."""
+    parts = recording_id.split("/")
+    safe = [_path_component(p) for p in parts]
+    if safe[0] == ADHOC_DIR:
+        safe[0] = "%61dhoc"  # keep the ad hoc folder the command's own
+    return "/".join(safe) + ".rrd"
+
+
+def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(demonstrations, scenarios) tables from events: THE fold, as the `demonstrations` and
+    `scenarios` assets run it. The only place this module reaches the fold; when it moves to
+    `pbd_model.projection`, this function and `_demonstration_objects` are the edit."""
+    from assets.projections import build_demonstrations, build_scenarios
+
+    return build_demonstrations(events), build_scenarios(_get(events, "scenario_sampled"))
+
+
+def _demonstration_objects(demos: pl.DataFrame) -> dict[str, Demonstration]:
+    """Domain demonstrations of a `demonstrations` table, by id (the fold's objects)."""
+    from assets.projections import demonstration_objects
+
+    return demonstration_objects(demos)
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,9 +261,7 @@ def plan_recordings(
         (jobs by robot name, planned index rows in a stable order: seeds, fixes, executions,
         each sorted by id).
     """
-    from assets.projections import demonstration_objects
-
-    objects = demonstration_objects(demos) if demos.height else {}
+    objects = _demonstration_objects(demos) if demos.height else {}
     meta = (
         demos.unique("demo_id", keep="first", maintain_order=True)
         .select("demo_id", "action_id", "robot", "provider", "parent_demo_id", "task_id", "worker_id")
@@ -395,18 +444,22 @@ def build_recordings(
     workers: int = 2,
     with_robot: bool = True,
     only: Collection[str] | None = None,
+    target: Path | None = None,
 ) -> pl.DataFrame:
     """Write every recording under `<data_dir>/recordings/` and return the index table.
 
     Args:
         workers: processes writing files (1: in this process).
-        with_robot: draw the robot model (its meshes are ~1.1 MB of each PR2 file).
+        with_robot: draw the robot model (simplified meshes, ~50 kB of each PR2 file).
         only: restrict to these recording ids (None: all, and `.rrd` files in the folder that
             belong to no recording any more are removed).
+        target: with `only` naming one recording, write it to this file instead.
 
     Raises:
         ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
     """
+    if target is not None and (only is None or len(set(only)) != 1):
+        raise ValueError("build_recordings: `target` needs `only` naming one recording")
     jobs, planned = plan_recordings(demos, scenarios, events, only=only)
     scenes_by_robot: dict[str, list[RecordingScene]] = {}
     for name, job in jobs.items():
@@ -421,12 +474,16 @@ def build_recordings(
         row = dict(p.row)
         if p.job is not None:
             scene = scenes_by_robot[p.job][p.pos]
-            path = out_dir / recording_file_name(scene.recording_id)
+            path = target if target is not None else out_dir / recording_file_name(scene.recording_id)
             to_write.append(scene)
             paths.append(path)
             row.update(
                 status="written",
-                path=f"{RECORDINGS_DIR}/{path.name}",
+                path=(
+                    str(path)
+                    if target is not None
+                    else f"{RECORDINGS_DIR}/{path.relative_to(out_dir).as_posix()}"
+                ),
                 n_steps=len(scene.steps),
                 n_unreachable=int((~scene.steps.reachable).sum()),
                 n_edits=0 if scene.edits is None else len(scene.edits) - 1,
@@ -447,9 +504,9 @@ def build_recordings(
             row["bytes"] = next(sizes)
     if only is None and out_dir.is_dir():
         # The folder is this asset's output: files of recordings that no longer exist go.
-        keep = {p.name for p in paths}
-        for stale in out_dir.glob("*.rrd"):
-            if stale.name not in keep:
+        keep = {Path(p).resolve() for p in paths}
+        for stale in out_dir.rglob("*.rrd"):
+            if stale.resolve() not in keep and stale.relative_to(out_dir).parts[0] != ADHOC_DIR:
                 stale.unlink()
     return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
 
@@ -459,8 +516,6 @@ def scene_for(
 ) -> RecordingScene:
     """The recording of demonstration `demo_id` in scenario `scenario_id` (any pair, built on
     demand by `pbd replay --scenario`)."""
-    from assets.projections import demonstration_objects
-
     d = demos.filter(pl.col("demo_id") == demo_id)
     scen = _scenarios(scenarios.filter(pl.col("scenario_id") == scenario_id))
     problems = []
@@ -470,7 +525,7 @@ def scene_for(
         problems.append(("scenario_id", scenario_id, "no such scenario"))
     if problems:
         raise ValidationError.from_problems("replay", problems)
-    demo = demonstration_objects(d)[demo_id]
+    demo = _demonstration_objects(d)[demo_id]
     scenario, dims = scen[scenario_id]
     robot = d["robot"][0] or "pr2"
     job = ReachabilityJob()
@@ -485,6 +540,194 @@ def scene_for(
     model, reach, dof = _robot_inputs(robot)
     job.solve(reach, dof)
     return job.scenes(model if with_robot else None)[0]
+
+
+# ------------------------------------------------------------------------- on demand (pbd replay)
+
+# The event views one recording needs: the fold's inputs and the recordings' own.
+_REPLAY_VIEWS: Final = (
+    "demonstration_started",
+    "demonstration_completed",
+    "step_recorded",
+    "step_moved",
+    "step_frame_changed",
+    "step_duplicated",
+    "step_deleted",
+    "steps_reordered",
+    "landmarks_observed",
+    "task_assigned",
+    "task_opened",
+    "fix_submitted",
+    "execution_finished",
+    "scenario_sampled",
+)
+
+
+def did_you_mean(word: str, by_kind: Mapping[str, Sequence[str]], what: str) -> str:
+    """"unknown <what> 'x'; did you mean ..." with the close ids of the one kind (seed, fix,
+    execution, scenario ...) whose ids are closest to `word`, else how many are known."""
+    import difflib
+
+    best: tuple[float, str, list[str]] = (0.0, "", [])
+    for kind, ids in by_kind.items():
+        close = difflib.get_close_matches(word, list(ids), n=5, cutoff=0.5)
+        if close:
+            score = difflib.SequenceMatcher(None, word, close[0]).ratio()
+            if score > best[0]:
+                best = (score, kind, close)
+    if best[2]:
+        return f"unknown {what} {word!r}; did you mean {best[1]} ids: {', '.join(best[2])}?"
+    counts = ", ".join(f"{len(ids)} {kind}" for kind, ids in by_kind.items() if len(ids))
+    examples = [sorted(ids)[0] for ids in by_kind.values() if len(ids)]
+    return f"unknown {what} {word!r}; known: {counts or 'none'}" + (
+        f" (e.g. {', '.join(examples)})" if examples else ""
+    )
+
+
+def _isin(frame: pl.DataFrame, column: str, values: Collection[str]) -> pl.DataFrame:
+    if frame.height == 0 or column not in frame.columns:
+        return frame
+    return frame.filter(pl.col(column).is_in(list(values)))
+
+
+def replay_from_events(
+    store: EventStoreResource,
+    recording_id: str,
+    *,
+    scenario_id: str | None = None,
+    target: Path | None = None,
+    with_robot: bool = True,
+) -> dict:
+    """Write one recording from the event log, no derived table needed: the events of the
+    demonstration (and its ancestors, whose steps it starts from), of its task, scene and
+    scenarios, folded (`_fold`) and recorded by the same builders as the `recordings` asset.
+
+    Args:
+        recording_id: a demonstration id (seed, fix, adaptation) or an execution id.
+        scenario_id: record the demonstration in this scenario instead (any `ScenarioSampled`).
+        target: the file to write; default `<data>/recordings/<id>.rrd` (the asset's file), with
+            a scenario `<data>/recordings/adhoc/<id>@<scenario>.rrd`.
+
+    Returns:
+        The index row (`INDEX_COLUMNS`) with `path` the file written and `warnings` (list of
+        messages, e.g. a fix recorded in a scenario of another action).
+
+    Raises:
+        UnknownRecording: an id that names nothing (with the close ids of the same kind), or a
+            recording that cannot be drawn (the reason, e.g. an execution naming no demonstration).
+    """
+    started = store.events("demonstration_started")
+    executions = store.events("execution_finished")
+    sampled = store.events("scenario_sampled")
+    parent = dict(zip(started["demo_id"].to_list(), started["parent_demo_id"].to_list(), strict=True))
+    execution = executions.filter(pl.col("execution_id") == recording_id) if executions.height else executions
+    if execution.height and scenario_id is None:
+        demo_id = execution["demo_id"][0]
+        if demo_id is None or demo_id not in parent:
+            raise UnknownRecording.from_problems(
+                "replay",
+                [
+                    (
+                        "execution_finished.demo_id",
+                        demo_id,
+                        f"execution {recording_id!r} names no recorded demonstration (the 2014 "
+                        "physical tests name only the action, score and rank): nothing to draw",
+                    )
+                ],
+            )
+    elif recording_id in parent:
+        demo_id = recording_id
+    else:
+        kinds: dict[str, list[str]] = {}
+        for d, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
+            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[d] else "seed")
+            kinds.setdefault(kind, []).append(d)
+        if scenario_id is None:
+            kinds["execution"] = executions["execution_id"].to_list() if executions.height else []
+        raise UnknownRecording(did_you_mean(recording_id, kinds, "recording id"))
+    chain: list[str] = []
+    d: str | None = demo_id
+    while d is not None and d not in chain:
+        chain.append(d)
+        d = parent.get(d)
+    own = started.filter(pl.col("demo_id").is_in(chain))
+    tasks = set(own["task_id"].drop_nulls().to_list())
+    scenes = set(own["scene_id"].drop_nulls().to_list())
+    events: dict[str, pl.DataFrame] = {}
+    for view in _REPLAY_VIEWS:
+        frame = {"demonstration_started": started, "execution_finished": executions}.get(view)
+        frame = store.events(view) if frame is None else frame
+        if view in ("task_assigned", "task_opened"):
+            frame = _isin(frame, "task_id", tasks)
+        elif view == "landmarks_observed":
+            frame = _isin(frame, "scene_id", scenes)
+        elif view == "execution_finished":
+            frame = _isin(frame, "execution_id", [recording_id] if scenario_id is None else [])
+        elif view != "scenario_sampled":
+            frame = _isin(frame, "demo_id", chain)
+        events[view] = frame
+    wanted = {scenario_id} if scenario_id else set()
+    for view in ("task_assigned", "execution_finished"):
+        if events[view].height:
+            wanted |= set(events[view]["scenario_id"].drop_nulls().to_list())
+    warnings_: list[str] = []
+    if scenario_id is not None:
+        known = set(sampled["scenario_id"].to_list()) if sampled.height else set()
+        if scenario_id not in known:
+            by_purpose: dict[str, list[str]] = {}
+            if sampled.height:
+                for sid, purpose in sampled.select("scenario_id", "purpose").iter_rows():
+                    by_purpose.setdefault(f"{purpose} scenario", []).append(sid)
+            raise UnknownRecording(did_you_mean(scenario_id, by_purpose, "scenario id"))
+        s_action = sampled.filter(pl.col("scenario_id") == scenario_id)["action_id"][0]
+        d_action = own.filter(pl.col("demo_id") == demo_id)["action_id"][0]
+        if s_action != d_action:
+            warnings_.append(
+                f"scenario {scenario_id!r} belongs to action {s_action!r} but {demo_id!r} demonstrates "
+                f"{d_action!r}: its landmarks may not be the ones the demonstration refers to"
+            )
+    events["scenario_sampled"] = _isin(sampled, "scenario_id", wanted)
+    demos, scenarios = _fold(events)
+    if scenario_id is not None:
+        scene = scene_for(demos, scenarios, demo_id, scenario_id, with_robot=with_robot)
+        out = target or store.root / RECORDINGS_DIR / ADHOC_DIR / recording_file_name(
+            f"{demo_id}@{scenario_id}"
+        )
+        from dashboards.recordings import write_recording
+
+        write_recording(scene, out)
+        meta = own.filter(pl.col("demo_id") == demo_id).row(0, named=True)
+        return {
+            **dict.fromkeys(INDEX_COLUMNS),
+            "recording_id": scene.recording_id,
+            "kind": "demonstration",
+            "status": "written",
+            "path": str(out),
+            "demo_id": demo_id,
+            "scenario_id": scenario_id,
+            "action_id": meta["action_id"],
+            "robot": meta["robot"] or "pr2",
+            "n_steps": len(scene.steps),
+            "n_unreachable": int((~scene.steps.reachable).sum()),
+            "n_edits": 0,
+            "bytes": out.stat().st_size,
+            "warnings": warnings_,
+        }
+    index = build_recordings(
+        demos, scenarios, events, store.root, workers=1, with_robot=with_robot, only={recording_id},
+        target=target,
+    )
+    rows = index.to_dicts()
+    if not rows:
+        raise UnknownRecording.from_problems(
+            "replay", [("recording_id", recording_id, "not a seed, crowd fix or execution: use --scenario")]
+        )
+    row = rows[0]
+    if row["status"] != "written":
+        raise UnknownRecording.from_problems("replay", [("recording_id", recording_id, row["note"])])
+    if target is None:
+        row["path"] = str(store.root / row["path"])
+    return {**row, "warnings": warnings_}
 
 
 # ----------------------------------------------------------------------------------- the asset

@@ -7,6 +7,13 @@ reads a file back with rerun's own reader.
 The entity and timeline layout is documented in `dashboards.recordings.layout`.
 """
 
+import os
+
+# Files are written without a footer (see `write_recording`); rerun's file sink warns about it
+# on every file. Its log filter is read once, when rerun is first imported: quiet that one
+# message unless the user chose a filter.
+os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
+
 from dashboards.recordings.builder import (
     APPLICATION_ID,
     blueprint_for,

@@ -33,6 +33,7 @@ from pbd_model.geometry import quat_to_matrix, transform_points
 __all__ = [
     "APPLICATION_ID",
     "blueprint_for",
+    "default_eye",
     "log_scene",
     "recording_uuid",
     "write_recording",
@@ -54,12 +55,36 @@ def recording_uuid(recording_id: str) -> str:
     return str(uuid.uuid5(uuid.NAMESPACE_URL, f"crowd-pbd:recording:{recording_id}"))
 
 
+# The default camera stands behind the robot and above its head, looking over its shoulders at
+# the table centre: the view the demonstrator and the crowd GUI had (x forward, z up).
+CAMERA_BEHIND_M: Final = 1.1  # [m] behind the robot base, along -x
+CAMERA_HEIGHT_ABOVE_TABLE_M: Final = 0.9  # [m]
+
+
+def default_eye(scene: RecordingScene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(camera position, look target) in the base frame [m]: the target is the table top's
+    centre, the camera `CAMERA_BEHIND_M` behind the robot base (x < 0) and
+    `CAMERA_HEIGHT_ABOVE_TABLE_M` above the table top."""
+    table = scene.table or TableSurface.under(scene.landmarks, scene.steps)
+    target = np.asarray(table.pose_base[:3], dtype=np.float64) + np.array([0.0, 0.0, table.size_m[2] / 2.0])
+    eye = np.array([-CAMERA_BEHIND_M, 0.0, target[2] + CAMERA_HEIGHT_ABOVE_TABLE_M])
+    return eye, target
+
+
 def blueprint_for(scene: RecordingScene) -> rrb.Blueprint:
-    """3D view of `/world` beside the step list (text) over the unreachable-steps time series."""
+    """3D view of `/world` (camera from the robot's side, `default_eye`) beside the step list
+    (text) over the unreachable-steps time series."""
     timeline = L.TIMELINE_EDIT if scene.edits is not None else L.TIMELINE_STEP
+    eye, target = default_eye(scene)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin=L.WORLD, name=scene.title),
+            rrb.Spatial3DView(
+                origin=L.WORLD,
+                name=scene.title,
+                eye_controls=rrb.EyeControls3D(
+                    position=eye.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0]
+                ),
+            ),
             rrb.Vertical(
                 rrb.TextDocumentView(origin=L.STEP_LIST, name="steps"),
                 rrb.TimeSeriesView(origin="/metrics", name="unreachable steps"),
@@ -76,7 +101,9 @@ def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path
     """Write `scene` to `path` (an `.rrd`), atomically: a complete file or none.
 
     The file is written beside the target with a `.partial` suffix, fsynced and renamed into
-    place, so a reader (or the asset's index) never sees a torn recording.
+    place, so a reader (or the asset's index) never sees a torn recording. It has no footer (the
+    chunk manifest for random access): in a recording of a few hundred kB the manifest was
+    half the bytes, and the viewer reads such a file whole anyway.
 
     Returns:
         The path written.
@@ -86,7 +113,7 @@ def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path
     tmp = path.with_name(path.name + _PARTIAL_SUFFIX)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_uuid(scene.recording_id))
     try:
-        rec.save(tmp, default_blueprint=blueprint_for(scene))
+        rec.save(tmp, default_blueprint=blueprint_for(scene), write_footer=False)
         log_scene(rec, scene)
         rec.flush()
     finally:

@@ -7,10 +7,12 @@ a few megabytes).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import rerun as rr
+from rerun.error_utils import RerunWarning
 
 __all__ = ["RecordingContents", "read_recording"]
 
@@ -73,8 +75,26 @@ class RecordingContents:
         return out
 
 
+def _reader(path: Path) -> rr.chunk.RrdReader:
+    with warnings.catch_warnings():
+        # The builder writes no footer (a manifest for random access, ~half of a small file's
+        # bytes); the reader then scans the whole file, which is what it does here anyway.
+        warnings.filterwarnings("ignore", message="RRD file has no footer", category=RerunWarning)
+        return rr.chunk.RrdReader(path)
+
+
 def read_recording(path: str | Path) -> RecordingContents:
     """Read the first recording store of `path` (blueprints are skipped)."""
     path = Path(path)
-    reader = rr.chunk.RrdReader(path)
-    return RecordingContents(path, tuple(reader.stream().to_chunks()))
+    return RecordingContents(path, tuple(_reader(path).stream().to_chunks()))
+
+
+def read_blueprint(path: str | Path) -> list[tuple[str, dict[str, object]]]:
+    """(entity, row) of every blueprint row in `path` (views, containers, eye controls ...)."""
+    path = Path(path)
+    (blueprint,) = _reader(path).blueprints()
+    out = []
+    for chunk in _reader(path).stream(store=blueprint).to_chunks():
+        for row in chunk.to_record_batch().to_pylist():
+            out.append((chunk.entity_path, {k: v for k, v in row.items() if not k.startswith("rerun.")}))
+    return out

@@ -3,8 +3,12 @@ cache) and joint transforms per step through rerun's named transform frames.
 
 The URDF's meshes are `package://` URIs; rerun resolves them through ROS_PACKAGE_PATH, which is
 set to the posture's `package_root` while the model is loaded. Collision geometry is dropped (it
-doubles the file size and the viewer hides it anyway). The model's root link is attached to the
-`/world` entity frame so that `/world` is the robot's base frame (`RobotPosture.root_link`).
+doubles the file size and the viewer hides it anyway). Each visual mesh is logged simplified
+(`dashboards.recordings.meshes`: ~160 triangles a link, indexed, with normals), and the links
+that no driven joint separates are merged into one mesh per rigid body (an entity per body, not
+per visual): tens of kB of robot per file instead of 1.4 MB. The
+model's root link is attached to the `/world` entity frame so that `/world` is the robot's
+base frame (`RobotPosture.root_link`).
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ import functools
 import os
 import re
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
@@ -22,9 +28,10 @@ import rerun.urdf as rru
 from numpy.typing import NDArray
 
 from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_MOTION, TIMELINE_STEP, WORLD
+from dashboards.recordings.meshes import SimpleMesh, read_stl, simplify
 from dashboards.recordings.scene import RobotPosture, StepTable
 from pbd_model.errors import ValidationError
-from pbd_model.geometry import compose, from_xyz_rpy, identity, invert
+from pbd_model.geometry import compose, from_xyz_rpy, identity, invert, quat_to_matrix, transform_points
 
 __all__ = [
     "MOTION_SAMPLES_PER_STEP",
@@ -35,7 +42,7 @@ __all__ = [
     "ros_package_root",
 ]
 
-MOTION_SAMPLES_PER_STEP: Final = 10  # samples of the joint path between two ticks
+MOTION_SAMPLES_PER_STEP: Final = 4  # samples of the joint path between two ticks (each costs file bytes)
 MOTION_SECONDS_PER_STEP: Final = 2.0  # [s] nominal time per step on `motion` (not the robot's timing)
 
 _PACKAGE_URI = re.compile(r'filename="package://([^/"]+)/([^"]+)"')
@@ -72,9 +79,48 @@ def _check_meshes(urdf_path: str, package_root: str) -> None:
         )
 
 
+_BLOB: Final = "Asset3D:blob"
+
+
+@dataclass(frozen=True, slots=True)
+class _Visual:
+    """One visual mesh of the URDF: its link, T_link_visual (7,), the simplified mesh, RGBA."""
+
+    link: str
+    T_link_visual: NDArray[np.float64]
+    mesh: SimpleMesh
+    rgba: int
+
+
+def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
+    """The STL visuals among rerun's URDF chunks (an entity's frame, origin and mesh bytes come
+    in separate chunks); other geometry (the PR2's 1 cm footprint box) is left out."""
+    by_entity: dict[str, dict[str, object]] = {}
+    for chunk in chunks:
+        if "/visual_geometries/" not in chunk.entity_path:
+            continue
+        batch = chunk.to_record_batch()
+        row = batch.to_pylist()[0] if batch.num_rows else {}
+        by_entity.setdefault(chunk.entity_path, {}).update(
+            {k: v for k, v in row.items() if k != "rerun.controls.RowId"}
+        )
+    out = []
+    for parts in by_entity.values():
+        blob, media = parts.get(_BLOB), parts.get("Asset3D:media_type")
+        if not blob or (media and media != ["model/stl"]):
+            continue
+        t = (parts.get("InstancePoses3D:translations") or [[0.0, 0.0, 0.0]])[0]
+        q = (parts.get("InstancePoses3D:quaternions") or [[0.0, 0.0, 0.0, 1.0]])[0]
+        albedo = parts.get("Asset3D:albedo_factor") or [0xB0B0B0FF]
+        mesh = simplify(*read_stl(bytes(blob[0])))  # type: ignore[index]
+        frame = parts["CoordinateFrame:frame"][0]  # type: ignore[index]
+        out.append(_Visual(str(frame), np.array([*t, *q], dtype=np.float64), mesh, int(albedo[0])))  # type: ignore[index]
+    return tuple(out)
+
+
 @functools.lru_cache(maxsize=4)
-def _model(urdf_path: str, package_root: str) -> tuple[rru.UrdfTree, tuple[rr.chunk.Chunk, ...]]:
-    """The parsed URDF and its visual-geometry chunks (static), loaded once per process.
+def _model(urdf_path: str, package_root: str) -> tuple[rru.UrdfTree, tuple[_Visual, ...]]:
+    """The parsed URDF and its simplified visual meshes, loaded once per process.
 
     Raises:
         ValidationError: no URDF at the path, or meshes it names missing under `package_root`.
@@ -87,15 +133,68 @@ def _model(urdf_path: str, package_root: str) -> tuple[rru.UrdfTree, tuple[rr.ch
         os.environ["ROS_PACKAGE_PATH"] = package_root
         try:
             tree = rru.UrdfTree.from_file_path(urdf_path, entity_path_prefix=_URDF_PREFIX)
-            chunks = tuple(
-                tree.stream().drop(content=f"{WORLD}/{tree.name}/collision_geometries/**").to_chunks()
-            )
+            loaded = tree.stream().drop(content=f"{WORLD}/{tree.name}/collision_geometries/**").to_chunks()
         finally:
             if before is None:
                 os.environ.pop("ROS_PACKAGE_PATH", None)
             else:
                 os.environ["ROS_PACKAGE_PATH"] = before
-    return tree, chunks
+    return tree, _visuals(list(loaded))
+
+
+@dataclass(frozen=True, slots=True)
+class _Bodies:
+    """The robot as rigid bodies for a set of driven joints: every link joined to its parent by
+    a joint that is not driven (fixed, or left at 0) belongs to its parent's body, named after
+    the body's first link. `meshes`: body -> its visuals merged in the body frame; `mount`:
+    driven joint -> (parent body, T_body_parentlink)."""
+
+    meshes: tuple[tuple[str, SimpleMesh, NDArray[np.uint32]], ...]
+    mount: dict[str, tuple[str, NDArray[np.float64]]]
+
+
+@functools.lru_cache(maxsize=16)
+def _bodies(urdf_path: str, package_root: str, driven: frozenset[str]) -> _Bodies:
+    """One mesh per rigid body: a recording then holds a few dozen entities for the robot, not
+    one per visual (each entity costs a chunk, ~1.5 kB of schema in an .rrd)."""
+    tree, visuals = _model(urdf_path, package_root)
+    by_child = {j.child_link: j for j in tree.joints()}
+    root = tree.root_link().name
+    found: dict[str, tuple[str, NDArray[np.float64]]] = {}
+
+    def body_of(link: str) -> tuple[str, NDArray[np.float64]]:
+        """(body, T_body_link) through the joint origins at value 0."""
+        if link in found:
+            return found[link]
+        joint = by_child.get(link)
+        if link == root or joint is None or joint.name in driven:
+            out = (link, identity())
+        else:
+            body, T_body_parent = body_of(joint.parent_link)
+            origin = from_xyz_rpy(np.array([*joint.origin_xyz, *joint.origin_rpy]))
+            out = (body, compose(T_body_parent, origin))
+        found[link] = out
+        return out
+
+    parts: dict[str, list[tuple[NDArray, NDArray, NDArray, NDArray]]] = {}
+    for v in visuals:
+        body, T_body_link = body_of(v.link)
+        T = compose(T_body_link, v.T_link_visual)
+        pos = transform_points(T, v.mesh.positions.astype(np.float64))
+        nrm = np.einsum("ij,nj->ni", quat_to_matrix(T[3:]), v.mesh.normals.astype(np.float64))
+        colors = np.full(len(pos), v.rgba, dtype=np.uint32)
+        parts.setdefault(body, []).append((pos, v.mesh.triangles.astype(np.int64), nrm, colors))
+    meshes = []
+    for body, items in sorted(parts.items()):
+        offsets = np.cumsum([0, *(len(p) for p, _, _, _ in items[:-1])])
+        mesh = SimpleMesh(
+            np.vstack([p for p, _, _, _ in items]).astype(np.float32),
+            np.vstack([t + o for (_, t, _, _), o in zip(items, offsets, strict=True)]).astype(np.uint32),
+            np.vstack([n for _, _, n, _ in items]).astype(np.float32),
+        )
+        meshes.append((body, mesh, np.concatenate([c for _, _, _, c in items])))
+    mount = {j.name: body_of(j.parent_link) for j in tree.joints() if j.name in driven}
+    return _Bodies(tuple(meshes), mount)
 
 
 def _T_root_link(tree: rru.UrdfTree, link: str) -> NDArray[np.float64]:
@@ -140,8 +239,7 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     Raises:
         ValidationError: a joint name that the URDF does not have, or a missing URDF.
     """
-    tree, chunks = _model(posture.urdf_path, posture.package_root)
-    rec.send_chunks(list(chunks))
+    tree, _visuals = _model(posture.urdf_path, posture.package_root)
     T_root_base = _T_root_link(tree, posture.root_link)
     T_base_root = invert(T_root_base)
     rec.log(
@@ -175,34 +273,63 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         )
     names = list(columns)
     joints = [tree.get_joint_by_name(name) for name in names]
+    bodies = _bodies(posture.urdf_path, posture.package_root, frozenset(names))
+    for body, mesh, colors in bodies.meshes:
+        rec.log(
+            f"{WORLD}/{tree.name}/visual_geometries/{body}",
+            rr.Mesh3D(
+                vertex_positions=mesh.positions,
+                triangle_indices=mesh.triangles,
+                vertex_normals=mesh.normals,
+                vertex_colors=colors,
+            ),
+            rr.CoordinateFrame(frame=body),
+            static=True,
+        )
+    mounts = [bodies.mount[name] for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
     gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
     gripper = np.array([name in gripper_names for name in names], dtype=bool)
-    _send_joints(
-        rec, joints, values, rr.TimeColumn(TIMELINE_STEP, sequence=np.repeat(np.arange(n), len(names)))
-    )
+    _send_joints(rec, joints, mounts, values, lambda k: rr.TimeColumn(TIMELINE_STEP, sequence=k))
     path = joint_path(joints, values, gripper)
-    times = np.arange(path.shape[0]) * (MOTION_SECONDS_PER_STEP / MOTION_SAMPLES_PER_STEP)
-    _send_joints(rec, joints, path, rr.TimeColumn(TIMELINE_MOTION, duration=np.repeat(times, len(names))))
+    dt = MOTION_SECONDS_PER_STEP / MOTION_SAMPLES_PER_STEP
+    _send_joints(rec, joints, mounts, path, lambda k: rr.TimeColumn(TIMELINE_MOTION, duration=k * dt))
     return tree.name
 
 
 def _send_joints(
-    rec: rr.RecordingStream, joints: list[rru.UrdfJoint], values: NDArray, index: rr.TimeColumn
+    rec: rr.RecordingStream,
+    joints: list[rru.UrdfJoint],
+    mounts: list[tuple[str, NDArray[np.float64]]],
+    values: NDArray,
+    index: Callable[[NDArray[np.intp]], rr.TimeColumn],
 ) -> None:
-    """One entity, one row per (sample, joint): rerun resolves named-frame transforms per child frame."""
-    n = values.shape[0]
-    T = joint_transforms(joints, values)  # (n, J, 7) T_parent_child of each joint at each sample
+    """One entity, one row per (sample, joint) where the joint moved: rerun resolves named-frame
+    transforms per child frame. A joint's parent frame is the body holding its parent link
+    (`mounts`: (body, T_body_parentlink) per joint). `index` maps sample numbers to the time
+    column."""
+    values = np.asarray(values, dtype=np.float64)
+    T_body_parent = np.array([T for _, T in mounts]).reshape(len(joints), 7)
+    T = compose(T_body_parent, joint_transforms(joints, values))  # (n, J, 7) T_body_child
+    # A joint's row is sent only where its value changes (and at the first sample): the viewer
+    # holds the latest value, so a still joint costs one row, not one per sample (most of a
+    # file's bytes before).
+    keep = np.ones(values.shape, dtype=bool)
+    keep[1:] = np.abs(np.diff(values, axis=0)) > 0.0
+    rows, cols = np.nonzero(keep)  # row-major: sample order, joints in order within a sample
+    parents = np.array([body for body, _ in mounts], dtype=object)
+    children = np.array([j.child_link for j in joints], dtype=object)
     rec.send_columns(
         ROBOT_JOINTS,
-        indexes=[index],
+        indexes=[index(rows)],
         columns=rr.Transform3D.columns(
-            translation=T[..., :3].reshape(-1, 3),
-            quaternion=T[..., 3:].reshape(-1, 4),
-            parent_frame=[j.parent_link for j in joints] * n,
-            child_frame=[j.child_link for j in joints] * n,
+            translation=T[rows, cols, :3],
+            quaternion=T[rows, cols, 3:],
+            parent_frame=parents[cols].tolist(),
+            child_frame=children[cols].tolist(),
         ),
     )
+
 
 
 def joint_path(

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pbd_model.errors import PbdError
 
-__all__ = ["MaterializeSummary", "key_figures", "materialize", "register", "run_analyses"]
+__all__ = ["MaterializeSummary", "key_figures", "materialize", "recording_lines", "register", "run_analyses"]
 
 
 class MaterializeFailed(PbdError):
@@ -57,7 +57,7 @@ def materialize(
     Args:
         data_dir: the data directory (`--data`, else `$PBD_DATA`, else `./data`).
         select: asset names; unknown names are an error naming them and the known ones. Default:
-            every asset except `OPT_IN_ASSETS` (the rerun recordings: `--select recordings`).
+            every asset the `materialize_everything` job runs, the rerun recordings included.
         resources: overrides of the Definitions' resources (tests pass a stand-in robot).
         progress: called with (asset, rows, seconds) as each asset finishes.
 
@@ -67,12 +67,12 @@ def materialize(
     import dagster as dg
 
     from assets._progress import listening
+    from assets.definitions import ASSETS, build_definitions, run_tags_for_actions
     from assets.defs import ACTION_PARTITIONS
-    from assets.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
 
     defs = build_definitions(data_dir)
     known = sorted(a.key.to_user_string() for a in ASSETS)
-    wanted = list(select) if select else [n for n in known if n not in OPT_IN_ASSETS]
+    wanted = list(select) if select else known
     unknown = [n for n in wanted if n not in known]
     if unknown:
         raise PbdError(f"--select: unknown assets {unknown}; known: {', '.join(known)}")
@@ -151,7 +151,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Example: pbd materialize --data data --select reachability generalization_curve",
     )
     p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    p.add_argument("--select", nargs="+", metavar="ASSET", help="asset names (default: every asset)")
+    p.add_argument(
+        "--select",
+        nargs="+",
+        metavar="ASSET",
+        help="asset names (default: every asset of the Dagster job materialize_everything, the "
+        "rerun recordings included)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -235,6 +241,28 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     return lines
 
 
+def recording_lines(data_dir: str | os.PathLike[str], kinds: tuple[str, ...] = ("seed",)) -> list[str]:
+    """Where the recordings of `kinds` are and how to open them (from `derived/recordings.parquet`)."""
+    import polars as pl
+
+    path = Path(data_dir) / "derived" / "recordings.parquet"
+    if not path.is_file():
+        return []
+    index = pl.read_parquet(path)
+    written = index.filter(pl.col("status") == "written")
+    shown = written.filter(pl.col("kind").is_in(list(kinds))).sort("recording_id")
+    mb = float(written["bytes"].sum() or 0) / 1e6
+    lines = [
+        f"recordings:    {written.height} rerun files ({mb:.1f} MB) under {Path(data_dir) / 'recordings'}"
+    ]
+    for rid, rel in shown.select("recording_id", "path").iter_rows():
+        lines.append(f"  {rid}: rerun {Path(data_dir) / rel}")
+    if shown.height:
+        first = shown["recording_id"][0]
+        lines.append(f"  (or: pbd replay --data {data_dir} {first} --spawn; any fix id works too)")
+    return lines
+
+
 def run_analyses(
     data_dir: str | os.PathLike[str] | None = None,
     *,
@@ -279,6 +307,8 @@ def run_analyses(
         file=out,
     )
     print(f"Dagster UI:    PBD_DATA={data} make ui   (then http://127.0.0.1:3000)", file=out)
+    for line in recording_lines(data):
+        print(line, file=out)
     for line in key_figures(data):
         print(f"  {line}", file=out)
     return 0 if all(ok for _n, ok in summary.checks) else 1

@@ -1,9 +1,11 @@
 """`pbd replay`: write or open the rerun recording of a demonstration, crowd fix or execution.
 
-Without `--scenario` the recording comes from the `recordings` asset (`<data>/recordings/`,
-indexed by `derived/recordings.parquet`). With `--scenario` the demonstration ID is recorded in
-that scenario on demand (from the derived `demonstrations` and `scenarios` tables) and written
-to `--save FILE`, else to `<data>/recordings/adhoc/<ID>@<SCENARIO>.rrd`.
+The recording is built on demand from the event log (`assets.recordings.replay_from_events`:
+the events of that demonstration and its ancestors, folded as the `demonstrations` asset does;
+no materialized table is needed) and written to `<data>/recordings/<ID>.rrd` (the file the
+`recordings` asset writes, "/" in an id as folders), or to `--save FILE`. With `--scenario` the
+demonstration is recorded in that scenario instead (`<data>/recordings/adhoc/<ID>@<SCENARIO>.rrd`);
+a scenario of another action than the demonstration's is allowed, with a warning.
 
 `--spawn` starts the rerun viewer on the file; it needs a display (DISPLAY or WAYLAND_DISPLAY)
 and the `rerun` executable that rerun-sdk installs. Without them it fails with a message saying
@@ -13,7 +15,6 @@ so (write the file with `--save` and open it elsewhere with `rerun FILE`).
 from __future__ import annotations
 
 import argparse
-import difflib
 import os
 import shutil
 import subprocess
@@ -21,82 +22,14 @@ import sys
 from pathlib import Path
 
 from pbd_model.errors import PbdError
-from pipelines.paths import resolve_data_dir
 
-__all__ = ["NoViewer", "UnknownRecording", "register"]
+__all__ = ["NoViewer", "register"]
 
-_INDEX = Path("derived") / "recordings.parquet"
-
-
-class UnknownRecording(PbdError):
-    """An id (or scenario id) that names no recording, demonstration or scenario."""
+EXAMPLE_FIX = "experiment7/Action4"  # a crowd fix of the 2014 study (seed 1, worker 7)
 
 
 class NoViewer(PbdError):
     """`--spawn` was asked for where no rerun viewer can open."""
-
-
-def _close_matches(word: str, known: list[str], what: str) -> str:
-    close = difflib.get_close_matches(word, known, n=5, cutoff=0.5)
-    if close:
-        return f"unknown {what} {word!r}; did you mean: {', '.join(close)}?"
-    sample = ", ".join(sorted(known)[:5])
-    return f"unknown {what} {word!r}; {len(known)} known" + (f", e.g. {sample}" if known else "")
-
-
-def _read_table(data: Path, name: str):
-    import polars as pl
-
-    path = data / "derived" / f"{name}.parquet"
-    if not path.is_file():
-        raise UnknownRecording(
-            f"no {name} table at {path}: materialize the asset graph first (pbd materialize --data {data})"
-        )
-    return pl.read_parquet(path)
-
-
-def _from_index(data: Path, recording_id: str) -> tuple[Path, dict]:
-    index = _read_table(data, "recordings")
-    rows = index.filter(index["recording_id"] == recording_id).to_dicts()
-    if not rows:
-        raise UnknownRecording(_close_matches(recording_id, index["recording_id"].to_list(), "recording id"))
-    row = rows[0]
-    if row["status"] != "written":
-        raise UnknownRecording(f"recording {recording_id!r} was not written: {row['note']}")
-    path = data / row["path"]
-    if not path.is_file():
-        raise UnknownRecording(f"recording {recording_id!r} is indexed but its file is missing: {path}")
-    return path, row
-
-
-def _on_demand(
-    data: Path, demo_id: str, scenario_id: str, target: Path | None, with_robot: bool
-) -> tuple[Path, dict]:
-    from assets.recordings import recording_file_name, scene_for
-    from dashboards.recordings import write_recording
-
-    demos = _read_table(data, "demonstrations")
-    scenarios = _read_table(data, "scenarios")
-    problems = []
-    if demo_id not in set(demos["demo_id"].to_list()):
-        problems.append(_close_matches(demo_id, demos["demo_id"].unique().to_list(), "demonstration id"))
-    if scenario_id not in set(scenarios["scenario_id"].to_list()):
-        problems.append(
-            _close_matches(scenario_id, scenarios["scenario_id"].unique().to_list(), "scenario id")
-        )
-    if problems:
-        raise UnknownRecording("; ".join(problems))
-    scene = scene_for(demos, scenarios, demo_id, scenario_id, with_robot=with_robot)
-    path = target or data / "recordings" / "adhoc" / recording_file_name(f"{demo_id}@{scenario_id}")
-    write_recording(scene, path)
-    row = {
-        "recording_id": scene.recording_id,
-        "kind": scene.kind,
-        "n_steps": len(scene.steps),
-        "n_unreachable": int((~scene.steps.reachable).sum()),
-        "n_edits": 0,
-    }
-    return path, row
 
 
 def _viewer() -> str:
@@ -114,33 +47,30 @@ def _viewer() -> str:
     return exe
 
 
-def _copy(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + ".partial")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
-
-
 def _run(args: argparse.Namespace) -> int:
+    from assets.recordings import replay_from_events
+    from pipelines.paths import resolve_data_dir
+    from pipelines.resources import EventStoreResource
+
     data = resolve_data_dir(args.data)
     save = Path(args.save) if args.save else None
     exe = _viewer() if args.spawn else None  # fail before writing anything
-    if args.scenario:
-        path, row = _on_demand(data, args.id, args.scenario, save, not args.no_robot)
-    else:
-        path, row = _from_index(data, args.id)
-        if save is not None:
-            _copy(path, save)
-            path = save
+    store = EventStoreResource(data_dir=str(data))
+    row = replay_from_events(
+        store, args.id, scenario_id=args.scenario, target=save, with_robot=not args.no_robot
+    )
+    for message in row["warnings"]:
+        print(f"pbd replay: warning: {message}", file=sys.stderr)
+    path = Path(row["path"])
     print(
         f"{row['kind']} {row['recording_id']}: {row['n_steps']} steps, {row['n_unreachable']} unreachable, "
         f"{row['n_edits']} edits"
     )
-    print(f"recording: {path}")
+    print(f"recording: {path} ({(row['bytes'] or 0) / 1e3:.0f} kB)")
     if exe is not None:
         subprocess.Popen([exe, str(path)], start_new_session=True)
         print("opened in the rerun viewer")
-    elif save is None:
+    else:
         print(f"open it with: rerun {path}")
     return 0
 
@@ -150,18 +80,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "replay",
         help="write or open the rerun recording of a demonstration, crowd fix or execution",
         description=(
-            "Example: pbd replay --data data fix-exp7-a4 --save /tmp/fix.rrd\n"
-            "ID is a recording id of the `recordings` asset (a seed or fix demonstration id, an "
-            'execution id; see `pbd sql "SELECT recording_id, kind FROM recordings"`). With '
-            "--scenario, ID is any demonstration id, recorded on demand in that scenario. "
+            f"Example: pbd replay --data data {EXAMPLE_FIX} --save /tmp/fix.rrd\n"
+            "         pbd replay --data data seed/1/Action1 --scenario test/gentest_1/test1\n"
+            "ID is a demonstration id (a seed, a crowd fix, an adaptation) or an execution id "
+            "from the event log (`pbd sql \"SELECT demo_id, provider FROM demonstration_started\"`); "
+            "the recording is built from the events in a few seconds, no `pbd materialize` needed. "
+            "A fix shows its edit timeline; --scenario records ID in another scenario. "
             "--spawn opens the rerun viewer (needs a display)."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("id", metavar="ID", help="recording id (or, with --scenario, a demonstration id)")
-    p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    p.add_argument("--scenario", metavar="SCENARIO_ID", help="record demonstration ID in this scenario")
-    p.add_argument("--save", metavar="FILE", help="write the recording to FILE (.rrd)")
-    p.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer")
-    p.add_argument("--no-robot", action="store_true", help="with --scenario: leave the robot model out")
+    p.add_argument("id", metavar="ID", help="demonstration id or execution id")
+    p.add_argument("--data", help="data directory (default: $PBD_DATA, else ./data)")
+    p.add_argument(
+        "--scenario", metavar="SCENARIO_ID", help="record ID in this scenario (default: its own)"
+    )
+    p.add_argument(
+        "--save",
+        metavar="FILE",
+        help="write the recording to FILE (.rrd) (default: <data>/recordings/<ID>.rrd)",
+    )
+    p.add_argument("--spawn", action="store_true", help="open the file in the rerun viewer (default: off)")
+    p.add_argument("--no-robot", action="store_true", help="leave the robot model out (default: drawn)")
     p.set_defaults(func=_run)

@@ -102,8 +102,6 @@ def test_a_pbda_only_store_materializes_every_crowd_table_empty(tmp_path):
     demos = pl.read_parquet(tmp_path / "derived" / "demonstrations.parquet")
     s1 = demos.filter(pl.col("demo_id").str.contains("/s1/target/baseline"))
     assert s1.height and set(s1.group_by("demo_id").len()["len"].to_list()) == {18}
-    # the opt-in recordings asset reports its row count to `pbd materialize`'s summary too
-    rec = materialize(tmp_path, ["recordings"])
-    rec_rows = {a: r for a, r, _s in rec.assets}
-    assert rec_rows["recordings"] == pl.read_parquet(tmp_path / "derived" / "recordings.parquet").height > 0
-    assert "recordings" in rec.table()
+    # `pbd materialize` with no selection runs what the Dagster job runs, the recordings included
+    assert rows["recordings"] == pl.read_parquet(tmp_path / "derived" / "recordings.parquet").height > 0
+    assert "recordings" in summary.table()

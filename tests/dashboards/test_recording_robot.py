@@ -39,10 +39,16 @@ def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, s
     rec = read_recording(write_recording(scene, tmp_path / "demo-1.rrd"))
     paths = rec.entity_paths()
     meshes = [p for p in paths if p.startswith("/world/pr2/visual_geometries/")]
-    assert len(meshes) > 30
+    # One simplified mesh per rigid body: the base (everything no driven joint separates) and a
+    # body per driven joint; no raw mesh file bytes (Asset3D) and no collision geometry.
+    assert "/world/pr2/visual_geometries/base_footprint" in meshes
+    assert "/world/pr2/visual_geometries/r_shoulder_pan_link" in meshes
+    assert "/world/pr2/visual_geometries/l_shoulder_pan_link" not in meshes  # not driven here
     assert not [p for p in paths if "collision_geometries" in p]
-    blobs = [p for p in meshes if rec.static(p, "Asset3D:blob") is not None]
-    assert blobs, "the URDF meshes were not found (package:// resolution)"
+    assert not [p for p in meshes if rec.static(p, "Asset3D:blob") is not None]
+    vertices = [rec.static(p, "Mesh3D:vertex_positions") for p in meshes]
+    assert all(v for v in vertices), "the URDF meshes were not found (package:// resolution)"
+    assert sum(len(v) for v in vertices) < 6000  # simplified: the files hold ~41,000 corners
     pan = _joint_rows(rec, "r_shoulder_pan_link")
     assert [t for t, _ in pan] == [0, 1, 2]  # one tick per step of each arm
     assert not np.allclose(pan[0][1], pan[-1][1])  # the joint turns from -0.5 to 0.2 rad
@@ -69,7 +75,7 @@ def test_missing_meshes_are_refused_naming_the_package_root(tmp_path, scene_fact
 
 def test_numpy_joint_transforms_match_rerun_s_own_urdf_joints():
     urdf = descriptions.pr2_urdf_path()
-    tree, _ = _model(str(urdf), str(ros_package_root(urdf)))
+    tree, *_ = _model(str(urdf), str(ros_package_root(urdf)))
     joints = [
         tree.get_joint_by_name(n)
         for n in (
@@ -101,7 +107,7 @@ def test_the_motion_timeline_moves_the_arm_between_steps_and_the_gripper_on_arri
     assert len(motion) == 2 * MOTION_SAMPLES_PER_STEP + 1
     assert timedelta(seconds=motion[-1].total_seconds()) == timedelta(seconds=4.0)
     urdf = descriptions.pr2_urdf_path()
-    tree, _ = _model(str(urdf), str(ros_package_root(urdf)))
+    tree, *_ = _model(str(urdf), str(ros_package_root(urdf)))
     joints = [
         tree.get_joint_by_name(n)
         for n in ("r_shoulder_pan_joint", "r_forearm_roll_joint", "r_gripper_l_finger_joint")

@@ -30,15 +30,24 @@ def test_a_seed_recording_has_every_entity_of_the_layout(tmp_path, scene_factory
 
 
 def test_the_file_carries_a_blueprint_with_the_3d_view_step_list_and_series(tmp_path, scene_factory):
-    import rerun as rr
+    from dashboards.recordings.builder import default_eye
+    from dashboards.recordings.readback import read_blueprint
 
-    path = write_recording(scene_factory(), tmp_path / "demo-1.rrd")
-    (blueprint,) = rr.chunk.RrdReader(path).blueprints()
-    chunks = rr.chunk.RrdReader(path).stream(store=blueprint).to_chunks()
-    text = " ".join(str(c.to_record_batch().to_pylist()) for c in chunks)
+    scene = scene_factory()
+    rows = read_blueprint(write_recording(scene, tmp_path / "demo-1.rrd"))
+    text = " ".join(str(r) for _, r in rows)
     for origin in (L.WORLD, L.STEP_LIST, "/metrics"):
         assert origin in text
     assert "3D" in text or "Spatial3D" in text
+    # The default camera stands behind the robot (x < 0) and above the table, looking at its centre.
+    eye = [r for _, r in rows if any("EyeControls3D:position" in k for k in r)]
+    assert eye, "no eye controls in the blueprint"
+    (position,) = next(v for k, v in eye[0].items() if k.endswith("EyeControls3D:position"))
+    (target,) = next(v for k, v in eye[0].items() if k.endswith("EyeControls3D:look_target"))
+    expected_eye, expected_target = default_eye(scene)
+    assert position == pytest.approx(expected_eye.tolist(), abs=1e-5)
+    assert target == pytest.approx(expected_target.tolist(), abs=1e-5)
+    assert position[0] < 0 < target[0] and position[2] > target[2]
 
 
 def test_each_arm_draws_one_marker_per_step_labelled_with_its_index(tmp_path, scene_factory):

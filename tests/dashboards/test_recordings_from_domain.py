@@ -67,8 +67,9 @@ def test_steps_relative_to_a_landmark_moved_out_of_reach_are_grey(tmp_path, pr2,
     # The arm holds the last reachable configuration: before step 3, that of step 3 (the first).
     children = rec.rows(L.ROBOT_JOINTS, "Transform3D:child_frame", L.TIMELINE_STEP)
     quats = rec.rows(L.ROBOT_JOINTS, "Transform3D:quaternion", L.TIMELINE_STEP)
-    elbow = [q[0] for (_, c), (_, q) in zip(children, quats, strict=True) if c == ["r_elbow_flex_link"]]
-    assert len(elbow) == 3 and np.allclose(elbow[0], elbow[2])
+    elbow = [(t, q[0]) for (t, c), (_, q) in zip(children, quats, strict=True) if c == ["r_elbow_flex_link"]]
+    # A joint's row is logged only when it moves: one row at tick 0, held through ticks 1 and 2.
+    assert [t for t, _ in elbow] == [0]
     assert rec.timeline_values(L.TIMELINE_STEP) == [0, 1, 2]
 
 

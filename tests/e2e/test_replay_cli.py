@@ -1,5 +1,6 @@
-"""`pbd replay` end to end: the command run as a process on a data directory built by the
-recordings asset's builder, files read back with rerun's own reader."""
+"""`pbd replay` end to end: the command run as a process on a data directory holding only the
+event log (the constructed study of tests/assets/conftest.py, no derived table), files read back
+with rerun's own reader."""
 
 from __future__ import annotations
 
@@ -14,26 +15,21 @@ import pytest
 pytestmark = pytest.mark.e2e
 pytest.importorskip("robots.reachability")
 
-from assets.recordings import build_recordings  # noqa: E402
+from assets.recordings import recording_file_name  # noqa: E402
 from dashboards.recordings import layout as L  # noqa: E402
 from dashboards.recordings.readback import read_recording  # noqa: E402
 
-_FACTORY = Path(__file__).parent.parent / "dashboards" / "study_factory.py"
-_spec = importlib.util.spec_from_file_location("study_factory", _FACTORY)
-study_factory = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(study_factory)
+_CONFTEST = Path(__file__).parent.parent / "assets" / "conftest.py"
+_spec = importlib.util.spec_from_file_location("constructed_study", _CONFTEST)
+constructed = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(constructed)
 
 
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory) -> Path:
     data = tmp_path_factory.mktemp("data")
-    demos, scenarios, events = study_factory.study_tables()
-    (data / "derived").mkdir()
-    demos.write_parquet(data / "derived" / "demonstrations.parquet")
-    scenarios.write_parquet(data / "derived" / "scenarios.parquet")
-    build_recordings(demos, scenarios, events, data, workers=1).write_parquet(
-        data / "derived" / "recordings.parquet"
-    )
+    constructed.write_study(data)
+    assert not (data / "derived").exists()  # the replay needs no materialized table
     return data
 
 
@@ -46,50 +42,100 @@ def _pbd(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
         capture_output=True,
         text=True,
         env=full_env,
-        timeout=120,
+        timeout=180,
         check=False,
     )
 
 
-def test_replay_saves_a_fix_recording_that_rerun_reads_back(data_dir, tmp_path):
+def test_replay_builds_a_fix_recording_from_the_event_log_alone(data_dir, tmp_path):
     out = tmp_path / "fix.rrd"
-    done = _pbd("--data", str(data_dir), "fix-1", "--save", str(out))
+    done = _pbd("--data", str(data_dir), "f1", "--save", str(out))
     assert done.returncode == 0, done.stderr
-    assert "fix fix-1: 3 steps, 1 unreachable, 1 edits" in done.stdout
+    assert "fix f1: 2 steps" in done.stdout and "1 edits" in done.stdout
     rec = read_recording(out)
-    assert rec.timeline_values(L.TIMELINE_STEP) == [0, 1, 2]
     assert rec.timeline_values(L.TIMELINE_EDIT) == [0, 1]
+    assert any(p.startswith("/world/pr2/visual_geometries") for p in rec.entity_paths())
 
 
-def test_an_unknown_id_lists_the_close_matches(data_dir):
-    done = _pbd("--data", str(data_dir), "fix-l")
-    assert done.returncode == 2
-    assert "unknown recording id 'fix-l'; did you mean: fix-1" in done.stderr
-
-
-def test_replay_records_any_demonstration_in_another_scenario(data_dir, tmp_path):
-    out = tmp_path / "seed-far.rrd"
-    done = _pbd("--data", str(data_dir), "seed-1", "--scenario", "query-1", "--save", str(out))
+def test_replay_writes_the_asset_s_file_under_a_readable_name(data_dir):
+    done = _pbd("--data", str(data_dir), "x1")
     assert done.returncode == 0, done.stderr
-    rec = read_recording(out)
-    grey = [
-        c
-        for c in rec.rows(L.step_entity("right", "markers"), "Points3D:colors", "step")[0][1]
-        if c == 0x808080FF
-    ]
-    assert len(grey) == 2  # the two steps relative to the box, moved 1.75 m away
-    bad = _pbd("--data", str(data_dir), "seed-1", "--scenario", "query-2")
-    assert bad.returncode == 2 and "did you mean: query-1" in bad.stderr
+    assert (data_dir / "recordings" / "x1.rrd").is_file()
+    assert f"rerun {data_dir / 'recordings' / 'x1.rrd'}" in done.stdout
+    assert recording_file_name("experiment7/Action4") == "experiment7/Action4.rrd"
+    assert recording_file_name("../x") == "%2E%2E/x.rrd"  # never escapes the folder
+    assert recording_file_name("adhoc/1") != "adhoc/1.rrd"  # the ad hoc folder stays the command's
+
+
+def test_an_unknown_id_suggests_ids_of_the_same_kind(data_dir):
+    done = _pbd("--data", str(data_dir), "f9")
+    assert done.returncode == 2
+    assert "unknown recording id 'f9'; did you mean fix ids: " in done.stderr
+    assert "x1" not in done.stderr and "seed" not in done.stderr.split("did you mean")[1]
+
+
+def test_replay_records_a_demonstration_in_another_scenario(data_dir, tmp_path):
+    out = tmp_path / "seed-t1.rrd"
+    done = _pbd("--data", str(data_dir), "seed", "--scenario", "test/gt1/t1", "--save", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "warning" not in done.stderr  # the scenario is of the seed's own action
+    assert read_recording(out).timeline_values(L.TIMELINE_STEP) == [0, 1]
+    bad = _pbd("--data", str(data_dir), "seed", "--scenario", "test/gt9/t1")
+    assert bad.returncode == 2 and "did you mean test scenario ids: test/gt1/t1" in bad.stderr
+
+
+def test_a_scenario_of_another_action_warns(tmp_path):
+    from pbd_model.events import ScenarioSampled
+    from pipelines.store import Store
+
+    data = constructed.write_study(tmp_path / "data")
+    with Store(data) as store:
+        store.append(
+            [
+                ScenarioSampled(
+                    scenario_id="other/t1",
+                    action_id="a2",
+                    purpose="test",
+                    study_id="mini",
+                    landmarks=(constructed._lm((0.5, 0.0)),),
+                    sampler="manual",
+                    sampler_settings_json="{}",
+                    seed=None,
+                )
+            ]
+        )
+    done = _pbd("--data", str(data), "f1", "--scenario", "other/t1", "--save", str(tmp_path / "x.rrd"))
+    assert done.returncode == 0, done.stderr
+    assert "warning: scenario 'other/t1' belongs to action 'a2' but 'f1' demonstrates 'a1'" in done.stderr
 
 
 def test_spawn_without_a_display_fails_clearly_and_writes_nothing(data_dir, tmp_path):
     out = tmp_path / "never.rrd"
-    done = _pbd("--data", str(data_dir), "fix-1", "--spawn", "--save", str(out))
+    done = _pbd("--data", str(data_dir), "f1", "--spawn", "--save", str(out))
     assert done.returncode == 2
     assert "no display" in done.stderr and "--save FILE" in done.stderr
     assert not out.exists()
 
 
-def test_a_data_dir_without_the_index_says_what_to_run(tmp_path):
-    done = _pbd("--data", str(tmp_path), "fix-1")
-    assert done.returncode == 2 and "materialize" in done.stderr
+def test_an_execution_that_names_no_demonstration_says_so(data_dir):
+    from pbd_model.events import ExecutionFinished
+    from pipelines.store import Store
+
+    with Store(data_dir) as store:
+        store.append(
+            [
+                ExecutionFinished(
+                    execution_id="phys-1",
+                    outcome="success",
+                    action_id="a1",
+                    test_number=1,
+                    score="s_o",
+                    rank=1,
+                    source="physical",
+                    study_id="mini",
+                )
+            ]
+        )
+    done = _pbd("--data", str(data_dir), "phys-1")
+    assert done.returncode == 2
+    assert "names no recorded demonstration" in done.stderr
