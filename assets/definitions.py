@@ -20,7 +20,9 @@ from pathlib import Path
 import dagster as dg
 from dagster import SensorEvaluationContext
 
+from assets import tables
 from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, ALL_CHECKS, EVENTS
+from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from dashboards.report import report
 from pipelines.paths import resolve_data_dir
@@ -37,14 +39,14 @@ __all__ = [
 ]
 
 JOB_NAME = "materialize_everything"
-ASSETS = [*ALL_ASSETS, report, recordings_asset]
+ASSETS = [*ALL_ASSETS, report, recordings_asset, lineage]
 SENSOR_INTERVAL_S = 30  # [s] between high-water-mark polls
 
 # Which assets read an event type directly; everything downstream of them is affected too.
 # A type not listed here (a new one) affects every asset.
 AFFECTED_BY_EVENT_TYPE: Mapping[str, tuple[str, ...]] = {
     **{
-        t: ("demonstrations", "adaptation_effort")
+        t: ("demonstrations", "adaptation_effort", "lineage")
         for t in (
             "DemonstrationStarted",
             "StepRecorded",
@@ -56,7 +58,7 @@ AFFECTED_BY_EVENT_TYPE: Mapping[str, tuple[str, ...]] = {
             "StepsReordered",
         )
     },
-    "TaskAssigned": ("demonstrations", "confidence_vs_difficulty", "worker_times"),
+    "TaskAssigned": ("demonstrations", "confidence_vs_difficulty", "worker_times", "lineage"),
     "ScenarioSampled": ("scenarios",),
     "FixSubmitted": ("score_ranking", "confidence_vs_difficulty"),
     **{
@@ -144,6 +146,16 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
     return new_events
 
 
+def _documented(spec: dg.AssetSpec) -> dg.AssetSpec:
+    """The table's description and column schema from assets/tables.py (docs/tables.md)."""
+    name = spec.key.to_user_string()
+    if name not in {t.name for t in tables.TABLES}:
+        return spec
+    return spec.replace_attributes(description=tables.description(name)).merge_attributes(
+        metadata={"dagster/column_schema": tables.column_schema(name)}
+    )
+
+
 def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Definitions:
     """The Definitions with the store rooted at `data_dir` (`--data`, `$PBD_DATA`, `./data`)."""
     root = Path(resolve_data_dir(data_dir)).resolve()
@@ -151,7 +163,7 @@ def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Defi
         JOB_NAME, selection=dg.AssetSelection.all(), description="Materialize every analysis."
     )
     return dg.Definitions(
-        assets=[EVENTS, *ASSETS],
+        assets=dg.map_asset_specs(_documented, [EVENTS, *ASSETS]),
         asset_checks=ALL_CHECKS,
         jobs=[job],
         sensors=[_new_events_sensor(job)],
