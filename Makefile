@@ -21,5 +21,9 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# The data directory and the Dagster instance `pbd materialize` uses too (<data>/.dagster).
+DATA   := $(or $(PBD_DATA),data)
+
 ui: $(STAMP)
-	$(VENV)/bin/dagster dev -m assets.definitions
+	mkdir -p $(DATA)/.dagster
+	PBD_DATA=$(DATA) DAGSTER_HOME=$${DAGSTER_HOME:-$(abspath $(DATA))/.dagster} $(VENV)/bin/dagster dev

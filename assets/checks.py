@@ -11,7 +11,7 @@ from pipelines.resources import EventStoreResource, StoreUnavailable
 __all__ = ["ALL_CHECKS"]
 
 
-@dg.asset_check(asset=defs.demonstrations, description="event ids are unique and seq is gap-free from 1")
+@dg.asset_check(asset=defs.EVENTS.key, description="event ids are unique and seq is gap-free from 1")
 def event_log_consistent(store: EventStoreResource) -> dg.AssetCheckResult:
     stats = store.envelope_stats()
     ok = stats["events"] == stats["distinct_event_ids"] and (

@@ -9,12 +9,21 @@ materializes everything, the `new_events` sensor, and the resources, chosen here
   When events arrived, it registers actions it has not seen as partitions and requests one run
   of the assets those event types affect and everything downstream of them; otherwise it skips.
 
-`make ui` runs `dagster dev -m assets.definitions`; `dagster definitions validate -m
-assets.definitions` checks this module.
+`make ui` runs `dagster dev` (the module comes from `[tool.dagster]` in pyproject.toml) with
+`DAGSTER_HOME` = `<data>/.dagster` unless set, the instance `pbd materialize` uses too
+(`instance_for`); `dagster definitions validate` checks this module. The job runs in one process
+(`in_process_executor`): the graph is a chain whose steps mostly wait on each other, and a
+process per step would import polars, pinocchio and rerun again for each of the 17 steps (several
+seconds each on the 2-core machine), while the assets already release their memory between steps.
+Each asset's `code_version` is a hash of the source of the module defining it (a changed module
+makes its assets stale in the UI); its kinds name the compute library and the storage (parquet,
+rerun files, html).
 """
 
+import hashlib
+import inspect
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import dagster as dg
@@ -25,7 +34,8 @@ from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, ALL_CHECKS, EVENTS
 from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from dashboards.report import report
-from pipelines.paths import resolve_data_dir
+from pbd_model.errors import PbdError
+from pipelines.paths import dagster_home, resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 
 __all__ = [
@@ -35,7 +45,11 @@ __all__ = [
     "affected_assets",
     "build_definitions",
     "defs",
+    "instance_for",
+    "register_partitions",
+    "resolve_selection",
     "run_tags_for_actions",
+    "sync_partitions",
 ]
 
 JOB_NAME = "materialize_everything"
@@ -146,21 +160,87 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
     return new_events
 
 
+def _code_versions() -> dict[str, str]:
+    """Asset name -> a hash of the source of the module that defines it."""
+    out = {}
+    for a in ASSETS:
+        module = inspect.getmodule(getattr(a, "op", None) and a.op.compute_fn.decorated_fn)
+        source = inspect.getsource(module) if module is not None else ""
+        digest = hashlib.sha1(source.encode("utf-8")).hexdigest()[:12]
+        out.update({k.to_user_string(): digest for k in a.keys})
+    return out
+
+
 def _documented(spec: dg.AssetSpec) -> dg.AssetSpec:
-    """The table's description and column schema from assets/tables.py (docs/tables.md)."""
+    """The table's description and column schema from assets/tables.py (docs/tables.md), the
+    code version, and parquet as the storage kind of every derived table."""
     name = spec.key.to_user_string()
+    if name == EVENTS.key.to_user_string():
+        return spec
+    spec = spec.replace_attributes(code_version=_CODE_VERSIONS.get(name))
     if name not in {t.name for t in tables.TABLES}:
         return spec
     return spec.replace_attributes(description=tables.description(name)).merge_attributes(
-        metadata={"dagster/column_schema": tables.column_schema(name)}
+        metadata={"dagster/column_schema": tables.column_schema(name)}, kinds={"parquet"}
     )
+
+
+def instance_for(data_dir: str | os.PathLike[str] | None = None) -> dg.DagsterInstance:
+    """The persistent Dagster instance of the data directory (`pipelines.paths.dagster_home`)."""
+    home = dagster_home(data_dir)
+    home.mkdir(parents=True, exist_ok=True)
+    return dg.DagsterInstance.from_config(str(home))
+
+
+def register_partitions(instance: dg.DagsterInstance, actions: Sequence[str]) -> list[str]:
+    """Add the actions the instance does not know yet as `action` partitions; return them."""
+    known = set(instance.get_dynamic_partitions(ACTION_PARTITIONS.name))
+    new = [a for a in dict.fromkeys(actions) if a not in known]
+    if new:
+        instance.add_dynamic_partitions(ACTION_PARTITIONS.name, new)
+    return new
+
+
+def sync_partitions(data_dir: str | os.PathLike[str] | None = None) -> list[str]:
+    """Register every action of the store at `data_dir` as a partition of its Dagster instance
+    (called when events arrive: `pbd import`, `pbd events append`, `pbd materialize`), so the UI
+    lists them before the sensor's next tick. Returns the actions added."""
+    store = EventStoreResource(data_dir=str(Path(resolve_data_dir(data_dir)).resolve()))
+    with instance_for(data_dir) as instance:
+        return register_partitions(instance, store.action_ids())
+
+
+def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
+    """Asset names of a `--select`: Dagster's selection syntax (`reachability+`, `+coverage`,
+    `group:analyses`, `key:"a" or key:"b"`), several arguments or comma-separated parts OR-ed.
+
+    Raises:
+        PbdError: a part that does not parse or matches no asset (naming it and the known assets).
+    """
+    graph = defs.resolve_asset_graph()
+    known = sorted(k.to_user_string() for k in graph.get_all_asset_keys())
+    out: set[str] = set()
+    parts = [p.strip() for arg in select for p in arg.split(",") if p.strip()]
+    for part in parts:
+        try:
+            keys = dg.AssetSelection.from_string(part).resolve(graph)
+        except Exception as err:  # Dagster's parse and subset errors have no common base
+            why = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise PbdError(f"--select {part!r}: {why}; known assets: {', '.join(known)}") from err
+        if not keys:
+            raise PbdError(f"--select {part!r} matches no asset; known assets: {', '.join(known)}")
+        out.update(k.to_user_string() for k in keys)
+    return sorted(out - {EVENTS.key.to_user_string()})
 
 
 def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Definitions:
     """The Definitions with the store rooted at `data_dir` (`--data`, `$PBD_DATA`, `./data`)."""
     root = Path(resolve_data_dir(data_dir)).resolve()
     job = dg.define_asset_job(
-        JOB_NAME, selection=dg.AssetSelection.all(), description="Materialize every analysis."
+        JOB_NAME,
+        selection=dg.AssetSelection.all(),
+        description="Materialize every analysis.",
+        executor_def=dg.in_process_executor,
     )
     return dg.Definitions(
         assets=dg.map_asset_specs(_documented, [EVENTS, *ASSETS]),
@@ -171,4 +251,5 @@ def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Defi
     )
 
 
+_CODE_VERSIONS = _code_versions()
 defs = build_definitions()

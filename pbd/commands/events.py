@@ -64,7 +64,15 @@ def _append(args: argparse.Namespace) -> int:
             if result.duplicates:
                 print(f"skipped {len(result.duplicates)} duplicate events (already committed)",
                       flush=True)
+    _sync_partitions(args.data)
     return 0
+
+
+def _sync_partitions(data: str | None) -> None:
+    """New actions become Dagster partitions at once, not on the sensor's next tick."""
+    from assets.definitions import sync_partitions
+
+    sync_partitions(data)
 
 
 def _log(args: argparse.Namespace) -> int:

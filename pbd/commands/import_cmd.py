@@ -100,6 +100,9 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     with Store(data) as store:
         result = store.append(plan.envelopes)
     progress("committed" if result.appended else "nothing new to commit")
+    from assets.definitions import sync_partitions  # new actions become Dagster partitions now
+
+    sync_partitions(data)
     print(_report(plan, result, data, root, time.perf_counter() - start))
     return 0
 

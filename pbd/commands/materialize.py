@@ -1,9 +1,11 @@
 """`pbd materialize`: materialize the analysis graph in this process, with progress, and print a
 summary table (asset, rows, seconds).
 
-The run uses the Dagster instance of `$DAGSTER_HOME` when it is set (so `dagster dev` with the
-same home shows the materializations), else an ephemeral one. Every action in the store is
-registered as a partition and the run covers all of them.
+The run uses the persistent Dagster instance of the data directory (`$DAGSTER_HOME`, default
+`<data>/.dagster`, the one `make ui` opens), so the UI shows what the command materialized.
+Every action in the store is registered as a partition and the run covers all of them.
+`--select` takes Dagster's selection syntax (`reachability+`, `+coverage`, `group:analyses`),
+several values or comma-separated ones OR-ed.
 """
 
 from __future__ import annotations
@@ -56,8 +58,9 @@ def materialize(
 
     Args:
         data_dir: the data directory (`--data`, else `$PBD_DATA`, else `./data`).
-        select: asset names; unknown names are an error naming them and the known ones. Default:
-            every asset the `materialize_everything` job runs, the rerun recordings included.
+        select: Dagster selections (asset names, `name+` downstream, `+name` upstream, ...);
+            one that matches nothing is an error naming it and the known assets. Default: every
+            asset the `materialize_everything` job runs, the rerun recordings included.
         resources: overrides of the Definitions' resources (tests pass a stand-in robot).
         progress: called with (asset, rows, seconds) as each asset finishes.
 
@@ -67,26 +70,23 @@ def materialize(
     import dagster as dg
 
     from assets._progress import listening
-    from assets.definitions import ASSETS, build_definitions, run_tags_for_actions
+    from assets.definitions import (
+        build_definitions,
+        instance_for,
+        register_partitions,
+        resolve_selection,
+        run_tags_for_actions,
+    )
     from assets.defs import ACTION_PARTITIONS
 
     defs = build_definitions(data_dir)
-    known = sorted(a.key.to_user_string() for a in ASSETS)
-    wanted = list(select) if select else known
-    unknown = [n for n in wanted if n not in known]
-    if unknown:
-        raise PbdError(f"--select: unknown assets {unknown}; known: {', '.join(known)}")
+    known = sorted(k.to_user_string() for k in defs.resolve_asset_graph().get_all_asset_keys())
+    wanted = resolve_selection(defs, select) if select else [n for n in known if n != "events"]
     res = {**defs.resources, **(resources or {})}
     store = res["store"]
-    instance_cm = (
-        dg.DagsterInstance.get() if os.environ.get("DAGSTER_HOME") else dg.DagsterInstance.ephemeral()
-    )
-    with instance_cm as instance:
+    with instance_for(store.data_dir) as instance:
         actions = store.action_ids()
-        known_parts = set(instance.get_dynamic_partitions(ACTION_PARTITIONS.name))
-        new = [a for a in actions if a not in known_parts]
-        if new:
-            instance.add_dynamic_partitions(ACTION_PARTITIONS.name, new)
+        register_partitions(instance, actions)
         parts = [p for p in instance.get_dynamic_partitions(ACTION_PARTITIONS.name) if p in set(actions)]
         tags = run_tags_for_actions(parts) if parts else {}
         selection = [dg.AssetKey(n) for n in wanted]
@@ -104,7 +104,9 @@ def materialize(
         with listening(on_done):
             result = dg.materialize(
                 [*assets_defs, *defs.asset_checks],
-                selection=selection,
+                # the event log's own check runs with every run (its asset is not materialized)
+                selection=dg.AssetSelection.assets(*selection)
+                | dg.AssetSelection.checks_for_assets(dg.AssetKey("events")),
                 resources=res,
                 instance=instance,
                 tags=tags,
@@ -148,14 +150,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "materialize",
         help="materialize the analysis graph in-process and print rows and seconds per asset",
-        description="Example: pbd materialize --data data --select reachability generalization_curve",
+        description="Example: pbd materialize --data data --select reachability+,recordings",
     )
     p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
     p.add_argument(
         "--select",
         nargs="+",
-        metavar="ASSET",
-        help="asset names (default: every asset of the Dagster job materialize_everything, the "
+        metavar="SELECTION",
+        help="assets in Dagster's selection syntax, e.g. reachability+ (it and what depends on it), "
+        "+coverage, a,b (default: every asset of the Dagster job materialize_everything, the "
         "rerun recordings included)",
     )
     p.set_defaults(func=_run)

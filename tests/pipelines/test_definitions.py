@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import dagster as dg
 
@@ -26,6 +27,7 @@ EXPECTED_ASSETS = {
     "adaptation_effort",
     "report",
     "recordings",
+    "lineage",
 }
 
 
@@ -46,10 +48,12 @@ def test_store_follows_pbd_data(monkeypatch, tmp_path):
     assert build_definitions().resources["store"].data_dir == str(tmp_path.resolve())
 
 
-def test_dagster_definitions_validate_passes(tmp_path):
-    cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "assets.definitions"]
+def test_dagster_definitions_validate_passes_with_no_flags(tmp_path):
+    # The module comes from [tool.dagster] in pyproject.toml, as for `dagster dev` (make ui).
+    cmd = [sys.executable, "-m", "dagster", "definitions", "validate"]
     out = subprocess.run(
         cmd,
+        cwd=Path(__file__).resolve().parents[2],
         capture_output=True,
         text=True,
         timeout=300,
