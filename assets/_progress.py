@@ -1,4 +1,5 @@
-"""In-process progress callbacks: assets report (asset, rows, seconds) when they finish, and a
+"""In-process progress callbacks: assets report (asset, rows, seconds) when they finish, and
+work done inside a long asset (`tick`: reachability's (demonstration, scenario) pairs), and a
 caller running the graph in this process (`pbd materialize`, `pbd bench study`) may listen."""
 
 from __future__ import annotations
@@ -6,9 +7,10 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-__all__ = ["listening", "notify"]
+__all__ = ["listening", "notify", "tick"]
 
 _LISTENERS: list[Callable[[str, int, float], None]] = []
+_TICKS: list[Callable[[str, int, str], None]] = []
 
 
 def notify(asset: str, rows: int, seconds: float) -> None:
@@ -16,10 +18,22 @@ def notify(asset: str, rows: int, seconds: float) -> None:
         fn(asset, rows, seconds)
 
 
+def tick(asset: str, done: int, unit: str) -> None:
+    """`done` more `unit`s of `asset` are finished (e.g. 5,000 pairs of reachability)."""
+    for fn in list(_TICKS):
+        fn(asset, done, unit)
+
+
 @contextmanager
-def listening(fn: Callable[[str, int, float], None]) -> Iterator[None]:
+def listening(
+    fn: Callable[[str, int, float], None], on_tick: Callable[[str, int, str], None] | None = None
+) -> Iterator[None]:
     _LISTENERS.append(fn)
+    if on_tick is not None:
+        _TICKS.append(on_tick)
     try:
         yield
     finally:
         _LISTENERS.remove(fn)
+        if on_tick is not None:
+            _TICKS.remove(on_tick)

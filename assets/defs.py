@@ -22,7 +22,7 @@ from assets import crowd, people, projections
 from assets import reachability as reach_table
 from assets._memory import release
 from assets._plots import lines_markdown
-from assets._progress import notify
+from assets._progress import notify, tick
 from pipelines.resources import EventStoreResource, RobotsResource
 
 __all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "ALL_CHECKS", "EVENTS", "GROUP", "preview_markdown"]
@@ -190,10 +190,17 @@ def reachability(
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
         return reach_table.build_reachability(
-            batches, demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
+            _counted(batches), demos, scen, action, lambda arm, poses: robots.reachable(robot, arm, poses)
         )
 
     return _per_action(context, store, "reachability", build)
+
+
+def _counted(batches):
+    """The batches, reporting their (demonstration, scenario) pairs as each one is done."""
+    for batch in batches:
+        yield batch
+        tick("reachability", batch.select("demo_id", "scenario_id").n_unique(), "pairs")
 
 
 # ----------------------------------------------------------------------------------- crowd figures

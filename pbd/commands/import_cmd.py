@@ -85,8 +85,13 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     root = Path(args.path)
     data = resolve_data_dir(args.data)
 
-    def progress(line: str) -> None:
-        print(f"[{time.perf_counter() - start:5.1f} s] {line}", file=sys.stderr, flush=True)
+    from pbd.progress import bar
+
+    stage = bar(desc="import", unit="stage")
+
+    def progress(line: str) -> None:  # a bar on a terminal; quiet in a log or a pipe
+        stage.update(1)
+        stage.set_postfix_str(f"{time.perf_counter() - start:5.1f} s {line}"[:120])
 
     try:
         plan = build_import(root, _pr2_fk(), skip_bad=args.skip_bad, progress=progress)
@@ -103,6 +108,7 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     from assets.definitions import sync_partitions  # new actions become Dagster partitions now
 
     sync_partitions(data)
+    stage.close()
     print(_report(plan, result, data, root, time.perf_counter() - start))
     return 0
 

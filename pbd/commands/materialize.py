@@ -53,6 +53,7 @@ def materialize(
     *,
     resources: dict | None = None,
     progress: Callable[[str, int, float], None] | None = None,
+    on_tick: Callable[[str, int, str], None] | None = None,
 ) -> MaterializeSummary:
     """Materialize `select` (asset names; default every asset) and their checks in-process.
 
@@ -63,6 +64,7 @@ def materialize(
             asset the `materialize_everything` job runs, the rerun recordings included.
         resources: overrides of the Definitions' resources (tests pass a stand-in robot).
         progress: called with (asset, rows, seconds) as each asset finishes.
+        on_tick: called with (asset, units done, unit) during a long asset (reachability pairs).
 
     Raises:
         PbdError: unknown asset names; MaterializeFailed when a step fails.
@@ -101,7 +103,7 @@ def materialize(
 
         assets_defs = list(defs.assets or [])  # the events AssetSpec and every AssetsDefinition
         t0 = time.perf_counter()
-        with listening(on_done):
+        with listening(on_done, on_tick):
             result = dg.materialize(
                 [*assets_defs, *defs.asset_checks],
                 # the event log's own check runs with every run (its asset is not materialized)
@@ -131,16 +133,30 @@ def materialize(
 
 
 def _run(args: argparse.Namespace) -> int:
-    def show(asset: str, rows: int, seconds: float) -> None:
-        print(f"  done {asset:<26} {rows:>10} rows {seconds:>7.2f} s", file=sys.stderr, flush=True)
+    from pbd.progress import bar
 
-    print("materializing the analysis graph ...", file=sys.stderr, flush=True)
-    summary = materialize(args.data, args.select or None, progress=show)
+    with bar(desc="materialize", unit="asset") as assets_bar:
+        rates: dict[str, tuple[int, float]] = {}
+
+        def show(asset: str, rows: int, seconds: float) -> None:
+            assets_bar.update(1)
+            assets_bar.set_postfix_str(f"done {asset} ({rows} rows, {seconds:.1f} s)")
+
+        def on_tick(asset: str, done: int, unit: str) -> None:
+            n, t0 = rates.get(asset, (0, time.perf_counter()))
+            n += done
+            rates[asset] = (n, t0)
+            rate = n / max(time.perf_counter() - t0, 1e-9)
+            assets_bar.set_postfix_str(f"{asset}: {n:,} {unit} ({rate:,.0f} {unit}/s)")
+
+        summary = materialize(args.data, args.select or None, progress=show, on_tick=on_tick)
     print(summary.table())
     print(f"derived tables: {summary.data_dir / 'derived'}")
     report = summary.data_dir / "reports" / "index.html"
     if report.exists():
         print(f"report: {report}")
+    for line in recording_lines(summary.data_dir):
+        print(line)
     for line in key_figures(summary.data_dir):
         print(f"  {line}")
     return 0 if all(ok for _, ok in summary.checks) else 1

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -62,8 +61,13 @@ def run_simulate(args: argparse.Namespace) -> int:
     data = resolve_data_dir(args.data)
     t0 = time.perf_counter()
 
-    def say(line: str) -> None:
-        print(f"[{time.perf_counter() - t0:7.1f} s] {line}", file=sys.stderr, flush=True)
+    from pbd.progress import bar
+
+    stage = bar(desc="simulate", unit="stage")
+
+    def say(line: str) -> None:  # a bar on a terminal; quiet in a log or a pipe
+        stage.update(1)
+        stage.set_postfix_str(f"{time.perf_counter() - t0:7.1f} s {line}"[:120])
 
     lines = []
     with Store(data) as store:
@@ -103,6 +107,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                 raise ValidationError("--study pbda: pipelines.simulate.pbda has no simulate_pbda_study")
             result = runner(store, seed=args.seed)
             lines.append(f"simulated PbD+A study: {result}")
+    stage.close()
     print("\n".join(lines))
     return 0
 
@@ -138,15 +143,33 @@ def run_validate(args: argparse.Namespace) -> int:
     )
     for r in v.fit.summary_rows():
         print(f"  {r['group']:<11} {r['parameter']:<22} {r['value']}")
+    from pbd_model.crowd.validation import judge
+
     print(f"validation on experiment20..34 ({v.test_sets} test sets), observed vs simulated:")
     print(
-        f"  {'quantity':<34} {'act':>3} {'n_obs':>5} {'n_sim':>5} {'observed':>9} {'simulated':>9}  distance"
+        f"  {'quantity':<34} {'act':>3} {'n_obs':>5} {'n_sim':>5} {'observed':>9} {'simulated':>9}  "
+        f"{'distance':<32} {'threshold':>9}  verdict"
     )
-    for r in v.rows:
+    judged = [(r, *judge(r)) for r in v.rows]
+    for r, limit, ok, _why in judged:
         print(
             f"  {r.quantity:<34} {r.action:>3} {r.n_observed:>5} {r.n_simulated:>5} {r.observed:>9.3f} "
-            f"{r.simulated:>9.3f}  {r.distance} = {r.value:.3f}"
+            f"{r.simulated:>9.3f}  {f'{r.distance} = {r.value:.3f}':<32} {limit:>9.3f}  "
+            f"{'within' if ok else 'OUTSIDE'}"
         )
+    print("act: the 2014 action (0 = all); observed: held-out workers 20..34; simulated: the crowd "
+          "fitted to workers 4..19, one simulated worker per held-out worker in the same scenarios; "
+          "observed/simulated are medians for KS rows, means otherwise.")
+    for name, why in sorted({r.distance.split(" [")[0]: w for r, _l, _o, w in judged}.items()):
+        print(f"  {name}: {why}")
+    failed = [r for r, _l, ok, _w in judged if not ok]
+    verdict = (
+        f"verdict: the simulated crowd fits: all {len(judged)} rows within their thresholds"
+        if not failed
+        else f"verdict: the simulated crowd differs on {len(failed)} of {len(judged)} rows: "
+        + "; ".join(f"{r.quantity} (action {r.action})" for r in failed)
+    )
+    print(verdict)
     return 0
 
 

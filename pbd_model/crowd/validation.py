@@ -20,7 +20,29 @@ from scipy import stats
 from pbd_model.analysis import generalization_curve
 from pbd_model.crowd.observations import CrowdObservations
 
-__all__ = ["ValidationRow", "curve_distance", "validation_table"]
+__all__ = [
+    "SHARE_TOLERANCE",
+    "WASSERSTEIN_RELATIVE",
+    "ValidationRow",
+    "curve_distance",
+    "judge",
+    "validation_table",
+]
+
+# The thresholds `judge` applies (decisions: the papers give none).
+KS_ALPHA_COEFFICIENT = 1.36  # two-sample KS critical value at alpha = 0.05: c * sqrt((n + m) / (n m))
+WASSERSTEIN_RELATIVE = 0.25  # a mean off by at most 25 % of the observed mean
+SHARE_TOLERANCE = 0.10  # shares and curves within 0.10 (10 percentage points)
+
+EXPLANATIONS = {
+    "KS": "largest gap between the observed and simulated distributions (0 = same); passes below "
+    "the 5 % two-sample critical value for these sample sizes",
+    "Wasserstein": "how far the simulated values must move to match the observed ones, in the "
+    "quantity's unit; passes within 25 % of the observed mean",
+    "absolute difference": "observed minus simulated share, in absolute value; passes within 0.10",
+    "mean absolute curve difference": "mean gap between the observed and simulated coverage curves "
+    "over n demonstrations and difficulties; passes within 0.10",
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,6 +99,19 @@ def _dist_rows(name: str, action: int, a: np.ndarray, b: np.ndarray, unit_mean: 
 def _share_row(name: str, action: int, a: np.ndarray, b: np.ndarray) -> ValidationRow:
     oa, ob = float(a.mean()) if a.size else np.nan, float(b.mean()) if b.size else np.nan
     return ValidationRow(name, action, a.size, b.size, oa, ob, "absolute difference", abs(oa - ob))
+
+
+def judge(row: ValidationRow) -> tuple[float, bool, str]:
+    """(threshold, passed, what the distance means) of one row (`EXPLANATIONS`)."""
+    if row.distance == "KS":
+        n, m = max(row.n_observed, 1), max(row.n_simulated, 1)
+        limit = KS_ALPHA_COEFFICIENT * float(np.sqrt((n + m) / (n * m)))
+        return limit, row.value <= limit, EXPLANATIONS["KS"]
+    if row.distance.startswith("Wasserstein"):
+        limit = WASSERSTEIN_RELATIVE * abs(row.observed)
+        return limit, row.value <= limit, EXPLANATIONS["Wasserstein"]
+    key = "absolute difference" if row.distance == "absolute difference" else "mean absolute curve difference"
+    return SHARE_TOLERANCE, row.value <= SHARE_TOLERANCE, EXPLANATIONS[key]
 
 
 def validation_table(
