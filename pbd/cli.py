@@ -32,11 +32,21 @@ def _register_package(package_name: str, subparsers: argparse._SubParsersAction)
             register(subparsers)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("crowd-pbd")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pbd",
         description="crowd-pbd: programming by demonstration with crowd fixes and adaptation.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _register_package("pbd.commands", sub)
     bench = sub.add_parser(
@@ -62,6 +72,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PbdError as err:
         print(f"pbd {args.command}: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader went away (`pbd events log | head`): stop quietly; point stdout at devnull
+        # so the interpreter's final flush does not raise again.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":
