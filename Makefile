@@ -39,5 +39,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pyright
 
+# The data directory and the Dagster instance `pbd materialize` uses too (<data>/.dagster).
+DATA   := $(or $(PBD_DATA),data)
+
 ui: $(STAMP)
-	$(VENV)/bin/dagster dev -m assets.definitions
+	mkdir -p $(DATA)/.dagster
+	PBD_DATA=$(DATA) DAGSTER_HOME=$${DAGSTER_HOME:-$(abspath $(DATA))/.dagster} $(VENV)/bin/dagster dev

@@ -23,7 +23,7 @@ from assets import reachability as reach_table
 from assets import step_reachability as step_table
 from assets._plots import lines_markdown
 from assets.memory import release
-from assets.progress import notify
+from assets.progress import notify, tick
 from pbd_model.events.words import Provider, Purpose
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -193,7 +193,7 @@ def reachability(
         demos, scen = _action_inputs(store, action)
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        return reach_table.build_reachability(batches, demos, scen, action, robots.reachability(robot))
+        return reach_table.build_reachability(_counted(batches), demos, scen, action, robots.reachability(robot))
 
     return _per_action(context, store, "reachability", build)
 
@@ -226,6 +226,13 @@ def step_reachability(
             lambda arm, p: robots.reasons(robot, arm, p), counts)
 
     return _per_action(context, store, "step_reachability", build)
+
+
+def _counted(batches):
+    """The batches, reporting their (demonstration, scenario) pairs as each one is done."""
+    for batch in batches:
+        yield batch
+        tick("reachability", batch.select("demo_id", "scenario_id").n_unique(), "pairs")
 
 
 # ----------------------------------------------------------------------------------- crowd figures

@@ -35,11 +35,21 @@ def _register_package(package_name: str, subparsers: argparse._SubParsersAction)
             register(subparsers)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("crowd-pbd")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pbd",
         description="crowd-pbd: programming by demonstration with crowd fixes and adaptation.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _register_package("pbd.commands", sub)
     bench = sub.add_parser(

@@ -88,8 +88,13 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     root = Path(args.path)
     data = resolve_data_dir(args.data)
 
-    def progress(line: str) -> None:
-        print(f"[{time.perf_counter() - start:5.1f} s] {line}", file=sys.stderr, flush=True)
+    from pbd.progress import bar
+
+    stage = bar(desc="import", unit="stage")
+
+    def progress(line: str) -> None:  # a bar on a terminal; quiet in a log or a pipe
+        stage.update(1)
+        stage.set_postfix_str(f"{time.perf_counter() - start:5.1f} s {line}"[:120])
 
     if not root.is_dir():
         print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
@@ -115,6 +120,10 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     with Store(data) as store:
         result = store.append(plan.envelopes)
     progress("committed" if result.appended else "nothing new to commit")
+    from assets.definitions import sync_partitions  # new actions become Dagster partitions now
+
+    sync_partitions(data)
+    stage.close()
     print("\n".join(checks.lines()))
     print(_report(plan, result, data, root, time.perf_counter() - start))
     return 0

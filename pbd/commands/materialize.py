@@ -1,9 +1,11 @@
 """`pbd materialize`: materialize the analysis graph in this process, with progress, and print a
 summary table (asset, rows, seconds).
 
-The run uses the Dagster instance of `$DAGSTER_HOME` when it is set (so `dagster dev` with the
-same home shows the materializations), else an ephemeral one. Every action in the store is
-registered as a partition and the run covers all of them.
+The run uses the persistent Dagster instance of the data directory (`$DAGSTER_HOME`, default
+`<data>/.dagster`, the one `make ui` opens), so the UI shows what the command materialized.
+Every action in the store is registered as a partition and the run covers all of them.
+`--select` takes Dagster's selection syntax (`reachability+`, `+coverage`, `group:analyses`),
+several values or comma-separated ones OR-ed.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from pbd_model.errors import PbdError
 
-__all__ = ["MaterializeSummary", "key_figures", "materialize", "register", "run_analyses"]
+__all__ = ["MaterializeSummary", "key_figures", "materialize", "recording_lines", "register", "run_analyses"]
 
 
 class MaterializeFailed(PbdError):
@@ -51,42 +53,42 @@ def materialize(
     *,
     resources: dict | None = None,
     progress: Callable[[str, int, float], None] | None = None,
+    on_tick: Callable[[str, int, str], None] | None = None,
 ) -> MaterializeSummary:
     """Materialize `select` (asset names; default every asset) and their checks in-process.
 
     Args:
         data_dir: the data directory (`--data`, else `$PBD_DATA`, else `./data`).
-        select: asset names; unknown names are an error naming them and the known ones. Default:
-            every asset except `OPT_IN_ASSETS` (the rerun recordings: `--select recordings`).
+        select: Dagster selections (asset names, `name+` downstream, `+name` upstream, ...);
+            one that matches nothing is an error naming it and the known assets. Default: every
+            asset the `materialize_everything` job runs, the rerun recordings included.
         resources: overrides of the Definitions' resources (tests pass a stand-in robot).
         progress: called with (asset, rows, seconds) as each asset finishes.
+        on_tick: called with (asset, units done, unit) during a long asset (reachability pairs).
 
     Raises:
         PbdError: unknown asset names; MaterializeFailed when a step fails.
     """
     import dagster as dg
 
-    from assets.definitions import ASSETS, OPT_IN_ASSETS, build_definitions, run_tags_for_actions
+    from assets.definitions import (
+        build_definitions,
+        instance_for,
+        register_partitions,
+        resolve_selection,
+        run_tags_for_actions,
+    )
     from assets.defs import ACTION_PARTITIONS
     from assets.progress import listening
 
     defs = build_definitions(data_dir)
-    known = sorted(a.key.to_user_string() for a in ASSETS)
-    wanted = list(select) if select else [n for n in known if n not in OPT_IN_ASSETS]
-    unknown = [n for n in wanted if n not in known]
-    if unknown:
-        raise PbdError(f"--select: unknown assets {unknown}; known: {', '.join(known)}")
+    known = sorted(k.to_user_string() for k in defs.resolve_asset_graph().get_all_asset_keys())
+    wanted = resolve_selection(defs, select) if select else [n for n in known if n != "events"]
     res = {**defs.resources, **(resources or {})}
     store = res["store"]
-    instance_cm = (
-        dg.DagsterInstance.get() if os.environ.get("DAGSTER_HOME") else dg.DagsterInstance.ephemeral()
-    )
-    with instance_cm as instance:
+    with instance_for(store.data_dir) as instance:
         actions = store.action_ids()
-        known_parts = set(instance.get_dynamic_partitions(ACTION_PARTITIONS.name))
-        new = [a for a in actions if a not in known_parts]
-        if new:
-            instance.add_dynamic_partitions(ACTION_PARTITIONS.name, new)
+        register_partitions(instance, actions)
         parts = [p for p in instance.get_dynamic_partitions(ACTION_PARTITIONS.name) if p in set(actions)]
         tags = run_tags_for_actions(parts) if parts else {}
         selection = [dg.AssetKey(n) for n in wanted]
@@ -102,10 +104,12 @@ def materialize(
 
         assets_defs = list(defs.assets or [])  # the events AssetSpec and every AssetsDefinition
         t0 = time.perf_counter()
-        with listening(on_done):
+        with listening(on_done, on_tick):
             result = dg.materialize(
                 [*assets_defs, *defs.asset_checks],
-                selection=selection,
+                # the event log's own check runs with every run (its asset is not materialized)
+                selection=dg.AssetSelection.assets(*selection)
+                | dg.AssetSelection.checks_for_assets(dg.AssetKey("events")),
                 resources=res,
                 instance=instance,
                 tags=tags,
@@ -130,16 +134,30 @@ def materialize(
 
 
 def _run(args: argparse.Namespace) -> int:
-    def show(asset: str, rows: int, seconds: float) -> None:
-        print(f"  done {asset:<26} {rows:>10} rows {seconds:>7.2f} s", file=sys.stderr, flush=True)
+    from pbd.progress import bar
 
-    print("materializing the analysis graph ...", file=sys.stderr, flush=True)
-    summary = materialize(args.data, args.select or None, progress=show)
+    with bar(desc="materialize", unit="asset") as assets_bar:
+        rates: dict[str, tuple[int, float]] = {}
+
+        def show(asset: str, rows: int, seconds: float) -> None:
+            assets_bar.update(1)
+            assets_bar.set_postfix_str(f"done {asset} ({rows} rows, {seconds:.1f} s)")
+
+        def on_tick(asset: str, done: int, unit: str) -> None:
+            n, t0 = rates.get(asset, (0, time.perf_counter()))
+            n += done
+            rates[asset] = (n, t0)
+            rate = n / max(time.perf_counter() - t0, 1e-9)
+            assets_bar.set_postfix_str(f"{asset}: {n:,} {unit} ({rate:,.0f} {unit}/s)")
+
+        summary = materialize(args.data, args.select or None, progress=show, on_tick=on_tick)
     print(summary.table())
     print(f"derived tables: {summary.data_dir / 'derived'}")
     report = summary.data_dir / "reports" / "index.html"
     if report.exists():
         print(f"report: {report}")
+    for line in recording_lines(summary.data_dir):
+        print(line)
     for line in key_figures(summary.data_dir):
         print(f"  {line}")
     return 0 if all(ok for _, ok in summary.checks) else 1
@@ -149,10 +167,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "materialize",
         help="materialize the analysis graph in-process and print rows and seconds per asset",
-        description="Example: pbd materialize --data data --select reachability generalization_curve",
+        description="Example: pbd materialize --data data --select reachability+,recordings",
     )
     p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    p.add_argument("--select", nargs="+", metavar="ASSET", help="asset names (default: every asset)")
+    p.add_argument(
+        "--select",
+        nargs="+",
+        metavar="SELECTION",
+        help="assets in Dagster's selection syntax, e.g. reachability+ (it and what depends on it), "
+        "+coverage, a,b (default: every asset of the Dagster job materialize_everything, the "
+        "rerun recordings included)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -252,6 +277,28 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     return lines
 
 
+def recording_lines(data_dir: str | os.PathLike[str], kinds: tuple[str, ...] = ("seed",)) -> list[str]:
+    """Where the recordings of `kinds` are and how to open them (from `derived/recordings.parquet`)."""
+    import polars as pl
+
+    path = Path(data_dir) / "derived" / "recordings.parquet"
+    if not path.is_file():
+        return []
+    index = pl.read_parquet(path)
+    written = index.filter(pl.col("status") == "written")
+    shown = written.filter(pl.col("kind").is_in(list(kinds))).sort("recording_id")
+    mb = float(written["bytes"].sum() or 0) / 1e6
+    lines = [
+        f"recordings:    {written.height} rerun files ({mb:.1f} MB) under {Path(data_dir) / 'recordings'}"
+    ]
+    for rid, rel in shown.select("recording_id", "path").iter_rows():
+        lines.append(f"  {rid}: rerun {Path(data_dir) / rel}")
+    if shown.height:
+        first = shown["recording_id"][0]
+        lines.append(f"  (or: pbd replay --data {data_dir} {first} --spawn; any fix id works too)")
+    return lines
+
+
 def run_analyses(
     data_dir: str | os.PathLike[str] | None = None,
     *,
@@ -296,6 +343,8 @@ def run_analyses(
         file=out,
     )
     print(f"Dagster UI:    PBD_DATA={data} make ui   (then http://127.0.0.1:3000)", file=out)
+    for line in recording_lines(data):
+        print(line, file=out)
     for line in key_figures(data):
         print(f"  {line}", file=out)
     return 0 if all(ok for _n, ok in summary.checks) else 1

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import dagster as dg
 import pytest
@@ -28,6 +29,7 @@ EXPECTED_ASSETS = {
     "adaptation_effort",
     "report",
     "recordings",
+    "lineage",
 }
 
 
@@ -49,10 +51,12 @@ def test_store_follows_pbd_data(monkeypatch, tmp_path):
 
 
 @pytest.mark.slow  # a dagster subprocess that imports the whole code location
-def test_dagster_definitions_validate_passes(tmp_path):
-    cmd = [sys.executable, "-m", "dagster", "definitions", "validate", "-m", "assets.definitions"]
+def test_dagster_definitions_validate_passes_with_no_flags(tmp_path):
+    # The module comes from [tool.dagster] in pyproject.toml, as for `dagster dev` (make ui).
+    cmd = [sys.executable, "-m", "dagster", "definitions", "validate"]
     out = subprocess.run(
         cmd,
+        cwd=Path(__file__).resolve().parents[2],
         capture_output=True,
         text=True,
         timeout=300,
