@@ -38,11 +38,14 @@ def test_every_materialized_table_has_exactly_the_documented_columns(materialize
     assert "lineage" in found
     undocumented = [n for n in found if n not in documented]
     assert not undocumented, f"derived tables without an entry in assets/tables.py: {undocumented}"
+    wrong = {}
     for name in found:
         schema = pl.read_parquet_schema(path / "derived" / f"{name}.parquet")
         actual = [(c, str(t)) for c, t in schema.items()]
         expected = [(c.name, c.type) for c in documented[name].columns]
-        assert actual == expected, name
+        if actual != expected:
+            wrong[name] = {"actual": actual, "documented": expected}
+    assert not wrong, f"tables whose columns differ from assets/tables.py: {wrong}"
 
 
 def test_the_dagster_assets_carry_the_description_and_column_schema(tmp_path):
