@@ -17,10 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import numpy as np
 
+from pbd.benchmarks.peers import run_peers
+from pbd.benchmarks.peers import table as peers_table
 from robots import ROBOT_NAMES, load_robot, reachable
 from robots.kinematics import within_limits
 from robots.reachability import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, search_plan
@@ -36,8 +39,11 @@ TARGETS = {  # the issue's targets on this machine's 2 cores at N = 100,000
 
 
 def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed: int,
-        repeat: int = 3) -> dict:
-    """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs)."""
+        repeat: int = 3, peers_n: int = 0, peer_budget_s: float = 60.0) -> dict:
+    """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs).
+
+    With peers_n > 0, the IK libraries of `pbd.benchmarks.peers` run on a random subsample of
+    peers_n of the same targets, beside the engine's answers from its timed run."""
     arm = load_robot(robot).arm(arm_name)
     rng = np.random.default_rng(seed)
     poses, from_fk, _ = mixed_targets(arm, n, rng)
@@ -70,7 +76,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
     engine_qps = n / engine_s
     naive_qps = len(naive_idx) / naive_s
     agree = ok[ref_idx] == ref_ok
-    return {
+    figures = {
         "benchmark": "reachability",
         "robot": robot,
         "arm": arm.name,
@@ -99,10 +105,22 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "plan": repr(search_plan(arm)),
         "targets": TARGETS[robot],
     }
+    if peers_n > 0:
+        peer_idx = np.random.default_rng(seed + 4).choice(n, size=min(peers_n, n), replace=False)
+        figures["peers"] = run_peers(arm, poses[peer_idx], ok[peer_idx], q[peer_idx], engine_qps,
+                                     n / engine_cpu_s, rng=np.random.default_rng(seed + 5),
+                                     budget_s=peer_budget_s)
+    return figures
 
 
 def _run(args: argparse.Namespace) -> int:
-    r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat)
+    if args.peers_n < 1 or args.peer_budget_s <= 0:
+        bad = ("--peers-n", args.peers_n) if args.peers_n < 1 else ("--peer-budget-s",
+                                                                       args.peer_budget_s)
+        print(f"pbd bench reachability: error: {bad[0]} {bad[1]}: must be > 0", file=sys.stderr)
+        return 2
+    r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat,
+            peers_n=args.peers_n if args.peers else 0, peer_budget_s=args.peer_budget_s)
     target = r["targets"]
     lines = [
         f"reachability benchmark: {r['robot']} {r['arm']} arm, N = {r['n']:,} mixed targets "
@@ -123,6 +141,8 @@ def _run(args: argparse.Namespace) -> int:
         f"  false positives {r['false_positives']:>10d}  (all {int(r['engine_reachable_share'] * r['n'])}"
         f" engine solutions checked by Pinocchio FK and limits)   target 0",
     ]
+    if "peers" in r:
+        lines.append(peers_table(r["peers"]))
     print("\n".join(lines))
     if args.json:
         print(json.dumps(r))
@@ -142,5 +162,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
     p.add_argument("--seed", type=int, default=2014)
     p.add_argument("--repeat", type=int, default=3, help="engine runs; the fastest is reported")
+    p.add_argument("--peers", action="store_true",
+                   help="also run TRAC-IK, ikpy and the CLIK loops on a shared subsample")
+    p.add_argument("--peers-n", type=int, default=2000, help="shared subsample for the peers")
+    p.add_argument("--peer-budget-s", type=float, default=60.0,
+                   help="wall-clock budget per peer [s]; a peer stops there (its row says how far)")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
     p.set_defaults(func=_run)
