@@ -11,9 +11,11 @@
 - the reference solver (`reference.reference_reachable`: 20-start CLIK, then a dense
   closed-form sweep).
 All get the same targets (a random subsample of the benchmark's mixed targets, so the same mix
-of reachable and perturbed-out-of-reach poses) and the same joint limits: the arm's (`Arm.lower`,
-`Arm.upper`). TRAC-IK (pytracik 0.0.3 reads all-zero limits from example-robot-data's
-`pr2.urdf`) and ikpy get them set explicitly, and read back and checked before any query. The
+of reachable and perturbed-out-of-reach poses) and the same joint limits: the arm's limit set
+(`Arm.limits`: the PR2's soft safety-controller limits by default, `--limits hard` for the
+URDF's `<limit>`s; `Arm.lower`, `Arm.upper`). TRAC-IK (pytracik 0.0.3 reads all-zero limits
+from example-robot-data's `pr2.urdf`) and ikpy get them set explicitly, and read back and
+checked before any query. The
 PR2's TRAC-IK and ikpy chains start at `torso_lift_link`: targets are expressed there at the
 arm's locked torso height (`Arm.torso`, from `robots.calibration`), by Pinocchio's FK of the
 full model. Per-pose peers start from the middle of the joint ranges (continuous joints at 0).
@@ -429,7 +431,7 @@ def run_peers(arm: Arm, poses: FloatArray, engine_ok: BoolArray, engine_q: Float
     return {
         "n": m,
         "budget_s": budget_s,
-        "limits": {"lower": arm.lower.tolist(), "upper": arm.upper.tolist()},
+        "limits": {"set": arm.limits, "lower": arm.lower.tolist(), "upper": arm.upper.tolist()},
         "union_reachable_share": round(float(union.mean()), 5),
         "tracik_sweep": sweep,
         "engine_to_tracik_per_cpu_s": round(engine_cpu_queries_per_s
@@ -462,8 +464,8 @@ def _row_figures(r: PeerRow, union: BoolArray) -> dict:
 def table(peers: dict) -> str:
     """The peers' table (one line per solver)."""
     head = (f"  peers on {peers['n']:,} shared targets (union reference: "
-            f"{peers['union_reachable_share']:.1%} reachable), budget {peers['budget_s']:g} s "
-            "each")
+            f"{peers['union_reachable_share']:.1%} reachable), {peers['limits']['set']} limits, "
+            f"budget {peers['budget_s']:g} s each")
     cols = (f"    {'solver':<22}{'n':>6}{'q/CPU-s':>12}{'q/s wall':>11}{'reach':>8}"
             f"{'agree':>9}{'FP':>4}{'FN':>5}  settings")
     lines = [head, cols]

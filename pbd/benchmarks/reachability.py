@@ -25,6 +25,7 @@ import numpy as np
 from pbd.benchmarks.peers import run_peers
 from pbd.benchmarks.peers import table as peers_table
 from robots import ROBOT_NAMES, load_robot, reachable
+from robots.descriptions import DEFAULT_LIMITS, LIMIT_SETS
 from robots.kinematics import within_limits
 from robots.reachability import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, search_plan
 from robots.reachability.reference import naive_reachable, pin_pose_errors, reference_reachable
@@ -39,12 +40,13 @@ TARGETS = {  # the issue's targets on this machine's 2 cores at N = 100,000
 
 
 def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed: int,
-        repeat: int = 3, peers_n: int = 0, peer_budget_s: float = 60.0) -> dict:
+        repeat: int = 3, peers_n: int = 0, peer_budget_s: float = 60.0,
+        limits: str = DEFAULT_LIMITS) -> dict:
     """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs).
 
     With peers_n > 0, the IK libraries of `pbd.benchmarks.peers` run on a random subsample of
     peers_n of the same targets, beside the engine's answers from its timed run."""
-    arm = load_robot(robot).arm(arm_name)
+    arm = load_robot(robot, limits=limits).arm(arm_name)
     rng = np.random.default_rng(seed)
     poses, from_fk, _ = mixed_targets(arm, n, rng)
     t = time.perf_counter()
@@ -80,6 +82,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "benchmark": "reachability",
         "robot": robot,
         "arm": arm.name,
+        "limits": arm.limits,
         "n": n,
         "cpus": os.cpu_count(),
         "engine_s": round(engine_s, 4),
@@ -120,10 +123,12 @@ def _run(args: argparse.Namespace) -> int:
         print(f"pbd bench reachability: error: {bad[0]} {bad[1]}: must be > 0", file=sys.stderr)
         return 2
     r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat,
-            peers_n=args.peers_n if args.peers else 0, peer_budget_s=args.peer_budget_s)
+            peers_n=args.peers_n if args.peers else 0, peer_budget_s=args.peer_budget_s,
+            limits=args.limits)
     target = r["targets"]
     lines = [
-        f"reachability benchmark: {r['robot']} {r['arm']} arm, N = {r['n']:,} mixed targets "
+        f"reachability benchmark: {r['robot']} {r['arm']} arm, {r['limits']} limits, "
+        f"N = {r['n']:,} mixed targets "
         f"({r['engine_reachable_share']:.1%} reachable)",
         f"  engine        {r['engine_queries_per_s']:>12,.0f} queries/s  "
         f"(best of {len(r['engine_s_all_runs'])}: {r['engine_s']:.3f} s wall, "
@@ -157,6 +162,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--robot", choices=ROBOT_NAMES, default="pr2")
     p.add_argument("--arm", default="right")
+    p.add_argument("--limits", choices=LIMIT_SETS, default=DEFAULT_LIMITS,
+                   help="joint-limit set (default soft: the PR2's safety-controller limits)")
     p.add_argument("--n", type=int, default=100_000, help="targets for the engine (default 100000)")
     p.add_argument("--naive-n", type=int, default=200, help="subsample for the naive loop")
     p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
