@@ -22,7 +22,7 @@ that small free space per pose, for all poses at once, in numpy:
 5. the pan search, the same with the shoulder pan free, for the poses left whose wrist centre is
    near the pan axis or which the roll search nearly solved (where the roll form is
    ill-conditioned);
-6. a final polish: a few batched damped-least-squares steps (limits held by an active set) from
+6. a final polish, once over all chunks: a few batched damped-least-squares steps (limits held by an active set) from
    the closest miss of each pose still unsolved that came within POLISH_BELOW: reachable means
    within tolerance, and a target up to 1 mm past a straight elbow has no exact branch at all.
 Every solution reported is re-checked by float64 FK against its target (<= 1 mm,
@@ -237,7 +237,6 @@ class _Chunk:
             if todo.size == 0:
                 continue
             self._grid_search(sr, todo, grid_size)
-        self.polish()
 
     def _grid_search(self, sr: _Search, todo: NDArray[np.intp], grid_size: tuple[int, ...]
                      ) -> None:
@@ -322,37 +321,10 @@ class _Chunk:
         self.closest_v[cell_pose[first]] = v[first]
         self.closest_q[cell_pose[first]] = q
 
-    def polish(self) -> None:
-        """Damped least squares from the closest misses of still-unsolved poses.
-
-        The closed form is exact, but reachable means within tolerance: a wrist centre just past
-        full extension (< 1 mm) is reachable with the elbow straight at its limit, and no exact
-        branch exists. A few batched DLS steps with limits clamped settle such poses; the FK
-        check decides as for every other candidate.
-        """
+    def polish_inputs(self) -> tuple[NDArray[np.intp], FloatArray]:
+        """The still-unsolved poses that came within POLISH_BELOW, and their closest misses."""
         todo = np.flatnonzero(~self.ok & np.isfinite(self.closest_v))
-        if todo.size == 0:
-            return
-        arm = self.arm
-        q = self.closest_q[todo].copy()
-        R_t, p_t = self.R[todo], self.p[todo]
-        lim = arm.limited
-        lo = np.where(lim, arm.lower, -np.inf)
-        hi = np.where(lim, arm.upper, np.inf)
-        for _ in range(POLISH_STEPS):
-            R, p, J = fk_jacobian(arm, q)
-            e = np.concatenate([p_t - p, _rotation_error(R_t, R)], axis=1)
-            step = _dls_step(J, e)
-            # joints at a limit that the step pushes outward are held (active set), so the
-            # others do the work instead of fighting the clamp
-            held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
-            if held.any():
-                step = _dls_step(J * ~held[:, None, :], e)
-            q = np.clip(q + step, lo, hi)
-        cont = np.asarray(arm.continuous)
-        q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
-        self._record(todo, np.zeros((len(todo), 1)), q[:, self.g.offset:] if self.g.offset
-                     else q, np.ones(len(todo), bool), q_full=q)
+        return todo, self.closest_q[todo]
 
     def _record(self, cell_pose: NDArray[np.intp], centres: FloatArray, q_arm: FloatArray,
                 approximate: BoolArray, q_full: FloatArray | None = None) -> None:
@@ -386,6 +358,40 @@ class _Chunk:
         first = np.r_[True, cp[1:] != cp[:-1]]
         self.ok[cp[first]] = True
         self.q[cp[first]] = q[idx[first]]
+
+
+def _polish(arm: Arm, q: FloatArray, R_t: FloatArray, p_t: FloatArray
+            ) -> tuple[BoolArray, FloatArray]:
+    """Damped least squares from the closest misses q (K, dof) of still-unsolved poses.
+
+    The closed form is exact, but reachable means within tolerance: a wrist centre just past
+    full extension (< 1 mm) is reachable with the elbow straight at its limit, and no exact
+    branch exists. A few batched DLS steps with limits clamped settle such poses; the FK check
+    decides as for every other candidate. Run once over the misses of all chunks (per row
+    independent: one call instead of one per chunk, as its cost is numpy's per-call overhead).
+
+    Returns:
+        (ok, q): ok (K,) where the polished q passes the FK and limit check.
+    """
+    lim = arm.limited
+    lo = np.where(lim, arm.lower, -np.inf)
+    hi = np.where(lim, arm.upper, np.inf)
+    q = q.copy()
+    for _ in range(POLISH_STEPS):
+        R, p, J = fk_jacobian(arm, q)
+        e = np.concatenate([p_t - p, _rotation_error(R_t, R)], axis=1)
+        step = _dls_step(J, e)
+        # joints at a limit that the step pushes outward are held (active set), so the
+        # others do the work instead of fighting the clamp
+        held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
+        if held.any():
+            step = _dls_step(J * ~held[:, None, :], e)
+        q = np.clip(q + step, lo, hi)
+    cont = np.asarray(arm.continuous)
+    q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
+    perr, rerr = pose_errors(arm, q, R_t, p_t)
+    good = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
+    return good & within_limits(arm, q, tol=0.0), q
 
 
 def _dls_step(J: FloatArray, e: FloatArray) -> FloatArray:
@@ -473,14 +479,22 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     searches = _searches(arm, g)
     uniq, first, inverse = _unique_rows(P)
     S_u = None if S is None else S[first]
-    bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
+    nw = workers or min(2, os.cpu_count() or 1)
+    # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
+    # thread idle for the last); none larger than `chunk`
+    n_chunks = -(-len(uniq) // chunk)
+    if nw > 1 and n_chunks > 1:
+        n_chunks = -(-n_chunks // nw) * nw
+    size = -(-len(uniq) // n_chunks)
+    bounds = [(i, min(i + size, len(uniq))) for i in range(0, len(uniq), size)]
 
-    def solve_chunk(b: tuple[int, int]) -> tuple[BoolArray, FloatArray]:
+    def solve_chunk(b: tuple[int, int]) -> tuple[BoolArray, FloatArray, NDArray[np.intp],
+                                                  FloatArray]:
         c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]])
         c.run()
-        return c.ok, c.q
+        todo, q0 = c.polish_inputs()
+        return c.ok, c.q, todo + b[0], q0
 
-    nw = workers or min(2, os.cpu_count() or 1)
     if nw > 1 and len(bounds) > 1:
         with ThreadPoolExecutor(max_workers=nw) as ex:
             parts = list(ex.map(solve_chunk, bounds))
@@ -488,4 +502,10 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
         parts = [solve_chunk(b) for b in bounds]
     ok_u = np.concatenate([p[0] for p in parts])
     q_u = np.concatenate([p[1] for p in parts])
+    todo = np.concatenate([p[2] for p in parts])
+    if todo.size:
+        R_t = geometry.quat_to_matrix(uniq[todo, 3:])
+        good, q_pol = _polish(arm, np.concatenate([p[3] for p in parts]), R_t, uniq[todo, :3])
+        ok_u[todo[good]] = True
+        q_u[todo[good]] = q_pol[good]
     return ok_u[inverse], q_u[inverse]
