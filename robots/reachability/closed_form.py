@@ -205,7 +205,7 @@ POSITION_SCALE: Final = 0.3  # [m/rad] a position miss of 0.3 m counts like 1 ra
 
 
 def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
-             prune: float = np.inf) -> tuple[FloatArray, FloatArray]:
+             prune: float = np.inf, rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every closed-form branch of K (wrist centre, rotation, upper-arm roll) triples.
 
     Args:
@@ -216,6 +216,8 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
         q2: (K,) upper-arm roll values [rad], inside their limits.
         prune: branches whose shoulder/elbow violation already exceeds this skip the wrist
             (their q4..q6 are NaN and their violation is the shoulder/elbow one).
+        rows: optional (K,) indices into R: R is then (M, 3, 3) and triple k uses R[rows[k]]
+            (only the rows whose wrist is evaluated are gathered).
 
     Returns:
         (q, violation): q (K, B, 7) the arm joints of each branch (limited joints moved by whole
@@ -238,8 +240,7 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
     C = B0 * B0 - rho2 + k2
     sq = np.sqrt(np.maximum(Bq * Bq - 4.0 * A * C, 0.0))
     rho = np.sqrt(rho2)
-    qs: list[FloatArray] = []
-    vs: list[FloatArray] = []
+    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for root in (1.0, -1.0):
         c3 = np.clip((-Bq + root * sq) / (2.0 * A), -1.0, 1.0)
         r = B0 + B1 * c3
@@ -257,12 +258,13 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
             n0 = np.maximum(np.hypot(x0, y0), 1e-300)
             c1, s1 = _difference(ax, ay, bx, by)
             trig = (x0 / n0, y0 / n0, c1, s1, c2, s2, c3, s3)
-            _wrist_branches(g, R, trig, (q0, q1, q2, q3), v_arm, prune, qs, vs)
-    return np.stack(qs, axis=1), np.stack(vs, axis=1)
+            out.add(trig, (q0, q1, q2, q3), v_arm, prune)
+    return out.q, out.v
 
 
 def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
-                 prune: float = np.inf) -> tuple[FloatArray, FloatArray]:
+                 prune: float = np.inf, rows: IntArray | None = None
+                 ) -> tuple[FloatArray, FloatArray]:
     """As `evaluate`, with the shoulder pan q0 (K,) as the free value instead of the roll.
 
     With the pan fixed the lift axis is known: the wrist centre's distance from it gives cos q3,
@@ -281,8 +283,7 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
     c3 = np.clip((d_in * d_in - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), -1.0, 1.0)
     sn3 = np.sqrt(np.maximum(0.0, 1.0 - c3 * c3))
     q0w, v0 = _wrap_to_limits(g, 0, q0)
-    qs: list[FloatArray] = []
-    vs: list[FloatArray] = []
+    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for sg3 in _signs(g, 3):
         s3 = sg3 * sn3
         q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
@@ -302,8 +303,8 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
             v_arm = np.maximum(np.maximum(miss, np.maximum(v0, v1)), np.maximum(v2, v3))
             c1, s1 = _difference(vx, ay, px, wz)
             trig = (c0, s0, c1, s1, c2, s2, c3, s3)
-            _wrist_branches(g, R, trig, (q0w, q1, q2, q3), v_arm, prune, qs, vs)
-    return np.stack(qs, axis=1), np.stack(vs, axis=1)
+            out.add(trig, (q0w, q1, q2, q3), v_arm, prune)
+    return out.q, out.v
 
 
 def _difference(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
@@ -313,56 +314,67 @@ def _difference(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
     return (ax * bx + ay * by) / n, (ay * bx - ax * by) / n
 
 
-def _wrist_branches(g: ArmGeometry, R: FloatArray, trig: tuple[FloatArray, ...],
-                    q_arm: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-                    v_arm: FloatArray, prune: float,
-                    qs: list[FloatArray], vs: list[FloatArray]) -> None:
-    """Append the wrist branches (one per allowed sign of q5) of shoulder/elbow solutions.
+class _Branches:
+    """The (K, B, 7) joints and (K, B) violations of one evaluation, filled in branch order
+    (preallocated: no per-branch arrays to stack)."""
 
-    `trig` holds cos and sin of q0..q3 (as computed, before clipping to limits: they only
-    differ where the branch already violates a limit); `q_arm` the reported angles.
-    """
-    signs5 = _signs(g, 5)
-    live = np.flatnonzero(v_arm <= prune)
-    base = len(qs)
-    for _ in signs5:
-        q = np.full((len(v_arm), 7), np.nan)
-        q[:, 0], q[:, 1], q[:, 2], q[:, 3] = q_arm
-        qs.append(q)
-        vs.append(v_arm.copy())
-    if live.size == 0:
-        return
-    # M = R_03^T R = Rx(q4) Ry(q5) Rx(q6): only its first row and column (and M11, M21 at the
-    # singularity sin q5 = 0) are needed; M[a, b] = (column a of R_03) . (column b of R).
-    c0, s0, c1, s1, c2, s2, c3, s3 = (t[live] for t in trig)
-    Rl = R[live]
-    # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2, -s2,
-    # c1 c2); R_13 = B Ry(q3): x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz; R_03 = Rz(q0) R_13.
-    xx, xy, xz = c3 * c1 - s3 * s1 * c2, s3 * s2, -c3 * s1 - s3 * c1 * c2
-    yx, yy, yz = s1 * s2, c2, c1 * s2
-    zx, zy, zz = s3 * c1 + c3 * s1 * c2, -c3 * s2, -s3 * s1 + c3 * c1 * c2
-    cols = []
-    for vx_, vy_, vz_ in ((xx, xy, xz), (yx, yy, yz), (zx, zy, zz)):
-        cols.append((c0 * vx_ - s0 * vy_, s0 * vx_ + c0 * vy_, vz_))
+    def __init__(self, g: ArmGeometry, k: int, arm_branches: int, R: FloatArray,
+                 rows: IntArray | None):
+        self.g, self.R, self.rows = g, R, rows
+        self.signs5 = _signs(g, 5)
+        self.q = np.full((k, arm_branches * len(self.signs5), 7), np.nan)
+        self.v = np.empty((k, arm_branches * len(self.signs5)))
+        self.n = 0
 
-    def dot(a: int, b: int) -> FloatArray:
-        u = cols[a]
-        return u[0] * Rl[:, 0, b] + u[1] * Rl[:, 1, b] + u[2] * Rl[:, 2, b]
+    def add(self, trig: tuple[FloatArray, ...],
+            q_arm: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+            v_arm: FloatArray, prune: float) -> None:
+        """Add the wrist branches (one per allowed sign of q5) of shoulder/elbow solutions.
 
-    m00, m10, m20, m01, m02 = dot(0, 0), dot(1, 0), dot(2, 0), dot(0, 1), dot(0, 2)
-    c5 = np.clip(m00, -1.0, 1.0)
-    sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
-    for b, sg5 in enumerate(signs5):
-        s5 = sg5 * sn5
-        q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
-        singular = np.abs(s5) < _SINGULAR
-        safe = np.where(singular, 1.0, s5)
-        q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
-        q6 = np.arctan2(m01 / safe, m02 / safe)
-        if singular.any():
-            q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
-        q4, v4 = _wrap_to_limits(g, 4, q4)
-        q6, v6 = _wrap_to_limits(g, 6, q6)
-        k = base + b
-        qs[k][live, 4], qs[k][live, 5], qs[k][live, 6] = q4, q5, q6
-        vs[k][live] = np.maximum(np.maximum(vs[k][live], v5), np.maximum(v4, v6))
+        `trig` holds cos and sin of q0..q3 (as computed, before clipping to limits: they only
+        differ where the branch already violates a limit); `q_arm` the reported angles.
+        """
+        g, signs5, base = self.g, self.signs5, self.n
+        self.n += len(signs5)
+        live = np.flatnonzero(v_arm <= prune)
+        for b in range(len(signs5)):
+            qk = self.q[:, base + b]
+            qk[:, 0], qk[:, 1], qk[:, 2], qk[:, 3] = q_arm
+            self.v[:, base + b] = v_arm
+        if live.size == 0:
+            return
+        # M = R_03^T R = Rx(q4) Ry(q5) Rx(q6): only its first row and column (and M11, M21 at
+        # the singularity sin q5 = 0) are needed; M[a, b] = (column a of R_03) . (column b of R).
+        c0, s0, c1, s1, c2, s2, c3, s3 = (t[live] for t in trig)
+        Rl = self.R[live] if self.rows is None else self.R[self.rows[live]]
+        # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2,
+        # -s2, c1 c2); R_13 = B Ry(q3): x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz;
+        # R_03 = Rz(q0) R_13.
+        xx, xy, xz = c3 * c1 - s3 * s1 * c2, s3 * s2, -c3 * s1 - s3 * c1 * c2
+        yx, yy, yz = s1 * s2, c2, c1 * s2
+        zx, zy, zz = s3 * c1 + c3 * s1 * c2, -c3 * s2, -s3 * s1 + c3 * c1 * c2
+        cols = []
+        for vx_, vy_, vz_ in ((xx, xy, xz), (yx, yy, yz), (zx, zy, zz)):
+            cols.append((c0 * vx_ - s0 * vy_, s0 * vx_ + c0 * vy_, vz_))
+
+        def dot(a: int, b: int) -> FloatArray:
+            u = cols[a]
+            return u[0] * Rl[:, 0, b] + u[1] * Rl[:, 1, b] + u[2] * Rl[:, 2, b]
+
+        m00, m10, m20, m01, m02 = dot(0, 0), dot(1, 0), dot(2, 0), dot(0, 1), dot(0, 2)
+        c5 = np.clip(m00, -1.0, 1.0)
+        sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
+        for b, sg5 in enumerate(signs5):
+            s5 = sg5 * sn5
+            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
+            singular = np.abs(s5) < _SINGULAR
+            safe = np.where(singular, 1.0, s5)
+            q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
+            q6 = np.arctan2(m01 / safe, m02 / safe)
+            if singular.any():
+                q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
+            q4, v4 = _wrap_to_limits(g, 4, q4)
+            q6, v6 = _wrap_to_limits(g, 6, q6)
+            k = base + b
+            self.q[live, k, 4], self.q[live, k, 5], self.q[live, k, 6] = q4, q5, q6
+            self.v[live, k] = np.maximum(np.maximum(v_arm[live], v5), np.maximum(v4, v6))

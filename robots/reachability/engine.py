@@ -22,9 +22,10 @@ that small free space per pose, for all poses at once, in numpy:
 5. the pan search, the same with the shoulder pan free, for the poses left whose wrist centre is
    near the pan axis or which the roll search nearly solved (where the roll form is
    ill-conditioned);
-6. a final polish, once over all chunks: a few batched damped-least-squares steps (limits held by an active set) from
-   the closest miss of each pose still unsolved that came within POLISH_BELOW: reachable means
-   within tolerance, and a target up to 1 mm past a straight elbow has no exact branch at all.
+6. a final polish, once over all chunks: a few batched damped-least-squares steps (limits held
+   by an active set) from the closest miss of each pose still unsolved that came within
+   POLISH_BELOW: reachable means within tolerance, and a target up to 1 mm past a straight
+   elbow has no exact branch at all.
 Every solution reported is re-checked by float64 FK against its target (<= 1 mm,
 <= 0.01 rad) and against the joint limits: no false positive by construction. Branches within
 ACCEPT of an exact solution (a joint up to 3.3 mrad past a limit, clipped to it, or a wrist
@@ -112,8 +113,11 @@ class SearchPlan:
         chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
             per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
-            pan axis (measured: all poses it rescued on 100k PR2 targets were within 0.48 m),
-            or where the roll search came within `pan_near_miss` [rad-eq] of a solution.
+            pan axis, or where the roll search came within `pan_near_miss` [rad-eq] of a
+            solution. Measured (soft limits, 100k mixed targets, seeds 2014, 7, 99): every pose
+            the PR2's pan search rescued was within 0.27 m or a near miss, so 0.3 m (it ran on
+            38 % fewer poses than with 0.55, for the same answers; the pan grid was 23 % of all
+            evaluated rows for ~20 poses); Fetch's rescues reach 0.48 m, so 0.55 there.
     """
 
     grid: tuple[int, ...]
@@ -133,7 +137,8 @@ def search_plan(arm: Arm) -> SearchPlan:
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
                           lipschitz=3.0, chunk=4096)
-    return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0)
+    return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0,
+                      pan_radius=0.3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,8 +280,8 @@ class _Chunk:
             w[:, 2] -= centres[:, 0]
         threshold = 0.0 if refine_half is None else \
             plan.lipschitz * float(np.max(refine_half * sr.scale))
-        q, v = sr.solve(self.g, w, self.Rp[cell_pose], centres[:, -1],
-                        prune=max(threshold, SOLVED))
+        q, v = sr.solve(self.g, w, self.Rp, centres[:, -1], prune=max(threshold, SOLVED),
+                        rows=cell_pose)
         b = np.argmin(v, axis=1)
         rows = np.arange(len(b))
         vmin = v[rows, b]
