@@ -60,6 +60,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         cpus.append(time.process_time() - c)
     best = int(np.argmin(walls))
     engine_s, engine_cpu_s = walls[best], cpus[best]
+    reasons = _reasons_cost(arm, poses, ok, repeat, engine_s, engine_cpu_s)
     perr, rerr = pin_pose_errors(arm, q[ok], poses[ok])
     certified = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
     certified &= within_limits(arm, q[ok], tol=0.0)
@@ -82,7 +83,6 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "benchmark": "reachability",
         "robot": robot,
         "arm": arm.name,
-        "limits": arm.limits,
         "n": n,
         "cpus": os.cpu_count(),
         "engine_s": round(engine_s, 4),
@@ -106,6 +106,8 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "false_positives": false_positives,
         "naive_reachable_share": round(float(naive_ok.mean()), 4),
         "plan": repr(search_plan(arm)),
+        "limits": arm.limits,
+        **reasons,
         "targets": TARGETS[robot],
     }
     if peers_n > 0:
@@ -114,6 +116,27 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
                                      n / engine_cpu_s, rng=np.random.default_rng(seed + 5),
                                      budget_s=peer_budget_s)
     return figures
+
+
+def _reasons_cost(arm, poses: np.ndarray, ok: np.ndarray, repeat: int, engine_s: float,
+                  engine_cpu_s: float) -> dict:
+    """The same targets with `reasons=True` (why each unreachable one is): the fastest of
+    `repeat` runs, its ratio to the plain answer's, and the reason kinds found."""
+    walls, cpus = [], []
+    for _ in range(max(1, repeat)):
+        t, c = time.perf_counter(), time.process_time()
+        ok_r, _, why = reachable(arm, poses, reasons=True)
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    kinds = why.kind_names()
+    return {
+        "reasons_s": round(min(walls), 4),
+        "reasons_cpu_s": round(cpus[int(np.argmin(walls))], 4),
+        "reasons_ratio": round(min(walls) / engine_s, 3),
+        "reasons_ratio_cpu": round(cpus[int(np.argmin(walls))] / engine_cpu_s, 3),
+        "reasons_same_answer": bool((ok_r == ok).all()),
+        "reasons_kinds": {k: kinds.count(k) for k in ("reach", "limits", "unexplained")},
+    }
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -127,7 +150,7 @@ def _run(args: argparse.Namespace) -> int:
             limits=args.limits)
     target = r["targets"]
     lines = [
-        f"reachability benchmark: {r['robot']} {r['arm']} arm, {r['limits']} limits, "
+        f"reachability benchmark: {r['robot']} {r['arm']} arm ({r['limits']} limits), "
         f"N = {r['n']:,} mixed targets "
         f"({r['engine_reachable_share']:.1%} reachable)",
         f"  engine        {r['engine_queries_per_s']:>12,.0f} queries/s  "
@@ -145,6 +168,8 @@ def _run(args: argparse.Namespace) -> int:
         f"{target['agreement']:.1%}",
         f"  false positives {r['false_positives']:>10d}  (all {int(r['engine_reachable_share'] * r['n'])}"
         f" engine solutions checked by Pinocchio FK and limits)   target 0",
+        f"  with reasons  {r['reasons_ratio']:>12.3f} x the plain answer's time (by CPU "
+        f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= 1.2",
     ]
     if "peers" in r:
         lines.append(peers_table(r["peers"]))
