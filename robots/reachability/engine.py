@@ -430,8 +430,9 @@ def _polish(arm: Arm, q: FloatArray, R_t: FloatArray, p_t: FloatArray
         # joints at a limit that the step pushes outward are held (active set), so the
         # others do the work instead of fighting the clamp
         held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
-        if held.any():
-            step = _dls_step(J * ~held[:, None, :], e)
+        h = np.flatnonzero(held.any(axis=1))
+        if h.size:  # re-solved only where a joint is held (each row's solve is its own)
+            step[h] = _dls_step(J[h] * ~held[h, None, :], e[h])
         q = np.clip(q + step, lo, hi)
     cont = np.asarray(arm.continuous)
     q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
@@ -557,8 +558,21 @@ def reachable(arm: Arm, poses: ArrayLike, seeds: ArrayLike | None = None, *,
     q_u = np.concatenate([p[1] for p in parts])
     todo = np.concatenate([p[2] for p in parts])
     if todo.size:
+        q0 = np.concatenate([p[3] for p in parts])
         R_t = geometry.quat_to_matrix(uniq[todo, 3:])
-        good, q_pol = _polish(arm, np.concatenate([p[3] for p in parts]), R_t, uniq[todo, :3])
+        p_t = uniq[todo, :3]
+        split = np.array_split(np.arange(len(todo)), nw if len(todo) >= 64 * nw else 1)
+
+        def polish(rows: NDArray[np.intp]) -> tuple[BoolArray, FloatArray]:
+            return _polish(arm, q0[rows], R_t[rows], p_t[rows])
+
+        if len(split) > 1:
+            with ThreadPoolExecutor(max_workers=nw) as ex:
+                pol = list(ex.map(polish, split))
+        else:
+            pol = [polish(split[0])]
+        good = np.concatenate([g_ for g_, _ in pol])
+        q_pol = np.concatenate([q_ for _, q_ in pol])
         ok_u[todo[good]] = True
         q_u[todo[good]] = q_pol[good]
     if not reasons:
