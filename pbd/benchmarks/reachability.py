@@ -17,11 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import numpy as np
 
+from pbd.benchmarks.peers import run_peers
+from pbd.benchmarks.peers import table as peers_table
 from robots import ROBOT_NAMES, load_robot, reachable
+from robots.descriptions import DEFAULT_LIMITS, LIMIT_SETS
 from robots.kinematics import within_limits
 from robots.reachability import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, search_plan
 from robots.reachability.reference import naive_reachable, pin_pose_errors, reference_reachable
@@ -36,9 +40,13 @@ TARGETS = {  # the issue's targets on this machine's 2 cores at N = 100,000
 
 
 def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed: int,
-        repeat: int = 3) -> dict:
-    """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs)."""
-    arm = load_robot(robot).arm(arm_name)
+        repeat: int = 3, peers_n: int = 0, peer_budget_s: float = 60.0,
+        limits: str = DEFAULT_LIMITS) -> dict:
+    """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs).
+
+    With peers_n > 0, the IK libraries of `pbd.benchmarks.peers` run on a random subsample of
+    peers_n of the same targets, beside the engine's answers from its timed run."""
+    arm = load_robot(robot, limits=limits).arm(arm_name)
     rng = np.random.default_rng(seed)
     poses, from_fk, _ = mixed_targets(arm, n, rng)
     t = time.perf_counter()
@@ -71,7 +79,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
     engine_qps = n / engine_s
     naive_qps = len(naive_idx) / naive_s
     agree = ok[ref_idx] == ref_ok
-    return {
+    figures = {
         "benchmark": "reachability",
         "robot": robot,
         "arm": arm.name,
@@ -102,6 +110,12 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         **reasons,
         "targets": TARGETS[robot],
     }
+    if peers_n > 0:
+        peer_idx = np.random.default_rng(seed + 4).choice(n, size=min(peers_n, n), replace=False)
+        figures["peers"] = run_peers(arm, poses[peer_idx], ok[peer_idx], q[peer_idx], engine_qps,
+                                     n / engine_cpu_s, rng=np.random.default_rng(seed + 5),
+                                     budget_s=peer_budget_s)
+    return figures
 
 
 def _reasons_cost(arm, poses: np.ndarray, ok: np.ndarray, repeat: int, engine_s: float,
@@ -126,7 +140,14 @@ def _reasons_cost(arm, poses: np.ndarray, ok: np.ndarray, repeat: int, engine_s:
 
 
 def _run(args: argparse.Namespace) -> int:
-    r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat)
+    if args.peers_n < 1 or args.peer_budget_s <= 0:
+        bad = ("--peers-n", args.peers_n) if args.peers_n < 1 else ("--peer-budget-s",
+                                                                       args.peer_budget_s)
+        print(f"pbd bench reachability: error: {bad[0]} {bad[1]}: must be > 0", file=sys.stderr)
+        return 2
+    r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat,
+            peers_n=args.peers_n if args.peers else 0, peer_budget_s=args.peer_budget_s,
+            limits=args.limits)
     target = r["targets"]
     lines = [
         f"reachability benchmark: {r['robot']} {r['arm']} arm ({r['limits']} limits), "
@@ -150,6 +171,8 @@ def _run(args: argparse.Namespace) -> int:
         f"  with reasons  {r['reasons_ratio']:>12.3f} x the plain answer's time (by CPU "
         f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= 1.2",
     ]
+    if "peers" in r:
+        lines.append(peers_table(r["peers"]))
     print("\n".join(lines))
     if args.json:
         print(json.dumps(r))
@@ -164,10 +187,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--robot", choices=ROBOT_NAMES, default="pr2")
     p.add_argument("--arm", default="right")
+    p.add_argument("--limits", choices=LIMIT_SETS, default=DEFAULT_LIMITS,
+                   help="joint-limit set (default soft: the PR2's safety-controller limits)")
     p.add_argument("--n", type=int, default=100_000, help="targets for the engine (default 100000)")
     p.add_argument("--naive-n", type=int, default=200, help="subsample for the naive loop")
     p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
     p.add_argument("--seed", type=int, default=2014)
     p.add_argument("--repeat", type=int, default=3, help="engine runs; the fastest is reported")
+    p.add_argument("--peers", action="store_true",
+                   help="also run TRAC-IK, ikpy and the CLIK loops on a shared subsample")
+    p.add_argument("--peers-n", type=int, default=2000, help="shared subsample for the peers")
+    p.add_argument("--peer-budget-s", type=float, default=60.0,
+                   help="wall-clock budget per peer [s]; a peer stops there (its row says how far)")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
     p.set_defaults(func=_run)

@@ -22,9 +22,10 @@ that small free space per pose, for all poses at once, in numpy:
 5. the pan search, the same with the shoulder pan free, for the poses left whose wrist centre is
    near the pan axis or which the roll search nearly solved (where the roll form is
    ill-conditioned);
-6. a final polish: a few batched damped-least-squares steps (limits held by an active set) from
-   the closest miss of each pose still unsolved that came within POLISH_BELOW: reachable means
-   within tolerance, and a target up to 1 mm past a straight elbow has no exact branch at all.
+6. a final polish, once over all chunks: a few batched damped-least-squares steps (limits held
+   by an active set) from the closest miss of each pose still unsolved that came within
+   POLISH_BELOW: reachable means within tolerance, and a target up to 1 mm past a straight
+   elbow has no exact branch at all.
 Every solution reported is re-checked by float64 FK against its target (<= 1 mm,
 <= 0.01 rad) and against the joint limits: no false positive by construction. Branches within
 ACCEPT of an exact solution (a joint up to 3.3 mrad past a limit, clipped to it, or a wrist
@@ -119,8 +120,11 @@ class SearchPlan:
         chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
             per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
-            pan axis (measured: all poses it rescued on 100k PR2 targets were within 0.48 m),
-            or where the roll search came within `pan_near_miss` [rad-eq] of a solution.
+            pan axis, or where the roll search came within `pan_near_miss` [rad-eq] of a
+            solution. Measured (soft limits, 100k mixed targets, seeds 2014, 7, 99): every pose
+            the PR2's pan search rescued was within 0.27 m or a near miss, so 0.3 m (it ran on
+            38 % fewer poses than with 0.55, for the same answers; the pan grid was 23 % of all
+            evaluated rows for ~20 poses); Fetch's rescues reach 0.48 m, so 0.55 there.
     """
 
     grid: tuple[int, ...]
@@ -140,7 +144,8 @@ def search_plan(arm: ArmChain) -> SearchPlan:
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
                           lipschitz=3.0, chunk=4096)
-    return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0)
+    return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0,
+                      pan_radius=0.3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -252,7 +257,6 @@ class _Chunk:
             if todo.size == 0:
                 continue
             self._grid_search(sr, todo, grid_size)
-        self.polish()
 
     def _grid_search(self, sr: _Search, todo: NDArray[np.intp], grid_size: tuple[int, ...]
                      ) -> None:
@@ -291,8 +295,8 @@ class _Chunk:
             w[:, 2] -= centres[:, 0]
         threshold = 0.0 if refine_half is None else \
             plan.lipschitz * float(np.max(refine_half * sr.scale))
-        q, v = sr.solve(self.g, w, self.Rp[cell_pose], centres[:, -1],
-                        prune=max(threshold, SOLVED))
+        q, v = sr.solve(self.g, w, self.Rp, centres[:, -1], prune=max(threshold, SOLVED),
+                        rows=cell_pose)
         b = np.argmin(v, axis=1)
         rows = np.arange(len(b))
         vmin = v[rows, b]
@@ -342,37 +346,10 @@ class _Chunk:
         self.closest_v[cell_pose[first]] = v[first]
         self.closest_q[cell_pose[first]] = q
 
-    def polish(self) -> None:
-        """Damped least squares from the closest misses of still-unsolved poses.
-
-        The closed form is exact, but reachable means within tolerance: a wrist centre just past
-        full extension (< 1 mm) is reachable with the elbow straight at its limit, and no exact
-        branch exists. A few batched DLS steps with limits clamped settle such poses; the FK
-        check decides as for every other candidate.
-        """
+    def polish_inputs(self) -> tuple[NDArray[np.intp], FloatArray]:
+        """The still-unsolved poses that came within POLISH_BELOW, and their closest misses."""
         todo = np.flatnonzero(~self.ok & np.isfinite(self.closest_v))
-        if todo.size == 0:
-            return
-        arm = self.arm
-        q = self.closest_q[todo].copy()
-        R_t, p_t = self.R[todo], self.p[todo]
-        lim = arm.limited
-        lo = np.where(lim, arm.lower, -np.inf)
-        hi = np.where(lim, arm.upper, np.inf)
-        for _ in range(POLISH_STEPS):
-            R, p, J = fk_jacobian(arm, q)
-            e = np.concatenate([p_t - p, _rotation_error(R_t, R)], axis=1)
-            step = _dls_step(J, e)
-            # joints at a limit that the step pushes outward are held (active set), so the
-            # others do the work instead of fighting the clamp
-            held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
-            if held.any():
-                step = _dls_step(J * ~held[:, None, :], e)
-            q = np.clip(q + step, lo, hi)
-        cont = np.asarray(arm.continuous)
-        q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
-        self._record(todo, np.zeros((len(todo), 1)), q[:, self.g.offset:] if self.g.offset
-                     else q, np.ones(len(todo), bool), q_full=q)
+        return todo, self.closest_q[todo]
 
     def _record(self, cell_pose: NDArray[np.intp], centres: FloatArray, q_arm: FloatArray,
                 approximate: BoolArray, q_full: FloatArray | None = None) -> None:
@@ -427,6 +404,41 @@ class _Chunk:
         for full, part in zip((kind, reach_m, excess, beyond_hard, q_near), out, strict=True):
             full[u] = part
         return kind, reach_m, excess, beyond_hard, q_near
+
+
+def _polish(arm: Arm, q: FloatArray, R_t: FloatArray, p_t: FloatArray
+            ) -> tuple[BoolArray, FloatArray]:
+    """Damped least squares from the closest misses q (K, dof) of still-unsolved poses.
+
+    The closed form is exact, but reachable means within tolerance: a wrist centre just past
+    full extension (< 1 mm) is reachable with the elbow straight at its limit, and no exact
+    branch exists. A few batched DLS steps with limits clamped settle such poses; the FK check
+    decides as for every other candidate. Run once over the misses of all chunks (per row
+    independent: one call instead of one per chunk, as its cost is numpy's per-call overhead).
+
+    Returns:
+        (ok, q): ok (K,) where the polished q passes the FK and limit check.
+    """
+    lim = arm.limited
+    lo = np.where(lim, arm.lower, -np.inf)
+    hi = np.where(lim, arm.upper, np.inf)
+    q = q.copy()
+    for _ in range(POLISH_STEPS):
+        R, p, J = fk_jacobian(arm, q)
+        e = np.concatenate([p_t - p, _rotation_error(R_t, R)], axis=1)
+        step = _dls_step(J, e)
+        # joints at a limit that the step pushes outward are held (active set), so the
+        # others do the work instead of fighting the clamp
+        held = ((q <= lo) & (step < 0.0)) | ((q >= hi) & (step > 0.0))
+        h = np.flatnonzero(held.any(axis=1))
+        if h.size:  # re-solved only where a joint is held (each row's solve is its own)
+            step[h] = _dls_step(J[h] * ~held[h, None, :], e[h])
+        q = np.clip(q + step, lo, hi)
+    cont = np.asarray(arm.continuous)
+    q[:, cont] = np.mod(q[:, cont] + np.pi, 2 * np.pi) - np.pi
+    perr, rerr = pose_errors(arm, q, R_t, p_t)
+    good = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
+    return good & within_limits(arm, q, tol=0.0), q
 
 
 def _dls_step(J: FloatArray, e: FloatArray) -> FloatArray:
@@ -520,15 +532,23 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
     searches = _searches(arm, g)
     uniq, first, inverse = _unique_rows(P)
     S_u = None if S is None else S[first]
-    bounds = [(i, min(i + chunk, len(uniq))) for i in range(0, len(uniq), chunk)]
+    nw = workers or min(2, os.cpu_count() or 1)
+    # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
+    # thread idle for the last); none larger than `chunk`
+    n_chunks = -(-len(uniq) // chunk)
+    if nw > 1 and n_chunks > 1:
+        n_chunks = -(-n_chunks // nw) * nw
+    size = -(-len(uniq) // n_chunks)
+    bounds = [(i, min(i + size, len(uniq))) for i in range(0, len(uniq), size)]
 
     def solve_chunk(b: tuple[int, int]) -> tuple:
         c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]],
                    track=reasons)
         c.run()
-        return (c.ok, c.q, *c.explain()) if reasons else (c.ok, c.q)
+        todo, q0 = c.polish_inputs()
+        # the chunk itself only when reasons are asked for (they are explained after the polish)
+        return c.ok, c.q, todo + b[0], q0, (c if reasons else None)
 
-    nw = workers or min(2, os.cpu_count() or 1)
     if nw > 1 and len(bounds) > 1:
         with ThreadPoolExecutor(max_workers=nw) as ex:
             parts = list(ex.map(solve_chunk, bounds))
@@ -536,9 +556,36 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         parts = [solve_chunk(b) for b in bounds]
     ok_u = np.concatenate([p[0] for p in parts])
     q_u = np.concatenate([p[1] for p in parts])
+    todo = np.concatenate([p[2] for p in parts])
+    if todo.size:
+        q0 = np.concatenate([p[3] for p in parts])
+        R_t = geometry.quat_to_matrix(uniq[todo, 3:])
+        p_t = uniq[todo, :3]
+        split = np.array_split(np.arange(len(todo)), nw if len(todo) >= 64 * nw else 1)
+
+        def polish(rows: NDArray[np.intp]) -> tuple[BoolArray, FloatArray]:
+            return _polish(arm, q0[rows], R_t[rows], p_t[rows])
+
+        if len(split) > 1:
+            with ThreadPoolExecutor(max_workers=nw) as ex:
+                pol = list(ex.map(polish, split))
+        else:
+            pol = [polish(split[0])]
+        good = np.concatenate([g_ for g_, _ in pol])
+        q_pol = np.concatenate([q_ for _, q_ in pol])
+        ok_u[todo[good]] = True
+        q_u[todo[good]] = q_pol[good]
     if not reasons:
         return ok_u[inverse], q_u[inverse]
+    chunks = [p[4] for p in parts]
+    for (lo, hi), c in zip(bounds, chunks, strict=True):
+        c.ok = ok_u[lo:hi]  # the polish's solutions are not explained
+    if nw > 1 and len(chunks) > 1:
+        with ThreadPoolExecutor(max_workers=nw) as ex:
+            why = list(ex.map(lambda c: c.explain(), chunks))
+    else:
+        why = [c.explain() for c in chunks]
     kind, reach_m, excess, beyond_hard, q_near = (
-        np.concatenate([p[k] for p in parts])[inverse] for k in range(2, 7))
+        np.concatenate([w[k] for w in why])[inverse] for k in range(5))
     return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind, reach_m,
                                                 excess, beyond_hard, q_near)
