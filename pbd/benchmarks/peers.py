@@ -12,12 +12,12 @@
   closed-form sweep).
 All get the same targets (a random subsample of the benchmark's mixed targets, so the same mix
 of reachable and perturbed-out-of-reach poses) and the same joint limits: the arm's limit set
-(`Arm.limits`: the PR2's soft safety-controller limits by default, `--limits hard` for the
-URDF's `<limit>`s; `Arm.lower`, `Arm.upper`). TRAC-IK (pytracik 0.0.3 reads all-zero limits
+(`ArmChain.limits`: the PR2's soft safety-controller limits by default, `--limits hard` for the
+URDF's `<limit>`s; `ArmChain.lower`, `ArmChain.upper`). TRAC-IK (pytracik 0.0.3 reads all-zero limits
 from example-robot-data's `pr2.urdf`) and ikpy get them set explicitly, and read back and
 checked before any query. The
 PR2's TRAC-IK and ikpy chains start at `torso_lift_link`: targets are expressed there at the
-arm's locked torso height (`Arm.torso`, from `robots.calibration`), by Pinocchio's FK of the
+arm's locked torso height (`ArmChain.torso`, from `robots.calibration`), by Pinocchio's FK of the
 full model. Per-pose peers start from the middle of the joint ranges (continuous joints at 0).
 
 What counts: a solver's "reachable" is its own claim (TRAC-IK: a solution returned; ikpy: its
@@ -53,7 +53,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from pbd_model import geometry
-from robots.kinematics import Arm, within_limits
+from robots.kinematics import ArmChain, within_limits
 from robots.reachability import POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD
 from robots.reachability.reference import naive_reachable, pin_pose_errors, reference_reachable
 
@@ -99,7 +99,7 @@ class PeerRow:
     verified: BoolArray = field(default_factory=lambda: np.zeros(0, bool))
 
 
-def verify(arm: Arm, q: FloatArray, poses: FloatArray) -> BoolArray:
+def verify(arm: ArmChain, q: FloatArray, poses: FloatArray) -> BoolArray:
     """(N,) True where q (N, dof) is finite, within the arm's limits (no tolerance), and its
     float64 Pinocchio FK reproduces the pose (N, 7) within the engine's tolerance."""
     out = np.zeros(len(q), bool)
@@ -111,7 +111,7 @@ def verify(arm: Arm, q: FloatArray, poses: FloatArray) -> BoolArray:
     return out
 
 
-def chain_base(arm: Arm) -> tuple[str, pin.SE3]:
+def chain_base(arm: ArmChain) -> tuple[str, pin.SE3]:
     """The link the peers' chains start at, and T_base_chainbase.
 
     PR2 (torso locked): `torso_lift_link` at the arm's torso value, placed by Pinocchio's FK of
@@ -136,11 +136,11 @@ def _targets_in(T_base_chain: pin.SE3, poses: FloatArray) -> tuple[FloatArray, F
     return Rc @ R, (poses[:, :3] - T_base_chain.translation) @ Rc.T
 
 
-def _start(arm: Arm) -> FloatArray:
+def _start(arm: ArmChain) -> FloatArray:
     return np.where(arm.limited, 0.5 * (arm.lower + arm.upper), 0.0)
 
 
-def _wrap(arm: Arm, q: FloatArray) -> FloatArray:
+def _wrap(arm: ArmChain, q: FloatArray) -> FloatArray:
     """Continuous joints into [-pi, pi), as the engine reports them."""
     q = q.copy()
     cont = np.asarray(arm.continuous)
@@ -176,7 +176,7 @@ class TracIkSolver:
         RuntimeError: the limits read back differ from the ones set.
     """
 
-    def __init__(self, arm: Arm, timeout: float | None = None, epsilon: float | None = None):
+    def __init__(self, arm: ArmChain, timeout: float | None = None, epsilon: float | None = None):
         try:
             import pytracik
             from trac_ik import TracIK
@@ -255,7 +255,7 @@ class IkpySolver:
         PeerUnavailable: ikpy is not installed, or its chain is not the arm's joints.
     """
 
-    def __init__(self, arm: Arm):
+    def __init__(self, arm: ArmChain):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -313,7 +313,7 @@ class IkpySolver:
             yield lambda i=i: one_at(i)
 
 
-def _per_pose(arm: Arm, name: str, settings: str,
+def _per_pose(arm: ArmChain, name: str, settings: str,
               queries: Iterator[Callable[[], FloatArray | None]], n: int, budget_s: float
               ) -> PeerRow:
     """Run one query after the other until all n are done or the wall budget is spent."""
@@ -334,7 +334,7 @@ def _per_pose(arm: Arm, name: str, settings: str,
                    cpu_s=cpu, wall_s=wall)
 
 
-def _pin_loop(arm: Arm, solve: Callable[[FloatArray], tuple[BoolArray, FloatArray]],
+def _pin_loop(arm: ArmChain, solve: Callable[[FloatArray], tuple[BoolArray, FloatArray]],
               poses: FloatArray) -> Iterator[Callable[[], FloatArray | None]]:
     for i in range(len(poses)):
         def one(i: int = i) -> FloatArray | None:
@@ -347,7 +347,7 @@ def _unavailable(name: str, err: Exception) -> PeerRow:
     return PeerRow(name, "-", status=f"not run: {err}")
 
 
-def _sweep_tracik(arm: Arm, poses: FloatArray, union: BoolArray, budget_s: float
+def _sweep_tracik(arm: ArmChain, poses: FloatArray, union: BoolArray, budget_s: float
                   ) -> tuple[float, list[dict]]:
     """The smallest swept timeout of the best agreement on `poses` (union: verified so far,
     updated in place with TRAC-IK's verified answers)."""
@@ -366,7 +366,7 @@ def _sweep_tracik(arm: Arm, poses: FloatArray, union: BoolArray, budget_s: float
     return min(s["timeout_s"] for s in scored if s["agreement"] == best), scored
 
 
-def run_peers(arm: Arm, poses: FloatArray, engine_ok: BoolArray, engine_q: FloatArray,
+def run_peers(arm: ArmChain, poses: FloatArray, engine_ok: BoolArray, engine_q: FloatArray,
               engine_queries_per_s: float, engine_cpu_queries_per_s: float, *,
               rng: np.random.Generator, budget_s: float = 60.0, probe: int = 200,
               reference: bool = True) -> dict:

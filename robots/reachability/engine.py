@@ -406,7 +406,7 @@ class _Chunk:
         return kind, reach_m, excess, beyond_hard, q_near
 
 
-def _polish(arm: Arm, q: FloatArray, R_t: FloatArray, p_t: FloatArray
+def _polish(arm: ArmChain, q: FloatArray, R_t: FloatArray, p_t: FloatArray
             ) -> tuple[BoolArray, FloatArray]:
     """Damped least squares from the closest misses q (K, dof) of still-unsolved poses.
 
