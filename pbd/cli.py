@@ -98,8 +98,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{name}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `pbd sql ... | head`: the reader left; not an error of ours
-        with contextlib.suppress(OSError):
-            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - so the exit flush stays quiet
+        # point stdout's descriptor at devnull so the interpreter's final flush does not raise
+        # again (no new Python file object: nothing left unclosed)
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
         return 0
     except (OSError, MemoryError) as err:
         print(f"{name}: error: {_one_line(err)}", file=sys.stderr)

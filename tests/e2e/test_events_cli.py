@@ -31,14 +31,18 @@ def study_lines() -> list[str]:
 
 def test_append_prints_each_commit_and_log_reproduces_the_events(tmp_path, capsys):
     src = tmp_path / "study.jsonl"
-    src.write_text("\n".join(study_lines()) + "\n")
+    lines = study_lines()
+    n = len(lines)
+    src.write_text("\n".join(lines) + "\n")
     assert main(["events", "append", "--data", str(tmp_path / "a"), "--batch", "10", str(src)]) == 0
-    assert capsys.readouterr().out.splitlines() == ["committed 1 10", "committed 11 20", "committed 21 27"]
+    assert capsys.readouterr().out.splitlines() == [
+        f"committed {a} {min(a + 9, n)}" for a in range(1, n + 1, 10)
+    ]
     assert main(["events", "log", "--data", str(tmp_path / "a")]) == 0
     exported = capsys.readouterr().out
     (tmp_path / "export.jsonl").write_text(exported)
     assert main(["events", "append", "--data", str(tmp_path / "b"), str(tmp_path / "export.jsonl")]) == 0
-    assert capsys.readouterr().out == "committed 1 27\n"
+    assert capsys.readouterr().out == f"committed 1 {n}\n"
     assert main(["events", "log", "--data", str(tmp_path / "b")]) == 0
     again = capsys.readouterr().out
 
@@ -51,18 +55,28 @@ def test_append_prints_each_commit_and_log_reproduces_the_events(tmp_path, capsy
     assert strip(again) == strip(exported)
     # re-appending is a no-op
     assert main(["events", "append", "--data", str(tmp_path / "b"), str(tmp_path / "export.jsonl")]) == 0
-    assert capsys.readouterr().out == "skipped 27 duplicate events (already committed)\n"
+    assert capsys.readouterr().out == f"skipped {n} duplicate events (already committed)\n"
 
 
 def test_log_filters_by_type_stream_and_seq(tmp_path, capsys):
     src = tmp_path / "study.jsonl"
-    src.write_text("\n".join(study_lines()))
+    lines = study_lines()
+    src.write_text("\n".join(lines))
     main(["events", "append", "--data", str(tmp_path), str(src)])
     capsys.readouterr()
+    # seqs follow the file's order: the seed's first two recorded steps and the seq of the first
+    steps = [(i + 1, e["step_id"]) for i, e in enumerate(map(json.loads, lines))
+             if e["event_type"] == "StepRecorded" and e.get("demo_id") == "demo-seed"]
+    assert len(steps) >= 2
+    first_seq = steps[0][0]
     main(["events", "log", "--data", str(tmp_path), "--type", "step_recorded", "--stream", "demo-seed",
-          "--as-of", "4"])
+          "--as-of", str(first_seq)])
     rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert [(r["seq"], r["step_id"]) for r in rows] == [(4, "s1")]
+    assert [(r["seq"], r["step_id"]) for r in rows] == [steps[0]]
+    main(["events", "log", "--data", str(tmp_path), "--type", "step_recorded", "--stream", "demo-seed",
+          "--as-of", str(steps[1][0])])
+    rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [(r["seq"], r["step_id"]) for r in rows] == steps[:2]
 
 
 def test_bad_line_exits_2_naming_line_field_and_value_and_writes_nothing(tmp_path, capsys):
