@@ -37,7 +37,7 @@ def test_import_reports_and_a_second_import_adds_nothing(dataset_2014: Path, tmp
     data = tmp_path / "data"
     assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
     out, err = capsys.readouterr()
-    assert "workers: 31/31 read" in err  # progress
+    assert "Traceback" not in err  # progress is a bar on a terminal only (quiet under capture)
     assert re.search(r"seeds: 3 +workers: 31 +fixes: 465", out)
     assert "scenarios: 465 query, 1500 test" in out
     assert re.search(r"derived edits: 1350 steps moved \(median 0\.1\d\d m", out)

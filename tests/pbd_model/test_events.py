@@ -92,8 +92,8 @@ def test_a_non_unit_quaternion_is_refused_with_its_norm():
     with pytest.raises(EventValidationError, match="landmarks"):
         example_event("ScenarioSampled", landmarks=[dict(landmark_id="a", dim_x=0.1, dim_y=0.1, dim_z=0.1,
                                                          x=0, y=0, z=0, qx=0, qy=0, qz=1, qw=1)])
-    # within the tolerance: kept as given (the log records what was observed)
-    assert example_event("StepMoved", qw=1.0005, qy=0.0).qw == 1.0005
+    # within the tolerance: stored normalised (README: the store keeps unit quaternions)
+    assert example_event("StepMoved", qw=1.0005, qy=0.0).qw == 1.0
 
 
 def test_every_problem_is_listed_at_once():

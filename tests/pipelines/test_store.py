@@ -338,7 +338,7 @@ def test_a_quaternion_within_tolerance_is_stored_normalised(store):
     import math
 
     study = example_study()
-    store.append(study[:3])
+    store.append(study)  # the seed demonstration exists (the study holds every type)
     q = (0.0, 0.7075, 0.0, 0.7075)  # norm 1.0006: within 1e-3, accepted
     ev = example_event("StepRecorded", step_id="s-q", qx=q[0], qy=q[1], qz=q[2], qw=q[3])
     store.append([envelope(ev, "q-1")])
