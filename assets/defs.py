@@ -96,18 +96,7 @@ def _reach_by_action(
 
 # ----------------------------------------------------------------------------------- projections
 
-_DEMO_VIEWS = (
-    "landmarks_observed",
-    "demonstration_started",
-    "demonstration_completed",
-    "step_recorded",
-    "step_moved",
-    "step_frame_changed",
-    "step_duplicated",
-    "step_deleted",
-    "steps_reordered",
-    "task_assigned",
-)
+_DEMO_VIEWS = projections.DEMONSTRATION_VIEWS
 
 
 @dg.asset(deps=[EVENTS], group_name=GROUP, kinds={"polars"})

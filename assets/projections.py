@@ -32,6 +32,7 @@ from pbd_model.projection import DemonstrationFold, fold_demonstration_rows
 
 __all__ = [
     "DEMONSTRATION_COLUMNS",
+    "DEMONSTRATION_VIEWS",
     "FOLD_VIEWS",
     "build_demonstrations",
     "build_resolved_poses",
@@ -40,6 +41,7 @@ __all__ = [
     "iter_demonstration_objects",
     "resolved_batches",
 ]
+
 
 POSE = list(POSE_COLUMNS)
 DEMONSTRATION_COLUMNS = {
@@ -75,6 +77,9 @@ FOLD_VIEWS = (
     "steps_reordered",
     "demonstration_completed",
 )
+# What `build_demonstrations` reads: the fold's views and the tasks (a fix's task and worker), in
+# one place for the `demonstrations` asset and `pbd replay`'s on-demand recording.
+DEMONSTRATION_VIEWS = (*FOLD_VIEWS, "task_assigned")
 
 
 _EDIT_VIEWS = ("step_moved", "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered")

@@ -38,6 +38,7 @@ import numpy as np
 import polars as pl
 
 from assets.progress import notify
+from assets.projections import DEMONSTRATION_VIEWS
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, Scenario
@@ -535,16 +536,7 @@ def scene_for(
 
 # The event views one recording needs: the fold's inputs and the recordings' own.
 _REPLAY_VIEWS: Final = (
-    "demonstration_started",
-    "demonstration_completed",
-    "step_recorded",
-    "step_moved",
-    "step_frame_changed",
-    "step_duplicated",
-    "step_deleted",
-    "steps_reordered",
-    "landmarks_observed",
-    "task_assigned",
+    *DEMONSTRATION_VIEWS,
     "task_opened",
     "fix_submitted",
     "execution_finished",
