@@ -609,12 +609,17 @@ def execution_agreement(tests: pl.DataFrame) -> pl.DataFrame:
 def build_confidence_vs_difficulty(
     fixes: pl.DataFrame, tasks: pl.DataFrame, reach: pl.DataFrame, scenarios: pl.DataFrame
 ) -> pl.DataFrame:
-    """Fig. 9: fixes per (action, difficulty of the query scenario, confidence bin of 10 %).
+    """Fig. 9: fixes per (action, protocol, difficulty of the query scenario, confidence bin of 10 %).
 
-    Difficulty is the seed's unreachable steps in the fix's query scenario from our engine,
-    falling back to the recorded difficulty; ordinal confidences are mapped by s_o to percent."""
+    Two protocols, as Figs. 4 and 5: `study_2014` groups a fix by its query file's stratum
+    (`experimentN/objects/ActionK` copies a generated file of target `stratum_2014(K)`: the
+    2014 analysis' "start number of unreachable poses"); `ours` by the seed's unreachable steps
+    in the query scenario from our engine, falling back to the recorded difficulty. Fixes whose
+    scenario is not a 2014 file have no `study_2014` row. Ordinal confidences are mapped by s_o
+    to percent."""
     schema = {
         "action_id": pl.String,
+        "protocol": pl.String,
         "difficulty": pl.Int64,
         "bin_low": pl.Float64,
         "bin_high": pl.Float64,
@@ -630,10 +635,16 @@ def build_confidence_vs_difficulty(
         .join(scen, on="scenario_id", how="left")
         .join(seed_diff, on="scenario_id", how="left")
         .with_columns(difficulty=pl.coalesce("difficulty", "difficulty_recorded"))
-        .filter(pl.col("difficulty").is_not_null())
     )
+    strata = f.with_columns(
+        difficulty=pl.col("scenario_id").map_elements(scenario_stratum_2014, return_dtype=pl.Int64),
+        protocol=pl.lit(PROTOCOL_2014),
+    )
+    both = pl.concat([strata, f.with_columns(protocol=pl.lit(PROTOCOL_OURS))], how="diagonal_relaxed")
     rows = []
-    for (action, scale), part in f.group_by(["action_id", "confidence_scale"]):
+    for (action, protocol, scale), part in both.filter(pl.col("difficulty").is_not_null()).group_by(
+        ["action_id", "protocol", "confidence_scale"]
+    ):
         pct = scoring.s_o(part["confidence"].to_numpy(), scale) * 100.0
         ok = np.isfinite(pct)
         levels, counts = confidence_histogram(part["difficulty"].to_numpy()[ok], pct[ok])
@@ -642,6 +653,7 @@ def build_confidence_vs_difficulty(
                 rows.append(
                     {
                         "action_id": action,
+                        "protocol": protocol,
                         "difficulty": int(lvl),
                         "bin_low": 10.0 * b,
                         "bin_high": 10.0 * (b + 1),
@@ -650,9 +662,9 @@ def build_confidence_vs_difficulty(
                 )
     out = pl.DataFrame(rows, schema=schema)
     return (
-        out.group_by("action_id", "difficulty", "bin_low", "bin_high")
+        out.group_by("action_id", "protocol", "difficulty", "bin_low", "bin_high")
         .agg(pl.col("fixes").sum())
-        .sort("action_id", "difficulty", "bin_low")
+        .sort("action_id", "protocol", "difficulty", "bin_low")
     )
 
 

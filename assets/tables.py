@@ -304,11 +304,12 @@ TABLES: Final[tuple[TableDoc, ...]] = (
     ),
     TableDoc(
         "confidence_vs_difficulty",
-        "one row per (action, difficulty, confidence bin)",
+        "one row per (action, protocol, difficulty, confidence bin)",
         "Fig. 9: crowd fixes per worker-confidence bin and the query scenario's difficulty.",
         (
             _ACTION,
-            _c("difficulty", "Int64", "", "the query scenario's difficulty (ours; the recorded one when ours is missing)"),
+            _c("protocol", "String", "", "study_2014 (grouped by the query file's stratum, as the 2014 figure; the default for the 2014 study) | ours (our engine's difficulty)"),
+            _c("difficulty", "Int64", "", "study_2014: the query file's stratum; ours: the query scenario's difficulty (the recorded one when ours is missing)"),
             _c("bin_low", "Float64", "%", "confidence bin, lower edge"),
             _c("bin_high", "Float64", "%", "confidence bin, upper edge"),
             _c("fixes", "Int64", "", "fixes submitted with a confidence in the bin"),

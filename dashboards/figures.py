@@ -198,8 +198,10 @@ def fig_success(tests: pl.DataFrame, simulated: bool) -> str:
     return _png(fig, simulated)
 
 
-def fig_confidence(conf: pl.DataFrame, simulated: bool) -> str:
-    """Fig. 9: fixes per (difficulty of the query scenario, confidence decile), all actions."""
+def fig_confidence(conf: pl.DataFrame, simulated: bool, protocol: str = "ours") -> str:
+    """Fig. 9: fixes per (difficulty of the query scenario, confidence decile), all actions;
+    difficulty is the query file's stratum (`study_2014`) or our engine's (`ours`)."""
+    conf = _of_protocol(conf, protocol)
     if conf.height == 0 or conf["fixes"].sum() == 0:
         return _empty("no fixes with a confidence", simulated)
     pooled = conf.group_by("difficulty", "bin_low").agg(pl.col("fixes").sum())
@@ -212,7 +214,7 @@ def fig_confidence(conf: pl.DataFrame, simulated: bool) -> str:
     ax.set_yticks(range(len(diffs)), [str(d) for d in diffs])
     ax.set_xticks(range(10), [f"{10 * i}-{10 * i + 10}" for i in range(10)], rotation=45, fontsize=7)
     ax.set_xlabel("worker's confidence s_o [%]")
-    ax.set_ylabel("unreachable seed poses")
+    ax.set_ylabel("stratum (2014 protocol)" if protocol == "study_2014" else "unreachable seed poses (ours)")
     fig.colorbar(im, ax=ax, label="fixes")
     return _png(fig, simulated)
 

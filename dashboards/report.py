@@ -328,17 +328,27 @@ def _ours_confidence(conf: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     if conf.height == 0:
         return [], "No fixes with a confidence."
     rows = []
-    for (d,), part in conf.group_by(["difficulty"], maintain_order=True):
-        tot = part["fixes"].sum()
-        high = part.filter(pl.col("bin_low") >= 90)["fixes"].sum()
-        rows.append(
-            (
-                f"difficulty {d}: fixes rated 90-100 %",
-                f"{high} of {tot} ({_pct(high / tot if tot else None)})",
-            )
-        )
-    rows.sort()
-    return rows, "Shares per difficulty of the fixes' own confidence; the paper shows the same as a heat map."
+    trend = []
+    for protocol in F.protocols_of(conf):
+        c = _protocol_rows(conf, protocol)
+        word = "stratum" if protocol == "study_2014" else "difficulty"
+        tag = "2014 protocol" if protocol == "study_2014" else "our protocol"
+        shares = []
+        for (d,), part in c.sort("difficulty").group_by(["difficulty"], maintain_order=True):
+            tot = part["fixes"].sum()
+            high = part.filter(pl.col("bin_low") >= 90)["fixes"].sum()
+            rows.append((f"{tag}: {word} {d}: fixes rated 90-100 %",
+                         f"{high} of {tot} ({_pct(high / tot if tot else None)})"))
+            if tot:
+                shares.append((d, high / tot))
+        if len(shares) >= 2:
+            lo, hi = shares[0], shares[-1]
+            way = "falls" if hi[1] < lo[1] else "does not fall"
+            trend.append(f"in the {tag} the share rated 90-100 % {way} from {_pct(lo[1])} at {word} "
+                         f"{lo[0]} to {_pct(hi[1])} at {word} {hi[0]}")
+    text = ("Shares per group of the fixes' own confidence (the paper shows a heat map); "
+            + ("; ".join(trend) + "." if trend else "too few groups for a trend."))
+    return rows, text
 
 
 def _ours_questionnaire(q: pl.DataFrame, reason: str | None) -> tuple[list[tuple[str, str]], str]:
@@ -419,7 +429,8 @@ STUDY_IMAGES_2014: Mapping[str, tuple[str, str]] = {
         "experimentCrowd/snapshots/unreachable_vs_confidence.png, n-unreachable-vs-conf_lines.png",
         "a heat map of confidence (y, 10-point bins) against the start number of unreachable "
         "poses (x, 1-5, all tasks pooled), and per task the mean and std of confidence; ours "
-        "transposes the heat map (difficulty on y) and groups by our engine's difficulty.",
+        "transposes the heat map (difficulty on y) and is drawn twice: grouped by the query "
+        "file's stratum (the 2014 protocol) and by our engine's difficulty.",
     ),
 }
 
@@ -473,6 +484,7 @@ def render_report(
 
     curve = get("generalization_curve")
     cov = get("coverage")
+    conf = col("confidence_vs_difficulty")
     curve_pngs = [F.fig_curve(curve, simulated, p) for p in F.protocols_of(curve)] or [
         F._empty("no generalization curve", simulated)
     ]
@@ -517,7 +529,8 @@ def render_report(
         (
             "fig9",
             "Fig. 9: difficulty vs the worker's confidence",
-            F.fig_confidence(col("confidence_vs_difficulty"), simulated),
+            [F.fig_confidence(conf, simulated, p) for p in F.protocols_of(conf)]
+            or [F._empty("no fixes with a confidence", simulated)],
             _ours_confidence(col("confidence_vs_difficulty")),
         ),
         (

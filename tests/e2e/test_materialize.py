@@ -82,7 +82,14 @@ def test_figure_tables_lie_in_their_ranges(materialized):
         )
         assert (per["lo"] == 1).all() and (per["hi"] == per["n"]).all() and (per["u"] == per["n"]).all()
     conf = materialized("confidence_vs_difficulty")
-    assert conf["fixes"].sum() == 465
+    per_protocol = dict(conf.group_by("protocol").agg(pl.col("fixes").sum()).iter_rows())
+    assert per_protocol == {"study_2014": 465, "ours": 465}  # every query scenario is a 2014 file
+    # The paper's Fig. 9 reading: the share rated 90-100 % is highest at one unreachable pose.
+    s = conf.filter(pl.col("protocol") == "study_2014").group_by("difficulty").agg(
+        high=pl.col("fixes").filter(pl.col("bin_low") >= 90).sum() / pl.col("fixes").sum()
+    ).sort("difficulty")
+    assert s["difficulty"].to_list() == [1, 2, 3, 4, 5]
+    assert s["high"][0] == s["high"].max()
 
 
 def test_people_tables(materialized):
