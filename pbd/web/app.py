@@ -14,7 +14,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, Response
 
 from pbd.web.errors import ApiError
-from pbd.web.routes import admin, assets, worker
+from pbd.web.routes import admin, assets, editor, worker
 from pbd.web.security import MAX_BODY_BYTES, RateLimiter, SecurityMiddleware
 from pbd.web.state import WebState
 
@@ -74,7 +74,7 @@ def create_app(
         web.close()
 
     app = Starlette(
-        routes=[*worker.routes, *admin.routes, *assets.routes],
+        routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],
         middleware=[Middleware(SecurityMiddleware, max_body=max_body, limiter=RateLimiter(rate, burst))],
         exception_handlers={ApiError: _api_error, HTTPException: _http_error, Exception: _server_error},
         lifespan=lifespan,

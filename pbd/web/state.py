@@ -20,6 +20,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 
+from pbd.web.editor import EditorWrites
 from pbd.web.entry import Entry
 from pbd.web.errors import ApiError
 from pbd.web.learner import ActionLearner
@@ -73,7 +74,7 @@ __all__ = [
 ]
 
 
-class WebState(Publishing, Entry, WorkerWrites):
+class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
     """Read models and writes of `pbd serve` (module docstring).
 
     Args:
@@ -135,6 +136,7 @@ class WebState(Publishing, Entry, WorkerWrites):
             self._query_scenarios: dict[str, ScenarioSampled] = {}
             self._by_stream: dict[str, list[RecordedEvent]] = {}
             keep = self._seed_streams(events)
+            self._editor_reset()
             for rec in events:
                 if rec.stream_id in keep:
                     self._by_stream.setdefault(rec.stream_id, []).append(rec)
@@ -183,6 +185,7 @@ class WebState(Publishing, Entry, WorkerWrites):
         e = rec.event
         self.versions[rec.stream_id] = rec.stream_version
         self.head = max(self.head, rec.seq)
+        self._editor_apply(rec)
         if rec.event_id.startswith("web:c:"):
             self.seen.add(rec.event_id.split(":")[2])
         if isinstance(e, StudyPublished):

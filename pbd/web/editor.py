@@ -1,0 +1,927 @@
+"""The PbD+A editor's server side (issue 15; contract `/work/wt/EDITOR_API.md`, API.md "Editor").
+
+A local user opens any demonstration of the log (a seed, a crowd fix, an earlier adaptation) as a
+new demonstration (`DemonstrationStarted`, provider `adaptation`, `parent_demo_id` the source) in
+its recorded scene or another one, whose landmarks are matched to the source's
+(`robots.executor.register`: the one-to-one matching of `pbd_model.landmarks` with its threshold,
+identical boxes told apart by displacement), and adapts it with the paper's operations. Each
+operation is one gesture: the domain edit of `pbd_model.adaptation` computes the result, the edit
+events of that gesture (one `gesture_id`) are appended with the version the page last saw, and
+the demonstration is folded again by the one fold (`pbd_model.projection.DemonstrationFold`) and
+resolved and checked for reachability (`pbd.web.reach.StepChecker`) in its scene.
+
+`EditorWrites` is mixed into `pbd.web.state.WebState` (its lock, `_append`, `seen`, `versions`);
+`_editor_apply` is called by `WebState._apply` for every event of the log (at load and after each
+append), so a restarted server rebuilds the same editor state, undo / redo stacks included.
+
+Decisions:
+- Undo / redo are events: `EditReverted` (kind undo | redo) plus the edit events that put the
+  demonstration back as it was before the gesture (or again after it), all with the undo's own
+  gesture id. They are computed as the difference of two states (`diff_events`): deleted steps
+  come back as `StepRecorded` (same id, frame, pose, gripper, joints), copies are deleted, arms
+  reordered, frames and poses set. An undo is one MOD gesture (`assets.people` counts a
+  `StepRecorded` of an undo batch as part of it, not as a DEMO).
+- A step id that is not (or no longer) in the demonstration is refused (409, the id named) before
+  the version is compared, so a tab whose step another tab deleted learns which one.
+- Timing: `DemonstrationStarted` is written when the demonstration is opened (the user's first
+  click), so `adaptation_effort`'s seconds run from the open to the last event; the view also
+  reports the first and last gesture.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, Final
+
+import numpy as np
+
+from pbd.web.errors import ApiError
+from pbd.web.model import ID_RE, pose_body
+from pbd_model import geometry
+from pbd_model.action import Arm, Demonstration, FrameKind, FrameRef, Gripper, Scenario, record_step
+from pbd_model.adaptation import (
+    ChangeFrame,
+    Delete,
+    Duplicate,
+    Group,
+    InvalidEdit,
+    MoveGroup,
+    Reorder,
+    fresh_step_ids,
+)
+from pbd_model.errors import ValidationError
+from pbd_model.events import (
+    ActorKind,
+    DemonstrationCompleted,
+    DemonstrationStarted,
+    EditReverted,
+    ExecutionFinished,
+    LandmarkPose,
+    LandmarksObserved,
+    RecordedEvent,
+    ScenarioSampled,
+    StepDeleted,
+    StepFrameChanged,
+    StepMoved,
+    StepRecorded,
+    StepsReordered,
+)
+from pbd_model.events.words import POSE_COLUMNS
+from pbd_model.landmarks import Landmark, UnmatchedLandmark, match_landmarks
+from pbd_model.projection import DemonstrationFold, event_row, landmark_of
+
+__all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events"]
+
+EDITOR_ID_RE: Final = re.compile(r"^[A-Za-z0-9_.\-/]{1,120}$")
+OPS: Final = (
+    "duplicate", "delete", "reorder", "change_frame", "group", "move", "record", "undo", "redo", "finish",
+)
+_OPEN_SUFFIX: Final = ":e-open"  # the event id suffix of an editor's DemonstrationStarted
+_PBDA_SCENE: Final = re.compile(r"(?:^|/)pbda/s([1-4])/(source|target)$")
+_ROUND: Final = 6
+_DELTA_KEYS: Final = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
+
+
+def _r(a) -> list[float]:
+    return [round(float(v), _ROUND) for v in a]
+
+
+def _pose(a) -> dict[str, float]:
+    return dict(zip(POSE_COLUMNS, (float(v) for v in a), strict=True))
+
+
+def _frame_fields(frame: FrameRef) -> dict[str, object]:
+    return {
+        "frame": frame.kind.value,
+        "frame_landmark_id": frame.target if frame.kind is FrameKind.LANDMARK else None,
+        "frame_step_id": frame.target if frame.kind is FrameKind.STEP else None,
+    }
+
+
+# ---------------------------------------------------------------------------------------- diff
+
+
+def diff_events(demo_id: str, current: Demonstration, target: Demonstration, gesture_id: str,
+                landmarks: tuple[Landmark, ...] | None) -> list:
+    """Edit events that turn `current` into `target` (the same landmarks): steps only in target
+    are recorded again (frames first), steps only in current deleted, arms reordered, then
+    frames and poses set. Verified by folding them (`DemonstrationFold`).
+
+    Raises:
+        ValidationError: the events do not reproduce `target` (a bug: nothing is appended).
+    """
+    fold = DemonstrationFold(demo_id, current.steps, landmarks)
+    out: list = []
+
+    def emit(ev) -> None:
+        fold.apply(ev.view_name, event_row(ev))
+        out.append(ev)
+
+    have = set(current.step_ids)
+    todo = [s for s in target.all_steps if s.id not in have]
+    placed = set(have)
+    while todo:  # record in an order where every step frame's target exists
+        ready = [s for s in todo if s.frame.kind is not FrameKind.STEP or s.frame.target in placed]
+        if not ready:
+            raise ValidationError(f"undo of {demo_id!r}: cannot restore steps {[s.id for s in todo]}")
+        for s in ready:
+            emit(StepRecorded(demo_id=demo_id, step_id=s.id, arm=s.arm.value, gripper=s.gripper.value,
+                              joint_angles=s.joints, **_frame_fields(s.frame), **_pose(s.pose_array())))
+            placed.add(s.id)
+        todo = [s for s in todo if s.id not in placed]
+    keep = set(target.step_ids)
+    for s in current.all_steps:
+        if s.id not in keep:
+            emit(StepDeleted(demo_id=demo_id, step_id=s.id, gesture_id=gesture_id))
+    for arm, steps in target.steps.items():
+        order = tuple(s.id for s in steps)
+        if tuple(s.id for s in fold.steps[arm]) != order:
+            emit(StepsReordered(demo_id=demo_id, arm=arm.value, step_ids=order, gesture_id=gesture_id))
+    for s in target.all_steps:
+        arm, i = fold.find(s.id)
+        now = fold.steps[arm][i]
+        if now.frame != s.frame:
+            emit(StepFrameChanged(demo_id=demo_id, step_id=s.id, gesture_id=gesture_id,
+                                  **_frame_fields(s.frame), **_pose(s.pose_array())))
+        elif not np.array_equal(now.pose_array(), s.pose_array()):
+            emit(StepMoved(demo_id=demo_id, step_id=s.id, gesture_id=gesture_id, **_pose(s.pose_array())))
+    fold.flush()
+    got = fold.build()
+    if not got.is_close(target, 1e-12, 1e-7):
+        raise ValidationError(f"undo of {demo_id!r}: the events do not reproduce the state")
+    return out
+
+
+# ---------------------------------------------------------------------------------------- state
+
+
+@dataclass
+class Undoable:
+    gesture_id: str
+    before: Demonstration | None
+    after: Demonstration | None
+
+
+@dataclass
+class EditorRt:
+    """An adaptation opened in the editor, as the server holds it (rebuilt from the log)."""
+
+    demo_id: str
+    action_id: str
+    robot: str
+    provider: str
+    parent_demo_id: str | None
+    scene_id: str | None
+    study_id: str | None
+    user: str
+    started_at: datetime
+    fold: DemonstrationFold
+    events: list[RecordedEvent] = field(default_factory=list)
+    undo: list[Undoable] = field(default_factory=list)
+    redo: list[Undoable] = field(default_factory=list)
+    current: tuple[str, str, str | None, Demonstration | None] | None = None
+    first_gesture_at: datetime | None = None
+    last_gesture_at: datetime | None = None
+    completed: bool = False
+    executions: list[dict[str, Any]] = field(default_factory=list)
+    revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
+    _demo: Demonstration | None = None
+    _dirty: bool = True
+
+    def demo(self) -> Demonstration | None:
+        """The demonstration as folded so far (None before its first step)."""
+        if self._dirty:
+            self.fold.flush()
+            self._demo = self.fold.build() if self.fold.has_steps() else None
+            self._dirty = False
+        return self._demo
+
+    def apply(self, rec: RecordedEvent) -> None:
+        e = rec.event
+        self.events.append(rec)
+        if isinstance(e, DemonstrationCompleted):
+            self.fold.apply(e.view_name, event_row(e))
+            self.completed = True
+            return
+        if isinstance(e, EditReverted):
+            self._gesture(rec, e.gesture_id, e.kind, e.reverted_gesture_id)
+            return
+        if isinstance(e, StepRecorded):
+            if self.current is not None and self.current[1] in ("undo", "redo") and \
+                    rec.event_id.rsplit(":", 1)[0] == self._batch:
+                key = self.current[0]
+                self.revert_records.add(rec.event_id)
+            else:
+                key = "rec:" + rec.event_id.rsplit(":", 1)[0]
+        else:
+            key = getattr(e, "gesture_id", None) or rec.event_id
+        self._gesture(rec, key, "edit", None)
+        self.fold.apply(e.view_name, event_row(e))
+        self._dirty = True
+
+    _batch: str = ""
+
+    def _gesture(self, rec: RecordedEvent, key: str, kind: str, reverted: str | None) -> None:
+        when = rec.occurred_at
+        self.first_gesture_at = self.first_gesture_at or when
+        self.last_gesture_at = when
+        self._batch = rec.event_id.rsplit(":", 1)[0]
+        if self.current is not None and self.current[0] == key:
+            return
+        self.close()
+        if kind == "edit" and self.undo and self.undo[-1].gesture_id == key:
+            top = self.undo.pop()  # the same gesture goes on (a drag's next update)
+            self.current = (key, kind, None, top.before)
+            return
+        self.current = (key, kind, reverted, self.demo())
+
+    def close(self) -> None:
+        """End the gesture in progress: push it on the undo stack (or move an undone one)."""
+        if self.current is None:
+            return
+        key, kind, reverted, before = self.current
+        self.current = None
+        after = self.demo()
+        if kind == "edit":
+            self.undo.append(Undoable(key, before, after))
+            self.redo.clear()
+        elif kind == "undo" and self.undo and self.undo[-1].gesture_id == reverted:
+            self.redo.append(self.undo.pop())
+        elif kind == "redo" and self.redo and self.redo[-1].gesture_id == reverted:
+            self.undo.append(self.redo.pop())
+
+
+class EditorWrites:
+    """Mixed into `pbd.web.state.WebState` (module docstring)."""
+
+    # ------------------------------------------------------------------ folding (from _apply)
+
+    def _editor_reset(self) -> None:
+        self.editor_demos: dict[str, EditorRt] = {}
+        self.editor_scenes: dict[str, tuple[Landmark, ...]] = {}
+        self.editor_goals: dict[str, str] = {}  # scene / scenario id -> goal record JSON
+        self.editor_executions: dict[str, str] = {}  # execution id -> recording path
+
+    def _editor_apply(self, rec: RecordedEvent) -> None:
+        e = rec.event
+        if isinstance(e, LandmarksObserved):
+            self.editor_scenes[e.scene_id] = tuple(landmark_of(lm) for lm in e.landmarks)
+        elif isinstance(e, ScenarioSampled):
+            if '"goal"' in e.sampler_settings_json:
+                goal = json.loads(e.sampler_settings_json).get("goal")
+                if goal:
+                    self.editor_goals[e.scenario_id] = json.dumps(goal)
+        elif isinstance(e, DemonstrationStarted):
+            if rec.event_id.endswith(_OPEN_SUFFIX):
+                self._editor_start(rec, e)
+        else:
+            rt = self.editor_demos.get(rec.stream_id)
+            if rt is not None and getattr(e, "demo_id", None) == rt.demo_id:
+                rt.apply(rec)
+
+    def _source_demo(self, demo_id: str) -> Demonstration | None:
+        rt = self.editor_demos.get(demo_id)
+        if rt is not None:
+            return rt.demo()
+        st = self.proj.demonstrations.get(demo_id)
+        if st is not None and st.demonstration is not None:
+            return st.demonstration
+        tid = self.fix_task.get(demo_id)
+        if tid is not None and self.tasks[tid].events:
+            return self.demo_of(self.tasks[tid])
+        return None
+
+    def _scene_landmarks(self, scene_id: str | None) -> tuple[Landmark, ...] | None:
+        if scene_id is None:
+            return None
+        hit = self.editor_scenes.get(scene_id)
+        return hit if hit is not None else self.proj.scenes.get(scene_id)
+
+    def _editor_start(self, rec: RecordedEvent, e: DemonstrationStarted) -> None:
+        parent = self._source_demo(e.parent_demo_id) if e.parent_demo_id else None
+        scene = self._scene_landmarks(e.scene_id) or ()
+        inherited = parent.landmarks if parent is not None else ()
+        known = {lm.id for lm in inherited}
+        lms = tuple(inherited) + tuple(lm for lm in scene if lm.id not in known)
+        fold = DemonstrationFold(e.demo_id, parent.steps if parent is not None else None, lms)
+        self.editor_demos[e.demo_id] = EditorRt(
+            e.demo_id, e.action_id, e.robot, e.provider, e.parent_demo_id, e.scene_id, e.study_id,
+            rec.actor_id, rec.occurred_at, fold, [rec],
+        )
+
+    # ------------------------------------------------------------------ reads
+
+    def editor_rt(self, demo_id: object) -> EditorRt:
+        rt = self.editor_demos.get(demo_id) if isinstance(demo_id, str) else None
+        if rt is None:
+            raise ApiError(404, "demo_id", demo_id, "no demonstration opened in the editor with this id")
+        return rt
+
+    def editor_checker(self, robot: str):
+        from pbd.web.reach import StepChecker
+
+        checkers = self.__dict__.setdefault("_editor_checkers", {"pr2": self.checker})
+        if robot not in checkers:
+            checkers[robot] = StepChecker(robot)
+        return checkers[robot]
+
+    def editor_catalog(self) -> dict[str, Any]:
+        demos = []
+        seen: set[str] = set()
+        for st in sorted(self.proj.demonstrations.values(), key=lambda s: s.started_seq):
+            if st.demonstration is None:
+                continue
+            seen.add(st.demo_id)
+            demos.append(self._catalog_row(st.demo_id, st.action_id, st.robot, st.provider, st.parent_demo_id,
+                                           st.scene_id, st.study_id, len(st.demonstration.step_ids),
+                                           st.completed))
+        for rt in self.editor_demos.values():
+            d = rt.demo()
+            if rt.demo_id in seen or d is None:
+                continue
+            demos.append(self._catalog_row(rt.demo_id, rt.action_id, rt.robot, rt.provider, rt.parent_demo_id,
+                                           rt.scene_id, rt.study_id, len(d.step_ids), rt.completed))
+        scenes = {**self.proj.scenes, **self.editor_scenes}
+        robots_of = {st.scene_id: st.robot for st in self.proj.demonstrations.values() if st.scene_id}
+        return {
+            "demonstrations": demos,
+            "scenes": [
+                {
+                    "scene_id": sid,
+                    "robot": robots_of.get(sid) or ("fetch" if _PBDA_SCENE.search(sid) else "pr2"),
+                    "has_goal": self._exec_scene(sid) is not None,
+                    "landmarks": [_landmark_json(lm) for lm in lms],
+                }
+                for sid, lms in scenes.items()
+            ],
+        }
+
+    @staticmethod
+    def _catalog_row(demo_id, action_id, robot, provider, parent, scene_id, study_id, n, completed):
+        return {"demo_id": demo_id, "action_id": action_id, "robot": robot, "provider": provider,
+                "parent_demo_id": parent, "scene_id": scene_id, "study_id": study_id, "steps": n,
+                "completed": bool(completed)}
+
+    def _current_scene(self, rt: EditorRt, demo: Demonstration | None):
+        """(scenario for resolving, current landmarks under the demo's ids, matching rows,
+        the scene's objects as (landmark id, object)). Raises UnmatchedLandmark."""
+        observed = self._scene_landmarks(rt.scene_id)
+        lms = rt.fold.landmarks or ()
+        if observed is None:  # no scene: the demonstration's own landmarks where they were recorded
+            poses = {lm.id: lm.pose_array() for lm in lms}
+            return Scenario(f"{rt.demo_id}/recorded", poses), tuple(lms), [], [(lm.id, lm) for lm in lms]
+        from robots.executor import register
+
+        assignment = register(demo, observed) if demo is not None else {}
+        by_obs = {v: k for k, v in assignment.items()}
+        demo_ids = {lm.id for lm in lms}
+        current: list[Landmark] = []
+        objects = []
+        for o in observed:
+            ref = by_obs.get(o.id)
+            if ref is None and o.id in demo_ids and o.id not in assignment:
+                ref = o.id
+            if ref is None:
+                continue
+            current.append(Landmark(ref, o.dims, o.pose_array()))
+            objects.append((ref, o))
+        poses = {lm.id: lm.pose_array() for lm in lms}
+        poses.update({lm.id: lm.pose_array() for lm in current})
+        matching = []
+        if demo is not None:
+            refs = demo.referenced_landmarks()
+            if refs:
+                m = match_landmarks(refs, observed, threshold_l1_m=demo.match_threshold_l1_m,
+                                    order=demo.dimension_order)
+                for r in refs:
+                    matching.append({"landmark_id": r.id, "matched_to": assignment.get(r.id),
+                                     "l1_m": round(float(m.distances.get(r.id, 0.0)), 6),
+                                     "closest": assignment.get(r.id)})
+        return Scenario(f"{rt.scene_id}/registered", poses), tuple(current), matching, objects
+
+    def editor_view(self, rt: EditorRt, op: dict[str, Any] | None = None) -> dict[str, Any]:
+        """EDITOR of the contract: the list view's rows, reachability, undo state, effort."""
+        with self.lock:
+            rt.close()
+            demo = rt.demo()
+            scenario, current, matching, objects = self._current_scene(rt, demo)
+            version = self.versions.get(rt.demo_id, 0)
+            rows: list[dict[str, Any]] = []
+            unreachable = 0
+            if demo is not None:
+                resolved = demo.resolve(scenario)
+                steps = demo.all_steps
+                answers = self.editor_checker(rt.robot).check(
+                    [s.arm.value for s in steps], resolved, [s.joints for s in steps])
+                arm_index: dict[str, int] = {}
+                for i, (s, a) in enumerate(zip(steps, answers, strict=True)):
+                    k = arm_index.get(s.arm.value, 0)
+                    arm_index[s.arm.value] = k + 1
+                    unreachable += not a.reachable
+                    rows.append({
+                        "step_id": s.id, "row": i, "index": k, "arm": s.arm.value,
+                        "frame": _frame_json(demo, s), "gripper": s.gripper.value,
+                        "pose_base": _r(resolved[i]), "pose_in_frame": _r(s.pose_array()),
+                        "reachable": a.reachable,
+                        "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
+                        "reason": a.reason,
+                    })
+            out = {
+                "demo_id": rt.demo_id, "version": version, "action_id": rt.action_id, "robot": rt.robot,
+                "provider": rt.provider, "parent_demo_id": rt.parent_demo_id, "scene_id": rt.scene_id,
+                "user": rt.user, "completed": rt.completed,
+                "scene": {
+                    "robot": rt.robot, "urdf": f"/robot/{rt.robot}/robot.urdf",
+                    "landmarks": [
+                        {**_landmark_json(Landmark(ref, o.dims, o.pose_array())), "object_id": o.id,
+                         "label": o.id if o.id == ref else f"{o.id} (as {ref})"}
+                        for ref, o in objects
+                    ],
+                },
+                "matching": matching,
+                "steps": rows,
+                "unreachable": unreachable,
+                "can_undo": bool(rt.undo), "can_redo": bool(rt.redo),
+                "effort": self._effort(rt),
+                "timing": {
+                    "started_at": rt.started_at.isoformat(),
+                    "first_gesture_at": None if rt.first_gesture_at is None else rt.first_gesture_at.isoformat(),
+                    "last_gesture_at": None if rt.last_gesture_at is None else rt.last_gesture_at.isoformat(),
+                    "seconds_first_to_last": None if rt.first_gesture_at is None else round(
+                        (rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
+                },
+                "last_execution": rt.executions[-1] if rt.executions else None,
+                "op": op,
+            }
+            return out
+
+    @staticmethod
+    def _effort(rt: EditorRt) -> dict[str, Any]:
+        """What `assets.people.build_adaptation_effort` counts for this demonstration, by the
+        same function (`programming_effort`) over its events."""
+        from pbd_model.analysis import programming_effort
+
+        kinds, gestures, times = [], [], []
+        undo_key = {}
+        for rec in rt.events:
+            e = rec.event
+            if isinstance(e, EditReverted):
+                undo_key[rec.occurred_at] = e.gesture_id
+        for rec in rt.events:
+            e = rec.event
+            t = rec.occurred_at.timestamp()
+            if isinstance(e, StepRecorded):
+                g = undo_key.get(rec.occurred_at)
+                kinds.append("mod" if g else "demo")
+                gestures.append(g or "")
+            elif isinstance(e, EditReverted):
+                kinds.append("mod")
+                gestures.append(e.gesture_id)
+            elif isinstance(e, DemonstrationStarted | DemonstrationCompleted):
+                kinds.append("other")
+                gestures.append("")
+            else:
+                kinds.append("mod")
+                gestures.append(e.gesture_id or "")
+            times.append(t)
+        eff = programming_effort([rt.demo_id] * len(kinds), kinds, gestures, times)
+        return {"demo_gestures": int(eff.demo_gestures[0]), "mod_gestures": int(eff.mod_gestures[0]),
+                "seconds": round(float(eff.seconds[0]), 3)}
+
+    # ------------------------------------------------------------------ writes: open
+
+    def editor_open(self, body: Mapping[str, Any], user: str | None) -> EditorRt:
+        cid = self._cid(body)
+        src = body.get("source_demo_id")
+        if src is not None and not isinstance(src, str):
+            raise ApiError(400, "source_demo_id", src, "must be a demonstration id or null (start from scratch)")
+        user = body.get("user", user) if user is None else user
+        user = "local" if user is None else user
+        if not isinstance(user, str) or not ID_RE.match(user):
+            raise ApiError(400, "user", user, "must be 1-64 letters, digits, '_', '-' or '.'")
+        demo_id = body.get("demo_id") or f"edit/{uuid.UUID(hex=cid).hex[:12]}"
+        if not isinstance(demo_id, str) or not EDITOR_ID_RE.match(demo_id):
+            raise ApiError(400, "demo_id", demo_id, "must be 1-120 letters, digits, '_', '-', '.' or '/'")
+        observed = body.get("observed")
+        scene_id = body.get("scene_id")
+        if scene_id is not None and (not isinstance(scene_id, str) or not EDITOR_ID_RE.match(scene_id)):
+            raise ApiError(400, "scene_id", scene_id, "must be 1-120 letters, digits, '_', '-', '.' or '/'")
+        new_scene = _observed_body(observed) if observed is not None else None
+        if new_scene is not None and scene_id is None:
+            raise ApiError(400, "scene_id", None, "name the new scene the observed landmarks belong to")
+        with self.lock:
+            if cid in self.seen:
+                for rt in self.editor_demos.values():
+                    if rt.events and rt.events[0].event_id == f"web:c:{cid}{_OPEN_SUFFIX}":
+                        return rt
+            source = None
+            meta = None
+            if src is not None:
+                source = self._source_demo(src)
+                if source is None:
+                    raise ApiError(404, "source_demo_id", src, "no demonstration with steps has this id")
+                meta = self._demo_meta(src)
+            if demo_id in self.versions or demo_id in self.editor_demos:
+                raise ApiError(409, "demo_id", demo_id, "a stream with this id exists: choose another id")
+            if scene_id is None:
+                scene_id = meta["scene_id"] if meta else None
+            if new_scene is not None:
+                if self._scene_landmarks(scene_id) is not None:
+                    raise ApiError(409, "scene_id", scene_id, "a scene with this id was observed already")
+                observed_lms = new_scene
+            else:
+                observed_lms = self._scene_landmarks(scene_id)
+                if scene_id is not None and observed_lms is None:
+                    raise ApiError(404, "scene_id", scene_id, "no scene (LandmarksObserved) with this id")
+            action_id = body.get("action_id") or (meta["action_id"] if meta else None)
+            if not isinstance(action_id, str) or not EDITOR_ID_RE.match(action_id):
+                raise ApiError(400, "action_id", action_id, "required without a source: the action's id")
+            robot = body.get("robot") or (meta["robot"] if meta else None)
+            if robot not in ("pr2", "fetch"):
+                raise ApiError(400, "robot", robot, "must be pr2 or fetch")
+            provider = body.get("provider") or ("adaptation" if src is not None else "local_user")
+            if provider not in ("adaptation", "local_user"):
+                raise ApiError(400, "provider", provider, "must be adaptation or local_user")
+            if source is not None and observed_lms is not None:
+                from robots.executor import register
+
+                try:
+                    register(source, observed_lms)
+                except UnmatchedLandmark as err:
+                    first = next(iter(err.unmatched))
+                    raise ApiError(
+                        422, f"landmarks.{first}", first, str(err),
+                        matching=[{"landmark_id": k, "matched_to": None, "closest": c,
+                                   "l1_m": None if not np.isfinite(d) else round(d, 6)}
+                                  for k, (c, d) in err.unmatched.items()],
+                    ) from None
+            items = []
+            who = (ActorKind.LOCAL_USER, user)
+            if new_scene is not None:
+                items.append((
+                    LandmarksObserved(scene_id=scene_id, landmarks=tuple(
+                        LandmarkPose(lm.id, *map(float, lm.dims), *map(float, lm.pose_array())) for lm in new_scene)),
+                    f"web:c:{cid}:scene", *who, None))
+            items.append((
+                DemonstrationStarted(demo_id=demo_id, action_id=action_id, robot=robot, provider=provider,
+                                     parent_demo_id=src, scene_id=scene_id,
+                                     study_id=meta["study_id"] if meta else None),
+                f"web:c:{cid}{_OPEN_SUFFIX}", *who, self._worker_clock(body)))
+            self._append(items, {demo_id: 0})
+            return self.editor_demos[demo_id]
+
+    def _demo_meta(self, demo_id: str) -> dict[str, Any]:
+        rt = self.editor_demos.get(demo_id)
+        if rt is not None:
+            return {"scene_id": rt.scene_id, "action_id": rt.action_id, "robot": rt.robot, "study_id": rt.study_id}
+        st = self.proj.demonstrations.get(demo_id)
+        if st is not None:
+            return {"scene_id": st.scene_id, "action_id": st.action_id, "robot": st.robot, "study_id": st.study_id}
+        t = self.tasks[self.fix_task[demo_id]]
+        seed = self.proj.demonstrations[self.studies[t.study_id].seed_ids[t.action - 1]]
+        return {"scene_id": seed.scene_id, "action_id": seed.action_id, "robot": seed.robot,
+                "study_id": t.study_id}
+
+    # ------------------------------------------------------------------ writes: operations
+
+    def editor_op(self, body: Mapping[str, Any]) -> tuple[EditorRt, dict[str, Any]]:
+        """Apply one operation (contract "Operations"); returns the demo and the `op` answer."""
+        cid = self._cid(body)
+        rt = self.editor_rt(body.get("demo_id"))
+        op = body.get("op")
+        if op not in OPS:
+            raise ApiError(400, "op", op, f"must be one of {list(OPS)}")
+        if cid in self.seen:
+            return rt, {"op": op, "repeated": True}
+        v = body.get("expected_version")
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ApiError(400, "expected_version", v, "must be the demonstration's version (an integer >= 0)")
+        gesture = body.get("gesture_id")
+        if gesture is not None and (not isinstance(gesture, str) or not ID_RE.match(gesture)):
+            raise ApiError(400, "gesture_id", gesture, "must be 1-64 letters, digits, '_', '-' or '.'")
+        when = self._worker_clock(body)
+        with self.lock:
+            if cid in self.seen:
+                return rt, {"op": op, "repeated": True}
+            rt = self.editor_demos[rt.demo_id]
+            rt.close()
+            version = self.versions.get(rt.demo_id, 0)
+            gid = f"{rt.demo_id}/{gesture or 'g-' + cid[:16]}"
+            who = (ActorKind.LOCAL_USER, rt.user)
+            demo = rt.demo()
+            answer: dict[str, Any] = {"op": op, "gesture_id": gid, "created_step_ids": []}
+            if op in ("undo", "redo"):
+                events = self._revert_events(rt, demo, op, gid, v, version)
+            elif op == "finish":
+                self._version(rt, v, version)
+                events = [DemonstrationCompleted(demo_id=rt.demo_id)]
+                answer["gesture_id"] = None
+            elif op == "record":
+                events = [self._record_event(rt, demo, body, answer, v, version)]
+            else:
+                if demo is None:
+                    raise ApiError(409, "op", op, "the demonstration has no step yet: record one first")
+                edit = self._edit(rt, demo, op, body, gid, answer, v, version)
+                try:
+                    after = edit.apply(demo)
+                except ValidationError as err:
+                    raise _edit_error(err, op) from None
+                from pipelines.simulate.pbda import _edit_events  # the study's edit -> events mapping
+
+                events = _edit_events(rt.demo_id, demo, edit, after)
+            if not events:
+                answer["changed"] = False
+                return rt, answer
+            items = [(ev, f"web:c:{cid}:{k}", *who, when) for k, ev in enumerate(events)]
+            try:
+                self._append(items, {rt.demo_id: version})
+            except ApiError as err:
+                if err.status == 409:
+                    err.extra["current_version"] = self.versions.get(rt.demo_id, 0)
+                raise
+            answer["changed"] = True
+            return self.editor_demos[rt.demo_id], answer
+
+    def _version(self, rt: EditorRt, v: int, version: int) -> None:
+        if v != version:
+            raise ApiError(409, "expected_version", v,
+                           f"the demonstration is at version {version}: reload it", current_version=version)
+
+    def _steps(self, rt: EditorRt, demo: Demonstration, body: Mapping[str, Any], name: str,
+               min_len: int = 1) -> tuple[str, ...]:
+        raw = body.get(name)
+        ids = (raw,) if name == "step_id" else raw
+        if isinstance(ids, str) or not isinstance(ids, list | tuple) or len(ids) < min_len:
+            what = "a step id" if name == "step_id" else f"a list of at least {min_len} step id(s)"
+            raise ApiError(400, name, raw, f"must be {what}")
+        known = set(demo.step_ids)
+        for k, sid in enumerate(ids):
+            field_name = name if name == "step_id" else f"{name}[{k}]"
+            if not isinstance(sid, str):
+                raise ApiError(400, field_name, sid, "must be a step id (a string)")
+            if sid not in known:
+                raise ApiError(409, field_name, sid,
+                               f"no step {sid!r} in demonstration {rt.demo_id!r} (deleted in another tab?): "
+                               "reload it", current_version=self.versions.get(rt.demo_id, 0))
+        if len(set(ids)) != len(ids):
+            raise ApiError(400, name, list(ids), "a step id is repeated")
+        return tuple(ids)
+
+    def _edit(self, rt, demo, op, body, gid, answer, v, version):
+        if op == "reorder":
+            arm = body.get("arm")
+            if arm not in [a.value for a in demo.arms]:
+                raise ApiError(400, "arm", arm, f"must be an arm of the demonstration: {[a.value for a in demo.arms]}")
+            order = self._steps(rt, demo, body, "order")
+            self._version(rt, v, version)
+            return Reorder(Arm(arm), order, gid)
+        if op in ("change_frame",):
+            (sid,) = self._steps(rt, demo, body, "step_id")
+            self._version(rt, v, version)
+            frame = self._frame(rt, demo, sid, body.get("frame"))
+            scenario = self._current_scene(rt, demo)[0]
+            return ChangeFrame(sid, frame, gid, scenario)
+        ids = self._steps(rt, demo, body, "step_ids", 2 if op == "group" else 1)
+        self._version(rt, v, version)
+        if op == "duplicate":
+            new = fresh_step_ids(demo, ids)
+            answer["created_step_ids"] = list(new)
+            return Duplicate(ids, new, gid)
+        if op == "delete":
+            return Delete(ids, gid)
+        scenario = self._current_scene(rt, demo)[0]
+        if op == "group":
+            return Group(ids, gid, scenario)
+        # move
+        if (body.get("pose_base") is None) == (body.get("delta") is None):
+            raise ApiError(400, "pose_base", body.get("pose_base"), "give either pose_base or delta")
+        if body.get("delta") is not None:
+            d = body["delta"]
+            if not isinstance(d, dict) or set(d) - set(_DELTA_KEYS):
+                raise ApiError(400, "delta", d, f"must be an object with keys among {list(_DELTA_KEYS)}")
+            vals = []
+            for k in _DELTA_KEYS:
+                x = d.get(k, 0.0)
+                if isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x) or abs(x) > 10:
+                    raise ApiError(400, f"delta.{k}", x, "must be a finite number (m or rad), |x| <= 10")
+                vals.append(float(x))
+            return MoveGroup(ids, *vals, gid, scenario)
+        target = pose_body(body.get("pose_base"))
+        old = demo.resolve(scenario)[demo.index_of(ids[0])]
+        rot = geometry.quat_multiply(target[3:], geometry.quat_conjugate(old[3:]))
+        rpy = geometry.quat_to_rpy(rot / np.linalg.norm(rot))
+        dx, dy, dz = (target[:3] - old[:3]).tolist()
+        return MoveGroup(ids, dx, dy, dz, *map(float, rpy), gid, scenario)
+
+    def _frame(self, rt: EditorRt, demo: Demonstration, sid: str, f: object) -> FrameRef:
+        if not isinstance(f, dict):
+            raise ApiError(400, "frame", f, 'must be {"kind": "base" | "landmark" | "previous" | "step", ...}')
+        kind = f.get("kind")
+        if kind == "base":
+            return FrameRef.base()
+        if kind == "landmark":
+            lid = f.get("landmark_id")
+            current = {lm.id for lm in self._current_scene(rt, demo)[1]}
+            if lid not in current:
+                raise ApiError(400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}")
+            return FrameRef.landmark(lid)
+        if kind == "previous":
+            prev = demo.predecessor(sid)
+            if prev is None:
+                raise ApiError(400, "frame.kind", kind, f"step {sid!r} is the first of its arm: no previous step")
+            return FrameRef.step(prev.id)
+        if kind == "step":
+            target = f.get("step_id")
+            if not isinstance(target, str) or target not in demo.step_ids:
+                raise ApiError(409 if isinstance(target, str) else 400, "frame.step_id", target,
+                               f"no step {target!r} in demonstration {rt.demo_id!r}",
+                               current_version=self.versions.get(rt.demo_id, 0))
+            if target == sid:
+                raise ApiError(400, "frame.step_id", target, "a step cannot be relative to itself")
+            if demo.step(target).arm is not demo.step(sid).arm:
+                raise ApiError(400, "frame.step_id", target, "must be a step of the same arm")
+            if sid in demo.descendants(target) or target in demo.descendants(sid):
+                if target in demo.descendants(sid):
+                    raise ApiError(400, "frame.step_id", target,
+                                   f"step {target!r} is relative to {sid!r}: that would form a cycle")
+            return FrameRef.step(target)
+        raise ApiError(400, "frame.kind", kind, "must be base, landmark, previous or step")
+
+    def _record_event(self, rt, demo, body, answer, v, version) -> StepRecorded:
+        pose = pose_body(body.get("pose_base"))
+        gripper = body.get("gripper")
+        if gripper not in ("open", "closed"):
+            raise ApiError(400, "gripper", gripper, "must be open or closed")
+        import robots
+
+        arm_names = list(robots.load_robot(rt.robot).arms)
+        arm = body.get("arm", arm_names[0])
+        if arm not in arm_names:
+            raise ApiError(400, "arm", arm, f"must be an arm of {rt.robot}: {arm_names}")
+        self._version(rt, v, version)
+        used = set(demo.step_ids) if demo is not None else set()
+        used |= {r.event.step_id for r in rt.events if isinstance(r.event, StepRecorded)}
+        n = len(used) + 1
+        while f"s{n}" in used:
+            n += 1
+        sid = f"s{n}"
+        current = self._current_scene(rt, demo)[1]
+        step = record_step(sid, arm, pose, Gripper(gripper), current)
+        answer["created_step_ids"] = [sid]
+        return StepRecorded(demo_id=rt.demo_id, step_id=sid, arm=step.arm.value, gripper=step.gripper.value,
+                            **_frame_fields(step.frame), **_pose(step.pose_array()))
+
+    def _revert_events(self, rt, demo, kind, gid, v, version) -> list:
+        stack = rt.undo if kind == "undo" else rt.redo
+        if not stack:
+            raise ApiError(409, kind, None, f"nothing to {kind}")
+        self._version(rt, v, version)
+        g = stack[-1]
+        target = g.before if kind == "undo" else g.after
+        if target is None or demo is None:
+            raise ApiError(409, kind, g.gesture_id,
+                           f"cannot {kind} gesture {g.gesture_id!r}: a demonstration keeps at least one step")
+        try:
+            edits = diff_events(rt.demo_id, demo, target, gid, rt.fold.landmarks)
+        except ValidationError as err:
+            raise ApiError(409, kind, g.gesture_id, str(err)) from None
+        return [EditReverted(demo_id=rt.demo_id, gesture_id=gid, reverted_gesture_id=g.gesture_id, kind=kind),
+                *edits]
+
+    # ------------------------------------------------------------------ execute
+
+    def _exec_scene(self, scene_id: str | None):
+        """(robots.scenes.Scene, Goal) of a scene the executor can run in, else None."""
+        if scene_id is None:
+            return None
+        goal = self.editor_goals.get(scene_id)
+        m = _PBDA_SCENE.search(scene_id)
+        if goal is None or m is None:
+            return None
+        from robots import pbda
+        from robots.executor import Goal
+
+        return pbda.start_scene(int(m.group(1)), m.group(2)), Goal.from_record(json.loads(goal))
+
+    def editor_execute(self, body: Mapping[str, Any], data_dir) -> tuple[EditorRt, dict[str, Any]]:
+        cid = self._cid(body)
+        rt = self.editor_rt(body.get("demo_id"))
+        eid = f"{rt.demo_id}/exec/{cid[:12]}"
+        with self.lock:
+            for ex in rt.executions:
+                if ex["execution_id"] == eid:
+                    return rt, ex
+            demo = rt.demo()
+            if demo is None:
+                raise ApiError(409, "demo_id", rt.demo_id, "the demonstration has no step yet")
+            found = self._exec_scene(rt.scene_id)
+            if found is None:
+                raise ApiError(409, "scene_id", rt.scene_id,
+                               "no goal is recorded for this scene: the geometric success check needs one "
+                               "(the PbD+A study's scenes have theirs)")
+            scene, goal = found
+        from robots.executor import execute
+
+        res = execute(demo, scene, goal, rt.robot)
+        path = _write_recording(data_dir, eid, demo, self._current_scene(rt, demo)[0], rt.robot, res)
+        ex = {
+            "execution_id": eid, "outcome": res.outcome, "success": res.success,
+            "failure_reason": None if res.failure_reason is None else res.failure_reason.value,
+            "detail": res.detail, "source": "simulated", "scene_id": rt.scene_id,
+            "recording": {"path": str(path), "url": f"/api/e/recording?execution_id={eid}",
+                          "open": f"rerun {path}"},
+        }
+        with self.lock:
+            if cid not in self.seen:
+                self._append([(
+                    ExecutionFinished(execution_id=eid, demo_id=rt.demo_id, scenario_id=rt.scene_id,
+                                      action_id=rt.action_id, outcome=res.outcome, score="manual",
+                                      failure_reason=ex["failure_reason"], source="simulated",
+                                      study_id=rt.study_id),
+                    f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)])
+            rt.executions.append(ex)
+            self.editor_executions[eid] = str(path)
+        return rt, ex
+
+
+# ---------------------------------------------------------------------------------------- helpers
+
+
+def _landmark_json(lm: Landmark) -> dict[str, Any]:
+    return {"landmark_id": lm.id, "label": lm.id, "dims": _r(lm.dims), "pose_base": _r(lm.pose_array())}
+
+
+def _frame_json(demo: Demonstration, s) -> dict[str, Any]:
+    kind = s.frame.kind
+    if kind is FrameKind.LANDMARK:
+        return {"kind": "landmark", "landmark_id": s.frame.target, "step_id": None, "label": s.frame.target}
+    if kind is FrameKind.STEP:
+        prev = demo.predecessor(s.id)
+        is_prev = prev is not None and prev.id == s.frame.target
+        return {"kind": "previous" if is_prev else "step", "landmark_id": None, "step_id": s.frame.target,
+                "label": f"previous ({s.frame.target})" if is_prev else f"step {s.frame.target}"}
+    return {"kind": "base", "landmark_id": None, "step_id": None, "label": "base"}
+
+
+def _observed_body(v: object) -> tuple[Landmark, ...]:
+    if not isinstance(v, list) or not v or len(v) > 50:
+        raise ApiError(400, "observed", v, "must be a list of 1-50 landmarks {landmark_id, dims, pose_base}")
+    out = []
+    for i, lm in enumerate(v):
+        if not isinstance(lm, dict):
+            raise ApiError(400, f"observed[{i}]", lm, "must be {landmark_id, dims, pose_base}")
+        lid = lm.get("landmark_id")
+        if not isinstance(lid, str) or not ID_RE.match(lid):
+            raise ApiError(400, f"observed[{i}].landmark_id", lid, "must be 1-64 letters, digits, '_', '-' or '.'")
+        dims = lm.get("dims")
+        if not isinstance(dims, list) or len(dims) != 3 or any(
+                isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x) or not 0 < x < 5
+                for x in dims):
+            raise ApiError(400, f"observed[{i}].dims", dims, "must be [l, w, h], each within 0..5 m")
+        try:
+            pose = pose_body(lm.get("pose_base"))
+        except ApiError as err:
+            raise ApiError(400, f"observed[{i}].{err.field}", err.value, err.message) from None
+        out.append(Landmark(lid, np.asarray(dims, float), pose))
+    ids = [lm.id for lm in out]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ApiError(400, "observed", dup, "landmark ids must be unique")
+    return tuple(out)
+
+
+def _edit_error(err: ValidationError, op: str) -> ApiError:
+    problems = getattr(err, "problems", None) or []
+    if problems:
+        f, v, why = problems[0]
+        return ApiError(400, str(f), v, why)
+    msg = str(err)
+    m = re.search(r"(\w+)=(\[[^\]]*\]|'[^']*')", msg)
+    if m:
+        return ApiError(400, m.group(1), m.group(2), msg)
+    return ApiError(400, "op", op, msg)
+
+
+def _write_recording(data_dir, execution_id: str, demo: Demonstration, scenario: Scenario, robot: str, res):
+    """The rerun recording of one execution, where `pbd replay <execution id>` writes it."""
+    from pathlib import Path
+
+    from assets.recordings import RECORDINGS_DIR, _robot_inputs, recording_file_name
+    from dashboards.recordings import write_recording
+    from dashboards.recordings.from_domain import ReachabilityJob
+
+    job = ReachabilityJob()
+    job.add(execution_id, "execution", f"execution {execution_id}: {demo.id} (simulated)", demo, scenario,
+            simulated=True, outcome=res.outcome,
+            notes=[n for n in ("manual", None if res.failure_reason is None else res.failure_reason.value) if n])
+    model, reach, dof = _robot_inputs(robot)
+    job.solve(reach, dof)
+    scene = job.scenes(model)[0]
+    path = Path(data_dir) / RECORDINGS_DIR / recording_file_name(execution_id)
+    write_recording(scene, path)
+    return path.resolve()
