@@ -361,6 +361,7 @@ def adaptation_effort(store: EventStoreResource) -> dg.MaterializeResult:
         "step_duplicated",
         "step_deleted",
         "steps_reordered",
+        "edit_reverted",
     )
     frame = people.build_adaptation_effort({v: store.events(v) for v in views})
     return _write(store, "adaptation_effort", frame, t0)

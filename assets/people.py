@@ -241,20 +241,32 @@ def build_adaptation_effort(events: dict[str, pl.DataFrame]) -> pl.DataFrame:
     keep = started.filter(pl.col("provider").is_in(["local_user", "adaptation"]))
     ids = keep["demo_id"]
     parts = [keep.select("demo_id", kind=pl.lit("other"), gesture=pl.lit(""), t=_epoch_s("occurred_at"))]
+    # An undo / redo (`EditReverted`, the editor's) is one MOD gesture: its edit events share its
+    # gesture id, and a step it restores (`StepRecorded` in the same batch: same demonstration
+    # and time) is part of it, not a DEMO.
+    rev = events.get("edit_reverted", pl.DataFrame())
+    undo = (
+        rev.select("demo_id", "occurred_at", undo_gesture="gesture_id").unique(["demo_id", "occurred_at"])
+        if rev.height
+        else None
+    )
     for view, kind in [
         ("step_recorded", "demo"),
         ("demonstration_completed", "other"),
+        ("edit_reverted", "mod"),
         *[(v, "mod") for v in _EDIT_VIEWS],
     ]:
         f = events.get(view, pl.DataFrame())
         if f.height == 0:
             continue
+        f = f.filter(pl.col("demo_id").is_in(ids.implode()))
         g = pl.col("gesture_id") if "gesture_id" in f.columns else pl.lit("")
-        parts.append(
-            f.filter(pl.col("demo_id").is_in(ids.implode())).select(
-                "demo_id", kind=pl.lit(kind), gesture=g.fill_null(""), t=_epoch_s("occurred_at")
-            )
-        )
+        k = pl.lit(kind)
+        if view == "step_recorded" and undo is not None:
+            f = f.join(undo, on=["demo_id", "occurred_at"], how="left")
+            k = pl.when(pl.col("undo_gesture").is_null()).then(k).otherwise(pl.lit("mod"))
+            g = pl.col("undo_gesture")
+        parts.append(f.select("demo_id", kind=k, gesture=g.fill_null(""), t=_epoch_s("occurred_at")))
     ev = pl.concat(parts)
     eff = programming_effort(
         ev["demo_id"].to_numpy(), ev["kind"].to_numpy(), ev["gesture"].to_numpy(), ev["t"].to_numpy()

@@ -190,6 +190,7 @@ class EditorRt:
     completed: bool = False
     executions: list[dict[str, Any]] = field(default_factory=list)
     revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
+    scene_cache: tuple | None = None  # (referenced landmark ids, EditorWrites._register_scene)
     _demo: Demonstration | None = None
     _dirty: bool = True
 
@@ -369,7 +370,17 @@ class EditorWrites:
 
     def _current_scene(self, rt: EditorRt, demo: Demonstration | None):
         """(scenario for resolving, current landmarks under the demo's ids, matching rows,
-        the scene's objects as (landmark id, object)). Raises UnmatchedLandmark."""
+        the scene's objects as (landmark id, object)), cached per demonstration state (the
+        registration only changes with the landmarks its frames reference)."""
+        refs = None if demo is None else demo.referenced_landmark_ids
+        hit = rt.scene_cache
+        if hit is not None and hit[0] == refs:
+            return hit[1]
+        out = self._register_scene(rt, demo)
+        rt.scene_cache = (refs, out)
+        return out
+
+    def _register_scene(self, rt: EditorRt, demo: Demonstration | None):
         observed = self._scene_landmarks(rt.scene_id)
         lms = rt.fold.landmarks or ()
         if observed is None:  # no scene: the demonstration's own landmarks where they were recorded

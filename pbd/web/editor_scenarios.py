@@ -94,7 +94,7 @@ def script(n: int, system: str) -> Script:
                   _baseline_ops(n))
 
 
-SCENARIOS: Final = {(n, s): None for n in (1, 2, 3, 4) for s in ("pbda", "baseline")}  # keys; build with script()
+SCENARIOS: Final = tuple((n, s) for n in (1, 2, 3, 4) for s in ("pbda", "baseline"))  # build each with script()
 EXPECTED: Final = {(r.scenario, r.system): (r.demo, r.mod) for r in TABLE_I if r.phase == "target"}
 
 

@@ -156,3 +156,65 @@ def fixable_pose(task: dict[str, Any]) -> tuple[str, list[float]]:
 @pytest.fixture
 def fix_pose():
     return fixable_pose
+
+
+# ------------------------------------------------------------------ the PbD+A editor (issue 15)
+
+EFFORT_VIEWS = (
+    "demonstration_started", "step_recorded", "demonstration_completed", "step_moved",
+    "step_frame_changed", "step_duplicated", "step_deleted", "steps_reordered", "edit_reverted",
+)
+
+
+@dataclass
+class Editor:
+    """One editor app over the simulated PbD+A study; `client` is logged in as alice."""
+
+    app: Any
+    data: Path
+    token: str
+    client: TestClient
+    csrf: str
+
+    @property
+    def state(self):
+        return self.app.state.web
+
+    def post(self, path: str, body: dict, **kw):
+        return self.client.post(path, json=body, headers={"X-CSRF-Token": self.csrf}, **kw)
+
+    def open(self, source: str | None = "pbda-sim/pbda/s1/source/pbda/expert/t1", **body) -> dict:
+        body = {"client_event_id": new_id(), "source_demo_id": source, **body}
+        r = self.post("/api/e/open", body)
+        assert r.status_code == 201, r.text
+        return r.json()
+
+    def op(self, ed: dict, op: str, expect: int = 200, **fields):
+        body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"],
+                "op": op, **fields}
+        r = self.post("/api/e/ops", body)
+        assert r.status_code == expect, r.text
+        return r.json()
+
+    def events(self, view: str):
+        import polars as pl
+
+        from pbd_model.events.base import event_type_named
+
+        return pl.from_arrow(self.state.store.read_table(event_type_named(view).event_type))
+
+    def effort(self):
+        from assets.people import build_adaptation_effort
+
+        return build_adaptation_effort({v: self.events(v) for v in EFFORT_VIEWS})
+
+
+@pytest.fixture(scope="session")
+def editor(tmp_path_factory) -> Editor:
+    from pbd.web.testing import editor_app, editor_login
+
+    data = tmp_path_factory.mktemp("editor")
+    app, token = editor_app(data)
+    client = TestClient(app)
+    csrf = editor_login(client, token)
+    return Editor(app, data, token, client, csrf)

@@ -1,0 +1,241 @@
+"""The PbD+A editor's operations through the HTTP API: each one gesture, appended and folded again
+(contract /work/wt/EDITOR_API.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbd.web.testing import new_id
+from pbd_model import geometry
+
+SRC = "pbda-sim/pbda/s1/source/pbda/expert/t1"
+TARGET_SCENE = "pbda-sim/pbda/s1/target"
+
+
+def _abs(ed: dict) -> dict[str, np.ndarray]:
+    return {s["step_id"]: np.array(s["pose_base"]) for s in ed["steps"]}
+
+
+def _ids(ed: dict) -> list[str]:
+    return [s["step_id"] for s in ed["steps"]]
+
+
+def _demo_events(editor, view: str, demo_id: str):
+    import polars as pl
+
+    f = editor.events(view)
+    return f.filter(pl.col("demo_id") == demo_id) if f.height else f
+
+
+def test_open_writes_an_adaptation_of_the_source_in_its_scene(editor):
+    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+    assert ed["version"] == 1 and ed["provider"] == "adaptation" and ed["parent_demo_id"] == SRC
+    assert ed["robot"] == "fetch" and ed["scene_id"] == TARGET_SCENE and ed["user"] == "alice"
+    assert _ids(ed) == ["s1", "s2", "s3", "s4", "s5", "s6"]
+    assert [s["index"] for s in ed["steps"]] == list(range(6)) and {s["arm"] for s in ed["steps"]} == {"right"}
+    assert all(s["reachable"] for s in ed["steps"]) and ed["unreachable"] == 0
+    started = _demo_events(editor, "demonstration_started", ed["demo_id"])
+    assert started.height == 1 and started["parent_demo_id"][0] == SRC
+    assert started["provider"][0] == "adaptation" and started["actor_kind"][0] == "local_user"
+    # the source's box1 is matched to the target scene's box1 (identical boxes: nearest one)
+    assert ed["matching"] == [{"landmark_id": "box1", "matched_to": "box1", "l1_m": 0.0, "closest": "box1"}]
+    assert {lm["landmark_id"] for lm in ed["scene"]["landmarks"]} == {"box1", "box2", "box3"}
+    frames = {s["frame"]["kind"] for s in ed["steps"]}
+    assert "landmark" in frames
+    # the open answer is the GET answer
+    got = editor.client.get("/api/e/demonstration", params={"demo_id": ed["demo_id"]}).json()
+    assert got["steps"] == ed["steps"] and got["version"] == ed["version"]
+
+
+def test_duplicate_appends_copies_at_the_end_keeping_a_copied_group(editor):
+    ed = editor.open(SRC)
+    ed = editor.op(ed, "group", step_ids=["s1", "s2", "s3"])
+    before = _abs(ed)
+    out = editor.op(ed, "duplicate", step_ids=["s2", "s3"])
+    assert out["op"]["created_step_ids"] == ["s2.copy1", "s3.copy1"]
+    assert _ids(out) == ["s1", "s2", "s3", "s4", "s5", "s6", "s2.copy1", "s3.copy1"]
+    rows = {s["step_id"]: s for s in out["steps"]}
+    assert rows["s3.copy1"]["frame"]["step_id"] == "s2.copy1"  # a copied group stays a group
+    assert rows["s2.copy1"]["frame"]["step_id"] == "s1"
+    np.testing.assert_allclose(_abs(out)["s2.copy1"], before["s2"], atol=1e-6)
+    ev = _demo_events(editor, "step_duplicated", ed["demo_id"])
+    assert ev.height == 2 and ev["gesture_id"].n_unique() == 1
+    assert out["version"] == ed["version"] + 2
+
+
+def test_delete_keeps_the_absolute_pose_of_dependent_steps(editor):
+    ed = editor.open(SRC)
+    ed = editor.op(ed, "group", step_ids=["s3", "s4", "s5"])
+    before = _abs(ed)
+    out = editor.op(ed, "delete", step_ids=["s4"])
+    assert _ids(out) == ["s1", "s2", "s3", "s5", "s6"]
+    np.testing.assert_allclose(_abs(out)["s5"], before["s5"], atol=1e-6)
+    assert {s["step_id"]: s for s in out["steps"]}["s5"]["frame"]["step_id"] == "s3"
+
+
+def test_reorder_puts_the_arm_in_the_new_order(editor):
+    ed = editor.open(SRC)
+    before = _abs(ed)
+    out = editor.op(ed, "reorder", arm="right", order=["s4", "s5", "s6", "s1", "s2", "s3"])
+    assert _ids(out) == ["s4", "s5", "s6", "s1", "s2", "s3"]
+    assert [s["index"] for s in out["steps"]] == list(range(6))
+    for sid, p in _abs(out).items():
+        np.testing.assert_allclose(p, before[sid], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "frame, kind",
+    [({"kind": "base"}, "base"), ({"kind": "landmark", "landmark_id": "box2"}, "landmark"),
+     ({"kind": "previous"}, "previous"), ({"kind": "step", "step_id": "s1"}, "step")],
+)
+def test_change_frame_keeps_the_absolute_pose(editor, frame, kind):
+    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+    before = _abs(ed)
+    out = editor.op(ed, "change_frame", step_id="s4", frame=frame)
+    row = {s["step_id"]: s for s in out["steps"]}["s4"]
+    assert row["frame"]["kind"] == kind
+    np.testing.assert_allclose(_abs(out)["s4"], before["s4"], atol=1e-6)
+    assert _demo_events(editor, "step_frame_changed", ed["demo_id"]).height == 1
+
+
+def test_group_and_move_the_group_with_the_gizmo_pose(editor):
+    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+    ed = editor.op(ed, "group", step_ids=["s1", "s2", "s3", "s4"])
+    rows = {s["step_id"]: s for s in ed["steps"]}
+    assert [rows[s]["frame"]["kind"] for s in ("s2", "s3", "s4")] == ["previous"] * 3
+    before = _abs(ed)
+    target = before["s1"].copy()
+    target[:3] += [0.02, -0.10, 0.03]
+    target[3:] = geometry.quat_multiply(geometry.quat_from_rpy(0.0, 0.0, 0.3), before["s1"][3:])
+    out = editor.op(ed, "move", step_ids=["s1"], pose_base=target.tolist())
+    after = _abs(out)
+    np.testing.assert_allclose(after["s1"][:3], target[:3], atol=1e-5)
+    assert geometry.angle_between(after["s1"][3:], target[3:]) < 1e-5
+    # the grouped steps follow rigidly: their pose relative to s1 is unchanged
+    for sid in ("s2", "s3", "s4"):
+        np.testing.assert_allclose(geometry.relative(after["s1"], after[sid])[:3],
+                                   geometry.relative(before["s1"], before[sid])[:3], atol=1e-5)
+    for sid in ("s5", "s6"):  # not in the group
+        np.testing.assert_allclose(after[sid], before[sid], atol=1e-9)
+    moved = _demo_events(editor, "step_moved", ed["demo_id"])
+    assert moved.height == 1 and moved["step_id"][0] == "s1"
+
+
+def test_move_several_steps_by_a_delta_is_one_gesture(editor):
+    ed = editor.open(SRC)
+    before = _abs(ed)
+    out = editor.op(ed, "move", step_ids=["s5", "s6"], delta={"dz": 0.05})
+    after = _abs(out)
+    for sid in ("s5", "s6"):
+        np.testing.assert_allclose(after[sid][:3], before[sid][:3] + [0, 0, 0.05], atol=1e-6)
+    ev = _demo_events(editor, "step_moved", ed["demo_id"])
+    assert ev.height == 2 and ev["gesture_id"].n_unique() == 1
+    assert out["effort"]["mod_gestures"] == 1
+
+
+def test_drag_updates_with_one_gesture_id_are_one_gesture(editor):
+    ed = editor.open(SRC)
+    for dz in (0.01, 0.01, 0.01):
+        ed = editor.op(ed, "move", step_ids=["s5"], delta={"dz": dz}, gesture_id="drag-1")
+    assert ed["effort"]["mod_gestures"] == 1
+    undone = editor.op(ed, "undo")
+    assert not undone["can_undo"]  # the three updates were one undo step
+
+
+def test_record_a_step_at_the_gizmo_pose_is_a_demo_gesture(editor):
+    ed = editor.open(None, scene_id=TARGET_SCENE, action_id="pbda/s1/target", robot="fetch")
+    assert ed["steps"] == [] and ed["provider"] == "local_user"
+    box2 = {lm["landmark_id"]: lm for lm in ed["scene"]["landmarks"]}["box2"]["pose_base"]
+    near = [box2[0], box2[1], box2[2] + 0.1, *geometry.quat_from_rpy(0.0, np.pi / 2, 0.0)]
+    out = editor.op(ed, "record", pose_base=near, gripper="open")
+    assert out["op"]["created_step_ids"] == ["s1"]
+    row = out["steps"][0]
+    assert row["frame"] == {"kind": "landmark", "landmark_id": "box2", "step_id": None, "label": "box2"}
+    assert row["gripper"] == "open"
+    np.testing.assert_allclose(row["pose_base"], near, atol=1e-6)
+    far = [0.3, 1.5, 1.0, 0, 0, 0, 1]  # no landmark within 0.40 m: base frame; beyond reach
+    out = editor.op(out, "record", pose_base=far, gripper="closed")
+    row = out["steps"][1]
+    assert row["frame"]["kind"] == "base" and not row["reachable"]
+    assert row["reason"]["kind"] == "beyond_reach" and row["reason"]["by_m"] > 0
+    assert out["unreachable"] == 1
+    assert out["effort"] == {**out["effort"], "demo_gestures": 2, "mod_gestures": 0}
+
+
+def test_finish_completes_and_edits_still_apply(editor):
+    ed = editor.open(SRC)
+    done = editor.op(ed, "finish")
+    assert done["completed"] and done["version"] == ed["version"] + 1
+    assert editor.op(done, "delete", step_ids=["s6"])["steps"][-1]["step_id"] == "s5"
+
+
+def test_a_retried_request_appends_nothing(editor):
+    ed = editor.open(SRC)
+    body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"],
+            "op": "delete", "step_ids": ["s6"]}
+    first = editor.post("/api/e/ops", body).json()
+    again = editor.post("/api/e/ops", body)
+    assert again.status_code == 200 and again.json()["version"] == first["version"]
+    assert _demo_events(editor, "step_deleted", ed["demo_id"]).height == 1
+
+
+def test_open_in_a_scene_observed_live_matches_its_landmarks(editor):
+    box = {"landmark_id": "obj7", "dims": [0.065, 0.075, 0.07], "pose_base": [0.62, 0.05, 0.78, 0, 0, 0, 1]}
+    ed = editor.open(SRC, scene_id="live/scene-1", observed=[box])
+    assert ed["matching"][0]["matched_to"] == "obj7"  # footprint order: l and w swapped still match
+    assert ed["scene"]["landmarks"][0]["object_id"] == "obj7"
+    lm_steps = [s for s in ed["steps"] if s["frame"]["kind"] == "landmark"]
+    src = editor.state.proj.demonstration(SRC)
+    rec = {s.id: p for s, p in zip(src.all_steps, src.resolve(src.recorded_scenario()), strict=True)}
+    old_box = src.landmark("box1").pose_array()
+    for s in lm_steps:  # steps relative to the box moved with it
+        np.testing.assert_allclose(np.array(s["pose_base"][:3]) - rec[s["step_id"]][:3],
+                                   np.array(box["pose_base"][:3]) - old_box[:3], atol=1e-6)
+    observed = editor.events("landmarks_observed")
+    assert observed.filter(observed["scene_id"] == "live/scene-1").height == 1
+
+
+def test_an_unmatched_landmark_refuses_the_open_naming_the_closest_candidate(editor):
+    head = editor.state.head
+    big = {"landmark_id": "crate", "dims": [0.30, 0.20, 0.20], "pose_base": [0.6, 0.0, 0.8, 0, 0, 0, 1]}
+    r = editor.post("/api/e/open", {"client_event_id": new_id(), "source_demo_id": SRC,
+                                    "scene_id": "live/scene-2", "observed": [big]})
+    assert r.status_code == 422
+    err = r.json()
+    assert err["error"]["field"] == "landmarks.box1" and err["error"]["value"] == "box1"
+    assert "crate" in err["error"]["message"] and "L1" in err["error"]["message"]
+    assert err["matching"][0]["closest"] == "crate" and err["matching"][0]["l1_m"] > 0.075
+    assert editor.state.head == head  # nothing written
+
+
+def test_execute_writes_a_simulated_execution_and_its_recording(editor):
+    ed = editor.open("pbda-sim/pbda/s4/source/pbda/expert/t1")
+    r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
+    assert r.status_code == 200, r.text
+    ex = r.json()["execution"]
+    assert ex["source"] == "simulated" and ex["outcome"] == "success" and ex["failure_reason"] is None
+    fin = _demo_events(editor, "execution_finished", ed["demo_id"])
+    assert fin.height == 1 and fin["source"][0] == "simulated" and fin["outcome"][0] == "success"
+    rrd = editor.client.get(ex["recording"]["url"])
+    assert rrd.status_code == 200 and len(rrd.content) > 1000
+    assert r.json()["demonstration"]["last_execution"]["execution_id"] == ex["execution_id"]
+    # the source's order adapted wrongly (box2 first is scenario 4's target, not its source goal)
+    ed = editor.op(r.json()["demonstration"], "reorder", arm="right",
+                   order=[f"s{k}" for k in (7, 8, 9, 10, 11, 12, 1, 2, 3, 4, 5, 6)])
+    r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
+    ex = r.json()["execution"]
+    assert ex["outcome"] == "failure" and ex["failure_reason"] == "wrong_order" and ex["detail"]
+
+
+def test_a_restarted_server_rebuilds_the_same_editor_state(editor):
+    from pbd.web.state import WebState
+
+    ed = editor.open(SRC)
+    ed = editor.op(ed, "duplicate", step_ids=["s1", "s2"])
+    ed = editor.op(ed, "move", step_ids=["s1.copy1"], delta={"dy": -0.1})
+    ed = editor.op(ed, "undo")
+    fresh = WebState(editor.state.store, checker=editor.state.checker, oracle=editor.state.oracle)
+    again = fresh.editor_view(fresh.editor_rt(ed["demo_id"]))
+    for k in ("steps", "version", "can_undo", "can_redo", "effort"):
+        assert again[k] == ed[k], k
