@@ -570,7 +570,7 @@ def _run(args: argparse.Namespace) -> int:
             print(f"--with-2014: the dataset is missing at {ds}", file=sys.stderr)
             return 2
     with tempfile.TemporaryDirectory(prefix="pbd-bench-serve-", dir=args.dir) as tmp:
-        r = run(
+        r = {} if args.editor_only else run(
             args.workers,
             args.concurrency,
             args.tasks_per_action,
@@ -580,7 +580,16 @@ def _run(args: argparse.Namespace) -> int:
             Path(tmp),
             ds,
         )
-    _print(r)
+        if args.editor_rounds:  # the PbD+A editor's operations (pbd/benchmarks/serve_editor.py)
+            from pbd.benchmarks import serve_editor
+
+            r["editor"] = serve_editor.run(
+                Path(tmp), args.editor_rounds, args.editor_users, args.editor_think, args.timeout
+            )
+    if not args.editor_only:
+        _print(r)
+    if "editor" in r:
+        serve_editor.print_figures(r["editor"])
     if args.json:
         print(json.dumps(r, default=str))
     return 0
@@ -606,6 +615,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also time the next query with the 2014 study imported (needs the dataset)",
     )
+    p.add_argument("--editor-rounds", type=int, default=1,
+                   help="PbD+A editor: rounds of the four scenarios per local user (default 1; 0 skips)")
+    p.add_argument("--editor-users", type=int, default=4, help="PbD+A editor: local users at once (default 4)")
+    p.add_argument("--editor-think", type=float, default=0.2, help="[s] PbD+A editor: pause between requests")
+    p.add_argument("--editor-only", action="store_true", help="only the PbD+A editor's operations")
     p.add_argument("--dir", help="scratch directory parent (default $TMPDIR)")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     p.set_defaults(func=_run)

@@ -191,6 +191,7 @@ class EditorRt:
     executions: list[dict[str, Any]] = field(default_factory=list)
     revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
     scene_cache: tuple | None = None  # (referenced landmark ids, EditorWrites._register_scene)
+    view_cache: tuple | None = None  # (state key, EDITOR without `op`)
     _demo: Demonstration | None = None
     _dirty: bool = True
 
@@ -416,60 +417,67 @@ class EditorWrites:
         return Scenario(f"{rt.scene_id}/registered", poses), tuple(current), matching, objects
 
     def editor_view(self, rt: EditorRt, op: dict[str, Any] | None = None) -> dict[str, Any]:
-        """EDITOR of the contract: the list view's rows, reachability, undo state, effort."""
+        """EDITOR of the contract: the list view's rows, reachability, undo state, effort
+        (computed once per state of the demonstration; `op` says what the request did)."""
         with self.lock:
             rt.close()
-            demo = rt.demo()
-            scenario, current, matching, objects = self._current_scene(rt, demo)
             version = self.versions.get(rt.demo_id, 0)
-            rows: list[dict[str, Any]] = []
-            unreachable = 0
-            if demo is not None:
-                resolved = demo.resolve(scenario)
-                steps = demo.all_steps
-                answers = self.editor_checker(rt.robot).check(
-                    [s.arm.value for s in steps], resolved, [s.joints for s in steps])
-                arm_index: dict[str, int] = {}
-                for i, (s, a) in enumerate(zip(steps, answers, strict=True)):
-                    k = arm_index.get(s.arm.value, 0)
-                    arm_index[s.arm.value] = k + 1
-                    unreachable += not a.reachable
-                    rows.append({
-                        "step_id": s.id, "row": i, "index": k, "arm": s.arm.value,
-                        "frame": _frame_json(demo, s), "gripper": s.gripper.value,
-                        "pose_base": _r(resolved[i]), "pose_in_frame": _r(s.pose_array()),
-                        "reachable": a.reachable,
-                        "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
-                        "reason": a.reason,
-                    })
-            out = {
-                "demo_id": rt.demo_id, "version": version, "action_id": rt.action_id, "robot": rt.robot,
-                "provider": rt.provider, "parent_demo_id": rt.parent_demo_id, "scene_id": rt.scene_id,
-                "user": rt.user, "completed": rt.completed,
-                "scene": {
-                    "robot": rt.robot, "urdf": f"/robot/{rt.robot}/robot.urdf",
-                    "landmarks": [
-                        {**_landmark_json(Landmark(ref, o.dims, o.pose_array())), "object_id": o.id,
-                         "label": o.id if o.id == ref else f"{o.id} (as {ref})"}
-                        for ref, o in objects
-                    ],
-                },
-                "matching": matching,
-                "steps": rows,
-                "unreachable": unreachable,
-                "can_undo": bool(rt.undo), "can_redo": bool(rt.redo),
-                "effort": self._effort(rt),
-                "timing": {
-                    "started_at": rt.started_at.isoformat(),
-                    "first_gesture_at": None if rt.first_gesture_at is None else rt.first_gesture_at.isoformat(),
-                    "last_gesture_at": None if rt.last_gesture_at is None else rt.last_gesture_at.isoformat(),
-                    "seconds_first_to_last": None if rt.first_gesture_at is None else round(
-                        (rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
-                },
-                "last_execution": rt.executions[-1] if rt.executions else None,
-                "op": op,
-            }
-            return out
+            key = (version, len(rt.undo), len(rt.redo), len(rt.executions), rt.completed)
+            if rt.view_cache is None or rt.view_cache[0] != key:
+                rt.view_cache = (key, self._view(rt, version))
+            return {**rt.view_cache[1], "op": op}
+
+    def _view(self, rt: EditorRt, version: int) -> dict[str, Any]:
+        demo = rt.demo()
+        scenario, current, matching, objects = self._current_scene(rt, demo)
+        rows: list[dict[str, Any]] = []
+        unreachable = 0
+        if demo is not None:
+            resolved = demo.resolve(scenario)
+            steps = demo.all_steps
+            answers = self.editor_checker(rt.robot).check(
+                [s.arm.value for s in steps], resolved, [s.joints for s in steps])
+            base = np.round(resolved, _ROUND).tolist()
+            local = np.round(demo.local_poses, _ROUND).tolist()
+            arm_index: dict[str, int] = {}
+            for i, (s, a) in enumerate(zip(steps, answers, strict=True)):
+                k = arm_index.get(s.arm.value, 0)
+                arm_index[s.arm.value] = k + 1
+                unreachable += not a.reachable
+                rows.append({
+                    "step_id": s.id, "row": i, "index": k, "arm": s.arm.value,
+                    "frame": _frame_json(demo, s), "gripper": s.gripper.value,
+                    "pose_base": base[i], "pose_in_frame": local[i],
+                    "reachable": a.reachable,
+                    "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
+                    "reason": a.reason,
+                })
+        return {
+            "demo_id": rt.demo_id, "version": version, "action_id": rt.action_id, "robot": rt.robot,
+            "provider": rt.provider, "parent_demo_id": rt.parent_demo_id, "scene_id": rt.scene_id,
+            "user": rt.user, "completed": rt.completed,
+            "scene": {
+                "robot": rt.robot, "urdf": f"/robot/{rt.robot}/robot.urdf",
+                "landmarks": [
+                    {"landmark_id": ref, "object_id": o.id, "label": o.id if o.id == ref else f"{o.id} (as {ref})",
+                     "dims": _r(o.dims), "pose_base": _r(o.pose_array())}
+                    for ref, o in objects
+                ],
+            },
+            "matching": matching,
+            "steps": rows,
+            "unreachable": unreachable,
+            "can_undo": bool(rt.undo), "can_redo": bool(rt.redo),
+            "effort": self._effort(rt),
+            "timing": {
+                "started_at": rt.started_at.isoformat(),
+                "first_gesture_at": None if rt.first_gesture_at is None else rt.first_gesture_at.isoformat(),
+                "last_gesture_at": None if rt.last_gesture_at is None else rt.last_gesture_at.isoformat(),
+                "seconds_first_to_last": None if rt.first_gesture_at is None else round(
+                    (rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
+            },
+            "last_execution": rt.executions[-1] if rt.executions else None,
+        }
 
     @staticmethod
     def _effort(rt: EditorRt) -> dict[str, Any]:

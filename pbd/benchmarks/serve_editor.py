@@ -1,0 +1,180 @@
+"""The PbD+A editor's operation round trip, part of `pbd bench serve` (`--editor-rounds`).
+
+A server (`pbd serve`'s app under uvicorn, a child process on 127.0.0.1) over a data directory
+holding the simulated PbD+A study; `--editor-concurrency` local users (SIMULATED: scripts, not
+people) each perform the adaptation paper's four scenarios through the HTTP API, the PbD+A way
+and the baseline way (`pbd.web.editor_scenarios`), then undo and redo their last gestures, with
+`--editor-think` seconds between requests. Every operation's answer is append + re-resolve +
+reachability of the whole demonstration; its round trip as the client sees it is reported per
+operation (p50 / p99) and over all operations against the target p99 <= 50 ms.
+
+Baselines measured in the same run: a single-event durable `Store.append` and the reachability
+of one new pose (`serve._baselines`), and the read-only list view (`GET /api/e/demonstration`)
+of the same server, so what an operation adds over reading is visible. One simulated execution
+per script is timed too (executor + recording; not an operation, no target).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TARGET_P99_MS", "print_figures", "run"]
+
+TARGET_P99_MS = 50.0
+
+
+def _pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
+
+
+async def _user(client, k: int, rounds: int, think: float, lat: dict[str, list[float]], errors: list[str],
+                view_ms: list[float], exec_ms: list[float]) -> None:
+    from pbd.web.editor_scenarios import SCENARIOS, script, to_body
+
+    async def post(path: str, body: dict, kind: str) -> dict | None:
+        await asyncio.sleep(think * (0.5 + np.random.default_rng().random()))
+        t = time.perf_counter()
+        try:
+            r = await client.post(path, json={"client_event_id": str(uuid.uuid4()), **body})
+        except Exception as err:  # a dropped connection is an error of the run
+            errors.append(f"{kind}: {type(err).__name__}: {err}")
+            return None
+        ms = (time.perf_counter() - t) * 1000
+        if r.status_code not in (200, 201):
+            errors.append(f"{kind}: {r.status_code} {r.text[:160]}")
+            return None
+        lat.setdefault(kind, []).append(ms)
+        return r.json()
+
+    for rnd in range(rounds):
+        for n, system in SCENARIOS:
+            sc = script(n, system)
+            ed = await post("/api/e/open", {
+                "source_demo_id": sc.source_demo_id, "scene_id": sc.scene_id, "action_id": sc.action_id,
+                "robot": "fetch", "provider": sc.provider, "user": f"sim{k}",
+                "demo_id": sc.demo_id(user=f"sim{k}", trial=rnd + 1, prefix="bench")}, "open")
+            if ed is None:
+                return
+            back = min(2, len(sc.ops))
+            for op in (*sc.ops, *[{"op": "undo"}] * back, *[{"op": "redo"}] * back):
+                body = {"demo_id": ed["demo_id"], "expected_version": ed["version"], **to_body(op, ed)}
+                out = await post("/api/e/ops", body, op["op"])
+                if out is None:
+                    return
+                ed = out
+            t = time.perf_counter()
+            r = await client.get("/api/e/demonstration", params={"demo_id": ed["demo_id"]})
+            if r.status_code == 200:
+                view_ms.append((time.perf_counter() - t) * 1000)
+            t = time.perf_counter()
+            ex = await post("/api/e/execute", {"demo_id": ed["demo_id"]}, "execute")
+            if ex is not None:
+                exec_ms.append((time.perf_counter() - t) * 1000)
+                if not ex["execution"]["success"]:
+                    errors.append(f"scenario {n} {system}: simulated execution {ex['execution']['outcome']}")
+
+
+async def _load(base: str, token: str, users: int, rounds: int, think: float, timeout: float):
+    import httpx
+
+    lat: dict[str, list[float]] = {}
+    errors: list[str] = []
+    view_ms: list[float] = []
+    exec_ms: list[float] = []
+    headers = {"Authorization": f"Bearer {token}"}
+    t0 = time.perf_counter()
+    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=60.0) as client:
+        jobs = [_user(client, k, rounds, think, lat, errors, view_ms, exec_ms) for k in range(users)]
+        try:
+            await asyncio.wait_for(asyncio.gather(*jobs), timeout)
+        except TimeoutError:
+            errors.append(f"timeout after {timeout:.0f} s")
+    return lat, errors, view_ms, exec_ms, time.perf_counter() - t0
+
+
+def run(root: Path, rounds: int = 1, users: int = 4, think: float = 0.2, timeout: float = 300.0) -> dict[str, Any]:
+    """Figures of one editor run (module docstring) under `root` (a scratch directory)."""
+    from pbd.benchmarks.serve import _baselines, _free_port
+    from pbd.web.security import ensure_admin_token
+    from pbd.web.testing import SMALL_POOL
+    from pipelines.simulate.pbda import write_pbda_study
+    from pipelines.store import Store
+
+    out: dict[str, Any] = {"simulated": True, "users": users, "rounds": rounds, "think_s": think}
+    out["baseline"] = _baselines(root / "editor-baselines")
+    data = root / "editor"
+    token = ensure_admin_token(data)
+    with Store(data) as store:
+        write_pbda_study(store, expert_trials=1, novices=0)
+    port = _free_port()
+    child = subprocess.Popen(
+        [sys.executable, "-c",
+         "from pbd.benchmarks.serve import _serve_child; "
+         f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, {SMALL_POOL['max_draws']})"],
+        cwd=Path(__file__).resolve().parents[2],
+    )
+    try:
+        import socket
+
+        deadline = time.time() + 120
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                    break
+            except OSError:
+                if child.poll() is not None or time.time() > deadline:
+                    raise RuntimeError("the editor server child did not start") from None
+                time.sleep(0.3)
+        lat, errors, view_ms, exec_ms, wall = asyncio.run(
+            _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout))
+    finally:
+        child.terminate()
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+    ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
+    every = [x for v in ops.values() for x in v]
+    out |= {
+        "wall_s": wall,
+        "per_op": {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(lat.items())},
+        "ops": len(every),
+        "op_p50_ms": _pct(every, 50),
+        "op_p99_ms": _pct(every, 99),
+        "view_p50_ms": _pct(view_ms, 50),
+        "view_p99_ms": _pct(view_ms, 99),
+        "execute_p50_ms": _pct(exec_ms, 50),
+        "executions": len(exec_ms),
+        "errors": len(errors),
+        "first_errors": errors[:5],
+    }
+    return out
+
+
+def print_figures(r: dict[str, Any]) -> None:
+    b = r["baseline"]
+    print(f"pbd bench serve, editor (SIMULATED local users: the paper's four scenarios scripted over HTTP "
+          f"on 127.0.0.1; {r['users']} users x {r['rounds']} round(s), think {r['think_s']} s)")
+    print(f"  baseline: durable single-event append p50 {b['append_p50_ms']:.1f} ms, p99 {b['append_p99_ms']:.1f} ms; "
+          f"reachability of one new pose p50 {b['reach_one_pose_p50_ms']:.1f} ms; read-only list view "
+          f"p50 {r['view_p50_ms']:.1f} ms, p99 {r['view_p99_ms']:.1f} ms")
+    for k, v in r["per_op"].items():
+        if k == "execute":
+            continue
+        print(f"  {k:>12}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}")
+    ratio = r["op_p99_ms"] / r["view_p99_ms"] if r["view_p99_ms"] else float("nan")
+    print(f"  every operation (append + re-resolve + reachability + answer): p50 {r['op_p50_ms']:.1f} ms, "
+          f"p99 {r['op_p99_ms']:.1f} ms over {r['ops']} (target p99 <= {TARGET_P99_MS:.0f} ms; "
+          f"{ratio:.2f}x the read-only view's p99)")
+    print(f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
+          f"errors {r['errors']} in {r['wall_s']:.1f} s")
+    for e in r["first_errors"]:
+        print(f"    error: {e}")
