@@ -584,7 +584,8 @@ def _run(args: argparse.Namespace) -> int:
             from pbd.benchmarks import serve_editor
 
             r["editor"] = serve_editor.run(
-                Path(tmp), args.editor_rounds, args.editor_users, args.editor_think, args.timeout
+                Path(tmp), args.editor_rounds, args.editor_users, args.editor_think, args.timeout,
+                baselines=_baselines, free_port=_free_port,
             )
     if not args.editor_only:
         _print(r)
@@ -616,8 +617,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="also time the next query with the 2014 study imported (needs the dataset)",
     )
     p.add_argument("--editor-rounds", type=int, default=1,
-                   help="PbD+A editor: rounds of the four scenarios per local user (default 1; 0 skips)")
-    p.add_argument("--editor-users", type=int, default=4, help="PbD+A editor: local users at once (default 4)")
+                   help="PbD+A editor: rounds of the four scenarios per user (default 1; 0 skips)")
+    p.add_argument("--editor-users", type=int, default=4, help="PbD+A editor: users at once (default 4)")
     p.add_argument("--editor-think", type=float, default=0.2, help="[s] PbD+A editor: pause between requests")
     p.add_argument("--editor-only", action="store_true", help="only the PbD+A editor's operations")
     p.add_argument("--dir", help="scratch directory parent (default $TMPDIR)")

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +36,16 @@ def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
-async def _user(client, k: int, rounds: int, think: float, lat: dict[str, list[float]], errors: list[str],
-                view_ms: list[float], exec_ms: list[float]) -> None:
+async def _user(
+    client,
+    k: int,
+    rounds: int,
+    think: float,
+    lat: dict[str, list[float]],
+    errors: list[str],
+    view_ms: list[float],
+    exec_ms: list[float],
+) -> None:
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
 
     async def post(path: str, body: dict, kind: str) -> dict | None:
@@ -57,10 +66,19 @@ async def _user(client, k: int, rounds: int, think: float, lat: dict[str, list[f
     for rnd in range(rounds):
         for n, system in SCENARIOS:
             sc = script(n, system)
-            ed = await post("/api/e/open", {
-                "source_demo_id": sc.source_demo_id, "scene_id": sc.scene_id, "action_id": sc.action_id,
-                "robot": "fetch", "provider": sc.provider, "user": f"sim{k}",
-                "demo_id": sc.demo_id(user=f"sim{k}", trial=rnd + 1, prefix="bench")}, "open")
+            ed = await post(
+                "/api/e/open",
+                {
+                    "source_demo_id": sc.source_demo_id,
+                    "scene_id": sc.scene_id,
+                    "action_id": sc.action_id,
+                    "robot": "fetch",
+                    "provider": sc.provider,
+                    "user": f"sim{k}",
+                    "demo_id": sc.demo_id(user=f"sim{k}", trial=rnd + 1, prefix="bench"),
+                },
+                "open",
+            )
             if ed is None:
                 return
             back = min(2, len(sc.ops))
@@ -100,25 +118,39 @@ async def _load(base: str, token: str, users: int, rounds: int, think: float, ti
     return lat, errors, view_ms, exec_ms, time.perf_counter() - t0
 
 
-def run(root: Path, rounds: int = 1, users: int = 4, think: float = 0.2, timeout: float = 300.0) -> dict[str, Any]:
-    """Figures of one editor run (module docstring) under `root` (a scratch directory)."""
-    from pbd.benchmarks.serve import _baselines, _free_port
+def run(
+    root: Path,
+    rounds: int = 1,
+    users: int = 4,
+    think: float = 0.2,
+    timeout: float = 300.0,
+    *,
+    baselines: Callable[[Path], dict[str, float]],
+    free_port: Callable[[], int],
+) -> dict[str, Any]:
+    """Figures of one editor run (module docstring) under `root` (a scratch directory).
+
+    `baselines` and `free_port` are `pbd.benchmarks.serve`'s (passed in: that module imports
+    this one); the server child runs `pbd.benchmarks.serve._serve_child`."""
     from pbd.web.security import ensure_admin_token
     from pbd.web.testing import SMALL_POOL
     from pipelines.simulate.pbda import write_pbda_study
     from pipelines.store import Store
 
     out: dict[str, Any] = {"simulated": True, "users": users, "rounds": rounds, "think_s": think}
-    out["baseline"] = _baselines(root / "editor-baselines")
+    out["baseline"] = baselines(root / "editor-baselines")
     data = root / "editor"
     token = ensure_admin_token(data)
     with Store(data) as store:
         write_pbda_study(store, expert_trials=1, novices=0)
-    port = _free_port()
+    port = free_port()
     child = subprocess.Popen(
-        [sys.executable, "-c",
-         "from pbd.benchmarks.serve import _serve_child; "
-         f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, {SMALL_POOL['max_draws']})"],
+        [
+            sys.executable,
+            "-c",
+            "from pbd.benchmarks.serve import _serve_child; "
+            f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, {SMALL_POOL['max_draws']})",
+        ],
         cwd=Path(__file__).resolve().parents[2],
     )
     try:
@@ -134,7 +166,8 @@ def run(root: Path, rounds: int = 1, users: int = 4, think: float = 0.2, timeout
                     raise RuntimeError("the editor server child did not start") from None
                 time.sleep(0.3)
         lat, errors, view_ms, exec_ms, wall = asyncio.run(
-            _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout))
+            _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
+        )
     finally:
         child.terminate()
         try:
@@ -145,7 +178,9 @@ def run(root: Path, rounds: int = 1, users: int = 4, think: float = 0.2, timeout
     every = [x for v in ops.values() for x in v]
     out |= {
         "wall_s": wall,
-        "per_op": {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(lat.items())},
+        "per_op": {
+            k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(lat.items())
+        },
         "ops": len(every),
         "op_p50_ms": _pct(every, 50),
         "op_p99_ms": _pct(every, 99),
@@ -161,20 +196,29 @@ def run(root: Path, rounds: int = 1, users: int = 4, think: float = 0.2, timeout
 
 def print_figures(r: dict[str, Any]) -> None:
     b = r["baseline"]
-    print(f"pbd bench serve, editor (SIMULATED local users: the paper's four scenarios scripted over HTTP "
-          f"on 127.0.0.1; {r['users']} users x {r['rounds']} round(s), think {r['think_s']} s)")
-    print(f"  baseline: durable single-event append p50 {b['append_p50_ms']:.1f} ms, p99 {b['append_p99_ms']:.1f} ms; "
-          f"reachability of one new pose p50 {b['reach_one_pose_p50_ms']:.1f} ms; read-only list view "
-          f"p50 {r['view_p50_ms']:.1f} ms, p99 {r['view_p99_ms']:.1f} ms")
+    print(
+        f"pbd bench serve, editor (SIMULATED local users: the paper's four scenarios scripted over HTTP "
+        f"on 127.0.0.1; {r['users']} users x {r['rounds']} round(s), think {r['think_s']} s)"
+    )
+    print(
+        f"  baseline: durable single-event append p50 {b['append_p50_ms']:.1f} ms, "
+        f"p99 {b['append_p99_ms']:.1f} ms; "
+        f"reachability of one new pose p50 {b['reach_one_pose_p50_ms']:.1f} ms; read-only list view "
+        f"p50 {r['view_p50_ms']:.1f} ms, p99 {r['view_p99_ms']:.1f} ms"
+    )
     for k, v in r["per_op"].items():
         if k == "execute":
             continue
         print(f"  {k:>12}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}")
     ratio = r["op_p99_ms"] / r["view_p99_ms"] if r["view_p99_ms"] else float("nan")
-    print(f"  every operation (append + re-resolve + reachability + answer): p50 {r['op_p50_ms']:.1f} ms, "
-          f"p99 {r['op_p99_ms']:.1f} ms over {r['ops']} (target p99 <= {TARGET_P99_MS:.0f} ms; "
-          f"{ratio:.2f}x the read-only view's p99)")
-    print(f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
-          f"errors {r['errors']} in {r['wall_s']:.1f} s")
+    print(
+        f"  every operation (append + re-resolve + reachability + answer): p50 {r['op_p50_ms']:.1f} ms, "
+        f"p99 {r['op_p99_ms']:.1f} ms over {r['ops']} (target p99 <= {TARGET_P99_MS:.0f} ms; "
+        f"{ratio:.2f}x the read-only view's p99)"
+    )
+    print(
+        f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
+        f"errors {r['errors']} in {r['wall_s']:.1f} s"
+    )
     for e in r["first_errors"]:
         print(f"    error: {e}")

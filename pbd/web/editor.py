@@ -49,7 +49,6 @@ from pbd_model.adaptation import (
     Delete,
     Duplicate,
     Group,
-    InvalidEdit,
     MoveGroup,
     Reorder,
     fresh_step_ids,
@@ -79,7 +78,16 @@ __all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events"]
 
 EDITOR_ID_RE: Final = re.compile(r"^[A-Za-z0-9_.\-/]{1,120}$")
 OPS: Final = (
-    "duplicate", "delete", "reorder", "change_frame", "group", "move", "record", "undo", "redo", "finish",
+    "duplicate",
+    "delete",
+    "reorder",
+    "change_frame",
+    "group",
+    "move",
+    "record",
+    "undo",
+    "redo",
+    "finish",
 )
 _OPEN_SUFFIX: Final = ":e-open"  # the event id suffix of an editor's DemonstrationStarted
 _PBDA_SCENE: Final = re.compile(r"(?:^|/)pbda/s([1-4])/(source|target)$")
@@ -106,8 +114,13 @@ def _frame_fields(frame: FrameRef) -> dict[str, object]:
 # ---------------------------------------------------------------------------------------- diff
 
 
-def diff_events(demo_id: str, current: Demonstration, target: Demonstration, gesture_id: str,
-                landmarks: tuple[Landmark, ...] | None) -> list:
+def diff_events(
+    demo_id: str,
+    current: Demonstration,
+    target: Demonstration,
+    gesture_id: str,
+    landmarks: tuple[Landmark, ...] | None,
+) -> list:
     """Edit events that turn `current` into `target` (the same landmarks): steps only in target
     are recorded again (frames first), steps only in current deleted, arms reordered, then
     frames and poses set. Verified by folding them (`DemonstrationFold`).
@@ -130,8 +143,17 @@ def diff_events(demo_id: str, current: Demonstration, target: Demonstration, ges
         if not ready:
             raise ValidationError(f"undo of {demo_id!r}: cannot restore steps {[s.id for s in todo]}")
         for s in ready:
-            emit(StepRecorded(demo_id=demo_id, step_id=s.id, arm=s.arm.value, gripper=s.gripper.value,
-                              joint_angles=s.joints, **_frame_fields(s.frame), **_pose(s.pose_array())))
+            emit(
+                StepRecorded(
+                    demo_id=demo_id,
+                    step_id=s.id,
+                    arm=s.arm.value,
+                    gripper=s.gripper.value,
+                    joint_angles=s.joints,
+                    **_frame_fields(s.frame),
+                    **_pose(s.pose_array()),
+                )
+            )
             placed.add(s.id)
         todo = [s for s in todo if s.id not in placed]
     keep = set(target.step_ids)
@@ -146,8 +168,15 @@ def diff_events(demo_id: str, current: Demonstration, target: Demonstration, ges
         arm, i = fold.find(s.id)
         now = fold.steps[arm][i]
         if now.frame != s.frame:
-            emit(StepFrameChanged(demo_id=demo_id, step_id=s.id, gesture_id=gesture_id,
-                                  **_frame_fields(s.frame), **_pose(s.pose_array())))
+            emit(
+                StepFrameChanged(
+                    demo_id=demo_id,
+                    step_id=s.id,
+                    gesture_id=gesture_id,
+                    **_frame_fields(s.frame),
+                    **_pose(s.pose_array()),
+                )
+            )
         elif not np.array_equal(now.pose_array(), s.pose_array()):
             emit(StepMoved(demo_id=demo_id, step_id=s.id, gesture_id=gesture_id, **_pose(s.pose_array())))
     fold.flush()
@@ -214,8 +243,11 @@ class EditorRt:
             self._gesture(rec, e.gesture_id, e.kind, e.reverted_gesture_id)
             return
         if isinstance(e, StepRecorded):
-            if self.current is not None and self.current[1] in ("undo", "redo") and \
-                    rec.event_id.rsplit(":", 1)[0] == self._batch:
+            if (
+                self.current is not None
+                and self.current[1] in ("undo", "redo")
+                and rec.event_id.rsplit(":", 1)[0] == self._batch
+            ):
                 key = self.current[0]
                 self.revert_records.add(rec.event_id)
             else:
@@ -312,8 +344,17 @@ class EditorWrites:
         lms = tuple(inherited) + tuple(lm for lm in scene if lm.id not in known)
         fold = DemonstrationFold(e.demo_id, parent.steps if parent is not None else None, lms)
         self.editor_demos[e.demo_id] = EditorRt(
-            e.demo_id, e.action_id, e.robot, e.provider, e.parent_demo_id, e.scene_id, e.study_id,
-            rec.actor_id, rec.occurred_at, fold, [rec],
+            e.demo_id,
+            e.action_id,
+            e.robot,
+            e.provider,
+            e.parent_demo_id,
+            e.scene_id,
+            e.study_id,
+            rec.actor_id,
+            rec.occurred_at,
+            fold,
+            [rec],
         )
 
     # ------------------------------------------------------------------ reads
@@ -339,15 +380,36 @@ class EditorWrites:
             if st.demonstration is None:
                 continue
             seen.add(st.demo_id)
-            demos.append(self._catalog_row(st.demo_id, st.action_id, st.robot, st.provider, st.parent_demo_id,
-                                           st.scene_id, st.study_id, len(st.demonstration.step_ids),
-                                           st.completed))
+            demos.append(
+                self._catalog_row(
+                    st.demo_id,
+                    st.action_id,
+                    st.robot,
+                    st.provider,
+                    st.parent_demo_id,
+                    st.scene_id,
+                    st.study_id,
+                    len(st.demonstration.step_ids),
+                    st.completed,
+                )
+            )
         for rt in self.editor_demos.values():
             d = rt.demo()
             if rt.demo_id in seen or d is None:
                 continue
-            demos.append(self._catalog_row(rt.demo_id, rt.action_id, rt.robot, rt.provider, rt.parent_demo_id,
-                                           rt.scene_id, rt.study_id, len(d.step_ids), rt.completed))
+            demos.append(
+                self._catalog_row(
+                    rt.demo_id,
+                    rt.action_id,
+                    rt.robot,
+                    rt.provider,
+                    rt.parent_demo_id,
+                    rt.scene_id,
+                    rt.study_id,
+                    len(d.step_ids),
+                    rt.completed,
+                )
+            )
         scenes = {**self.proj.scenes, **self.editor_scenes}
         robots_of = {st.scene_id: st.robot for st in self.proj.demonstrations.values() if st.scene_id}
         return {
@@ -365,9 +427,17 @@ class EditorWrites:
 
     @staticmethod
     def _catalog_row(demo_id, action_id, robot, provider, parent, scene_id, study_id, n, completed):
-        return {"demo_id": demo_id, "action_id": action_id, "robot": robot, "provider": provider,
-                "parent_demo_id": parent, "scene_id": scene_id, "study_id": study_id, "steps": n,
-                "completed": bool(completed)}
+        return {
+            "demo_id": demo_id,
+            "action_id": action_id,
+            "robot": robot,
+            "provider": provider,
+            "parent_demo_id": parent,
+            "scene_id": scene_id,
+            "study_id": study_id,
+            "steps": n,
+            "completed": bool(completed),
+        }
 
     def _current_scene(self, rt: EditorRt, demo: Demonstration | None):
         """(scenario for resolving, current landmarks under the demo's ids, matching rows,
@@ -408,12 +478,18 @@ class EditorWrites:
         if demo is not None:
             refs = demo.referenced_landmarks()
             if refs:
-                m = match_landmarks(refs, observed, threshold_l1_m=demo.match_threshold_l1_m,
-                                    order=demo.dimension_order)
+                m = match_landmarks(
+                    refs, observed, threshold_l1_m=demo.match_threshold_l1_m, order=demo.dimension_order
+                )
                 for r in refs:
-                    matching.append({"landmark_id": r.id, "matched_to": assignment.get(r.id),
-                                     "l1_m": round(float(m.distances.get(r.id, 0.0)), 6),
-                                     "closest": assignment.get(r.id)})
+                    matching.append(
+                        {
+                            "landmark_id": r.id,
+                            "matched_to": assignment.get(r.id),
+                            "l1_m": round(float(m.distances.get(r.id, 0.0)), 6),
+                            "closest": assignment.get(r.id),
+                        }
+                    )
         return Scenario(f"{rt.scene_id}/registered", poses), tuple(current), matching, objects
 
     def editor_view(self, rt: EditorRt, op: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -429,14 +505,15 @@ class EditorWrites:
 
     def _view(self, rt: EditorRt, version: int) -> dict[str, Any]:
         demo = rt.demo()
-        scenario, current, matching, objects = self._current_scene(rt, demo)
+        scenario, _, matching, objects = self._current_scene(rt, demo)
         rows: list[dict[str, Any]] = []
         unreachable = 0
         if demo is not None:
             resolved = demo.resolve(scenario)
             steps = demo.all_steps
             answers = self.editor_checker(rt.robot).check(
-                [s.arm.value for s in steps], resolved, [s.joints for s in steps])
+                [s.arm.value for s in steps], resolved, [s.joints for s in steps]
+            )
             base = np.round(resolved, _ROUND).tolist()
             local = np.round(demo.local_poses, _ROUND).tolist()
             arm_index: dict[str, int] = {}
@@ -444,37 +521,58 @@ class EditorWrites:
                 k = arm_index.get(s.arm.value, 0)
                 arm_index[s.arm.value] = k + 1
                 unreachable += not a.reachable
-                rows.append({
-                    "step_id": s.id, "row": i, "index": k, "arm": s.arm.value,
-                    "frame": _frame_json(demo, s), "gripper": s.gripper.value,
-                    "pose_base": base[i], "pose_in_frame": local[i],
-                    "reachable": a.reachable,
-                    "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
-                    "reason": a.reason,
-                })
+                rows.append(
+                    {
+                        "step_id": s.id,
+                        "row": i,
+                        "index": k,
+                        "arm": s.arm.value,
+                        "frame": _frame_json(demo, s),
+                        "gripper": s.gripper.value,
+                        "pose_base": base[i],
+                        "pose_in_frame": local[i],
+                        "reachable": a.reachable,
+                        "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
+                        "reason": a.reason,
+                    }
+                )
         return {
-            "demo_id": rt.demo_id, "version": version, "action_id": rt.action_id, "robot": rt.robot,
-            "provider": rt.provider, "parent_demo_id": rt.parent_demo_id, "scene_id": rt.scene_id,
-            "user": rt.user, "completed": rt.completed,
+            "demo_id": rt.demo_id,
+            "version": version,
+            "action_id": rt.action_id,
+            "robot": rt.robot,
+            "provider": rt.provider,
+            "parent_demo_id": rt.parent_demo_id,
+            "scene_id": rt.scene_id,
+            "user": rt.user,
+            "completed": rt.completed,
             "scene": {
-                "robot": rt.robot, "urdf": f"/robot/{rt.robot}/robot.urdf",
+                "robot": rt.robot,
+                "urdf": f"/robot/{rt.robot}/robot.urdf",
                 "landmarks": [
-                    {"landmark_id": ref, "object_id": o.id, "label": o.id if o.id == ref else f"{o.id} (as {ref})",
-                     "dims": _r(o.dims), "pose_base": _r(o.pose_array())}
+                    {
+                        "landmark_id": ref,
+                        "object_id": o.id,
+                        "label": o.id if o.id == ref else f"{o.id} (as {ref})",
+                        "dims": _r(o.dims),
+                        "pose_base": _r(o.pose_array()),
+                    }
                     for ref, o in objects
                 ],
             },
             "matching": matching,
             "steps": rows,
             "unreachable": unreachable,
-            "can_undo": bool(rt.undo), "can_redo": bool(rt.redo),
+            "can_undo": bool(rt.undo),
+            "can_redo": bool(rt.redo),
             "effort": self._effort(rt),
             "timing": {
                 "started_at": rt.started_at.isoformat(),
                 "first_gesture_at": None if rt.first_gesture_at is None else rt.first_gesture_at.isoformat(),
                 "last_gesture_at": None if rt.last_gesture_at is None else rt.last_gesture_at.isoformat(),
-                "seconds_first_to_last": None if rt.first_gesture_at is None else round(
-                    (rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
+                "seconds_first_to_last": None
+                if rt.first_gesture_at is None
+                else round((rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
             },
             "last_execution": rt.executions[-1] if rt.executions else None,
         }
@@ -509,8 +607,11 @@ class EditorWrites:
                 gestures.append(e.gesture_id or "")
             times.append(t)
         eff = programming_effort([rt.demo_id] * len(kinds), kinds, gestures, times)
-        return {"demo_gestures": int(eff.demo_gestures[0]), "mod_gestures": int(eff.mod_gestures[0]),
-                "seconds": round(float(eff.seconds[0]), 3)}
+        return {
+            "demo_gestures": int(eff.demo_gestures[0]),
+            "mod_gestures": int(eff.mod_gestures[0]),
+            "seconds": round(float(eff.seconds[0]), 3),
+        }
 
     # ------------------------------------------------------------------ writes: open
 
@@ -518,7 +619,9 @@ class EditorWrites:
         cid = self._cid(body)
         src = body.get("source_demo_id")
         if src is not None and not isinstance(src, str):
-            raise ApiError(400, "source_demo_id", src, "must be a demonstration id or null (start from scratch)")
+            raise ApiError(
+                400, "source_demo_id", src, "must be a demonstration id or null (start from scratch)"
+            )
         user = body.get("user", user) if user is None else user
         user = "local" if user is None else user
         if not isinstance(user, str) or not ID_RE.match(user):
@@ -574,37 +677,81 @@ class EditorWrites:
                 except UnmatchedLandmark as err:
                     first = next(iter(err.unmatched))
                     raise ApiError(
-                        422, f"landmarks.{first}", first, str(err),
-                        matching=[{"landmark_id": k, "matched_to": None, "closest": c,
-                                   "l1_m": None if not np.isfinite(d) else round(d, 6)}
-                                  for k, (c, d) in err.unmatched.items()],
+                        422,
+                        f"landmarks.{first}",
+                        first,
+                        str(err),
+                        matching=[
+                            {
+                                "landmark_id": k,
+                                "matched_to": None,
+                                "closest": c,
+                                "l1_m": None if not np.isfinite(d) else round(d, 6),
+                            }
+                            for k, (c, d) in err.unmatched.items()
+                        ],
                     ) from None
             items = []
             who = (ActorKind.LOCAL_USER, user)
             if new_scene is not None:
-                items.append((
-                    LandmarksObserved(scene_id=scene_id, landmarks=tuple(
-                        LandmarkPose(lm.id, *map(float, lm.dims), *map(float, lm.pose_array())) for lm in new_scene)),
-                    f"web:c:{cid}:scene", *who, None))
-            items.append((
-                DemonstrationStarted(demo_id=demo_id, action_id=action_id, robot=robot, provider=provider,
-                                     parent_demo_id=src, scene_id=scene_id,
-                                     study_id=meta["study_id"] if meta else None),
-                f"web:c:{cid}{_OPEN_SUFFIX}", *who, self._worker_clock(body)))
+                items.append(
+                    (
+                        LandmarksObserved(
+                            scene_id=scene_id,
+                            landmarks=tuple(
+                                LandmarkPose(lm.id, *map(float, lm.dims), *map(float, lm.pose_array()))
+                                for lm in new_scene
+                            ),
+                        ),
+                        f"web:c:{cid}:scene",
+                        *who,
+                        None,
+                    )
+                )
+            items.append(
+                (
+                    DemonstrationStarted(
+                        demo_id=demo_id,
+                        action_id=action_id,
+                        robot=robot,
+                        provider=provider,
+                        parent_demo_id=src,
+                        scene_id=scene_id,
+                        study_id=meta["study_id"] if meta else None,
+                    ),
+                    f"web:c:{cid}{_OPEN_SUFFIX}",
+                    *who,
+                    self._worker_clock(body),
+                )
+            )
             self._append(items, {demo_id: 0})
             return self.editor_demos[demo_id]
 
     def _demo_meta(self, demo_id: str) -> dict[str, Any]:
         rt = self.editor_demos.get(demo_id)
         if rt is not None:
-            return {"scene_id": rt.scene_id, "action_id": rt.action_id, "robot": rt.robot, "study_id": rt.study_id}
+            return {
+                "scene_id": rt.scene_id,
+                "action_id": rt.action_id,
+                "robot": rt.robot,
+                "study_id": rt.study_id,
+            }
         st = self.proj.demonstrations.get(demo_id)
         if st is not None:
-            return {"scene_id": st.scene_id, "action_id": st.action_id, "robot": st.robot, "study_id": st.study_id}
+            return {
+                "scene_id": st.scene_id,
+                "action_id": st.action_id,
+                "robot": st.robot,
+                "study_id": st.study_id,
+            }
         t = self.tasks[self.fix_task[demo_id]]
         seed = self.proj.demonstrations[self.studies[t.study_id].seed_ids[t.action - 1]]
-        return {"scene_id": seed.scene_id, "action_id": seed.action_id, "robot": seed.robot,
-                "study_id": t.study_id}
+        return {
+            "scene_id": seed.scene_id,
+            "action_id": seed.action_id,
+            "robot": seed.robot,
+            "study_id": t.study_id,
+        }
 
     # ------------------------------------------------------------------ writes: operations
 
@@ -619,7 +766,9 @@ class EditorWrites:
             return rt, {"op": op, "repeated": True}
         v = body.get("expected_version")
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ApiError(400, "expected_version", v, "must be the demonstration's version (an integer >= 0)")
+            raise ApiError(
+                400, "expected_version", v, "must be the demonstration's version (an integer >= 0)"
+            )
         gesture = body.get("gesture_id")
         if gesture is not None and (not isinstance(gesture, str) or not ID_RE.match(gesture)):
             raise ApiError(400, "gesture_id", gesture, "must be 1-64 letters, digits, '_', '-' or '.'")
@@ -668,11 +817,17 @@ class EditorWrites:
 
     def _version(self, rt: EditorRt, v: int, version: int) -> None:
         if v != version:
-            raise ApiError(409, "expected_version", v,
-                           f"the demonstration is at version {version}: reload it", current_version=version)
+            raise ApiError(
+                409,
+                "expected_version",
+                v,
+                f"the demonstration is at version {version}: reload it",
+                current_version=version,
+            )
 
-    def _steps(self, rt: EditorRt, demo: Demonstration, body: Mapping[str, Any], name: str,
-               min_len: int = 1) -> tuple[str, ...]:
+    def _steps(
+        self, rt: EditorRt, demo: Demonstration, body: Mapping[str, Any], name: str, min_len: int = 1
+    ) -> tuple[str, ...]:
         raw = body.get(name)
         ids = (raw,) if name == "step_id" else raw
         if isinstance(ids, str) or not isinstance(ids, list | tuple) or len(ids) < min_len:
@@ -684,9 +839,13 @@ class EditorWrites:
             if not isinstance(sid, str):
                 raise ApiError(400, field_name, sid, "must be a step id (a string)")
             if sid not in known:
-                raise ApiError(409, field_name, sid,
-                               f"no step {sid!r} in demonstration {rt.demo_id!r} (deleted in another tab?): "
-                               "reload it", current_version=self.versions.get(rt.demo_id, 0))
+                raise ApiError(
+                    409,
+                    field_name,
+                    sid,
+                    f"no step {sid!r} in demonstration {rt.demo_id!r} (deleted in another tab?): reload it",
+                    current_version=self.versions.get(rt.demo_id, 0),
+                )
         if len(set(ids)) != len(ids):
             raise ApiError(400, name, list(ids), "a step id is repeated")
         return tuple(ids)
@@ -695,7 +854,9 @@ class EditorWrites:
         if op == "reorder":
             arm = body.get("arm")
             if arm not in [a.value for a in demo.arms]:
-                raise ApiError(400, "arm", arm, f"must be an arm of the demonstration: {[a.value for a in demo.arms]}")
+                raise ApiError(
+                    400, "arm", arm, f"must be an arm of the demonstration: {[a.value for a in demo.arms]}"
+                )
             order = self._steps(rt, demo, body, "order")
             self._version(rt, v, version)
             return Reorder(Arm(arm), order, gid)
@@ -739,7 +900,9 @@ class EditorWrites:
 
     def _frame(self, rt: EditorRt, demo: Demonstration, sid: str, f: object) -> FrameRef:
         if not isinstance(f, dict):
-            raise ApiError(400, "frame", f, 'must be {"kind": "base" | "landmark" | "previous" | "step", ...}')
+            raise ApiError(
+                400, "frame", f, 'must be {"kind": "base" | "landmark" | "previous" | "step", ...}'
+            )
         kind = f.get("kind")
         if kind == "base":
             return FrameRef.base()
@@ -747,27 +910,38 @@ class EditorWrites:
             lid = f.get("landmark_id")
             current = {lm.id for lm in self._current_scene(rt, demo)[1]}
             if lid not in current:
-                raise ApiError(400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}")
+                raise ApiError(
+                    400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}"
+                )
             return FrameRef.landmark(lid)
         if kind == "previous":
             prev = demo.predecessor(sid)
             if prev is None:
-                raise ApiError(400, "frame.kind", kind, f"step {sid!r} is the first of its arm: no previous step")
+                raise ApiError(
+                    400, "frame.kind", kind, f"step {sid!r} is the first of its arm: no previous step"
+                )
             return FrameRef.step(prev.id)
         if kind == "step":
             target = f.get("step_id")
             if not isinstance(target, str) or target not in demo.step_ids:
-                raise ApiError(409 if isinstance(target, str) else 400, "frame.step_id", target,
-                               f"no step {target!r} in demonstration {rt.demo_id!r}",
-                               current_version=self.versions.get(rt.demo_id, 0))
+                raise ApiError(
+                    409 if isinstance(target, str) else 400,
+                    "frame.step_id",
+                    target,
+                    f"no step {target!r} in demonstration {rt.demo_id!r}",
+                    current_version=self.versions.get(rt.demo_id, 0),
+                )
             if target == sid:
                 raise ApiError(400, "frame.step_id", target, "a step cannot be relative to itself")
             if demo.step(target).arm is not demo.step(sid).arm:
                 raise ApiError(400, "frame.step_id", target, "must be a step of the same arm")
-            if sid in demo.descendants(target) or target in demo.descendants(sid):
-                if target in demo.descendants(sid):
-                    raise ApiError(400, "frame.step_id", target,
-                                   f"step {target!r} is relative to {sid!r}: that would form a cycle")
+            if target in demo.descendants(sid):
+                raise ApiError(
+                    400,
+                    "frame.step_id",
+                    target,
+                    f"step {target!r} is relative to {sid!r}: that would form a cycle",
+                )
             return FrameRef.step(target)
         raise ApiError(400, "frame.kind", kind, "must be base, landmark, previous or step")
 
@@ -792,8 +966,14 @@ class EditorWrites:
         current = self._current_scene(rt, demo)[1]
         step = record_step(sid, arm, pose, Gripper(gripper), current)
         answer["created_step_ids"] = [sid]
-        return StepRecorded(demo_id=rt.demo_id, step_id=sid, arm=step.arm.value, gripper=step.gripper.value,
-                            **_frame_fields(step.frame), **_pose(step.pose_array()))
+        return StepRecorded(
+            demo_id=rt.demo_id,
+            step_id=sid,
+            arm=step.arm.value,
+            gripper=step.gripper.value,
+            **_frame_fields(step.frame),
+            **_pose(step.pose_array()),
+        )
 
     def _revert_events(self, rt, demo, kind, gid, v, version) -> list:
         stack = rt.undo if kind == "undo" else rt.redo
@@ -803,14 +983,20 @@ class EditorWrites:
         g = stack[-1]
         target = g.before if kind == "undo" else g.after
         if target is None or demo is None:
-            raise ApiError(409, kind, g.gesture_id,
-                           f"cannot {kind} gesture {g.gesture_id!r}: a demonstration keeps at least one step")
+            raise ApiError(
+                409,
+                kind,
+                g.gesture_id,
+                f"cannot {kind} gesture {g.gesture_id!r}: a demonstration keeps at least one step",
+            )
         try:
             edits = diff_events(rt.demo_id, demo, target, gid, rt.fold.landmarks)
         except ValidationError as err:
             raise ApiError(409, kind, g.gesture_id, str(err)) from None
-        return [EditReverted(demo_id=rt.demo_id, gesture_id=gid, reverted_gesture_id=g.gesture_id, kind=kind),
-                *edits]
+        return [
+            EditReverted(demo_id=rt.demo_id, gesture_id=gid, reverted_gesture_id=g.gesture_id, kind=kind),
+            *edits,
+        ]
 
     # ------------------------------------------------------------------ execute
 
@@ -840,29 +1026,55 @@ class EditorWrites:
                 raise ApiError(409, "demo_id", rt.demo_id, "the demonstration has no step yet")
             found = self._exec_scene(rt.scene_id)
             if found is None:
-                raise ApiError(409, "scene_id", rt.scene_id,
-                               "no goal is recorded for this scene: the geometric success check needs one "
-                               "(the PbD+A study's scenes have theirs)")
+                raise ApiError(
+                    409,
+                    "scene_id",
+                    rt.scene_id,
+                    "no goal is recorded for this scene: the geometric success check needs one "
+                    "(the PbD+A study's scenes have theirs)",
+                )
             scene, goal = found
         from robots.executor import execute
 
         res = execute(demo, scene, goal, rt.robot)
         path = _write_recording(data_dir, eid, demo, self._current_scene(rt, demo)[0], rt.robot, res)
         ex = {
-            "execution_id": eid, "outcome": res.outcome, "success": res.success,
+            "execution_id": eid,
+            "outcome": res.outcome,
+            "success": res.success,
             "failure_reason": None if res.failure_reason is None else res.failure_reason.value,
-            "detail": res.detail, "source": "simulated", "scene_id": rt.scene_id,
-            "recording": {"path": str(path), "url": f"/api/e/recording?execution_id={eid}",
-                          "open": f"rerun {path}"},
+            "detail": res.detail,
+            "source": "simulated",
+            "scene_id": rt.scene_id,
+            "recording": {
+                "path": str(path),
+                "url": f"/api/e/recording?execution_id={eid}",
+                "open": f"rerun {path}",
+            },
         }
         with self.lock:
             if cid not in self.seen:
-                self._append([(
-                    ExecutionFinished(execution_id=eid, demo_id=rt.demo_id, scenario_id=rt.scene_id,
-                                      action_id=rt.action_id, outcome=res.outcome, score="manual",
-                                      failure_reason=ex["failure_reason"], source="simulated",
-                                      study_id=rt.study_id),
-                    f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)])
+                self._append(
+                    [
+                        (
+                            ExecutionFinished(
+                                execution_id=eid,
+                                demo_id=rt.demo_id,
+                                scenario_id=rt.scene_id,
+                                action_id=rt.action_id,
+                                outcome=res.outcome,
+                                score="manual",
+                                failure_reason=ex["failure_reason"],
+                                source="simulated",
+                                study_id=rt.study_id,
+                            ),
+                            f"web:c:{cid}:exec",
+                            ActorKind.ROBOT,
+                            f"{rt.robot}-simulated",
+                            None,
+                        )
+                    ]
+                )
             rt.executions.append(ex)
             self.editor_executions[eid] = str(path)
         return rt, ex
@@ -882,8 +1094,12 @@ def _frame_json(demo: Demonstration, s) -> dict[str, Any]:
     if kind is FrameKind.STEP:
         prev = demo.predecessor(s.id)
         is_prev = prev is not None and prev.id == s.frame.target
-        return {"kind": "previous" if is_prev else "step", "landmark_id": None, "step_id": s.frame.target,
-                "label": f"previous ({s.frame.target})" if is_prev else f"step {s.frame.target}"}
+        return {
+            "kind": "previous" if is_prev else "step",
+            "landmark_id": None,
+            "step_id": s.frame.target,
+            "label": f"previous ({s.frame.target})" if is_prev else f"step {s.frame.target}",
+        }
     return {"kind": "base", "landmark_id": None, "step_id": None, "label": "base"}
 
 
@@ -896,11 +1112,18 @@ def _observed_body(v: object) -> tuple[Landmark, ...]:
             raise ApiError(400, f"observed[{i}]", lm, "must be {landmark_id, dims, pose_base}")
         lid = lm.get("landmark_id")
         if not isinstance(lid, str) or not ID_RE.match(lid):
-            raise ApiError(400, f"observed[{i}].landmark_id", lid, "must be 1-64 letters, digits, '_', '-' or '.'")
+            raise ApiError(
+                400, f"observed[{i}].landmark_id", lid, "must be 1-64 letters, digits, '_', '-' or '.'"
+            )
         dims = lm.get("dims")
-        if not isinstance(dims, list) or len(dims) != 3 or any(
+        if (
+            not isinstance(dims, list)
+            or len(dims) != 3
+            or any(
                 isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x) or not 0 < x < 5
-                for x in dims):
+                for x in dims
+            )
+        ):
             raise ApiError(400, f"observed[{i}].dims", dims, "must be [l, w, h], each within 0..5 m")
         try:
             pose = pose_body(lm.get("pose_base"))
@@ -935,9 +1158,16 @@ def _write_recording(data_dir, execution_id: str, demo: Demonstration, scenario:
     from dashboards.recordings.from_domain import ReachabilityJob
 
     job = ReachabilityJob()
-    job.add(execution_id, "execution", f"execution {execution_id}: {demo.id} (simulated)", demo, scenario,
-            simulated=True, outcome=res.outcome,
-            notes=[n for n in ("manual", None if res.failure_reason is None else res.failure_reason.value) if n])
+    job.add(
+        execution_id,
+        "execution",
+        f"execution {execution_id}: {demo.id} (simulated)",
+        demo,
+        scenario,
+        simulated=True,
+        outcome=res.outcome,
+        notes=[n for n in ("manual", None if res.failure_reason is None else res.failure_reason.value) if n],
+    )
     model, reach, dof = _robot_inputs(robot)
     job.solve(reach, dof)
     scene = job.scenes(model)[0]

@@ -80,21 +80,32 @@ def _baseline_ops(n: int) -> tuple[dict[str, Any], ...]:
     for g in target.gestures:
         if isinstance(g, DemoGesture):
             pose = resolved[demo.index_of(g.step.id)]
-            ops.append({"op": "record", "pose_base": [float(v) for v in pose], "gripper": g.step.gripper.value,
-                        "description": g.description})
+            ops.append(
+                {
+                    "op": "record",
+                    "pose_base": [float(v) for v in pose],
+                    "gripper": g.step.gripper.value,
+                    "description": g.description,
+                }
+            )
     return tuple(ops)
 
 
 def script(n: int, system: str) -> Script:
     if system == "pbda":
         src = f"{STUDY}/pbda/s{n}/source/pbda/expert/t1"
-        return Script(n, system, src, f"{STUDY}/pbda/s{n}/target", f"pbda/s{n}/target", "adaptation", _pbda_ops(n))
+        return Script(
+            n, system, src, f"{STUDY}/pbda/s{n}/target", f"pbda/s{n}/target", "adaptation", _pbda_ops(n)
+        )
     src = f"{STUDY}/pbda/s1/source/baseline/expert/t1" if n == 1 else None
-    return Script(n, system, src, f"{STUDY}/pbda/s{n}/target", f"pbda/s{n}/target", "local_user",
-                  _baseline_ops(n))
+    return Script(
+        n, system, src, f"{STUDY}/pbda/s{n}/target", f"pbda/s{n}/target", "local_user", _baseline_ops(n)
+    )
 
 
-SCENARIOS: Final = tuple((n, s) for n in (1, 2, 3, 4) for s in ("pbda", "baseline"))  # build each with script()
+SCENARIOS: Final = tuple(
+    (n, s) for n in (1, 2, 3, 4) for s in ("pbda", "baseline")
+)  # build each with script()
 EXPECTED: Final = {(r.scenario, r.system): (r.demo, r.mod) for r in TABLE_I if r.phase == "target"}
 
 

@@ -57,7 +57,13 @@ def published_study(
     return app, study_id, token
 
 
-def editor_app(data_dir: str | Path, *, expert_trials: int = 1, novices: int = 0, app_kwargs: dict[str, Any] | None = None):
+def editor_app(
+    data_dir: str | Path,
+    *,
+    expert_trials: int = 1,
+    novices: int = 0,
+    app_kwargs: dict[str, Any] | None = None,
+):
     """(app, admin token) over `data_dir` holding the simulated PbD+A study `pbda-sim` (one expert
     trial by default: the four scenarios' source demonstrations, the Fetch scenes and goals)."""
     from pipelines.simulate.pbda import write_pbda_study

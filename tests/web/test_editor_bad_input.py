@@ -18,7 +18,7 @@ def _err(r, status: int, field: str):
     assert r.status_code == status, r.text
     e = r.json()["error"]
     assert e["field"] == field, e
-    assert "message" in e and e["message"]
+    assert e.get("message")
     return r.json()
 
 
@@ -26,22 +26,39 @@ def test_an_operation_on_a_step_another_tab_deleted_names_it_and_writes_nothing(
     tab1 = editor.open(SRC)
     tab2 = editor.op(tab1, "delete", step_ids=["s3"])  # "another tab"
     head = editor.state.head
-    r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": tab1["demo_id"],
-                                   "expected_version": tab1["version"], "op": "move", "step_ids": ["s2", "s3"],
-                                   "delta": {"dz": 0.01}})
+    r = editor.post(
+        "/api/e/ops",
+        {
+            "client_event_id": new_id(),
+            "demo_id": tab1["demo_id"],
+            "expected_version": tab1["version"],
+            "op": "move",
+            "step_ids": ["s2", "s3"],
+            "delta": {"dz": 0.01},
+        },
+    )
     body = _err(r, 409, "step_ids[1]")
     assert body["error"]["value"] == "s3" and "s3" in body["error"]["message"]
     assert body["current_version"] == tab2["version"]
     assert [s["step_id"] for s in body["demonstration"]["steps"]] == [s["step_id"] for s in tab2["steps"]]
     assert editor.state.head == head
-    for op, fields, field in [("delete", {"step_ids": ["s3"]}, "step_ids[0]"),
-                              ("change_frame", {"step_id": "s3", "frame": {"kind": "base"}}, "step_id"),
-                              ("duplicate", {"step_ids": ["s1", "s3"]}, "step_ids[1]"),
-                              ("group", {"step_ids": ["s3", "s4"]}, "step_ids[0]"),
-                              ("reorder", {"arm": "right", "order": ["s1", "s2", "s3", "s4", "s5", "s6"]},
-                               "order[2]")]:
-        r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": tab1["demo_id"],
-                                       "expected_version": tab2["version"], "op": op, **fields})
+    for op, fields, field in [
+        ("delete", {"step_ids": ["s3"]}, "step_ids[0]"),
+        ("change_frame", {"step_id": "s3", "frame": {"kind": "base"}}, "step_id"),
+        ("duplicate", {"step_ids": ["s1", "s3"]}, "step_ids[1]"),
+        ("group", {"step_ids": ["s3", "s4"]}, "step_ids[0]"),
+        ("reorder", {"arm": "right", "order": ["s1", "s2", "s3", "s4", "s5", "s6"]}, "order[2]"),
+    ]:
+        r = editor.post(
+            "/api/e/ops",
+            {
+                "client_event_id": new_id(),
+                "demo_id": tab1["demo_id"],
+                "expected_version": tab2["version"],
+                "op": op,
+                **fields,
+            },
+        )
         assert _err(r, 409, field)["error"]["value"] == "s3"
     assert editor.state.head == head
 
@@ -50,15 +67,30 @@ def test_a_version_conflict_answers_409_with_the_current_version_and_list(editor
     ed = editor.open(SRC)
     newer = editor.op(ed, "delete", step_ids=["s6"])
     head = editor.state.head
-    r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                   "expected_version": ed["version"], "op": "delete", "step_ids": ["s5"]})
+    r = editor.post(
+        "/api/e/ops",
+        {
+            "client_event_id": new_id(),
+            "demo_id": ed["demo_id"],
+            "expected_version": ed["version"],
+            "op": "delete",
+            "step_ids": ["s5"],
+        },
+    )
     body = _err(r, 409, "expected_version")
     assert body["error"]["value"] == ed["version"] and body["current_version"] == newer["version"]
     assert body["demonstration"]["version"] == newer["version"]
     assert editor.state.head == head
     for op in ("undo", "finish"):
-        r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                       "expected_version": ed["version"], "op": op})
+        r = editor.post(
+            "/api/e/ops",
+            {
+                "client_event_id": new_id(),
+                "demo_id": ed["demo_id"],
+                "expected_version": ed["version"],
+                "op": op,
+            },
+        )
         _err(r, 409, "expected_version")
     assert editor.state.head == head
 
@@ -77,9 +109,16 @@ CASES = [
     ({"op": "change_frame", "step_id": "s1", "frame": "base"}, 400, "frame"),
     ({"op": "change_frame", "step_id": "s1", "frame": {"kind": "world"}}, 400, "frame.kind"),
     ({"op": "change_frame", "step_id": "s1", "frame": {"kind": "previous"}}, 400, "frame.kind"),
-    ({"op": "change_frame", "step_id": "s1", "frame": {"kind": "landmark", "landmark_id": "moon"}}, 400,
-     "frame.landmark_id"),
-    ({"op": "change_frame", "step_id": "s2", "frame": {"kind": "step", "step_id": "s2"}}, 400, "frame.step_id"),
+    (
+        {"op": "change_frame", "step_id": "s1", "frame": {"kind": "landmark", "landmark_id": "moon"}},
+        400,
+        "frame.landmark_id",
+    ),
+    (
+        {"op": "change_frame", "step_id": "s2", "frame": {"kind": "step", "step_id": "s2"}},
+        400,
+        "frame.step_id",
+    ),
     ({"op": "move", "step_ids": ["s1"]}, 400, "pose_base"),
     ({"op": "move", "step_ids": ["s1"], "delta": {"dq": 1}}, 400, "delta"),
     ({"op": "move", "step_ids": ["s1"], "delta": {"dx": "far"}}, 400, "delta.dx"),
@@ -103,10 +142,16 @@ def test_bad_operation_fields_are_named_and_nothing_is_written(editor, fields, s
     ed = editor.__dict__.setdefault("_bad_ed", None) or editor.open(SRC)
     editor.__dict__["_bad_ed"] = ed
     head = editor.state.head
-    body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"], **fields}
+    body = {
+        "client_event_id": new_id(),
+        "demo_id": ed["demo_id"],
+        "expected_version": ed["version"],
+        **fields,
+    }
     raw = json.dumps(body, allow_nan=True)
-    r = editor.client.post("/api/e/ops", content=raw,
-                           headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"})
+    r = editor.client.post(
+        "/api/e/ops", content=raw, headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"}
+    )
     if field == "body":  # JSON has no Infinity: the body is refused before any field
         assert r.status_code == 400, r.text
     else:
@@ -125,13 +170,32 @@ def test_bad_operation_fields_are_named_and_nothing_is_written(editor, fields, s
         ({"source_demo_id": None}, 400, "action_id"),
         ({"source_demo_id": None, "action_id": "a", "robot": "baxter"}, 400, "robot"),
         ({"source_demo_id": SRC, "provider": "crowd_worker"}, 400, "provider"),
-        ({"source_demo_id": SRC, "observed": [{"landmark_id": "b"}], "scene_id": "live/x"}, 400,
-         "observed[0].dims"),
-        ({"source_demo_id": SRC, "observed": [{"landmark_id": "b", "dims": [0.1, 0.1, 0.1],
-                                               "pose_base": [0, 0, 0, 0, 0, 0, 3]}], "scene_id": "live/x"},
-         400, "observed[0].pose_base[3:7]"),
-        ({"source_demo_id": SRC, "observed": [{"landmark_id": "b", "dims": [0.1, 0.1, 0.1],
-                                               "pose_base": [0, 0, 0, 0, 0, 0, 1]}]}, 400, "scene_id"),
+        (
+            {"source_demo_id": SRC, "observed": [{"landmark_id": "b"}], "scene_id": "live/x"},
+            400,
+            "observed[0].dims",
+        ),
+        (
+            {
+                "source_demo_id": SRC,
+                "observed": [
+                    {"landmark_id": "b", "dims": [0.1, 0.1, 0.1], "pose_base": [0, 0, 0, 0, 0, 0, 3]}
+                ],
+                "scene_id": "live/x",
+            },
+            400,
+            "observed[0].pose_base[3:7]",
+        ),
+        (
+            {
+                "source_demo_id": SRC,
+                "observed": [
+                    {"landmark_id": "b", "dims": [0.1, 0.1, 0.1], "pose_base": [0, 0, 0, 0, 0, 0, 1]}
+                ],
+            },
+            400,
+            "scene_id",
+        ),
         ({"source_demo_id": SRC, "observed": [], "scene_id": "live/y"}, 400, "observed"),
     ],
 )
@@ -150,23 +214,45 @@ def test_authentication_and_csrf(editor):
     assert anon.post("/e/login", data={"token": "wrong", "user": "bob"}).status_code == 401
     assert anon.post("/e/login", data={"token": editor.token, "user": "bad name"}).status_code == 400
     # cookie without the CSRF header
-    _err(editor.client.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC}),
-         403, "X-CSRF-Token")
+    _err(
+        editor.client.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC}),
+        403,
+        "X-CSRF-Token",
+    )
     # Bearer: no CSRF, the user from the body
     bearer = TestClient(editor.app, headers={"Authorization": f"Bearer {editor.token}"})
     r = bearer.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC, "user": "bot7"})
     assert r.status_code == 201 and r.json()["user"] == "bot7"
-    _err(bearer.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC, "user": "x y"}),
-         400, "user")
-    _err(editor.client.post("/api/e/ops", content="{", headers={"X-CSRF-Token": editor.csrf,
-                                                               "content-type": "application/json"}),
-         400, "body")
-    _err(editor.client.post("/api/e/ops", content="[]", headers={"X-CSRF-Token": editor.csrf,
-                                                                "content-type": "application/json"}),
-         400, "body")
-    _err(editor.client.post("/api/e/ops", content="x", headers={"X-CSRF-Token": editor.csrf,
-                                                               "content-type": "text/plain"}),
-         415, "content-type")
+    _err(
+        bearer.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC, "user": "x y"}),
+        400,
+        "user",
+    )
+    _err(
+        editor.client.post(
+            "/api/e/ops",
+            content="{",
+            headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"},
+        ),
+        400,
+        "body",
+    )
+    _err(
+        editor.client.post(
+            "/api/e/ops",
+            content="[]",
+            headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"},
+        ),
+        400,
+        "body",
+    )
+    _err(
+        editor.client.post(
+            "/api/e/ops", content="x", headers={"X-CSRF-Token": editor.csrf, "content-type": "text/plain"}
+        ),
+        415,
+        "content-type",
+    )
     _err(editor.client.get("/api/e/demonstration", params={"demo_id": "nope"}), 404, "demo_id")
     _err(editor.client.get("/api/e/recording", params={"execution_id": "nope"}), 404, "execution_id")
 
@@ -183,14 +269,61 @@ def test_execute_where_no_goal_is_recorded_is_refused(editor):
 def test_random_bodies_never_answer_5xx(editor):
     ed = editor.open(SRC)
     rng = random.Random(15)
-    values = [None, True, 0, -1, 1.5, 1e300, "", "s1", "x" * 300, [], ["s1"], [None], {}, {"kind": "step"},
-              [0] * 7, [0, 0, 0, 0, 0, 0, 1], {"dx": [1]}]
-    keys = ["op", "step_ids", "step_id", "order", "arm", "frame", "pose_base", "delta", "gripper", "gesture_id",
-            "expected_version", "demo_id", "worker_clock_ms"]
+    values = [
+        None,
+        True,
+        0,
+        -1,
+        1.5,
+        1e300,
+        "",
+        "s1",
+        "x" * 300,
+        [],
+        ["s1"],
+        [None],
+        {},
+        {"kind": "step"},
+        [0] * 7,
+        [0, 0, 0, 0, 0, 0, 1],
+        {"dx": [1]},
+    ]
+    keys = [
+        "op",
+        "step_ids",
+        "step_id",
+        "order",
+        "arm",
+        "frame",
+        "pose_base",
+        "delta",
+        "gripper",
+        "gesture_id",
+        "expected_version",
+        "demo_id",
+        "worker_clock_ms",
+    ]
     for _ in range(150):
-        body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"],
-                "op": rng.choice(["duplicate", "delete", "reorder", "change_frame", "group", "move", "record",
-                                  "undo", "redo", "finish", "zap"])}
+        body = {
+            "client_event_id": new_id(),
+            "demo_id": ed["demo_id"],
+            "expected_version": ed["version"],
+            "op": rng.choice(
+                [
+                    "duplicate",
+                    "delete",
+                    "reorder",
+                    "change_frame",
+                    "group",
+                    "move",
+                    "record",
+                    "undo",
+                    "redo",
+                    "finish",
+                    "zap",
+                ]
+            ),
+        }
         for k in rng.sample(keys, rng.randint(1, 5)):
             body[k] = rng.choice(values)
         r = editor.post("/api/e/ops", body)
@@ -203,8 +336,19 @@ def test_random_bodies_never_answer_5xx(editor):
     for path in ("/api/e/open", "/api/e/execute"):
         for _ in range(30):
             body = {"client_event_id": new_id()}
-            for k in rng.sample(["source_demo_id", "scene_id", "observed", "demo_id", "action_id", "robot",
-                                 "provider", "user"], 3):
+            for k in rng.sample(
+                [
+                    "source_demo_id",
+                    "scene_id",
+                    "observed",
+                    "demo_id",
+                    "action_id",
+                    "robot",
+                    "provider",
+                    "user",
+                ],
+                3,
+            ):
                 body[k] = rng.choice(values)
             r = editor.post(path, body)
             assert r.status_code < 500, (path, body, r.text)

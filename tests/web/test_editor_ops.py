@@ -33,7 +33,9 @@ def test_open_writes_an_adaptation_of_the_source_in_its_scene(editor):
     assert ed["version"] == 1 and ed["provider"] == "adaptation" and ed["parent_demo_id"] == SRC
     assert ed["robot"] == "fetch" and ed["scene_id"] == TARGET_SCENE and ed["user"] == "alice"
     assert _ids(ed) == ["s1", "s2", "s3", "s4", "s5", "s6"]
-    assert [s["index"] for s in ed["steps"]] == list(range(6)) and {s["arm"] for s in ed["steps"]} == {"right"}
+    assert [s["index"] for s in ed["steps"]] == list(range(6)) and {s["arm"] for s in ed["steps"]} == {
+        "right"
+    }
     assert all(s["reachable"] for s in ed["steps"]) and ed["unreachable"] == 0
     started = _demo_events(editor, "demonstration_started", ed["demo_id"])
     assert started.height == 1 and started["parent_demo_id"][0] == SRC
@@ -86,8 +88,12 @@ def test_reorder_puts_the_arm_in_the_new_order(editor):
 
 @pytest.mark.parametrize(
     "frame, kind",
-    [({"kind": "base"}, "base"), ({"kind": "landmark", "landmark_id": "box2"}, "landmark"),
-     ({"kind": "previous"}, "previous"), ({"kind": "step", "step_id": "s1"}, "step")],
+    [
+        ({"kind": "base"}, "base"),
+        ({"kind": "landmark", "landmark_id": "box2"}, "landmark"),
+        ({"kind": "previous"}, "previous"),
+        ({"kind": "step", "step_id": "s1"}, "step"),
+    ],
 )
 def test_change_frame_keeps_the_absolute_pose(editor, frame, kind):
     ed = editor.open(SRC, scene_id=TARGET_SCENE)
@@ -114,8 +120,11 @@ def test_group_and_move_the_group_with_the_gizmo_pose(editor):
     assert geometry.angle_between(after["s1"][3:], target[3:]) < 1e-5
     # the grouped steps follow rigidly: their pose relative to s1 is unchanged
     for sid in ("s2", "s3", "s4"):
-        np.testing.assert_allclose(geometry.relative(after["s1"], after[sid])[:3],
-                                   geometry.relative(before["s1"], before[sid])[:3], atol=1e-5)
+        np.testing.assert_allclose(
+            geometry.relative(after["s1"], after[sid])[:3],
+            geometry.relative(before["s1"], before[sid])[:3],
+            atol=1e-5,
+        )
     for sid in ("s5", "s6"):  # not in the group
         np.testing.assert_allclose(after[sid], before[sid], atol=1e-9)
     moved = _demo_events(editor, "step_moved", ed["demo_id"])
@@ -128,7 +137,7 @@ def test_move_several_steps_by_a_delta_is_one_gesture(editor):
     out = editor.op(ed, "move", step_ids=["s5", "s6"], delta={"dz": 0.05})
     after = _abs(out)
     for sid in ("s5", "s6"):
-        np.testing.assert_allclose(after[sid][:3], before[sid][:3] + [0, 0, 0.05], atol=1e-6)
+        np.testing.assert_allclose(after[sid][:3], before[sid][:3] + np.array([0, 0, 0.05]), atol=1e-6)
     ev = _demo_events(editor, "step_moved", ed["demo_id"])
     assert ev.height == 2 and ev["gesture_id"].n_unique() == 1
     assert out["effort"]["mod_gestures"] == 1
@@ -172,8 +181,13 @@ def test_finish_completes_and_edits_still_apply(editor):
 
 def test_a_retried_request_appends_nothing(editor):
     ed = editor.open(SRC)
-    body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"],
-            "op": "delete", "step_ids": ["s6"]}
+    body = {
+        "client_event_id": new_id(),
+        "demo_id": ed["demo_id"],
+        "expected_version": ed["version"],
+        "op": "delete",
+        "step_ids": ["s6"],
+    }
     first = editor.post("/api/e/ops", body).json()
     again = editor.post("/api/e/ops", body)
     assert again.status_code == 200 and again.json()["version"] == first["version"]
@@ -190,8 +204,11 @@ def test_open_in_a_scene_observed_live_matches_its_landmarks(editor):
     rec = {s.id: p for s, p in zip(src.all_steps, src.resolve(src.recorded_scenario()), strict=True)}
     old_box = src.landmark("box1").pose_array()
     for s in lm_steps:  # steps relative to the box moved with it
-        np.testing.assert_allclose(np.array(s["pose_base"][:3]) - rec[s["step_id"]][:3],
-                                   np.array(box["pose_base"][:3]) - old_box[:3], atol=1e-6)
+        np.testing.assert_allclose(
+            np.array(s["pose_base"][:3]) - rec[s["step_id"]][:3],
+            np.array(box["pose_base"][:3]) - old_box[:3],
+            atol=1e-6,
+        )
     observed = editor.events("landmarks_observed")
     assert observed.filter(observed["scene_id"] == "live/scene-1").height == 1
 
@@ -199,8 +216,10 @@ def test_open_in_a_scene_observed_live_matches_its_landmarks(editor):
 def test_an_unmatched_landmark_refuses_the_open_naming_the_closest_candidate(editor):
     head = editor.state.head
     big = {"landmark_id": "crate", "dims": [0.30, 0.20, 0.20], "pose_base": [0.6, 0.0, 0.8, 0, 0, 0, 1]}
-    r = editor.post("/api/e/open", {"client_event_id": new_id(), "source_demo_id": SRC,
-                                    "scene_id": "live/scene-2", "observed": [big]})
+    r = editor.post(
+        "/api/e/open",
+        {"client_event_id": new_id(), "source_demo_id": SRC, "scene_id": "live/scene-2", "observed": [big]},
+    )
     assert r.status_code == 422
     err = r.json()
     assert err["error"]["field"] == "landmarks.box1" and err["error"]["value"] == "box1"
@@ -221,8 +240,12 @@ def test_execute_writes_a_simulated_execution_and_its_recording(editor):
     assert rrd.status_code == 200 and len(rrd.content) > 1000
     assert r.json()["demonstration"]["last_execution"]["execution_id"] == ex["execution_id"]
     # the source's order adapted wrongly (box2 first is scenario 4's target, not its source goal)
-    ed = editor.op(r.json()["demonstration"], "reorder", arm="right",
-                   order=[f"s{k}" for k in (7, 8, 9, 10, 11, 12, 1, 2, 3, 4, 5, 6)])
+    ed = editor.op(
+        r.json()["demonstration"],
+        "reorder",
+        arm="right",
+        order=[f"s{k}" for k in (7, 8, 9, 10, 11, 12, 1, 2, 3, 4, 5, 6)],
+    )
     r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
     ex = r.json()["execution"]
     assert ex["outcome"] == "failure" and ex["failure_reason"] == "wrong_order" and ex["detail"]

@@ -14,8 +14,14 @@ from pbd.web.testing import new_id
 
 def _run(editor, n: int, system: str, user: str) -> tuple[dict, dict]:
     sc = script(n, system)
-    ed = editor.open(sc.source_demo_id, scene_id=sc.scene_id, action_id=sc.action_id, robot="fetch",
-                     provider=sc.provider, demo_id=sc.demo_id(user=user))
+    ed = editor.open(
+        sc.source_demo_id,
+        scene_id=sc.scene_id,
+        action_id=sc.action_id,
+        robot="fetch",
+        provider=sc.provider,
+        demo_id=sc.demo_id(user=user),
+    )
     for op in sc.ops:
         ed = editor.op(ed, **to_body(op, ed))
     ed = editor.op(ed, "finish")
@@ -31,7 +37,12 @@ def test_pbda_target_counts_table_i_mod_gestures_and_succeeds(editor, n):
     assert (demo, mod) == ((0, 6), (0, 2), (0, 2), (0, 1))[n - 1]
     row = editor.effort().filter(pl.col("demo_id") == ed["demo_id"]).row(0, named=True)
     assert (row["demo_gestures"], row["mod_gestures"]) == (demo, mod)
-    assert (row["scenario"], row["phase"], row["system"], row["provider"]) == (n, "target", "pbda", "adaptation")
+    assert (row["scenario"], row["phase"], row["system"], row["provider"]) == (
+        n,
+        "target",
+        "pbda",
+        "adaptation",
+    )
     assert row["seconds"] > 0  # from the open to the last event, real (server clock) time
     assert (ed["effort"]["demo_gestures"], ed["effort"]["mod_gestures"]) == (demo, mod)
     assert ed["unreachable"] == 0

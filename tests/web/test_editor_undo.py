@@ -10,8 +10,17 @@ SRC = "pbda-sim/pbda/s1/source/pbda/expert/t1"
 
 
 def _state(ed: dict) -> list[tuple]:
-    return [(s["step_id"], s["frame"]["kind"], s["frame"]["step_id"], s["frame"]["landmark_id"],
-             tuple(s["pose_in_frame"]), s["gripper"]) for s in ed["steps"]]
+    return [
+        (
+            s["step_id"],
+            s["frame"]["kind"],
+            s["frame"]["step_id"],
+            s["frame"]["landmark_id"],
+            tuple(s["pose_in_frame"]),
+            s["gripper"],
+        )
+        for s in ed["steps"]
+    ]
 
 
 OPS = [
@@ -67,7 +76,12 @@ def test_an_undo_is_one_mod_gesture_and_a_restored_step_is_not_a_demo(editor):
     assert sorted(rec["step_id"].to_list()) == ["s2", "s3"]
     eff = editor.effort().filter(pl.col("demo_id") == ed["demo_id"]).row(0, named=True)
     assert (eff["demo_gestures"], eff["mod_gestures"]) == (0, 2)
-    assert (eff["scenario"], eff["phase"], eff["system"], eff["user_group"]) == (1, "target", "pbda", "non-expert")
+    assert (eff["scenario"], eff["phase"], eff["system"], eff["user_group"]) == (
+        1,
+        "target",
+        "pbda",
+        "non-expert",
+    )
 
 
 def test_undo_of_the_only_recorded_step_is_refused(editor):

@@ -27,7 +27,8 @@ __all__ = ["routes"]
 _LOGIN = """<!doctype html><html><head><meta charset="utf-8"><title>PbD+A editor: log in</title>
 <link rel="stylesheet" href="/admin/admin.css"></head><body><h1>PbD+A editor</h1>{msg}
 <form method="post" action="/e/login">
-<label>Admin token (printed by the first <code>pbd serve</code>) <input type="password" name="token" size="50"></label>
+<label>Admin token (printed by the first <code>pbd serve</code>)
+<input type="password" name="token" size="50"></label>
 <label>Your name (letters, digits, _ - .) <input type="text" name="user" value="{user}" size="30"></label>
 <button type="submit">Open the editor</button></form></body></html>"""
 
@@ -53,8 +54,12 @@ async def _post(request: Request) -> tuple[str | None, dict]:
     if cookie:
         got = request.headers.get("x-csrf-token")
         if got != admin_csrf(token):
-            raise ApiError(403, "X-CSRF-Token", got,
-                           "missing or wrong CSRF header (send the csrf value of GET /api/e/session)")
+            raise ApiError(
+                403,
+                "X-CSRF-Token",
+                got,
+                "missing or wrong CSRF header (send the csrf value of GET /api/e/session)",
+            )
     return user, await read_json(request)
 
 
@@ -66,8 +71,9 @@ async def login(request: Request) -> Response:
     f = await _form(request)
     token, user = f.get("token", ""), f.get("user", "")
     if not check_admin_token(request.app.state.data_dir, token):
-        return HTMLResponse(_LOGIN.format(msg="<p class='bad'>Wrong token.</p>", user=html.escape(user)),
-                            status_code=401)
+        return HTMLResponse(
+            _LOGIN.format(msg="<p class='bad'>Wrong token.</p>", user=html.escape(user)), status_code=401
+        )
     if not ID_RE.match(user):
         msg = f"<p class='bad'>user={html.escape(user[:80])!r}: use 1-64 letters, digits, _ - or .</p>"
         return HTMLResponse(_LOGIN.format(msg=msg, user=""), status_code=400)
@@ -122,7 +128,11 @@ async def post_op(request: Request) -> Response:
         try:
             rt, answer = state.editor_op(body)
         except ApiError as err:
-            if err.status == 409 and isinstance(body.get("demo_id"), str) and body["demo_id"] in state.editor_demos:
+            if (
+                err.status == 409
+                and isinstance(body.get("demo_id"), str)
+                and body["demo_id"] in state.editor_demos
+            ):
                 err.extra.setdefault("current_version", state.versions.get(body["demo_id"], 0))
                 err.extra["demonstration"] = state.editor_view(state.editor_demos[body["demo_id"]])
             raise
@@ -148,8 +158,12 @@ async def get_recording(request: Request) -> Response:
     path = _state(request).editor_executions.get(eid) if eid else None
     if path is None or not Path(path).is_file():
         raise ApiError(404, "execution_id", eid, "no recording of an editor execution with this id")
-    return FileResponse(path, media_type="application/octet-stream",
-                        filename=Path(path).name, headers={"cache-control": "no-cache"})
+    return FileResponse(
+        path,
+        media_type="application/octet-stream",
+        filename=Path(path).name,
+        headers={"cache-control": "no-cache"},
+    )
 
 
 routes = [
