@@ -262,3 +262,36 @@ def test_a_restarted_server_rebuilds_the_same_editor_state(editor):
     again = fresh.editor_view(fresh.editor_rt(ed["demo_id"]))
     for k in ("steps", "version", "can_undo", "can_redo", "effort"):
         assert again[k] == ed[k], k
+
+
+def test_a_2014_seed_and_a_crowd_fix_open_on_the_pr2(web, join, fix_pose):
+    """The crowd study's app: a seed (PR2, its recorded scene) and a fix made in this server run
+    open in the editor like any demonstration; the PR2 reachability answers every step."""
+    from starlette.testclient import TestClient
+
+    from pbd.web.testing import editor_login
+
+    w = join("link", "worker=editor-src")
+    w.view_instructions()
+    task = w.task(w.session()["tasks"][0]["task_id"])
+    step, pose = fix_pose(task)
+    fixed = w.move(task, step, pose).json()
+    c = TestClient(web.app)
+    csrf = editor_login(c, web.token, "carol")
+    cat = c.get("/api/e/catalog").json()
+    seed = next(d for d in cat["demonstrations"] if d["robot"] == "pr2" and d["provider"] == "local_user")
+    for src in (seed["demo_id"], fixed["demo"]["demo_id"]):
+        r = c.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": src},
+                   headers={"X-CSRF-Token": csrf})
+        assert r.status_code == 201, r.text
+        ed = r.json()
+        assert ed["robot"] == "pr2" and ed["parent_demo_id"] == src and ed["steps"]
+        assert {s["arm"] for s in ed["steps"]} <= {"left", "right"}
+        assert all(isinstance(s["reachable"], bool) for s in ed["steps"])
+    # the fix is opened as edited: its moved step at the fix's pose in the fix's frame
+    fix_step = next(s for s in fixed["demo"]["steps"] if s["step_id"] == step)
+    mine = next(s for s in ed["steps"] if s["step_id"] == step)
+    assert mine["pose_in_frame"] == fix_step["pose_in_frame"]
+    r = c.post("/api/e/execute", json={"client_event_id": new_id(), "demo_id": ed["demo_id"]},
+               headers={"X-CSRF-Token": csrf})
+    assert r.status_code == 409 and r.json()["error"]["field"] == "scene_id"
