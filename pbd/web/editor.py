@@ -313,10 +313,43 @@ class EditorWrites:
         elif isinstance(e, DemonstrationStarted):
             if rec.event_id.endswith(_OPEN_SUFFIX):
                 self._editor_start(rec, e)
+        elif isinstance(e, ExecutionFinished):
+            rt = self.editor_demos.get(e.demo_id or "")
+            if rt is not None and not any(x["execution_id"] == e.execution_id for x in rt.executions):
+                rt.executions.append(self._execution_json(e, None))
         else:
             rt = self.editor_demos.get(rec.stream_id)
             if rt is not None and getattr(e, "demo_id", None) == rt.demo_id:
                 rt.apply(rec)
+
+    def _execution_json(self, e: ExecutionFinished, detail: str | None) -> dict[str, Any]:
+        """EXECUTION of the contract (`detail` is not in the event: None after a restart)."""
+        from pathlib import Path
+
+        from assets.recordings import RECORDINGS_DIR, recording_file_name
+
+        root = getattr(self.store, "root", None)
+        path = None if root is None else (Path(root) / RECORDINGS_DIR / recording_file_name(e.execution_id))
+        if path is not None and path.is_file():
+            path = path.resolve()
+            self.editor_executions[e.execution_id] = str(path)
+            rec = {
+                "path": str(path),
+                "url": f"/api/e/recording?execution_id={e.execution_id}",
+                "open": f"rerun {path}",
+            }
+        else:
+            rec = None
+        return {
+            "execution_id": e.execution_id,
+            "outcome": e.outcome,
+            "success": e.outcome == "success",
+            "failure_reason": e.failure_reason,
+            "detail": detail,
+            "source": e.source,
+            "scene_id": e.scenario_id,
+            "recording": rec,
+        }
 
     def _source_demo(self, demo_id: str) -> Demonstration | None:
         rt = self.editor_demos.get(demo_id)
@@ -1017,10 +1050,13 @@ class EditorWrites:
         cid = self._cid(body)
         rt = self.editor_rt(body.get("demo_id"))
         eid = f"{rt.demo_id}/exec/{cid[:12]}"
+
+        def known() -> dict[str, Any] | None:
+            return next((x for x in rt.executions if x["execution_id"] == eid), None)
+
         with self.lock:
-            for ex in rt.executions:
-                if ex["execution_id"] == eid:
-                    return rt, ex
+            if known() is not None:
+                return rt, known()  # type: ignore[return-value]
             demo = rt.demo()
             if demo is None:
                 raise ApiError(409, "demo_id", rt.demo_id, "the demonstration has no step yet")
@@ -1034,49 +1070,33 @@ class EditorWrites:
                     "(the PbD+A study's scenes have theirs)",
                 )
             scene, goal = found
+            scenario = self._current_scene(rt, demo)[0]
         from robots.executor import execute
 
-        res = execute(demo, scene, goal, rt.robot)
-        path = _write_recording(data_dir, eid, demo, self._current_scene(rt, demo)[0], rt.robot, res)
-        ex = {
-            "execution_id": eid,
-            "outcome": res.outcome,
-            "success": res.success,
-            "failure_reason": None if res.failure_reason is None else res.failure_reason.value,
-            "detail": res.detail,
-            "source": "simulated",
-            "scene_id": rt.scene_id,
-            "recording": {
-                "path": str(path),
-                "url": f"/api/e/recording?execution_id={eid}",
-                "open": f"rerun {path}",
-            },
-        }
+        res = execute(demo, scene, goal, rt.robot)  # outside the lock: seconds, not milliseconds
+        _write_recording(data_dir, eid, demo, scenario, rt.robot, res)
+        event = ExecutionFinished(
+            execution_id=eid,
+            demo_id=rt.demo_id,
+            scenario_id=rt.scene_id,
+            action_id=rt.action_id,
+            outcome=res.outcome,
+            score="manual",
+            failure_reason=None if res.failure_reason is None else res.failure_reason.value,
+            source="simulated",
+            study_id=rt.study_id,
+        )
         with self.lock:
-            if cid not in self.seen:
-                self._append(
-                    [
-                        (
-                            ExecutionFinished(
-                                execution_id=eid,
-                                demo_id=rt.demo_id,
-                                scenario_id=rt.scene_id,
-                                action_id=rt.action_id,
-                                outcome=res.outcome,
-                                score="manual",
-                                failure_reason=ex["failure_reason"],
-                                source="simulated",
-                                study_id=rt.study_id,
-                            ),
-                            f"web:c:{cid}:exec",
-                            ActorKind.ROBOT,
-                            f"{rt.robot}-simulated",
-                            None,
-                        )
-                    ]
-                )
-            rt.executions.append(ex)
-            self.editor_executions[eid] = str(path)
+            if known() is None:
+                self._append([(event, f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)])
+            ex = known()
+            if ex is None:  # appended by another process (the log was folded again)
+                rt = self.editor_demos[rt.demo_id]
+                ex = next(
+                    (x for x in rt.executions if x["execution_id"] == eid), None
+                ) or self._execution_json(event, None)
+            ex["detail"] = res.detail
+            rt.view_cache = None
         return rt, ex
 
 

@@ -258,10 +258,18 @@ def test_a_restarted_server_rebuilds_the_same_editor_state(editor):
     ed = editor.op(ed, "duplicate", step_ids=["s1", "s2"])
     ed = editor.op(ed, "move", step_ids=["s1.copy1"], delta={"dy": -0.1})
     ed = editor.op(ed, "undo")
+    r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
+    ex = r.json()["execution"]
+    assert ex["detail"] and ex["recording"]["path"]
+    ed = r.json()["demonstration"]
     fresh = WebState(editor.state.store, checker=editor.state.checker, oracle=editor.state.oracle)
     again = fresh.editor_view(fresh.editor_rt(ed["demo_id"]))
     for k in ("steps", "version", "can_undo", "can_redo", "effort"):
         assert again[k] == ed[k], k
+    last = again["last_execution"]  # rebuilt from ExecutionFinished (the detail text is not logged)
+    assert {k: last[k] for k in ("execution_id", "outcome", "recording")} == {
+        k: ex[k] for k in ("execution_id", "outcome", "recording")
+    }
 
 
 def test_a_2014_seed_and_a_crowd_fix_open_on_the_pr2(web, join, fix_pose):
