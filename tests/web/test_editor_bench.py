@@ -1,0 +1,34 @@
+"""`pbd bench serve --editor-only`: the editor's operation round trip over HTTP (a short run)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+
+@pytest.mark.slow
+def test_the_editor_benchmark_runs_every_scenario_without_errors(tmp_path, capsys):
+    from pbd.benchmarks import serve, serve_editor
+    from pbd.web.editor_scenarios import SCENARIOS, script
+
+    r = serve_editor.run(
+        tmp_path,
+        rounds=1,
+        users=1,
+        think=0.0,
+        timeout=600,
+        baselines=serve._baselines,
+        free_port=serve._free_port,
+    )
+    assert r["errors"] == 0, r["first_errors"]
+    scripts = [script(*k) for k in SCENARIOS]
+    expected = sum(len(s.ops) + 2 * min(2, len(s.ops)) for s in scripts)
+    assert r["ops"] == expected
+    assert r["executions"] == len(scripts)  # every adapted action reached its goal (else an error)
+    assert r["per_op"]["undo"]["n"] == r["per_op"]["redo"]["n"] == sum(min(2, len(s.ops)) for s in scripts)
+    assert math.isfinite(r["op_p99_ms"]) and r["op_p99_ms"] >= r["op_p50_ms"] > 0
+    assert math.isfinite(r["baseline"]["append_p99_ms"]) and math.isfinite(r["view_p99_ms"])
+    serve_editor.print_figures(r)
+    out = capsys.readouterr().out
+    assert "SIMULATED" in out and "target p99 <= 50 ms" in out
