@@ -36,6 +36,7 @@ import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
+from types import SimpleNamespace
 from typing import Any, Final
 
 import numpy as np
@@ -93,6 +94,20 @@ _OPEN_SUFFIX: Final = ":e-open"  # the event id suffix of an editor's Demonstrat
 _PBDA_SCENE: Final = re.compile(r"(?:^|/)pbda/s([1-4])/(source|target)$")
 _ROUND: Final = 6
 _DELTA_KEYS: Final = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
+_SNAPSHOT_FIELDS: Final = (
+    "demo_id",
+    "action_id",
+    "robot",
+    "provider",
+    "parent_demo_id",
+    "scene_id",
+    "study_id",
+    "user",
+    "started_at",
+    "first_gesture_at",
+    "last_gesture_at",
+    "completed",
+)
 
 
 def _r(a) -> list[float]:
@@ -532,13 +547,34 @@ class EditorWrites:
             rt.close()
             version = self.versions.get(rt.demo_id, 0)
             key = (version, len(rt.undo), len(rt.redo), len(rt.executions), rt.completed)
+            if rt.view_cache is not None and rt.view_cache[0] == key:
+                return {**rt.view_cache[1], "op": op}
+            # a consistent snapshot under the lock; resolving and reachability outside it
+            demo = rt.demo()
+            scene = self._current_scene(rt, demo)
+            snap = SimpleNamespace(
+                **{f: getattr(rt, f) for f in _SNAPSHOT_FIELDS},
+                undo=bool(rt.undo),
+                redo=bool(rt.redo),
+                events=list(rt.events),
+                executions=list(rt.executions),
+            )
+        out = self._view(snap, version, demo, scene)
+        with self.lock:
             if rt.view_cache is None or rt.view_cache[0] != key:
-                rt.view_cache = (key, self._view(rt, version))
-            return {**rt.view_cache[1], "op": op}
+                current = (
+                    self.versions.get(rt.demo_id, 0),
+                    len(rt.undo),
+                    len(rt.redo),
+                    len(rt.executions),
+                    rt.completed,
+                )
+                if current == key:
+                    rt.view_cache = (key, out)
+        return {**out, "op": op}
 
-    def _view(self, rt: EditorRt, version: int) -> dict[str, Any]:
-        demo = rt.demo()
-        scenario, _, matching, objects = self._current_scene(rt, demo)
+    def _view(self, rt, version: int, demo: Demonstration | None, scene) -> dict[str, Any]:
+        scenario, _, matching, objects = scene
         rows: list[dict[str, Any]] = []
         unreachable = 0
         if demo is not None:
@@ -596,8 +632,8 @@ class EditorWrites:
             "matching": matching,
             "steps": rows,
             "unreachable": unreachable,
-            "can_undo": bool(rt.undo),
-            "can_redo": bool(rt.redo),
+            "can_undo": rt.undo,
+            "can_redo": rt.redo,
             "effort": self._effort(rt),
             "timing": {
                 "started_at": rt.started_at.isoformat(),

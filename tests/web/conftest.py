@@ -214,7 +214,7 @@ def editor(tmp_path_factory) -> Editor:
     from pbd.web.testing import editor_app, editor_login
 
     data = tmp_path_factory.mktemp("editor")
-    app, token = editor_app(data)
+    app, token = editor_app(data, app_kwargs={"rate": 1000.0, "burst": 5000})  # scripts outpace 30/s
     client = TestClient(app)
     csrf = editor_login(client, token)
     return Editor(app, data, token, client, csrf)
