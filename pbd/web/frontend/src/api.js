@@ -17,7 +17,15 @@ export class ApiError extends Error {
   }
 }
 
+let csrfOverride = null;
+
+/** Pages whose server hands the CSRF value in a JSON answer (the editor's session) set it here. */
+export function useCsrfToken(value) {
+  csrfOverride = value || null;
+}
+
 export function csrfToken() {
+  if (csrfOverride) return csrfOverride;
   for (const part of document.cookie.split(';')) {
     const [k, ...v] = part.trim().split('=');
     if (k === 'pbd_csrf') return decodeURIComponent(v.join('='));
@@ -37,7 +45,8 @@ export function uuid() {
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
-async function request(method, path, body) {
+/** One JSON request with retries on network errors and 5xx (the same body, so the same ids). */
+export async function request(method, path, body) {
   const init = { method, credentials: 'same-origin', headers: { Accept: 'application/json' } };
   if (body !== undefined) {
     init.headers['Content-Type'] = 'application/json';
@@ -67,7 +76,7 @@ async function request(method, path, body) {
   throw lastError instanceof ApiError ? lastError : new ApiError(0, { error: { message: `network: ${lastError}` } });
 }
 
-const post = (path, fields = {}) => request('POST', path, { client_event_id: uuid(), ...fields });
+export const post = (path, fields = {}) => request('POST', path, { client_event_id: uuid(), ...fields });
 const task = (id) => `/api/w/tasks/${encodeURIComponent(id)}`;
 
 export const getSession = () => request('GET', '/api/w/session');

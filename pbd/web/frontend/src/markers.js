@@ -55,7 +55,7 @@ export function shortReason(reason) {
  * y: closing) moved to the tool point, where the gizmo sits; the end-effector origin is at
  * x = -toolOffset.
  */
-function gripperMeshes(g, open, material) {
+export function gripperMeshes(g, open, material) {
   const gap = open ? g.maxOpening : CLOSED_GAP_M;
   const fingerStart = -g.fingerDepth;
   const fingerEnd = g.tipBeyond;
@@ -97,7 +97,9 @@ export class Markers {
    * @param {import('./scene.js').View} view
    * @param {{onSelect?: Function, onDragMove?: Function, onDragEnd?: Function}} hooks
    *   onSelect(stepId | null); onDragStart(stepId); onDragMove(stepId, pose) during a drag;
-   *   onDragEnd(stepId, pose). Poses: the end-effector's [x, y, z, qx, qy, qz, qw] in base_link.
+   *   onDragEnd(stepId, pose); onPick(stepId, event), when given, replaces select() on a click
+   *   of a marker (the editor's shift / ctrl multi-selection). Poses: the end-effector's
+   *   [x, y, z, qx, qy, qz, qw] in base_link.
    */
   constructor(view, hooks = {}) {
     this.view = view;
@@ -110,6 +112,8 @@ export class Markers {
     this.hovered = null;
     this.dragging = null;
     this.editable = true;
+    this.marked = new Set(); // steps drawn as selected besides `selected` (the editor's multi-selection)
+    this.offsetSnap = null; // [m] when set, a drag moves by whole multiples of it (from the drag start)
     this.filter = () => true;
     this._gizmos();
     this._pointer();
@@ -137,10 +141,16 @@ export class Markers {
       c.addEventListener('mouseDown', () => {
         other.enabled = false;
         orbit.enabled = false;
+        this._dragStart = c.object ? c.object.position.clone() : null;
         this.dragging = this.selected;
         if (this.dragging) this.hooks.onDragStart?.(this.dragging);
       });
       c.addEventListener('objectChange', () => {
+        if (this.offsetSnap && c === this.translate && c.object && this._dragStart) {
+          // TransformControls' own snap rounds the absolute position; this rounds the offset
+          const o = c.object.position.clone().sub(this._dragStart).divideScalar(this.offsetSnap).round();
+          c.object.position.copy(this._dragStart).addScaledVector(o, this.offsetSnap);
+        }
         if (this.dragging) {
           this._layoutLines();
           this.hooks.onDragMove?.(this.dragging, this.eePose(this.dragging));
@@ -185,7 +195,8 @@ export class Markers {
       down = null;
       if (moved > CLICK_SLOP_PX || this.translate.dragging || this.rotate.dragging) return;
       const id = pick(e);
-      if (id) this.select(id);
+      if (id && this.hooks.onPick) this.hooks.onPick(id, e);
+      else if (id) this.select(id);
     });
   }
 
@@ -265,7 +276,8 @@ export class Markers {
     for (const m of this.byId.values()) {
       const c = this.colourOf(m);
       m.material.color.setHex(c);
-      m.material.emissive.setHex(this.selected === m.step.step_id ? 0x333333 : 0x000000);
+      const on = this.selected === m.step.step_id || this.marked.has(m.step.step_id);
+      m.material.emissive.setHex(on ? 0x333333 : 0x000000);
       m.label.material.color.setHex(c);
     }
   }
@@ -275,6 +287,29 @@ export class Markers {
     const [p, q] = poseParts(pose);
     m.group.quaternion.copy(q);
     m.group.position.copy(p).add(new THREE.Vector3(this.gripper.toolOffset, 0, 0).applyQuaternion(q));
+  }
+
+  /** Draws a step at `pose` (end-effector in base_link) until the next update; lines follow. */
+  setStepPose(stepId, pose) {
+    const m = this.byId.get(stepId);
+    if (!m) return;
+    this._setEePose(m, pose);
+    this._layoutLines();
+  }
+
+  /** Steps drawn as selected besides the gizmo's one (a Set of step ids). */
+  setMarked(ids) {
+    this.marked = new Set(ids);
+    this._paintAll();
+  }
+
+  /** Puts the gizmo on `object` (any Object3D, e.g. a free gripper) instead of a step; null: back. */
+  attachGizmo(object) {
+    for (const c of [this.translate, this.rotate]) {
+      if (object && this.editable) c.attach(object);
+      else c.detach();
+    }
+    this.view.requestRender();
   }
 
   /** [x, y, z, qx, qy, qz, qw] of the step's end-effector in base_link, as drawn now. */
@@ -403,20 +438,20 @@ export class Markers {
   }
 
   /**
-   * Test hook: client [x, y] of a gizmo handle of the selected step ('x' | 'y' | 'z'; mode
+   * Test hook: client [x, y] of a gizmo handle of the selected step or of the object the gizmo
+   * is attached to ('x' | 'y' | 'z'; mode
    * 'translate' for the arrow, 'rotate' for the ring), from the handle's picker mesh as drawn
    * for the current camera, and the client point the step's origin moves to when dragged by
    * `delta` metres along that axis.
    */
   gizmoHandleScreen(axis, mode = 'translate', delta = 0) {
     const c = mode === 'rotate' ? this.rotate : this.translate;
-    const m = this.selected && this.byId.get(this.selected);
-    if (!m || !c.object) return null;
+    if (!c.object) return null; // a selected step's marker, or whatever attachGizmo put it on
     const helper = c.getHelper();
     helper.updateMatrixWorld(true);
     const name = axis.toUpperCase();
     const dir = new THREE.Vector3(name === 'X' ? 1 : 0, name === 'Y' ? 1 : 0, name === 'Z' ? 1 : 0);
-    const origin = m.group.position.clone();
+    const origin = c.object.position.clone();
     let best = null;
     for (const mesh of c._gizmo.picker[mode].children) {
       if (mesh.name !== name) continue;

@@ -251,9 +251,14 @@ export class View {
     this.orbit.update();
   }
 
+  /** The first view resetCamera() goes back to: camera and orbit target [m]; null: the 2014 table's. */
+  setHome(position, target) {
+    this.home = position && target ? { position, target } : null;
+  }
+
   resetCamera() {
-    this.camera.position.set(...CAMERA_POSITION);
-    this.orbit.target.set(...CAMERA_TARGET);
+    this.camera.position.set(...(this.home?.position ?? CAMERA_POSITION));
+    this.orbit.target.set(...(this.home?.target ?? CAMERA_TARGET));
     this.orbit.update();
   }
 
