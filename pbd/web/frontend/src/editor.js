@@ -286,7 +286,7 @@ class Editor {
     const was = sel.value;
     const lms = this.doc.scene?.landmarks ?? [];
     replace(sel,
-      h('option', { value: 'previous' }, 'the previous step (move with it)'),
+      h('option', { value: 'previous' }, 'the previous step'),
       h('option', { value: 'base' }, 'the robot base'),
       lms.map((lm) => h('option', { value: `landmark:${lm.landmark_id}` }, `landmark ${lm.label ?? lm.landmark_id}`)),
     );
@@ -337,9 +337,9 @@ class Editor {
     const box = new THREE.Box3().setFromPoints(pts);
     const c = box.getCenter(new THREE.Vector3());
     const size = Math.max(box.getSize(new THREE.Vector3()).length(), 0.5);
-    const d = 1.3 * size + 0.6;
-    // from the robot's right and above, looking at the objects and the steps
-    this.view.setHome([c.x - 0.55 * d, c.y - 0.75 * d, c.z + 0.7 * d], [c.x, c.y, c.z]);
+    const d = 0.75 * size + 0.35;
+    // from behind the robot's right shoulder and above, looking at the objects and the steps
+    this.view.setHome([c.x - 0.75 * d, c.y - 0.75 * d, c.z + 0.8 * d], [c.x, c.y, c.z]);
   }
 
   // ---------------------------------------------------------------- the hand (recording)

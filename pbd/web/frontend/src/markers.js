@@ -441,8 +441,8 @@ export class Markers {
    * Test hook: client [x, y] of a gizmo handle of the selected step or of the object the gizmo
    * is attached to ('x' | 'y' | 'z'; mode
    * 'translate' for the arrow, 'rotate' for the ring), from the handle's picker mesh as drawn
-   * for the current camera, and the client point the step's origin moves to when dragged by
-   * `delta` metres along that axis.
+   * for the current camera, and the client offset [dx, dy] that drags it by `delta` metres along
+   * that axis (the handle's own projected displacement).
    */
   gizmoHandleScreen(axis, mode = 'translate', delta = 0) {
     const c = mode === 'rotate' ? this.rotate : this.translate;
@@ -477,9 +477,10 @@ export class Markers {
     }
     if (!best) return null;
     const [hx, hy] = this.view.toClient(best);
-    const [ox, oy] = this.view.toClient(origin);
-    const [tx, ty] = this.view.toClient(origin.clone().addScaledVector(dir, delta));
-    return { x: hx, y: hy, dx: tx - ox, dy: ty - oy };
+    // the pointer moves from the handle to where the handle goes (same depth: the drag plane
+    // through the axis maps that screen offset to exactly `delta` along it)
+    const [tx, ty] = this.view.toClient(best.clone().addScaledVector(dir, delta));
+    return { x: hx, y: hy, dx: tx - hx, dy: ty - hy };
   }
 
   _disposeSprite(s) {
