@@ -6,6 +6,7 @@ worker's session (`open_task_link`, `select_step("right/3")`, `drag_gizmo_arrow(
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -98,11 +99,11 @@ class Server:
         return self.log.read_text(errors="replace") if self.log.exists() else ""
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory) -> Iterator[Server]:
+@contextlib.contextmanager
+def running_server(data: Path) -> Iterator[Server]:
+    """`pbd serve`'s app on the data directory `data` (its admin token made here), until exit."""
     from pbd.web.security import ensure_admin_token
 
-    data = tmp_path_factory.mktemp("web-data")
     token = ensure_admin_token(data)
     assert token, "a fresh data directory creates the admin token"
     port = _free_port()
@@ -136,6 +137,12 @@ def server(tmp_path_factory) -> Iterator[Server]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=5)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory) -> Iterator[Server]:
+    with running_server(tmp_path_factory.mktemp("web-data")) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="session")

@@ -15,14 +15,15 @@ export async function getSession() {
 export const getCatalog = () => request('GET', '/api/e/catalog');
 export const getDemonstration = (demoId) => request('GET', `/api/e/demonstration?demo_id=${encodeURIComponent(demoId)}`);
 
-/** {sourceDemoId|null, sceneId?, demoId?, actionId?, robot?} -> EDITOR of the new adaptation. */
-export const openDemonstration = ({ sourceDemoId, sceneId, demoId, actionId, robot }) =>
+/** {sourceDemoId|null, sceneId?, demoId?, actionId?, robot?, provider?} -> EDITOR of the new adaptation. */
+export const openDemonstration = ({ sourceDemoId, sceneId, demoId, actionId, robot, provider }) =>
   post('/api/e/open', {
     source_demo_id: sourceDemoId ?? null,
     ...(sceneId ? { scene_id: sceneId } : {}),
     ...(demoId ? { demo_id: demoId } : {}),
     ...(actionId ? { action_id: actionId } : {}),
     ...(robot ? { robot } : {}),
+    ...(provider ? { provider } : {}),
   });
 
 /** One operation (one gesture): `fields` as the ops table (step_ids, order, frame, pose_base, ...). */

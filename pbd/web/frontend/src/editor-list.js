@@ -11,6 +11,7 @@ import { shortReason } from './markers.js';
 import { h, replace } from './panels.js';
 
 const DRAG_START_PX = 6; // a press that moves less than this vertically is a click
+const EDGE_PX = 18; // a drag this close to the list's top or bottom edge scrolls it
 
 /** "box1", "robot base", "previous step (3)": a step's frame as a person reads it. */
 export function frameText(step, numberOf) {
@@ -237,6 +238,10 @@ export class StepList {
         this.list.classList.add('reordering');
       }
       clearMarks();
+      // near the top or bottom edge of the scrolled box: scroll it, so a long list can be crossed
+      const box = this.container.getBoundingClientRect();
+      if (e.clientY < box.top + EDGE_PX) this.container.scrollTop -= EDGE_PX;
+      else if (e.clientY > box.bottom - EDGE_PX) this.container.scrollTop += EDGE_PX;
       const rows = rowBoxes().filter(({ el }) => el.dataset.arm === press.arm);
       for (const { el } of rows) if (press.carried.includes(el.dataset.stepId)) el.classList.add('dragged');
       let target = null; // the row the carried rows go before; null: after the arm's last row

@@ -194,11 +194,15 @@ class Editor {
     );
     const scene = h('select', { id: 'open-scene', name: 'scene' },
       h('option', { value: '' }, 'the scene it was recorded in'),
-      scenes.map((s) => h('option', { value: s.scene_id }, `${s.scene_id} (${s.robot}, ${s.landmarks?.length ?? 0} objects${s.has_goal ? ', can execute' : ''})`)),
+      scenes.map((s) => h('option', { value: s.scene_id, dataset: { robot: s.robot } }, `${s.scene_id} (${s.robot}, ${s.landmarks?.length ?? 0} objects${s.has_goal ? ', can execute' : ''})`)),
     );
     const name = h('input', { id: 'open-demo-id', name: 'demo_id', type: 'text', placeholder: 'optional, e.g. s1/target/pbda/alice/t1', size: 40 });
     const action = h('input', { id: 'open-action-id', name: 'action_id', type: 'text', placeholder: 'needed from scratch, e.g. pbda/s1/target', size: 40 });
-    const robot = h('select', { id: 'open-robot', name: 'robot' }, h('option', { value: '' }, 'as the source demonstration'), h('option', { value: 'fetch' }, 'Fetch'), h('option', { value: 'pr2' }, 'PR2'));
+    const robot = h('select', { id: 'open-robot', name: 'robot' }, h('option', { value: '' }, 'as the source demonstration (or the scene)'), h('option', { value: 'fetch' }, 'Fetch'), h('option', { value: 'pr2' }, 'PR2'));
+    const how = h('select', { id: 'open-provider', name: 'provider' },
+      h('option', { value: '' }, 'adapt it (PbD+A), or demonstrate from scratch'),
+      h('option', { value: 'adaptation' }, 'adapt it (PbD+A: edit its steps)'),
+      h('option', { value: 'local_user' }, 'demonstrate (baseline: record more steps)'));
     const status = h('p', { class: 'status', id: 'open-status', role: 'status' }, this.pickerMessage ?? '');
     const button = h('button', { type: 'submit', class: 'primary', id: 'open-submit' }, 'Open in the editor');
     const field = (label, input, hint) => h('p', {}, h('label', {}, h('span', { class: 'q-label' }, label), input), hint ? h('span', { class: 'hint' }, hint) : null);
@@ -208,6 +212,7 @@ class Editor {
       field('Name of the new demonstration', name),
       field('Action (goal)', action),
       field('Robot', robot),
+      field('How', how, 'Recorded for the programming-effort table (Table I): both ways may use every operation.'),
       button, status);
     form.addEventListener('submit', async (e) => {
       e.preventDefault();
@@ -219,7 +224,8 @@ class Editor {
           sceneId: scene.value || null,
           demoId: name.value.trim() || null,
           actionId: action.value.trim() || null,
-          robot: robot.value || null,
+          robot: robot.value || (source.value ? null : scene.selectedOptions[0]?.dataset.robot) || null,
+          provider: how.value || null,
         });
         const url = new URL(window.location.href);
         url.searchParams.set('demo', doc.demo_id);
