@@ -139,6 +139,12 @@ def running_server(data: Path) -> Iterator[Server]:
             proc.wait(timeout=5)
 
 
+@pytest.fixture(scope="session")
+def server_on():
+    """`with server_on(data_dir) as srv:` the app on a data directory a test prepared."""
+    return running_server
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory) -> Iterator[Server]:
     with running_server(tmp_path_factory.mktemp("web-data")) as srv:

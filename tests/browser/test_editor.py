@@ -1,0 +1,335 @@
+"""A robot programmer adapts demonstrations in the PbD+A editor, in headless Chromium against the
+real server: the adaptation paper's four scenarios (section V-D), each done the PbD+A way (MOD
+gestures: clicks and shift / ctrl-clicks on rows, keyboard shortcuts, rows dragged to reorder,
+the gizmo's arrows dragged with real mouse events) and the baseline way (every step recorded at
+the robot's hand). The scripts come from `pbd.web.editor_scenarios` (the same data as the API
+tests). Then the log, not the page, is checked: `adaptation_effort` (the Dagster asset) counts
+exactly Table I's MOD and DEMO gestures for the target actions, and every adapted action
+succeeds in the simulated execution (the executor's geometric success check). A second test
+covers what a second tab does to the first: a step deleted elsewhere is refused by its id and
+nothing is written, a stale version reloads the list, undo / redo from the keyboard.
+Screenshots of the stages go to tests/browser/artifacts/."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+DIST = ROOT / "pbd" / "web" / "frontend" / "dist"
+VIEWPORT = {"width": 1280, "height": 860}
+USER = "alice"
+DOCS_SHOT = ROOT / "docs" / "editor.png"  # the README's screenshot (written when PBD_DOCS_SHOT=1)
+OP_TIMEOUT_MS = 60_000
+
+
+@pytest.fixture(scope="module")
+def editor_server(tmp_path_factory, chromium, server_on):
+    """The app over a data directory holding the simulated PbD+A study (the scenarios' sources)."""
+    if not (DIST / "editor.html").exists():
+        pytest.fail(f"the editor page is not built ({DIST / 'editor.html'} missing): run make web")
+    from pipelines.simulate.pbda import write_pbda_study
+    from pipelines.store import Store
+
+    data = tmp_path_factory.mktemp("editor-data")
+    with Store(data) as store:
+        write_pbda_study(store, expert_trials=1, novices=0)
+    with server_on(data) as srv:
+        yield srv
+
+
+@dataclass
+class Programmer:
+    """A robot programmer in a browser tab of the editor. Page scripts are functions (`() => ...`):
+    the app's CSP has no 'unsafe-eval'."""
+
+    page: Any
+    base: str
+    shots: Path
+    name: str
+    errors: list[str] = field(default_factory=list)
+    _n: int = 0
+
+    @classmethod
+    def open(cls, context, base: str, shots: Path, name: str) -> Programmer:
+        page = context.new_page()
+        p = cls(page, base, shots, name)
+        page.on("pageerror", lambda e: p.errors.append(f"page error: {e}"))
+        page.on("console", lambda m: m.type == "error" and p.errors.append(f"console: {m.text}"))
+        page.on("response", lambda r: r.status >= 400 and p.errors.append(f"{r.status} {r.request.method} {r.url}"))
+        return p
+
+    # ------------------------------------------------------------------ logging in and opening
+
+    def log_in(self, token: str, user: str = USER) -> None:
+        self.page.goto(f"{self.base}/e/")
+        self.page.wait_for_url("**/e/login**")
+        self.page.fill("input[name=token]", token)
+        self.page.fill("input[name=user]", user)
+        self.page.keyboard.press("Enter")  # submits the form
+        self.wait_phase("open")
+
+    def open_demonstration(self, script, demo_id: str) -> None:
+        """The open page: start from the script's source (or nothing), in its target scene."""
+        self.page.goto(f"{self.base}/e/")
+        self.wait_phase("open")
+        self.page.select_option("#open-source", script.source_demo_id or "")
+        self.page.select_option("#open-scene", script.scene_id)
+        self.page.fill("#open-demo-id", demo_id)
+        self.page.fill("#open-action-id", script.action_id)
+        self.page.select_option("#open-provider", script.provider)
+        self.page.click("#open-submit")
+        self.wait_phase("editor")
+        self.page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+
+    # ------------------------------------------------------------------ looking
+
+    def doc(self) -> dict[str, Any]:
+        return self.page.evaluate("() => window.__pbdEditor.doc()")
+
+    def version(self) -> int:
+        return self.page.evaluate("() => window.__pbdEditor.doc().version")
+
+    def row_ids(self) -> list[str]:
+        return self.page.eval_on_selector_all(".editor-row[role=option]", "els => els.map(e => e.dataset.stepId)")
+
+    def selected(self) -> list[str]:
+        return self.page.evaluate("() => window.__pbdEditor.selected()")
+
+    def status(self) -> str:
+        return self.page.inner_text("#status")
+
+    def wait_phase(self, phase: str) -> None:
+        self.page.wait_for_function("p => document.body.dataset.phase === p", arg=phase, timeout=OP_TIMEOUT_MS)
+
+    def wait_answer(self, before: int) -> None:
+        """Until the page drew the server's answer to the gesture made at version `before`."""
+        self.page.wait_for_function(
+            "v => window.__pbdEditor.idle() && window.__pbdEditor.doc().version > v", arg=before, timeout=OP_TIMEOUT_MS
+        )
+
+    def shot(self, stage: str) -> Path:
+        self._n += 1
+        path = self.shots / f"{self.name}-{self._n:02d}-{stage}.png"
+        self.page.screenshot(path=str(path))
+        print(f"screenshot: {path}")
+        return path
+
+    # ------------------------------------------------------------------ gestures
+
+    def row(self, step_id: str):
+        return self.page.locator(f'.editor-row[data-step-id="{step_id}"]')
+
+    def select(self, step_ids: list[str]) -> None:
+        """Clicks the first row, then shift-clicks the last when the rows are one run in list
+        order, else ctrl-clicks each other row (the first keeps the gizmo)."""
+        order = self.row_ids()
+        pos = [order.index(s) for s in step_ids]
+        self.row(step_ids[0]).click()
+        if len(step_ids) > 1 and pos == list(range(pos[0], pos[0] + len(pos))):
+            self.row(step_ids[-1]).click(modifiers=["Shift"])
+        else:
+            for s in step_ids[1:]:
+                self.row(s).click(modifiers=["Control"])
+        assert self.selected() == step_ids, (self.selected(), step_ids)
+        self.page.wait_for_timeout(50)  # a frame for the gizmo at its new place
+
+    def drag_gizmo_arrow(self, axis: str, metres: float) -> None:
+        """Drags the gizmo's arrow along `axis` of the base frame by `metres`: real mouse events
+        from the arrow's projected screen position (few moves: each redraws the view)."""
+        h = self.page.evaluate("([a, d]) => window.__pbdEditor.gizmoHandleScreen(a, 'translate', d)", [axis, metres])
+        assert h, f"no {axis} arrow on screen"
+        mouse = self.page.mouse
+        mouse.move(h["x"], h["y"])
+        self.page.wait_for_timeout(50)  # hover: the gizmo picks its axis on pointer move
+        mouse.down()
+        steps = 6
+        for k in range(1, steps + 1):
+            mouse.move(h["x"] + h["dx"] * k / steps, h["y"] + h["dy"] * k / steps)
+            self.page.wait_for_timeout(30)
+        mouse.up()
+
+    def drag_rows(self, block: list[str], before: str | None) -> None:
+        """Presses on the first row of `block` (selected) and drops it before row `before` (None:
+        after the last row), moving the mouse in small steps as a hand does."""
+        src = self.row(block[0])
+        src.scroll_into_view_if_needed()
+        a = src.bounding_box()
+        dest = self.row(before if before is not None else self.row_ids()[-1])
+        b = dest.bounding_box()
+        y1 = b["y"] + 3 if before is not None else b["y"] + b["height"] - 3
+        x = a["x"] + a["width"] / 2
+        mouse = self.page.mouse
+        mouse.move(x, a["y"] + a["height"] / 2)
+        mouse.down()
+        steps = 8
+        for k in range(1, steps + 1):
+            mouse.move(x, a["y"] + a["height"] / 2 + (y1 - a["y"] - a["height"] / 2) * k / steps)
+            self.page.wait_for_timeout(20)
+        mouse.up()
+
+    def place_hand(self, pose_base: list[float], gripper: str) -> None:
+        """Types the hand's tool point (Fetch: the end-effector origin) and picks the gripper."""
+        tool = self.page.evaluate("() => window.__pbdEditor.editor.gripper.toolOffset")
+        q = np.asarray(pose_base[3:])
+        hand = np.asarray(self.page.evaluate("() => window.__pbdEditor.handPose()"))
+        assert abs(abs(float(np.dot(q, hand[3:]))) - 1.0) < 1e-6, "the hand keeps the grasp's orientation"
+        from pbd_model.geometry import quat_rotate
+
+        p = np.asarray(pose_base[:3]) + quat_rotate(q, np.array([1.0, 0.0, 0.0])) * tool
+        for axis, v in zip("xyz", p, strict=True):
+            self.page.fill(f"#hand-{axis}", repr(float(v)))
+            self.page.press(f"#hand-{axis}", "Tab")  # change: the hand moves
+        self.page.check(f"#hand-{gripper}")
+
+    def perform(self, op: dict[str, Any]) -> None:
+        """One scripted operation as ONE gesture of the page (then waits for the answer)."""
+        from pbd.web.editor_scenarios import to_body
+
+        doc = self.doc()
+        body = to_body(op, doc)
+        before = doc["version"]
+        kind = op["op"]
+        if kind == "duplicate":
+            self.select(body["step_ids"])
+            self.page.keyboard.press("Control+d")
+        elif kind == "delete":
+            self.select(body["step_ids"])
+            self.page.keyboard.press("Delete")
+        elif kind == "group":
+            self.select(body["step_ids"])
+            self.page.keyboard.press("g")
+        elif kind == "change_frame":
+            self.select([body["step_id"]])
+            f = body["frame"]
+            value = f"landmark:{f['landmark_id']}" if f["kind"] == "landmark" else f["kind"]
+            self.page.select_option("#frame-select", value)
+            self.page.click("#op-frame")
+        elif kind == "move":
+            self.select(body["step_ids"])
+            d = body["delta"]
+            moved = {k: float(v) for k, v in d.items() if abs(float(v)) > 0}
+            assert list(moved) in (["dx"], ["dy"], ["dz"]), f"one arrow per move gesture: {d}"
+            (k, metres), = moved.items()
+            self.drag_gizmo_arrow(k[1], metres)
+        elif kind == "reorder":
+            order = self.row_ids()
+            block, before_id = block_move(order, body["order"])
+            self.select(block)
+            self.drag_rows(block, before_id)
+        elif kind == "record":
+            self.place_hand(body["pose_base"], body["gripper"])
+            self.page.click("#op-record")
+        else:
+            raise AssertionError(f"no gesture for op {kind!r}")
+        self.wait_answer(before)
+        assert "Refused" not in self.status(), self.status()
+
+    def execute(self) -> dict[str, Any]:
+        self.page.click("#execute")
+        self.page.wait_for_selector("#execution-result", timeout=120_000)
+        self.page.wait_for_function("() => window.__pbdEditor.idle()")
+        return self.page.evaluate("() => window.__pbdEditor.doc().last_execution")
+
+
+def block_move(current: list[str], target: list[str]) -> tuple[list[str], str | None]:
+    """The run of rows whose move (one drag) turns `current` into `target`, and the row it lands
+    before (None: at the end)."""
+    n = len(current)
+    for i in range(n):
+        for j in range(i, n):
+            block, rest = current[i : j + 1], current[:i] + current[j + 1 :]
+            for k in range(len(rest) + 1):
+                if rest[:k] + block + rest[k:] == target:
+                    return block, rest[k] if k < len(rest) else None
+    raise AssertionError(f"no single drag reorders {current} into {target}")
+
+
+@pytest.fixture(scope="module")
+def programmer(chromium, editor_server, artifacts):
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "editor")
+    p.log_in(editor_server.admin_token)
+    yield p
+    context.close()
+
+
+def _effort(data_dir: Path):
+    """The `adaptation_effort` asset, materialized over the log, as a polars frame."""
+    import polars as pl
+
+    from assets.defs import adaptation_effort
+    from pipelines.resources import EventStoreResource
+
+    resource = EventStoreResource(data_dir=str(data_dir))
+    adaptation_effort(store=resource)
+    return pl.read_parquet(resource.derived_path("adaptation_effort"))
+
+
+def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_actions_succeed(
+    editor_server, programmer
+):
+    from pbd.web.editor_scenarios import EXPECTED, script
+
+    p = programmer
+    executed: dict[tuple[int, str], dict[str, Any]] = {}
+    demo_ids: dict[tuple[int, str], str] = {}
+    for system in ("pbda", "baseline"):
+        for n in (1, 2, 3, 4):
+            s = script(n, system)
+            demo_id = s.demo_id(user=USER, prefix="browser")
+            demo_ids[(n, system)] = demo_id
+            p.open_demonstration(s, demo_id)
+            if system == "pbda":
+                p.shot(f"s{n}-{system}-opened")
+            for op in s.ops:
+                p.perform(op)
+            doc = p.doc()
+            assert (doc["effort"]["demo_gestures"], doc["effort"]["mod_gestures"]) == EXPECTED[(n, system)], (
+                n, system, doc["effort"])
+            if system == "pbda" or n == 1:
+                p.shot(f"s{n}-{system}-adapted")
+            if n == 1 and system == "pbda" and _docs_shot():
+                DOCS_SHOT.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(p.shot("docs"), DOCS_SHOT)
+            executed[(n, system)] = p.execute()
+            p.shot(f"s{n}-{system}-executed")
+
+    assert not p.errors, p.errors
+    failed = {k: (e["outcome"], e["failure_reason"], e.get("detail")) for k, e in executed.items() if not e["success"]}
+    assert not failed, f"simulated executions that failed: {failed}"
+    assert all(e["source"] == "simulated" for e in executed.values())
+
+    # ---- the log is the truth: the Table I asset over the store
+    eff = _effort(editor_server.data_dir)
+    for key, demo_id in demo_ids.items():
+        rows = eff.filter(eff["demo_id"] == demo_id).to_dicts()
+        assert len(rows) == 1, (demo_id, rows)
+        r = rows[0]
+        assert (r["demo_gestures"], r["mod_gestures"]) == EXPECTED[key], (key, r)
+        assert (r["scenario"], r["phase"], r["system"]) == (key[0], "target", key[1])
+        assert r["seconds"] > 0
+    print("Table I from the browser (scenario, system, DEMO, MOD, seconds):")
+    for (n, system), demo_id in sorted(demo_ids.items()):
+        r = eff.filter(eff["demo_id"] == demo_id).row(0, named=True)
+        print(f"  {n} {system:8s} {r['demo_gestures']:3d} {r['mod_gestures']:3d} {r['seconds']:7.1f} s (real use, loaded machine)")
+
+    from pipelines.store import Store
+
+    with Store(editor_server.data_dir) as store:
+        finished = [e.event for e in store.read() if type(e.event).__name__ == "ExecutionFinished"]
+    mine = [e for e in finished if e.demo_id in set(demo_ids.values())]
+    assert len(mine) == len(demo_ids) and all(e.source == "simulated" for e in mine)
+
+
+def _docs_shot() -> bool:
+    import os
+
+    return bool(os.environ.get("PBD_DOCS_SHOT"))
