@@ -70,6 +70,38 @@ export function textSprite(text, { height, color = '#111', background = 'rgba(25
   return sprite;
 }
 
+const SKELETON_RADIUS_M = 0.02; // [m] links of a robot whose URDF has no visual geometry (Fetch's kinematic model)
+const SKELETON_GREY = 0x8a8f98;
+
+/**
+ * A robot whose URDF has no visual geometry (robots/models/fetch.urdf is kinematic only) is
+ * drawn as its skeleton: a rod from each link's origin to each child joint, a ball at each
+ * joint, in the link's own frame so they follow the joints.
+ */
+function addSkeleton(robot) {
+  let meshes = 0;
+  robot.traverse((o) => {
+    if (o.isMesh) meshes += 1;
+  });
+  if (meshes) return;
+  const material = new THREE.MeshStandardMaterial({ color: SKELETON_GREY, roughness: 0.7 });
+  const joints = [];
+  robot.traverse((o) => {
+    if (o.isURDFJoint && o.parent) joints.push(o);
+  });
+  for (const j of joints) {
+    const d = j.position.clone();
+    const len = d.length();
+    if (len > 1e-4) {
+      const rod = new THREE.Mesh(new THREE.CylinderGeometry(SKELETON_RADIUS_M, SKELETON_RADIUS_M, len, 10), material);
+      rod.position.copy(d).multiplyScalar(0.5);
+      rod.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), d.normalize());
+      j.parent.add(rod);
+    }
+    j.add(new THREE.Mesh(new THREE.SphereGeometry(SKELETON_RADIUS_M * 1.4, 12, 8), material));
+  }
+}
+
 /** The robot is scenery: see-through, and clicks pass to the markers. */
 function seeThrough(robot) {
   robot.traverse((o) => {
@@ -223,6 +255,7 @@ export class View {
       loader.parseCollision = false;
       let robot = null;
       manager.onLoad = () => {
+        if (robot) addSkeleton(robot);
         if (robot) seeThrough(robot); // the meshes arrive after the URDF
         resolve(robot);
       };
