@@ -62,9 +62,15 @@ class Programmer:
         page = context.new_page()
         p = cls(page, base, shots, name)
         page.on("pageerror", lambda e: p.errors.append(f"page error: {e}"))
-        page.on("console", lambda m: m.type == "error" and p.errors.append(f"console: {m.text}"))
+        page.on("console", lambda m: m.type == "error" and p._console(m))
         page.on("response", lambda r: r.status >= 400 and p.errors.append(f"{r.status} {r.request.method} {r.url}"))
         return p
+
+    def _console(self, m) -> None:
+        url = (m.location or {}).get("url", "")
+        if url.endswith("/favicon.ico"):
+            return  # the server-rendered login page has no icon: the browser asks for /favicon.ico
+        self.errors.append(f"console: {m.text} ({url})")
 
     # ------------------------------------------------------------------ logging in and opening
 
@@ -333,3 +339,105 @@ def _docs_shot() -> bool:
     import os
 
     return bool(os.environ.get("PBD_DOCS_SHOT"))
+
+
+def _event_count(data_dir: Path) -> int:
+    from pipelines.store import Store
+
+    with Store(data_dir) as store:
+        return len(store.read())
+
+
+def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_redo_are_keys(
+    editor_server, chromium, artifacts
+):
+    from pbd.web.editor_scenarios import script
+
+    s = script(4, "pbda")
+    context = chromium.new_context(viewport=VIEWPORT)
+    a = Programmer.open(context, editor_server.base, artifacts, "tab-a")
+    b = Programmer.open(context, editor_server.base, artifacts, "tab-b")
+    try:
+        a.log_in(editor_server.admin_token)
+        a.open_demonstration(s, "browser/two-tabs/alice")
+        b.page.goto(a.page.url)  # the same demonstration (?demo=...) in a second tab
+        b.page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+        assert b.row_ids() == a.row_ids()
+
+        # markers select too: click one in the 3D view, ctrl-click another
+        ids = a.row_ids()
+        screen = {i: np.asarray(a.page.evaluate("id => window.__pbdEditor.stepScreen(id)", i)) for i in ids}
+        # steps share a pose where the gripper changes: a marker on screen stands for its cluster
+        cluster = {i: {j for j in ids if np.linalg.norm(screen[i] - screen[j]) < 3} for i in ids}
+        apart = [i for i in ids if all(np.linalg.norm(screen[i] - screen[j]) > 40 for j in ids if j not in cluster[i])]
+        picks = [apart[0], next(i for i in apart if i not in cluster[apart[0]])]
+        for i, mods in zip(picks, ([], ["Control"]), strict=True):
+            x, y = screen[i]
+            if mods:
+                a.page.keyboard.down("Control")
+            a.page.mouse.click(x, y)
+            if mods:
+                a.page.keyboard.up("Control")
+        got = a.selected()
+        assert len(got) == 2 and got[0] in cluster[picks[0]] and got[1] in cluster[picks[1]], (got, picks)
+        a.page.keyboard.press("Escape")
+        assert a.selected() == []
+
+        # tab B deletes step 2; tab A, not knowing, duplicates it: refused by its id, nothing written
+        gone = ids[1]
+        before = b.version()
+        b.select([gone])
+        b.page.keyboard.press("Delete")
+        b.wait_answer(before)
+        assert gone not in b.row_ids()
+        n_events = _event_count(editor_server.data_dir)
+        a.select([gone])
+        a.page.keyboard.press("Control+d")
+        a.page.wait_for_function("() => document.querySelector('#status').textContent.includes('Refused')")
+        a.page.wait_for_function("() => window.__pbdEditor.idle()")
+        assert gone in a.status() and "no longer in this demonstration" in a.status(), a.status()
+        assert gone not in a.row_ids() and a.row_ids() == b.row_ids(), "the list is reloaded"
+        assert _event_count(editor_server.data_dir) == n_events, "a refused operation writes nothing"
+        a.shot("refused-step")
+
+        # tab B duplicates; tab A groups with its stale version: 409, the list reloads and says so
+        before = b.version()
+        b.select([b.row_ids()[0]])
+        b.page.keyboard.press("Control+d")
+        b.wait_answer(before)
+        stale = a.version()
+        a.select(a.row_ids()[:2])
+        a.page.keyboard.press("g")
+        a.page.wait_for_function("v => window.__pbdEditor.idle() && window.__pbdEditor.doc().version > v", arg=stale)
+        assert "changed elsewhere" in a.status() and "reloaded" in a.status(), a.status()
+        assert a.row_ids() == b.row_ids() and a.version() == b.version()
+        a.shot("version-conflict")
+
+        # a gizmo drag, then Ctrl+Z puts the step back and Ctrl+Shift+Z moves it again (events)
+        first = a.row_ids()[0]
+        start = next(r for r in a.doc()["steps"] if r["step_id"] == first)["pose_base"]
+        before = a.version()
+        a.select([first])
+        a.drag_gizmo_arrow("z", 0.03)
+        a.wait_answer(before)
+        moved = next(r for r in a.doc()["steps"] if r["step_id"] == first)["pose_base"]
+        assert moved[2] == pytest.approx(start[2] + 0.03, abs=1e-6), (start, moved)
+        for keys, z in (("Control+z", start[2]), ("Control+Shift+z", start[2] + 0.03)):
+            before = a.version()
+            a.page.locator("body").press(keys)
+            a.wait_answer(before)
+            now = next(r for r in a.doc()["steps"] if r["step_id"] == first)["pose_base"]
+            assert now[2] == pytest.approx(z, abs=1e-6), (keys, now)
+        assert a.doc()["can_undo"] and not a.doc()["can_redo"]
+        a.shot("undo-redo")
+        conflict = ("409 POST", "console: Failed to load resource: the server responded with a status of 409")
+        errors = [e for e in a.errors + b.errors if not e.startswith(conflict)]  # the two conflicts
+        assert not errors, errors
+    finally:
+        context.close()
+
+    from pipelines.store import Store
+
+    with Store(editor_server.data_dir) as store:
+        reverted = [e.event for e in store.read() if type(e.event).__name__ == "EditReverted"]
+    assert sorted(e.kind for e in reverted if e.demo_id == "browser/two-tabs/alice") == ["redo", "undo"]
