@@ -63,7 +63,8 @@ class Programmer:
         p = cls(page, base, shots, name)
         page.on("pageerror", lambda e: p.errors.append(f"page error: {e}"))
         page.on("console", lambda m: m.type == "error" and p._console(m))
-        page.on("response", lambda r: r.status >= 400 and p.errors.append(f"{r.status} {r.request.method} {r.url}"))
+        page.on("response", lambda r: r.status >= 400 and p.errors.append(
+            f"{r.status} {r.request.method} {r.url}"))
         return p
 
     def _console(self, m) -> None:
@@ -104,7 +105,8 @@ class Programmer:
         return self.page.evaluate("() => window.__pbdEditor.doc().version")
 
     def row_ids(self) -> list[str]:
-        return self.page.eval_on_selector_all(".editor-row[role=option]", "els => els.map(e => e.dataset.stepId)")
+        return self.page.eval_on_selector_all(
+            ".editor-row[role=option]", "els => els.map(e => e.dataset.stepId)")
 
     def selected(self) -> list[str]:
         return self.page.evaluate("() => window.__pbdEditor.selected()")
@@ -113,12 +115,14 @@ class Programmer:
         return self.page.inner_text("#status")
 
     def wait_phase(self, phase: str) -> None:
-        self.page.wait_for_function("p => document.body.dataset.phase === p", arg=phase, timeout=OP_TIMEOUT_MS)
+        self.page.wait_for_function(
+            "p => document.body.dataset.phase === p", arg=phase, timeout=OP_TIMEOUT_MS)
 
     def wait_answer(self, before: int) -> None:
         """Until the page drew the server's answer to the gesture made at version `before`."""
         self.page.wait_for_function(
-            "v => window.__pbdEditor.idle() && window.__pbdEditor.doc().version > v", arg=before, timeout=OP_TIMEOUT_MS
+            "v => window.__pbdEditor.idle() && window.__pbdEditor.doc().version > v",
+            arg=before, timeout=OP_TIMEOUT_MS,
         )
 
     def shot(self, stage: str) -> Path:
@@ -150,7 +154,8 @@ class Programmer:
     def drag_gizmo_arrow(self, axis: str, metres: float) -> None:
         """Drags the gizmo's arrow along `axis` of the base frame by `metres`: real mouse events
         from the arrow's projected screen position (few moves: each redraws the view)."""
-        h = self.page.evaluate("([a, d]) => window.__pbdEditor.gizmoHandleScreen(a, 'translate', d)", [axis, metres])
+        js = "([a, d]) => window.__pbdEditor.gizmoHandleScreen(a, 'translate', d)"
+        h = self.page.evaluate(js, [axis, metres])
         assert h, f"no {axis} arrow on screen"
         mouse = self.page.mouse
         mouse.move(h["x"], h["y"])
@@ -309,7 +314,8 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
             p.shot(f"s{n}-{system}-executed")
 
     assert not p.errors, p.errors
-    failed = {k: (e["outcome"], e["failure_reason"], e.get("detail")) for k, e in executed.items() if not e["success"]}
+    failed = {k: (e["outcome"], e["failure_reason"], e.get("detail"))
+              for k, e in executed.items() if not e["success"]}
     assert not failed, f"simulated executions that failed: {failed}"
     assert all(e["source"] == "simulated" for e in executed.values())
 
@@ -325,7 +331,8 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
     print("Table I from the browser (scenario, system, DEMO, MOD, seconds):")
     for (n, system), demo_id in sorted(demo_ids.items()):
         r = eff.filter(eff["demo_id"] == demo_id).row(0, named=True)
-        print(f"  {n} {system:8s} {r['demo_gestures']:3d} {r['mod_gestures']:3d} {r['seconds']:7.1f} s (real use, loaded machine)")
+        print(f"  {n} {system:8s} {r['demo_gestures']:3d} {r['mod_gestures']:3d} {r['seconds']:7.1f} s"
+              " (real use by a scripted browser, loaded machine)")
 
     from pipelines.store import Store
 
@@ -369,7 +376,8 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
         screen = {i: np.asarray(a.page.evaluate("id => window.__pbdEditor.stepScreen(id)", i)) for i in ids}
         # steps share a pose where the gripper changes: a marker on screen stands for its cluster
         cluster = {i: {j for j in ids if np.linalg.norm(screen[i] - screen[j]) < 3} for i in ids}
-        apart = [i for i in ids if all(np.linalg.norm(screen[i] - screen[j]) > 40 for j in ids if j not in cluster[i])]
+        apart = [i for i in ids
+                 if all(np.linalg.norm(screen[i] - screen[j]) > 40 for j in ids if j not in cluster[i])]
         picks = [apart[0], next(i for i in apart if i not in cluster[apart[0]])]
         for i, mods in zip(picks, ([], ["Control"]), strict=True):
             x, y = screen[i]
@@ -408,7 +416,7 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
         stale = a.version()
         a.select(a.row_ids()[:2])
         a.page.keyboard.press("g")
-        a.page.wait_for_function("v => window.__pbdEditor.idle() && window.__pbdEditor.doc().version > v", arg=stale)
+        a.wait_answer(stale)
         assert "changed elsewhere" in a.status() and "reloaded" in a.status(), a.status()
         assert a.row_ids() == b.row_ids() and a.version() == b.version()
         a.shot("version-conflict")
