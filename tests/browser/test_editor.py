@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DIST = ROOT / "pbd" / "web" / "frontend" / "dist"
 VIEWPORT = {"width": 1280, "height": 860}
 USER = "alice"
-DOCS_SHOT = ROOT / "docs" / "editor.png"  # the README's screenshot (written when PBD_DOCS_SHOT=1)
+DOCS_SHOT = ROOT / "docs" / "img" / "editor.png"  # the README's screenshot (written when PBD_DOCS_SHOT=1)
 OP_TIMEOUT_MS = 60_000
 
 
@@ -307,11 +307,11 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
                 n, system, doc["effort"])
             if system == "pbda" or n == 1:
                 p.shot(f"s{n}-{system}-adapted")
+            executed[(n, system)] = p.execute()
+            shot = p.shot(f"s{n}-{system}-executed")
             if n == 1 and system == "pbda" and _docs_shot():
                 DOCS_SHOT.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(p.shot("docs"), DOCS_SHOT)
-            executed[(n, system)] = p.execute()
-            p.shot(f"s{n}-{system}-executed")
+                shutil.copyfile(shot, DOCS_SHOT)
 
     assert not p.errors, p.errors
     failed = {k: (e["outcome"], e["failure_reason"], e.get("detail"))
