@@ -12,6 +12,7 @@ Screenshots of the stages go to tests/browser/artifacts/."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +56,7 @@ class Programmer:
     shots: Path
     name: str
     errors: list[str] = field(default_factory=list)
+    timings: list[tuple[str, float]] = field(default_factory=list)  # op, [ms] request to answer
     _n: int = 0
 
     @classmethod
@@ -65,7 +67,24 @@ class Programmer:
         page.on("console", lambda m: m.type == "error" and p._console(m))
         page.on("response", lambda r: r.status >= 400 and p.errors.append(
             f"{r.status} {r.request.method} {r.url}"))
+
+        def finished(req) -> None:
+            if req.method == "POST" and "/api/e/" in req.url:
+                body = json.loads(req.post_data or "{}")
+                kind = body.get("op") or req.url.rsplit("/", 1)[-1]
+                p.timings.append((kind, req.timing["responseEnd"]))
+
+        page.on("requestfinished", finished)
         return p
+
+    def print_timings(self) -> None:
+        """Round trips of the page's POSTs as the browser measured them (a loaded machine)."""
+        by: dict[str, list[float]] = {}
+        for kind, ms in self.timings:
+            by.setdefault(kind, []).append(ms)
+        for kind, v in sorted(by.items()):
+            v = sorted(v)
+            print(f"round trip {kind}: n={len(v)} median={v[len(v) // 2]:.0f} ms max={v[-1]:.0f} ms")
 
     def _console(self, m) -> None:
         url = (m.location or {}).get("url", "")
@@ -313,6 +332,7 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
                 DOCS_SHOT.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(shot, DOCS_SHOT)
 
+    p.print_timings()
     assert not p.errors, p.errors
     failed = {k: (e["outcome"], e["failure_reason"], e.get("detail"))
               for k, e in executed.items() if not e["success"]}

@@ -528,7 +528,8 @@ class Editor {
 
   async duplicate() {
     const ids = this.selectedInOrder();
-    if (!ids.length || $('op-duplicate').disabled) return;
+    if (!ids.length) return this.setStatus('Select the steps to duplicate first (click a row, Shift+click a range).');
+    if ($('op-duplicate').disabled) return;
     const doc = await this.run('duplicate', { step_ids: ids }, (d) => `Copied ${ids.length} step${ids.length === 1 ? '' : 's'} to the end of the list.`);
     const made = doc?.op?.created_step_ids;
     if (made?.length) this.list.setSelection(made);
@@ -536,7 +537,8 @@ class Editor {
 
   async remove() {
     const ids = this.selectedInOrder();
-    if (!ids.length || $('op-delete').disabled) return;
+    if (!ids.length) return this.setStatus('Select the steps to delete first.');
+    if ($('op-delete').disabled) return;
     const nums = ids.map((id) => this.list.numberOf(id)).join(', ');
     const doc = await this.run('delete', { step_ids: ids }, `Deleted step${ids.length === 1 ? '' : 's'} ${nums}; steps relative to them kept their place.`);
     if (doc) this.list.setSelection([]);
@@ -544,14 +546,16 @@ class Editor {
 
   async group() {
     const ids = this.selectedInOrder();
-    if (ids.length < 2 || $('op-group').disabled) return;
+    if (ids.length < 2) return this.setStatus('Select two or more consecutive steps to group (Shift+click the last).');
+    if ($('op-group').disabled) return;
     const first = this.list.numberOf(ids[0]);
     await this.run('group', { step_ids: ids }, `Grouped steps ${ids.map((id) => this.list.numberOf(id)).join(', ')}: each is relative to the one before it, so moving step ${first} moves them all.`);
   }
 
   async changeFrame() {
     const ids = this.selectedInOrder();
-    if (!ids.length || $('op-frame').disabled) return;
+    if (!ids.length) return this.setStatus('Select the steps whose frame to change first.');
+    if ($('op-frame').disabled) return;
     const v = $('frame-select').value;
     const frame = v.startsWith('landmark:') ? { kind: 'landmark', landmark_id: v.slice('landmark:'.length) } : { kind: v };
     const label = $('frame-select').selectedOptions[0]?.textContent ?? v;
