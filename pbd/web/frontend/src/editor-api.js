@@ -1,5 +1,5 @@
-// The editor's routes (the contract: /work/wt/EDITOR_API.md, summarised in pbd/web/API.md's
-// editor section): the local user's session, the catalog, opening a demonstration (which starts
+// The editor's routes (the contract: pbd/web/API.md, section "PbD+A editor"): the local user's
+// session, the catalog, opening a demonstration (which starts
 // an adaptation), one POST per operation, execution. Requests go through api.js (retries with
 // the same client_event_id, so a retry never appends twice).
 
