@@ -219,9 +219,10 @@ class Programmer:
 
         p = np.asarray(pose_base[:3]) + quat_rotate(q, np.array([1.0, 0.0, 0.0])) * tool
         for axis, v in zip("xyz", p, strict=True):
-            self.page.fill(f"#hand-{axis}", repr(float(v)))
-            self.page.press(f"#hand-{axis}", "Tab")  # change: the hand moves
+            self.page.fill(f"#hand-{axis}", repr(float(v)))  # the hand follows the typing
         self.page.check(f"#hand-{gripper}")
+        typed = np.asarray(self.page.evaluate("() => window.__pbdEditor.handPose()"))
+        assert np.allclose(typed[:3], pose_base[:3], atol=1e-9), (typed, pose_base)
 
     def perform(self, op: dict[str, Any]) -> None:
         """One scripted operation as ONE gesture of the page (then waits for the answer)."""

@@ -95,7 +95,10 @@ class Editor {
     $('execute').addEventListener('click', () => this.execute());
     $('focus').addEventListener('click', () => this.markers.focusSelected());
     $('reset-view').addEventListener('click', () => this.view.resetCamera());
-    for (const id of ['hand-x', 'hand-y', 'hand-z']) $(id).addEventListener('change', () => this.handFromFields());
+    for (const id of ['hand-x', 'hand-y', 'hand-z']) {
+      $(id).addEventListener('input', () => this.handFromFields({ quiet: true })); // follows the typing
+      $(id).addEventListener('change', () => this.handFromFields());
+    }
     for (const el of document.querySelectorAll('input[name="hand-gripper"]')) {
       el.addEventListener('change', () => {
         this.handGripper = el.value;
@@ -411,10 +414,11 @@ class Editor {
     $('hand-z').value = p.z.toFixed(3);
   }
 
-  handFromFields() {
-    const v = ['hand-x', 'hand-y', 'hand-z'].map((id) => Number($(id).value));
-    if (v.some((x) => !Number.isFinite(x))) {
-      this.setStatus('The hand\u2019s x, y and z must be numbers (metres).', true);
+  handFromFields({ quiet = false } = {}) {
+    const raw = ['hand-x', 'hand-y', 'hand-z'].map((id) => $(id).value.trim());
+    const v = raw.map(Number);
+    if (raw.some((x) => x === '') || v.some((x) => !Number.isFinite(x))) {
+      if (!quiet) this.setStatus('The hand\u2019s x, y and z must be numbers (metres).', true);
       return;
     }
     this.hand.position.set(...v);
