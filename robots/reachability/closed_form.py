@@ -131,6 +131,19 @@ def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
     return w, R
 
 
+def _mod_2pi(x: FloatArray) -> FloatArray:
+    """np.mod(x, 2 pi), bit for bit, at a third of its cost: for x in [-2 pi, 4 pi) (every use
+    here: angles from atan2 or within limits, shifted by a limit) the remainder is x plus or
+    minus one turn, both exact (fmod is exact, and so is x - 2 pi there, by Sterbenz), and x + 0
+    is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod."""
+    if x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
+        return np.mod(x, _TWO_PI)  # also NaN: min/max propagate it
+    turn = (x < 0.0) * _TWO_PI
+    turn -= (x >= _TWO_PI) * _TWO_PI
+    turn += x
+    return turn
+
+
 def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Representative of angle q for joint k and how far [rad] it lies outside the joint's range.
 
@@ -139,12 +152,21 @@ def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, 
     nearer end of [lower, upper] (0 inside, up to the tolerance, and then clipped into it).
     """
     if g.continuous[k]:
-        return np.mod(q + np.pi, _TWO_PI) - np.pi, np.zeros(q.shape)
+        x = q + np.pi
+        rep = _mod_2pi(x)
+        rep -= np.pi
+        return rep, np.zeros(q.shape)
     lo, hi = g.lower[k], g.upper[k]
-    rep = lo + np.mod(q - lo + LIMIT_TOLERANCE, _TWO_PI) - LIMIT_TOLERANCE
+    x = q - lo
+    x += LIMIT_TOLERANCE
+    rep = _mod_2pi(x)
+    rep += lo
+    rep -= LIMIT_TOLERANCE
     over = rep - hi
-    viol = np.where(over <= LIMIT_TOLERANCE, 0.0, np.minimum(over, lo + _TWO_PI - rep))
-    return np.clip(rep, lo, hi), viol
+    viol = np.minimum(over, (lo + _TWO_PI) - rep)
+    np.copyto(viol, 0.0, where=over <= LIMIT_TOLERANCE)
+    np.clip(rep, lo, hi, out=rep)
+    return rep, viol
 
 
 def _cos_range(g: ArmGeometry, k: int) -> tuple[float, float]:
