@@ -125,9 +125,13 @@ def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
     """Wrist centres (N, 3) in the pan frame (lift z offset removed, torso at 0) and target
     rotations (N, 3, 3) in the pan frame, of end-effector targets given in the base."""
     p_w = p_target - g.d_ee * R_target[:, :, 0]
-    w = (p_w - g.p_base_pan) @ g.R_base_pan
+    if (g.R_base_pan == np.eye(3)).all():  # both robots: the same numbers, without the products
+        w = p_w - g.p_base_pan
+        R = R_target.copy()
+    else:
+        w = (p_w - g.p_base_pan) @ g.R_base_pan
+        R = np.einsum("ji,njk->nik", g.R_base_pan, R_target)
     w[:, 2] -= g.h
-    R = np.einsum("ji,njk->nik", g.R_base_pan, R_target)
     return w, R
 
 

@@ -478,14 +478,17 @@ def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[n
     key = P @ np.array([0.7548776662, 0.5698402910, 0.4301597090, 0.3247179572,
                         0.2451223338, 0.1850404160, 0.1396818124])
     order = np.argsort(key, kind="stable")
-    Ps = P[order]
     ks = key[order]
-    same = (ks[1:] == ks[:-1]) & (Ps[1:] == Ps[:-1]).all(axis=1)
+    same = ks[1:] == ks[:-1]
+    tie = np.flatnonzero(same)
+    if tie.size:  # whole rows compared only where the keys tie (gathering all of P cost 40 %)
+        same[tie] = (P[order[tie + 1]] == P[order[tie]]).all(axis=1)
     start = np.r_[True, ~same]
     gid = np.cumsum(start) - 1
     inverse = np.empty(len(P), np.intp)
     inverse[order] = gid
-    return Ps[start], order[start], inverse
+    first = order[start]
+    return P[first], first, inverse
 
 
 def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
