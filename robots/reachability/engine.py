@@ -385,25 +385,49 @@ class _Chunk:
         self.q[cp[first]] = q[idx[first]]
 
 
-    def explain(self) -> tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]:
-        """Reasons (kind, reach_m, excess, beyond_hard, q_nearest) of the chunk's poses."""
-        n = len(self.ok)
-        kind = np.zeros(n, np.int8)
-        reach_m = np.full(n, np.nan)
-        excess = np.full((n, self.arm.dof), np.nan)
-        beyond_hard = np.zeros((n, self.arm.dof), bool)
-        q_near = np.full((n, self.arm.dof), np.nan)
+    def unsolved_state(self) -> tuple[NDArray[np.intp], FloatArray, FloatArray, FloatArray,
+                                      FloatArray, NDArray[np.int8], FloatArray]:
+        """The unsolved poses (indices into the chunk) and what `reasons.explain` needs of them:
+        wrist centres and rotations in the pan frame, targets (R, p), and each one's nearest
+        grid miss (search code, free values)."""
         u = np.flatnonzero(~self.ok)
+        return (u, self.w[u], self.Rp[u], self.R[u], self.p[u], self.best_search[u],
+                self.best_centre[u])
 
-        def check(rows: NDArray[np.intp], q: FloatArray) -> BoolArray:
-            perr, rerr = pose_errors(self.arm, q, self.R[u[rows]], self.p[u[rows]])
+
+def _explain_all(arm: ArmChain, g: ArmGeometry, state: list[tuple[int, tuple]], n: int,
+                 nw: int) -> tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]:
+    """Reasons (kind, reach_m, excess, beyond_hard, q_nearest) of n unique poses, from the
+    unsolved-pose states of all chunks (offsets into the n poses first): one `explain` over all
+    of them (per row independent; split over the threads), not one per chunk, as its cost is
+    mostly numpy's per-call overhead on small arrays (the same reason as for the polish)."""
+    kind = np.zeros(n, np.int8)
+    reach_m = np.full(n, np.nan)
+    excess = np.full((n, arm.dof), np.nan)
+    beyond_hard = np.zeros((n, arm.dof), bool)
+    q_near = np.full((n, arm.dof), np.nan)
+    u = np.concatenate([lo + st[0] for lo, st in state])
+    w, Rp, R_t, p_t, best_search, best_centre = (
+        np.concatenate([st[k] for _, st in state]) for k in range(1, 7))
+    if u.size == 0:
+        return kind, reach_m, excess, beyond_hard, q_near
+    split = np.array_split(np.arange(len(u)), nw if len(u) >= 256 * nw else 1)
+
+    def part(rows: NDArray[np.intp]) -> tuple:
+        def check(idx: NDArray[np.intp], q: FloatArray) -> BoolArray:
+            perr, rerr = pose_errors(arm, q, R_t[rows[idx]], p_t[rows[idx]])
             return (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
 
-        out = explain(self.arm, self.g, self.w[u], self.Rp[u], self.best_search[u],
-                      self.best_centre[u], check)
-        for full, part in zip((kind, reach_m, excess, beyond_hard, q_near), out, strict=True):
-            full[u] = part
-        return kind, reach_m, excess, beyond_hard, q_near
+        return explain(arm, g, w[rows], Rp[rows], best_search[rows], best_centre[rows], check)
+
+    if len(split) > 1:
+        with ThreadPoolExecutor(max_workers=nw) as ex:
+            outs = list(ex.map(part, split))
+    else:
+        outs = [part(split[0])]
+    for full, k in zip((kind, reach_m, excess, beyond_hard, q_near), range(5), strict=True):
+        full[u] = np.concatenate([o[k] for o in outs])
+    return kind, reach_m, excess, beyond_hard, q_near
 
 
 def _polish(arm: ArmChain, q: FloatArray, R_t: FloatArray, p_t: FloatArray
@@ -580,15 +604,12 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         q_u[todo[good]] = q_pol[good]
     if not reasons:
         return ok_u[inverse], q_u[inverse]
-    chunks = [p[4] for p in parts]
-    for (lo, hi), c in zip(bounds, chunks, strict=True):
+    state = []
+    for (lo, hi), p in zip(bounds, parts, strict=True):
+        c = p[4]
         c.ok = ok_u[lo:hi]  # the polish's solutions are not explained
-    if nw > 1 and len(chunks) > 1:
-        with ThreadPoolExecutor(max_workers=nw) as ex:
-            why = list(ex.map(lambda c: c.explain(), chunks))
-    else:
-        why = [c.explain() for c in chunks]
+        state.append((lo, c.unsolved_state()))
     kind, reach_m, excess, beyond_hard, q_near = (
-        np.concatenate([w[k] for w in why])[inverse] for k in range(5))
+        a[inverse] for a in _explain_all(arm, g, state, len(uniq), nw))
     return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind, reach_m,
                                                 excess, beyond_hard, q_near)

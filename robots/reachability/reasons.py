@@ -275,19 +275,3 @@ def explain(arm: ArmChain, g: ArmGeometry, w: FloatArray, Rp: FloatArray, best_s
     _, ex_hard = _beyond(arm, rep, arm.hard_lower, arm.hard_upper)
     beyond_hard[rows] = ex_hard > LIMIT_TOLERANCE
     return kind, reach_m, excess, beyond_hard, q_near
-    rep, ex = _beyond(arm, qs, arm.lower, arm.upper)
-    score = ex.max(axis=1)
-    order = np.lexsort((score, rows))
-    rows, rep, ex, score = rows[order], rep[order], ex[order], score[order]
-    good = pose_check(rows, rep)
-    rows, rep, ex, score = rows[good], rep[good], ex[good], score[good]
-    first = np.r_[True, rows[1:] != rows[:-1]] if rows.size else np.zeros(0, bool)
-    rows, rep, ex, score = rows[first], rep[first], ex[first], score[first]
-    blocked = score > LIMIT_TOLERANCE
-    rows, rep, ex = rows[blocked], rep[blocked], ex[blocked]
-    kind[rows] = REASON_LIMITS
-    excess[rows] = ex
-    q_near[rows] = rep
-    _, ex_hard = _beyond(arm, rep, arm.hard_lower, arm.hard_upper)
-    beyond_hard[rows] = ex_hard > LIMIT_TOLERANCE
-    return kind, reach_m, excess, beyond_hard, q_near
