@@ -99,6 +99,7 @@ POLISH_BELOW: Final = 0.05  # [rad-eq] closest misses below this get the final D
 POLISH_STEPS: Final = 12
 POLISH_DAMPING: Final = 1e-6  # [m^2] DLS damping (the start is within a few cm and mrad)
 TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
+MIN_SPLIT: Final = 4096  # unique poses per thread below which a batch is not split over threads
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,8 +118,13 @@ class SearchPlan:
         library_k: pose-library guesses (entries of the target's voxel in independent tables)
             tried one after the other, each in both searches, before the grids (measured on
             100k Fetch targets: closed-form evaluations per pose 10.3 with 1 guess, 7.0 with 3).
-        chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
-            per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
+        chunk: unique poses per chunk at most, by default. The search is bound by numpy's
+            per-call cost (see the module docstring), so larger chunks are cheaper: measured
+            (CPU s, 2 threads, same answers) PR2 100k targets 1.38-1.50 at 16384, 1.22-1.25 at
+            25000 or 50000; Fetch 30k targets 1.73 at 4096 (the old default), 1.34 at 8192,
+            1.13 at 15000; 60k 2.20 at 15000, 2.04 at 30000 (peak memory +83 MB with reasons).
+            A batch of at least MIN_SPLIT x threads poses is split over the threads even when
+            it is smaller than one chunk.
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
             pan axis, or where the roll search came within `pan_near_miss` [rad-eq] of a
             solution. Measured (soft limits, 100k mixed targets, seeds 2014, 7, 99): every pose
@@ -136,14 +142,14 @@ class SearchPlan:
     library_k: int = 3
     pan_radius: float = 0.55
     pan_near_miss: float = 0.05
-    chunk: int = 16384
+    chunk: int = 32768
 
 
 def search_plan(arm: ArmChain) -> SearchPlan:
     """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
-                          lipschitz=3.0, chunk=4096)
+                          lipschitz=3.0)
     return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0,
                       pan_radius=0.3)
 
@@ -561,8 +567,11 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
     S_u = None if S is None else S[first]
     nw = workers or min(2, os.cpu_count() or 1)
     # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
-    # thread idle for the last); none larger than `chunk`
+    # thread idle for the last); none larger than `chunk`, and one per thread at least when
+    # each gets MIN_SPLIT poses
     n_chunks = -(-len(uniq) // chunk)
+    if nw > 1 and len(uniq) >= MIN_SPLIT * nw:
+        n_chunks = max(n_chunks, nw)
     if nw > 1 and n_chunks > 1:
         n_chunks = -(-n_chunks // nw) * nw
     size = -(-len(uniq) // n_chunks)
