@@ -388,8 +388,11 @@ def fk_jacobian(arm: ArmChain, q: ArrayLike) -> tuple[FloatArray, FloatArray, Fl
         R = R @ T[:3, :3]
     J = np.zeros((n, 6, arm.dof))
     for j, kind in enumerate(arm.kinds):
-        if kind[0] == "r":
-            J[:, :3, j] = np.cross(axes[j], p - origins[j])
+        if kind[0] == "r":  # axis x (p - origin), np.cross's arithmetic without its overhead
+            a, d = axes[j], p - origins[j]
+            J[:, 0, j] = a[:, 1] * d[:, 2] - a[:, 2] * d[:, 1]
+            J[:, 1, j] = a[:, 2] * d[:, 0] - a[:, 0] * d[:, 2]
+            J[:, 2, j] = a[:, 0] * d[:, 1] - a[:, 1] * d[:, 0]
             J[:, 3:, j] = axes[j]
         else:
             J[:, :3, j] = axes[j]
