@@ -33,9 +33,11 @@ from robots.reachability.targets import mixed_targets
 
 __all__ = ["TARGETS", "register", "run"]
 
-TARGETS = {  # the issue's targets on this machine's 2 cores at N = 100,000
-    "pr2": {"queries_per_s": 150_000, "agreement": 0.999, "false_positives": 0, "ratio": 150},
-    "fetch": {"queries_per_s": 50_000, "agreement": 0.999, "false_positives": 0},
+TARGETS = {  # issue 17's targets on this machine's 2 cores at N = 100,000 (soft limits)
+    "pr2": {"queries_per_s": 300_000, "agreement": 0.999, "false_positives": 0, "ratio": 150,
+            "reasons_ratio": 1.2},
+    "fetch": {"queries_per_s": 60_000, "agreement": 0.999, "false_positives": 0,
+              "reasons_ratio": 1.2},
 }
 
 
@@ -169,7 +171,8 @@ def _run(args: argparse.Namespace) -> int:
         f"  false positives {r['false_positives']:>10d}  (all {int(r['engine_reachable_share'] * r['n'])}"
         f" engine solutions checked by Pinocchio FK and limits)   target 0",
         f"  with reasons  {r['reasons_ratio']:>12.3f} x the plain answer's time (by CPU "
-        f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= 1.2",
+        f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= "
+        f"{target['reasons_ratio']}",
     ]
     if "peers" in r:
         lines.append(peers_table(r["peers"]))

@@ -49,6 +49,36 @@ search, relaxed), at the cost of a little bookkeeping in the grids and one batch
 
 Poses are processed in chunks (`chunk` unique poses at a time; memory is bounded by chunk x
 cells x branches, ~100 MB at the defaults) on a few threads (numpy releases the GIL).
+
+Where the time goes, and the limit now (issue 17; PR2 right arm, soft limits, 100,000 mixed
+targets of `pbd bench reachability`, seed 2014; CPU seconds on the shared 2-core machine under a
+load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 %):
+- Work: 3.15 closed-form rows per pose (guesses 106k roll + 26k pan rows, grids 138k roll +
+  45k pan), 93k FK-checked candidates for 89,205 reachable poses, 742 polished near misses (66
+  solved). The first library guess solves 86 % of the reachable poses.
+- Profile (cProfile with a process-time clock, one thread, at chunk 32768): closed form
+  (`evaluate` 30 %, `evaluate_pan` 12 %), the candidates' FK check 17 %, the DLS polish 14 %,
+  the search's bookkeeping (argmin, minimum.at, the beam's lexsort) ~10 %, targets, library
+  and dedupe ~10 %.
+- The limit is numpy's per-call cost (dispatch and a fresh temporary per operation), not memory
+  bandwidth and not the candidate count: the same work in smaller chunks (more calls on
+  cache-resident arrays) costs much more, CPU s at chunk 2048 / 4096 / 8192 / 16384 / 100000:
+  3.7-3.8 / 2.1-2.8 / 1.6-2.0 / 1.3-1.6 / 1.14 (one thread); the closed form costs 1.75 us per
+  row in numpy against ~0.14 us for its transcendental functions (14 atan2 at 6.5 ns, sin, cos:
+  ~120 array passes per call); np.mod (28 ns per element) and sin/cos (25 ns, not vectorised
+  in float64) were the costliest single operations (np.mod is replaced by `_mod_2pi`).
+- A compiled kernel was tried and not adopted: numba 0.68 running the same arithmetic row by
+  row was 2x faster on the closed form alone (86 against 175 ms per 100k rows: libm's scalar
+  atan2 is slower than numpy's SIMD one) and on the FK check (71 against 142 ms), 10-15 % on
+  the whole run, for 10-46 s of first compile (and ~1 s of import) per fresh cache: no clear win.
+- Soft against hard limits: 315k against 279k closed-form rows (+13 %), 742 against 588 polished
+  poses; the engine before the soft limits (e6cbce6) took 1.7-1.8 CPU s on the same hard-limit
+  targets against 1.35-1.41 s now. So neither the soft limits nor the last changes cost a factor
+  2.5; 221,600 queries/s (0.45 s wall) is not reachable from ~1.3 CPU s on 2 cores.
+- What would move it: fewer, larger numpy calls (larger chunks already: 12-15 % less CPU for the
+  PR2 and 30-35 % for Fetch than 16384 / 4096), fewer rows for the poses that end unreachable
+  (their level-0 grid is ~90k of the 183k grid rows), and a cheaper polish (its 12 steps of
+  ~60 calls each on 742 rows are nearly all per-call cost).
 """
 
 from __future__ import annotations
