@@ -38,7 +38,7 @@ def test_dedupe_groups_equal_rows_and_only_equal_rows() -> None:
     assert (uniq[inverse] == P).all()  # every row maps to a group equal to it
     assert len(np.unique(uniq, axis=0)) == len(uniq) == len(np.unique(P, axis=0))
     # each group's representative is its first row (a seed of identical poses is the first's)
-    assert (first == np.array([np.flatnonzero((P == u).all(axis=1))[0] for u in uniq])).all()
+    assert (first == np.array([np.flatnonzero((u == P).all(axis=1))[0] for u in uniq])).all()
     # a row one bit away from another (their sort keys may tie) is never merged with it (equal
     # rows interleaved with it may then stay separate groups: solved twice, the same answer)
     near = P[:2].copy()
