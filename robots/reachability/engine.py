@@ -49,6 +49,36 @@ search, relaxed), at the cost of a little bookkeeping in the grids and one batch
 
 Poses are processed in chunks (`chunk` unique poses at a time; memory is bounded by chunk x
 cells x branches, ~100 MB at the defaults) on a few threads (numpy releases the GIL).
+
+Where the time goes, and the limit now (issue 17; PR2 right arm, soft limits, 100,000 mixed
+targets of `pbd bench reachability`, seed 2014; CPU seconds on the shared 2-core machine under a
+load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 %):
+- Work: 3.15 closed-form rows per pose (guesses 106k roll + 26k pan rows, grids 138k roll +
+  45k pan), 93k FK-checked candidates for 89,205 reachable poses, 742 polished near misses (66
+  solved). The first library guess solves 86 % of the reachable poses.
+- Profile (cProfile with a process-time clock, one thread, at chunk 32768): closed form
+  (`evaluate` 30 %, `evaluate_pan` 12 %), the candidates' FK check 17 %, the DLS polish 14 %,
+  the search's bookkeeping (argmin, minimum.at, the beam's lexsort) ~10 %, targets, library
+  and dedupe ~10 %.
+- The limit is numpy's per-call cost (dispatch and a fresh temporary per operation), not memory
+  bandwidth and not the candidate count: the same work in smaller chunks (more calls on
+  cache-resident arrays) costs much more, CPU s at chunk 2048 / 4096 / 8192 / 16384 / 100000:
+  3.7-3.8 / 2.1-2.8 / 1.6-2.0 / 1.3-1.6 / 1.14 (one thread); the closed form costs 1.75 us per
+  row in numpy against ~0.14 us for its transcendental functions (14 atan2 at 6.5 ns, sin, cos:
+  ~120 array passes per call); np.mod (28 ns per element) and sin/cos (25 ns, not vectorised
+  in float64) were the costliest single operations (np.mod is replaced by `_mod_2pi`).
+- A compiled kernel was tried and not adopted: numba 0.68 running the same arithmetic row by
+  row was 2x faster on the closed form alone (86 against 175 ms per 100k rows: libm's scalar
+  atan2 is slower than numpy's SIMD one) and on the FK check (71 against 142 ms), 10-15 % on
+  the whole run, for 10-46 s of first compile (and ~1 s of import) per fresh cache: no clear win.
+- Soft against hard limits: 315k against 279k closed-form rows (+13 %), 742 against 588 polished
+  poses; the engine before the soft limits (e6cbce6) took 1.7-1.8 CPU s on the same hard-limit
+  targets against 1.35-1.41 s now. So neither the soft limits nor the last changes cost a factor
+  2.5; 221,600 queries/s (0.45 s wall) is not reachable from ~1.3 CPU s on 2 cores.
+- What would move it: fewer, larger numpy calls (larger chunks already: 12-15 % less CPU for the
+  PR2 and 30-35 % for Fetch than 16384 / 4096), fewer rows for the poses that end unreachable
+  (their level-0 grid is ~90k of the 183k grid rows), and a cheaper polish (its 12 steps of
+  ~60 calls each on 742 rows are nearly all per-call cost).
 """
 
 from __future__ import annotations
@@ -99,6 +129,7 @@ POLISH_BELOW: Final = 0.05  # [rad-eq] closest misses below this get the final D
 POLISH_STEPS: Final = 12
 POLISH_DAMPING: Final = 1e-6  # [m^2] DLS damping (the start is within a few cm and mrad)
 TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
+MIN_SPLIT: Final = 4096  # unique poses per thread below which a batch is not split over threads
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,8 +148,13 @@ class SearchPlan:
         library_k: pose-library guesses (entries of the target's voxel in independent tables)
             tried one after the other, each in both searches, before the grids (measured on
             100k Fetch targets: closed-form evaluations per pose 10.3 with 1 guess, 7.0 with 3).
-        chunk: unique poses per chunk by default (measured: larger chunks amortise numpy's
-            per-call overhead; Fetch's 8 branches x 24 cells make 4096 its sweet spot).
+        chunk: unique poses per chunk at most, by default. The search is bound by numpy's
+            per-call cost (see the module docstring), so larger chunks are cheaper: measured
+            (CPU s, 2 threads, same answers) PR2 100k targets 1.38-1.50 at 16384, 1.22-1.25 at
+            25000 or 50000; Fetch 30k targets 1.73 at 4096 (the old default), 1.34 at 8192,
+            1.13 at 15000; 60k 2.20 at 15000, 2.04 at 30000 (peak memory +83 MB with reasons).
+            A batch of at least MIN_SPLIT x threads poses is split over the threads even when
+            it is smaller than one chunk.
         pan_radius: [m] the pan search runs only where the wrist centre is this close to the
             pan axis, or where the roll search came within `pan_near_miss` [rad-eq] of a
             solution. Measured (soft limits, 100k mixed targets, seeds 2014, 7, 99): every pose
@@ -136,14 +172,14 @@ class SearchPlan:
     library_k: int = 3
     pan_radius: float = 0.55
     pan_near_miss: float = 0.05
-    chunk: int = 16384
+    chunk: int = 32768
 
 
 def search_plan(arm: ArmChain) -> SearchPlan:
     """The plan used for `arm` (measured against the reference solver; see the benchmark)."""
     if arm.kinds[0] == "pz":  # Fetch: torso x roll
         return SearchPlan(grid=(3, 8), pan_grid=(3, 6), split=(3, 3), levels=4, beam=6,
-                          lipschitz=3.0, chunk=4096)
+                          lipschitz=3.0)
     return SearchPlan(grid=(8,), pan_grid=(6,), split=(4,), levels=4, beam=5, lipschitz=2.0,
                       pan_radius=0.3)
 
@@ -385,25 +421,49 @@ class _Chunk:
         self.q[cp[first]] = q[idx[first]]
 
 
-    def explain(self) -> tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]:
-        """Reasons (kind, reach_m, excess, beyond_hard, q_nearest) of the chunk's poses."""
-        n = len(self.ok)
-        kind = np.zeros(n, np.int8)
-        reach_m = np.full(n, np.nan)
-        excess = np.full((n, self.arm.dof), np.nan)
-        beyond_hard = np.zeros((n, self.arm.dof), bool)
-        q_near = np.full((n, self.arm.dof), np.nan)
+    def unsolved_state(self) -> tuple[NDArray[np.intp], FloatArray, FloatArray, FloatArray,
+                                      FloatArray, NDArray[np.int8], FloatArray]:
+        """The unsolved poses (indices into the chunk) and what `reasons.explain` needs of them:
+        wrist centres and rotations in the pan frame, targets (R, p), and each one's nearest
+        grid miss (search code, free values)."""
         u = np.flatnonzero(~self.ok)
+        return (u, self.w[u], self.Rp[u], self.R[u], self.p[u], self.best_search[u],
+                self.best_centre[u])
 
-        def check(rows: NDArray[np.intp], q: FloatArray) -> BoolArray:
-            perr, rerr = pose_errors(self.arm, q, self.R[u[rows]], self.p[u[rows]])
+
+def _explain_all(arm: ArmChain, g: ArmGeometry, state: list[tuple[int, tuple]], n: int,
+                 nw: int) -> tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]:
+    """Reasons (kind, reach_m, excess, beyond_hard, q_nearest) of n unique poses, from the
+    unsolved-pose states of all chunks (offsets into the n poses first): one `explain` over all
+    of them (per row independent; split over the threads), not one per chunk, as its cost is
+    mostly numpy's per-call overhead on small arrays (the same reason as for the polish)."""
+    kind = np.zeros(n, np.int8)
+    reach_m = np.full(n, np.nan)
+    excess = np.full((n, arm.dof), np.nan)
+    beyond_hard = np.zeros((n, arm.dof), bool)
+    q_near = np.full((n, arm.dof), np.nan)
+    u = np.concatenate([lo + st[0] for lo, st in state])
+    w, Rp, R_t, p_t, best_search, best_centre = (
+        np.concatenate([st[k] for _, st in state]) for k in range(1, 7))
+    if u.size == 0:
+        return kind, reach_m, excess, beyond_hard, q_near
+    split = np.array_split(np.arange(len(u)), nw if len(u) >= 256 * nw else 1)
+
+    def part(rows: NDArray[np.intp]) -> tuple:
+        def check(idx: NDArray[np.intp], q: FloatArray) -> BoolArray:
+            perr, rerr = pose_errors(arm, q, R_t[rows[idx]], p_t[rows[idx]])
             return (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
 
-        out = explain(self.arm, self.g, self.w[u], self.Rp[u], self.best_search[u],
-                      self.best_centre[u], check)
-        for full, part in zip((kind, reach_m, excess, beyond_hard, q_near), out, strict=True):
-            full[u] = part
-        return kind, reach_m, excess, beyond_hard, q_near
+        return explain(arm, g, w[rows], Rp[rows], best_search[rows], best_centre[rows], check)
+
+    if len(split) > 1:
+        with ThreadPoolExecutor(max_workers=nw) as ex:
+            outs = list(ex.map(part, split))
+    else:
+        outs = [part(split[0])]
+    for full, k in zip((kind, reach_m, excess, beyond_hard, q_near), range(5), strict=True):
+        full[u] = np.concatenate([o[k] for o in outs])
+    return kind, reach_m, excess, beyond_hard, q_near
 
 
 def _polish(arm: ArmChain, q: FloatArray, R_t: FloatArray, p_t: FloatArray
@@ -478,14 +538,17 @@ def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[n
     key = P @ np.array([0.7548776662, 0.5698402910, 0.4301597090, 0.3247179572,
                         0.2451223338, 0.1850404160, 0.1396818124])
     order = np.argsort(key, kind="stable")
-    Ps = P[order]
     ks = key[order]
-    same = (ks[1:] == ks[:-1]) & (Ps[1:] == Ps[:-1]).all(axis=1)
+    same = ks[1:] == ks[:-1]
+    tie = np.flatnonzero(same)
+    if tie.size:  # whole rows compared only where the keys tie (gathering all of P cost 40 %)
+        same[tie] = (P[order[tie + 1]] == P[order[tie]]).all(axis=1)
     start = np.r_[True, ~same]
     gid = np.cumsum(start) - 1
     inverse = np.empty(len(P), np.intp)
     inverse[order] = gid
-    return Ps[start], order[start], inverse
+    first = order[start]
+    return P[first], first, inverse
 
 
 def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
@@ -534,8 +597,11 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
     S_u = None if S is None else S[first]
     nw = workers or min(2, os.cpu_count() or 1)
     # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
-    # thread idle for the last); none larger than `chunk`
+    # thread idle for the last); none larger than `chunk`, and one per thread at least when
+    # each gets MIN_SPLIT poses
     n_chunks = -(-len(uniq) // chunk)
+    if nw > 1 and len(uniq) >= MIN_SPLIT * nw:
+        n_chunks = max(n_chunks, nw)
     if nw > 1 and n_chunks > 1:
         n_chunks = -(-n_chunks // nw) * nw
     size = -(-len(uniq) // n_chunks)
@@ -577,15 +643,12 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         q_u[todo[good]] = q_pol[good]
     if not reasons:
         return ok_u[inverse], q_u[inverse]
-    chunks = [p[4] for p in parts]
-    for (lo, hi), c in zip(bounds, chunks, strict=True):
+    state = []
+    for (lo, hi), p in zip(bounds, parts, strict=True):
+        c = p[4]
         c.ok = ok_u[lo:hi]  # the polish's solutions are not explained
-    if nw > 1 and len(chunks) > 1:
-        with ThreadPoolExecutor(max_workers=nw) as ex:
-            why = list(ex.map(lambda c: c.explain(), chunks))
-    else:
-        why = [c.explain() for c in chunks]
+        state.append((lo, c.unsolved_state()))
     kind, reach_m, excess, beyond_hard, q_near = (
-        np.concatenate([w[k] for w in why])[inverse] for k in range(5))
+        a[inverse] for a in _explain_all(arm, g, state, len(uniq), nw))
     return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind, reach_m,
                                                 excess, beyond_hard, q_near)
