@@ -868,9 +868,9 @@ class EditorWrites:
                     after = edit.apply(demo)
                 except ValidationError as err:
                     raise _edit_error(err, op) from None
-                from pipelines.simulate.pbda import _edit_events  # the study's edit -> events mapping
+                from pbd_model.edit_events import edit_events  # the one edit -> events mapping
 
-                events = _edit_events(rt.demo_id, demo, edit, after)
+                events = edit_events(rt.demo_id, demo, edit, after)
             if not events:
                 answer["changed"] = False
                 return rt, answer

@@ -32,8 +32,8 @@ from typing import Final
 
 import numpy as np
 
-from pbd_model.action import Demonstration, FrameKind, Step
-from pbd_model.adaptation import ChangeFrame, Delete, Duplicate, Edit, Group, MoveGroup, Reorder, SetPose
+from pbd_model.action import Demonstration
+from pbd_model.edit_events import edit_events, frame_columns, pose_columns
 from pbd_model.events import (
     DemonstrationCompleted,
     DemonstrationStarted,
@@ -42,15 +42,10 @@ from pbd_model.events import (
     LandmarkPose,
     LandmarksObserved,
     ScenarioSampled,
-    StepDeleted,
-    StepDuplicated,
-    StepFrameChanged,
-    StepMoved,
     StepRecorded,
-    StepsReordered,
     StudyDefined,
 )
-from pbd_model.events.words import POSE_COLUMNS, ActorKind
+from pbd_model.events.words import ActorKind
 from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import (
     TABLE_I,
@@ -98,20 +93,6 @@ def _landmark_poses(landmarks: Sequence[Landmark]) -> tuple[LandmarkPose, ...]:
     return tuple(LandmarkPose(lm.id, *map(float, lm.dims), *map(float, lm.pose_array())) for lm in landmarks)
 
 
-def _pose(step: Step) -> dict[str, float]:
-    a = step.pose_array()
-    return dict(zip(POSE_COLUMNS, map(float, a), strict=True))
-
-
-def _frame(step: Step) -> dict[str, object]:
-    f = step.frame
-    return {
-        "frame": f.kind.value,
-        "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
-        "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
-    }
-
-
 def _action_landmarks(scene: Scene, programs: Sequence[Program]) -> tuple[LandmarkPose, ...]:
     """The scene in the action's landmark ids: each landmark its programs reference, placed at
     (and sized as) the perceived object it registers to (`robots.executor.register`); the
@@ -124,32 +105,6 @@ def _action_landmarks(scene: Scene, programs: Sequence[Program]) -> tuple[Landma
         for ref, obs in register(prog.demonstration, observed).items():
             placed.setdefault(ref, Landmark(ref, by_id[obs].dims, by_id[obs].pose_array()))
     return _landmark_poses(tuple(placed.values()))
-
-
-def _edit_events(demo_id: str, before: Demonstration, edit: Edit, after: Demonstration) -> list:
-    """The edit events of one domain edit (poses from the demonstration after the edit)."""
-    g = edit.gesture_id
-    if isinstance(edit, Duplicate):
-        return [
-            StepDuplicated(demo_id=demo_id, step_id=s, new_step_id=n, gesture_id=g)
-            for s, n in zip(edit.step_ids, edit.new_ids, strict=True)
-        ]
-    if isinstance(edit, Delete):
-        return [StepDeleted(demo_id=demo_id, step_id=s, gesture_id=g) for s in edit.step_ids]
-    if isinstance(edit, Reorder):
-        return [StepsReordered(demo_id=demo_id, arm=edit.arm.value, step_ids=edit.order, gesture_id=g)]
-    if isinstance(edit, ChangeFrame | Group | MoveGroup | SetPose):
-        out = []
-        for s in after.all_steps:
-            old = before.step(s.id)
-            if s.frame != old.frame:
-                out.append(
-                    StepFrameChanged(demo_id=demo_id, step_id=s.id, gesture_id=g, **_frame(s), **_pose(s))
-                )
-            elif not np.array_equal(s.pose_array(), old.pose_array()):
-                out.append(StepMoved(demo_id=demo_id, step_id=s.id, gesture_id=g, **_pose(s)))
-        return out
-    raise TypeError(f"no event mapping for edit {type(edit).__name__}")
 
 
 def _sessions(
@@ -263,8 +218,8 @@ def pbda_events(
                         arm=st.arm.value,
                         gripper=st.gripper.value,
                         joint_angles=st.joints,
-                        **_frame(st),
-                        **_pose(st),
+                        **frame_columns(st),
+                        **pose_columns(st),
                     ),
                     f"{demo_id}/{k}",
                     at[k],
@@ -276,7 +231,7 @@ def pbda_events(
                 continue
             for j, edit in enumerate(gesture.edits):
                 after = edit.apply(demo)
-                for m, ev in enumerate(_edit_events(demo_id, demo, edit, after)):
+                for m, ev in enumerate(edit_events(demo_id, demo, edit, after)):
                     add(ev, f"{demo_id}/{k}/{j}/{m}", at[k], actor)
                 demo = after
         add(DemonstrationCompleted(demo_id=demo_id), f"{demo_id}/end", at[-1], actor)
