@@ -24,7 +24,6 @@ import hashlib
 import inspect
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 
 import dagster as dg
 from dagster import SensorEvaluationContext
@@ -212,7 +211,7 @@ def sync_partitions(data_dir: str | os.PathLike[str] | None = None) -> list[str]
     """Register every action of the store at `data_dir` as a partition of its Dagster instance
     (called when events arrive: `pbd import`, `pbd events append`, `pbd materialize`), so the UI
     lists them before the sensor's next tick. Returns the actions added."""
-    store = EventStoreResource(data_dir=str(Path(resolve_data_dir(data_dir)).resolve()))
+    store = EventStoreResource(data_dir=str(resolve_data_dir(data_dir).resolve()))
     with instance_for(data_dir) as instance:
         return register_partitions(instance, store.action_ids())
 
@@ -242,7 +241,7 @@ def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
 
 def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Definitions:
     """The Definitions with the store rooted at `data_dir` (`--data`, `$PBD_DATA`, `./data`)."""
-    root = Path(resolve_data_dir(data_dir)).resolve()
+    root = resolve_data_dir(data_dir).resolve()  # a folder, or an s3:// S3Location (as is)
     job = dg.define_asset_job(
         JOB_NAME,
         selection=dg.AssetSelection.all(),

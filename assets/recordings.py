@@ -26,6 +26,7 @@ What is recorded (decisions the issue left open):
 """
 
 import re
+import tempfile
 import time
 import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
@@ -47,6 +48,7 @@ from pbd_model.events.words import POSE_COLUMNS
 from pbd_model.projection import DemonstrationFold
 from pipelines.resources import EventStoreResource, StoreUnavailable
 from pipelines.store.layout import Layout
+from pipelines.store.location import S3Location
 
 __all__ = [
     "EVENT_VIEWS",
@@ -456,6 +458,10 @@ def build_recordings(
         model, reach, dof = _robot_inputs(name)
         job.solve(reach, dof)
         scenes_by_robot[name] = job.scenes(model if with_robot else None)
+    remote = data_dir if isinstance(data_dir, S3Location) else None
+    if remote is not None:  # rerun writes local files: a scratch folder, uploaded below
+        scratch = tempfile.TemporaryDirectory(prefix="pbd-recordings-")
+        data_dir = Path(scratch.name)
     out_dir = Layout(Path(data_dir)).recordings
     to_write: list[RecordingScene] = []
     paths: list[Path] = []
@@ -492,13 +498,31 @@ def build_recordings(
     for row in rows:
         if row.get("status") == "written":
             row["bytes"] = next(sizes)
-    if only is None and out_dir.is_dir():
+    if remote is not None:
+        _upload_recordings(remote, out_dir, paths, prune=only is None)
+        scratch.cleanup()
+    elif only is None and out_dir.is_dir():
         # The folder is this asset's output: files of recordings that no longer exist go.
         keep = {Path(p).resolve() for p in paths}
         for stale in out_dir.rglob("*.rrd"):
             if stale.resolve() not in keep and stale.relative_to(out_dir).parts[0] != ADHOC_DIR:
                 stale.unlink()
     return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
+
+
+def _upload_recordings(remote: S3Location, out_dir: Path, paths: list[Path], *, prune: bool) -> None:
+    """Upload the recordings written under `out_dir` to `<remote>/recordings/` (each object
+    whole or absent); with `prune`, objects of recordings that no longer exist go (as locally)."""
+    target = Layout(remote).recordings  # type: ignore[arg-type]
+    keep = set()
+    for p in paths:
+        obj = target / p.relative_to(out_dir).as_posix()
+        obj.upload(p)
+        keep.add(obj.prefix)
+    if prune:
+        for stale in target.keys(".rrd"):
+            if stale.prefix not in keep and stale.relative_to(target).parts[0] != ADHOC_DIR:
+                stale.unlink()
 
 
 def scene_for(

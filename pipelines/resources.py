@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +33,7 @@ import pyarrow.parquet as pq
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.protocols import Reachability
 from pipelines.store.atomic import atomic_write, temporary_for
+from pipelines.store.location import S3Location, parse_location, polars_source
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
@@ -93,17 +96,18 @@ class EventStoreResource(dg.ConfigurableResource):
     data_dir: str
 
     @property
-    def root(self) -> Path:
-        return Path(self.data_dir)
+    def root(self) -> Path | S3Location:
+        """The data directory: a folder, or an `S3Location` for `s3://bucket/prefix`."""
+        return parse_location(self.data_dir)
 
     @property
-    def derived_dir(self) -> Path:
+    def derived_dir(self) -> Path | S3Location:
         return self.root / DERIVED_DIR
 
     def _store(self):
-        from pipelines.store import Store
+        from pipelines.store.opening import open_store
 
-        return Store(self.root)
+        return open_store(self.root)
 
     def _has_events(self) -> bool:
         return (self.root / EVENTS_DIR).is_dir()
@@ -124,6 +128,8 @@ class EventStoreResource(dg.ConfigurableResource):
             return {}
         out: dict[str, int] = {}
         with self._store() as store:
+            if isinstance(self.root, S3Location):  # counted from the committed objects
+                return store.event_counts_since(seq)
             for path in store.files():
                 m = PART_RE.match(path.name)
                 if m and int(m.group(2)) > seq:
@@ -138,14 +144,19 @@ class EventStoreResource(dg.ConfigurableResource):
             return dict.fromkeys(keys, 0)
         with self._store() as store:
             files = [str(p) for p in store.files()]
+            remote = store.envelopes() if isinstance(self.root, S3Location) else None
         if not files:
             return dict.fromkeys(keys, 0)
         con = duckdb.connect()
         try:
+            source = "read_parquet(?, union_by_name = true)"
+            if remote is not None:  # an Arrow table of the committed objects' envelopes
+                con.register("remote_envelopes", remote)
+                source, files = "remote_envelopes", None
             row = con.execute(
                 "SELECT count(*), count(DISTINCT event_id), count(DISTINCT seq), min(seq), max(seq) "
-                "FROM read_parquet(?, union_by_name = true)",
-                [files],
+                f"FROM {source}",
+                [files] if files is not None else [],
             ).fetchone()
         finally:
             con.close()
@@ -164,11 +175,11 @@ class EventStoreResource(dg.ConfigurableResource):
             table = store.read_table(cls.event_type, as_of=as_of)
         return pl.from_arrow(table)
 
-    def write_derived(self, name: str, frame: pl.DataFrame) -> Path:
+    def write_derived(self, name: str, frame: pl.DataFrame) -> Path | S3Location:
         """Atomically (re)write the derived table `derived/<name>.parquet`."""
         return atomic_write_parquet(frame, self.derived_path(name))
 
-    def derived_path(self, name: str) -> Path:
+    def derived_path(self, name: str) -> Path | S3Location:
         return self.derived_dir / f"{name}.parquet"
 
     def write_partitions(
@@ -196,6 +207,12 @@ class EventStoreResource(dg.ConfigurableResource):
                 a fresh partition given twice; nothing is written then.
         """
         path = self.derived_path(name)
+        remote = path if isinstance(path, S3Location) else None
+        if remote is not None:  # written locally, then one upload (whole or not at all)
+            local_dir = Path(tempfile.mkdtemp(prefix="pbd-derived-"))
+            path = local_dir / f"{name}.parquet"
+            if remote.is_file():
+                path.write_bytes(remote.read_bytes())
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = temporary_for(path, _TMP_SUFFIX)
         items = fresh.items() if isinstance(fresh, Mapping) else fresh
@@ -255,14 +272,21 @@ class EventStoreResource(dg.ConfigurableResource):
             else:
                 state["writer"].close()
                 state["writer"] = None
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
+            if remote is not None:
+                remote.upload(tmp)
+            else:
+                with open(tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
+                os.replace(tmp, path)
         finally:
             if state["writer"] is not None:
                 state["writer"].close()
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
+            if remote is not None:
+                shutil.rmtree(path.parent, ignore_errors=True)
+        if remote is not None:
+            return remote, state["rows"], state["head"] if state["head"] is not None else pl.DataFrame()
         dir_fd = os.open(path.parent, os.O_RDONLY)
         try:
             os.fsync(dir_fd)
@@ -293,9 +317,10 @@ class EventStoreResource(dg.ConfigurableResource):
         path = self.derived_path(name)
         if not path.is_file():
             raise StoreUnavailable(f"derived table {name!r} not found at {path}: materialize it first")
+        source, opts = polars_source(path)  # a local file, or s3:// with the AWS environment's keys
         if not where and rows is None and columns is None and not distinct:
-            return pl.read_parquet(path)
-        lazy = pl.scan_parquet(path)
+            return pl.read_parquet(source, **opts)
+        lazy = pl.scan_parquet(source, **opts)
         for col, value in (where or {}).items():
             lazy = lazy.filter(pl.col(col) == value)
         if rows is not None:

@@ -1,7 +1,9 @@
-"""Shared fixtures: the 2014 dataset location (skipped with the reason when it is absent)."""
+"""Shared fixtures: the 2014 dataset location (skipped with the reason when it is absent); a
+loopback S3 server (moto, started by the tests themselves) for the object-store data directory."""
 
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 
 import pytest
@@ -58,3 +60,49 @@ def materialized_2014(tmp_path_factory, dataset_2014: Path) -> Path:
     assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
     assert main(["materialize", "--data", str(data)]) == 0
     return data
+
+
+# --------------------------------------------------------------------------- object store
+
+
+@pytest.fixture(scope="session")
+def local_s3():
+    """One moto S3 server on 127.0.0.1 for the session."""
+    from pipelines.store.locals3 import LocalS3
+
+    with LocalS3() as server:
+        yield server
+
+
+@pytest.fixture
+def s3_env(local_s3, monkeypatch) -> dict[str, str]:
+    """Point this test's AWS environment at the local server (and nowhere else)."""
+    env = local_s3.environ()
+    for k in ("AWS_ENDPOINT_URL_S3", "AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_REGION"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("AWS_SHARED_CREDENTIALS_FILE", "/nonexistent/credentials")
+    monkeypatch.setenv("AWS_CONFIG_FILE", "/nonexistent/config")
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    return env
+
+
+@pytest.fixture
+def bucket(local_s3, s3_env) -> str:
+    """A fresh bucket on the local server."""
+    name = f"pbd-{uuid.uuid4().hex[:12]}"
+    local_s3.create_bucket(name)
+    return name
+
+
+@pytest.fixture
+def object_keys(local_s3):
+    """`object_keys(bucket)`: key -> ETag of every object in a bucket of the local server."""
+
+    def keys(bucket: str) -> dict[str, str]:
+        out = {}
+        for page in local_s3.client().get_paginator("list_objects_v2").paginate(Bucket=bucket):
+            out.update({o["Key"]: o["ETag"] for o in page.get("Contents", [])})
+        return out
+
+    return keys

@@ -10,7 +10,7 @@ from pathlib import Path
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.events import Envelope, envelope_from_record, event_type_named, record_of
 from pipelines.paths import resolve_data_dir
-from pipelines.store import Store
+from pipelines.store.opening import open_store
 
 __all__ = ["parse_lines", "register"]
 
@@ -75,7 +75,7 @@ def _append(args: argparse.Namespace) -> int:
         raise PbdError(f"cannot read {args.file}: {err.strerror}") from None
     numbered = [(i, line) for i, line in enumerate(data.splitlines(), start=1) if line.strip()]
     size = args.batch or max(len(numbered), 1)
-    with Store(resolve_data_dir(args.data)) as store:
+    with open_store(resolve_data_dir(args.data)) as store:
         for start in range(0, len(numbered), size):
             chunk = numbered[start:start + size]
             envelopes = parse_lines(chunk)
@@ -101,7 +101,7 @@ def _log(args: argparse.Namespace) -> int:
     root = resolve_data_dir(args.data)
     if not root.is_dir():
         raise PbdError(f"data directory {root} does not exist (--data, else $PBD_DATA, else ./data)")
-    with Store(root) as store:
+    with open_store(root) as store:
         out = sys.stdout
         for rec in store.read(event_type=event_type, stream=args.stream, as_of=args.as_of):
             out.write(json.dumps(record_of(rec), separators=(",", ":")) + "\n")

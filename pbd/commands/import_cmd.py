@@ -22,7 +22,7 @@ from pbd.cli import EXIT_BAD_INPUT
 from pipelines.importers.crowd2014.checksums import verify_checksums
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
-from pipelines.store import Store
+from pipelines.store.opening import open_store
 
 __all__ = ["register", "run_crowd2014"]
 
@@ -117,7 +117,7 @@ def run_crowd2014(args: argparse.Namespace) -> int:
             print(f"  {path}: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
     progress(f"appending {len(plan.envelopes)} events to {data} as one batch")
-    with Store(data) as store:
+    with open_store(data) as store:
         result = store.append(plan.envelopes)
     progress("committed" if result.appended else "nothing new to commit")
     from assets.definitions import sync_partitions  # new actions become Dagster partitions now

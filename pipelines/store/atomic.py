@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tempfile
 import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
 
+from pipelines.store.location import S3Location
 from pipelines.store.manifest import fsync_dir
 
 __all__ = ["TMP_SUFFIX", "atomic_write", "atomic_write_text", "temporary_for"]
@@ -42,7 +44,14 @@ def temporary_for(path: Path, suffix: str = TMP_SUFFIX) -> Path:
 
 def atomic_write(path: Path, write: Callable[[Path], None], *, suffix: str = TMP_SUFFIX) -> Path:
     """Make `path` by `write(tmp)` on a temporary file beside it, then fsync, rename, fsync the
-    directory. Returns `path`."""
+    directory. Returns `path`. An `S3Location` (`s3://` data directory) is written to a local
+    temporary file, then uploaded: an object appears whole or not at all, no rename needed."""
+    if isinstance(path, S3Location):
+        with tempfile.TemporaryDirectory(prefix="pbd-upload-") as d:
+            tmp = Path(d) / path.name
+            write(tmp)
+            path.upload(tmp)
+        return path
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_for(path, suffix)

@@ -19,7 +19,6 @@ configuration. So the connection is read-only by construction, not by a parser: 
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import duckdb
@@ -28,12 +27,12 @@ import pyarrow.dataset as ds
 
 from pbd_model.events import EVENT_TYPES
 from pipelines.store.arrow import ENVELOPE_SCHEMA, schema_for
+from pipelines.store.location import S3Location, is_object_url, parse_location
 from pipelines.store.log import Store
+from pipelines.store.readonly import derived_name as _derived_name
+from pipelines.store.readonly import lock_down
 
 __all__ = ["connect", "view_names"]
-
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
 
 def _derived_files(root: Path) -> list[Path]:
     out = []
@@ -51,13 +50,6 @@ def view_names(root: str | os.PathLike[str]) -> dict[str, str]:
     for p in _derived_files(Path(root) / "derived"):
         names[_derived_name(p.stem, names)] = str(p)
     return names
-
-
-def _derived_name(stem: str, taken) -> str:
-    name = re.sub(r"[^A-Za-z0-9_]", "_", stem)
-    if not _IDENT.match(name) or name in taken:
-        name = f"derived_{name}"
-    return name
 
 
 def _dictionary_read(schema: pa.Schema) -> tuple[pa.Schema, ds.ParquetFileFormat]:
@@ -85,14 +77,8 @@ def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Datase
     return dataset if cut is None else dataset.filter(ds.field("seq") <= cut)
 
 
-def lock_down(con: duckdb.DuckDBPyConnection) -> duckdb.DuckDBPyConnection:
-    """Turn off every file access of `con` for good (registered Arrow data stays readable)."""
-    con.execute("SET enable_external_access = false")
-    con.execute("SET lock_configuration = true")
-    return con
-
-
-def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb.DuckDBPyConnection:
+def connect(root: str | os.PathLike[str] | S3Location, *,
+            as_of: int | None = None) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with read-only tables over the data directory `root`.
 
     The connection can read the registered tables only: no file, no setting change (see the
@@ -102,6 +88,12 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
         root: the data directory.
         as_of: only events with seq <= as_of (time travel); default every visible event.
     """
+    if isinstance(root, S3Location) or is_object_url(root):  # s3://bucket/prefix
+        from pipelines.store.objectcatalog import connect_objects
+
+        loc = root if isinstance(root, S3Location) else parse_location(root)
+        assert isinstance(loc, S3Location)
+        return connect_objects(loc, as_of=as_of)
     store = Store(root)
     con = duckdb.connect(":memory:")
     try:

@@ -17,13 +17,15 @@ from __future__ import annotations
 import os
 import re
 from dataclasses import dataclass
-from functools import cached_property
+from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Final
 
 from pbd_model.errors import PbdError
 
-__all__ = ["ObjectStoreError", "S3Location", "describe_failure", "is_object_url", "parse_location"]
+__all__ = ["ObjectStoreError", "S3Location", "describe_failure", "is_object_url", "parse_location",
+           "polars_source"]
 
 # S3's bucket naming rules (3-63 characters, lower case letters, digits, dots and hyphens,
 # starting and ending with a letter or digit)
@@ -46,9 +48,25 @@ def is_object_url(value: str | os.PathLike[str] | None) -> bool:
     return isinstance(value, str) and bool(_SCHEME_RE.match(value))
 
 
+@lru_cache(maxsize=8)
+def _client(endpoint: str | None, region: str, attempts: int, timeout: float, _who: tuple):
+    """One boto3 S3 client per configuration (thread-safe; creating one costs ~50 ms)."""
+    import boto3
+    from botocore.config import Config
+
+    config = Config(retries={"max_attempts": attempts, "mode": "standard"},
+                    connect_timeout=timeout, read_timeout=60, max_pool_connections=16)
+    return boto3.session.Session().client("s3", endpoint_url=endpoint, region_name=region,
+                                          config=config)
+
+
 @dataclass(frozen=True)
 class S3Location:
-    """`s3://bucket/prefix`: the data directory is every key under `prefix/`."""
+    """`s3://bucket/prefix`: the data directory is every key under `prefix/`. Also a small
+    path-like for one object or folder of it (`location / "derived" / "x.parquet"`), with the
+    few `pathlib.Path` methods the data directory's writers use (`is_file`, `read_bytes`,
+    `write_bytes`, `unlink`, `stat`, ...); each is one S3 request, and every failure is an
+    `ObjectStoreError` naming the URL."""
 
     bucket: str
     prefix: str  # without leading or trailing slash; '' for the bucket's root
@@ -61,7 +79,7 @@ class S3Location:
         return self.url
 
     def key(self, rel: str) -> str:
-        """The object key of a path relative to the data directory."""
+        """The object key of a path relative to this location."""
         return f"{self.prefix}/{rel}" if self.prefix else rel
 
     def rel(self, key: str) -> str:
@@ -70,8 +88,33 @@ class S3Location:
     def uri(self, rel: str) -> str:
         return f"s3://{self.bucket}/{self.key(rel)}"
 
-    def __truediv__(self, rel: str) -> str:  # `location / "derived"` reads like a Path
-        return self.uri(rel)
+    def __truediv__(self, rel: str | os.PathLike[str]) -> S3Location:
+        return S3Location(self.bucket, self.key(str(rel).strip("/")))
+
+    @property
+    def name(self) -> str:
+        return self.prefix.rpartition("/")[2]
+
+    @property
+    def stem(self) -> str:
+        return Path(self.name).stem
+
+    @property
+    def suffix(self) -> str:
+        return Path(self.name).suffix
+
+    @property
+    def parent(self) -> S3Location:
+        return S3Location(self.bucket, self.prefix.rpartition("/")[0])
+
+    def with_name(self, name: str) -> S3Location:
+        return self.parent / name
+
+    def resolve(self) -> S3Location:
+        return self
+
+    def relative_to(self, other: S3Location) -> Path:
+        return Path(self.prefix.removeprefix(other.prefix).lstrip("/"))
 
     # ------------------------------------------------------------------ clients
 
@@ -87,27 +130,27 @@ class S3Location:
         """The URL and the endpoint, for messages."""
         return f"{self.url} (endpoint {self.endpoint or 'AWS default'})"
 
-    @cached_property
-    def _session(self):
-        import boto3
-
-        return boto3.session.Session()
-
-    @cached_property
+    @property
     def client(self):
-        """A boto3 S3 client for this location (one per location object, thread-safe)."""
-        from botocore.config import Config
+        """The boto3 S3 client of the current AWS environment."""
+        who = tuple(os.environ.get(k) for k in ("AWS_ACCESS_KEY_ID", "AWS_PROFILE",
+                                                "AWS_SHARED_CREDENTIALS_FILE"))
+        return _client(self.endpoint, self.region, int(os.environ.get("PBD_S3_MAX_ATTEMPTS", "3")),
+                       float(os.environ.get("PBD_S3_CONNECT_TIMEOUT_S", "5")), who)
 
-        attempts = int(os.environ.get("PBD_S3_MAX_ATTEMPTS", "3"))
-        timeout = float(os.environ.get("PBD_S3_CONNECT_TIMEOUT_S", "5"))
-        config = Config(retries={"max_attempts": attempts, "mode": "standard"},
-                        connect_timeout=timeout, read_timeout=60, max_pool_connections=16)
-        return self._session.client("s3", endpoint_url=self.endpoint, region_name=self.region,
-                              config=config)
+    def _call(self, doing: str, method: str, **kwargs):
+        from botocore import exceptions as bx
+
+        try:
+            return getattr(self.client, method)(Bucket=self.bucket, **kwargs)
+        except (bx.BotoCoreError, bx.ClientError) as err:
+            raise describe_failure(self, err, doing) from None
 
     def storage_options(self) -> dict[str, str]:
         """polars' `storage_options` for this location (same endpoint and credentials)."""
-        creds = self._session.get_credentials()
+        import boto3
+
+        creds = boto3.session.Session().get_credentials()
         if creds is None:
             raise ObjectStoreError(f"{self.where()}: no AWS credentials (set AWS_ACCESS_KEY_ID "
                                    "and AWS_SECRET_ACCESS_KEY, or AWS_PROFILE)")
@@ -121,6 +164,85 @@ class S3Location:
             if self.endpoint.startswith("http://"):
                 opts["aws_allow_http"] = "true"
         return opts
+
+    # ------------------------------------------------------------------ path-like
+
+    def is_file(self) -> bool:
+        from botocore import exceptions as bx
+
+        try:
+            self.client.head_object(Bucket=self.bucket, Key=self.prefix)
+            return True
+        except bx.ClientError as err:
+            if err.response.get("ResponseMetadata", {}).get("HTTPStatusCode") == 404:
+                return False
+            raise describe_failure(self, err, "read") from None
+        except bx.BotoCoreError as err:
+            raise describe_failure(self, err, "read") from None
+
+    exists = is_file
+
+    def is_dir(self) -> bool:
+        """Whether any object lies under this prefix (an object store has no empty folders)."""
+        got = self._call("list", "list_objects_v2", Prefix=self.key(""), MaxKeys=1)
+        return bool(got.get("KeyCount", 0))
+
+    def mkdir(self, *args, **kwargs) -> None:
+        """Nothing to do: a prefix exists once an object is under it."""
+
+    def read_bytes(self) -> bytes:
+        return self._call("read", "get_object", Key=self.prefix)["Body"].read()
+
+    def write_bytes(self, data: bytes) -> int:
+        """One PUT: the object appears whole or not at all."""
+        self._call("write to", "put_object", Key=self.prefix, Body=data)
+        return len(data)
+
+    def read_text(self, encoding: str = "utf-8") -> str:
+        return self.read_bytes().decode(encoding)
+
+    def write_text(self, text: str, encoding: str = "utf-8") -> int:
+        return self.write_bytes(text.encode(encoding))
+
+    def upload(self, local: str | os.PathLike[str]) -> None:
+        """Upload a local file to this key (multipart for big files; whole or not at all)."""
+        from botocore import exceptions as bx
+
+        try:
+            self.client.upload_file(str(local), self.bucket, self.prefix)
+        except (bx.BotoCoreError, bx.ClientError) as err:
+            raise describe_failure(self, err, "write to") from None
+        except Exception as err:  # boto3's S3UploadFailedError wraps the ClientError
+            cause = err.__context__ if isinstance(err.__context__, bx.ClientError) else err
+            raise describe_failure(self, cause, "write to") from None
+
+    def unlink(self, missing_ok: bool = False) -> None:
+        self._call("delete from", "delete_object", Key=self.prefix)
+
+    def stat(self) -> SimpleNamespace:
+        head = self._call("read", "head_object", Key=self.prefix)
+        return SimpleNamespace(st_size=int(head["ContentLength"]))
+
+    def keys(self, suffix: str = "") -> list[S3Location]:
+        """Every object under this prefix whose key ends with `suffix`, in key order."""
+        from botocore import exceptions as bx
+
+        out = []
+        try:
+            for page in self.client.get_paginator("list_objects_v2").paginate(
+                    Bucket=self.bucket, Prefix=self.key("")):
+                out += [S3Location(self.bucket, o["Key"]) for o in page.get("Contents", [])
+                        if o["Key"].endswith(suffix)]
+        except (bx.BotoCoreError, bx.ClientError) as err:
+            raise describe_failure(self, err, "list") from None
+        return out
+
+
+def polars_source(path: Path | S3Location) -> tuple[str | Path, dict]:
+    """(source, keyword arguments) for `pl.read_parquet` / `pl.scan_parquet` of `path`."""
+    if isinstance(path, S3Location):
+        return path.url, {"storage_options": path.storage_options()}
+    return path, {}
 
 
 def parse_location(value: str | os.PathLike[str]) -> Path | S3Location:

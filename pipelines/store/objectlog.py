@@ -477,6 +477,22 @@ class ObjectStore:
     def iter_batches(self, as_of: int | None = None) -> Iterable[RecordedEvent]:
         return iter(self.read(as_of=as_of))
 
+    def event_counts_since(self, seq: int) -> dict[str, int]:
+        """{event_type: events with seq > `seq`} over the committed objects."""
+        out: dict[str, int] = {}
+        for t in self._scan(None, None, None, ["seq", "event_type"]):
+            t = t.filter(pc.field("seq") > seq)
+            for name, n in pl.from_arrow(t).group_by("event_type").len().iter_rows():
+                out[name] = out.get(name, 0) + n
+        return out
+
+    def envelopes(self) -> pa.Table:
+        """seq and event_id of every committed event (for the log's checks)."""
+        tables = self._scan(None, None, None, ["seq", "event_id"])
+        if not tables:
+            return pa.table({"seq": pa.array([], pa.int64()), "event_id": pa.array([], pa.string())})
+        return pa.concat_tables(tables)
+
     def records(self) -> list[Commit]:
         """Every commit record, in order (for checks and benchmarks)."""
         return self._visible(None)[0]
