@@ -1,4 +1,4 @@
-"""`pbd bench store --s3`: the event log on an object store, several writer processes at once.
+"""`pbd bench store-s3`: the event log on an object store, several writer processes at once.
 
 The writers are separate processes that share nothing but the S3 endpoint (no file, no lock,
 no pipe between them; each opens `s3://bucket/prefix` from the standard AWS variables), against
@@ -232,7 +232,7 @@ def s3_crash_trials(url_base: str, environ: dict, trials: int, *, seed: int = 0,
 
 
 def run_s3(args: argparse.Namespace) -> int:
-    """The `--s3` part of `pbd bench store`."""
+    """`pbd bench store-s3`."""
     from pipelines.store.locals3 import LocalS3
 
     server = None
@@ -275,10 +275,17 @@ def run_s3(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "store-s3", help="event log on S3: concurrent writer processes, kill -9 trials",
+        description="Example: pbd bench store-s3 --s3-writers 4 --s3-events 10000 "
+                    "--s3-crash-trials 100 --json")
+    register_s3_arguments(p)
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    p.set_defaults(func=run_s3)
+
+
 def register_s3_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--s3", action="store_true",
-                   help="benchmark the object-store log instead (writer processes sharing only "
-                        "an S3 endpoint; a local moto server unless --s3-url)")
     p.add_argument("--s3-url", help="s3://bucket/prefix on $AWS_ENDPOINT_URL (default: a local "
                                     "moto server started by the benchmark)")
     p.add_argument("--s3-writers", type=int, default=4, help="writer processes (default 4)")

@@ -22,6 +22,7 @@ from pbd.cli import EXIT_BAD_INPUT
 from pipelines.importers.crowd2014.checksums import verify_checksums
 from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
+from pipelines.store.location import S3Location
 from pipelines.store.opening import open_store
 
 __all__ = ["register", "run_crowd2014"]
@@ -99,6 +100,9 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     if not root.is_dir():
         print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if isinstance(data, S3Location):  # an unusable bucket fails now, not after the long read
+        with open_store(data) as store:
+            store.check_writable()
     checks = verify_checksums(root)
     progress(checks.lines(1)[0])
     if not checks.ok:

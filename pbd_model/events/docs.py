@@ -75,6 +75,64 @@ Rules (decisions the issue left open):
   hive_partitioning = true, union_by_name = true)` also works but may, for a moment, show part of
   a batch that is being committed.
 
+## On an object store (`--data s3://bucket/prefix`)
+
+Every command that takes `--data` (and `$PBD_DATA`, and the Dagster resources) also takes an
+S3 URL: the events, the derived tables, the report and the recordings are then objects under
+the prefix, in the same tree as on a disk. The endpoint and credentials come from the standard
+AWS environment: `AWS_ENDPOINT_URL_S3` or `AWS_ENDPOINT_URL` (an S3-compatible server such as
+MinIO; unset: AWS itself), `AWS_ACCESS_KEY_ID` / `AWS_SECRET_ACCESS_KEY` / `AWS_SESSION_TOKEN`
+or `AWS_PROFILE`, `AWS_REGION` (default `us-east-1`); `PBD_S3_MAX_ATTEMPTS` (default 3) and
+`PBD_S3_CONNECT_TIMEOUT_S` (default 5) bound the retries. A malformed URL, an unreachable
+endpoint, missing credentials or a bucket that refuses a read or a write is exit 2 with a
+message naming the URL; nothing of the batch becomes visible. Dagster's instance stays local
+(`$DAGSTER_HOME`, default `~/.cache/pbd/dagster/<bucket>/<prefix>`). `pbd sql` reads the
+committed objects into Arrow tables in memory (DuckDB's httpfs extension is not used) and is
+read-only as on a disk.
+
+```sh
+export AWS_ENDPOINT_URL=http://127.0.0.1:9000 AWS_ACCESS_KEY_ID=... AWS_SECRET_ACCESS_KEY=...
+pbd import crowd-pbd-2014 --data s3://study-bucket/2014 ../shared/datasets/crowd-pbd-2014
+pbd materialize --data s3://study-bucket/2014
+pbd sql --data s3://study-bucket/2014 "SELECT * FROM coverage"
+```
+
+There is no lock and no rename on an object store; several processes on several hosts that
+share nothing but the bucket append safely through one primitive, the conditional put
+(`If-None-Match: *`: the server stores the object only if its key does not exist, atomically),
+as the Delta Lake log does (`pipelines/store/objectlog.py`):
+
+- Keys: `events/event_type=<T>/part-<first>-<last>-<token>.parquet` (data objects; `token`: 64
+  random bits) and `store/commits/<n>.json` (commit records n = 1, 2, ..., 20 digits: the
+  batch's seq range and the data objects it consists of).
+- An append: (1) reads the records after the last one it knows (listing once, then GETs of n+1,
+  n+2 ... until one is missing) and folds them into its view (ids, stream versions, references);
+  (2) plans the batch on that view with the same rules as the local store (duplicates skipped,
+  expected versions, references); (3) PUTs one data object per event type; (4) claims record
+  n+1 with a conditional PUT. Its success is the commit point and the acknowledgement. 412 means
+  another writer committed n+1 first: the loser deletes its data objects, reads the new
+  records, plans again (its ids, expected versions and references re-checked against the
+  winner's batch, its seqs re-assigned) and retries at the next number, for up to 60 s
+  (then `StoreBusy`). A refusal (a conflicting expected version, a bad reference) is only
+  raised on a view just read from the bucket, never on a stale one.
+- Why it is safe. Records form one total order: n+1 is only claimed by a writer that read n,
+  and a record is never replaced, so there is no gap and no fork. A batch's plan was made on
+  every record before its own (else its claim would have failed), so its first seq is one
+  past its predecessor's last (gap-free, increasing), and its ids and expected versions were
+  checked against exactly the batches before it (no id twice, versions as promised). Readers
+  read only the objects a record names, and a writer puts the record after all its objects,
+  so a batch is visible whole or not at all. A writer killed at any instant leaves either no
+  record (its objects are orphans no reader opens; a cleanup of them is not implemented) or a
+  record whose objects all exist. An append that returned is committed; one that failed
+  before its claim wrote nothing visible; one whose claim's outcome is unknown (a timeout)
+  keeps its objects and says so: the batch then is either whole or absent, and re-appending the
+  same event ids is a no-op for what is committed. A raw `read_parquet` over the bucket may
+  also see orphans: read through `pbd sql`, `Store.read` or the commit records.
+- Needs a server that decides `If-None-Match: *` on PutObject atomically: AWS S3 (since 2024),
+  MinIO, moto's server mode (the tests start one on 127.0.0.1, `pipelines/store/locals3.py`,
+  which serializes conditional requests because moto checks then stores in two steps).
+  Measured (4 writer processes x 10,000 events, 100 kill -9 trials): `pbd bench store-s3`.
+
 ## Envelope (every view)
 
 | column | type | meaning |

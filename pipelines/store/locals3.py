@@ -1,4 +1,4 @@
-"""A loopback S3-compatible server for tests and `pbd bench store --s3`: moto's S3 in werkzeug.
+"""A loopback S3-compatible server for tests and `pbd bench store-s3`: moto's S3 in werkzeug.
 
 Started by the test (or benchmark) itself on 127.0.0.1 and a free port; nothing else is needed.
 Two things differ from `moto.server.ThreadedMotoServer`:

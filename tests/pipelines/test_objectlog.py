@@ -33,7 +33,7 @@ def test_appends_get_gap_free_seqs_and_a_repeated_id_is_a_no_op(bucket):
     store = open_store(f"s3://{bucket}/study")
     assert isinstance(store, ObjectStore)
     assert tuple(store.append(_batch("a", 10))) == (1, 10)
-    again = store.append(_batch("a", 15) + [_study("s-1", 1)])
+    again = store.append([*_batch("a", 15), _study("s-1", 1)])
     assert (again.first_seq, again.last_seq, again.appended) == (11, 16, 6)
     assert len(again.duplicates) == 10
     reader = open_store(f"s3://{bucket}/study")  # a fresh process's view: the records only
@@ -176,7 +176,7 @@ def test_four_writer_processes_sharing_only_the_endpoint_lose_and_duplicate_noth
 
 @pytest.mark.slow
 def test_sigkilled_writers_lose_nothing_acknowledged_and_no_batch_is_half_visible(bucket, s3_env):
-    """12 kill -9 trials (100 in `pbd bench store --s3`), each next writer retrying the batch
+    """12 kill -9 trials (100 in `pbd bench store-s3`), each next writer retrying the batch
     the kill interrupted."""
     from pbd.benchmarks.store_s3 import s3_crash_trials
 
