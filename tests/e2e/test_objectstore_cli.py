@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -117,17 +118,17 @@ def test_a_bucket_without_write_permission_is_exit_2_and_nothing_is_written(
         tmp_path, bucket, local_s3, dagster_home, capsys, object_keys):
     src, _ = _study_file(tmp_path)
     url = f"s3://{bucket}/study"
-    assert main(["events", "append", "--data", url, "--batch", "5", src]) == 0  # some history
+    head = tmp_path / "head.jsonl"
+    head.write_text("".join(Path(src).read_text().splitlines(keepends=True)[:5]))
+    assert main(["events", "append", "--data", url, str(head)]) == 0  # some history
     before = object_keys(bucket)
     policy = {"Version": "2012-10-17", "Statement": [{
         "Effect": "Deny", "Principal": "*", "Action": "s3:PutObject",
         "Resource": f"arn:aws:s3:::{bucket}/*"}]}
     local_s3.client().put_bucket_policy(Bucket=bucket, Policy=json.dumps(policy))
     capsys.readouterr()
-    other = tmp_path / "more.jsonl"
-    other.write_text(open(src).read().replace('"event_id": "', '"event_id": "more-'))
     try:
-        assert main(["events", "append", "--data", url, str(other)]) == 2
+        assert main(["events", "append", "--data", url, src]) == 2  # the rest of the study
     finally:
         local_s3.client().delete_bucket_policy(Bucket=bucket)
     err = capsys.readouterr().err
