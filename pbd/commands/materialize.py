@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pbd_model.errors import PbdError
+from pipelines.paths import resolve_data_dir
+from pipelines.store.location import S3Location, polars_source
 
 __all__ = ["MaterializeSummary", "key_figures", "materialize", "recording_lines", "register", "run_analyses"]
 
@@ -130,7 +132,7 @@ def materialize(
             if e.event_type_value == "STEP_FAILURE" and e.event_specific_data is not None
         ]
         raise MaterializeFailed(f"materialize failed in {failed}: {' | '.join(msgs)[:2000]}")
-    return MaterializeSummary(tuple(done), checks, seconds, Path(store.data_dir))
+    return MaterializeSummary(tuple(done), checks, seconds, store.root)  # a folder or an S3Location
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -185,6 +187,11 @@ def _simulated_studies(data_dir: Path) -> set[str]:
     """Ids of the studies whose `StudyDefined` says simulated (read from the event files)."""
     import polars as pl
 
+    if isinstance(data_dir, S3Location):  # the committed objects, through the log
+        from pipelines.store.opening import open_store
+
+        studies = pl.from_arrow(open_store(data_dir).read_table("StudyDefined"))
+        return set(studies.filter(pl.col("simulated"))["study_id"].to_list())
 
     files = sorted((data_dir / "events" / "event_type=StudyDefined").glob("*.parquet"))
     if not files:
@@ -199,13 +206,14 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
 
     from pbd_model.events.words import Purpose
 
-    root = Path(data_dir) / "derived"
+    root = resolve_data_dir(data_dir) / "derived"  # a folder or an s3:// S3Location
 
     def table(name: str) -> pl.DataFrame:
         p = root / f"{name}.parquet"
-        return pl.read_parquet(p) if p.is_file() else pl.DataFrame()
+        source, opts = polars_source(p)
+        return pl.read_parquet(source, **opts) if p.is_file() else pl.DataFrame()
 
-    simulated = _simulated_studies(Path(data_dir))
+    simulated = _simulated_studies(resolve_data_dir(data_dir))
 
     def tag(action_id: str) -> str:
         """The action id, marked SIMULATED when its study is (ids are `<study>/<action>`)."""
@@ -281,18 +289,20 @@ def recording_lines(data_dir: str | os.PathLike[str], kinds: tuple[str, ...] = (
     """Where the recordings of `kinds` are and how to open them (from `derived/recordings.parquet`)."""
     import polars as pl
 
-    path = Path(data_dir) / "derived" / "recordings.parquet"
+    root = resolve_data_dir(data_dir)  # a folder or an s3:// S3Location
+    path = root / "derived" / "recordings.parquet"
     if not path.is_file():
         return []
-    index = pl.read_parquet(path)
+    source, opts = polars_source(path)
+    index = pl.read_parquet(source, **opts)
     written = index.filter(pl.col("status") == "written")
     shown = written.filter(pl.col("kind").is_in(list(kinds))).sort("recording_id")
     mb = float(written["bytes"].sum() or 0) / 1e6
     lines = [
-        f"recordings:    {written.height} rerun files ({mb:.1f} MB) under {Path(data_dir) / 'recordings'}"
+        f"recordings:    {written.height} rerun files ({mb:.1f} MB) under {root / 'recordings'}"
     ]
     for rid, rel in shown.select("recording_id", "path").iter_rows():
-        lines.append(f"  {rid}: rerun {Path(data_dir) / rel}")
+        lines.append(f"  {rid}: rerun {root / rel}")
     if shown.height:
         first = shown["recording_id"][0]
         lines.append(f"  (or: pbd replay --data {data_dir} {first} --spawn; any fix id works too)")

@@ -56,7 +56,7 @@ def _dataset(args: argparse.Namespace) -> Path | None:
 
 def run_simulate(args: argparse.Namespace) -> int:
     from pipelines.simulate.crowd_study import CrowdStudyConfig, simulate_crowd_study
-    from pipelines.store import Store
+    from pipelines.store.opening import open_store
 
     data = resolve_data_dir(args.data)
     t0 = time.perf_counter()
@@ -70,7 +70,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         stage.set_postfix_str(f"{time.perf_counter() - t0:7.1f} s {line}"[:120])
 
     lines = []
-    with Store(data) as store:
+    with open_store(data) as store:
         if args.study in ("crowd", "both"):
             root = _dataset(args)
             cfg = CrowdStudyConfig(

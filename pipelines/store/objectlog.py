@@ -9,10 +9,14 @@ derived/, reports/, recordings/                                        as on a l
 ```
 
 The protocol (the Delta Lake log's, with a total order of events on top), per append:
-1. sync: list `store/commits/` after the last record this writer read, read the new records
-   and catch up (ids, stream versions, references from the envelope columns of their files);
+1. sync: read the records this writer has not read yet (a listing of `store/commits/` the
+   first time; after that only when a claim was lost or a refusal needs the current log: GETs
+   of n+1, n+2, ... until one is missing) and catch up (ids, stream versions, references from
+   the envelope columns of their data objects);
 2. plan the batch against that state (duplicates skipped, expected versions, references; the
-   same `Ledger` as the local store) - a problem raises before anything is written;
+   same `Ledger` as the local store) - a problem raises before anything is written, but only
+   on a view just read (a stale view may not know a stream version or an id another writer
+   committed: it reads the new records and plans again first);
 3. write the batch's data objects, one per event type, under names nobody else can choose
    (`token`: 64 random bits), each one PUT: an object is whole or absent;
 4. claim commit n+1 (n: the last record read) with a PUT of its record under `If-None-Match: *`:
@@ -24,7 +28,8 @@ The protocol (the Delta Lake log's, with a total order of events on top), per ap
 Why it is safe: records are numbered without gaps (n+1 is only claimed by a writer that read
 n) and a record is never replaced (the conditional put), so the records are one total order of
 batches; each batch's seqs start after its predecessor's last (the plan is made on a state that
-includes every earlier record, else its claim would have failed), so seqs are gap-free and
+includes every earlier record, else its claim of n+1 would have failed: so a stale view costs a
+lost race, never a wrong commit), so seqs are gap-free and
 increasing; a batch's ids and expected versions were checked against exactly the batches before
 it. Readers use only the objects a record names, and a record is written after its objects, so
 a batch is visible whole or not at all; a writer killed at any instant leaves either no record
