@@ -323,7 +323,7 @@ def run_analyses(
     from pbd.cli import main as pbd_main
     from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
-    data = Path(resolve_data_dir(data_dir))
+    data = resolve_data_dir(data_dir)  # a folder or an s3:// S3Location
     folder = Path(dataset) if dataset else dataset_2014_dir()
     if (folder / "seed" / "1" / "Action1.bag").is_file():
         print(f"importing the 2014 study from {folder} ...", file=out, flush=True)

@@ -17,7 +17,7 @@ The protocol (the Delta Lake log's, with a total order of events on top), per ap
    same `Ledger` as the local store) - a problem raises before anything is written, but only
    on a view just read (a stale view may not know a stream version or an id another writer
    committed: it reads the new records and plans again first);
-3. write the batch's data objects, one per event type, under names nobody else can choose
+3. write the batch's data objects, one per event type, under names nobody else chooses
    (`token`: 64 random bits), each one PUT: an object is whole or absent;
 4. claim commit n+1 (n: the last record read) with a PUT of its record under `If-None-Match: *`:
    the server stores it only if no record n+1 exists. Success is the commit point and the
@@ -157,6 +157,10 @@ class ObjectStore:
         loc = self.location
         body = self._call("read", loc.client.get_object, Bucket=loc.bucket, Key=loc.key(rel))
         return body["Body"].read()
+
+    def _put(self, rel: str, data: bytes) -> None:
+        loc = self.location
+        self._call("write to", loc.client.put_object, Bucket=loc.bucket, Key=loc.key(rel), Body=data)
 
     def _put_new(self, rel: str, data: bytes) -> bool:
         """PUT under `If-None-Match: *`; False when the key exists (412)."""
@@ -377,10 +381,10 @@ class ObjectStore:
                 pq.write_table(table, sink, compression="zstd", compression_level=1,
                                use_dictionary=list(dictionary_columns(event_type)))
                 rel = _data_name(event_type, first, last, token)
-                if not self._put_new(rel, sink.getvalue().to_pybytes()):
-                    raise ObjectStoreError(f"{self.location.uri(rel)} exists: a data object name "
-                                           "was chosen twice; nothing was committed")
+                # a plain PUT: the name is ours alone (64 random bits), and a PUT that botocore
+                # retries after a lost response must not fail on its own first attempt
                 written.append(rel)
+                self._put(rel, sink.getvalue().to_pybytes())
             record = json.dumps({"commit": n, "first": first, "last": last, "files": written,
                                  "events": len(plan.envelopes), "writer": token,
                                  "recorded_at": recorded_at.isoformat()},
