@@ -6,7 +6,7 @@ a loopback moto server this command starts (`pipelines.store.locals3`), or again
 in `$AWS_ENDPOINT_URL` with `--s3-url`.
 
 - concurrent: `--s3-writers` (default 4) processes append `--s3-events` (default 10,000) events
-  each in batches of `--s3-batch` (200); reported: wall time, events/s over all writers, commit
+  each in batches of `--s3-batch` (500); reported: wall time, events/s over all writers, commit
   races lost; checked: every acknowledged range readable, seqs 1..N without a gap, no event id
   twice, each batch in exactly one commit record (all-or-nothing);
 - crash: `--s3-crash-trials` (default 100) SIGKILLs of a writer at a random instant during its
@@ -136,10 +136,17 @@ def s3_concurrent(url: str, environ: dict, writers: int = 4, events: int = 10_00
     t0 = time.perf_counter()
     for parent in pipes:
         parent.send("go")
-    results = [parent.recv() for parent in pipes]
+    results, failed = [], 0
+    for parent in pipes:
+        try:
+            results.append(parent.recv())
+        except EOFError:  # the writer died (its traceback is on stderr)
+            failed += 1
     wall = time.perf_counter() - t0
     for p in procs:
         p.join()
+    if failed:
+        raise RuntimeError(f"{failed} of {writers} S3 writers failed (see their errors above)")
     acked = [(a, b) for _, _, r, _ in results for a, b, _ in r]
     batches = [ids for _, _, r, _ in results for _, _, ids in r]
     out = check_s3_log(url, acked, batches)
@@ -290,6 +297,6 @@ def register_s3_arguments(p: argparse.ArgumentParser) -> None:
                                     "moto server started by the benchmark)")
     p.add_argument("--s3-writers", type=int, default=4, help="writer processes (default 4)")
     p.add_argument("--s3-events", type=int, default=10_000, help="events per writer (10000)")
-    p.add_argument("--s3-batch", type=int, default=200, help="events per append (200)")
+    p.add_argument("--s3-batch", type=int, default=500, help="events per append (500)")
     p.add_argument("--s3-crash-trials", type=int, default=100,
                    help="SIGKILL trials of a writer mid-append (default 100; 0 skips them)")

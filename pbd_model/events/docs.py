@@ -112,9 +112,11 @@ as the Delta Lake log does (`pipelines/store/objectlog.py`):
   n+1 with a conditional PUT. Its success is the commit point and the acknowledgement. 412 means
   another writer committed n+1 first: the loser deletes its data objects, reads the new
   records, plans again (its ids, expected versions and references re-checked against the
-  winner's batch, its seqs re-assigned) and retries at the next number, for up to 60 s
-  (then `StoreBusy`). A refusal (a conflicting expected version, a bad reference) is only
-  raised on a view just read from the bucket, never on a stale one.
+  winner's batch, its seqs re-assigned) and retries at the next number, for up to 300 s
+  (then `StoreBusy`, exit 1: optimistic concurrency has no fairness, and a writer much slower
+  than the others can lose many races in a row while the log makes progress). A refusal (a
+  conflicting expected version, a bad reference) is only raised on a view just read from the
+  bucket, never on a stale one.
 - Why it is safe. Records form one total order: n+1 is only claimed by a writer that read n,
   and a record is never replaced, so there is no gap and no fork. A batch's plan was made on
   every record before its own (else its claim would have failed), so its first seq is one

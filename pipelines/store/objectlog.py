@@ -78,7 +78,10 @@ from pipelines.store.manifest import Commit, CommitIndex
 __all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "ObjectStore"]
 
 COMMITS_PREFIX = "store/commits/"
-DEFAULT_TIMEOUT_S = 60.0  # [s] how long an append keeps losing commit races before StoreBusy
+# [s] how long an append keeps losing commit races before StoreBusy. Optimistic concurrency has
+# no fairness: a writer much slower than the others (a starved CPU) can lose many races in a
+# row while the log makes progress; 60 s was too short for 4 writers on a loaded 2-core machine.
+DEFAULT_TIMEOUT_S = 300.0
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
 _READ_THREADS = 8  # parallel GETs of data objects
 _PROBE_MAX = 8  # records fetched one GET at a time before a listing is cheaper
@@ -352,7 +355,8 @@ class ObjectStore:
                         raise StoreBusy(
                             f"{self.location.url}: lost {losses} commit races to other writers in "
                             f"{self._timeout_s:g} s; nothing was written (retry later)") from None
-                    time.sleep(min(0.001 * 2 ** min(losses, 6), 0.05) * np.random.random())
+                    # randomized backoff, so that two losers do not collide again at once
+                    time.sleep(min(0.002 * 2 ** min(losses, 6), 0.1) * np.random.random())
                     self._refresh()
                     fresh = True
                     continue

@@ -185,3 +185,37 @@ def test_sigkilled_writers_lose_nothing_acknowledged_and_no_batch_is_half_visibl
     for k in ("lost", "gaps", "seq_not_1_to_n", "duplicate_seqs", "duplicate_event_ids",
               "torn_records", "split_batches", "missing_objects"):
         assert out[k] == 0, (k, out)
+
+
+def test_a_claim_whose_answer_was_lost_is_recognised_as_committed(bucket):
+    """The record's PUT reached the server but the answer did not (a timeout): the writer
+    reads record n back, finds its own bytes and acknowledges."""
+    url = f"s3://{bucket}/p"
+    store = open_store(url)
+    real = store._put_new
+
+    def landed_then_lost(rel, data):
+        real(rel, data)
+        raise ObjectStoreError("cannot write to ...: the endpoint cannot be reached (timeout)")
+
+    store._put_new = landed_then_lost
+    assert tuple(store.append(_batch("a", 3))) == (1, 3)
+    assert [(c.first, c.last) for c in open_store(url).records()] == [(1, 3)]
+
+
+def test_a_claim_of_unknown_outcome_is_not_acknowledged_and_leaves_no_torn_batch(bucket, object_keys):
+    url = f"s3://{bucket}/p"
+    store = open_store(url)
+
+    def never_arrives(rel, data):
+        raise ObjectStoreError("cannot write to ...: the endpoint cannot be reached (timeout)")
+
+    store._put_new = never_arrives
+    with pytest.raises(ObjectStoreError, match="was not acknowledged.*re-append the same event ids"):
+        store.append(_batch("a", 3))
+    # its data object is kept (the claim might still land: then the batch is whole) but unseen
+    assert [k for k in object_keys(bucket) if "/events/" in k]
+    fresh = open_store(url)
+    assert fresh.head() == 0
+    assert tuple(fresh.append(_batch("a", 3))) == (1, 3)  # the client's retry commits it once
+    assert len(open_store(url).read()) == 3
