@@ -21,6 +21,18 @@ An append, under the lock:
    - several segments: fsyncs `store/tmp/`, appends the batch's line and fsyncs the manifest -
      the commit point - then renames the segments into place and fsyncs their directories;
 5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
+
+Group commit: appends from several threads of one process queue (`submit`, or `append`, which
+is `submit(...).result()`). The first caller waiting finds no leader and leads: under the lock
+it plans every queued request in queue order, each on its own (its expected versions, its
+duplicates - also against the requests planned before it in the group -, its references; a
+request that fails planning fails alone, nothing of it written), writes the planned requests as
+ONE batch by the protocol above (one segment per event type, one commit line: the fsyncs of one
+append cover them all), and only then acknowledges each waiter with its own seq range. A crash
+or a failed commit takes the whole group (all its files or none, as for any batch), so every
+acknowledged request is durable and none is half visible. Requests that arrive while a leader
+writes wait for the next leader (one of them), so under load a group holds what arrived during
+one commit.
    If any step fails (ENOSPC, EIO, a short write that cannot complete), the batch is rolled back
    (renamed segments back to `tmp/`, the manifest truncated to its size before, temporaries
    deleted) and `StoreUnavailable` says nothing of it was written; if the roll-back itself
@@ -68,10 +80,10 @@ from pipelines.store.arrow import dictionary_columns, events_from_table, schema_
 from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.layout import PART_RE, Layout
-from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_envelopes, utc_now
+from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, Plan, as_envelopes, utc_now
 from pipelines.store.manifest import Commit, CommitIndex, append_commit, read_commits, tail_commits
 
-__all__ = ["DEFAULT_LOCK_TIMEOUT_S", "Store"]
+__all__ = ["DEFAULT_LOCK_TIMEOUT_S", "PendingAppend", "Store"]
 
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
 DEFAULT_LOCK_TIMEOUT_S = 60.0  # [s] how long a second writer waits for the lock
@@ -123,7 +135,65 @@ def _os_problem(err: OSError) -> str:
 
 
 class _InTheWay(Exception):
-    """A file sat where a segment was to go (rolled back; `append` re-reads and retries)."""
+    """A file sat where a segment was to go (rolled back; the group is re-read and retried)."""
+
+
+class _Request:
+    """One queued append: its input, and (once `done`) its result or error."""
+
+    __slots__ = ("done", "envelopes", "error", "expected", "hashes", "labels", "plan", "result")
+
+    def __init__(self, envelopes: list[Envelope], expected: ExpectedVersion,
+                 labels: Sequence[str] | None):
+        self.envelopes, self.expected, self.labels = envelopes, expected, labels
+        self.done = False
+        self.result: AppendResult | None = None
+        self.error: BaseException | None = None
+        self.plan: Plan | None = None
+        self.hashes = None
+
+
+class PendingAppend:
+    """An append queued by `Store.submit`: `result()` waits until the commit that covers it is
+    durable (leading that commit if no other thread does) and returns its `AppendResult`, or
+    raises what `Store.append` raises."""
+
+    __slots__ = ("_req", "_store")
+
+    def __init__(self, store: Store, req: _Request):
+        self._store, self._req = store, req
+
+    def done(self) -> bool:
+        """True once the append is acknowledged or has failed (`result()` does not wait)."""
+        return self._req.done
+
+    def result(self) -> AppendResult:
+        return self._store._wait(self._req)
+
+
+
+def _merged(live: list[_Request]) -> Plan:
+    """The planned requests of a group as one batch (their seq ranges follow each other)."""
+    plans = [r.plan for r in live]
+    assert all(p is not None for p in plans)
+    if len(plans) == 1:
+        return plans[0]
+    envelopes = tuple(e for p in plans for e in p.envelopes)
+    versions = tuple(v for p in plans for v in p.stream_versions)
+    merged = Plan(envelopes, versions, plans[0].first_seq, (), None)
+    assert merged.last_seq == plans[-1].last_seq
+    return merged
+
+
+def _copy(err: BaseException) -> BaseException:
+    """A fresh exception like `err` for each waiter of a failed group (one object raised in
+    several threads would share its traceback)."""
+    if not isinstance(err, StoreUnavailable | StoreBusy | StoreCorrupted):
+        return err
+    out = type(err)(str(err))
+    if hasattr(err, "rolled_back"):
+        out.rolled_back = err.rolled_back
+    return out
 
 
 class Store:
@@ -145,7 +215,10 @@ class Store:
         self.layout = Layout(Path(root))
         self._clock = clock
         self._lock_timeout_s = lock_timeout_s
-        self._mutex = threading.Lock()
+        self._mutex = threading.Lock()  # held by the leader while it commits a group
+        self._queue_cv = threading.Condition()
+        self._queue: list[_Request] = []
+        self._leading = False
         self._dir_fd: int | None = None
         self._reset()
 
@@ -170,7 +243,8 @@ class Store:
         *,
         labels: Sequence[str] | None = None,
     ) -> AppendResult:
-        """Append a batch atomically and durably.
+        """Append a batch atomically and durably (committed with whatever other threads append
+        at the same time: see group commit in the module docstring).
 
         Args:
             items: envelopes (or bare events: id uuid4, clock now, actor system/pbd).
@@ -190,43 +264,145 @@ class Store:
             StoreBusy: another writer held the lock longer than `lock_timeout_s`.
             StoreCorrupted: the log breaks an invariant recovery cannot restore.
         """
-        envelopes = as_envelopes(items, self._clock)
+        return self.submit(items, expected_version, labels=labels).result()
+
+    def submit(
+        self,
+        items: Sequence[Envelope | Event],
+        expected_version: ExpectedVersion = None,
+        *,
+        labels: Sequence[str] | None = None,
+    ) -> PendingAppend:
+        """Queue an append (arguments as `append`) and return at once; `result()` of the
+        returned `PendingAppend` waits for it. Appends submitted by one thread, or under one
+        lock of the caller's, are planned and committed in submission order."""
+        req = _Request(as_envelopes(items, self._clock), expected_version, labels)
+        with self._queue_cv:
+            self._queue.append(req)
+        return PendingAppend(self, req)
+
+    def _wait(self, req: _Request) -> AppendResult:
+        with self._queue_cv:
+            while not req.done and self._leading:
+                self._queue_cv.wait()
+            if not req.done:  # no leader: lead everything queued (req among it)
+                self._leading = True
+                group, self._queue = self._queue, []
+            else:
+                group = None
+        if group is not None:
+            try:
+                self._commit_group(group)
+            finally:
+                with self._queue_cv:
+                    for r in group:
+                        if not r.done and r.result is None and r.error is None:
+                            r.error = StoreUnavailable(
+                                f"the commit of this append to {self.root} was interrupted; "
+                                "the next append finishes or drops it")
+                        r.done = True
+                    self._leading = False
+                    self._queue_cv.notify_all()
+        if req.error is not None:
+            raise req.error
+        assert req.result is not None
+        return req.result
+
+    def _commit_group(self, group: list[_Request]) -> None:
+        """Plan, write and acknowledge a group (module docstring), under the lock; every
+        request ends with its `result` or `error` set."""
+        n = sum(len(r.envelopes) for r in group)
+        with self._mutex, _gc_paused(n):
+            try:
+                fd = self._acquire()
+            except (StoreBusy, StoreUnavailable) as err:  # nothing was written
+                for r in group:
+                    r.error = _copy(err)
+                return
+            try:
+                self._commit_locked(group, retry=True)
+            finally:
+                fcntl.flock(fd, fcntl.LOCK_UN)
+
+    def _commit_locked(self, group: list[_Request], retry: bool) -> None:
         try:
-            return self._append(envelopes, expected_version, labels)
+            ledger = self._sync()
+        except OSError as err:
+            self._reset()
+            failure = StoreUnavailable(f"cannot recover the log in {self.root}: "
+                                       f"{_os_problem(err)}; nothing was written")
+            for r in group:
+                r.error = _copy(failure)
+            return
+        except BaseException as err:  # StoreCorrupted: every request gets the same report
+            for r in group:
+                r.error = _copy(err)
+            return
+        live = self._plan_group(ledger, group)
+        if not live:
+            return
+        try:
+            commit = self._write(_merged(live))
         except _InTheWay:
             # a segment past the manifest sat where ours goes (a planted file, or one a power
             # loss left that this long-lived store never scanned): re-read the log, adopting or
-            # quarantining it, and plan again
+            # quarantining it, and plan the group again
             self._reset()
-            return self._append(envelopes, expected_version, labels)
+            for r in live:
+                r.plan = r.hashes = None
+            if retry:
+                self._commit_locked(live, retry=False)
+                return
+            failure = StoreUnavailable(f"cannot write to {self.root}: a file keeps appearing "
+                                       "where a new segment goes; nothing was written")
+            for r in live:
+                r.error = _copy(failure)
+            return
+        except BaseException as err:
+            self._reset()  # the ledger holds the group's plans: re-read the log next time
+            for r in live:
+                r.error = _copy(err)
+            if not isinstance(err, StoreUnavailable):
+                raise
+            return
+        self._commits.add([commit])
+        for r in live:
+            plan = r.plan
+            assert plan is not None
+            self._ids.add(r.hashes, np.arange(plan.first_seq, plan.last_seq + 1, dtype=np.int64))
+            r.result = AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes),
+                                    plan.duplicates)
+            r.plan = None
 
-    def _append(self, envelopes, expected_version, labels) -> AppendResult:
-        with self._mutex, _gc_paused(len(envelopes)), self._locked():
+    def _plan_group(self, ledger: Ledger, group: list[_Request]) -> list[_Request]:
+        """Plan each request after the ones before it (their plans entered in the ledger: undone
+        by `_reset` if the group's write fails); the requests that have events to write."""
+        live: list[_Request] = []
+        planned: set[str] = set()  # ids of the requests planned so far in this group
+
+        def duplicate(ids: list[str]) -> list[bool]:
+            mask = self._is_duplicate(ids)
+            if planned:
+                mask = [m or i in planned for m, i in zip(mask, ids, strict=True)]
+            return mask
+
+        for r in group:
             try:
-                ledger = self._sync()
-            except OSError as err:
-                self._reset()
-                raise StoreUnavailable(f"cannot recover the log in {self.root}: "
-                                       f"{_os_problem(err)}; nothing was written") from None
-            plan = ledger.plan(envelopes, expected_version, self._is_duplicate, labels)
+                plan = ledger.plan(r.envelopes, r.expected, duplicate, r.labels)
+            except Exception as err:  # this request's own problem: it alone fails
+                r.error = err
+                continue
             if not plan.envelopes:
-                return AppendResult(None, None, 0, plan.duplicates)
-            try:
-                commit = self._write(plan)
-            except StoreUnavailable as err:
-                if not getattr(err, "rolled_back", False):
-                    self._reset()
-                raise
-            except BaseException:
-                self._reset()
-                raise
-            ledger.commit(plan)
-            self._commits.add([commit])
+                r.result = AppendResult(None, None, 0, plan.duplicates)
+                continue
             hashes = self._batch_hashes
             if plan.duplicates:  # the hashes of the new events only
                 hashes = hash_ids([e.event_id for e in plan.envelopes])
-            self._ids.add(hashes, np.arange(plan.first_seq, plan.last_seq + 1, dtype=np.int64))
-            return AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes), plan.duplicates)
+            ledger.commit(plan)
+            planned.update(e.event_id for e in plan.envelopes)
+            r.plan, r.hashes = plan, hashes
+            live.append(r)
+        return live
 
     def _write(self, plan) -> Commit:
         """Steps 3-4 of the protocol; on failure roll back and raise `StoreUnavailable`."""
