@@ -3,7 +3,9 @@ the reason a step is unreachable.
 
 `StepChecker.check(arms, poses, seeds)` answers every step of a fix in its scenario. Results are
 cached per (arm, exact pose): an edit moves one step (and, through step frames, its dependents),
-so only those poses miss the cache and reach the engine, in one batched call per arm.
+so only those poses miss the cache and reach the engine, in one batched call per arm that also
+gives the reasons (one search, not a second one for the unreachable poses). No lock is held
+while the engine runs.
 
 Reasons: the engine's own (`robots.reachability.reachable(..., reasons=True)`): outside the
 arm's reach by how many metres, or the joint limits that block the pose, named.
@@ -21,6 +23,7 @@ import numpy as np
 
 import robots
 from pbd_model import geometry
+from robots.reachability import reachable
 from robots.reachability.closed_form import arm_geometry
 
 __all__ = ["CACHE_SIZE", "StepChecker", "StepReach", "reason_beyond_reach"]
@@ -66,13 +69,18 @@ def _geometry(arm: robots.ArmChain):
 def _reasons(arm: robots.ArmChain, poses: np.ndarray) -> list[dict[str, Any]]:
     """The engine's reasons (`robots.reachability.reachable(..., reasons=True)`) as the task
     page's records: `beyond_reach` with the metres, `joint_limit` naming the blocking joints."""
-    from robots.reachability import reachable
-
     if len(poses) == 0:
         return []
     _, _, why = reachable(arm, poses, reasons=True)
+    return _records(arm, why, range(len(poses)))
+
+
+def _records(arm: robots.ArmChain, why, rows) -> list[dict[str, Any]]:
+    """The page's reason records of `rows` of a `Reasons`."""
+    names = why.kind_names()
     out: list[dict[str, Any]] = []
-    for i, kind in enumerate(why.kind_names()):
+    for i in rows:
+        kind = names[i]
         text = why.detail(i)
         if kind == "reach":
             out.append({"kind": "beyond_reach", "by_m": round(float(why.reach_m[i]), 3),
@@ -128,10 +136,9 @@ class StepChecker:
                     s = seeds[i]
                     if s is not None and len(s) == arm.dof:
                         S[k] = s
-            ok, q = robots.reachable(arm, P[rows], S, workers=1)
+            ok, q, why = reachable(arm, P[rows], S, workers=1, reasons=True)
             bad = [k for k in range(len(rows)) if not ok[k]]
-            reasons = _reasons(arm, P[[rows[k] for k in bad]]) if bad else []
-            it = iter(reasons)
+            it = iter(_records(arm, why, bad) if bad else [])
             for k, i in enumerate(rows):
                 if ok[k]:
                     solved[i] = StepReach(True, tuple(float(v) for v in q[k]), None)

@@ -4,17 +4,23 @@
 (the one fold: a fix is `project(seed events + the fix's events)`), and the web's own read
 models (published studies, sessions and their tokens, tasks, undo / redo stacks, live coverage)
 by `_apply`, the same function that applies each event the server appends afterwards, so a
-restarted server rebuilds the same state. Every write goes through `Store.append` with the
-stream version the page last saw (`expected_version`), under one lock: validate, append, apply.
+restarted server rebuilds the same state. Every write goes through the store's append with the
+stream version the page last saw (`expected_version`): validated and queued under one lock
+(`_submit`: the queue's order is the log's), then, without the lock, acknowledged once durable
+(the store commits concurrent appends together, one set of fsyncs for all) and applied in the
+log's order (`_settle`). The read models hold only durable events: no answer shows an event
+that a crash could still take back.
 Event ids are derived from the browser's `client_event_id` (`web:c:<uuid>:<k>`), so a retried
 request appends nothing and answers the current state.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import threading
+from collections import OrderedDict, deque
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 
@@ -73,6 +79,21 @@ __all__ = [
 ]
 
 
+_RECENT_IDS = 100_000  # event ids remembered as applied (a retry racing its first try is no reload)
+
+
+class _Write:
+    """An append queued by `WebState._submit`: the store's pending append, its envelopes, the
+    server's clock at the time, and once applied its records (or its error)."""
+
+    __slots__ = ("envs", "error", "now", "pending", "records")
+
+    def __init__(self, pending, envs: list[Envelope], now: datetime):
+        self.pending, self.envs, self.now = pending, envs, now
+        self.records: list[RecordedEvent] = []
+        self.error: BaseException | None = None
+
+
 class WebState(Publishing, Entry, WorkerWrites):
     """Read models and writes of `pbd serve` (module docstring).
 
@@ -112,6 +133,8 @@ class WebState(Publishing, Entry, WorkerWrites):
         self._thread: threading.Thread | None = None
         self._fix_cov: dict[str, np.ndarray] = {}
         self.coverage_seconds: list[float] = []  # submission applied -> coverage and model updated
+        self._writes: deque[_Write] = deque()  # queued appends, in the log's order, not yet applied
+        self._recent_ids: OrderedDict[str, None] = OrderedDict()  # event ids applied lately
         self.load()
 
     # ------------------------------------------------------------------ folding
@@ -377,44 +400,94 @@ class WebState(Publishing, Entry, WorkerWrites):
         items: list[tuple[Event, str, ActorKind, str, datetime | None]],
         expected: Mapping[str, int] | None = None,
     ) -> list[RecordedEvent]:
-        """Append (event, event id, actor kind, actor id, occurred_at) and apply them; under the lock."""
-        from pipelines.store import StreamVersionConflict
+        """Append and apply at once (the caller holds the lock through the commit: for writes
+        whose next step needs the events applied, e.g. entering a study); see `_submit`."""
+        with self.lock:
+            return self._settle(self._submit(items, expected))
 
+    def _submit(
+        self,
+        items: list[tuple[Event, str, ActorKind, str, datetime | None]],
+        expected: Mapping[str, int] | None = None,
+    ) -> _Write:
+        """Queue (event, event id, actor kind, actor id, occurred_at) for the log; under the lock,
+        so the queue's order is the order of the log and of `_settle`'s applying."""
         now = self.clock()
         envs = [Envelope(ev, eid, when or now, kind, actor) for ev, eid, kind, actor, when in items]
-        try:
-            res = self.store.append(envs, expected_version=dict(expected) if expected else None)
-        except StreamVersionConflict as err:
+        w = _Write(self.store.submit(envs, expected_version=dict(expected) if expected else None), envs, now)
+        self._writes.append(w)
+        return w
+
+    def _settle(self, w: _Write) -> list[RecordedEvent]:
+        """Wait for a queued append to be durable (the store's group commit), apply every
+        acknowledged append up to it in the log's order, and answer its events (or its error:
+        409 for a stale version, 400 for a bad event, 503 when the store cannot write)."""
+        from pipelines.store import StreamVersionConflict
+        from pipelines.store.errors import StoreUnavailable
+
+        with contextlib.suppress(BaseException):  # answered below, after applying in order
+            w.pending.result()
+        with self.lock:
+            self._drain()
+        err = w.error
+        if err is None:
+            return w.records
+        if isinstance(err, StreamVersionConflict):
             _, want, cur = err.conflicts[0]
-            raise ApiError(
-                409, "expected_version", want, f"the task changed (version {cur}): reload it"
-            ) from None
-        except EventValidationError as err:
+            raise ApiError(409, "expected_version", want, f"the task changed (version {cur}): reload it")
+        if isinstance(err, EventValidationError):
             f, v, r = err.problems[0] if err.problems else ("body", None, str(err))
-            raise ApiError(400, f, v, r) from None
-        if res.duplicates:
-            self.load()  # another process appended some of these: fold again from the log
-            return []
-        out = []
-        seq = res.first_seq
-        for env in envs:
-            version = self.versions.get(env.stream_id, 0) + 1
-            rec = RecordedEvent(
-                seq,
-                env.event_id,
-                env.stream_id,
-                version,
-                env.occurred_at,
-                now,
-                env.actor_kind,
-                env.actor_id,
-                SCHEMA_VERSION,
-                env.event,
+            raise ApiError(400, f, v, r)
+        if isinstance(err, StoreUnavailable):
+            raise ApiError(
+                503,
+                "store",
+                None,
+                f"the event log cannot take writes now, nothing was saved: "
+                f"{str(err).split(': ', 1)[-1][:200]}",
             )
-            self._apply(rec)
-            out.append(rec)
-            seq += 1
-        return out
+        raise err
+
+    def _drain(self) -> None:
+        """Under the lock: apply the acknowledged appends at the head of the queue, in order."""
+        reload = False
+        while self._writes and self._writes[0].pending.done():
+            w = self._writes.popleft()
+            try:
+                res = w.pending.result()  # done: does not wait
+            except BaseException as err:  # the writer's request answers it
+                w.error = err
+                continue
+            if res.duplicates and not all(d in self._recent_ids for d in res.duplicates):
+                reload = True  # another process appended some of these: fold again from the log
+            if res.first_seq is None or res.last_seq <= self.head:
+                continue  # nothing new, or already folded by a reload
+            skip = set(res.duplicates)
+            seq = res.first_seq
+            for env in w.envs:
+                if env.event_id in skip:
+                    continue
+                version = self.versions.get(env.stream_id, 0) + 1
+                rec = RecordedEvent(
+                    seq,
+                    env.event_id,
+                    env.stream_id,
+                    version,
+                    env.occurred_at,
+                    w.now,
+                    env.actor_kind,
+                    env.actor_id,
+                    SCHEMA_VERSION,
+                    env.event,
+                )
+                self._apply(rec)
+                w.records.append(rec)
+                self._recent_ids[env.event_id] = None
+                seq += 1
+            while len(self._recent_ids) > _RECENT_IDS:
+                self._recent_ids.popitem(last=False)
+        if reload:
+            self.load()
 
     # ------------------------------------------------------------------ coverage in the background
 

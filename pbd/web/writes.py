@@ -3,7 +3,7 @@ submit, skip and the questionnaire."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from typing import Any
 
@@ -42,7 +42,41 @@ __all__ = ["WorkerWrites"]
 
 
 class WorkerWrites:
-    """Mixed into `pbd.web.state.WebState` (uses its read models, lock and `_append`)."""
+    """Mixed into `pbd.web.state.WebState` (uses its read models, lock, `_submit` and `_settle`)."""
+
+    # ------------------------------------------------------------------ the one way to write
+
+    def _commit_write(
+        self,
+        s: SessionRt,
+        t: TaskRt | None,
+        cid: str | None,
+        build: Callable[[SessionRt, Any], tuple[list, Mapping[str, int] | None] | None],
+        version: int | None = None,
+    ) -> None:
+        """A worker's write: under the lock, the current session and task objects (`fresh`),
+        nothing again for a client event id already applied, the task at the version the page
+        saw (else 409 with the current version), `build(s, t)` -> (items, expected stream
+        versions) or None (nothing to write), queued for the log; then, without the lock, the
+        store's acknowledgement (durable) and the events applied (`_settle`)."""
+        with self.lock:
+            s, t = self.fresh(s, t)
+            if cid is not None and cid in self.seen:
+                return
+            if version is not None and t is not None and version != t.version:
+                raise ApiError(
+                    409,
+                    "expected_version",
+                    version,
+                    f"the task is at version {t.version}: reload it",
+                    current_version=t.version,
+                )
+            built = build(s, t)
+            if built is None:
+                return
+            items, expected = built
+            w = self._submit(items, expected)
+        self._settle(w)
 
     # ------------------------------------------------------------------ worker writes
 
@@ -63,44 +97,30 @@ class WorkerWrites:
         d = body.get("duration_s")
         if d is not None and (isinstance(d, bool) or not isinstance(d, int | float) or not 0 <= d < 1e6):
             raise ApiError(400, "duration_s", d, "must be a number of seconds >= 0")
-        with self.lock:
-            s, _ = self.fresh(s, None)
-            if cid in self.seen or s.instructions_viewed:
-                return
-            self._append(
-                [
-                    (
-                        InstructionsViewed(
-                            session_id=s.session_id,
-                            page="instructions",
-                            duration_s=None if d is None else float(d),
-                        ),
-                        f"web:c:{cid}:0",
-                        ActorKind.CROWD_WORKER,
-                        s.worker_id,
-                        None,
-                    )
-                ]
+
+        def build(s: SessionRt, _t: None):
+            if s.instructions_viewed:
+                return None
+            viewed = InstructionsViewed(
+                session_id=s.session_id, page="instructions", duration_s=None if d is None else float(d)
             )
+            return [(viewed, f"web:c:{cid}:0", ActorKind.CROWD_WORKER, s.worker_id, None)], None
+
+        self._commit_write(s, None, cid, build)
 
     def open_task(self, s: SessionRt, t: TaskRt) -> None:
         """Record that the worker opened the task (once per session)."""
         if s.preview or s.session_id in t.opened_by:
             return
-        with self.lock:
+
+        def build(s: SessionRt, t: TaskRt):
             if s.session_id in t.opened_by:
-                return
-            self._append(
-                [
-                    (
-                        TaskOpened(task_id=t.task_id, session_id=s.session_id),
-                        f"web:s:{t.task_id}:opened:{s.session_id}",
-                        ActorKind.CROWD_WORKER,
-                        s.worker_id,
-                        None,
-                    )
-                ]
-            )
+                return None
+            opened = TaskOpened(task_id=t.task_id, session_id=s.session_id)
+            eid = f"web:s:{t.task_id}:opened:{s.session_id}"
+            return [(opened, eid, ActorKind.CROWD_WORKER, s.worker_id, None)], None
+
+        self._commit_write(s, t, None, build)
 
     def _writable(self, s: SessionRt, t: TaskRt) -> None:
         self._guard(s)
@@ -170,38 +190,24 @@ class WorkerWrites:
         if gesture is not None and (not isinstance(gesture, str) or not ID_RE.match(gesture)):
             raise ApiError(400, "gesture_id", gesture, "must be 1-64 letters, digits, '_', '-' or '.'")
         when = self._worker_clock(body)
-        with self.lock:
-            s, t = self.fresh(s, t)
-            if cid in self.seen:
-                return
-            if v != t.version:
-                raise ApiError(
-                    409,
-                    "expected_version",
-                    v,
-                    f"the task is at version {t.version}: reload it",
-                    current_version=t.version,
-                )
-            demo = self.demo_of(t)
-            local = self.pose_in_frame(t, demo, step_id, pose)
-            if gesture is None:
-                gesture = (
-                    t.open_gesture if t.open_gesture and t.undo and t.undo[-1].step_id == step_id else None
-                )
-                gesture = gesture or f"g-{cid[:16]}"
-            gid = f"{t.fix_id}/{gesture}"
-            items = self._start_items(t, s, cid)
-            items.append(
-                (
-                    StepMoved(demo_id=t.fix_id, step_id=step_id, **pose_kw(local), gesture_id=gid),
-                    f"web:c:{cid}:0",
-                    ActorKind.CROWD_WORKER,
-                    s.worker_id,
-                    when,
-                )
+
+        def build(s: SessionRt, t: TaskRt):
+            local = self.pose_in_frame(t, self.demo_of(t), step_id, pose)
+            g = gesture
+            if g is None:
+                g = t.open_gesture if t.open_gesture and t.undo and t.undo[-1].step_id == step_id else None
+                g = g or f"g-{cid[:16]}"
+            moved = StepMoved(
+                demo_id=t.fix_id, step_id=step_id, **pose_kw(local), gesture_id=f"{t.fix_id}/{g}"
             )
-            self._append(items, {t.fix_id: t.version})
-            t.open_gesture = None if final else gesture
+            items = [
+                *self._start_items(t, s, cid),
+                (moved, f"web:c:{cid}:0", ActorKind.CROWD_WORKER, s.worker_id, when),
+            ]
+            t.open_gesture = None if final else g  # a hint for the next edit's gesture only
+            return items, {t.fix_id: t.version}
+
+        self._commit_write(s, t, cid, build, version=v)
 
     def pose_in_frame(
         self, t: TaskRt, demo: Demonstration, step_id: str, pose_base: np.ndarray
@@ -227,18 +233,8 @@ class WorkerWrites:
             return
         self._writable(s, t)
         v = self._expected(t, body)
-        with self.lock:
-            s, t = self.fresh(s, t)
-            if cid in self.seen:
-                return
-            if v != t.version:
-                raise ApiError(
-                    409,
-                    "expected_version",
-                    v,
-                    f"the task is at version {t.version}: reload it",
-                    current_version=t.version,
-                )
+
+        def build(s: SessionRt, t: TaskRt):
             stack = t.undo if kind == "undo" else t.redo
             if not stack:
                 raise ApiError(409, kind, None, f"nothing to {kind}")
@@ -246,25 +242,14 @@ class WorkerWrites:
             pose = g.before if kind == "undo" else g.after
             gid = f"{t.fix_id}/{kind}-{cid[:16]}"
             who = (ActorKind.CROWD_WORKER, s.worker_id)
-            self._append(
-                [
-                    (
-                        EditReverted(
-                            demo_id=t.fix_id, gesture_id=gid, reverted_gesture_id=g.gesture_id, kind=kind
-                        ),
-                        f"web:c:{cid}:0",
-                        *who,
-                        None,
-                    ),
-                    (
-                        StepMoved(demo_id=t.fix_id, step_id=g.step_id, **pose_kw(pose), gesture_id=gid),
-                        f"web:c:{cid}:1",
-                        *who,
-                        None,
-                    ),
-                ],
-                {t.fix_id: t.version},
+            reverted = EditReverted(
+                demo_id=t.fix_id, gesture_id=gid, reverted_gesture_id=g.gesture_id, kind=kind
             )
+            moved = StepMoved(demo_id=t.fix_id, step_id=g.step_id, **pose_kw(pose), gesture_id=gid)
+            items = [(reverted, f"web:c:{cid}:0", *who, None), (moved, f"web:c:{cid}:1", *who, None)]
+            return items, {t.fix_id: t.version}
+
+        self._commit_write(s, t, cid, build, version=v)
 
     def submit(self, s: SessionRt, t: TaskRt, body: Mapping[str, Any]) -> None:
         self._guard(s)
@@ -283,27 +268,18 @@ class WorkerWrites:
             rule = "must be a percent within 0..100"
         if not ok:
             raise ApiError(400, "confidence", c, rule)
-        with self.lock:
-            s, t = self.fresh(s, t)
-            if cid in self.seen:
-                return
+
+        def build(s: SessionRt, t: TaskRt):
             who = (ActorKind.CROWD_WORKER, s.worker_id)
+            fix = FixSubmitted(
+                task_id=t.task_id, demo_id=t.fix_id, confidence=float(c), confidence_scale=st.confidence_scale
+            )
             items = self._start_items(t, s, cid)
             items.append((DemonstrationCompleted(demo_id=t.fix_id), f"web:c:{cid}:done", *who, None))
-            items.append(
-                (
-                    FixSubmitted(
-                        task_id=t.task_id,
-                        demo_id=t.fix_id,
-                        confidence=float(c),
-                        confidence_scale=st.confidence_scale,
-                    ),
-                    f"web:c:{cid}:0",
-                    *who,
-                    None,
-                )
-            )
-            self._append(items, {t.fix_id: t.version})
+            items.append((fix, f"web:c:{cid}:0", *who, None))
+            return items, {t.fix_id: t.version}
+
+        self._commit_write(s, t, cid, build)
 
     def skip(self, s: SessionRt, t: TaskRt, body: Mapping[str, Any]) -> None:
         self._guard(s)
@@ -314,21 +290,12 @@ class WorkerWrites:
         reason = body.get("reason", "")
         if not isinstance(reason, str) or len(reason) > 500:
             raise ApiError(400, "reason", reason, "must be a text of at most 500 characters")
-        with self.lock:
-            s, t = self.fresh(s, t)
-            if cid in self.seen:
-                return
-            self._append(
-                [
-                    (
-                        TaskSkipped(task_id=t.task_id, reason=reason),
-                        f"web:c:{cid}:0",
-                        ActorKind.CROWD_WORKER,
-                        s.worker_id,
-                        None,
-                    )
-                ]
-            )
+
+        def build(s: SessionRt, t: TaskRt):
+            skipped = TaskSkipped(task_id=t.task_id, reason=reason)
+            return [(skipped, f"web:c:{cid}:0", ActorKind.CROWD_WORKER, s.worker_id, None)], None
+
+        self._commit_write(s, t, cid, build)
 
     def fresh(self, s: SessionRt, t: TaskRt | None) -> tuple[SessionRt, Any]:
         """The current objects of a session and task (a reload of the log replaces them)."""
@@ -418,8 +385,4 @@ class WorkerWrites:
         out.append(
             (WorkerSessionEnded(session_id=s.session_id, reason="completed"), f"web:c:{cid}:end", *who, None)
         )
-        with self.lock:
-            s, _ = self.fresh(s, None)
-            if cid in self.seen or s.questionnaire_done:
-                return
-            self._append(out)
+        self._commit_write(s, None, cid, lambda s, _t: None if s.questionnaire_done else (out, None))

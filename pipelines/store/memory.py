@@ -16,6 +16,29 @@ from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_env
 __all__ = ["MemoryStore"]
 
 
+class _Done:
+    """`Store.submit`'s pending append, already committed (memory has nothing to wait for)."""
+
+    __slots__ = ("_error", "_result")
+
+    def __init__(self, fn: Callable[[], AppendResult]):
+        self._result: AppendResult | None = None
+        self._error: Exception | None = None
+        try:
+            self._result = fn()
+        except Exception as err:  # raised by result(), as Store's
+            self._error = err
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> AppendResult:
+        if self._error is not None:
+            raise self._error
+        assert self._result is not None
+        return self._result
+
+
 class MemoryStore:
     """The event log in memory. See `Store` for the meaning of every method."""
 
@@ -51,6 +74,16 @@ class MemoryStore:
                 self._ids.add(e.event_id)
             self._ledger.commit(plan)
             return AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes), plan.duplicates)
+
+    def submit(
+        self,
+        items: Sequence[Envelope | Event],
+        expected_version: ExpectedVersion = None,
+        *,
+        labels: Sequence[str] | None = None,
+    ) -> _Done:
+        """`append` at once, its result or error kept for `result()` (as `Store.submit`)."""
+        return _Done(lambda: self.append(items, expected_version, labels=labels))
 
     def head(self) -> int:
         return self._ledger.head

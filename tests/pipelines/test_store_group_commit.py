@@ -121,7 +121,7 @@ def test_threads_appending_at_once_are_grouped_lose_nothing_and_stay_gap_free(tm
                 r = s.append([answer(eid, worker=f"w{k}", i=i, version=i)])
                 with lock:
                     acked[eid] = (r.first_seq, r.last_seq)
-        except BaseException as err:  # noqa: BLE001 - reported below
+        except BaseException as err:  # reported below
             errors.append(err)
 
     ts = [threading.Thread(target=work, args=(k,)) for k in range(threads)]
