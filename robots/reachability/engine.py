@@ -162,6 +162,23 @@ class _Search:
     solve: Callable[..., tuple[FloatArray, FloatArray]]
 
 
+_SETUPS: dict[ArmChain, tuple[ArmGeometry, tuple[_Search, _Search]]] = {}
+_SETUPS_MAX = 64  # arms remembered (an ArmChain is frozen: its geometry never changes)
+
+
+def _setup(arm: ArmChain) -> tuple[ArmGeometry, tuple[_Search, _Search]]:
+    """The closed form's geometry and searches of an arm, worked out once per arm object (the
+    checks of `arm_geometry` cost more than solving a few poses)."""
+    hit = _SETUPS.get(arm)
+    if hit is None:
+        g = arm_geometry(arm)
+        hit = (g, _searches(arm, g))
+        if len(_SETUPS) >= _SETUPS_MAX:
+            _SETUPS.pop(next(iter(_SETUPS)), None)
+        _SETUPS[arm] = hit
+    return hit
+
+
 def _searches(arm: ArmChain, g: ArmGeometry) -> tuple[_Search, _Search]:
     out = []
     for name, k, fn in (("roll", g.offset + 2, evaluate), ("pan", g.offset, evaluate_pan)):
@@ -528,8 +545,7 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
     if n == 0:
         empty = (np.zeros(0, bool), np.zeros((0, arm.dof)))
         return (*empty, empty_reasons(arm, 0)) if reasons else empty
-    g = arm_geometry(arm)
-    searches = _searches(arm, g)
+    g, searches = _setup(arm)
     uniq, first, inverse = _unique_rows(P)
     S_u = None if S is None else S[first]
     nw = workers or min(2, os.cpu_count() or 1)
