@@ -121,6 +121,7 @@ class _Tally:
         self.errors: list[str] = []
         self.acked: set[str] = set()
         self.requests = 0
+        self.completed = 0  # workers who received the completion code
 
 
 async def _call(
@@ -301,6 +302,8 @@ async def _worker(
         )
         if done is not None and done["session"]["phase"] != "done":
             tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
+        elif done is not None and (done["session"].get("completion") or {}).get("code"):
+            tally.completed += 1
 
 
 async def _load(
@@ -502,6 +505,7 @@ def run(
         "edit_p50_ms": _pct(tally.edit_ms, 50),
         "edit_p99_ms": _pct(tally.edit_ms, 99),
         "submit_p99_ms": _pct(tally.submit_ms, 99),
+        "completed": tally.completed,
         "errors": len(tally.errors),
         "first_errors": tally.errors[:5],
         "acknowledged": len(tally.acked),
@@ -534,7 +538,8 @@ def _print(r: dict[str, Any]) -> None:
         f"(target p99 <= {TARGETS['edit_p99_ms']:.0f} ms); submit p99 {r['submit_p99_ms']:.1f} ms"
     )
     print(
-        f"  errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
+        f"  {r['completed']} of {r['workers_run']} workers completed the whole task (completion code); "
+        f"errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
         f"log gap-free {r['gap_free']} ({r['events']} events)"
     )
     for e in r["first_errors"]:

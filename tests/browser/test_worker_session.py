@@ -224,3 +224,128 @@ def test_the_keyboard_selects_from_the_step_list_toggles_hide_markers_and_undo_i
     evs = [e for e in Store(server.data_dir).read() if e.event_id.startswith(f"web:c:{cid_of(undo)}:")]
     assert sorted(type(e.event).__name__ for e in evs) == ["EditReverted", "StepMoved"]
     assert not w.errors, w.errors
+
+
+# ---------------------------------------------------------------------- preview, percent scale, markers
+
+
+def short_reason(reason: dict | None) -> str:
+    """What the marker's tag says for the engine's reason (the task page's short form)."""
+    if not reason:
+        return "unreachable"
+    if reason["kind"] == "beyond_reach" and reason.get("by_m") is not None:
+        return f"out of reach by {reason['by_m']:.2f} m"
+    if reason["kind"] == "joint_limit" and reason.get("joints"):
+        j = reason["joints"][0]
+        j = j[2:] if j[:2] in ("r_", "l_") else j
+        return f"{j.removesuffix('_joint').replace('_', ' ')} limit"
+    return reason.get("text") or "unreachable"
+
+
+GREY_UNREACHABLE = 0x808080  # the 2014 GUI's unreachable grey
+
+
+def test_an_mturk_preview_shows_the_seed_says_it_is_a_preview_and_records_nothing(server, worker_factory):
+    from pipelines.store import Store
+
+    sid = server.publish(
+        name="browser preview", platform="mturk", tasks_per_action=1, completion_code="PBD-MTURK",
+        study_id="browser-mturk", random_seed=7,
+    )["study_id"]
+    head = Store(server.data_dir).head()
+    w = worker_factory("preview")
+    w.open_task_link(f"{server.base}/s/{sid}?assignmentId=ASSIGNMENT_ID_NOT_AVAILABLE&hitId=HIT-PREVIEW")
+    assert w.phase() == "instructions"
+    banner = w.page.locator("#banner")
+    assert banner.is_visible()
+    assert "Preview" in banner.inner_text() and "Nothing you do here is saved" in banner.inner_text()
+    start = w.page.locator("#start-tasks")
+    assert start.is_disabled() and "Accept the HIT" in start.inner_text()
+    w.page.wait_for_timeout(800)  # the seed's animation runs in the preview too
+    w.shot("mturk-preview")
+    start.click(force=True)  # a disabled button: nothing happens
+    w.page.wait_for_timeout(300)
+    assert w.phase() == "instructions"
+    assert w.posts == [], "a preview sends nothing"
+    assert Store(server.data_dir).head() == head, "a preview records nothing"
+    assert not w.errors, w.errors
+
+
+def test_markers_show_reachability_rings_rotate_and_a_percent_confidence_is_stored(server, worker_factory):
+    sid = server.publish(
+        name="browser percent", platform="link", tasks_per_action=1, completion_code="PBD-PCT",
+        study_id="browser-percent", confidence_scale="percent", random_seed=7,
+    )["study_id"]
+    w = worker_factory("percent")
+    w.open_task_link(f"{server.base}/s/{sid}?worker=e2e-worker-3")
+    w.start_tasks()
+
+    # ---- markers: grey with the engine's reason exactly where the server says unreachable
+    task = w.page.evaluate("() => window.__pbd.task()")
+    reach = {r["step_id"]: r for r in task["reachability"]}
+    markers = w.page.evaluate("() => window.__pbd.markers()")
+    assert {m["step_id"] for m in markers} == set(reach)
+    grey = [m for m in markers if not reach[m["step_id"]]["reachable"]]
+    assert grey, "the query scenario has unreachable poses"
+    for m in markers:
+        r = reach[m["step_id"]]
+        assert m["reachable"] == r["reachable"]
+        if r["reachable"]:
+            assert m["colour"] != GREY_UNREACHABLE and m["tag"] is None
+        else:
+            assert m["colour"] == GREY_UNREACHABLE, m
+            assert m["tag"] == short_reason(r["reason"]), (m, r["reason"])
+    w.shot("markers-reasons")
+
+    # ---- the rings: the selected step's rotate handles are on screen; dragging one (real mouse
+    # events) turns the pose, and the marker shows the server's answer for the new pose
+    key = grey[0]["key"]
+    w.select_step(key)
+    rings = {a: w.page.evaluate("([a]) => window.__pbd.gizmoHandleScreen(a, 'rotate')", [a]) for a in "xyz"}
+    for a, h in rings.items():
+        assert h and 0 <= h["x"] <= 1280 and 0 <= h["y"] <= 800, f"ring {a} off screen: {h}"
+    before = w.selected_pose()
+    h = rings["z"]
+    mouse = w.page.mouse
+    mouse.move(h["x"], h["y"])
+    w.page.wait_for_timeout(50)
+    mouse.down()
+    for k in range(1, 5):
+        mouse.move(h["x"] + 12 * k, h["y"] - 6 * k)
+        w.page.wait_for_timeout(40)
+    mouse.up()
+    w.page.wait_for_function("() => window.__pbd.idle()")
+    after = w.selected_pose()
+    q0, q1 = np.asarray(before[3:]), np.asarray(after[3:])
+    assert abs(abs(float(q0 @ q1)) - 1.0) > 1e-6, "the ring rotated the pose"
+    edits = [p for p in w.posts if p["url"].endswith("/edits")]
+    assert edits and edits[-1]["body"]["final"] is True
+    answered = w.page.evaluate("() => window.__pbd.task()")
+    r = {x["step_id"]: x for x in answered["reachability"]}[grey[0]["step_id"]]
+    m = {x["step_id"]: x for x in w.page.evaluate("() => window.__pbd.markers()")}[grey[0]["step_id"]]
+    assert m["reachable"] == r["reachable"] and (m["colour"] == GREY_UNREACHABLE) == (not r["reachable"])
+    w.shot("ring-rotated")
+
+    # ---- the percent scale: a slider, and the percent as the FixSubmitted's confidence
+    slider = w.page.locator('input[name="confidence"][type="range"]')
+    assert slider.count() == 1 and w.page.locator('input[name="confidence"][type="radio"]').count() == 0
+    assert w.page.locator("#submit").is_disabled(), "no confidence given yet"
+    slider.focus()
+    slider.press("End")
+    slider.press("ArrowLeft")
+    slider.press("ArrowLeft")  # 100 - 2 steps of 5
+    assert w.page.inner_text(".percent-value") == "90%"
+    w.shot("percent-confidence")
+    tid = w.current_task_id()
+    w.page.click("#submit")
+    w.page.wait_for_function(
+        "t => window.__pbd.task()?.task_id !== t || document.body.dataset.phase !== 'tasks'", arg=tid
+    )
+    from pipelines.store import Store
+
+    (submit,) = [p for p in w.posts if p["url"].endswith("/submit")]
+    evs = [e.event for e in Store(server.data_dir).read(event_type="FixSubmitted")
+           if e.event_id == f"web:c:{cid_of(submit)}:0"]
+    assert len(evs) == 1 and evs[0].task_id == tid
+    assert evs[0].confidence == 90.0 and evs[0].confidence_scale == "percent"
+    assert not w.errors, w.errors

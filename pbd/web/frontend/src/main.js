@@ -378,6 +378,8 @@ window.__pbd = {
   idle: () => Boolean(app.page) && !app.page.inflight && app.page.queue.length === 0,
   frames: () => app.page?.view.frames ?? 0,
   visibleSteps: () => [...(app.page?.markers.byId.values() ?? [])].filter((m) => m.group.visible).map((m) => stepKey(m.step)),
+  /** Every marker as drawn: its colour, reachability and the reason tag it carries (or null). */
+  markers: () => [...(app.page?.markers.byId.values() ?? [])].map((m) => ({ key: stepKey(m.step), step_id: m.step.step_id, reachable: m.reachable, colour: m.material.color.getHex(), tag: m.reasonTag ? m.reason : null })),
   task: () => app.page?.task ?? null,
   /** The task page's scene (table, landmarks, robot and its meshes) is drawn. */
   ready: () => Boolean(app.page?.task && app.page.view.ready),
