@@ -414,7 +414,15 @@ class WebState(Publishing, Entry, WorkerWrites):
         so the queue's order is the order of the log and of `_settle`'s applying."""
         now = self.clock()
         envs = [Envelope(ev, eid, when or now, kind, actor) for ev, eid, kind, actor, when in items]
-        w = _Write(self.store.submit(envs, expected_version=dict(expected) if expected else None), envs, now)
+        ev = dict(expected) if expected else None
+        submit = getattr(self.store, "submit", None)
+        if submit is not None:
+            pending = submit(envs, expected_version=ev)
+        else:  # a store without group commit: append now (under the lock)
+            from pipelines.store import CommittedAppend
+
+            pending = CommittedAppend(lambda: self.store.append(envs, expected_version=ev))
+        w = _Write(pending, envs, now)
         self._writes.append(w)
         return w
 

@@ -15,11 +15,12 @@ from pipelines.store.errors import EventValidationError, StoreCorrupted, StreamV
 from pipelines.store.layout import Layout
 from pipelines.store.ledger import AppendResult, ExpectedVersion
 from pipelines.store.log import Store
-from pipelines.store.memory import MemoryStore
+from pipelines.store.memory import CommittedAppend, MemoryStore
 
 __all__ = [
     "ENVELOPE_SCHEMA",
     "AppendResult",
+    "CommittedAppend",
     "EventValidationError",
     "ExpectedVersion",
     "Layout",

@@ -13,11 +13,12 @@ from datetime import datetime
 from pbd_model.events import SCHEMA_VERSION, Envelope, Event, RecordedEvent, event_type_named
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_envelopes, utc_now
 
-__all__ = ["MemoryStore"]
+__all__ = ["CommittedAppend", "MemoryStore"]
 
 
-class _Done:
-    """`Store.submit`'s pending append, already committed (memory has nothing to wait for)."""
+class CommittedAppend:
+    """A `Store.submit` pending append that is already committed: `fn()` ran at construction
+    (memory has nothing to wait for; also for a store with `append` only)."""
 
     __slots__ = ("_error", "_result")
 
@@ -81,9 +82,9 @@ class MemoryStore:
         expected_version: ExpectedVersion = None,
         *,
         labels: Sequence[str] | None = None,
-    ) -> _Done:
+    ) -> CommittedAppend:
         """`append` at once, its result or error kept for `result()` (as `Store.submit`)."""
-        return _Done(lambda: self.append(items, expected_version, labels=labels))
+        return CommittedAppend(lambda: self.append(items, expected_version, labels=labels))
 
     def head(self) -> int:
         return self._ledger.head

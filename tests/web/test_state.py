@@ -204,3 +204,77 @@ def test_the_live_fix_equals_the_projections_fold_of_its_events(web, join, fix_p
         t.fix_id
     )
     assert live.is_close(folded, atol_m=1e-12, atol_rad=1e-12)
+
+
+def test_concurrent_workers_writes_are_all_applied_in_the_logs_order(web, join, fix_pose):
+    """Edits of several workers at once (threads, as the server's pool runs them): each answered
+    with its own task, none lost, and the live read models equal a fold of the log."""
+    import threading
+
+    workers = [join("link", f"worker=concurrent{k}") for k in range(6)]
+    tasks = []
+    for w in workers:
+        w.view_instructions()
+        tasks.append(w.task(w.session()["tasks"][0]["task_id"]))
+    errors: list[str] = []
+
+    def work(w, task) -> None:
+        step, pose = fix_pose(task)
+        for k in range(3):
+            p = list(pose)
+            p[2] += 0.01 * k
+            r = w.move(task, step, p)
+            if r.status_code != 200:
+                errors.append(r.text)
+                return
+            if r.json()["version"] != task["version"] + (2 if task["version"] == 0 else 1):
+                errors.append(f"version {r.json()['version']} after {task['version']}")
+            task = r.json()
+
+    ts = [threading.Thread(target=work, args=(w, t)) for w, t in zip(workers, tasks, strict=True)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join(120)
+    assert not errors
+    live = web.state
+    live.wait_coverage()
+    for t in tasks:
+        assert live.tasks[t["task_id"]].version == 4  # DemonstrationStarted + 3 StepMoved
+    again = WebState(Store(web.data), checker=live.checker, oracle=live.oracle, background=False)
+    assert _snapshot(again) == _snapshot(live)
+
+
+def test_a_write_the_store_cannot_make_is_503_saves_nothing_and_the_retry_commits_once(web, join, fix_pose):
+    import errno
+    import os
+
+    from pipelines.store import durable
+
+    w = join("link", "worker=disk-full")
+    w.view_instructions()
+    task = w.task(w.session()["tasks"][0]["task_id"])
+    step, pose = fix_pose(task)
+    body = {"client_event_id": new_id(), "expected_version": task["version"], "step_id": step,
+            "pose_base": pose, "final": True}
+    url = f"/api/w/tasks/{task['task_id']}/edits"
+    head = web.store.head()
+
+    def full(name: str) -> None:
+        if name == "segment_write":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    durable.inject(full)
+    try:
+        r = w.post(url, body)
+    finally:
+        durable.inject()
+    assert r.status_code == 503, r.text
+    assert r.json()["error"]["field"] == "store" and "nothing was saved" in r.json()["error"]["message"]
+    assert web.store.head() == head
+    assert web.state.tasks[task["task_id"]].version == task["version"]
+    r = w.post(url, body)  # the page retries with the same client_event_id
+    assert r.status_code == 200, r.text
+    after = web.store.head()
+    assert after > head
+    assert w.post(url, body).status_code == 200 and web.store.head() == after  # no duplicate
