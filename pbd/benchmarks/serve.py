@@ -105,6 +105,15 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int) -> None:
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
 
 
+def _cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) a process has used so far (Linux /proc), or None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -490,7 +499,9 @@ def run(
                 if child.poll() is not None:
                     raise RuntimeError("the server child exited") from None
                 time.sleep(0.3)
+        cpu0 = _cpu_s(child.pid)
         tally, wall, n = asyncio.run(_load(base, study_id, workers, concurrency, think, timeout, seed))
+        cpu1 = _cpu_s(child.pid)
     finally:
         child.terminate()
         try:
@@ -506,6 +517,8 @@ def run(
         "edit_p99_ms": _pct(tally.edit_ms, 99),
         "submit_p99_ms": _pct(tally.submit_ms, 99),
         "completed": tally.completed,
+        "server_cpu_s": None if cpu0 is None or cpu1 is None else cpu1 - cpu0,
+        "load_average": os.getloadavg(),
         "errors": len(tally.errors),
         "first_errors": tally.errors[:5],
         "acknowledged": len(tally.acked),
@@ -532,6 +545,13 @@ def _print(r: dict[str, Any]) -> None:
         f"{r['tasks_per_action']} tasks per "
         f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s"
     )
+    if r.get("server_cpu_s") is not None and r["requests"]:
+        la = r["load_average"]
+        print(
+            f"  server CPU during the load: {r['server_cpu_s']:.1f} s, "
+            f"{1000 * r['server_cpu_s'] / r['requests']:.1f} ms per request "
+            f"(load average at the end {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f})"
+        )
     print(
         f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms "
         f"over {r['edits']} edits "
