@@ -424,7 +424,8 @@ export class Markers {
       if (mode === 'rotate') {
         // the ring's picker: a point on the ring (radius from the box), nearest the camera
         const size = mesh.geometry.boundingBox.getSize(new THREE.Vector3()).applyMatrix4(new THREE.Matrix4().extractRotation(mesh.matrixWorld));
-        const r = Math.max(Math.abs(size.x), Math.abs(size.y), Math.abs(size.z)) / 2;
+        const scale = new THREE.Vector3().setFromMatrixScale(mesh.matrixWorld).x; // the gizmo's size on screen
+        const r = (scale * Math.max(Math.abs(size.x), Math.abs(size.y), Math.abs(size.z))) / 2;
         const toCam = this.view.camera.position.clone().sub(origin);
         const inPlane = toCam.sub(dir.clone().multiplyScalar(toCam.dot(dir))).normalize();
         best = origin.clone().addScaledVector(inPlane, r * 0.98);
