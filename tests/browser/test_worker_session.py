@@ -271,7 +271,7 @@ def test_an_mturk_preview_shows_the_seed_says_it_is_a_preview_and_records_nothin
     assert not w.errors, w.errors
 
 
-def test_markers_show_reachability_the_selected_step_has_rings_and_a_percent_is_stored(server, worker_factory):
+def test_markers_show_reachability_the_selected_step_has_rings_a_percent_is_stored(server, worker_factory):
     sid = server.publish(
         name="browser percent", platform="link", tasks_per_action=1, completion_code="PBD-PCT",
         study_id="browser-percent", confidence_scale="percent", random_seed=7,
