@@ -150,7 +150,7 @@ class _Request:
         self.result: AppendResult | None = None
         self.error: BaseException | None = None
         self.plan: Plan | None = None
-        self.hashes = None
+        self.hashes: np.ndarray | None = None
 
 
 class PendingAppend:
@@ -174,8 +174,8 @@ class PendingAppend:
 
 def _merged(live: list[_Request]) -> Plan:
     """The planned requests of a group as one batch (their seq ranges follow each other)."""
-    plans = [r.plan for r in live]
-    assert all(p is not None for p in plans)
+    plans = [r.plan for r in live if r.plan is not None]
+    assert len(plans) == len(live)
     if len(plans) == 1:
         return plans[0]
     envelopes = tuple(e for p in plans for e in p.envelopes)
@@ -192,7 +192,7 @@ def _copy(err: BaseException) -> BaseException:
         return err
     out = type(err)(str(err))
     if hasattr(err, "rolled_back"):
-        out.rolled_back = err.rolled_back
+        out.rolled_back = err.rolled_back  # pyright: ignore[reportAttributeAccessIssue]
     return out
 
 
@@ -368,7 +368,7 @@ class Store:
         self._commits.add([commit])
         for r in live:
             plan = r.plan
-            assert plan is not None
+            assert plan is not None and r.hashes is not None
             self._ids.add(r.hashes, np.arange(plan.first_seq, plan.last_seq + 1, dtype=np.int64))
             r.result = AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes),
                                     plan.duplicates)
