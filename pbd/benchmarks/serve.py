@@ -105,6 +105,15 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int) -> None:
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
 
 
+def _cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) a process has used so far (Linux /proc), or None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -121,6 +130,7 @@ class _Tally:
         self.errors: list[str] = []
         self.acked: set[str] = set()
         self.requests = 0
+        self.completed = 0  # workers who received the completion code
 
 
 async def _call(
@@ -301,6 +311,8 @@ async def _worker(
         )
         if done is not None and done["session"]["phase"] != "done":
             tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
+        elif done is not None and (done["session"].get("completion") or {}).get("code"):
+            tally.completed += 1
 
 
 async def _load(
@@ -487,7 +499,9 @@ def run(
                 if child.poll() is not None:
                     raise RuntimeError("the server child exited") from None
                 time.sleep(0.3)
+        cpu0 = _cpu_s(child.pid)
         tally, wall, n = asyncio.run(_load(base, study_id, workers, concurrency, think, timeout, seed))
+        cpu1 = _cpu_s(child.pid)
     finally:
         child.terminate()
         try:
@@ -502,6 +516,9 @@ def run(
         "edit_p50_ms": _pct(tally.edit_ms, 50),
         "edit_p99_ms": _pct(tally.edit_ms, 99),
         "submit_p99_ms": _pct(tally.submit_ms, 99),
+        "completed": tally.completed,
+        "server_cpu_s": None if cpu0 is None or cpu1 is None else cpu1 - cpu0,
+        "load_average": os.getloadavg(),
         "errors": len(tally.errors),
         "first_errors": tally.errors[:5],
         "acknowledged": len(tally.acked),
@@ -528,13 +545,21 @@ def _print(r: dict[str, Any]) -> None:
         f"{r['tasks_per_action']} tasks per "
         f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s"
     )
+    if r.get("server_cpu_s") is not None and r["requests"]:
+        la = r["load_average"]
+        print(
+            f"  server CPU during the load: {r['server_cpu_s']:.1f} s, "
+            f"{1000 * r['server_cpu_s'] / r['requests']:.1f} ms per request "
+            f"(load average at the end {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f})"
+        )
     print(
         f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms "
         f"over {r['edits']} edits "
         f"(target p99 <= {TARGETS['edit_p99_ms']:.0f} ms); submit p99 {r['submit_p99_ms']:.1f} ms"
     )
     print(
-        f"  errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
+        f"  {r['completed']} of {r['workers_run']} workers completed the whole task (completion code); "
+        f"errors {r['errors']}, acknowledged events missing {r['missing']} of {r['acknowledged']}, "
         f"log gap-free {r['gap_free']} ({r['events']} events)"
     )
     for e in r["first_errors"]:

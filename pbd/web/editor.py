@@ -875,14 +875,17 @@ class EditorWrites:
                 answer["changed"] = False
                 return rt, answer
             items = [(ev, f"web:c:{cid}:{k}", *who, when) for k, ev in enumerate(events)]
-            try:
-                self._append(items, {rt.demo_id: version})
-            except ApiError as err:
-                if err.status == 409:
-                    err.extra["current_version"] = self.versions.get(rt.demo_id, 0)
-                raise
-            answer["changed"] = True
-            return self.editor_demos[rt.demo_id], answer
+            # queued under the lock (the log's order), made durable and applied without it, so
+            # concurrent operations share the store's group commit (`WebState._settle`)
+            pending = self._submit(items, {rt.demo_id: version})
+        try:
+            self._settle(pending)
+        except ApiError as err:
+            if err.status == 409:
+                err.extra["current_version"] = self.versions.get(rt.demo_id, 0)
+            raise
+        answer["changed"] = True
+        return self.editor_demos[rt.demo_id], answer
 
     def _version(self, rt: EditorRt, v: int, version: int) -> None:
         if v != version:

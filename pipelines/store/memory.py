@@ -13,7 +13,31 @@ from datetime import datetime
 from pbd_model.events import SCHEMA_VERSION, Envelope, Event, RecordedEvent, event_type_named
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_envelopes, utc_now
 
-__all__ = ["MemoryStore"]
+__all__ = ["CommittedAppend", "MemoryStore"]
+
+
+class CommittedAppend:
+    """A `Store.submit` pending append that is already committed: `fn()` ran at construction
+    (memory has nothing to wait for; also for a store with `append` only)."""
+
+    __slots__ = ("_error", "_result")
+
+    def __init__(self, fn: Callable[[], AppendResult]):
+        self._result: AppendResult | None = None
+        self._error: Exception | None = None
+        try:
+            self._result = fn()
+        except Exception as err:  # raised by result(), as Store's
+            self._error = err
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> AppendResult:
+        if self._error is not None:
+            raise self._error
+        assert self._result is not None
+        return self._result
 
 
 class MemoryStore:
@@ -51,6 +75,16 @@ class MemoryStore:
                 self._ids.add(e.event_id)
             self._ledger.commit(plan)
             return AppendResult(plan.first_seq, plan.last_seq, len(plan.envelopes), plan.duplicates)
+
+    def submit(
+        self,
+        items: Sequence[Envelope | Event],
+        expected_version: ExpectedVersion = None,
+        *,
+        labels: Sequence[str] | None = None,
+    ) -> CommittedAppend:
+        """`append` at once, its result or error kept for `result()` (as `Store.submit`)."""
+        return CommittedAppend(lambda: self.append(items, expected_version, labels=labels))
 
     def head(self) -> int:
         return self._ledger.head
