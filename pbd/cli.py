@@ -4,6 +4,12 @@ Each subcommand lives in its own module under `pbd/commands/` and each benchmark
 `pbd/benchmarks/`; a module there defines `register(subparsers)` which adds its parser and sets
 `func` (a callable taking the parsed args and returning an exit code). Modules are discovered,
 so adding a command never edits this file.
+
+`pbd --help` must start fast (issue 16: <= 0.5 s): a command module imports only the standard
+library and light modules at its top and imports NumPy, Arrow, DuckDB, polars, Dagster and the
+kinematics inside the function that runs the command; the benchmarks are registered only when
+the command line names `bench`, and the version is looked up only for `--version`
+(`tests/e2e/test_cli_help.py` checks what `--help` imports).
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from pbd_model.errors import PbdError
+from pbd_model.errors import PbdError  # the domain's errors only: pbd_model imports lazily
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_ENVIRONMENT", "exit_code_of", "main"]
 
@@ -44,12 +50,27 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _VersionAction(argparse.Action):
+    """`--version`: looks the installed version up only when asked (importlib.metadata costs
+    ~0.1 s that every other command would pay)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="print the installed version and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.exit(message=f"{parser.prog} {_version()}\n")
+
+
+def build_parser(*, benchmarks: bool = True) -> argparse.ArgumentParser:
+    """The whole command line. `benchmarks=False` leaves the benchmarks' own parsers out
+    (`main` does when the command line does not name `bench`: they import NumPy and Pinocchio);
+    `pbd bench` is listed either way."""
     parser = argparse.ArgumentParser(
         prog="pbd",
         description="crowd-pbd: programming by demonstration with crowd fixes and adaptation.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _register_package("pbd.commands", sub)
     bench = sub.add_parser(
@@ -58,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Example: pbd bench reachability --robot pr2 --n 100000",
     )
     bench_sub = bench.add_subparsers(dest="bench", metavar="BENCHMARK")
-    _register_package("pbd.benchmarks", bench_sub)
+    if benchmarks:
+        _register_package("pbd.benchmarks", bench_sub)
     bench.set_defaults(func=lambda args: (bench.print_help(), EXIT_BAD_INPUT)[1])
     return parser
 
@@ -82,7 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     traceback: 2 for bad input (a `PbdError`, naming the field and value), 1 for the
     environment (a busy, damaged, read-only or full data directory, an unreadable file) or an
     internal error (`PBD_DEBUG=1` shows its traceback)."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(benchmarks="bench" in argv)
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:

@@ -5,75 +5,93 @@ surface of the domain; the submodules (`pbd_model.geometry` for the batch pose o
 `pbd_model.events` for the event vocabulary, ...) hold the rest.
 """
 
-from pbd_model.action import (
-    ARM_ORDER,
-    Action,
-    Arm,
-    Demonstration,
-    EmptyDemonstration,
-    FrameCycle,
-    FrameKind,
-    FrameRef,
-    Gripper,
-    Scenario,
-    Step,
-    UnknownFrameReference,
-    auto_frame,
-    record_step,
-    resolve,
-    resolve_poses,
-    stack_scenarios,
-)
-from pbd_model.active import (
-    DiscardReason,
-    ReachabilityOracle,
-    SamplerSettings,
-    classify_scenarios,
-    coverage,
-    difficulty,
-    next_query,
-    sample_query_candidates,
-    select_balanced,
-)
-from pbd_model.adaptation import (
-    ChangeFrame,
-    Delete,
-    Duplicate,
-    Edit,
-    EditKind,
-    Group,
-    InvalidEdit,
-    MoveGroup,
-    Reorder,
-    SetPose,
-    apply_edits,
-    count_gestures,
-    edit_from_record,
-    fresh_step_ids,
-)
-from pbd_model.errors import PbdError, ValidationError
-from pbd_model.geometry import POSE_COLUMNS, FrameMismatch, Pose
-from pbd_model.landmarks import (
-    AUTO_RELATIVE_RADIUS_M,
-    MATCH_THRESHOLD_L1_M,
-    DimensionOrder,
-    Landmark,
-    LandmarkMatching,
-    UnknownLandmark,
-    UnmatchedLandmark,
-    match_landmarks,
-)
-from pbd_model.scoring import (
-    ConfidenceScale,
-    OrdinalConfidence,
-    demonstration_s_c,
-    demonstration_s_d,
-    s_c,
-    s_d,
-    s_o,
-    seed_distance,
-    select_best,
-    select_top_k,
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from typing import TYPE_CHECKING, Any
+
+# The names are imported on first use (`__getattr__` below), so importing a submodule stays cheap.
+if TYPE_CHECKING:
+    from pbd_model.action import (
+        ARM_ORDER,
+        Action,
+        Arm,
+        Demonstration,
+        EmptyDemonstration,
+        FrameCycle,
+        FrameKind,
+        FrameRef,
+        Gripper,
+        Scenario,
+        Step,
+        UnknownFrameReference,
+        auto_frame,
+        record_step,
+        resolve,
+        resolve_poses,
+        stack_scenarios,
+    )
+    from pbd_model.active import (
+        DiscardReason,
+        ReachabilityOracle,
+        SamplerSettings,
+        classify_scenarios,
+        coverage,
+        difficulty,
+        next_query,
+        sample_query_candidates,
+        select_balanced,
+    )
+    from pbd_model.adaptation import (
+        ChangeFrame,
+        Delete,
+        Duplicate,
+        Edit,
+        EditKind,
+        Group,
+        InvalidEdit,
+        MoveGroup,
+        Reorder,
+        SetPose,
+        apply_edits,
+        count_gestures,
+        edit_from_record,
+        fresh_step_ids,
+    )
+    from pbd_model.errors import PbdError, ValidationError
+    from pbd_model.geometry import POSE_COLUMNS, FrameMismatch, Pose
+    from pbd_model.landmarks import (
+        AUTO_RELATIVE_RADIUS_M,
+        MATCH_THRESHOLD_L1_M,
+        DimensionOrder,
+        Landmark,
+        LandmarkMatching,
+        UnknownLandmark,
+        UnmatchedLandmark,
+        match_landmarks,
+    )
+    from pbd_model.scoring import (
+        ConfidenceScale,
+        OrdinalConfidence,
+        demonstration_s_c,
+        demonstration_s_d,
+        s_c,
+        s_d,
+        s_o,
+        seed_distance,
+        select_best,
+        select_top_k,
+    )
+
+_SUBMODULES = (
+    "pbd_model.action",
+    "pbd_model.active",
+    "pbd_model.adaptation",
+    "pbd_model.errors",
+    "pbd_model.geometry",
+    "pbd_model.landmarks",
+    "pbd_model.scoring",
 )
 
 __all__ = [
@@ -141,3 +159,24 @@ __all__ = [
     "select_top_k",
     "stack_scenarios",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name's submodule on first use (PEP 562): importing one submodule, such
+    as `pbd_model.errors` for the CLI's `--help`, does not import every other one."""
+    if name in __all__:
+        for module_name in _SUBMODULES:
+            value = getattr(importlib.import_module(module_name), name, _MISSING)
+            if value is not _MISSING:
+                globals()[name] = value
+                return value
+    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule not yet imported
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+_MISSING = object()

@@ -29,8 +29,6 @@ soft limits on its torso and arm joints, so Fetch's soft set equals its hard one
 from __future__ import annotations
 
 import functools
-import importlib.metadata
-import importlib.resources
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
@@ -241,6 +239,8 @@ def pr2_urdf_path() -> Path:
     Raises:
         UnknownRobot: the package or its file is not installed.
     """
+    import importlib.metadata  # here, not at import: ~0.15 s that the CLI's --help need not pay
+
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError as err:
@@ -255,6 +255,8 @@ def pr2_urdf_path() -> Path:
 
 def fetch_urdf_path() -> Path:
     """The Fetch kinematic URDF shipped as package data in `robots/models/`."""
+    import importlib.resources
+
     path = Path(str(importlib.resources.files("robots") / "models" / "fetch.urdf"))
     if not path.is_file():
         raise UnknownRobot(f"the Fetch model file is missing: {path}")

@@ -16,14 +16,11 @@ import argparse
 import math
 import sys
 from dataclasses import dataclass
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
-import numpy as np
-
-from pbd_model.action import Action, Demonstration, FrameRef, Gripper, Scenario, record_step, resolve
-from pbd_model.adaptation import ChangeFrame, Duplicate, Edit, MoveGroup, apply_edits, count_gestures
-from pbd_model.geometry import from_xyz_rpy, to_xyz_rpy
-from pbd_model.landmarks import Landmark
+if TYPE_CHECKING:  # imported where used: `pbd --help` imports no numpy, scipy or domain
+    from pbd_model.action import Action, Demonstration, Scenario
+    from pbd_model.adaptation import Edit
 
 __all__ = ["DemoRun", "adapt", "build_seed", "new_scene", "register", "render_poses", "run"]
 
@@ -46,6 +43,10 @@ class DemoRun:
 def build_seed() -> Action:
     """A seed demonstration recorded at absolute gripper poses; frames are chosen automatically
     (the box within 0.40 m, else the base)."""
+    from pbd_model.action import Action, Demonstration, Gripper, record_step
+    from pbd_model.geometry import from_xyz_rpy
+    from pbd_model.landmarks import Landmark
+
     box = Landmark("box", _BOX_DIMS, from_xyz_rpy([0.60, 0.10, 0.75, 0.0, 0.0, 0.0]))
     saved = [  # (id, x, y, z [m] in base, gripper after the pose)
         ("s1", 0.60, 0.10, 0.85, Gripper.OPEN),  # above the box
@@ -64,6 +65,9 @@ def build_seed() -> Action:
 def new_scene(seed: Demonstration) -> Scenario:
     """The box observed again, 15 cm to the right and turned 90 degrees (the detector reports
     its length and width swapped), next to a bin; matched by the seed's own threshold."""
+    from pbd_model.geometry import from_xyz_rpy
+    from pbd_model.landmarks import Landmark
+
     observed = [
         Landmark("object-1", (0.47, 0.32, 0.20), from_xyz_rpy([0.30, -0.60, 0.55, 0.0, 0.0, 0.0])),
         Landmark("object-2", (0.066, 0.074, 0.07),
@@ -76,6 +80,9 @@ def adapt(seed: Demonstration, scene: Scenario) -> tuple[Demonstration, tuple[Ed
     """PbD+A as in the adaptation paper's scenario 1: copy every pose, make the copied grasp poses
     relative to their predecessors (a group), move the group's first pose 10 cm to the right
     (where a second box stands): three gestures, four edits, no demonstration."""
+    from pbd_model.action import FrameRef
+    from pbd_model.adaptation import ChangeFrame, Duplicate, MoveGroup, apply_edits
+
     edits: tuple[Edit, ...] = (
         Duplicate(("s1", "s2", "s3", "s4", "s5"), ("c1", "c2", "c3", "c4", "c5"), "copy"),
         ChangeFrame("c2", FrameRef.step("c1"), "group", scene),
@@ -87,6 +94,11 @@ def adapt(seed: Demonstration, scene: Scenario) -> tuple[Demonstration, tuple[Ed
 
 def render_poses(title: str, demo: Demonstration, scene: Scenario, out: TextIO) -> None:
     """A table of every step: frame, gripper, absolute x, y, z [m] and roll, pitch, yaw [deg]."""
+    import numpy as np
+
+    from pbd_model.action import resolve
+    from pbd_model.geometry import to_xyz_rpy
+
     absolute = to_xyz_rpy(resolve(demo, scene))
     print(f"\n{title} (scenario {scene.id!r}, poses in the base frame)", file=out)
     print(f"  {'step':<5} {'arm':<6} {'frame':<13} {'gripper':<7} {'x':>7} {'y':>7} {'z':>7}   "
@@ -102,6 +114,8 @@ def render_poses(title: str, demo: Demonstration, scene: Scenario, out: TextIO) 
 
 def run(out: TextIO = sys.stdout) -> DemoRun:
     """Run every stage and print what each produced."""
+    from pbd_model.adaptation import count_gestures
+
     print("crowd-pbd demo: a hand-built pick-and-place action, in memory (no study data, no files)",
           file=out)
     action = build_seed()

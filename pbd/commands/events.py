@@ -6,11 +6,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pbd_model.errors import PbdError, ValidationError
-from pbd_model.events import Envelope, envelope_from_record, event_type_named, record_of
 from pipelines.paths import resolve_data_dir
-from pipelines.store import Store
+
+if TYPE_CHECKING:  # the store and the vocabulary are imported where used: `pbd --help` stays fast
+    from pbd_model.events import Envelope
 
 __all__ = ["parse_lines", "register"]
 
@@ -32,6 +34,8 @@ def parse_lines(lines: list[tuple[int, str | bytes]]) -> list[Envelope]:
     Raises:
         ValidationError: `line <n>: <field>=<value>: <rule>` for each problem (first 20 lines).
     """
+    from pbd_model.events import envelope_from_record
+
     out: list[Envelope] = []
     errors: list[str] = []
     problems: list = []
@@ -75,6 +79,8 @@ def _append(args: argparse.Namespace) -> int:
         raise PbdError(f"cannot read {args.file}: {err.strerror}") from None
     numbered = [(i, line) for i, line in enumerate(data.splitlines(), start=1) if line.strip()]
     size = args.batch or max(len(numbered), 1)
+    from pipelines.store import Store
+
     with Store(resolve_data_dir(args.data)) as store:
         for start in range(0, len(numbered), size):
             chunk = numbered[start:start + size]
@@ -97,6 +103,9 @@ def _sync_partitions(data: str | None) -> None:
 
 
 def _log(args: argparse.Namespace) -> int:
+    from pbd_model.events import event_type_named, record_of
+    from pipelines.store import Store
+
     event_type = event_type_named(args.type).event_type if args.type else None
     root = resolve_data_dir(args.data)
     if not root.is_dir():

@@ -15,14 +15,13 @@ import argparse
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from pbd.cli import EXIT_BAD_INPUT
-from pipelines.importers.crowd2014.checksums import verify_checksums
-from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.paths import resolve_data_dir
-from pipelines.store import Store
+
+if TYPE_CHECKING:  # the importer and the store are imported where used: `pbd --help` stays fast
+    from pipelines.importers.crowd2014.importer import ImportPlan
 
 __all__ = ["register", "run_crowd2014"]
 
@@ -41,6 +40,8 @@ def _edits_line(plan: ImportPlan, counts: dict[str, int]) -> str:
     moves = len(plan.move_shifts_m)
     if not moves:
         return "derived edits: no step moved"
+    import numpy as np
+
     shift, turn = np.median(plan.move_shifts_m), np.median(plan.move_turns_rad)
     return (f"derived edits: {moves} steps moved (median {shift:.3f} m, {turn:.3f} rad; "
             f"max {max(plan.move_shifts_m):.3f} m), "
@@ -84,6 +85,10 @@ def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) ->
 
 def run_crowd2014(args: argparse.Namespace) -> int:
     """The command's body (also used by tests)."""
+    from pipelines.importers.crowd2014.checksums import verify_checksums
+    from pipelines.importers.crowd2014.importer import StudyImportError, build_import
+    from pipelines.store import Store
+
     start = time.perf_counter()
     root = Path(args.path)
     data = resolve_data_dir(args.data)

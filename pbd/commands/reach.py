@@ -3,8 +3,11 @@
 Input: CSV or Parquet (by extension: .csv, .parquet, .pq) with columns x, y, z, qx, qy, qz, qw:
 end-effector poses (metres, unit quaternions, scalar last) in the robot's base frame
 (`base_link`; for the PR2 the wrist roll link's pose, as in the 2014 data). Other columns are
-ignored. Output (same choice of formats, by the output's extension): one row per input row,
-`reachable` (bool) and `q0..q{dof-1}` (rad, or m for Fetch's torso q0; NaN where unreachable).
+kept. Output (same choice of formats, by the output's extension): one row per input row, the
+input's columns as they were (an `id` column survives), `reachable` (bool) and one column per
+joint named by its URDF joint, base to tip (`r_shoulder_pan_joint`, ...; rad, or m for Fetch's
+`torso_lift_joint`; NaN where unreachable). An input column named like an output column is
+refused.
 Bad input names the row (0-based data row), the column and the value, and writes nothing; the
 output is written to a temporary file in the target folder and renamed into place (removed
 on error, Ctrl-C, SIGTERM, or by the next run after a kill -9), with the mode any new file
@@ -19,19 +22,16 @@ import secrets
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Final
-
-import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING, Final
 
 from pbd_model.errors import ValidationError
-from pbd_model.geometry import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
-from robots import ARM_SIDES, ROBOT_NAMES, load_robot, reachable
-from robots.descriptions import DEFAULT_LIMITS, LIMIT_SETS
+from robots.descriptions import ARM_SIDES, DEFAULT_LIMITS, LIMIT_SETS, ROBOT_NAMES
+
+if TYPE_CHECKING:  # numpy, Arrow and the kinematics are imported where used: `pbd --help` is fast
+    import numpy as np
+    import pyarrow as pa
 
 __all__ = ["read_poses", "register", "write_result"]
 
@@ -54,6 +54,20 @@ def read_poses(path: Path) -> np.ndarray:
         ValidationError: unreadable file, missing columns, non-numeric or non-finite values,
             non-unit quaternions; every problem named by row, column and value (first 20).
     """
+    return read_input(path)[1]
+
+
+def read_input(path: Path) -> tuple[pa.Table, np.ndarray]:
+    """The input table as read (every column, for the output) and its validated (N, 7) poses
+    (`read_poses`)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from pbd_model.geometry import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
+
     fmt = _format(path, "--in")
     if path.is_dir():
         raise ValidationError.from_problems("--in", [(str(path), "", "is a directory, not a file")])
@@ -112,7 +126,7 @@ def read_poses(path: Path) -> np.ndarray:
         if more > 0:
             head.append(("...", more, "more problems"))
         raise ValidationError.from_problems(f"--in {path}", head)
-    return poses
+    return table, poses
 
 
 def _check_out(path: Path) -> None:
@@ -136,15 +150,43 @@ def _stale_temporaries(path: Path) -> list[Path]:
     return out
 
 
-def write_result(path: Path, ok: np.ndarray, q: np.ndarray) -> None:
-    """Write `reachable` and q0.. atomically: a temporary `.<name>.<pid>.<token>.tmp` in the
+def result_columns(joint_names: Sequence[str], input_columns: Sequence[str] = ()) -> list[str]:
+    """The output's columns: the input's (every one, in order: an `id` survives), then
+    `reachable`, then one per joint named by its URDF joint (radians; metres for a prismatic
+    joint such as Fetch's torso).
+
+    Raises:
+        ValidationError: an input column has the name of an output column.
+    """
+    added = ["reachable", *joint_names]
+    clash = [c for c in input_columns if c in added]
+    if clash:
+        raise ValidationError.from_problems("--in", [(
+            "columns", list(input_columns),
+            f"{', '.join(clash)}: the output adds column(s) of that name (reachable and the "
+            f"joints {', '.join(joint_names)}); rename them in the input")])
+    return [*input_columns, *added]
+
+
+def write_result(path: Path, ok: np.ndarray, q: np.ndarray, joint_names: Sequence[str] | None = None,
+                 source: pa.Table | None = None) -> None:
+    """Write the input's columns (`source`, if given), `reachable` and one column per joint
+    (`joint_names`, default q0..) atomically: a temporary `.<name>.<pid>.<token>.tmp` in the
     target folder, fsynced and renamed over `path`. It is removed on any error, Ctrl-C or
     SIGTERM; after a kill -9 (nothing runs), the next run for the same output removes it. The
     mode is 0666 less the umask, like any new file."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
     _check_out(path)
     fmt = _format(path, "--out")
-    table = pa.table({"reachable": pa.array(ok, pa.bool_()),
-                      **{f"q{j}": pa.array(q[:, j], pa.float64()) for j in range(q.shape[1])}})
+    names = list(joint_names) if joint_names is not None else [f"q{j}" for j in range(q.shape[1])]
+    kept = source.column_names if source is not None else []
+    result_columns(names, kept)
+    columns = {c: source.column(c) for c in kept} if source is not None else {}
+    table = pa.table({**columns, "reachable": pa.array(ok, pa.bool_()),
+                      **{n: pa.array(q[:, j], pa.float64()) for j, n in enumerate(names)}})
     folder = path.parent if str(path.parent) else Path(".")
     for stale in _stale_temporaries(path if str(path.parent) else folder / path.name):
         stale.unlink(missing_ok=True)
@@ -181,13 +223,16 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _reach(args: argparse.Namespace, src: Path, dst: Path) -> int:
+    from robots import load_robot, reachable
+
     robot = load_robot(args.robot, limits=args.limits)
     arm = robot.arm(args.arm)
-    poses = read_poses(src)
+    source, poses = read_input(src)
+    result_columns(arm.joint_names, source.column_names)  # refuse a clash before the work
     t0 = time.perf_counter()
     ok, q = reachable(arm, poses)
     dt = time.perf_counter() - t0
-    write_result(dst, ok, q)
+    write_result(dst, ok, q, arm.joint_names, source)
     share = f" ({100.0 * ok.mean():.1f} %)" if len(ok) else ""
     print(f"{args.robot} {arm.name} arm ({arm.limits} limits): {int(ok.sum())} of {len(ok)} "
           f"poses reachable{share} "
@@ -200,7 +245,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "reach",
         help="reachability and joint solutions of end-effector poses (CSV or Parquet)",
         description="Example: pbd reach --robot pr2 --arm right --in poses.csv --out reach.parquet"
-                    "  (columns x, y, z, qx, qy, qz, qw in base_link; output: reachable, q0..)",
+                    "  (columns x, y, z, qx, qy, qz, qw in base_link; output: the input's columns, "
+                    "reachable, and one column per joint named by its URDF joint, e.g. "
+                    "r_shoulder_pan_joint, in radians, metres for a prismatic joint; "
+                    "pbd robots lists the joints)",
     )
     p.add_argument("--robot", required=True, choices=ROBOT_NAMES)
     p.add_argument("--arm", default="right", choices=ARM_SIDES,
@@ -210,5 +258,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--in", dest="inp", required=True, metavar="POSES",
                    help="CSV or Parquet with columns x, y, z, qx, qy, qz, qw")
     p.add_argument("--out", required=True, metavar="RESULT",
-                   help="CSV or Parquet to write: reachable, q0..")
+                   help="CSV or Parquet to write: the input's columns, reachable, one column "
+                        "per joint (by name)")
     p.set_defaults(func=_run)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
-from robots import ROBOT_NAMES, load_robot
-from robots.kinematics import ArmChain
+if TYPE_CHECKING:  # imported where used: `pbd --help` loads no kinematics
+    from robots.kinematics import ArmChain
 
 __all__ = ["describe_arms", "register"]
 
@@ -37,6 +38,8 @@ def _arm_record(arm: ArmChain) -> dict:
 
 def describe_arms() -> list[dict]:
     """One record per (robot, arm): frames, joint names, limits, the torso value used."""
+    from robots import ROBOT_NAMES, load_robot
+
     return [_arm_record(arm) for name in ROBOT_NAMES for arm in load_robot(name).arms.values()]
 
 

@@ -9,17 +9,20 @@ import math
 import re
 import sys
 from datetime import date, datetime, time, timedelta
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-import duckdb
-
+from pbd.commands._options import add_data_option
 from pbd_model.errors import PbdError
 from pipelines.paths import resolve_data_dir
-from pipelines.store import connect
 
-__all__ = ["SqlError", "check_read_only", "register", "run_query"]
+if TYPE_CHECKING:  # DuckDB and the store are imported where used: `pbd --help` stays fast
+    import duckdb
+    import pyarrow as pa
 
-_READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
+__all__ = ["FORMATS", "SqlError", "check_read_only", "register", "run_query", "run_query_arrow"]
+
+FORMATS = ("table", "csv", "json", "parquet")  # parquet: to a file (--out) only
 # leading blanks and comments, then EXPLAIN [(options)] [ANALYZE]: what wraps the statement
 _EXPLAIN = re.compile(r"(?:\s+|--[^\n]*(?:\n|$)|/\*.*?\*/)*EXPLAIN\b\s*(?:\([^)]*\)\s*)?(?:ANALY[SZ]E\b)?",
                       re.IGNORECASE | re.DOTALL)
@@ -39,6 +42,9 @@ def check_read_only(con: duckdb.DuckDBPyConnection, query: str) -> None:
     Raises:
         SqlError: several statements, or one that is not a query.
     """
+    import duckdb
+
+    read_only = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
     try:
         statements = con.extract_statements(query)
     except duckdb.Error as err:
@@ -47,7 +53,7 @@ def check_read_only(con: duckdb.DuckDBPyConnection, query: str) -> None:
         raise SqlError(f"{_REFUSED}; got {len(statements)} statements "
                        f"{[s.type.name for s in statements]}")
     kind = statements[0].type
-    if kind not in _READ_ONLY:
+    if kind not in read_only:
         raise SqlError(f"{_REFUSED}; got {kind.name}: the files are the truth and are never "
                        "changed through SQL")
     if kind == duckdb.StatementType.EXPLAIN:
@@ -64,26 +70,56 @@ def check_read_only(con: duckdb.DuckDBPyConnection, query: str) -> None:
                            "wraps, so it may wrap a query only")
 
 
-def run_query(data_dir, query: str, params: list[Any] | None = None) -> tuple[list[str], list[tuple]]:
+def _run_on_connection(data_dir, query: str, params: list[Any] | None, as_of: int | None, fetch):
+    import duckdb
+
+    from pipelines.store import connect
+
+    if as_of is not None and as_of < 0:
+        raise SqlError(f"--as-of {as_of}: must be a seq >= 0")
+    # at a seq of the past the derived tables (computed from the whole log) would be of the
+    # present: they are left out, so a query naming one fails instead of mixing two times
+    con = connect(data_dir, as_of=as_of, derived=as_of is None)
+    try:
+        check_read_only(con, query)
+        try:
+            return fetch(con, query, params or [])
+        except duckdb.Error as err:
+            message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            if as_of is not None and "does not exist" in message:
+                message += (f" (with --as-of {as_of} only the event views exist: the derived "
+                            "tables are of the whole log)")
+            raise SqlError(message) from None
+    finally:
+        con.close()
+
+
+def _fetch_rows(con, query: str, params: list[Any]) -> tuple[list[str], list[tuple]]:
+    rel = con.execute(query, params)
+    return [d[0] for d in rel.description], rel.fetchall()
+
+
+def run_query(data_dir, query: str, params: list[Any] | None = None, *,
+              as_of: int | None = None) -> tuple[list[str], list[tuple]]:
     """Run one read-only query over the data directory's tables; return (columns, rows).
 
     The connection reads the registered tables only (`pipelines.store.connect`): no file
     function (`read_csv`, `read_parquet`, `read_text`, `glob`), no COPY, ATTACH or INSTALL.
+    With `as_of`, the event views hold the events with seq <= as_of only (time travel, as
+    `pbd events log --as-of`) and the derived tables are left out.
 
     Raises:
         SqlError: a statement that is not a query, or DuckDB's error message.
     """
-    con = connect(data_dir)
-    try:
-        check_read_only(con, query)
-        try:
-            rel = con.execute(query, params or [])
-            cols = [d[0] for d in rel.description]
-            return cols, rel.fetchall()
-        except duckdb.Error as err:
-            raise SqlError(str(err).splitlines()[0] if str(err) else type(err).__name__) from None
-    finally:
-        con.close()
+    return _run_on_connection(data_dir, query, params, as_of,
+                              _fetch_rows)
+
+
+def run_query_arrow(data_dir, query: str, params: list[Any] | None = None, *,
+                    as_of: int | None = None) -> pa.Table:
+    """`run_query`'s result as one Arrow table (DuckDB's types kept: for `--format parquet`)."""
+    return _run_on_connection(data_dir, query, params, as_of,
+                              lambda con, q, p: con.sql(q, params=p).to_arrow_table())
 
 
 def _blob(v: bytes) -> str:
@@ -158,11 +194,50 @@ def _print(cols: list[str], rows: list[tuple], fmt: str, out=None) -> None:
         out.write(f"({len(rows)} row{'s' if len(rows) != 1 else ''})\n")
 
 
+def _check_out(out: Path | None, fmt: str) -> None:
+    """Refuse an output the result cannot go to, before the query runs."""
+    if out is None:
+        if fmt == "parquet":
+            raise SqlError("--format parquet: needs --out FILE (Parquet is binary; it is not "
+                           "printed to the terminal)")
+        return
+    if out.is_dir():
+        raise SqlError(f"--out {out}: is a directory; name a file to write")
+    if not out.parent.is_dir():
+        raise SqlError(f"--out {out}: folder {out.parent} does not exist")
+
+
+def _write_out(out: Path, fmt: str, data_dir: Path, args: argparse.Namespace) -> str:
+    """Write the result to `out` atomically (a temporary file beside it, renamed into place:
+    an existing file is replaced whole or not at all). Returns the line `--out` prints."""
+    from pipelines.store.atomic import atomic_write
+
+    if fmt == "parquet":
+        import pyarrow.parquet as pq
+
+        table = run_query_arrow(data_dir, args.query, args.param, as_of=args.as_of)
+        atomic_write(out, lambda tmp: pq.write_table(table, tmp))
+        return f"{table.num_rows} row(s), {table.num_columns} column(s) -> {out}"
+    cols, rows = run_query(data_dir, args.query, args.param, as_of=args.as_of)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
+            _print(cols, rows, fmt, f)
+
+    atomic_write(out, write)
+    return f"{len(rows)} row(s), {len(cols)} column(s) -> {out}"
+
+
 def _run(args: argparse.Namespace) -> int:
     root = resolve_data_dir(args.data)
     if not root.is_dir():
         raise SqlError(f"data directory {root} does not exist (--data, else $PBD_DATA, else ./data)")
-    cols, rows = run_query(root, args.query, args.param)
+    out = Path(args.out) if args.out else None
+    _check_out(out, args.format)
+    if out is not None:
+        print(_write_out(out, args.format, root, args), file=sys.stderr)
+        return 0
+    cols, rows = run_query(root, args.query, args.param, as_of=args.as_of)
     _print(cols, rows, args.format)
     return 0
 
@@ -177,13 +252,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Views: events (envelope of every event), one per event type in snake_case "
             "(step_recorded, fix_submitted, ...; columns in docs/events.md) and one per Parquet "
             "file under DATA/derived/. Values go in as parameters: "
-            "pbd sql \"SELECT * FROM step_recorded WHERE demo_id = ?\" --param d-1"
+            "pbd sql \"SELECT * FROM step_recorded WHERE demo_id = ?\" --param d-1\n"
+            "Time travel: pbd sql --as-of 1200 \"SELECT count(*) FROM events\" (the event views "
+            "as they were at seq 1200; the derived tables are left out). To a file: "
+            "pbd sql --format parquet --out steps.parquet \"SELECT * FROM step_recorded\"\n"
+            "Reads only these tables: no file function (read_csv, read_parquet, read_text), no "
+            "COPY, ATTACH or INSTALL; statements other than queries are refused."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("query", help="one SELECT (or WITH/DESCRIBE/SHOW/SUMMARIZE/EXPLAIN) statement")
-    p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    p.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    add_data_option(p)
+    p.add_argument("--format", choices=FORMATS, default="table",
+                   help="output format: table (aligned text), csv, json (one array of objects), "
+                        "parquet (DuckDB's column types kept; needs --out) (default: table)")
+    p.add_argument("--out", metavar="FILE",
+                   help="write the result to FILE (replaced atomically) instead of stdout "
+                        "(default: stdout; required for parquet)")
+    p.add_argument("--as-of", type=int, dest="as_of", metavar="SEQ",
+                   help="query the events as they were at seq SEQ (events with seq <= SEQ; "
+                        "derived tables left out) (default: every committed event)")
     p.add_argument("--param", action="append", default=[], metavar="VALUE",
-                   help="a value for the next ? placeholder (repeatable; passed as text)")
+                   help="a value for the next ? placeholder (repeatable; passed as text) "
+                        "(default: none)")
     p.set_defaults(func=_run)

@@ -92,7 +92,8 @@ def lock_down(con: duckdb.DuckDBPyConnection) -> duckdb.DuckDBPyConnection:
     return con
 
 
-def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb.DuckDBPyConnection:
+def connect(root: str | os.PathLike[str], *, as_of: int | None = None,
+            derived: bool = True) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with read-only tables over the data directory `root`.
 
     The connection can read the registered tables only: no file, no setting change (see the
@@ -101,6 +102,8 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
     Args:
         root: the data directory.
         as_of: only events with seq <= as_of (time travel); default every visible event.
+        derived: register the derived tables too (`pbd sql --as-of` leaves them out: they are
+            computed from the whole log, not from the events up to as_of).
     """
     store = Store(root)
     con = duckdb.connect(":memory:")
@@ -120,7 +123,7 @@ def connect(root: str | os.PathLike[str], *, as_of: int | None = None) -> duckdb
         con.register("events", _dataset(sorted(all_files, key=lambda p: p.name), ENVELOPE_SCHEMA,
                                          cut))
         taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
-        for p in _derived_files(store.layout.derived):
+        for p in _derived_files(store.layout.derived) if derived else ():
             name = _derived_name(p.stem, taken)
             taken.add(name)
             read_schema, fmt = _dictionary_read(ds.dataset(str(p), format="parquet").schema)

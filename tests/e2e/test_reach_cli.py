@@ -40,20 +40,37 @@ def _write(path: Path, poses: np.ndarray, columns: list[str] = COLUMNS, **extra)
                           ("fetch", "right", ".parquet")])
 def test_reach_writes_one_row_per_pose(tmp_path, capsys, robot, side, suffix) -> None:
     poses = _poses(robot, side)
-    src = _write(tmp_path / f"poses{suffix}", poses, note=np.arange(len(poses)))
+    ids = [f"pose-{i}" for i in range(len(poses))]
+    src = _write(tmp_path / f"poses{suffix}", poses, id=ids, note=np.arange(len(poses)))
     out = tmp_path / f"result{suffix}"
     assert main(["reach", "--robot", robot, "--arm", side, "--in", str(src), "--out", str(out)]) == 0
     table = pacsv.read_csv(out) if suffix == ".csv" else pq.read_table(out)
-    dof = load_robot(robot).arms[side].dof
-    assert table.column_names == ["reachable"] + [f"q{j}" for j in range(dof)]
+    arm = load_robot(robot).arms[side]
+    joints = list(arm.joint_names)
+    assert table.column_names == [*COLUMNS, "id", "note", "reachable", *joints]
+    assert joints[0] == ("torso_lift_joint" if robot == "fetch" else f"{side[0]}_shoulder_pan_joint")
+    assert table.column("id").to_pylist() == ids  # the input's extra columns survive, row by row
+    assert table.column("note").to_pylist() == list(range(len(poses)))
+    assert np.allclose(np.stack([np.asarray(table.column(c), float) for c in COLUMNS], axis=1), poses)
     ok = np.asarray(table.column("reachable"))
     assert ok[:-1].all() and not ok[-1]
-    q = np.stack([np.asarray(table.column(f"q{j}"), float) for j in range(dof)], axis=1)
+    q = np.stack([np.asarray(table.column(j), float) for j in joints], axis=1)
     assert np.isnan(q[-1]).all() and np.isfinite(q[:-1]).all()
     back = fk(load_robot(robot).arms[side], q[:-1])
     assert np.abs(back[:, :3] - poses[:-1, :3]).max() < 1e-3
     assert "5 of 6 poses reachable" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([src.name, out.name])
+
+
+@pytest.mark.parametrize("clash", ["reachable", "r_wrist_roll_joint"])
+def test_reach_refuses_an_input_column_named_like_an_output_column(tmp_path, capsys, clash) -> None:
+    poses = _poses("pr2", "right")
+    src = _write(tmp_path / "poses.csv", poses, **{clash: np.arange(len(poses))})
+    out = tmp_path / "result.csv"
+    assert main(["reach", "--robot", "pr2", "--in", str(src), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert clash in err and "rename" in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def _fails(tmp_path: Path, capsys, args: list[str], *needles: str) -> None:

@@ -37,7 +37,7 @@ def test_reach_uses_the_soft_limits_by_default_and_the_hard_ones_by_name(tmp_pat
         assert f"({limits or 'soft'} limits)" in said
         t = pq.read_table(out)
         ok = np.asarray(t.column("reachable"))
-        q = np.stack([np.asarray(t.column(f"q{j}"), float) for j in range(7)], axis=1)
+        q = np.stack([np.asarray(t.column(j), float) for j in soft.joint_names], axis=1)
         counts[limits] = int(ok.sum())
         if limits != "hard":
             assert within_limits(soft, q[ok], tol=0.0).all()
