@@ -59,7 +59,8 @@ class _VersionAction(argparse.Action):
         super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        parser.exit(message=f"{parser.prog} {_version()}\n")
+        sys.stdout.write(f"{parser.prog} {_version()}\n")  # stdout, as argparse's version action
+        parser.exit()
 
 
 def build_parser(*, benchmarks: bool = True) -> argparse.ArgumentParser:
