@@ -83,6 +83,65 @@ def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) ->
     return "\n".join(lines)
 
 
+_MARKER = Path("seed") / "1" / "Action1.bag"  # the first seed: in every copy of the study
+
+
+def _is_study_folder(folder: Path) -> bool:
+    """The 2014 study's data folder holds `seed/` or a worker's `experiment<N>/` (a partial copy
+    is the study's folder too: its missing files are reported file by file)."""
+    from pipelines.importers.crowd2014.layout import WORKER_EXPERIMENTS
+
+    return (folder / "seed").is_dir() or any(
+        (folder / f"experiment{n}").is_dir() for n in WORKER_EXPERIMENTS)
+
+
+def _below(folder: Path, depth: int = 3) -> Path | None:
+    """A study folder below `folder` (its parent, or a clone of the repository), if any."""
+    try:
+        children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    except OSError:
+        return None
+    for child in children:
+        if (child / _MARKER).is_file():
+            return child
+    if depth > 1:
+        for child in children:
+            found = _below(child, depth - 1)
+            if found is not None:
+                return found
+    return None
+
+
+def wrong_folder(folder: Path) -> str | None:
+    """Why `folder` is not the 2014 study's data folder (what was expected, what is there, and
+    where the study is if it is near), or None when it is the study's folder."""
+    if _is_study_folder(folder):
+        return None
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as err:
+        return f"{folder} cannot be read ({err.strerror})"
+    dirs = [p.name + "/" for p in entries if p.is_dir()]
+    files = [p.name for p in entries if not p.is_dir()]
+    shown = ", ".join((dirs + files)[:8]) + (", ..." if len(entries) > 8 else "")
+    found = (f"found {len(dirs)} folder(s) and {len(files)} file(s)"
+             + (f": {shown}" if entries else " (it is empty)"))
+    lines = [
+        f"{folder} is not the 2014 study's data folder: expected seed/1/Action1..3.bag and the "
+        "workers' folders experiment4..34/ (the folder pr2_pbd_interaction/data of "
+        f"github.com/mbforbes/pr2_pbd, branch da); {found}"]
+    for up in (folder.parent, folder.parent.parent):
+        if up != folder and _is_study_folder(up):
+            lines.append(f"it is a folder inside the study's data folder: did you mean {up}?")
+            break
+    else:
+        below = _below(folder)
+        if below is not None:
+            lines.append(f"the study's data folder is below it: did you mean {below}?")
+    lines.append("nothing was written")
+    return "\n  ".join(lines)
+
+
 def run_crowd2014(args: argparse.Namespace) -> int:
     """The command's body (also used by tests)."""
     from pipelines.importers.crowd2014.checksums import verify_checksums
@@ -103,6 +162,10 @@ def run_crowd2014(args: argparse.Namespace) -> int:
 
     if not root.is_dir():
         print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    why = wrong_folder(root)
+    if why is not None:
+        print(f"pbd import: error: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
     checks = verify_checksums(root)
     progress(checks.lines(1)[0])

@@ -138,3 +138,38 @@ def test_the_published_dataset_passes_its_checksums(dataset_2014: Path) -> None:
     report = verify_checksums(dataset_2014)
     assert report.ok, report.lines()
     assert report.checked == 3368
+
+
+def _study_like(root: Path) -> Path:
+    """A folder shaped like the study's (its content does not matter for the folder check)."""
+    (root / "seed" / "1").mkdir(parents=True)
+    (root / "seed" / "1" / "Action1.bag").write_bytes(b"")
+    (root / "experiment7" / "objects").mkdir(parents=True)
+    (root / "experiment7" / "Action1.bag").write_bytes(b"")
+    return root
+
+
+@pytest.mark.parametrize(("pointed", "hint"), [
+    ("parent", "did you mean {study}?"),          # the dataset's parent folder
+    ("experiment7", "did you mean {study}?"),     # one worker's folder
+    ("seed/1", "did you mean {study}?"),          # the seeds' folder
+    ("elsewhere", None),                          # a folder of something else
+])
+def test_the_wrong_folder_says_what_it_expected_and_found_and_writes_nothing(
+        tmp_path: Path, capsys, pointed: str, hint: str | None) -> None:
+    study = _study_like(tmp_path / "parent" / "crowd-pbd-2014")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "notes.txt").write_text("not a study")
+    folder = study / pointed if pointed in ("experiment7", "seed/1") else tmp_path / pointed
+    data = tmp_path / "data"
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder} is not the 2014 study's data folder" in err
+    assert "expected seed/1/Action1..3.bag" in err and "found " in err
+    assert "notes.txt" in err if pointed == "elsewhere" else True
+    if hint:
+        assert hint.format(study=study) in err
+    else:
+        assert "did you mean" not in err
+    assert "bad file" not in err and "Traceback" not in err  # not one line per file of the folder
+    assert "nothing was written" in err and not data.exists()
