@@ -35,7 +35,7 @@ from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, EVENTS
 from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from assets.report import report
-from pbd_model.errors import PbdError
+from pbd_model.errors import PbdError, did_you_mean
 from pipelines.paths import dagster_home, resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -233,9 +233,11 @@ def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
             keys = dg.AssetSelection.from_string(part).resolve(graph)
         except Exception as err:  # Dagster's parse and subset errors have no common base
             why = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise PbdError(f"--select {part!r}: {why}; known assets: {', '.join(known)}") from err
+            raise PbdError(f"--select {part!r}: {why}; {did_you_mean(part.strip('+*'), known)}"
+                           f"known assets: {', '.join(known)}") from err
         if not keys:
-            raise PbdError(f"--select {part!r} matches no asset; known assets: {', '.join(known)}")
+            raise PbdError(f"--select {part!r} matches no asset; {did_you_mean(part.strip('+*'), known)}"
+                           f"known assets: {', '.join(known)}")
         out.update(k.to_user_string() for k in keys)
     return sorted(out - {EVENTS.key.to_user_string()})
 

@@ -2,7 +2,20 @@
 
 from __future__ import annotations
 
-__all__ = ["PbdError", "ValidationError"]
+from collections.abc import Iterable
+
+__all__ = ["PbdError", "ValidationError", "did_you_mean"]
+
+
+def did_you_mean(word: object, choices: Iterable[str], n: int = 3) -> str:
+    """"did you mean A, B? " for the choices closest to `word` (all of one kind: the caller
+    passes only ids of the kind asked for), or "" when none is close."""
+    import difflib
+
+    if not isinstance(word, str):
+        return ""
+    close = difflib.get_close_matches(word, sorted(set(choices)), n=n, cutoff=0.6)
+    return f"did you mean {', '.join(close)}? " if close else ""
 
 
 class PbdError(Exception):

@@ -85,7 +85,10 @@ def _run_on_connection(data_dir, query: str, params: list[Any] | None, as_of: in
         try:
             return fetch(con, query, params or [])
         except duckdb.Error as err:
-            message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            lines = str(err).splitlines()
+            message = lines[0] if lines else type(err).__name__
+            hint = [x for x in lines[1:3] if x.startswith(("Did you mean", "Candidate bindings"))]
+            message = " ".join([message, *hint])  # DuckDB's own close names, of the same kind
             if as_of is not None and "does not exist" in message:
                 message += (f" (with --as-of {as_of} only the event views exist: the derived "
                             "tables are of the whole log)")

@@ -35,7 +35,7 @@ from typing import Any, ClassVar, Final, Literal, TypeVar
 
 import numpy as np
 
-from pbd_model.errors import ValidationError
+from pbd_model.errors import ValidationError, did_you_mean
 from pbd_model.events.schema import ENVELOPE_COLUMNS, Column, ColumnType
 from pbd_model.events.words import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 
@@ -405,7 +405,11 @@ def event_type_named(name: str) -> type[Event]:
     if cls is None:
         cls = next((c for c in EVENT_TYPES.values() if c.view_name == name), None)
     if cls is None:
+        # suggest names of the spelling asked in: view names for a snake_case name, else types
+        spelled = [c.view_name for c in EVENT_TYPES.values()] if name.islower() else list(EVENT_TYPES)
         raise EventValidationError.from_problems(
-            "event", [("event_type", name, f"unknown; known types: {', '.join(sorted(EVENT_TYPES))}")]
+            "event", [("event_type", name,
+                       f"unknown; {did_you_mean(name, spelled)}"
+                       f"known types: {', '.join(sorted(EVENT_TYPES))}")]
         )
     return cls
