@@ -63,6 +63,29 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
+def _show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Append `(default: X)` to the help of every option (of `parser` and its subparsers) whose
+    help does not say its default, X taken from the option itself (`off` for a flag), so the
+    shown default is the one that applies. An option whose default is None must say in its own
+    words what happens without it (`tests/e2e/test_cli_options.py` checks every option)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _show_defaults(sub)
+            continue
+        if (not action.option_strings or action.required or not action.help
+                or action.help == argparse.SUPPRESS or "default" in action.help.lower()):
+            continue
+        if isinstance(action, argparse._StoreTrueAction):
+            action.help += " (default: off)"
+        elif isinstance(action, argparse._StoreFalseAction):
+            action.help += " (default: on)"
+        elif action.default is not None and action.default != argparse.SUPPRESS:
+            shown = ", ".join(map(str, action.default)) if isinstance(action.default, list | tuple) \
+                else action.default
+            action.help += f" (default: {shown})"
+
+
 def build_parser(*, benchmarks: bool = True) -> argparse.ArgumentParser:
     """The whole command line. `benchmarks=False` leaves the benchmarks' own parsers out
     (`main` does when the command line does not name `bench`: they import NumPy and Pinocchio);
@@ -83,6 +106,7 @@ def build_parser(*, benchmarks: bool = True) -> argparse.ArgumentParser:
     if benchmarks:
         _register_package("pbd.benchmarks", bench_sub)
     bench.set_defaults(func=lambda args: (bench.print_help(), EXIT_BAD_INPUT)[1])
+    _show_defaults(parser)
     return parser
 
 

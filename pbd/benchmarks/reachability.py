@@ -185,14 +185,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="reachability engine vs the naive per-pose Pinocchio loop and the reference",
         description="Example: pbd bench reachability --robot pr2 --n 100000 --json",
     )
-    p.add_argument("--robot", choices=ROBOT_NAMES, default="pr2")
-    p.add_argument("--arm", default="right")
+    p.add_argument("--robot", choices=ROBOT_NAMES, default="pr2", help="the robot")
+    p.add_argument("--arm", default="right", help="the arm (Fetch's single arm is 'right')")
     p.add_argument("--limits", choices=LIMIT_SETS, default=DEFAULT_LIMITS,
                    help="joint-limit set (default soft: the PR2's safety-controller limits)")
     p.add_argument("--n", type=int, default=100_000, help="targets for the engine (default 100000)")
     p.add_argument("--naive-n", type=int, default=200, help="subsample for the naive loop")
     p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
-    p.add_argument("--seed", type=int, default=2014)
+    p.add_argument("--seed", type=int, default=2014, help="random seed of the targets")
     p.add_argument("--repeat", type=int, default=3, help="engine runs; the fastest is reported")
     p.add_argument("--peers", action="store_true",
                    help="also run TRAC-IK, ikpy and the CLIK loops on a shared subsample")

@@ -319,7 +319,7 @@ def _run(args: argparse.Namespace) -> int:
             print(json.dumps(out))
         return 0 if all(z["meets_target"] is not False for z in out["sizes"]) else 1
 
-    dataset = Path(args.dataset) if args.dataset else dataset_2014_dir()
+    dataset = Path(args.dataset_2014) if args.dataset_2014 else dataset_2014_dir()
     if not (dataset / "seed" / "1" / "Action1.bag").is_file():
         print(f"pbd bench study: the 2014 dataset is not at {dataset} (set $CROWD_PBD_2014)", file=sys.stderr)
         return 2
@@ -349,14 +349,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Example: pbd bench study --json; pbd bench study --workers 31 310 3100",
     )
     p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    p.add_argument("--dataset", help="the 2014 study folder (default $CROWD_PBD_2014)")
+    from pbd.commands._options import add_dataset_option
+
+    add_dataset_option(p)
     p.add_argument("--data", help="data directory to fill (default: a temporary folder, removed after)")
     p.add_argument(
         "--workers",
         type=int,
         nargs="+",
         metavar="N",
-        help="simulated crowd sizes instead of the 2014 import (e.g. 31 310 3100; issue 7's scale target)",
+        help="simulated crowd sizes instead of the 2014 import (e.g. 31 310 3100; issue 7's scale "
+        "target) (default: none, the 2014 import)",
     )
     p.add_argument("--seed", type=int, default=0, help="simulation seed with --workers")
     p.set_defaults(func=_run)

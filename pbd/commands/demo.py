@@ -18,6 +18,8 @@ import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TextIO
 
+from pbd.commands._options import add_data_option, add_dataset_option
+
 if TYPE_CHECKING:  # imported where used: `pbd --help` imports no numpy, scipy or domain
     from pbd_model.action import Action, Demonstration, Scenario
     from pbd_model.adaptation import Edit
@@ -147,7 +149,7 @@ def _main(args: argparse.Namespace) -> int:
     from pbd.commands.materialize import run_analyses
 
     print("\nthe study: import (or simulate), then materialize every analysis", flush=True)
-    return run_analyses(args.data)
+    return run_analyses(args.data, dataset=args.dataset_2014)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -158,7 +160,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "action, imports the 2014 study or simulates one, materializes the analyses, and prints "
         "where the report, SQL views and Dagster UI are)",
     )
-    parser.add_argument("--data", default=None, help="data directory (default $PBD_DATA, else ./data)")
+    add_data_option(parser)
+    add_dataset_option(parser)
     parser.add_argument(
         "--skip-study", action="store_true", help="run only the in-memory stage (writes no file)"
     )

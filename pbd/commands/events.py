@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pbd.commands._options import add_data_option
 from pbd_model.errors import PbdError, ValidationError
 from pipelines.paths import resolve_data_dir
 
@@ -138,16 +139,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     a.add_argument("file", help="a .jsonl file, or - for stdin")
-    a.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    add_data_option(a)
     a.add_argument("--batch", type=int, help="events per atomic batch (default: the whole file)")
     a.set_defaults(func=_append)
     lg = sub.add_parser(
         "log", help="print events as JSON lines (the form `pbd events append` reads)",
         description="Example: pbd events log --data data --type StepRecorded --stream d-1 --as-of 1200",
     )
-    lg.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    lg.add_argument("--type", help="only this event type (StepRecorded or step_recorded)")
-    lg.add_argument("--stream", help="only this stream id")
-    lg.add_argument("--as-of", type=int, dest="as_of", help="only events with seq <= AS_OF")
+    add_data_option(lg)
+    lg.add_argument("--type", help="only this event type (StepRecorded or step_recorded) "
+                                   "(default: every type)")
+    lg.add_argument("--stream", help="only this stream id (default: every stream)")
+    lg.add_argument("--as-of", type=int, dest="as_of", metavar="SEQ",
+                    help="only events with seq <= SEQ, the log as it was then "
+                         "(default: every committed event)")
     lg.set_defaults(func=_log)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

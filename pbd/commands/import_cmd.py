@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pbd.cli import EXIT_BAD_INPUT
-from pipelines.paths import resolve_data_dir
+from pbd.commands._options import add_data_option, add_dataset_option
+from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
 if TYPE_CHECKING:  # the importer and the store are imported where used: `pbd --help` stays fast
     from pipelines.importers.crowd2014.importer import ImportPlan
@@ -149,7 +150,11 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     from pipelines.store import Store
 
     start = time.perf_counter()
-    root = Path(args.path)
+    if args.path and args.dataset_2014 and Path(args.path) != Path(args.dataset_2014):
+        print(f"pbd import: error: PATH {args.path} and --dataset-2014 {args.dataset_2014} name "
+              "two folders; give one", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    root = Path(args.path or args.dataset_2014 or dataset_2014_dir())
     data = resolve_data_dir(args.data)
 
     from pbd.progress import bar
@@ -209,11 +214,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "crowd-pbd-2014",
         help="the 2014 crowd-fixes study (mbforbes/pr2_pbd, branch da)",
         description="Example: pbd import crowd-pbd-2014 --data data "
-                    "../shared/datasets/crowd-pbd-2014  (PATH: the folder "
-                    "pr2_pbd_interaction/data of github.com/mbforbes/pr2_pbd, branch da)",
+                    "../shared/datasets/crowd-pbd-2014  (PATH or --dataset-2014: the folder "
+                    "pr2_pbd_interaction/data of github.com/mbforbes/pr2_pbd, branch da; "
+                    "default $CROWD_PBD_2014)",
     )
-    crowd.add_argument("path", metavar="PATH", help="the study's data folder")
-    crowd.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    crowd.add_argument("path", metavar="PATH", nargs="?", default=None,
+                       help="the study's data folder, as --dataset-2014 (default: --dataset-2014)")
+    add_dataset_option(crowd)
+    add_data_option(crowd)
     crowd.add_argument("--skip-bad", action="store_true",
                        help="leave bad files out (listed in the report) instead of failing")
     crowd.add_argument("--require-checksums", action="store_true",

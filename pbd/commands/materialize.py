@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from pbd.commands._options import add_data_option
 from pbd_model.errors import PbdError
 
 __all__ = ["MaterializeSummary", "key_figures", "materialize", "recording_lines", "register", "run_analyses"]
@@ -169,7 +170,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="materialize the analysis graph in-process and print rows and seconds per asset",
         description="Example: pbd materialize --data data --select reachability+,recordings",
     )
-    p.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    add_data_option(p)
     p.add_argument(
         "--select",
         nargs="+",

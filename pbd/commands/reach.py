@@ -250,7 +250,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "r_shoulder_pan_joint, in radians, metres for a prismatic joint; "
                     "pbd robots lists the joints)",
     )
-    p.add_argument("--robot", required=True, choices=ROBOT_NAMES)
+    p.add_argument("--robot", required=True, choices=ROBOT_NAMES, help="the robot whose arm to use")
     p.add_argument("--arm", default="right", choices=ARM_SIDES,
                    help="arm (Fetch's single arm is 'right'); default right")
     p.add_argument("--limits", default=DEFAULT_LIMITS, choices=LIMIT_SETS,

@@ -21,6 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from pbd.commands._options import add_data_option
 from pbd_model.errors import PbdError
 
 __all__ = ["NoViewer", "register"]
@@ -91,7 +92,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("id", metavar="ID", help="demonstration id or execution id")
-    p.add_argument("--data", help="data directory (default: $PBD_DATA, else ./data)")
+    add_data_option(p)
     p.add_argument(
         "--scenario", metavar="SCENARIO_ID", help="record ID in this scenario (default: its own)"
     )

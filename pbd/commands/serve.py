@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from pbd.commands._options import add_data_option
 from pbd_model.errors import ValidationError
 
 __all__ = ["register"]
@@ -27,8 +28,9 @@ def run(args: argparse.Namespace) -> int:
 
     from pbd.web import create_app
     from pbd.web.security import ensure_admin_token
+    from pipelines.paths import resolve_data_dir
 
-    data = Path(args.data)
+    data = Path(resolve_data_dir(args.data))
     if data.exists() and not data.is_dir():
         raise ValidationError(f"--data={str(data)!r}: not a directory")
     token = ensure_admin_token(data)
@@ -58,12 +60,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the crowd task on the web: workers fix poses in the browser, researchers publish studies",
         description="Example: pbd serve --data data --port 8000   (then open http://127.0.0.1:8000/admin)",
     )
-    p.add_argument("--data", default="data", help="data directory (the event log)")
+    add_data_option(p)
     p.add_argument(
         "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
     )
     p.add_argument("--port", type=_port, default=8000, help="port (default 8000)")
-    p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"],
+                   help="uvicorn's log level")
     p.add_argument(
         "--proxy-headers",
         action="store_true",

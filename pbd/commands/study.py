@@ -19,6 +19,7 @@ import json
 import time
 from pathlib import Path
 
+from pbd.commands._options import add_data_option, add_dataset_option
 from pbd_model.errors import ValidationError
 from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
@@ -186,8 +187,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Example: pbd study simulate --data data --study crowd --workers 31 --seed 0 "
         "--incremental",
     )
-    sim.add_argument("--data", help="data directory (default $PBD_DATA or ./data)")
-    sim.add_argument("--study", choices=("crowd", "pbda", "both"), default="crowd")
+    add_data_option(sim)
+    sim.add_argument("--study", choices=("crowd", "pbda", "both"), default="crowd",
+                     help="which study: the crowd-fixes study, the PbD+A (adaptation) study, or both")
     sim.add_argument("--workers", type=_positive, default=31, help="simulated crowd workers (default 31)")
     sim.add_argument("--seed", type=_seed, default=0, help="random seed: the same seed gives the same study")
     sim.add_argument(
@@ -195,7 +197,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="choose queries incrementally in rounds (default: the paper's balanced batch)",
     )
-    sim.add_argument("--dataset-2014", help="the 2014 study folder (default $CROWD_PBD_2014)")
+    add_dataset_option(sim)
     sim.add_argument(
         "--builtin-seeds",
         action="store_true",
@@ -207,9 +209,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="fit the crowd to experiment4..19 and compare with experiment20..34",
         description="Example: pbd study validate-crowd --test-sets 100 --seed 0",
     )
-    val.add_argument("--dataset-2014", help="the 2014 study folder (default $CROWD_PBD_2014)")
+    add_dataset_option(val)
     val.add_argument("--test-sets", type=_positive, default=100, help="gentest folders used (default 100)")
-    val.add_argument("--seed", type=_seed, default=0)
+    val.add_argument("--seed", type=_seed, default=0,
+                     help="random seed of the simulated crowd: the same seed gives the same table")
     val.add_argument("--json", action="store_true", help="one JSON object instead of the table")
     val.set_defaults(func=run_validate)
     study.set_defaults(func=lambda args: (study.print_help(), 2)[1])

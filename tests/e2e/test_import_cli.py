@@ -173,3 +173,21 @@ def test_the_wrong_folder_says_what_it_expected_and_found_and_writes_nothing(
         assert "did you mean" not in err
     assert "bad file" not in err and "Traceback" not in err  # not one line per file of the folder
     assert "nothing was written" in err and not data.exists()
+
+
+def test_the_folder_comes_from_path_or_dataset_2014_or_the_environment(
+        tmp_path: Path, capsys, monkeypatch) -> None:
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    data = tmp_path / "data"
+    monkeypatch.setenv("CROWD_PBD_2014", str(elsewhere))
+    assert main(["import", "crowd-pbd-2014", "--data", str(data)]) == 2  # $CROWD_PBD_2014
+    assert f"{elsewhere} is not the 2014 study's data folder" in capsys.readouterr().err
+    other = tmp_path / "other"
+    other.mkdir()
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), "--dataset-2014", str(other)]) == 2
+    assert f"{other} is not the 2014 study's data folder" in capsys.readouterr().err
+    assert main(["import", "crowd-pbd-2014", "--data", str(data), "--dataset-2014", str(other),
+                 str(elsewhere)]) == 2
+    assert "name two folders" in capsys.readouterr().err
+    assert not data.exists()
