@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PBD    := $(VENV)/bin/pbd
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint ui web
+.PHONY: demo test lint ui web lock
 
 # The worker web app (pbd/web/frontend): npm ci when the lock changes, esbuild when a source does.
 FRONTEND := pbd/web/frontend
@@ -13,11 +13,25 @@ NPM_STAMP := $(FRONTEND)/node_modules/.ci-installed
 WEB_STAMP := $(FRONTEND)/dist/.built
 WEB_SOURCES := $(wildcard $(FRONTEND)/src/*) $(wildcard $(FRONTEND)/pages/*) $(FRONTEND)/build.mjs
 
-$(STAMP): pyproject.toml
+# The lock (requirements.lock: every dependency pinned) when present, so two installs get the same
+# versions; then the project itself, editable, without resolving again. `make lock` remakes the
+# lock after a change of pyproject.toml, pinned to what this venv has (the versions tested).
+LOCK   := $(wildcard requirements.lock)
+
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(if $(LOCK),$(PY) -m pip install --quiet -r $(LOCK) && $(PY) -m pip install --quiet --no-deps -e '.[dev]',$(PY) -m pip install --quiet -e '.[dev]')
 	touch $(STAMP)
+
+lock: $(STAMP)
+	$(PY) -m pip install --quiet uv
+	$(PY) -m pip freeze --exclude-editable | grep -v " @ " > $(VENV)/.constraints.txt
+	$(VENV)/bin/uv pip compile pyproject.toml --extra dev --python-version 3.11 --no-header \
+	  --annotation-style line -c $(VENV)/.constraints.txt -o requirements.lock.new
+	sed -i 's|, -c $(VENV)/.constraints.txt||; s| -c $(VENV)/.constraints.txt,||; s|  # via -c $(VENV)/.constraints.txt$$||' requirements.lock.new
+	{ sed -n '1,3p' requirements.lock 2>/dev/null; echo; cat requirements.lock.new; } > requirements.lock
+	rm requirements.lock.new
 
 $(NPM_STAMP): $(FRONTEND)/package.json $(FRONTEND)/package-lock.json
 	cd $(FRONTEND) && npm ci --no-audit --no-fund --loglevel=error
