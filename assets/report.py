@@ -12,7 +12,7 @@ from assets import defs as asset_defs
 from assets.crowd import report_summaries
 from assets.people import NO_QUESTIONNAIRE_REASON
 from assets.progress import notify
-from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, render_report
+from dashboards.report import REPORT_REACH_COLUMNS, REPORT_TABLES, questionnaire_reason_for, render_report
 from pbd_model.events.words import Purpose
 from pipelines.resources import EventStoreResource, StoreUnavailable
 from pipelines.store.atomic import atomic_write_text
@@ -56,10 +56,12 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
             continue
     tables.update(report_summaries(tables))
     q = tables.get("questionnaire_summary")
+    studies = store.events("study_defined")
     text = render_report(
         tables,
-        studies=store.events("study_defined"),
-        questionnaire_reason=NO_QUESTIONNAIRE_REASON if q is None or q.height == 0 else None,
+        studies=studies,
+        questionnaire_reason=questionnaire_reason_for(studies, NO_QUESTIONNAIRE_REASON)
+        if q is None or q.height == 0 else None,
         data_dir=str(store.root),
         high_water_mark=store.high_water_mark(),
     )

@@ -199,7 +199,8 @@ def _ours_coverage(cov: pl.DataFrame, strata: pl.DataFrame | None = None) -> tup
 
 
 def _ours_success(
-    tests: pl.DataFrame, agree: pl.DataFrame | None = None, ties: pl.DataFrame | None = None
+    tests: pl.DataFrame, agree: pl.DataFrame | None = None, ties: pl.DataFrame | None = None,
+    is_2014: bool = False,
 ) -> tuple[list[tuple[str, str]], str]:
     """Fig. 6 rows and text; `agree` and `ties` are the `execution_agreement` and `top1_ties`
     summaries (assets.crowd) when the report asset computed them."""
@@ -213,7 +214,8 @@ def _ours_success(
     src = ", ".join(sorted(tests["source"].drop_nulls().unique().to_list()))
     texts = [
         f"Counted from the recorded executions ({src}); a test counts for top-5 when any of its "
-        "ranked demonstrations succeeded, and empty cells of the 2014 files are tests not run."
+        "ranked demonstrations succeeded"
+        + (", and empty cells of the 2014 files are tests not run." if is_2014 else ".")
     ]
     if "demo_source" in tests.columns:
         n = tests.height
@@ -280,7 +282,7 @@ def _ours_times(times: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
     return rows, text
 
 
-def _ours_learning(fits: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+def _ours_learning(fits: pl.DataFrame, is_2014: bool = False) -> tuple[list[tuple[str, str]], str]:
     pooled = fits.filter(pl.col("scope") == "all")
     rows = []
     for r in pooled.iter_rows(named=True):
@@ -318,8 +320,10 @@ def _ours_learning(fits: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
         f"the first scenario after an action switch takes {ratio:.2f}x the time of the others relative "
         "to the fit" + (", the spikes the paper describes" if ratio > 1.2 else ", no marked spike")
     )
-    text = (f"Per unreachable marker (the scenario's time divided by its file's target, the 2014 "
-            f"protocol; the seconds_per_marker_difficulty rows divide by our engine's difficulty) we "
+    per_marker = ("the scenario's time divided by its file's target, the 2014 protocol" if is_2014
+                  else "the scenario's time divided by its difficulty under our engine")
+    text = (f"Per unreachable marker ({per_marker}; the seconds_per_marker_difficulty rows divide "
+            f"by our engine's difficulty) we "
             f"find {learning}; {spikes}.")
     return rows, text
 
@@ -367,7 +371,7 @@ def effort_table(e: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def _ours_effort(e: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
+def _ours_effort(e: pl.DataFrame, is_2014: bool = False) -> tuple[list[tuple[str, str]], str]:
     if e.height == 0:
         return [], "No adaptation study in the store."
     t = effort_table(e)
@@ -381,8 +385,9 @@ def _ours_effort(e: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
             .iter_rows()
         ]
         return rows, (
-            "These are locally programmed demonstrations outside a PbD+A study (for the 2014 data: "
-            "the seeds); Table I needs an adaptation study with baseline and PbD+A sessions."
+            "These are locally programmed demonstrations outside a PbD+A study"
+            + (" (for the 2014 data: the seeds)" if is_2014 else "")
+            + "; Table I needs an adaptation study with baseline and PbD+A sessions."
         )
     rows = [
         (
@@ -424,6 +429,28 @@ STUDY_IMAGES_2014: Mapping[str, tuple[str, str]] = {
 }
 
 
+def _test_sets_note(test_note: str, names: str) -> str:
+    """The test-set note of a study other than the 2014 one: its own test scenarios (counted from
+    its events), not the 2014 folders."""
+    return (
+        "<p class='note'>Test sets: "
+        f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action; "
+        f"these counts are this store's ({html.escape(names)}), from its ScenarioSampled events. "
+        "Tests are grouped by the seed's unreachable count under our engine (its difficulty), the "
+        "seed-reachable ones left out, one draw order per run. Scores are the paper's equations "
+        "(pbd_model.scoring).</p>"
+    )
+
+
+def questionnaire_reason_for(studies: pl.DataFrame, reason_2014: str) -> str:
+    """Why the questionnaire table is empty, in the words of the study the report is of."""
+    if _is_2014(studies):
+        return reason_2014
+    names = ", ".join(studies["name"].to_list()) if studies.height else "the store"
+    return (f"no QuestionnaireAnswered events in the store: the study ({names}) recorded no "
+            "questionnaire answers, so this table stays empty rather than inventing numbers")
+
+
 def _is_2014(studies: pl.DataFrame) -> bool:
     return bool(studies.height and "study_id" in studies.columns
                 and (studies["study_id"] == "crowd-pbd-2014").any())
@@ -447,6 +474,7 @@ def render_report(
     """The report's HTML from the derived tables (missing tables count as empty)."""
     get: Callable[[str], pl.DataFrame] = lambda n: tables.get(n, pl.DataFrame())  # noqa: E731
     simulated = bool(studies.height and studies["simulated"].any())
+    is_2014 = _is_2014(studies)  # the 2014 study's own sentences only in a report of it
     names = (
         ", ".join(f"{n} ({s})" for n, s in studies.select("name", "source").iter_rows()) or "no study defined"
     )
@@ -496,7 +524,7 @@ def render_report(
             "fig6",
             "Fig. 6: success of the demonstration chosen by s_o, s_d, s_c",
             F.fig_success(col("success_tests"), simulated),
-            _ours_success(col("success_tests"), get("execution_agreement"), get("top1_ties")),
+            _ours_success(col("success_tests"), get("execution_agreement"), get("top1_ties"), is_2014),
         ),
         (
             "fig7",
@@ -512,7 +540,7 @@ def render_report(
             F.fig_learning(col("worker_times"), get("learning_effect"), simulated)
             if col("worker_times").height
             else F._empty("no task-opening log", simulated),
-            _ours_learning(get("learning_effect")) if get("learning_effect").height else ([], "No fit."),
+            _ours_learning(get("learning_effect"), is_2014) if get("learning_effect").height else ([], "No fit."),
         ),
         (
             "fig9",
@@ -530,7 +558,7 @@ def render_report(
             "table1",
             "Table I (adaptation paper): programming effort",
             F.fig_effort(col("adaptation_effort"), simulated),
-            _ours_effort(col("adaptation_effort")),
+            _ours_effort(col("adaptation_effort"), is_2014),
         ),
     ]
     parts = [
@@ -542,6 +570,7 @@ def render_report(
         "<p class='sim'>SIMULATED STUDY: every number below comes from simulated events.</p>"
         if simulated
         else "",
+        _test_sets_note(test_note, names) if not is_2014 else
         "<p class='note'>Test sets: "
         f"{html.escape(test_note) or 'none'}. The paper speaks of 100 test scenarios per action; the "
         "2014 data holds 100 test folders with 5 scenarios per action each, and each file was generated "
