@@ -43,6 +43,7 @@ __all__ = ["check_log", "concurrent_appends", "crash_trials", "fault_trials", "r
            "register"]
 
 _T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
+PARTS = ("ingest", "single", "crash", "faults", "recovery", "sql")  # `--only` chooses among them
 
 
 def _ctx() -> mp.context.BaseContext:
@@ -150,6 +151,15 @@ def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]])
             "head": head, "append_after_crash_ok": extra.appended == 1}
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds a live process has used so far (Linux /proc; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
                  max_delay_s: float = 0.15, per_dir: int = 100) -> dict:
     """Run `trials` SIGKILL trials and check the log afterwards (a fresh data directory under
@@ -157,9 +167,17 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
 
     Each trial starts a child that first retries the batch the previous kill interrupted, then
     appends in a loop; the kill lands at a random instant (up to `max_delay_s`) after its first
-    acknowledged append."""
+    acknowledged append.
+
+    Also returns what a trial costs, to size a run (issue 12: 1,000 trials in <= 20 min):
+    `trial_wall_s` (mean wall per trial, the checks included), `trial_cpu_s` (mean CPU per
+    trial of this process and the child, read just before the kill) and `trial_wait_s` (the
+    mean random delay before the kill, idle by design). Under load the wall grows with the
+    other work; the CPU does not."""
     root = Path(root)
     ctx = _ctx()
+    t_start, cpu_start, child_cpu = time.perf_counter(), time.process_time(), 0.0
+    waited = 0.0
     rng = np.random.default_rng(seed)
     totals: dict = {}
     states = {"killed_mid_commit": 0, "killed_with_temporaries": 0, "killed_with_torn_manifest": 0}
@@ -188,7 +206,10 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
             if parent.poll(60):
                 acknowledged.append(parent.recv())
                 acked_batches += 1
-            time.sleep(float(rng.uniform(0, max_delay_s)))
+            delay = float(rng.uniform(0, max_delay_s))
+            time.sleep(delay)
+            waited += delay
+            child_cpu += _cpu_s(proc.pid) if proc.pid else 0.0
             proc.kill()  # SIGKILL
             proc.join()
             _note_crash_state(d, states)
@@ -210,6 +231,14 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
         shutil.rmtree(d, ignore_errors=True)
     totals["trials"] = trials
     totals.update(states)
+    if trials:
+        totals["trial_wall_s"] = (time.perf_counter() - t_start) / trials
+        totals["trial_cpu_s"] = (time.process_time() - cpu_start + child_cpu) / trials
+        totals["trial_wait_s"] = waited / trials
+        totals["1000_trials_min_at_this_wall"] = totals["trial_wall_s"] * 1000 / 60
+        # a quiet machine: the CPU of a trial plus its idle wait (both cores free for it)
+        totals["1000_trials_min_at_cpu_plus_wait"] = \
+            (totals["trial_cpu_s"] + totals["trial_wait_s"]) * 1000 / 60
     return totals
 
 
@@ -612,15 +641,18 @@ def _run(args: argparse.Namespace) -> int:
             results.update(fn(d))
             print(f"[{name}] done in {time.perf_counter() - t:.1f} s", file=sys.stderr, flush=True)
 
-        step("ingest", lambda d: _bench_ingest(d, args.batches, 10_000))
-        step("single", lambda d: _bench_single(d, args.single))
-        if args.crash_trials:
+        only = set(args.only or PARTS)
+        if "ingest" in only:
+            step("ingest", lambda d: _bench_ingest(d, args.batches, 10_000))
+        if "single" in only:
+            step("single", lambda d: _bench_single(d, args.single))
+        if args.crash_trials and "crash" in only:
             step("crash", lambda d: {f"crash_{k}": v for k, v in crash_trials(d, args.crash_trials).items()})
-        if args.fault_rounds:
+        if args.fault_rounds and "faults" in only:
             step("faults", lambda d: fault_trials(d, args.fault_rounds))
-        if args.recovery_events:
+        if args.recovery_events and "recovery" in only:
             step("recovery", lambda d: recovery_bench(d, args.recovery_events))
-        if args.sql_events:
+        if args.sql_events and "sql" in only:
             step("sql", lambda d: _bench_sql(d, args.sql_events, cli=True))
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -628,6 +660,7 @@ def _run(args: argparse.Namespace) -> int:
         "ingest_events_per_s": (">=", 200_000),
         "single_append_p99_ms": ("<=", 10.0),
         "crash_trials": (">=", 1000),
+        "crash_1000_trials_min_at_this_wall": ("<=", 20.0),
         "crash_lost": ("<=", 0),
         "crash_unreadable_files": ("<=", 0),
         "crash_duplicate_seqs": ("<=", 0),
@@ -667,7 +700,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="batch size of the recovery-vs-first-append comparison (default 10000)")
     p.add_argument("--batches", type=int, default=20, help="ingest batches of 10,000 (default 20)")
     p.add_argument("--single", type=int, default=1000, help="single-event appends timed (default 1000)")
-    p.add_argument("--sql-events", type=int, default=10_000_000, help="events for the SQL group-by")
+    p.add_argument("--sql-events", type=int, default=10_000_000,
+                   help="events for the SQL group-by (default 10,000,000)")
     p.add_argument("--dir", help="where to make the scratch data directories (default: $TMPDIR)")
+    p.add_argument("--only", nargs="+", choices=PARTS, metavar="PART",
+                   help=f"run only these parts ({', '.join(PARTS)}), e.g. --only sql crash "
+                        "(default: every part)")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     p.set_defaults(func=_run)

@@ -86,7 +86,9 @@ def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Datase
 
 
 def lock_down(con: duckdb.DuckDBPyConnection) -> duckdb.DuckDBPyConnection:
-    """Turn off every file access of `con` for good (registered Arrow data stays readable)."""
+    """Turn off every file access of `con` for good (registered Arrow data stays readable), and
+    DuckDB's progress bar (it prints to stdout, into `pbd sql --format csv > file`)."""
+    con.execute("SET enable_progress_bar = false")
     con.execute("SET enable_external_access = false")
     con.execute("SET lock_configuration = true")
     return con
