@@ -6,11 +6,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from pbd.commands._options import add_data_option
 from pbd_model.errors import PbdError, ValidationError
-from pbd_model.events import Envelope, envelope_from_record, event_type_named, record_of
 from pipelines.paths import resolve_data_dir
-from pipelines.store.opening import open_store
+
+if TYPE_CHECKING:  # the store and the vocabulary are imported where used: `pbd --help` stays fast
+    from pbd_model.events import Envelope
 
 __all__ = ["parse_lines", "register"]
 
@@ -32,6 +35,8 @@ def parse_lines(lines: list[tuple[int, str | bytes]]) -> list[Envelope]:
     Raises:
         ValidationError: `line <n>: <field>=<value>: <rule>` for each problem (first 20 lines).
     """
+    from pbd_model.events import envelope_from_record
+
     out: list[Envelope] = []
     errors: list[str] = []
     problems: list = []
@@ -75,6 +80,8 @@ def _append(args: argparse.Namespace) -> int:
         raise PbdError(f"cannot read {args.file}: {err.strerror}") from None
     numbered = [(i, line) for i, line in enumerate(data.splitlines(), start=1) if line.strip()]
     size = args.batch or max(len(numbered), 1)
+    from pipelines.store.opening import open_store
+
     with open_store(resolve_data_dir(args.data)) as store:
         for start in range(0, len(numbered), size):
             chunk = numbered[start:start + size]
@@ -97,6 +104,9 @@ def _sync_partitions(data: str | None) -> None:
 
 
 def _log(args: argparse.Namespace) -> int:
+    from pbd_model.events import event_type_named, record_of
+    from pipelines.store.opening import open_store
+
     event_type = event_type_named(args.type).event_type if args.type else None
     root = resolve_data_dir(args.data)
     if not root.is_dir():
@@ -129,16 +139,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     a.add_argument("file", help="a .jsonl file, or - for stdin")
-    a.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    add_data_option(a)
     a.add_argument("--batch", type=int, help="events per atomic batch (default: the whole file)")
     a.set_defaults(func=_append)
     lg = sub.add_parser(
         "log", help="print events as JSON lines (the form `pbd events append` reads)",
         description="Example: pbd events log --data data --type StepRecorded --stream d-1 --as-of 1200",
     )
-    lg.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
-    lg.add_argument("--type", help="only this event type (StepRecorded or step_recorded)")
-    lg.add_argument("--stream", help="only this stream id")
-    lg.add_argument("--as-of", type=int, dest="as_of", help="only events with seq <= AS_OF")
+    add_data_option(lg)
+    lg.add_argument("--type", help="only this event type (StepRecorded or step_recorded) "
+                                   "(default: every type)")
+    lg.add_argument("--stream", help="only this stream id (default: every stream)")
+    lg.add_argument("--as-of", type=int, dest="as_of", metavar="SEQ",
+                    help="only events with seq <= SEQ, the log as it was then "
+                         "(default: every committed event)")
     lg.set_defaults(func=_log)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

@@ -15,15 +15,14 @@ import argparse
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from pbd.cli import EXIT_BAD_INPUT
-from pipelines.importers.crowd2014.checksums import verify_checksums
-from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
-from pipelines.paths import resolve_data_dir
-from pipelines.store.location import S3Location
-from pipelines.store.opening import open_store
+from pbd.commands._options import add_data_option, add_dataset_option
+from pipelines.paths import dataset_2014_dir, resolve_data_dir
+
+if TYPE_CHECKING:  # the importer and the store are imported where used: `pbd --help` stays fast
+    from pipelines.importers.crowd2014.importer import ImportPlan
 
 __all__ = ["register", "run_crowd2014"]
 
@@ -42,6 +41,8 @@ def _edits_line(plan: ImportPlan, counts: dict[str, int]) -> str:
     moves = len(plan.move_shifts_m)
     if not moves:
         return "derived edits: no step moved"
+    import numpy as np
+
     shift, turn = np.median(plan.move_shifts_m), np.median(plan.move_turns_rad)
     return (f"derived edits: {moves} steps moved (median {shift:.3f} m, {turn:.3f} rad; "
             f"max {max(plan.move_shifts_m):.3f} m), "
@@ -83,10 +84,78 @@ def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) ->
     return "\n".join(lines)
 
 
+_MARKER = Path("seed") / "1" / "Action1.bag"  # the first seed: in every copy of the study
+
+
+def _is_study_folder(folder: Path) -> bool:
+    """The 2014 study's data folder holds `seed/` or a worker's `experiment<N>/` (a partial copy
+    is the study's folder too: its missing files are reported file by file)."""
+    from pipelines.importers.crowd2014.layout import WORKER_EXPERIMENTS
+
+    return (folder / "seed").is_dir() or any(
+        (folder / f"experiment{n}").is_dir() for n in WORKER_EXPERIMENTS)
+
+
+def _below(folder: Path, depth: int = 3) -> Path | None:
+    """A study folder below `folder` (its parent, or a clone of the repository), if any."""
+    try:
+        children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    except OSError:
+        return None
+    for child in children:
+        if (child / _MARKER).is_file():
+            return child
+    if depth > 1:
+        for child in children:
+            found = _below(child, depth - 1)
+            if found is not None:
+                return found
+    return None
+
+
+def wrong_folder(folder: Path) -> str | None:
+    """Why `folder` is not the 2014 study's data folder (what was expected, what is there, and
+    where the study is if it is near), or None when it is the study's folder."""
+    if _is_study_folder(folder):
+        return None
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as err:
+        return f"{folder} cannot be read ({err.strerror})"
+    dirs = [p.name + "/" for p in entries if p.is_dir()]
+    files = [p.name for p in entries if not p.is_dir()]
+    shown = ", ".join((dirs + files)[:8]) + (", ..." if len(entries) > 8 else "")
+    found = (f"found {len(dirs)} folder(s) and {len(files)} file(s)"
+             + (f": {shown}" if entries else " (it is empty)"))
+    lines = [
+        f"{folder} is not the 2014 study's data folder: expected seed/1/Action1..3.bag and the "
+        "workers' folders experiment4..34/ (the folder pr2_pbd_interaction/data of "
+        f"github.com/mbforbes/pr2_pbd, branch da); {found}"]
+    for up in (folder.parent, folder.parent.parent):
+        if up != folder and _is_study_folder(up):
+            lines.append(f"it is a folder inside the study's data folder: did you mean {up}?")
+            break
+    else:
+        below = _below(folder)
+        if below is not None:
+            lines.append(f"the study's data folder is below it: did you mean {below}?")
+    lines.append("nothing was written")
+    return "\n  ".join(lines)
+
+
 def run_crowd2014(args: argparse.Namespace) -> int:
     """The command's body (also used by tests)."""
+    from pipelines.importers.crowd2014.checksums import verify_checksums
+    from pipelines.importers.crowd2014.importer import StudyImportError, build_import
+    from pipelines.store.location import S3Location
+    from pipelines.store.opening import open_store
+
     start = time.perf_counter()
-    root = Path(args.path)
+    if args.path and args.dataset_2014 and Path(args.path) != Path(args.dataset_2014):
+        print(f"pbd import: error: PATH {args.path} and --dataset-2014 {args.dataset_2014} name "
+              "two folders; give one", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    root = Path(args.path or args.dataset_2014 or dataset_2014_dir())
     data = resolve_data_dir(args.data)
 
     from pbd.progress import bar
@@ -99,6 +168,10 @@ def run_crowd2014(args: argparse.Namespace) -> int:
 
     if not root.is_dir():
         print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    why = wrong_folder(root)
+    if why is not None:
+        print(f"pbd import: error: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if isinstance(data, S3Location):  # an unusable bucket fails now, not after the long read
         with open_store(data) as store:
@@ -145,11 +218,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "crowd-pbd-2014",
         help="the 2014 crowd-fixes study (mbforbes/pr2_pbd, branch da)",
         description="Example: pbd import crowd-pbd-2014 --data data "
-                    "../shared/datasets/crowd-pbd-2014  (PATH: the folder "
-                    "pr2_pbd_interaction/data of github.com/mbforbes/pr2_pbd, branch da)",
+                    "../shared/datasets/crowd-pbd-2014  (PATH or --dataset-2014: the folder "
+                    "pr2_pbd_interaction/data of github.com/mbforbes/pr2_pbd, branch da; "
+                    "default $CROWD_PBD_2014)",
     )
-    crowd.add_argument("path", metavar="PATH", help="the study's data folder")
-    crowd.add_argument("--data", help="data directory (default $PBD_DATA, else ./data)")
+    crowd.add_argument("path", metavar="PATH", nargs="?", default=None,
+                       help="the study's data folder, as --dataset-2014 (default: --dataset-2014)")
+    add_dataset_option(crowd)
+    add_data_option(crowd)
     crowd.add_argument("--skip-bad", action="store_true",
                        help="leave bad files out (listed in the report) instead of failing")
     crowd.add_argument("--require-checksums", action="store_true",

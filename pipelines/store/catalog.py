@@ -77,8 +77,8 @@ def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Datase
     return dataset if cut is None else dataset.filter(ds.field("seq") <= cut)
 
 
-def connect(root: str | os.PathLike[str] | S3Location, *,
-            as_of: int | None = None) -> duckdb.DuckDBPyConnection:
+def connect(root: str | os.PathLike[str] | S3Location, *, as_of: int | None = None,
+            derived: bool = True) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with read-only tables over the data directory `root`.
 
     The connection can read the registered tables only: no file, no setting change (see the
@@ -87,13 +87,15 @@ def connect(root: str | os.PathLike[str] | S3Location, *,
     Args:
         root: the data directory.
         as_of: only events with seq <= as_of (time travel); default every visible event.
+        derived: register the derived tables too (`pbd sql --as-of` leaves them out: they are
+            computed from the whole log, not from the events up to as_of).
     """
     if isinstance(root, S3Location) or is_object_url(root):  # s3://bucket/prefix
         from pipelines.store.objectcatalog import connect_objects
 
         loc = root if isinstance(root, S3Location) else parse_location(root)
         assert isinstance(loc, S3Location)
-        return connect_objects(loc, as_of=as_of)
+        return connect_objects(loc, as_of=as_of, derived=derived)
     store = Store(root)
     con = duckdb.connect(":memory:")
     try:
@@ -112,7 +114,7 @@ def connect(root: str | os.PathLike[str] | S3Location, *,
         con.register("events", _dataset(sorted(all_files, key=lambda p: p.name), ENVELOPE_SCHEMA,
                                          cut))
         taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
-        for p in _derived_files(store.layout.derived):
+        for p in _derived_files(store.layout.derived) if derived else ():
             name = _derived_name(p.stem, taken)
             taken.add(name)
             read_schema, fmt = _dictionary_read(ds.dataset(str(p), format="parquet").schema)

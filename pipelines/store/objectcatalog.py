@@ -34,7 +34,8 @@ def derived_objects(loc: S3Location) -> list[S3Location]:
     return out
 
 
-def connect_objects(loc: S3Location, *, as_of: int | None = None) -> duckdb.DuckDBPyConnection:
+def connect_objects(loc: S3Location, *, as_of: int | None = None,
+                    derived: bool = True) -> duckdb.DuckDBPyConnection:
     """The `catalog.connect` of an `s3://` data directory (same table names and rules)."""
     from pipelines.store.objectlog import ObjectStore
 
@@ -52,7 +53,7 @@ def connect_objects(loc: S3Location, *, as_of: int | None = None) -> duckdb.Duck
         events = pa.concat_tables(every).sort_by("seq") if every else ENVELOPE_SCHEMA.empty_table()
         con.register("events", events)
         taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
-        objects = derived_objects(loc)
+        objects = derived_objects(loc) if derived else []
         with ThreadPoolExecutor(8) as pool:
             tables = list(pool.map(lambda o: pq.read_table(io.BytesIO(o.read_bytes())), objects))
         for obj, table in zip(objects, tables, strict=True):
