@@ -169,13 +169,13 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     if not root.is_dir():
         print(f"pbd import: error: {root} is not a folder (the study's data folder)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if isinstance(data, S3Location):  # an unusable bucket fails now, not after the long read
+        with open_store(data) as store:
+            store.check_writable()
     why = wrong_folder(root)
     if why is not None:
         print(f"pbd import: error: {why}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if isinstance(data, S3Location):  # an unusable bucket fails now, not after the long read
-        with open_store(data) as store:
-            store.check_writable()
     checks = verify_checksums(root)
     progress(checks.lines(1)[0])
     if not checks.ok:

@@ -9,13 +9,39 @@
   (`events`, one per event type in snake_case, one per derived table).
 """
 
-from pipelines.store.arrow import ENVELOPE_SCHEMA, arrow_type, schema_for
-from pipelines.store.catalog import connect, view_names
-from pipelines.store.errors import EventValidationError, StoreCorrupted, StreamVersionConflict
-from pipelines.store.layout import Layout
-from pipelines.store.ledger import AppendResult, ExpectedVersion
-from pipelines.store.log import Store
-from pipelines.store.memory import CommittedAppend, MemoryStore
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# Names are imported on first use (PEP 562), so a light submodule (`pipelines.store.location`,
+# imported by `pbd --help` through `pipelines.paths`) does not pull in pyarrow and DuckDB.
+_WHERE = {
+    "ENVELOPE_SCHEMA": "arrow", "arrow_type": "arrow", "schema_for": "arrow",
+    "connect": "catalog", "view_names": "catalog",
+    "EventValidationError": "errors", "StoreCorrupted": "errors", "StreamVersionConflict": "errors",
+    "Layout": "layout", "AppendResult": "ledger", "ExpectedVersion": "ledger",
+    "Store": "log", "CommittedAppend": "memory", "MemoryStore": "memory",
+}
+
+if TYPE_CHECKING:
+    from pipelines.store.arrow import ENVELOPE_SCHEMA, arrow_type, schema_for
+    from pipelines.store.catalog import connect, view_names
+    from pipelines.store.errors import EventValidationError, StoreCorrupted, StreamVersionConflict
+    from pipelines.store.layout import Layout
+    from pipelines.store.ledger import AppendResult, ExpectedVersion
+    from pipelines.store.log import Store
+    from pipelines.store.memory import CommittedAppend, MemoryStore
+
+
+def __getattr__(name: str) -> Any:
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module 'pipelines.store' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"pipelines.store.{where}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "ENVELOPE_SCHEMA",
