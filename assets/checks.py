@@ -55,7 +55,7 @@ def fixes_reference_known_entities(store: EventStoreResource) -> dg.AssetCheckRe
 
 
 @dg.asset_check(
-    asset=defs.reachability,
+    asset=dg.AssetKey("reachability"),
     description=(
         "every (demonstration, test scenario) pair, the seed in every query scenario and each fix "
         "in its own query scenario have a row"

@@ -2,7 +2,9 @@
 materializes everything, the `new_events` sensor, and the resources, chosen here only.
 
 - Resources: `store` is the event store and derived tables under the data directory
-  (`--data`, else `$PBD_DATA`, else `./data`); `robots` the robot models and reachability engine.
+  (`--data`, else `$PBD_DATA`, else `./data`); `robots` the robot models and reachability engine;
+  `dask` where the reachability matrix computes (`$PBD_DASK`, pipelines.compute: in process by
+  default, a local Dask cluster or a scheduler address).
 - `materialize_everything` targets every asset; run it over the partition range of all actions
   (`run_tags_for_actions`), which is what the sensor and `pbd materialize` do.
 - `new_events` compares the store's high-water mark (largest committed `seq`) with its cursor.
@@ -36,6 +38,7 @@ from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from assets.report import report
 from pbd_model.errors import PbdError
+from pipelines.compute import DaskResource
 from pipelines.paths import dagster_home, resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -104,7 +107,7 @@ def _downstream() -> dict[str, set[str]]:
 
 def affected_assets(event_types: Iterable[str]) -> list[str]:
     """The assets to rematerialize when events of these types arrived (sorted asset names)."""
-    names = {a.key.to_user_string() for a in ASSETS}
+    names = {k.to_user_string() for a in ASSETS for k in a.keys}
     roots: set[str] = set()
     for t in event_types:
         roots.update(AFFECTED_BY_EVENT_TYPE.get(t, names))
@@ -147,7 +150,7 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
         new = [a for a in store.action_ids() if a not in known]
         selection = affected_assets(types)
         tags = {"crowd_pbd/events": f"{cursor + 1}-{hwm}"}
-        partitioned = {"resolved_poses", "reachability", "step_reachability"}
+        partitioned = {"reachability", "step_reachability"}
         if known + new:
             tags |= run_tags_for_actions(known + new) if partitioned & set(selection) else {}
         else:  # no action yet: nothing to partition, the per-action assets have nothing to do
@@ -254,7 +257,11 @@ def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Defi
         asset_checks=ALL_CHECKS,
         jobs=[job],
         sensors=[_new_events_sensor(job)],
-        resources={"store": EventStoreResource(data_dir=str(root)), "robots": RobotsResource()},
+        resources={
+            "store": EventStoreResource(data_dir=str(root)),
+            "robots": RobotsResource(),
+            "dask": DaskResource.from_env(),
+        },
     )
 
 

@@ -5,12 +5,15 @@ reachability, crowd, people), writes `derived/<asset>.parquet` and returns a `Ma
 count, a markdown preview and the seconds it took. A partitioned asset's table is one file
 holding every partition (column `action_id`); a run replaces the rows of its partitions.
 
-`resolved_poses` and `reachability` are partitioned by action (`ACTION_PARTITIONS`, dynamic: the
-actions of whatever study the store holds). They handle every partition key of the run in one
-invocation, so one run over the partition range of all actions carries the whole graph in
+`reachability` and `step_reachability` are partitioned by action (`ACTION_PARTITIONS`, dynamic:
+the actions of whatever study the store holds), made together by one multi-asset
+(`reachability_matrix`: each pose resolved and solved once, in process or on Dask). It handles
+every partition key of the run in one invocation, so one run over the partition range of all actions carries the whole graph in
 dependency order (the sensor and `pbd materialize` launch exactly that).
 """
 
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,13 +21,13 @@ import dagster as dg
 import polars as pl
 from dagster import AssetExecutionContext
 
-from assets import crowd, people, projections
+from assets import crowd, matrix, people, projections
 from assets import reachability as reach_table
-from assets import step_reachability as step_table
 from assets._plots import lines_markdown
 from assets.memory import release
-from assets.progress import notify, tick
+from assets.progress import notify, report_compute, tick
 from pbd_model.events.words import Provider, Purpose
+from pipelines.compute import DaskResource
 from pipelines.resources import EventStoreResource, RobotsResource
 
 __all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
@@ -62,7 +65,8 @@ def preview_markdown(frame: pl.DataFrame, n: int = 8) -> str:
 
 
 def _result(
-    name: str, rows: int, head: pl.DataFrame, path: Path, t0: float, **extra: object
+    name: str, rows: int, head: pl.DataFrame, path: Path, t0: float, *, asset_key: str | None = None,
+    **extra: object,
 ) -> dg.MaterializeResult:
     release()  # what the asset freed goes back to the OS before the next asset runs
     seconds = time.perf_counter() - t0
@@ -74,7 +78,7 @@ def _result(
         "seconds": round(seconds, 3),
     }
     md.update({k: v for k, v in extra.items() if v is not None})
-    return dg.MaterializeResult(metadata=md)
+    return dg.MaterializeResult(asset_key=asset_key, metadata=md)
 
 
 def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float, **extra: object):
@@ -118,116 +122,99 @@ def scenarios(store: EventStoreResource) -> dg.MaterializeResult:
     return _write(store, "scenarios", frame, t0, scenarios=n)
 
 
-def _per_action(
-    context: AssetExecutionContext, store: EventStoreResource, name: str, build
-) -> dg.MaterializeResult:
-    """Build and write each action partition of the run, then keep the rows of every other
-    partition on disk (so `derived/<name>.parquet` always covers all actions materialized).
-    Partitions are built one at a time and streamed into the file: one is held, not the table."""
-    t0 = time.perf_counter()
-    rows: dict[str, int] = {}
-
-    def built():
-        for key in context.partition_keys:
-            frame = build(key)
-            rows[key] = frame.height
-            yield key, frame
-            del frame
-            release()
-
-    path, total, head = store.write_partitions(name, "action_id", built())
-    return _result(name, total, head, path, t0, rows_per_action=dg.MetadataValue.json(rows))
-
-
 def _action_inputs(store: EventStoreResource, action: str) -> tuple[pl.DataFrame, pl.DataFrame]:
     """One action's rows of `demonstrations` and `scenarios` (pushed down to Parquet)."""
     where = {"action_id": action}
     return store.read_derived("demonstrations", where=where), store.read_derived("scenarios", where=where)
 
 
-@dg.asset(
-    deps=[demonstrations, scenarios], partitions_def=ACTION_PARTITIONS, group_name=GROUP, kinds={"numpy"}
-)
-def resolved_poses(context: AssetExecutionContext, store: EventStoreResource) -> dg.MaterializeResult:
-    """The seed's steps resolved in every scenario of the action and every other demonstration's
-    in the query scenario it was made in (base frame; `pbd_model.action.resolve` vectorized over
-    scenarios): what the figures and recordings show. The full (demonstration x test scenario)
-    resolution is streamed by `reachability` in batches and not stored: it grows with fixes x
-    test scenarios (10 M rows at 310 workers)."""
-    return _per_action(
-        context,
-        store,
-        "resolved_poses",
-        lambda a: projections.build_resolved_poses(*_action_inputs(store, a), a, pairs="figures"),
-    )
+def _spilled(paths: list[tuple[str, Path]]):
+    """(action, its rows) read back one partition at a time from the spill files."""
+    for key, path in paths:
+        yield key, pl.read_parquet(path)
 
 
-@dg.asset(
-    deps=[resolved_poses, demonstrations, scenarios],
+@dg.multi_asset(
+    name="reachability_matrix",
+    outs={
+        "reachability": dg.AssetOut(
+            group_name=GROUP,
+            kinds={"numpy"},
+            description="Every (demonstration, scenario) pair of the action with its unreachable "
+            "steps per arm and in total: the full matrix over test scenarios (and the seed and each "
+            "fix in the query scenarios), the seed's count as `difficulty`, each test scenario's "
+            "stratum (assets.reachability).",
+        ),
+        "step_reachability": dg.AssetOut(
+            group_name=GROUP,
+            kinds={"numpy"},
+            description="Per step of a demonstration in a scenario: reachable, and if not why "
+            "(outside the arm's reach by how much, or the joint limits that block it); the seed's "
+            "steps in every scenario and each fix's in its own query scenario, all of them; of the "
+            "other (fix, test scenario) pairs only the unreachable steps (assets.step_reachability).",
+        ),
+    },
+    deps=[demonstrations, scenarios],
     partitions_def=ACTION_PARTITIONS,
-    group_name=GROUP,
-    kinds={"numpy"},
+    can_subset=False,
 )
-def reachability(
-    context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource
-) -> dg.MaterializeResult:
-    """Every (demonstration, scenario) pair of the action with its unreachable steps per arm and
-    in total, from the batched engine; the full matrix over test scenarios (and the seed and each
-    fix in the query scenarios), with the seed's count as `difficulty` and each test scenario's
-    stratum (assets.reachability). The steps are resolved in batches of whole demonstrations
-    (`projections.resolved_batches`, about `projections.BATCH_ROWS` rows) and each batch is
-    reduced to pair counts before the next, so memory stays bounded as the crowd grows."""
+def reachability_matrix(
+    context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource, dask: DaskResource
+):
+    """`reachability` and `step_reachability` from one pass (assets.matrix): each pair's steps
+    resolved once, each distinct pose solved once with its reason; per action, in this process
+    or as Dask tasks of batches of whole demonstrations (`dask`, pipelines.compute). Both tables
+    stream into their files one action at a time (the step rows of an action wait in a spill
+    file until `reachability` is written), so one action's tables are held, not the study's."""
+    t0 = time.perf_counter()
+    spill = Path(tempfile.mkdtemp(prefix="pbd-step-reachability-"))
+    spilled: list[tuple[str, Path]] = []
+    rows: dict[str, int] = {}
+    info: dict[str, object] = {"compute": dask.describe(), "tasks": 0, "solved_poses": 0}
+    try:
+        with dask.client() as client:
 
-    def build(action: str) -> pl.DataFrame:
-        demos, scen = _action_inputs(store, action)
-        robot = reach_table.robot_of_action(demos, action)
-        batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        return reach_table.build_reachability(_counted(batches), demos, scen, action, robots.reachability(robot))
+            def built():
+                for key in context.partition_keys:
+                    demos, scen = _action_inputs(store, key)
+                    robot = reach_table.robot_of_action(demos, key)
+                    m = matrix.solve_action(
+                        demos, scen, key, robots, robot, client=client,
+                        on_pairs=lambda n: tick("reachability", n, "pairs"))
+                    del demos, scen
+                    info["tasks"] = int(info["tasks"]) + m.tasks  # type: ignore[call-overload]
+                    info["solved_poses"] = int(info["solved_poses"]) + m.solved  # type: ignore[call-overload]
+                    path = spill / f"{len(spilled)}.parquet"
+                    m.step_reachability.write_parquet(path, compression="lz4")
+                    spilled.append((key, path))
+                    rows[key] = m.reachability.height
+                    frame = m.reachability
+                    del m
+                    yield key, frame
+                    del frame
+                    release()
 
-    return _per_action(context, store, "reachability", build)
-
-
-@dg.asset(
-    deps=[reachability, resolved_poses, demonstrations, scenarios],
-    partitions_def=ACTION_PARTITIONS,
-    group_name=GROUP,
-    kinds={"numpy"},
-)
-def step_reachability(
-    context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource
-) -> dg.MaterializeResult:
-    """Per step of a demonstration in a scenario: reachable, and if not why (outside the arm's
-    reach by how much, or the joint limits that block it). Grain (assets.step_reachability):
-    the seed's steps in every scenario and each fix's in its own query scenario, all of them;
-    of the other (fix, test scenario) pairs only the unreachable steps."""
-
-    def build(action: str) -> pl.DataFrame:
-        demos, scen = _action_inputs(store, action)
-        robot = reach_table.robot_of_action(demos, action)
-        figures = store.read_derived("resolved_poses", where={"action_id": action})
-        matrix = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        seed = reach_table.seed_of_action(demos, scen, action)
-        counts = store.read_derived(
-            "reachability", where={"action_id": action},
-            columns=["demo_id", "scenario_id", "unreachable_left", "unreachable_right"])
-        return step_table.build_step_reachability(
-            figures, matrix, demos, scen, action, seed,
-            lambda arm, p: robots.reasons(robot, arm, p), counts)
-
-    return _per_action(context, store, "step_reachability", build)
-
-
-def _counted(batches):
-    """The batches, reporting their (demonstration, scenario) pairs as each one is done."""
-    for batch in batches:
-        yield batch
-        tick("reachability", batch.select("demo_id", "scenario_id").n_unique(), "pairs")
+            path, total, head = store.write_partitions("reachability", "action_id", built())
+            if client is not None:
+                usage = client.run(matrix.worker_usage)
+                report_compute("reachability_matrix", {"compute": info["compute"], "workers": usage})
+        done = _result("reachability", total, head, path, t0, asset_key="reachability",
+                       rows_per_action=dg.MetadataValue.json(rows), **info)
+        t1 = time.perf_counter()
+        path, total, head = store.write_partitions("step_reachability", "action_id", _spilled(spilled))
+        steps = _result("step_reachability", total, head, path, t1, asset_key="step_reachability",
+                        solved_with="reachability (one pass, assets.matrix)")
+    finally:
+        shutil.rmtree(spill, ignore_errors=True)
+    return done, steps
 
 
 # ----------------------------------------------------------------------------------- crowd figures
 
+REACHABILITY = dg.AssetKey("reachability")  # an output of `reachability_matrix`
 
-@dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
+
+@dg.asset(deps=[REACHABILITY], group_name=GROUP, kinds={"numpy"})
 def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 4: share of test scenarios with >= 1 reachable crowd demonstration vs n random
     demonstrations (100 runs, explicit seed), mean and std, per group: the 2014 protocol (strata,
@@ -248,7 +235,7 @@ def generalization_curve(store: EventStoreResource) -> dg.MaterializeResult:
     )
 
 
-@dg.asset(deps=[reachability], group_name=GROUP, kinds={"numpy"})
+@dg.asset(deps=[REACHABILITY], group_name=GROUP, kinds={"numpy"})
 def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 5: with all crowd data, the share of test scenarios made reachable and the share of
     crowd demonstrations reachable per test scenario, per stratum (the 2014 protocol) and per
@@ -261,7 +248,7 @@ def coverage(store: EventStoreResource) -> dg.MaterializeResult:
     return _write(store, "coverage", frame, t0, plot=dg.MetadataValue.md(plot) if plot else None)
 
 
-@dg.asset(deps=[reachability, demonstrations], group_name=GROUP, kinds={"numpy"})
+@dg.asset(deps=[REACHABILITY, demonstrations], group_name=GROUP, kinds={"numpy"})
 def score_ranking(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 6: s_o, s_d, s_c of every reachable (crowd demonstration, test scenario) pair and its
     rank under each score, in the action's score variant (column score_function: the 2014 code's,
@@ -292,7 +279,7 @@ def success_tests(store: EventStoreResource) -> dg.MaterializeResult:
     return _write(store, "success_tests", frame, t0)
 
 
-@dg.asset(deps=[reachability, scenarios], group_name=GROUP, kinds={"numpy"})
+@dg.asset(deps=[REACHABILITY, scenarios], group_name=GROUP, kinds={"numpy"})
 def confidence_vs_difficulty(store: EventStoreResource) -> dg.MaterializeResult:
     """Fig. 9: fixes per (action, difficulty of the query scenario, confidence decile)."""
     t0 = time.perf_counter()
@@ -308,7 +295,7 @@ def confidence_vs_difficulty(store: EventStoreResource) -> dg.MaterializeResult:
 # ----------------------------------------------------------------------------------- people
 
 
-@dg.asset(deps=[reachability, scenarios], group_name=GROUP, kinds={"numpy"})
+@dg.asset(deps=[REACHABILITY, scenarios], group_name=GROUP, kinds={"numpy"})
 def worker_times(store: EventStoreResource) -> dg.MaterializeResult:
     """Figs. 7-8: time per (worker, task) from the TaskOpened log, and per unreachable marker."""
     t0 = time.perf_counter()
@@ -369,9 +356,7 @@ def adaptation_effort(store: EventStoreResource) -> dg.MaterializeResult:
 ALL_ASSETS = [
     demonstrations,
     scenarios,
-    resolved_poses,
-    reachability,
-    step_reachability,
+    reachability_matrix,
     generalization_curve,
     coverage,
     score_ranking,

@@ -17,7 +17,7 @@ the 2014 study), never over poses.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from typing import Literal
 
 import numpy as np
@@ -405,6 +405,7 @@ def resolved_batches(
     *,
     pairs: Pairs = "matrix",
     batch_rows: int = BATCH_ROWS,
+    demo_ids: Collection[str] | None = None,
 ) -> Iterator[pl.DataFrame]:
     """The resolved steps of `action_id` in batches of whole demonstrations (each batch about
     `batch_rows` rows, at least one demonstration), `RESOLVED_COLUMNS`, base frame.
@@ -416,6 +417,8 @@ def resolved_batches(
             other demonstration in its own query scenario only (what the recordings and figures
             show; the stored `resolved_poses` table).
         batch_rows: rows per yielded batch (memory bound; the answer does not depend on it).
+        demo_ids: only these demonstrations of the action (a task's share of the matrix,
+            `assets.matrix`); the seed and the scenarios are still the action's. None: all.
 
     Raises:
         ValidationError: a scenario lacking a landmark a demonstration's steps reference.
@@ -480,7 +483,8 @@ def resolved_batches(
         )
         return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
 
-    for demo_id, demo in iter_demonstration_objects(d):
+    mine_only = d if demo_ids is None else d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
+    for demo_id, demo in iter_demonstration_objects(mine_only):
         # test scenarios for every demonstration ("matrix"); query scenarios for the seed
         # (difficulty) and, for a fix, the query scenario it was made in
         if demo_id == seed:

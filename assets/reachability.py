@@ -32,7 +32,16 @@ from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, Arm, Provider, Purpose
 from pbd_model.protocols import Reachability
 
-__all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
+__all__ = [
+    "REACHABILITY_COLUMNS",
+    "PoseCache",
+    "action_ids",
+    "build_reachability",
+    "pair_counts",
+    "reachability_table",
+    "robot_of_action",
+    "seed_of_action",
+]
 
 POSE = list(POSE_COLUMNS)
 REACHABILITY_COLUMNS = {
@@ -128,25 +137,17 @@ class PoseCache:
         return ok[inverse]
 
 
-def _counts(
-    resolved: pl.DataFrame,
-    reachable: Reachability,
-    caches: dict[str, PoseCache],
-    ids: tuple[pl.Enum, pl.Enum],
-) -> pl.DataFrame:
-    """The batch's pair counts, demo and scenario ids as the action's `ids` Enums (4 bytes a
-    row instead of a string: the counts of every batch are held until the table is built)."""
-    pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
-    ok = np.zeros(len(pose), dtype=bool)
-    arm_col = resolved["arm"]
-    for name in arm_col.unique().sort().to_list():
-        sel = np.flatnonzero((arm_col == name).to_numpy())
-        cache = caches.setdefault(str(name), PoseCache())
-        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable.reach(arm, p).reachable)
-    del pose
+def pair_counts(resolved: pl.DataFrame, ok: np.ndarray, ids: tuple[pl.Enum, pl.Enum]) -> pl.DataFrame:
+    """The batch's pair counts from the engine's (N,) answer `ok` of its rows, demo and scenario
+    ids as the action's `ids` Enums (`action_ids`: 4 bytes a row instead of a string, the
+    counts of every batch are held until the table is built).
+
+    Raises:
+        ValidationError: a row whose demonstration or scenario is not in `ids`.
+    """
     counts = (
         resolved.select("demo_id", "scenario_id", "arm")
-        .with_columns(miss=pl.Series(~ok))
+        .with_columns(miss=pl.Series(~np.asarray(ok, dtype=bool)))
         .group_by("demo_id", "scenario_id")
         .agg(
             unreachable_left=(pl.col("miss") & (pl.col("arm") == Arm.LEFT)).sum().cast(pl.Int64),
@@ -162,6 +163,34 @@ def _counts(
                 "reachability", [(f"resolved.{col}", first, f"not in the action's {what}")]
             )
     return counts.with_columns(pl.col("demo_id").cast(ids[0]), pl.col("scenario_id").cast(ids[1]))
+
+
+def _counts(
+    resolved: pl.DataFrame,
+    reachable: Reachability,
+    caches: dict[str, PoseCache],
+    ids: tuple[pl.Enum, pl.Enum],
+) -> pl.DataFrame:
+    """The batch's pair counts, each distinct pose not cached asked of `reachable`."""
+    pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
+    ok = np.zeros(len(pose), dtype=bool)
+    arm_col = resolved["arm"]
+    for name in arm_col.unique().sort().to_list():
+        sel = np.flatnonzero((arm_col == name).to_numpy())
+        cache = caches.setdefault(str(name), PoseCache())
+        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable.reach(arm, p).reachable)
+    del pose
+    return pair_counts(resolved, ok, ids)
+
+
+def action_ids(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> tuple[pl.Enum, pl.Enum]:
+    """(demo id Enum, scenario id Enum) of the action: its sorted ids."""
+    d_act = demos.filter(pl.col("action_id") == action_id)
+    scen = scenarios.filter(pl.col("action_id") == action_id)
+    return (
+        pl.Enum(d_act["demo_id"].unique().sort().to_list()),
+        pl.Enum(scen["scenario_id"].unique().sort().to_list()),
+    )
 
 
 def build_reachability(
@@ -187,19 +216,30 @@ def build_reachability(
         ValidationError: a resolved row whose demonstration or scenario is not the action's.
     """
     batches = [resolved] if isinstance(resolved, pl.DataFrame) else resolved
-    d_act = demos.filter(pl.col("action_id") == action_id)
-    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
-    ids = (
-        pl.Enum(d_act["demo_id"].unique().sort().to_list()),
-        pl.Enum(scen["scenario_id"].unique().sort().to_list()),
-    )
+    ids = action_ids(demos, scenarios, action_id)
     caches: dict[str, PoseCache] = {}
     parts = [_counts(b, reachable, caches, ids) for b in batches if b.height]
     del caches
+    return reachability_table(parts, demos, scenarios, action_id, ids)
+
+
+def reachability_table(
+    parts: list[pl.DataFrame],
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    ids: tuple[pl.Enum, pl.Enum],
+) -> pl.DataFrame:
+    """The `reachability` table of the action from the pair counts of its batches (`pair_counts`,
+    ids as `action_ids`): provider, purpose, the seed's difficulty, the test stratum; sorted by
+    (demo_id, scenario_id), so the batches' order does not matter. `parts` is emptied."""
+    d_act = demos.filter(pl.col("action_id") == action_id)
+    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
+    parts[:] = [p for p in parts if p.height]
     if not parts:
         return pl.DataFrame(schema=REACHABILITY_COLUMNS)
     counts = pl.concat(parts, rechunk=True)
-    del parts
+    parts.clear()
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scen.with_columns(pl.col("scenario_id").cast(ids[1]))
     strata = (

@@ -114,9 +114,9 @@ class ReasonCache:
         return c, pos
 
 
-def _solve(frame: pl.DataFrame, cache: ReasonCache, only_misses: bool) -> pl.DataFrame:
-    """The frame's rows with their reachability and reasons (string columns built for the
-    unreachable rows only, by gathering from the cache)."""
+def solve_rows(frame: pl.DataFrame, cache: ReasonCache) -> tuple[np.ndarray, pl.DataFrame]:
+    """(ok (N,) of the frame's rows, the reason columns of its unreachable rows with their row
+    number `_row`), each distinct pose not cached solved once by the cache's engine."""
     n = frame.height
     ok = np.zeros(n, bool)
     pose = np.ascontiguousarray(frame.select(POSE).to_numpy(), dtype=np.float64)
@@ -132,11 +132,59 @@ def _solve(frame: pl.DataFrame, cache: ReasonCache, only_misses: bool) -> pl.Dat
         miss_parts.append(pl.DataFrame({
             "reason_kind": pl.Series(c["kind"][mpos].tolist(), dtype=pl.String),
             "reason_detail": pl.Series(c["detail"][mpos].tolist(), dtype=pl.String),
-            "reach_m": pl.Series(c["reach_m"][mpos]).fill_nan(None),
+            "reach_m": pl.Series(c["reach_m"][mpos], dtype=pl.Float64).fill_nan(None),
             "blocking_joints": pl.Series(c["blocking"][mpos].tolist(), dtype=pl.String),
         }))
-    reasons = pl.concat(miss_parts).with_columns(_row=pl.Series(np.concatenate(miss_rows)))
-    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok), _row=pl.int_range(n, dtype=pl.Int64))
+    rows = np.concatenate(miss_rows) if miss_rows else np.zeros(0, np.int64)
+    reasons = (pl.concat(miss_parts) if miss_parts else pl.DataFrame(
+        schema={"reason_kind": pl.String, "reason_detail": pl.String, "reach_m": pl.Float64,
+                "blocking_joints": pl.String})).with_columns(_row=pl.Series(rows, dtype=pl.Int64))
+    return ok, reasons
+
+
+def step_rows(frame: pl.DataFrame, ok: np.ndarray, reasons: pl.DataFrame, keep_all: pl.Expr | None,
+              seed_id: str | None) -> pl.DataFrame:
+    """The rows of `frame` the table keeps, with `reachable`, the reasons and `grain`: every
+    row where `keep_all` holds (grain "seed" for the seed's, else "own_scenario"; None: no row
+    kept whole), and the unreachable rows of the others (grain "unreachable")."""
+    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok),
+                                         _row=pl.int_range(frame.height, dtype=pl.Int64))
+    whole = pl.lit(False) if keep_all is None else keep_all
+    kept = base.with_columns(_whole=whole).filter(pl.col("_whole") | ~pl.col("reachable"))
+    return (
+        kept.join(reasons, on="_row", how="left")
+        .with_columns(
+            grain=pl.when(~pl.col("_whole")).then(pl.lit("unreachable"))
+            .when(pl.col("demo_id") == (seed_id or "")).then(pl.lit("seed"))
+            .otherwise(pl.lit("own_scenario")))
+        .drop("_row", "_whole")
+    )
+
+
+def step_table(parts: list[pl.DataFrame], scenarios: pl.DataFrame, action_id: str,
+               seed_id: str | None) -> pl.DataFrame:
+    """The `step_reachability` rows of an action from its batches' `step_rows`, sorted by
+    (demo_id, scenario_id, arm, step_index): the batches' order does not matter. `parts` is
+    emptied."""
+    parts[:] = [p for p in parts if p.height]
+    if not parts:
+        return pl.DataFrame(schema=STEP_REACHABILITY_COLUMNS)
+    purpose = scenarios.unique("scenario_id", keep="first").select("scenario_id", "purpose")
+    out = (
+        pl.concat(parts, how="diagonal_relaxed")
+        .join(purpose, on="scenario_id", how="left")
+        .with_columns(action_id=pl.lit(action_id), is_seed=pl.col("demo_id") == (seed_id or ""))
+        .sort("demo_id", "scenario_id", "arm", "step_index")
+    )
+    parts.clear()
+    return out.select([pl.col(c).cast(t) for c, t in STEP_REACHABILITY_COLUMNS.items()])
+
+
+def _solve(frame: pl.DataFrame, cache: ReasonCache, only_misses: bool) -> pl.DataFrame:
+    """The frame's rows with their reachability and reasons (string columns built for the
+    unreachable rows only, by gathering from the cache)."""
+    ok, reasons = solve_rows(frame, cache)
+    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok), _row=pl.int_range(frame.height, dtype=pl.Int64))
     if only_misses:
         base = base.filter(~pl.col("reachable"))
     return base.join(reasons, on="_row", how="left").drop("_row")

@@ -187,18 +187,6 @@ TABLES: Final[tuple[TableDoc, ...]] = (
         ("scenario_id -> reachability, score_ranking, success_tests, worker_times",),
     ),
     TableDoc(
-        "resolved_poses",
-        "one row per (demonstration, scenario, step) of the pairs the figures and recordings show",
-        "Steps resolved to absolute poses in a scenario (each frame composed down to the base): "
-        "every demonstration in the seed's scenes and each fix in its own query scenario.",
-        (_ACTION, _DEMO, _SCEN,
-         _c("arm", "String", "", "right | left"),
-         _c("step_index", "Int64", "", "0-based position on the arm"),
-         _c("step_id", "String", "", "the step's id"),
-         *_pose("in the robot base frame")),
-        ("(demo_id, step_id) -> demonstrations", "scenario_id -> scenarios"),
-    ),
-    TableDoc(
         "reachability",
         "one row per (demonstration, scenario) of an action: the full matrix",
         "Whether each demonstration is reachable in each scenario of its action (IK within the "

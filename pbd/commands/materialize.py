@@ -94,7 +94,7 @@ def materialize(
         selection = [dg.AssetKey(n) for n in wanted]
         if not parts:
             selection = [k for k in selection if k.to_user_string() not in
-                         ("resolved_poses", "reachability", "step_reachability")]
+                         ("reachability", "step_reachability")]
         done: list[tuple[str, int, float]] = []
 
         def on_done(asset: str, rows: int, seconds: float) -> None:

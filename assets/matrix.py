@@ -1,0 +1,200 @@
+"""The reachability matrix of one action, resolved once and solved once, in process or on Dask.
+
+One pass over the action's (demonstration, scenario) pairs makes both tables that hold the
+engine's answer: `reachability` (pair counts, `assets.reachability`) and `step_reachability`
+(per step, with the reason, `assets.step_reachability`). Each pair's steps are resolved to base-
+frame poses once (`projections.resolved_batches`) and each distinct pose is solved once, with
+its reason (`robots.reachable(..., reasons=True)`: the yes/no answer is the same with or without
+reasons), so no asset asks the engine again for what another already asked.
+
+Partitioning: by action (the Dagster partition), and within an action by batches of whole
+demonstrations (`plan_tasks`, about `TASK_ROWS` resolved step rows each). A task resolves its
+demonstrations in every scenario of the matrix, solves them and reduces them to the pair counts
+and the kept step rows; the tables are sorted after the tasks are gathered, so they do not
+depend on how the demonstrations were batched nor on which process solved a batch.
+
+In process (`client=None`), the batches share one `ReasonCache` across the action (a fix's
+unmoved steps are the seed's exact poses: answered without the engine). On Dask, each task has
+its own cache (the seed-like poses of its demonstrations are solved once per task: some
+thousand poses, against a million rows a task), the action's tables are scattered to the
+workers once, and the driver gathers the tasks' results in order. The engine is deterministic
+per pose, so both give the same tables bit for bit (`tests/assets/test_matrix_dask.py`).
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import polars as pl
+
+from assets import projections
+from assets import reachability as reach_table
+from assets import step_reachability as step_table
+from pbd_model.events.words import Purpose
+
+__all__ = ["TASK_ROWS", "MatrixTables", "plan_tasks", "solve_action", "solve_task", "worker_usage"]
+
+TASK_ROWS = projections.BATCH_ROWS  # resolved step rows per task (a task's working set follows it)
+
+
+@dataclass(frozen=True, slots=True)
+class MatrixTables:
+    """One action's `reachability` and `step_reachability` tables, and how many distinct poses
+    the engine was asked about (`solved`) in how many tasks."""
+
+    reachability: pl.DataFrame
+    step_reachability: pl.DataFrame
+    solved: int
+    tasks: int
+
+
+def _own_scenarios(demos: pl.DataFrame) -> pl.DataFrame:
+    """(demo_id, _own): the query scenario each demonstration was made in (null for none)."""
+    return demos.select("demo_id", _own="task_scenario_id").unique("demo_id")
+
+
+def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+               task_rows: int = TASK_ROWS) -> list[list[str]]:
+    """The action's demonstrations in batches of whole demonstrations, in demo id order, each of
+    about `task_rows` resolved step rows of the matrix (at least one demonstration a batch): the
+    seed's steps in every scenario, every other's in the test scenarios and its own."""
+    d = demos.filter(pl.col("action_id") == action_id)
+    sc = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
+    if d.height == 0 or sc.height == 0:
+        return []
+    seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    n_all, n_test = sc.height, sc.filter(pl.col("purpose") == Purpose.TEST).height
+    ids = set(sc["scenario_id"].to_list())
+    steps = d.group_by("demo_id").agg(n=pl.len(), own=pl.col("task_scenario_id").first()).sort("demo_id")
+    out: list[list[str]] = []
+    batch: list[str] = []
+    rows = 0
+    for demo_id, n, own in steps.iter_rows():
+        m = n_all if demo_id == seed else n_test + (1 if own in ids else 0)
+        if m == 0:
+            continue
+        batch.append(demo_id)
+        rows += n * m
+        if rows >= task_rows:
+            out.append(batch)
+            batch, rows = [], 0
+    if batch:
+        out.append(batch)
+    return out
+
+
+def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCache, ids: tuple,
+                   own: pl.DataFrame, seed: str | None,
+                   on_batch: Callable[[pl.DataFrame], None] | None = None
+                   ) -> tuple[list[pl.DataFrame], list[pl.DataFrame]]:
+    counts, steps = [], []
+    for batch in batches:
+        if not batch.height:
+            continue
+        ok, reasons = step_table.solve_rows(batch, cache)
+        counts.append(reach_table.pair_counts(batch, ok, ids))
+        # kept whole: the seed in every scenario, every other demonstration in its own scenario
+        tagged = batch.join(own, on="demo_id", how="left")
+        whole = (pl.col("demo_id") == (seed or "")) | (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
+        if on_batch is not None:
+            on_batch(batch)
+        del batch, ok, reasons, tagged
+    return counts, steps
+
+
+@dataclass(frozen=True, slots=True)
+class _Portable:
+    """A Dagster resource as its class and field values: Dagster's resources do not survive a
+    pickle round trip (their config `Shape`), so the task carries these and rebuilds it."""
+
+    cls: type
+    fields: dict[str, Any]
+
+    @classmethod
+    def of(cls, resource: Any) -> _Portable:
+        names = getattr(type(resource), "model_fields", {})
+        return cls(type(resource), {k: getattr(resource, k) for k in names})
+
+    def make(self) -> Any:
+        return self.cls(**self.fields)
+
+
+def solve_task(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, demo_ids: Sequence[str],
+               robots: Any, robot: str) -> tuple[pl.DataFrame, pl.DataFrame, int]:
+    """One Dask task: the pair counts and kept step rows of `demo_ids` (whole demonstrations of
+    the action) and the distinct poses it solved. `robots` is the `RobotsResource` (its
+    `reasons(robot, arm, poses)` is the engine; a stand-in robot overrides it)."""
+    if isinstance(robots, _Portable):
+        robots = robots.make()
+    ids = reach_table.action_ids(demos, scenarios, action_id)
+    seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    d = demos.filter(pl.col("action_id") == action_id)
+    cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+    batches = projections.resolved_batches(d, scenarios, action_id, pairs="matrix", demo_ids=demo_ids)
+    counts, steps = _solve_batches(batches, cache, ids, _own_scenarios(d), seed)
+    c = pl.concat(counts) if counts else pl.DataFrame()
+    s = pl.concat(steps, how="diagonal_relaxed") if steps else pl.DataFrame()
+    return c, s, cache.solved
+
+
+def solve_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
+                 *, client: Any = None, on_pairs: Callable[[int], None] | None = None,
+                 task_rows: int = TASK_ROWS) -> MatrixTables:
+    """Both tables of the action; in this process (`client=None`) or as Dask tasks of
+    `plan_tasks` on `client` (a `distributed.Client`). `on_pairs(n)`: n more pairs done."""
+    ids = reach_table.action_ids(demos, scenarios, action_id)
+    seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    d = demos.filter(pl.col("action_id") == action_id)
+    sc = scenarios.filter(pl.col("action_id") == action_id)
+    if client is None:
+        cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+
+        def done(batch: pl.DataFrame) -> None:
+            if on_pairs is not None:
+                on_pairs(batch.select("demo_id", "scenario_id").n_unique())
+
+        batches = projections.resolved_batches(d, sc, action_id, pairs="matrix")
+        counts, steps = _solve_batches(batches, cache, ids, _own_scenarios(d), seed, done)
+        solved, tasks = cache.solved, 1
+    else:
+        from distributed import as_completed
+
+        plan = plan_tasks(d, sc, action_id, task_rows)
+        d_f, sc_f = client.scatter([d, sc], broadcast=True)
+        portable = _Portable.of(robots)
+        futures = [client.submit(solve_task, d_f, sc_f, action_id, part, portable, robot, pure=False)
+                   for part in plan]
+        order = {f.key: k for k, f in enumerate(futures)}
+        results: list[Any] = [None] * len(futures)
+        for fut in as_completed(futures):
+            k = order[fut.key]
+            results[k] = fut.result()
+            fut.release()
+            if on_pairs is not None and results[k][0].height:
+                on_pairs(results[k][0].height)
+        counts = [r[0] for r in results]
+        steps = [r[1] for r in results]
+        solved, tasks = sum(r[2] for r in results), len(plan)
+        del results
+    reach = reach_table.reachability_table(counts, d, sc, action_id, ids)
+    step = step_table.step_table(steps, sc, action_id, seed)
+    return MatrixTables(reach, step, solved, tasks)
+
+
+def worker_usage() -> dict[str, float]:
+    """This process's CPU seconds, peak and current RSS [MB] (what a Dask worker reports)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    try:
+        with open("/proc/self/statm") as fh:
+            now = int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, IndexError, ValueError):
+        now = float("nan")
+    return {"cpu_s": time.process_time(), "peak_rss_mb": peak, "rss_mb": now,
+            "pid": float(os.getpid())}
+

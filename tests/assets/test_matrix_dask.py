@@ -1,0 +1,112 @@
+"""The reachability matrix solved once (both tables from one pass) and on Dask: the same tables
+bit for bit as the in-process run, whatever the batching of demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pytest
+
+from assets import matrix, projections
+from assets.defs import _DEMO_VIEWS
+from pipelines.compute import DaskResource, parse_dask
+from pipelines.resources import EventStoreResource, RobotsResource
+
+from .conftest import BallRobots
+
+
+def _tables(study_dir):
+    store = EventStoreResource(data_dir=str(study_dir))
+    demos = projections.build_demonstrations({v: store.events(v) for v in _DEMO_VIEWS})
+    scen = projections.build_scenarios(store.events("scenario_sampled"))
+    return demos, scen
+
+
+class CountingBall(BallRobots):
+    """The ball robot, recording every pose the engine is asked about (in this process)."""
+
+    def reasons(self, robot, arm, poses):
+        _ASKED.extend((arm, tuple(p)) for p in np.asarray(poses).tolist())
+        return super().reasons(robot, arm, poses)
+
+
+_ASKED: list = []
+
+
+def test_each_distinct_pose_is_solved_once_for_both_tables(study_dir):
+    demos, scen = _tables(study_dir)
+    _ASKED.clear()
+    out = matrix.solve_action(demos, scen, "a1", CountingBall(), "pr2")
+    assert len(_ASKED) == len(set(_ASKED)) == out.solved
+    resolved = projections.build_resolved_poses(demos, scen, "a1")
+    distinct = resolved.select("arm", *projections.POSE).unique().height
+    assert out.solved == distinct
+    # the step table's misses are the pair counts, pair by pair and arm by arm
+    misses = (out.step_reachability.filter(~pl.col("reachable"))
+              .group_by("demo_id", "scenario_id", "arm").len())
+    right = out.reachability.filter(pl.col("unreachable_right") > 0).select(
+        "demo_id", "scenario_id", n=pl.col("unreachable_right").cast(pl.UInt32))
+    got = misses.filter(pl.col("arm") == "right").select("demo_id", "scenario_id", n="len")
+    assert got.sort("demo_id", "scenario_id").equals(right.sort("demo_id", "scenario_id"))
+    assert out.reachability.height == 4 * 4 + 1 + 3
+
+
+def test_grain_seed_everywhere_fixes_at_home_and_only_misses_elsewhere(study_dir):
+    demos, scen = _tables(study_dir)
+    out = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2").step_reachability
+    grains = dict(out.group_by("grain").len().iter_rows())
+    # the seed: 2 steps x 5 scenarios; 3 fixes x 2 steps in q1; misses of fixes in test scenarios
+    assert grains["seed"] == 10 and grains["own_scenario"] == 6
+    other = out.filter(pl.col("grain") == "unreachable")
+    assert other.height and not other["reachable"].any() and (other["purpose"] == "test").all()
+    assert (other["reason_kind"] == "reach").all() and other["reach_m"].min() > 0
+    ok_rows = out.filter(pl.col("reachable"))
+    assert ok_rows["reason_kind"].null_count() == ok_rows.height
+
+
+def test_plan_tasks_splits_whole_demonstrations(study_dir):
+    demos, scen = _tables(study_dir)
+    plan = matrix.plan_tasks(demos, scen, "a1", task_rows=1)
+    assert [len(p) for p in plan] == [1, 1, 1, 1]
+    assert sorted(d for p in plan for d in p) == sorted(demos["demo_id"].unique().to_list())
+    assert matrix.plan_tasks(demos, scen, "a1") == [sorted(demos["demo_id"].unique().to_list())]
+
+
+def test_on_dask_threads_the_tables_equal_the_in_process_run_bit_for_bit(study_dir):
+    demos, scen = _tables(study_dir)
+    here = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2")
+    with DaskResource(address="local:2", processes=False).client() as client:
+        there = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", client=client, task_rows=1)
+    assert there.tasks == 4
+    assert there.reachability.equals(here.reachability)
+    assert there.step_reachability.equals(here.step_reachability)
+
+
+@pytest.mark.slow
+def test_on_dask_worker_processes_the_real_engine_gives_the_in_process_tables(study_dir):
+    demos, scen = _tables(study_dir)
+    robots = RobotsResource()
+    here = matrix.solve_action(demos, scen, "a1", robots, "pr2")
+    with DaskResource(address="local:2").client() as client:
+        there = matrix.solve_action(demos, scen, "a1", robots, "pr2", client=client, task_rows=1)
+        usage = client.run(matrix.worker_usage)
+    assert len(usage) == 2 and all(u["peak_rss_mb"] > 0 for u in usage.values())
+    assert there.reachability.equals(here.reachability)
+    assert there.step_reachability.equals(here.step_reachability)
+
+
+@pytest.mark.parametrize(
+    ("value", "want"),
+    [("", ("off", None)), ("local", ("local", 2)), ("local:3", ("local", 3)),
+     ("tcp://10.0.0.5:8786", ("address", "tcp://10.0.0.5:8786"))],
+)
+def test_the_dask_setting_is_off_local_or_a_scheduler_address(value, want):
+    assert parse_dask(value) == want
+
+
+@pytest.mark.parametrize("value", ["local:0", "local:x", "dask", "tcp://"])
+def test_a_bad_dask_setting_is_an_error_naming_the_value(value):
+    from pbd_model.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="dask"):
+        parse_dask(value)
