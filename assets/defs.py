@@ -8,8 +8,8 @@ holding every partition (column `action_id`); a run replaces the rows of its par
 `reachability` and `step_reachability` are partitioned by action (`ACTION_PARTITIONS`, dynamic:
 the actions of whatever study the store holds), made together by one multi-asset
 (`reachability_matrix`: each pose resolved and solved once, in process or on Dask). It handles
-every partition key of the run in one invocation, so one run over the partition range of all actions carries the whole graph in
-dependency order (the sensor and `pbd materialize` launch exactly that).
+every partition key of the run in one invocation, so one run over the partition range of all
+actions carries the whole graph in dependency order (the sensor and `pbd materialize` launch exactly that).
 """
 
 import shutil

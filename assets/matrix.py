@@ -99,8 +99,11 @@ def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCach
         ok, reasons = step_table.solve_rows(batch, cache)
         counts.append(reach_table.pair_counts(batch, ok, ids))
         # kept whole: the seed in every scenario, every other demonstration in its own scenario
-        tagged = batch.join(own, on="demo_id", how="left")
-        whole = (pl.col("demo_id") == (seed or "")) | (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        # (a lookup, not a join: the rows must stay in the order of `ok`)
+        tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
+            own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
+        at_home = (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        whole = (pl.col("demo_id") == (seed or "")) | at_home
         steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
         if on_batch is not None:
             on_batch(batch)

@@ -483,7 +483,9 @@ def resolved_batches(
         )
         return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
 
-    mine_only = d if demo_ids is None else d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
+    mine_only = d
+    if demo_ids is not None:
+        mine_only = d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
     for demo_id, demo in iter_demonstration_objects(mine_only):
         # test scenarios for every demonstration ("matrix"); query scenarios for the seed
         # (difficulty) and, for a fix, the query scenario it was made in

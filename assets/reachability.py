@@ -23,20 +23,15 @@ where the worker made it?), see `assets.projections.build_resolved_poses`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
-
 import numpy as np
 import polars as pl
 
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, Arm, Provider, Purpose
-from pbd_model.protocols import Reachability
 
 __all__ = [
     "REACHABILITY_COLUMNS",
-    "PoseCache",
     "action_ids",
-    "build_reachability",
     "pair_counts",
     "reachability_table",
     "robot_of_action",
@@ -62,17 +57,6 @@ REACHABILITY_COLUMNS = {
 
 
 
-def _distinct_rows(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first index of each distinct row, inverse map) of an (N, 7) float array."""
-    h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
-    _u, first, inverse = np.unique(h, return_index=True, return_inverse=True)
-    if np.array_equal(pose[first][inverse], pose, equal_nan=True):
-        return first, inverse
-    rows = pose.view(np.dtype((np.void, pose.dtype.itemsize * pose.shape[1]))).ravel()
-    _u, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
-    return first, inverse
-
-
 def robot_of_action(demos: pl.DataFrame, action_id: str) -> str:
     """The robot the action's demonstrations were recorded on (PR2 when none says)."""
     names = demos.filter(pl.col("action_id") == action_id)["robot"].drop_nulls().unique().sort().to_list()
@@ -91,50 +75,6 @@ def seed_of_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str)
         & pl.col("parent_demo_id").is_null()
     )
     return cand["demo_id"].sort()[0] if cand.height else None
-
-
-CACHE_CAP = 4_000_000  # distinct poses per arm remembered across batches (~260 MB at most)
-
-
-class PoseCache:
-    """Engine answers of poses seen more than once in a batch, remembered for later batches (a
-    fix's unchanged steps resolve to the seed's exact poses, base-frame steps repeat in every
-    scenario), keyed by a 64-bit row hash and verified exactly; bounded by `cap` rows."""
-
-    def __init__(self, cap: int = CACHE_CAP) -> None:
-        self.cap = cap
-        self.hashes = np.zeros(0, dtype=np.uint64)
-        self.poses = np.zeros((0, 7))
-        self.ok = np.zeros(0, dtype=bool)
-        self.solved = 0  # distinct poses sent to the engine
-
-    def reachable(self, pose: np.ndarray, solve: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-        """(N,) bool for (N, 7) base-frame poses, solving only the distinct ones not cached."""
-        first, inverse = _distinct_rows(pose)
-        uniq = pose[first]
-        h = pl.DataFrame(uniq, schema=POSE).hash_rows(seed=0).to_numpy()
-        pos = np.searchsorted(self.hashes, h)
-        hit = pos < len(self.hashes)
-        hit[hit] = self.hashes[pos[hit]] == h[hit]
-        hit[hit] = (self.poses[pos[hit]] == uniq[hit]).all(axis=1)
-        ok = np.zeros(len(uniq), dtype=bool)
-        ok[hit] = self.ok[pos[hit]]
-        new = np.flatnonzero(~hit)
-        if len(new):
-            ok[new] = np.asarray(solve(uniq[new]), dtype=bool)
-            self.solved += len(new)
-            shared = new[np.bincount(inverse, minlength=len(uniq))[new] >= 2]
-            room = self.cap - len(self.hashes)
-            if len(shared) and room > 0:
-                _u, keep = np.unique(h[shared], return_index=True)
-                add = shared[keep][: room]
-                add = add[~np.isin(h[add], self.hashes)]  # a hash collision stays uncached
-                hashes = np.concatenate([self.hashes, h[add]])
-                order = np.argsort(hashes, kind="stable")
-                self.hashes = hashes[order]
-                self.poses = np.concatenate([self.poses, uniq[add]])[order]
-                self.ok = np.concatenate([self.ok, ok[add]])[order]
-        return ok[inverse]
 
 
 def pair_counts(resolved: pl.DataFrame, ok: np.ndarray, ids: tuple[pl.Enum, pl.Enum]) -> pl.DataFrame:
@@ -165,24 +105,6 @@ def pair_counts(resolved: pl.DataFrame, ok: np.ndarray, ids: tuple[pl.Enum, pl.E
     return counts.with_columns(pl.col("demo_id").cast(ids[0]), pl.col("scenario_id").cast(ids[1]))
 
 
-def _counts(
-    resolved: pl.DataFrame,
-    reachable: Reachability,
-    caches: dict[str, PoseCache],
-    ids: tuple[pl.Enum, pl.Enum],
-) -> pl.DataFrame:
-    """The batch's pair counts, each distinct pose not cached asked of `reachable`."""
-    pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
-    ok = np.zeros(len(pose), dtype=bool)
-    arm_col = resolved["arm"]
-    for name in arm_col.unique().sort().to_list():
-        sel = np.flatnonzero((arm_col == name).to_numpy())
-        cache = caches.setdefault(str(name), PoseCache())
-        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable.reach(arm, p).reachable)
-    del pose
-    return pair_counts(resolved, ok, ids)
-
-
 def action_ids(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> tuple[pl.Enum, pl.Enum]:
     """(demo id Enum, scenario id Enum) of the action: its sorted ids."""
     d_act = demos.filter(pl.col("action_id") == action_id)
@@ -191,36 +113,6 @@ def action_ids(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> 
         pl.Enum(d_act["demo_id"].unique().sort().to_list()),
         pl.Enum(scen["scenario_id"].unique().sort().to_list()),
     )
-
-
-def build_reachability(
-    resolved: pl.DataFrame | Iterable[pl.DataFrame],
-    demos: pl.DataFrame,
-    scenarios: pl.DataFrame,
-    action_id: str,
-    reachable: Reachability,
-) -> pl.DataFrame:
-    """Args:
-    resolved: `resolved_poses` rows of the action (`pairs="matrix"`), one table or batches of
-        whole demonstrations (`assets.projections.resolved_batches`): each batch is solved and
-        reduced to its pair counts before the next is made, so memory is bounded by a batch.
-        Their demo and scenario ids must be the action's in `demos` and `scenarios`.
-    demos, scenarios: the projection tables (of this action, or all).
-    reachable: the action's robot (a `pbd_model.protocols.Reachability`), asked per arm and
-        batch about the distinct poses not already answered (`PoseCache`).
-
-    While the table is built, demo and scenario ids are Enums of the action's sorted ids (the
-    pair counts of a 100x crowd are millions of rows); the returned columns are strings.
-
-    Raises:
-        ValidationError: a resolved row whose demonstration or scenario is not the action's.
-    """
-    batches = [resolved] if isinstance(resolved, pl.DataFrame) else resolved
-    ids = action_ids(demos, scenarios, action_id)
-    caches: dict[str, PoseCache] = {}
-    parts = [_counts(b, reachable, caches, ids) for b in batches if b.height]
-    del caches
-    return reachability_table(parts, demos, scenarios, action_id, ids)
 
 
 def reachability_table(

@@ -23,12 +23,20 @@ the test scenarios, and why:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 import numpy as np
 import polars as pl
 
-__all__ = ["GRAINS", "STEP_REACHABILITY_COLUMNS", "ReasonCache", "ReasonsFn", "build_step_reachability"]
+__all__ = [
+    "GRAINS",
+    "STEP_REACHABILITY_COLUMNS",
+    "ReasonCache",
+    "ReasonsFn",
+    "solve_rows",
+    "step_rows",
+    "step_table",
+]
 
 POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
 GRAINS = ("seed", "own_scenario", "unreachable")
@@ -177,94 +185,4 @@ def step_table(parts: list[pl.DataFrame], scenarios: pl.DataFrame, action_id: st
         .sort("demo_id", "scenario_id", "arm", "step_index")
     )
     parts.clear()
-    return out.select([pl.col(c).cast(t) for c, t in STEP_REACHABILITY_COLUMNS.items()])
-
-
-def _solve(frame: pl.DataFrame, cache: ReasonCache, only_misses: bool) -> pl.DataFrame:
-    """The frame's rows with their reachability and reasons (string columns built for the
-    unreachable rows only, by gathering from the cache)."""
-    ok, reasons = solve_rows(frame, cache)
-    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok), _row=pl.int_range(frame.height, dtype=pl.Int64))
-    if only_misses:
-        base = base.filter(~pl.col("reachable"))
-    return base.join(reasons, on="_row", how="left").drop("_row")
-
-
-def _needing_a_solve(rest: pl.DataFrame, cache: ReasonCache, counts: pl.DataFrame) -> pl.DataFrame:
-    """The rows of `rest` that must be solved: those already known (cached), and the unknown
-    ones of (pair, arm)s whose known misses fall short of `reachability`'s count."""
-    pose = np.ascontiguousarray(rest.select(POSE).to_numpy(), dtype=np.float64)
-    known = np.zeros(rest.height, bool)
-    miss = np.zeros(rest.height, bool)
-    arm_col = rest["arm"]
-    for name in arm_col.unique().to_list():
-        sel = np.flatnonzero((arm_col == name).to_numpy())
-        k, ok = cache.peek(str(name), pose[sel])
-        known[sel], miss[sel] = k, k & ~ok
-    need = (
-        counts.select("demo_id", "scenario_id", left="unreachable_left", right="unreachable_right")
-        .unpivot(index=["demo_id", "scenario_id"], variable_name="arm", value_name="count")
-    )
-    tagged = rest.with_columns(_known=pl.Series(known), _miss=pl.Series(miss))
-    short = (
-        tagged.group_by("demo_id", "scenario_id", "arm")
-        .agg(known_misses=pl.col("_miss").sum())
-        .join(need, on=["demo_id", "scenario_id", "arm"], how="left")
-        .filter(pl.col("count").is_null() | (pl.col("count") > pl.col("known_misses")))
-        .select("demo_id", "scenario_id", "arm", _short=pl.lit(True))
-    )
-    return (
-        tagged.join(short, on=["demo_id", "scenario_id", "arm"], how="left")
-        .filter(pl.col("_known") | pl.col("_short").fill_null(False))
-        .drop("_known", "_miss", "_short")
-    )
-
-
-def build_step_reachability(
-    figures: pl.DataFrame,
-    matrix: Iterable[pl.DataFrame],
-    demos: pl.DataFrame,
-    scenarios: pl.DataFrame,
-    action_id: str,
-    seed_id: str | None,
-    solve: ReasonsFn,
-    counts: pl.DataFrame | None = None,
-) -> pl.DataFrame:
-    """Args:
-    figures: the action's `resolved_poses` rows (the seed in every scenario, every other
-        demonstration in its own query scenario): stored whole (grains "seed", "own_scenario").
-    matrix: batches of `projections.resolved_batches(..., pairs="matrix")`, or () to leave the
-        "unreachable" grain out: of their rows, those of pairs not in `figures` are solved and
-        only the unreachable ones kept.
-    demos, scenarios: the action's projection tables (for `purpose`).
-    seed_id: the action's seed (`assets.reachability.seed_of_action`).
-    solve: the engine with reasons for the action's robot.
-    counts: the action's `reachability` rows (demo_id, scenario_id, unreachable_left,
-        unreachable_right), from the same engine and limits: a matrix pair whose steps already
-        answered (the seed's exact poses: a fix's unmoved steps) account for all its unreachable
-        ones has the rest reachable, and they are not solved again. None: solve every row.
-    """
-    purpose = scenarios.unique("scenario_id", keep="first").select("scenario_id", "purpose")
-    cache = ReasonCache(solve)
-    parts = []
-    if figures.height:
-        part = _solve(figures, cache, only_misses=False)
-        parts.append(part.with_columns(
-            grain=pl.when(pl.col("demo_id") == seed_id).then(pl.lit("seed"))
-            .otherwise(pl.lit("own_scenario"))))
-    have = figures.select("demo_id", "scenario_id").unique() if figures.height else None
-    for batch in matrix:
-        rest = batch if have is None else batch.join(have, on=["demo_id", "scenario_id"], how="anti")
-        if counts is not None and rest.height:
-            rest = _needing_a_solve(rest, cache, counts)
-        if rest.height:
-            parts.append(_solve(rest, cache, only_misses=True).with_columns(grain=pl.lit("unreachable")))
-    if not parts:
-        return pl.DataFrame(schema=STEP_REACHABILITY_COLUMNS)
-    out = (
-        pl.concat(parts, how="diagonal_relaxed")
-        .join(purpose, on="scenario_id", how="left")
-        .with_columns(action_id=pl.lit(action_id), is_seed=pl.col("demo_id") == (seed_id or ""))
-        .sort("demo_id", "scenario_id", "arm", "step_index")
-    )
     return out.select([pl.col(c).cast(t) for c, t in STEP_REACHABILITY_COLUMNS.items()])

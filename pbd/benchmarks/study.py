@@ -196,9 +196,16 @@ def _child_main(argv: list[str]) -> int:
             last[:] = [w, c]
             print(f"  {asset:<26} {rows:>10} rows {seconds:>7.2f} s", file=sys.stderr, flush=True)
 
-        summary = materialize(data, progress=progress)
+        from assets.progress import computing
+
+        computed: list[dict] = []
+        with computing(lambda asset, info: computed.append({"asset": asset, **info})):
+            summary = materialize(data, progress=progress)
         result["assets"] = assets
         result["checks_passed"] = all(ok for _n, ok in summary.checks)
+        result["compute"] = computed
+        if len(argv) > 3:  # a reference folder: the matrix tables must equal it bit for bit
+            result["identical_to_reference"] = _same_tables(data, Path(argv[3]))
     from assets.memory import jemalloc_return_at_once
 
     result.update(
@@ -211,7 +218,22 @@ def _child_main(argv: list[str]) -> int:
     return 0
 
 
-def _child(args: list[str]) -> dict:
+MATRIX_TABLES = ("reachability", "step_reachability")
+
+
+def _same_tables(data: Path, reference: Path) -> dict[str, bool]:
+    """{table: equal to the reference folder's copy, values, order and types} of the matrix."""
+    import polars as pl
+
+    out = {}
+    for name in MATRIX_TABLES:
+        a = pl.read_parquet(data / "derived" / f"{name}.parquet")
+        b = pl.read_parquet(reference / f"{name}.parquet")
+        out[name] = a.schema == b.schema and a.equals(b)
+    return out
+
+
+def _child(args: list[str], env_extra: dict[str, str] | None = None) -> dict:
     """Run one step as `python -m pbd.benchmarks.study ...` and read its figures. The child's
     polars jemalloc returns freed pages at once (`assets.memory.JEMALLOC_RETURN_AT_ONCE`,
     appended to the variable in its environment, read when polars loads): the graph runs in one
@@ -225,7 +247,7 @@ def _child(args: list[str]) -> dict:
         out = Path(f.name)
     try:
         cmd = [sys.executable, "-m", "pbd.benchmarks.study", args[0], args[1], str(out), *args[2:]]
-        env = {**os.environ}
+        env = {**os.environ, **(env_extra or {})}
         # polars' own default (set in this process's environment when it was imported here)
         # stays in front; jemalloc lets the last setting of an option win
         env[JEMALLOC_CONF_VAR] = ",".join(filter(None, [env.get(JEMALLOC_CONF_VAR), JEMALLOC_RETURN_AT_ONCE]))
@@ -237,9 +259,49 @@ def _child(args: list[str]) -> dict:
         out.unlink(missing_ok=True)
 
 
-def run_scale_benchmark(workers: list[int], *, seed: int = 0, keep: Path | None = None) -> dict:
+def _dask_runs(data: Path, dask: list[int]) -> list[dict]:
+    """The graph materialized again on `data` with a local Dask cluster of each N of `dask`
+    (`PBD_DASK=local:N`, a fresh child each), the matrix tables compared with the in-process run's."""
+    from pipelines.compute import DASK_ENV
+
+    ref = Path(tempfile.mkdtemp(prefix="pbd-bench-ref-"))
+    try:
+        for name in MATRIX_TABLES:
+            shutil.copy2(data / "derived" / f"{name}.parquet", ref / f"{name}.parquet")
+        runs = []
+        for n in dask:
+            print(f"materializing on a local Dask cluster of {n} workers ...",
+                  file=sys.stderr, flush=True)
+            runs.append({"dask_workers": n,
+                         "materialize": _child(["materialize", str(data), str(ref)], {DASK_ENV: f"local:{n}"})})
+        return runs
+    finally:
+        shutil.rmtree(ref, ignore_errors=True)
+
+
+def _matrix_figures(mat: dict) -> dict:
+    """The matrix asset's wall seconds (both its tables), its driver CPU and the Dask workers'
+    CPU and peak RSS (from the run's compute report)."""
+    by = {a["asset"]: a for a in mat["assets"]}
+    wall = sum(by[n]["seconds"] for n in MATRIX_TABLES if n in by)
+    cpu = sum(by[n]["cpu_s"] for n in MATRIX_TABLES if n in by)
+    workers = [w for c in mat.get("compute", []) for w in c.get("workers", {}).values()]
+    return {
+        "matrix_wall_s": round(wall, 2),
+        "matrix_driver_cpu_s": round(cpu, 2),
+        "worker_cpu_s": [round(w["cpu_s"], 2) for w in workers],
+        "worker_peak_rss_mb": [round(w["peak_rss_mb"], 1) for w in workers],
+        "matrix_cpu_s": round(cpu + sum(w["cpu_s"] for w in workers), 2),
+    }
+
+
+def run_scale_benchmark(
+    workers: list[int], *, seed: int = 0, keep: Path | None = None, dask: list[int] | None = None
+) -> dict:
     """Simulate + materialize for each crowd size in fresh folders (under `keep` when given, else
-    temporary and removed), each step in a child process; the figures per size."""
+    temporary and removed), each step in a child process; the figures per size. With `dask`,
+    the graph is materialized again on a local Dask cluster of each N workers, beside the
+    in-process run, and the matrix tables compared with it."""
     sizes = []
     for n in workers:
         data = (keep / f"workers-{n}") if keep else Path(tempfile.mkdtemp(prefix=f"pbd-bench-{n}-"))
@@ -250,6 +312,8 @@ def run_scale_benchmark(workers: list[int], *, seed: int = 0, keep: Path | None 
             sim = _child(["simulate", str(data), str(n), str(seed)])
             print(f"{n} workers: materializing ...", file=sys.stderr, flush=True)
             mat = _child(["materialize", str(data)])
+            runs = _dask_runs(data, dask) if dask else []
+            pairs = _matrix_pairs(data)
         finally:
             if not keep:
                 shutil.rmtree(data, ignore_errors=True)
@@ -268,6 +332,9 @@ def run_scale_benchmark(workers: list[int], *, seed: int = 0, keep: Path | None 
                 "meets_target": (total_wall <= SCALE_TARGET_S and peak <= SCALE_TARGET_RSS_MB)
                 if n >= SCALE_TARGET_WORKERS
                 else None,
+                "matrix_pairs": pairs,
+                "in_process": _matrix_figures(mat),
+                "dask": [{**r, **_matrix_figures(r["materialize"])} for r in runs],
             }
         )
     return {
@@ -276,6 +343,56 @@ def run_scale_benchmark(workers: list[int], *, seed: int = 0, keep: Path | None 
         "target_workers": SCALE_TARGET_WORKERS,
         "sizes": sizes,
     }
+
+
+def _matrix_pairs(data: Path) -> int:
+    import pyarrow.parquet as pq
+
+    return pq.ParquetFile(data / "derived" / "reachability.parquet").metadata.num_rows
+
+
+PROJECT_WORKERS = 31_000  # the crowd size the closing note projects to
+PROJECT_WALL_S = 600.0  # [s] the wall time a projected cluster should finish the matrix in
+
+
+def _print_dask(z: dict) -> None:
+    """Per Dask run: wall, CPU, peak memory per worker, the scaling against the in-process run,
+    and the 31,000-worker projection from the measured per-pair cost."""
+    base = z["in_process"]
+    pairs = z["matrix_pairs"]
+    print(f"  reachability matrix ({pairs:,} pairs): in process {base['matrix_wall_s']:8.2f} s wall "
+          f"{base['matrix_cpu_s']:8.2f} s cpu")
+    for r in z["dask"]:
+        mat = r["materialize"]
+        same = mat.get("identical_to_reference", {})
+        per = ", ".join(f"{c:.1f} s cpu / {m:.0f} MB peak" for c, m in
+                        zip(r["worker_cpu_s"], r["worker_peak_rss_mb"], strict=True))
+        print(f"  dask {r['dask_workers']} workers: materialize {mat['wall_s']:8.2f} s wall "
+              f"{mat['cpu_s']:8.2f} s driver cpu {mat['peak_rss_mb']:8.0f} MB driver peak")
+        speed = base["matrix_wall_s"] / max(r["matrix_wall_s"], 1e-9)
+        print(f"    matrix {r['matrix_wall_s']:8.2f} s wall ({speed:.2f}x in-process), {r['matrix_cpu_s']:8.2f} s cpu in all; per worker: {per}")
+        print("    tables equal to the in-process run: "
+              + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
+    if len(z["dask"]) >= 2:
+        a, b = z["dask"][0], z["dask"][-1]
+        print(f"  scaling {a['dask_workers']} -> {b['dask_workers']} Dask workers: "
+              f"{a['matrix_wall_s'] / max(b['matrix_wall_s'], 1e-9):.2f}x on the matrix (ideal "
+              f"{b['dask_workers'] / a['dask_workers']:.1f}x; this machine has {os.cpu_count()} cores, "
+              "shared)")
+    # projection: pairs grow with workers (each fix meets every test scenario), so does the cost
+    runs = [base, *z["dask"]]
+    per_pair = min(r["matrix_cpu_s"] for r in runs) / max(pairs, 1)
+    scale = PROJECT_WORKERS / z["workers"]
+    p_pairs = pairs * scale
+    p_cpu = per_pair * p_pairs
+    peak = max([m for r in z["dask"] for m in r["worker_peak_rss_mb"]] or [0.0])
+    need = int(-(-p_cpu // PROJECT_WALL_S))
+    print(f"  projection to {PROJECT_WORKERS:,} workers: {per_pair * 1e6:.1f} cpu us per pair (measured, "
+          f"the cheapest run) x {p_pairs:,.0f} pairs ({scale:.0f}x) = {p_cpu:,.0f} cpu s; on one core "
+          f"{p_cpu / 3600:.1f} h; in <= {PROJECT_WALL_S:.0f} s: >= {need} Dask worker cores at the measured "
+          f"per-pair cost (perfect scaling), each ~{peak:.0f} MB peak (a task's working set is one "
+          f"batch of demonstrations, not the crowd); the driver holds the pair counts of one action "
+          f"(~{p_pairs / 3:,.0f} rows)")
 
 
 def _print_scale(out: dict) -> None:
@@ -307,13 +424,23 @@ def _print_scale(out: dict) -> None:
             f"  total         {z['total_wall_s']:8.2f} s wall {z['total_cpu_s']:8.2f} s cpu "
             f"{z['peak_rss_mb']:8.0f} MB peak, {z['cpu_s_per_worker']:.4f} cpu s per worker{verdict}"
         )
+        if z.get("dask"):
+            _print_dask(z)
 
 
 def _run(args: argparse.Namespace) -> int:
     from pipelines.paths import dataset_2014_dir
 
+    if args.dask and not args.workers:
+        print("pbd bench study: --dask needs --workers (the simulated crowd study)", file=sys.stderr)
+        return 2
+    if args.dask and min(args.dask) < 1:
+        print(f"pbd bench study: --dask {min(args.dask)}: a local cluster needs N >= 1 workers",
+              file=sys.stderr)
+        return 2
     if args.workers:
-        out = run_scale_benchmark(args.workers, seed=args.seed, keep=Path(args.data) if args.data else None)
+        out = run_scale_benchmark(args.workers, seed=args.seed, keep=Path(args.data) if args.data else None,
+                                  dask=args.dask)
         _print_scale(out)
         if args.json:
             print(json.dumps(out))
@@ -359,6 +486,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="simulated crowd sizes instead of the 2014 import (e.g. 31 310 3100; issue 7's scale target)",
     )
     p.add_argument("--seed", type=int, default=0, help="simulation seed with --workers")
+    p.add_argument(
+        "--dask",
+        type=int,
+        nargs="+",
+        metavar="N",
+        help="with --workers: materialize again on a local Dask cluster of N worker processes for "
+        "each N (e.g. 1 2), beside the in-process run: wall, CPU and peak memory per Dask worker, "
+        "the scaling, identical tables, and the 31,000-worker projection",
+    )
     p.set_defaults(func=_run)
 
 

@@ -15,7 +15,6 @@ EXPECTED_ASSETS = {
     "events",
     "demonstrations",
     "scenarios",
-    "resolved_poses",
     "reachability",
     "step_reachability",
     "generalization_curve",
