@@ -103,12 +103,16 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
             raise SystemExit(f"pbd bench study: the import failed with exit code {code}")
         import_wall, import_cpu = time.perf_counter() - w0, _cpu() - c0
         w1, c1 = time.perf_counter(), _cpu()
-        summary = materialize(
-            data,
-            progress=lambda a, r, s: print(
-                f"  {a:<26} {r:>10} rows {s:>7.2f} s", file=sys.stderr, flush=True
-            ),
-        )
+        cpu_at = [c1]
+        cpu_of: dict[str, float] = {}
+
+        def progress(a: str, r: int, s: float) -> None:
+            c = _cpu()
+            cpu_of[a] = c - cpu_at[0]  # this process's CPU since the previous asset finished
+            cpu_at[0] = c
+            print(f"  {a:<26} {r:>10} rows {s:>7.2f} s {cpu_of[a]:>7.2f} s cpu", file=sys.stderr, flush=True)
+
+        summary = materialize(data, progress=progress)
         mat_wall, mat_cpu = time.perf_counter() - w1, _cpu() - c1
         per_pair, pairs = _resolution_loop_baseline(data, BASELINE_PAIRS, np.random.default_rng(seed))
         resolved_s = _batched_resolution_s(data)
@@ -121,7 +125,8 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
             "total_s": round(total, 2),
             "target_s": TARGET_S,
             "meets_target": total <= TARGET_S,
-            "assets": {a: {"rows": r, "seconds": round(s, 3)} for a, r, s in summary.assets},
+            "assets": {a: {"rows": r, "seconds": round(s, 3), "cpu_s": round(cpu_of.get(a, 0.0), 3)}
+                       for a, r, s in summary.assets},
             "checks_passed": all(ok for _n, ok in summary.checks),
             "baseline_loop_resolution_s_extrapolated": round(per_pair * pairs, 1),
             "batched_resolution_s": round(resolved_s, 2),
@@ -272,8 +277,8 @@ def _dask_runs(data: Path, dask: list[int]) -> list[dict]:
         for n in dask:
             print(f"materializing on a local Dask cluster of {n} workers ...",
                   file=sys.stderr, flush=True)
-            runs.append({"dask_workers": n,
-                         "materialize": _child(["materialize", str(data), str(ref)], {DASK_ENV: f"local:{n}"})})
+            env = {DASK_ENV: f"local:{n}"}
+            runs.append({"dask_workers": n, "materialize": _child(["materialize", str(data), str(ref)], env)})
         return runs
     finally:
         shutil.rmtree(ref, ignore_errors=True)
@@ -370,7 +375,8 @@ def _print_dask(z: dict) -> None:
         print(f"  dask {r['dask_workers']} workers: materialize {mat['wall_s']:8.2f} s wall "
               f"{mat['cpu_s']:8.2f} s driver cpu {mat['peak_rss_mb']:8.0f} MB driver peak")
         speed = base["matrix_wall_s"] / max(r["matrix_wall_s"], 1e-9)
-        print(f"    matrix {r['matrix_wall_s']:8.2f} s wall ({speed:.2f}x in-process), {r['matrix_cpu_s']:8.2f} s cpu in all; per worker: {per}")
+        print(f"    matrix {r['matrix_wall_s']:8.2f} s wall ({speed:.2f}x in-process), "
+              f"{r['matrix_cpu_s']:8.2f} s cpu in all; per worker: {per}")
         print("    tables equal to the in-process run: "
               + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
     if len(z["dask"]) >= 2:
@@ -454,7 +460,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"import            {out['import_s']:7.2f} s wall  {out['import_cpu_s']:7.2f} s cpu")
     print(f"materialize       {out['materialize_s']:7.2f} s wall  {out['materialize_cpu_s']:7.2f} s cpu")
     for a, v in out["assets"].items():
-        print(f"  {a:<26} {v['rows']:>10} rows {v['seconds']:>8.2f} s")
+        print(f"  {a:<26} {v['rows']:>10} rows {v['seconds']:>8.2f} s {v['cpu_s']:>8.2f} s cpu")
     print(
         f"total             {out['total_s']:7.2f} s (target <= {TARGET_S:.0f} s: "
         f"{'met' if out['meets_target'] else 'NOT met'})"
