@@ -31,13 +31,17 @@ from typing import Any
 
 import dagster as dg
 
-from pbd_model.errors import ValidationError
+from pbd_model.errors import PbdError, ValidationError
 
-__all__ = ["DASK_ENV", "DEFAULT_LOCAL_WORKERS", "DaskResource", "parse_dask"]
+__all__ = ["DASK_ENV", "DEFAULT_LOCAL_WORKERS", "DaskResource", "DaskUnavailable", "parse_dask"]
 
 DASK_ENV = "PBD_DASK"
 DEFAULT_LOCAL_WORKERS = 2
 _SCHEMES = ("tcp://", "tls://", "ws://", "wss://", "inproc://", "ucx://")
+
+
+class DaskUnavailable(PbdError):
+    """The configured Dask scheduler could not be reached (the message names the address)."""
 
 
 def parse_dask(value: str | None) -> tuple[str, int | str | None]:
@@ -76,6 +80,7 @@ class DaskResource(dg.ConfigurableResource):
     address: str = ""
     threads_per_worker: int = 1
     processes: bool = True
+    connect_timeout_s: float = 30.0
 
     @classmethod
     def from_env(cls) -> DaskResource:
@@ -105,7 +110,13 @@ class DaskResource(dg.ConfigurableResource):
         from distributed import Client, LocalCluster
 
         if kind == "address":
-            with Client(str(arg), timeout="30s") as client:
+            try:
+                client = Client(str(arg), timeout=f"{self.connect_timeout_s}s")
+            except (OSError, TimeoutError) as err:
+                raise DaskUnavailable(
+                    f"Dask scheduler {arg} ({DASK_ENV}) not reachable within {self.connect_timeout_s:g} s: "
+                    f"{err}") from err
+            with client:
                 yield client
             return
         # the loopback interface only (worker processes talk TCP; threads in-process)

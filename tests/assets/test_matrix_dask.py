@@ -110,3 +110,17 @@ def test_a_bad_dask_setting_is_an_error_naming_the_value(value):
 
     with pytest.raises(ValidationError, match="dask"):
         parse_dask(value)
+
+
+def test_an_unreachable_scheduler_is_an_error_naming_its_address():
+    import socket
+
+    from pipelines.compute import DaskUnavailable
+
+    with socket.socket() as sock:  # a loopback port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    with pytest.raises(DaskUnavailable, match=address), \
+            DaskResource(address=address, connect_timeout_s=2).client():
+        pass
