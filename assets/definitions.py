@@ -240,6 +240,12 @@ def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
         if not keys:
             raise PbdError(f"--select {part!r} matches no asset; known assets: {', '.join(known)}")
         out.update(k.to_user_string() for k in keys)
+    # an asset made together with others (`reachability_matrix`: reachability and
+    # step_reachability from one pass) brings them along: Dagster cannot run a part of it
+    for a in ASSETS:
+        names = {k.to_user_string() for k in a.keys}
+        if len(names) > 1 and not a.can_subset and names & out:
+            out |= names
     return sorted(out - {EVENTS.key.to_user_string()})
 
 

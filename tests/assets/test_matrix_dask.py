@@ -124,3 +124,26 @@ def test_an_unreachable_scheduler_is_an_error_naming_its_address():
     with pytest.raises(DaskUnavailable, match=address), \
             DaskResource(address=address, connect_timeout_s=2).client():
         pass
+
+
+@pytest.mark.slow
+def test_the_dagster_run_on_dask_writes_the_in_process_tables(tmp_path):
+    from pbd.commands.materialize import materialize
+
+    from .conftest import write_study
+
+    tables = {}
+    for name, dask in (("here", DaskResource()), ("dask", DaskResource(address="local:2", processes=False))):
+        path = write_study(tmp_path / name)
+        materialize(path, ["+reachability"], resources={"robots": BallRobots(), "dask": dask})
+        tables[name] = {t: pl.read_parquet(path / "derived" / f"{t}.parquet")
+                        for t in ("reachability", "step_reachability")}
+    for t in ("reachability", "step_reachability"):
+        assert tables["dask"][t].height and tables["dask"][t].equals(tables["here"][t]), t
+
+
+def test_selecting_one_table_of_the_matrix_selects_both():
+    from assets.definitions import defs, resolve_selection
+
+    assert {"reachability", "step_reachability"} <= set(resolve_selection(defs, ["reachability"]))
+    assert {"reachability", "step_reachability"} <= set(resolve_selection(defs, ["step_reachability"]))
