@@ -1,8 +1,8 @@
 """Projection tables the rest of the graph reads: `demonstrations` (every demonstration's final
-steps after its edits), `scenarios` (every sampled scenario's landmark poses) and, per action,
-`resolved_poses` (steps in the base frame: the seed in every scenario, every other demonstration
-in its own query scenario; `resolved_batches` streams the full demonstration x test scenario
-resolution that `reachability` needs, in batches of whole demonstrations, never stored whole).
+steps after its edits) and `scenarios` (every sampled scenario's landmark poses); per action,
+`resolved_batches` streams the full demonstration x test scenario resolution that the
+reachability matrix (`assets.matrix`) solves, in batches of whole demonstrations, never stored
+whole (no table of resolved poses is kept: the matrix's two tables hold what was solved).
 
 Folding rule for `demonstrations`: the domain's one fold (`pbd_model.projection.
 DemonstrationFold`, which `project` and the recordings' edit timelines run too), fed the rows of
@@ -415,7 +415,7 @@ def resolved_batches(
             query scenarios, the seed (their difficulty) and each fix in the query scenario it was
             made in (what `reachability` needs); "figures": the seed in every scenario and every
             other demonstration in its own query scenario only (what the recordings and figures
-            show; the stored `resolved_poses` table).
+            show, the rows `step_reachability` keeps whole).
         batch_rows: rows per yielded batch (memory bound; the answer does not depend on it).
         demo_ids: only these demonstrations of the action (a task's share of the matrix,
             `assets.matrix`); the seed and the scenarios are still the action's. None: all.

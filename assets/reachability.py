@@ -18,7 +18,8 @@ the 2014 IK's discretised search missed. So the paper's "100 test scenarios" are
 difficulty stratum, and the figures use every test scenario (500 per action). The matrix is
 complete over test scenarios; of the query scenarios it holds the seed (their difficulty, for
 Fig. 9 and time per marker) and each fix in the query scenario it was made in (did the fix reach
-where the worker made it?), see `assets.projections.build_resolved_poses`.
+where the worker made it?), see `assets.projections.resolved_batches`. Built by `assets.matrix`
+(one pass with `step_reachability`): `pair_counts` per batch, `reachability_table` per action.
 """
 
 from __future__ import annotations
