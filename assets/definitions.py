@@ -2,7 +2,9 @@
 materializes everything, the `new_events` sensor, and the resources, chosen here only.
 
 - Resources: `store` is the event store and derived tables under the data directory
-  (`--data`, else `$PBD_DATA`, else `./data`); `robots` the robot models and reachability engine.
+  (`--data`, else `$PBD_DATA`, else `./data`); `robots` the robot models and reachability engine;
+  `dask` where the reachability matrix computes (`$PBD_DASK`, pipelines.compute: in process by
+  default, a local Dask cluster or a scheduler address).
 - `materialize_everything` targets every asset; run it over the partition range of all actions
   (`run_tags_for_actions`), which is what the sensor and `pbd materialize` do.
 - `new_events` compares the store's high-water mark (largest committed `seq`) with its cursor.
@@ -35,6 +37,7 @@ from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from assets.report import report
 from pbd_model.errors import PbdError, did_you_mean
+from pipelines.compute import DaskResource
 from pipelines.paths import dagster_home, resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -103,7 +106,7 @@ def _downstream() -> dict[str, set[str]]:
 
 def affected_assets(event_types: Iterable[str]) -> list[str]:
     """The assets to rematerialize when events of these types arrived (sorted asset names)."""
-    names = {a.key.to_user_string() for a in ASSETS}
+    names = {k.to_user_string() for a in ASSETS for k in a.keys}
     roots: set[str] = set()
     for t in event_types:
         roots.update(AFFECTED_BY_EVENT_TYPE.get(t, names))
@@ -146,7 +149,7 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
         new = [a for a in store.action_ids() if a not in known]
         selection = affected_assets(types)
         tags = {"crowd_pbd/events": f"{cursor + 1}-{hwm}"}
-        partitioned = {"resolved_poses", "reachability", "step_reachability"}
+        partitioned = {"reachability", "step_reachability"}
         if known + new:
             tags |= run_tags_for_actions(known + new) if partitioned & set(selection) else {}
         else:  # no action yet: nothing to partition, the per-action assets have nothing to do
@@ -238,6 +241,12 @@ def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
             raise PbdError(f"--select {part!r} matches no asset; {did_you_mean(part.strip('+*'), known)}"
                            f"known assets: {', '.join(known)}")
         out.update(k.to_user_string() for k in keys)
+    # an asset made together with others (`reachability_matrix`: reachability and
+    # step_reachability from one pass) brings them along: Dagster cannot run a part of it
+    for a in ASSETS:
+        names = {k.to_user_string() for k in a.keys}
+        if len(names) > 1 and not a.can_subset and names & out:
+            out |= names
     return sorted(out - {EVENTS.key.to_user_string()})
 
 
@@ -255,7 +264,11 @@ def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Defi
         asset_checks=ALL_CHECKS,
         jobs=[job],
         sensors=[_new_events_sensor(job)],
-        resources={"store": EventStoreResource(data_dir=str(root)), "robots": RobotsResource()},
+        resources={
+            "store": EventStoreResource(data_dir=str(root)),
+            "robots": RobotsResource(),
+            "dask": DaskResource.from_env(),
+        },
     )
 
 

@@ -18,21 +18,26 @@ the 2014 IK's discretised search missed. So the paper's "100 test scenarios" are
 difficulty stratum, and the figures use every test scenario (500 per action). The matrix is
 complete over test scenarios; of the query scenarios it holds the seed (their difficulty, for
 Fig. 9 and time per marker) and each fix in the query scenario it was made in (did the fix reach
-where the worker made it?), see `assets.projections.build_resolved_poses`.
+where the worker made it?), see `assets.projections.resolved_batches`. Built by `assets.matrix`
+(one pass with `step_reachability`): `pair_counts` per batch, `reachability_table` per action.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable, Iterable
 
 import numpy as np
 import polars as pl
 
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, Arm, Provider, Purpose
-from pbd_model.protocols import Reachability
 
-__all__ = ["REACHABILITY_COLUMNS", "PoseCache", "build_reachability", "robot_of_action", "seed_of_action"]
+__all__ = [
+    "REACHABILITY_COLUMNS",
+    "action_ids",
+    "pair_counts",
+    "reachability_table",
+    "robot_of_action",
+    "seed_of_action",
+]
 
 POSE = list(POSE_COLUMNS)
 REACHABILITY_COLUMNS = {
@@ -51,17 +56,6 @@ REACHABILITY_COLUMNS = {
     "test_stratum": pl.Int64,
 }
 
-
-
-def _distinct_rows(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first index of each distinct row, inverse map) of an (N, 7) float array."""
-    h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
-    _u, first, inverse = np.unique(h, return_index=True, return_inverse=True)
-    if np.array_equal(pose[first][inverse], pose, equal_nan=True):
-        return first, inverse
-    rows = pose.view(np.dtype((np.void, pose.dtype.itemsize * pose.shape[1]))).ravel()
-    _u, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
-    return first, inverse
 
 
 def robot_of_action(demos: pl.DataFrame, action_id: str) -> str:
@@ -84,69 +78,17 @@ def seed_of_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str)
     return cand["demo_id"].sort()[0] if cand.height else None
 
 
-CACHE_CAP = 4_000_000  # distinct poses per arm remembered across batches (~260 MB at most)
+def pair_counts(resolved: pl.DataFrame, ok: np.ndarray, ids: tuple[pl.Enum, pl.Enum]) -> pl.DataFrame:
+    """The batch's pair counts from the engine's (N,) answer `ok` of its rows, demo and scenario
+    ids as the action's `ids` Enums (`action_ids`: 4 bytes a row instead of a string, the
+    counts of every batch are held until the table is built).
 
-
-class PoseCache:
-    """Engine answers of poses seen more than once in a batch, remembered for later batches (a
-    fix's unchanged steps resolve to the seed's exact poses, base-frame steps repeat in every
-    scenario), keyed by a 64-bit row hash and verified exactly; bounded by `cap` rows."""
-
-    def __init__(self, cap: int = CACHE_CAP) -> None:
-        self.cap = cap
-        self.hashes = np.zeros(0, dtype=np.uint64)
-        self.poses = np.zeros((0, 7))
-        self.ok = np.zeros(0, dtype=bool)
-        self.solved = 0  # distinct poses sent to the engine
-
-    def reachable(self, pose: np.ndarray, solve: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-        """(N,) bool for (N, 7) base-frame poses, solving only the distinct ones not cached."""
-        first, inverse = _distinct_rows(pose)
-        uniq = pose[first]
-        h = pl.DataFrame(uniq, schema=POSE).hash_rows(seed=0).to_numpy()
-        pos = np.searchsorted(self.hashes, h)
-        hit = pos < len(self.hashes)
-        hit[hit] = self.hashes[pos[hit]] == h[hit]
-        hit[hit] = (self.poses[pos[hit]] == uniq[hit]).all(axis=1)
-        ok = np.zeros(len(uniq), dtype=bool)
-        ok[hit] = self.ok[pos[hit]]
-        new = np.flatnonzero(~hit)
-        if len(new):
-            ok[new] = np.asarray(solve(uniq[new]), dtype=bool)
-            self.solved += len(new)
-            shared = new[np.bincount(inverse, minlength=len(uniq))[new] >= 2]
-            room = self.cap - len(self.hashes)
-            if len(shared) and room > 0:
-                _u, keep = np.unique(h[shared], return_index=True)
-                add = shared[keep][: room]
-                add = add[~np.isin(h[add], self.hashes)]  # a hash collision stays uncached
-                hashes = np.concatenate([self.hashes, h[add]])
-                order = np.argsort(hashes, kind="stable")
-                self.hashes = hashes[order]
-                self.poses = np.concatenate([self.poses, uniq[add]])[order]
-                self.ok = np.concatenate([self.ok, ok[add]])[order]
-        return ok[inverse]
-
-
-def _counts(
-    resolved: pl.DataFrame,
-    reachable: Reachability,
-    caches: dict[str, PoseCache],
-    ids: tuple[pl.Enum, pl.Enum],
-) -> pl.DataFrame:
-    """The batch's pair counts, demo and scenario ids as the action's `ids` Enums (4 bytes a
-    row instead of a string: the counts of every batch are held until the table is built)."""
-    pose = np.ascontiguousarray(resolved.select(POSE).to_numpy(), dtype=np.float64)
-    ok = np.zeros(len(pose), dtype=bool)
-    arm_col = resolved["arm"]
-    for name in arm_col.unique().sort().to_list():
-        sel = np.flatnonzero((arm_col == name).to_numpy())
-        cache = caches.setdefault(str(name), PoseCache())
-        ok[sel] = cache.reachable(pose[sel], lambda p, arm=str(name): reachable.reach(arm, p).reachable)
-    del pose
+    Raises:
+        ValidationError: a row whose demonstration or scenario is not in `ids`.
+    """
     counts = (
         resolved.select("demo_id", "scenario_id", "arm")
-        .with_columns(miss=pl.Series(~ok))
+        .with_columns(miss=pl.Series(~np.asarray(ok, dtype=bool)))
         .group_by("demo_id", "scenario_id")
         .agg(
             unreachable_left=(pl.col("miss") & (pl.col("arm") == Arm.LEFT)).sum().cast(pl.Int64),
@@ -164,42 +106,33 @@ def _counts(
     return counts.with_columns(pl.col("demo_id").cast(ids[0]), pl.col("scenario_id").cast(ids[1]))
 
 
-def build_reachability(
-    resolved: pl.DataFrame | Iterable[pl.DataFrame],
-    demos: pl.DataFrame,
-    scenarios: pl.DataFrame,
-    action_id: str,
-    reachable: Reachability,
-) -> pl.DataFrame:
-    """Args:
-    resolved: `resolved_poses` rows of the action (`pairs="matrix"`), one table or batches of
-        whole demonstrations (`assets.projections.resolved_batches`): each batch is solved and
-        reduced to its pair counts before the next is made, so memory is bounded by a batch.
-        Their demo and scenario ids must be the action's in `demos` and `scenarios`.
-    demos, scenarios: the projection tables (of this action, or all).
-    reachable: the action's robot (a `pbd_model.protocols.Reachability`), asked per arm and
-        batch about the distinct poses not already answered (`PoseCache`).
-
-    While the table is built, demo and scenario ids are Enums of the action's sorted ids (the
-    pair counts of a 100x crowd are millions of rows); the returned columns are strings.
-
-    Raises:
-        ValidationError: a resolved row whose demonstration or scenario is not the action's.
-    """
-    batches = [resolved] if isinstance(resolved, pl.DataFrame) else resolved
+def action_ids(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> tuple[pl.Enum, pl.Enum]:
+    """(demo id Enum, scenario id Enum) of the action: its sorted ids."""
     d_act = demos.filter(pl.col("action_id") == action_id)
-    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
-    ids = (
+    scen = scenarios.filter(pl.col("action_id") == action_id)
+    return (
         pl.Enum(d_act["demo_id"].unique().sort().to_list()),
         pl.Enum(scen["scenario_id"].unique().sort().to_list()),
     )
-    caches: dict[str, PoseCache] = {}
-    parts = [_counts(b, reachable, caches, ids) for b in batches if b.height]
-    del caches
+
+
+def reachability_table(
+    parts: list[pl.DataFrame],
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    ids: tuple[pl.Enum, pl.Enum],
+) -> pl.DataFrame:
+    """The `reachability` table of the action from the pair counts of its batches (`pair_counts`,
+    ids as `action_ids`): provider, purpose, the seed's difficulty, the test stratum; sorted by
+    (demo_id, scenario_id), so the batches' order does not matter. `parts` is emptied."""
+    d_act = demos.filter(pl.col("action_id") == action_id)
+    scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
+    parts[:] = [p for p in parts if p.height]
     if not parts:
         return pl.DataFrame(schema=REACHABILITY_COLUMNS)
     counts = pl.concat(parts, rechunk=True)
-    del parts
+    parts.clear()
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scen.with_columns(pl.col("scenario_id").cast(ids[1]))
     strata = (
