@@ -23,6 +23,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import polars as pl
@@ -300,7 +301,8 @@ def _demo_scores(
     demo_poses = np.full((n, k, 7), np.nan)
     present = np.zeros((n, k), dtype=bool)
     n_added = np.zeros(n, dtype=np.int64)
-    sc_poses = np.full((n, max(1, d.group_by("demo_id").len()["len"].max() or 1), 7), np.nan)
+    widest = cast("int | None", d.group_by("demo_id").len()["len"].max())  # steps of one demonstration
+    sc_poses = np.full((n, max(1, widest or 1), 7), np.nan)
     sc_kinds = np.full(sc_poses.shape[:2], "base", dtype=object)
     sc_present = np.zeros(sc_poses.shape[:2], dtype=bool)
     seed_frames = dict(zip(seed["step_id"].to_list(), seed["frame"].to_list(), strict=True))

@@ -31,7 +31,7 @@ from dagster import SensorEvaluationContext
 
 from assets import tables
 from assets.checks import ALL_CHECKS
-from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, EVENTS
+from assets.defs import ACTION_PARTITIONS, ACTION_PARTITIONS_NAME, ALL_ASSETS, EVENTS
 from assets.lineage import lineage
 from assets.recordings import recordings_asset
 from assets.report import report
@@ -143,7 +143,7 @@ def _new_events_sensor(job) -> dg.SensorDefinition:
         if hwm <= cursor:
             return dg.SkipReason(f"no new events: high-water mark {hwm}, cursor {cursor}")
         types = store.event_types_since(cursor)
-        known = list(context.instance.get_dynamic_partitions(ACTION_PARTITIONS.name))
+        known = list(context.instance.get_dynamic_partitions(ACTION_PARTITIONS_NAME))
         new = [a for a in store.action_ids() if a not in known]
         selection = affected_assets(types)
         tags = {"crowd_pbd/events": f"{cursor + 1}-{hwm}"}
@@ -201,10 +201,10 @@ def instance_for(data_dir: str | os.PathLike[str] | None = None) -> dg.DagsterIn
 
 def register_partitions(instance: dg.DagsterInstance, actions: Sequence[str]) -> list[str]:
     """Add the actions the instance does not know yet as `action` partitions; return them."""
-    known = set(instance.get_dynamic_partitions(ACTION_PARTITIONS.name))
+    known = set(instance.get_dynamic_partitions(ACTION_PARTITIONS_NAME))
     new = [a for a in dict.fromkeys(actions) if a not in known]
     if new:
-        instance.add_dynamic_partitions(ACTION_PARTITIONS.name, new)
+        instance.add_dynamic_partitions(ACTION_PARTITIONS_NAME, new)
     return new
 
 

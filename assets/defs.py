@@ -13,6 +13,7 @@ dependency order (the sensor and `pbd materialize` launch exactly that).
 
 import time
 from pathlib import Path
+from typing import Any
 
 import dagster as dg
 import polars as pl
@@ -27,9 +28,10 @@ from assets.progress import notify, tick
 from pbd_model.events.words import Provider, Purpose
 from pipelines.resources import EventStoreResource, RobotsResource
 
-__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
+__all__ = ["ACTION_PARTITIONS", "ACTION_PARTITIONS_NAME", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
-ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name="action")
+ACTION_PARTITIONS_NAME = "action"  # (the definition's `name` is typed optional)
+ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name=ACTION_PARTITIONS_NAME)
 EVENTS = dg.AssetSpec(
     "events",
     description="The append-only event log (Parquet under <data>/events, written by pipelines.store); "
@@ -67,7 +69,7 @@ def _result(
     release()  # what the asset freed goes back to the OS before the next asset runs
     seconds = time.perf_counter() - t0
     notify(name, rows, seconds)
-    md: dict[str, object] = {
+    md: dict[str, Any] = {  # Dagster metadata values
         "dagster/row_count": rows,
         "path": dg.MetadataValue.path(str(path)),
         "preview": dg.MetadataValue.md(preview_markdown(head)),
@@ -182,7 +184,8 @@ def reachability(
         demos, scen = _action_inputs(store, action)
         robot = reach_table.robot_of_action(demos, action)
         batches = projections.resolved_batches(demos, scen, action, pairs="matrix")
-        return reach_table.build_reachability(_counted(batches), demos, scen, action, robots.reachability(robot))
+        reach = robots.reachability(robot)
+        return reach_table.build_reachability(_counted(batches), demos, scen, action, reach)
 
     return _per_action(context, store, "reachability", build)
 

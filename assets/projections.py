@@ -345,7 +345,8 @@ def iter_demonstration_objects(
                 frame = FrameRef.step(target)
             else:
                 frame = base
-            q = None if joints[i] is None else tuple(joints[i])
+            joint = joints[i]
+            q = None if joint is None else tuple(joint)
             key = (step_ids[i], arms[i], kind, target, grippers[i], poses[i].tobytes(), q)
             step = made.get(key)
             if step is None:

@@ -31,7 +31,7 @@ import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import dagster as dg
 import numpy as np
@@ -752,7 +752,7 @@ def with_reconstructed_demos(executions: pl.DataFrame, tests: pl.DataFrame | Non
 
 def _materialize(
     store: EventStoreResource, config: RecordingsConfig
-) -> tuple[pl.DataFrame, dict[str, object]]:
+) -> tuple[pl.DataFrame, dict[str, Any]]:
     t0 = time.perf_counter()
     demos = store.read_derived("demonstrations")
     scenarios = store.read_derived("scenarios")

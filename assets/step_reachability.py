@@ -28,9 +28,12 @@ from collections.abc import Callable, Iterable
 import numpy as np
 import polars as pl
 
+from pbd_model.errors import ValidationError
+from pbd_model.events.words import POSE_COLUMNS
+
 __all__ = ["GRAINS", "STEP_REACHABILITY_COLUMNS", "ReasonCache", "ReasonsFn", "build_step_reachability"]
 
-POSE = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+POSE = list(POSE_COLUMNS)
 GRAINS = ("seed", "own_scenario", "unreachable")
 STEP_REACHABILITY_COLUMNS = {
     "action_id": pl.String,
@@ -111,6 +114,8 @@ class ReasonCache:
             base = 0 if c is None else len(c["hash"])
             pos[new] = base + inv.ravel()
             return out, pos
+        if c is None:  # an empty batch for an arm never solved (callers pass >= 1 pose)
+            raise ValidationError(f"reason cache: arm {arm!r}: no pose to look up")
         return c, pos
 
 

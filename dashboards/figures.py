@@ -191,7 +191,7 @@ def fig_success(tests: pl.DataFrame, simulated: bool) -> str:
         ax.bar(x - 0.2, part["top1"].to_numpy(), 0.4, label="top-1")
         ax.bar(x + 0.2, part["top5"].to_numpy(), 0.4, label="success in top-5")
         ax.set_xticks(x, part["score"].to_list())
-        ax.set_title(f"{action_label(a)} ({int(part['tests'].max())} tests)")
+        ax.set_title(f"{action_label(a)} ({int(part['tests'].to_numpy().max())} tests)")
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("successful tests")
     axes[0][-1].legend(fontsize=7)
@@ -262,7 +262,7 @@ def fig_learning(times: pl.DataFrame, fits: pl.DataFrame, simulated: bool, worke
             ax.axvline(x, ls="--", color="gray", lw=0.8)
         if pooled.height:
             a, b = pooled["a"][0], pooled["b"][0]
-            n = np.linspace(1, max(2, part["position"].max()), 50)
+            n = np.linspace(1, max(2.0, float(part["position"].to_numpy().max())), 50)
             ax.plot(n, a * n ** (-b), color="red", lw=1, label=f"pooled {a:.0f} n^-{b:.2f}")
         ax.set_title(w, fontsize=8)
         ax.grid(alpha=0.3)

@@ -132,7 +132,7 @@ def _ours_curve(curve: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
                 first_group[F.action_label(a)] = n95
             low[(F.action_label(a), int(d))] = float(part.sort("n")["mean"][0])
         got = [v for v in first_group.values() if v is not None]
-        smallest = int(c["n"].min()) if c.height else None
+        smallest = int(c["n"].to_numpy().min()) if c.height else None
         if got:
             lo, hi = min(got), max(got)
             span = str(lo) if lo == hi else f"{lo}-{hi}"
@@ -165,7 +165,9 @@ def _agreement_with_strata(agree: pl.DataFrame | None) -> dict[str, tuple[int, i
             agree.sort("action_id").select("action_id", "tests", "equal", "seed_reachable").iter_rows()}
 
 
-def _ours_coverage(cov: pl.DataFrame, strata: pl.DataFrame | None = None) -> tuple[list[tuple[str, str]], str]:
+def _ours_coverage(
+    cov: pl.DataFrame, strata: pl.DataFrame | None = None
+) -> tuple[list[tuple[str, str]], str]:
     rows: list[tuple[str, str]] = []
     texts = []
     for protocol in F.protocols_of(cov):
@@ -183,9 +185,10 @@ def _ours_coverage(cov: pl.DataFrame, strata: pl.DataFrame | None = None) -> tup
             verdict = ("both hold" if ok2 and ok3 else
                        "Action 2's holds, Action 3's does not" if ok2 else
                        "Action 3's holds, Action 2's does not" if ok3 else "neither holds")
+            gap = f" (Action 3: {100 * (s3 - 0.4):+.0f} points from the bound)." if not ok3 else "."
             texts.append(f"{tag}, {word} 5: {_pct(s2)} of Action 2's tests and {_pct(s3)} of Action 3's "
                          f"are reachable with all crowd data, against the paper's 80 % and < 40 %: {verdict}"
-                         + (f" (Action 3: {100 * (s3 - 0.4):+.0f} points from the bound)." if not ok3 else "."))
+                         + gap)
     agree = _agreement_with_strata(strata)
     if agree:
         parts = [f"{F.action_label(a)} {k} of {n}" + (f", {z} seed-reachable" if z else "")
@@ -329,8 +332,8 @@ def _ours_confidence(conf: pl.DataFrame) -> tuple[list[tuple[str, str]], str]:
         return [], "No fixes with a confidence."
     rows = []
     for (d,), part in conf.group_by(["difficulty"], maintain_order=True):
-        tot = part["fixes"].sum()
-        high = part.filter(pl.col("bin_low") >= 90)["fixes"].sum()
+        tot = int(part["fixes"].sum())  # counts of fixes
+        high = int(part.filter(pl.col("bin_low") >= 90)["fixes"].sum())
         rows.append(
             (
                 f"difficulty {d}: fixes rated 90-100 %",

@@ -25,7 +25,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -117,7 +117,8 @@ class FrameRef:
             kind = FrameKind(self.kind)
         except ValueError:
             kind = None
-        if kind not in STEP_FRAME_KINDS:  # `previous` is an event's word, bound to a step by the fold
+        # (`previous` is an event's word, bound to a step by the fold)
+        if kind is None or kind not in STEP_FRAME_KINDS:
             raise ValidationError(
                 f"frame: kind={self.kind!r}: expected one of {[k.value for k in STEP_FRAME_KINDS]}"
             )
@@ -168,7 +169,7 @@ _BASE: Final = FrameRef.base()
 # --------------------------------------------------------------------------- steps
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True, eq=False, init=False)
 class Step:
     """One saved end-effector state of one arm.
 
@@ -190,26 +191,36 @@ class Step:
     id: str
     arm: Arm
     pose: Pose
-    frame: FrameRef | None = None
-    gripper: Gripper = Gripper.OPEN
-    joints: tuple[float, ...] | None = None
+    frame: FrameRef
+    gripper: Gripper
+    joints: tuple[float, ...] | None
 
-    def __post_init__(self) -> None:
-        where = f"step {self.id!r}"
+    # The constructor is written out (init=False): it takes more than it stores (an arm or a
+    # gripper word as a string, a pose as an array, no frame: taken from the pose, else base).
+    def __init__(
+        self,
+        id: str,
+        arm: Arm | str,
+        pose: Pose | ArrayLike,
+        frame: FrameRef | None = None,
+        gripper: Gripper | str = Gripper.OPEN,
+        joints: Sequence[float] | None = None,
+    ) -> None:
+        where = f"step {id!r}"
         problems: list[tuple[str, object, str]] = []
-        if not isinstance(self.id, str) or not self.id:
-            problems.append(("id", self.id, "must be a non-empty string"))
+        if not isinstance(id, str) or not id:
+            problems.append(("id", id, "must be a non-empty string"))
         try:
-            arm = Arm(self.arm)
+            arm_word = Arm(arm)
         except ValueError:
-            arm = None
-            problems.append(("arm", self.arm, f"expected one of {[a.value for a in Arm]}"))
+            arm_word = None
+            problems.append(("arm", arm, f"expected one of {[a.value for a in Arm]}"))
         try:
-            gripper = Gripper(self.gripper)
+            gripper_word = Gripper(gripper)
         except ValueError:
-            gripper = None
-            problems.append(("gripper", self.gripper, f"expected one of {[g.value for g in Gripper]}"))
-        joints = self.joints
+            gripper_word = None
+            problems.append(("gripper", gripper, f"expected one of {[g.value for g in Gripper]}"))
+        angles: tuple[float, ...] | None = None
         if joints is not None:
             try:
                 j = np.asarray(joints, dtype=np.float64)
@@ -218,12 +229,10 @@ class Step:
             if j.ndim != 1 or not np.isfinite(j).all():
                 problems.append(("joints", plain_value(joints), "expected a sequence of finite angles [rad]"))
             else:
-                joints = tuple(float(v) for v in j)
-        frame = self.frame
+                angles = tuple(float(v) for v in j)
         if frame is not None and not isinstance(frame, FrameRef):
             problems.append(("frame", frame, "expected a FrameRef"))
             frame = None
-        pose = self.pose
         arr = None if isinstance(pose, Pose) else one_pose_or_problems(pose, problems)
         if isinstance(pose, Pose):
             if frame is None:
@@ -236,16 +245,17 @@ class Step:
                     ("pose.frame", pose.frame,
                      f"the pose must be expressed in the step's frame {frame.label!r}")
                 )
-        if problems:
+        if problems or arm_word is None or gripper_word is None:
             raise ValidationError.from_problems(where, problems)
         frame = frame or _BASE
         if arr is not None:
-            pose = Pose.from_array(arr, frame.label, step_frame_label(self.id))
-        elif pose.child != step_frame_label(self.id):
-            pose = pose.in_frame(frame.label, step_frame_label(self.id))
-        object.__setattr__(self, "arm", arm)
-        object.__setattr__(self, "gripper", gripper)
-        object.__setattr__(self, "joints", joints)
+            pose = Pose.from_array(arr, frame.label, step_frame_label(id))
+        elif isinstance(pose, Pose) and pose.child != step_frame_label(id):
+            pose = pose.in_frame(frame.label, step_frame_label(id))
+        object.__setattr__(self, "id", id)
+        object.__setattr__(self, "arm", arm_word)
+        object.__setattr__(self, "gripper", gripper_word)
+        object.__setattr__(self, "joints", angles)
         object.__setattr__(self, "frame", frame)
         object.__setattr__(self, "pose", pose)
 
@@ -272,7 +282,7 @@ class Step:
             and np.array_equal(self.pose.as_array(), other.pose.as_array())
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    # unhashable (array fields): a class that defines __eq__ gets __hash__ = None
 
 
 # --------------------------------------------------------------------------- resolution plan
@@ -349,13 +359,24 @@ class Demonstration:
     _index: Mapping[str, int] = field(init=False, repr=False)
     _plan: _Plan = field(init=False, repr=False)
 
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores `steps` as a mapping)
+
+        def __init__(
+            self,
+            id: str,
+            steps: Mapping[Arm, Sequence[Step]] | Sequence[Step],
+            landmarks: Sequence[Landmark] = (),
+            match_threshold_l1_m: float = MATCH_THRESHOLD_L1_M,
+            dimension_order: DimensionOrder | str = DimensionOrder.FOOTPRINT,
+        ) -> None: ...
+
     def __post_init__(self) -> None:
         where = f"demonstration {self.id!r}"
         problems: list[tuple[str, object, str]] = []
         if not isinstance(self.id, str) or not self.id:
             problems.append(("id", self.id, "must be a non-empty string"))
         by_arm: dict[Arm, list[Step]] = {arm: [] for arm in ARM_ORDER}
-        raw = self.steps
+        raw: Mapping[Arm, Sequence[Step]] | Sequence[Step] = self.steps  # as given (see __init__)
         if isinstance(raw, Mapping):
             items: Iterable[tuple[object, object]] = [(k, s) for k, seq in raw.items() for s in seq]
         else:
@@ -571,7 +592,7 @@ class Demonstration:
             and self.dimension_order == other.dimension_order
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    # unhashable (array fields): a class that defines __eq__ gets __hash__ = None
 
 
 def _short(v: object) -> str:
@@ -615,7 +636,7 @@ def _depths(flat: Sequence[Step], where: str) -> list[int]:
             depth[k] = below
     if cycles:
         raise FrameCycle.from_problems(where, cycles)
-    return [int(d) for d in depth]  # type: ignore[arg-type]
+    return [int(d) for d in depth]  # type: ignore[arg-type]  # no cycle: every depth is set
 
 
 # --------------------------------------------------------------------------- scenarios
@@ -632,6 +653,10 @@ class Scenario:
 
     id: str
     landmark_poses: Mapping[str, Pose]
+
+    if TYPE_CHECKING:  # what the generated constructor accepts (poses as arrays too)
+
+        def __init__(self, id: str, landmark_poses: Mapping[str, Pose | ArrayLike]) -> None: ...
 
     def __post_init__(self) -> None:
         where = f"scenario {self.id!r}"
@@ -690,7 +715,7 @@ class Scenario:
         a, b = self.pose_arrays(), other.pose_arrays()
         return self.id == other.id and a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
-    __hash__ = None  # type: ignore[assignment]
+    # unhashable (array fields): a class that defines __eq__ gets __hash__ = None
 
 
 def stack_scenarios(scenarios: Sequence[Scenario]) -> dict[str, FloatArray]:

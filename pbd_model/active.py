@@ -30,10 +30,10 @@ solved previously"), and querying stops at a coverage threshold.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -189,8 +189,9 @@ class SamplerSettings:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
     @classmethod
-    def from_record(cls, record: dict[str, float | int]) -> SamplerSettings:
-        return cls(**record)  # type: ignore[arg-type]
+    def from_record(cls, record: Mapping[str, Any]) -> SamplerSettings:
+        """From `as_record()`'s mapping (a payload's values: the constructor checks them)."""
+        return cls(**record)
 
     def generator(self) -> np.random.Generator:
         """A fresh Generator seeded with `random_seed` (the one the sampler uses by default)."""
@@ -270,7 +271,7 @@ def landmarks_overlap(landmark_poses: ArrayLike, landmark_dims: ArrayLike) -> Bo
     if n_l < 2:
         return np.zeros(poses.shape[0], dtype=bool)
     i, j = np.triu_indices(n_l, k=1)
-    return footprints_overlap(poses[:, i], dims[i], poses[:, j], dims[j]).any(axis=1)
+    return np.asarray(footprints_overlap(poses[:, i], dims[i], poses[:, j], dims[j]).any(axis=1))
 
 
 def difficulty(seed_reachable: ArrayLike) -> IntArray:
@@ -552,7 +553,7 @@ def coverage(fix_reachable: ArrayLike, n_targets: int | None = None) -> BoolArra
     if arr.size == 0:
         n = arr.shape[1] if arr.ndim == 2 else (n_targets or 0)
         return np.zeros(n, dtype=bool)
-    return _bool2(arr, "fix_reachable", "coverage", (None, n_targets)).any(axis=0)
+    return np.asarray(_bool2(arr, "fix_reachable", "coverage", (None, n_targets)).any(axis=0))
 
 
 def expected_new_coverage(generalisation: ArrayLike, covered: ArrayLike) -> FloatArray:

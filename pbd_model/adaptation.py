@@ -34,7 +34,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from enum import StrEnum
-from typing import ClassVar, Final
+from typing import Any, ClassVar, Final
 
 import numpy as np
 
@@ -114,8 +114,8 @@ def _gesture(value: object, problems: list) -> None:
 def _finite(names: Sequence[str], values: Sequence[object], problems: list, unit: str) -> tuple[float, ...]:
     out = []
     for n, v in zip(names, values, strict=True):
-        number = isinstance(v, int | float | np.floating | np.integer) and not isinstance(v, bool)
-        if not number or not math.isfinite(v):
+        if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
+                or not math.isfinite(v)):
             problems.append((n, v, f"must be a finite number [{unit}]"))
             out.append(0.0)
         else:
@@ -167,7 +167,7 @@ class _EditBase:
     def to_record(self) -> dict[str, object]:
         """A flat mapping of strings, floats and lists of them, with `kind`."""
         rec: dict[str, object] = {"kind": self.kind.value}
-        for f in fields(self):  # type: ignore[arg-type]
+        for f in fields(self):  # type: ignore[arg-type]  # every concrete Edit is a dataclass, not the base
             name = f.name
             value = getattr(self, name)
             if name == "scenario":
@@ -575,7 +575,7 @@ def fresh_step_ids(demo: Demonstration, step_ids: Sequence[str], suffix: str = "
 # --------------------------------------------------------------------------- records
 
 
-def edit_from_record(record: Mapping[str, object]) -> Edit:
+def edit_from_record(record: Mapping[str, Any]) -> Edit:
     """The edit of a `to_record()` mapping (the event store's payload).
 
     Raises:
@@ -589,7 +589,7 @@ def edit_from_record(record: Mapping[str, object]) -> Edit:
             f"edit record: kind={kind_raw!r}: expected one of {[k.value for k in EditKind]}"
         ) from None
     cls = EDIT_TYPES[kind]
-    kwargs: dict[str, object] = {}
+    kwargs: dict[str, Any] = {}  # the record's values, checked by the edit's constructor
     missing = []
     for f in fields(cls):
         name = f.name
@@ -610,7 +610,7 @@ def edit_from_record(record: Mapping[str, object]) -> Edit:
     return cls(**kwargs)
 
 
-def _scenario_from_record(record: Mapping[str, object]) -> Scenario | None:
+def _scenario_from_record(record: Mapping[str, Any]) -> Scenario | None:
     sid = record.get("scenario_id") or ""
     if not sid:
         return None

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Self
+
 __all__ = ["PbdError", "ValidationError"]
 
 
@@ -16,12 +19,12 @@ class ValidationError(PbdError, ValueError):
     so that a boundary (CLI, store) can report them in its own words.
     """
 
-    def __init__(self, message: str, problems: list[tuple[str, object, str]] | None = None):
+    def __init__(self, message: str, problems: Sequence[tuple[str, object, str]] | None = None):
         super().__init__(message)
-        self.problems = list(problems or [])
+        self.problems: list[tuple[str, object, str]] = list(problems or [])
 
     @classmethod
-    def from_problems(cls, where: str, problems: list[tuple[str, object, str]]) -> ValidationError:
+    def from_problems(cls, where: str, problems: Sequence[tuple[str, object, str]]) -> Self:
         """Build one error listing every (field, value, rule) problem of `where`."""
         lines = "; ".join(f"{field}={value!r}: {rule}" for field, value, rule in problems)
         return cls(f"{where}: {lines}", problems)

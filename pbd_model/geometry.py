@@ -16,6 +16,7 @@ Conventions (everywhere in crowd-pbd):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -123,7 +124,7 @@ def plain_value(v: object) -> object:
         return repr(v)
 
 
-def one_pose_or_problems(value: object, problems: list[tuple[str, object, str]]) -> FloatArray | None:
+def one_pose_or_problems(value: ArrayLike, problems: list[tuple[str, object, str]]) -> FloatArray | None:
     """A (7,) pose array of `value`, or None with its problems appended, so that a constructor can
     list them with the rest of its problems."""
     try:
@@ -361,6 +362,12 @@ class Pose:
     quaternion: FloatArray
     frame: str = "base"
     child: str = ""
+
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores read-only arrays)
+
+        def __init__(
+            self, position: ArrayLike, quaternion: ArrayLike, frame: str = "base", child: str = ""
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         where = f"pose in frame {self.frame!r}" + (f" of {self.child!r}" if self.child else "")

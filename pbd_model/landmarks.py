@@ -32,7 +32,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from types import MappingProxyType
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -115,6 +115,10 @@ class Landmark:
     dims: FloatArray
     pose: Pose
 
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores arrays and a Pose)
+
+        def __init__(self, id: str, dims: ArrayLike, pose: Pose | ArrayLike) -> None: ...
+
     def __post_init__(self) -> None:
         where = f"landmark {self.id!r}"
         problems: list[tuple[str, object, str]] = []
@@ -167,7 +171,7 @@ class Landmark:
             and np.array_equal(self.pose.as_array(), other.pose.as_array())
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    # unhashable (array fields): a class that defines __eq__ gets __hash__ = None
 
 
 # --------------------------------------------------------------------------- matching

@@ -397,9 +397,10 @@ def program_scenario(layout: PbdaLayout, scenario: int, system: System, prefix: 
 def program_study(layout: PbdaLayout, prefix: str = "pbda") -> tuple[Program, ...]:
     """Every program of Table I, in its row order (scenario, then system, source before target)."""
     out: list[Program] = []
+    systems: tuple[System, ...] = ("baseline", "pbda")
     for s in SCENARIOS:
-        for system in ("baseline", "pbda"):
-            out.extend(program_scenario(layout, s, system, prefix))  # type: ignore[arg-type]
+        for system in systems:
+            out.extend(program_scenario(layout, s, system, prefix))
     return tuple(out)
 
 

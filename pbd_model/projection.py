@@ -132,7 +132,7 @@ class ScenarioState:
     purpose: str
     scenario: Scenario
     landmarks: tuple[Landmark, ...]
-    seed: int
+    seed: int | None  # None for an imported scenario (ScenarioSampled.seed)
     seed_demo_id: str | None
     difficulty: int | None
     unreachable_step_ids: tuple[str, ...]
@@ -195,7 +195,7 @@ class Projection:
         seeds = [s for s in states if s.provider == "local_user" and s.parent_demo_id is None]
         first = seeds[0] if seeds else states[0]
         ordered = [first] + [s for s in states if s is not first]
-        return Action(action_id, tuple(s.demonstration for s in ordered))  # type: ignore[misc]
+        return Action(action_id, tuple(s.demonstration for s in ordered if s.demonstration is not None))
 
 
 def landmark_of(lm: LandmarkPose) -> Landmark:

@@ -100,7 +100,8 @@ class Scenario2014:
 
 def _dims(value: ArrayLike) -> FloatArray:
     dims = np.asarray(value, dtype=np.float64)
-    if dims.ndim != 2 or dims.shape[1] != 3 or dims.shape[0] < 1 or not (np.isfinite(dims) & (dims > 0)).all():
+    if (dims.ndim != 2 or dims.shape[1] != 3 or dims.shape[0] < 1
+            or not (np.isfinite(dims) & (dims > 0)).all()):
         raise ValidationError.from_problems(
             "2014 generator", [("landmark_dims", dims.tolist(), "expected (L, 3) positive l, w, h [m]")]
         )
@@ -129,7 +130,9 @@ def within_reach_prior_2014(xy: ArrayLike, dims: ArrayLike, arm_roots_xy_m: Arra
     return (dist <= radius).all(axis=1)
 
 
-def footprints_overlap_2014(xy_a: ArrayLike, dims_a: ArrayLike, xy_b: ArrayLike, dims_b: ArrayLike) -> BoolArray:
+def footprints_overlap_2014(
+    xy_a: ArrayLike, dims_a: ArrayLike, xy_b: ArrayLike, dims_b: ArrayLike
+) -> BoolArray:
     """True where centres are closer than the sum of the half footprint diagonals (the 2014 rule,
     orientation-free); xy_a (N, 2) against one placed object (xy_b (2,), dims_b (3,))."""
     a = np.asarray(xy_a, dtype=np.float64).reshape(-1, 2)
@@ -138,7 +141,9 @@ def footprints_overlap_2014(xy_a: ArrayLike, dims_a: ArrayLike, xy_b: ArrayLike,
     return gap < half(np.asarray(dims_a)) + half(np.asarray(dims_b))
 
 
-def sample_scenario_2014(landmark_dims: ArrayLike, rng: np.random.Generator, gen: Generator2014) -> FloatArray:
+def sample_scenario_2014(
+    landmark_dims: ArrayLike, rng: np.random.Generator, gen: Generator2014
+) -> FloatArray:
     """One scenario: the objects placed in order, each re-drawn until it is inside the reach
     prior and overlaps none placed before (module docstring).
 
@@ -150,7 +155,9 @@ def sample_scenario_2014(landmark_dims: ArrayLike, rng: np.random.Generator, gen
             `gen.max_object_draws` draws.
     """
     if not isinstance(rng, np.random.Generator):
-        raise ValidationError.from_problems("2014 generator", [("rng", type(rng).__name__, "a numpy Generator")])
+        raise ValidationError.from_problems(
+            "2014 generator", [("rng", type(rng).__name__, "a numpy Generator")]
+        )
     dims = _dims(landmark_dims)
     roots = np.asarray(gen.arm_roots_xy_m, dtype=np.float64)
     out = np.zeros((len(dims), 7))
@@ -192,12 +199,16 @@ def sample_file_2014(
             the target within `gen.max_scenarios`.
     """
     if isinstance(target, bool) or not isinstance(target, int | np.integer) or target < 0:
-        raise ValidationError.from_problems("2014 generator", [("target", target, "expected an integer >= 0")])
+        raise ValidationError.from_problems(
+            "2014 generator", [("target", target, "expected an integer >= 0")]
+        )
     for drawn in range(1, gen.max_scenarios + 1):
         poses = sample_scenario_2014(landmark_dims, rng, gen)
         reach = np.asarray(oracle(poses[None]), dtype=bool)
         if reach.ndim != 2 or reach.shape[0] != 1:
-            raise ValidationError.from_problems("2014 generator", [("oracle", reach.shape, "expected (1, J) bool")])
+            raise ValidationError.from_problems(
+                "2014 generator", [("oracle", reach.shape, "expected (1, J) bool")]
+            )
         unreachable = int((~reach[0]).sum())
         if unreachable == target:
             return Scenario2014(poses, unreachable, drawn)

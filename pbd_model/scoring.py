@@ -70,7 +70,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -246,7 +246,7 @@ def _mask(value: ArrayLike | None, shape: tuple[int, ...], field: str, where: st
 
 def _positive_finite(value: object, field: str, where: str, *, allow_zero: bool = True) -> float:
     try:
-        v = float(value)  # type: ignore[arg-type]
+        v = float(value)  # type: ignore[arg-type]  # any input: a non-number is caught below
     except (TypeError, ValueError):
         raise ValidationError.from_problems(where, [(field, value, "expected a number")]) from None
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
@@ -447,13 +447,13 @@ def s_d(
     seed_poses: ArrayLike,
     demo_poses: ArrayLike,
     frame_kinds: ArrayLike,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> FloatArray:
     """Equation 2: `1 / seed_distance(...)`, (D,); `+inf` for a demonstration equal to the seed.
 
     Keyword arguments are those of `seed_distance`.
     """
-    return s_d_from_distance(seed_distance(seed_poses, demo_poses, frame_kinds, **kwargs))  # type: ignore[arg-type]
+    return s_d_from_distance(seed_distance(seed_poses, demo_poses, frame_kinds, **kwargs))
 
 
 # --------------------------------------------------------------------------- s_c (equation 3)

@@ -36,7 +36,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final, Literal, get_args
+from typing import Final, Literal, cast, get_args
 
 from pbd_model.errors import PbdError
 
@@ -101,7 +101,7 @@ def check_limit_set(limits: object) -> LimitSet:
     if not isinstance(limits, str) or limits not in LIMIT_SETS:
         raise UnknownRobot(f"limits={limits!r}: unknown limit set, expected one of "
                            f"{', '.join(LIMIT_SETS)}")
-    return limits  # type: ignore[return-value]
+    return cast("LimitSet", limits)  # one of LIMIT_SETS (checked above)
 
 
 @dataclass(frozen=True, slots=True)

@@ -73,7 +73,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from types import MappingProxyType
-from typing import Final, Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -199,6 +199,12 @@ class Region:
     half_extents: FloatArray
     reference: str = ""
 
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores arrays and the word)
+
+        def __init__(
+            self, frame: RegionFrame | str, centre: ArrayLike, half_extents: ArrayLike, reference: str = ""
+        ) -> None: ...
+
     def __post_init__(self) -> None:
         frame = RegionFrame(self.frame)
         c = np.array(self.centre, dtype=np.float64)
@@ -273,12 +279,13 @@ class Goal:
                 "order": list(self.order)}
 
     @classmethod
-    def from_record(cls, record: Mapping[str, object]) -> Goal:
+    def from_record(cls, record: Mapping[str, Any]) -> Goal:
+        """From `to_record()`'s mapping (a payload's values: the constructors check them)."""
         objs = []
-        for r in record.get("objects", []):  # type: ignore[union-attr]
+        for r in record.get("objects", []):
             region = Region(r["frame"], r["centre"], r["half_extents"], r.get("reference", ""))
             objs.append(ObjectGoal(r["object_id"], region))
-        return cls(tuple(objs), tuple(record.get("order", ())))  # type: ignore[arg-type]
+        return cls(tuple(objs), tuple(record.get("order", ())))
 
 
 # --------------------------------------------------------------------------- results
@@ -492,10 +499,10 @@ def _drop(scene: Scene, objects: dict[str, SceneObject], oid: str) -> SceneObjec
 
 
 def _failure(outcome: Outcome, reason: FailureReason, detail: str, **kw: object) -> ExecutionResult:
-    base = {"assignment": {}, "unreachable_step_ids": (), "joint_path": {}, "events": (),
+    base: dict[str, Any] = {"assignment": {}, "unreachable_step_ids": (), "joint_path": {}, "events": (),
             "final_poses": {}, "release_order": ()}
     base.update(kw)
-    return ExecutionResult(outcome, reason, detail, **base)  # type: ignore[arg-type]
+    return ExecutionResult(outcome, reason, detail, **base)
 
 
 def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = "fetch",
@@ -617,13 +624,13 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
                     if oid not in busy and _pins(obj, tool[j], tip[j]):
                         view[oid] = _propped(view[oid], tool[j], tool[i])
             res = _grasp_check(view, busy, tool[i], palm[i], tip[i], closing[i], g)
-            if res.kind == "grasp":
+            if res.kind == "grasp" and res.object_id is not None:
                 objects[res.object_id] = view[res.object_id]  # taken in its propped pose
             carry = k + 1 < n and demo.step(ids[i + 1]).gripper is Gripper.CLOSED
             if res.kind == "miss" and not carry:
                 res = _Grasp("miss", res.object_id, None)  # closed on air, opened again: no grasp meant
             events.append(GraspEvent(k, arm_name, sid, res.kind, res.object_id, res.reason))
-            if res.kind == "grasp":
+            if res.kind == "grasp" and res.object_id is not None:
                 held[arm_name] = (res.object_id, relative(T_base_tool[i], objects[res.object_id].pose))
                 continue
             if res.reason is None:
@@ -638,19 +645,20 @@ def execute(demo: Demonstration, scene: Scene, goal: Goal, robot: Robot | str = 
             break
     final = MappingProxyType({oid: o.pose.copy() for oid, o in objects.items()})
     order = tuple(sorted(last_release, key=lambda o: last_release[o]))
-    common = {"assignment": assignment_ro, "unreachable_step_ids": (), "joint_path": MappingProxyType(paths),
-              "events": tuple(events), "final_poses": final, "release_order": order}
+    common: dict[str, Any] = {  # the fields every outcome shares
+        "assignment": assignment_ro, "unreachable_step_ids": (), "joint_path": MappingProxyType(paths),
+        "events": tuple(events), "final_poses": final, "release_order": order}
     if stop:
-        return ExecutionResult("failure", stop[0], stop[1], **common)  # type: ignore[arg-type]
+        return ExecutionResult("failure", stop[0], stop[1], **common)
     unmet = [og.object_id for og in goal.objects if not og.region.contains(final[og.object_id][:3], initial)]
     if unmet:
         if first_reason is not None:
-            return ExecutionResult("failure", first_reason, first_detail, **common)  # type: ignore[arg-type]
+            return ExecutionResult("failure", first_reason, first_detail, **common)
         return ExecutionResult("failure", FailureReason.GOAL_NOT_MET,
-                               f"objects {unmet} are not in their goal regions", **common)  # type: ignore[arg-type]
+                               f"objects {unmet} are not in their goal regions", **common)
     rel = [last_release.get(o, -1) for o in goal.order]
     if -1 in rel or any(b <= a for a, b in itertools.pairwise(rel)):
         return ExecutionResult("failure", FailureReason.WRONG_ORDER,
-                               f"objects released in the order {order}, goal order {goal.order}", **common)  # type: ignore[arg-type]
-    return ExecutionResult("success", None, "every object is in its goal region", **common)  # type: ignore[arg-type]
+                               f"objects released in the order {order}, goal order {goal.order}", **common)
+    return ExecutionResult("success", None, "every object is in its goal region", **common)
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from pbd_model.errors import ValidationError
 from pbd_model.geometry import quat_from_matrix
+from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import SCENARIOS, PbdaLayout, Phase
 from robots.executor import FETCH_GRIPPER, Goal, ObjectGoal, Region
 from robots.scenes import PBDA_FIRST_BOX_XY_M, Scene, bath_toy, pbda_bin, pbda_boxes, pbda_scene
@@ -71,7 +72,10 @@ def goal(scenario: int, phase: Phase) -> Goal:
 def layout() -> PbdaLayout:
     """What the scripted users perceive and where they drop: the scenes' landmarks, the points
     above the bins, Fetch's top-down grasp (the tool point is gripper_link's origin)."""
-    lms = {(s, p): start_scene(s, p).landmarks() for s in SCENARIOS for p in ("source", "target")}
+    phases: tuple[Phase, ...] = ("source", "target")
+    lms: dict[tuple[int, Phase], tuple[Landmark, ...]] = {
+        (s, p): start_scene(s, p).landmarks() for s in SCENARIOS for p in phases
+    }
     drops = {}
     for side in ("right", "left"):
         b, _ = pbda_bin(side)

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -152,6 +152,10 @@ class Part:
 
     centre: FloatArray
     dims: FloatArray
+
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores read-only arrays)
+
+        def __init__(self, centre: ArrayLike, dims: ArrayLike) -> None: ...
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "centre", _readonly(self.centre, (3,), "part centre"))

@@ -280,7 +280,7 @@ class _ArrowBatch:
 
 
 @functools.cache
-def _strips_spec() -> tuple[object, pa.DataType]:
+def _strips_spec() -> tuple[rr.ComponentDescriptor, pa.DataType]:
     """Descriptor and Arrow type of `LineStrips3D:strips`, taken from rerun itself once."""
     (column,) = list(rr.LineStrips3D.columns(strips=[np.zeros((2, 3), np.float32)]))
     return column.component_descriptor(), column.component_batch.as_arrow_array().type

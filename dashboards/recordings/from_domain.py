@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,9 +33,13 @@ from dashboards.recordings.scene import (
     RobotPosture,
     StepTable,
 )
-from pbd_model.action import ARM_ORDER, Demonstration, FrameKind, Gripper, Scenario, resolve
+from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameKind, Gripper, Scenario, resolve
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import Outcome
 from pbd_model.protocols import Reachability
+
+if TYPE_CHECKING:
+    from robots.kinematics import Robot
 
 __all__ = ["ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
 
@@ -53,29 +58,29 @@ class RobotModel:
     arm_joints: Mapping[str, tuple[str, ...]]
     arm_rest: Mapping[str, NDArray[np.float64]]
     fixed_joints: Mapping[str, float]
-    gripper_joints: tuple[tuple[str, str], ...]
+    gripper_joints: tuple[tuple[Arm, str], ...]
     root_link: str = "base_link"
 
     @classmethod
-    def from_robot(cls, robot: object) -> RobotModel:
-        """From a `robots.kinematics.Robot` (duck-typed: name, urdf, torso, arms)."""
-        arms = robot.arms  # type: ignore[attr-defined]
+    def from_robot(cls, robot: Robot) -> RobotModel:
+        """From a `robots.kinematics.Robot` (its name, urdf, torso and arms)."""
+        arms = robot.arms
         arm_joints = {name: tuple(arm.joint_names) for name, arm in arms.items()}
         rest = {
             name: np.where(np.asarray(arm.continuous), 0.0, (arm.lower + arm.upper) / 2.0)
             for name, arm in arms.items()
         }
         fixed: dict[str, float] = {}
-        torso = robot.torso  # type: ignore[attr-defined]
+        torso = robot.torso
         if torso is not None:
             fixed["torso_lift_joint"] = float(torso)
-        grippers: list[tuple[str, str]] = []
-        text = Path(robot.urdf).read_text(encoding="utf-8")  # type: ignore[attr-defined]
-        for side, prefix in (("right", "r"), ("left", "l")):
+        grippers: list[tuple[Arm, str]] = []
+        text = Path(robot.urdf).read_text(encoding="utf-8")
+        for side, prefix in ((Arm.RIGHT, "r"), (Arm.LEFT, "l")):
             if side in arms and f'name="{prefix}_gripper_l_finger_joint"' in text:
                 grippers.append((side, f"{prefix}_gripper_l_finger_joint"))
         base = next(iter(arms.values())).base_frame if arms else "base_link"
-        return cls(robot.name, robot.urdf, arm_joints, rest, fixed, tuple(grippers), base)  # type: ignore[attr-defined]
+        return cls(robot.name, robot.urdf, arm_joints, rest, fixed, tuple(grippers), base)
 
     def posture(self, steps: StepTable, ok: NDArray[np.bool_], q: NDArray[np.float64]) -> RobotPosture:
         """Joint values at each tick of the `step` timeline (see the module's hold rules).
@@ -91,7 +96,7 @@ class RobotModel:
         columns: list[NDArray[np.float64]] = []
         for arm, joints in self.arm_joints.items():
             dof = len(joints)
-            mask = steps.arm_mask(arm)  # type: ignore[arg-type]
+            mask = steps.arm_mask(arm)
             arm_ok, arm_q = ok[mask], q[mask][:, :dof]
             if not arm_ok.any():
                 values = np.broadcast_to(self.arm_rest[arm], (n, dof))
@@ -112,7 +117,7 @@ class RobotModel:
             package_root=str(ros_package_root(self.urdf_path)),
             joint_names=tuple(names),
             positions=positions,
-            gripper_joints=self.gripper_joints,  # type: ignore[arg-type]
+            gripper_joints=self.gripper_joints,
             root_link=self.root_link,
         )
 
@@ -164,7 +169,7 @@ def step_table(
         counts[str(s.arm)] = counts.get(str(s.arm), 0) + 1
         labels.append(f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}")
     return StepTable(
-        arms=tuple(str(s.arm) for s in flat),  # type: ignore[arg-type]
+        arms=tuple(s.arm for s in flat),
         poses_base=poses_base,
         reachable=reachable,
         gripper_open=[s.gripper is Gripper.OPEN for s in flat],
@@ -184,7 +189,7 @@ class _Item:
     clock_s: NDArray | None
     descriptions: tuple[str, ...]
     simulated: bool
-    outcome: str | None
+    outcome: Outcome | None
     notes: tuple[str, ...]
     extra_dims: Mapping[str, NDArray]
     rows: slice = field(default_factory=lambda: slice(0, 0))  # rows of this item in the pose table
@@ -216,7 +221,7 @@ class ReachabilityJob:
         clock_s: Sequence[float] | None = None,
         descriptions: Sequence[str] = (),
         simulated: bool = False,
-        outcome: str | None = None,
+        outcome: Outcome | None = None,
         notes: Sequence[str] = (),
         landmark_dims: Mapping[str, NDArray] | None = None,
     ) -> None:
@@ -297,9 +302,9 @@ class ReachabilityJob:
             boxes = landmark_boxes(it.demo, it.scenario, it.extra_dims)
             steps = step_table(it.demo, poses[0], ok[0], boxes)
             edits = None
-            if it.states:
+            if it.states and it.clock_s is not None:  # (add() gives states a clock)
                 lm = np.stack([_landmark_indices(st, boxes.names) for st in it.states])
-                edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions, lm)  # type: ignore[arg-type]
+                edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions, lm)
             posture = robot.posture(steps, ok[0], q[0]) if robot is not None else None
             out.append(
                 RecordingScene(
@@ -311,7 +316,7 @@ class ReachabilityJob:
                     simulated=it.simulated,
                     robot=posture,
                     edits=edits,
-                    outcome=it.outcome,  # type: ignore[arg-type]
+                    outcome=it.outcome,
                     notes=(f"scenario {it.scenario.id}", *it.notes),
                 )
             )

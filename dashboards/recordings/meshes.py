@@ -86,8 +86,8 @@ def simplify(
     pts = np.asarray(positions, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
     if len(tri) > target:
-        pts, tri = fast_simplification.simplify(pts, tri.astype(np.int32), target_count=target)
-        tri = np.asarray(tri, dtype=np.int64)
+        reduced = fast_simplification.simplify(pts, tri.astype(np.int32), target_count=target)
+        pts, tri = reduced[0], np.asarray(reduced[1], dtype=np.int64)  # (points, faces[, collapses])
     used, tri = np.unique(tri, return_inverse=True)
     pts = np.asarray(pts, dtype=np.float64)[used]
     tri = tri.reshape(-1, 3)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import rerun as rr
 from rerun.error_utils import RerunWarning
@@ -32,7 +33,7 @@ class RecordingContents:
 
     def timeline_values(self, timeline: str) -> list[object]:
         """Sorted distinct values of `timeline` over every chunk (ints; timedeltas for durations)."""
-        values: set[object] = set()
+        values: set[Any] = set()  # Arrow values (ints, timedeltas)
         for c in self.chunks:
             if timeline in c.timeline_names:
                 values.update(c.to_record_batch().column(timeline).to_pylist())
@@ -49,7 +50,7 @@ class RecordingContents:
 
     def rows(self, entity: str, component: str, timeline: str) -> list[tuple[object, list[object]]]:
         """(time, instances) rows of `entity`'s `component` logged on `timeline`, sorted by time."""
-        out: list[tuple[object, list[object]]] = []
+        out: list[tuple[Any, list[Any]]] = []  # Arrow values
         for c in self.chunks:
             if c.entity_path != entity or c.is_static or timeline not in c.timeline_names:
                 continue

@@ -20,7 +20,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import rerun as rr
@@ -95,7 +95,7 @@ class _Visual:
 def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
     """The STL visuals among rerun's URDF chunks (an entity's frame, origin and mesh bytes come
     in separate chunks); other geometry (the PR2's 1 cm footprint box) is left out."""
-    by_entity: dict[str, dict[str, object]] = {}
+    by_entity: dict[str, dict[str, Any]] = {}  # entity -> component -> Arrow value (untyped)
     for chunk in chunks:
         if "/visual_geometries/" not in chunk.entity_path:
             continue
@@ -112,9 +112,9 @@ def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
         t = (parts.get("InstancePoses3D:translations") or [[0.0, 0.0, 0.0]])[0]
         q = (parts.get("InstancePoses3D:quaternions") or [[0.0, 0.0, 0.0, 1.0]])[0]
         albedo = parts.get("Asset3D:albedo_factor") or [0xB0B0B0FF]
-        mesh = simplify(*read_stl(bytes(blob[0])))  # type: ignore[index]
-        frame = parts["CoordinateFrame:frame"][0]  # type: ignore[index]
-        out.append(_Visual(str(frame), np.array([*t, *q], dtype=np.float64), mesh, int(albedo[0])))  # type: ignore[index]
+        mesh = simplify(*read_stl(bytes(blob[0])))
+        frame = parts["CoordinateFrame:frame"][0]
+        out.append(_Visual(str(frame), np.array([*t, *q], dtype=np.float64), mesh, int(albedo[0])))
     return tuple(out)
 
 
@@ -272,7 +272,7 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
             "robot posture", [("joint_names", unknown, f"not joints of the URDF {tree.name!r}")]
         )
     names = list(columns)
-    joints = [tree.get_joint_by_name(name) for name in names]
+    joints = [j for name in names if (j := tree.get_joint_by_name(name)) is not None]  # all (checked above)
     bodies = _bodies(posture.urdf_path, posture.package_root, frozenset(names))
     for body, mesh, colors in bodies.meshes:
         rec.log(

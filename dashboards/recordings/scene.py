@@ -13,8 +13,9 @@ not the (cos, sin) pairs Pinocchio stores).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Final, Literal, get_args
+from typing import TYPE_CHECKING, Final, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -138,6 +139,18 @@ class StepTable:
     landmark_index: NDArray[np.int64]
     labels: tuple[str, ...] = ()
 
+    if TYPE_CHECKING:  # what the generated constructor accepts (it stores read-only arrays)
+
+        def __init__(
+            self,
+            arms: Sequence[Arm | str],
+            poses_base: ArrayLike,
+            reachable: ArrayLike,
+            gripper_open: ArrayLike,
+            landmark_index: ArrayLike,
+            labels: Sequence[str] = (),
+        ) -> None: ...
+
     def __post_init__(self) -> None:
         arms = tuple(self.arms)
         n = len(arms)
@@ -169,7 +182,7 @@ class StepTable:
     def __len__(self) -> int:
         return len(self.arms)
 
-    def arm_mask(self, arm: Arm) -> NDArray[np.bool_]:
+    def arm_mask(self, arm: Arm | str) -> NDArray[np.bool_]:
         return np.array([a == arm for a in self.arms], dtype=bool)
 
     @property

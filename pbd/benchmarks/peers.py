@@ -46,7 +46,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import pinocchio as pin
@@ -184,7 +184,8 @@ class TracIkSolver:
             raise PeerUnavailable(f"pytracik not installed ({err})") from err
         self.arm = arm
         self.base, self.T_base_chain = chain_base(arm)
-        kwargs = {k: v for k, v in (("timeout", timeout), ("epsilon", epsilon)) if v is not None}
+        options = (("timeout", timeout), ("epsilon", epsilon))
+        kwargs: dict[str, Any] = {k: v for k, v in options if v is not None}
         try:
             with _quiet_stdout():
                 self._t = TracIK(self.base, arm.ee_frame, arm.urdf, **kwargs)
@@ -234,7 +235,15 @@ class TracIkSolver:
 def _urdf_chain(urdf: str, base: str, tip: str) -> list[str]:
     """Alternating link and joint names from `base` to `tip` (ikpy's `base_elements`)."""
     root = ET.parse(urdf).getroot()
-    parent_of = {j.find("child").get("link"): (j.get("name"), j.find("parent").get("link"))
+
+    def link_of(joint: ET.Element, tag: str) -> str:  # the joint's <child> or <parent> link
+        el = joint.find(tag)
+        name = None if el is None else el.get("link")
+        if name is None:
+            raise PeerUnavailable(f"{urdf}: joint {joint.get('name')!r} has no <{tag} link=...>")
+        return name
+
+    parent_of = {link_of(j, "child"): (j.get("name", ""), link_of(j, "parent"))
                  for j in root.findall("joint")}
     out, link = [tip], tip
     while link != base:
@@ -303,7 +312,7 @@ class IkpySolver:
                 warnings.simplefilter("ignore")
                 x = chain.inverse_kinematics(p[i], R[i], orientation_mode="all",
                                              initial_position=init)
-            F = chain.forward_kinematics(x)
+            F = np.asarray(chain.forward_kinematics(list(x)))
             perr = np.linalg.norm(F[:3, 3] - p[i])
             rerr = np.linalg.norm(pin.log3(R[i].T @ F[:3, :3]))
             ok = perr <= POSITION_TOLERANCE_M and rerr <= ROTATION_TOLERANCE_RAD

@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 from datetime import UTC, datetime, timedelta
+from multiprocessing.context import BaseContext
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ __all__ = ["check_log", "concurrent_appends", "crash_trials", "fault_trials", "r
 _T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
 
 
-def _ctx() -> mp.context.BaseContext:
+def _ctx() -> BaseContext:
     """A forkserver context with the store pre-imported: children start in milliseconds, and no
     child is forked from a process whose thread pools (polars, Arrow) are already running."""
     ctx = mp.get_context("forkserver")
@@ -432,13 +433,14 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
     import pyarrow.parquet as pq
 
     from pbd_model.events import ActorKind, DemonstrationStarted, Envelope, StepRecorded
+    from pbd_model.events.words import Arm, FrameKind, Gripper, Provider
     from pipelines.store import Store
     from pipelines.store.arrow import table_for
 
     store = Store(root)
     demos_per_batch = max(1, batch_size // 100)
     starts = [Envelope(DemonstrationStarted(demo_id=f"d{b}-{k}", action_id="a", robot="pr2",
-                                            provider="local_user"),
+                                            provider=Provider.LOCAL_USER),
                        f"start-{b}-{k}", _T0, ActorKind.LOCAL_USER, "u")
               for b in range(batches) for k in range(demos_per_batch)]
     store.append(starts)
@@ -446,9 +448,9 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
     prepared = []
     for b in range(batches):
         prepared.append([
-            Envelope(StepRecorded(demo_id=f"d{b}-{i % demos_per_batch}", step_id=f"s{i}", arm="right",
-                                  frame="base", frame_landmark_id=None, x=0.5, y=0.1 * (i % 7),
-                                  z=0.8, qx=0.0, qy=0.0, qz=0.0, qw=1.0, gripper="open"),
+            Envelope(StepRecorded(demo_id=f"d{b}-{i % demos_per_batch}", step_id=f"s{i}", arm=Arm.RIGHT,
+                                  frame=FrameKind.BASE, frame_landmark_id=None, x=0.5, y=0.1 * (i % 7),
+                                  z=0.8, qx=0.0, qy=0.0, qz=0.0, qw=1.0, gripper=Gripper.OPEN),
                      f"ev-{b}-{i}", _T0, ActorKind.LOCAL_USER, "u")
             for i in range(batch_size)
         ])
@@ -533,8 +535,9 @@ def write_bench_log(root: Path, n_events: int, file_rows: int = 100_000) -> None
         workers = rng.integers(0, 1000, n)
         event_type = "QuestionnaireAnswered" if (first // file_rows) % 4 else "TaskOpened"
         schema = schema_for(event_type)
-        ids = pc.binary_join_element_wise("ev-", pc.cast(pa.array(seq), pa.string()), "")
-        wid = pc.binary_join_element_wise("w-", pc.cast(pa.array(workers), pa.string()), "")
+        # binary_join_element_wise exists at run time only (pyarrow.compute makes it on import)
+        ids = pc.binary_join_element_wise("ev-", pc.cast(pa.array(seq), pa.string()), "")  # type: ignore[attr-defined]
+        wid = pc.binary_join_element_wise("w-", pc.cast(pa.array(workers), pa.string()), "")  # type: ignore[attr-defined]
         occurred = pa.array(ts0 + seq.astype("timedelta64[s]")).cast(pa.timestamp("us", tz="UTC"))
         cols = {
             "seq": pa.array(seq), "event_id": ids, "event_type": pa.array([event_type] * n),
@@ -549,7 +552,7 @@ def write_bench_log(root: Path, n_events: int, file_rows: int = 100_000) -> None
                      "value": pa.array(rng.uniform(0, 100, n)), "scale_min": pa.array(np.zeros(n)),
                      "scale_max": pa.array(np.full(n, 100.0)), "study_id": pa.nulls(n, pa.string())}
         else:
-            tid = pc.binary_join_element_wise("t-", pc.cast(pa.array(workers), pa.string()), "")
+            tid = pc.binary_join_element_wise("t-", pc.cast(pa.array(workers), pa.string()), "")  # type: ignore[attr-defined]
             cols |= {"task_id": tid,
                      "session_id": pa.nulls(n, pa.string())}
         table = pa.Table.from_pydict(cols, schema=schema)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from pbd_model.errors import PbdError, ValidationError
@@ -21,7 +22,7 @@ def _clip(text: str, limit: int = 300) -> str:
     return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
 
 
-def parse_lines(lines: list[tuple[int, str | bytes]]) -> list[Envelope]:
+def parse_lines(lines: Sequence[tuple[int, str | bytes]]) -> list[Envelope]:
     """Parse numbered JSON lines (UTF-8 bytes or text) into envelopes; raise once with every
     bad line's problems.
 

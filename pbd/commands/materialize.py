@@ -78,18 +78,18 @@ def materialize(
         resolve_selection,
         run_tags_for_actions,
     )
-    from assets.defs import ACTION_PARTITIONS
+    from assets.defs import ACTION_PARTITIONS_NAME
     from assets.progress import listening
 
     defs = build_definitions(data_dir)
     known = sorted(k.to_user_string() for k in defs.resolve_asset_graph().get_all_asset_keys())
     wanted = resolve_selection(defs, select) if select else [n for n in known if n != "events"]
-    res = {**defs.resources, **(resources or {})}
+    res = {**(defs.resources or {}), **(resources or {})}
     store = res["store"]
     with instance_for(store.data_dir) as instance:
         actions = store.action_ids()
         register_partitions(instance, actions)
-        parts = [p for p in instance.get_dynamic_partitions(ACTION_PARTITIONS.name) if p in set(actions)]
+        parts = [p for p in instance.get_dynamic_partitions(ACTION_PARTITIONS_NAME) if p in set(actions)]
         tags = run_tags_for_actions(parts) if parts else {}
         selection = [dg.AssetKey(n) for n in wanted]
         if not parts:
@@ -102,11 +102,12 @@ def materialize(
             if progress is not None:
                 progress(asset, rows, seconds)
 
-        assets_defs = list(defs.assets or [])  # the events AssetSpec and every AssetsDefinition
+        # the events AssetSpec and every AssetsDefinition (the project defines no other kind)
+        assets_defs = [a for a in defs.assets or [] if isinstance(a, dg.AssetsDefinition | dg.AssetSpec)]
         t0 = time.perf_counter()
         with listening(on_done, on_tick):
             result = dg.materialize(
-                [*assets_defs, *defs.asset_checks],
+                [*assets_defs, *(defs.asset_checks or ())],
                 # the event log's own check runs with every run (its asset is not materialized)
                 selection=dg.AssetSelection.assets(*selection)
                 | dg.AssetSelection.checks_for_assets(dg.AssetKey("events")),
@@ -125,9 +126,10 @@ def materialize(
     if not result.success:
         failed = [e.step_key for e in result.all_events if e.event_type_value == "STEP_FAILURE"]
         msgs = [
-            str(e.event_specific_data.error.message).strip()
+            str(error.message).strip()
             for e in result.all_events
-            if e.event_type_value == "STEP_FAILURE" and e.event_specific_data is not None
+            if e.event_type_value == "STEP_FAILURE"
+            and (error := getattr(e.event_specific_data, "error", None)) is not None
         ]
         raise MaterializeFailed(f"materialize failed in {failed}: {' | '.join(msgs)[:2000]}")
     return MaterializeSummary(tuple(done), checks, seconds, Path(store.data_dir))

@@ -94,7 +94,7 @@ def read_poses(path: Path) -> np.ndarray:
                     problems.append((f"row {i} column {c}", v, "not a number"))
             arr = np.full(len(values), np.nan)
         else:
-            arr = np.where(np.asarray(pc.is_null(col)), np.nan, arr) if col.null_count else arr
+            arr = np.where(np.asarray(col.is_null()), np.nan, arr) if col.null_count else arr
             for i in np.flatnonzero(~np.isfinite(arr)):
                 problems.append((f"row {i} column {c}", table.column(c)[int(i)].as_py(),
                                  "must be a finite number"))

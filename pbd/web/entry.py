@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import secrets
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -24,9 +24,12 @@ from pbd.web.model import (
     new_token,
     token_hash,
 )
+from pbd.web.shared import StateFields
 from pbd_model.action import Scenario
 from pbd_model.events import (
     ActorKind,
+    Platform,
+    Purpose,
     ScenarioSampled,
     TaskAssigned,
     WebSessionEntered,
@@ -37,7 +40,7 @@ from pbd_model.projection import landmark_of
 __all__ = ["Entry"]
 
 
-class Entry:
+class Entry(StateFields):
     """Mixed into `pbd.web.state.WebState` (uses its read models, lock and `_append`)."""
 
     # ------------------------------------------------------------------ entering a study
@@ -101,7 +104,7 @@ class Entry:
         sc = ScenarioSampled(
             scenario_id=scenario_id,
             action_id=self.proj.demonstrations[st.seed_ids[action - 1]].action_id,
-            purpose="query",
+            purpose=Purpose.QUERY,
             landmarks=landmark_poses(learner.arrays.landmark_ids, learner.dims, c.landmark_poses),
             sampler="uniform-table+incremental",
             sampler_settings_json=json.dumps({**learner.settings.as_record(), "candidate": q}),
@@ -120,7 +123,11 @@ class Entry:
         )
         return [(sc, f"web:s:{scenario_id}", *_SYSTEM, None), (ta, f"web:s:{task_id}", *_SYSTEM, None)]
 
-    def _platform_of(self, st: StudyRt, p: Mapping[str, str]) -> tuple[str, str, dict[str, Any]]:
+    def _platform_of(self, st: StudyRt, p: Mapping[str, str]) -> tuple[Platform, str, dict[str, Any]]:
+        @overload
+        def ident(name: str) -> str: ...
+        @overload
+        def ident(name: str, required: Literal[False]) -> str | None: ...
         def ident(name: str, required: bool = True) -> str | None:
             v = p.get(name)
             if v is None or v == "":

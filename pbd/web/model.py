@@ -18,7 +18,9 @@ from pbd_model.events import (
     ActorKind,
     LandmarkPose,
     RecordedEvent,
+    pose_fields,
 )
+from pbd_model.events.words import ConfidenceScale
 
 __all__ = [
     "CLOCK_WINDOW",
@@ -140,7 +142,7 @@ class StudyRt:
     name: str
     platform: str
     tasks_per_action: int
-    confidence_scale: str
+    confidence_scale: ConfidenceScale
     completion_code: str
     seed_ids: tuple[str, ...]
     learners: list[ActionLearner]
@@ -149,8 +151,7 @@ class StudyRt:
     sessions: dict[str, str] = field(default_factory=dict)  # platform worker id -> session id
 
 
-def pose_kw(p: np.ndarray) -> dict[str, float]:
-    return dict(zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (float(v) for v in p), strict=True))
+pose_kw = pose_fields  # an event's pose fields of a (7,) pose (`StepMoved(..., **pose_kw(p))`)
 
 
 def landmark_poses(ids: tuple[str, ...], dims: np.ndarray, poses: np.ndarray) -> tuple[LandmarkPose, ...]:

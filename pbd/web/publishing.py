@@ -15,6 +15,7 @@ from pbd.web.model import (
     landmark_poses,
     pose_kw,
 )
+from pbd.web.shared import StateFields
 from pbd_model.events import (
     ActorKind,
     DemonstrationCompleted,
@@ -27,11 +28,12 @@ from pbd_model.events import (
     StudyDefined,
     StudyPublished,
 )
+from pbd_model.events.words import FrameKind, Gripper, Provider, Purpose
 
 __all__ = ["Publishing"]
 
 
-class Publishing:
+class Publishing(StateFields):
     """Mixed into `pbd.web.state.WebState` (uses its read models, lock and `_append`)."""
 
     # ------------------------------------------------------------------ researcher side
@@ -101,7 +103,7 @@ class Publishing:
                                 demo_id=demo_id,
                                 action_id=f"{study_id}/action{sd.action}",
                                 robot="pr2",
-                                provider="local_user",
+                                provider=Provider.LOCAL_USER,
                                 scene_id=scene,
                                 study_id=study_id,
                             ),
@@ -117,10 +119,10 @@ class Publishing:
                                     demo_id=demo_id,
                                     step_id=step,
                                     arm=ar.arm_names[ar.arm[j]],
-                                    frame="landmark" if f >= 0 else "base",
+                                    frame=FrameKind.LANDMARK if f >= 0 else FrameKind.BASE,
                                     frame_landmark_id=ar.landmark_ids[f] if f >= 0 else None,
                                     **pose_kw(ar.local[j]),
-                                    gripper="closed" if sd.grippers[j] else "open",
+                                    gripper=Gripper.CLOSED if sd.grippers[j] else Gripper.OPEN,
                                     joint_angles=tuple(float(v) for v in jt)
                                     if np.isfinite(jt).all()
                                     else None,
@@ -212,7 +214,7 @@ class Publishing:
                     ScenarioSampled(
                         scenario_id=tid,
                         action_id=action_id,
-                        purpose="test",
+                        purpose=Purpose.TEST,
                         landmarks=landmark_poses(arrays.landmark_ids, dims, pool.landmark_poses[i]),
                         sampler="uniform-table",
                         sampler_settings_json=json.dumps({**s.as_record(), "candidate": i}),

@@ -144,4 +144,4 @@ class StepChecker:
                 self._cache[keys[i]] = r
             while len(self._cache) > self._size:
                 self._cache.popitem(last=False)
-        return out  # type: ignore[return-value]
+        return out  # type: ignore[return-value]  # every slot is filled: a cache hit or a solve

@@ -18,7 +18,7 @@ from pbd.web.security import ensure_admin_token
 
 __all__ = ["SMALL_POOL", "new_id", "published_study"]
 
-SMALL_POOL: dict[str, int] = {"per_level": 3, "max_draws": 1024}
+SMALL_POOL: dict[str, Any] = {"per_level": 3, "max_draws": 1024}  # WebState keyword arguments
 
 
 def new_id() -> str:

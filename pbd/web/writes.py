@@ -3,9 +3,11 @@ submit, skip and the questionnaire."""
 
 from __future__ import annotations
 
+import contextlib
+import math
 from collections.abc import Mapping
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -21,6 +23,7 @@ from pbd.web.model import (
     pose_body,
     pose_kw,
 )
+from pbd.web.shared import StateFields
 from pbd_model import geometry
 from pbd_model.action import Demonstration, FrameKind
 from pbd_model.events import (
@@ -37,11 +40,12 @@ from pbd_model.events import (
     TaskSkipped,
     WorkerSessionEnded,
 )
+from pbd_model.events.words import Provider
 
 __all__ = ["WorkerWrites"]
 
 
-class WorkerWrites:
+class WorkerWrites(StateFields):
     """Mixed into `pbd.web.state.WebState` (uses its read models, lock and `_append`)."""
 
     # ------------------------------------------------------------------ worker writes
@@ -138,7 +142,7 @@ class WorkerWrites:
                     demo_id=t.fix_id,
                     action_id=st.action_id,
                     robot=st.robot,
-                    provider="crowd_worker",
+                    provider=Provider.CROWD_WORKER,
                     parent_demo_id=seed_id,
                     task_id=t.task_id,
                     study_id=t.study_id,
@@ -219,7 +223,7 @@ class WorkerWrites:
         out[3:] /= np.linalg.norm(out[3:])
         return out
 
-    def revert(self, s: SessionRt, t: TaskRt, body: Mapping[str, Any], kind: str) -> None:
+    def revert(self, s: SessionRt, t: TaskRt, body: Mapping[str, Any], kind: Literal["undo", "redo"]) -> None:
         """Undo or redo the last gesture: a `StepMoved` back (or again) plus an `EditReverted`."""
         self._guard(s)
         cid = self._cid(body)
@@ -274,12 +278,16 @@ class WorkerWrites:
         self._writable(s, t)
         st = self.studies[t.study_id]
         c = body.get("confidence")
-        ok = not isinstance(c, bool) and isinstance(c, int | float) and np.isfinite(c)
+        # a number (not a bool); NaN otherwise, which neither rule accepts (nor +-inf)
+        value = math.nan
+        if isinstance(c, int | float) and not isinstance(c, bool):
+            with contextlib.suppress(OverflowError):  # an integer beyond float range
+                value = float(c)
         if st.confidence_scale == "ordinal":
-            ok = ok and float(c).is_integer() and int(c) in (0, 1, 2)
+            ok = value.is_integer() and int(value) in (0, 1, 2)
             rule = "must be 2 (succeed), 1 (maybe) or 0 (fail)"
         else:
-            ok = ok and 0 <= c <= 100
+            ok = 0 <= value <= 100
             rule = "must be a percent within 0..100"
         if not ok:
             raise ApiError(400, "confidence", c, rule)
@@ -295,7 +303,7 @@ class WorkerWrites:
                     FixSubmitted(
                         task_id=t.task_id,
                         demo_id=t.fix_id,
-                        confidence=float(c),
+                        confidence=value,
                         confidence_scale=st.confidence_scale,
                     ),
                     f"web:c:{cid}:0",

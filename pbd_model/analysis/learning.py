@@ -11,6 +11,7 @@ with the row named (they have no logarithm); callers drop unfinished scenarios b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,7 +67,7 @@ def fit_power_law(n: ArrayLike, t: ArrayLike, *, level: float = 0.95) -> PowerLa
     if problems:
         raise ValidationError.from_problems("power-law fit", problems)
     lx, ly = np.log(x), np.log(y)
-    res = stats.linregress(lx, ly)
+    res: Any = stats.linregress(lx, ly)  # scipy types its result bunch without its fields
     dof = len(x) - 2
     q = stats.t.ppf(0.5 + level / 2, dof)
     slope_lo, slope_hi = res.slope - q * res.stderr, res.slope + q * res.stderr

@@ -56,7 +56,7 @@ def scenario_times(
     sc = np.asarray(scenario)
     ts = np.asarray(opened_at_s, dtype=np.float64)
     m = ts.shape[0]
-    problems = [
+    problems: list[tuple[str, object, str]] = [
         (f"opened_at_s[{i}]", float(ts[i]), "finite seconds") for i in np.flatnonzero(~np.isfinite(ts))[:5]
     ]
     if wk.shape != (m,) or sc.shape != (m,):
@@ -84,7 +84,7 @@ def scenario_times(
     ns = len(scenarios)
     pair = w * ns + s
     uniq, inv = np.unique(pair, return_inverse=True)
-    seconds = np.bincount(inv, weights=np.nan_to_num(dur), minlength=len(uniq))
+    seconds = np.asarray(np.bincount(inv, weights=np.nan_to_num(dur), minlength=len(uniq)), dtype=np.float64)
     openings = np.bincount(inv, minlength=len(uniq))
     open_ended = np.bincount(inv, weights=np.isnan(dur).astype(float), minlength=len(uniq)) > 0
     # first opening index (in sorted order) of each pair -> its position within the worker.

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike, DTypeLike, NDArray
 
 from pbd_model import geometry
 from pbd_model.crowd.worker import SeedArrays
@@ -38,7 +38,7 @@ _APPROACH_MIN_RADIUS_M = 0.05  # [m] positions this close to the landmark axis s
 _APPROACH_MATCH_RAD = 0.3  # [rad] the orientation turned about z with the position, within this
 
 
-def _frozen(a: ArrayLike, dtype: type) -> np.ndarray:
+def _frozen(a: ArrayLike, dtype: DTypeLike) -> np.ndarray:
     out = np.array(a, dtype=dtype, copy=True)
     out.setflags(write=False)
     return out

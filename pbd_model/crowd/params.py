@@ -277,12 +277,13 @@ class CrowdParameters:
         q = dict(record.get("questionnaire", {}))
         if "items" in q:
             q["items"] = tuple(QuestionnaireItem(**i) for i in q["items"])
+        confidence: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in record.get("confidence", {}).items()
+        }
         return cls(
             edit=EditParameters(**record.get("edit", {})),
             time=TimeParameters(**record.get("time", {})),
-            confidence=ConfidenceParameters(
-                **{k: tuple(v) if isinstance(v, list) else v for k, v in record.get("confidence", {}).items()}
-            ),
+            confidence=ConfidenceParameters(**confidence),
             questionnaire=QuestionnaireParameters(**q),
             fitted_on=record.get("fitted_on", "unknown"),
         )

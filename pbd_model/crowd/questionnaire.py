@@ -58,7 +58,7 @@ def simulate_questionnaire(
             "simulate_questionnaire", [("shapes", (inc.shape, tot.shape), "(W, A) and (W,)")]
         )
     w = inc.shape[0]
-    inc0 = np.nan_to_num(inc, nan=np.nanmean(inc) if np.isfinite(inc).any() else 0.0)
+    inc0 = np.nan_to_num(inc, nan=float(np.nanmean(inc)) if np.isfinite(inc).any() else 0.0)
     signals: dict[str, NDArray[np.float64]] = {"": np.zeros(w), "effort": _z(np.log(np.maximum(tot, 1.0)))}
     signals["difficulty:all"] = _z(inc0.mean(axis=1))
     signals["success:all"] = -signals["difficulty:all"]

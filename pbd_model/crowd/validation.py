@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -86,7 +87,8 @@ def _dist_rows(name: str, action: int, a: np.ndarray, b: np.ndarray, unit_mean: 
     b = b[np.isfinite(b)]
     if a.size == 0 or b.size == 0:
         return []
-    ks = float(stats.ks_2samp(a, b).statistic)
+    ks_test: Any = stats.ks_2samp(a, b)  # scipy types its result bunch without its fields
+    ks = float(ks_test.statistic)
     w1 = float(stats.wasserstein_distance(a, b))
     return [
         ValidationRow(name, action, a.size, b.size, float(np.median(a)), float(np.median(b)), "KS", ks),

@@ -253,7 +253,7 @@ class FixBatch:
     @property
     def complete(self) -> BoolArray:
         """(T,) every step reachable in the query scenario."""
-        return self.reachable.all(axis=1)
+        return np.asarray(self.reachable.all(axis=1))
 
     @property
     def markers_edited(self) -> IntArray:

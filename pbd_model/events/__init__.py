@@ -12,7 +12,9 @@ from pbd_model.events.base import (
     Event,
     EventValidationError,
     LandmarkPose,
+    PoseFields,
     event_type_named,
+    pose_fields,
     snake_case,
 )
 from pbd_model.events.codec import envelope_from_record, record_of
@@ -88,6 +90,7 @@ __all__ = [
     "LandmarksObserved",
     "Outcome",
     "Platform",
+    "PoseFields",
     "Provider",
     "Purpose",
     "QuestionnaireAnswered",
@@ -117,6 +120,7 @@ __all__ = [
     "event_type_named",
     "example_event",
     "example_study",
+    "pose_fields",
     "record_of",
     "render_markdown",
     "snake_case",

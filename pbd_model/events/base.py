@@ -28,10 +28,10 @@ import dataclasses
 import math
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, ClassVar, Final, Literal, TypeVar
+from typing import Any, ClassVar, Final, Literal, SupportsFloat, TypedDict, TypeVar
 
 import numpy as np
 
@@ -46,12 +46,32 @@ __all__ = [
     "Event",
     "EventValidationError",
     "LandmarkPose",
+    "PoseFields",
     "event_type",
     "event_type_named",
+    "pose_fields",
     "snake_case",
 ]
 
 POSE_FIELDS: Final = POSE_COLUMNS  # the pose fields of an event (`words.POSE_COLUMNS`)
+
+
+class PoseFields(TypedDict):
+    """The pose fields of an event as keyword arguments (`StepMoved(..., **pose_fields(p))`)."""
+
+    x: float
+    y: float
+    z: float
+    qx: float
+    qy: float
+    qz: float
+    qw: float
+
+
+def pose_fields(pose: Iterable[SupportsFloat]) -> PoseFields:
+    """The event fields of one (7,) pose `x, y, z, qx, qy, qz, qw` [m, unit quaternion]."""
+    x, y, z, qx, qy, qz, qw = (float(v) for v in pose)
+    return PoseFields(x=x, y=y, z=z, qx=qx, qy=qy, qz=qz, qw=qw)
 _QUAT_FIELDS: Final = ("qx", "qy", "qz", "qw")
 _NUMBER = (int, float, np.integer, np.floating)
 
@@ -392,7 +412,7 @@ def event_type(
     return register
 
 
-def event_type_named(name: str) -> type[Event]:
+def event_type_named(name: object) -> type[Event]:
     """The registered type called `name` (CamelCase or its snake_case view name).
 
     Raises:

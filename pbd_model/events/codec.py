@@ -73,7 +73,7 @@ def envelope_from_record(record: dict[str, Any], *, where: str = "record") -> En
         raise EventValidationError(f"{where}: expected a JSON object, got {record!r}")
     problems: list[tuple[str, object, str]] = []
     try:
-        cls = event_type_named(record.get("event_type"))  # type: ignore[arg-type]
+        cls = event_type_named(record.get("event_type"))
     except EventValidationError as err:
         raise EventValidationError(f"{where}: {err}", err.problems) from None
     sv = record.get("schema_version", SCHEMA_VERSION)
@@ -89,16 +89,17 @@ def envelope_from_record(record: dict[str, Any], *, where: str = "record") -> En
         check_timestamp("occurred_at", occurred, problems)
     elif "occurred_at" not in record:
         problems.append(("occurred_at", None, "is required"))
-    if problems:
+    if problems or occurred is None:  # (a missing or bad occurred_at is one of the problems)
         raise EventValidationError.from_problems(f"{where} ({cls.event_type})", problems)
+    given: Any = record.get  # a field as given, None when absent: the envelope checks each
     try:
         event = cls(**{k: record[k] for k in payload_names if k in record})
         return Envelope(
             event=event,
-            event_id=record.get("event_id"),  # type: ignore[arg-type]
+            event_id=given("event_id"),
             occurred_at=occurred,
-            actor_kind=record.get("actor_kind"),  # type: ignore[arg-type]
-            actor_id=record.get("actor_id"),  # type: ignore[arg-type]
+            actor_kind=given("actor_kind"),
+            actor_id=given("actor_id"),
             stream_id=record.get("stream_id") or "",
             expected_version=record.get("expected_version"),
         )

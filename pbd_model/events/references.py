@@ -16,12 +16,13 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from operator import attrgetter
+from typing import cast
 
 from pbd_model.events.base import EVENT_TYPES, EntityKind, Event
 from pbd_model.events.demonstration import DemonstrationStarted, StepRecorded
 from pbd_model.events.edits import StepDeleted, StepDuplicated, StepsReordered
 
-__all__ = ["ReferenceIndex", "ReferenceProblem"]
+__all__ = ["ReferenceIndex", "ReferenceProblem", "ReferenceStaging"]
 
 _REPEATABLE = frozenset({EntityKind.SCENE})
 _RECORDED_FIELDS = attrgetter("demo_id", "step_id", "arm", "frame", "frame_step_id")
@@ -48,6 +49,9 @@ class ReferenceProblem:
 class _Overlay:
     ids: dict[EntityKind, set[str]] = field(default_factory=dict)
     steps: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+ReferenceStaging = _Overlay  # what `ReferenceIndex.check` stages and `commit` applies
 
 
 class ReferenceIndex:
@@ -81,8 +85,8 @@ class ReferenceIndex:
             j = i + 1
             while j < n and type(events[j]) is cls:
                 j += 1
-            if cls is StepRecorded:
-                problems.extend(self._recorded_run(i, events[i:j], ov))
+            if cls is StepRecorded:  # (so is every event of the run: grouped by type above)
+                problems.extend(self._recorded_run(i, cast("Sequence[StepRecorded]", events[i:j]), ov))
             elif _is_simple(cls):
                 problems.extend(self._simple_run(i, events[i:j], ov))
             else:
@@ -113,7 +117,7 @@ class ReferenceIndex:
                 ov.ids.setdefault(kind, set()).update(values)
         return out
 
-    def _recorded_run(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
+    def _recorded_run(self, start: int, run: Sequence[StepRecorded], ov: _Overlay) -> list[ReferenceProblem]:
         """A run of StepRecorded (the bulk of a recorded study): set operations over its columns
         when the run is valid and has no `step` frame; else (or to name the problems) the event
         by event check of `_recorded_loop`, which gives the same result."""
@@ -141,7 +145,7 @@ class ReferenceIndex:
             rw[d][s] = a
         return []
 
-    def _recorded_loop(self, start: int, run: Sequence[Event], ov: _Overlay) -> list[ReferenceProblem]:
+    def _recorded_loop(self, start: int, run: Sequence[StepRecorded], ov: _Overlay) -> list[ReferenceProblem]:
         """`_recorded_run` event by event (every problem named; valid steps staged)."""
         out: list[ReferenceProblem] = []
         for k, e in enumerate(run):
@@ -284,7 +288,7 @@ class ReferenceIndex:
         steps = self._steps_ro(getattr(e, "demo_id", ""), ov)
         frame_step = getattr(e, "frame_step_id", None)
         if frame_step is not None:
-            arm = e.arm if isinstance(e, StepRecorded) else steps.get(e.step_id)
+            arm = e.arm if isinstance(e, StepRecorded) else steps.get(getattr(e, "step_id", ""))
             if steps.get(frame_step) != arm:
                 return [ReferenceProblem(i, "frame_step_id", frame_step,
                                          f"must be a step of the same arm ({arm})")]

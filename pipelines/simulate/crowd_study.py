@@ -65,8 +65,9 @@ from pbd_model.events import (
     TaskOpened,
     WorkerSessionEnded,
     WorkerSessionStarted,
+    pose_fields,
 )
-from pbd_model.geometry import POSE_COLUMNS
+from pbd_model.events.words import ConfidenceScale, FrameKind, Gripper, Provider, Purpose
 from pbd_model.protocols import EventStore
 from pbd_model.queries import (
     QueryPool,
@@ -136,10 +137,6 @@ def _lp(ids: Sequence[str], dims: np.ndarray, poses: np.ndarray) -> tuple[Landma
         LandmarkPose(i, *(float(v) for v in d), *(float(v) for v in p))
         for i, d, p in zip(ids, dims, poses, strict=True)
     )
-
-
-def _pose_kw(p: np.ndarray) -> dict[str, float]:
-    return dict(zip(POSE_COLUMNS, (float(v) for v in p), strict=True))
 
 
 class _Out:
@@ -400,7 +397,7 @@ def _events(
                 demo_id=seed_ids[a],
                 action_id=action_ids[a],
                 robot="pr2",
-                provider="local_user",
+                provider=Provider.LOCAL_USER,
                 scene_id=scene,
                 study_id=sid,
             ),
@@ -416,10 +413,10 @@ def _events(
                     demo_id=seed_ids[a],
                     step_id=step,
                     arm=ar.arm_names[ar.arm[j]],
-                    frame="landmark" if f >= 0 else "base",
+                    frame=FrameKind.LANDMARK if f >= 0 else FrameKind.BASE,
                     frame_landmark_id=ar.landmark_ids[f] if f >= 0 else None,
-                    **_pose_kw(ar.local[j]),
-                    gripper="closed" if sd.grippers[j] else "open",
+                    **pose_fields(ar.local[j]),
+                    gripper=Gripper.CLOSED if sd.grippers[j] else Gripper.OPEN,
                     joint_angles=tuple(float(v) for v in jt) if np.isfinite(jt).all() else None,
                 ),
                 f"{seed_ids[a]}/{step}",
@@ -443,7 +440,7 @@ def _events(
                 ScenarioSampled(
                     scenario_id=tid,
                     action_id=action_ids[a],
-                    purpose="test",
+                    purpose=Purpose.TEST,
                     landmarks=_lp(ar.landmark_ids, sd.landmark_dims, tests[i]),
                     sampler=plan.test_source,
                     sampler_settings_json=json.dumps(plan.settings[ai].as_record()),
@@ -503,7 +500,7 @@ def _events(
                     ScenarioSampled(
                         scenario_id=qid,
                         action_id=action_ids[a],
-                        purpose="query",
+                        purpose=Purpose.QUERY,
                         landmarks=_lp(ar.landmark_ids, sd.landmark_dims, pool.landmark_poses[pool_row]),
                         sampler="uniform-table",
                         sampler_settings_json=json.dumps(plan.settings[ai].as_record()),
@@ -531,7 +528,7 @@ def _events(
                         demo_id=did,
                         action_id=action_ids[a],
                         robot="pr2",
-                        provider="crowd_worker",
+                        provider=Provider.CROWD_WORKER,
                         parent_demo_id=seed_ids[a],
                         task_id=tid,
                         study_id=sid,
@@ -547,7 +544,7 @@ def _events(
                     step = ar.step_ids[g.step[r]]
                     gid = f"{did}/gesture{n + 1}-{GestureKind(int(g.kind[r])).name.lower()}"
                     out.emit(
-                        StepMoved(demo_id=did, step_id=step, **_pose_kw(g.local[r]), gesture_id=gid),
+                        StepMoved(demo_id=did, step_id=step, **pose_fields(g.local[r]), gesture_id=gid),
                         gid,
                         when,
                         *who,
@@ -559,7 +556,7 @@ def _events(
                         task_id=tid,
                         demo_id=did,
                         confidence=float(crowd.confidence[ai][row]),
-                        confidence_scale="percent",
+                        confidence_scale=ConfidenceScale.PERCENT,
                     ),
                     did,
                     done,

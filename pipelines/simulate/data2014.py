@@ -22,9 +22,11 @@ from pbd_model import geometry
 from pbd_model.analysis import scenario_times
 from pbd_model.crowd import CrowdObservations, SeedArrays, observe_steps
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import Arm
 from pipelines.importers.crowd2014 import (
     ARMS,
     BagAction,
+    BagArmState,
     RefFrame,
     read_action_bag,
     read_action_log,
@@ -67,7 +69,7 @@ class Seed2014:
     bag: BagAction
 
 
-def _flat_states(bag: BagAction) -> list[tuple[str, int, object]]:
+def _flat_states(bag: BagAction) -> list[tuple[Arm, int, BagArmState]]:
     return [(arm, step.index, step.arm(arm)) for arm in ARMS for step in bag.steps]
 
 
@@ -91,7 +93,8 @@ def load_seeds(root: str | Path) -> dict[int, Seed2014]:
             landmark_ids=names,
             frame_landmark=np.array(
                 [
-                    names.index(st.ref_object.name) if st.ref_frame == RefFrame.OBJECT else -1
+                    names.index(st.ref_object.name)
+                    if st.ref_frame == RefFrame.OBJECT and st.ref_object else -1
                     for _, _, st in states
                 ]
             ),
@@ -112,7 +115,7 @@ def _fix_local(bag: BagAction, seed: SeedArrays, scenario: np.ndarray) -> np.nda
         )
     absolute = np.empty((seed.n_steps, 7))
     for j, (_, _, st) in enumerate(states):  # a 2014 file of <= 28 arm states: I/O, not a hot path
-        if st.ref_frame == RefFrame.OBJECT:
+        if st.ref_frame == RefFrame.OBJECT and st.ref_object:  # (an OBJECT frame names its object)
             absolute[j] = geometry.compose(scenario[seed.landmark_ids.index(st.ref_object.name)], st.ee_pose)
         else:
             absolute[j] = st.ee_pose
@@ -216,7 +219,7 @@ def observations_2014(
                 seconds=f.seconds,
                 difficulty=(~sr).sum(1),
                 markers_edited=moved.sum(1),
-                complete=fr.all(1),
+                complete=np.asarray(fr.all(1)),
                 confidence=f.confidence,
                 steps=steps,
             )

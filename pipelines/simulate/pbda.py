@@ -28,12 +28,13 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Final
+from typing import Final, Literal, TypedDict
 
 import numpy as np
 
 from pbd_model.action import Demonstration, FrameKind, Step
 from pbd_model.adaptation import ChangeFrame, Delete, Duplicate, Edit, Group, MoveGroup, Reorder, SetPose
+from pbd_model.errors import ValidationError
 from pbd_model.events import (
     DemonstrationCompleted,
     DemonstrationStarted,
@@ -41,6 +42,7 @@ from pbd_model.events import (
     ExecutionFinished,
     LandmarkPose,
     LandmarksObserved,
+    PoseFields,
     ScenarioSampled,
     StepDeleted,
     StepDuplicated,
@@ -49,14 +51,16 @@ from pbd_model.events import (
     StepRecorded,
     StepsReordered,
     StudyDefined,
+    pose_fields,
 )
-from pbd_model.events.words import POSE_COLUMNS, ActorKind
+from pbd_model.events.words import ActorKind, Provider, Purpose
 from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import (
     TABLE_I,
     DemoGesture,
     OperatorModel,
     Program,
+    UserGroup,
     fit_operator_model,
     program_study,
 )
@@ -80,6 +84,7 @@ NOVICES: Final = 5
 NOVICE_SCENARIOS: Final = (1, 2)
 DEFAULT_T0: Final = datetime(2017, 3, 1, 9, 0, 0, tzinfo=UTC)  # a fixed, stated clock origin
 _BREAK_S: Final = 60.0  # [s] modelled pause between two sessions
+_GROUPS: Final[tuple[UserGroup, ...]] = ("expert", "novice")
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,18 +103,23 @@ def _landmark_poses(landmarks: Sequence[Landmark]) -> tuple[LandmarkPose, ...]:
     return tuple(LandmarkPose(lm.id, *map(float, lm.dims), *map(float, lm.pose_array())) for lm in landmarks)
 
 
-def _pose(step: Step) -> dict[str, float]:
-    a = step.pose_array()
-    return dict(zip(POSE_COLUMNS, map(float, a), strict=True))
+def _pose(step: Step) -> PoseFields:
+    return pose_fields(step.pose_array())
 
 
-def _frame(step: Step) -> dict[str, object]:
+class _FrameFields(TypedDict):
+    frame: FrameKind
+    frame_landmark_id: str | None
+    frame_step_id: str | None
+
+
+def _frame(step: Step) -> _FrameFields:
     f = step.frame
-    return {
-        "frame": f.kind.value,
-        "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
-        "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
-    }
+    return _FrameFields(
+        frame=f.kind,
+        frame_landmark_id=f.target if f.kind is FrameKind.LANDMARK else None,
+        frame_step_id=f.target if f.kind is FrameKind.STEP else None,
+    )
 
 
 def _action_landmarks(scene: Scene, programs: Sequence[Program]) -> tuple[LandmarkPose, ...]:
@@ -182,7 +192,7 @@ def pbda_events(
     """
     rng = np.random.default_rng(seed)
     programs = program_study(pbda.layout(), prefix="pbda")
-    models: dict[str, OperatorModel] = {g: fit_operator_model(g) for g in ("expert", "novice")}  # type: ignore[misc]
+    models: dict[UserGroup, OperatorModel] = {g: fit_operator_model(g) for g in _GROUPS}
     out: list[Envelope] = []
     sys_actor = (ActorKind.SYSTEM, "pbd-simulate")
 
@@ -217,7 +227,7 @@ def pbda_events(
                 ScenarioSampled(
                     scenario_id=f"{study_id}/{scene.id}",
                     action_id=f"pbda/s{s}/{phase}",
-                    purpose="test",
+                    purpose=Purpose.TEST,
                     landmarks=action_lms,
                     sampler="pbda-paper",
                     sampler_settings_json=json.dumps({"goal": pbda.goal(s, phase).to_record()}),
@@ -230,12 +240,14 @@ def pbda_events(
     clock = t0 + timedelta(seconds=_BREAK_S)
     sessions: list[PbdaSession] = []
     for user, trial, prog in _sessions(programs, expert_trials, novices):
-        group = "expert" if user == "expert" else "novice"
+        group: UserGroup = "expert" if user == "expert" else "novice"
         actor = (ActorKind.LOCAL_USER, user)
         demo_id = f"{study_id}/{prog.demo_id}/{user}/t{trial}"
         parent = None if prog.parent is None else f"{study_id}/{prog.parent.demo_id}/{user}/t{trial}"
         scene_id = f"{study_id}/pbda/s{prog.scenario}/{prog.phase}"
-        kinds = ["demo" if isinstance(g, DemoGesture) else "mod" for g in prog.gestures]
+        kinds: list[Literal["demo", "mod"]] = [
+            "demo" if isinstance(g, DemoGesture) else "mod" for g in prog.gestures
+        ]
         marks = models[group].gesture_times(kinds, rng)
         at = [clock + timedelta(seconds=float(m)) for m in marks]
         add(
@@ -243,7 +255,8 @@ def pbda_events(
                 demo_id=demo_id,
                 action_id=prog.action_id,
                 robot="fetch",
-                provider="adaptation" if prog.system == "pbda" and prog.phase == "target" else "local_user",
+                provider=(Provider.ADAPTATION if prog.system == "pbda" and prog.phase == "target"
+                          else Provider.LOCAL_USER),
                 parent_demo_id=parent,
                 scene_id=scene_id,
                 study_id=study_id,
@@ -260,8 +273,8 @@ def pbda_events(
                     StepRecorded(
                         demo_id=demo_id,
                         step_id=st.id,
-                        arm=st.arm.value,
-                        gripper=st.gripper.value,
+                        arm=st.arm,
+                        gripper=st.gripper,
                         joint_angles=st.joints,
                         **_frame(st),
                         **_pose(st),
@@ -274,6 +287,8 @@ def pbda_events(
                 lms = prog.demonstration.landmarks
                 demo = Demonstration(prog.demonstration.id, steps, lms)
                 continue
+            if demo is None:  # (a program records a step, or starts from its parent, first)
+                raise ValidationError(f"program {prog.demo_id!r}: gesture {k} edits before any step")
             for j, edit in enumerate(gesture.edits):
                 after = edit.apply(demo)
                 for m, ev in enumerate(_edit_events(demo_id, demo, edit, after)):
@@ -355,5 +370,5 @@ def simulate_pbda_study(store: EventStore, *, seed: int = 0, study_id: str = "pb
         len(sessions),
         sum(s.execution.success for s in sessions),
         rows,
-        tuple(fit_operator_model(g) for g in ("expert", "novice")),  # type: ignore[arg-type]
+        tuple(fit_operator_model(g) for g in _GROUPS),
     )

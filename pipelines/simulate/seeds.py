@@ -170,7 +170,7 @@ def seeds_2014(root: str | Path) -> tuple[StudySeed, ...]:
 
     out = []
     for s, seed in load_seeds(root).items():
-        states = [step.arm(arm) for arm in ("right", "left") for step in seed.bag.steps]
+        states = [step.arm(arm) for arm in (Arm.RIGHT, Arm.LEFT) for step in seed.bag.steps]
         grippers = np.array([int(st.gripper) == 1 for st in states])
         joints = np.array([st.joint_pose for st in states])
         goal = _derive_goal(s, seed.arrays, grippers, seed.landmark_dims, seed.scene_poses)

@@ -40,7 +40,7 @@ def temporary_for(path: Path, suffix: str = TMP_SUFFIX) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex}{suffix}")
 
 
-def atomic_write(path: Path, write: Callable[[Path], None], *, suffix: str = TMP_SUFFIX) -> Path:
+def atomic_write(path: Path, write: Callable[[Path], object], *, suffix: str = TMP_SUFFIX) -> Path:
     """Make `path` by `write(tmp)` on a temporary file beside it, then fsync, rename, fsync the
     directory. Returns `path`."""
     path = Path(path)

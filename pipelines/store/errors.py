@@ -33,6 +33,7 @@ class StoreUnavailable(PbdError):
     anything of the batch was written."""
 
     exit_code = 1
+    rolled_back: bool = False  # set by the writer: True when nothing of the batch was written
 
 
 class StoreBusy(StoreUnavailable):

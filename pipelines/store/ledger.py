@@ -9,6 +9,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from operator import attrgetter
+from typing import cast
 
 from pbd_model.events import (
     ActorKind,
@@ -17,6 +18,7 @@ from pbd_model.events import (
     EventValidationError,
     ReferenceIndex,
 )
+from pbd_model.events.references import ReferenceStaging
 from pipelines.store.errors import StreamVersionConflict
 
 __all__ = ["AppendResult", "ExpectedVersion", "Ledger", "Plan", "as_envelopes"]
@@ -44,7 +46,7 @@ class AppendResult:
 def as_envelopes(items: Sequence[Envelope | Event], clock: Callable[[], datetime]) -> list[Envelope]:
     """Wrap bare events: a random uuid4 id, the store's clock, actor system/pbd."""
     if set(map(type, items)) <= {Envelope}:  # the bulk case: nothing to wrap
-        return list(items)
+        return cast("list[Envelope]", list(items))
     out = []
     for i, it in enumerate(items):
         if isinstance(it, Envelope):
@@ -85,7 +87,7 @@ class Plan:
     stream_versions: tuple[int, ...]
     first_seq: int
     duplicates: tuple[str, ...]
-    staged: object  # ReferenceIndex staging
+    staged: ReferenceStaging  # ReferenceIndex.check staging
     stream_ids: tuple[str, ...] = ()  # of `envelopes`
 
     @property
@@ -139,8 +141,11 @@ class Ledger:
                     f"an int applies to a single-stream batch; this one has streams {streams[:5]}",
                 )])
             expected: Mapping[str, int] = {streams[0]: expected_version} if streams else {}
-        else:
+        elif expected_version is None or isinstance(expected_version, Mapping):
             expected = expected_version or {}
+        else:  # (a bool is not a version)
+            raise EventValidationError.from_problems("batch", [(
+                "expected_version", expected_version, "expected an int, a mapping stream -> int, or None")])
         dup = is_duplicate(event_ids)
         if any(dup):
             keep = [i for i, d in enumerate(dup) if not d]

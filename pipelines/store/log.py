@@ -54,6 +54,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import polars as pl
@@ -243,8 +244,9 @@ class Store:
                 final = lay.part(event_type, first, last)
                 tmp = lay.tmp / _tmp_name(lay.relative(final))
                 sink = pa.BufferOutputStream()
+                # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
                 pq.write_table(table, sink, compression="zstd", compression_level=1,
-                               use_dictionary=list(dictionary_columns(event_type)))
+                               use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
                 tmp.unlink(missing_ok=True)  # a dead writer's, for the same seqs
                 pending.append((tmp, final))
                 durable.write_file(tmp, sink.getvalue().to_pybytes())
@@ -385,11 +387,11 @@ class Store:
         """Under the lock: recover and catch up with batches committed since the last look."""
         lay = self.layout
         lay.tmp.mkdir(parents=True, exist_ok=True)  # an operator may have removed it
-        first_look = self._ledger is None
-        if first_look:
-            self._reset()
-            self._ledger = Ledger()
         ledger = self._ledger
+        first_look = ledger is None
+        if ledger is None:
+            self._reset()
+            ledger = self._ledger = Ledger()
         starts: list[int] = []
         commits, end, torn = read_commits(lay.manifest, self._offset, starts=starts)
         if torn:  # a crash or failed write while writing the last line: never acknowledged
@@ -512,7 +514,7 @@ class Store:
         for event_type, paths in files.items():
             extra = ReferenceIndex.fields_needed(event_type)
             t = ds.dataset(paths, format="parquet").to_table(columns=_ENV_COLS + list(extra))
-            df = pl.from_arrow(t)
+            df = cast(pl.DataFrame, pl.from_arrow(t))  # (a Table gives a DataFrame)
             self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
             top = df.group_by("stream_id").agg(pl.col("stream_version").max())
             for s, v in top.iter_rows():
@@ -579,7 +581,8 @@ class Store:
     def version(self, stream_id: str) -> int:
         """A stream's current version (0 when it has no event), as of the visible head."""
         t = self._scan(None, stream_id, None, ["stream_version"])
-        return max((pc.max(tbl.column("stream_version")).as_py() for tbl in t), default=0)
+        # pc.max exists at run time only (pyarrow.compute makes its functions on import)
+        return max((pc.max(tbl.column("stream_version")).as_py() for tbl in t), default=0)  # type: ignore[attr-defined]
 
     def _scan(self, event_type, stream, as_of, columns=None) -> list[pa.Table]:
         head = self.visible_head()

@@ -57,7 +57,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -488,6 +488,16 @@ def _unique_rows(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[n
     return Ps[start], order[start], inverse
 
 
+@overload
+def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
+              chunk: int | None = None, workers: int | None = None,
+              plan: SearchPlan | None = None, reasons: Literal[False] = False
+              ) -> tuple[BoolArray, FloatArray]: ...
+@overload
+def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
+              chunk: int | None = None, workers: int | None = None,
+              plan: SearchPlan | None = None, reasons: Literal[True]
+              ) -> tuple[BoolArray, FloatArray, Reasons]: ...
 def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *,
               chunk: int | None = None, workers: int | None = None,
               plan: SearchPlan | None = None, reasons: bool = False

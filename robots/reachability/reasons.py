@@ -193,7 +193,7 @@ def explain(arm: ArmChain, g: ArmGeometry, w: FloatArray, Rp: FloatArray, best_s
         exact = (v <= SOLVED) & np.isfinite(q).all(axis=2)  # every branch that reaches exactly
         r, b = np.nonzero(exact)
         qq = q[r, b]
-        if off:
+        if torso_v is not None:  # (a torso joint: `off`)
             qq = np.concatenate([torso_v[r, None], qq], axis=1)
         cand_pose.append(rows[r])
         cand_q.append(qq)
@@ -221,7 +221,7 @@ def explain(arm: ArmChain, g: ArmGeometry, w: FloatArray, Rp: FloatArray, best_s
         r_lo, r_hi = elbow_reach(g)
         d_mid = 0.5 * (r_lo + r_hi)
         ws = w[rest]
-        torsos = [None] if not off else [np.clip(ws[:, 2], *torso), np.full(len(rest), torso[0]),
+        torsos = [None] if torso is None else [np.clip(ws[:, 2], *torso), np.full(len(rest), torso[0]),
                                          np.full(len(rest), torso[1])]
         rho = np.maximum(np.hypot(ws[:, 0], ws[:, 1]), 1e-12)
         az = np.arctan2(ws[:, 1], ws[:, 0])

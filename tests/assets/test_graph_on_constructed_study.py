@@ -18,7 +18,8 @@ def derived(materialized_study):
 def test_every_asset_ran_and_every_check_passed(materialized_study):
     _path, summary = materialized_study
     names = [a for a, _, _ in summary.assets]
-    assert len(names) == len(set(names)) == 17  # every asset of the job: recordings, lineage and step_reachability too
+    # every asset of the job: recordings, lineage and step_reachability too
+    assert len(names) == len(set(names)) == 17
     assert names[:2] != ["report", "report"] and names[-1] == "report"
     assert dict(summary.checks) == {
         "event_log_consistent": True,

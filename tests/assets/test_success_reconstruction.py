@@ -78,7 +78,8 @@ def test_repeated_demonstrations_are_counted_as_agreeing_or_conflicting():
                       ("s_c", 3, "success")])
     t = crowd.build_success_tests(ex, _ranking(), SCEN)
     a = crowd.execution_agreement(t)
-    rows = {w: (n, ok, bad) for w, n, ok, bad in a.select("which", "repeated", "agreements", "conflicts").iter_rows()}
+    picked = a.select("which", "repeated", "agreements", "conflicts")
+    rows = {w: (n, ok, bad) for w, n, ok, bad in picked.iter_rows()}
     assert rows["all"] == (2, 1, 1)
     assert rows["untied"] == (1, 0, 1)  # b's s_o pick was a draw among tied scores
 
@@ -136,7 +137,9 @@ def test_the_report_shows_both_protocols_and_the_reconstruction(tmp_path):
     tests = crowd.build_success_tests(ex, _ranking(), SCEN)
     tables = {"coverage": cov, "success_tests": tests, "score_ranking": _ranking()}
     tables.update(crowd.report_summaries(tables))
-    studies = pl.DataFrame({"study_id": ["crowd-pbd-2014"], "name": ["s"], "source": ["x"], "simulated": [False]})
+    studies = pl.DataFrame(
+        {"study_id": ["crowd-pbd-2014"], "name": ["s"], "source": ["x"], "simulated": [False]}
+    )
     html = render_report(tables, studies=studies, questionnaire_reason=None, data_dir=str(tmp_path),
                          high_water_mark=0)
     assert "2014 protocol, stratum 5: 80 % of Action 2" in html and "both hold" in html

@@ -44,9 +44,9 @@ def _token(request: Request) -> str | None:
 
 def _require(request: Request) -> str:
     token = _token(request)
-    if not check_admin_token(request.app.state.data_dir, token):
+    if token is None or not check_admin_token(request.app.state.data_dir, token):
         raise ApiError(401, "admin_token", None, "admin routes need the admin token (printed at first start)")
-    return token  # type: ignore[return-value]
+    return token
 
 
 def _page(title: str, body: str, status: int = 200) -> HTMLResponse:

@@ -62,7 +62,10 @@ from pbd_model.events import (
     TaskOpened,
     WorkerSessionEnded,
     WorkerSessionStarted,
+    pose_fields,
+    words,
 )
+from pbd_model.events.words import ConfidenceScale, FrameKind, Provider, Purpose
 from pipelines.importers.crowd2014 import layout as ids
 from pipelines.importers.crowd2014.bags import (
     ARMS,
@@ -103,9 +106,10 @@ __all__ = ["ImportPlan", "Skipped", "StudyImportError", "build_import"]
 
 SOURCE: Final = ("crowd-pbd-2014: public raw data of the 2014 crowd-fixes study, mbforbes/pr2_pbd "
                  "branch da, folder pr2_pbd_interaction/data")
-_FRAME_KIND: Final = {RefFrame.ROBOT_BASE: "base", RefFrame.PREVIOUS_TARGET: "previous",
-                      RefFrame.OBJECT: "landmark"}
-_GRIPPER: Final = {Gripper.OPEN: "open", Gripper.CLOSED: "closed"}
+_FRAME_KIND: Final = {RefFrame.ROBOT_BASE: FrameKind.BASE, RefFrame.PREVIOUS_TARGET: FrameKind.PREVIOUS,
+                      RefFrame.OBJECT: FrameKind.LANDMARK}
+# the bag's gripper state -> the vocabulary's word
+_GRIPPER: Final = {Gripper.OPEN: words.Gripper.OPEN, Gripper.CLOSED: words.Gripper.CLOSED}
 # A fix's step counts as moved when its pose differs from the seed's by more than this. Smaller
 # differences (877 arm states, 1e-9 .. 5e-7 m) are float32 round-off of the web GUI, not edits;
 # the next smallest real change is 2.6e-6 m.
@@ -174,10 +178,6 @@ def _landmark_poses(names: tuple[str, ...], poses: np.ndarray, dims: np.ndarray
         LandmarkPose(name, float(d[0]), float(d[1]), float(d[2]), *(float(v) for v in p))
         for name, p, d in zip(names, poses, dims, strict=True)
     )
-
-
-def _pose_fields(pose: np.ndarray) -> dict[str, float]:
-    return dict(zip(geometry.POSE_COLUMNS, (float(v) for v in pose), strict=True))
 
 
 def _without_prefix(err: ValidationError, path: Any) -> str:
@@ -249,7 +249,7 @@ def _seed_events(b: _Builder, seed: int, action: BagAction, fk: ArmFk
             study_id=STUDY_ID), ids.scene_id(seed)),
         (DemonstrationStarted(
             demo_id=ids.seed_id(seed), action_id=ids.action_id(seed), robot="pr2",
-            provider="local_user", scene_id=ids.scene_id(seed), study_id=STUDY_ID),
+            provider=Provider.LOCAL_USER, scene_id=ids.scene_id(seed), study_id=STUDY_ID),
          ids.seed_id(seed)),
     ]
     for step in action.steps:
@@ -260,7 +260,7 @@ def _seed_events(b: _Builder, seed: int, action: BagAction, fk: ArmFk
                 demo_id=ids.seed_id(seed), step_id=sid, arm=arm,
                 frame=_FRAME_KIND[state.ref_frame],
                 frame_landmark_id=state.ref_object.name if state.ref_object else None,
-                **_pose_fields(state.ee_pose), gripper=_GRIPPER[state.gripper],
+                **pose_fields(state.ee_pose), gripper=_GRIPPER[state.gripper],
                 joint_angles=tuple(float(v) for v in state.joint_pose)),
                 f"{ids.seed_id(seed)}/{sid}"))
     events.append((DemonstrationCompleted(demo_id=ids.seed_id(seed)), ids.seed_id(seed)))
@@ -280,7 +280,7 @@ def _moved(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     return (shift > MOVE_TOLERANCE_M) | (turn > MOVE_TOLERANCE_RAD)
 
 
-def _frame_of(state: BagArmState) -> tuple[str, str | None]:
+def _frame_of(state: BagArmState) -> tuple[FrameKind, str | None]:
     return _FRAME_KIND[state.ref_frame], state.ref_object.name if state.ref_object else None
 
 
@@ -337,12 +337,12 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
             lm_pose[new_frame[1]], absolute)
         frame_events[row] = StepFrameChanged(
             demo_id=demo, step_id=ids.step_id(arm, index), frame=new_frame[0],
-            frame_landmark_id=new_frame[1], **_pose_fields(current[row]),
+            frame_landmark_id=new_frame[1], **pose_fields(current[row]),
             gesture_id=f"{demo}/derived/{ids.step_id(arm, index)}/frame", derived_from=source)
     if problems:
         raise BagError(fix.path, "; ".join(f"{f}={v!r}: {r}" for f, v, r in problems), problems)
     moved = _moved(current, final)
-    if shifts is not None:
+    if shifts is not None and turns is not None:
         shifts.extend(np.linalg.norm(final[moved, :3] - current[moved, :3], axis=1).tolist())
         turns.extend(geometry.angle_between(final[moved, 3:], current[moved, 3:]).tolist())
     events: list[tuple[Event, str]] = []
@@ -352,12 +352,12 @@ def _fix_edits(seed_action: BagAction, fix: BagAction, scenario: ScenarioFile, d
             events.append((frame_events[row], f"{demo}/{sid}"))
         if moved[row]:
             events.append((StepMoved(
-                demo_id=demo, step_id=sid, **_pose_fields(final[row]),
+                demo_id=demo, step_id=sid, **pose_fields(final[row]),
                 gesture_id=f"{demo}/derived/{sid}", derived_from=source), f"{demo}/{sid}"))
     return events
 
 
-def _scenario_event(scenario: ScenarioFile, scenario_id: str, seed: int, purpose: str,
+def _scenario_event(scenario: ScenarioFile, scenario_id: str, seed: int, purpose: Purpose,
                     relative_path: str, seed_known: bool) -> ScenarioSampled:
     settings = {"source_file": relative_path, "random_seed_known": False}
     return ScenarioSampled(
@@ -428,7 +428,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
                                 study_id=STUDY_ID), session, start, *worker)
     for fix in fixes:
         sid = ids.query_scenario_id(e, fix.k)
-        scenario_event = _scenario_event(fix.scenario, sid, seed_of_fix(fix.k), "query",
+        scenario_event = _scenario_event(fix.scenario, sid, seed_of_fix(fix.k), Purpose.QUERY,
                                          study.relative(fix.scenario.path), True)
         b.emit(scenario_event, sid, start, *system)
         # the scene the worker saw and the fix keeps (its bag stores these poses and dims)
@@ -461,7 +461,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
             edit_time = min(opened[-1], saved_at)
             events = [(DemonstrationStarted(
                 demo_id=demo, action_id=ids.action_id(seed), robot="pr2",
-                provider="crowd_worker", parent_demo_id=ids.seed_id(seed),
+                provider=Provider.CROWD_WORKER, parent_demo_id=ids.seed_id(seed),
                 scene_id=ids.query_scenario_id(e, fix.k), task_id=ids.task_id(e, fix.k),
                 study_id=STUDY_ID), demo, min(opened[0], saved_at))]
             events += [(ev, src, edit_time) for ev, src in edits]
@@ -470,7 +470,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
                 events.append((FixSubmitted(
                     task_id=ids.task_id(e, fix.k), demo_id=demo,
                     confidence=float(conf_row.confidences[fix.k - 1]),
-                    confidence_scale="percent"), demo, saved_at))
+                    confidence_scale=ConfidenceScale.PERCENT), demo, saved_at))
         except ValidationError as err:
             b.fail(study.relative(fix.bag.path), _without_prefix(err, fix.bag.path))
             continue
@@ -490,7 +490,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
     return imported, len(fixes)
 
 
-def _read_checked(path: Any, seed_action: BagAction) -> ScenarioFile:
+def _read_checked(path: Any, seed_action: BagAction | None) -> ScenarioFile:
     scenario = read_scenario(path)
     _check_scenario_shape(scenario, seed_action)
     return scenario
@@ -618,7 +618,7 @@ def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
             if scenario is None:
                 continue
             sid = ids.test_scenario_id(t, k)
-            b.emit(_scenario_event(scenario, sid, seed, "test", study.relative(path),
+            b.emit(_scenario_event(scenario, sid, seed, Purpose.TEST, study.relative(path),
                                    seed in seeds), sid, first_clock, ActorKind.SYSTEM,
                    _SYSTEM_ACTOR)
             tests += 1

@@ -113,5 +113,5 @@ def test_the_2014_curve_is_reproducible_and_rejects_bad_input():
     a = generalization_curve_2014(reach, grp, runs=30, rng=np.random.default_rng(7))
     b = generalization_curve_2014(reach, grp, runs=30, rng=np.random.default_rng(7))
     np.testing.assert_array_equal(a.std, b.std)
-    with pytest.raises(ValidationError, match="group.shape"):
+    with pytest.raises(ValidationError, match=r"group\.shape"):
         generalization_curve_2014(reach, grp[:3], rng=np.random.default_rng(0))
