@@ -5,8 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from pipelines.paths import dataset_2014_dir
+
+# Hypothesis' per-example deadline (200 ms) measures the machine's load, not the code: on the
+# shared 2-core machine test_compose_is_associative (a few ms per example) missed it by 170 ms.
+# Every example still runs; only the wall-clock deadline is off.
+settings.register_profile("crowd-pbd", deadline=None)
+settings.load_profile("crowd-pbd")
 
 
 @pytest.fixture(scope="session")

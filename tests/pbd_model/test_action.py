@@ -285,7 +285,7 @@ def test_values_are_read_only():
     with pytest.raises(ValueError, match="read-only"):
         demo.landmarks[0].dims[0] = 1.0
     with pytest.raises(AttributeError):
-        demo.id = "x"  # type: ignore[misc]
+        demo.id = "x"  # type: ignore[misc]  # assigning a frozen field on purpose
 
 
 def test_action_seed_and_validation():

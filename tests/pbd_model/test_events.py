@@ -66,7 +66,7 @@ def test_edits_carry_a_gesture_id():
 def test_events_are_frozen():
     e = example_event("StepMoved")
     with pytest.raises(AttributeError):
-        e.x = 3.0  # type: ignore[misc]
+        e.x = 3.0  # type: ignore[misc]  # assigning a frozen field on purpose
 
 
 @pytest.mark.parametrize("field, value, rule", [
@@ -126,7 +126,7 @@ def test_type_rules(name, overrides, needle):
 def test_envelope_needs_a_timezone_an_id_and_a_known_actor():
     e = example_event("TaskOpened")
     with pytest.raises(EventValidationError) as err:
-        Envelope(e, "", datetime(2014, 2, 28), "alien", "")  # type: ignore[arg-type]
+        Envelope(e, "", datetime(2014, 2, 28), "alien", "")  # type: ignore[arg-type]  # a bad actor kind on purpose
     fields = {p[0] for p in err.value.problems}
     assert fields == {"event_id", "occurred_at", "actor_kind", "actor_id"}
     ok = Envelope(e, "e1", datetime.fromisoformat("2014-02-28T13:46:06+01:00"), "crowd_worker", "w")

@@ -92,4 +92,4 @@ def test_the_operator_model_is_fitted_to_table_i_and_noise_has_mean_one():
     t = m.gesture_times(["demo", "mod", "mod"], np.random.default_rng(1))
     assert np.all(np.diff(t) > 0)
     with pytest.raises(Exception, match="group"):
-        fit_operator_model("robot")  # type: ignore[arg-type]
+        fit_operator_model("robot")  # type: ignore[arg-type]  # an unknown group on purpose

@@ -96,4 +96,4 @@ def test_a_file_is_resampled_until_the_seed_has_exactly_the_target_unreachable_p
     with pytest.raises(ValidationError, match="target"):
         sample_file_2014(dims, 6, oracle, rng, Generator2014(0.6, ROOTS, max_scenarios=50))
     with pytest.raises(ValidationError, match="arm_roots_xy_m"):
-        Generator2014(0.6, ((0.0, 0.0),))  # type: ignore[arg-type]
+        Generator2014(0.6, ((0.0, 0.0),))  # type: ignore[arg-type]  # a wrong type on purpose

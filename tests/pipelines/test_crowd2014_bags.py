@@ -81,7 +81,7 @@ def test_seed_3_references_three_landmarks_in_name_order(dataset_2014: Path) -> 
 def test_records_are_frozen_and_read_only(dataset_2014: Path) -> None:
     action = read_action_bag(_seed(dataset_2014, 1))
     with pytest.raises(dataclasses.FrozenInstanceError):
-        action.steps[0].right.gripper = Gripper.CLOSED  # type: ignore[misc]
+        action.steps[0].right.gripper = Gripper.CLOSED  # type: ignore[misc]  # a frozen field, on purpose
     with pytest.raises(ValueError, match="read-only"):
         action.steps[0].right.ee_pose[0] = 1.0
 
