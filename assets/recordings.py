@@ -620,9 +620,9 @@ def replay_from_events(
         demo_id = recording_id
     else:
         kinds: dict[str, list[str]] = {}
-        for d, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
-            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[d] else "seed")
-            kinds.setdefault(kind, []).append(d)
+        for started_id, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
+            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[started_id] else "seed")
+            kinds.setdefault(kind, []).append(started_id)
         if scenario_id is None:
             kinds["execution"] = executions["execution_id"].to_list() if executions.height else []
         raise UnknownRecording(did_you_mean(recording_id, kinds, "recording id"))

@@ -45,6 +45,7 @@ from pbd_model.events import (
     LandmarkPose,
     LandmarksObserved,
     RecordedEvent,
+    RobotName,
     ScenarioSampled,
     StepDeleted,
     StepDuplicated,
@@ -91,7 +92,7 @@ class DemonstrationState:
 
     demo_id: str
     action_id: str
-    robot: str
+    robot: RobotName
     provider: str
     parent_demo_id: str | None
     scene_id: str | None

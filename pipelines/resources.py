@@ -20,7 +20,7 @@ import contextlib
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import dagster as dg
 import duckdb
@@ -149,7 +149,7 @@ class EventStoreResource(dg.ConfigurableResource):
             ).fetchone()
         finally:
             con.close()
-        return {k: int(v or 0) for k, v in zip(keys, row, strict=True)}
+        return {k: int(v or 0) for k, v in zip(keys, row or (0,) * len(keys), strict=True)}
 
     def events(self, view: str, *, as_of: int | None = None) -> pl.DataFrame:
         """Rows of one event type (CamelCase or snake_case name), envelope and payload columns,
@@ -162,7 +162,7 @@ class EventStoreResource(dg.ConfigurableResource):
             return empty_event_frame(view)
         with self._store() as store:
             table = store.read_table(cls.event_type, as_of=as_of)
-        return pl.from_arrow(table)
+        return cast(pl.DataFrame, pl.from_arrow(table))  # (a Table gives a DataFrame)
 
     def write_derived(self, name: str, frame: pl.DataFrame) -> Path:
         """Atomically (re)write the derived table `derived/<name>.parquet`."""
@@ -198,7 +198,7 @@ class EventStoreResource(dg.ConfigurableResource):
         path = self.derived_path(name)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = temporary_for(path, _TMP_SUFFIX)
-        items = fresh.items() if isinstance(fresh, Mapping) else fresh
+        items: Iterable[tuple[str, pl.DataFrame]] = fresh.items() if isinstance(fresh, Mapping) else fresh
         state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
         keys: list[str] = []
 

@@ -5,14 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 from pipelines.paths import dataset_2014_dir
 
-# Hypothesis' per-example deadline (200 ms) measures the machine's load, not the code: on the
-# shared 2-core machine test_compose_is_associative (a few ms per example) missed it by 170 ms.
-# Every example still runs; only the wall-clock deadline is off.
-settings.register_profile("crowd-pbd", deadline=None)
+# Hypothesis' per-example deadline (200 ms) and its "input generation is slow" health check
+# measure the machine's load, not the code: on the shared 2-core machine
+# test_compose_is_associative missed the deadline by 170 ms and test_compose_with_inverse_is_identity
+# drew 3 inputs in 1 s. Every example still runs; only the wall-clock limits are off.
+settings.register_profile("crowd-pbd", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("crowd-pbd")
 
 

@@ -35,7 +35,7 @@ import sys
 import tempfile
 import time
 from datetime import UTC, datetime, timedelta
-from multiprocessing.context import BaseContext
+from multiprocessing.context import ForkServerContext
 from pathlib import Path
 
 import numpy as np
@@ -46,10 +46,10 @@ __all__ = ["check_log", "concurrent_appends", "crash_trials", "fault_trials", "r
 _T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
 
 
-def _ctx() -> BaseContext:
+def _ctx() -> ForkServerContext:
     """A forkserver context with the store pre-imported: children start in milliseconds, and no
     child is forked from a process whose thread pools (polars, Arrow) are already running."""
-    ctx = mp.get_context("forkserver")
+    ctx = mp.get_context("forkserver")  # (typed: the forkserver overload)
     ctx.set_forkserver_preload(["pipelines.store", "pbd.benchmarks.store"])
     return ctx
 

@@ -147,7 +147,7 @@ def _edit_events(demo_id: str, before: Demonstration, edit: Edit, after: Demonst
     if isinstance(edit, Delete):
         return [StepDeleted(demo_id=demo_id, step_id=s, gesture_id=g) for s in edit.step_ids]
     if isinstance(edit, Reorder):
-        return [StepsReordered(demo_id=demo_id, arm=edit.arm.value, step_ids=edit.order, gesture_id=g)]
+        return [StepsReordered(demo_id=demo_id, arm=edit.arm, step_ids=edit.order, gesture_id=g)]
     if isinstance(edit, ChangeFrame | Group | MoveGroup | SetPose):
         out = []
         for s in after.all_steps:
