@@ -198,7 +198,9 @@ class EventStoreResource(dg.ConfigurableResource):
         path = self.derived_path(name)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = temporary_for(path, _TMP_SUFFIX)
-        items: Iterable[tuple[str, pl.DataFrame]] = fresh.items() if isinstance(fresh, Mapping) else fresh
+        # (key, frame) pairs; the cast: isinstance(Mapping) also admits a mapping keyed by pairs
+        pairs = fresh.items() if isinstance(fresh, Mapping) else fresh
+        items = cast("Iterable[tuple[str, pl.DataFrame]]", pairs)
         state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
         keys: list[str] = []
 
