@@ -552,6 +552,7 @@ def write_bench_log(root: Path, n_events: int, file_rows: int = 100_000) -> None
                      "value": pa.array(rng.uniform(0, 100, n)), "scale_min": pa.array(np.zeros(n)),
                      "scale_max": pa.array(np.full(n, 100.0)), "study_id": pa.nulls(n, pa.string())}
         else:
+            # (run time only, as above)
             tid = pc.binary_join_element_wise("t-", pc.cast(pa.array(workers), pa.string()), "")  # type: ignore[attr-defined]
             cols |= {"task_id": tid,
                      "session_id": pa.nulls(n, pa.string())}
