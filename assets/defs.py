@@ -16,6 +16,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import dagster as dg
 import polars as pl
@@ -30,9 +31,10 @@ from pbd_model.events.words import Provider, Purpose
 from pipelines.compute import DaskResource
 from pipelines.resources import EventStoreResource, RobotsResource
 
-__all__ = ["ACTION_PARTITIONS", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
+__all__ = ["ACTION_PARTITIONS", "ACTION_PARTITIONS_NAME", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
-ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name="action")
+ACTION_PARTITIONS_NAME = "action"  # (the definition's `name` is typed optional)
+ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name=ACTION_PARTITIONS_NAME)
 EVENTS = dg.AssetSpec(
     "events",
     description="The append-only event log (Parquet under <data>/events, written by pipelines.store); "
@@ -71,7 +73,7 @@ def _result(
     release()  # what the asset freed goes back to the OS before the next asset runs
     seconds = time.perf_counter() - t0
     notify(name, rows, seconds)
-    md: dict[str, object] = {
+    md: dict[str, Any] = {  # Dagster metadata values
         "dagster/row_count": rows,
         "path": dg.MetadataValue.path(str(path)),
         "preview": dg.MetadataValue.md(preview_markdown(head)),

@@ -32,7 +32,7 @@ import urllib.parse
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import dagster as dg
 import numpy as np
@@ -644,9 +644,9 @@ def replay_from_events(
         demo_id = recording_id
     else:
         kinds: dict[str, list[str]] = {}
-        for d, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
-            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[d] else "seed")
-            kinds.setdefault(kind, []).append(d)
+        for started_id, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
+            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[started_id] else "seed")
+            kinds.setdefault(kind, []).append(started_id)
         if scenario_id is None:
             kinds["execution"] = executions["execution_id"].to_list() if executions.height else []
         raise UnknownRecording(did_you_mean(recording_id, kinds, "recording id"))
@@ -776,7 +776,7 @@ def with_reconstructed_demos(executions: pl.DataFrame, tests: pl.DataFrame | Non
 
 def _materialize(
     store: EventStoreResource, config: RecordingsConfig
-) -> tuple[pl.DataFrame, dict[str, object]]:
+) -> tuple[pl.DataFrame, dict[str, Any]]:
     t0 = time.perf_counter()
     demos = store.read_derived("demonstrations")
     scenarios = store.read_derived("scenarios")

@@ -4,30 +4,46 @@ editor alike, so a gesture in the browser and a scripted one write the same even
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
 
 from pbd_model.action import Demonstration, FrameKind, Step
 from pbd_model.adaptation import ChangeFrame, Delete, Duplicate, Edit, Group, MoveGroup, Reorder, SetPose
-from pbd_model.events import StepDeleted, StepDuplicated, StepFrameChanged, StepMoved, StepsReordered
-from pbd_model.events.words import POSE_COLUMNS
+from pbd_model.events import (
+    PoseFields,
+    StepDeleted,
+    StepDuplicated,
+    StepFrameChanged,
+    StepMoved,
+    StepsReordered,
+    pose_fields,
+)
 
-__all__ = ["edit_events", "frame_columns", "pose_columns"]
+__all__ = ["FrameFields", "edit_events", "frame_columns", "pose_columns"]
 
 
-def pose_columns(step: Step) -> dict[str, float]:
+def pose_columns(step: Step) -> PoseFields:
     """A step's pose in its frame as the events' pose columns."""
-    a = step.pose_array()
-    return dict(zip(POSE_COLUMNS, map(float, a), strict=True))
+    return pose_fields(step.pose_array())
 
 
-def frame_columns(step: Step) -> dict[str, object]:
+class FrameFields(TypedDict):
+    """The frame columns of a step event."""
+
+    frame: FrameKind
+    frame_landmark_id: str | None
+    frame_step_id: str | None
+
+
+def frame_columns(step: Step) -> FrameFields:
     """A step's frame as the events' frame columns."""
     f = step.frame
-    return {
-        "frame": f.kind.value,
-        "frame_landmark_id": f.target if f.kind is FrameKind.LANDMARK else None,
-        "frame_step_id": f.target if f.kind is FrameKind.STEP else None,
-    }
+    return FrameFields(
+        frame=f.kind,
+        frame_landmark_id=f.target if f.kind is FrameKind.LANDMARK else None,
+        frame_step_id=f.target if f.kind is FrameKind.STEP else None,
+    )
 
 
 def edit_events(demo_id: str, before: Demonstration, edit: Edit, after: Demonstration) -> list:
@@ -41,7 +57,7 @@ def edit_events(demo_id: str, before: Demonstration, edit: Edit, after: Demonstr
     if isinstance(edit, Delete):
         return [StepDeleted(demo_id=demo_id, step_id=s, gesture_id=g) for s in edit.step_ids]
     if isinstance(edit, Reorder):
-        return [StepsReordered(demo_id=demo_id, arm=edit.arm.value, step_ids=edit.order, gesture_id=g)]
+        return [StepsReordered(demo_id=demo_id, arm=edit.arm, step_ids=edit.order, gesture_id=g)]
     if isinstance(edit, ChangeFrame | Group | MoveGroup | SetPose):
         out = []
         for s in after.all_steps:

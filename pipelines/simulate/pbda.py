@@ -28,12 +28,13 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Final
+from typing import Final, Literal
 
 import numpy as np
 
 from pbd_model.action import Demonstration
 from pbd_model.edit_events import edit_events, frame_columns, pose_columns
+from pbd_model.errors import ValidationError
 from pbd_model.events import (
     DemonstrationCompleted,
     DemonstrationStarted,
@@ -45,13 +46,14 @@ from pbd_model.events import (
     StepRecorded,
     StudyDefined,
 )
-from pbd_model.events.words import ActorKind
+from pbd_model.events.words import ActorKind, Provider, Purpose
 from pbd_model.landmarks import Landmark
 from pbd_model.pbda_study import (
     TABLE_I,
     DemoGesture,
     OperatorModel,
     Program,
+    UserGroup,
     fit_operator_model,
     program_study,
 )
@@ -75,6 +77,7 @@ NOVICES: Final = 5
 NOVICE_SCENARIOS: Final = (1, 2)
 DEFAULT_T0: Final = datetime(2017, 3, 1, 9, 0, 0, tzinfo=UTC)  # a fixed, stated clock origin
 _BREAK_S: Final = 60.0  # [s] modelled pause between two sessions
+_GROUPS: Final[tuple[UserGroup, ...]] = ("expert", "novice")
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,7 +140,7 @@ def pbda_events(
     """
     rng = np.random.default_rng(seed)
     programs = program_study(pbda.layout(), prefix="pbda")
-    models: dict[str, OperatorModel] = {g: fit_operator_model(g) for g in ("expert", "novice")}  # type: ignore[misc]
+    models: dict[UserGroup, OperatorModel] = {g: fit_operator_model(g) for g in _GROUPS}
     out: list[Envelope] = []
     sys_actor = (ActorKind.SYSTEM, "pbd-simulate")
 
@@ -172,7 +175,7 @@ def pbda_events(
                 ScenarioSampled(
                     scenario_id=f"{study_id}/{scene.id}",
                     action_id=f"pbda/s{s}/{phase}",
-                    purpose="test",
+                    purpose=Purpose.TEST,
                     landmarks=action_lms,
                     sampler="pbda-paper",
                     sampler_settings_json=json.dumps({"goal": pbda.goal(s, phase).to_record()}),
@@ -185,12 +188,14 @@ def pbda_events(
     clock = t0 + timedelta(seconds=_BREAK_S)
     sessions: list[PbdaSession] = []
     for user, trial, prog in _sessions(programs, expert_trials, novices):
-        group = "expert" if user == "expert" else "novice"
+        group: UserGroup = "expert" if user == "expert" else "novice"
         actor = (ActorKind.LOCAL_USER, user)
         demo_id = f"{study_id}/{prog.demo_id}/{user}/t{trial}"
         parent = None if prog.parent is None else f"{study_id}/{prog.parent.demo_id}/{user}/t{trial}"
         scene_id = f"{study_id}/pbda/s{prog.scenario}/{prog.phase}"
-        kinds = ["demo" if isinstance(g, DemoGesture) else "mod" for g in prog.gestures]
+        kinds: list[Literal["demo", "mod"]] = [
+            "demo" if isinstance(g, DemoGesture) else "mod" for g in prog.gestures
+        ]
         marks = models[group].gesture_times(kinds, rng)
         at = [clock + timedelta(seconds=float(m)) for m in marks]
         add(
@@ -198,7 +203,8 @@ def pbda_events(
                 demo_id=demo_id,
                 action_id=prog.action_id,
                 robot="fetch",
-                provider="adaptation" if prog.system == "pbda" and prog.phase == "target" else "local_user",
+                provider=(Provider.ADAPTATION if prog.system == "pbda" and prog.phase == "target"
+                          else Provider.LOCAL_USER),
                 parent_demo_id=parent,
                 scene_id=scene_id,
                 study_id=study_id,
@@ -215,8 +221,8 @@ def pbda_events(
                     StepRecorded(
                         demo_id=demo_id,
                         step_id=st.id,
-                        arm=st.arm.value,
-                        gripper=st.gripper.value,
+                        arm=st.arm,
+                        gripper=st.gripper,
                         joint_angles=st.joints,
                         **frame_columns(st),
                         **pose_columns(st),
@@ -229,6 +235,8 @@ def pbda_events(
                 lms = prog.demonstration.landmarks
                 demo = Demonstration(prog.demonstration.id, steps, lms)
                 continue
+            if demo is None:  # (a program records a step, or starts from its parent, first)
+                raise ValidationError(f"program {prog.demo_id!r}: gesture {k} edits before any step")
             for j, edit in enumerate(gesture.edits):
                 after = edit.apply(demo)
                 for m, ev in enumerate(edit_events(demo_id, demo, edit, after)):
@@ -310,5 +318,5 @@ def simulate_pbda_study(store: EventStore, *, seed: int = 0, study_id: str = "pb
         len(sessions),
         sum(s.execution.success for s in sessions),
         rows,
-        tuple(fit_operator_model(g) for g in ("expert", "novice")),  # type: ignore[arg-type]
+        tuple(fit_operator_model(g) for g in _GROUPS),
     )

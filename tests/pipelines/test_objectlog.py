@@ -211,7 +211,7 @@ def test_a_claim_of_unknown_outcome_is_not_acknowledged_and_leaves_no_torn_batch
         raise ObjectStoreError("cannot write to ...: the endpoint cannot be reached (timeout)")
 
     store._put_new = never_arrives
-    with pytest.raises(ObjectStoreError, match="was not acknowledged.*re-append the same event ids"):
+    with pytest.raises(ObjectStoreError, match=r"was not acknowledged.*re-append the same event ids"):
         store.append(_batch("a", 3))
     # its data object is kept (the claim might still land: then the batch is whole) but unseen
     assert [k for k in object_keys(bucket) if "/events/" in k]
