@@ -43,6 +43,7 @@ import numpy as np
 
 from pbd.web.errors import ApiError
 from pbd.web.model import ID_RE, pose_body
+from pbd.web.shared import StateFields
 from pbd_model import geometry
 from pbd_model.action import Arm, Demonstration, FrameKind, FrameRef, Gripper, Scenario, record_step
 from pbd_model.adaptation import (
@@ -305,7 +306,7 @@ class EditorRt:
             self.undo.append(self.redo.pop())
 
 
-class EditorWrites:
+class EditorWrites(StateFields):
     """Mixed into `pbd.web.state.WebState` (module docstring)."""
 
     # ------------------------------------------------------------------ folding (from _apply)

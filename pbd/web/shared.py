@@ -1,5 +1,6 @@
-"""The part of `pbd.web.state.WebState` that its mixins (`Entry`, `Publishing`, `WorkerWrites`)
-use, declared once for the type checker: the read models, the lock, the clock and `_append`.
+"""The part of `pbd.web.state.WebState` that its mixins (`Entry`, `Publishing`, `WorkerWrites`,
+`EditorWrites`) use, declared once for the type checker: the read models, the lock, the clock,
+`_append`, `_submit` / `_settle`, the worker request helpers and the editor's read models.
 
 `WebState.__init__` and `WebState.load` set every attribute; nothing here exists at run time
 (annotations only, and method signatures behind `TYPE_CHECKING`).
@@ -13,10 +14,13 @@ from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from pbd.web.editor import EditorRt
     from pbd.web.model import SessionRt, StudyRt, TaskRt
     from pbd.web.reach import StepChecker
+    from pbd.web.state import _Write
     from pbd_model.action import Demonstration
     from pbd_model.events import ActorKind, Event, RecordedEvent
+    from pbd_model.landmarks import Landmark
     from pbd_model.projection import Projection
 
 __all__ = ["StateFields"]
@@ -43,6 +47,10 @@ class StateFields:
     seen: set[str]
     previews: dict[str, SessionRt]
     preview_tasks: dict[str, TaskRt]
+    editor_demos: dict[str, EditorRt]
+    editor_scenes: dict[str, tuple[Landmark, ...]]
+    editor_goals: dict[str, str]
+    editor_executions: dict[str, str]
 
     if TYPE_CHECKING:
 
@@ -55,3 +63,15 @@ class StateFields:
             items: list[tuple[Event, str, ActorKind, str, datetime | None]],
             expected: Mapping[str, int] | None = None,
         ) -> list[RecordedEvent]: ...
+
+        def _submit(
+            self,
+            items: list[tuple[Event, str, ActorKind, str, datetime | None]],
+            expected: Mapping[str, int] | None = None,
+        ) -> _Write: ...
+
+        def _settle(self, w: _Write) -> list[RecordedEvent]: ...
+
+        def _cid(self, body: Mapping[str, Any]) -> str: ...
+
+        def _worker_clock(self, body: Mapping[str, Any]) -> datetime | None: ...

@@ -280,7 +280,7 @@ class WorkerWrites(StateFields):
         def build(s: SessionRt, t: TaskRt):
             who = (ActorKind.CROWD_WORKER, s.worker_id)
             fix = FixSubmitted(
-                task_id=t.task_id, demo_id=t.fix_id, confidence=float(c), confidence_scale=st.confidence_scale
+                task_id=t.task_id, demo_id=t.fix_id, confidence=value, confidence_scale=st.confidence_scale
             )
             items = self._start_items(t, s, cid)
             items.append((DemonstrationCompleted(demo_id=t.fix_id), f"web:c:{cid}:done", *who, None))
