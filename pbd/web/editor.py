@@ -55,15 +55,19 @@ from pbd_model.adaptation import (
     Reorder,
     fresh_step_ids,
 )
+from pbd_model.edit_events import FrameFields
 from pbd_model.errors import ValidationError
 from pbd_model.events import (
     ActorKind,
     DemonstrationCompleted,
     DemonstrationStarted,
     EditReverted,
+    Event,
     ExecutionFinished,
     LandmarkPose,
     LandmarksObserved,
+    PoseFields,
+    Provider,
     RecordedEvent,
     ScenarioSampled,
     StepDeleted,
@@ -71,8 +75,8 @@ from pbd_model.events import (
     StepMoved,
     StepRecorded,
     StepsReordered,
+    pose_fields,
 )
-from pbd_model.events.words import POSE_COLUMNS
 from pbd_model.landmarks import Landmark, UnmatchedLandmark, match_landmarks
 from pbd_model.projection import DemonstrationFold, event_row, landmark_of
 
@@ -115,13 +119,13 @@ def _r(a) -> list[float]:
     return [round(float(v), _ROUND) for v in a]
 
 
-def _pose(a) -> dict[str, float]:
-    return dict(zip(POSE_COLUMNS, (float(v) for v in a), strict=True))
+def _pose(a) -> PoseFields:
+    return pose_fields(a)
 
 
-def _frame_fields(frame: FrameRef) -> dict[str, object]:
+def _frame_fields(frame: FrameRef) -> FrameFields:
     return {
-        "frame": frame.kind.value,
+        "frame": frame.kind,
         "frame_landmark_id": frame.target if frame.kind is FrameKind.LANDMARK else None,
         "frame_step_id": frame.target if frame.kind is FrameKind.STEP else None,
     }
@@ -163,8 +167,8 @@ def diff_events(
                 StepRecorded(
                     demo_id=demo_id,
                     step_id=s.id,
-                    arm=s.arm.value,
-                    gripper=s.gripper.value,
+                    arm=s.arm,
+                    gripper=s.gripper,
                     joint_angles=s.joints,
                     **_frame_fields(s.frame),
                     **_pose(s.pose_array()),
@@ -179,7 +183,7 @@ def diff_events(
     for arm, steps in target.steps.items():
         order = tuple(s.id for s in steps)
         if tuple(s.id for s in fold.steps[arm]) != order:
-            emit(StepsReordered(demo_id=demo_id, arm=arm.value, step_ids=order, gesture_id=gesture_id))
+            emit(StepsReordered(demo_id=demo_id, arm=arm, step_ids=order, gesture_id=gesture_id))
     for s in target.all_steps:
         arm, i = fold.find(s.id)
         now = fold.steps[arm][i]
@@ -674,7 +678,7 @@ class EditorWrites(StateFields):
                 gestures.append("")
             else:
                 kinds.append("mod")
-                gestures.append(e.gesture_id or "")
+                gestures.append(getattr(e, "gesture_id", None) or "")  # an edit event (as in `apply`)
             times.append(t)
         eff = programming_effort([rt.demo_id] * len(kinds), kinds, gestures, times)
         return {
@@ -764,6 +768,7 @@ class EditorWrites(StateFields):
             items = []
             who = (ActorKind.LOCAL_USER, user)
             if new_scene is not None:
+                assert scene_id is not None  # refused above (400) for observed landmarks without one
                 items.append(
                     (
                         LandmarksObserved(
@@ -784,7 +789,7 @@ class EditorWrites(StateFields):
                         demo_id=demo_id,
                         action_id=action_id,
                         robot=robot,
-                        provider=provider,
+                        provider=Provider(provider),
                         parent_demo_id=src,
                         scene_id=scene_id,
                         study_id=meta["study_id"] if meta else None,
@@ -875,7 +880,9 @@ class EditorWrites(StateFields):
             if not events:
                 answer["changed"] = False
                 return rt, answer
-            items = [(ev, f"web:c:{cid}:{k}", *who, when) for k, ev in enumerate(events)]
+            items: list[tuple[Event, str, ActorKind, str, datetime | None]] = [
+                (ev, f"web:c:{cid}:{k}", *who, when) for k, ev in enumerate(events)
+            ]
             # queued under the lock (the log's order), made durable and applied without it, so
             # concurrent operations share the store's group commit (`WebState._settle`)
             pending = self._submit(items, {rt.demo_id: version})
@@ -921,7 +928,7 @@ class EditorWrites(StateFields):
                 )
         if len(set(ids)) != len(ids):
             raise ApiError(400, name, list(ids), "a step id is repeated")
-        return tuple(ids)
+        return tuple(sid for sid in ids if isinstance(sid, str))  # all of them (checked above)
 
     def _edit(self, rt, demo, op, body, gid, answer, v, version):
         if op == "reorder":
@@ -963,13 +970,13 @@ class EditorWrites(StateFields):
                 if isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x) or abs(x) > 10:
                     raise ApiError(400, f"delta.{k}", x, "must be a finite number (m or rad), |x| <= 10")
                 vals.append(float(x))
-            return MoveGroup(ids, *vals, gid, scenario)
+            return MoveGroup(ids, *vals, gesture_id=gid, scenario=scenario)
         target = pose_body(body.get("pose_base"))
         old = demo.resolve(scenario)[demo.index_of(ids[0])]
         rot = geometry.quat_multiply(target[3:], geometry.quat_conjugate(old[3:]))
         rpy = geometry.quat_to_rpy(rot / np.linalg.norm(rot))
         dx, dy, dz = (target[:3] - old[:3]).tolist()
-        return MoveGroup(ids, dx, dy, dz, *map(float, rpy), gid, scenario)
+        return MoveGroup(ids, dx, dy, dz, *map(float, rpy), gesture_id=gid, scenario=scenario)
 
     def _frame(self, rt: EditorRt, demo: Demonstration, sid: str, f: object) -> FrameRef:
         if not isinstance(f, dict):
@@ -982,7 +989,7 @@ class EditorWrites(StateFields):
         if kind == "landmark":
             lid = f.get("landmark_id")
             current = {lm.id for lm in self._current_scene(rt, demo)[1]}
-            if lid not in current:
+            if not isinstance(lid, str) or lid not in current:  # a list or an object is unhashable
                 raise ApiError(
                     400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}"
                 )
@@ -1042,8 +1049,8 @@ class EditorWrites(StateFields):
         return StepRecorded(
             demo_id=rt.demo_id,
             step_id=sid,
-            arm=step.arm.value,
-            gripper=step.gripper.value,
+            arm=step.arm,
+            gripper=step.gripper,
             **_frame_fields(step.frame),
             **_pose(step.pose_array()),
         )
@@ -1084,7 +1091,9 @@ class EditorWrites(StateFields):
         from robots import pbda
         from robots.executor import Goal
 
-        return pbda.start_scene(int(m.group(1)), m.group(2)), Goal.from_record(json.loads(goal))
+        phase = m.group(2)
+        assert phase in ("source", "target")  # the only words _PBDA_SCENE's second group matches
+        return pbda.start_scene(int(m.group(1)), phase), Goal.from_record(json.loads(goal))
 
     def editor_execute(self, body: Mapping[str, Any], data_dir) -> tuple[EditorRt, dict[str, Any]]:
         cid = self._cid(body)
