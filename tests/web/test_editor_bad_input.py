@@ -114,6 +114,11 @@ CASES = [
         400,
         "frame.landmark_id",
     ),
+    (  # unhashable: was a TypeError (500)
+        {"op": "change_frame", "step_id": "s1", "frame": {"kind": "landmark", "landmark_id": ["moon"]}},
+        400,
+        "frame.landmark_id",
+    ),
     (
         {"op": "change_frame", "step_id": "s2", "frame": {"kind": "step", "step_id": "s2"}},
         400,
