@@ -22,7 +22,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, cast, overload
 
 import dagster as dg
 import duckdb
@@ -75,7 +75,13 @@ def empty_event_frame(view: str) -> pl.DataFrame:
     return pl.DataFrame(schema={c.name: _polars_dtype(str(c.type)) for c in cols})
 
 
-def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path:
+@overload
+def atomic_write_parquet(frame: pl.DataFrame, path: Path) -> Path: ...
+@overload
+def atomic_write_parquet(frame: pl.DataFrame, path: S3Location) -> S3Location: ...
+@overload
+def atomic_write_parquet(frame: pl.DataFrame, path: Path | S3Location) -> Path | S3Location: ...
+def atomic_write_parquet(frame: pl.DataFrame, path: Path | S3Location) -> Path | S3Location:
     """Write `frame` to `path` so that readers see either the old file or the whole new one."""
 
 
@@ -123,12 +129,13 @@ class EventStoreResource(dg.ConfigurableResource):
         """{event_type: events with seq > `seq`} over the visible batches (what arrived since a
         cursor), counted from the segment files' seq ranges (no Parquet is read)."""
         from pipelines.store.layout import PART_RE
+        from pipelines.store.objectlog import ObjectStore
 
         if not self._has_events():
             return {}
         out: dict[str, int] = {}
         with self._store() as store:
-            if isinstance(self.root, S3Location):  # counted from the committed objects
+            if isinstance(store, ObjectStore):  # counted from the committed objects
                 return store.event_counts_since(seq)
             for path in store.files():
                 m = PART_RE.match(path.name)
@@ -139,12 +146,14 @@ class EventStoreResource(dg.ConfigurableResource):
 
     def envelope_stats(self) -> dict[str, int]:
         """Counts over every visible event: events, distinct event ids, distinct seq, min and max seq."""
+        from pipelines.store.objectlog import ObjectStore
+
         keys = ("events", "distinct_event_ids", "distinct_seq", "min_seq", "max_seq")
         if not self._has_events():
             return dict.fromkeys(keys, 0)
         with self._store() as store:
             files = [str(p) for p in store.files()]
-            remote = store.envelopes() if isinstance(self.root, S3Location) else None
+            remote = store.envelopes() if isinstance(store, ObjectStore) else None
         if not files:
             return dict.fromkeys(keys, 0)
         con = duckdb.connect()
@@ -187,7 +196,7 @@ class EventStoreResource(dg.ConfigurableResource):
         name: str,
         column: str,
         fresh: Mapping[str, pl.DataFrame] | Iterable[tuple[str, pl.DataFrame]],
-    ) -> tuple[Path, int, pl.DataFrame]:
+    ) -> tuple[Path | S3Location, int, pl.DataFrame]:
         """Replace the partitions `fresh` (value of `column` -> its rows, a mapping or an
         iterable of pairs built one at a time) of the partitioned table `derived/<name>.parquet`,
         keeping the rows of every other partition, in one atomic write (one file per table, so
@@ -207,8 +216,9 @@ class EventStoreResource(dg.ConfigurableResource):
                 a fresh partition given twice; nothing is written then.
         """
         path = self.derived_path(name)
-        remote = path if isinstance(path, S3Location) else None
-        if remote is not None:  # written locally, then one upload (whole or not at all)
+        remote: S3Location | None = None
+        if isinstance(path, S3Location):  # written locally, then one upload (whole or not at all)
+            remote = path
             local_dir = Path(tempfile.mkdtemp(prefix="pbd-derived-"))
             path = local_dir / f"{name}.parquet"
             if remote.is_file():

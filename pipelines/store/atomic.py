@@ -17,6 +17,7 @@ import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
+from typing import overload
 
 from pipelines.store.location import S3Location
 from pipelines.store.manifest import fsync_dir
@@ -42,7 +43,13 @@ def temporary_for(path: Path, suffix: str = TMP_SUFFIX) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex}{suffix}")
 
 
-def atomic_write(path: Path, write: Callable[[Path], object], *, suffix: str = TMP_SUFFIX) -> Path:
+@overload
+def atomic_write(path: Path, write: Callable[[Path], object], *, suffix: str = TMP_SUFFIX) -> Path: ...
+@overload
+def atomic_write(path: S3Location, write: Callable[[Path], object], *,
+                 suffix: str = TMP_SUFFIX) -> S3Location: ...
+def atomic_write(path: Path | S3Location, write: Callable[[Path], object], *,
+                 suffix: str = TMP_SUFFIX) -> Path | S3Location:
     """Make `path` by `write(tmp)` on a temporary file beside it, then fsync, rename, fsync the
     directory. Returns `path`. An `S3Location` (`s3://` data directory) is written to a local
     temporary file, then uploaded: an object appears whole or not at all, no rename needed."""
@@ -67,6 +74,10 @@ def atomic_write(path: Path, write: Callable[[Path], object], *, suffix: str = T
     return path
 
 
-def atomic_write_text(path: Path, text: str) -> Path:
+@overload
+def atomic_write_text(path: Path, text: str) -> Path: ...
+@overload
+def atomic_write_text(path: S3Location, text: str) -> S3Location: ...
+def atomic_write_text(path: Path | S3Location, text: str) -> Path | S3Location:
     """`atomic_write` of a UTF-8 text."""
     return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -56,7 +56,7 @@ def _client(endpoint: str | None, region: str, attempts: int, timeout: float, _w
 
     config = Config(retries={"max_attempts": attempts, "mode": "standard"},
                     connect_timeout=timeout, read_timeout=60, max_pool_connections=16)
-    return boto3.session.Session().client("s3", endpoint_url=endpoint, region_name=region,
+    return boto3.Session().client("s3", endpoint_url=endpoint, region_name=region,
                                           config=config)
 
 
@@ -150,7 +150,7 @@ class S3Location:
         """polars' `storage_options` for this location (same endpoint and credentials)."""
         import boto3
 
-        creds = boto3.session.Session().get_credentials()
+        creds = boto3.Session().get_credentials()
         if creds is None:
             raise ObjectStoreError(f"{self.where()}: no AWS credentials (set AWS_ACCESS_KEY_ID "
                                    "and AWS_SECRET_ACCESS_KEY, or AWS_PROFILE)")

@@ -76,6 +76,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
+from pbd_model.events.references import ReferenceStaging
 from pipelines.store import durable
 from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
 from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
@@ -181,7 +182,8 @@ def _merged(live: list[_Request]) -> Plan:
         return plans[0]
     envelopes = tuple(e for p in plans for e in p.envelopes)
     versions = tuple(v for p in plans for v in p.stream_versions)
-    merged = Plan(envelopes, versions, plans[0].first_seq, (), None)
+    # (only written, never committed to the ledger: each plan's staging already was)
+    merged = Plan(envelopes, versions, plans[0].first_seq, (), ReferenceStaging())
     assert merged.last_seq == plans[-1].last_seq
     return merged
 
