@@ -108,6 +108,13 @@ def _by_type(plan) -> Iterable[tuple[str, list, list[int], list[int]]]:
                [plan.stream_versions[j] for j in idx])
 
 
+def _frame(table: pa.Table) -> pl.DataFrame:
+    """`pl.from_arrow` of a Table (always a DataFrame; its signature also admits a Series)."""
+    df = pl.from_arrow(table)
+    assert isinstance(df, pl.DataFrame)
+    return df
+
+
 class _Lost(Exception):
     """Another writer claimed the commit number first."""
 
@@ -283,7 +290,7 @@ class ObjectStore:
         ref_rows = []
         for c in new:
             for rel in c.files:
-                df = pl.from_arrow(tables[rel])
+                df = _frame(tables[rel])
                 self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
                 top = df.group_by("stream_id").agg(pl.col("stream_version").max())
                 for s, v in top.iter_rows():
@@ -382,8 +389,9 @@ class ObjectStore:
             for event_type, envelopes, seqs, versions in _by_type(plan):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
                 sink = pa.BufferOutputStream()
+                # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
                 pq.write_table(table, sink, compression="zstd", compression_level=1,
-                               use_dictionary=list(dictionary_columns(event_type)))
+                               use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
                 rel = _data_name(event_type, first, last, token)
                 # a plain PUT: the name is ours alone (64 random bits), and a PUT that botocore
                 # retries after a lost response must not fail on its own first attempt
@@ -485,7 +493,8 @@ class ObjectStore:
 
     def version(self, stream_id: str) -> int:
         tables = self._scan(None, stream_id, None, ["stream_version"])
-        return max((pc.max(t.column("stream_version")).as_py() for t in tables), default=0)
+        # pc.max exists at run time only (pyarrow.compute makes its functions on import)
+        return max((pc.max(t.column("stream_version")).as_py() for t in tables), default=0)  # type: ignore[attr-defined]
 
     def iter_batches(self, as_of: int | None = None) -> Iterable[RecordedEvent]:
         return iter(self.read(as_of=as_of))
@@ -495,7 +504,7 @@ class ObjectStore:
         out: dict[str, int] = {}
         for t in self._scan(None, None, None, ["seq", "event_type"]):
             t = t.filter(pc.field("seq") > seq)
-            for name, n in pl.from_arrow(t).group_by("event_type").len().iter_rows():
+            for name, n in _frame(t).group_by("event_type").len().iter_rows():
                 out[name] = out.get(name, 0) + n
         return out
 
