@@ -27,6 +27,7 @@ import sys
 import time
 import uuid
 from collections import Counter
+from multiprocessing.context import ForkServerContext
 
 import numpy as np
 
@@ -35,7 +36,7 @@ from pbd.benchmarks.store import _answer, _crash_batches
 __all__ = ["check_s3_log", "register_s3_arguments", "run_s3", "s3_concurrent", "s3_crash_trials"]
 
 
-def _ctx() -> mp.context.BaseContext:
+def _ctx() -> ForkServerContext:
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["pipelines.store.objectlog", "pbd.benchmarks.store_s3", "boto3"])
     return ctx
@@ -44,9 +45,13 @@ def _ctx() -> mp.context.BaseContext:
 def _writer(url: str, environ: dict, tag: str, events: int, batch: int, conn) -> None:
     """One writer process: its own ObjectStore of `url`, nothing shared with the others."""
     os.environ.update(environ)
+    from pbd_model.errors import PbdError
+    from pipelines.store.objectlog import ObjectStore
     from pipelines.store.opening import open_store
 
     store = open_store(url)
+    if not isinstance(store, ObjectStore):
+        raise PbdError(f"store-s3 writer: {url!r} is not an s3:// URL")
     store.append([])  # connect and catch up before the start signal
     conn.send(("ready", 0, 0))
     conn.recv()
@@ -190,7 +195,7 @@ def s3_crash_trials(url_base: str, environ: dict, trials: int, *, seed: int = 0,
         url = f"{url_base}/crash-{seed}-{block // per_prefix:04d}"
         acknowledged: list[tuple[int, int]] = []
         sent: list[list[str]] = []
-        retry = None
+        retry: tuple[str, int, int] | None = None
         for t in range(block, min(trials, block + per_prefix)):
             tag, child_seed = f"t{seed}-{t}", seed * 100003 + t
             parent, child = ctx.Pipe(duplex=False)
@@ -228,9 +233,10 @@ def s3_crash_trials(url_base: str, environ: dict, trials: int, *, seed: int = 0,
         # a last writer retries the interrupted batch, as a client would
         from pipelines.store.opening import open_store
 
+        assert retry is not None  # the block ran at least one trial (block < trials)
         last = open_store(url).append(
             next(itertools.islice(_crash_batches(*retry[:2]), retry[2], None)))
-        if last.appended:
+        if last.first_seq is not None and last.last_seq is not None:  # (some event appended)
             acknowledged.append((last.first_seq, last.last_seq))
         totals.update(check_s3_log(url, acknowledged, sent))
     out = dict(totals)
