@@ -40,6 +40,7 @@ from pbd_model.errors import PbdError, did_you_mean
 from pipelines.compute import DaskResource
 from pipelines.paths import dagster_home, resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
+from pipelines.store.location import S3Location
 
 __all__ = [
     "AFFECTED_BY_EVENT_TYPE",
@@ -194,7 +195,7 @@ def _documented(spec: dg.AssetSpec) -> dg.AssetSpec:
     )
 
 
-def instance_for(data_dir: str | os.PathLike[str] | None = None) -> dg.DagsterInstance:
+def instance_for(data_dir: str | os.PathLike[str] | S3Location | None = None) -> dg.DagsterInstance:
     """The persistent Dagster instance of the data directory (`pipelines.paths.dagster_home`)."""
     home = dagster_home(data_dir)
     home.mkdir(parents=True, exist_ok=True)
@@ -210,7 +211,7 @@ def register_partitions(instance: dg.DagsterInstance, actions: Sequence[str]) ->
     return new
 
 
-def sync_partitions(data_dir: str | os.PathLike[str] | None = None) -> list[str]:
+def sync_partitions(data_dir: str | os.PathLike[str] | S3Location | None = None) -> list[str]:
     """Register every action of the store at `data_dir` as a partition of its Dagster instance
     (called when events arrive: `pbd import`, `pbd events append`, `pbd materialize`), so the UI
     lists them before the sensor's next tick. Returns the actions added."""
@@ -250,7 +251,7 @@ def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:
     return sorted(out - {EVENTS.key.to_user_string()})
 
 
-def build_definitions(data_dir: str | os.PathLike[str] | None = None) -> dg.Definitions:
+def build_definitions(data_dir: str | os.PathLike[str] | S3Location | None = None) -> dg.Definitions:
     """The Definitions with the store rooted at `data_dir` (`--data`, `$PBD_DATA`, `./data`)."""
     root = resolve_data_dir(data_dir).resolve()  # a folder, or an s3:// S3Location (as is)
     job = dg.define_asset_job(

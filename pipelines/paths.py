@@ -25,7 +25,7 @@ def resolve_data_dir(arg: str | os.PathLike[str] | S3Location | None = None) -> 
     return parse_location(value)
 
 
-def dagster_home(data_dir: str | os.PathLike[str] | None = None) -> Path:
+def dagster_home(data_dir: str | os.PathLike[str] | S3Location | None = None) -> Path:
     """The Dagster instance's home: `$DAGSTER_HOME` if set, else `<data>/.dagster` (absolute;
     for an `s3://` data directory `~/.cache/pbd/dagster/<bucket>/<prefix>`), so
     `pbd materialize` and `make ui` on the same data directory share one persistent instance."""

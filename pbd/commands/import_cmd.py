@@ -23,6 +23,7 @@ from pipelines.paths import dataset_2014_dir, resolve_data_dir
 
 if TYPE_CHECKING:  # the importer and the store are imported where used: `pbd --help` stays fast
     from pipelines.importers.crowd2014.importer import ImportPlan
+    from pipelines.store.location import S3Location
 
 __all__ = ["register", "run_crowd2014"]
 
@@ -49,7 +50,7 @@ def _edits_line(plan: ImportPlan, counts: dict[str, int]) -> str:
             f"{counts.get('StepFrameChanged', 0)} frame changes")
 
 
-def _report(plan: ImportPlan, result, data: Path, root: Path, seconds: float) -> str:
+def _report(plan: ImportPlan, result, data: Path | S3Location, root: Path, seconds: float) -> str:
     counts = plan.counts_by_type()
     width = max(len(name) for name in counts)
     new = result.appended

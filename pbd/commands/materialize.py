@@ -51,7 +51,7 @@ class MaterializeSummary:
 
 
 def materialize(
-    data_dir: str | os.PathLike[str] | None = None,
+    data_dir: str | os.PathLike[str] | S3Location | None = None,
     select: Sequence[str] | None = None,
     *,
     resources: dict | None = None,
@@ -186,7 +186,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def _simulated_studies(data_dir: Path) -> set[str]:
+def _simulated_studies(data_dir: Path | S3Location) -> set[str]:
     """Ids of the studies whose `StudyDefined` says simulated (read from the event files)."""
     import polars as pl
 
@@ -194,6 +194,7 @@ def _simulated_studies(data_dir: Path) -> set[str]:
         from pipelines.store.opening import open_store
 
         studies = pl.from_arrow(open_store(data_dir).read_table("StudyDefined"))
+        assert isinstance(studies, pl.DataFrame)  # (a Table gives a DataFrame)
         return set(studies.filter(pl.col("simulated"))["study_id"].to_list())
 
     files = sorted((data_dir / "events" / "event_type=StudyDefined").glob("*.parquet"))
@@ -203,7 +204,7 @@ def _simulated_studies(data_dir: Path) -> set[str]:
     return set(studies.filter(pl.col("simulated"))["study_id"].to_list())
 
 
-def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
+def key_figures(data_dir: str | os.PathLike[str] | S3Location) -> list[str]:
     """One line per headline number of the derived tables (for `pbd demo` and the CLI summary)."""
     import polars as pl
 
@@ -288,7 +289,8 @@ def key_figures(data_dir: str | os.PathLike[str]) -> list[str]:
     return lines
 
 
-def recording_lines(data_dir: str | os.PathLike[str], kinds: tuple[str, ...] = ("seed",)) -> list[str]:
+def recording_lines(data_dir: str | os.PathLike[str] | S3Location,
+                    kinds: tuple[str, ...] = ("seed",)) -> list[str]:
     """Where the recordings of `kinds` are and how to open them (from `derived/recordings.parquet`)."""
     import polars as pl
 
