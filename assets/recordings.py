@@ -43,7 +43,7 @@ from assets.projections import DEMONSTRATION_VIEWS
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, Scenario
-from pbd_model.errors import ValidationError
+from pbd_model.errors import PbdError, ValidationError
 from pbd_model.events.words import POSE_COLUMNS
 from pbd_model.projection import DemonstrationFold
 from pipelines.resources import EventStoreResource, StoreUnavailable
@@ -431,7 +431,7 @@ def build_recordings(
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
     events: Mapping[str, pl.DataFrame],
-    data_dir: Path,
+    data_dir: Path | S3Location,
     *,
     workers: int = 2,
     with_robot: bool = True,
@@ -458,8 +458,9 @@ def build_recordings(
         model, reach, dof = _robot_inputs(name)
         job.solve(reach, dof)
         scenes_by_robot[name] = job.scenes(model if with_robot else None)
-    remote = data_dir if isinstance(data_dir, S3Location) else None
-    if remote is not None:  # rerun writes local files: a scratch folder, uploaded below
+    remote: S3Location | None = None
+    if isinstance(data_dir, S3Location):  # rerun writes local files: a scratch folder, uploaded below
+        remote = data_dir
         scratch = tempfile.TemporaryDirectory(prefix="pbd-recordings-")
         data_dir = Path(scratch.name)
     out_dir = Layout(Path(data_dir)).recordings
@@ -513,7 +514,7 @@ def build_recordings(
 def _upload_recordings(remote: S3Location, out_dir: Path, paths: list[Path], *, prune: bool) -> None:
     """Upload the recordings written under `out_dir` to `<remote>/recordings/` (each object
     whole or absent); with `prune`, objects of recordings that no longer exist go (as locally)."""
-    target = Layout(remote).recordings  # type: ignore[arg-type]
+    target = remote / RECORDINGS_DIR  # (Layout(root).recordings, for an object store)
     keep = set()
     for p in paths:
         obj = target / p.relative_to(out_dir).as_posix()
@@ -698,6 +699,9 @@ def replay_from_events(
         out = target or store.root / RECORDINGS_DIR / ADHOC_DIR / recording_file_name(
             f"{demo_id}@{scenario_id}"
         )
+        if isinstance(out, S3Location):  # rerun writes a local file; nothing uploads this one
+            raise PbdError(f"cannot write the recording to {out}: a recording in a scenario is a "
+                           "local file; give a target file (pbd replay --save FILE)")
         from dashboards.recordings import write_recording
 
         write_recording(scene, out)
