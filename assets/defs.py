@@ -30,6 +30,7 @@ from assets.progress import notify, report_compute, tick
 from pbd_model.events.words import Provider, Purpose
 from pipelines.compute import DaskResource
 from pipelines.resources import EventStoreResource, RobotsResource
+from pipelines.store.location import S3Location
 
 __all__ = ["ACTION_PARTITIONS", "ACTION_PARTITIONS_NAME", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
@@ -67,7 +68,8 @@ def preview_markdown(frame: pl.DataFrame, n: int = 8) -> str:
 
 
 def _result(
-    name: str, rows: int, head: pl.DataFrame, path: Path, t0: float, *, asset_key: str | None = None,
+    name: str, rows: int, head: pl.DataFrame, path: Path | S3Location, t0: float, *,
+    asset_key: str | None = None,
     **extra: object,
 ) -> dg.MaterializeResult:
     release()  # what the asset freed goes back to the OS before the next asset runs
@@ -83,9 +85,10 @@ def _result(
     return dg.MaterializeResult(asset_key=asset_key, metadata=md)
 
 
-def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float, **extra: object):
+def _write(store: EventStoreResource, name: str, frame: pl.DataFrame, t0: float, *,
+           asset_key: str | None = None, **extra: object):
     path = store.write_derived(name, frame)
-    return _result(name, frame.height, frame.head(8), path, t0, **extra)
+    return _result(name, frame.height, frame.head(8), path, t0, asset_key=asset_key, **extra)
 
 
 def _reach_by_action(

@@ -4,6 +4,7 @@ out) and writes `<data>/reports/index.html` atomically."""
 
 import time
 from pathlib import Path
+from typing import overload
 
 import dagster as dg
 import polars as pl
@@ -17,11 +18,16 @@ from pbd_model.events.words import Purpose
 from pipelines.resources import EventStoreResource, StoreUnavailable
 from pipelines.store.atomic import atomic_write_text
 from pipelines.store.layout import Layout
+from pipelines.store.location import S3Location
 
 __all__ = ["report", "write_report"]
 
 
-def write_report(html_text: str, path: Path) -> Path:
+@overload
+def write_report(html_text: str, path: Path) -> Path: ...
+@overload
+def write_report(html_text: str, path: S3Location) -> S3Location: ...
+def write_report(html_text: str, path: Path | S3Location) -> Path | S3Location:
     """Write the report atomically (the store's one helper: temp file beside it, fsync, rename,
     fsync the folder)."""
     return atomic_write_text(path, html_text)
@@ -65,7 +71,9 @@ def report(store: EventStoreResource) -> dg.MaterializeResult:
         data_dir=str(store.root),
         high_water_mark=store.high_water_mark(),
     )
-    path = write_report(text, Layout(store.root).report)
+    root = store.root  # (Layout(root).report, for an object store too)
+    where = Layout(root).report if isinstance(root, Path) else root / "reports" / "index.html"
+    path = write_report(text, where)
     seconds = time.perf_counter() - t0
     notify("report", len(REPORT_TABLES), seconds)
     return dg.MaterializeResult(
