@@ -29,8 +29,13 @@ def run(args: argparse.Namespace) -> int:
     from pbd.web import create_app
     from pbd.web.security import ensure_admin_token
     from pipelines.paths import resolve_data_dir
+    from pipelines.store.location import S3Location
 
-    data = Path(resolve_data_dir(args.data))
+    where = resolve_data_dir(args.data)
+    if isinstance(where, S3Location):  # the web app keeps its token and state in local files
+        raise ValidationError(f"--data={where.url!r}: pbd serve needs a local data directory, "
+                              "not an object store")
+    data = Path(where)
     if data.exists() and not data.is_dir():
         raise ValidationError(f"--data={str(data)!r}: not a directory")
     token = ensure_admin_token(data)

@@ -20,6 +20,8 @@ if TYPE_CHECKING:  # DuckDB and the store are imported where used: `pbd --help` 
     import duckdb
     import pyarrow as pa
 
+    from pipelines.store.location import S3Location
+
 __all__ = ["FORMATS", "SqlError", "check_read_only", "register", "run_query", "run_query_arrow"]
 
 FORMATS = ("table", "csv", "json", "parquet")  # parquet: to a file (--out) only
@@ -210,7 +212,7 @@ def _check_out(out: Path | None, fmt: str) -> None:
         raise SqlError(f"--out {out}: folder {out.parent} does not exist")
 
 
-def _write_out(out: Path, fmt: str, data_dir: Path, args: argparse.Namespace) -> str:
+def _write_out(out: Path, fmt: str, data_dir: Path | S3Location, args: argparse.Namespace) -> str:
     """Write the result to `out` atomically (a temporary file beside it, renamed into place:
     an existing file is replaced whole or not at all). Returns the line `--out` prints."""
     from pipelines.store.atomic import atomic_write
