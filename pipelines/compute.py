@@ -120,12 +120,12 @@ class DaskResource(dg.ConfigurableResource):
                 yield client
             return
         # the loopback interface only (worker processes talk TCP; threads in-process)
-        where = {"host": "127.0.0.1"} if self.processes else {}
         with LocalCluster(
             n_workers=int(arg or DEFAULT_LOCAL_WORKERS),
             threads_per_worker=self.threads_per_worker,
             processes=self.processes,
-            dashboard_address=None,
-            **where,
+            # None turns the dashboard off (documented; the signature says str from its default)
+            dashboard_address=None,  # type: ignore[arg-type]
+            host="127.0.0.1" if self.processes else None,  # (None: LocalCluster's default)
         ) as cluster, Client(cluster) as client:
             yield client
