@@ -142,7 +142,7 @@ def _mod_2pi(x: FloatArray) -> FloatArray:
     is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod."""
     if x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
         return np.mod(x, _TWO_PI)  # also NaN: min/max propagate it
-    turn = (x < 0.0) * _TWO_PI
+    turn = (x < 0.0) * np.float64(_TWO_PI)  # (float64 either way; numpy's stubs say floating)
     turn -= (x >= _TWO_PI) * _TWO_PI
     turn += x
     return turn

@@ -674,7 +674,7 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         c = p[4]
         c.ok = ok_u[lo:hi]  # the polish's solutions are not explained
         state.append((lo, c.unsolved_state()))
-    kind, reach_m, excess, beyond_hard, q_near = (
-        a[inverse] for a in _explain_all(arm, g, state, len(uniq), nw))
-    return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind, reach_m,
-                                                excess, beyond_hard, q_near)
+    kind, reach_m, excess, beyond_hard, q_near = _explain_all(arm, g, state, len(uniq), nw)
+    return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind[inverse],
+                                                reach_m[inverse], excess[inverse],
+                                                beyond_hard[inverse], q_near[inverse])
