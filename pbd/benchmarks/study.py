@@ -502,7 +502,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="with --workers: materialize again on a local Dask cluster of N worker processes for "
         "each N (e.g. 1 2), beside the in-process run: wall, CPU and peak memory per Dask worker, "
-        "the scaling, identical tables, and the 31,000-worker projection",
+        "the scaling, identical tables, and the 31,000-worker projection (default: in-process only)",
     )
     p.set_defaults(func=_run)
 
