@@ -1,6 +1,6 @@
 """The part of `pbd.web.state.WebState` that its mixins (`Entry`, `Publishing`, `WorkerWrites`,
 `EditorWrites`) use, declared once for the type checker: the read models, the lock, the clock,
-`_append`, `_submit` / `_settle`, the worker request helpers and the editor's read models.
+`_append`, `_submit` / `_settle`, the worker request helpers.
 
 `WebState.__init__` and `WebState.load` set every attribute; nothing here exists at run time
 (annotations only, and method signatures behind `TYPE_CHECKING`).
@@ -14,13 +14,11 @@ from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from pbd.web.editor import EditorRt
     from pbd.web.model import SessionRt, StudyRt, TaskRt
     from pbd.web.reach import StepChecker
     from pbd.web.state import _Write
     from pbd_model.action import Demonstration
     from pbd_model.events import ActorKind, Event, RecordedEvent
-    from pbd_model.landmarks import Landmark
     from pbd_model.projection import Projection
 
 __all__ = ["StateFields"]
@@ -47,10 +45,6 @@ class StateFields:
     seen: set[str]
     previews: dict[str, SessionRt]
     preview_tasks: dict[str, TaskRt]
-    editor_demos: dict[str, EditorRt]
-    editor_scenes: dict[str, tuple[Landmark, ...]]
-    editor_goals: dict[str, str]
-    editor_executions: dict[str, str]
 
     if TYPE_CHECKING:
 
