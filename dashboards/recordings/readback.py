@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
 import rerun as rr
 from rerun.error_utils import RerunWarning
 
@@ -90,12 +91,20 @@ def read_recording(path: str | Path) -> RecordingContents:
     return RecordingContents(path, tuple(_reader(path).stream().to_chunks()))
 
 
+def _plain(batch: pa.RecordBatch) -> pa.RecordBatch:
+    """`batch` with timestamp and duration columns as int64 (their nanoseconds): pyarrow turns
+    a nanosecond timestamp into a Python value only through pandas, which is not a dependency."""
+    cols = [c.cast(pa.int64()) if pa.types.is_timestamp(c.type) or pa.types.is_duration(c.type) else c
+            for c in batch.columns]
+    return pa.RecordBatch.from_arrays(cols, names=batch.schema.names)
+
+
 def read_blueprint(path: str | Path) -> list[tuple[str, dict[str, object]]]:
     """(entity, row) of every blueprint row in `path` (views, containers, eye controls ...)."""
     path = Path(path)
     (blueprint,) = _reader(path).blueprints()
     out = []
     for chunk in _reader(path).stream(store=blueprint).to_chunks():
-        for row in chunk.to_record_batch().to_pylist():
+        for row in _plain(chunk.to_record_batch()).to_pylist():
             out.append((chunk.entity_path, {k: v for k, v in row.items() if not k.startswith("rerun.")}))
     return out

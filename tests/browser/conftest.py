@@ -44,9 +44,13 @@ def _missing_browser() -> str | None:
     return None
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def chromium():
-    """Headless Debian Chromium through Playwright (its own browser download is not used)."""
+    """Headless Debian Chromium through Playwright (its own browser download is not used).
+
+    One per test module, not per session: Playwright's sync API keeps an asyncio loop running in
+    the main thread while it is open, and later tests that call `asyncio.run` (the load-run and
+    editor benchmarks in tests/web) would fail with "cannot be called from a running event loop"."""
     why = _missing_browser()
     if why:
         if os.environ.get("PBD_REQUIRE_BROWSER"):

@@ -34,6 +34,15 @@ def test_the_2014_study_on_s3_gives_the_tables_of_the_local_run(
         rel = path.relative_to(materialized_2014).as_posix()
         local = pl.read_parquet(path)
         remote = pl.read_parquet((loc / rel).url, storage_options=loc.storage_options())
+        if rel == "derived/recordings.parquet":
+            # An .rrd is not byte-reproducible: rerun writes its store info (recording start time,
+            # ids) into the stream, so two writes of one scene differ by a few bytes (58,822 vs
+            # 58,812 measured). The index's sizes must agree within 0.1 % + 64 bytes; every other
+            # column exactly.
+            lb, rb = local["bytes"].to_numpy(), remote["bytes"].to_numpy()
+            if len(lb) != len(rb) or (abs(lb - rb) > 64 + lb // 1000).any():
+                differing.append(f"{rel}: recording sizes differ beyond the store info's bytes")
+            local, remote = local.drop("bytes"), remote.drop("bytes")
         try:
             assert_frame_equal(local, remote)
         except AssertionError as err:
