@@ -175,7 +175,8 @@ def reachability_matrix(
     spill = Path(tempfile.mkdtemp(prefix="pbd-step-reachability-"))
     spilled: list[tuple[str, Path]] = []
     rows: dict[str, int] = {}
-    info: dict[str, object] = {"compute": dask.describe(), "tasks": 0, "solved_poses": 0}
+    compute = dask.describe()
+    counts: dict[str, int] = {"tasks": 0, "solved_poses": 0}
     try:
         with dask.client() as client:
 
@@ -187,8 +188,8 @@ def reachability_matrix(
                         demos, scen, key, robots, robot, client=client,
                         on_pairs=lambda n: tick("reachability", n, "pairs"))
                     del demos, scen
-                    info["tasks"] = int(info["tasks"]) + m.tasks  # type: ignore[call-overload]
-                    info["solved_poses"] = int(info["solved_poses"]) + m.solved  # type: ignore[call-overload]
+                    counts["tasks"] += m.tasks
+                    counts["solved_poses"] += m.solved
                     path = spill / f"{len(spilled)}.parquet"
                     m.step_reachability.write_parquet(path, compression="lz4")
                     spilled.append((key, path))
@@ -202,9 +203,9 @@ def reachability_matrix(
             path, total, head = store.write_partitions("reachability", "action_id", built())
             if client is not None:
                 usage = client.run(matrix.worker_usage)
-                report_compute("reachability_matrix", {"compute": info["compute"], "workers": usage})
+                report_compute("reachability_matrix", {"compute": compute, "workers": usage})
         done = _result("reachability", total, head, path, t0, asset_key="reachability",
-                       rows_per_action=dg.MetadataValue.json(rows), **info)
+                       rows_per_action=dg.MetadataValue.json(rows), compute=compute, **counts)
         t1 = time.perf_counter()
         path, total, head = store.write_partitions("step_reachability", "action_id", _spilled(spilled))
         steps = _result("step_reachability", total, head, path, t1, asset_key="step_reachability",

@@ -1104,8 +1104,9 @@ class EditorWrites(StateFields):
             return next((x for x in rt.executions if x["execution_id"] == eid), None)
 
         with self.lock:
-            if known() is not None:
-                return rt, known()  # type: ignore[return-value]
+            hit = known()
+            if hit is not None:
+                return rt, hit
             demo = rt.demo()
             if demo is None:
                 raise ApiError(409, "demo_id", rt.demo_id, "the demonstration has no step yet")

@@ -40,13 +40,13 @@ def _state(request: Request) -> WebState:
 def _auth(request: Request) -> tuple[str, str | None, bool]:
     """(token, user from the cookie or None, cookie-authenticated)."""
     token = _token(request)
-    if not check_admin_token(request.app.state.data_dir, token):
+    if token is None or not check_admin_token(request.app.state.data_dir, token):
         raise ApiError(401, "admin_token", None, "the editor needs the admin token: log in at /e/login")
     bearer = request.headers.get("authorization", "").lower().startswith("bearer ")
     user = request.cookies.get("pbd_user")
     if user is not None and not ID_RE.match(user):
         user = None
-    return token, (None if bearer else user), not bearer  # type: ignore[return-value]
+    return token, (None if bearer else user), not bearer
 
 
 async def _post(request: Request) -> tuple[str | None, dict]:
@@ -70,7 +70,7 @@ async def login_page(request: Request) -> Response:
 async def login(request: Request) -> Response:
     f = await _form(request)
     token, user = f.get("token", ""), f.get("user", "")
-    if not check_admin_token(request.app.state.data_dir, token):
+    if token is None or not check_admin_token(request.app.state.data_dir, token):
         return HTMLResponse(
             _LOGIN.format(msg="<p class='bad'>Wrong token.</p>", user=html.escape(user)), status_code=401
         )
