@@ -101,7 +101,7 @@ async def _user(
 
 
 async def _load(base: str, token: str, users: int, rounds: int, think: float, timeout: float):
-    import httpx
+    import httpx2 as httpx  # the HTTP client of the dependencies (pyproject: httpx2)
 
     lat: dict[str, list[float]] = {}
     errors: list[str] = []
