@@ -51,7 +51,11 @@ def _ctx() -> ForkServerContext:
     """A forkserver context with the store pre-imported: children start in milliseconds, and no
     child is forked from a process whose thread pools (polars, Arrow) are already running."""
     ctx = mp.get_context("forkserver")  # (typed: the forkserver overload)
-    ctx.set_forkserver_preload(["pipelines.store", "pbd.benchmarks.store"])
+    # the modules themselves, not the package: `pipelines.store` exports its names lazily, so
+    # preloading only the package would leave every child to import pyarrow and polars itself
+    ctx.set_forkserver_preload(["pipelines.store.log", "pipelines.store.manifest",
+                                "pipelines.store.layout", "pbd_model.events",
+                                "pbd.benchmarks.store"])
     return ctx
 
 
