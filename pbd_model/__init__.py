@@ -7,11 +7,11 @@ surface of the domain; the submodules (`pbd_model.geometry` for the batch pose o
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-# The names are imported on first use (`__getattr__` below), so importing a submodule stays cheap.
+from pbd_model.lazy import lazy_exports
+
+# The names are imported on first use (`lazy_exports` below), so importing a submodule stays cheap.
 if TYPE_CHECKING:
     from pbd_model.action import (
         ARM_ORDER,
@@ -161,22 +161,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    """Import a public name's submodule on first use (PEP 562): importing one submodule, such
-    as `pbd_model.errors` for the CLI's `--help`, does not import every other one."""
-    if name in __all__:
-        for module_name in _SUBMODULES:
-            value = getattr(importlib.import_module(module_name), name, _MISSING)
-            if value is not _MISSING:
-                globals()[name] = value
-                return value
-    if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule not yet imported
-        return importlib.import_module(f"{__name__}.{name}")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
-
-_MISSING = object()
+__getattr__, __dir__ = lazy_exports(__name__, globals(), __all__, _SUBMODULES)

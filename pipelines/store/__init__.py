@@ -11,8 +11,9 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from pbd_model.lazy import lazy_exports
 
 # Names are imported on first use (PEP 562), so a light submodule (`pipelines.store.location`,
 # imported by `pbd --help` through `pipelines.paths`) does not pull in pyarrow and DuckDB.
@@ -34,15 +35,6 @@ if TYPE_CHECKING:
     from pipelines.store.memory import CommittedAppend, MemoryStore
 
 
-def __getattr__(name: str) -> Any:
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module 'pipelines.store' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"pipelines.store.{where}"), name)
-    globals()[name] = value
-    return value
-
-
 __all__ = [
     "ENVELOPE_SCHEMA",
     "AppendResult",
@@ -59,3 +51,6 @@ __all__ = [
     "schema_for",
     "view_names",
 ]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__, globals(), __all__, {name: f"{__name__}.{mod}" for name, mod in _WHERE.items()})
