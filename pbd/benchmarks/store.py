@@ -371,6 +371,7 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     A log of `prior` batches; then a batch of `n` two-type events appended by a new `Store`
     (the first append, catch-up included) vs: a child dies just before each commit step while
     appending it, and a new `Store` appends it again (recovery + retry, catch-up included).
+    Each figure is the best of 3 runs, the first append's and every recovery's alike.
     """
     from pipelines.store import Store, durable
 
@@ -395,25 +396,28 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     out: dict = {"recovery_batch_events": len(batch), "recovery_first_append_s": first}
     worst = 0.0
     for step in durable.STEPS:
-        d = root / f"crash-{step}"
-        shutil.copytree(base, d)
-        parent, child = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_crash_at_child, args=(str(d), step, n, child))
-        proc.start()
-        child.close()
-        parent.recv()
-        proc.join()
-        parent.close()
-        t = time.perf_counter()
-        with Store(d) as s:
-            s.append(batch)
-        dt = time.perf_counter() - t
-        with Store(d) as s:
-            ok = s.head() == prior * (n // 10) + len(batch)
+        times = []
+        for attempt in range(3):  # the best of 3, as the first append: like is compared with like
+            d = root / f"crash-{step}-{attempt}"
+            shutil.copytree(base, d)
+            parent, child = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_crash_at_child, args=(str(d), step, n, child))
+            proc.start()
+            child.close()
+            parent.recv()
+            proc.join()
+            parent.close()
+            t = time.perf_counter()
+            with Store(d) as s:
+                s.append(batch)
+            times.append(time.perf_counter() - t)
+            with Store(d) as s:
+                ok = s.head() == prior * (n // 10) + len(batch)
+            out["recovery_all_ok"] = out.get("recovery_all_ok", True) and ok and proc.exitcode == 9
+            shutil.rmtree(d, ignore_errors=True)
+        dt = min(times)
         out[f"recovery_after_{step}_s"] = dt
-        out["recovery_all_ok"] = out.get("recovery_all_ok", True) and ok and proc.exitcode == 9
         worst = max(worst, dt)
-        shutil.rmtree(d, ignore_errors=True)
     out["recovery_vs_first_append_max"] = worst / first
     return out
 
