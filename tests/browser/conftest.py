@@ -248,6 +248,24 @@ class Worker:
         mouse.up()
         self.page.wait_for_function("() => window.__pbd.idle()")
 
+    def drag_gizmo_ring(self, axis: str, radians: float, steps: int = 6) -> None:
+        """Turns the selected step about `axis` of the base frame by about `radians` with its
+        ring: real mouse events from a point where the pointer picks that ring (the page's hook
+        finds it), moved across the ring's axis on screen as TransformControls reads a ring
+        drag, in a few pointermove steps; then waits for the answer."""
+        js = "([a, d]) => window.__pbd.gizmoHandleScreen(a, 'rotate', d)"
+        h = self.page.evaluate(js, [axis, radians])
+        assert h, f"no {axis} ring the pointer can pick on screen: is a step selected?"
+        mouse = self.page.mouse
+        mouse.move(h["x"], h["y"])
+        self.page.wait_for_timeout(50)
+        mouse.down()
+        for k in range(1, steps + 1):
+            mouse.move(h["x"] + h["dx"] * k / steps, h["y"] + h["dy"] * k / steps)
+            self.page.wait_for_timeout(40)
+        mouse.up()
+        self.page.wait_for_function("() => window.__pbd.idle()")
+
     def submit(self, confidence: str) -> None:
         self.page.check(f'input[name="confidence"][data-label="{confidence}"]')
         self.page.click("#submit")

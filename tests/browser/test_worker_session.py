@@ -298,7 +298,7 @@ def test_markers_show_reachability_the_selected_step_has_rings_a_percent_is_stor
     w.shot("markers-reasons")
 
     # ---- the rings: the selected grey step carries the x / y / z rotation rings, on screen
-    # (dragging a ring by mouse events is not covered here: see the report of this change)
+    # (dragging one with the mouse: test_dragging_a_ring_rotates_the_pose_and_the_server_stores_it)
     key = grey[0]["key"]
     w.select_step(key)
     rings = {a: w.page.evaluate("([a]) => window.__pbd.gizmoHandleScreen(a, 'rotate')", [a]) for a in "xyz"}
@@ -328,4 +328,72 @@ def test_markers_show_reachability_the_selected_step_has_rings_a_percent_is_stor
            if e.event_id == f"web:c:{cid_of(submit)}:0"]
     assert len(evs) == 1 and evs[0].task_id == tid
     assert evs[0].confidence == 90.0 and evs[0].confidence_scale == "percent"
+    assert not w.errors, w.errors
+
+
+def quat_mul(a, b) -> np.ndarray:
+    """Hamilton product of [x, y, z, w] quaternions."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+def test_dragging_a_ring_rotates_the_pose_and_the_server_stores_it(server, study, worker_factory):
+    """Real mouse events on the z ring, then the x ring: the pose turns about that base axis by
+    about the dragged angle, its position stays, and the StepMoved in the log holds the turned
+    quaternion (in the step's frame, as the answer's pose_in_frame says)."""
+    from pbd_model import geometry
+    from pipelines.store import Store
+
+    w = worker_factory("ring")
+    w.open_task_link(f"{server.base}/s/{study['study_id']}?worker=e2e-worker-ring")
+    w.start_tasks()
+    key = w.unreachable_steps()[0]
+    w.select_step(key)
+    step_id = w.page.evaluate("() => window.__pbd.selectedStep().step_id")
+    for axis, angle in (("z", 0.6), ("x", -0.5)):
+        before = np.array(w.selected_pose())
+        n_posts = len(w.posts)
+        w.drag_gizmo_ring(axis, angle)
+        after = np.array(w.selected_pose())
+        w.shot(f"ring-{axis}")
+        # the turn: after = R(axis, angle) * before, about the base frame's axis (world space)
+        rel = quat_mul(after[3:], before[3:] * np.array([-1, -1, -1, 1]))
+        rel *= np.sign(rel[3]) or 1.0
+        turned = 2 * np.arctan2(np.linalg.norm(rel[:3]), rel[3])
+        about = rel[:3] / max(np.linalg.norm(rel[:3]), 1e-12)
+        k = "xyz".index(axis)
+        assert turned > 0.1, f"the {axis} ring drag did not rotate the pose ({before} -> {after})"
+        assert abs(about[k]) > 0.99 and np.sign(about[k]) == np.sign(angle), (axis, about)
+        assert abs(turned - abs(angle)) < 0.5 * abs(angle), f"turned {turned:.3f} rad for {angle}"
+        # the tool point stays where it was; the end-effector origin swings about it
+        tool = w.page.evaluate("() => window.__pbd.app.page.markers.gripper.toolOffset")
+        tips = [p[:3] + tool * geometry.quat_to_matrix(p[3:])[:, 0] for p in (before, after)]
+        assert np.allclose(tips[0], tips[1], atol=1e-5)
+        edits = [p for p in w.posts[n_posts:] if p["url"].endswith("/edits")]
+        assert edits and edits[-1]["body"]["final"] and edits[-1]["body"]["step_id"] == step_id
+        # the page shows the answer (rounded to 1e-6) of what it sent
+        assert np.allclose(edits[-1]["body"]["pose_base"], after, atol=2e-6), "the page sent what it shows"
+
+        # the server's answer and the log: the turned quaternion, in the step's frame
+        task = w.page.evaluate("() => window.__pbd.task()")
+        (step,) = [s for s in task["demo"]["steps"] if s["step_id"] == step_id]
+        assert np.allclose(step["pose_base"], after, atol=2e-6)
+        (last,) = [e.event for e in Store(server.data_dir).read(event_type="StepMoved")
+                   if e.event_id == f"web:c:{cid_of(edits[-1])}:0"]
+        local = np.array([last.x, last.y, last.z, last.qx, last.qy, last.qz, last.qw])
+        assert np.allclose(local, step["pose_in_frame"], atol=2e-6)
+        stored = local
+        if step["frame"]["kind"] == "landmark":
+            lm_id = step["frame"]["landmark_id"]
+            (lm,) = [x for x in task["scene"]["landmarks"] if x["landmark_id"] == lm_id]
+            stored = geometry.compose(np.array(lm["pose_base"]), local)
+        assert step["frame"]["kind"] in ("base", "landmark"), "the 2014 seeds: base or landmark frames"
+        assert np.allclose(geometry.to_matrix(stored), geometry.to_matrix(after), atol=2e-5), \
+            "the log holds the turned pose"
     assert not w.errors, w.errors

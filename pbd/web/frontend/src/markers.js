@@ -439,10 +439,10 @@ export class Markers {
 
   /**
    * Test hook: client [x, y] of a gizmo handle of the selected step or of the object the gizmo
-   * is attached to ('x' | 'y' | 'z'; mode
-   * 'translate' for the arrow, 'rotate' for the ring), from the handle's picker mesh as drawn
-   * for the current camera, and the client offset [dx, dy] that drags it by `delta` metres along
-   * that axis (the handle's own projected displacement).
+   * is attached to ('x' | 'y' | 'z'; mode 'translate' for the arrow, 'rotate' for the ring),
+   * from the handle's picker mesh as drawn for the current camera, and the client offset
+   * [dx, dy] that drags it by `delta`: metres along the axis for an arrow (the handle's own
+   * projected displacement), radians about the axis for a ring (right-handed, base frame).
    */
   gizmoHandleScreen(axis, mode = 'translate', delta = 0) {
     const c = mode === 'rotate' ? this.rotate : this.translate;
@@ -452,20 +452,11 @@ export class Markers {
     const name = axis.toUpperCase();
     const dir = new THREE.Vector3(name === 'X' ? 1 : 0, name === 'Y' ? 1 : 0, name === 'Z' ? 1 : 0);
     const origin = c.object.position.clone();
+    if (mode === 'rotate') return this._ringHandleScreen(c, name, dir, delta);
     let best = null;
     for (const mesh of c._gizmo.picker[mode].children) {
       if (mesh.name !== name) continue;
       mesh.geometry.computeBoundingBox();
-      if (mode === 'rotate') {
-        // the ring's picker: a point on the ring (radius from the box), nearest the camera
-        const size = mesh.geometry.boundingBox.getSize(new THREE.Vector3()).applyMatrix4(new THREE.Matrix4().extractRotation(mesh.matrixWorld));
-        const scale = new THREE.Vector3().setFromMatrixScale(mesh.matrixWorld).x; // the gizmo's size on screen
-        const r = (scale * Math.max(Math.abs(size.x), Math.abs(size.y), Math.abs(size.z))) / 2;
-        const toCam = this.view.camera.position.clone().sub(origin);
-        const inPlane = toCam.sub(dir.clone().multiplyScalar(toCam.dot(dir))).normalize();
-        best = origin.clone().addScaledVector(inPlane, r * 0.98);
-        break;
-      }
       // the arrow's head (0.5 of the picker's 0.6 along its axis, in gizmo units): away from the
       // origin, where the other axes' pickers do not reach
       const local = mesh.geometry.boundingBox.getCenter(new THREE.Vector3());
@@ -482,6 +473,61 @@ export class Markers {
     // through the axis maps that screen offset to exactly `delta` along it)
     const [tx, ty] = this.view.toClient(best.clone().addScaledVector(dir, delta));
     return { x: hx, y: hy, dx: tx - hx, dy: ty - hy };
+  }
+
+  /**
+   * A ring's handle for `gizmoHandleScreen`: the point of the ring's centre line (the picker
+   * torus, radius 0.5 in gizmo units) farthest from the gizmo's centre on screen among those
+   * where the pointer picks this ring and nothing else (no arrow of the other gizmo, no other
+   * ring); and the drag that turns it by `angle`. TransformControls turns a ring by the
+   * pointer's travel on the camera-facing plane through the gizmo along (axis x eye), 20 rad
+   * per unit of travel per metre of camera distance, wherever the ring was grabbed: so the
+   * drag goes across the ring's axis on screen, not along it.
+   */
+  _ringHandleScreen(c, name, axis, angle) {
+    const mesh = c._gizmo.picker.rotate.children.find((m) => m.name === name);
+    if (!mesh) return null;
+    const cam = this.view.camera;
+    const centre = c.object.getWorldPosition(new THREE.Vector3());
+    const [cx, cy] = this.view.toClient(centre);
+    const rect = this.view.renderer.domElement.getBoundingClientRect();
+    const ray = new THREE.Raycaster();
+    const firstVisible = (root) => ray.intersectObject(root, true).find((h) => h.object.visible) ?? null;
+    const picks = (x, y) => {
+      ray.setFromCamera(new THREE.Vector2(((x - rect.left) / rect.width) * 2 - 1, -((y - rect.top) / rect.height) * 2 + 1), cam);
+      const hit = firstVisible(c._gizmo.picker.rotate);
+      if (!hit || hit.object !== mesh) return false;
+      return this.translate === c || !this.translate.object || !firstVisible(this.translate._gizmo.picker.translate);
+    };
+    // two unit vectors across the axis, for the ring's centre line in world coordinates
+    const u = new THREE.Vector3(1, 0, 0).cross(axis);
+    if (u.lengthSq() < 1e-9) u.set(0, 1, 0).cross(axis);
+    u.normalize();
+    const v = axis.clone().cross(u).normalize();
+    const r = 0.5 * new THREE.Vector3().setFromMatrixScale(mesh.matrixWorld).x;
+    let best = null;
+    for (let k = 0; k < 72; k += 1) {
+      const a = (k * Math.PI) / 36;
+      const p = centre.clone().addScaledVector(u, r * Math.cos(a)).addScaledVector(v, r * Math.sin(a));
+      const [x, y] = this.view.toClient(p);
+      const far = (x - cx) ** 2 + (y - cy) ** 2;
+      if ((!best || far > best.far) && x > rect.left && x < rect.right && y > rect.top && y < rect.bottom && picks(x, y)) best = { x, y, far };
+    }
+    if (!best) return null;
+    // where the pointer's ray meets the drag plane (facing the camera, through the gizmo)
+    const normal = cam.getWorldDirection(new THREE.Vector3());
+    const plane = new THREE.Plane().setFromNormalAndCoplanarPoint(normal, centre);
+    ray.setFromCamera(new THREE.Vector2(((best.x - rect.left) / rect.width) * 2 - 1, -((best.y - rect.top) / rect.height) * 2 + 1), cam);
+    const start = ray.ray.intersectPlane(plane, new THREE.Vector3());
+    if (!start) return null;
+    const eye = cam.position.clone().sub(centre).normalize();
+    const across = axis.clone().cross(eye).normalize();
+    const travel = (angle * cam.position.distanceTo(centre)) / 20; // TransformControls' ROTATION_SPEED
+    const inPlane = across.clone().addScaledVector(normal, -across.dot(normal)); // on the plane, same reach along `across`
+    const end = start.clone().addScaledVector(inPlane, travel / Math.max(inPlane.dot(across), 1e-6));
+    const [ex, ey] = this.view.toClient(end);
+    const [sx, sy] = this.view.toClient(start);
+    return { x: best.x, y: best.y, dx: ex - sx, dy: ey - sy };
   }
 
   _disposeSprite(s) {
