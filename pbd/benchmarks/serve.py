@@ -16,9 +16,9 @@ What it measures (every figure from this run, on this machine, labelled SIMULATE
    Bounded: at most `--workers` workers and `--timeout` seconds.
 3. Next query after a submission with the 2014 study in the store (`--with-2014`, when the
    dataset is present): the 2014 import (465 fixes, 1,500 test scenarios), a study published
-   from its seeds, a worker's fix submitted, then the time to check the fix against every test
-   scenario of its action (batched engine), update coverage and choose the next worker's
-   queries.
+   from its seeds, a worker's fix (every unreachable step moved 3 cm) submitted, then the time
+   to check the fix against every test scenario of its action (batched engine, asked about the
+   moved steps), update coverage and choose the next worker's queries.
 
 Targets (the issue; the lead measures them on a quiet machine): edit p99 <= 50 ms with 50
 concurrent workers on 2 cores; next query <= 1 s; 200 workers with 0 errors, 0 missing, gap-free.
@@ -420,6 +420,7 @@ def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
     state.instructions_viewed(s, {"client_event_id": new_id()})
     task = state.tasks[s.task_ids[0]]
     learner = state.studies[sid].learners[0]
+    moved = _fix_by_moving(state, s, task)
     t = time.perf_counter()
     state.submit(s, task, {"client_event_id": new_id(), "confidence": 2})  # coverage checked inline
     learner.choose(5, np.random.default_rng(0))
@@ -431,8 +432,32 @@ def _next_query_2014(root: Path, dataset: Path) -> dict[str, Any]:
         "import_s": import_s,
         "fold_s": fold_s,
         "publish_s": publish_s,
+        "fix_moved_steps": moved,
         "next_query_s": next_s,
     }
+
+
+def _fix_by_moving(state, s, task) -> int:
+    """Edits the task as a worker would before submitting: every unreachable step moved 3 cm
+    toward the robot (base x), so the coverage check has moved steps to ask the engine about
+    (an unedited fix is the seed, whose coverage needs no engine call). Returns the count."""
+    from pbd.web import views
+    from pbd.web.testing import new_id
+
+    view = views.task(state, task)
+    poses = {st["step_id"]: st["pose_base"] for st in view["demo"]["steps"]}
+    bad = [r["step_id"] for r in view["reachability"] if not r["reachable"]]
+    for step_id in bad:
+        pose = list(poses[step_id])
+        pose[0] -= 0.03
+        body = {
+            "client_event_id": new_id(),
+            "expected_version": task.version,
+            "step_id": step_id,
+            "pose_base": pose,
+        }
+        state.edit(s, task, body)
+    return len(bad)
 
 
 # ---------------------------------------------------------------------- the run
@@ -572,7 +597,8 @@ def _print(r: dict[str, Any]) -> None:
             print(
                 f"  next query with the 2014 study in the store ({w['fixes_in_store']} fixes, "
                 f"{w['test_scenarios_in_store']} test scenarios; {w['tests_of_action']} of the action): "
-                f"{w['next_query_s']:.2f} s after the submission "
+                f"{w['next_query_s']:.2f} s after the submission of a fix that moved "
+                f"{w.get('fix_moved_steps', 0)} steps "
                 f"(target <= {TARGETS['next_query_s']:.0f} s); "
                 f"import {w['import_s']:.0f} s, fold at start {w['fold_s']:.1f} s, "
                 f"publish {w['publish_s']:.1f} s"

@@ -8,7 +8,8 @@ Per action of a published study (`ActionLearner`):
 - targets: the action's test scenarios (ScenarioSampled, purpose test);
 - the model: `active.pattern_generalisation` of the seed's unreachable-step patterns;
 - coverage: a test scenario is covered once some submitted fix is reachable in it (every step),
-  checked for all test scenarios at once with the batched engine (`fix_reachability`);
+  checked for all test scenarios at once with the batched engine (`fix_reachability`), asked
+  only about the steps the fix moved (the unmoved ones have the seed's answer);
 - choosing: `active.next_query` on the model weighted by what is not covered yet and not
   expected from the tasks already handed out and still open (each open task q discounts the
   targets by 1 - g[q], as the simulator's rounds do); a candidate is asked once while unasked
@@ -191,7 +192,27 @@ class ActionLearner:
             )
         if not self.test_ids:
             return np.zeros(0, dtype=bool)
-        return fix_reachability(self.arrays, fix.local_poses[None], self.tests, self.oracle)[0]
+        local = fix.local_poses
+        # a step the fix left as in the seed (the same pose in the same frame, bit for bit) has
+        # the seed's base-frame pose in every test scenario, so the seed's answer there
+        # (`test_seed_reachable`, the same engine); the engine is asked only for the moved
+        # steps, and only in the scenarios where every unmoved step is reachable
+        same = (local == self.arrays.local).all(axis=1)
+        live = self.test_seed_reachable[:, same].all(axis=1)
+        if same.all() or not live.any():
+            return live
+        a = self.arrays
+        moved = SeedArrays(
+            tuple(np.asarray(a.step_ids)[~same].tolist()),
+            a.arm_names,
+            a.arm[~same],
+            a.landmark_ids,
+            a.frame_landmark[~same],
+            a.local[~same],
+        )
+        out = np.zeros(len(self.test_ids), dtype=bool)
+        out[live] = fix_reachability(moved, local[~same][None], self.tests[live], self.oracle)[0]
+        return out
 
     def add_coverage(self, reach: np.ndarray) -> None:
         with self._lock:

@@ -278,3 +278,60 @@ def test_a_write_the_store_cannot_make_is_503_saves_nothing_and_the_retry_commit
     after = web.store.head()
     assert after > head
     assert w.post(url, body).status_code == 200 and web.store.head() == after  # no duplicate
+
+
+class _CountingOracle:
+    """The learner's oracle, counting the poses it is asked about."""
+
+    def __init__(self, oracle):
+        self.oracle, self.asked = oracle, 0
+
+    def __call__(self, arms, poses):
+        self.asked += len(poses)
+        return self.oracle(arms, poses)
+
+    def __getattr__(self, name):
+        return getattr(self.oracle, name)
+
+
+def _moved(d, step_ids, dx):
+    """`d` with the steps `step_ids` moved by `dx` [m] along x of their frames."""
+    steps = {}
+    for arm, ss in d.steps.items():
+        steps[arm] = tuple(
+            s.with_pose(s.pose_array() + np.r_[dx, 0, 0, 0, 0, 0, 0]) if s.id in step_ids else s for s in ss
+        )
+    return d.with_steps(steps)
+
+
+def test_fix_coverage_asks_the_engine_only_about_moved_steps_and_answers_as_the_full_check(web):
+    st = web.state.studies[web.studies["link"]]
+    checked = 0
+    for learner in st.learners:
+        if not learner.test_ids:
+            continue
+        seed = learner.seed
+        ids = list(seed.step_ids)
+        fixes = {
+            "unchanged": seed,
+            "one moved 3 cm": _moved(seed, ids[:1], 0.03),
+            "two moved 5 cm": _moved(seed, ids[1:3], -0.05),
+            "every step moved": _moved(seed, ids, 0.02),
+            "one moved out of reach": _moved(seed, ids[-1:], 1.5),
+        }
+        real = learner.oracle
+        for name, fix in fixes.items():
+            full = fix_reachability(learner.arrays, fix.local_poses[None], learner.tests, real)[0]
+            counting = _CountingOracle(real)
+            learner.oracle = counting
+            try:
+                got = learner.fix_coverage(fix)
+            finally:
+                learner.oracle = real
+            assert got.dtype == bool and got.tolist() == full.tolist(), (learner.action, name)
+            n_moved = int((fix.local_poses != learner.arrays.local).any(axis=1).sum())
+            assert counting.asked <= n_moved * len(learner.test_ids), (name, counting.asked)
+            if n_moved == 0:
+                assert counting.asked == 0
+            checked += 1
+    assert checked >= 5, "the built-in seeds' actions have test scenarios"
