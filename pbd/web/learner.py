@@ -198,7 +198,7 @@ class ActionLearner:
         # (`test_seed_reachable`, the same engine); the engine is asked only for the moved
         # steps, and only in the scenarios where every unmoved step is reachable
         same = (local == self.arrays.local).all(axis=1)
-        live = self.test_seed_reachable[:, same].all(axis=1)
+        live: np.ndarray = np.asarray(self.test_seed_reachable[:, same].all(axis=1))
         if same.all() or not live.any():
             return live
         a = self.arrays
