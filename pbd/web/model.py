@@ -7,7 +7,7 @@ import re
 import secrets
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -106,6 +106,8 @@ class TaskRt:
     preview: bool = False
     _demo: Demonstration | None = None
     _local: dict[str, np.ndarray] | None = None  # step id -> pose in its frame, as edited so far
+    # the TASK answer's parts reused across answers (pbd.web.views.task): scene, step records
+    view_cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
 
 @dataclass

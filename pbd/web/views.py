@@ -51,7 +51,11 @@ def demo(
     demo_id: str,
     version: int,
     resolved: np.ndarray | None = None,
+    cache: dict[str, tuple] | None = None,
 ) -> dict[str, Any]:
+    """DEMO; `cache` (a task's, step id -> (step, base pose bytes, index, record)) keeps each
+    step's record while the step object (the fold keeps unmoved steps' objects) and its
+    base-frame pose stay the same, so an edit rebuilds only the records of the steps it moved."""
     if resolved is None:
         resolved = d.resolve(scenario) if scenario is not None else d.resolve(d.recorded_scenario())
     steps = []
@@ -59,6 +63,12 @@ def demo(
     for i, s in enumerate(d.all_steps):
         k = arm_index.get(s.arm.value, 0)
         arm_index[s.arm.value] = k + 1
+        if cache is not None:
+            key = resolved[i].tobytes()
+            hit = cache.get(s.id)
+            if hit is not None and hit[0] is s and hit[1] == key and hit[2] == k:
+                steps.append(hit[3])
+                continue
         kind = s.frame.kind
         frame = {"kind": "base", "landmark_id": None, "step_id": None}
         if kind is FrameKind.LANDMARK:
@@ -71,52 +81,72 @@ def demo(
                 "landmark_id": None,
                 "step_id": s.frame.target,
             }
-        steps.append(
-            {
-                "step_id": s.id,
-                "arm": s.arm.value,
-                "index": k,
-                "frame": frame,
-                "pose_base": _r(resolved[i]),
-                "pose_in_frame": _r(s.pose_array()),
-                "gripper": s.gripper.value,
-            }
-        )
+        record = {
+            "step_id": s.id,
+            "arm": s.arm.value,
+            "index": k,
+            "frame": frame,
+            "pose_base": _r(resolved[i]),
+            "pose_in_frame": _r(s.pose_array()),
+            "gripper": s.gripper.value,
+        }
+        if cache is not None:
+            cache[s.id] = (s, resolved[i].tobytes(), k, record)
+        steps.append(record)
     return {"demo_id": demo_id, "version": version, "steps": steps}
 
 
 def reachability(
-    state: WebState, d: Demonstration, scenario: Scenario, resolved: np.ndarray | None = None
+    state: WebState,
+    d: Demonstration,
+    scenario: Scenario,
+    resolved: np.ndarray | None = None,
+    cache: dict[str, tuple] | None = None,
 ) -> list[dict[str, Any]]:
+    """Every step's reachability record; `cache` (a task's, step id -> (answer, record)) keeps
+    a step's record while the checker answers with the same (cached) `StepReach` object."""
     if resolved is None:
         resolved = d.resolve(scenario)
     steps = d.all_steps
     answers = state.checker.check([s.arm.value for s in steps], resolved, [s.joints for s in steps])
-    return [
-        {
+    out = []
+    for s, a in zip(steps, answers, strict=True):
+        hit = cache.get(s.id) if cache is not None else None
+        if hit is not None and hit[0] is a:
+            out.append(hit[1])
+            continue
+        record = {
             "step_id": s.id,
             "reachable": a.reachable,
             "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
             "reason": a.reason,
         }
-        for s, a in zip(steps, answers, strict=True)
-    ]
+        if cache is not None:
+            cache[s.id] = (a, record)
+        out.append(record)
+    return out
 
 
 def task(state: WebState, t: TaskRt) -> dict[str, Any]:
+    """TASK. The parts that an edit does not change are built once per task and reused (the
+    scene; each step's DEMO and reachability record while the step, its base-frame pose and
+    the checker's answer stay the same objects): the answers are the same, built anew or not."""
     d, version, status, can_undo, can_redo = _snapshot(state, t)
     resolved = d.resolve(t.scenario)
-    reach = reachability(state, d, t.scenario, resolved)
+    c = t.view_cache
+    reach = reachability(state, d, t.scenario, resolved, c.setdefault("reach", {}))
     t.unreachable = sum(1 for r in reach if not r["reachable"])
-    labels = {lid: lid for lid in (lm.id for lm in t.landmarks)}
+    sc = c.get("scene")
+    if sc is None:
+        sc = c["scene"] = scene(t.landmarks, {lid: lid for lid in (lm.id for lm in t.landmarks)})
     return {
         "task_id": t.task_id,
         "action": t.action,
         "index": t.index,
         "status": status,
         "version": version,
-        "scene": scene(t.landmarks, labels),
-        "demo": demo(d, t.scenario, t.fix_id, version, resolved),
+        "scene": sc,
+        "demo": demo(d, t.scenario, t.fix_id, version, resolved, c.setdefault("demo", {})),
         "reachability": reach,
         "unreachable": t.unreachable,
         "can_undo": can_undo,

@@ -335,3 +335,43 @@ def test_fix_coverage_asks_the_engine_only_about_moved_steps_and_answers_as_the_
                 assert counting.asked == 0
             checked += 1
     assert checked >= 5, "the built-in seeds' actions have test scenarios"
+
+
+def test_a_task_answer_built_from_its_reused_parts_equals_one_built_anew(web, join, fix_pose):
+    """views.task reuses the scene and the records of steps an edit did not change: after
+    edits, an undo and a redo, each answer equals the one built with nothing reused."""
+    import json
+
+    from pbd.web import views
+
+    w = join("link", "worker=reuse-check")
+    w.view_instructions()
+    tid = w.session()["tasks"][0]["task_id"]
+    task = w.task(tid)
+    bad, good_pose = fix_pose(task)
+    other = next(s["step_id"] for s in task["demo"]["steps"] if s["step_id"] != bad)
+    state = web.state
+    answers = []
+    for step_id, dx in ((bad, 0.0), (bad, 0.02), (other, -0.03)):
+        pose = list(good_pose if step_id == bad else next(
+            s["pose_base"] for s in task["demo"]["steps"] if s["step_id"] == step_id))
+        pose[0] += dx
+        r = w.move(task, step_id, pose)
+        assert r.status_code == 200, r.text
+        task = r.json()
+        answers.append(task)
+    for which in ("undo", "redo"):
+        body = {"client_event_id": new_id(), "expected_version": task["version"]}
+        r = w.post(f"/api/w/tasks/{tid}/{which}", body)
+        assert r.status_code == 200, r.text
+        task = r.json()
+        answers.append(task)
+    t = state.tasks[tid]
+    assert t.view_cache["scene"] is views.task(state, t)["scene"], "the scene is built once"
+    t.view_cache.clear()
+    fresh = json.loads(json.dumps(views.task(state, t)))
+    assert task == fresh
+    # a restarted server (nothing reused, the fold from the log) answers the same
+    again = WebState(state.store, checker=state.checker, oracle=state.oracle, background=False, per_level=3,
+                     max_draws=1024)
+    assert json.loads(json.dumps(views.task(again, again.tasks[tid]))) == fresh
