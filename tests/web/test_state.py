@@ -278,3 +278,100 @@ def test_a_write_the_store_cannot_make_is_503_saves_nothing_and_the_retry_commit
     after = web.store.head()
     assert after > head
     assert w.post(url, body).status_code == 200 and web.store.head() == after  # no duplicate
+
+
+class _CountingOracle:
+    """The learner's oracle, counting the poses it is asked about."""
+
+    def __init__(self, oracle):
+        self.oracle, self.asked = oracle, 0
+
+    def __call__(self, arms, poses):
+        self.asked += len(poses)
+        return self.oracle(arms, poses)
+
+    def __getattr__(self, name):
+        return getattr(self.oracle, name)
+
+
+def _moved(d, step_ids, dx):
+    """`d` with the steps `step_ids` moved by `dx` [m] along x of their frames."""
+    steps = {}
+    for arm, ss in d.steps.items():
+        steps[arm] = tuple(
+            s.with_pose(s.pose_array() + np.r_[dx, 0, 0, 0, 0, 0, 0]) if s.id in step_ids else s for s in ss
+        )
+    return d.with_steps(steps)
+
+
+def test_fix_coverage_asks_the_engine_only_about_moved_steps_and_answers_as_the_full_check(web):
+    st = web.state.studies[web.studies["link"]]
+    checked = 0
+    for learner in st.learners:
+        if not learner.test_ids:
+            continue
+        seed = learner.seed
+        ids = list(seed.step_ids)
+        fixes = {
+            "unchanged": seed,
+            "one moved 3 cm": _moved(seed, ids[:1], 0.03),
+            "two moved 5 cm": _moved(seed, ids[1:3], -0.05),
+            "every step moved": _moved(seed, ids, 0.02),
+            "one moved out of reach": _moved(seed, ids[-1:], 1.5),
+        }
+        real = learner.oracle
+        for name, fix in fixes.items():
+            full = fix_reachability(learner.arrays, fix.local_poses[None], learner.tests, real)[0]
+            counting = _CountingOracle(real)
+            learner.oracle = counting
+            try:
+                got = learner.fix_coverage(fix)
+            finally:
+                learner.oracle = real
+            assert got.dtype == bool and got.tolist() == full.tolist(), (learner.action, name)
+            n_moved = int((fix.local_poses != learner.arrays.local).any(axis=1).sum())
+            assert counting.asked <= n_moved * len(learner.test_ids), (name, counting.asked)
+            if n_moved == 0:
+                assert counting.asked == 0
+            checked += 1
+    assert checked >= 5, "the built-in seeds' actions have test scenarios"
+
+
+def test_a_task_answer_built_from_its_reused_parts_equals_one_built_anew(web, join, fix_pose):
+    """views.task reuses the scene and the records of steps an edit did not change: after
+    edits, an undo and a redo, each answer equals the one built with nothing reused."""
+    import json
+
+    from pbd.web import views
+
+    w = join("link", "worker=reuse-check")
+    w.view_instructions()
+    tid = w.session()["tasks"][0]["task_id"]
+    task = w.task(tid)
+    bad, good_pose = fix_pose(task)
+    other = next(s["step_id"] for s in task["demo"]["steps"] if s["step_id"] != bad)
+    state = web.state
+    answers = []
+    for step_id, dx in ((bad, 0.0), (bad, 0.02), (other, -0.03)):
+        pose = list(good_pose if step_id == bad else next(
+            s["pose_base"] for s in task["demo"]["steps"] if s["step_id"] == step_id))
+        pose[0] += dx
+        r = w.move(task, step_id, pose)
+        assert r.status_code == 200, r.text
+        task = r.json()
+        answers.append(task)
+    for which in ("undo", "redo"):
+        body = {"client_event_id": new_id(), "expected_version": task["version"]}
+        r = w.post(f"/api/w/tasks/{tid}/{which}", body)
+        assert r.status_code == 200, r.text
+        task = r.json()
+        answers.append(task)
+    t = state.tasks[tid]
+    assert t.view_cache["scene"] is views.task(state, t)["scene"], "the scene is built once"
+    t.view_cache.clear()
+    fresh = json.loads(json.dumps(views.task(state, t)))
+    assert task == fresh
+    # a restarted server (nothing reused, the fold from the log) answers the same
+    again = WebState(state.store, checker=state.checker, oracle=state.oracle, background=False, per_level=3,
+                     max_draws=1024)
+    assert json.loads(json.dumps(views.task(again, again.tasks[tid]))) == fresh
