@@ -6,6 +6,7 @@ DATA/
   store/lock            fcntl.flock'ed by the one writer at a time
   store/manifest.log    one checksummed line per committed batch (the commit record)
   store/tmp/            segments being written (<name>.parquet.tmp), outside every glob root
+  store/compacted       replaced (new inode) before a compaction removes merged files (`sweep`)
   derived/**/*.parquet  derived tables, one SQL view per file name
   reports/index.html    the static report (the `report` asset)
   recordings/<id>.rrd   rerun recordings (the `recordings` asset)
@@ -71,6 +72,10 @@ class Layout:
     @property
     def manifest(self) -> Path:
         return self.store / "manifest.log"
+
+    @property
+    def compacted(self) -> Path:
+        return self.store / "compacted"
 
     @property
     def tmp(self) -> Path:

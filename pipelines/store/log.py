@@ -83,13 +83,24 @@ from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.layout import PART_RE, Layout
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, Plan, as_envelopes, utc_now
-from pipelines.store.manifest import Commit, CommitIndex, append_commit, read_commits, tail_commits
+from pipelines.store.manifest import (
+    Commit,
+    CommitIndex,
+    Compaction,
+    Record,
+    append_commit,
+    contained,
+    read_commits,
+    tail_records,
+)
+from pipelines.store.sweep import stamp, sweep
 
 __all__ = ["DEFAULT_LOCK_TIMEOUT_S", "PendingAppend", "Store"]
 
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
 DEFAULT_LOCK_TIMEOUT_S = 60.0  # [s] how long a second writer waits for the lock
 
+_READ_TRIES = 20  # listings a reader tries when a compaction removes files under it (`sweep`)
 _GC_PAUSE_MIN = 1000  # events; below this a collection pass costs less than it would save
 
 
@@ -589,15 +600,22 @@ class Store:
             self._catch_up(commits)
         if first_look:
             self._adopt_orphans()
+        if first_look or any(isinstance(c, Compaction) for c in commits):
+            # segments a compaction merged, left by a crash before it removed them all
+            sweep(lay, self._commits.merged_by_type())
         for leftover in os.scandir(lay.tmp):  # segments of batches that never committed
             if leftover.is_file():
                 os.unlink(leftover.path)
         return ledger
 
-    def _roll_forward(self, commit: Commit) -> bool:
+    def _roll_forward(self, commit: Record) -> bool:
         """Move a committed batch's segments into place (idempotent). False for a one-file
-        batch whose segment is nowhere (see `_sync`)."""
+        batch whose segment is nowhere (see `_sync`), or a compaction whose merged file is
+        nowhere (it was never in place, so nothing was removed: the segments still hold it)."""
         lay = self.layout
+        if isinstance(commit, Compaction) and not (lay.root / commit.file).exists() \
+                and not (lay.tmp / _tmp_name(commit.file)).exists():
+            return self._merged_still_in_segments(commit)
         missing = [rel for rel in commit.files
                    if not (lay.root / rel).exists() and not (lay.tmp / _tmp_name(rel)).exists()]
         if missing:
@@ -617,6 +635,19 @@ class Store:
         for d in sorted(dirs):
             durable.fsync_dir(d)
         return True
+
+    def _merged_still_in_segments(self, c: Compaction) -> bool:
+        """False (the compaction's line goes) when the segments it merged hold its events."""
+        d = self.layout.type_dir(c.event_type)
+        live, _ = contained(e.name for e in os.scandir(d)) if d.is_dir() else ([], [])
+        n = sum(pq.ParquetFile(d / name).metadata.num_rows for first, last, name in live
+                if c.first <= first and last <= c.last)
+        if n != c.events:
+            raise StoreCorrupted(
+                f"the compaction of {c.event_type} seq {c.first}..{c.last} is committed in "
+                f"{self.layout.manifest} but {c.file} exists neither in place nor in "
+                f"{self.layout.tmp}, and the segments it merged hold {n} of its {c.events} events")
+        return False
 
     def _adopt_orphans(self) -> None:
         """Segments past the manifest (a power loss kept their rename, not their line): adopt
@@ -676,22 +707,32 @@ class Store:
         for d in {p.parent for p in paths}:
             durable.fsync_dir(d)
 
-    def _catch_up(self, commits: list[Commit]) -> None:
+    def _catch_up(self, commits: list[Record]) -> None:
         ledger = self._ledger
         assert ledger is not None
-        files: dict[str, list[str]] = defaultdict(list)
+        since = ledger.head
+        batches: list[Commit] = []
         for c in commits:
+            if isinstance(c, Compaction):  # no new seq: which file holds them (read below)
+                if c.last > ledger.head:
+                    raise StoreCorrupted(f"{self.layout.manifest}: the compaction of seq "
+                                         f"{c.first}..{c.last} is past seq {ledger.head}")
+                self._commits.compact(c)
+                continue
             if c.first != ledger.head + 1:
                 raise StoreCorrupted(
                     f"{self.layout.manifest}: batch {c.first}..{c.last} follows seq {ledger.head}")
-            for rel in c.files:
-                files[_type_of(rel)].append(str(self.root / rel))
+            batches.append(c)
             ledger.head = c.last
-        self._commits.add(commits)
+        self._commits.add(batches)
+        files: dict[str, list[str]] = defaultdict(list)
+        for rel in self._commits.live_files_since(since):  # merged files hold older seqs too
+            files[_type_of(rel)].append(str(self.root / rel))
         ref_rows = []
         for event_type, paths in files.items():
             extra = ReferenceIndex.fields_needed(event_type)
-            t = ds.dataset(paths, format="parquet").to_table(columns=_ENV_COLS + list(extra))
+            t = ds.dataset(paths, format="parquet").to_table(
+                columns=_ENV_COLS + list(extra), filter=pc.field("seq") > since)
             df = cast(pl.DataFrame, pl.from_arrow(t))  # (a Table gives a DataFrame)
             self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
             top = df.group_by("stream_id").agg(pl.col("stream_version").max())
@@ -724,31 +765,49 @@ class Store:
     # ------------------------------------------------------------------ reading
 
     def visible_head(self) -> int:
-        """The last seq a reader sees: every batch up to it has all its files in place."""
-        tail = tail_commits(self.layout.manifest, 2)
-        if not tail:
-            return 0
-        last = tail[-1]
-        if all((self.root / rel).exists() for rel in last.files):
-            return last.last
-        return tail[-2].last if len(tail) > 1 else 0
+        """The last seq a reader sees: every batch up to it has all its files in place (a file
+        a later compaction merged counts as in place when the merged file is)."""
+        tail: list[Record] = []
+        for _ in range(3):  # a compaction may commit and remove the last batch's file meanwhile
+            seen, tail = tail, tail_records(self.layout.manifest, 2)
+            batches = [c for c in tail if isinstance(c, Commit)]
+            if not batches:
+                return 0
+            last = batches[-1]
+            merged = [c for c in tail[tail.index(last) + 1:] if isinstance(c, Compaction)]
+
+            def in_place(rel: str, last: Commit = last, merged: list[Compaction] = merged) -> bool:
+                return (self.root / rel).exists() or any(
+                    c.event_type == _type_of(rel) and c.first <= last.first and last.last <= c.last
+                    and (self.root / c.file).exists() for c in merged)
+
+            if all(in_place(rel) for rel in last.files):
+                return last.last
+            if tail == seen:
+                break
+        return batches[-2].last if len(batches) > 1 else 0
 
     def files(self, event_type: str | None = None, as_of: int | None = None) -> list[Path]:
-        """Committed segment files visible to readers, in seq order."""
+        """Committed segment files visible to readers, in seq order. A segment a compaction
+        merged, while it is still beside the merged file, is left out (its seq range lies
+        inside the merged file's); a listing that ran while a compaction removed segments is
+        taken again (`sweep`)."""
         head = self.visible_head()
         limit = head if as_of is None else min(head, as_of)
         types = [event_type] if event_type is not None else sorted(EVENT_TYPES)
-        out: list[tuple[int, Path]] = []
-        for t in types:
-            d = self.layout.type_dir(t)
-            try:
-                entries = list(os.scandir(d))
-            except FileNotFoundError:
-                continue
-            for entry in entries:
-                m = PART_RE.match(entry.name)
-                if m and int(m.group(1)) <= limit:
-                    out.append((int(m.group(1)), Path(entry.path)))
+        for _ in range(_READ_TRIES):
+            before = stamp(self.layout)
+            out: list[tuple[int, Path]] = []
+            for t in types:
+                d = self.layout.type_dir(t)
+                try:
+                    names = [e.name for e in os.scandir(d)]
+                except FileNotFoundError:
+                    continue
+                out += [(first, d / name) for first, _, name in contained(names)[0]
+                        if first <= limit]
+            if stamp(self.layout) == before:
+                break
         out.sort()
         return [p for _, p in out]
 
@@ -763,6 +822,15 @@ class Store:
         return max((pc.max(tbl.column("stream_version")).as_py() for tbl in t), default=0)  # type: ignore[attr-defined]
 
     def _scan(self, event_type, stream, as_of, columns=None) -> list[pa.Table]:
+        for attempt in range(_READ_TRIES):
+            try:
+                return self._scan_files(event_type, stream, as_of, columns)
+            except FileNotFoundError:  # a compaction removed a file after the listing
+                if attempt == _READ_TRIES - 1:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _scan_files(self, event_type, stream, as_of, columns=None) -> list[pa.Table]:
         head = self.visible_head()
         limit = head if as_of is None else min(head, as_of)
         tables = []

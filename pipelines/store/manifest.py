@@ -9,7 +9,11 @@ by other lines is not a torn write but damage: `read_commits` raises `StoreCorru
 nothing is truncated.
 
 Line format: `<json>\\t<crc32 of the json, 8 hex digits>\\n`, the json being
-`{"first": <seq>, "last": <seq>, "files": [<path relative to the data dir>, ...]}`.
+`{"first": <seq>, "last": <seq>, "files": [<path relative to the data dir>, ...]}` for a batch,
+or `{"compact": <event type>, "first": <seq>, "last": <seq>, "events": <n>}` for a compaction
+(`compact`): the type's segments whose seq ranges lie in first..last were merged into the one
+file `events/event_type=<type>/part-<first>-<last>.parquet` holding their `n` events. A
+compaction adds no seq; it changes which file holds a seq (`CommitIndex.compact`).
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ from pathlib import Path
 from pipelines.store import durable
 from pipelines.store.durable import fsync_dir
 from pipelines.store.errors import StoreCorrupted
-from pipelines.store.layout import part_name
+from pipelines.store.layout import PART_RE, part_name
 
-__all__ = ["Commit", "CommitIndex", "append_commit", "fsync_dir", "read_commits", "tail_commits"]
+__all__ = ["Commit", "CommitIndex", "Compaction", "Record", "append_commit", "contained", "fsync_dir",
+           "read_commits", "tail_commits", "tail_records"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,13 +45,38 @@ class Commit:
     files: tuple[str, ...]
 
 
-def _encode(c: Commit) -> bytes:
-    body = json.dumps({"first": c.first, "last": c.last, "files": list(c.files)},
-                      separators=(",", ":")).encode()
+@dataclass(frozen=True, slots=True)
+class Compaction:
+    """One committed compaction: `event_type`'s segments within seqs first..last now live in
+    the one file `file` (relative to the data directory), which holds `events` events."""
+
+    event_type: str
+    first: int
+    last: int
+    events: int
+
+    @property
+    def file(self) -> str:
+        return f"events/event_type={self.event_type}/{part_name(self.first, self.last)}"
+
+    @property
+    def files(self) -> tuple[str, ...]:  # (as a batch's: what must be in place)
+        return (self.file,)
+
+
+Record = Commit | Compaction
+
+
+def _encode(c: Record) -> bytes:
+    if isinstance(c, Compaction):
+        d: dict = {"compact": c.event_type, "first": c.first, "last": c.last, "events": c.events}
+    else:
+        d = {"first": c.first, "last": c.last, "files": list(c.files)}
+    body = json.dumps(d, separators=(",", ":")).encode()
     return body + b"\t" + f"{zlib.crc32(body):08x}".encode() + b"\n"
 
 
-def _decode(line: bytes) -> Commit | None:
+def _decode(line: bytes) -> Record | None:
     body, sep, crc = line.rpartition(b"\t")
     if not sep or len(crc) != 8:
         return None
@@ -54,6 +84,13 @@ def _decode(line: bytes) -> Commit | None:
         if int(crc, 16) != zlib.crc32(body):
             return None
         d = json.loads(body)
+        if "compact" in d:
+            t, first, last, n = d["compact"], d["first"], d["last"], d["events"]
+            if not (isinstance(t, str) and t.isidentifier() and isinstance(first, int)
+                    and isinstance(last, int) and isinstance(n, int) and 1 <= first < last
+                    and 1 <= n <= last - first + 1):
+                return None
+            return Compaction(t, first, last, n)
         files = d["files"]
         if not (isinstance(files, list) and files and all(isinstance(f, str) for f in files)):
             return None
@@ -65,7 +102,7 @@ def _decode(line: bytes) -> Commit | None:
         return None
 
 
-def append_commit(path: Path, commit: Commit, *, durable_line: bool = True) -> int:
+def append_commit(path: Path, commit: Record, *, durable_line: bool = True) -> int:
     """Append one line completely, fsynced when `durable_line`, and read it back.
 
     Returns:
@@ -89,8 +126,8 @@ def append_commit(path: Path, commit: Commit, *, durable_line: bool = True) -> i
 
 
 def read_commits(path: Path, offset: int = 0, *, starts: list[int] | None = None
-                 ) -> tuple[list[Commit], int, bool]:
-    """The commits from byte `offset` on.
+                 ) -> tuple[list[Record], int, bool]:
+    """The records (batches and compactions) from byte `offset` on.
 
     Args:
         starts: if given, receives the byte offset of each returned commit's line.
@@ -107,7 +144,7 @@ def read_commits(path: Path, offset: int = 0, *, starts: list[int] | None = None
             data = f.read()
     except FileNotFoundError:
         return [], offset, False
-    commits: list[Commit] = []
+    commits: list[Record] = []
     pos = 0
     while pos < len(data):
         nl = data.find(b"\n", pos)
@@ -127,7 +164,12 @@ def read_commits(path: Path, offset: int = 0, *, starts: list[int] | None = None
 
 
 def tail_commits(path: Path, n: int = 2) -> list[Commit]:
-    """The last `n` good commits (readers: cheap even for a long manifest)."""
+    """The last `n` good batch commits (readers: cheap even for a long manifest)."""
+    return [r for r in tail_records(path, n) if isinstance(r, Commit)][-n:]
+
+
+def tail_records(path: Path, n: int = 2) -> list[Record]:
+    """The good records from the `n`-th last batch commit on (the compactions after it too)."""
     try:
         size = path.stat().st_size
     except FileNotFoundError:
@@ -142,16 +184,18 @@ def tail_commits(path: Path, n: int = 2) -> list[Commit]:
         if start > 0:
             lines = lines[1:]  # may be a partial line
         good = [c for c in (_decode(line) for line in lines if line) if c is not None]
-        if len(good) >= n or start == 0:
-            return good[-n:]
+        at = [i for i, c in enumerate(good) if isinstance(c, Commit)]
+        if len(at) >= n or start == 0:
+            return good[at[-n]:] if len(at) >= n else good
         chunk *= 4
 
 
 class CommitIndex:
     """The committed batches in seq order, compact (two int64 per batch, the files of a
-    one-file batch stored once per distinct folder): which files hold a given seq."""
+    one-file batch stored once per distinct folder): which files hold a given seq. Compactions
+    (`compact`) map a folder's batch files within a merged range to the merged file."""
 
-    __slots__ = ("_firsts", "_folder_of", "_folders", "_lasts", "_multi")
+    __slots__ = ("_firsts", "_folder_of", "_folders", "_lasts", "_merged", "_multi")
 
     def __init__(self) -> None:
         self._firsts = array("q")
@@ -159,6 +203,53 @@ class CommitIndex:
         self._folder_of = array("i")  # index into _folders, -1: several files (in _multi)
         self._folders: list[str] = []
         self._multi: dict[int, tuple[str, ...]] = {}
+        # folder -> the merged ranges (firsts, lasts), sorted and disjoint
+        self._merged: dict[str, tuple[list[int], list[int]]] = {}
+
+    def compact(self, c: Compaction) -> None:
+        """Record a compaction: a range containing earlier merged ranges replaces them."""
+        folder = c.file.rpartition("/")[0]
+        firsts, lasts = self._merged.setdefault(folder, ([], []))
+        i = bisect.bisect_left(firsts, c.first)
+        j = i
+        while j < len(firsts) and lasts[j] <= c.last:
+            j += 1
+        firsts[i:j], lasts[i:j] = [c.first], [c.last]
+
+    def merged(self, folder: str) -> list[tuple[int, int]]:
+        """The merged ranges of a folder (`events/event_type=<T>`), in seq order."""
+        firsts, lasts = self._merged.get(folder, ([], []))
+        return list(zip(firsts, lasts, strict=True))
+
+    def merged_by_type(self) -> dict[str, list[tuple[int, int]]]:
+        """Event type -> its merged ranges, for every type a compaction touched."""
+        return {folder.rpartition("=")[2]: self.merged(folder) for folder in self._merged}
+
+    def resolve(self, rel: str, first: int, last: int) -> str:
+        """The file that now holds batch first..last's rows of `rel`: `rel`, or the merged file
+        whose range contains the batch's."""
+        folder = rel.rpartition("/")[0]
+        m = self._merged.get(folder)
+        if m is None:
+            return rel
+        i = bisect.bisect_right(m[0], first) - 1
+        if i >= 0 and m[1][i] >= last:
+            return f"{folder}/{part_name(m[0][i], m[1][i])}"
+        return rel
+
+    def batch_files(self, i: int) -> tuple[str, ...]:
+        """Batch `i`'s files as written (before any compaction)."""
+        k = self._folder_of[i]
+        return self._multi[i] if k < 0 else (
+            f"{self._folders[k]}/{part_name(self._firsts[i], self._lasts[i])}",)
+
+    def live_files_since(self, seq: int) -> dict[str, None]:
+        """The files (as they are now, compactions applied) holding the batches after `seq`."""
+        out: dict[str, None] = {}
+        for i in range(bisect.bisect_right(self._lasts, seq), len(self._firsts)):
+            first, last = self._firsts[i], self._lasts[i]
+            out.update(dict.fromkeys(self.resolve(r, first, last) for r in self.batch_files(i)))
+        return out
 
     def __len__(self) -> int:
         return len(self._firsts)
@@ -187,10 +278,29 @@ class CommitIndex:
             i = bisect.bisect_right(self._firsts, s) - 1
             if i < 0 or s > self._lasts[i]:
                 continue
-            k = self._folder_of[i]
-            files = self._multi[i] if k < 0 else (
-                f"{self._folders[k]}/{part_name(self._firsts[i], self._lasts[i])}",)
-            out.update(dict.fromkeys(files))
+            first, last = self._firsts[i], self._lasts[i]
+            out.update(dict.fromkeys(self.resolve(r, first, last) for r in self.batch_files(i)))
         return list(out)
+
+
+def contained(names: Iterable[str]) -> tuple[list[tuple[int, int, str]], list[str]]:
+    """Split one folder's segment names into the live ones ((first, last, name), seq order)
+    and the ones whose seq range lies inside another's (merged by a compaction: never read)."""
+    parsed = []
+    for name in names:
+        m = PART_RE.match(name)
+        if m:
+            parsed.append((int(m.group(1)), -int(m.group(2)), name))
+    parsed.sort()
+    live: list[tuple[int, int, str]] = []
+    inside: list[str] = []
+    reach = 0  # the last seq of the live files so far
+    for first, neg_last, name in parsed:
+        if -neg_last <= reach:
+            inside.append(name)
+        else:
+            live.append((first, -neg_last, name))
+            reach = -neg_last
+    return live, inside
 
 
