@@ -1,10 +1,12 @@
-"""`pbd events append|log`: events in and out as JSON lines (envelope + payload fields)."""
+"""`pbd events append|log|compact`: events in and out as JSON lines (envelope + payload
+fields); compaction of the segment files (`pipelines.store.compact`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -119,12 +121,49 @@ def _log(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compact(args: argparse.Namespace) -> int:
+    from pbd_model.events import event_type_named
+    from pipelines.store.location import S3Location
+
+    types = sorted({event_type_named(t).event_type for t in args.type}) if args.type else None
+    if args.max_mb <= 0:
+        raise PbdError(f"--max-mb {args.max_mb:g}: must be > 0")
+    root = resolve_data_dir(args.data)
+    if isinstance(root, S3Location):
+        raise PbdError(f"{root.url}: compaction works on a local data directory only (its commit "
+                       "record needs the local store's lock and renames); the object store's "
+                       "log was left as it is")
+    if not root.is_dir():
+        raise PbdError(f"data directory {root} does not exist (--data, else $PBD_DATA, else ./data)")
+    from pipelines.store.compact import compact
+    from pipelines.store.log import Store
+
+    t0 = time.perf_counter()
+    with Store(root) as store:
+        reports = compact(store, types, max_bytes=int(args.max_mb * (1 << 20)))
+    shown = [r for r in reports if r.files_before or args.type]
+    width = max((len(r.event_type) for r in shown), default=10)
+    for r in shown:
+        what = (f"{r.merges} merged file{'s' if r.merges != 1 else ''}, {r.events:,} events "
+                "rewritten" if r.merges else "nothing to merge")
+        left = f", {r.leftovers} merged files left for the next writer" if r.leftovers else ""
+        print(f"{r.event_type:<{width}}  files {r.files_before:>6,} -> {r.files_after:<6,} "
+              f"bytes {r.bytes_before:>13,} -> {r.bytes_after:<13,} {r.seconds:7.2f} s  "
+              f"({what}{left})", flush=True)
+    before = sum(r.files_before for r in reports)
+    after = sum(r.files_after for r in reports)
+    print(f"{'total':<{width}}  files {before:>6,} -> {after:<6,} "
+          f"bytes {sum(r.bytes_before for r in reports):>13,} -> "
+          f"{sum(r.bytes_after for r in reports):<13,} {time.perf_counter() - t0:7.2f} s")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "events", help="append events from JSON lines, or print the log as JSON lines",
         description="Example: pbd events append --data data --batch 10000 study.jsonl",
     )
-    sub = p.add_subparsers(dest="events_command", metavar="{append,log}")
+    sub = p.add_subparsers(dest="events_command", metavar="{append,log,compact}")
     a = sub.add_parser(
         "append", help="append JSON lines (one event per line) atomically per batch",
         description=(
@@ -155,4 +194,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="only events with seq <= SEQ, the log as it was then "
                          "(default: every committed event)")
     lg.set_defaults(func=_log)
+    c = sub.add_parser(
+        "compact", help="merge each event type's small segment files into few big ones, atomically",
+        description=(
+            "Example: pbd events compact --data data --type StepRecorded\n"
+            "Merges each type's consecutive segment files (one per append) into files of up "
+            "to --max-mb of input each, through the store's commit protocol: readers, "
+            "--as-of time travel and the duplicate check give the same answers before, "
+            "during and after; a kill at any moment leaves every event exactly once. Holds the "
+            "store's lock one merged file at a time (appends wait for it, as for another "
+            "writer). Prints, per type, files and bytes before -> after and the seconds taken. "
+            "A local data directory only: an s3:// one is refused (exit 2)."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_data_option(c)
+    c.add_argument("--type", action="append", metavar="EVENT_TYPE",
+                   help="compact only this type (StepRecorded or step_recorded); repeat for "
+                        "several (default: every type)")
+    c.add_argument("--max-mb", type=float, default=64.0, dest="max_mb", metavar="MB",
+                   help="input MiB per merged file at most (default: 64)")
+    c.set_defaults(func=_compact)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

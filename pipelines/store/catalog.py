@@ -27,6 +27,7 @@ import pyarrow.dataset as ds
 
 from pbd_model.events import EVENT_TYPES
 from pipelines.store.arrow import ENVELOPE_SCHEMA, schema_for
+from pipelines.store.layout import PART_RE
 from pipelines.store.location import S3Location, is_object_url, parse_location
 from pipelines.store.log import Store
 from pipelines.store.readonly import derived_name as _derived_name
@@ -102,11 +103,15 @@ def connect(root: str | os.PathLike[str] | S3Location, *, as_of: int | None = No
         by_type: dict[str, list[Path]] = {t: [] for t in EVENT_TYPES}
         head = store.visible_head()
         limit = head if as_of is None else min(head, int(as_of))
+        beyond = False  # a file holding seqs past the limit (a compaction's merged file)
         for p in store.files(as_of=limit):
             by_type[p.parent.name.removeprefix("event_type=")].append(p)
+            m = PART_RE.match(p.name)
+            beyond = beyond or (m is not None and int(m.group(2)) > limit)
         # files are chosen by their batch's first seq and batches are whole, so only a
-        # time-travel cut inside the last chosen batch needs a row filter
-        cut = int(limit) if as_of is not None else None
+        # time-travel cut inside the last chosen batch, or a merged file that a compaction
+        # committed after `head` was read, needs a row filter
+        cut = int(limit) if as_of is not None or beyond else None
         all_files: list[Path] = []
         for t, cls in sorted(EVENT_TYPES.items()):
             all_files += by_type[t]
