@@ -17,6 +17,11 @@ Each figure comes with a baseline measured in the same run on the same disk:
   retry commits each event once;
 - recovery (`--recovery-events`): a child dies just before each commit step while appending a
   batch; a new writer's recovery + retry of it vs a first append of the same batch (<= 2x);
+- compaction (`--compact-events`, `--compact-crash-trials`): `pbd events compact` of a log of
+  small segments (events per merged-in second), vs the bare work it cannot avoid: reading the
+  same files with pyarrow and writing them as one Parquet file + fsync; then SIGKILL trials at
+  random instants of a compaction and at each of its steps, and ENOSPC / short writes at each
+  step (`compact_crash_trials`, `compact_step_crashes`, `compact_fault_trials`);
 - SQL: a group-by over N (default 10 million) events through `pbd sql`'s connection (views
   over the files) and through the `pbd sql` command (a fresh process), vs DuckDB over one
   `read_parquet` glob of the same files.
@@ -40,11 +45,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_log", "concurrent_appends", "crash_trials", "fault_trials", "recovery_bench",
-           "register"]
+__all__ = ["check_log", "compact_crash_trials", "compact_fault_trials", "compact_step_crashes",
+           "concurrent_appends", "crash_trials", "fault_trials", "recovery_bench", "register",
+           "small_segment_log"]
 
 _T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
-PARTS = ("ingest", "single", "crash", "faults", "recovery", "sql")  # `--only` chooses among them
+PARTS = ("ingest", "single", "crash", "faults", "recovery", "compact", "sql")  # `--only` chooses among them
 
 
 def _ctx() -> ForkServerContext:
@@ -54,8 +60,8 @@ def _ctx() -> ForkServerContext:
     # the modules themselves, not the package: `pipelines.store` exports its names lazily, so
     # preloading only the package would leave every child to import pyarrow and polars itself
     ctx.set_forkserver_preload(["pipelines.store.log", "pipelines.store.manifest",
-                                "pipelines.store.layout", "pbd_model.events",
-                                "pbd.benchmarks.store"])
+                                "pipelines.store.layout", "pipelines.store.compact",
+                                "pbd_model.events", "pbd.benchmarks.store"])
     return ctx
 
 
@@ -418,6 +424,295 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     return out
 
 
+# --------------------------------------------------------------------------- compaction
+
+
+def small_segment_log(root: str | os.PathLike[str], appends: int, *, seed: int = 0) -> list[str]:
+    """A log of `appends` small appends through `Store.append` (1..4 events each; every 5th
+    event a StudyDefined, so some batches span two files): the event ids in seq order."""
+    from pipelines.store import Store
+
+    rng = np.random.default_rng(seed)
+    ids: list[str] = []
+    with Store(root) as store:
+        for b in range(appends):
+            batch = []
+            for _ in range(int(rng.integers(1, 5))):
+                n = len(ids) + len(batch) + 1
+                eid = f"c{seed}-{n}"
+                batch.append(_study(eid, n) if n % 5 == 0 else _answer(f"w-{b % 7}", eid, n))
+            store.append(batch)
+            ids += [e.event_id for e in batch]
+    return ids
+
+
+_CRASH_MAX_BYTES = 40_000  # [bytes] small merged files: a compaction of the crash log is many runs
+
+
+def _compact_child(root: str, die_at: tuple[str, int] | None, conn) -> None:
+    """Compact `root` (a kill lands while it runs); `die_at` = (step, n): exit just before the
+    n-th call of that durable step, or ("sweep", n) before the n-th removal of a merged file."""
+    from pipelines.store import Store, durable
+    from pipelines.store.compact import compact
+
+    store = Store(root)
+    store.append([])  # recover and catch up before the kill window opens
+    if die_at is not None:
+        step, nth = die_at
+        seen = [0]
+
+        def die(name: str) -> None:
+            if name == step:
+                seen[0] += 1
+                if seen[0] >= nth:
+                    os._exit(9)
+
+        if step == "sweep":
+            from pipelines.store import sweep
+
+            real = sweep._unlink
+
+            def unlink(p: Path) -> None:
+                die("sweep")
+                real(p)
+
+            sweep._unlink = unlink
+        else:
+            durable.inject(die)
+    conn.send("ready")
+    t = time.perf_counter()
+    compact(store, max_bytes=_CRASH_MAX_BYTES)
+    conn.send(("done", time.perf_counter() - t))
+
+
+def _compact_state(root: Path, states: dict) -> None:
+    """Which window of a compaction the kill left (counts which recovery paths ran)."""
+    from pipelines.store.layout import Layout
+    from pipelines.store.manifest import Compaction, contained, read_commits
+
+    lay = Layout(root)
+    records = read_commits(lay.manifest)[0]
+    if records and isinstance(records[-1], Compaction) and not (root / records[-1].file).exists():
+        states["killed_after_record_before_rename"] += 1
+    if any(contained(p.name for p in d.iterdir())[1] for d in lay.events.glob("event_type=*")):
+        states["killed_with_merged_segments_left"] += 1
+    if lay.tmp.exists() and any(lay.tmp.iterdir()):
+        states["killed_with_temporaries"] += 1
+    if read_commits(lay.manifest)[2]:
+        states["killed_with_torn_manifest"] += 1
+
+
+def _check_compacted(root: Path, ids: list[str]) -> dict:
+    """After a killed compaction: readers (before any writer) see every event once; every file
+    in events/ is readable; the next append and the next compaction succeed, after which a
+    glob over events/ sees every event once."""
+    import duckdb
+    import pyarrow.parquet as pq
+
+    from pipelines.store import Store, connect
+    from pipelines.store.compact import compact
+
+    out = {"unreadable_files": 0, "reader_wrong": 0, "sql_wrong": 0, "append_failed": 0,
+           "glob_wrong": 0, "compaction_failed": 0}
+    for p in sorted((root / "events").glob("**/*.parquet")):
+        try:
+            pq.read_table(p)
+        except Exception:
+            out["unreadable_files"] += 1
+    with Store(root) as s:
+        if [r.event_id for r in s.read()] != ids or [r.seq for r in s.read()] != \
+                list(range(1, len(ids) + 1)):
+            out["reader_wrong"] += 1
+    con = connect(root)
+    if con.execute("SELECT count(*), count(DISTINCT event_id), max(seq) FROM events").fetchone() \
+            != (len(ids), len(ids), len(ids)):
+        out["sql_wrong"] += 1
+    con.close()
+    with Store(root) as s:
+        extra = f"after-{time.time_ns()}"
+        res = s.append([_answer("w-after", extra, 0)])
+        if res.first_seq != len(ids) + 1:
+            out["append_failed"] += 1
+        try:
+            compact(s, max_bytes=_CRASH_MAX_BYTES)
+        except Exception:
+            out["compaction_failed"] += 1
+    glob = str(root / "events" / "**" / "*.parquet").replace("'", "''")
+    got = duckdb.sql(f"SELECT event_id FROM read_parquet('{glob}', union_by_name = true) "
+                     "ORDER BY seq").fetchall()
+    if [g[0] for g in got] != [*ids, extra]:
+        out["glob_wrong"] += 1
+    return out
+
+
+def compact_crash_trials(root: str | os.PathLike[str], trials: int, *, appends: int = 120,
+                         seed: int = 0) -> dict:
+    """SIGKILL a compacting child at a random instant of its compaction, `trials` times, each
+    on a fresh copy of one log of `appends` small appends; check every invariant after each
+    (`_check_compacted`). The delays are drawn over the measured length of an uncrashed
+    compaction, so the kills spread over all of it."""
+    root = Path(root)
+    template = root / "template"
+    ids = small_segment_log(template, appends, seed=seed)
+    ctx = _ctx()
+    rng = np.random.default_rng(seed)
+    totals: dict = {"trials": 0, "trials_killed_before_done": 0}
+    states = dict.fromkeys(("killed_after_record_before_rename", "killed_with_merged_segments_left",
+                            "killed_with_temporaries", "killed_with_torn_manifest"), 0)
+    duration = None
+    for t in range(trials + 1):  # trial 0 measures an uncrashed compaction
+        d = root / f"trial-{t}"
+        shutil.copytree(template, d)
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_compact_child, args=(str(d), None, child))
+        proc.start()
+        child.close()
+        if not parent.poll(120) or parent.recv() != "ready":
+            proc.kill()
+            raise RuntimeError("compaction child did not start")
+        if duration is None:
+            msg = parent.recv()
+            duration = msg[1]
+            proc.join()
+        else:
+            time.sleep(float(rng.uniform(0, duration)))
+            proc.kill()
+            proc.join()
+            try:
+                done = parent.poll(0) and parent.recv()[0] == "done"
+            except (EOFError, OSError):  # (a closed pipe polls readable)
+                done = False
+            totals["trials_killed_before_done"] += not done
+            _compact_state(d, states)
+        parent.close()
+        for k, v in _check_compacted(d, ids).items():
+            totals[k] = totals.get(k, 0) + v
+        totals["trials"] += t > 0
+        shutil.rmtree(d, ignore_errors=True)
+    shutil.rmtree(template, ignore_errors=True)
+    totals.update(states)
+    totals["uncrashed_compaction_s"] = duration
+    return totals
+
+
+def compact_step_crashes(root: str | os.PathLike[str], *, appends: int = 60, nth: int = 2) -> dict:
+    """A child dies just before the `nth` call of each step of a compaction (each durable step,
+    and the removal of a merged segment): the invariants of `_check_compacted` after each."""
+    from pipelines.store import durable
+
+    root = Path(root)
+    template = root / "template"
+    ids = small_segment_log(template, appends, seed=7)
+    ctx = _ctx()
+    totals: dict = {"step_crashes": 0, "step_crash_exit_9": 0}
+    for step in (*durable.STEPS, "sweep"):
+        d = root / f"step-{step}"
+        shutil.copytree(template, d)
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_compact_child, args=(str(d), (step, nth), child))
+        proc.start()
+        child.close()
+        parent.recv()
+        proc.join()
+        parent.close()
+        totals["step_crashes"] += 1
+        totals["step_crash_exit_9"] += proc.exitcode == 9
+        for k, v in _check_compacted(d, ids).items():
+            totals[k] = totals.get(k, 0) + v
+        shutil.rmtree(d, ignore_errors=True)
+    return totals
+
+
+def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> dict:
+    """ENOSPC, and short writes then EFBIG, at each durable step of a compaction: refused with
+    `StoreUnavailable`, every file as it was; the retry compacts, every event once."""
+    from pipelines.store import Store, durable
+    from pipelines.store.compact import compact
+    from pipelines.store.errors import StoreUnavailable
+
+    root = Path(root)
+    template = root / "template"
+    ids = small_segment_log(template, appends, seed=3)
+    out = {"compact_fault_trials": 0, "compact_fault_not_refused": 0,
+           "compact_fault_changed_files": 0, "compact_fault_wrong_after_retry": 0}
+    cases = [(step, kind) for step in durable.STEPS for kind in ("enospc", "short")
+             if kind == "enospc" or step.endswith("_write")]
+    for i, (step, kind) in enumerate(cases):
+        d = root / f"fault-{i}"
+        shutil.copytree(template, d)
+        with Store(d) as s:
+            s.append([])
+            before = _snapshot(d)
+            fault = _Fault(step, kind)
+            durable.inject(fault.hook, fault.write)
+            try:
+                compact(s, max_bytes=_CRASH_MAX_BYTES)
+                out["compact_fault_not_refused"] += 1
+            except StoreUnavailable:
+                pass
+            finally:
+                durable.inject()
+            out["compact_fault_trials"] += 1
+            out["compact_fault_changed_files"] += _snapshot(d) != before
+            retry = Store(d) if i % 2 else s  # a new writer, or the same long-lived one
+            compact(retry, max_bytes=_CRASH_MAX_BYTES)
+            ok = [r.event_id for r in retry.read()] == ids
+            if retry is not s:
+                retry.close()
+        with Store(d) as s2:
+            ok = ok and [r.event_id for r in s2.read()] == ids
+        out["compact_fault_wrong_after_retry"] += not ok
+        shutil.rmtree(d, ignore_errors=True)
+    return out
+
+
+def _bench_compact(root: Path, n_events: int, file_rows: int, crash_trials: int) -> dict:
+    """Compaction throughput vs the bare merge of the same files, then the crash trials."""
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+    import pyarrow.parquet as pq
+
+    from pipelines.store import Store
+    from pipelines.store.arrow import schema_for
+    from pipelines.store.compact import compact
+
+    log = root / "log"
+    write_bench_log(log, n_events, file_rows=file_rows)
+    files = sorted((log / "events").glob("**/*.parquet"))
+    # baseline: read every file of a type and write them as one Parquet file + fsync
+    t = time.perf_counter()
+    for d in sorted((log / "events").glob("event_type=*")):
+        paths = sorted(str(p) for p in d.glob("*.parquet"))
+        schema = schema_for(d.name.removeprefix("event_type="))
+        table = ds.dataset(paths, format="parquet", schema=schema).to_table()
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink, compression="zstd", compression_level=1)
+        with open(root / f"baseline-{d.name}.parquet", "wb") as f:
+            f.write(sink.getvalue().to_pybytes())
+            f.flush()
+            os.fsync(f.fileno())
+    base_s = time.perf_counter() - t
+    with Store(log) as s:
+        s.append([])  # the first look (catch-up) is not compaction
+        t, c = time.perf_counter(), time.process_time()
+        reports = compact(s)
+        comp_s, comp_cpu = time.perf_counter() - t, time.process_time() - c
+        with Store(log) as check:
+            n_read = check.head()
+    out = {"compact_events": n_events, "compact_files_before": len(files),
+           "compact_files_after": sum(r.files_after for r in reports),
+           "compact_merges": sum(r.merges for r in reports),
+           "compact_events_per_s": n_events / comp_s, "compact_events_per_cpu_s": n_events / comp_cpu,
+           "baseline_pyarrow_merge_events_per_s": n_events / base_s,
+           "compact_vs_baseline": base_s / comp_s, "compact_head_ok": n_read == n_events}
+    if crash_trials:
+        out |= {f"compact_crash_{k}": v for k, v in compact_crash_trials(root / "crash",
+                                                                          crash_trials).items()}
+        out |= {f"compact_{k}": v for k, v in compact_step_crashes(root / "steps").items()}
+        out |= compact_fault_trials(root / "faults")
+    return out
+
+
 def _concurrent_child(root: str, tag: str, batches: int, size: int, conn) -> None:
     from pipelines.store import Store
 
@@ -660,6 +955,9 @@ def _run(args: argparse.Namespace) -> int:
             step("faults", lambda d: fault_trials(d, args.fault_rounds))
         if args.recovery_events and "recovery" in only:
             step("recovery", lambda d: recovery_bench(d, args.recovery_events))
+        if args.compact_events and "compact" in only:
+            step("compact", lambda d: _bench_compact(d, args.compact_events, args.compact_file_rows,
+                                                     args.compact_crash_trials))
         if args.sql_events and "sql" in only:
             step("sql", lambda d: _bench_sql(d, args.sql_events, cli=True))
     finally:
@@ -680,6 +978,14 @@ def _run(args: argparse.Namespace) -> int:
         "fault_duplicates": ("<=", 0),
         "recovery_vs_first_append_max": ("<=", 2.0),
         "sql_groupby_events_view_s": ("<=", 1.0),
+        "compact_crash_unreadable_files": ("<=", 0),
+        "compact_crash_reader_wrong": ("<=", 0),
+        "compact_crash_glob_wrong": ("<=", 0),
+        "compact_crash_append_failed": ("<=", 0),
+        "compact_crash_compaction_failed": ("<=", 0),
+        "compact_fault_not_refused": ("<=", 0),
+        "compact_fault_changed_files": ("<=", 0),
+        "compact_fault_wrong_after_retry": ("<=", 0),
         "sql_groupby_type_view_s": ("<=", 1.0),
     }
     for k, v in results.items():
@@ -710,6 +1016,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--single", type=int, default=1000, help="single-event appends timed (default 1000)")
     p.add_argument("--sql-events", type=int, default=10_000_000,
                    help="events for the SQL group-by (default 10,000,000)")
+    p.add_argument("--compact-events", type=int, default=1_000_000,
+                   help="events of the compaction benchmark's log (default 1,000,000; 0 skips it)")
+    p.add_argument("--compact-file-rows", type=int, default=1000,
+                   help="events per segment of that log (default 1000)")
+    p.add_argument("--compact-crash-trials", type=int, default=100,
+                   help="SIGKILL trials at random instants of a compaction (default 100)")
     p.add_argument("--dir", help="where to make the scratch data directories (default: $TMPDIR)")
     p.add_argument("--only", nargs="+", choices=PARTS, metavar="PART",
                    help=f"run only these parts ({', '.join(PARTS)}), e.g. --only sql crash "

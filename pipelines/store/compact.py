@@ -6,7 +6,8 @@ appends is a folder of thousands of tiny files (slow to list, open and scan).
 
 What one merge does, holding the store's lock (as an append does: it waits for the lock up to
 the store's `lock_timeout_s`, and appends wait for it the same way), for a run of consecutive
-live segments of one type whose sizes add up to at most `max_bytes`:
+live segments of one type whose sizes add up to at most `max_bytes` (one pass: the runs are cut
+from the files there when the pass began; a later pass merges the merged files further):
 1. catches up with the log (`Store._sync`: recovery, roll-forward, leftovers swept);
 2. reads the run's rows in seq order (with the type's current schema: a column added later
    reads null, as every reader sees it) and checks them: seqs strictly increasing, as many
@@ -39,8 +40,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
@@ -90,28 +91,43 @@ def _live(store: Store, event_type: str, head: int) -> list[tuple[int, int, Path
     return out
 
 
-def _next_run(live: list[tuple[int, int, Path, int]], max_bytes: int
-              ) -> list[tuple[int, int, Path, int]] | None:
-    """The first run of >= 2 consecutive segments whose sizes add up to <= max_bytes."""
+def _runs(live: list[tuple[int, int, Path, int]], max_bytes: int
+          ) -> list[list[tuple[int, int, Path, int]]]:
+    """The live segments cut greedily, in seq order, into runs of consecutive segments whose
+    sizes add up to at most `max_bytes` (a bigger segment stands alone); the runs of >= 2."""
+    runs: list[list[tuple[int, int, Path, int]]] = []
     run: list[tuple[int, int, Path, int]] = []
     size = 0
     for seg in live:
         if run and size + seg[3] > max_bytes:
-            if len(run) >= 2:
-                return run
+            runs.append(run)
             run, size = [], 0
         run.append(seg)
         size += seg[3]
-    return run if len(run) >= 2 else None
+    runs.append(run)
+    return [r for r in runs if len(r) >= 2]
+
+
+def _chunks(paths: list[Path], size: int = 8 << 20) -> list[list[Path]]:
+    """Consecutive paths in groups of about `size` bytes (read as one dataset each)."""
+    out: list[list[Path]] = [[]]
+    total = 0
+    for p in paths:
+        if out[-1] and total >= size:
+            out.append([])
+            total = 0
+        out[-1].append(p)
+        total += p.stat().st_size
+    return out
 
 
 def _merged_bytes(event_type: str, paths: list[Path]) -> tuple[bytes, int]:
-    """The segments' rows, in seq order, as one Parquet file (checked: seqs increasing)."""
+    """The segments' rows, in seq order, as one Parquet file; checked: seqs strictly
+    increasing across the segments, and the written file reads back with exactly those seqs."""
     schema = schema_for(event_type)
     sink = pa.BufferOutputStream()
-    n = 0
+    seqs: list[np.ndarray] = []
     last_seq = 0
-    expected = sum(pq.ParquetFile(p).metadata.num_rows for p in paths)
     with pq.ParquetWriter(sink, schema, compression="zstd", compression_level=1,
                           use_dictionary=list(dictionary_columns(event_type))) as writer:  # type: ignore[arg-type]
         pending: list[pa.Table] = []
@@ -123,30 +139,31 @@ def _merged_bytes(event_type: str, paths: list[Path]) -> tuple[bytes, int]:
                 writer.write_table(pa.concat_tables(pending), row_group_size=_ROW_GROUP)
             pending, rows = [], 0
 
-        for p in paths:
-            t = ds.dataset(str(p), format="parquet", schema=schema).to_table()
+        for chunk in _chunks(paths):
+            t = ds.dataset([str(p) for p in chunk], format="parquet", schema=schema).to_table()
             if t.num_rows == 0:
                 continue
-            seq = t.column("seq")
-            # pc's functions exist at run time only (pyarrow.compute makes them on import)
-            if pc.min(seq).as_py() <= last_seq:  # type: ignore[attr-defined]
+            s = t.column("seq").to_numpy()
+            if len(s) > 1 and not (s[1:] > s[:-1]).all():
                 t = t.sort_by("seq")
-                seq = t.column("seq")
-            s = seq.to_numpy()
+                s = t.column("seq").to_numpy()
             if s[0] <= last_seq or (len(s) > 1 and not (s[1:] > s[:-1]).all()):
-                raise StoreCorrupted(f"{p}: seqs overlap another segment's or repeat; "
-                                     "nothing was compacted")
+                raise StoreCorrupted(f"{chunk[0].parent}: the segments from {chunk[0].name} on "
+                                     "hold a seq twice; nothing was compacted")
             last_seq = int(s[-1])
-            n += t.num_rows
+            seqs.append(s)
             pending.append(t)
             rows += t.num_rows
             if rows >= _CHUNK_ROWS:
                 flush()
         flush()
-    if n != expected:
-        raise StoreCorrupted(f"{paths[0].parent}: read {n} rows where the footers say "
-                             f"{expected}; nothing was compacted")
-    return sink.getvalue().to_pybytes(), n
+    data = sink.getvalue()
+    written = pq.read_table(pa.BufferReader(data), columns=["seq"]).column("seq").to_numpy()
+    expected = np.concatenate(seqs) if seqs else np.array([], dtype=np.int64)
+    if not np.array_equal(written, expected):
+        raise StoreCorrupted(f"{paths[0].parent}: the merged file did not read back with the "
+                             "segments' seqs; nothing was compacted")
+    return data.to_pybytes(), len(expected)
 
 
 def _merge(store: Store, event_type: str, run: list[tuple[int, int, Path, int]],
@@ -239,14 +256,21 @@ def compact(store: Store, event_types: list[str] | None = None, *,
         report = TypeCompaction(t)
         report.files_before, report.bytes_before = _count(store, t)
         t0 = time.perf_counter()
-        while True:
+        runs: list[list[tuple[int, int, Path, int]]] | None = None
+        while runs is None or runs:
             with store._mutex:  # (the group-commit leader's: no append of this process between)
                 fd = _acquire(store)
                 try:
                     ledger = _sync(store)
-                    run = _next_run(_live(store, t, ledger.head), max_bytes)
-                    if run is None:
-                        break
+                    live = _live(store, t, ledger.head)
+                    if runs is None:  # one pass: the runs of the files there when it began
+                        runs = _runs(live, max_bytes)
+                        if not runs:
+                            break
+                    run = runs.pop(0)
+                    if [seg[:3] for seg in run] != [seg[:3] for seg in live if seg in run]:
+                        runs = None  # (cannot happen while this process compacts alone)
+                        continue
                     _merge(store, t, run, report)
                 finally:
                     fcntl.flock(fd, fcntl.LOCK_UN)

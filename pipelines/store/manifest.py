@@ -183,10 +183,17 @@ def tail_records(path: Path, n: int = 2) -> list[Record]:
         lines = data.split(b"\n")
         if start > 0:
             lines = lines[1:]  # may be a partial line
-        good = [c for c in (_decode(line) for line in lines if line) if c is not None]
-        at = [i for i, c in enumerate(good) if isinstance(c, Commit)]
-        if len(at) >= n or start == 0:
-            return good[at[-n]:] if len(at) >= n else good
+        good: list[Record] = []  # from the end back to the n-th batch commit
+        batches = 0
+        for line in reversed(lines):
+            c = _decode(line) if line else None
+            if c is not None:
+                good.append(c)
+                batches += isinstance(c, Commit)
+                if batches == n:
+                    return good[::-1]
+        if start == 0:
+            return good[::-1]
         chunk *= 4
 
 

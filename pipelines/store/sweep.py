@@ -18,6 +18,7 @@ import bisect
 import contextlib
 import os
 import time
+from pathlib import Path
 
 from pipelines.store.layout import PART_RE, Layout, part_name
 
@@ -76,6 +77,10 @@ def sweep(lay: Layout, merged: dict[str, list[tuple[int, int]]]) -> int:
     removed = 0
     for p in doomed:
         with contextlib.suppress(FileNotFoundError):
-            p.unlink()
+            _unlink(p)
             removed += 1
     return removed
+
+
+def _unlink(p: Path) -> None:  # (one place: the crash trials kill a compaction in the middle)
+    os.unlink(p)
