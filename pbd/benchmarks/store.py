@@ -538,8 +538,10 @@ def _check_compacted(root: Path, ids: list[str]) -> dict:
         except Exception:
             out["compaction_failed"] += 1
     glob = str(root / "events" / "**" / "*.parquet").replace("'", "''")
-    got = duckdb.sql(f"SELECT event_id FROM read_parquet('{glob}', union_by_name = true) "
-                     "ORDER BY seq").fetchall()
+    con = duckdb.connect()
+    got = con.execute(f"SELECT event_id FROM read_parquet('{glob}', union_by_name = true) "
+                      "ORDER BY seq").fetchall()
+    con.close()
     if [g[0] for g in got] != [*ids, extra]:
         out["glob_wrong"] += 1
     return out
