@@ -75,6 +75,42 @@ Rules (decisions the issue left open):
   hive_partitioning = true, union_by_name = true)` also works but may, for a moment, show part of
   a batch that is being committed.
 
+## Compaction (`pbd events compact`)
+
+Every append writes one file per event type it touches, so a log of small appends becomes
+folders of many tiny files. `pbd events compact [--type T ...] [--max-mb 64]` merges each
+type's consecutive segments into files of up to 64 MiB of input each (one pass; a second pass
+merges the merged files further) and prints, per type, files and bytes before -> after and the
+seconds taken. Seqs, event ids, payload values and seq order do not change; a column added to a
+type after a segment was written is stored as null in the merged file (what every reader
+already read there). `pipelines/store/compact.py` states the protocol; in short, holding the
+writers' lock for one merged file at a time (appends wait for it as for another writer, up to
+60 s; between merged files they go ahead):
+1. the run's rows are written, in seq order, to one file in `store/tmp/` (fsynced) and read
+   back: exactly the run's seqs;
+2. the compaction record is appended to `store/manifest.log` and fsynced:
+   `{"compact": "<Type>", "first": F, "last": L, "events": n}` - the type's segments whose seq
+   ranges lie in F..L now live in `event_type=<Type>/part-F-L.parquet`;
+3. that file is renamed into its folder and the folder fsynced: the commit point;
+4. `store/compacted` is replaced, then the merged segments are removed.
+A failure before the commit point (full disk, read-only directory, I/O error, short write)
+rolls back: the data directory is as it was, exit 1 with `nothing was changed`. After a kill,
+the next writer (or compaction) finishes a recorded compaction (or drops its record when the
+merged file is nowhere: then no segment was removed) and removes merged segments a crash left.
+The store's readers (`Store.read`, `pbd sql`, `--as-of`, the duplicate-id check of an append)
+never see an event missing or twice: a segment whose seq range lies inside another file's is
+skipped, a listing that ran while merged segments were removed (the stamp `store/compacted`
+changed) is taken again, and a file removed after the listing makes the read list again.
+A plain glob over `events/**/*.parquet` sees whatever files exist: between step 3 and the end
+of step 4 (milliseconds; after a kill there, until the next writer or compaction) it sees the
+merged file and some segments it replaced, so some events twice; a glob reading files it listed
+before step 4 may find one gone. Run plain tools when no compaction runs, or read through
+`pbd sql`. `tests/pipelines/test_store_compact*.py` and `pbd bench store --only compact` check
+all of this (30 and 100 kill -9 trials at random instants, a kill before each step, ENOSPC and
+short writes at each step, readers and appends running during a compaction). The local store
+only: an `s3://` data directory is refused (exit 2). Like the rest of the local store it needs a
+POSIX file system with `flock` and atomic `rename`.
+
 ## On an object store (`--data s3://bucket/prefix`)
 
 Every command that takes `--data` (and `$PBD_DATA`, and the Dagster resources) also takes an

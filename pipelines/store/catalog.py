@@ -78,6 +78,31 @@ def _dataset(paths: list[Path], schema: pa.Schema, cut: int | None) -> ds.Datase
     return dataset if cut is None else dataset.filter(ds.field("seq") <= cut)
 
 
+def _register_events(con: duckdb.DuckDBPyConnection, store: Store, as_of: int | None) -> None:
+    """The `events` table and one per type, over the files visible now (the datasets stat
+    their files: FileNotFoundError when a compaction removed one since the listing)."""
+    by_type: dict[str, list[Path]] = {t: [] for t in EVENT_TYPES}
+    head = store.visible_head()
+    limit = head if as_of is None else min(head, int(as_of))
+    beyond = False  # a file holding seqs past the limit (a compaction's merged file)
+    for p in store.files(as_of=limit):
+        by_type[p.parent.name.removeprefix("event_type=")].append(p)
+        m = PART_RE.match(p.name)
+        beyond = beyond or (m is not None and int(m.group(2)) > limit)
+    # files are chosen by their batch's first seq and batches are whole, so only a time-travel
+    # cut inside the last chosen batch, or a merged file that a compaction committed after
+    # `head` was read, needs a row filter
+    cut = int(limit) if as_of is not None or beyond else None
+    all_files: list[Path] = []
+    for t, cls in sorted(EVENT_TYPES.items()):
+        all_files += by_type[t]
+        con.register(cls.view_name, _dataset(by_type[t], schema_for(t), cut))
+    con.register("events", _dataset(sorted(all_files, key=lambda p: p.name), ENVELOPE_SCHEMA, cut))
+
+
+_LIST_TRIES = 20
+
+
 def connect(root: str | os.PathLike[str] | S3Location, *, as_of: int | None = None,
             derived: bool = True) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with read-only tables over the data directory `root`.
@@ -100,24 +125,13 @@ def connect(root: str | os.PathLike[str] | S3Location, *, as_of: int | None = No
     store = Store(root)
     con = duckdb.connect(":memory:")
     try:
-        by_type: dict[str, list[Path]] = {t: [] for t in EVENT_TYPES}
-        head = store.visible_head()
-        limit = head if as_of is None else min(head, int(as_of))
-        beyond = False  # a file holding seqs past the limit (a compaction's merged file)
-        for p in store.files(as_of=limit):
-            by_type[p.parent.name.removeprefix("event_type=")].append(p)
-            m = PART_RE.match(p.name)
-            beyond = beyond or (m is not None and int(m.group(2)) > limit)
-        # files are chosen by their batch's first seq and batches are whole, so only a
-        # time-travel cut inside the last chosen batch, or a merged file that a compaction
-        # committed after `head` was read, needs a row filter
-        cut = int(limit) if as_of is not None or beyond else None
-        all_files: list[Path] = []
-        for t, cls in sorted(EVENT_TYPES.items()):
-            all_files += by_type[t]
-            con.register(cls.view_name, _dataset(by_type[t], schema_for(t), cut))
-        con.register("events", _dataset(sorted(all_files, key=lambda p: p.name), ENVELOPE_SCHEMA,
-                                         cut))
+        for attempt in range(_LIST_TRIES):
+            try:
+                _register_events(con, store, as_of)
+                break
+            except FileNotFoundError:  # a compaction removed a listed file: list again
+                if attempt == _LIST_TRIES - 1:
+                    raise
         taken = {"events", *(c.view_name for c in EVENT_TYPES.values())}
         for p in _derived_files(store.layout.derived) if derived else ():
             name = _derived_name(p.stem, taken)

@@ -34,6 +34,7 @@ The local store only: an `s3://` data directory is refused (`ObjectStoreError`, 
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import time
@@ -197,10 +198,8 @@ def _merge(store: Store, event_type: str, run: list[tuple[int, int, Path, int]],
     report.merges += 1
     report.events += n
     report.ranges.append((first, last))
-    try:
+    with contextlib.suppress(OSError):  # committed; else the next writer or compaction removes them
         sweep(lay, {event_type: store._commits.merged(lay.relative(lay.type_dir(event_type)))})
-    except OSError:  # committed; the next writer or compaction removes them
-        pass
 
 
 def _roll_back(store: Store, tmp: Path, final: Path, renamed: bool, line_from: int | None) -> bool:
@@ -219,10 +218,8 @@ def _roll_back(store: Store, tmp: Path, final: Path, renamed: bool, line_from: i
         except OSError:
             ok = False
     if ok:
-        try:
+        with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)
-        except OSError:
-            pass
     else:
         store._reset()  # re-read the log next time
     return ok

@@ -211,7 +211,8 @@ def test_appends_during_a_compaction_wait_for_the_lock_and_lose_nothing(tmp_path
             compacting.wait(10)
             with Store(root) as w:  # another writer: its own lock file descriptor
                 for k in range(30):
-                    batch = [_answer("w-app", f"app-{k}", k)] + ([_study(f"app-s{k}", k)] if k % 3 == 0 else [])
+                    batch = [_answer("w-app", f"app-{k}", k)]
+                    batch += [_study(f"app-s{k}", k)] if k % 3 == 0 else []
                     w.append(batch)
                     added.extend(e.event_id for e in batch)
         except BaseException as err:  # pragma: no cover - reported below
