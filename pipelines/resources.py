@@ -127,7 +127,8 @@ class EventStoreResource(dg.ConfigurableResource):
 
     def event_types_since(self, seq: int) -> dict[str, int]:
         """{event_type: events with seq > `seq`} over the visible batches (what arrived since a
-        cursor), counted from the segment files' seq ranges (no Parquet is read)."""
+        cursor), counted from the segment files' seq ranges (no Parquet is read, except the seq
+        column of a merged file holding seqs on both sides of the cursor)."""
         from pipelines.store.layout import PART_RE
         from pipelines.store.objectlog import ObjectStore
 
@@ -141,7 +142,12 @@ class EventStoreResource(dg.ConfigurableResource):
                 m = PART_RE.match(path.name)
                 if m and int(m.group(2)) > seq:
                     t = path.parent.name.removeprefix("event_type=")
-                    out[t] = out.get(t, 0) + pq.ParquetFile(path).metadata.num_rows
+                    if int(m.group(1)) > seq:
+                        n = pq.ParquetFile(path).metadata.num_rows
+                    else:  # a compaction's merged file: it holds older seqs too
+                        n = pq.read_table(path, columns=["seq"], filters=[("seq", ">", seq)]).num_rows
+                    if n:
+                        out[t] = out.get(t, 0) + n
         return out
 
     def envelope_stats(self) -> dict[str, int]:

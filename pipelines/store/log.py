@@ -52,6 +52,13 @@ no torn file is visible, seq stays gap-free and no event id is in the log twice.
 
 Readers take no lock: they see the batches up to the last one whose files are all in place
 (`visible_head`), so a reader never sees half a batch or a seq gap.
+
+Compaction (`compact`) is a record of its own in the manifest (`manifest.Compaction`: a type's
+segments within a seq range now live in one merged file); it adds no seq. Recovery rolls a
+last compaction record forward like a one-file batch (or drops it when its file is nowhere),
+catch-up and the duplicate check read the merged file for those seqs (`CommitIndex.resolve`),
+and readers skip a segment whose seq range lies inside another file's while it lingers
+(`Store.files`; `sweep` removes them, stamping `store/compacted` first).
 """
 
 from __future__ import annotations

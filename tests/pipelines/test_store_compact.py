@@ -511,3 +511,18 @@ def test_compact_raises_store_unavailable_not_os_error(tmp_path):
                    if name == "rename" else None)
     with Store(root) as s, pytest.raises(StoreUnavailable, match="nothing was changed"):
         compact(s)
+
+
+def test_the_sensors_count_of_new_events_per_type_is_the_same_after_compaction(tmp_path):
+    from pipelines.resources import EventStoreResource
+
+    root = tmp_path / "d"
+    ids = small_segment_log(root, 30)
+    res = EventStoreResource(data_dir=str(root))
+    cursors = [0, 7, len(ids) // 2, len(ids) - 2, len(ids)]
+    before = {c: res.event_types_since(c) for c in cursors}
+    stats = res.envelope_stats()
+    with Store(root) as s:
+        compact(s)
+    assert {c: res.event_types_since(c) for c in cursors} == before
+    assert res.envelope_stats() == stats
