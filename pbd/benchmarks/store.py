@@ -492,6 +492,9 @@ def _compact_state(root: Path, states: dict) -> None:
 
     lay = Layout(root)
     records = read_commits(lay.manifest)[0]
+    done = sum(isinstance(r, Compaction) for r in records)
+    if 0 < done < states["_merges_uncrashed"]:
+        states["killed_partly_compacted"] += 1
     if records and isinstance(records[-1], Compaction) and not (root / records[-1].file).exists():
         states["killed_after_record_before_rename"] += 1
     if any(contained(p.name for p in d.iterdir())[1] for d in lay.events.glob("event_type=*")):
@@ -559,8 +562,9 @@ def compact_crash_trials(root: str | os.PathLike[str], trials: int, *, appends: 
     ctx = _ctx()
     rng = np.random.default_rng(seed)
     totals: dict = {"trials": 0, "trials_killed_before_done": 0}
-    states = dict.fromkeys(("killed_after_record_before_rename", "killed_with_merged_segments_left",
-                            "killed_with_temporaries", "killed_with_torn_manifest"), 0)
+    states = dict.fromkeys(("killed_partly_compacted", "killed_after_record_before_rename",
+                            "killed_with_merged_segments_left", "killed_with_temporaries",
+                            "killed_with_torn_manifest"), 0)
     duration = None
     for t in range(trials + 1):  # trial 0 measures an uncrashed compaction
         d = root / f"trial-{t}"
@@ -576,8 +580,13 @@ def compact_crash_trials(root: str | os.PathLike[str], trials: int, *, appends: 
             msg = parent.recv()
             duration = msg[1]
             proc.join()
+            from pipelines.store.layout import Layout
+            from pipelines.store.manifest import Compaction, read_commits
+
+            states["_merges_uncrashed"] = sum(
+                isinstance(r, Compaction) for r in read_commits(Layout(d).manifest)[0])
         else:
-            time.sleep(float(rng.uniform(0, duration)))
+            time.sleep(float(rng.uniform(0, 0.8 * duration)))  # (the load may change meanwhile)
             proc.kill()
             proc.join()
             try:
@@ -592,6 +601,7 @@ def compact_crash_trials(root: str | os.PathLike[str], trials: int, *, appends: 
         totals["trials"] += t > 0
         shutil.rmtree(d, ignore_errors=True)
     shutil.rmtree(template, ignore_errors=True)
+    totals["uncrashed_merges"] = states.pop("_merges_uncrashed")
     totals.update(states)
     totals["uncrashed_compaction_s"] = duration
     return totals

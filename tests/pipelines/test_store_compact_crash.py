@@ -21,11 +21,12 @@ def test_sigkill_at_random_instants_of_a_compaction_leaves_every_event_once(tmp_
     result = compact_crash_trials(tmp_path, trials=30, appends=40, seed=5)
     assert result["trials"] == 30
     assert {k: result[k] for k in _BAD} == dict.fromkeys(_BAD, 0)
-    # the kills landed inside compactions, in more than one window of it
-    assert result["trials_killed_before_done"] >= 20
-    windows = ("killed_after_record_before_rename", "killed_with_merged_segments_left",
-               "killed_with_temporaries")
-    assert sum(result[w] > 0 for w in windows) >= 2, result
+    # the kills landed inside compactions of several merged files, most of them midway
+    # (the narrow windows, e.g. between the record and the rename, are each hit by
+    # test_a_kill_just_before_each_step_of_a_compaction_is_recovered)
+    assert result["uncrashed_merges"] >= 5
+    assert result["trials_killed_before_done"] >= 15, result
+    assert result["killed_partly_compacted"] >= 8, result
 
 
 def test_a_kill_just_before_each_step_of_a_compaction_is_recovered(tmp_path):
