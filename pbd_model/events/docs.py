@@ -101,6 +101,9 @@ The store's readers (`Store.read`, `pbd sql`, `--as-of`, the duplicate-id check 
 never see an event missing or twice: a segment whose seq range lies inside another file's is
 skipped, a listing that ran while merged segments were removed (the stamp `store/compacted`
 changed) is taken again, and a file removed after the listing makes the read list again.
+A `pipelines.store.connect` connection (what `pbd sql` queries) takes its file list when it
+opens: a query on a connection opened before a compaction removed one of its files fails
+naming the file (never a wrong answer); `pbd sql` opens one per query.
 A plain glob over `events/**/*.parquet` sees whatever files exist: between step 3 and the end
 of step 4 (milliseconds; after a kill there, until the next writer or compaction) it sees the
 merged file and some segments it replaced, so some events twice; a glob reading files it listed
