@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["check_log", "compact_crash_trials", "compact_fault_trials", "compact_step_crashes",
+           "compact_with_reader_process",
            "concurrent_appends", "crash_trials", "fault_trials", "recovery_bench", "register",
            "small_segment_log"]
 
@@ -562,7 +563,7 @@ def compact_crash_trials(root: str | os.PathLike[str], trials: int, *, appends: 
     ctx = _ctx()
     rng = np.random.default_rng(seed)
     totals: dict = {"trials": 0, "trials_killed_before_done": 0}
-    states = dict.fromkeys(("killed_partly_compacted", "killed_after_record_before_rename",
+    states: dict[str, int] = dict.fromkeys(("killed_partly_compacted", "killed_after_record_before_rename",
                             "killed_with_merged_segments_left", "killed_with_temporaries",
                             "killed_with_torn_manifest"), 0)
     duration = None
@@ -678,6 +679,46 @@ def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> 
     return out
 
 
+def _reader_child(root: str, ids: list[str], stop, conn) -> None:
+    """Read the whole log in a loop (a new `Store` each time, and one long-lived one) until
+    `stop` is set; send (reads, wrong reads)."""
+    from pipelines.store import Store
+
+    long_lived = Store(root)
+    reads = wrong = 0
+    conn.send("reading")
+    while not stop.is_set():
+        for s in (Store(root), long_lived):
+            got = [r.event_id for r in s.read()]
+            reads += 1
+            wrong += got != ids
+    conn.send((reads, wrong))
+
+
+def compact_with_reader_process(root: str | os.PathLike[str], appends: int = 80) -> dict:
+    """A reader process reads the log in a loop while this process compacts it in many small
+    merges: how many reads overlapped the compaction, how many saw an event missing or twice."""
+    from pipelines.store import Store
+    from pipelines.store.compact import compact
+
+    root = Path(root)
+    ids = small_segment_log(root, appends)
+    ctx = _ctx()
+    stop = ctx.Event()
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_reader_child, args=(str(root), ids, stop, child))
+    proc.start()
+    child.close()
+    if parent.recv() != "reading":
+        raise RuntimeError("reader child did not start")
+    with Store(root) as s:
+        merges = sum(r.merges for r in compact(s, max_bytes=20_000))
+    stop.set()
+    reads, wrong = parent.recv()
+    proc.join()
+    return {"reader_merges": merges, "reader_reads": reads, "reader_wrong_reads": wrong}
+
+
 def _bench_compact(root: Path, n_events: int, file_rows: int, crash_trials: int) -> dict:
     """Compaction throughput vs the bare merge of the same files, then the crash trials."""
     import pyarrow as pa
@@ -722,6 +763,7 @@ def _bench_compact(root: Path, n_events: int, file_rows: int, crash_trials: int)
                                                                           crash_trials).items()}
         out |= {f"compact_{k}": v for k, v in compact_step_crashes(root / "steps").items()}
         out |= compact_fault_trials(root / "faults")
+        out |= {f"compact_{k}": v for k, v in compact_with_reader_process(root / "reader").items()}
     return out
 
 
@@ -998,6 +1040,7 @@ def _run(args: argparse.Namespace) -> int:
         "compact_fault_not_refused": ("<=", 0),
         "compact_fault_changed_files": ("<=", 0),
         "compact_fault_wrong_after_retry": ("<=", 0),
+        "compact_reader_wrong_reads": ("<=", 0),
         "sql_groupby_type_view_s": ("<=", 1.0),
     }
     for k, v in results.items():
@@ -1015,7 +1058,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "store", help="event store: ingest, durable append latency, crash trials, SQL group-by",
+        "store", help="event store: ingest, durable append latency, crash trials, compaction, "
+                      "SQL group-by",
         description="Example: pbd bench store --crash-trials 1000 --sql-events 10000000 --json",
     )
     p.add_argument("--crash-trials", type=int, default=1000,

@@ -9,7 +9,12 @@ from __future__ import annotations
 
 import pytest
 
-from pbd.benchmarks.store import compact_crash_trials, compact_fault_trials, compact_step_crashes
+from pbd.benchmarks.store import (
+    compact_crash_trials,
+    compact_fault_trials,
+    compact_step_crashes,
+    compact_with_reader_process,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -42,3 +47,11 @@ def test_enospc_and_short_writes_at_each_step_change_nothing_and_the_retry_compa
     assert result["compact_fault_not_refused"] == 0
     assert result["compact_fault_changed_files"] == 0
     assert result["compact_fault_wrong_after_retry"] == 0
+
+
+def test_a_reader_process_never_sees_an_event_missing_or_twice_during_a_compaction(tmp_path):
+    result = compact_with_reader_process(tmp_path, appends=80)
+    assert result["reader_merges"] >= 8
+    assert result["reader_reads"] >= 2  # reads overlapped the compaction (the thread test:
+    # tests/pipelines/test_store_compact.py, many more)
+    assert result["reader_wrong_reads"] == 0
