@@ -160,7 +160,7 @@ def _compact(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "events", help="append events from JSON lines, or print the log as JSON lines",
+        "events", help="append events from JSON lines, print the log as JSON lines, compact its files",
         description="Example: pbd events append --data data --batch 10000 study.jsonl",
     )
     sub = p.add_subparsers(dest="events_command", metavar="{append,log,compact}")
