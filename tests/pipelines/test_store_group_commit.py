@@ -190,6 +190,9 @@ def test_sigkill_during_group_commits_loses_no_acknowledged_event(tmp_path):
         recv.close()
         assert got > 0, "the child appended before it was killed"
     with Store(tmp_path) as s:
+        # recover first, as any next writer does: a kill between a batch's manifest line and its
+        # rename leaves a batch a reader does not see yet and the next append rolls forward
+        s.append([])
         recs = s.read()
         assert s.append([answer("after")]).first_seq == len(recs) + 1
     seqs = [r.seq for r in recs]
