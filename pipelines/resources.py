@@ -387,8 +387,9 @@ class RobotsResource(dg.ConfigurableResource):
         out: tuple[list, list, list, list, list] = ([], [], [], [], [])
         for i in range(0, len(poses), self.chunk):
             ok, _q, why = robots.reachable(model.arm(arm), poses[i : i + self.chunk], reasons=True)
-            for part, value in zip(out, (ok, why.kind_names(), why.details(), why.reach_m,
-                                         [why.blocking(k) for k in range(len(why))]), strict=True):
+            blocking = why.blocking_all()
+            for part, value in zip(out, (ok, why.kind_names(), why.details(blocking), why.reach_m,
+                                         blocking), strict=True):
                 part.append(value)
         if not len(poses):
             return np.zeros(0, bool), [], [], np.zeros(0), []

@@ -127,8 +127,42 @@ class Reasons:
             parts.append(f"{name} +{self.excess[i, j]:.3f} {unit} ({which})")
         return "joint limits block it: " + ", ".join(parts)
 
-    def details(self) -> list[str]:
-        return [self.detail(i) for i in range(len(self))]
+    def blocking_all(self) -> list[tuple[str, ...]]:
+        """`blocking(i)` of every pose, in one sort of the limit-blocked rows (the same order:
+        a stable sort of each row's excess, largest first)."""
+        out: list[tuple[str, ...]] = [()] * len(self)
+        rows = np.flatnonzero(self.kind == REASON_LIMITS)
+        if rows.size == 0:
+            return out
+        e = self.excess[rows]
+        order = np.argsort(-e, axis=1, kind="stable")
+        keep = np.take_along_axis(e, order, axis=1) > LIMIT_TOLERANCE
+        names = self.joint_names
+        for i, o, k in zip(rows.tolist(), order.tolist(), keep.tolist(), strict=True):
+            out[i] = tuple(names[j] for j, kk in zip(o, k, strict=True) if kk)
+        return out
+
+    def details(self, blocking: list[tuple[str, ...]] | None = None) -> list[str]:
+        """`detail(i)` of every pose (the same text), formatting only the unreachable ones;
+        `blocking`: `blocking_all()` when the caller has it already."""
+        kinds = self.kind.tolist()
+        out = [""] * len(kinds)
+        unexplained = "unreachable; the search found no blocking joint (below its resolution)"
+        blocks = self.blocking_all() if blocking is None else blocking
+        index = {name: j for j, name in enumerate(self.joint_names)}
+        unit = {name: "m" if "torso" in name else "rad" for name in self.joint_names}
+        for i in np.flatnonzero(self.kind != REASON_REACHABLE).tolist():
+            k = kinds[i]
+            if k == REASON_REACH:
+                out[i] = f"outside the arm's reach by {self.reach_m[i]:.3g} m"
+            elif k == REASON_UNEXPLAINED:
+                out[i] = unexplained
+            else:
+                hard, ex = self.beyond_hard[i].tolist(), self.excess[i].tolist()
+                out[i] = "joint limits block it: " + ", ".join(
+                    f"{name} +{ex[index[name]]:.3f} {unit[name]} "
+                    f"({'hard' if hard[index[name]] else self.limits})" for name in blocks[i])
+        return out
 
 
 def empty_reasons(arm: ArmChain, n: int) -> Reasons:

@@ -49,6 +49,9 @@ def test_every_unreachable_pose_gets_a_reason_and_the_answer_is_unchanged(robot,
     for i in np.flatnonzero(far)[:3]:
         assert why.detail(i).startswith("outside the arm's reach by ")
     assert why.detail(int(np.flatnonzero(ok)[0])) == ""
+    # the batched texts (what the matrix asset stores) are the per-pose ones, every pose
+    assert why.blocking_all() == [why.blocking(i) for i in range(len(why))]
+    assert why.details() == [why.detail(i) for i in range(len(why))]
 
 
 def test_a_pose_beyond_reach_says_by_how_many_metres() -> None:
