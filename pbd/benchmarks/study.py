@@ -40,7 +40,19 @@ BASELINE_PAIRS = 300  # (demonstration, scenario) pairs resolved one at a time f
 
 
 def _cpu() -> float:
-    return time.process_time()
+    """CPU seconds of this process and of its finished children: the recordings asset writes
+    its files in spawned processes (`RecordingsConfig.workers`), whose CPU this process's clock
+    does not see (an asset's pool is shut down, its processes reaped, before the asset ends)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _load() -> float:
+    """The 1-minute load average (other work sharing the cores; 0.0 where it is unknown)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return 0.0
 
 
 def _resolution_loop_baseline(data: Path, pairs: int, rng: np.random.Generator) -> tuple[float, int]:
@@ -96,6 +108,7 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
     own = data is None
     data = Path(tempfile.mkdtemp(prefix="pbd-bench-study-")) if own else data
     try:
+        load_start = _load()
         w0, c0 = time.perf_counter(), _cpu()
         with contextlib.redirect_stdout(sys.stderr):
             code = pbd_main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset)])
@@ -108,7 +121,7 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
 
         def progress(a: str, r: int, s: float) -> None:
             c = _cpu()
-            cpu_of[a] = c - cpu_at[0]  # this process's CPU since the previous asset finished
+            cpu_of[a] = c - cpu_at[0]  # CPU (with reaped children) since the previous asset finished
             cpu_at[0] = c
             print(f"  {a:<26} {r:>10} rows {s:>7.2f} s {cpu_of[a]:>7.2f} s cpu", file=sys.stderr, flush=True)
 
@@ -117,7 +130,16 @@ def run_study_benchmark(dataset: Path, data: Path | None = None, *, seed: int = 
         per_pair, pairs = _resolution_loop_baseline(data, BASELINE_PAIRS, np.random.default_rng(seed))
         resolved_s = _batched_resolution_s(data)
         total = import_wall + mat_wall
+        total_cpu = import_cpu + mat_cpu
+        cores = os.cpu_count() or 1
         return {
+            "load_average_start": load_start,
+            "load_average_end": _load(),
+            "total_cpu_s": round(total_cpu, 2),
+            # no wall on `cores` idle cores can be below CPU / cores: under load the CPU seconds
+            # are the honest figure, and this the best a quiet machine could do with them
+            "quiet_wall_lower_bound_s": round(total_cpu / cores, 2),
+            "cores": cores,
             "import_s": round(import_wall, 2),
             "import_cpu_s": round(import_cpu, 2),
             "materialize_s": round(mat_wall, 2),
@@ -462,8 +484,13 @@ def _run(args: argparse.Namespace) -> int:
     for a, v in out["assets"].items():
         print(f"  {a:<26} {v['rows']:>10} rows {v['seconds']:>8.2f} s {v['cpu_s']:>8.2f} s cpu")
     print(
-        f"total             {out['total_s']:7.2f} s (target <= {TARGET_S:.0f} s: "
-        f"{'met' if out['meets_target'] else 'NOT met'})"
+        f"total             {out['total_s']:7.2f} s wall  {out['total_cpu_s']:7.2f} s cpu (target <= "
+        f"{TARGET_S:.0f} s wall: {'met' if out['meets_target'] else 'NOT met'})"
+    )
+    print(
+        f"load average {out['load_average_start']:.2f} at the start, {out['load_average_end']:.2f} at "
+        f"the end; cpu includes the recordings' writer processes; on {out['cores']} idle cores the "
+        f"wall cannot be below {out['quiet_wall_lower_bound_s']:.2f} s (cpu / cores)"
     )
     print(
         f"resolution: batched {out['batched_resolution_s']:.2f} s vs per-pair loop "
