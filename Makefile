@@ -46,8 +46,10 @@ web: $(WEB_STAMP)
 demo: $(STAMP) web
 	$(PBD) demo
 
+# In parallel on every core (pytest-xdist); tests/conftest.py groups the tests of each costly
+# fixture onto one worker. `pytest` alone (no -n) runs the same tests in one process.
 test: $(STAMP) web
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --dist loadgroup
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

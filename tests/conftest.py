@@ -1,5 +1,12 @@
 """Shared fixtures: the 2014 dataset location (skipped with the reason when it is absent); a
-loopback S3 server (moto, started by the tests themselves) for the object-store data directory."""
+loopback S3 server (moto, started by the tests themselves) for the object-store data directory.
+
+The suite runs in parallel (`make test`: pytest-xdist, `-n auto --dist loadgroup`). Each worker is
+its own process with its own session fixtures, so `pytest_collection_modifyitems` below puts the
+tests of every module that uses a costly session fixture (`HEAVY_SESSION`) into one xdist group per
+fixture, and every module with a module-scoped fixture into a group of its own: each such fixture
+is built on one worker only. Everything else is spread test by test. Without `-n` the groups are
+inert."""
 
 from __future__ import annotations
 
@@ -58,16 +65,82 @@ def pbda_study():
 
 
 @pytest.fixture(scope="session")
-def materialized_2014(tmp_path_factory, dataset_2014: Path) -> Path:
-    """A data directory holding the 2014 study imported by `pbd import` and the whole graph
-    materialized by `pbd materialize` (exit 0: every asset check passed), built once per
-    session. Tests read it; the recordings tests add `.rrd` files under `recordings/`."""
+def materialized_2014(tmp_path_factory, import_plan_2014) -> Path:
+    """A data directory holding the 2014 study's events, as `pbd import` appends them (the
+    session's import plan, one batch), and the whole graph materialized by `pbd materialize` (exit
+    0: every asset check passed), built once per session. Tests read it; the recordings tests add
+    `.rrd` files under `recordings/`. The import is not read a second time for it: `pbd import`
+    itself (checksums, report, the same append) is tested end to end in tests/e2e/test_import_cli.py."""
     from pbd.cli import main
+    from pipelines.store import Store
 
     data = tmp_path_factory.mktemp("pbd2014")
-    assert main(["import", "crowd-pbd-2014", "--data", str(data), str(dataset_2014)]) == 0
+    with Store(data) as store:
+        assert store.append(import_plan_2014.envelopes).appended == len(import_plan_2014.envelopes)
     assert main(["materialize", "--data", str(data)]) == 0
     return data
+
+
+# --------------------------------------------------------------------------- xdist groups
+
+# Session fixtures that cost more to build twice than an uneven spread of their tests costs:
+# fixture -> xdist group. Modules that share a group (directly or through another module) run on
+# one worker, one after the other.
+HEAVY_SESSION = {
+    "materialized_2014": "data2014",
+    "import_plan_2014": "data2014",
+    "materialized_study": "study",
+    "web": "web",  # tests/web: three studies of the built-in seeds published
+}
+
+
+def _module_groups(items: list[pytest.Item]) -> dict[str, str]:
+    """Module path -> xdist group name, for the modules that must stay on one worker."""
+    parent: dict[str, str] = {}
+
+    def find(x: str) -> str:
+        while parent.setdefault(x, x) != x:
+            x = parent[x]
+        return x
+
+    def union(a: str, b: str) -> None:
+        parent[find(a)] = find(b)
+
+    needs: dict[str, set[str]] = {}
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        module = item.nodeid.split("::", 1)[0]
+        for name, defs in info.name2fixturedefs.items():
+            if name in HEAVY_SESSION:
+                needs.setdefault(module, set()).add("fixture:" + HEAVY_SESSION[name])
+            elif defs and defs[-1].scope in ("module", "class", "package"):
+                needs.setdefault(module, set()).add("module:" + module)
+    for module, keys in needs.items():
+        for key in keys:
+            union("file:" + module, key)
+    # a group is named after its heavy fixture if it has one, else after its (only) module
+    names: dict[str, str] = {}
+    for key in sorted(parent, key=lambda k: (not k.startswith("fixture:"), k)):
+        names.setdefault(find(key), key.split(":", 1)[1])
+    return {m: names[find("file:" + m)] for m in needs}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    groups = _module_groups(items)
+    for item in items:
+        group = groups.get(item.nodeid.split("::", 1)[0])
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
+@pytest.fixture(scope="session")
+def shared_tmp(tmp_path_factory, worker_id: str) -> Path:
+    """A folder every xdist worker of this run sees (the run's base temp without xdist), for
+    once-per-run work done under a `filelock.FileLock` (the pattern of xdist's documentation)."""
+    base = tmp_path_factory.getbasetemp()
+    return base if worker_id == "master" else base.parent
 
 
 # --------------------------------------------------------------------------- object store

@@ -127,17 +127,19 @@ def test_an_unreachable_scheduler_is_an_error_naming_its_address():
 
 
 @pytest.mark.slow
-def test_the_dagster_run_on_dask_writes_the_in_process_tables(tmp_path):
+def test_the_dagster_run_on_dask_writes_the_in_process_tables(tmp_path, materialized_study):
     from pbd.commands.materialize import materialize
 
     from .conftest import write_study
 
-    tables = {}
-    for name, dask in (("here", DaskResource()), ("dask", DaskResource(address="local:2", processes=False))):
-        path = write_study(tmp_path / name)
-        materialize(path, ["+reachability"], resources={"robots": BallRobots(), "dask": dask})
-        tables[name] = {t: pl.read_parquet(path / "derived" / f"{t}.parquet")
-                        for t in ("reachability", "step_reachability")}
+    # in process: the session's run of the whole graph on the same study and robot, Dask off
+    here, _summary = materialized_study
+    path = write_study(tmp_path / "dask")
+    dask = DaskResource(address="local:2", processes=False)
+    materialize(path, ["+reachability"], resources={"robots": BallRobots(), "dask": dask})
+    tables = {name: {t: pl.read_parquet(p / "derived" / f"{t}.parquet")
+                     for t in ("reachability", "step_reachability")}
+              for name, p in (("here", here), ("dask", path))}
     for t in ("reachability", "step_reachability"):
         assert tables["dask"][t].height and tables["dask"][t].equals(tables["here"][t]), t
 

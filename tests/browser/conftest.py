@@ -156,10 +156,18 @@ def server(tmp_path_factory) -> Iterator[Server]:
 
 
 @pytest.fixture(scope="session")
-def artifacts() -> Path:
-    """Screenshots of the browser tests (gitignored), kept after the run for a look."""
-    shutil.rmtree(ARTIFACTS, ignore_errors=True)
-    ARTIFACTS.mkdir(parents=True)
+def artifacts(shared_tmp: Path) -> Path:
+    """Screenshots of the browser tests (gitignored), kept after the run for a look. Emptied once
+    per run: under xdist the first worker to get here empties it, never one whose sibling has
+    already written screenshots."""
+    from filelock import FileLock
+
+    with FileLock(shared_tmp / "browser-artifacts.lock"):
+        done = shared_tmp / "browser-artifacts.emptied"
+        if not done.exists():
+            shutil.rmtree(ARTIFACTS, ignore_errors=True)
+            ARTIFACTS.mkdir(parents=True)
+            done.touch()
     return ARTIFACTS
 
 
