@@ -47,9 +47,10 @@ demo: $(STAMP) web
 	$(PBD) demo
 
 # In parallel on every core (pytest-xdist); tests/conftest.py groups the tests of each costly
-# fixture onto one worker. `pytest` alone (no -n) runs the same tests in one process.
+# fixture onto one worker and starts the longest groups first. `pytest` alone (no -n) runs the
+# same tests in one process.
 test: $(STAMP) web
-	$(PY) -m pytest -n auto --dist loadgroup
+	$(PY) -m pytest -n auto --dist loadgroup --no-loadscope-reorder
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

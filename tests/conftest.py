@@ -127,20 +127,38 @@ def _module_groups(items: list[pytest.Item]) -> dict[str, str]:
     return {m: names[find("file:" + m)] for m in needs}
 
 
+# The order the groups start in on xdist workers (`--no-loadscope-reorder` in the Makefile keeps
+# it): the longest first, so that no worker starts the 2014 group late. A worker is handed two
+# units at the start and keeps them, so a short unit comes between two long ones: the worker of
+# the 2014 group is not handed the web group too.
+FIRST = ("data2014", "study", None, None, "web")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not config.pluginmanager.hasplugin("xdist"):
+        return  # pytest -p no:xdist: no groups to keep
     groups = _module_groups(items)
+    unit: dict[str, str] = {}
     for item in items:
         group = groups.get(item.nodeid.split("::", 1)[0])
         if group:
             item.add_marker(pytest.mark.xdist_group(group))
+        unit[item.nodeid] = group or item.nodeid
+    if not hasattr(config, "workerinput"):
+        return  # one process: the collection's order
+    order: dict[str, int] = {}
+    loose = iter(u for u in dict.fromkeys(unit.values()) if u not in FIRST)
+    for name in FIRST:
+        order.setdefault(name or next(loose, ""), len(order))
+    items.sort(key=lambda it: order.get(unit[it.nodeid], len(order)))  # stable: the rest as collected
 
 
 @pytest.fixture(scope="session")
-def shared_tmp(tmp_path_factory, worker_id: str) -> Path:
+def shared_tmp(tmp_path_factory, request) -> Path:
     """A folder every xdist worker of this run sees (the run's base temp without xdist), for
     once-per-run work done under a `filelock.FileLock` (the pattern of xdist's documentation)."""
     base = tmp_path_factory.getbasetemp()
-    return base if worker_id == "master" else base.parent
+    return base.parent if hasattr(request.config, "workerinput") else base
 
 
 # --------------------------------------------------------------------------- object store

@@ -1,6 +1,8 @@
-"""`pbd replay` end to end: the command run as a process on a data directory holding only the
-event log (the constructed study of tests/assets/conftest.py, no derived table), files read back
-with rerun's own reader."""
+"""`pbd replay` end to end on a data directory holding only the event log (the constructed study
+of tests/assets/conftest.py, no derived table), files read back with rerun's own reader. The first
+test runs the command as a process (`python -m pbd.cli`, rerun strict through `RERUN_STRICT`);
+the others call the same entry point, `pbd.cli.main`, in this process (rerun strict mode on, no
+display), which spares a process start with its imports per test."""
 
 from __future__ import annotations
 
@@ -33,10 +35,10 @@ def data_dir(tmp_path_factory) -> Path:
     return data
 
 
-def _pbd(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+def _pbd_process(*args: str) -> subprocess.CompletedProcess:
+    """`pbd replay ARGS` as a process, without a display, rerun strict."""
     full_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     full_env["RERUN_STRICT"] = "1"  # rerun strict mode in the command's process too
-    full_env.update(env or {})
     return subprocess.run(
         [sys.executable, "-m", "pbd.cli", "replay", *args],
         capture_output=True,
@@ -47,9 +49,35 @@ def _pbd(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.fixture
+def replay(capsys, monkeypatch):
+    """`replay(*args)`: `pbd replay ARGS` through `pbd.cli.main` in this process, without a
+    display and in rerun strict mode, as (returncode, stdout, stderr)."""
+    import rerun as rr
+
+    from pbd.cli import main
+
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    before = rr.strict_mode()
+    rr.set_strict_mode(True)
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        capsys.readouterr()
+        try:
+            code = main(["replay", *args])
+        except SystemExit as e:  # argparse
+            code = e.code if isinstance(e.code, int) else 2
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["pbd", "replay", *args], code, out, err)
+
+    yield run
+    rr.set_strict_mode(before)
+
+
 def test_replay_builds_a_fix_recording_from_the_event_log_alone(data_dir, tmp_path):
     out = tmp_path / "fix.rrd"
-    done = _pbd("--data", str(data_dir), "f1", "--save", str(out))
+    done = _pbd_process("--data", str(data_dir), "f1", "--save", str(out))
     assert done.returncode == 0, done.stderr
     assert "fix f1: 2 steps" in done.stdout and "1 edits" in done.stdout
     rec = read_recording(out)
@@ -57,8 +85,8 @@ def test_replay_builds_a_fix_recording_from_the_event_log_alone(data_dir, tmp_pa
     assert any(p.startswith("/world/pr2/visual_geometries") for p in rec.entity_paths())
 
 
-def test_replay_writes_the_asset_s_file_under_a_readable_name(data_dir):
-    done = _pbd("--data", str(data_dir), "x1")
+def test_replay_writes_the_asset_s_file_under_a_readable_name(data_dir, replay):
+    done = replay("--data", str(data_dir), "x1")
     assert done.returncode == 0, done.stderr
     assert (data_dir / "recordings" / "x1.rrd").is_file()
     assert f"rerun {data_dir / 'recordings' / 'x1.rrd'}" in done.stdout
@@ -67,24 +95,24 @@ def test_replay_writes_the_asset_s_file_under_a_readable_name(data_dir):
     assert recording_file_name("adhoc/1") != "adhoc/1.rrd"  # the ad hoc folder stays the command's
 
 
-def test_an_unknown_id_suggests_ids_of_the_same_kind(data_dir):
-    done = _pbd("--data", str(data_dir), "f9")
+def test_an_unknown_id_suggests_ids_of_the_same_kind(data_dir, replay):
+    done = replay("--data", str(data_dir), "f9")
     assert done.returncode == 2
     assert "unknown recording id 'f9'; did you mean fix ids: " in done.stderr
     assert "x1" not in done.stderr and "seed" not in done.stderr.split("did you mean")[1]
 
 
-def test_replay_records_a_demonstration_in_another_scenario(data_dir, tmp_path):
+def test_replay_records_a_demonstration_in_another_scenario(data_dir, tmp_path, replay):
     out = tmp_path / "seed-t1.rrd"
-    done = _pbd("--data", str(data_dir), "seed", "--scenario", "test/gt1/t1", "--save", str(out))
+    done = replay("--data", str(data_dir), "seed", "--scenario", "test/gt1/t1", "--save", str(out))
     assert done.returncode == 0, done.stderr
     assert "warning" not in done.stderr  # the scenario is of the seed's own action
     assert read_recording(out).timeline_values(L.TIMELINE_STEP) == [0, 1]
-    bad = _pbd("--data", str(data_dir), "seed", "--scenario", "test/gt9/t1")
+    bad = replay("--data", str(data_dir), "seed", "--scenario", "test/gt9/t1")
     assert bad.returncode == 2 and "did you mean test scenario ids: test/gt1/t1" in bad.stderr
 
 
-def test_a_scenario_of_another_action_warns(tmp_path):
+def test_a_scenario_of_another_action_warns(tmp_path, replay):
     from pbd_model.events import ScenarioSampled
     from pipelines.store import Store
 
@@ -104,20 +132,20 @@ def test_a_scenario_of_another_action_warns(tmp_path):
                 )
             ]
         )
-    done = _pbd("--data", str(data), "f1", "--scenario", "other/t1", "--save", str(tmp_path / "x.rrd"))
+    done = replay("--data", str(data), "f1", "--scenario", "other/t1", "--save", str(tmp_path / "x.rrd"))
     assert done.returncode == 0, done.stderr
     assert "warning: scenario 'other/t1' belongs to action 'a2' but 'f1' demonstrates 'a1'" in done.stderr
 
 
-def test_spawn_without_a_display_fails_clearly_and_writes_nothing(data_dir, tmp_path):
+def test_spawn_without_a_display_fails_clearly_and_writes_nothing(data_dir, tmp_path, replay):
     out = tmp_path / "never.rrd"
-    done = _pbd("--data", str(data_dir), "f1", "--spawn", "--save", str(out))
+    done = replay("--data", str(data_dir), "f1", "--spawn", "--save", str(out))
     assert done.returncode == 2
     assert "no display" in done.stderr and "--save FILE" in done.stderr
     assert not out.exists()
 
 
-def test_an_execution_that_names_no_demonstration_says_so(data_dir):
+def test_an_execution_that_names_no_demonstration_says_so(data_dir, replay):
     from pbd_model.events import ExecutionFinished
     from pipelines.store import Store
 
@@ -136,6 +164,6 @@ def test_an_execution_that_names_no_demonstration_says_so(data_dir):
                 )
             ]
         )
-    done = _pbd("--data", str(data_dir), "phys-1")
+    done = replay("--data", str(data_dir), "phys-1")
     assert done.returncode == 2
     assert "names no recorded demonstration" in done.stderr
