@@ -30,6 +30,11 @@ CHROMIUM = os.environ.get("PBD_CHROMIUM", "/usr/bin/chromium")
 SERVER_START_S = 120.0  # [s] bound on the server's start (imports are slow on a loaded machine)
 PUBLISH_S = 300.0  # [s] bound on publishing a study (the learner samples query scenarios)
 VIEWPORT = {"width": 1280, "height": 800}
+# [ms] Playwright's bound on each wait of a worker's page (its default is 30 s). Under
+# `make test` another xdist worker runs beside the browser (a materialize of the 2014 study, say),
+# and on the shared machine a frame under software GL took longer than 30 s: the waits still
+# wait for the same page state, only longer.
+PAGE_WAIT_MS = 120_000
 
 
 def _missing_browser() -> str | None:
@@ -191,6 +196,7 @@ class Worker:
     @classmethod
     def open(cls, browser, base: str, shots: Path, name: str) -> Worker:
         context = browser.new_context(viewport=VIEWPORT)
+        context.set_default_timeout(PAGE_WAIT_MS)
         page = context.new_page()
         w = cls(page, base, shots, name)
         page.on("pageerror", lambda e: w.errors.append(f"page error: {e}"))
