@@ -25,7 +25,7 @@ Two setups:
     y -0.4797 .. 0.5695 m (the sampler's "anywhere on the table"); the demonstration-time
     landmarks of the three seeds (footprints x 0.436 .. 0.781, y -0.398 .. 0.275 m); and seed 2's
     placement of the plate, centre (0.392, -0.529) m (wrist-rigid transport of the recovered
-    plate pose, `pipelines.simulate.seeds`), which the paper says is "on the table";
+    plate pose, `pbd_model.builtin_seeds`), which the paper says is "on the table";
   - not covered: seed 1's parked left arm, tool point (0.323, 0.651, 0.572) m, fingertips at
     x 0.332 m, 2.2 cm below the table top: the arm was in front of the near edge (or beside it).
   So the near edge lies in (0.332, 0.392) m: `TABLE_2014_X_M[0]` = 0.36 m, the middle, rounded to
