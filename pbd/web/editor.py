@@ -870,13 +870,18 @@ class EditorWrites(StateFields):
                 if demo is None:
                     raise ApiError(409, "op", op, "the demonstration has no step yet: record one first")
                 edit = self._edit(rt, demo, op, body, gid, answer, v, version)
-                try:
-                    after = edit.apply(demo)
-                except ValidationError as err:
-                    raise _edit_error(err, op) from None
                 from pbd_model.edit_events import edit_events  # the one edit -> events mapping
 
-                events = edit_events(rt.demo_id, demo, edit, after)
+                # one edit, or the edits of one gesture (a change of frame of several steps),
+                # applied in turn: their events go in ONE append below (all or nothing)
+                events, cur = [], demo
+                for e in edit if isinstance(edit, list) else [edit]:
+                    try:
+                        after = e.apply(cur)
+                    except ValidationError as err:
+                        raise _edit_error(err, op) from None
+                    events += edit_events(rt.demo_id, cur, e, after)
+                    cur = after
             if not events:
                 answer["changed"] = False
                 return rt, answer
@@ -940,12 +945,8 @@ class EditorWrites(StateFields):
             order = self._steps(rt, demo, body, "order")
             self._version(rt, v, version)
             return Reorder(Arm(arm), order, gid)
-        if op in ("change_frame",):
-            (sid,) = self._steps(rt, demo, body, "step_id")
-            self._version(rt, v, version)
-            frame = self._frame(rt, demo, sid, body.get("frame"))
-            scenario = self._current_scene(rt, demo)[0]
-            return ChangeFrame(sid, frame, gid, scenario)
+        if op == "change_frame":
+            return self._change_frames(rt, demo, body, gid, v, version)
         ids = self._steps(rt, demo, body, "step_ids", 2 if op == "group" else 1)
         self._version(rt, v, version)
         if op == "duplicate":
@@ -978,7 +979,30 @@ class EditorWrites(StateFields):
         dx, dy, dz = (target[:3] - old[:3]).tolist()
         return MoveGroup(ids, dx, dy, dz, *map(float, rpy), gesture_id=gid, scenario=scenario)
 
-    def _frame(self, rt: EditorRt, demo: Demonstration, sid: str, f: object) -> FrameRef:
+    def _change_frames(self, rt, demo, body, gid, v, version) -> list[ChangeFrame]:
+        """One change of frame of one step (`step_id`) or several (`step_ids`): one ChangeFrame
+        per step, all with the gesture id, each checked against the demonstration as the ones
+        before it leave it (a frame `previous` is each step's own predecessor)."""
+        if ("step_id" in body) == ("step_ids" in body):
+            raise ApiError(400, "step_ids", body.get("step_ids"), "give either step_id or step_ids")
+        ids = self._steps(rt, demo, body, "step_id" if "step_id" in body else "step_ids")
+        self._version(rt, v, version)
+        scenario = self._current_scene(rt, demo)[0]
+        edits, cur = [], demo
+        for sid in ids:
+            edit = ChangeFrame(sid, self._frame(rt, cur, sid, body.get("frame"), demo), gid, scenario)
+            try:
+                cur = edit.apply(cur)
+            except ValidationError as err:
+                raise _edit_error(err, "change_frame") from None
+            edits.append(edit)
+        return edits
+
+    def _frame(
+        self, rt: EditorRt, demo: Demonstration, sid: str, f: object, scene_demo: Demonstration | None = None
+    ) -> FrameRef:
+        """The frame `f` of the body for step `sid` of `demo`; landmarks are those of the scene as
+        registered for `scene_demo` (default `demo`: the demonstration the page sees)."""
         if not isinstance(f, dict):
             raise ApiError(
                 400, "frame", f, 'must be {"kind": "base" | "landmark" | "previous" | "step", ...}'
@@ -988,7 +1012,7 @@ class EditorWrites(StateFields):
             return FrameRef.base()
         if kind == "landmark":
             lid = f.get("landmark_id")
-            current = {lm.id for lm in self._current_scene(rt, demo)[1]}
+            current = {lm.id for lm in self._current_scene(rt, scene_demo or demo)[1]}
             if not isinstance(lid, str) or lid not in current:  # a list or an object is unhashable
                 raise ApiError(
                     400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}"

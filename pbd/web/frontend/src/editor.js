@@ -7,7 +7,6 @@
 // operations too (new events on the server, never deletions).
 
 import * as THREE from 'three';
-import { uuid } from './api.js';
 import * as api from './editor-api.js';
 import { StepList, frameText } from './editor-list.js';
 import { Markers, gripperMeshes } from './markers.js';
@@ -556,24 +555,19 @@ class Editor {
     await this.run('group', { step_ids: ids }, `Grouped steps ${ids.map((id) => this.list.numberOf(id)).join(', ')}: each is relative to the one before it, so moving step ${first} moves them all.`);
   }
 
-  async changeFrame() {
+  async changeFrame(frame = null, label = null) {
     const ids = this.selectedInOrder();
     if (!ids.length) return this.setStatus('Select the steps whose frame to change first.');
     if ($('op-frame').disabled) return;
-    const v = $('frame-select').value;
-    const frame = v.startsWith('landmark:') ? { kind: 'landmark', landmark_id: v.slice('landmark:'.length) } : { kind: v };
-    const label = $('frame-select').selectedOptions[0]?.textContent ?? v;
-    if (ids.length === 1) {
-      await this.run('change_frame', { step_id: ids[0], frame }, `Step ${this.list.numberOf(ids[0])} is now relative to ${label}.`);
-      return;
+    if (!frame) {
+      const v = $('frame-select').value;
+      frame = v.startsWith('landmark:') ? { kind: 'landmark', landmark_id: v.slice('landmark:'.length) } : { kind: v };
+      label = $('frame-select').selectedOptions[0]?.textContent ?? v;
     }
-    // several steps: one request each, all with the same gesture id (one gesture, one undo)
-    const gesture = `g-${uuid().replace(/-/g, '')}`;
+    // one request for one step or several: one gesture, one append on the server (all or nothing)
     const nums = ids.map((x) => this.list.numberOf(x)).join(', ');
-    for (const [k, id] of ids.entries()) {
-      const ok = await this.run('change_frame', { step_id: id, frame, gesture_id: gesture }, k === ids.length - 1 ? `Steps ${nums} are now relative to ${label}.` : 'Saving\u2026');
-      if (!ok) break;
-    }
+    const done = ids.length === 1 ? `Step ${nums} is now relative to ${label}.` : `Steps ${nums} are now relative to ${label}.`;
+    await this.run('change_frame', { step_ids: ids, frame }, done);
   }
 
   async record() {
