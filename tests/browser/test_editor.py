@@ -472,3 +472,120 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
     with Store(editor_server.data_dir) as store:
         reverted = [e.event for e in store.read() if type(e.event).__name__ == "EditReverted"]
     assert sorted(e.kind for e in reverted if e.demo_id == "browser/two-tabs/alice") == ["redo", "undo"]
+
+
+def _row(doc: dict[str, Any], step_id: str) -> dict[str, Any]:
+    return next(r for r in doc["steps"] if r["step_id"] == step_id)
+
+
+def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_escape_closes_it(
+    editor_server, chromium, artifacts
+):
+    """The adaptation paper's Fig. 2a: a right-click on a step's row or its gripper in the 3D view
+    opens a menu of its frames (the current one marked with an x), group, duplicate and delete;
+    it acts on the selection; a change of frame of several steps is one request; Escape closes
+    it without touching the selection; Shift+F10 opens it from the keyboard."""
+    from pbd.web.editor_scenarios import script
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "menu")
+    posts: list[dict[str, Any]] = []
+    p.page.on("request", lambda r: r.method == "POST" and r.url.endswith("/api/e/ops")
+              and posts.append(json.loads(r.post_data or "{}")))
+    menu = p.page.locator("#context-menu")
+    try:
+        p.log_in(editor_server.admin_token)
+        p.open_demonstration(script(1, "pbda"), "browser/menu/alice")
+        ids = p.row_ids()
+        doc = p.doc()
+
+        # right-click a row: it is selected, the menu shows its current frame with an x
+        p.row(ids[3]).click(button="right")
+        menu.wait_for(state="visible")
+        assert p.selected() == [ids[3]]
+        f = _row(doc, ids[3])["frame"]
+        current = "#menu-frame-base" if f["kind"] == "base" else (
+            f"#menu-frame-landmark-{f['landmark_id']}" if f["kind"] == "landmark" else "#menu-frame-previous")
+        checked = menu.locator("[aria-checked=true]")
+        assert checked.count() == 1 and checked.get_attribute("id") == current.lstrip("#")
+        assert "\u00d7" in checked.inner_text()
+        labels = menu.locator("[role^=menuitem]").all_inner_texts()
+        landmarks = [lm["landmark_id"] for lm in doc["scene"]["landmarks"]]
+        assert len(labels) == 1 + len(landmarks) + 1 + 3, labels  # base, landmarks, previous; 3 ops
+        p.shot("menu-open")
+        before, n = p.version(), len(posts)
+        p.page.click("#menu-frame-previous")
+        p.wait_answer(before)
+        assert not p.page.evaluate("() => window.__pbdEditor.menuOpen()")
+        now = _row(p.doc(), ids[3])["frame"]
+        assert (now["kind"], now["step_id"]) == ("previous", ids[2])
+        np.testing.assert_allclose(_row(p.doc(), ids[3])["pose_base"], _row(doc, ids[3])["pose_base"], atol=1e-6)
+        assert len(posts) == n + 1
+
+        # several selected rows: the menu acts on all of them, in ONE request; one undo reverts it
+        p.select(ids[:3])
+        p.row(ids[1]).click(button="right")
+        menu.wait_for(state="visible")
+        assert p.selected() == ids[:3], "a right-click inside the selection keeps it"
+        assert menu.locator("#menu-frame-previous").get_attribute("aria-disabled") == "true"  # ids[0] is first
+        lm = landmarks[-1]
+        start = {i: _row(p.doc(), i)["frame"] for i in ids[:3]}
+        before, n = p.version(), len(posts)
+        p.page.click(f"#menu-frame-landmark-{lm}")
+        p.wait_answer(before)
+        assert len(posts) == n + 1 and posts[-1]["step_ids"] == ids[:3] and posts[-1]["op"] == "change_frame"
+        assert all(_row(p.doc(), i)["frame"]["landmark_id"] == lm for i in ids[:3])
+        assert p.version() == before + 3  # three StepFrameChanged of one append
+        before = p.version()
+        p.page.locator("body").press("Control+z")
+        p.wait_answer(before)
+        assert {i: _row(p.doc(), i)["frame"] for i in ids[:3]} == start
+
+        # right-click a gripper in the 3D view; Escape closes the menu and keeps the selection
+        p.page.keyboard.press("Escape")  # (the page's Escape: select none)
+        assert p.selected() == []
+        screen = {i: np.asarray(p.page.evaluate("id => window.__pbdEditor.stepScreen(id)", i)) for i in ids}
+        cluster = {i: {j for j in ids if np.linalg.norm(screen[i] - screen[j]) < 3} for i in ids}
+        apart = next(i for i in ids
+                     if all(np.linalg.norm(screen[i] - screen[j]) > 40 for j in ids if j not in cluster[i]))
+        p.page.mouse.click(*screen[apart], button="right")
+        menu.wait_for(state="visible")
+        got = p.selected()
+        assert len(got) == 1 and got[0] in cluster[apart], (got, apart)
+        p.page.keyboard.press("Escape")
+        menu.wait_for(state="detached")
+        assert p.selected() == got, "Escape closed the menu, it did not clear the selection"
+        assert p.page.evaluate("() => Boolean(document.activeElement.closest('.editor-steps'))")
+
+        # from the keyboard: Shift+F10 on the focused row, End (Delete), Enter
+        victim = ids[4]
+        p.row(victim).click()
+        p.page.keyboard.press("Shift+F10")
+        menu.wait_for(state="visible")
+        assert p.page.evaluate("() => document.activeElement.closest('#context-menu') !== null")
+        p.page.keyboard.press("End")
+        assert p.page.evaluate("() => document.activeElement.id") == "menu-delete"
+        before = p.version()
+        p.page.keyboard.press("Enter")
+        p.wait_answer(before)
+        assert victim not in p.row_ids()
+
+        # duplicate and group from the menu
+        rows = p.row_ids()
+        p.row(rows[0]).click(button="right")
+        menu.wait_for(state="visible")
+        assert menu.locator("#menu-group").get_attribute("aria-disabled") == "true"  # one step selected
+        before = p.version()
+        p.page.click("#menu-duplicate")
+        p.wait_answer(before)
+        assert p.row_ids() == [*rows, f"{rows[0]}.copy1"]
+        p.select(rows[:2])
+        p.row(rows[0]).click(button="right")
+        menu.wait_for(state="visible")
+        before = p.version()
+        p.page.click("#menu-group")
+        p.wait_answer(before)
+        assert _row(p.doc(), rows[1])["frame"]["kind"] == "previous"
+        assert not p.errors, p.errors
+    finally:
+        context.close()

@@ -27,7 +27,8 @@ export class StepList {
    * @param {HTMLElement} container
    * @param {{onSelection: Function, onReorder: Function, onActivate?: Function}} hooks
    *   onSelection(ids, primary) after any change of the selection; onReorder(arm, orderedIds,
-   *   movedIds) when rows were dropped at a new place; onActivate(id) on Enter (focus the view).
+   *   movedIds) when rows were dropped at a new place; onActivate(id) on Enter (focus the view);
+   *   onContextMenu(id, {x, y}) on a right-click, the ContextMenu key or Shift+F10 on a row.
    */
   constructor(container, hooks) {
     this.container = container;
@@ -40,6 +41,14 @@ export class StepList {
     this.list = h('ul', { class: 'step-list editor-steps', role: 'listbox', 'aria-multiselectable': 'true', 'aria-label': 'steps of the demonstration', tabindex: '-1' });
     replace(container, this.list);
     this.list.addEventListener('keydown', (e) => this._key(e));
+    // right-click on a row (or the ContextMenu key / Shift+F10 on the focused one): the frame menu
+    this.list.addEventListener('contextmenu', (e) => {
+      const row = e.target.closest('[role=option]');
+      if (!row || !this.hooks.onContextMenu) return;
+      e.preventDefault();
+      const byKey = e.button !== 2 && e.clientX === 0 && e.clientY === 0;
+      this._menu(row.dataset.stepId, byKey ? null : { x: e.clientX, y: e.clientY });
+    });
     this._dragging();
   }
 
@@ -186,6 +195,9 @@ export class StepList {
     } else if (mod && e.key.toLowerCase() === 'a') {
       e.preventDefault();
       this.selectAll();
+    } else if (e.key === 'ContextMenu' || (e.shiftKey && e.key === 'F10')) {
+      e.preventDefault(); // (no native contextmenu event after it: opened here once)
+      if (this.hooks.onContextMenu) this._menu(order[k], null);
     } else if (e.key === 'Enter') {
       e.preventDefault();
       this.hooks.onActivate?.(order[k]);
@@ -193,6 +205,16 @@ export class StepList {
       e.preventDefault();
       this._nudge(e.key === 'ArrowUp' ? -1 : 1);
     }
+  }
+
+  /** The row's menu at `at` (client px), or under the row's number (from the keyboard). */
+  _menu(id, at) {
+    let where = at;
+    if (!where) {
+      const r = this.list.querySelector(`[data-step-id="${CSS.escape(id)}"]`)?.getBoundingClientRect();
+      where = r ? { x: r.left + 24, y: r.bottom } : { x: 0, y: 0 };
+    }
+    this.hooks.onContextMenu(id, where);
   }
 
   /** Alt+up / down: the selected rows of one arm move one place (one reorder gesture). */

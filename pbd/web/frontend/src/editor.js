@@ -9,6 +9,7 @@
 import * as THREE from 'three';
 import * as api from './editor-api.js';
 import { StepList, frameText } from './editor-list.js';
+import { ContextMenu } from './editor-menu.js';
 import { Markers, gripperMeshes } from './markers.js';
 import { h, renderUnreachable, replace } from './panels.js';
 import { View, poseParts } from './scene.js';
@@ -68,12 +69,15 @@ class Editor {
       onDragStart: (id) => this.dragStart(id),
       onDragMove: (id, pose) => this.dragMove(id, pose),
       onDragEnd: (id, pose) => this.dragEnd(id, pose),
+      onContextMenu: (id, e) => this.openMenu(id, { x: e.clientX, y: e.clientY }),
     });
     this.list = new StepList($('steps'), {
       onSelection: (ids, primary) => this.selectionChanged(ids, primary),
       onReorder: (arm, order) => this.run('reorder', { arm, order }, 'Reordered.'),
       onActivate: () => this.markers.focusSelected(),
+      onContextMenu: (id, at) => this.openMenu(id, at),
     });
+    this.menu = new ContextMenu();
     this.hand = null;
     this.handGripper = 'closed';
     this.drag = null;
@@ -263,6 +267,7 @@ class Editor {
 
   /** Draws EDITOR `doc`: markers, rows, counts, buttons; keeps the selection where it can. */
   apply(doc, { rebuild = false } = {}) {
+    if (this.menu?.isOpen) this.menu.close({ restoreFocus: false }); // its choices were for the old state
     const before = this.doc;
     this.doc = doc;
     const task = { scene: doc.scene, demo: { steps: doc.steps }, reachability: doc.steps };
@@ -348,6 +353,57 @@ class Editor {
     const d = 0.75 * size + 0.35;
     // from behind the robot's right shoulder and above, looking at the objects and the steps
     this.view.setHome([c.x - 0.75 * d, c.y - 0.75 * d, c.z + 0.8 * d], [c.x, c.y, c.z]);
+  }
+
+  // ---------------------------------------------------------------- the right-click menu (Fig. 2a)
+
+  /**
+   * The menu of step `id` (right-clicked on its marker or row): its frame (the robot base, each
+   * landmark of the scene, the previous step; the current one marked with an x), group,
+   * duplicate, delete. It acts on the selection when `id` is in it, else on `id` alone (selected
+   * first, as a click would). The focus goes back to the list when it closes.
+   */
+  openMenu(id, at) {
+    if (!this.doc || this.busy || document.body.dataset.phase !== 'editor') return;
+    if (!this.list.selected.includes(id)) this.list.pick(id, {});
+    const ids = this.selectedInOrder();
+    const byId = new Map(this.doc.steps.map((s) => [s.step_id, s]));
+    const steps = ids.map((x) => byId.get(x)).filter(Boolean);
+    if (!steps.length) return;
+    const all = (pred) => steps.every((s) => pred(s.frame ?? { kind: 'base' }));
+    const nums = ids.map((x) => this.list.numberOf(x));
+    const what = ids.length === 1 ? `step ${nums[0]}` : `steps ${nums.join(', ')}`;
+    const frame = (f, label) => () => this.changeFrame(f, label);
+    const firsts = steps.filter((s) => s.index === 0).map((s) => this.list.numberOf(s.step_id));
+    const lms = this.doc.scene?.landmarks ?? [];
+    this.menu.open({
+      x: at.x,
+      y: at.y,
+      label: `operations on ${what}`,
+      onClose: () => this.list.focus(),
+      items: [
+        { heading: `Frame of ${what}` },
+        { id: 'menu-frame-base', label: 'Robot base', checked: all((f) => f.kind === 'base'), onSelect: frame({ kind: 'base' }, 'the robot base') },
+        ...lms.map((lm) => ({
+          id: `menu-frame-landmark-${lm.landmark_id}`,
+          label: `Landmark ${lm.label ?? lm.landmark_id}`,
+          checked: all((f) => f.kind === 'landmark' && f.landmark_id === lm.landmark_id),
+          onSelect: frame({ kind: 'landmark', landmark_id: lm.landmark_id }, `landmark ${lm.label ?? lm.landmark_id}`),
+        })),
+        {
+          id: 'menu-frame-previous',
+          label: 'Previous step',
+          checked: all((f) => f.kind === 'previous'),
+          disabled: firsts.length > 0,
+          hint: firsts.length ? `step ${firsts.join(', ')} is the first of its arm: no previous step` : undefined,
+          onSelect: frame({ kind: 'previous' }, 'the previous step'),
+        },
+        { separator: true },
+        { id: 'menu-group', label: 'Group (G)', disabled: ids.length < 2, hint: ids.length < 2 ? 'select two or more consecutive steps' : undefined, onSelect: () => this.group() },
+        { id: 'menu-duplicate', label: 'Duplicate (Ctrl+D)', onSelect: () => this.duplicate() },
+        { id: 'menu-delete', label: 'Delete (Delete)', onSelect: () => this.remove() },
+      ],
+    });
   }
 
   // ---------------------------------------------------------------- the hand (recording)
@@ -642,6 +698,7 @@ window.__pbdEditor = {
   },
   handPose: () => (editor.hand ? editor.handPose() : null),
   frames: () => editor.view.frames ?? 0,
+  menuOpen: () => editor.menu.isOpen,
 };
 
 editor.start().catch((err) => fatal(`Something went wrong: ${err.message}`));

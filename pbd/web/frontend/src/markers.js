@@ -98,7 +98,8 @@ export class Markers {
    * @param {{onSelect?: Function, onDragMove?: Function, onDragEnd?: Function}} hooks
    *   onSelect(stepId | null); onDragStart(stepId); onDragMove(stepId, pose) during a drag;
    *   onDragEnd(stepId, pose); onPick(stepId, event), when given, replaces select() on a click
-   *   of a marker (the editor's shift / ctrl multi-selection). Poses: the end-effector's
+   *   of a marker (the editor's shift / ctrl multi-selection); onContextMenu(stepId, event) on a
+   *   right-click of a marker, when given. Poses: the end-effector's
    *   [x, y, z, qx, qy, qz, qw] in base_link.
    */
   constructor(view, hooks = {}) {
@@ -195,7 +196,9 @@ export class Markers {
       down = null;
       if (moved > CLICK_SLOP_PX || this.translate.dragging || this.rotate.dragging) return;
       const id = pick(e);
-      if (id && this.hooks.onPick) this.hooks.onPick(id, e);
+      if (e.button === 2 && this.hooks.onContextMenu) {
+        if (id) this.hooks.onContextMenu(id, e); // a right-click (not a right-drag pan) on a marker
+      } else if (id && this.hooks.onPick) this.hooks.onPick(id, e);
       else if (id) this.select(id);
     });
   }
