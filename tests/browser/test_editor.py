@@ -589,3 +589,68 @@ def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_e
         assert not p.errors, p.errors
     finally:
         context.close()
+
+
+def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(editor_server, chromium, artifacts):
+    """The open page's observed scene: the objects typed where they are now (a copy of a scene of
+    the log, edited). All objects 5 cm further forward: the steps relative to them follow, the
+    others stay. Objects too big for the source's box: the server's 422 is shown in the page
+    with the closest candidate, whose row is marked, and nothing is written."""
+    from pbd.web.editor_scenarios import script
+
+    s = script(1, "pbda")
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "observed")
+    try:
+        p.log_in(editor_server.admin_token)
+
+        def fill(name: str, shift_x: float = 0.0, dims: list[float] | None = None) -> None:
+            p.page.goto(f"{p.base}/e/")
+            p.wait_phase("open")
+            p.page.select_option("#open-source", s.source_demo_id)
+            p.page.select_option("#open-scene", s.scene_id)
+            p.page.check("#observed-on")
+            p.page.fill("#observed-scene-id", name)
+            n = p.page.locator(".observed-table tbody tr").count()
+            assert n == 3, "the copy of the target scene's three boxes"
+            for k in range(n):
+                x = p.page.locator(f"#observed-{k}-x")
+                x.fill(repr(round(float(x.input_value()) + shift_x, 6)))
+                for f, v in zip("lwh", dims or [], strict=False):
+                    p.page.fill(f"#observed-{k}-{f}", repr(v))
+            p.page.select_option("#open-provider", "adaptation")
+
+        # as typed (a copy), then every object 5 cm forward
+        docs = []
+        for name, shift in (("browser/observed/copy", 0.0), ("browser/observed/forward", 0.05)):
+            fill(name, shift)
+            p.page.fill("#open-demo-id", f"{name}/alice")
+            p.page.click("#open-submit")
+            p.wait_phase("editor")
+            p.page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+            docs.append(p.doc())
+        copy, fwd = docs
+        assert (copy["scene_id"], fwd["scene_id"]) == ("browser/observed/copy", "browser/observed/forward")
+        assert [m["matched_to"] for m in copy["matching"]] == [m["matched_to"] for m in fwd["matching"]]
+        for a, b in zip(copy["steps"], fwd["steps"], strict=True):
+            d = np.asarray(b["pose_base"]) - np.asarray(a["pose_base"])
+            want = [0.05, 0, 0] if a["frame"]["kind"] == "landmark" else [0, 0, 0]
+            np.testing.assert_allclose(d[:3], want, atol=1e-5, err_msg=a["step_id"])
+        p.shot("observed-forward")
+
+        # boxes of 30 cm: the source's box1 matches none; the 422 is said and the closest marked
+        n_events = _event_count(editor_server.data_dir)
+        fill("browser/observed/big", 0.0, [0.3, 0.3, 0.3])
+        p.page.click("#open-submit")
+        p.page.wait_for_function("() => document.querySelector('#open-status').textContent.includes('Refused')")
+        text = p.page.inner_text("#open-status")
+        assert "box1" in text and "best candidate" in text and "0.075" in text, text
+        assert p.page.locator(".observed-table tr.closest").count() == 1
+        assert p.page.evaluate("() => document.body.dataset.phase") == "open"
+        assert _event_count(editor_server.data_dir) == n_events, "a refused open writes nothing"
+        p.shot("observed-unmatched")
+        refused = ("422 POST", "console: Failed to load resource: the server responded with a status of 422")
+        assert [e for e in p.errors if not e.startswith(refused)] == [], p.errors
+        assert any(e.startswith("422 POST") for e in p.errors)
+    finally:
+        context.close()

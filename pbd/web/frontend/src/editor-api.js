@@ -15,11 +15,16 @@ export async function getSession() {
 export const getCatalog = () => request('GET', '/api/e/catalog');
 export const getDemonstration = (demoId) => request('GET', `/api/e/demonstration?demo_id=${encodeURIComponent(demoId)}`);
 
-/** {sourceDemoId|null, sceneId?, demoId?, actionId?, robot?, provider?} -> EDITOR of the new adaptation. */
-export const openDemonstration = ({ sourceDemoId, sceneId, demoId, actionId, robot, provider }) =>
+/**
+ * {sourceDemoId|null, sceneId?, observed?, demoId?, actionId?, robot?, provider?} -> EDITOR of the
+ * new adaptation. `observed`: [{landmark_id, dims, pose_base}] of a NEW scene named `sceneId`
+ * (its objects are matched to the source's landmarks live: 422 names the unmatched one).
+ */
+export const openDemonstration = ({ sourceDemoId, sceneId, observed, demoId, actionId, robot, provider }) =>
   post('/api/e/open', {
     source_demo_id: sourceDemoId ?? null,
     ...(sceneId ? { scene_id: sceneId } : {}),
+    ...(observed ? { observed } : {}),
     ...(demoId ? { demo_id: demoId } : {}),
     ...(actionId ? { action_id: actionId } : {}),
     ...(robot ? { robot } : {}),

@@ -10,6 +10,7 @@ import * as THREE from 'three';
 import * as api from './editor-api.js';
 import { StepList, frameText } from './editor-list.js';
 import { ContextMenu } from './editor-menu.js';
+import { ObservedScene } from './editor-scene.js';
 import { Markers, gripperMeshes } from './markers.js';
 import { h, renderUnreachable, replace } from './panels.js';
 import { View, poseParts } from './scene.js';
@@ -54,6 +55,7 @@ export function refusal(err) {
   if (f.startsWith('step_id')) return `Refused: step ${err.value} is no longer in this demonstration (deleted in another tab?). The list is reloaded.`;
   if (err.status === 409 && f === 'expected_version') return 'This demonstration was changed elsewhere (another tab?): the list is reloaded to its current state.';
   if (err.status === 409 && (f === 'undo' || f === 'redo')) return `Nothing to ${f}.`;
+  if (err.status === 422 && f.startsWith('landmarks.')) return `Refused: the demonstration\u2019s ${err.value} matches no object of the new scene. ${err.message}`;
   const what = f ? ` (${f}${err.value !== null && err.value !== undefined ? ` = ${JSON.stringify(err.value)}` : ''})` : '';
   return `Refused: ${err.message}${what}`;
 }
@@ -212,9 +214,15 @@ class Editor {
     const status = h('p', { class: 'status', id: 'open-status', role: 'status' }, this.pickerMessage ?? '');
     const button = h('button', { type: 'submit', class: 'primary', id: 'open-submit' }, 'Open in the editor');
     const field = (label, input, hint) => h('p', {}, h('label', {}, h('span', { class: 'q-label' }, label), input), hint ? h('span', { class: 'hint' }, hint) : null);
+    const observed = new ObservedScene();
+    const sceneOf = (id) => scenes.find((s) => s.scene_id === id) ?? null;
+    const baseScene = () => sceneOf(scene.value) ?? sceneOf(source.selectedOptions[0]?.dataset.scene ?? '');
+    observed.startFrom(baseScene());
+    for (const el of [scene, source]) el.addEventListener('change', () => observed.startFrom(baseScene()));
     const form = h('form', { class: 'open-form', novalidate: true },
       field('Start from', source),
       field('Scene', scene, 'A scene where the objects are placed differently: the demonstration\u2019s objects are matched to it by their size.'),
+      observed.el,
       field('Name of the new demonstration', name),
       field('Action (goal)', action),
       field('Robot', robot),
@@ -222,12 +230,23 @@ class Editor {
       button, status);
     form.addEventListener('submit', async (e) => {
       e.preventDefault();
+      status.classList.remove('error');
+      let live = null;
+      try {
+        live = observed.on ? observed.value() : null;
+      } catch (err) {
+        status.textContent = err.message;
+        status.classList.add('error');
+        return;
+      }
       button.disabled = true;
       status.textContent = 'Opening\u2026';
+      observed.mark(null);
       try {
         const doc = await api.openDemonstration({
           sourceDemoId: source.value || null,
-          sceneId: scene.value || null,
+          sceneId: live ? live.sceneId : scene.value || null,
+          observed: live ? live.observed : null,
           demoId: name.value.trim() || null,
           actionId: action.value.trim() || null,
           robot: robot.value || (source.value ? null : scene.selectedOptions[0]?.dataset.robot) || null,
@@ -241,6 +260,9 @@ class Editor {
         status.textContent = refusal(err);
         status.classList.add('error');
         button.disabled = false;
+        // an unmatched landmark (422): mark the object it came closest to
+        const closest = (err.body?.matching ?? []).find((m) => !m.matched_to)?.closest;
+        if (live && closest) observed.mark(closest);
       }
     });
     replace($('demo-picker'), form);
