@@ -92,8 +92,6 @@ class Programmer:
 
     def _console(self, m) -> None:
         url = (m.location or {}).get("url", "")
-        if url.endswith("/favicon.ico"):
-            return  # the server-rendered login page has no icon: the browser asks for /favicon.ico
         self.errors.append(f"console: {m.text} ({url})")
 
     # ------------------------------------------------------------------ logging in and opening
@@ -654,3 +652,42 @@ def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(e
         assert any(e.startswith("422 POST") for e in p.errors)
     finally:
         context.close()
+
+
+def test_no_page_of_the_editor_or_the_crowd_loads_a_missing_file_or_logs_an_error(editor_server, chromium):
+    """Every page load (the editor's login, open and edit pages; the admin page; the crowd page
+    without a session) with every response and console message collected: no 404 (the icon
+    included: pages link /static/favicon.svg, /favicon.ico serves it), no console error."""
+    from pbd.web.editor_scenarios import script
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    failed: list[str] = []
+    console: list[str] = []
+    icons: list[str] = []
+    page.on("response", lambda r: r.status >= 400 and failed.append(f"{r.status} {r.request.method} {r.url}"))
+    page.on("requestfailed", lambda r: failed.append(f"failed {r.method} {r.url}: {r.failure}"))
+    page.on("console", lambda m: m.type == "error" and console.append(f"{m.text} {m.location}"))
+    page.on("pageerror", lambda e: console.append(f"page error: {e}"))
+    page.on("requestfinished", lambda r: "favicon" in r.url and icons.append(r.url))
+    base = editor_server.base
+    try:
+        expected = {f"{base}/w/": 401}  # the crowd page without a session: its 401 page, by design
+        for path in ("/e/login", "/admin", "/w/"):
+            res = page.goto(base + path)
+            assert res is not None and res.status == expected.get(base + path, 200), (path, res and res.status)
+            page.wait_for_load_state("networkidle")
+        p = Programmer(page, base, Path("."), "pages")
+        p.log_in(editor_server.admin_token)
+        page.wait_for_load_state("networkidle")
+        p.open_demonstration(script(4, "pbda"), "browser/pages/alice")
+        page.reload()  # the editor page itself (/e/?demo=...)
+        page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+        page.wait_for_load_state("networkidle")
+    finally:
+        context.close()
+    own = [f"401 GET {base}/w/"]
+    assert [f for f in failed if f not in own] == [], failed
+    doc_401 = "Failed to load resource: the server responded with a status of 401"
+    assert [c for c in console if doc_401 not in c] == [], console
+    assert any(u.endswith("/static/favicon.svg") for u in icons), icons  # the pages' icon link, loaded

@@ -52,6 +52,7 @@ def _require(request: Request) -> str:
 def _page(title: str, body: str, status: int = 200) -> HTMLResponse:
     return HTMLResponse(
         f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<link rel='icon' href='/static/favicon.svg' type='image/svg+xml'>"
         f"<link rel='stylesheet' href='/admin/admin.css'></head><body>"
         f"<h1>{html.escape(title)}</h1>{body}</body></html>",
         status_code=status,

@@ -63,6 +63,14 @@ async def static(request: Request) -> Response:
     return dist_file(request.path_params["path"])
 
 
+async def favicon(request: Request) -> Response:
+    """/favicon.ico, which a browser asks for on a page without an icon link (an error page): the
+    frontend's SVG icon, so no page load gets a 404."""
+    response = dist_file("favicon.svg")
+    response.headers["cache-control"] = "max-age=86400"
+    return response
+
+
 @functools.cache
 def _pr2_root() -> Path:
     from robots.descriptions import pr2_urdf_path
@@ -100,5 +108,6 @@ async def robot(request: Request) -> Response:
 
 routes = [
     Route("/static/{path:path}", static, methods=["GET"]),
+    Route("/favicon.ico", favicon, methods=["GET"]),
     Route("/robot/{robot}/{path:path}", robot, methods=["GET"]),
 ]

@@ -25,6 +25,7 @@ from pbd.web.state import WebState
 __all__ = ["routes"]
 
 _LOGIN = """<!doctype html><html><head><meta charset="utf-8"><title>PbD+A editor: log in</title>
+<link rel="icon" href="/static/favicon.svg" type="image/svg+xml">
 <link rel="stylesheet" href="/admin/admin.css"></head><body><h1>PbD+A editor</h1>{msg}
 <form method="post" action="/e/login">
 <label>Admin token (printed by the first <code>pbd serve</code>)
