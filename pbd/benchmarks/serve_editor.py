@@ -11,12 +11,18 @@ operation (p50 / p99) and over all operations against the target p99 <= 50 ms.
 Baselines measured in the same run: a single-event durable `Store.append` and the reachability
 of one new pose (`serve._baselines`), and the read-only list view (`GET /api/e/demonstration`)
 of the same server, so what an operation adds over reading is visible. One simulated execution
-per script is timed too (executor + recording; not an operation, no target).
+per script is timed too (executor + recording; not an operation, no target); the server runs it
+in its execution process, and the operations that overlapped an execution are reported apart.
+
+The load average (before, after) is printed with the figures, and the server-side CPU per
+operation measured in process (`cpu_per_op`: thread CPU time of open / operation + answer, the
+same scripts, one user), which a loaded machine changes far less than the round trips.
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
 import subprocess
 import sys
 import time
@@ -45,6 +51,7 @@ async def _user(
     errors: list[str],
     view_ms: list[float],
     exec_ms: list[float],
+    spans: list[tuple[str, float, float]],
 ) -> None:
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
 
@@ -61,6 +68,7 @@ async def _user(
             errors.append(f"{kind}: {r.status_code} {r.text[:160]}")
             return None
         lat.setdefault(kind, []).append(ms)
+        spans.append((kind, t, t + ms / 1000))
         return r.json()
 
     for rnd in range(rounds):
@@ -107,15 +115,84 @@ async def _load(base: str, token: str, users: int, rounds: int, think: float, ti
     errors: list[str] = []
     view_ms: list[float] = []
     exec_ms: list[float] = []
+    spans: list[tuple[str, float, float]] = []
     headers = {"Authorization": f"Bearer {token}"}
     t0 = time.perf_counter()
     async with httpx.AsyncClient(base_url=base, headers=headers, timeout=60.0) as client:
-        jobs = [_user(client, k, rounds, think, lat, errors, view_ms, exec_ms) for k in range(users)]
+        jobs = [_user(client, k, rounds, think, lat, errors, view_ms, exec_ms, spans) for k in range(users)]
         try:
             await asyncio.wait_for(asyncio.gather(*jobs), timeout)
         except TimeoutError:
             errors.append(f"timeout after {timeout:.0f} s")
-    return lat, errors, view_ms, exec_ms, time.perf_counter() - t0
+    return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0
+
+
+def _overlap(spans: list[tuple[str, float, float]]) -> dict[str, Any]:
+    """Operations whose round trip overlapped a simulated execution's, and the others."""
+    ex = [(a, b) for k, a, b in spans if k == "execute"]
+    during, apart = [], []
+    for k, a, b in spans:
+        if k in ("open", "execute"):
+            continue
+        (during if any(a < y and x < b for x, y in ex) else apart).append((b - a) * 1000)
+    return {
+        "during_n": len(during),
+        "during_p99_ms": _pct(during, 99),
+        "apart_n": len(apart),
+        "apart_p99_ms": _pct(apart, 99),
+    }
+
+
+def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
+    """Server-side CPU [ms] per operation, in process: the thread CPU time of `editor_open` /
+    `editor_op` plus the answer (`editor_view`) for the eight scripts, one user, no HTTP."""
+    from pbd.web.editor_scenarios import SCENARIOS, script, to_body
+    from pbd.web.testing import editor_app
+
+    app, _ = editor_app(root / "editor-cpu")
+    st = app.state.web
+    cpu: dict[str, list[float]] = {}
+
+    def timed(kind: str, f):
+        t = time.thread_time()
+        out = f()
+        cpu.setdefault(kind, []).append((time.thread_time() - t) * 1000)
+        return out
+
+    try:
+        for n, system in SCENARIOS:
+            sc = script(n, system)
+            body = {
+                "client_event_id": str(uuid.uuid4()),
+                "source_demo_id": sc.source_demo_id,
+                "scene_id": sc.scene_id,
+                "action_id": sc.action_id,
+                "robot": "fetch",
+                "provider": sc.provider,
+                "user": "cpu",
+                "demo_id": sc.demo_id(user="cpu", prefix="cpu"),
+            }
+            ed = timed("open", lambda b=body: st.editor_view(st.editor_open(b, None)))
+            back = min(2, len(sc.ops))
+            for op in (*sc.ops, *[{"op": "undo"}] * back, *[{"op": "redo"}] * back):
+                b = {
+                    "client_event_id": str(uuid.uuid4()),
+                    "demo_id": ed["demo_id"],
+                    "expected_version": ed["version"],
+                    **to_body(op, ed),
+                }
+
+                def go(b=b):
+                    rt, answer = st.editor_op(b)
+                    return st.editor_view(rt, answer)
+
+                ed = timed(op["op"], go)
+    finally:
+        st.close()
+    every = [x for k, v in cpu.items() if k != "open" for x in v]
+    out = {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(cpu.items())}
+    out["every operation"] = {"n": len(every), "p50_ms": _pct(every, 50), "p99_ms": _pct(every, 99)}
+    return out
 
 
 def run(
@@ -138,6 +215,7 @@ def run(
     from pipelines.store import Store
 
     out: dict[str, Any] = {"simulated": True, "users": users, "rounds": rounds, "think_s": think}
+    out["load_before"] = os.getloadavg()
     out["baseline"] = baselines(root / "editor-baselines")
     data = root / "editor"
     token = ensure_admin_token(data)
@@ -165,7 +243,7 @@ def run(
                 if child.poll() is not None or time.time() > deadline:
                     raise RuntimeError("the editor server child did not start") from None
                 time.sleep(0.3)
-        lat, errors, view_ms, exec_ms, wall = asyncio.run(
+        lat, errors, view_ms, exec_ms, spans, wall = asyncio.run(
             _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
         )
     finally:
@@ -174,6 +252,8 @@ def run(
             child.wait(timeout=10)
         except subprocess.TimeoutExpired:
             child.kill()
+    out["load_after"] = os.getloadavg()
+    out["cpu_per_op"] = cpu_per_op(root)
     ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
     every = [x for v in ops.values() for x in v]
     out |= {
@@ -190,6 +270,7 @@ def run(
         "executions": len(exec_ms),
         "errors": len(errors),
         "first_errors": errors[:5],
+        "executions_overlap": _overlap(spans),
     }
     return out
 
@@ -220,5 +301,16 @@ def print_figures(r: dict[str, Any]) -> None:
         f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
         f"errors {r['errors']} in {r['wall_s']:.1f} s"
     )
+    o = r["executions_overlap"]
+    print(
+        f"  operations overlapping a simulated execution: p99 {o['during_p99_ms']:.1f} ms over "
+        f"{o['during_n']}; the others p99 {o['apart_p99_ms']:.1f} ms over {o['apart_n']}"
+    )
+    la, lb = r["load_before"], r["load_after"]
+    print(f"  load average (1, 5, 15 min) before {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}, "
+          f"after {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f} ({os.cpu_count()} CPUs)")
+    print("  server-side CPU per operation (in process, thread time of operation + answer, one user):")
+    for k, v in r["cpu_per_op"].items():
+        print(f"    {k:>15}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}")
     for e in r["first_errors"]:
         print(f"    error: {e}")

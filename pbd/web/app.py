@@ -3,6 +3,7 @@ and error handlers that answer `{"error": {"field", "value", "message"}}` (never
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 from pathlib import Path
@@ -70,6 +71,9 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
+        from pbd.web.editor import warm_editor  # the editor's first requests' work, before serving
+
+        await asyncio.to_thread(warm_editor, web)
         yield
         web.close()
 

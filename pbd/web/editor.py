@@ -32,8 +32,11 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 import uuid
 from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from datetime import datetime
 from types import SimpleNamespace
@@ -80,7 +83,7 @@ from pbd_model.events import (
 from pbd_model.landmarks import Landmark, UnmatchedLandmark, match_landmarks
 from pbd_model.projection import DemonstrationFold, event_row, landmark_of
 
-__all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events"]
+__all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events", "warm_editor"]
 
 EDITOR_ID_RE: Final = re.compile(r"^[A-Za-z0-9_.\-/]{1,120}$")
 OPS: Final = (
@@ -1145,18 +1148,17 @@ class EditorWrites(StateFields):
                 )
             scene, goal = found
             scenario = self._current_scene(rt, demo)[0]
-        from robots.executor import execute
-
-        res = execute(demo, scene, goal, rt.robot)  # outside the lock: seconds, not milliseconds
-        _write_recording(data_dir, eid, demo, scenario, rt.robot, res)
+        # outside the lock, and in the execution process: hundreds of milliseconds of Python
+        # that would otherwise hold this process's GIL while other users' operations wait
+        outcome, failure, detail = _run_execution(data_dir, eid, demo, scene, goal, scenario, rt.robot)
         event = ExecutionFinished(
             execution_id=eid,
             demo_id=rt.demo_id,
             scenario_id=rt.scene_id,
             action_id=rt.action_id,
-            outcome=res.outcome,
+            outcome=outcome,
             score="manual",
-            failure_reason=None if res.failure_reason is None else res.failure_reason.value,
+            failure_reason=failure,
             source="simulated",
             study_id=rt.study_id,
         )
@@ -1169,9 +1171,92 @@ class EditorWrites(StateFields):
                 ex = next(
                     (x for x in rt.executions if x["execution_id"] == eid), None
                 ) or self._execution_json(event, None)
-            ex["detail"] = res.detail
+            ex["detail"] = detail
             rt.view_cache = None
         return rt, ex
+
+
+# ---------------------------------------------------------------------------------------- executions
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_LOCK: Final = threading.Lock()
+
+
+def _pool() -> ProcessPoolExecutor | None:
+    """The process that runs simulated executions (one, spawned once per server process, its
+    modules imported at start), or None where processes cannot be made (then in-process)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            import multiprocessing
+
+            try:
+                ctx = multiprocessing.get_context("spawn")  # not fork: the server has threads
+                _POOL = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_warm_executor)
+            except (OSError, ValueError):
+                return None
+        return _POOL
+
+
+def _warm_executor() -> None:
+    """In the execution process: import what an execution needs before the first one."""
+    import assets.recordings  # noqa: F401
+    import dashboards.recordings  # noqa: F401
+    import robots.executor  # noqa: F401
+
+
+def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[str, str | None, str]:
+    """One simulated execution and its rerun recording: (outcome, failure reason, detail).
+    `demo`, `goal`, `scenario` may come as `_portable` parts (from another process)."""
+    from robots.executor import Goal, execute
+
+    if isinstance(demo, tuple):
+        demo_id, steps, landmarks, thr, order = demo
+        demo = Demonstration(demo_id, steps, landmarks, thr, order)
+        goal = Goal.from_record(goal)
+        scenario = Scenario(scenario[0], scenario[1])
+    res = execute(demo, scene, goal, robot)
+    _write_recording(data_dir, eid, demo, scenario, robot, res)
+    return res.outcome, None if res.failure_reason is None else res.failure_reason.value, res.detail
+
+
+def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[str, str | None, str]:
+    """`_execution_job` in the execution process (the same function: the same answer), or here
+    when that process is unavailable or broke."""
+    pool = _pool()
+    if pool is not None:
+        # the domain objects hold read-only mappings (not picklable): their parts go, the job
+        # rebuilds them with the same constructors (poses as the same `Pose` objects)
+        parts = (
+            (demo.id, demo.all_steps, demo.landmarks, demo.match_threshold_l1_m, demo.dimension_order),
+            goal.to_record(),
+            (scenario.id, dict(scenario.landmark_poses)),
+        )
+        try:
+            return pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot).result()
+        except BrokenProcessPool:
+            global _POOL
+            with _POOL_LOCK:
+                _POOL = None
+    return _execution_job(data_dir, eid, demo, scene, goal, scenario, robot)
+
+
+def warm_editor(state: EditorWrites) -> None:
+    """Work the first editor requests would otherwise do, done at server start before it accepts
+    connections (`pbd.web.app`'s lifespan): the editor's lazy imports, the reachability checkers
+    of both robots with the engine's first solve per arm (about a second, once per process: it
+    was the first `open`'s tail), and the execution process, started with its modules in the
+    background, when the log has a scene the executor can run in."""
+    import robots.executor  # noqa: F401  (register: opening in a scene)
+    from pbd_model.analysis import programming_effort  # noqa: F401
+
+    for robot in ("fetch", "pr2"):
+        checker = state.editor_checker(robot)
+        for arm in checker.robot.arms:  # a pose ahead of the base (its answer is cached, correct)
+            checker.check([arm], np.array([[0.6, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]]))
+    pool = _pool() if any(state._exec_scene(sid) for sid in list(state.editor_goals)) else None
+    if pool is not None:
+        pool.submit(_warm_executor)
 
 
 # ---------------------------------------------------------------------------------------- helpers

@@ -303,3 +303,26 @@ def test_a_2014_seed_and_a_crowd_fix_open_on_the_pr2(web, join, fix_pose):
     r = c.post("/api/e/execute", json={"client_event_id": new_id(), "demo_id": ed["demo_id"]},
                headers={"X-CSRF-Token": csrf})
     assert r.status_code == 409 and r.json()["error"]["field"] == "scene_id"
+
+
+def test_an_execution_runs_in_the_execution_process_with_the_same_answer_as_in_process(editor, tmp_path):
+    """Executions run outside the server's process (its GIL stays with the other users'
+    operations); the job is the same function, so the answer is the one it gives in process."""
+    import os
+
+    from pbd.web import editor as mod
+
+    ed = editor.open(SRC, scene_id="pbda-sim/pbda/s1/source")
+    rt = editor.state.editor_demos[ed["demo_id"]]
+    demo = rt.demo()
+    scene, goal = editor.state._exec_scene(rt.scene_id)
+    scenario = editor.state._current_scene(rt, demo)[0]
+    pool = mod._pool()
+    assert pool is not None and pool.submit(os.getpid).result() != os.getpid()
+    there = mod._run_execution(tmp_path / "a", "x/exec/1", demo, scene, goal, scenario, rt.robot)
+    here = mod._execution_job(tmp_path / "b", "x/exec/1", demo, scene, goal, scenario, rt.robot)
+    assert there == here and there[0] == "success", (there, here)
+    from assets.recordings import RECORDINGS_DIR, recording_file_name
+
+    for d in ("a", "b"):
+        assert (tmp_path / d / RECORDINGS_DIR / recording_file_name("x/exec/1")).stat().st_size > 0
