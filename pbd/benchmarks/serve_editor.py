@@ -145,12 +145,15 @@ def _overlap(spans: list[tuple[str, float, float]]) -> dict[str, Any]:
 
 def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
     """Server-side CPU [ms] per operation, in process: the thread CPU time of `editor_open` /
-    `editor_op` plus the answer (`editor_view`) for the eight scripts, one user, no HTTP."""
+    `editor_op` plus the answer (`editor_view`) for the eight scripts, one user, no HTTP (the
+    store's fsync waits are not CPU; the execution process's work is not counted)."""
+    from pbd.web.editor import warm_editor
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
     from pbd.web.testing import editor_app
 
     app, _ = editor_app(root / "editor-cpu")
     st = app.state.web
+    warm_editor(st)  # as the server does at start (its lifespan), before the first request
     cpu: dict[str, list[float]] = {}
 
     def timed(kind: str, f):

@@ -69,6 +69,7 @@ from pbd_model.events import (
     ExecutionFinished,
     LandmarkPose,
     LandmarksObserved,
+    Outcome,
     PoseFields,
     Provider,
     RecordedEvent,
@@ -1205,7 +1206,7 @@ def _warm_executor() -> None:
     import robots.executor  # noqa: F401
 
 
-def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[str, str | None, str]:
+def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
     """One simulated execution and its rerun recording: (outcome, failure reason, detail).
     `demo`, `goal`, `scenario` may come as `_portable` parts (from another process)."""
     from robots.executor import Goal, execute
@@ -1220,7 +1221,7 @@ def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[s
     return res.outcome, None if res.failure_reason is None else res.failure_reason.value, res.detail
 
 
-def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[str, str | None, str]:
+def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
     """`_execution_job` in the execution process (the same function: the same answer), or here
     when that process is unavailable or broke."""
     pool = _pool()
@@ -1233,7 +1234,8 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[s
             (scenario.id, dict(scenario.landmark_poses)),
         )
         try:
-            return pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot).result()
+            job = pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot)
+            return job.result()
         except BrokenProcessPool:
             global _POOL
             with _POOL_LOCK:

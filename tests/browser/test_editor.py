@@ -517,7 +517,8 @@ def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_e
         assert not p.page.evaluate("() => window.__pbdEditor.menuOpen()")
         now = _row(p.doc(), ids[3])["frame"]
         assert (now["kind"], now["step_id"]) == ("previous", ids[2])
-        np.testing.assert_allclose(_row(p.doc(), ids[3])["pose_base"], _row(doc, ids[3])["pose_base"], atol=1e-6)
+        np.testing.assert_allclose(
+            _row(p.doc(), ids[3])["pose_base"], _row(doc, ids[3])["pose_base"], atol=1e-6)
         assert len(posts) == n + 1
 
         # several selected rows: the menu acts on all of them, in ONE request; one undo reverts it
@@ -525,7 +526,8 @@ def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_e
         p.row(ids[1]).click(button="right")
         menu.wait_for(state="visible")
         assert p.selected() == ids[:3], "a right-click inside the selection keeps it"
-        assert menu.locator("#menu-frame-previous").get_attribute("aria-disabled") == "true"  # ids[0] is first
+        # ids[0] is the first step of its arm: it has no previous step
+        assert menu.locator("#menu-frame-previous").get_attribute("aria-disabled") == "true"
         lm = landmarks[-1]
         start = {i: _row(p.doc(), i)["frame"] for i in ids[:3]}
         before, n = p.version(), len(posts)
@@ -589,7 +591,9 @@ def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_e
         context.close()
 
 
-def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(editor_server, chromium, artifacts):
+def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(
+    editor_server, chromium, artifacts
+):
     """The open page's observed scene: the objects typed where they are now (a copy of a scene of
     the log, edited). All objects 5 cm further forward: the steps relative to them follow, the
     others stay. Objects too big for the source's box: the server's 422 is shown in the page
@@ -640,7 +644,8 @@ def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(e
         n_events = _event_count(editor_server.data_dir)
         fill("browser/observed/big", 0.0, [0.3, 0.3, 0.3])
         p.page.click("#open-submit")
-        p.page.wait_for_function("() => document.querySelector('#open-status').textContent.includes('Refused')")
+        p.page.wait_for_function(
+            "() => document.querySelector('#open-status').textContent.includes('Refused')")
         text = p.page.inner_text("#open-status")
         assert "box1" in text and "best candidate" in text and "0.075" in text, text
         assert p.page.locator(".observed-table tr.closest").count() == 1
@@ -675,7 +680,8 @@ def test_no_page_of_the_editor_or_the_crowd_loads_a_missing_file_or_logs_an_erro
         expected = {f"{base}/w/": 401}  # the crowd page without a session: its 401 page, by design
         for path in ("/e/login", "/admin", "/w/"):
             res = page.goto(base + path)
-            assert res is not None and res.status == expected.get(base + path, 200), (path, res and res.status)
+            want = expected.get(base + path, 200)
+            assert res is not None and res.status == want, (path, res and res.status)
             page.wait_for_load_state("networkidle")
         p = Programmer(page, base, Path("."), "pages")
         p.log_in(editor_server.admin_token)

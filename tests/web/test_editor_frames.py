@@ -18,7 +18,10 @@ def _abs(ed: dict) -> dict[str, np.ndarray]:
 
 
 def _frames(ed: dict) -> dict[str, tuple]:
-    return {s["step_id"]: (s["frame"]["kind"], s["frame"]["step_id"], s["frame"]["landmark_id"]) for s in ed["steps"]}
+    return {
+        s["step_id"]: (s["frame"]["kind"], s["frame"]["step_id"], s["frame"]["landmark_id"])
+        for s in ed["steps"]
+    }
 
 
 def _changed(editor, demo_id: str) -> pl.DataFrame:
@@ -47,8 +50,11 @@ def test_several_steps_change_frame_in_one_append_with_one_gesture(editor, monke
     assert calls == [(3, {ed["demo_id"]: ed["version"]})], "one append of the three, one expected version"
     assert out["version"] == ed["version"] + 3
     fr = _frames(out)
-    assert [fr[s] for s in ("s2", "s3", "s4")] == [("previous", "s1", None), ("previous", "s2", None),
-                                                 ("previous", "s3", None)]
+    assert [fr[s] for s in ("s2", "s3", "s4")] == [
+        ("previous", "s1", None),
+        ("previous", "s2", None),
+        ("previous", "s3", None),
+    ]
     for sid, pose in _abs(out).items():  # every step stays where it was in the scene
         np.testing.assert_allclose(pose, before[sid], atol=1e-6)
     ev = _changed(editor, ed["demo_id"])
@@ -68,7 +74,9 @@ def test_a_landmark_frame_for_several_steps_and_undo_reverts_the_whole_gesture(e
     ed = editor.open(SRC, scene_id=TARGET_SCENE)
     start = _frames(ed)
     pin = _abs(ed)
-    out = editor.op(ed, "change_frame", step_ids=["s1", "s5", "s6"], frame={"kind": "landmark", "landmark_id": "box2"})
+    out = editor.op(
+        ed, "change_frame", step_ids=["s1", "s5", "s6"], frame={"kind": "landmark", "landmark_id": "box2"}
+    )
     assert {_frames(out)[s] for s in ("s1", "s5", "s6")} == {("landmark", None, "box2")}
     for sid, pose in _abs(out).items():
         np.testing.assert_allclose(pose, pin[sid], atol=1e-6)
@@ -82,9 +90,17 @@ def test_a_landmark_frame_for_several_steps_and_undo_reverts_the_whole_gesture(e
 def test_an_unknown_step_among_several_is_named_and_nothing_is_written(editor):
     ed = editor.open(SRC)
     head = editor.state.head
-    r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                   "expected_version": ed["version"], "op": "change_frame",
-                                   "step_ids": ["s2", "gone", "s4"], "frame": {"kind": "base"}})
+    r = editor.post(
+        "/api/e/ops",
+        {
+            "client_event_id": new_id(),
+            "demo_id": ed["demo_id"],
+            "expected_version": ed["version"],
+            "op": "change_frame",
+            "step_ids": ["s2", "gone", "s4"],
+            "frame": {"kind": "base"},
+        },
+    )
     assert r.status_code == 409, r.text
     err = r.json()["error"]
     assert err["field"] == "step_ids[1]" and err["value"] == "gone" and "gone" in err["message"]
@@ -100,23 +116,47 @@ def test_a_frame_one_of_several_steps_cannot_take_refuses_all_of_them(editor):
         (["s2", "s3"], {"kind": "landmark", "landmark_id": "moon"}, "frame.landmark_id", "moon"),
     ]
     for ids, frame, field, named in cases:
-        r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                       "expected_version": ed["version"], "op": "change_frame",
-                                       "step_ids": ids, "frame": frame})
+        r = editor.post(
+            "/api/e/ops",
+            {
+                "client_event_id": new_id(),
+                "demo_id": ed["demo_id"],
+                "expected_version": ed["version"],
+                "op": "change_frame",
+                "step_ids": ids,
+                "frame": frame,
+            },
+        )
         assert r.status_code == 400, r.text
         err = r.json()["error"]
         assert err["field"] == field and named in err["message"] + str(err["value"]), err
     for body in ({"step_id": "s2", "step_ids": ["s3"]}, {}, {"step_ids": []}, {"step_ids": ["s2", "s2"]}):
-        r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                       "expected_version": ed["version"], "op": "change_frame",
-                                       "frame": {"kind": "base"}, **body})
+        r = editor.post(
+            "/api/e/ops",
+            {
+                "client_event_id": new_id(),
+                "demo_id": ed["demo_id"],
+                "expected_version": ed["version"],
+                "op": "change_frame",
+                "frame": {"kind": "base"},
+                **body,
+            },
+        )
         assert r.status_code == 400 and r.json()["error"]["field"] in ("step_ids", "step_id"), r.text
     assert editor.state.head == head and _changed(editor, ed["demo_id"]).height == 0
     # a stale version: 409, nothing written
     editor.op(ed, "delete", step_ids=["s6"])
     head = editor.state.head
-    r = editor.post("/api/e/ops", {"client_event_id": new_id(), "demo_id": ed["demo_id"],
-                                   "expected_version": ed["version"], "op": "change_frame",
-                                   "step_ids": ["s2", "s3"], "frame": {"kind": "base"}})
+    r = editor.post(
+        "/api/e/ops",
+        {
+            "client_event_id": new_id(),
+            "demo_id": ed["demo_id"],
+            "expected_version": ed["version"],
+            "op": "change_frame",
+            "step_ids": ["s2", "s3"],
+            "frame": {"kind": "base"},
+        },
+    )
     assert r.status_code == 409 and r.json()["error"]["field"] == "expected_version", r.text
     assert editor.state.head == head
