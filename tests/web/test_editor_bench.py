@@ -29,6 +29,11 @@ def test_the_editor_benchmark_runs_every_scenario_without_errors(tmp_path, capsy
     assert r["per_op"]["undo"]["n"] == r["per_op"]["redo"]["n"] == sum(min(2, len(s.ops)) for s in scripts)
     assert math.isfinite(r["op_p99_ms"]) and r["op_p99_ms"] >= r["op_p50_ms"] > 0
     assert math.isfinite(r["baseline"]["append_p99_ms"]) and math.isfinite(r["view_p99_ms"])
+    cpu = r["cpu_per_op"]  # the server-side CPU per operation, in process
+    assert cpu["every operation"]["n"] == expected and cpu["open"]["n"] == len(scripts)
+    assert 0 < cpu["every operation"]["p50_ms"] <= cpu["every operation"]["p99_ms"]
+    assert set(r["executions_overlap"]) >= {"during_n", "apart_n"}
+    assert r["executions_overlap"]["during_n"] + r["executions_overlap"]["apart_n"] == expected
     serve_editor.print_figures(r)
     out = capsys.readouterr().out
-    assert "SIMULATED" in out and "target p99 <= 50 ms" in out
+    assert "SIMULATED" in out and "target p99 <= 50 ms" in out and "load average" in out
