@@ -71,11 +71,12 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
-        from pbd.web.editor import warm_editor  # the editor's first requests' work, before serving
+        from pbd.web.editor import shutdown_executor, warm_editor
 
-        await asyncio.to_thread(warm_editor, web)
+        await asyncio.to_thread(warm_editor, web)  # the editor's first requests' work, before serving
         yield
         web.close()
+        shutdown_executor()
 
     app = Starlette(
         routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],

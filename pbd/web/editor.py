@@ -84,7 +84,15 @@ from pbd_model.events import (
 from pbd_model.landmarks import Landmark, UnmatchedLandmark, match_landmarks
 from pbd_model.projection import DemonstrationFold, event_row, landmark_of
 
-__all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events", "warm_editor"]
+__all__ = [
+    "EDITOR_ID_RE",
+    "OPS",
+    "EditorRt",
+    "EditorWrites",
+    "diff_events",
+    "shutdown_executor",
+    "warm_editor",
+]
 
 EDITOR_ID_RE: Final = re.compile(r"^[A-Za-z0-9_.\-/]{1,120}$")
 OPS: Final = (
@@ -1193,10 +1201,31 @@ def _pool() -> ProcessPoolExecutor | None:
 
             try:
                 ctx = multiprocessing.get_context("spawn")  # not fork: the server has threads
-                _POOL = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_warm_executor)
+                import os
+
+                _POOL = ProcessPoolExecutor(
+                    max_workers=1, mp_context=ctx, initializer=_start_executor, initargs=(os.getpid(),)
+                )
             except (OSError, ValueError):
                 return None
         return _POOL
+
+
+def _watch_parent(parent: int) -> None:
+    """In the execution process: exit as soon as the server that made it is gone (killed, so no
+    shutdown reached this process): it never outlives the server."""
+    import os
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
+
+
+def _start_executor(parent: int) -> None:
+    """The execution process's initializer: the parent watch, then the imports."""
+    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
+    _warm_executor()
 
 
 def _warm_executor() -> None:
@@ -1204,6 +1233,15 @@ def _warm_executor() -> None:
     import assets.recordings  # noqa: F401
     import dashboards.recordings  # noqa: F401
     import robots.executor  # noqa: F401
+
+
+def shutdown_executor() -> None:
+    """Stop the execution process (the server's shutdown, `pbd.web.app`'s lifespan)."""
+    global _POOL
+    with _POOL_LOCK:
+        pool, _POOL = _POOL, None
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:

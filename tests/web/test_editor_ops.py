@@ -326,3 +326,43 @@ def test_an_execution_runs_in_the_execution_process_with_the_same_answer_as_in_p
 
     for d in ("a", "b"):
         assert (tmp_path / d / RECORDINGS_DIR / recording_file_name("x/exec/1")).stat().st_size > 0
+
+
+def test_the_execution_process_never_outlives_its_server(tmp_path):
+    """A server killed with SIGKILL runs no shutdown: its execution process sees its parent gone
+    and exits (it would otherwise linger, holding the server's output open)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    code = (
+        "import os, sys, time\n"
+        "from pbd.web import editor\n"
+        "pool = editor._pool()\n"
+        "print(pool.submit(os.getpid).result(), flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    server = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=subprocess.PIPE, text=True)
+    try:
+        assert server.stdout is not None
+        child = int(server.stdout.readline())
+        assert child != server.pid and os.path.exists(f"/proc/{child}")
+    finally:
+        server.send_signal(signal.SIGKILL)
+        server.wait()
+        if server.stdout is not None:
+            server.stdout.close()
+    deadline = time.time() + 30
+    while os.path.exists(f"/proc/{child}") and time.time() < deadline:
+        try:  # reaped by init; a zombie has no cmdline
+            if not Path(f"/proc/{child}/cmdline").read_bytes():
+                break
+        except OSError:
+            break
+        time.sleep(0.2)
+    gone = not os.path.exists(f"/proc/{child}") or not Path(f"/proc/{child}/cmdline").read_bytes()
+    assert gone, f"execution process {child} outlived its server"
