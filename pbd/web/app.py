@@ -3,6 +3,7 @@ and error handlers that answer `{"error": {"field", "value", "message"}}` (never
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 from pathlib import Path
@@ -70,8 +71,12 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
+        from pbd.web.editor import shutdown_executor, warm_editor
+
+        await asyncio.to_thread(warm_editor, web)  # the editor's first requests' work, before serving
         yield
         web.close()
+        shutdown_executor()
 
     app = Starlette(
         routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],

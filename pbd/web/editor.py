@@ -32,8 +32,11 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 import uuid
 from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from datetime import datetime
 from types import SimpleNamespace
@@ -66,6 +69,7 @@ from pbd_model.events import (
     ExecutionFinished,
     LandmarkPose,
     LandmarksObserved,
+    Outcome,
     PoseFields,
     Provider,
     RecordedEvent,
@@ -80,7 +84,15 @@ from pbd_model.events import (
 from pbd_model.landmarks import Landmark, UnmatchedLandmark, match_landmarks
 from pbd_model.projection import DemonstrationFold, event_row, landmark_of
 
-__all__ = ["EDITOR_ID_RE", "OPS", "EditorRt", "EditorWrites", "diff_events"]
+__all__ = [
+    "EDITOR_ID_RE",
+    "OPS",
+    "EditorRt",
+    "EditorWrites",
+    "diff_events",
+    "shutdown_executor",
+    "warm_editor",
+]
 
 EDITOR_ID_RE: Final = re.compile(r"^[A-Za-z0-9_.\-/]{1,120}$")
 OPS: Final = (
@@ -870,13 +882,18 @@ class EditorWrites(StateFields):
                 if demo is None:
                     raise ApiError(409, "op", op, "the demonstration has no step yet: record one first")
                 edit = self._edit(rt, demo, op, body, gid, answer, v, version)
-                try:
-                    after = edit.apply(demo)
-                except ValidationError as err:
-                    raise _edit_error(err, op) from None
                 from pbd_model.edit_events import edit_events  # the one edit -> events mapping
 
-                events = edit_events(rt.demo_id, demo, edit, after)
+                # one edit, or the edits of one gesture (a change of frame of several steps),
+                # applied in turn: their events go in ONE append below (all or nothing)
+                events, cur = [], demo
+                for e in edit if isinstance(edit, list) else [edit]:
+                    try:
+                        after = e.apply(cur)
+                    except ValidationError as err:
+                        raise _edit_error(err, op) from None
+                    events += edit_events(rt.demo_id, cur, e, after)
+                    cur = after
             if not events:
                 answer["changed"] = False
                 return rt, answer
@@ -940,12 +957,8 @@ class EditorWrites(StateFields):
             order = self._steps(rt, demo, body, "order")
             self._version(rt, v, version)
             return Reorder(Arm(arm), order, gid)
-        if op in ("change_frame",):
-            (sid,) = self._steps(rt, demo, body, "step_id")
-            self._version(rt, v, version)
-            frame = self._frame(rt, demo, sid, body.get("frame"))
-            scenario = self._current_scene(rt, demo)[0]
-            return ChangeFrame(sid, frame, gid, scenario)
+        if op == "change_frame":
+            return self._change_frames(rt, demo, body, gid, v, version)
         ids = self._steps(rt, demo, body, "step_ids", 2 if op == "group" else 1)
         self._version(rt, v, version)
         if op == "duplicate":
@@ -978,7 +991,30 @@ class EditorWrites(StateFields):
         dx, dy, dz = (target[:3] - old[:3]).tolist()
         return MoveGroup(ids, dx, dy, dz, *map(float, rpy), gesture_id=gid, scenario=scenario)
 
-    def _frame(self, rt: EditorRt, demo: Demonstration, sid: str, f: object) -> FrameRef:
+    def _change_frames(self, rt, demo, body, gid, v, version) -> list[ChangeFrame]:
+        """One change of frame of one step (`step_id`) or several (`step_ids`): one ChangeFrame
+        per step, all with the gesture id, each checked against the demonstration as the ones
+        before it leave it (a frame `previous` is each step's own predecessor)."""
+        if ("step_id" in body) == ("step_ids" in body):
+            raise ApiError(400, "step_ids", body.get("step_ids"), "give either step_id or step_ids")
+        ids = self._steps(rt, demo, body, "step_id" if "step_id" in body else "step_ids")
+        self._version(rt, v, version)
+        scenario = self._current_scene(rt, demo)[0]
+        edits, cur = [], demo
+        for sid in ids:
+            edit = ChangeFrame(sid, self._frame(rt, cur, sid, body.get("frame"), demo), gid, scenario)
+            try:
+                cur = edit.apply(cur)
+            except ValidationError as err:
+                raise _edit_error(err, "change_frame") from None
+            edits.append(edit)
+        return edits
+
+    def _frame(
+        self, rt: EditorRt, demo: Demonstration, sid: str, f: object, scene_demo: Demonstration | None = None
+    ) -> FrameRef:
+        """The frame `f` of the body for step `sid` of `demo`; landmarks are those of the scene as
+        registered for `scene_demo` (default `demo`: the demonstration the page sees)."""
         if not isinstance(f, dict):
             raise ApiError(
                 400, "frame", f, 'must be {"kind": "base" | "landmark" | "previous" | "step", ...}'
@@ -988,7 +1024,7 @@ class EditorWrites(StateFields):
             return FrameRef.base()
         if kind == "landmark":
             lid = f.get("landmark_id")
-            current = {lm.id for lm in self._current_scene(rt, demo)[1]}
+            current = {lm.id for lm in self._current_scene(rt, scene_demo or demo)[1]}
             if not isinstance(lid, str) or lid not in current:  # a list or an object is unhashable
                 raise ApiError(
                     400, "frame.landmark_id", lid, f"not a landmark of this scene: {sorted(current)}"
@@ -1121,18 +1157,17 @@ class EditorWrites(StateFields):
                 )
             scene, goal = found
             scenario = self._current_scene(rt, demo)[0]
-        from robots.executor import execute
-
-        res = execute(demo, scene, goal, rt.robot)  # outside the lock: seconds, not milliseconds
-        _write_recording(data_dir, eid, demo, scenario, rt.robot, res)
+        # outside the lock, and in the execution process: hundreds of milliseconds of Python
+        # that would otherwise hold this process's GIL while other users' operations wait
+        outcome, failure, detail = _run_execution(data_dir, eid, demo, scene, goal, scenario, rt.robot)
         event = ExecutionFinished(
             execution_id=eid,
             demo_id=rt.demo_id,
             scenario_id=rt.scene_id,
             action_id=rt.action_id,
-            outcome=res.outcome,
+            outcome=outcome,
             score="manual",
-            failure_reason=None if res.failure_reason is None else res.failure_reason.value,
+            failure_reason=failure,
             source="simulated",
             study_id=rt.study_id,
         )
@@ -1145,9 +1180,123 @@ class EditorWrites(StateFields):
                 ex = next(
                     (x for x in rt.executions if x["execution_id"] == eid), None
                 ) or self._execution_json(event, None)
-            ex["detail"] = res.detail
+            ex["detail"] = detail
             rt.view_cache = None
         return rt, ex
+
+
+# ---------------------------------------------------------------------------------------- executions
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_LOCK: Final = threading.Lock()
+
+
+def _pool() -> ProcessPoolExecutor | None:
+    """The process that runs simulated executions (one, spawned once per server process, its
+    modules imported at start), or None where processes cannot be made (then in-process)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            import multiprocessing
+
+            try:
+                ctx = multiprocessing.get_context("spawn")  # not fork: the server has threads
+                import os
+
+                _POOL = ProcessPoolExecutor(
+                    max_workers=1, mp_context=ctx, initializer=_start_executor, initargs=(os.getpid(),)
+                )
+            except (OSError, ValueError):
+                return None
+        return _POOL
+
+
+def _watch_parent(parent: int) -> None:
+    """In the execution process: exit as soon as the server that made it is gone (killed, so no
+    shutdown reached this process): it never outlives the server."""
+    import os
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
+
+
+def _start_executor(parent: int) -> None:
+    """The execution process's initializer: the parent watch, then the imports."""
+    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
+    _warm_executor()
+
+
+def _warm_executor() -> None:
+    """In the execution process: import what an execution needs before the first one."""
+    import assets.recordings  # noqa: F401
+    import dashboards.recordings  # noqa: F401
+    import robots.executor  # noqa: F401
+
+
+def shutdown_executor() -> None:
+    """Stop the execution process (the server's shutdown, `pbd.web.app`'s lifespan)."""
+    global _POOL
+    with _POOL_LOCK:
+        pool, _POOL = _POOL, None
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
+    """One simulated execution and its rerun recording: (outcome, failure reason, detail).
+    `demo`, `goal`, `scenario` may come as `_portable` parts (from another process)."""
+    from robots.executor import Goal, execute
+
+    if isinstance(demo, tuple):
+        demo_id, steps, landmarks, thr, order = demo
+        demo = Demonstration(demo_id, steps, landmarks, thr, order)
+        goal = Goal.from_record(goal)
+        scenario = Scenario(scenario[0], scenario[1])
+    res = execute(demo, scene, goal, robot)
+    _write_recording(data_dir, eid, demo, scenario, robot, res)
+    return res.outcome, None if res.failure_reason is None else res.failure_reason.value, res.detail
+
+
+def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
+    """`_execution_job` in the execution process (the same function: the same answer), or here
+    when that process is unavailable or broke."""
+    pool = _pool()
+    if pool is not None:
+        # the domain objects hold read-only mappings (not picklable): their parts go, the job
+        # rebuilds them with the same constructors (poses as the same `Pose` objects)
+        parts = (
+            (demo.id, demo.all_steps, demo.landmarks, demo.match_threshold_l1_m, demo.dimension_order),
+            goal.to_record(),
+            (scenario.id, dict(scenario.landmark_poses)),
+        )
+        try:
+            job = pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot)
+            return job.result()
+        except BrokenProcessPool:
+            global _POOL
+            with _POOL_LOCK:
+                _POOL = None
+    return _execution_job(data_dir, eid, demo, scene, goal, scenario, robot)
+
+
+def warm_editor(state: EditorWrites) -> None:
+    """Work the first editor requests would otherwise do, done at server start before it accepts
+    connections (`pbd.web.app`'s lifespan): the editor's lazy imports, the reachability checkers
+    of both robots with the engine's first solve per arm (about a second, once per process: it
+    was the first `open`'s tail), and the execution process, started with its modules in the
+    background, when the log has a scene the executor can run in."""
+    import robots.executor  # noqa: F401  (register: opening in a scene)
+    from pbd_model.analysis import programming_effort  # noqa: F401
+
+    for robot in ("fetch", "pr2"):
+        checker = state.editor_checker(robot)
+        for arm in checker.robot.arms:  # a pose ahead of the base (its answer is cached, correct)
+            checker.check([arm], np.array([[0.6, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]]))
+    pool = _pool() if any(state._exec_scene(sid) for sid in list(state.editor_goals)) else None
+    if pool is not None:
+        pool.submit(_warm_executor)
 
 
 # ---------------------------------------------------------------------------------------- helpers

@@ -92,8 +92,6 @@ class Programmer:
 
     def _console(self, m) -> None:
         url = (m.location or {}).get("url", "")
-        if url.endswith("/favicon.ico"):
-            return  # the server-rendered login page has no icon: the browser asks for /favicon.ico
         self.errors.append(f"console: {m.text} ({url})")
 
     # ------------------------------------------------------------------ logging in and opening
@@ -472,3 +470,230 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
     with Store(editor_server.data_dir) as store:
         reverted = [e.event for e in store.read() if type(e.event).__name__ == "EditReverted"]
     assert sorted(e.kind for e in reverted if e.demo_id == "browser/two-tabs/alice") == ["redo", "undo"]
+
+
+def _row(doc: dict[str, Any], step_id: str) -> dict[str, Any]:
+    return next(r for r in doc["steps"] if r["step_id"] == step_id)
+
+
+def test_the_right_click_menu_changes_frames_groups_duplicates_and_deletes_and_escape_closes_it(
+    editor_server, chromium, artifacts
+):
+    """The adaptation paper's Fig. 2a: a right-click on a step's row or its gripper in the 3D view
+    opens a menu of its frames (the current one marked with an x), group, duplicate and delete;
+    it acts on the selection; a change of frame of several steps is one request; Escape closes
+    it without touching the selection; Shift+F10 opens it from the keyboard."""
+    from pbd.web.editor_scenarios import script
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "menu")
+    posts: list[dict[str, Any]] = []
+    p.page.on("request", lambda r: r.method == "POST" and r.url.endswith("/api/e/ops")
+              and posts.append(json.loads(r.post_data or "{}")))
+    menu = p.page.locator("#context-menu")
+    try:
+        p.log_in(editor_server.admin_token)
+        p.open_demonstration(script(1, "pbda"), "browser/menu/alice")
+        ids = p.row_ids()
+        doc = p.doc()
+
+        # right-click a row: it is selected, the menu shows its current frame with an x
+        p.row(ids[3]).click(button="right")
+        menu.wait_for(state="visible")
+        assert p.selected() == [ids[3]]
+        f = _row(doc, ids[3])["frame"]
+        current = "#menu-frame-base" if f["kind"] == "base" else (
+            f"#menu-frame-landmark-{f['landmark_id']}" if f["kind"] == "landmark" else "#menu-frame-previous")
+        checked = menu.locator("[aria-checked=true]")
+        assert checked.count() == 1 and checked.get_attribute("id") == current.lstrip("#")
+        assert "\u00d7" in checked.inner_text()
+        labels = menu.locator("[role^=menuitem]").all_inner_texts()
+        landmarks = [lm["landmark_id"] for lm in doc["scene"]["landmarks"]]
+        assert len(labels) == 1 + len(landmarks) + 1 + 3, labels  # base, landmarks, previous; 3 ops
+        p.shot("menu-open")
+        before, n = p.version(), len(posts)
+        p.page.click("#menu-frame-previous")
+        p.wait_answer(before)
+        assert not p.page.evaluate("() => window.__pbdEditor.menuOpen()")
+        now = _row(p.doc(), ids[3])["frame"]
+        assert (now["kind"], now["step_id"]) == ("previous", ids[2])
+        np.testing.assert_allclose(
+            _row(p.doc(), ids[3])["pose_base"], _row(doc, ids[3])["pose_base"], atol=1e-6)
+        assert len(posts) == n + 1
+
+        # several selected rows: the menu acts on all of them, in ONE request; one undo reverts it
+        p.select(ids[:3])
+        p.row(ids[1]).click(button="right")
+        menu.wait_for(state="visible")
+        assert p.selected() == ids[:3], "a right-click inside the selection keeps it"
+        # ids[0] is the first step of its arm: it has no previous step
+        assert menu.locator("#menu-frame-previous").get_attribute("aria-disabled") == "true"
+        lm = landmarks[-1]
+        start = {i: _row(p.doc(), i)["frame"] for i in ids[:3]}
+        before, n = p.version(), len(posts)
+        p.page.click(f"#menu-frame-landmark-{lm}")
+        p.wait_answer(before)
+        assert len(posts) == n + 1 and posts[-1]["step_ids"] == ids[:3] and posts[-1]["op"] == "change_frame"
+        assert all(_row(p.doc(), i)["frame"]["landmark_id"] == lm for i in ids[:3])
+        assert p.version() == before + 3  # three StepFrameChanged of one append
+        before = p.version()
+        p.page.locator("body").press("Control+z")
+        p.wait_answer(before)
+        assert {i: _row(p.doc(), i)["frame"] for i in ids[:3]} == start
+
+        # right-click a gripper in the 3D view; Escape closes the menu and keeps the selection
+        p.page.keyboard.press("Escape")  # (the page's Escape: select none)
+        assert p.selected() == []
+        screen = {i: np.asarray(p.page.evaluate("id => window.__pbdEditor.stepScreen(id)", i)) for i in ids}
+        cluster = {i: {j for j in ids if np.linalg.norm(screen[i] - screen[j]) < 3} for i in ids}
+        apart = next(i for i in ids
+                     if all(np.linalg.norm(screen[i] - screen[j]) > 40 for j in ids if j not in cluster[i]))
+        p.page.mouse.click(*screen[apart], button="right")
+        menu.wait_for(state="visible")
+        got = p.selected()
+        assert len(got) == 1 and got[0] in cluster[apart], (got, apart)
+        p.page.keyboard.press("Escape")
+        menu.wait_for(state="detached")
+        assert p.selected() == got, "Escape closed the menu, it did not clear the selection"
+        assert p.page.evaluate("() => Boolean(document.activeElement.closest('.editor-steps'))")
+
+        # from the keyboard: Shift+F10 on the focused row, End (Delete), Enter
+        victim = ids[4]
+        p.row(victim).click()
+        p.page.keyboard.press("Shift+F10")
+        menu.wait_for(state="visible")
+        assert p.page.evaluate("() => document.activeElement.closest('#context-menu') !== null")
+        p.page.keyboard.press("End")
+        assert p.page.evaluate("() => document.activeElement.id") == "menu-delete"
+        before = p.version()
+        p.page.keyboard.press("Enter")
+        p.wait_answer(before)
+        assert victim not in p.row_ids()
+
+        # duplicate and group from the menu
+        rows = p.row_ids()
+        p.row(rows[0]).click(button="right")
+        menu.wait_for(state="visible")
+        assert menu.locator("#menu-group").get_attribute("aria-disabled") == "true"  # one step selected
+        before = p.version()
+        p.page.click("#menu-duplicate")
+        p.wait_answer(before)
+        assert p.row_ids() == [*rows, f"{rows[0]}.copy1"]
+        p.select(rows[:2])
+        p.row(rows[0]).click(button="right")
+        menu.wait_for(state="visible")
+        before = p.version()
+        p.page.click("#menu-group")
+        p.wait_answer(before)
+        assert _row(p.doc(), rows[1])["frame"]["kind"] == "previous"
+        assert not p.errors, p.errors
+    finally:
+        context.close()
+
+
+def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(
+    editor_server, chromium, artifacts
+):
+    """The open page's observed scene: the objects typed where they are now (a copy of a scene of
+    the log, edited). All objects 5 cm further forward: the steps relative to them follow, the
+    others stay. Objects too big for the source's box: the server's 422 is shown in the page
+    with the closest candidate, whose row is marked, and nothing is written."""
+    from pbd.web.editor_scenarios import script
+
+    s = script(1, "pbda")
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "observed")
+    try:
+        p.log_in(editor_server.admin_token)
+
+        def fill(name: str, shift_x: float = 0.0, dims: list[float] | None = None) -> None:
+            p.page.goto(f"{p.base}/e/")
+            p.wait_phase("open")
+            p.page.select_option("#open-source", s.source_demo_id)
+            p.page.select_option("#open-scene", s.scene_id)
+            p.page.check("#observed-on")
+            p.page.fill("#observed-scene-id", name)
+            n = p.page.locator(".observed-table tbody tr").count()
+            assert n == 3, "the copy of the target scene's three boxes"
+            for k in range(n):
+                x = p.page.locator(f"#observed-{k}-x")
+                x.fill(repr(round(float(x.input_value()) + shift_x, 6)))
+                for f, v in zip("lwh", dims or [], strict=False):
+                    p.page.fill(f"#observed-{k}-{f}", repr(v))
+            p.page.select_option("#open-provider", "adaptation")
+
+        # as typed (a copy), then every object 5 cm forward
+        docs = []
+        for name, shift in (("browser/observed/copy", 0.0), ("browser/observed/forward", 0.05)):
+            fill(name, shift)
+            p.page.fill("#open-demo-id", f"{name}/alice")
+            p.page.click("#open-submit")
+            p.wait_phase("editor")
+            p.page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+            docs.append(p.doc())
+        copy, fwd = docs
+        assert (copy["scene_id"], fwd["scene_id"]) == ("browser/observed/copy", "browser/observed/forward")
+        assert [m["matched_to"] for m in copy["matching"]] == [m["matched_to"] for m in fwd["matching"]]
+        for a, b in zip(copy["steps"], fwd["steps"], strict=True):
+            d = np.asarray(b["pose_base"]) - np.asarray(a["pose_base"])
+            want = [0.05, 0, 0] if a["frame"]["kind"] == "landmark" else [0, 0, 0]
+            np.testing.assert_allclose(d[:3], want, atol=1e-5, err_msg=a["step_id"])
+        p.shot("observed-forward")
+
+        # boxes of 30 cm: the source's box1 matches none; the 422 is said and the closest marked
+        n_events = _event_count(editor_server.data_dir)
+        fill("browser/observed/big", 0.0, [0.3, 0.3, 0.3])
+        p.page.click("#open-submit")
+        p.page.wait_for_function(
+            "() => document.querySelector('#open-status').textContent.includes('Refused')")
+        text = p.page.inner_text("#open-status")
+        assert "box1" in text and "best candidate" in text and "0.075" in text, text
+        assert p.page.locator(".observed-table tr.closest").count() == 1
+        assert p.page.evaluate("() => document.body.dataset.phase") == "open"
+        assert _event_count(editor_server.data_dir) == n_events, "a refused open writes nothing"
+        p.shot("observed-unmatched")
+        refused = ("422 POST", "console: Failed to load resource: the server responded with a status of 422")
+        assert [e for e in p.errors if not e.startswith(refused)] == [], p.errors
+        assert any(e.startswith("422 POST") for e in p.errors)
+    finally:
+        context.close()
+
+
+def test_no_page_of_the_editor_or_the_crowd_loads_a_missing_file_or_logs_an_error(editor_server, chromium):
+    """Every page load (the editor's login, open and edit pages; the admin page; the crowd page
+    without a session) with every response and console message collected: no 404 (the icon
+    included: pages link /static/favicon.svg, /favicon.ico serves it), no console error."""
+    from pbd.web.editor_scenarios import script
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    failed: list[str] = []
+    console: list[str] = []
+    icons: list[str] = []
+    page.on("response", lambda r: r.status >= 400 and failed.append(f"{r.status} {r.request.method} {r.url}"))
+    page.on("requestfailed", lambda r: failed.append(f"failed {r.method} {r.url}: {r.failure}"))
+    page.on("console", lambda m: m.type == "error" and console.append(f"{m.text} {m.location}"))
+    page.on("pageerror", lambda e: console.append(f"page error: {e}"))
+    page.on("requestfinished", lambda r: "favicon" in r.url and icons.append(r.url))
+    base = editor_server.base
+    try:
+        expected = {f"{base}/w/": 401}  # the crowd page without a session: its 401 page, by design
+        for path in ("/e/login", "/admin", "/w/"):
+            res = page.goto(base + path)
+            want = expected.get(base + path, 200)
+            assert res is not None and res.status == want, (path, res and res.status)
+            page.wait_for_load_state("networkidle")
+        p = Programmer(page, base, Path("."), "pages")
+        p.log_in(editor_server.admin_token)
+        page.wait_for_load_state("networkidle")
+        p.open_demonstration(script(4, "pbda"), "browser/pages/alice")
+        page.reload()  # the editor page itself (/e/?demo=...)
+        page.wait_for_function("() => window.__pbdEditor.ready()", timeout=OP_TIMEOUT_MS)
+        page.wait_for_load_state("networkidle")
+    finally:
+        context.close()
+    own = [f"401 GET {base}/w/"]
+    assert [f for f in failed if f not in own] == [], failed
+    doc_401 = "Failed to load resource: the server responded with a status of 401"
+    assert [c for c in console if doc_401 not in c] == [], console
+    assert any(u.endswith("/static/favicon.svg") for u in icons), icons  # the pages' icon link, loaded

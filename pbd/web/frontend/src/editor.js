@@ -7,9 +7,10 @@
 // operations too (new events on the server, never deletions).
 
 import * as THREE from 'three';
-import { uuid } from './api.js';
 import * as api from './editor-api.js';
 import { StepList, frameText } from './editor-list.js';
+import { ContextMenu } from './editor-menu.js';
+import { ObservedScene } from './editor-scene.js';
 import { Markers, gripperMeshes } from './markers.js';
 import { h, renderUnreachable, replace } from './panels.js';
 import { View, poseParts } from './scene.js';
@@ -54,6 +55,7 @@ export function refusal(err) {
   if (f.startsWith('step_id')) return `Refused: step ${err.value} is no longer in this demonstration (deleted in another tab?). The list is reloaded.`;
   if (err.status === 409 && f === 'expected_version') return 'This demonstration was changed elsewhere (another tab?): the list is reloaded to its current state.';
   if (err.status === 409 && (f === 'undo' || f === 'redo')) return `Nothing to ${f}.`;
+  if (err.status === 422 && f.startsWith('landmarks.')) return `Refused: the demonstration\u2019s ${err.value} matches no object of the new scene. ${err.message}`;
   const what = f ? ` (${f}${err.value !== null && err.value !== undefined ? ` = ${JSON.stringify(err.value)}` : ''})` : '';
   return `Refused: ${err.message}${what}`;
 }
@@ -69,12 +71,15 @@ class Editor {
       onDragStart: (id) => this.dragStart(id),
       onDragMove: (id, pose) => this.dragMove(id, pose),
       onDragEnd: (id, pose) => this.dragEnd(id, pose),
+      onContextMenu: (id, e) => this.openMenu(id, { x: e.clientX, y: e.clientY }),
     });
     this.list = new StepList($('steps'), {
       onSelection: (ids, primary) => this.selectionChanged(ids, primary),
       onReorder: (arm, order) => this.run('reorder', { arm, order }, 'Reordered.'),
       onActivate: () => this.markers.focusSelected(),
+      onContextMenu: (id, at) => this.openMenu(id, at),
     });
+    this.menu = new ContextMenu();
     this.hand = null;
     this.handGripper = 'closed';
     this.drag = null;
@@ -209,9 +214,15 @@ class Editor {
     const status = h('p', { class: 'status', id: 'open-status', role: 'status' }, this.pickerMessage ?? '');
     const button = h('button', { type: 'submit', class: 'primary', id: 'open-submit' }, 'Open in the editor');
     const field = (label, input, hint) => h('p', {}, h('label', {}, h('span', { class: 'q-label' }, label), input), hint ? h('span', { class: 'hint' }, hint) : null);
+    const observed = new ObservedScene();
+    const sceneOf = (id) => scenes.find((s) => s.scene_id === id) ?? null;
+    const baseScene = () => sceneOf(scene.value) ?? sceneOf(source.selectedOptions[0]?.dataset.scene ?? '');
+    observed.startFrom(baseScene());
+    for (const el of [scene, source]) el.addEventListener('change', () => observed.startFrom(baseScene()));
     const form = h('form', { class: 'open-form', novalidate: true },
       field('Start from', source),
       field('Scene', scene, 'A scene where the objects are placed differently: the demonstration\u2019s objects are matched to it by their size.'),
+      observed.el,
       field('Name of the new demonstration', name),
       field('Action (goal)', action),
       field('Robot', robot),
@@ -219,12 +230,23 @@ class Editor {
       button, status);
     form.addEventListener('submit', async (e) => {
       e.preventDefault();
+      status.classList.remove('error');
+      let live = null;
+      try {
+        live = observed.on ? observed.value() : null;
+      } catch (err) {
+        status.textContent = err.message;
+        status.classList.add('error');
+        return;
+      }
       button.disabled = true;
       status.textContent = 'Opening\u2026';
+      observed.mark(null);
       try {
         const doc = await api.openDemonstration({
           sourceDemoId: source.value || null,
-          sceneId: scene.value || null,
+          sceneId: live ? live.sceneId : scene.value || null,
+          observed: live ? live.observed : null,
           demoId: name.value.trim() || null,
           actionId: action.value.trim() || null,
           robot: robot.value || (source.value ? null : scene.selectedOptions[0]?.dataset.robot) || null,
@@ -238,6 +260,9 @@ class Editor {
         status.textContent = refusal(err);
         status.classList.add('error');
         button.disabled = false;
+        // an unmatched landmark (422): mark the object it came closest to
+        const closest = (err.body?.matching ?? []).find((m) => !m.matched_to)?.closest;
+        if (live && closest) observed.mark(closest);
       }
     });
     replace($('demo-picker'), form);
@@ -264,6 +289,7 @@ class Editor {
 
   /** Draws EDITOR `doc`: markers, rows, counts, buttons; keeps the selection where it can. */
   apply(doc, { rebuild = false } = {}) {
+    if (this.menu?.isOpen) this.menu.close({ restoreFocus: false }); // its choices were for the old state
     const before = this.doc;
     this.doc = doc;
     const task = { scene: doc.scene, demo: { steps: doc.steps }, reachability: doc.steps };
@@ -349,6 +375,57 @@ class Editor {
     const d = 0.75 * size + 0.35;
     // from behind the robot's right shoulder and above, looking at the objects and the steps
     this.view.setHome([c.x - 0.75 * d, c.y - 0.75 * d, c.z + 0.8 * d], [c.x, c.y, c.z]);
+  }
+
+  // ---------------------------------------------------------------- the right-click menu (Fig. 2a)
+
+  /**
+   * The menu of step `id` (right-clicked on its marker or row): its frame (the robot base, each
+   * landmark of the scene, the previous step; the current one marked with an x), group,
+   * duplicate, delete. It acts on the selection when `id` is in it, else on `id` alone (selected
+   * first, as a click would). The focus goes back to the list when it closes.
+   */
+  openMenu(id, at) {
+    if (!this.doc || this.busy || document.body.dataset.phase !== 'editor') return;
+    if (!this.list.selected.includes(id)) this.list.pick(id, {});
+    const ids = this.selectedInOrder();
+    const byId = new Map(this.doc.steps.map((s) => [s.step_id, s]));
+    const steps = ids.map((x) => byId.get(x)).filter(Boolean);
+    if (!steps.length) return;
+    const all = (pred) => steps.every((s) => pred(s.frame ?? { kind: 'base' }));
+    const nums = ids.map((x) => this.list.numberOf(x));
+    const what = ids.length === 1 ? `step ${nums[0]}` : `steps ${nums.join(', ')}`;
+    const frame = (f, label) => () => this.changeFrame(f, label);
+    const firsts = steps.filter((s) => s.index === 0).map((s) => this.list.numberOf(s.step_id));
+    const lms = this.doc.scene?.landmarks ?? [];
+    this.menu.open({
+      x: at.x,
+      y: at.y,
+      label: `operations on ${what}`,
+      onClose: () => this.list.focus(),
+      items: [
+        { heading: `Frame of ${what}` },
+        { id: 'menu-frame-base', label: 'Robot base', checked: all((f) => f.kind === 'base'), onSelect: frame({ kind: 'base' }, 'the robot base') },
+        ...lms.map((lm) => ({
+          id: `menu-frame-landmark-${lm.landmark_id}`,
+          label: `Landmark ${lm.label ?? lm.landmark_id}`,
+          checked: all((f) => f.kind === 'landmark' && f.landmark_id === lm.landmark_id),
+          onSelect: frame({ kind: 'landmark', landmark_id: lm.landmark_id }, `landmark ${lm.label ?? lm.landmark_id}`),
+        })),
+        {
+          id: 'menu-frame-previous',
+          label: 'Previous step',
+          checked: all((f) => f.kind === 'previous'),
+          disabled: firsts.length > 0,
+          hint: firsts.length ? `step ${firsts.join(', ')} is the first of its arm: no previous step` : undefined,
+          onSelect: frame({ kind: 'previous' }, 'the previous step'),
+        },
+        { separator: true },
+        { id: 'menu-group', label: 'Group (G)', disabled: ids.length < 2, hint: ids.length < 2 ? 'select two or more consecutive steps' : undefined, onSelect: () => this.group() },
+        { id: 'menu-duplicate', label: 'Duplicate (Ctrl+D)', onSelect: () => this.duplicate() },
+        { id: 'menu-delete', label: 'Delete (Delete)', onSelect: () => this.remove() },
+      ],
+    });
   }
 
   // ---------------------------------------------------------------- the hand (recording)
@@ -556,24 +633,19 @@ class Editor {
     await this.run('group', { step_ids: ids }, `Grouped steps ${ids.map((id) => this.list.numberOf(id)).join(', ')}: each is relative to the one before it, so moving step ${first} moves them all.`);
   }
 
-  async changeFrame() {
+  async changeFrame(frame = null, label = null) {
     const ids = this.selectedInOrder();
     if (!ids.length) return this.setStatus('Select the steps whose frame to change first.');
     if ($('op-frame').disabled) return;
-    const v = $('frame-select').value;
-    const frame = v.startsWith('landmark:') ? { kind: 'landmark', landmark_id: v.slice('landmark:'.length) } : { kind: v };
-    const label = $('frame-select').selectedOptions[0]?.textContent ?? v;
-    if (ids.length === 1) {
-      await this.run('change_frame', { step_id: ids[0], frame }, `Step ${this.list.numberOf(ids[0])} is now relative to ${label}.`);
-      return;
+    if (!frame) {
+      const v = $('frame-select').value;
+      frame = v.startsWith('landmark:') ? { kind: 'landmark', landmark_id: v.slice('landmark:'.length) } : { kind: v };
+      label = $('frame-select').selectedOptions[0]?.textContent ?? v;
     }
-    // several steps: one request each, all with the same gesture id (one gesture, one undo)
-    const gesture = `g-${uuid().replace(/-/g, '')}`;
+    // one request for one step or several: one gesture, one append on the server (all or nothing)
     const nums = ids.map((x) => this.list.numberOf(x)).join(', ');
-    for (const [k, id] of ids.entries()) {
-      const ok = await this.run('change_frame', { step_id: id, frame, gesture_id: gesture }, k === ids.length - 1 ? `Steps ${nums} are now relative to ${label}.` : 'Saving\u2026');
-      if (!ok) break;
-    }
+    const done = ids.length === 1 ? `Step ${nums} is now relative to ${label}.` : `Steps ${nums} are now relative to ${label}.`;
+    await this.run('change_frame', { step_ids: ids, frame }, done);
   }
 
   async record() {
@@ -648,6 +720,7 @@ window.__pbdEditor = {
   },
   handPose: () => (editor.hand ? editor.handPose() : null),
   frames: () => editor.view.frames ?? 0,
+  menuOpen: () => editor.menu.isOpen,
 };
 
 editor.start().catch((err) => fatal(`Something went wrong: ${err.message}`));
