@@ -36,7 +36,6 @@ from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
 
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.geometry import Pose, one_pose_or_problems, plain_value
@@ -268,6 +267,10 @@ def match_landmarks(
     admissible = dist < threshold_l1_m - DISTANCE_EPSILON_M
     big = float(dist[admissible].sum()) + 1.0 + len(referenced)
     cost = np.where(admissible, dist, big + dist)
+    # imported here: scipy.optimize costs ~1.5 s to import, and most users of this module
+    # (`pbd replay`, the web app's start) never match landmarks
+    from scipy.optimize import linear_sum_assignment
+
     rows, cols = linear_sum_assignment(cost)
     assignment: dict[str, str] = {}
     distances: dict[str, float] = {}
