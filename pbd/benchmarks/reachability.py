@@ -19,6 +19,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -43,7 +44,7 @@ TARGETS = {  # issue 17's targets on this machine's 2 cores at N = 100,000 (soft
 
 def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed: int,
         repeat: int = 3, peers_n: int = 0, peer_budget_s: float = 60.0,
-        limits: str = DEFAULT_LIMITS) -> dict:
+        limits: str = DEFAULT_LIMITS, single_n: int = 2000) -> dict:
     """Run the benchmark and return its figures (engine time: the fastest of `repeat` runs).
 
     With peers_n > 0, the IK libraries of `pbd.benchmarks.peers` run on a random subsample of
@@ -63,6 +64,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
     best = int(np.argmin(walls))
     engine_s, engine_cpu_s = walls[best], cpus[best]
     reasons = _reasons_cost(arm, poses, ok, repeat, engine_s, engine_cpu_s)
+    single = _single_pose(arm, poses[:single_n], ok[:single_n], q[:single_n])
     perr, rerr = pin_pose_errors(arm, q[ok], poses[ok])
     certified = (perr <= POSITION_TOLERANCE_M) & (rerr <= ROTATION_TOLERANCE_RAD)
     certified &= within_limits(arm, q[ok], tol=0.0)
@@ -110,6 +112,7 @@ def run(robot: str, arm_name: str, n: int, naive_n: int, reference_n: int, seed:
         "plan": repr(search_plan(arm)),
         "limits": arm.limits,
         **reasons,
+        **single,
         "targets": TARGETS[robot],
     }
     if peers_n > 0:
@@ -141,7 +144,41 @@ def _reasons_cost(arm, poses: np.ndarray, ok: np.ndarray, repeat: int, engine_s:
     }
 
 
+def _single_pose(arm, poses: np.ndarray, ok: np.ndarray, q: np.ndarray) -> dict:
+    """One pose per call, as the web's crowd edit asks (`pbd.web.reach.StepChecker`: one
+    thread, reasons, a NaN seed row): CPU microseconds per call (process time, p50 / p99 /
+    mean) with the default plan (the few-pose path first) and, in the same run, with that path
+    off (plan.few = 0: every pose through the batched search, the engine before it); both must
+    give the batched run's answers."""
+    if len(poses) == 0:
+        return {}
+    nan_seed = np.full((1, arm.dof), np.nan)
+    out: dict = {"single_n": len(poses)}
+    for name, plan in (("single", search_plan(arm)),
+                       ("single_batched_path", replace(search_plan(arm), few=0))):
+        us = np.empty(len(poses))
+        same = True
+        for i in range(len(poses)):
+            c = time.process_time()
+            ok_i, q_i, _ = reachable(arm, poses[i:i + 1], nan_seed, workers=1, plan=plan,
+                                     reasons=True)
+            us[i] = (time.process_time() - c) * 1e6
+            same &= bool(ok_i[0] == ok[i]) and np.array_equal(q_i[0], q[i], equal_nan=True)
+        out[f"{name}_us_p50"] = round(float(np.percentile(us, 50)), 1)
+        out[f"{name}_us_p99"] = round(float(np.percentile(us, 99)), 1)
+        out[f"{name}_us_mean"] = round(float(us.mean()), 1)
+        out[f"{name}_us_mean_reachable"] = round(float(us[ok].mean()), 1) if ok.any() else None
+        out[f"{name}_us_mean_unreachable"] = round(float(us[~ok].mean()), 1) if (~ok).any() \
+            else None
+        out[f"{name}_same_answer"] = same
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
+    if args.single_n < 0:
+        print(f"pbd bench reachability: error: --single-n {args.single_n}: must be >= 0",
+              file=sys.stderr)
+        return 2
     if args.peers_n < 1 or args.peer_budget_s <= 0:
         bad = ("--peers-n", args.peers_n) if args.peers_n < 1 else ("--peer-budget-s",
                                                                        args.peer_budget_s)
@@ -149,7 +186,7 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     r = run(args.robot, args.arm, args.n, args.naive_n, args.reference_n, args.seed, args.repeat,
             peers_n=args.peers_n if args.peers else 0, peer_budget_s=args.peer_budget_s,
-            limits=args.limits)
+            limits=args.limits, single_n=args.single_n)
     target = r["targets"]
     lines = [
         f"reachability benchmark: {r['robot']} {r['arm']} arm ({r['limits']} limits), "
@@ -174,6 +211,15 @@ def _run(args: argparse.Namespace) -> int:
         f"{r['reasons_ratio_cpu']:.3f} x; {r['reasons_kinds']})   target <= "
         f"{target['reasons_ratio']}",
     ]
+    if "single_n" in r:
+        lines.append(
+            f"  single pose   p50 {r['single_us_p50']:>8,.0f} us  p99 {r['single_us_p99']:,.0f} us"
+            f"  mean {r['single_us_mean']:,.0f} us CPU per call ({r['single_n']} calls of one "
+            f"pose, reasons, as the web asks); batched path alone: p50 "
+            f"{r['single_batched_path_us_p50']:,.0f} us, p99 "
+            f"{r['single_batched_path_us_p99']:,.0f} us, mean "
+            f"{r['single_batched_path_us_mean']:,.0f} us; same answers: "
+            f"{r['single_same_answer'] and r['single_batched_path_same_answer']}")
     if "peers" in r:
         lines.append(peers_table(r["peers"]))
     print("\n".join(lines))
@@ -197,6 +243,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-n", type=int, default=1000, help="subsample for the reference")
     p.add_argument("--seed", type=int, default=2014, help="random seed of the targets")
     p.add_argument("--repeat", type=int, default=3, help="engine runs; the fastest is reported")
+    p.add_argument("--single-n", type=int, default=2000,
+                   help="targets timed one per call (the web's single-pose latency); 0: none")
     p.add_argument("--peers", action="store_true",
                    help="also run TRAC-IK, ikpy and the CLIK loops on a shared subsample")
     p.add_argument("--peers-n", type=int, default=2000, help="shared subsample for the peers")

@@ -47,6 +47,13 @@ check. Reasons (`reasons=True`, `robots.reachability.reasons`): each unsolved po
 arm's reach by so many metres, or blocked by named joint limits (the nearest miss of the grid
 search, relaxed), at the cost of a little bookkeeping in the grids and one batched evaluation.
 
+A few poses per call (up to `SearchPlan.few`, the web's crowd edit asks for one or a few): each
+goes through steps 1-3 on Python floats first (`robots.reachability.small`, the same arithmetic,
+bit for bit), and only the poses those steps leave unsettled go through the batched search (a
+pose's answer never depends on the other poses of a call). One pose cost ~4.5 ms of CPU in the
+batched search alone (~600 numpy calls on one-row arrays); see `pbd bench reachability`'s
+"single pose" line for the figures of both paths in one run.
+
 Poses are processed in chunks (`chunk` unique poses at a time; memory is bounded by chunk x
 cells x branches, ~100 MB at the defaults) on a few threads (numpy releases the GIL).
 
@@ -83,6 +90,7 @@ load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -94,6 +102,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pbd_model import geometry
 from pbd_model.errors import ValidationError
+from pbd_model.events.words import QUATERNION_NORM_TOLERANCE
 from robots.kinematics import ArmChain, fk_jacobian, fk_matrices, within_limits
 from robots.reachability.closed_form import (
     POSITION_SCALE,
@@ -106,7 +115,8 @@ from robots.reachability.closed_form import (
     wrist_targets,
 )
 from robots.reachability.library import pose_library
-from robots.reachability.reasons import Reasons, empty_reasons, explain
+from robots.reachability.reasons import REASON_REACH, Reasons, empty_reasons, explain
+from robots.reachability.small import SmallArm, small_arm, solve_one
 
 __all__ = [
     "POSITION_TOLERANCE_M",
@@ -161,6 +171,9 @@ class SearchPlan:
             the PR2's pan search rescued was within 0.27 m or a near miss, so 0.3 m (it ran on
             38 % fewer poses than with 0.55, for the same answers; the pan grid was 23 % of all
             evaluated rows for ~20 poses); Fetch's rescues reach 0.48 m, so 0.55 there.
+        few: calls of at most this many poses try each pose on Python floats first
+            (`robots.reachability.small`: the seed, the pose library, the reach test; the same
+            answers), and search only the poses left; 0 turns that off.
     """
 
     grid: tuple[int, ...]
@@ -173,6 +186,7 @@ class SearchPlan:
     pan_radius: float = 0.55
     pan_near_miss: float = 0.05
     chunk: int = 32768
+    few: int = 16
 
 
 def search_plan(arm: ArmChain) -> SearchPlan:
@@ -198,17 +212,18 @@ class _Search:
     solve: Callable[..., tuple[FloatArray, FloatArray]]
 
 
-_SETUPS: dict[ArmChain, tuple[ArmGeometry, tuple[_Search, _Search]]] = {}
+_SETUPS: dict[ArmChain, tuple[ArmGeometry, tuple[_Search, _Search], SmallArm | None]] = {}
 _SETUPS_MAX = 64  # arms remembered (an ArmChain is frozen: its geometry never changes)
 
 
-def _setup(arm: ArmChain) -> tuple[ArmGeometry, tuple[_Search, _Search]]:
+def _setup(arm: ArmChain) -> tuple[ArmGeometry, tuple[_Search, _Search], SmallArm | None]:
     """The closed form's geometry and searches of an arm, worked out once per arm object (the
     checks of `arm_geometry` cost more than solving a few poses)."""
     hit = _SETUPS.get(arm)
     if hit is None:
         g = arm_geometry(arm)
-        hit = (g, _searches(arm, g))
+        searches = _searches(arm, g)
+        hit = (g, searches, small_arm(arm, g, searches))
         if len(_SETUPS) >= _SETUPS_MAX:
             _SETUPS.pop(next(iter(_SETUPS)), None)
         _SETUPS[arm] = hit
@@ -608,7 +623,7 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         ValidationError: poses not (N, 7), non-finite, or with non-unit quaternions (every bad
             row named); seeds of the wrong shape.
     """
-    P = geometry.as_pose_array(poses, where="poses")
+    P = _as_poses(poses)
     n = len(P)
     S = _validate_seeds(arm, seeds, n)
     plan = plan or search_plan(arm)
@@ -618,10 +633,114 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
     if n == 0:
         empty = (np.zeros(0, bool), np.zeros((0, arm.dof)))
         return (*empty, empty_reasons(arm, 0)) if reasons else empty
-    g, searches = _setup(arm)
-    uniq, first, inverse = _unique_rows(P)
-    S_u = None if S is None else S[first]
+    g, searches, small = _setup(arm)
     nw = workers or min(2, os.cpu_count() or 1)
+    if n <= plan.few and small is not None:
+        uniq, first, inverse = _unique_few(P)
+        S_u = None if S is None else S[first]
+        ok_u, q_u, why_u = _few(arm, g, searches, small, plan, uniq, S_u, chunk, nw, reasons)
+    else:
+        uniq, first, inverse = _unique_rows(P)
+        S_u = None if S is None else S[first]
+        ok_u, q_u, why_u = _batched(arm, g, searches, plan, uniq, S_u, chunk, nw, reasons)
+    if why_u is None:
+        return ok_u[inverse], q_u[inverse]
+    kind, reach_m, excess, beyond_hard, q_near = why_u
+    return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind[inverse],
+                                                reach_m[inverse], excess[inverse],
+                                                beyond_hard[inverse], q_near[inverse])
+
+
+_Why = tuple[NDArray[np.int8], FloatArray, FloatArray, BoolArray, FloatArray]
+_FEW_ROWS: Final = 64  # rows up to which poses are validated on Python floats
+
+
+def _as_poses(poses: ArrayLike) -> FloatArray:
+    """geometry.as_pose_array(poses, where="poses"), the same bits, on Python floats for a few
+    valid rows of a float64 array (its numpy calls cost more than one pose's search); anything
+    else, and every invalid input (for its error message), goes to as_pose_array itself."""
+    if (isinstance(poses, np.ndarray) and poses.dtype == np.float64 and poses.ndim in (1, 2)
+            and poses.shape[-1] == 7 and 0 < poses.size <= 7 * _FEW_ROWS):
+        out = []
+        for r in poses.reshape(-1, 7).tolist():
+            x, y, z, w = r[3], r[4], r[5], r[6]
+            norm = math.sqrt(x * x + y * y + z * z + w * w)  # np.linalg.norm's order
+            if not (all(math.isfinite(v) for v in r) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
+                return geometry.as_pose_array(poses, where="poses")
+            out.append([r[0], r[1], r[2], x / norm, y / norm, z / norm, w / norm])
+        return np.array(out)
+    return geometry.as_pose_array(poses, where="poses")
+
+
+def _unique_few(P: FloatArray) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp]]:
+    """`_unique_rows` of a few rows, by a dict of their values (groups in order of first
+    appearance; the answer of a group does not depend on the order)."""
+    seen: dict[tuple[float, ...], int] = {}
+    inverse = [seen.setdefault(tuple(row), len(seen)) for row in P.tolist()]
+    if len(seen) == len(P):
+        return P, np.arange(len(P)), np.arange(len(P))
+    first = np.zeros(len(seen), np.intp)
+    for i in range(len(P) - 1, -1, -1):
+        first[inverse[i]] = i
+    return P[first], first, np.asarray(inverse, np.intp)
+
+
+def _few(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search], small: SmallArm,
+         plan: SearchPlan, uniq: FloatArray, S_u: FloatArray | None, chunk: int, nw: int,
+         reasons: bool) -> tuple[BoolArray, FloatArray, _Why | None]:
+    """A few unique poses: each through `small.solve_one` (the seed, the pose library and the
+    reach test on Python floats), the ones it leaves undecided through `_batched` (the same
+    answers as `_batched` on all of them: the search is per pose)."""
+    n = len(uniq)
+    ok = np.zeros(n, bool)
+    q = np.full((n, arm.dof), np.nan)
+    kind = np.zeros(n, np.int8)
+    reach_m = np.full(n, np.nan)
+    lib = None
+    if plan.library_k:
+        columns = tuple(sorted({c for sr in searches for c in sr.columns}))
+        lib = pose_library(arm, columns, g.d_ee)
+    margin = POSITION_TOLERANCE_M + ROTATION_TOLERANCE_RAD * g.d_ee + 1e-3  # as _Chunk's
+
+    def distance(qs: list[list[float]], seed: list[float]) -> list[float]:
+        d = _wrapped_distance(arm, np.array(qs), np.array([seed] * len(qs)))
+        return np.where(np.isfinite(d), d, 0.0).tolist()
+
+    seeds = None if S_u is None else S_u.tolist()
+    rest = []
+    for i, pose in enumerate(uniq.tolist()):
+        state, qi, gap = solve_one(small, lib, plan.library_k, pose,
+                                   None if seeds is None else seeds[i], margin, ACCEPT,
+                                   POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, reasons,
+                                   distance)
+        if state == 1:
+            ok[i] = True
+            q[i] = qi
+        elif state == 0:
+            if reasons:
+                kind[i] = REASON_REACH
+                reach_m[i] = gap
+        else:
+            rest.append(i)
+    why: _Why | None = None
+    if reasons:
+        why = (kind, reach_m, np.full((n, arm.dof), np.nan), np.zeros((n, arm.dof), bool),
+               np.full((n, arm.dof), np.nan))
+    if rest:
+        r = np.asarray(rest, np.intp)
+        ok_r, q_r, why_r = _batched(arm, g, searches, plan, uniq[r], None if S_u is None else
+                                    S_u[r], chunk, nw, reasons)
+        ok[r], q[r] = ok_r, q_r
+        if why is not None and why_r is not None:
+            for full, part in zip(why, why_r, strict=True):
+                full[r] = part
+    return ok, q, why
+
+
+def _batched(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search],
+             plan: SearchPlan, uniq: FloatArray, S_u: FloatArray | None, chunk: int, nw: int,
+             reasons: bool) -> tuple[BoolArray, FloatArray, _Why | None]:
+    """The batched search of unique poses: (ok, q, the reasons' arrays or None)."""
     # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
     # thread idle for the last); none larger than `chunk`, and one per thread at least when
     # each gets MIN_SPLIT poses
@@ -668,13 +787,10 @@ def reachable(arm: ArmChain, poses: ArrayLike, seeds: ArrayLike | None = None, *
         ok_u[todo[good]] = True
         q_u[todo[good]] = q_pol[good]
     if not reasons:
-        return ok_u[inverse], q_u[inverse]
+        return ok_u, q_u, None
     state = []
     for (lo, hi), p in zip(bounds, parts, strict=True):
         c = p[4]
         c.ok = ok_u[lo:hi]  # the polish's solutions are not explained
         state.append((lo, c.unsolved_state()))
-    kind, reach_m, excess, beyond_hard, q_near = _explain_all(arm, g, state, len(uniq), nw)
-    return ok_u[inverse], q_u[inverse], Reasons(arm.joint_names, arm.limits, kind[inverse],
-                                                reach_m[inverse], excess[inverse],
-                                                beyond_hard[inverse], q_near[inverse])
+    return ok_u, q_u, _explain_all(arm, g, state, len(uniq), nw)

@@ -148,7 +148,7 @@ def test_robots_lists_every_arm_with_frames_limits_and_torso(capsys) -> None:
 @pytest.mark.parametrize("robot", ["pr2", "fetch"])
 def test_bench_reachability_prints_its_figures_and_json_last(capsys, robot) -> None:
     code = main(["bench", "reachability", "--robot", robot, "--n", "400", "--naive-n", "4",
-                 "--reference-n", "8", "--repeat", "1", "--json"])
+                 "--reference-n", "8", "--repeat", "1", "--single-n", "30", "--json"])
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     figures = json.loads(lines[-1])
@@ -158,3 +158,8 @@ def test_bench_reachability_prints_its_figures_and_json_last(capsys, robot) -> N
     assert figures["false_positives"] == 0
     assert figures["n"] == 400 and figures["robot"] == robot
     assert any("queries/s" in line for line in lines[:-1])
+    # one pose per call, both paths, the same answers as the batched run
+    assert figures["single_n"] == 30 and figures["single_same_answer"]
+    assert figures["single_batched_path_same_answer"]
+    assert 0 < figures["single_us_p50"] <= figures["single_us_p99"]
+    assert any(line.strip().startswith("single pose") for line in lines[:-1])
