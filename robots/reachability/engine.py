@@ -264,7 +264,8 @@ class _Chunk:
 
     def __init__(self, arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search],
                  plan: SearchPlan, poses: FloatArray, seeds: FloatArray | None,
-                 track: bool = False):
+                 track: bool = False, guessed: tuple[FloatArray, FloatArray, FloatArray] | None
+                 = None):
         self.arm, self.g, self.searches, self.plan = arm, g, searches, plan
         n = len(poses)
         self.R = geometry.quat_to_matrix(poses[:, 3:])
@@ -281,6 +282,11 @@ class _Chunk:
         self.best = np.full(n, np.inf)  # smallest violation seen per pose
         self.closest_v = np.full(n, np.inf)  # closest miss below POLISH_BELOW, and its q
         self.closest_q = np.full((n, arm.dof), np.nan)
+        # `guessed`: the seed and library steps were run already (`small.solve_one`, on these
+        # poses, none solved): their best, closest_v and closest_q; `run` goes on from there
+        self.guessed = guessed is not None
+        if guessed is not None:
+            self.best, self.closest_v, self.closest_q = (x.copy() for x in guessed)
         # with `track` (reasons asked for): the search and free values of each pose's best grid
         # cell (the grids see every pose that the seed and library guesses leave unsolved)
         self.track = track
@@ -291,14 +297,14 @@ class _Chunk:
 
     def run(self) -> None:
         plan = self.plan
-        if self.seeds is not None:
+        if self.seeds is not None and not self.guessed:
             has = np.flatnonzero(np.isfinite(self.seeds).all(axis=1) & self.live)
             for sr in self.searches:
                 has = has[~self.ok[has]]
                 if has.size:
                     vals = np.clip(self.seeds[has][:, list(sr.columns)], sr.lo, sr.hi)
                     self._evaluate(sr, has, vals, refine_half=None, all_branches=True)
-        if plan.library_k:
+        if plan.library_k and not self.guessed:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
             todo = np.flatnonzero(~self.ok & self.live)
@@ -708,11 +714,12 @@ def _few(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search], small
 
     seeds = None if S_u is None else S_u.tolist()
     rest = []
+    guessed = []
     for i, pose in enumerate(uniq.tolist()):
-        state, qi, gap = solve_one(small, lib, plan.library_k, pose,
-                                   None if seeds is None else seeds[i], margin, ACCEPT,
-                                   POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, reasons,
-                                   distance)
+        state, qi, gap, guess = solve_one(small, lib, plan.library_k, pose,
+                                          None if seeds is None else seeds[i], margin, ACCEPT,
+                                          POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD,
+                                          POLISH_BELOW, reasons, distance)
         if state == 1:
             ok[i] = True
             q[i] = qi
@@ -722,14 +729,20 @@ def _few(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search], small
                 reach_m[i] = gap
         else:
             rest.append(i)
+            guessed.append(guess)
     why: _Why | None = None
     if reasons:
         why = (kind, reach_m, np.full((n, arm.dof), np.nan), np.zeros((n, arm.dof), bool),
                np.full((n, arm.dof), np.nan))
     if rest:
         r = np.asarray(rest, np.intp)
+        cq = np.full((len(r), arm.dof), np.nan)
+        for k, (_, _, q_close) in enumerate(guessed):
+            if q_close is not None:
+                cq[k] = q_close
+        start = (np.array([b for b, _, _ in guessed]), np.array([v for _, v, _ in guessed]), cq)
         ok_r, q_r, why_r = _batched(arm, g, searches, plan, uniq[r], None if S_u is None else
-                                    S_u[r], chunk, nw, reasons)
+                                    S_u[r], chunk, nw, reasons, guessed=start)
         ok[r], q[r] = ok_r, q_r
         if why is not None and why_r is not None:
             for full, part in zip(why, why_r, strict=True):
@@ -739,8 +752,10 @@ def _few(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search], small
 
 def _batched(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search],
              plan: SearchPlan, uniq: FloatArray, S_u: FloatArray | None, chunk: int, nw: int,
-             reasons: bool) -> tuple[BoolArray, FloatArray, _Why | None]:
-    """The batched search of unique poses: (ok, q, the reasons' arrays or None)."""
+             reasons: bool, guessed: tuple[FloatArray, FloatArray, FloatArray] | None = None
+             ) -> tuple[BoolArray, FloatArray, _Why | None]:
+    """The batched search of unique poses: (ok, q, the reasons' arrays or None); `guessed`:
+    the poses went through the seed and library steps already (see `_Chunk`)."""
     # equal chunks, as many as a multiple of the threads (7 chunks on 2 threads would leave one
     # thread idle for the last); none larger than `chunk`, and one per thread at least when
     # each gets MIN_SPLIT poses
@@ -754,7 +769,8 @@ def _batched(arm: ArmChain, g: ArmGeometry, searches: tuple[_Search, _Search],
 
     def solve_chunk(b: tuple[int, int]) -> tuple:
         c = _Chunk(arm, g, searches, plan, uniq[b[0]:b[1]], None if S_u is None else S_u[b[0]:b[1]],
-                   track=reasons)
+                   track=reasons, guessed=None if guessed is None else
+                   (guessed[0][b[0]:b[1]], guessed[1][b[0]:b[1]], guessed[2][b[0]:b[1]]))
         c.run()
         todo, q0 = c.polish_inputs()
         # the chunk itself only when reasons are asked for (they are explained after the polish)

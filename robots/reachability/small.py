@@ -395,17 +395,24 @@ def _quat_to_matrix(x: float, y: float, z: float, w: float) -> tuple[float, ...]
             2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
 
 
+Guessed = tuple[float, float, "list[float] | None"]  # best, closest miss's violation and q
+
+
 def solve_one(a: SmallArm, lib: PoseLibrary | None, library_k: int, pose: list[float],
               seed: list[float] | None, margin: float, accept: float,
-              pos_tol: float, rot_tol: float, reasons: bool,
-              distance) -> tuple[int, list[float] | None, float]:
+              pos_tol: float, rot_tol: float, polish_below: float, reasons: bool,
+              distance) -> tuple[int, list[float] | None, float, Guessed]:
     """One validated pose (7 floats) through the seed, the library and the reach test.
 
-    Returns (state, q, reach_m): state 1 solved (q the joints), 0 unreachable and settled
-    (outside the reach shell; with `reasons`, reach_m > 0 the hard-limit gap), -1 undecided
-    (the batched search must solve it). `distance(q_rows, seed)` gives engine._wrapped_distance
-    of candidate rows to the seed (the seed phase's order among several candidates).
+    Returns (state, q, reach_m, guessed): state 1 solved (q the joints), 0 unreachable and
+    settled (outside the reach shell; with `reasons`, reach_m > 0 the hard-limit gap), -1
+    undecided: the batched search must go on from `guessed`, what the engine's chunk state holds
+    after these steps (the smallest violation seen, and the closest miss below `polish_below`
+    with its q: `_Chunk.best`, `closest_v`, `closest_q`). `distance(q_rows, seed)` gives
+    engine._wrapped_distance of candidate rows to the seed (the seed phase's order among
+    several candidates).
     """
+    inf = math.inf
     R = _quat_to_matrix(pose[3], pose[4], pose[5], pose[6])
     p_t = (pose[0], pose[1], pose[2])
     d_ee = a.d_ee
@@ -413,16 +420,26 @@ def solve_one(a: SmallArm, lib: PoseLibrary | None, library_k: int, pose: list[f
     w = (pw[0] - a.p_pan[0], pw[1] - a.p_pan[1], pw[2] - a.p_pan[2] - a.h)
     if _reach_gap(a, w, hard=False) > margin:  # not live: never searched
         if not reasons:
-            return 0, None, math.nan
+            return 0, None, math.nan, (inf, inf, None)
         gap = _reach_gap(a, w, hard=True)
-        return (0, None, gap) if gap > 0.0 else (-1, None, math.nan)
+        return (0 if gap > 0.0 else -1), None, (gap if gap > 0.0 else math.nan), (inf, inf, None)
     off = a.offset
     prune = SOLVED  # _evaluate's max(threshold 0, SOLVED) outside the grids
+    state = [inf, inf, None]  # as _Chunk's best, closest_v, closest_q
 
-    def branches(search: int, centre: list[float]) -> list[Branch]:
+    def branches(search: int, centre: list[float]) -> tuple[list[Branch], list[float], float]:
+        """The branches, and the first least one's q and violation (np.argmin), kept as
+        _Chunk._evaluate keeps them (np.minimum.at of best; _keep_closest)."""
         ww = (w[0], w[1], w[2] - centre[0]) if off else w
         fn = _evaluate_roll if search == 0 else _evaluate_pan
-        return fn(a, ww, R, centre[-1], prune)
+        bs = fn(a, ww, R, centre[-1], prune)
+        b = min(range(len(bs)), key=lambda i: bs[i][1])
+        q7, v = bs[b]
+        best = state[0]
+        state[0] = best if best < v else v
+        if SOLVED < v < polish_below and math.isfinite(q7[4]) and v < state[1]:
+            state[1], state[2] = v, full(centre, q7)
+        return bs, q7, v
 
     def full(centre: list[float], q7: list[float]) -> list[float]:
         return [centre[0], *q7] if off else q7
@@ -430,7 +447,7 @@ def solve_one(a: SmallArm, lib: PoseLibrary | None, library_k: int, pose: list[f
     if seed is not None and all(math.isfinite(v) for v in seed):
         for si, (_, lo, hi, cols) in enumerate(a.searches):
             centre = [_clip(seed[c], lo[d], hi[d]) for d, c in enumerate(cols)]
-            cands = [(v > SOLVED, full(centre, q7)) for q7, v in branches(si, centre)
+            cands = [(v > SOLVED, full(centre, q7)) for q7, v in branches(si, centre)[0]
                      if v <= accept]
             if len(cands) > 1:  # exact before approximate, then nearest the seed (stable)
                 d = distance([q for _, q in cands], seed)
@@ -438,7 +455,7 @@ def solve_one(a: SmallArm, lib: PoseLibrary | None, library_k: int, pose: list[f
                 cands = [cands[i] for i in order]
             for _, q in cands:
                 if _fk_ok(a, q, R, p_t, pos_tol, rot_tol):
-                    return 1, q, math.nan
+                    return 1, q, math.nan, (inf, inf, None)
     if lib is not None and library_k:
         k = min(library_k, lib.table.shape[0])
         shape = lib.table.shape[1:]
@@ -455,9 +472,7 @@ def solve_one(a: SmallArm, lib: PoseLibrary | None, library_k: int, pose: list[f
                 centre = [free[columns.index(c)] for c in cols]
                 if not all(math.isfinite(v) for v in centre):
                     continue
-                bs = branches(si, centre)
-                b = min(range(len(bs)), key=lambda i: bs[i][1])  # np.argmin: the first least
-                q7, v = bs[b]
+                _, q7, v = branches(si, centre)
                 if v <= accept and _fk_ok(a, full(centre, q7), R, p_t, pos_tol, rot_tol):
-                    return 1, full(centre, q7), math.nan
-    return -1, None, math.nan
+                    return 1, full(centre, q7), math.nan, (inf, inf, None)
+    return -1, None, math.nan, (state[0], state[1], state[2])

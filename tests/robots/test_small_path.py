@@ -14,7 +14,14 @@ from pbd_model.errors import ValidationError
 from robots import load_robot, reachable
 from robots.reachability import search_plan
 from robots.reachability import small as small_path
-from robots.reachability.engine import ACCEPT, POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, _as_poses, _setup
+from robots.reachability.engine import (
+    ACCEPT,
+    POLISH_BELOW,
+    POSITION_TOLERANCE_M,
+    ROTATION_TOLERANCE_RAD,
+    _as_poses,
+    _setup,
+)
 from robots.reachability.library import pose_library
 from robots.reachability.targets import mixed_targets
 
@@ -95,8 +102,9 @@ def test_the_few_pose_path_settles_most_poses_itself(robot, side) -> None:
     lib = pose_library(arm, cols, g.d_ee)
     margin = POSITION_TOLERANCE_M + ROTATION_TOLERANCE_RAD * g.d_ee + 1e-3
     state = np.array([small_path.solve_one(small, lib, plan.library_k, p, None, margin, ACCEPT,
-                                           POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD, True,
-                                           None)[0] for p in _as_poses(poses).tolist()])
+                                           POSITION_TOLERANCE_M, ROTATION_TOLERANCE_RAD,
+                                           POLISH_BELOW, True, None)[0]
+                      for p in _as_poses(poses).tolist()])
     assert (state == 1).sum() >= 0.85 * ok.sum()  # solved by the seed or a library guess
     assert not (state == 1)[~ok].any()  # (never a pose the batched search calls unreachable)
     assert (state == 0).any() and not (state == 0)[ok].any()
