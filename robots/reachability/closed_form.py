@@ -362,8 +362,13 @@ class _Branches:
                  rows: IntArray | None):
         self.g, self.R, self.rows = g, R, rows
         self.signs5 = _signs(g, 5)
-        self.q = np.full((k, arm_branches * len(self.signs5), 7), np.nan)
-        self.v = np.empty((k, arm_branches * len(self.signs5)))
+        # stored branch-major, (B, 7, K) and (B, K): every write below is a contiguous (K,) row;
+        # `q` and `v` are the (K, B, 7) and (K, B) views of them
+        b = arm_branches * len(self.signs5)
+        self._q = np.full((b, 7, k), np.nan)
+        self._v = np.empty((b, k))
+        self.q = self._q.transpose(2, 0, 1)
+        self.v = self._v.T
         self.n = 0
 
     def add(self, trig: tuple[FloatArray, ...],
@@ -378,15 +383,17 @@ class _Branches:
         self.n += len(signs5)
         live = np.flatnonzero(v_arm <= prune)
         for b in range(len(signs5)):
-            qk = self.q[:, base + b]
-            qk[:, 0], qk[:, 1], qk[:, 2], qk[:, 3] = q_arm
-            self.v[:, base + b] = v_arm
+            qk = self._q[base + b]
+            qk[0], qk[1], qk[2], qk[3] = q_arm
+            self._v[base + b] = v_arm
         if live.size == 0:
             return
         # M = R_03^T R = Rx(q4) Ry(q5) Rx(q6): only its first row and column (and M11, M21 at
         # the singularity sin q5 = 0) are needed; M[a, b] = (column a of R_03) . (column b of R).
         c0, s0, c1, s1, c2, s2, c3, s3 = (t[live] for t in trig)
-        Rl = self.R[live] if self.rows is None else self.R[self.rows[live]]
+        # the live rows' rotations as 9 contiguous (L,) rows: Rt[3 a + b] = R[:, a, b]
+        Rt = np.ascontiguousarray(
+            self.R.reshape(-1, 9)[live if self.rows is None else self.rows[live]].T)
         # B = Ry(q1) Rx(q2): columns bx = (c1, 0, -s1), by = (s1 s2, c2, c1 s2), bz = (s1 c2,
         # -s2, c1 c2); R_13 = B Ry(q3): x = c3 bx - s3 bz, y = by, z = s3 bx + c3 bz;
         # R_03 = Rz(q0) R_13.
@@ -399,7 +406,7 @@ class _Branches:
 
         def dot(a: int, b: int) -> FloatArray:
             u = cols[a]
-            return u[0] * Rl[:, 0, b] + u[1] * Rl[:, 1, b] + u[2] * Rl[:, 2, b]
+            return u[0] * Rt[b] + u[1] * Rt[3 + b] + u[2] * Rt[6 + b]
 
         m00, m10, m20, m01, m02 = dot(0, 0), dot(1, 0), dot(2, 0), dot(0, 1), dot(0, 2)
         c5 = np.clip(m00, -1.0, 1.0)
@@ -415,6 +422,6 @@ class _Branches:
                 q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
             q4, v4 = _wrap_to_limits(g, 4, q4)
             q6, v6 = _wrap_to_limits(g, 6, q6)
-            k = base + b
-            self.q[live, k, 4], self.q[live, k, 5], self.q[live, k, 6] = q4, q5, q6
-            self.v[live, k] = np.maximum(np.maximum(v_arm[live], v5), np.maximum(v4, v6))
+            qk = self._q[base + b]
+            qk[4, live], qk[5, live], qk[6, live] = q4, q5, q6
+            self._v[base + b, live] = np.maximum(np.maximum(v_arm[live], v5), np.maximum(v4, v6))
