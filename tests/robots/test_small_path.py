@@ -55,10 +55,12 @@ def _seeds(arm, poses: np.ndarray) -> np.ndarray:
     return s
 
 
-@pytest.mark.parametrize(("robot", "side"), ARMS)
+@pytest.mark.parametrize(("robot", "side", "limits"), [(r, s, "soft") for r, s in ARMS]
+                         + [("pr2", "right", "hard"), ("fetch", "right", "hard")])
 @pytest.mark.parametrize("with_seeds", [False, True])
-def test_one_pose_per_call_gives_the_batched_answer_bit_for_bit(robot, side, with_seeds) -> None:
-    arm = load_robot(robot).arm(side)
+def test_one_pose_per_call_gives_the_batched_answer_bit_for_bit(robot, side, limits,
+                                                                 with_seeds) -> None:
+    arm = load_robot(robot, limits=limits).arm(side)
     poses, _, _ = mixed_targets(arm, 240, np.random.default_rng(17))
     S = _seeds(arm, poses) if with_seeds else None
     want = reachable(arm, poses, S, reasons=True)  # 240 poses: the batched search
