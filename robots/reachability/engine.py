@@ -50,9 +50,12 @@ search, relaxed), at the cost of a little bookkeeping in the grids and one batch
 A few poses per call (up to `SearchPlan.few`, the web's crowd edit asks for one or a few): each
 goes through steps 1-3 on Python floats first (`robots.reachability.small`, the same arithmetic,
 bit for bit), and only the poses those steps leave unsettled go through the batched search (a
-pose's answer never depends on the other poses of a call). One pose cost ~4.5 ms of CPU in the
-batched search alone (~600 numpy calls on one-row arrays); see `pbd bench reachability`'s
-"single pose" line for the figures of both paths in one run.
+pose's answer never depends on the other poses of a call; an undecided pose goes on from the
+state its guesses left, not from the start). Measured (`pbd bench reachability --robot pr2`,
+2,000 calls of one pose with reasons, as `pbd.web.reach` asks; CPU per call, load ~8): p50
+366 us, mean 1.14 ms, against 4.1 ms and 4.7 ms through the batched search alone in the same
+run (~600 numpy calls on one-row arrays); p99 20.7 ms against 28.2 ms: the ~5 % of poses the
+guesses leave to the grids, the polish and the reasons, which stay numpy calls on a few rows.
 
 Poses are processed in chunks (`chunk` unique poses at a time; memory is bounded by chunk x
 cells x branches, ~100 MB at the defaults) on a few threads (numpy releases the GIL).
@@ -82,6 +85,17 @@ load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 
   poses; the engine before the soft limits (e6cbce6) took 1.7-1.8 CPU s on the same hard-limit
   targets against 1.35-1.41 s now. So neither the soft limits nor the last changes cost a factor
   2.5; 221,600 queries/s (0.45 s wall) is not reachable from ~1.3 CPU s on 2 cores.
+- Re-profiled (cProfile, process time, one thread, 100k targets, load ~8): PR2 1.0-1.5 CPU s,
+  of it the closed form ~42 % (`evaluate` + its wrist `_Branches.add` 0.43-0.51 s, `evaluate_pan`
+  0.19-0.21 s), the candidates' FK check (`_record`) 0.24-0.30 s, the polish ~0.13 s, library
+  guesses 0.06-0.09 s, dedupe 0.06 s; Fetch 3.0 CPU s, of it the grid search 2.0 s (`add` 1.09 s,
+  `_wrap_to_limits` 0.64 s of which `_mod_2pi` 0.31 s). Each of those is a chain of elementwise
+  passes at ~0.8 ns per element per pass on this machine (`_mod_2pi`: 6.6 ns per element for
+  its 8; masked `np.add(..., where=)` or `np.where` versions of it cost 4-6x more): the work is
+  the number of passes per row times the rows, and only fusing passes (a compiled kernel) or
+  fewer rows would move it by the factor 2-3 issue 17 asks for. Storing branches branch-major
+  and gathering the live rotations as contiguous rows (`_Branches`) took Fetch from 3.36-3.44 to
+  2.87-2.97 CPU s (PR2 unchanged within the noise), with bit-identical answers.
 - What would move it: fewer, larger numpy calls (larger chunks already: 12-15 % less CPU for the
   PR2 and 30-35 % for Fetch than 16384 / 4096), fewer rows for the poses that end unreachable
   (their level-0 grid is ~90k of the 183k grid rows), and a cheaper polish (its 12 steps of
