@@ -253,6 +253,13 @@ class EditorRt:
     revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
     scene_cache: tuple | None = None  # (referenced landmark ids, EditorWrites._register_scene)
     view_cache: tuple | None = None  # (state key, EDITOR without `op`)
+    row_cache: dict[str, tuple] = field(default_factory=dict)  # step id -> a row's parts: `_rows`
+    reach_memo: dict[str, list[tuple]] = field(default_factory=dict)  # step id -> recent answers: `_reach`
+    # `programming_effort`'s inputs, one entry per event, kept as the events come (`_effort`)
+    effort_in: tuple[list[str], list[str], list[float]] = field(default_factory=lambda: ([], [], []))
+    recorded_ids: set[str] = field(default_factory=set)  # every step id a StepRecorded used
+    _undo_at: dict[datetime, str] = field(default_factory=dict)  # EditReverted time -> its gesture
+    _recorded_at: dict[datetime, list[int]] = field(default_factory=dict)  # -> effort_in rows
     _demo: Demonstration | None = None
     _dirty: bool = True
 
@@ -267,6 +274,7 @@ class EditorRt:
     def apply(self, rec: RecordedEvent) -> None:
         e = rec.event
         self.events.append(rec)
+        self._effort_row(rec)
         if isinstance(e, DemonstrationCompleted):
             self.fold.apply(e.view_name, event_row(e))
             self.completed = True
@@ -291,6 +299,31 @@ class EditorRt:
         self._dirty = True
 
     _batch: str = ""
+
+    def _effort_row(self, rec: RecordedEvent) -> None:
+        """The event's (kind, gesture, time) as `assets.people.build_adaptation_effort` makes
+        them: a StepRecorded at the time of an EditReverted (its batch) is part of that MOD
+        gesture, other StepRecorded are DEMO, edit events MOD by their gesture id."""
+        e = rec.event
+        kinds, gestures, times = self.effort_in
+        t = rec.occurred_at
+        if isinstance(e, StepRecorded):
+            g = self._undo_at.get(t)
+            self._recorded_at.setdefault(t, []).append(len(kinds))
+            self.recorded_ids.add(e.step_id)
+            kind, gesture = ("mod", g) if g else ("demo", "")
+        elif isinstance(e, EditReverted):
+            self._undo_at[t] = e.gesture_id
+            for i in self._recorded_at.get(t, ()):  # (recorded before it at the same time)
+                kinds[i], gestures[i] = "mod", e.gesture_id
+            kind, gesture = "mod", e.gesture_id
+        elif isinstance(e, DemonstrationStarted | DemonstrationCompleted):
+            kind, gesture = "other", ""
+        else:
+            kind, gesture = "mod", getattr(e, "gesture_id", None) or ""  # an edit event
+        kinds.append(kind)
+        gestures.append(gesture)
+        times.append(t.timestamp())
 
     def _gesture(self, rec: RecordedEvent, key: str, kind: str, reverted: str | None) -> None:
         when = rec.occurred_at
@@ -419,8 +452,9 @@ class EditorWrites(StateFields):
             rec.actor_id,
             rec.occurred_at,
             fold,
-            [rec],
         )
+        self.editor_demos[e.demo_id].events.append(rec)
+        self.editor_demos[e.demo_id]._effort_row(rec)
 
     # ------------------------------------------------------------------ reads
 
@@ -573,8 +607,10 @@ class EditorWrites(StateFields):
                 **{f: getattr(rt, f) for f in _SNAPSHOT_FIELDS},
                 undo=bool(rt.undo),
                 redo=bool(rt.redo),
-                events=list(rt.events),
+                effort_in=tuple(list(x) for x in rt.effort_in),
                 executions=list(rt.executions),
+                row_cache=rt.row_cache,
+                reach_memo=rt.reach_memo,
             )
         out = self._view(snap, version, demo, scene)
         with self.lock:
@@ -597,31 +633,9 @@ class EditorWrites(StateFields):
         if demo is not None:
             resolved = demo.resolve(scenario)
             steps = demo.all_steps
-            answers = self.editor_checker(rt.robot).check(
-                [s.arm.value for s in steps], resolved, [s.joints for s in steps]
-            )
-            base = np.round(resolved, _ROUND).tolist()
-            local = np.round(demo.local_poses, _ROUND).tolist()
-            arm_index: dict[str, int] = {}
-            for i, (s, a) in enumerate(zip(steps, answers, strict=True)):
-                k = arm_index.get(s.arm.value, 0)
-                arm_index[s.arm.value] = k + 1
-                unreachable += not a.reachable
-                rows.append(
-                    {
-                        "step_id": s.id,
-                        "row": i,
-                        "index": k,
-                        "arm": s.arm.value,
-                        "frame": _frame_json(demo, s),
-                        "gripper": s.gripper.value,
-                        "pose_base": base[i],
-                        "pose_in_frame": local[i],
-                        "reachable": a.reachable,
-                        "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
-                        "reason": a.reason,
-                    }
-                )
+            answers = _reach(self.editor_checker(rt.robot), steps, resolved, rt.reach_memo)
+            rows = _rows(demo, steps, resolved, answers, rt.row_cache)
+            unreachable = sum(not a.reachable for a in answers)
         return {
             "demo_id": rt.demo_id,
             "version": version,
@@ -664,34 +678,13 @@ class EditorWrites(StateFields):
         }
 
     @staticmethod
-    def _effort(rt: EditorRt) -> dict[str, Any]:
+    def _effort(rt) -> dict[str, Any]:
         """What `assets.people.build_adaptation_effort` counts for this demonstration, by the
-        same function (`programming_effort`) over its events."""
+        same function (`programming_effort`) over its events' (kind, gesture, time), which
+        `EditorRt._effort_row` keeps as the events come."""
         from pbd_model.analysis import programming_effort
 
-        kinds, gestures, times = [], [], []
-        undo_key = {}
-        for rec in rt.events:
-            e = rec.event
-            if isinstance(e, EditReverted):
-                undo_key[rec.occurred_at] = e.gesture_id
-        for rec in rt.events:
-            e = rec.event
-            t = rec.occurred_at.timestamp()
-            if isinstance(e, StepRecorded):
-                g = undo_key.get(rec.occurred_at)
-                kinds.append("mod" if g else "demo")
-                gestures.append(g or "")
-            elif isinstance(e, EditReverted):
-                kinds.append("mod")
-                gestures.append(e.gesture_id)
-            elif isinstance(e, DemonstrationStarted | DemonstrationCompleted):
-                kinds.append("other")
-                gestures.append("")
-            else:
-                kinds.append("mod")
-                gestures.append(getattr(e, "gesture_id", None) or "")  # an edit event (as in `apply`)
-            times.append(t)
+        kinds, gestures, times = rt.effort_in
         eff = programming_effort([rt.demo_id] * len(kinds), kinds, gestures, times)
         return {
             "demo_gestures": int(eff.demo_gestures[0]),
@@ -1074,7 +1067,7 @@ class EditorWrites(StateFields):
             raise ApiError(400, "arm", arm, f"must be an arm of {rt.robot}: {arm_names}")
         self._version(rt, v, version)
         used = set(demo.step_ids) if demo is not None else set()
-        used |= {r.event.step_id for r in rt.events if isinstance(r.event, StepRecorded)}
+        used |= rt.recorded_ids
         n = len(used) + 1
         while f"s{n}" in used:
             n += 1
@@ -1304,6 +1297,74 @@ def warm_editor(state: EditorWrites) -> None:
 
 def _landmark_json(lm: Landmark) -> dict[str, Any]:
     return {"landmark_id": lm.id, "label": lm.id, "dims": _r(lm.dims), "pose_base": _r(lm.pose_array())}
+
+
+_SAME_POSE: Final = 1e-9  # [m, quaternion units]: a pose this close is the same pose (`_reach`)
+_MEMO: Final = 4  # answers remembered per step (`_reach`)
+
+
+def _reach(checker, steps, resolved: np.ndarray, memo: dict[str, list[tuple]]) -> list:
+    """Every step's reachability (`checker.check`), reusing a step's recent answer (`memo`, step
+    id -> [(arm, seed, pose, answer)], newest last) where its base-frame pose did not change:
+    the same arm and seed and a pose within `_SAME_POSE` of the one answered. A change of frame,
+    a group, an undo or a redo gives an unchanged step the same pose up to rounding (composed
+    through other frames: not the same bits, so the checker's exact-pose cache would ask the
+    engine again); only the steps an edit really moved reach the checker."""
+    answers: list = [None] * len(steps)
+    todo = []
+    for i, s in enumerate(steps):
+        for arm, seed, pose, a in reversed(memo.get(s.id, [])):
+            if arm is s.arm and seed == s.joints and np.max(np.abs(pose - resolved[i])) <= _SAME_POSE:
+                answers[i] = a
+                break
+        else:
+            todo.append(i)
+    if todo:
+        arms = [steps[i].arm.value for i in todo]
+        got = checker.check(arms, resolved[todo], [steps[i].joints for i in todo])
+        for i, a in zip(todo, got, strict=True):
+            answers[i] = a
+            s = steps[i]
+            memo[s.id] = [*memo.get(s.id, [])[-(_MEMO - 1) :], (s.arm, s.joints, resolved[i].copy(), a)]
+    return answers
+
+
+def _rows(demo: Demonstration, steps, resolved: np.ndarray, answers, cache: dict[str, tuple]) -> list:
+    """The list view's rows. A step's row is kept (`cache`, step id -> (step, answer, parts, row)) while its
+    parts are the same: the step object (the fold keeps an unchanged step's object), its
+    base-frame pose, row, index in its arm, whether its frame is the previous step, and the
+    checker's answer (the same `StepReach` object for the same pose): an edit rebuilds only
+    the rows of the steps it changed, as the crowd task page does (`pbd.web.views.demo`)."""
+    rows = []
+    arm_index: dict[str, int] = {}
+    for i, (s, a) in enumerate(zip(steps, answers, strict=True)):
+        k = arm_index.get(s.arm.value, 0)
+        arm_index[s.arm.value] = k + 1
+        prev = None
+        if s.frame.kind is FrameKind.STEP:
+            p = demo.predecessor(s.id)
+            prev = p is not None and p.id == s.frame.target
+        parts = (resolved[i].tobytes(), i, k, prev)
+        hit = cache.get(s.id)
+        if hit is not None and hit[0] is s and hit[1] is a and hit[2] == parts:
+            rows.append(hit[3])
+            continue
+        row = {
+            "step_id": s.id,
+            "row": i,
+            "index": k,
+            "arm": s.arm.value,
+            "frame": _frame_json(demo, s),
+            "gripper": s.gripper.value,
+            "pose_base": np.round(resolved[i], _ROUND).tolist(),
+            "pose_in_frame": np.round(s.pose_array(), _ROUND).tolist(),
+            "reachable": a.reachable,
+            "joints": None if a.joints is None else [round(v, _ROUND) for v in a.joints],
+            "reason": a.reason,
+        }
+        cache[s.id] = (s, a, parts, row)
+        rows.append(row)
+    return rows
 
 
 def _frame_json(demo: Demonstration, s) -> dict[str, Any]:

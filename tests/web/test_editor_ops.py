@@ -131,6 +131,23 @@ def test_group_and_move_the_group_with_the_gizmo_pose(editor):
     assert moved.height == 1 and moved["step_id"][0] == "s1"
 
 
+def test_only_the_steps_an_edit_moves_reach_the_engine(editor):
+    """A group, an undo and a redo leave every base-frame pose as it was (up to rounding): the
+    engine is not asked again; a move asks only for the steps it moved (the group's)."""
+    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+    checker = editor.state.editor_checker("fetch")
+    solved = checker.solved
+    ed2 = editor.op(ed, "group", step_ids=["s1", "s2", "s3", "s4"])
+    assert checker.solved == solved
+    assert [s["reachable"] for s in ed2["steps"]] == [s["reachable"] for s in ed["steps"]]
+    assert [s["joints"] for s in ed2["steps"]] == [s["joints"] for s in ed["steps"]]
+    ed3 = editor.op(ed2, "move", step_ids=["s1"], delta={"dy": -0.0731})  # a pose no one asked yet
+    assert checker.solved == solved + 4  # s1 and the three steps grouped to it
+    ed4 = editor.op(editor.op(ed3, "undo"), "redo")
+    assert checker.solved == solved + 4
+    assert ed4["steps"] == ed3["steps"]
+
+
 def test_move_several_steps_by_a_delta_is_one_gesture(editor):
     ed = editor.open(SRC)
     before = _abs(ed)
