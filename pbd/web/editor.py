@@ -1278,8 +1278,9 @@ def warm_editor(state: EditorWrites) -> None:
     """Work the first editor requests would otherwise do, done at server start before it accepts
     connections (`pbd.web.app`'s lifespan): the editor's lazy imports, the reachability checkers
     of both robots with the engine's first solve per arm (about a second, once per process: it
-    was the first `open`'s tail), and the execution process, started with its modules in the
-    background, when the log has a scene the executor can run in."""
+    was the first `open`'s tail), the execution process, started with its modules in the
+    background, when the log has a scene the executor can run in, and the reachability of the
+    PbD+A study's source demonstrations in their scenarios' scenes (`_warm_opens`)."""
     import robots.executor  # noqa: F401  (register: opening in a scene)
     from pbd_model.analysis import programming_effort  # noqa: F401
 
@@ -1290,6 +1291,44 @@ def warm_editor(state: EditorWrites) -> None:
     pool = _pool() if any(state._exec_scene(sid) for sid in list(state.editor_goals)) else None
     if pool is not None:
         pool.submit(_warm_executor)
+    _warm_opens(state)
+
+
+_WARM_OPENS_S: Final = 3.0  # [s CPU] at most spent on `_warm_opens` at start
+
+
+def _warm_opens(state: EditorWrites) -> None:
+    """The reachability of each PbD+A study demonstration in each scene of its scenario (source
+    and target), as an open of it there answers it: the checker's cache then holds the poses,
+    and the first open of a (demonstration, scene) does not wait for the engine (tens of ms,
+    the open's p99). Bounded by `_WARM_OPENS_S` of CPU; the answers are the same either way."""
+    import time
+
+    t0 = time.process_time()
+    scenes: dict[str, list[str]] = {}
+    for sid in list(state.editor_goals):
+        m = _PBDA_SCENE.search(sid)
+        if m is not None and state._scene_landmarks(sid) is not None:
+            scenes.setdefault(m.group(1), []).append(sid)
+    for st in list(state.proj.demonstrations.values()):
+        m = _PBDA_SCENE.search(st.scene_id or "")
+        demo = st.demonstration
+        if m is None or m.group(2) != "source" or demo is None or st.robot not in ("fetch", "pr2"):
+            continue
+        checker = state.editor_checker(st.robot)
+        for sid in scenes.get(m.group(1), ()):
+            if time.process_time() - t0 > _WARM_OPENS_S:
+                return
+            scene = state._scene_landmarks(sid) or ()
+            known = {lm.id for lm in demo.landmarks}
+            lms = tuple(demo.landmarks) + tuple(lm for lm in scene if lm.id not in known)
+            rt = SimpleNamespace(demo_id=st.demo_id, scene_id=sid, fold=SimpleNamespace(landmarks=lms))
+            try:
+                scenario = state._register_scene(rt, demo)[0]  # type: ignore[arg-type]  # its fields
+            except (UnmatchedLandmark, ValidationError):
+                continue  # an open there is refused (422): nothing to warm
+            steps = demo.all_steps
+            checker.check([s.arm.value for s in steps], demo.resolve(scenario), [s.joints for s in steps])
 
 
 # ---------------------------------------------------------------------------------------- helpers

@@ -148,6 +148,26 @@ def test_only_the_steps_an_edit_moves_reach_the_engine(editor):
     assert ed4["steps"] == ed3["steps"]
 
 
+def test_the_servers_start_warms_the_opens_of_the_study_demonstrations(editor):
+    """`warm_editor` (the server's start) leaves the reachability of each PbD+A source
+    demonstration in its scenario's scenes in the checker's cache: the first open of one there
+    asks the engine nothing (it was the open's p99)."""
+    from pbd.web.editor import _warm_opens
+
+    checker = editor.state.editor_checker("fetch")
+    with checker._lock:
+        checker._cache.clear()
+    src = "pbda-sim/pbda/s3/source/pbda/expert/t1"
+    _warm_opens(editor.state)
+    solved = checker.solved
+    ed = editor.open(src, scene_id="pbda-sim/pbda/s3/target")
+    assert checker.solved == solved and len(ed["steps"]) == 21 and ed["unreachable"] == 0
+    with checker._lock:
+        checker._cache.clear()
+    editor.open(src, scene_id="pbda-sim/pbda/s3/target")
+    assert checker.solved > solved  # not warmed: the engine answers the open
+
+
 def test_move_several_steps_by_a_delta_is_one_gesture(editor):
     ed = editor.open(SRC)
     before = _abs(ed)
