@@ -649,6 +649,7 @@ class EditorWrites(StateFields):
             "scene": {
                 "robot": rt.robot,
                 "urdf": f"/robot/{rt.robot}/robot.urdf",
+                **_robot_table(rt.robot),
                 "landmarks": [
                     {
                         "landmark_id": ref,
@@ -1332,6 +1333,23 @@ def _warm_opens(state: EditorWrites) -> None:
 
 
 # ---------------------------------------------------------------------------------------- helpers
+
+
+def _robot_table(robot: str) -> dict[str, Any]:
+    """SCENE's `table` (and PR2 `joints`) as the crowd task page's (`pbd.web.views.scene`): the
+    table of the robot's study, `robots.scenes.pbda_table` for Fetch (the PbD+A setup), the 2014
+    tabletop's for the PR2."""
+    from robots import PR2_TORSO_LIFT_M
+    from robots.scenes import pbda_table, tabletop_2014
+
+    if robot == "fetch":
+        t = pbda_table()
+        return {"table": {"x": list(t.x_m), "y": list(t.y_m), "height": t.height_m}}
+    t = tabletop_2014().surfaces[0]
+    return {
+        "joints": {"torso_lift_joint": PR2_TORSO_LIFT_M},
+        "table": {"x": list(t.x_m), "y": list(t.y_m), "height": t.height_m},
+    }
 
 
 def _landmark_json(lm: Landmark) -> dict[str, Any]:

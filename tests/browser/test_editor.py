@@ -659,6 +659,37 @@ def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(
         context.close()
 
 
+def test_the_editor_draws_the_table_of_the_scene_under_its_objects(editor_server, chromium, artifacts):
+    """The 3D view draws the PbD+A table (the crowd task page's table, `scene.js`) from the
+    answer's `scene.table`: its top at the table height, its footprint the table's, the boxes
+    standing on it, and its centre on screen in the view the page opens with."""
+    from pbd.web.editor_scenarios import script
+    from robots.scenes import pbda_table
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "table")
+    try:
+        p.log_in(editor_server.admin_token)
+        p.open_demonstration(script(3, "pbda"), "browser/table/alice")
+        want = pbda_table()
+        table = {"x": list(want.x_m), "y": list(want.y_m), "height": want.height_m}
+        assert p.doc()["scene"]["table"] == table
+        t = p.page.evaluate("() => window.__pbdEditor.table()")
+        assert t is not None, "no table in the 3D view"
+        (x0, x1), (y0, y1) = want.x_m, want.y_m
+        np.testing.assert_allclose(t["size"][:2], [x1 - x0, y1 - y0], atol=1e-9)
+        np.testing.assert_allclose(t["position"][:2], [(x0 + x1) / 2, (y0 + y1) / 2], atol=1e-9)
+        assert abs(t["position"][2] + t["size"][2] / 2 - want.height_m) < 1e-9, "its top at the table height"
+        for lm in p.doc()["scene"]["landmarks"]:  # the boxes stand on it
+            assert abs(lm["pose_base"][2] - lm["dims"][2] / 2 - want.height_m) < 1e-3, lm
+        x, y = t["screen"]
+        assert 0 < x < VIEWPORT["width"] and 0 < y < VIEWPORT["height"], t["screen"]
+        p.shot("table")
+        assert p.errors == [], p.errors
+    finally:
+        context.close()
+
+
 def test_no_page_of_the_editor_or_the_crowd_loads_a_missing_file_or_logs_an_error(editor_server, chromium):
     """Every page load (the editor's login, open and edit pages; the admin page; the crowd page
     without a session) with every response and console message collected: no 404 (the icon

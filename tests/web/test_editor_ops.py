@@ -43,6 +43,11 @@ def test_open_writes_an_adaptation_of_the_source_in_its_scene(editor):
     # the source's box1 is matched to the target scene's box1 (identical boxes: nearest one)
     assert ed["matching"] == [{"landmark_id": "box1", "matched_to": "box1", "l1_m": 0.0, "closest": "box1"}]
     assert {lm["landmark_id"] for lm in ed["scene"]["landmarks"]} == {"box1", "box2", "box3"}
+    # the PbD+A table (`robots.scenes.pbda_table`): the boxes stand on it
+    assert ed["scene"]["table"] == {"x": [0.45, 1.05], "y": [-0.45, 0.45], "height": 0.745}
+    assert all(
+        abs(lm["pose_base"][2] - lm["dims"][2] / 2 - 0.745) < 1e-6 for lm in ed["scene"]["landmarks"]
+    )
     frames = {s["frame"]["kind"] for s in ed["steps"]}
     assert "landmark" in frames
     # the open answer is the GET answer
@@ -333,6 +338,8 @@ def test_a_2014_seed_and_a_crowd_fix_open_on_the_pr2(web, join, fix_pose):
         assert ed["robot"] == "pr2" and ed["parent_demo_id"] == src and ed["steps"]
         assert {s["arm"] for s in ed["steps"]} <= {"left", "right"}
         assert all(isinstance(s["reachable"], bool) for s in ed["steps"])
+        crowd = task["scene"]  # the crowd task page's table and torso, drawn by the same component
+        assert (ed["scene"]["table"], ed["scene"]["joints"]) == (crowd["table"], crowd["joints"])
     # the fix is opened as edited: its moved step at the fix's pose in the fix's frame
     fix_step = next(s for s in fixed["demo"]["steps"] if s["step_id"] == step)
     mine = next(s for s in ed["steps"] if s["step_id"] == step)

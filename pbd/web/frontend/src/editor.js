@@ -720,6 +720,13 @@ window.__pbdEditor = {
   },
   handPose: () => (editor.hand ? editor.handPose() : null),
   frames: () => editor.view.frames ?? 0,
+  /** The table drawn in the 3D view: box size, centre [m] and the centre's screen point (or null). */
+  table: () => {
+    const t = editor.view.world.getObjectByName('table');
+    if (!t) return null;
+    const p = t.geometry.parameters;
+    return { size: [p.width, p.height, p.depth], position: t.position.toArray(), screen: editor.view.toClient(t.position) };
+  },
   menuOpen: () => editor.menu.isOpen,
 };
 
