@@ -303,7 +303,7 @@ def _effort(data_dir: Path):
 
     resource = EventStoreResource(data_dir=str(data_dir))
     adaptation_effort(store=resource)
-    return pl.read_parquet(resource.derived_path("adaptation_effort"))
+    return pl.read_parquet(str(resource.derived_path("adaptation_effort")))
 
 
 def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_actions_succeed(
@@ -357,10 +357,11 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
         print(f"  {n} {system:8s} {r['demo_gestures']:3d} {r['mod_gestures']:3d} {r['seconds']:7.1f} s"
               " (real use by a scripted browser, loaded machine)")
 
+    from pbd_model.events import ExecutionFinished
     from pipelines.store import Store
 
     with Store(editor_server.data_dir) as store:
-        finished = [e.event for e in store.read() if type(e.event).__name__ == "ExecutionFinished"]
+        finished = [e.event for e in store.read() if isinstance(e.event, ExecutionFinished)]
     mine = [e for e in finished if e.demo_id in set(demo_ids.values())]
     assert len(mine) == len(demo_ids) and all(e.source == "simulated" for e in mine)
 
@@ -465,10 +466,11 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
     finally:
         context.close()
 
+    from pbd_model.events import EditReverted
     from pipelines.store import Store
 
     with Store(editor_server.data_dir) as store:
-        reverted = [e.event for e in store.read() if type(e.event).__name__ == "EditReverted"]
+        reverted = [e.event for e in store.read() if isinstance(e.event, EditReverted)]
     assert sorted(e.kind for e in reverted if e.demo_id == "browser/two-tabs/alice") == ["redo", "undo"]
 
 

@@ -4,6 +4,7 @@ workers, so tests stay independent while publishing (seconds) happens once."""
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -189,19 +190,42 @@ class Editor:
         assert r.status_code == 201, r.text
         return r.json()
 
-    def op(self, ed: dict, op: str, expect: int = 200, **fields):
+    def post_op(self, ed: dict, op: str, **fields):
+        """POST /api/e/ops: `op` on demonstration `ed` at the version `ed` shows (`fields` may
+        override any of it); the response, whatever its status."""
         body = {"client_event_id": new_id(), "demo_id": ed["demo_id"], "expected_version": ed["version"],
                 "op": op, **fields}
-        r = self.post("/api/e/ops", body)
+        return self.post("/api/e/ops", body)
+
+    def op(self, ed: dict, op: str, expect: int = 200, **fields):
+        r = self.post_op(ed, op, **fields)
         assert r.status_code == expect, r.text
         return r.json()
+
+    @staticmethod
+    def refused(r, status: int, field: str) -> dict:
+        """The answer `r` is `status`, its error names `field` with a message; its JSON."""
+        assert r.status_code == status, r.text
+        e = r.json()["error"]
+        assert e["field"] == field, e
+        assert e.get("message")
+        return r.json()
+
+    @contextlib.contextmanager
+    def writes_nothing(self):
+        """The log's head is the same after the block: nothing was appended."""
+        head = self.state.head
+        yield
+        assert self.state.head == head, "nothing may be written"
 
     def events(self, view: str):
         import polars as pl
 
         from pbd_model.events.base import event_type_named
 
-        return pl.from_arrow(self.state.store.read_table(event_type_named(view).event_type))
+        f = pl.from_arrow(self.state.store.read_table(event_type_named(view).event_type))
+        assert isinstance(f, pl.DataFrame)  # a table, not one column
+        return f
 
     def effort(self):
         from assets.people import build_adaptation_effort

@@ -14,85 +14,34 @@ from pbd.web.testing import new_id
 SRC = "pbda-sim/pbda/s1/source/pbda/expert/t1"
 
 
-def _err(r, status: int, field: str):
-    assert r.status_code == status, r.text
-    e = r.json()["error"]
-    assert e["field"] == field, e
-    assert e.get("message")
-    return r.json()
-
-
 def test_an_operation_on_a_step_another_tab_deleted_names_it_and_writes_nothing(editor):
     tab1 = editor.open(SRC)
     tab2 = editor.op(tab1, "delete", step_ids=["s3"])  # "another tab"
-    head = editor.state.head
-    r = editor.post(
-        "/api/e/ops",
-        {
-            "client_event_id": new_id(),
-            "demo_id": tab1["demo_id"],
-            "expected_version": tab1["version"],
-            "op": "move",
-            "step_ids": ["s2", "s3"],
-            "delta": {"dz": 0.01},
-        },
-    )
-    body = _err(r, 409, "step_ids[1]")
-    assert body["error"]["value"] == "s3" and "s3" in body["error"]["message"]
-    assert body["current_version"] == tab2["version"]
-    assert [s["step_id"] for s in body["demonstration"]["steps"]] == [s["step_id"] for s in tab2["steps"]]
-    assert editor.state.head == head
-    for op, fields, field in [
-        ("delete", {"step_ids": ["s3"]}, "step_ids[0]"),
-        ("change_frame", {"step_id": "s3", "frame": {"kind": "base"}}, "step_id"),
-        ("duplicate", {"step_ids": ["s1", "s3"]}, "step_ids[1]"),
-        ("group", {"step_ids": ["s3", "s4"]}, "step_ids[0]"),
-        ("reorder", {"arm": "right", "order": ["s1", "s2", "s3", "s4", "s5", "s6"]}, "order[2]"),
-    ]:
-        r = editor.post(
-            "/api/e/ops",
-            {
-                "client_event_id": new_id(),
-                "demo_id": tab1["demo_id"],
-                "expected_version": tab2["version"],
-                "op": op,
-                **fields,
-            },
-        )
-        assert _err(r, 409, field)["error"]["value"] == "s3"
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        r = editor.post_op(tab1, "move", step_ids=["s2", "s3"], delta={"dz": 0.01})
+        body = editor.refused(r, 409, "step_ids[1]")
+        assert body["error"]["value"] == "s3" and "s3" in body["error"]["message"]
+        assert body["current_version"] == tab2["version"]
+        assert [s["step_id"] for s in body["demonstration"]["steps"]] == [s["step_id"] for s in tab2["steps"]]
+        for op, fields, field in [
+            ("delete", {"step_ids": ["s3"]}, "step_ids[0]"),
+            ("change_frame", {"step_id": "s3", "frame": {"kind": "base"}}, "step_id"),
+            ("duplicate", {"step_ids": ["s1", "s3"]}, "step_ids[1]"),
+            ("group", {"step_ids": ["s3", "s4"]}, "step_ids[0]"),
+            ("reorder", {"arm": "right", "order": ["s1", "s2", "s3", "s4", "s5", "s6"]}, "order[2]"),
+        ]:
+            assert editor.refused(editor.post_op(tab2, op, **fields), 409, field)["error"]["value"] == "s3"
 
 
 def test_a_version_conflict_answers_409_with_the_current_version_and_list(editor):
     ed = editor.open(SRC)
     newer = editor.op(ed, "delete", step_ids=["s6"])
-    head = editor.state.head
-    r = editor.post(
-        "/api/e/ops",
-        {
-            "client_event_id": new_id(),
-            "demo_id": ed["demo_id"],
-            "expected_version": ed["version"],
-            "op": "delete",
-            "step_ids": ["s5"],
-        },
-    )
-    body = _err(r, 409, "expected_version")
-    assert body["error"]["value"] == ed["version"] and body["current_version"] == newer["version"]
-    assert body["demonstration"]["version"] == newer["version"]
-    assert editor.state.head == head
-    for op in ("undo", "finish"):
-        r = editor.post(
-            "/api/e/ops",
-            {
-                "client_event_id": new_id(),
-                "demo_id": ed["demo_id"],
-                "expected_version": ed["version"],
-                "op": op,
-            },
-        )
-        _err(r, 409, "expected_version")
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        body = editor.refused(editor.post_op(ed, "delete", step_ids=["s5"]), 409, "expected_version")
+        assert body["error"]["value"] == ed["version"] and body["current_version"] == newer["version"]
+        assert body["demonstration"]["version"] == newer["version"]
+        for op in ("undo", "finish"):
+            editor.refused(editor.post_op(ed, op), 409, "expected_version")
 
 
 CASES = [
@@ -146,7 +95,6 @@ CASES = [
 def test_bad_operation_fields_are_named_and_nothing_is_written(editor, fields, status, field):
     ed = editor.__dict__.setdefault("_bad_ed", None) or editor.open(SRC)
     editor.__dict__["_bad_ed"] = ed
-    head = editor.state.head
     body = {
         "client_event_id": new_id(),
         "demo_id": ed["demo_id"],
@@ -154,14 +102,16 @@ def test_bad_operation_fields_are_named_and_nothing_is_written(editor, fields, s
         **fields,
     }
     raw = json.dumps(body, allow_nan=True)
-    r = editor.client.post(
-        "/api/e/ops", content=raw, headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"}
-    )
-    if field == "body":  # JSON has no Infinity: the body is refused before any field
-        assert r.status_code == 400, r.text
-    else:
-        _err(r, status, field)
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        r = editor.client.post(
+            "/api/e/ops",
+            content=raw,
+            headers={"X-CSRF-Token": editor.csrf, "content-type": "application/json"},
+        )
+        if field == "body":  # JSON has no Infinity: the body is refused before any field
+            assert r.status_code == 400, r.text
+        else:
+            editor.refused(r, status, field)
 
 
 @pytest.mark.parametrize(
@@ -205,21 +155,20 @@ def test_bad_operation_fields_are_named_and_nothing_is_written(editor, fields, s
     ],
 )
 def test_bad_open_requests(editor, body, status, field):
-    head = editor.state.head
-    _err(editor.post("/api/e/open", {"client_event_id": new_id(), **body}), status, field)
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        editor.refused(editor.post("/api/e/open", {"client_event_id": new_id(), **body}), status, field)
 
 
 def test_authentication_and_csrf(editor):
     anon = TestClient(editor.app)
-    _err(anon.get("/api/e/catalog"), 401, "admin_token")
-    _err(anon.post("/api/e/open", json={"client_event_id": new_id()}), 401, "admin_token")
+    editor.refused(anon.get("/api/e/catalog"), 401, "admin_token")
+    editor.refused(anon.post("/api/e/open", json={"client_event_id": new_id()}), 401, "admin_token")
     r = anon.get("/e/", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"] == "/e/login"
     assert anon.post("/e/login", data={"token": "wrong", "user": "bob"}).status_code == 401
     assert anon.post("/e/login", data={"token": editor.token, "user": "bad name"}).status_code == 400
     # cookie without the CSRF header
-    _err(
+    editor.refused(
         editor.client.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC}),
         403,
         "X-CSRF-Token",
@@ -228,12 +177,12 @@ def test_authentication_and_csrf(editor):
     bearer = TestClient(editor.app, headers={"Authorization": f"Bearer {editor.token}"})
     r = bearer.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC, "user": "bot7"})
     assert r.status_code == 201 and r.json()["user"] == "bot7"
-    _err(
+    editor.refused(
         bearer.post("/api/e/open", json={"client_event_id": new_id(), "source_demo_id": SRC, "user": "x y"}),
         400,
         "user",
     )
-    _err(
+    editor.refused(
         editor.client.post(
             "/api/e/ops",
             content="{",
@@ -242,7 +191,7 @@ def test_authentication_and_csrf(editor):
         400,
         "body",
     )
-    _err(
+    editor.refused(
         editor.client.post(
             "/api/e/ops",
             content="[]",
@@ -251,24 +200,25 @@ def test_authentication_and_csrf(editor):
         400,
         "body",
     )
-    _err(
+    editor.refused(
         editor.client.post(
             "/api/e/ops", content="x", headers={"X-CSRF-Token": editor.csrf, "content-type": "text/plain"}
         ),
         415,
         "content-type",
     )
-    _err(editor.client.get("/api/e/demonstration", params={"demo_id": "nope"}), 404, "demo_id")
-    _err(editor.client.get("/api/e/recording", params={"execution_id": "nope"}), 404, "execution_id")
+    editor.refused(editor.client.get("/api/e/demonstration", params={"demo_id": "nope"}), 404, "demo_id")
+    editor.refused(
+        editor.client.get("/api/e/recording", params={"execution_id": "nope"}), 404, "execution_id"
+    )
 
 
 def test_execute_where_no_goal_is_recorded_is_refused(editor):
     box = {"landmark_id": "obj7", "dims": [0.075, 0.065, 0.07], "pose_base": [0.62, 0.05, 0.78, 0, 0, 0, 1]}
     ed = editor.open(SRC, scene_id="live/no-goal", observed=[box])
-    head = editor.state.head
-    r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
-    _err(r, 409, "scene_id")
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        r = editor.post("/api/e/execute", {"client_event_id": new_id(), "demo_id": ed["demo_id"]})
+        editor.refused(r, 409, "scene_id")
 
 
 def test_random_bodies_never_answer_5xx(editor):

@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import polars as pl
-
-from pbd.web.testing import new_id
+import pytest
 
 SRC = "pbda-sim/pbda/s1/source/pbda/expert/t1"
 TARGET_SCENE = "pbda-sim/pbda/s1/target"
@@ -42,8 +41,13 @@ def _count_submits(editor, monkeypatch) -> list[tuple[int, dict]]:
     return calls
 
 
-def test_several_steps_change_frame_in_one_append_with_one_gesture(editor, monkeypatch):
-    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+@pytest.fixture
+def ed(editor) -> dict:
+    """A fresh adaptation of the scenario 1 source in the target scene (each test its own)."""
+    return editor.open(SRC, scene_id=TARGET_SCENE)
+
+
+def test_several_steps_change_frame_in_one_append_with_one_gesture(editor, ed, monkeypatch):
     before = _abs(ed)
     calls = _count_submits(editor, monkeypatch)
     out = editor.op(ed, "change_frame", step_ids=["s2", "s3", "s4"], frame={"kind": "previous"})
@@ -70,8 +74,7 @@ def test_several_steps_change_frame_in_one_append_with_one_gesture(editor, monke
     assert out["effort"]["mod_gestures"] == 1
 
 
-def test_a_landmark_frame_for_several_steps_and_undo_reverts_the_whole_gesture(editor):
-    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+def test_a_landmark_frame_for_several_steps_and_undo_reverts_the_whole_gesture(editor, ed):
     start = _frames(ed)
     pin = _abs(ed)
     out = editor.op(
@@ -87,76 +90,30 @@ def test_a_landmark_frame_for_several_steps_and_undo_reverts_the_whole_gesture(e
     assert _frames(redone) == _frames(out)
 
 
-def test_an_unknown_step_among_several_is_named_and_nothing_is_written(editor):
-    ed = editor.open(SRC)
-    head = editor.state.head
-    r = editor.post(
-        "/api/e/ops",
-        {
-            "client_event_id": new_id(),
-            "demo_id": ed["demo_id"],
-            "expected_version": ed["version"],
-            "op": "change_frame",
-            "step_ids": ["s2", "gone", "s4"],
-            "frame": {"kind": "base"},
-        },
-    )
-    assert r.status_code == 409, r.text
-    err = r.json()["error"]
-    assert err["field"] == "step_ids[1]" and err["value"] == "gone" and "gone" in err["message"]
-    assert editor.state.head == head and _changed(editor, ed["demo_id"]).height == 0
+def test_an_unknown_step_among_several_is_named_and_nothing_is_written(editor, ed):
+    with editor.writes_nothing():
+        r = editor.post_op(ed, "change_frame", step_ids=["s2", "gone", "s4"], frame={"kind": "base"})
+        err = editor.refused(r, 409, "step_ids[1]")["error"]
+    assert err["value"] == "gone" and "gone" in err["message"]
+    assert _changed(editor, ed["demo_id"]).height == 0
 
 
-def test_a_frame_one_of_several_steps_cannot_take_refuses_all_of_them(editor):
-    ed = editor.open(SRC)
-    head = editor.state.head
+def test_a_frame_one_of_several_steps_cannot_take_refuses_all_of_them(editor, ed):
     cases = [  # (step_ids, frame, field, the step or value the message names)
         (["s3", "s1"], {"kind": "previous"}, "frame.kind", "s1"),  # s1 is the first: no previous
         (["s2", "s3"], {"kind": "step", "step_id": "s3"}, "frame.step_id", "s3"),  # s3 relative to itself
         (["s2", "s3"], {"kind": "landmark", "landmark_id": "moon"}, "frame.landmark_id", "moon"),
     ]
-    for ids, frame, field, named in cases:
-        r = editor.post(
-            "/api/e/ops",
-            {
-                "client_event_id": new_id(),
-                "demo_id": ed["demo_id"],
-                "expected_version": ed["version"],
-                "op": "change_frame",
-                "step_ids": ids,
-                "frame": frame,
-            },
-        )
-        assert r.status_code == 400, r.text
-        err = r.json()["error"]
-        assert err["field"] == field and named in err["message"] + str(err["value"]), err
-    for body in ({"step_id": "s2", "step_ids": ["s3"]}, {}, {"step_ids": []}, {"step_ids": ["s2", "s2"]}):
-        r = editor.post(
-            "/api/e/ops",
-            {
-                "client_event_id": new_id(),
-                "demo_id": ed["demo_id"],
-                "expected_version": ed["version"],
-                "op": "change_frame",
-                "frame": {"kind": "base"},
-                **body,
-            },
-        )
-        assert r.status_code == 400 and r.json()["error"]["field"] in ("step_ids", "step_id"), r.text
-    assert editor.state.head == head and _changed(editor, ed["demo_id"]).height == 0
+    with editor.writes_nothing():
+        for ids, frame, field, named in cases:
+            err = editor.refused(editor.post_op(ed, "change_frame", step_ids=ids, frame=frame), 400, field)
+            assert named in err["error"]["message"] + str(err["error"]["value"]), err
+        for body in ({"step_id": "s2", "step_ids": ["s3"]}, {}, {"step_ids": []}, {"step_ids": ["s2", "s2"]}):
+            r = editor.post_op(ed, "change_frame", frame={"kind": "base"}, **body)
+            assert r.status_code == 400 and r.json()["error"]["field"] in ("step_ids", "step_id"), r.text
+    assert _changed(editor, ed["demo_id"]).height == 0
     # a stale version: 409, nothing written
     editor.op(ed, "delete", step_ids=["s6"])
-    head = editor.state.head
-    r = editor.post(
-        "/api/e/ops",
-        {
-            "client_event_id": new_id(),
-            "demo_id": ed["demo_id"],
-            "expected_version": ed["version"],
-            "op": "change_frame",
-            "step_ids": ["s2", "s3"],
-            "frame": {"kind": "base"},
-        },
-    )
-    assert r.status_code == 409 and r.json()["error"]["field"] == "expected_version", r.text
-    assert editor.state.head == head
+    with editor.writes_nothing():
+        r = editor.post_op(ed, "change_frame", step_ids=["s2", "s3"], frame={"kind": "base"})
+        editor.refused(r, 409, "expected_version")
