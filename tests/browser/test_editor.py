@@ -661,10 +661,13 @@ def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(
         context.close()
 
 
-def test_the_editor_draws_the_table_of_the_scene_under_its_objects(editor_server, chromium, artifacts):
+def test_the_editor_draws_the_table_under_its_objects_and_fetch_with_a_body(
+    editor_server, chromium, artifacts
+):
     """The 3D view draws the PbD+A table (the crowd task page's table, `scene.js`) from the
     answer's `scene.table`: its top at the table height, its footprint the table's, the boxes
-    standing on it, and its centre on screen in the view the page opens with."""
+    standing on it, and its centre on screen in the view the page opens with. Fetch is drawn
+    with a body of primitive shapes sized from its URDF's joint offsets."""
     from pbd.web.editor_scenarios import script
     from robots.scenes import pbda_table
 
@@ -686,6 +689,25 @@ def test_the_editor_draws_the_table_of_the_scene_under_its_objects(editor_server
             assert abs(lm["pose_base"][2] - lm["dims"][2] / 2 - want.height_m) < 1e-3, lm
         x, y = t["screen"]
         assert 0 < x < VIEWPORT["width"] and 0 < y < VIEWPORT["height"], t["screen"]
+        # Fetch's URDF has no visual geometry: a body of primitives, each as long as the URDF's
+        # joint offset from its link (thicknesses assumed, scene.js): the round base up to the
+        # torso joint, the torso column, a cylinder per arm link
+        import xml.etree.ElementTree as ET
+
+        urdf = ET.parse(ROOT / "robots" / "models" / "fetch.urdf").getroot()
+        want_body = {}
+        for j in urdf.iter("joint"):
+            off = np.array([float(v) for v in j.find("origin").get("xyz").split()])  # type: ignore[union-attr]
+            parent = j.find("parent").get("link")  # type: ignore[union-attr]
+            if np.linalg.norm(off) > 1e-4:
+                want_body[f"body:{parent}"] = off[2] if parent == "base_link" else float(np.linalg.norm(off))
+        body = {b["name"]: b for b in p.page.evaluate("() => window.__pbdEditor.robotBody()")}
+        assert set(body) == set(want_body), (sorted(body), sorted(want_body))
+        for name, length in want_body.items():
+            assert abs(body[name]["height"] - length) < 1e-6, (name, body[name], length)
+        base = body["body:base_link"]
+        assert base["type"] == "CylinderGeometry" and base["radiusTop"] == 0.28
+        assert body["body:torso_lift_link"]["type"] == "BoxGeometry"
         p.shot("table")
         assert p.errors == [], p.errors
     finally:

@@ -720,6 +720,15 @@ window.__pbdEditor = {
   },
   handPose: () => (editor.hand ? editor.handPose() : null),
   frames: () => editor.view.frames ?? 0,
+  /** The robot's drawn body (a URDF without visual geometry, scene.js addBody): per shape its
+   * name, geometry type and parameters. */
+  robotBody: () => {
+    const out = [];
+    editor.view.robot?.traverse((o) => {
+      if (o.isMesh && o.name.startsWith('body:')) out.push({ name: o.name, type: o.geometry.type, ...o.geometry.parameters });
+    });
+    return out;
+  },
   /** The table drawn in the 3D view: box size, centre [m] and the centre's screen point (or null). */
   table: () => {
     const t = editor.view.world.getObjectByName('table');

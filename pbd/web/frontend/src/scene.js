@@ -70,15 +70,24 @@ export function textSprite(text, { height, color = '#111', background = 'rgba(25
   return sprite;
 }
 
-const SKELETON_RADIUS_M = 0.02; // [m] links of a robot whose URDF has no visual geometry (Fetch's kinematic model)
 const SKELETON_GREY = 0x8a8f98;
+// A robot whose URDF has no visual geometry (robots/models/fetch.urdf is kinematic only: no
+// meshes, no collision shapes) is drawn with primitive shapes: the LENGTHS come from the URDF's
+// joint offsets; the THICKNESSES are assumed (not in the model): Fetch's arm about 11 cm thick,
+// its round mobile base 56 cm across (the datasheet's footprint) and as tall as the torso joint
+// stands above base_link, its torso column 20 cm square.
+const LINK_RADIUS_M = 0.055; // [m] assumed: an arm link
+const JOINT_RADIUS_M = 0.06; // [m] assumed: the ball at a joint
+const BASE_RADIUS_M = 0.28; // [m] assumed: the round base under the first joint above base_link
+const COLUMN_SIDE_M = 0.2; // [m] assumed: the column from the torso joint to the next joint
 
 /**
- * A robot whose URDF has no visual geometry (robots/models/fetch.urdf is kinematic only) is
- * drawn as its skeleton: a rod from each link's origin to each child joint, a ball at each
- * joint, in the link's own frame so they follow the joints.
+ * The body of a robot whose URDF has no visual geometry: a round base from base_link up to the
+ * first joint above it, a square column for the link that joint lifts (up to its child joint),
+ * and a cylinder along each other joint offset with a ball at each joint, each in its link's
+ * own frame so they follow the joints (named `body:<link>` for the tests).
  */
-function addSkeleton(robot) {
+function addBody(robot) {
   let meshes = 0;
   robot.traverse((o) => {
     if (o.isMesh) meshes += 1;
@@ -89,16 +98,31 @@ function addSkeleton(robot) {
   robot.traverse((o) => {
     if (o.isURDFJoint && o.parent) joints.push(o);
   });
+  const up = new THREE.Vector3(0, 1, 0); // three's cylinders and boxes stand along y
+  const first = joints.find((j) => j.parent === robot && j.position.z > 0.1);
+  const column = first?.children.find((c) => c.isURDFLink);
   for (const j of joints) {
     const d = j.position.clone();
     const len = d.length();
-    if (len > 1e-4) {
-      const rod = new THREE.Mesh(new THREE.CylinderGeometry(SKELETON_RADIUS_M, SKELETON_RADIUS_M, len, 10), material);
-      rod.position.copy(d).multiplyScalar(0.5);
-      rod.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), d.normalize());
-      j.parent.add(rod);
+    let shape = null;
+    if (j === first) {
+      shape = new THREE.Mesh(new THREE.CylinderGeometry(BASE_RADIUS_M, BASE_RADIUS_M, d.z, 32), material);
+      shape.position.set(d.x, d.y, d.z / 2);
+      shape.quaternion.setFromUnitVectors(up, new THREE.Vector3(0, 0, 1));
+    } else if (len > 1e-4 && column && j.parent === column) {
+      shape = new THREE.Mesh(new THREE.BoxGeometry(COLUMN_SIDE_M, len, COLUMN_SIDE_M), material);
+      shape.position.copy(d).multiplyScalar(0.5);
+      shape.quaternion.setFromUnitVectors(up, d.normalize());
+    } else if (len > 1e-4) {
+      shape = new THREE.Mesh(new THREE.CylinderGeometry(LINK_RADIUS_M, LINK_RADIUS_M, len, 16), material);
+      shape.position.copy(d).multiplyScalar(0.5);
+      shape.quaternion.setFromUnitVectors(up, d.normalize());
     }
-    j.add(new THREE.Mesh(new THREE.SphereGeometry(SKELETON_RADIUS_M * 1.4, 12, 8), material));
+    if (shape) {
+      shape.name = `body:${j.parent.urdfName || j.parent.name}`;
+      j.parent.add(shape);
+    }
+    if (j !== first) j.add(new THREE.Mesh(new THREE.SphereGeometry(JOINT_RADIUS_M, 16, 12), material));
   }
 }
 
@@ -255,7 +279,7 @@ export class View {
       loader.parseCollision = false;
       let robot = null;
       manager.onLoad = () => {
-        if (robot) addSkeleton(robot);
+        if (robot) addBody(robot);
         if (robot) seeThrough(robot); // the meshes arrive after the URDF
         resolve(robot);
       };
