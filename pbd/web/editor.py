@@ -1369,9 +1369,17 @@ def _reach(checker, steps, resolved: np.ndarray, memo: dict[str, list[tuple]]) -
     engine again); only the steps an edit really moved reach the checker."""
     answers: list = [None] * len(steps)
     todo = []
+    hist = [memo.get(s.id, []) for s in steps]
+    # the newest answer of every step at once (one array operation), older ones where it differs
+    last = np.array([h[-1][2] if h else np.full(7, np.inf) for h in hist]).reshape(-1, 7)
+    same = np.max(np.abs(last - resolved), axis=1) <= _SAME_POSE
     for i, s in enumerate(steps):
-        for arm, seed, pose, a in reversed(memo.get(s.id, [])):
-            if arm is s.arm and seed == s.joints and np.max(np.abs(pose - resolved[i])) <= _SAME_POSE:
+        for k, (arm, seed, pose, a) in enumerate(reversed(hist[i])):
+            if (
+                arm is s.arm
+                and seed == s.joints
+                and (same[i] if k == 0 else np.max(np.abs(pose - resolved[i])) <= _SAME_POSE)
+            ):
                 answers[i] = a
                 break
         else:
