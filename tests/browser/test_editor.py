@@ -303,7 +303,7 @@ def _effort(data_dir: Path):
 
     resource = EventStoreResource(data_dir=str(data_dir))
     adaptation_effort(store=resource)
-    return pl.read_parquet(resource.derived_path("adaptation_effort"))
+    return pl.read_parquet(str(resource.derived_path("adaptation_effort")))
 
 
 def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_actions_succeed(
@@ -357,10 +357,11 @@ def test_the_four_scenarios_pbda_and_baseline_count_table_i_and_the_adapted_acti
         print(f"  {n} {system:8s} {r['demo_gestures']:3d} {r['mod_gestures']:3d} {r['seconds']:7.1f} s"
               " (real use by a scripted browser, loaded machine)")
 
+    from pbd_model.events import ExecutionFinished
     from pipelines.store import Store
 
     with Store(editor_server.data_dir) as store:
-        finished = [e.event for e in store.read() if type(e.event).__name__ == "ExecutionFinished"]
+        finished = [e.event for e in store.read() if isinstance(e.event, ExecutionFinished)]
     mine = [e for e in finished if e.demo_id in set(demo_ids.values())]
     assert len(mine) == len(demo_ids) and all(e.source == "simulated" for e in mine)
 
@@ -465,10 +466,11 @@ def test_a_second_tab_deleting_a_step_is_named_a_stale_version_reloads_and_undo_
     finally:
         context.close()
 
+    from pbd_model.events import EditReverted
     from pipelines.store import Store
 
     with Store(editor_server.data_dir) as store:
-        reverted = [e.event for e in store.read() if type(e.event).__name__ == "EditReverted"]
+        reverted = [e.event for e in store.read() if isinstance(e.event, EditReverted)]
     assert sorted(e.kind for e in reverted if e.demo_id == "browser/two-tabs/alice") == ["redo", "undo"]
 
 
@@ -655,6 +657,59 @@ def test_the_open_page_types_an_observed_scene_and_shows_an_unmatched_landmark(
         refused = ("422 POST", "console: Failed to load resource: the server responded with a status of 422")
         assert [e for e in p.errors if not e.startswith(refused)] == [], p.errors
         assert any(e.startswith("422 POST") for e in p.errors)
+    finally:
+        context.close()
+
+
+def test_the_editor_draws_the_table_under_its_objects_and_fetch_with_a_body(
+    editor_server, chromium, artifacts
+):
+    """The 3D view draws the PbD+A table (the crowd task page's table, `scene.js`) from the
+    answer's `scene.table`: its top at the table height, its footprint the table's, the boxes
+    standing on it, and its centre on screen in the view the page opens with. Fetch is drawn
+    with a body of primitive shapes sized from its URDF's joint offsets."""
+    from pbd.web.editor_scenarios import script
+    from robots.scenes import pbda_table
+
+    context = chromium.new_context(viewport=VIEWPORT)
+    p = Programmer.open(context, editor_server.base, artifacts, "table")
+    try:
+        p.log_in(editor_server.admin_token)
+        p.open_demonstration(script(3, "pbda"), "browser/table/alice")
+        want = pbda_table()
+        table = {"x": list(want.x_m), "y": list(want.y_m), "height": want.height_m}
+        assert p.doc()["scene"]["table"] == table
+        t = p.page.evaluate("() => window.__pbdEditor.table()")
+        assert t is not None, "no table in the 3D view"
+        (x0, x1), (y0, y1) = want.x_m, want.y_m
+        np.testing.assert_allclose(t["size"][:2], [x1 - x0, y1 - y0], atol=1e-9)
+        np.testing.assert_allclose(t["position"][:2], [(x0 + x1) / 2, (y0 + y1) / 2], atol=1e-9)
+        assert abs(t["position"][2] + t["size"][2] / 2 - want.height_m) < 1e-9, "its top at the table height"
+        for lm in p.doc()["scene"]["landmarks"]:  # the boxes stand on it
+            assert abs(lm["pose_base"][2] - lm["dims"][2] / 2 - want.height_m) < 1e-3, lm
+        x, y = t["screen"]
+        assert 0 < x < VIEWPORT["width"] and 0 < y < VIEWPORT["height"], t["screen"]
+        # Fetch's URDF has no visual geometry: a body of primitives, each as long as the URDF's
+        # joint offset from its link (thicknesses assumed, scene.js): the round base up to the
+        # torso joint, the torso column, a cylinder per arm link
+        import xml.etree.ElementTree as ET
+
+        urdf = ET.parse(ROOT / "robots" / "models" / "fetch.urdf").getroot()
+        want_body = {}
+        for j in urdf.iter("joint"):
+            off = np.array([float(v) for v in j.find("origin").get("xyz").split()])  # type: ignore[union-attr]
+            parent = j.find("parent").get("link")  # type: ignore[union-attr]
+            if np.linalg.norm(off) > 1e-4:
+                want_body[f"body:{parent}"] = off[2] if parent == "base_link" else float(np.linalg.norm(off))
+        body = {b["name"]: b for b in p.page.evaluate("() => window.__pbdEditor.robotBody()")}
+        assert set(body) == set(want_body), (sorted(body), sorted(want_body))
+        for name, length in want_body.items():
+            assert abs(body[name]["height"] - length) < 1e-6, (name, body[name], length)
+        base = body["body:base_link"]
+        assert base["type"] == "CylinderGeometry" and base["radiusTop"] == 0.28
+        assert body["body:torso_lift_link"]["type"] == "BoxGeometry"
+        p.shot("table")
+        assert p.errors == [], p.errors
     finally:
         context.close()
 

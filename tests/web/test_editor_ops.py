@@ -43,6 +43,11 @@ def test_open_writes_an_adaptation_of_the_source_in_its_scene(editor):
     # the source's box1 is matched to the target scene's box1 (identical boxes: nearest one)
     assert ed["matching"] == [{"landmark_id": "box1", "matched_to": "box1", "l1_m": 0.0, "closest": "box1"}]
     assert {lm["landmark_id"] for lm in ed["scene"]["landmarks"]} == {"box1", "box2", "box3"}
+    # the PbD+A table (`robots.scenes.pbda_table`): the boxes stand on it
+    assert ed["scene"]["table"] == {"x": [0.45, 1.05], "y": [-0.45, 0.45], "height": 0.745}
+    assert all(
+        abs(lm["pose_base"][2] - lm["dims"][2] / 2 - 0.745) < 1e-6 for lm in ed["scene"]["landmarks"]
+    )
     frames = {s["frame"]["kind"] for s in ed["steps"]}
     assert "landmark" in frames
     # the open answer is the GET answer
@@ -129,6 +134,43 @@ def test_group_and_move_the_group_with_the_gizmo_pose(editor):
         np.testing.assert_allclose(after[sid], before[sid], atol=1e-9)
     moved = _demo_events(editor, "step_moved", ed["demo_id"])
     assert moved.height == 1 and moved["step_id"][0] == "s1"
+
+
+def test_only_the_steps_an_edit_moves_reach_the_engine(editor):
+    """A group, an undo and a redo leave every base-frame pose as it was (up to rounding): the
+    engine is not asked again; a move asks only for the steps it moved (the group's)."""
+    ed = editor.open(SRC, scene_id=TARGET_SCENE)
+    checker = editor.state.editor_checker("fetch")
+    solved = checker.solved
+    ed2 = editor.op(ed, "group", step_ids=["s1", "s2", "s3", "s4"])
+    assert checker.solved == solved
+    assert [s["reachable"] for s in ed2["steps"]] == [s["reachable"] for s in ed["steps"]]
+    assert [s["joints"] for s in ed2["steps"]] == [s["joints"] for s in ed["steps"]]
+    ed3 = editor.op(ed2, "move", step_ids=["s1"], delta={"dy": -0.0731})  # a pose no one asked yet
+    assert checker.solved == solved + 4  # s1 and the three steps grouped to it
+    ed4 = editor.op(editor.op(ed3, "undo"), "redo")
+    assert checker.solved == solved + 4
+    assert ed4["steps"] == ed3["steps"]
+
+
+def test_the_servers_start_warms_the_opens_of_the_study_demonstrations(editor):
+    """`warm_editor` (the server's start) leaves the reachability of each PbD+A source
+    demonstration in its scenario's scenes in the checker's cache: the first open of one there
+    asks the engine nothing (it was the open's p99)."""
+    from pbd.web.editor import _warm_opens
+
+    checker = editor.state.editor_checker("fetch")
+    with checker._lock:
+        checker._cache.clear()
+    src = "pbda-sim/pbda/s3/source/pbda/expert/t1"
+    _warm_opens(editor.state)
+    solved = checker.solved
+    ed = editor.open(src, scene_id="pbda-sim/pbda/s3/target")
+    assert checker.solved == solved and len(ed["steps"]) == 21 and ed["unreachable"] == 0
+    with checker._lock:
+        checker._cache.clear()
+    editor.open(src, scene_id="pbda-sim/pbda/s3/target")
+    assert checker.solved > solved  # not warmed: the engine answers the open
 
 
 def test_move_several_steps_by_a_delta_is_one_gesture(editor):
@@ -296,6 +338,8 @@ def test_a_2014_seed_and_a_crowd_fix_open_on_the_pr2(web, join, fix_pose):
         assert ed["robot"] == "pr2" and ed["parent_demo_id"] == src and ed["steps"]
         assert {s["arm"] for s in ed["steps"]} <= {"left", "right"}
         assert all(isinstance(s["reachable"], bool) for s in ed["steps"])
+        crowd = task["scene"]  # the crowd task page's table and torso, drawn by the same component
+        assert (ed["scene"]["table"], ed["scene"]["joints"]) == (crowd["table"], crowd["joints"])
     # the fix is opened as edited: its moved step at the fix's pose in the fix's frame
     fix_step = next(s for s in fixed["demo"]["steps"] if s["step_id"] == step)
     mine = next(s for s in ed["steps"] if s["step_id"] == step)
