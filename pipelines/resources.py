@@ -32,12 +32,12 @@ import pyarrow.parquet as pq
 
 from pbd_model.errors import PbdError, ValidationError
 from pbd_model.protocols import Reachability
+from pipelines.event_frames import EVENTS_DIR, empty_event_frame, read_events
 from pipelines.store.atomic import atomic_write, temporary_for
 from pipelines.store.location import S3Location, parse_location, polars_source
 
 __all__ = ["DERIVED_DIR", "EVENTS_DIR", "EventStoreResource", "RobotsResource", "StoreUnavailable"]
 
-EVENTS_DIR = "events"  # under the data directory (DESIGN.md: one dataset per event type)
 DERIVED_DIR = "derived"  # derived tables: derived/<asset>.parquet
 _TMP_SUFFIX = ".tmp-write"  # never matches a reader's *.parquet glob
 PARTITION_SLICE_ROWS = 500_000  # rows per row group streamed by `write_partitions` (bounded copies)
@@ -45,34 +45,6 @@ PARTITION_SLICE_ROWS = 500_000  # rows per row group streamed by `write_partitio
 
 class StoreUnavailable(PbdError):
     """The data directory has no readable event store (the message says where it looked)."""
-
-
-def _polars_dtype(column_type: str) -> pl.DataType:
-    from pbd_model.events.schema import LANDMARK_POSE_FIELDS
-
-    scalar = {
-        "string": pl.String(),
-        "float64": pl.Float64(),
-        "int64": pl.Int64(),
-        "bool": pl.Boolean(),
-        "timestamp": pl.Datetime("us", "UTC"),
-        "list<string>": pl.List(pl.String()),
-        "list<float64>": pl.List(pl.Float64()),
-    }
-    if column_type in scalar:
-        return scalar[column_type]
-    fields = [pl.Field(name, _polars_dtype(str(t))) for name, t in LANDMARK_POSE_FIELDS]
-    return pl.List(pl.Struct(fields))
-
-
-def empty_event_frame(view: str) -> pl.DataFrame:
-    """A 0-row frame with the envelope and payload columns of the event type named `view`."""
-    from pbd_model.events.base import event_type_named
-    from pbd_model.events.schema import ENVELOPE_COLUMNS
-
-    cls = event_type_named(view)
-    cols = [*ENVELOPE_COLUMNS, *cls.columns]
-    return pl.DataFrame(schema={c.name: _polars_dtype(str(c.type)) for c in cols})
 
 
 @overload
@@ -181,14 +153,10 @@ class EventStoreResource(dg.ConfigurableResource):
         """Rows of one event type (CamelCase or snake_case name), envelope and payload columns,
         in `seq` order; `as_of` keeps seq <= as_of (time travel). A type without events gives a
         0-row frame with the type's columns."""
-        from pbd_model.events.base import event_type_named
-
-        cls = event_type_named(view)
         if not self._has_events():
             return empty_event_frame(view)
         with self._store() as store:
-            table = store.read_table(cls.event_type, as_of=as_of)
-        return cast(pl.DataFrame, pl.from_arrow(table))  # (a Table gives a DataFrame)
+            return read_events(store, view, as_of=as_of)
 
     def write_derived(self, name: str, frame: pl.DataFrame) -> Path | S3Location:
         """Atomically (re)write the derived table `derived/<name>.parquet`."""

@@ -1,6 +1,6 @@
 """`pbd replay`: write or open the rerun recording of a demonstration, crowd fix or execution.
 
-The recording is built on demand from the event log (`assets.recordings.replay_from_events`:
+The recording is built on demand from the event log (`assets.recordings_build.replay_from_events`:
 the events of that demonstration and its ancestors, folded as the `demonstrations` asset does;
 no materialized table is needed) and written to `<data>/recordings/<ID>.rrd` (the file the
 `recordings` asset writes, "/" in an id as folders), or to `--save FILE`. With `--scenario` the
@@ -49,17 +49,17 @@ def _viewer() -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from assets.recordings import replay_from_events
+    from assets.recordings_build import replay_from_events
+    from pipelines.event_frames import EventLogReader
     from pipelines.paths import resolve_data_dir
-    from pipelines.resources import EventStoreResource
 
     data = resolve_data_dir(args.data)
     save = Path(args.save) if args.save else None
     exe = _viewer() if args.spawn else None  # fail before writing anything
-    store = EventStoreResource(data_dir=str(data))
-    row = replay_from_events(
-        store, args.id, scenario_id=args.scenario, target=save, with_robot=not args.no_robot
-    )
+    with EventLogReader(data) as store:
+        row = replay_from_events(
+            store, args.id, scenario_id=args.scenario, target=save, with_robot=not args.no_robot
+        )
     for message in row["warnings"]:
         print(f"pbd replay: warning: {message}", file=sys.stderr)
     path = Path(row["path"])

@@ -1,12 +1,15 @@
 """`pbd replay` end to end on a data directory holding only the event log (the constructed study
 of tests/assets/conftest.py, no derived table), files read back with rerun's own reader. The first
-test runs the command as a process (`python -m pbd.cli`, rerun strict through `RERUN_STRICT`);
-the others call the same entry point, `pbd.cli.main`, in this process (rerun strict mode on, no
-display), which spares a process start with its imports per test."""
+two tests run the command once as a process (`pbd.cli.main` in a fresh interpreter, rerun strict
+through `RERUN_STRICT`), which also reports the top-level modules it imported: `pbd replay` must
+not import Dagster (issue 16: it cost 2.3 s of a 7 s replay). The others call the same entry
+point in this process (rerun strict mode on, no display), which spares a process start with its
+imports per test."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -35,18 +38,44 @@ def data_dir(tmp_path_factory) -> Path:
     return data
 
 
-def _pbd_process(*args: str) -> subprocess.CompletedProcess:
-    """`pbd replay ARGS` as a process, without a display, rerun strict."""
+# `pbd.cli.main(argv)` as `python -m pbd.cli` runs it, then the name of every module the
+# command imported, as the last line of stderr (as tests/e2e/test_cli_help.py probes).
+_PROBE = """
+import json, sys
+from pbd.cli import main
+try:
+    code = main(sys.argv[1:])
+except SystemExit as e:
+    code = e.code
+print(json.dumps(sorted(sys.modules)), file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def _pbd_process(*args: str) -> tuple[subprocess.CompletedProcess, set[str]]:
+    """`pbd replay ARGS` as a process, without a display, rerun strict: (the process with the
+    probe's line taken off stderr, the modules it imported)."""
     full_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     full_env["RERUN_STRICT"] = "1"  # rerun strict mode in the command's process too
-    return subprocess.run(
-        [sys.executable, "-m", "pbd.cli", "replay", *args],
+    done = subprocess.run(
+        [sys.executable, "-c", _PROBE, "replay", *args],
         capture_output=True,
         text=True,
         env=full_env,
         timeout=180,
         check=False,
     )
+    *err, modules = done.stderr.rstrip("\n").split("\n")
+    done.stderr = "\n".join(err)
+    return done, set(json.loads(modules))
+
+
+@pytest.fixture(scope="module")
+def fix_process(data_dir, tmp_path_factory) -> tuple[subprocess.CompletedProcess, set[str], Path]:
+    """`pbd replay f1 --save FILE` run once as a process: (process, modules imported, FILE)."""
+    out = tmp_path_factory.mktemp("fix") / "fix.rrd"
+    done, modules = _pbd_process("--data", str(data_dir), "f1", "--save", str(out))
+    return done, modules, out
 
 
 @pytest.fixture
@@ -75,14 +104,24 @@ def replay(capsys, monkeypatch):
     rr.set_strict_mode(before)
 
 
-def test_replay_builds_a_fix_recording_from_the_event_log_alone(data_dir, tmp_path):
-    out = tmp_path / "fix.rrd"
-    done = _pbd_process("--data", str(data_dir), "f1", "--save", str(out))
+def test_replay_builds_a_fix_recording_from_the_event_log_alone(fix_process):
+    done, _modules, out = fix_process
     assert done.returncode == 0, done.stderr
     assert "fix f1: 2 steps" in done.stdout and "1 edits" in done.stdout
     rec = read_recording(out)
     assert rec.timeline_values(L.TIMELINE_EDIT) == [0, 1]
     assert any(p.startswith("/world/pr2/visual_geometries") for p in rec.entity_paths())
+
+
+def test_replay_imports_no_dagster(fix_process):
+    """The replay's import chain (`assets.recordings_build`, `pipelines.event_frames`) stays
+    clear of Dagster and of the Dagster resources; it still draws with rerun."""
+    done, modules, _out = fix_process
+    assert done.returncode == 0, done.stderr
+    top = {m.split(".")[0] for m in modules}
+    assert {"rerun", "assets.recordings_build"} <= top | modules  # the probe saw the command's imports
+    assert not {m for m in top if m.startswith("dagster")}
+    assert "pipelines.resources" not in modules and "assets.recordings" not in modules
 
 
 def test_replay_writes_the_asset_s_file_under_a_readable_name(data_dir, replay):

@@ -1,0 +1,772 @@
+"""The recordings, built without Dagster: a rerun recording (`<data>/recordings/<id>.rrd`) of
+every seed, every crowd fix (in its query scenario, with its edit timeline) and every execution
+whose demonstration and scenario are known, plus the index table `derived/recordings.parquet`
+(`recordings` in `pbd sql`).
+
+What is recorded (decisions the issue left open):
+- A seed is shown in the scene it was demonstrated in (`DemonstrationStarted.scene_id` ->
+  `LandmarksObserved`); a seed without one is listed with status `skipped`.
+- A crowd fix is shown in its task's query scenario. Its edit timeline starts from the parent's
+  final steps and applies the fix's `StepMoved` / `StepFrameChanged` events in `seq` order; the
+  worker clock is `occurred_at` minus the task's first `TaskOpened` (else the first edit), made
+  non-decreasing. A fix whose edits change the step list (duplicate, delete, reorder) is recorded
+  without an edit timeline (the index says so in `note`).
+- An execution is recorded when its `demo_id` and `scenario_id` are known. The 2014 physical
+  success tests carry their test scenario but not the demonstration: they are recorded with the
+  one `success_tests` reconstructs (the r-th reachable by that score; the note says so, and
+  how many were tied), and skipped with the reason where none was found.
+- Recording ids are the demonstration id (seeds, fixes) or the execution id; a file's path is the
+  id with its "/" as folders (`recordings/experiment7/Action4.rrd`); only a path component that
+  is not a plain name (characters outside letters, digits and `._+=@-`, or `.`/`..`) is
+  percent-quoted. `pbd replay ID` builds one recording on demand from the event log
+  (`replay_from_events`: the events of that demonstration and its ancestors, folded as the
+  `demonstrations` asset does) into the same file. Reachability and joint solutions come from
+  `robots.reachability.reachable`, called once per (robot, arm) over every pose of every
+  recording.
+
+This module imports neither Dagster nor the Dagster resources (`pipelines.resources`):
+`pbd replay` runs it alone (a test checks its import chain), and the `recordings` asset
+(`assets.recordings`) is the thin Dagster wrapper around `build_recordings`. Events come from
+any `EventSource` (the Dagster `EventStoreResource`, or `pipelines.event_frames.EventLogReader`
+for the command line).
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+import urllib.parse
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final, Protocol
+
+import numpy as np
+import polars as pl
+
+from assets.projections import DEMONSTRATION_VIEWS
+from dashboards.recordings import RecordingScene, write_recordings
+from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
+from pbd_model.action import Demonstration, Scenario
+from pbd_model.errors import PbdError, ValidationError
+from pbd_model.events.words import POSE_COLUMNS
+from pbd_model.projection import DemonstrationFold
+from pipelines.store.layout import Layout
+from pipelines.store.location import S3Location
+
+__all__ = [
+    "ADHOC_DIR",
+    "EVENT_VIEWS",
+    "INDEX_COLUMNS",
+    "RECORDINGS_DIR",
+    "EventSource",
+    "ReplayWarning",
+    "UnknownRecording",
+    "build_recordings",
+    "did_you_mean",
+    "plan_recordings",
+    "recording_file_name",
+    "replay_from_events",
+    "scene_for",
+    "with_reconstructed_demos",
+]
+
+RECORDINGS_DIR: Final = "recordings"  # under the data directory
+POSE: Final = list(POSE_COLUMNS)
+EVENT_VIEWS: Final = (
+    "demonstration_started",
+    "landmarks_observed",
+    "task_assigned",
+    "task_opened",
+    "fix_submitted",
+    "step_moved",
+    "step_frame_changed",
+    "step_duplicated",
+    "step_deleted",
+    "steps_reordered",
+    "execution_finished",
+)
+INDEX_COLUMNS: Final = {
+    "recording_id": pl.String,
+    "kind": pl.String,
+    "status": pl.String,  # written | skipped
+    "path": pl.String,  # relative to the data directory; null when skipped
+    "demo_id": pl.String,
+    "scenario_id": pl.String,
+    "action_id": pl.String,
+    "robot": pl.String,
+    "worker_id": pl.String,
+    "n_steps": pl.Int64,
+    "n_unreachable": pl.Int64,
+    "n_edits": pl.Int64,
+    "simulated": pl.Boolean,
+    "outcome": pl.String,
+    "bytes": pl.Int64,
+    "note": pl.String,
+}
+_STEP_LIST_EDITS: Final = ("step_duplicated", "step_deleted", "steps_reordered")
+
+
+_PLAIN: Final = re.compile(r"[A-Za-z0-9._+=@-]+")
+ADHOC_DIR: Final = "adhoc"  # recordings/adhoc/: `pbd replay --scenario`, never removed by the asset
+
+
+class UnknownRecording(ValidationError):
+    """An id that names no recording (demonstration or execution) or no scenario."""
+
+
+class ReplayWarning(UserWarning):
+    """A replay that works but is likely not what was meant (a fix in another action's scenario)."""
+
+
+def _path_component(part: str) -> str:
+    if _PLAIN.fullmatch(part) and part not in (".", ".."):
+        return part
+    if part in ("", ".", ".."):  # quote() keeps dots: spell them out
+        return "".join(f"%{ord(c):02X}" for c in part) or "%00"
+    return urllib.parse.quote(part, safe="")
+
+
+def recording_file_name(recording_id: str) -> str:
+    """`<id>.rrd` relative to the recordings folder, its "/" kept as folders: a readable path
+    (`experiment7/Action4.rrd`). A component that is not a plain name is percent-quoted, so
+    distinct ids give distinct paths and none escapes the folder."""
+    parts = recording_id.split("/")
+    safe = [_path_component(p) for p in parts]
+    if safe[0] == ADHOC_DIR:
+        safe[0] = "%61dhoc"  # keep the ad hoc folder the command's own
+    return "/".join(safe) + ".rrd"
+
+
+def _fold(events: Mapping[str, pl.DataFrame]) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(demonstrations, scenarios) tables from events: THE fold, as the `demonstrations` and
+    `scenarios` assets run it. The only place this module reaches the fold; when it moves to
+    `pbd_model.projection`, this function and `_demonstration_objects` are the edit."""
+    from assets.projections import build_demonstrations, build_scenarios
+
+    return build_demonstrations(events), build_scenarios(_get(events, "scenario_sampled"))
+
+
+def _demonstration_objects(demos: pl.DataFrame) -> dict[str, Demonstration]:
+    """Domain demonstrations of a `demonstrations` table, by id (the fold's objects)."""
+    from assets.projections import demonstration_objects
+
+    return demonstration_objects(demos)
+
+
+@dataclass(frozen=True, slots=True)
+class _Planned:
+    """One index row before writing; `job`/`pos` locate its scene (job None: skipped)."""
+
+    row: dict
+    job: str | None = None
+    pos: int = -1
+
+
+def _get(events: Mapping[str, pl.DataFrame], view: str) -> pl.DataFrame:
+    return events.get(view, pl.DataFrame())
+
+
+def _scenarios(scen: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+    """scenario id -> (Scenario, landmark id -> dims) from rows (scenario_id, landmark_id, dim_*,
+    pose): one sort and numpy slices, a loop over scenarios (not rows)."""
+    if scen.height == 0:
+        return {}
+    rows = scen.sort("scenario_id", maintain_order=True)
+    sids = rows["scenario_id"].to_numpy()
+    lids = rows["landmark_id"].to_list()
+    poses = rows.select(POSE).to_numpy()
+    dims = rows.select("dim_x", "dim_y", "dim_z").to_numpy()
+    starts = np.flatnonzero(np.r_[True, sids[1:] != sids[:-1]])
+    ends = np.r_[starts[1:], len(sids)]
+    out = {}
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        ids = lids[a:b]
+        out[str(sids[a])] = (
+            Scenario(str(sids[a]), dict(zip(ids, poses[a:b], strict=True))),
+            dict(zip(ids, dims[a:b], strict=True)),
+        )
+    return out
+
+
+def _scenes(observed: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+    if observed.height == 0:
+        return {}
+    flat = observed.select("scene_id", "landmarks").explode("landmarks").unnest("landmarks")
+    flat = flat.rename({"scene_id": "scenario_id"})
+    return _scenarios(flat.unique(["scenario_id", "landmark_id"], keep="last", maintain_order=True))
+
+
+def _edit_states(
+    fix: Demonstration, parent: Demonstration | None, fix_events: list[tuple[int, str, dict]]
+) -> tuple[list[Demonstration], list[int], list[str]] | str:
+    """The fix's states (as opened, then after each pose edit), their seq numbers and
+    descriptions; or the reason there is no edit timeline."""
+    if parent is None:
+        return "no parent demonstration to start the edit timeline from"
+    if parent.step_ids != fix.step_ids or any(v in _STEP_LIST_EDITS for _, v, _ in fix_events):
+        return "edits change the step list: no edit timeline"
+    labels = {}
+    counts: dict[str, int] = {}
+    for s in fix.all_steps:
+        counts[str(s.arm)] = counts.get(str(s.arm), 0) + 1
+        labels[s.id] = f"{'R' if str(s.arm) == 'right' else 'L'}{counts[str(s.arm)]}"
+    # Intermediate states may reference landmarks of the parent that the fix no longer does.
+    known = {lm.id: lm for lm in (*parent.landmarks, *fix.landmarks)}
+    fold = DemonstrationFold(fix.id, parent.steps, tuple(known.values()))  # the one fold
+    states = [fold.build()]
+    seqs: list[int] = []
+    descriptions = ["task opened (the demonstration to fix)"]
+    for seq, view, r in fix_events:
+        sid = r["step_id"]
+        try:
+            fold.apply(view, r)
+        except KeyError as err:  # an unknown step, a `previous` frame with nothing before it
+            raise ValidationError.from_problems(
+                f"edits of {fix.id!r}", [(f"{view}.step_id", sid, str(err.args[0]))]
+            ) from None
+        if view == "step_moved":
+            descriptions.append(f"moved {labels[sid]}")
+        else:
+            arm, i = fold.find(sid)
+            descriptions.append(f"changed the frame of {labels[sid]} to {fold.steps[arm][i].frame.label}")
+        seqs.append(seq)
+        states.append(fold.build())
+    return states, seqs, descriptions
+
+
+def _clock(edit_times: Sequence, opened_at) -> list[float]:
+    """Seconds since the task opened for row 0 (opening) and each edit, non-decreasing."""
+    times = [opened_at if opened_at is not None else (edit_times[0] if edit_times else None), *edit_times]
+    if times[0] is None:
+        return [0.0]
+    t0 = times[0]
+    secs = np.array([(t - t0).total_seconds() for t in times], dtype=np.float64)
+    return np.maximum.accumulate(np.maximum(secs, 0.0)).tolist()
+
+
+def plan_recordings(
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    events: Mapping[str, pl.DataFrame],
+    *,
+    only: Collection[str] | None = None,
+) -> tuple[dict[str, ReachabilityJob], list[_Planned]]:
+    """Every recording to write, queued on one `ReachabilityJob` per robot.
+
+    Returns:
+        (jobs by robot name, planned index rows in a stable order: seeds, fixes, executions,
+        each sorted by id).
+    """
+    objects = _demonstration_objects(demos) if demos.height else {}
+    meta = (
+        demos.unique("demo_id", keep="first", maintain_order=True)
+        .select("demo_id", "action_id", "robot", "provider", "parent_demo_id", "task_id", "worker_id")
+        .rows_by_key("demo_id", named=True, unique=True)
+        if demos.height
+        else {}
+    )
+    scen = _scenarios(scenarios)
+    scenes = _scenes(_get(events, "landmarks_observed"))
+    started = _get(events, "demonstration_started")
+    scene_of = (
+        dict(zip(started["demo_id"].to_list(), started["scene_id"].to_list(), strict=True))
+        if started.height
+        else {}
+    )
+    tasks = _get(events, "task_assigned")
+    task_scenario = (
+        dict(zip(tasks["task_id"].to_list(), tasks["scenario_id"].to_list(), strict=True))
+        if tasks.height
+        else {}
+    )
+    opened = _get(events, "task_opened")
+    opened_at: dict[str, object] = {}
+    if opened.height:
+        for tid, at in zip(opened["task_id"].to_list(), opened["occurred_at"].to_list(), strict=True):
+            opened_at.setdefault(tid, at)
+    confidences = {}
+    submitted = _get(events, "fix_submitted")
+    if submitted.height:
+        confidences = dict(
+            zip(submitted["demo_id"].to_list(), submitted["confidence"].to_list(), strict=True)
+        )
+    edits: dict[str, list[tuple[int, str, dict]]] = {}
+    for view in ("step_moved", "step_frame_changed", *_STEP_LIST_EDITS):
+        frame = _get(events, view)
+        if frame.height:
+            for r in frame.iter_rows(named=True):
+                edits.setdefault(r["demo_id"], []).append((r["seq"], view, r))
+    for lst in edits.values():
+        lst.sort(key=lambda e: e[0])
+
+    jobs: dict[str, ReachabilityJob] = {}
+    planned: list[_Planned] = []
+
+    wanted = None if only is None else set(only)
+
+    def queue(robot: str, row: dict, **kwargs) -> None:
+        if wanted is not None and row["recording_id"] not in wanted:
+            return
+        job = jobs.setdefault(robot, ReachabilityJob())
+        job.add(**kwargs)
+        planned.append(_Planned(row | {"robot": robot}, robot, len(job.items) - 1))
+
+    def skip(row: dict, note: str) -> None:
+        if wanted is not None and row["recording_id"] not in wanted:
+            return
+        planned.append(_Planned(row | {"status": "skipped", "note": note}))
+
+    def base_row(rid: str, kind: str, demo_id: str | None, scenario_id: str | None) -> dict:
+        m = meta.get(demo_id, {}) if demo_id else {}
+        return {
+            "recording_id": rid,
+            "kind": kind,
+            "demo_id": demo_id,
+            "scenario_id": scenario_id,
+            "action_id": m.get("action_id"),
+            "robot": m.get("robot") or "pr2",
+            "worker_id": m.get("worker_id"),
+        }
+
+    for demo_id in sorted(
+        d for d, m in meta.items() if m["provider"] == "local_user" and not m["parent_demo_id"]
+    ):
+        scene_id = scene_of.get(demo_id)
+        row = base_row(demo_id, "seed", demo_id, scene_id)
+        if scene_id not in scenes:
+            skip(row, f"no recorded scene for the seed (scene_id={scene_id!r})")
+            continue
+        scenario, dims = scenes[scene_id]
+        queue(
+            row["robot"],
+            row,
+            recording_id=demo_id,
+            kind="seed",
+            title=f"seed {demo_id} ({row['action_id']}) in its recorded scene",
+            demo=objects[demo_id],
+            scenario=scenario,
+            landmark_dims=dims,
+        )
+
+    for demo_id in sorted(d for d, m in meta.items() if m["provider"] == "crowd_worker"):
+        m = meta[demo_id]
+        scenario_id = task_scenario.get(m["task_id"])
+        row = base_row(demo_id, "fix", demo_id, scenario_id)
+        if scenario_id not in scen:
+            skip(
+                row, f"the task's query scenario is unknown (task {m['task_id']!r}, scenario {scenario_id!r})"
+            )
+            continue
+        scenario, dims = scen[scenario_id]
+        fix = objects[demo_id]
+        fix_events = edits.get(demo_id, [])
+        parent = objects.get(m["parent_demo_id"]) if m["parent_demo_id"] else None
+        timeline = _edit_states(fix, parent, fix_events)
+        notes = [f"worker {m['worker_id']}", f"task {m['task_id']}"]
+        if demo_id in confidences:
+            notes.append(f"confidence {confidences[demo_id]:g}")
+        kwargs: dict = {}
+        if isinstance(timeline, str):
+            row["note"] = timeline
+        else:
+            states, seqs, descriptions = timeline
+            by_seq = {e[0]: e[2]["occurred_at"] for e in fix_events}
+            kwargs = dict(
+                edit_states=states,
+                clock_s=_clock([by_seq[s] for s in seqs], opened_at.get(m["task_id"])),
+                descriptions=descriptions,
+            )
+        queue(
+            row["robot"],
+            row,
+            recording_id=demo_id,
+            kind="fix",
+            title=f"fix {demo_id} of {m['parent_demo_id']} in query scenario {scenario_id}",
+            demo=fix,
+            scenario=scenario,
+            landmark_dims=dims,
+            simulated=False,
+            notes=notes,
+            **kwargs,
+        )
+
+    executions = _get(events, "execution_finished")
+    if executions.height:
+        for r in executions.sort("execution_id").iter_rows(named=True):
+            row = base_row(r["execution_id"], "execution", r.get("demo_id"), r.get("scenario_id"))
+            row.update(outcome=r["outcome"], simulated=r.get("source") != "physical")
+            if not r.get("demo_id") or r["demo_id"] not in objects:
+                skip(row, f"the executed demonstration is unknown (demo_id={r.get('demo_id')!r})")
+                continue
+            if r.get("scenario_id") not in scen:
+                skip(row, f"the scenario it ran in is unknown (scenario_id={r.get('scenario_id')!r})")
+                continue
+            scenario, dims = scen[r["scenario_id"]]
+            label = f"{r.get('score') or ''} rank {r['rank']}" if r.get("rank") else (r.get("score") or "")
+            if r.get("reconstructed"):
+                tied = r.get("rec_tied") or 1
+                label += (" (demonstration reconstructed from the ranking"
+                          + (f", one of {tied} tied" if tied > 1 else "") + ")")
+            queue(
+                row["robot"],
+                row,
+                recording_id=r["execution_id"],
+                kind="execution",
+                title=f"execution {r['execution_id']}: {r['demo_id']} in {r['scenario_id']}",
+                demo=objects[r["demo_id"]],
+                scenario=scenario,
+                landmark_dims=dims,
+                simulated=row["simulated"],
+                outcome=r["outcome"],
+                notes=[n for n in (label.strip(), r.get("failure_reason")) if n],
+            )
+    return jobs, planned
+
+
+def _robot_inputs(name: str):
+    from robots.kinematics import load_robot
+    from robots.reachability import EngineReachability
+
+    robot = load_robot(name)
+    reach = EngineReachability(robot)
+    return RobotModel.from_robot(robot), reach, reach.dof
+
+
+def build_recordings(
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    events: Mapping[str, pl.DataFrame],
+    data_dir: Path | S3Location,
+    *,
+    workers: int = 2,
+    with_robot: bool = True,
+    only: Collection[str] | None = None,
+    target: Path | None = None,
+) -> pl.DataFrame:
+    """Write every recording under `<data_dir>/recordings/` and return the index table.
+
+    Args:
+        workers: processes writing files (1: in this process).
+        with_robot: draw the robot model (simplified meshes, ~50 kB of each PR2 file).
+        only: restrict to these recording ids (None: all, and `.rrd` files in the folder that
+            belong to no recording any more are removed).
+        target: with `only` naming one recording, write it to this file instead.
+
+    Raises:
+        ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
+    """
+    if target is not None and (only is None or len(set(only)) != 1):
+        raise ValueError("build_recordings: `target` needs `only` naming one recording")
+    jobs, planned = plan_recordings(demos, scenarios, events, only=only)
+    scenes_by_robot: dict[str, list[RecordingScene]] = {}
+    for name, job in jobs.items():
+        model, reach, dof = _robot_inputs(name)
+        job.solve(reach, dof)
+        scenes_by_robot[name] = job.scenes(model if with_robot else None)
+    remote: S3Location | None = None
+    if isinstance(data_dir, S3Location):  # rerun writes local files: a scratch folder, uploaded below
+        remote = data_dir
+        scratch = tempfile.TemporaryDirectory(prefix="pbd-recordings-")
+        data_dir = Path(scratch.name)
+    out_dir = Layout(Path(data_dir)).recordings
+    to_write: list[RecordingScene] = []
+    paths: list[Path] = []
+    rows = []
+    for p in planned:
+        row = dict(p.row)
+        if p.job is not None:
+            scene = scenes_by_robot[p.job][p.pos]
+            path = target if target is not None else out_dir / recording_file_name(scene.recording_id)
+            to_write.append(scene)
+            paths.append(path)
+            row.update(
+                status="written",
+                path=(
+                    str(path)
+                    if target is not None
+                    else f"{RECORDINGS_DIR}/{path.relative_to(out_dir).as_posix()}"
+                ),
+                n_steps=len(scene.steps),
+                n_unreachable=int((~scene.steps.reachable).sum()),
+                n_edits=0 if scene.edits is None else len(scene.edits) - 1,
+                simulated=scene.simulated,
+                outcome=scene.outcome,
+            )
+        rows.append(row)
+    ids = [r["recording_id"] for r in rows]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise ValidationError.from_problems(
+            "recordings",
+            [("recording_id", dup, "an execution id equals a demonstration id: ids must be unique")],
+        )
+    sizes = iter(write_recordings(to_write, paths, workers=workers))
+    for row in rows:
+        if row.get("status") == "written":
+            row["bytes"] = next(sizes)
+    if remote is not None:
+        _upload_recordings(remote, out_dir, paths, prune=only is None)
+        scratch.cleanup()
+    elif only is None and out_dir.is_dir():
+        # The folder is this asset's output: files of recordings that no longer exist go.
+        keep = {Path(p).resolve() for p in paths}
+        for stale in out_dir.rglob("*.rrd"):
+            if stale.resolve() not in keep and stale.relative_to(out_dir).parts[0] != ADHOC_DIR:
+                stale.unlink()
+    return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
+
+
+def _upload_recordings(remote: S3Location, out_dir: Path, paths: list[Path], *, prune: bool) -> None:
+    """Upload the recordings written under `out_dir` to `<remote>/recordings/` (each object
+    whole or absent); with `prune`, objects of recordings that no longer exist go (as locally)."""
+    target = remote / RECORDINGS_DIR  # (Layout(root).recordings, for an object store)
+    keep = set()
+    for p in paths:
+        obj = target / p.relative_to(out_dir).as_posix()
+        obj.upload(p)
+        keep.add(obj.prefix)
+    if prune:
+        for stale in target.keys(".rrd"):
+            if stale.prefix not in keep and stale.relative_to(target).parts[0] != ADHOC_DIR:
+                stale.unlink()
+
+
+def scene_for(
+    demos: pl.DataFrame, scenarios: pl.DataFrame, demo_id: str, scenario_id: str, *, with_robot: bool = True
+) -> RecordingScene:
+    """The recording of demonstration `demo_id` in scenario `scenario_id` (any pair, built on
+    demand by `pbd replay --scenario`)."""
+    d = demos.filter(pl.col("demo_id") == demo_id)
+    scen = _scenarios(scenarios.filter(pl.col("scenario_id") == scenario_id))
+    problems = []
+    if d.height == 0:
+        problems.append(("demo_id", demo_id, "no such demonstration"))
+    if scenario_id not in scen:
+        problems.append(("scenario_id", scenario_id, "no such scenario"))
+    if problems:
+        raise ValidationError.from_problems("replay", problems)
+    demo = _demonstration_objects(d)[demo_id]
+    scenario, dims = scen[scenario_id]
+    robot = d["robot"][0] or "pr2"
+    job = ReachabilityJob()
+    job.add(
+        f"{demo_id}@{scenario_id}",
+        "demonstration",
+        f"{demo_id} in scenario {scenario_id}",
+        demo,
+        scenario,
+        landmark_dims=dims,
+    )
+    model, reach, dof = _robot_inputs(robot)
+    job.solve(reach, dof)
+    return job.scenes(model if with_robot else None)[0]
+
+
+class EventSource(Protocol):
+    """Where the recordings read events: the data directory and one event type's rows
+    (`EventStoreResource` for the asset, `pipelines.event_frames.EventLogReader` for
+    `pbd replay`)."""
+
+    @property
+    def root(self) -> Path | S3Location: ...
+
+    def events(self, view: str) -> pl.DataFrame: ...
+
+
+# ------------------------------------------------------------------------- on demand (pbd replay)
+
+# The event views one recording needs: the fold's inputs and the recordings' own.
+_REPLAY_VIEWS: Final = (
+    *DEMONSTRATION_VIEWS,
+    "task_opened",
+    "fix_submitted",
+    "execution_finished",
+    "scenario_sampled",
+)
+
+
+def did_you_mean(word: str, by_kind: Mapping[str, Sequence[str]], what: str) -> str:
+    """"unknown <what> 'x'; did you mean ..." with the close ids of the one kind (seed, fix,
+    execution, scenario ...) whose ids are closest to `word`, else how many are known."""
+    import difflib
+
+    best: tuple[float, str, list[str]] = (0.0, "", [])
+    for kind, ids in by_kind.items():
+        close = difflib.get_close_matches(word, list(ids), n=5, cutoff=0.5)
+        if close:
+            score = difflib.SequenceMatcher(None, word, close[0]).ratio()
+            if score > best[0]:
+                best = (score, kind, close)
+    if best[2]:
+        return f"unknown {what} {word!r}; did you mean {best[1]} ids: {', '.join(best[2])}?"
+    counts = ", ".join(f"{len(ids)} {kind}" for kind, ids in by_kind.items() if len(ids))
+    examples = [sorted(ids)[0] for ids in by_kind.values() if len(ids)]
+    return f"unknown {what} {word!r}; known: {counts or 'none'}" + (
+        f" (e.g. {', '.join(examples)})" if examples else ""
+    )
+
+
+def _isin(frame: pl.DataFrame, column: str, values: Collection[str]) -> pl.DataFrame:
+    if frame.height == 0 or column not in frame.columns:
+        return frame
+    return frame.filter(pl.col(column).is_in(list(values)))
+
+
+def replay_from_events(
+    store: EventSource,
+    recording_id: str,
+    *,
+    scenario_id: str | None = None,
+    target: Path | None = None,
+    with_robot: bool = True,
+) -> dict:
+    """Write one recording from the event log, no derived table needed: the events of the
+    demonstration (and its ancestors, whose steps it starts from), of its task, scene and
+    scenarios, folded (`_fold`) and recorded by the same builders as the `recordings` asset.
+
+    Args:
+        recording_id: a demonstration id (seed, fix, adaptation) or an execution id.
+        scenario_id: record the demonstration in this scenario instead (any `ScenarioSampled`).
+        target: the file to write; default `<data>/recordings/<id>.rrd` (the asset's file), with
+            a scenario `<data>/recordings/adhoc/<id>@<scenario>.rrd`.
+
+    Returns:
+        The index row (`INDEX_COLUMNS`) with `path` the file written and `warnings` (list of
+        messages, e.g. a fix recorded in a scenario of another action).
+
+    Raises:
+        UnknownRecording: an id that names nothing (with the close ids of the same kind), or a
+            recording that cannot be drawn (the reason, e.g. an execution naming no demonstration).
+    """
+    started = store.events("demonstration_started")
+    executions = store.events("execution_finished")
+    sampled = store.events("scenario_sampled")
+    parent = dict(zip(started["demo_id"].to_list(), started["parent_demo_id"].to_list(), strict=True))
+    execution = executions.filter(pl.col("execution_id") == recording_id) if executions.height else executions
+    if execution.height and scenario_id is None:
+        demo_id = execution["demo_id"][0]
+        if demo_id is None or demo_id not in parent:
+            raise UnknownRecording.from_problems(
+                "replay",
+                [
+                    (
+                        "execution_finished.demo_id",
+                        demo_id,
+                        f"execution {recording_id!r} names no recorded demonstration (the 2014 "
+                        "physical tests name only the action, score and rank): nothing to draw",
+                    )
+                ],
+            )
+    elif recording_id in parent:
+        demo_id = recording_id
+    else:
+        kinds: dict[str, list[str]] = {}
+        for started_id, prov in zip(started["demo_id"].to_list(), started["provider"].to_list(), strict=True):
+            kind = "fix" if prov == "crowd_worker" else ("adaptation" if parent[started_id] else "seed")
+            kinds.setdefault(kind, []).append(started_id)
+        if scenario_id is None:
+            kinds["execution"] = executions["execution_id"].to_list() if executions.height else []
+        raise UnknownRecording(did_you_mean(recording_id, kinds, "recording id"))
+    chain: list[str] = []
+    d: str | None = demo_id
+    while d is not None and d not in chain:
+        chain.append(d)
+        d = parent.get(d)
+    own = started.filter(pl.col("demo_id").is_in(chain))
+    tasks = set(own["task_id"].drop_nulls().to_list())
+    scenes = set(own["scene_id"].drop_nulls().to_list())
+    events: dict[str, pl.DataFrame] = {}
+    for view in _REPLAY_VIEWS:
+        frame = {"demonstration_started": started, "execution_finished": executions}.get(view)
+        frame = store.events(view) if frame is None else frame
+        if view in ("task_assigned", "task_opened"):
+            frame = _isin(frame, "task_id", tasks)
+        elif view == "landmarks_observed":
+            frame = _isin(frame, "scene_id", scenes)
+        elif view == "execution_finished":
+            frame = _isin(frame, "execution_id", [recording_id] if scenario_id is None else [])
+        elif view != "scenario_sampled":
+            frame = _isin(frame, "demo_id", chain)
+        events[view] = frame
+    wanted = {scenario_id} if scenario_id else set()
+    for view in ("task_assigned", "execution_finished"):
+        if events[view].height:
+            wanted |= set(events[view]["scenario_id"].drop_nulls().to_list())
+    warnings_: list[str] = []
+    if scenario_id is not None:
+        known = set(sampled["scenario_id"].to_list()) if sampled.height else set()
+        if scenario_id not in known:
+            by_purpose: dict[str, list[str]] = {}
+            if sampled.height:
+                for sid, purpose in sampled.select("scenario_id", "purpose").iter_rows():
+                    by_purpose.setdefault(f"{purpose} scenario", []).append(sid)
+            raise UnknownRecording(did_you_mean(scenario_id, by_purpose, "scenario id"))
+        s_action = sampled.filter(pl.col("scenario_id") == scenario_id)["action_id"][0]
+        d_action = own.filter(pl.col("demo_id") == demo_id)["action_id"][0]
+        if s_action != d_action:
+            warnings_.append(
+                f"scenario {scenario_id!r} belongs to action {s_action!r} but {demo_id!r} demonstrates "
+                f"{d_action!r}: its landmarks may not be the ones the demonstration refers to"
+            )
+    events["scenario_sampled"] = _isin(sampled, "scenario_id", wanted)
+    demos, scenarios = _fold(events)
+    if scenario_id is not None:
+        scene = scene_for(demos, scenarios, demo_id, scenario_id, with_robot=with_robot)
+        out = target or store.root / RECORDINGS_DIR / ADHOC_DIR / recording_file_name(
+            f"{demo_id}@{scenario_id}"
+        )
+        if isinstance(out, S3Location):  # rerun writes a local file; nothing uploads this one
+            raise PbdError(f"cannot write the recording to {out}: a recording in a scenario is a "
+                           "local file; give a target file (pbd replay --save FILE)")
+        from dashboards.recordings import write_recording
+
+        write_recording(scene, out)
+        meta = own.filter(pl.col("demo_id") == demo_id).row(0, named=True)
+        return {
+            **dict.fromkeys(INDEX_COLUMNS),
+            "recording_id": scene.recording_id,
+            "kind": "demonstration",
+            "status": "written",
+            "path": str(out),
+            "demo_id": demo_id,
+            "scenario_id": scenario_id,
+            "action_id": meta["action_id"],
+            "robot": meta["robot"] or "pr2",
+            "n_steps": len(scene.steps),
+            "n_unreachable": int((~scene.steps.reachable).sum()),
+            "n_edits": 0,
+            "bytes": out.stat().st_size,
+            "warnings": warnings_,
+        }
+    index = build_recordings(
+        demos, scenarios, events, store.root, workers=1, with_robot=with_robot, only={recording_id},
+        target=target,
+    )
+    rows = index.to_dicts()
+    if not rows:
+        raise UnknownRecording.from_problems(
+            "replay", [("recording_id", recording_id, "not a seed, crowd fix or execution: use --scenario")]
+        )
+    row = rows[0]
+    if row["status"] != "written":
+        raise UnknownRecording.from_problems("replay", [("recording_id", recording_id, row["note"])])
+    if target is None:
+        row["path"] = str(store.root / row["path"])
+    return {**row, "warnings": warnings_}
+
+
+def with_reconstructed_demos(executions: pl.DataFrame, tests: pl.DataFrame | None) -> pl.DataFrame:
+    """Executions whose `demo_id` is null get the demonstration `success_tests` reconstructed
+    for their (scenario, score, rank); `reconstructed` marks them and `rec_tied` is the number
+    of tied demonstrations the 2014 code drew among."""
+    if tests is None or executions.height == 0 or "scenario_id" not in executions.columns:
+        return executions
+    rec = tests.filter(pl.col("demo_source") == "reconstructed").select(
+        "scenario_id", "score", "rank", rec_demo="demo_id", rec_tied="tied"
+    ).unique(["scenario_id", "score", "rank"])
+    out = executions.join(rec, on=["scenario_id", "score", "rank"], how="left")
+    return out.with_columns(
+        reconstructed=pl.col("demo_id").is_null() & pl.col("rec_demo").is_not_null(),
+        demo_id=pl.coalesce("demo_id", "rec_demo"),
+    ).drop("rec_demo")
