@@ -92,6 +92,13 @@ class _Visual:
     rgba: int
 
 
+def _bytes_of(array: Any) -> bytes:
+    """The bytes of a uint8 Arrow array (its data buffer from its offset; no pandas, which
+    pyarrow's `to_numpy` imports)."""
+    data = array.buffers()[1]
+    return bytes(memoryview(data)[array.offset : array.offset + len(array)]) if data is not None else b""
+
+
 def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
     """The STL visuals among rerun's URDF chunks (an entity's frame, origin and mesh bytes come
     in separate chunks); other geometry (the PR2's 1 cm footprint box) is left out."""
@@ -100,10 +107,15 @@ def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
         if "/visual_geometries/" not in chunk.entity_path:
             continue
         batch = chunk.to_record_batch()
-        row = batch.to_pylist()[0] if batch.num_rows else {}
-        by_entity.setdefault(chunk.entity_path, {}).update(
-            {k: v for k, v in row.items() if k != "rerun.controls.RowId"}
-        )
+        if not batch.num_rows:
+            continue
+        parts = by_entity.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            if name == _BLOB:  # the mesh file's bytes, taken from Arrow's buffer (not as ints)
+                value = batch.column(name)[0]
+                parts[name] = [_bytes_of(value.values[0].values)] if value.is_valid else None
+            elif name != "rerun.controls.RowId":
+                parts[name] = batch.column(name)[0].as_py()
     out = []
     for parts in by_entity.values():
         blob, media = parts.get(_BLOB), parts.get("Asset3D:media_type")
