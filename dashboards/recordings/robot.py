@@ -209,6 +209,30 @@ def _bodies(urdf_path: str, package_root: str, driven: frozenset[str]) -> _Bodie
     return _Bodies(tuple(meshes), mount)
 
 
+@functools.lru_cache(maxsize=16)
+def _mesh_chunks(urdf_path: str, package_root: str, driven: frozenset[str]) -> tuple[rr.chunk.Chunk, ...]:
+    """The static chunks of the robot's body meshes (`_bodies`), built once per process and
+    sent to every recording (`rr.send_chunks`: a chunk takes the identity of the recording it
+    is sent to), so a file costs no mesh conversion: the same rows as logging
+    `rr.Mesh3D(...)` and `rr.CoordinateFrame(frame=body)` statically on each body's entity."""
+    tree, _visuals = _model(urdf_path, package_root)
+    out = []
+    for body, mesh, colors in _bodies(urdf_path, package_root, driven).meshes:
+        parts = (
+            rr.Mesh3D.columns(vertex_positions=mesh.positions).partition([len(mesh.positions)]),
+            rr.Mesh3D.columns(triangle_indices=mesh.triangles).partition([len(mesh.triangles)]),
+            rr.Mesh3D.columns(vertex_normals=mesh.normals).partition([len(mesh.normals)]),
+            rr.Mesh3D.columns(vertex_colors=colors).partition([len(colors)]),
+            rr.CoordinateFrame.columns(frame=[body]),
+        )
+        out.append(
+            rr.chunk.Chunk.from_columns(
+                f"{WORLD}/{tree.name}/visual_geometries/{body}", indexes=[], columns=[c for p in parts for c in p]
+            )
+        )
+    return tuple(out)
+
+
 def _T_root_link(tree: rru.UrdfTree, link: str) -> NDArray[np.float64]:
     """(7,) pose of `link` in the URDF root link, through the joints' origins at value 0."""
     by_child = {j.child_link: j for j in tree.joints()}
@@ -286,18 +310,7 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     names = list(columns)
     joints = [j for name in names if (j := tree.get_joint_by_name(name)) is not None]  # all (checked above)
     bodies = _bodies(posture.urdf_path, posture.package_root, frozenset(names))
-    for body, mesh, colors in bodies.meshes:
-        rec.log(
-            f"{WORLD}/{tree.name}/visual_geometries/{body}",
-            rr.Mesh3D(
-                vertex_positions=mesh.positions,
-                triangle_indices=mesh.triangles,
-                vertex_normals=mesh.normals,
-                vertex_colors=colors,
-            ),
-            rr.CoordinateFrame(frame=body),
-            static=True,
-        )
+    rr.send_chunks(_mesh_chunks(posture.urdf_path, posture.package_root, frozenset(names)), recording=rec)
     mounts = [bodies.mount[name] for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
     gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
