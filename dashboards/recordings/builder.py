@@ -8,22 +8,20 @@ entities and timelines is in `dashboards.recordings.layout`.
 
 from __future__ import annotations
 
-import functools
 import os
 import uuid
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
+from dashboards.recordings import columns as C
 from dashboards.recordings import layout as L
 from dashboards.recordings import style as S
 from dashboards.recordings.robot import log_robot
@@ -265,38 +263,10 @@ def _edit_landmarks(scene: RecordingScene) -> NDArray[np.int64]:
     return np.broadcast_to(scene.steps.landmark_index, e.reachable.shape)
 
 
-@dataclass(frozen=True, slots=True)
-class _ArrowBatch:
-    """A component batch already in Arrow (rerun's ComponentBatchLike protocol)."""
-
-    descriptor: object
-    array: pa.Array
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-    def component_descriptor(self) -> object:
-        return self.descriptor
-
-
-@functools.cache
-def _strips_spec() -> tuple[rr.ComponentDescriptor, pa.DataType]:
-    """Descriptor and Arrow type of `LineStrips3D:strips`, taken from rerun itself once."""
-    (column,) = list(rr.LineStrips3D.columns(strips=[np.zeros((2, 3), np.float32)]))
-    return column.component_descriptor(), column.component_batch.as_arrow_array().type
-
-
-def _strips_column(strips: NDArray, lengths: Sequence[int] | NDArray) -> rr.ComponentColumn:
-    """`LineStrips3D:strips` of M strips of k points each ((M, k, 3) [m]) as one Arrow column,
-    partitioned into rows of `lengths` strips: the same data `LineStrips3D.columns` builds, without
-    its per-strip Python conversion (30x faster here)."""
-    descriptor, arrow_type = _strips_spec()
-    m, k, _ = strips.shape
-    points = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(strips, dtype=np.float32).reshape(-1), type=pa.float32()), 3
-    )
-    array = pa.ListArray.from_arrays(pa.array(np.arange(0, (m + 1) * k, k, dtype=np.int32)), points)
-    return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, array.cast(arrow_type)), lengths=lengths)
+def _strips_column(points: NDArray, lengths: Sequence[int] | NDArray) -> rr.ComponentColumn:
+    """`LineStrips3D:strips` of M strips of k points each ((M, k, 3) [m]), partitioned into rows
+    of `lengths` strips."""
+    return C.arrow_column(rr.LineStrips3D, "strips", C.strips(points), lengths)
 
 
 def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
@@ -352,22 +322,31 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             r = poses.shape[0]
             pos = poses[..., :3]
             colours = S.step_colours(arm, reach)  # (R, n, 4)
+            rgba = C.rgba32(colours)
             rec.send_columns(
                 L.step_entity(arm, "markers"),
                 indexes=indexes,
-                columns=rr.Points3D.columns(
-                    positions=pos.reshape(-1, 3), colors=colours.reshape(-1, 4)
-                ).partition([n] * r),
+                columns=[
+                    C.arrow_column(rr.Points3D, "positions", C.vectors(pos.reshape(-1, 3)), [n] * r),
+                    C.arrow_column(rr.Points3D, "colors", rgba, [n] * r),
+                ],
             )
             axes = quat_to_matrix(poses[..., 3:]).swapaxes(-1, -2) * S.AXIS_LENGTH_M  # rows = x, y, z axes
             rec.send_columns(
                 L.step_entity(arm, "axes"),
                 indexes=indexes,
-                columns=rr.Arrows3D.columns(
-                    origins=np.repeat(pos.reshape(-1, 3), 3, axis=0),
-                    vectors=axes.reshape(-1, 3),
-                    colors=np.tile(axis_colours, (r, 1)),
-                ).partition([3 * n] * r),
+                columns=[
+                    C.arrow_column(
+                        rr.Arrows3D, "vectors", C.vectors(axes.reshape(-1, 3)), [3 * n] * r
+                    ),
+                    C.arrow_column(
+                        rr.Arrows3D, "origins", C.vectors(np.repeat(pos.reshape(-1, 3), 3, axis=0)),
+                        [3 * n] * r,
+                    ),
+                    C.arrow_column(
+                        rr.Arrows3D, "colors", C.rgba32(np.tile(axis_colours, (r, 1))), [3 * n] * r
+                    ),
+                ],
             )
             outline = _gripper_outline(poses, np.broadcast_to(grip, (r, n)))  # (R, n, 7, 3)
             rec.send_columns(
@@ -375,7 +354,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                 indexes=indexes,
                 columns=[
                     _strips_column(outline.reshape(-1, 7, 3), [n] * r),
-                    *rr.LineStrips3D.columns(colors=colours.reshape(-1, 4)).partition([n] * r),
+                    C.arrow_column(rr.LineStrips3D, "colors", rgba, [n] * r),
                 ],
             )
             rec.send_columns(
@@ -410,9 +389,12 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     rec.send_columns(
         L.CURRENT_STEP,
         indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
-        columns=rr.Points3D.columns(positions=steps.poses_base[order, :3]).partition(
-            np.bincount(ticks, minlength=steps.n_ticks)
-        ),
+        columns=[
+            C.arrow_column(
+                rr.Points3D, "positions", C.vectors(steps.poses_base[order, :3]),
+                np.bincount(ticks, minlength=steps.n_ticks),
+            )
+        ],
     )
 
 

@@ -27,6 +27,7 @@ import rerun as rr
 import rerun.urdf as rru
 from numpy.typing import NDArray
 
+from dashboards.recordings import columns as C
 from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_MOTION, TIMELINE_STEP, WORLD
 from dashboards.recordings.meshes import SimpleMesh, read_stl, simplify
 from dashboards.recordings.scene import RobotPosture, StepTable
@@ -227,7 +228,9 @@ def _mesh_chunks(urdf_path: str, package_root: str, driven: frozenset[str]) -> t
         )
         out.append(
             rr.chunk.Chunk.from_columns(
-                f"{WORLD}/{tree.name}/visual_geometries/{body}", indexes=[], columns=[c for p in parts for c in p]
+                f"{WORLD}/{tree.name}/visual_geometries/{body}",
+                indexes=[],
+                columns=[c for p in parts for c in p],
             )
         )
     return tuple(out)
@@ -347,12 +350,12 @@ def _send_joints(
     rec.send_columns(
         ROBOT_JOINTS,
         indexes=[index(rows)],
-        columns=rr.Transform3D.columns(
-            translation=T[rows, cols, :3],
-            quaternion=T[rows, cols, 3:],
-            parent_frame=parents[cols].tolist(),
-            child_frame=children[cols].tolist(),
-        ),
+        columns=[
+            C.arrow_column(rr.Transform3D, "translation", C.vectors(T[rows, cols, :3])),
+            C.arrow_column(rr.Transform3D, "quaternion", C.vectors(T[rows, cols, 3:])),
+            C.arrow_column(rr.Transform3D, "child_frame", C.strings(children[cols].tolist())),
+            C.arrow_column(rr.Transform3D, "parent_frame", C.strings(parents[cols].tolist())),
+        ],
     )
 
 
