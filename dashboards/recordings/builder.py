@@ -8,6 +8,7 @@ entities and timelines is in `dashboards.recordings.layout`.
 
 from __future__ import annotations
 
+import functools
 import os
 import uuid
 from collections.abc import Sequence
@@ -279,6 +280,25 @@ def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     return transform_points(poses[..., None, :], local)
 
 
+@functools.cache
+def _arm_style_chunks(arm: str) -> tuple[rr.chunk.Chunk, ...]:
+    """The static styles of an arm's step entities (the same in every recording): built once
+    per process, sent to each (the rows `rr.log(..., static=True)` of the styles would log)."""
+
+    def static(entity: str, columns) -> rr.chunk.Chunk:
+        return rr.chunk.Chunk.from_columns(L.step_entity(arm, entity), indexes=[], columns=columns)
+
+    return (
+        static("path", rr.LineStrips3D.columns(colors=[S.PATH_GREY], radii=[S.PATH_RADIUS_M])),
+        static(
+            "landmark_links",
+            rr.LineStrips3D.columns(colors=[S.LANDMARK_LINK_GREEN], radii=[S.LANDMARK_LINK_RADIUS_M]),
+        ),
+        static("grippers", rr.LineStrips3D.columns(radii=[S.AXIS_RADIUS_M])),
+        static("axes", rr.Arrows3D.columns(radii=[S.AXIS_RADIUS_M])),
+    )
+
+
 def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     rows = [_step_rows(scene)]
@@ -299,20 +319,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             rr.Points3D.from_fields(labels=labels, radii=S.STEP_RADIUS_M, show_labels=True),
             static=True,
         )
-        rec.log(
-            L.step_entity(arm, "path"),
-            rr.LineStrips3D.from_fields(colors=[S.PATH_GREY], radii=S.PATH_RADIUS_M),
-            static=True,
-        )
-        rec.log(
-            L.step_entity(arm, "landmark_links"),
-            rr.LineStrips3D.from_fields(colors=[S.LANDMARK_LINK_GREEN], radii=S.LANDMARK_LINK_RADIUS_M),
-            static=True,
-        )
-        rec.log(
-            L.step_entity(arm, "grippers"), rr.LineStrips3D.from_fields(radii=S.AXIS_RADIUS_M), static=True
-        )
-        rec.log(L.step_entity(arm, "axes"), rr.Arrows3D.from_fields(radii=S.AXIS_RADIUS_M), static=True)
+        rr.send_chunks(_arm_style_chunks(arm), recording=rec)
         axis_colours = np.tile(
             np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
         )
@@ -401,24 +408,41 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 # --------------------------------------------------------------------------- text and series
 
 
-def _step_table_markdown(
-    scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None, lm: NDArray | None = None
-) -> str:
-    """The step list, rows by tick then arm; rows of tick `current` marked with ▶."""
+_TABLE_HEAD: Final = (
+    "| | # | arm | frame | gripper | reachable | x, y, z [m] |\n|---|---|---|---|---|---|---|"
+)
+
+
+def _step_rows_text(
+    scene: RecordingScene, poses: NDArray, reachable: NDArray, lm: NDArray | None = None
+) -> tuple[list[int], list[str]]:
+    """(tick, row text after the mark column) of each step, rows by tick then arm: formatted
+    once per state, then marked per tick (`_step_table_markdown`)."""
     steps = scene.steps
-    lm = steps.landmark_index if lm is None else lm
+    lm = (steps.landmark_index if lm is None else lm).tolist()
     lm_names = scene.landmarks.names
-    ticks = steps.ticks
-    lines = ["| | # | arm | frame | gripper | reachable | x, y, z [m] |", "|---|---|---|---|---|---|---|"]
-    for i in np.argsort(ticks, kind="stable"):
+    ticks = steps.ticks.tolist()
+    xyz = np.asarray(poses)[:, :3].tolist()
+    reach = np.asarray(reachable).tolist()
+    grip = np.asarray(steps.gripper_open).tolist()
+    order = np.argsort(steps.ticks, kind="stable").tolist()
+    rows = []
+    for i in order:
         frame = "base" if lm[i] < 0 else lm_names[lm[i]]
-        mark = "▶" if ticks[i] == current else ""
-        x, y, z = poses[i, :3]
-        lines.append(
-            f"| {mark} | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
-            f"{'open' if steps.gripper_open[i] else 'closed'} | {'yes' if reachable[i] else '**no**'} | "
+        x, y, z = xyz[i]
+        rows.append(
+            f" | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
+            f"{'open' if grip[i] else 'closed'} | {'yes' if reach[i] else '**no**'} | "
             f"{x:.3f}, {y:.3f}, {z:.3f} |"
         )
+    return [ticks[i] for i in order], rows
+
+
+def _step_table_markdown(rows: tuple[list[int], list[str]], current: int | None) -> str:
+    """The step list of `_step_rows_text` rows; rows of tick `current` marked with ▶."""
+    ticks, texts = rows
+    lines = [_TABLE_HEAD]
+    lines += [("| ▶" if t == current else "| ") + text for t, text in zip(ticks, texts, strict=True)]
     return "\n".join(lines)
 
 
@@ -436,11 +460,8 @@ def _header(scene: RecordingScene) -> list[str]:
 def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     n = scene.steps.n_ticks
     head = "\n".join(_header(scene))
-    reach = scene.steps.reachable
-    docs = [
-        f"{head}\nstep {k + 1} of {n}\n\n{_step_table_markdown(scene, scene.steps.poses_base, reach, k)}"
-        for k in range(n)
-    ]
+    rows = _step_rows_text(scene, scene.steps.poses_base, scene.steps.reachable)
+    docs = [f"{head}\nstep {k + 1} of {n}\n\n{_step_table_markdown(rows, k)}" for k in range(n)]
     if not docs:
         docs = [f"{head}\n(no steps)"]
     rec.send_columns(
@@ -455,7 +476,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     edit_docs: Sequence[str] = [
         f"{head}\nedit {i} of {len(e) - 1} at {e.clock_s[i]:.1f} s: {e.descriptions[i]} — "
         f"{int((~e.reachable[i]).sum())} unreachable\n\n"
-        + _step_table_markdown(scene, e.poses_base[i], e.reachable[i], None, edit_lm[i])
+        + _step_table_markdown(_step_rows_text(scene, e.poses_base[i], e.reachable[i], edit_lm[i]), None)
         for i in range(len(e))
     ]
     rec.send_columns(
