@@ -419,7 +419,7 @@ def _step_rows_text(
     """(tick, row text after the mark column) of each step, rows by tick then arm: formatted
     once per state, then marked per tick (`_step_table_markdown`)."""
     steps = scene.steps
-    lm = (steps.landmark_index if lm is None else lm).tolist()
+    frames: list[int] = np.asarray(steps.landmark_index if lm is None else lm).tolist()
     lm_names = scene.landmarks.names
     ticks = steps.ticks.tolist()
     xyz = np.asarray(poses)[:, :3].tolist()
@@ -428,7 +428,7 @@ def _step_rows_text(
     order = np.argsort(steps.ticks, kind="stable").tolist()
     rows = []
     for i in order:
-        frame = "base" if lm[i] < 0 else lm_names[lm[i]]
+        frame = "base" if frames[i] < 0 else lm_names[frames[i]]
         x, y, z = xyz[i]
         rows.append(
             f" | {steps.labels[i]} | {steps.arms[i]} | {frame} | "

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,18 +31,17 @@ _SAMPLES: dict[str, Any] = {
 }
 
 
-@dataclass(frozen=True, slots=True)
-class _ArrowBatch:
-    """A component batch already in Arrow (rerun's ComponentBatchLike protocol)."""
+class _Partitioned(rr.ComponentColumn):
+    """A component column already partitioned into rows (an Arrow list array of the field's
+    type): what `send_columns` reads of a `ComponentColumn` (its descriptor and Arrow array),
+    built in one step instead of through rerun's conversion and partitioning."""
 
-    descriptor: object
-    array: pa.Array
+    def __init__(self, descriptor: Any, array: pa.Array) -> None:  # (no super: nothing to convert)
+        self.descriptor = descriptor
+        self._array = array
 
     def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-    def component_descriptor(self) -> object:
-        return self.descriptor
+        return self._array
 
 
 @functools.cache
@@ -53,15 +51,38 @@ def _spec(archetype: type, field: str) -> tuple[Any, pa.DataType]:
     return column.component_descriptor(), column.component_batch.as_arrow_array().type
 
 
+def _typed(values: pa.Array, arrow_type: pa.DataType) -> pa.Array:
+    """`values` as `arrow_type` (rerun's types mark list items non-null): nested lists re-tagged
+    without a copy where they can be, else cast."""
+    if values.type == arrow_type:
+        return values
+    fixed, listed = pa.types.is_fixed_size_list, pa.types.is_list
+    if values.offset == 0 and fixed(arrow_type) and fixed(values.type):
+        return pa.FixedSizeListArray.from_arrays(
+            _typed(values.values, arrow_type.value_type), type=arrow_type
+        )
+    if values.offset == 0 and listed(arrow_type) and listed(values.type):
+        return pa.ListArray.from_arrays(
+            values.offsets, _typed(values.values, arrow_type.value_type), type=arrow_type
+        )
+    return values.cast(arrow_type)
+
+
 def arrow_column(
     archetype: type, field: str, values: pa.Array, lengths: Sequence[int] | NDArray | None = None
 ) -> rr.ComponentColumn:
     """`archetype.columns(field=...)` (partitioned into rows of `lengths` instances; None: one
     instance a row) from an Arrow array of the field's values."""
     descriptor, arrow_type = _spec(archetype, field)
-    if values.type != arrow_type:
-        values = values.cast(arrow_type)
-    return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, values), lengths=lengths)
+    values = _typed(values, arrow_type)
+    if lengths is None:
+        offsets = np.arange(len(values) + 1, dtype=np.int32)
+    else:
+        offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+        np.cumsum(lengths, out=offsets[1:])
+    if offsets[-1] != len(values):
+        raise ValueError(f"{field}: rows of {int(offsets[-1])} instances in all, {len(values)} given")
+    return _Partitioned(descriptor, pa.ListArray.from_arrays(pa.array(offsets), values))
 
 
 def vectors(values: NDArray) -> pa.Array:
