@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.urdf as rru
 from numpy.typing import NDArray
@@ -345,16 +346,17 @@ def _send_joints(
     keep = np.ones(values.shape, dtype=bool)
     keep[1:] = np.abs(np.diff(values, axis=0)) > 0.0
     rows, cols = np.nonzero(keep)  # row-major: sample order, joints in order within a sample
-    parents = np.array([body for body, _ in mounts], dtype=object)
-    children = np.array([j.child_link for j in joints], dtype=object)
+    take = pa.array(cols.astype(np.int32))  # the joint of each row: names gathered in Arrow
+    parents = C.strings([body for body, _ in mounts]).take(take)
+    children = C.strings([j.child_link for j in joints]).take(take)
     rec.send_columns(
         ROBOT_JOINTS,
         indexes=[index(rows)],
         columns=[
             C.arrow_column(rr.Transform3D, "translation", C.vectors(T[rows, cols, :3])),
             C.arrow_column(rr.Transform3D, "quaternion", C.vectors(T[rows, cols, 3:])),
-            C.arrow_column(rr.Transform3D, "child_frame", C.strings(children[cols].tolist())),
-            C.arrow_column(rr.Transform3D, "parent_frame", C.strings(parents[cols].tolist())),
+            C.arrow_column(rr.Transform3D, "child_frame", children),
+            C.arrow_column(rr.Transform3D, "parent_frame", parents),
         ],
     )
 
