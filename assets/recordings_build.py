@@ -167,31 +167,58 @@ def _get(events: Mapping[str, pl.DataFrame], view: str) -> pl.DataFrame:
     return events.get(view, pl.DataFrame())
 
 
-def _scenarios(scen: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+class _Scenarios(Mapping[str, tuple[Scenario, dict[str, np.ndarray]]]):
+    """scenario id -> (Scenario, landmark id -> dims), each built on first use: a study holds
+    thousands of scenarios and its recordings use a fraction (building all was ~1 s of CPU)."""
+
+    def __init__(self, rows: pl.DataFrame) -> None:
+        self._built: dict[str, tuple[Scenario, dict[str, np.ndarray]]] = {}
+        if rows.height == 0:
+            self._where: dict[str, tuple[int, int]] = {}
+            return
+        rows = rows.sort("scenario_id", maintain_order=True)
+        sids = rows["scenario_id"].to_numpy()
+        self._lids = rows["landmark_id"].to_list()
+        self._poses = rows.select(POSE).to_numpy()
+        self._dims = rows.select("dim_x", "dim_y", "dim_z").to_numpy()
+        starts = np.flatnonzero(np.r_[True, sids[1:] != sids[:-1]])
+        ends = np.r_[starts[1:], len(sids)]
+        self._where = {
+            str(sids[a]): (a, b) for a, b in zip(starts.tolist(), ends.tolist(), strict=True)
+        }
+
+    def __getitem__(self, sid: str | None) -> tuple[Scenario, dict[str, np.ndarray]]:
+        if sid is None:  # (callers look ids up that may be null; `in` says False for them)
+            raise KeyError(sid)
+        got = self._built.get(sid)
+        if got is None:
+            a, b = self._where[sid]
+            ids = self._lids[a:b]
+            got = self._built[sid] = (
+                Scenario(sid, dict(zip(ids, self._poses[a:b], strict=True))),
+                dict(zip(ids, self._dims[a:b], strict=True)),
+            )
+        return got
+
+    def __contains__(self, sid: object) -> bool:
+        return sid in self._where
+
+    def __iter__(self):
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+
+def _scenarios(scen: pl.DataFrame) -> _Scenarios:
     """scenario id -> (Scenario, landmark id -> dims) from rows (scenario_id, landmark_id, dim_*,
-    pose): one sort and numpy slices, a loop over scenarios (not rows)."""
-    if scen.height == 0:
-        return {}
-    rows = scen.sort("scenario_id", maintain_order=True)
-    sids = rows["scenario_id"].to_numpy()
-    lids = rows["landmark_id"].to_list()
-    poses = rows.select(POSE).to_numpy()
-    dims = rows.select("dim_x", "dim_y", "dim_z").to_numpy()
-    starts = np.flatnonzero(np.r_[True, sids[1:] != sids[:-1]])
-    ends = np.r_[starts[1:], len(sids)]
-    out = {}
-    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
-        ids = lids[a:b]
-        out[str(sids[a])] = (
-            Scenario(str(sids[a]), dict(zip(ids, poses[a:b], strict=True))),
-            dict(zip(ids, dims[a:b], strict=True)),
-        )
-    return out
+    pose): one sort and numpy slices; each Scenario built when first asked for."""
+    return _Scenarios(scen)
 
 
-def _scenes(observed: pl.DataFrame) -> dict[str, tuple[Scenario, dict[str, np.ndarray]]]:
+def _scenes(observed: pl.DataFrame) -> _Scenarios:
     if observed.height == 0:
-        return {}
+        return _Scenarios(pl.DataFrame())
     flat = observed.select("scene_id", "landmarks").explode("landmarks").unnest("landmarks")
     flat = flat.rename({"scene_id": "scenario_id"})
     return _scenarios(flat.unique(["scenario_id", "landmark_id"], keep="last", maintain_order=True))

@@ -56,7 +56,12 @@ _URDF_PREFIX = WORLD.strip("/")  # URDF entities land under /world/<robot name>/
 def ros_package_root(urdf_path: str | os.PathLike[str]) -> Path:
     """The folder holding the packages the URDF's `package://NAME/...` URIs name: the nearest
     ancestor of the URDF that contains a folder NAME (the URDF's own folder when it has none).
-    """
+    Looked up once per URDF path and process (every recording's posture asks)."""
+    return _package_root(str(Path(urdf_path).resolve()))
+
+
+@functools.lru_cache(maxsize=16)
+def _package_root(urdf_path: str) -> Path:
     urdf = Path(urdf_path)
     names = {m.group(1) for m in _PACKAGE_URI.finditer(urdf.read_text(encoding="utf-8"))}
     for parent in urdf.resolve().parents:
