@@ -85,11 +85,16 @@ def arrow_column(
     return _Partitioned(descriptor, pa.ListArray.from_arrays(pa.array(offsets), values))
 
 
+@functools.cache
+def _vector_type(k: int) -> pa.DataType:
+    return pa.list_(pa.field("item", pa.float32(), nullable=False), k)  # rerun's VecN / quaternion
+
+
 def vectors(values: NDArray) -> pa.Array:
     """(N, k) numbers as Arrow fixed-size lists of k float32 (positions, vectors, quaternions)."""
     v = np.ascontiguousarray(values, dtype=np.float32)
     k = v.shape[-1]
-    return pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1), type=pa.float32()), k)
+    return pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), type=_vector_type(k))
 
 
 def rgba32(colours: NDArray) -> pa.Array:
