@@ -13,17 +13,16 @@ import os
 import uuid
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
+from dashboards.recordings import columns as C
 from dashboards.recordings import layout as L
 from dashboards.recordings import style as S
 from dashboards.recordings.robot import log_robot
@@ -265,38 +264,10 @@ def _edit_landmarks(scene: RecordingScene) -> NDArray[np.int64]:
     return np.broadcast_to(scene.steps.landmark_index, e.reachable.shape)
 
 
-@dataclass(frozen=True, slots=True)
-class _ArrowBatch:
-    """A component batch already in Arrow (rerun's ComponentBatchLike protocol)."""
-
-    descriptor: object
-    array: pa.Array
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-    def component_descriptor(self) -> object:
-        return self.descriptor
-
-
-@functools.cache
-def _strips_spec() -> tuple[rr.ComponentDescriptor, pa.DataType]:
-    """Descriptor and Arrow type of `LineStrips3D:strips`, taken from rerun itself once."""
-    (column,) = list(rr.LineStrips3D.columns(strips=[np.zeros((2, 3), np.float32)]))
-    return column.component_descriptor(), column.component_batch.as_arrow_array().type
-
-
-def _strips_column(strips: NDArray, lengths: Sequence[int] | NDArray) -> rr.ComponentColumn:
-    """`LineStrips3D:strips` of M strips of k points each ((M, k, 3) [m]) as one Arrow column,
-    partitioned into rows of `lengths` strips: the same data `LineStrips3D.columns` builds, without
-    its per-strip Python conversion (30x faster here)."""
-    descriptor, arrow_type = _strips_spec()
-    m, k, _ = strips.shape
-    points = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(strips, dtype=np.float32).reshape(-1), type=pa.float32()), 3
-    )
-    array = pa.ListArray.from_arrays(pa.array(np.arange(0, (m + 1) * k, k, dtype=np.int32)), points)
-    return rr.ComponentColumn(descriptor, _ArrowBatch(descriptor, array.cast(arrow_type)), lengths=lengths)
+def _strips_column(points: NDArray, lengths: Sequence[int] | NDArray) -> rr.ComponentColumn:
+    """`LineStrips3D:strips` of M strips of k points each ((M, k, 3) [m]), partitioned into rows
+    of `lengths` strips."""
+    return C.arrow_column(rr.LineStrips3D, "strips", C.strips(points), lengths)
 
 
 def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
@@ -307,6 +278,25 @@ def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     ys = np.concatenate([y, y, zeros, zeros, zeros, -y, -y], axis=-1)
     local = np.stack([np.broadcast_to(xs, ys.shape), ys, np.zeros_like(ys)], axis=-1)
     return transform_points(poses[..., None, :], local)
+
+
+@functools.cache
+def _arm_style_chunks(arm: str) -> tuple[rr.chunk.Chunk, ...]:
+    """The static styles of an arm's step entities (the same in every recording): built once
+    per process, sent to each (the rows `rr.log(..., static=True)` of the styles would log)."""
+
+    def static(entity: str, columns) -> rr.chunk.Chunk:
+        return rr.chunk.Chunk.from_columns(L.step_entity(arm, entity), indexes=[], columns=columns)
+
+    return (
+        static("path", rr.LineStrips3D.columns(colors=[S.PATH_GREY], radii=[S.PATH_RADIUS_M])),
+        static(
+            "landmark_links",
+            rr.LineStrips3D.columns(colors=[S.LANDMARK_LINK_GREEN], radii=[S.LANDMARK_LINK_RADIUS_M]),
+        ),
+        static("grippers", rr.LineStrips3D.columns(radii=[S.AXIS_RADIUS_M])),
+        static("axes", rr.Arrows3D.columns(radii=[S.AXIS_RADIUS_M])),
+    )
 
 
 def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
@@ -329,20 +319,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             rr.Points3D.from_fields(labels=labels, radii=S.STEP_RADIUS_M, show_labels=True),
             static=True,
         )
-        rec.log(
-            L.step_entity(arm, "path"),
-            rr.LineStrips3D.from_fields(colors=[S.PATH_GREY], radii=S.PATH_RADIUS_M),
-            static=True,
-        )
-        rec.log(
-            L.step_entity(arm, "landmark_links"),
-            rr.LineStrips3D.from_fields(colors=[S.LANDMARK_LINK_GREEN], radii=S.LANDMARK_LINK_RADIUS_M),
-            static=True,
-        )
-        rec.log(
-            L.step_entity(arm, "grippers"), rr.LineStrips3D.from_fields(radii=S.AXIS_RADIUS_M), static=True
-        )
-        rec.log(L.step_entity(arm, "axes"), rr.Arrows3D.from_fields(radii=S.AXIS_RADIUS_M), static=True)
+        rr.send_chunks(_arm_style_chunks(arm), recording=rec)
         axis_colours = np.tile(
             np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
         )
@@ -352,22 +329,31 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             r = poses.shape[0]
             pos = poses[..., :3]
             colours = S.step_colours(arm, reach)  # (R, n, 4)
+            rgba = C.rgba32(colours)
             rec.send_columns(
                 L.step_entity(arm, "markers"),
                 indexes=indexes,
-                columns=rr.Points3D.columns(
-                    positions=pos.reshape(-1, 3), colors=colours.reshape(-1, 4)
-                ).partition([n] * r),
+                columns=[
+                    C.arrow_column(rr.Points3D, "positions", C.vectors(pos.reshape(-1, 3)), [n] * r),
+                    C.arrow_column(rr.Points3D, "colors", rgba, [n] * r),
+                ],
             )
             axes = quat_to_matrix(poses[..., 3:]).swapaxes(-1, -2) * S.AXIS_LENGTH_M  # rows = x, y, z axes
             rec.send_columns(
                 L.step_entity(arm, "axes"),
                 indexes=indexes,
-                columns=rr.Arrows3D.columns(
-                    origins=np.repeat(pos.reshape(-1, 3), 3, axis=0),
-                    vectors=axes.reshape(-1, 3),
-                    colors=np.tile(axis_colours, (r, 1)),
-                ).partition([3 * n] * r),
+                columns=[
+                    C.arrow_column(
+                        rr.Arrows3D, "vectors", C.vectors(axes.reshape(-1, 3)), [3 * n] * r
+                    ),
+                    C.arrow_column(
+                        rr.Arrows3D, "origins", C.vectors(np.repeat(pos.reshape(-1, 3), 3, axis=0)),
+                        [3 * n] * r,
+                    ),
+                    C.arrow_column(
+                        rr.Arrows3D, "colors", C.rgba32(np.tile(axis_colours, (r, 1))), [3 * n] * r
+                    ),
+                ],
             )
             outline = _gripper_outline(poses, np.broadcast_to(grip, (r, n)))  # (R, n, 7, 3)
             rec.send_columns(
@@ -375,7 +361,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                 indexes=indexes,
                 columns=[
                     _strips_column(outline.reshape(-1, 7, 3), [n] * r),
-                    *rr.LineStrips3D.columns(colors=colours.reshape(-1, 4)).partition([n] * r),
+                    C.arrow_column(rr.LineStrips3D, "colors", rgba, [n] * r),
                 ],
             )
             rec.send_columns(
@@ -410,33 +396,53 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     rec.send_columns(
         L.CURRENT_STEP,
         indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
-        columns=rr.Points3D.columns(positions=steps.poses_base[order, :3]).partition(
-            np.bincount(ticks, minlength=steps.n_ticks)
-        ),
+        columns=[
+            C.arrow_column(
+                rr.Points3D, "positions", C.vectors(steps.poses_base[order, :3]),
+                np.bincount(ticks, minlength=steps.n_ticks),
+            )
+        ],
     )
 
 
 # --------------------------------------------------------------------------- text and series
 
 
-def _step_table_markdown(
-    scene: RecordingScene, poses: NDArray, reachable: NDArray, current: int | None, lm: NDArray | None = None
-) -> str:
-    """The step list, rows by tick then arm; rows of tick `current` marked with ▶."""
+_TABLE_HEAD: Final = (
+    "| | # | arm | frame | gripper | reachable | x, y, z [m] |\n|---|---|---|---|---|---|---|"
+)
+
+
+def _step_rows_text(
+    scene: RecordingScene, poses: NDArray, reachable: NDArray, lm: NDArray | None = None
+) -> tuple[list[int], list[str]]:
+    """(tick, row text after the mark column) of each step, rows by tick then arm: formatted
+    once per state, then marked per tick (`_step_table_markdown`)."""
     steps = scene.steps
-    lm = steps.landmark_index if lm is None else lm
+    frames: list[int] = np.asarray(steps.landmark_index if lm is None else lm).tolist()
     lm_names = scene.landmarks.names
-    ticks = steps.ticks
-    lines = ["| | # | arm | frame | gripper | reachable | x, y, z [m] |", "|---|---|---|---|---|---|---|"]
-    for i in np.argsort(ticks, kind="stable"):
-        frame = "base" if lm[i] < 0 else lm_names[lm[i]]
-        mark = "▶" if ticks[i] == current else ""
-        x, y, z = poses[i, :3]
-        lines.append(
-            f"| {mark} | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
-            f"{'open' if steps.gripper_open[i] else 'closed'} | {'yes' if reachable[i] else '**no**'} | "
+    ticks = steps.ticks.tolist()
+    xyz = np.asarray(poses)[:, :3].tolist()
+    reach = np.asarray(reachable).tolist()
+    grip = np.asarray(steps.gripper_open).tolist()
+    order = np.argsort(steps.ticks, kind="stable").tolist()
+    rows = []
+    for i in order:
+        frame = "base" if frames[i] < 0 else lm_names[frames[i]]
+        x, y, z = xyz[i]
+        rows.append(
+            f" | {steps.labels[i]} | {steps.arms[i]} | {frame} | "
+            f"{'open' if grip[i] else 'closed'} | {'yes' if reach[i] else '**no**'} | "
             f"{x:.3f}, {y:.3f}, {z:.3f} |"
         )
+    return [ticks[i] for i in order], rows
+
+
+def _step_table_markdown(rows: tuple[list[int], list[str]], current: int | None) -> str:
+    """The step list of `_step_rows_text` rows; rows of tick `current` marked with ▶."""
+    ticks, texts = rows
+    lines = [_TABLE_HEAD]
+    lines += [("| ▶" if t == current else "| ") + text for t, text in zip(ticks, texts, strict=True)]
     return "\n".join(lines)
 
 
@@ -454,11 +460,8 @@ def _header(scene: RecordingScene) -> list[str]:
 def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     n = scene.steps.n_ticks
     head = "\n".join(_header(scene))
-    reach = scene.steps.reachable
-    docs = [
-        f"{head}\nstep {k + 1} of {n}\n\n{_step_table_markdown(scene, scene.steps.poses_base, reach, k)}"
-        for k in range(n)
-    ]
+    rows = _step_rows_text(scene, scene.steps.poses_base, scene.steps.reachable)
+    docs = [f"{head}\nstep {k + 1} of {n}\n\n{_step_table_markdown(rows, k)}" for k in range(n)]
     if not docs:
         docs = [f"{head}\n(no steps)"]
     rec.send_columns(
@@ -473,7 +476,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     edit_docs: Sequence[str] = [
         f"{head}\nedit {i} of {len(e) - 1} at {e.clock_s[i]:.1f} s: {e.descriptions[i]} — "
         f"{int((~e.reachable[i]).sum())} unreachable\n\n"
-        + _step_table_markdown(scene, e.poses_base[i], e.reachable[i], None, edit_lm[i])
+        + _step_table_markdown(_step_rows_text(scene, e.poses_base[i], e.reachable[i], edit_lm[i]), None)
         for i in range(len(e))
     ]
     rec.send_columns(

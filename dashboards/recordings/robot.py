@@ -23,10 +23,12 @@ from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.urdf as rru
 from numpy.typing import NDArray
 
+from dashboards.recordings import columns as C
 from dashboards.recordings.layout import ROBOT_JOINTS, TIMELINE_MOTION, TIMELINE_STEP, WORLD
 from dashboards.recordings.meshes import SimpleMesh, read_stl, simplify
 from dashboards.recordings.scene import RobotPosture, StepTable
@@ -54,7 +56,12 @@ _URDF_PREFIX = WORLD.strip("/")  # URDF entities land under /world/<robot name>/
 def ros_package_root(urdf_path: str | os.PathLike[str]) -> Path:
     """The folder holding the packages the URDF's `package://NAME/...` URIs name: the nearest
     ancestor of the URDF that contains a folder NAME (the URDF's own folder when it has none).
-    """
+    Looked up once per URDF path and process (every recording's posture asks)."""
+    return _package_root(str(Path(urdf_path).resolve()))
+
+
+@functools.lru_cache(maxsize=16)
+def _package_root(urdf_path: str) -> Path:
     urdf = Path(urdf_path)
     names = {m.group(1) for m in _PACKAGE_URI.finditer(urdf.read_text(encoding="utf-8"))}
     for parent in urdf.resolve().parents:
@@ -92,6 +99,13 @@ class _Visual:
     rgba: int
 
 
+def _bytes_of(array: Any) -> bytes:
+    """The bytes of a uint8 Arrow array (its data buffer from its offset; no pandas, which
+    pyarrow's `to_numpy` imports)."""
+    data = array.buffers()[1]
+    return bytes(memoryview(data)[array.offset : array.offset + len(array)]) if data is not None else b""
+
+
 def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
     """The STL visuals among rerun's URDF chunks (an entity's frame, origin and mesh bytes come
     in separate chunks); other geometry (the PR2's 1 cm footprint box) is left out."""
@@ -100,10 +114,15 @@ def _visuals(chunks: list[rr.chunk.Chunk]) -> tuple[_Visual, ...]:
         if "/visual_geometries/" not in chunk.entity_path:
             continue
         batch = chunk.to_record_batch()
-        row = batch.to_pylist()[0] if batch.num_rows else {}
-        by_entity.setdefault(chunk.entity_path, {}).update(
-            {k: v for k, v in row.items() if k != "rerun.controls.RowId"}
-        )
+        if not batch.num_rows:
+            continue
+        parts = by_entity.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            if name == _BLOB:  # the mesh file's bytes, taken from Arrow's buffer (not as ints)
+                value = batch.column(name)[0]
+                parts[name] = [_bytes_of(value.values[0].values)] if value.is_valid else None
+            elif name != "rerun.controls.RowId":
+                parts[name] = batch.column(name)[0].as_py()
     out = []
     for parts in by_entity.values():
         blob, media = parts.get(_BLOB), parts.get("Asset3D:media_type")
@@ -197,6 +216,32 @@ def _bodies(urdf_path: str, package_root: str, driven: frozenset[str]) -> _Bodie
     return _Bodies(tuple(meshes), mount)
 
 
+@functools.lru_cache(maxsize=16)
+def _mesh_chunks(urdf_path: str, package_root: str, driven: frozenset[str]) -> tuple[rr.chunk.Chunk, ...]:
+    """The static chunks of the robot's body meshes (`_bodies`), built once per process and
+    sent to every recording (`rr.send_chunks`: a chunk takes the identity of the recording it
+    is sent to), so a file costs no mesh conversion: the same rows as logging
+    `rr.Mesh3D(...)` and `rr.CoordinateFrame(frame=body)` statically on each body's entity."""
+    tree, _visuals = _model(urdf_path, package_root)
+    out = []
+    for body, mesh, colors in _bodies(urdf_path, package_root, driven).meshes:
+        parts = (
+            rr.Mesh3D.columns(vertex_positions=mesh.positions).partition([len(mesh.positions)]),
+            rr.Mesh3D.columns(triangle_indices=mesh.triangles).partition([len(mesh.triangles)]),
+            rr.Mesh3D.columns(vertex_normals=mesh.normals).partition([len(mesh.normals)]),
+            rr.Mesh3D.columns(vertex_colors=colors).partition([len(colors)]),
+            rr.CoordinateFrame.columns(frame=[body]),
+        )
+        out.append(
+            rr.chunk.Chunk.from_columns(
+                f"{WORLD}/{tree.name}/visual_geometries/{body}",
+                indexes=[],
+                columns=[c for p in parts for c in p],
+            )
+        )
+    return tuple(out)
+
+
 def _T_root_link(tree: rru.UrdfTree, link: str) -> NDArray[np.float64]:
     """(7,) pose of `link` in the URDF root link, through the joints' origins at value 0."""
     by_child = {j.child_link: j for j in tree.joints()}
@@ -274,18 +319,7 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     names = list(columns)
     joints = [j for name in names if (j := tree.get_joint_by_name(name)) is not None]  # all (checked above)
     bodies = _bodies(posture.urdf_path, posture.package_root, frozenset(names))
-    for body, mesh, colors in bodies.meshes:
-        rec.log(
-            f"{WORLD}/{tree.name}/visual_geometries/{body}",
-            rr.Mesh3D(
-                vertex_positions=mesh.positions,
-                triangle_indices=mesh.triangles,
-                vertex_normals=mesh.normals,
-                vertex_colors=colors,
-            ),
-            rr.CoordinateFrame(frame=body),
-            static=True,
-        )
+    rr.send_chunks(_mesh_chunks(posture.urdf_path, posture.package_root, frozenset(names)), recording=rec)
     mounts = [bodies.mount[name] for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
     gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
@@ -317,17 +351,18 @@ def _send_joints(
     keep = np.ones(values.shape, dtype=bool)
     keep[1:] = np.abs(np.diff(values, axis=0)) > 0.0
     rows, cols = np.nonzero(keep)  # row-major: sample order, joints in order within a sample
-    parents = np.array([body for body, _ in mounts], dtype=object)
-    children = np.array([j.child_link for j in joints], dtype=object)
+    take = pa.array(cols.astype(np.int32))  # the joint of each row: names gathered in Arrow
+    parents = C.strings([body for body, _ in mounts]).take(take)
+    children = C.strings([j.child_link for j in joints]).take(take)
     rec.send_columns(
         ROBOT_JOINTS,
         indexes=[index(rows)],
-        columns=rr.Transform3D.columns(
-            translation=T[rows, cols, :3],
-            quaternion=T[rows, cols, 3:],
-            parent_frame=parents[cols].tolist(),
-            child_frame=children[cols].tolist(),
-        ),
+        columns=[
+            C.arrow_column(rr.Transform3D, "translation", C.vectors(T[rows, cols, :3])),
+            C.arrow_column(rr.Transform3D, "quaternion", C.vectors(T[rows, cols, 3:])),
+            C.arrow_column(rr.Transform3D, "child_frame", children),
+            C.arrow_column(rr.Transform3D, "parent_frame", parents),
+        ],
     )
 
 
