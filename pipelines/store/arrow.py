@@ -10,6 +10,7 @@ from operator import attrgetter
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pbd_model.events import (
     ENVELOPE_COLUMNS,
@@ -29,6 +30,7 @@ __all__ = [
     "dictionary_columns",
     "events_from_table",
     "schema_for",
+    "segment_bytes",
     "table_for",
 ]
 
@@ -88,6 +90,37 @@ def dictionary_columns(event_type: str) -> tuple[str, ...]:
     return ("event_type", "stream_id", "actor_kind", "actor_id", *payload)
 
 
+@cache
+def _row_type(event_type: str) -> pa.StructType:
+    """The struct of one row of `schema_for(event_type)` (the small-batch conversion)."""
+    return pa.struct(list(schema_for(event_type)))
+
+
+_SMALL_BATCH = 8  # events; up to this, rows go to Arrow as one struct array (fewer calls)
+_SMALL_SEGMENT = 64  # rows; up to this a segment is written plain (see `segment_bytes`)
+
+
+def segment_bytes(event_type: str, table: pa.Table) -> bytes:
+    """One segment's Parquet file, in memory.
+
+    A segment of more than `_SMALL_SEGMENT` rows is zstd-compressed with the type's dictionary
+    columns (`dictionary_columns`); a smaller one (a single web edit, most appends of a live
+    study) is written plain: compressing a few rows saves nothing (a one-row
+    `QuestionnaireAnswered` file: 4,545 bytes with zstd and dictionaries, 4,206 without) and
+    costs ~0.5 ms of CPU per file (1.5 -> 1.0 ms), a third of a one-event commit. Readers
+    see no difference (Parquet records the encoding per column chunk), and compaction
+    rewrites small segments compressed (`compact`). Statistics are written either way.
+    """
+    sink = pa.BufferOutputStream()
+    if table.num_rows <= _SMALL_SEGMENT:
+        pq.write_table(table, sink, compression="none", use_dictionary=False)
+    else:
+        # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
+        pq.write_table(table, sink, compression="zstd", compression_level=1,
+                       use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
+    return sink.getvalue().to_pybytes()
+
+
 def _landmarks(col: list) -> list:
     get = attrgetter(*_LM_FIELDS)
     return [None if v is None else [dict(zip(_LM_FIELDS, get(lm), strict=True)) for lm in v]
@@ -117,6 +150,8 @@ def table_for(
     """One type's rows of a batch as a table with `schema_for(event_type)`."""
     cls = EVENT_TYPES[event_type]
     n = len(envelopes)
+    if n <= _SMALL_BATCH:
+        return _small_table_for(event_type, envelopes, seqs, stream_versions, recorded_at)
     # one C-level attribute pass per column (faster than rows of tuples, then transposed)
     event_ids, stream_ids, occurred, actor_kinds, actor_ids, events = (
         list(map(g, envelopes)) for g in _ENVELOPE_GETTERS)
@@ -140,6 +175,38 @@ def table_for(
             values = _landmarks(values)
         arrays.append(pa.array(values, arrow_type(c.type)))
     return pa.Table.from_arrays(arrays, schema=schema_for(event_type))
+
+
+def _small_table_for(
+    event_type: str,
+    envelopes: Sequence[Envelope],
+    seqs: Sequence[int],
+    stream_versions: Sequence[int],
+    recorded_at: datetime,
+) -> pa.Table:
+    """`table_for` of a few events: rows of Python values converted by one `pa.array` call
+    (17 column conversions cost ~0.4 ms of CPU for a one-event batch; this ~0.1 ms). Aware
+    datetimes convert to the same UTC microseconds as `_timestamps`' integer arithmetic
+    (a datetime holds whole microseconds); `tests/pipelines/test_store.py` checks both paths
+    give equal tables for every event type."""
+    cls = EVENT_TYPES[event_type]
+    names = [c.name for c in cls.columns]
+    landmark = {c.name for c in cls.columns if c.type is ColumnType.LANDMARK_LIST}
+    rows = []
+    for env, seq, version in zip(envelopes, seqs, stream_versions, strict=True):
+        ev = env.event
+        row = {"seq": seq, "event_id": env.event_id, "event_type": event_type,
+               "stream_id": env.stream_id, "stream_version": version,
+               "occurred_at": env.occurred_at, "recorded_at": recorded_at,
+               "actor_kind": env.actor_kind, "actor_id": env.actor_id,
+               "schema_version": SCHEMA_VERSION}
+        for name in names:
+            row[name] = getattr(ev, name)
+        for name in landmark:
+            row[name] = _landmarks([row[name]])[0]
+        rows.append(row)
+    batch = pa.RecordBatch.from_struct_array(pa.array(rows, type=_row_type(event_type)))
+    return pa.Table.from_batches([batch], schema=schema_for(event_type))
 
 
 def _event_from_row(cls: type[Event], row: dict) -> Event:

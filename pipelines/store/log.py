@@ -85,10 +85,10 @@ import pyarrow.parquet as pq
 from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
 from pbd_model.events.references import ReferenceStaging
 from pipelines.store import durable
-from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
+from pipelines.store.arrow import events_from_table, schema_for, segment_bytes, table_for
 from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
-from pipelines.store.layout import PART_RE, Layout
+from pipelines.store.layout import PART_RE, Layout, part_name
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, Plan, as_envelopes, utc_now
 from pipelines.store.manifest import (
     Commit,
@@ -152,6 +152,20 @@ def _type_of(rel: str) -> str:
 def _os_problem(err: OSError) -> str:
     what = err.strerror or str(err)
     return f"{what} ({err.filename})" if err.filename else what
+
+
+def _note_holder(lock: Path) -> None:
+    """Write our pid into `store/lock` for whoever waits, unless it is there already: no
+    truncation (ext4 flushes a file truncated to 0 and rewritten when it is closed: ~1.7 ms
+    of wall and 0.15 ms of CPU per commit), the file rewritten only when another pid holds it."""
+    want = f"{os.getpid()}\n".encode()
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        if os.pread(fd, 64, 0) != want:
+            os.pwrite(fd, want, 0)
+            os.ftruncate(fd, len(want))
+    finally:
+        os.close(fd)
 
 
 class _InTheWay(Exception):
@@ -241,6 +255,7 @@ class Store:
         self._queue: list[_Request] = []
         self._leading = False
         self._dir_fd: int | None = None
+        self._tmp_dir, self._manifest = self.layout.tmp, self.layout.manifest  # (hot paths)
         self._reset()
 
     def _reset(self) -> None:
@@ -432,26 +447,27 @@ class Store:
         recorded_at = self._clock()
         types = [e.event.event_type for e in plan.envelopes]
         pending: list[tuple[Path, Path]] = []
+        rels: list[str] = []
         renamed: list[tuple[Path, Path]] = []
         line_from: int | None = None
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan, types):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
-                final = lay.part(event_type, first, last)
-                tmp = lay.tmp / _tmp_name(lay.relative(final))
-                sink = pa.BufferOutputStream()
-                # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
-                pq.write_table(table, sink, compression="zstd", compression_level=1,
-                               use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
-                tmp.unlink(missing_ok=True)  # a dead writer's, for the same seqs
+                rel = f"events/event_type={event_type}/{part_name(first, last)}"
+                final = lay.root / rel
+                tmp = self._tmp_dir / _tmp_name(rel)
+                data = segment_bytes(event_type, table)
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)  # a dead writer's, for the same seqs
                 pending.append((tmp, final))
-                durable.write_file(tmp, sink.getvalue().to_pybytes())
+                rels.append(rel)
+                durable.write_file(tmp, data)
             multi = len(pending) > 1
             if multi:
                 durable.fsync_dir(lay.tmp, "tmp_dir_fsync")
-            commit = Commit(first, last, tuple(lay.relative(f) for _, f in pending))
+            commit = Commit(first, last, tuple(rels))
             line_from = self._offset
-            self._offset = append_commit(lay.manifest, commit, durable_line=multi)
+            self._offset = append_commit(self._manifest, commit, durable_line=multi)
             dirs: set[Path] = set()
             for tmp, final in pending:
                 self._make_type_dir(final.parent)
@@ -498,7 +514,7 @@ class Store:
         return ok
 
     def _make_type_dir(self, d: Path) -> None:
-        if not d.is_dir():
+        if not os.path.isdir(d):
             d.mkdir(parents=True, exist_ok=True)
             durable.fsync_dir(d.parent)
 
@@ -557,11 +573,7 @@ class Store:
             self._dir_fd = None
             self._reset()
         try:
-            lock = os.open(self.layout.lock, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-            try:
-                os.write(lock, f"{os.getpid()}\n".encode())
-            finally:
-                os.close(lock)
+            _note_holder(self.layout.lock)
         except OSError as err:
             fcntl.flock(fd, fcntl.LOCK_UN)
             raise StoreUnavailable(f"cannot write {self.layout.lock}: {_os_problem(err)}; "
@@ -582,14 +594,20 @@ class Store:
     def _sync(self) -> Ledger:
         """Under the lock: recover and catch up with batches committed since the last look."""
         lay = self.layout
-        lay.tmp.mkdir(parents=True, exist_ok=True)  # an operator may have removed it
         ledger = self._ledger
         first_look = ledger is None
         if ledger is None:
             self._reset()
             ledger = self._ledger = Ledger()
         starts: list[int] = []
-        commits, end, torn = read_commits(lay.manifest, self._offset, starts=starts)
+        try:
+            size = os.stat(self._manifest).st_size
+        except FileNotFoundError:
+            size = 0
+        if size <= self._offset:  # nothing past what this store has read (what reading finds)
+            commits, end, torn = [], self._offset, False
+        else:
+            commits, end, torn = read_commits(self._manifest, self._offset, starts=starts)
         if torn:  # a crash or failed write while writing the last line: never acknowledged
             with open(lay.manifest, "rb+") as f:
                 f.truncate(end)
@@ -610,7 +628,12 @@ class Store:
         if first_look or any(isinstance(c, Compaction) for c in commits):
             # segments a compaction merged, left by a crash before it removed them all
             sweep(lay, self._commits.merged_by_type())
-        for leftover in os.scandir(lay.tmp):  # segments of batches that never committed
+        try:
+            leftovers = list(os.scandir(self._tmp_dir))
+        except FileNotFoundError:  # an operator may have removed it
+            lay.tmp.mkdir(parents=True, exist_ok=True)
+            leftovers = []
+        for leftover in leftovers:  # segments of batches that never committed
             if leftover.is_file():
                 os.unlink(leftover.path)
         return ledger
@@ -741,7 +764,7 @@ class Store:
             t = ds.dataset(paths, format="parquet").to_table(
                 columns=_ENV_COLS + list(extra), filter=pc.field("seq") > since)
             df = cast(pl.DataFrame, pl.from_arrow(t))  # (a Table gives a DataFrame)
-            self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
+            self._ids.add(hash_ids(t.column("event_id")), df["seq"].to_numpy())
             top = df.group_by("stream_id").agg(pl.col("stream_version").max())
             for s, v in top.iter_rows():
                 if v > ledger.versions.get(s, 0):

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import os
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -15,6 +16,7 @@ from pbd_model.events import (
     ActorKind,
     Envelope,
     EventValidationError,
+    StepRecorded,
     example_event,
     example_study,
 )
@@ -343,7 +345,64 @@ def test_a_quaternion_within_tolerance_is_stored_normalised(store):
     ev = example_event("StepRecorded", step_id="s-q", qx=q[0], qy=q[1], qz=q[2], qw=q[3])
     store.append([envelope(ev, "q-1")])
     rec = store.read(event_type="StepRecorded")[-1].event
+    assert isinstance(rec, StepRecorded)
     norm = math.sqrt(rec.qx**2 + rec.qy**2 + rec.qz**2 + rec.qw**2)
     assert abs(norm - 1.0) < 1e-15 and rec.qy == rec.qw == pytest.approx(0.7071067811865476)
     # already unit (to float precision): left bit for bit, so a read-back never changes it
-    assert example_event("StepRecorded").qw == 0.7071067811865476
+    unit = example_event("StepRecorded")
+    assert isinstance(unit, StepRecorded) and unit.qw == 0.7071067811865476
+
+
+def test_the_small_batch_table_and_the_columnar_table_are_equal_for_every_event_type():
+    """`table_for` converts up to `_SMALL_BATCH` events row-wise (one `pa.array` call) and more
+    column by column: both give the same table, nulls, timestamps and landmark lists included."""
+    from pipelines.store import arrow
+
+    study = example_study()
+    by_type: dict[str, list[Envelope]] = {}
+    for env in study:
+        by_type.setdefault(env.event.event_type, []).append(env)
+    assert set(by_type) == set(EVENT_TYPES)
+    recorded = datetime(2026, 1, 2, 3, 4, 5, 678901, tzinfo=timezone(timedelta(hours=2)))
+    for t, envs in by_type.items():
+        envs = (envs * arrow._SMALL_BATCH)[: arrow._SMALL_BATCH]
+        seqs, versions = list(range(7, 7 + len(envs))), list(range(1, 1 + len(envs)))
+        small = arrow._small_table_for(t, envs, seqs, versions, recorded)
+        k = arrow._SMALL_SEGMENT // len(envs) + 1  # a column-wise, compressed segment
+        big = arrow.table_for(t, envs * k, seqs * k, versions * k, recorded)
+        assert big.num_rows > arrow._SMALL_SEGMENT
+        assert arrow.table_for(t, envs, seqs, versions, recorded).equals(small)
+        assert small.schema == arrow.schema_for(t)
+        assert small.equals(big.slice(0, len(envs))), t
+        # and through a Parquet file, small (plain) and large (zstd) segments alike
+        for tbl in (small, big):
+            back = pq.read_table(pa.BufferReader(arrow.segment_bytes(t, tbl)), schema=arrow.schema_for(t))
+            assert back.equals(tbl), t
+
+
+def test_an_id_hashes_the_same_alone_and_in_a_column():
+    """The duplicate check hashes a few ids in Python and a column of many vectorised: an id
+    appended in a big batch and retried alone (or the other way round) must hash the same,
+    or the retry would not be found a duplicate."""
+    import random
+
+    import polars as pl
+
+    from pipelines.store.ids import _FEW, _LONG, hash_ids
+
+    rng = random.Random(7)
+    alphabet = "abcXYZ019-_:\u00e9\u6f22\U0001f600\x00"
+    ids = ["", "a", "a\x00", "ev-1", "x" * 8, "x" * 9, "y" * (_LONG + 5)]
+    ids += ["".join(rng.choice(alphabet) for _ in range(rng.randint(0, 90))) for _ in range(2000)]
+    ids += [f"web:c:{rng.getrandbits(128):032x}:{k}" for k in range(300)]  # one length, many ids
+    alone = np.concatenate([hash_ids([i]) for i in ids])
+    assert len(ids) > _FEW
+    for column in (hash_ids(ids), hash_ids(pa.array(ids)), hash_ids(pa.array(ids, pa.large_string())),
+                   hash_ids(pl.Series(ids, dtype=pl.String)),
+                   hash_ids(pa.chunked_array([pa.array(ids[:100]), pa.array(ids[100:])]))):
+        assert column.dtype == np.uint64
+        assert np.array_equal(column, alone)
+    sliced = pa.array(ids).slice(3, 500)  # an Arrow slice keeps the parent's buffers
+    assert np.array_equal(hash_ids(sliced), alone[3:503])
+    distinct = set(ids)
+    assert len(set(alone.tolist())) == len(distinct)  # (no collision among these)
