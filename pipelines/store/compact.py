@@ -189,7 +189,9 @@ def _merge(store: Store, event_type: str, run: list[tuple[int, int, Path, int]],
         renamed = True
         durable.fsync_dir(final.parent)
     except OSError as err:
-        rolled_back = _roll_back(store, tmp, final, renamed, line_from)
+        rolled_back = store._roll_back([(tmp, final)], [(tmp, final)] if renamed else [], line_from)
+        if not rolled_back:
+            store._reset()  # re-read the log next time
         outcome = ("nothing was changed" if rolled_back else
                    "it could not be rolled back: the next writer finishes or drops it")
         raise StoreUnavailable(f"cannot compact {event_type} seq {first}..{last} in "
@@ -200,29 +202,6 @@ def _merge(store: Store, event_type: str, run: list[tuple[int, int, Path, int]],
     report.ranges.append((first, last))
     with contextlib.suppress(OSError):  # committed; else the next writer or compaction removes them
         sweep(lay, {event_type: store._commits.merged(lay.relative(lay.type_dir(event_type)))})
-
-
-def _roll_back(store: Store, tmp: Path, final: Path, renamed: bool, line_from: int | None) -> bool:
-    ok = True
-    if renamed:
-        try:
-            os.rename(final, tmp)
-        except OSError:
-            ok = False
-    if ok and line_from is not None:
-        try:
-            with open(store.layout.manifest, "rb+") as f:
-                f.truncate(line_from)
-                os.fsync(f.fileno())
-            store._offset = line_from
-        except OSError:
-            ok = False
-    if ok:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
-    else:
-        store._reset()  # re-read the log next time
-    return ok
 
 
 def _count(store: Store, event_type: str) -> tuple[int, int]:

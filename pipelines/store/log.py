@@ -481,8 +481,6 @@ class Store:
             rolled_back = self._roll_back(pending, renamed, line_from)
             if rolled_back and isinstance(err, FileExistsError) and line_from is not None:
                 raise _InTheWay(str(err)) from None
-            if rolled_back and line_from is not None:
-                self._offset = line_from
             outcome = ("nothing of it was written" if rolled_back else
                        "it could not be rolled back: the next append finishes or drops it")
             failure = StoreUnavailable(f"cannot write batch seq {first}..{last} to {self.root}: "
@@ -490,8 +488,12 @@ class Store:
             failure.rolled_back = rolled_back
             raise failure from None
 
-    def _roll_back(self, pending, renamed, line_from: int | None) -> bool:
-        """Undo a failed commit; True when nothing of it is left."""
+    def _roll_back(self, pending: Sequence[tuple[Path, Path]], renamed: Sequence[tuple[Path, Path]],
+                   line_from: int | None) -> bool:
+        """Undo a failed commit (an append's or a compaction's): the `renamed` (tmp, final)
+        files moved back, the manifest truncated to `line_from` (when a line was appended: the
+        store's offset goes back there too), the `pending` temporaries deleted. True when
+        nothing of it is left; else the caller forgets its view (`_reset`)."""
         ok = True
         for tmp, final in reversed(renamed):
             try:
@@ -507,6 +509,8 @@ class Store:
                 pass
             except OSError:
                 ok = False
+            if ok:
+                self._offset = line_from
         if ok:
             for tmp, _ in pending:
                 with contextlib.suppress(OSError):
