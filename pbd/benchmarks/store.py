@@ -5,8 +5,9 @@ Each figure comes with a baseline measured in the same run on the same disk:
   10,000, per wall-clock second and per CPU second of this process (the wall figure drops
   when other work shares the cores), vs writing the same Arrow rows with
   `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
-- single append: p50 / p99 of one-event `Store.append` (durable), vs a bare write + fsync +
-  rename + directory fsync of a tiny file;
+- single append: p50 / p99 of one-event `Store.append` (durable), its CPU (this thread's,
+  user + system) and the fsyncs it makes, vs a bare write + fsync + rename + directory fsync
+  of a tiny file;
 - crash trials (`--crash-trials`, default 1000; a fresh directory every 100): a child process
   first retries the batch the previous kill interrupted, then appends in a loop (batches of
   1..50, mixing two event types so that batches span two files) and is SIGKILLed at a random
@@ -39,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from multiprocessing.context import ForkServerContext
 from pathlib import Path
@@ -294,12 +296,30 @@ class _Fault:
         return os.write(fd, view)
 
 
+def _refused_under(root: Path, step: str, kind: str, act: Callable[[], object]) -> tuple[bool, bool]:
+    """Run `act` (an append, a compaction) with a fault injected at `step`: (whether it was
+    refused with `StoreUnavailable`, whether any file under `root` changed)."""
+    from pipelines.store import durable
+    from pipelines.store.errors import StoreUnavailable
+
+    before = _snapshot(root)
+    fault = _Fault(step, kind)
+    durable.inject(fault.hook, fault.write)
+    try:
+        act()
+        refused = False
+    except StoreUnavailable:
+        refused = True
+    finally:
+        durable.inject()
+    return refused, _snapshot(root) != before
+
+
 def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     """Inject ENOSPC and short writes at every step of a commit, for one-file and two-file
     batches, `rounds` times each: the append must fail with StoreUnavailable, leave every file
     as it was, and its retry must commit each event once."""
     from pipelines.store import Store, durable
-    from pipelines.store.errors import StoreUnavailable
 
     root = Path(root)
     cases = [(multi, step, kind) for multi in (False, True) for step in durable.STEPS
@@ -317,19 +337,10 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
             batch = [_answer("w-fault", f"f{n}-{i}", i) for i in range(1 + n % 20)]
             if multi:
                 batch.append(_study(f"f{n}-s", n))
-            before = _snapshot(root)
-            fault = _Fault(step, kind)
-            durable.inject(fault.hook, fault.write)
-            try:
-                store.append(batch)
-                out["fault_not_refused"] += 1
-            except StoreUnavailable:
-                pass
-            finally:
-                durable.inject()
+            refused, changed = _refused_under(root, step, kind, lambda b=batch: store.append(b))
             out["fault_trials"] += 1
-            if _snapshot(root) != before:
-                out["fault_changed_files"] += 1
+            out["fault_not_refused"] += not refused
+            out["fault_changed_files"] += changed
             retry = Store(root) if r % 2 else store  # a new writer, or the same long-lived one
             retry.append(batch)  # commits the batch, each event once
             if retry is not store:
@@ -645,7 +656,6 @@ def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> 
     `StoreUnavailable`, every file as it was; the retry compacts, every event once."""
     from pipelines.store import Store, durable
     from pipelines.store.compact import compact
-    from pipelines.store.errors import StoreUnavailable
 
     root = Path(root)
     template = root / "template"
@@ -659,18 +669,11 @@ def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> 
         shutil.copytree(template, d)
         with Store(d) as s:
             s.append([])
-            before = _snapshot(d)
-            fault = _Fault(step, kind)
-            durable.inject(fault.hook, fault.write)
-            try:
-                compact(s, max_bytes=_CRASH_MAX_BYTES)
-                out["compact_fault_not_refused"] += 1
-            except StoreUnavailable:
-                pass
-            finally:
-                durable.inject()
+            refused, changed = _refused_under(d, step, kind,
+                                              lambda s=s: compact(s, max_bytes=_CRASH_MAX_BYTES))
             out["compact_fault_trials"] += 1
-            out["compact_fault_changed_files"] += _snapshot(d) != before
+            out["compact_fault_not_refused"] += not refused
+            out["compact_fault_changed_files"] += changed
             retry = Store(d) if i % 2 else s  # a new writer, or the same long-lived one
             compact(retry, max_bytes=_CRASH_MAX_BYTES)
             ok = [r.event_id for r in retry.read()] == ids
@@ -866,17 +869,26 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
 
 
 def _bench_single(root: Path, n: int) -> dict:
-    from pipelines.store import Store
+    """One-event durable appends: wall p50/p99, CPU per append (this thread's: user + system,
+    the fsyncs' kernel time included) and the fsyncs each commit makes (`durable`'s steps)."""
+    from pipelines.store import Store, durable
 
     store = Store(root)
     store.append([_answer("w-warm", "warm", 0)])
-    ts = []
-    for i in range(n):
-        ev = _answer("w-lat", f"lat-{i}", i)
-        t = time.perf_counter()
-        store.append([ev])
-        ts.append(time.perf_counter() - t)
+    steps: list[str] = []
+    durable.inject(steps.append)
+    ts, cpu = [], []
+    try:
+        for i in range(n):
+            ev = _answer("w-lat", f"lat-{i}", i)
+            c, t = time.thread_time(), time.perf_counter()
+            store.append([ev])
+            ts.append(time.perf_counter() - t)
+            cpu.append(time.thread_time() - c)
+    finally:
+        durable.inject()
     store.close()
+    fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
     base = []
     d = root / "raw"
     d.mkdir()
@@ -894,6 +906,9 @@ def _bench_single(root: Path, n: int) -> dict:
         base.append(time.perf_counter() - t)
     return {"single_append_p50_ms": _percentile(ts, 50) * 1e3,
             "single_append_p99_ms": _percentile(ts, 99) * 1e3, "single_appends": n,
+            "single_append_cpu_p50_ms": _percentile(cpu, 50) * 1e3,
+            "single_append_cpu_mean_ms": sum(cpu) / max(n, 1) * 1e3,
+            "single_append_fsyncs": fsyncs,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 
@@ -1023,6 +1038,7 @@ def _run(args: argparse.Namespace) -> int:
     targets = {
         "ingest_events_per_s": (">=", 200_000),
         "single_append_p99_ms": ("<=", 10.0),
+        "single_append_cpu_mean_ms": ("<=", 2.0),
         "crash_trials": (">=", 1000),
         "crash_1000_trials_min_at_this_wall": ("<=", 20.0),
         "crash_lost": ("<=", 0),
