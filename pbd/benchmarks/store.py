@@ -302,7 +302,7 @@ def _refused_under(root: Path, step: str, kind: str, act: Callable[[], object]) 
     from pipelines.store import durable
     from pipelines.store.errors import StoreUnavailable
 
-    before = _snapshot(root)
+    before = snapshot(root)
     fault = _Fault(step, kind)
     durable.inject(fault.hook, fault.write)
     try:
@@ -312,7 +312,7 @@ def _refused_under(root: Path, step: str, kind: str, act: Callable[[], object]) 
         refused = True
     finally:
         durable.inject()
-    return refused, _snapshot(root) != before
+    return refused, snapshot(root) != before
 
 
 def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
@@ -354,7 +354,8 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     return out
 
 
-def _snapshot(root: Path) -> dict[str, bytes]:
+def snapshot(root: Path) -> dict[str, bytes]:
+    """Every file under the data dir except the lock (the holder's pid), with its content."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
             if p.is_file() and p.name != "lock"}
 

@@ -16,7 +16,7 @@ import duckdb
 import pyarrow.parquet as pq
 import pytest
 
-from pbd.benchmarks.store import _answer, _study, small_segment_log
+from pbd.benchmarks.store import _answer, _study, small_segment_log, snapshot
 from pbd.cli import main
 from pbd_model.events import example_study
 from pipelines.store import Store, connect, durable
@@ -26,12 +26,6 @@ from pipelines.store.layout import Layout
 from pipelines.store.manifest import Commit, Compaction, contained, read_commits
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(autouse=True)
-def _no_faults_after():
-    yield
-    durable.inject()
 
 
 def one_by_one(root: Path) -> list[str]:
@@ -409,11 +403,6 @@ def test_the_readme_and_docs_say_what_a_glob_sees_and_that_the_store_needs_flock
 # ------------------------------------------------------------------ the command
 
 
-def snapshot(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != "lock"}
-
-
 def test_the_command_prints_files_bytes_and_seconds_per_type(tmp_path, capsys):
     root = tmp_path / "d"
     small_segment_log(root, 20)
@@ -455,25 +444,12 @@ def test_a_missing_data_directory_and_a_bad_bound_are_exit_2(tmp_path, capsys):
 
 
 def test_a_read_only_data_directory_is_exit_1_one_line_nothing_changed(tmp_path, monkeypatch,
-                                                                       capsys):
+                                                                       capsys, read_only):
     """EROFS from every call that creates or writes (we run as root: chmod cannot show it)."""
     root = tmp_path / "d"
     small_segment_log(root, 10)
     before = snapshot(root)
-    real_open, real_mkdir = os.open, os.mkdir
-
-    def ro_open(path, flags, *a, **k):
-        if flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT) and str(path).startswith(str(root)):
-            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
-        return real_open(path, flags, *a, **k)
-
-    def ro_mkdir(path, *a, **k):
-        if str(path).startswith(str(root)):
-            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
-        return real_mkdir(path, *a, **k)
-
-    monkeypatch.setattr(os, "open", ro_open)
-    monkeypatch.setattr(os, "mkdir", ro_mkdir)
+    read_only(root)
     assert main(["events", "compact", "--data", str(root)]) == 1
     err = capsys.readouterr().err
     monkeypatch.undo()

@@ -15,6 +15,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pbd.benchmarks.store import snapshot
 from pbd_model.events import ActorKind, Envelope, example_event
 from pipelines.store import Store, StoreCorrupted, connect, durable
 from pipelines.store.arrow import table_for
@@ -41,12 +42,6 @@ def batch(tag: str, n: int, multi: bool) -> list[Envelope]:
     return out
 
 
-def snapshot(root: Path) -> dict[str, bytes]:
-    """Every file under the data dir except the lock (pid), with its content."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != "lock"}
-
-
 def check(root: Path, expected_ids: list[str]) -> None:
     """The log holds exactly `expected_ids`, in order, seq 1..n, every file readable."""
     with Store(root) as s:
@@ -57,12 +52,6 @@ def check(root: Path, expected_ids: list[str]) -> None:
         pq.read_table(p)
     assert connect(root).execute("SELECT count(*), count(DISTINCT event_id) FROM events").fetchall() \
         == [(len(expected_ids), len(expected_ids))]
-
-
-@pytest.fixture(autouse=True)
-def _no_faults_after():
-    yield
-    durable.inject()
 
 
 class Fault:
@@ -341,7 +330,7 @@ def test_deleting_the_lock_file_under_live_writers_loses_and_duplicates_nothing(
 
 @pytest.mark.parametrize("fresh", [True, False], ids=["new-directory", "existing-log"])
 def test_a_read_only_data_directory_is_a_one_line_error_with_exit_1(tmp_path, monkeypatch, capsys,
-                                                                     fresh):
+                                                                     fresh, read_only):
     """EROFS from every call that creates or writes (we run as root, so chmod cannot show it)."""
     from pbd.cli import main
 
@@ -349,20 +338,7 @@ def test_a_read_only_data_directory_is_a_one_line_error_with_exit_1(tmp_path, mo
     if not fresh:
         Store(root).append([answer("a1")])
     before = snapshot(root) if root.exists() else {}
-    real_open, real_mkdir = os.open, os.mkdir
-
-    def ro_open(path, flags, *a, **k):
-        if flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT) and str(path).startswith(str(root)):
-            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
-        return real_open(path, flags, *a, **k)
-
-    def ro_mkdir(path, *a, **k):
-        if str(path).startswith(str(root)):
-            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
-        return real_mkdir(path, *a, **k)
-
-    monkeypatch.setattr(os, "open", ro_open)
-    monkeypatch.setattr(os, "mkdir", ro_mkdir)
+    read_only(root)
     src = tmp_path / "in.jsonl"
     src.write_text('{"event_type": "StudyDefined", "event_id": "x", "occurred_at": '
                    '"2014-02-28T13:46:06Z", "actor_kind": "system", "actor_id": "t", '
