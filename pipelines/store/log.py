@@ -70,7 +70,7 @@ import os
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import cast
@@ -82,10 +82,10 @@ import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
+from pbd_model.events import EVENT_TYPES, Envelope, Event, ReferenceIndex
 from pbd_model.events.references import ReferenceStaging
 from pipelines.store import durable
-from pipelines.store.arrow import events_from_table, schema_for, segment_bytes, table_for
+from pipelines.store.arrow import schema_for, segment_bytes, table_for
 from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.layout import PART_RE, Layout, part_name
@@ -100,6 +100,7 @@ from pipelines.store.manifest import (
     read_commits,
     tail_records,
 )
+from pipelines.store.reads import ScanReads
 from pipelines.store.sweep import stamp, sweep
 
 __all__ = ["DEFAULT_LOCK_TIMEOUT_S", "PendingAppend", "Store"]
@@ -231,7 +232,7 @@ def _copy(err: BaseException) -> BaseException:
     return out
 
 
-class Store:
+class Store(ScanReads):
     """The event log of one data directory.
 
     Args:
@@ -849,12 +850,6 @@ class Store:
         """The last visible seq (0 for an empty log)."""
         return self.visible_head()
 
-    def version(self, stream_id: str) -> int:
-        """A stream's current version (0 when it has no event), as of the visible head."""
-        t = self._scan(None, stream_id, None, ["stream_version"])
-        # pc.max exists at run time only (pyarrow.compute makes its functions on import)
-        return max((pc.max(tbl.column("stream_version")).as_py() for tbl in t), default=0)  # type: ignore[attr-defined]
-
     def _scan(self, event_type, stream, as_of, columns=None) -> list[pa.Table]:
         for attempt in range(_READ_TRIES):
             try:
@@ -880,35 +875,6 @@ class Store:
             if tbl.num_rows:
                 tables.append(tbl)
         return tables
-
-    def read_table(self, event_type: str, *, stream: str | None = None, as_of: int | None = None) -> pa.Table:
-        """One type's rows (envelope + payload columns) as an Arrow table, in seq order."""
-        if event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        tables = self._scan(event_type, stream, as_of)
-        if not tables:
-            return schema_for(event_type).empty_table()
-        return pa.concat_tables(tables).sort_by("seq")
-
-    def read(
-        self, event_type: str | None = None, stream: str | None = None, as_of: int | None = None
-    ) -> list[RecordedEvent]:
-        """Events in seq order, optionally of one type, one stream, up to seq `as_of`."""
-        if event_type is not None and event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        out: list[RecordedEvent] = []
-        for tbl in self._scan(event_type, stream, as_of):
-            out.extend(events_from_table(tbl))
-        out.sort(key=lambda r: r.seq)
-        return out
-
-    def iter_batches(self, as_of: int | None = None) -> Iterable[RecordedEvent]:
-        """Every event up to `as_of`, in seq order (for folding into projections)."""
-        return iter(self.read(as_of=as_of))
 
     def close(self) -> None:
         if self._dir_fd is not None:

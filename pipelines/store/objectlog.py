@@ -62,8 +62,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
-from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
+from pbd_model.events import Envelope, Event, ReferenceIndex
+from pipelines.store.arrow import schema_for, segment_bytes, table_for
 from pipelines.store.errors import (
     EventValidationError,
     StoreBusy,
@@ -74,6 +74,7 @@ from pipelines.store.ids import HashedIdSet, hash_ids
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, as_envelopes, utc_now
 from pipelines.store.location import ObjectStoreError, S3Location, describe_failure
 from pipelines.store.manifest import Commit, CommitIndex
+from pipelines.store.reads import ScanReads
 
 __all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "ObjectStore"]
 
@@ -119,7 +120,7 @@ class _Lost(Exception):
     """Another writer claimed the commit number first."""
 
 
-class ObjectStore:
+class ObjectStore(ScanReads):
     """The event log of one `s3://bucket/prefix` data directory (the `Store` API).
 
     Args:
@@ -388,15 +389,12 @@ class ObjectStore:
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
-                sink = pa.BufferOutputStream()
-                # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
-                pq.write_table(table, sink, compression="zstd", compression_level=1,
-                               use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
+                data = segment_bytes(event_type, table)
                 rel = _data_name(event_type, first, last, token)
                 # a plain PUT: the name is ours alone (64 random bits), and a PUT that botocore
                 # retries after a lost response must not fail on its own first attempt
                 written.append(rel)
-                self._put(rel, sink.getvalue().to_pybytes())
+                self._put(rel, data)
             record = json.dumps({"commit": n, "first": first, "last": last, "files": written,
                                  "events": len(plan.envelopes), "writer": token,
                                  "recorded_at": recorded_at.isoformat()},
@@ -465,39 +463,6 @@ class ObjectStore:
                                  columns=columns, filters=flt)
 
         return [t for t in self._read_objects(rels, read) if t.num_rows]
-
-    def read_table(self, event_type: str, *, stream: str | None = None,
-                   as_of: int | None = None) -> pa.Table:
-        """One type's rows (envelope + payload columns) as an Arrow table, in seq order."""
-        if event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        tables = self._scan(event_type, stream, as_of)
-        if not tables:
-            return schema_for(event_type).empty_table()
-        return pa.concat_tables(tables).sort_by("seq")
-
-    def read(self, event_type: str | None = None, stream: str | None = None,
-             as_of: int | None = None) -> list[RecordedEvent]:
-        """Events in seq order, optionally of one type, one stream, up to seq `as_of`."""
-        if event_type is not None and event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        out: list[RecordedEvent] = []
-        for tbl in self._scan(event_type, stream, as_of):
-            out.extend(events_from_table(tbl))
-        out.sort(key=lambda r: r.seq)
-        return out
-
-    def version(self, stream_id: str) -> int:
-        tables = self._scan(None, stream_id, None, ["stream_version"])
-        # pc.max exists at run time only (pyarrow.compute makes its functions on import)
-        return max((pc.max(t.column("stream_version")).as_py() for t in tables), default=0)  # type: ignore[attr-defined]
-
-    def iter_batches(self, as_of: int | None = None) -> Iterable[RecordedEvent]:
-        return iter(self.read(as_of=as_of))
 
     def event_counts_since(self, seq: int) -> dict[str, int]:
         """{event_type: events with seq > `seq`} over the committed objects."""
