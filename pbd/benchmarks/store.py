@@ -108,11 +108,20 @@ def _crash_child(root: str, tag: str, seed: int, retry, conn) -> None:
 
     `retry` = (tag, seed, k): first re-append batch k of that earlier child, the one its kill
     interrupted (a client retrying an unacknowledged append: its ids must not go in twice)."""
-    import itertools
-
     from pipelines.store import Store
 
     store = Store(root)
+    retry_then_ready(store, retry, conn)
+    for batch in _crash_batches(tag, seed):
+        first, last = store.append(batch)
+        conn.send((first, last))
+
+
+def retry_then_ready(store, retry, conn) -> None:
+    """A crash child's start: re-append batch k of `retry` = (tag, seed, k) (sending its ack
+    when it appended anything), recover and catch up, then send `("ready", 0)`."""
+    import itertools
+
     if retry is not None:
         r_tag, r_seed, k = retry
         res = store.append(next(itertools.islice(_crash_batches(r_tag, r_seed), k, None)))
@@ -120,9 +129,50 @@ def _crash_child(root: str, tag: str, seed: int, retry, conn) -> None:
             conn.send((res.first_seq, res.last_seq))
     store.append([])  # recover and catch up before the kill window opens
     conn.send(("ready", 0))
-    for batch in _crash_batches(tag, seed):
-        first, last = store.append(batch)
-        conn.send((first, last))
+
+
+def kill_at_random(proc, parent, child, rng: np.random.Generator, max_delay_s: float, *,
+                   start_s: float, first_ack_s: float,
+                   before_kill: Callable[[], object] | None = None) -> tuple[list, int, float]:
+    """Start a crash child (`proc`, sending on `child`: the ack of its retry if any, then
+    `("ready",)`, then `(first, last)` per acknowledged append) and SIGKILL it at a random
+    instant, up to `max_delay_s`, after its first acknowledged append (on a loaded machine a
+    fixed delay from the start could end every trial before any commit).
+
+    Returns:
+        (every ack it sent, the retry's included; how many appends of its loop were
+        acknowledged; the random delay before the kill [s]).
+    """
+    proc.start()
+    child.close()
+    acks: list = []
+    while True:  # the retry's ack (if any), then ready
+        if not parent.poll(start_s):
+            proc.kill()
+            raise RuntimeError("crash child did not start")
+        msg = parent.recv()
+        if msg[0] == "ready":
+            break
+        acks.append(msg)
+    acked = 0
+    if parent.poll(first_ack_s):
+        acks.append(parent.recv())
+        acked += 1
+    delay = float(rng.uniform(0, max_delay_s))
+    time.sleep(delay)
+    if before_kill is not None:
+        before_kill()
+    proc.kill()  # SIGKILL
+    proc.join()
+    while True:
+        try:
+            msg = parent.recv()
+        except (EOFError, OSError):
+            break
+        acks.append(msg)
+        acked += 1
+    parent.close()
+    return acks, acked, delay
 
 
 def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]]) -> dict:
@@ -204,37 +254,14 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
             tag, child_seed = f"t{seed}-{t}", seed * 100003 + t
             parent, child = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_crash_child, args=(str(d), tag, child_seed, retry, child))
-            proc.start()
-            child.close()
-            acked_batches = 0
-            while True:  # the retry's ack (if any), then ready
-                if not parent.poll(120):
-                    proc.kill()
-                    raise RuntimeError("crash child did not start")
-                msg = parent.recv()
-                if msg[0] == "ready":
-                    break
-                acknowledged.append(msg)
-            # the kill lands at a random instant after the first acknowledged append (on a
-            # loaded machine a fixed delay from the start could end every trial before any commit)
-            if parent.poll(60):
-                acknowledged.append(parent.recv())
-                acked_batches += 1
-            delay = float(rng.uniform(0, max_delay_s))
-            time.sleep(delay)
+            cpu: list[float] = []
+            acks, acked_batches, delay = kill_at_random(
+                proc, parent, child, rng, max_delay_s, start_s=120, first_ack_s=60,
+                before_kill=lambda p=proc, cpu=cpu: cpu.append(_cpu_s(p.pid) if p.pid else 0.0))
+            acknowledged += acks
             waited += delay
-            child_cpu += _cpu_s(proc.pid) if proc.pid else 0.0
-            proc.kill()  # SIGKILL
-            proc.join()
+            child_cpu += sum(cpu)
             _note_crash_state(d, states)
-            while True:
-                try:
-                    msg = parent.recv()
-                except (EOFError, OSError):
-                    break
-                acknowledged.append(msg)
-                acked_batches += 1
-            parent.close()
             retry = (tag, child_seed, acked_batches)
         result = check_log(d, acknowledged)
         for k, v in result.items():

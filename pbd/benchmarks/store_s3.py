@@ -31,7 +31,7 @@ from multiprocessing.context import ForkServerContext
 
 import numpy as np
 
-from pbd.benchmarks.store import _answer, _crash_batches
+from pbd.benchmarks.store import _answer, _crash_batches, kill_at_random, retry_then_ready
 
 __all__ = ["check_s3_log", "register_s3_arguments", "run_s3", "s3_concurrent", "s3_crash_trials"]
 
@@ -166,18 +166,11 @@ def s3_concurrent(url: str, environ: dict, writers: int = 4, events: int = 10_00
 
 def _crash_writer(url: str, environ: dict, tag: str, seed: int, retry, conn) -> None:
     os.environ.update(environ)
-    import itertools
 
     from pipelines.store.opening import open_store
 
     store = open_store(url)
-    if retry is not None:
-        r_tag, r_seed, k = retry
-        res = store.append(next(itertools.islice(_crash_batches(r_tag, r_seed), k, None)))
-        if res.appended:
-            conn.send((res.first_seq, res.last_seq))
-    store.append([])
-    conn.send(("ready", 0))
+    retry_then_ready(store, retry, conn)
     for batch in _crash_batches(tag, seed):
         first, last = store.append(batch)
         conn.send((first, last))
@@ -201,31 +194,9 @@ def s3_crash_trials(url_base: str, environ: dict, trials: int, *, seed: int = 0,
             parent, child = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_crash_writer,
                                args=(url, environ, tag, child_seed, retry, child))
-            proc.start()
-            child.close()
-            while True:
-                if not parent.poll(180):
-                    proc.kill()
-                    raise RuntimeError("crash writer did not start")
-                msg = parent.recv()
-                if msg[0] == "ready":
-                    break
-                acknowledged.append(msg)
-            acked = 0
-            if parent.poll(120):
-                acknowledged.append(parent.recv())
-                acked += 1
-            time.sleep(float(rng.uniform(0, max_delay_s)))
-            proc.kill()
-            proc.join()
-            while True:
-                try:
-                    msg = parent.recv()
-                except (EOFError, OSError):
-                    break
-                acknowledged.append(msg)
-                acked += 1
-            parent.close()
+            acks, acked, _ = kill_at_random(proc, parent, child, rng, max_delay_s,
+                                            start_s=180, first_ack_s=120)
+            acknowledged += acks
             # the batches this writer sent: the acknowledged ones and the one the kill cut
             sent += [[e.event_id for e in b]
                      for b in itertools.islice(_crash_batches(tag, child_seed), acked + 1)]
