@@ -177,13 +177,8 @@ def table_for(
     return pa.Table.from_arrays(arrays, schema=schema_for(event_type))
 
 
-def _small_table_for(
-    event_type: str,
-    envelopes: Sequence[Envelope],
-    seqs: Sequence[int],
-    stream_versions: Sequence[int],
-    recorded_at: datetime,
-) -> pa.Table:
+def _small_table_for(event_type: str, envelopes: Sequence[Envelope], seqs: Sequence[int],
+                     stream_versions: Sequence[int], recorded_at: datetime) -> pa.Table:
     """`table_for` of a few events: rows of Python values converted by one `pa.array` call
     (17 column conversions cost ~0.4 ms of CPU for a one-event batch; this ~0.1 ms). Aware
     datetimes convert to the same UTC microseconds as `_timestamps`' integer arithmetic
