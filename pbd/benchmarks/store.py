@@ -14,7 +14,7 @@ Each figure comes with a baseline measured in the same run on the same disk:
   instant; afterwards every seq it reported as committed must be readable, every visible file
   readable, seq gap-free, no event id twice, and a new append must succeed;
 - fault trials (`--fault-rounds`): ENOSPC and short writes injected at every commit step
-  (`pipelines.store.durable.STEPS`), one- and two-file batches: refused, no file changed, the
+  (`pipelines.store.durable.APPEND_STEPS`), one- and two-file batches: refused, no file changed, the
   retry commits each event once;
 - recovery (`--recovery-events`): a child dies just before each commit step while appending a
   batch; a new writer's recovery + retry of it vs a first append of the same batch (<= 2x);
@@ -349,10 +349,8 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     from pipelines.store import Store, durable
 
     root = Path(root)
-    cases = [(multi, step, kind) for multi in (False, True) for step in durable.STEPS
-             for kind in ("enospc", "short")
-             if (kind == "enospc" or step.endswith("_write"))
-             and (multi or step not in ("tmp_dir_fsync", "manifest_fsync"))]
+    cases = [(multi, step, kind) for multi in (False, True) for step in durable.APPEND_STEPS
+             for kind in ("enospc", "short") if kind == "enospc" or step.endswith("_write")]
     out = {"fault_trials": 0, "fault_not_refused": 0, "fault_changed_files": 0,
            "fault_lost": 0, "fault_duplicates": 0}
     store = Store(root)
@@ -441,7 +439,7 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     ctx = _ctx()
     out: dict = {"recovery_batch_events": len(batch), "recovery_first_append_s": first}
     worst = 0.0
-    for step in durable.STEPS:
+    for step in durable.APPEND_STEPS:
         times = []
         for attempt in range(3):  # the best of 3, as the first append: like is compared with like
             d = root / f"crash-{step}-{attempt}"
@@ -913,10 +911,15 @@ def _bench_single(root: Path, n: int) -> dict:
             store.append([ev])
             ts.append(time.perf_counter() - t)
             cpu.append(time.thread_time() - c)
+        fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
+        steps.clear()
+        mixed = 50  # two-type batches (an editor's redo writes several types): one commit each
+        for i in range(mixed):
+            store.append([_answer("w-mix", f"mix-{i}", i), _study(f"mix-s{i}", i)])
+        mixed_fsyncs = sum(s.endswith("fsync") for s in steps) / mixed
     finally:
         durable.inject()
     store.close()
-    fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
     base = []
     d = root / "raw"
     d.mkdir()
@@ -936,7 +939,7 @@ def _bench_single(root: Path, n: int) -> dict:
             "single_append_p99_ms": _percentile(ts, 99) * 1e3, "single_appends": n,
             "single_append_cpu_p50_ms": _percentile(cpu, 50) * 1e3,
             "single_append_cpu_mean_ms": sum(cpu) / max(n, 1) * 1e3,
-            "single_append_fsyncs": fsyncs,
+            "single_append_fsyncs": fsyncs, "two_type_append_fsyncs": mixed_fsyncs,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 

@@ -13,11 +13,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Final
 
-__all__ = ["STEPS", "fsync", "fsync_dir", "inject", "rename", "write_all", "write_file"]
+__all__ = ["APPEND_STEPS", "STEPS", "fsync", "fsync_dir", "inject", "rename", "write_all",
+           "write_file"]
 
-# the steps of a commit, in order (see `log`): a fault can be injected before any of them
+# the steps of a commit, in order (see `log` and `compact`): a fault can be injected before
+# any of them. An append makes `APPEND_STEPS` (its durable renames are its commit point); a
+# compaction all of them (its fsynced manifest record is).
 STEPS: Final = ("segment_write", "segment_fsync", "tmp_dir_fsync", "manifest_write",
                 "manifest_fsync", "rename", "dir_fsync")
+APPEND_STEPS: Final = tuple(s for s in STEPS if s not in ("tmp_dir_fsync", "manifest_fsync"))
 
 # the hook: called with the step name before each step (raise OSError to fail it); and the
 # write call itself, so a test can make it write fewer bytes than asked

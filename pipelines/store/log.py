@@ -13,13 +13,10 @@ An append, under the lock:
    problem raises before a byte is written;
 3. writes one Parquet segment per event type of the batch to `store/tmp/`, each completely
    (short writes looped) and fsynced;
-4. commits, in one of two ways:
-   - one segment (the common case, e.g. every single-event append): appends the batch's line
-     to `store/manifest.log` (complete, read back, not fsynced), renames the segment into
-     `events/event_type=<T>/` and fsyncs that directory - the durable rename is the commit
-     point. Two fsyncs in all;
-   - several segments: fsyncs `store/tmp/`, appends the batch's line and fsyncs the manifest -
-     the commit point - then renames the segments into place and fsyncs their directories;
+4. commits: appends the batch's line to `store/manifest.log` (complete, read back, not
+   fsynced), renames each segment into `events/event_type=<T>/` and fsyncs those directories -
+   the durable renames are the commit point. Two fsyncs per event type of the batch (a
+   one-event append: two), none for `store/tmp/` or the manifest;
 5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
 
 Group commit: appends from several threads of one process queue (`submit`, or `append`, which
@@ -40,9 +37,9 @@ one commit.
 
 Recovery (the next writer, under the lock): a torn or corrupt last manifest line is truncated
 (that batch was never acknowledged); the last batch's segments still in `tmp/` are renamed into
-place (a writer killed after its line); a one-file last batch whose segment exists nowhere (a
-power loss before the rename was durable, never acknowledged) loses its line; a multi-file
-batch is finished only with all its files, else `StoreCorrupted`. A new `Store` also scans the
+place (a writer killed after its line); a last batch with a segment that exists nowhere (a
+power loss before its rename was durable: never acknowledged) loses its line, and its
+segments already in place go to `store/quarantine/` (all its files or none). A new `Store` also scans the
 event folders for segments past the manifest (a power loss that kept a rename but not its line)
 and adopts them only as whole batches that pass the log's rules (every file of the batch, seqs
 exactly the batch's range, ids new, stream versions continuing); anything else is moved to
@@ -463,12 +460,10 @@ class Store(ScanReads):
                 pending.append((tmp, final))
                 rels.append(rel)
                 durable.write_file(tmp, data)
-            multi = len(pending) > 1
-            if multi:
-                durable.fsync_dir(lay.tmp, "tmp_dir_fsync")
             commit = Commit(first, last, tuple(rels))
             line_from = self._offset
-            self._offset = append_commit(self._manifest, commit, durable_line=multi)
+            # not fsynced: the durable renames below are the commit point (module docstring)
+            self._offset = append_commit(self._manifest, commit, durable_line=False)
             dirs: set[Path] = set()
             for tmp, final in pending:
                 self._make_type_dir(final.parent)
@@ -618,8 +613,8 @@ class Store(ScanReads):
                 f.truncate(end)
                 os.fsync(f.fileno())
         if commits and not self._roll_forward(commits[-1]):
-            # a one-file batch whose segment exists nowhere: its rename never became durable,
-            # so it was never acknowledged; its line goes
+            # a batch with a segment that exists nowhere: its rename never became durable, so
+            # it was never acknowledged; its line goes
             end = starts[-1]
             with open(lay.manifest, "rb+") as f:
                 f.truncate(end)
@@ -644,8 +639,9 @@ class Store(ScanReads):
         return ledger
 
     def _roll_forward(self, commit: Record) -> bool:
-        """Move a committed batch's segments into place (idempotent). False for a one-file
-        batch whose segment is nowhere (see `_sync`), or a compaction whose merged file is
+        """Move a committed batch's segments into place (idempotent). False for a batch with a
+        segment that is nowhere (its segments in place quarantined; see `_sync`), or a
+        compaction whose merged file is
         nowhere (it was never in place, so nothing was removed: the segments still hold it)."""
         lay = self.layout
         if isinstance(commit, Compaction) and not (lay.root / commit.file).exists() \
@@ -653,12 +649,12 @@ class Store(ScanReads):
             return self._merged_still_in_segments(commit)
         missing = [rel for rel in commit.files
                    if not (lay.root / rel).exists() and not (lay.tmp / _tmp_name(rel)).exists()]
-        if missing:
-            if len(commit.files) == 1:
-                return False
-            raise StoreCorrupted(
-                f"batch seq {commit.first}..{commit.last} is committed in {lay.manifest} but "
-                f"{', '.join(missing)} exists neither in place nor in {lay.tmp}")
+        if missing:  # a rename that never became durable: the batch was never acknowledged
+            present = [lay.root / rel for rel in commit.files if (lay.root / rel).exists()]
+            if present:
+                self._quarantine(present, f"batch seq {commit.first}..{commit.last}: "
+                                 f"{', '.join(missing)} never became durable; never acknowledged")
+            return False
         dirs: set[Path] = set()
         for rel in commit.files:
             final = lay.root / rel

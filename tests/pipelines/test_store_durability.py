@@ -27,7 +27,7 @@ def test_sigkilled_appender_loses_no_acknowledged_event_and_leaves_nothing_unrea
 
 def test_injected_faults_at_every_commit_step_are_refused_change_nothing_and_retry_once(tmp_path):
     result = fault_trials(tmp_path, rounds=2)
-    assert result["fault_trials"] == 32
+    assert result["fault_trials"] == 28  # 2 rounds of 7 steps x kinds, one- and two-file
     assert result["fault_not_refused"] == 0 and result["fault_changed_files"] == 0
     assert result["fault_lost"] == 0 and result["fault_duplicates"] == 0
 

@@ -21,6 +21,7 @@ from pipelines.store import Store, StoreCorrupted, connect, durable
 from pipelines.store.arrow import table_for
 from pipelines.store.errors import StoreBusy, StoreUnavailable
 from pipelines.store.layout import Layout
+from pipelines.store.manifest import Commit, append_commit
 
 T0 = datetime(2014, 2, 28, 13, 46, 6, tzinfo=UTC)
 
@@ -87,11 +88,8 @@ class Fault:
         durable.inject(self.hook, self.write)
 
 
-STEPS_SINGLE = [s for s in durable.STEPS if s not in ("tmp_dir_fsync", "manifest_fsync")]
-
-
 FAULTS = [pytest.param(multi, step, kind, id=f"{'multi' if multi else 'one'}-file-{step}-{kind}")
-          for multi in (False, True) for step in (durable.STEPS if multi else STEPS_SINGLE)
+          for multi in (False, True) for step in durable.APPEND_STEPS
           for kind in (("enospc", "short") if step.endswith("_write") else ("enospc",))]
 
 
@@ -120,7 +118,7 @@ def test_a_fault_at_any_commit_step_writes_nothing_and_the_retry_commits_once(
     check(root, [e.event_id for e in first + second])
 
 
-@pytest.mark.parametrize("step", ["manifest_fsync", "rename", "dir_fsync"])
+@pytest.mark.parametrize("step", ["manifest_write", "rename", "dir_fsync"])
 def test_a_fault_whose_roll_back_also_fails_leaves_all_or_nothing_for_the_next_writer(
         tmp_path, step, monkeypatch):
     root = tmp_path / "d"
@@ -359,3 +357,23 @@ def test_removing_store_tmp_under_a_long_lived_writer_is_harmless(tmp_path):
         shutil.rmtree(root / "store" / "tmp")
         s.append([answer("a2"), study("s3")])
     check(root, ["a1", "a2", "s3"])
+
+
+def test_a_power_loss_that_kept_a_two_file_batchs_line_but_not_all_its_renames_drops_it_whole(
+        tmp_path):
+    """An append's commit point is its durable renames (the manifest line is not fsynced, nor
+    `store/tmp/`): after a power loss the line of a batch may survive with one segment in place
+    and the other nowhere. That batch was never acknowledged: its line goes, its segment in
+    place is quarantined, and its retry appends it once."""
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+    lay = Layout(root)
+    in_place = _orphan(root, "QuestionnaireAnswered", [answer("a2")], 2, 3, [2], [2])
+    append_commit(lay.manifest, Commit(2, 3, (lay.relative(in_place),
+                                              lay.relative(lay.part("StudyDefined", 2, 3)))))
+    with Store(root) as s:
+        assert s.head() == 1  # a reader never sees half of it
+        assert s.append([answer("a2"), study("s3")]).first_seq == 2
+    check(root, ["a1", "a2", "s3"])
+    assert "never acknowledged" in (root / "store" / "quarantine" / "README.txt").read_text()
