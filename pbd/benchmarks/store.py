@@ -5,15 +5,16 @@ Each figure comes with a baseline measured in the same run on the same disk:
   10,000, per wall-clock second and per CPU second of this process (the wall figure drops
   when other work shares the cores), vs writing the same Arrow rows with
   `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
-- single append: p50 / p99 of one-event `Store.append` (durable), vs a bare write + fsync +
-  rename + directory fsync of a tiny file;
+- single append: p50 / p99 of one-event `Store.append` (durable), its CPU (this thread's,
+  user + system) and the fsyncs it makes, vs a bare write + fsync + rename + directory fsync
+  of a tiny file;
 - crash trials (`--crash-trials`, default 1000; a fresh directory every 100): a child process
   first retries the batch the previous kill interrupted, then appends in a loop (batches of
   1..50, mixing two event types so that batches span two files) and is SIGKILLed at a random
   instant; afterwards every seq it reported as committed must be readable, every visible file
   readable, seq gap-free, no event id twice, and a new append must succeed;
 - fault trials (`--fault-rounds`): ENOSPC and short writes injected at every commit step
-  (`pipelines.store.durable.STEPS`), one- and two-file batches: refused, no file changed, the
+  (`pipelines.store.durable.APPEND_STEPS`), one- and two-file batches: refused, no file changed, the
   retry commits each event once;
 - recovery (`--recovery-events`): a child dies just before each commit step while appending a
   batch; a new writer's recovery + retry of it vs a first append of the same batch (<= 2x);
@@ -39,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from multiprocessing.context import ForkServerContext
 from pathlib import Path
@@ -106,11 +108,20 @@ def _crash_child(root: str, tag: str, seed: int, retry, conn) -> None:
 
     `retry` = (tag, seed, k): first re-append batch k of that earlier child, the one its kill
     interrupted (a client retrying an unacknowledged append: its ids must not go in twice)."""
-    import itertools
-
     from pipelines.store import Store
 
     store = Store(root)
+    retry_then_ready(store, retry, conn)
+    for batch in _crash_batches(tag, seed):
+        first, last = store.append(batch)
+        conn.send((first, last))
+
+
+def retry_then_ready(store, retry, conn) -> None:
+    """A crash child's start: re-append batch k of `retry` = (tag, seed, k) (sending its ack
+    when it appended anything), recover and catch up, then send `("ready", 0)`."""
+    import itertools
+
     if retry is not None:
         r_tag, r_seed, k = retry
         res = store.append(next(itertools.islice(_crash_batches(r_tag, r_seed), k, None)))
@@ -118,9 +129,50 @@ def _crash_child(root: str, tag: str, seed: int, retry, conn) -> None:
             conn.send((res.first_seq, res.last_seq))
     store.append([])  # recover and catch up before the kill window opens
     conn.send(("ready", 0))
-    for batch in _crash_batches(tag, seed):
-        first, last = store.append(batch)
-        conn.send((first, last))
+
+
+def kill_at_random(proc, parent, child, rng: np.random.Generator, max_delay_s: float, *,
+                   start_s: float, first_ack_s: float,
+                   before_kill: Callable[[], object] | None = None) -> tuple[list, int, float]:
+    """Start a crash child (`proc`, sending on `child`: the ack of its retry if any, then
+    `("ready",)`, then `(first, last)` per acknowledged append) and SIGKILL it at a random
+    instant, up to `max_delay_s`, after its first acknowledged append (on a loaded machine a
+    fixed delay from the start could end every trial before any commit).
+
+    Returns:
+        (every ack it sent, the retry's included; how many appends of its loop were
+        acknowledged; the random delay before the kill [s]).
+    """
+    proc.start()
+    child.close()
+    acks: list = []
+    while True:  # the retry's ack (if any), then ready
+        if not parent.poll(start_s):
+            proc.kill()
+            raise RuntimeError("crash child did not start")
+        msg = parent.recv()
+        if msg[0] == "ready":
+            break
+        acks.append(msg)
+    acked = 0
+    if parent.poll(first_ack_s):
+        acks.append(parent.recv())
+        acked += 1
+    delay = float(rng.uniform(0, max_delay_s))
+    time.sleep(delay)
+    if before_kill is not None:
+        before_kill()
+    proc.kill()  # SIGKILL
+    proc.join()
+    while True:
+        try:
+            msg = parent.recv()
+        except (EOFError, OSError):
+            break
+        acks.append(msg)
+        acked += 1
+    parent.close()
+    return acks, acked, delay
 
 
 def check_log(root: str | os.PathLike[str], acknowledged: list[tuple[int, int]]) -> dict:
@@ -202,37 +254,14 @@ def crash_trials(root: str | os.PathLike[str], trials: int, *, seed: int = 0,
             tag, child_seed = f"t{seed}-{t}", seed * 100003 + t
             parent, child = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_crash_child, args=(str(d), tag, child_seed, retry, child))
-            proc.start()
-            child.close()
-            acked_batches = 0
-            while True:  # the retry's ack (if any), then ready
-                if not parent.poll(120):
-                    proc.kill()
-                    raise RuntimeError("crash child did not start")
-                msg = parent.recv()
-                if msg[0] == "ready":
-                    break
-                acknowledged.append(msg)
-            # the kill lands at a random instant after the first acknowledged append (on a
-            # loaded machine a fixed delay from the start could end every trial before any commit)
-            if parent.poll(60):
-                acknowledged.append(parent.recv())
-                acked_batches += 1
-            delay = float(rng.uniform(0, max_delay_s))
-            time.sleep(delay)
+            cpu: list[float] = []
+            acks, acked_batches, delay = kill_at_random(
+                proc, parent, child, rng, max_delay_s, start_s=120, first_ack_s=60,
+                before_kill=lambda p=proc, cpu=cpu: cpu.append(_cpu_s(p.pid) if p.pid else 0.0))
+            acknowledged += acks
             waited += delay
-            child_cpu += _cpu_s(proc.pid) if proc.pid else 0.0
-            proc.kill()  # SIGKILL
-            proc.join()
+            child_cpu += sum(cpu)
             _note_crash_state(d, states)
-            while True:
-                try:
-                    msg = parent.recv()
-                except (EOFError, OSError):
-                    break
-                acknowledged.append(msg)
-                acked_batches += 1
-            parent.close()
             retry = (tag, child_seed, acked_batches)
         result = check_log(d, acknowledged)
         for k, v in result.items():
@@ -294,18 +323,34 @@ class _Fault:
         return os.write(fd, view)
 
 
+def _refused_under(root: Path, step: str, kind: str, act: Callable[[], object]) -> tuple[bool, bool]:
+    """Run `act` (an append, a compaction) with a fault injected at `step`: (whether it was
+    refused with `StoreUnavailable`, whether any file under `root` changed)."""
+    from pipelines.store import durable
+    from pipelines.store.errors import StoreUnavailable
+
+    before = snapshot(root)
+    fault = _Fault(step, kind)
+    durable.inject(fault.hook, fault.write)
+    try:
+        act()
+        refused = False
+    except StoreUnavailable:
+        refused = True
+    finally:
+        durable.inject()
+    return refused, snapshot(root) != before
+
+
 def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     """Inject ENOSPC and short writes at every step of a commit, for one-file and two-file
     batches, `rounds` times each: the append must fail with StoreUnavailable, leave every file
     as it was, and its retry must commit each event once."""
     from pipelines.store import Store, durable
-    from pipelines.store.errors import StoreUnavailable
 
     root = Path(root)
-    cases = [(multi, step, kind) for multi in (False, True) for step in durable.STEPS
-             for kind in ("enospc", "short")
-             if (kind == "enospc" or step.endswith("_write"))
-             and (multi or step not in ("tmp_dir_fsync", "manifest_fsync"))]
+    cases = [(multi, step, kind) for multi in (False, True) for step in durable.APPEND_STEPS
+             for kind in ("enospc", "short") if kind == "enospc" or step.endswith("_write")]
     out = {"fault_trials": 0, "fault_not_refused": 0, "fault_changed_files": 0,
            "fault_lost": 0, "fault_duplicates": 0}
     store = Store(root)
@@ -317,19 +362,10 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
             batch = [_answer("w-fault", f"f{n}-{i}", i) for i in range(1 + n % 20)]
             if multi:
                 batch.append(_study(f"f{n}-s", n))
-            before = _snapshot(root)
-            fault = _Fault(step, kind)
-            durable.inject(fault.hook, fault.write)
-            try:
-                store.append(batch)
-                out["fault_not_refused"] += 1
-            except StoreUnavailable:
-                pass
-            finally:
-                durable.inject()
+            refused, changed = _refused_under(root, step, kind, lambda b=batch: store.append(b))
             out["fault_trials"] += 1
-            if _snapshot(root) != before:
-                out["fault_changed_files"] += 1
+            out["fault_not_refused"] += not refused
+            out["fault_changed_files"] += changed
             retry = Store(root) if r % 2 else store  # a new writer, or the same long-lived one
             retry.append(batch)  # commits the batch, each event once
             if retry is not store:
@@ -343,7 +379,8 @@ def fault_trials(root: str | os.PathLike[str], rounds: int = 3) -> dict:
     return out
 
 
-def _snapshot(root: Path) -> dict[str, bytes]:
+def snapshot(root: Path) -> dict[str, bytes]:
+    """Every file under the data dir except the lock (the holder's pid), with its content."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
             if p.is_file() and p.name != "lock"}
 
@@ -402,7 +439,7 @@ def recovery_bench(root: str | os.PathLike[str], n: int = 10_000, prior: int = 2
     ctx = _ctx()
     out: dict = {"recovery_batch_events": len(batch), "recovery_first_append_s": first}
     worst = 0.0
-    for step in durable.STEPS:
+    for step in durable.APPEND_STEPS:
         times = []
         for attempt in range(3):  # the best of 3, as the first append: like is compared with like
             d = root / f"crash-{step}-{attempt}"
@@ -645,7 +682,6 @@ def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> 
     `StoreUnavailable`, every file as it was; the retry compacts, every event once."""
     from pipelines.store import Store, durable
     from pipelines.store.compact import compact
-    from pipelines.store.errors import StoreUnavailable
 
     root = Path(root)
     template = root / "template"
@@ -659,18 +695,11 @@ def compact_fault_trials(root: str | os.PathLike[str], *, appends: int = 40) -> 
         shutil.copytree(template, d)
         with Store(d) as s:
             s.append([])
-            before = _snapshot(d)
-            fault = _Fault(step, kind)
-            durable.inject(fault.hook, fault.write)
-            try:
-                compact(s, max_bytes=_CRASH_MAX_BYTES)
-                out["compact_fault_not_refused"] += 1
-            except StoreUnavailable:
-                pass
-            finally:
-                durable.inject()
+            refused, changed = _refused_under(d, step, kind,
+                                              lambda s=s: compact(s, max_bytes=_CRASH_MAX_BYTES))
             out["compact_fault_trials"] += 1
-            out["compact_fault_changed_files"] += _snapshot(d) != before
+            out["compact_fault_not_refused"] += not refused
+            out["compact_fault_changed_files"] += changed
             retry = Store(d) if i % 2 else s  # a new writer, or the same long-lived one
             compact(retry, max_bytes=_CRASH_MAX_BYTES)
             ok = [r.event_id for r in retry.read()] == ids
@@ -866,16 +895,30 @@ def _bench_ingest(root: Path, batches: int, batch_size: int) -> dict:
 
 
 def _bench_single(root: Path, n: int) -> dict:
-    from pipelines.store import Store
+    """One-event durable appends: wall p50/p99, CPU per append (this thread's: user + system,
+    the fsyncs' kernel time included) and the fsyncs each commit makes (`durable`'s steps)."""
+    from pipelines.store import Store, durable
 
     store = Store(root)
     store.append([_answer("w-warm", "warm", 0)])
-    ts = []
-    for i in range(n):
-        ev = _answer("w-lat", f"lat-{i}", i)
-        t = time.perf_counter()
-        store.append([ev])
-        ts.append(time.perf_counter() - t)
+    steps: list[str] = []
+    durable.inject(steps.append)
+    ts, cpu = [], []
+    try:
+        for i in range(n):
+            ev = _answer("w-lat", f"lat-{i}", i)
+            c, t = time.thread_time(), time.perf_counter()
+            store.append([ev])
+            ts.append(time.perf_counter() - t)
+            cpu.append(time.thread_time() - c)
+        fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
+        steps.clear()
+        mixed = 50  # two-type batches (an editor's redo writes several types): one commit each
+        for i in range(mixed):
+            store.append([_answer("w-mix", f"mix-{i}", i), _study(f"mix-s{i}", i)])
+        mixed_fsyncs = sum(s.endswith("fsync") for s in steps) / mixed
+    finally:
+        durable.inject()
     store.close()
     base = []
     d = root / "raw"
@@ -894,6 +937,9 @@ def _bench_single(root: Path, n: int) -> dict:
         base.append(time.perf_counter() - t)
     return {"single_append_p50_ms": _percentile(ts, 50) * 1e3,
             "single_append_p99_ms": _percentile(ts, 99) * 1e3, "single_appends": n,
+            "single_append_cpu_p50_ms": _percentile(cpu, 50) * 1e3,
+            "single_append_cpu_mean_ms": sum(cpu) / max(n, 1) * 1e3,
+            "single_append_fsyncs": fsyncs, "two_type_append_fsyncs": mixed_fsyncs,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 
@@ -1023,6 +1069,7 @@ def _run(args: argparse.Namespace) -> int:
     targets = {
         "ingest_events_per_s": (">=", 200_000),
         "single_append_p99_ms": ("<=", 10.0),
+        "single_append_cpu_mean_ms": ("<=", 2.0),
         "crash_trials": (">=", 1000),
         "crash_1000_trials_min_at_this_wall": ("<=", 20.0),
         "crash_lost": ("<=", 0),

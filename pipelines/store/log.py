@@ -13,13 +13,10 @@ An append, under the lock:
    problem raises before a byte is written;
 3. writes one Parquet segment per event type of the batch to `store/tmp/`, each completely
    (short writes looped) and fsynced;
-4. commits, in one of two ways:
-   - one segment (the common case, e.g. every single-event append): appends the batch's line
-     to `store/manifest.log` (complete, read back, not fsynced), renames the segment into
-     `events/event_type=<T>/` and fsyncs that directory - the durable rename is the commit
-     point. Two fsyncs in all;
-   - several segments: fsyncs `store/tmp/`, appends the batch's line and fsyncs the manifest -
-     the commit point - then renames the segments into place and fsyncs their directories;
+4. commits: appends the batch's line to `store/manifest.log` (complete, read back, not
+   fsynced), renames each segment into `events/event_type=<T>/` and fsyncs those directories -
+   the durable renames are the commit point. Two fsyncs per event type of the batch (a
+   one-event append: two), none for `store/tmp/` or the manifest;
 5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
 
 Group commit: appends from several threads of one process queue (`submit`, or `append`, which
@@ -40,9 +37,9 @@ one commit.
 
 Recovery (the next writer, under the lock): a torn or corrupt last manifest line is truncated
 (that batch was never acknowledged); the last batch's segments still in `tmp/` are renamed into
-place (a writer killed after its line); a one-file last batch whose segment exists nowhere (a
-power loss before the rename was durable, never acknowledged) loses its line; a multi-file
-batch is finished only with all its files, else `StoreCorrupted`. A new `Store` also scans the
+place (a writer killed after its line); a last batch with a segment that exists nowhere (a
+power loss before its rename was durable: never acknowledged) loses its line, and its
+segments already in place go to `store/quarantine/` (all its files or none). A new `Store` also scans the
 event folders for segments past the manifest (a power loss that kept a rename but not its line)
 and adopts them only as whole batches that pass the log's rules (every file of the batch, seqs
 exactly the batch's range, ids new, stream versions continuing); anything else is moved to
@@ -70,7 +67,7 @@ import os
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import cast
@@ -82,13 +79,13 @@ import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pbd_model.events import EVENT_TYPES, Envelope, Event, RecordedEvent, ReferenceIndex
+from pbd_model.events import EVENT_TYPES, Envelope, Event, ReferenceIndex
 from pbd_model.events.references import ReferenceStaging
 from pipelines.store import durable
-from pipelines.store.arrow import dictionary_columns, events_from_table, schema_for, table_for
+from pipelines.store.arrow import schema_for, segment_bytes, table_for
 from pipelines.store.errors import StoreBusy, StoreCorrupted, StoreUnavailable
 from pipelines.store.ids import HashedIdSet, hash_ids
-from pipelines.store.layout import PART_RE, Layout
+from pipelines.store.layout import PART_RE, Layout, part_name
 from pipelines.store.ledger import AppendResult, ExpectedVersion, Ledger, Plan, as_envelopes, utc_now
 from pipelines.store.manifest import (
     Commit,
@@ -100,6 +97,7 @@ from pipelines.store.manifest import (
     read_commits,
     tail_records,
 )
+from pipelines.store.reads import ScanReads
 from pipelines.store.sweep import stamp, sweep
 
 __all__ = ["DEFAULT_LOCK_TIMEOUT_S", "PendingAppend", "Store"]
@@ -152,6 +150,20 @@ def _type_of(rel: str) -> str:
 def _os_problem(err: OSError) -> str:
     what = err.strerror or str(err)
     return f"{what} ({err.filename})" if err.filename else what
+
+
+def _note_holder(lock: Path) -> None:
+    """Write our pid into `store/lock` for whoever waits, unless it is there already: no
+    truncation (ext4 flushes a file truncated to 0 and rewritten when it is closed: ~1.7 ms
+    of wall and 0.15 ms of CPU per commit), the file rewritten only when another pid holds it."""
+    want = f"{os.getpid()}\n".encode()
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        if os.pread(fd, 64, 0) != want:
+            os.pwrite(fd, want, 0)
+            os.ftruncate(fd, len(want))
+    finally:
+        os.close(fd)
 
 
 class _InTheWay(Exception):
@@ -217,7 +229,7 @@ def _copy(err: BaseException) -> BaseException:
     return out
 
 
-class Store:
+class Store(ScanReads):
     """The event log of one data directory.
 
     Args:
@@ -241,6 +253,7 @@ class Store:
         self._queue: list[_Request] = []
         self._leading = False
         self._dir_fd: int | None = None
+        self._tmp_dir, self._manifest = self.layout.tmp, self.layout.manifest  # (hot paths)
         self._reset()
 
     def _reset(self) -> None:
@@ -432,26 +445,25 @@ class Store:
         recorded_at = self._clock()
         types = [e.event.event_type for e in plan.envelopes]
         pending: list[tuple[Path, Path]] = []
+        rels: list[str] = []
         renamed: list[tuple[Path, Path]] = []
         line_from: int | None = None
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan, types):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
-                final = lay.part(event_type, first, last)
-                tmp = lay.tmp / _tmp_name(lay.relative(final))
-                sink = pa.BufferOutputStream()
-                # use_dictionary takes a bool or the columns (pyarrow's signature is unannotated)
-                pq.write_table(table, sink, compression="zstd", compression_level=1,
-                               use_dictionary=list(dictionary_columns(event_type)))  # type: ignore[arg-type]
-                tmp.unlink(missing_ok=True)  # a dead writer's, for the same seqs
+                rel = f"events/event_type={event_type}/{part_name(first, last)}"
+                final = lay.root / rel
+                tmp = self._tmp_dir / _tmp_name(rel)
+                data = segment_bytes(event_type, table)
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)  # a dead writer's, for the same seqs
                 pending.append((tmp, final))
-                durable.write_file(tmp, sink.getvalue().to_pybytes())
-            multi = len(pending) > 1
-            if multi:
-                durable.fsync_dir(lay.tmp, "tmp_dir_fsync")
-            commit = Commit(first, last, tuple(lay.relative(f) for _, f in pending))
+                rels.append(rel)
+                durable.write_file(tmp, data)
+            commit = Commit(first, last, tuple(rels))
             line_from = self._offset
-            self._offset = append_commit(lay.manifest, commit, durable_line=multi)
+            # not fsynced: the durable renames below are the commit point (module docstring)
+            self._offset = append_commit(self._manifest, commit, durable_line=False)
             dirs: set[Path] = set()
             for tmp, final in pending:
                 self._make_type_dir(final.parent)
@@ -465,8 +477,6 @@ class Store:
             rolled_back = self._roll_back(pending, renamed, line_from)
             if rolled_back and isinstance(err, FileExistsError) and line_from is not None:
                 raise _InTheWay(str(err)) from None
-            if rolled_back and line_from is not None:
-                self._offset = line_from
             outcome = ("nothing of it was written" if rolled_back else
                        "it could not be rolled back: the next append finishes or drops it")
             failure = StoreUnavailable(f"cannot write batch seq {first}..{last} to {self.root}: "
@@ -474,8 +484,12 @@ class Store:
             failure.rolled_back = rolled_back
             raise failure from None
 
-    def _roll_back(self, pending, renamed, line_from: int | None) -> bool:
-        """Undo a failed commit; True when nothing of it is left."""
+    def _roll_back(self, pending: Sequence[tuple[Path, Path]], renamed: Sequence[tuple[Path, Path]],
+                   line_from: int | None) -> bool:
+        """Undo a failed commit (an append's or a compaction's): the `renamed` (tmp, final)
+        files moved back, the manifest truncated to `line_from` (when a line was appended: the
+        store's offset goes back there too), the `pending` temporaries deleted. True when
+        nothing of it is left; else the caller forgets its view (`_reset`)."""
         ok = True
         for tmp, final in reversed(renamed):
             try:
@@ -491,6 +505,8 @@ class Store:
                 pass
             except OSError:
                 ok = False
+            if ok:
+                self._offset = line_from
         if ok:
             for tmp, _ in pending:
                 with contextlib.suppress(OSError):
@@ -498,7 +514,7 @@ class Store:
         return ok
 
     def _make_type_dir(self, d: Path) -> None:
-        if not d.is_dir():
+        if not os.path.isdir(d):
             d.mkdir(parents=True, exist_ok=True)
             durable.fsync_dir(d.parent)
 
@@ -557,11 +573,7 @@ class Store:
             self._dir_fd = None
             self._reset()
         try:
-            lock = os.open(self.layout.lock, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-            try:
-                os.write(lock, f"{os.getpid()}\n".encode())
-            finally:
-                os.close(lock)
+            _note_holder(self.layout.lock)
         except OSError as err:
             fcntl.flock(fd, fcntl.LOCK_UN)
             raise StoreUnavailable(f"cannot write {self.layout.lock}: {_os_problem(err)}; "
@@ -582,21 +594,27 @@ class Store:
     def _sync(self) -> Ledger:
         """Under the lock: recover and catch up with batches committed since the last look."""
         lay = self.layout
-        lay.tmp.mkdir(parents=True, exist_ok=True)  # an operator may have removed it
         ledger = self._ledger
         first_look = ledger is None
         if ledger is None:
             self._reset()
             ledger = self._ledger = Ledger()
         starts: list[int] = []
-        commits, end, torn = read_commits(lay.manifest, self._offset, starts=starts)
+        try:
+            size = os.stat(self._manifest).st_size
+        except FileNotFoundError:
+            size = 0
+        if size <= self._offset:  # nothing past what this store has read (what reading finds)
+            commits, end, torn = [], self._offset, False
+        else:
+            commits, end, torn = read_commits(self._manifest, self._offset, starts=starts)
         if torn:  # a crash or failed write while writing the last line: never acknowledged
             with open(lay.manifest, "rb+") as f:
                 f.truncate(end)
                 os.fsync(f.fileno())
         if commits and not self._roll_forward(commits[-1]):
-            # a one-file batch whose segment exists nowhere: its rename never became durable,
-            # so it was never acknowledged; its line goes
+            # a batch with a segment that exists nowhere: its rename never became durable, so
+            # it was never acknowledged; its line goes
             end = starts[-1]
             with open(lay.manifest, "rb+") as f:
                 f.truncate(end)
@@ -610,14 +628,20 @@ class Store:
         if first_look or any(isinstance(c, Compaction) for c in commits):
             # segments a compaction merged, left by a crash before it removed them all
             sweep(lay, self._commits.merged_by_type())
-        for leftover in os.scandir(lay.tmp):  # segments of batches that never committed
+        try:
+            leftovers = list(os.scandir(self._tmp_dir))
+        except FileNotFoundError:  # an operator may have removed it
+            lay.tmp.mkdir(parents=True, exist_ok=True)
+            leftovers = []
+        for leftover in leftovers:  # segments of batches that never committed
             if leftover.is_file():
                 os.unlink(leftover.path)
         return ledger
 
     def _roll_forward(self, commit: Record) -> bool:
-        """Move a committed batch's segments into place (idempotent). False for a one-file
-        batch whose segment is nowhere (see `_sync`), or a compaction whose merged file is
+        """Move a committed batch's segments into place (idempotent). False for a batch with a
+        segment that is nowhere (its segments in place quarantined; see `_sync`), or a
+        compaction whose merged file is
         nowhere (it was never in place, so nothing was removed: the segments still hold it)."""
         lay = self.layout
         if isinstance(commit, Compaction) and not (lay.root / commit.file).exists() \
@@ -625,12 +649,12 @@ class Store:
             return self._merged_still_in_segments(commit)
         missing = [rel for rel in commit.files
                    if not (lay.root / rel).exists() and not (lay.tmp / _tmp_name(rel)).exists()]
-        if missing:
-            if len(commit.files) == 1:
-                return False
-            raise StoreCorrupted(
-                f"batch seq {commit.first}..{commit.last} is committed in {lay.manifest} but "
-                f"{', '.join(missing)} exists neither in place nor in {lay.tmp}")
+        if missing:  # a rename that never became durable: the batch was never acknowledged
+            present = [lay.root / rel for rel in commit.files if (lay.root / rel).exists()]
+            if present:
+                self._quarantine(present, f"batch seq {commit.first}..{commit.last}: "
+                                 f"{', '.join(missing)} never became durable; never acknowledged")
+            return False
         dirs: set[Path] = set()
         for rel in commit.files:
             final = lay.root / rel
@@ -741,7 +765,7 @@ class Store:
             t = ds.dataset(paths, format="parquet").to_table(
                 columns=_ENV_COLS + list(extra), filter=pc.field("seq") > since)
             df = cast(pl.DataFrame, pl.from_arrow(t))  # (a Table gives a DataFrame)
-            self._ids.add(hash_ids(df["event_id"]), df["seq"].to_numpy())
+            self._ids.add(hash_ids(t.column("event_id")), df["seq"].to_numpy())
             top = df.group_by("stream_id").agg(pl.col("stream_version").max())
             for s, v in top.iter_rows():
                 if v > ledger.versions.get(s, 0):
@@ -822,12 +846,6 @@ class Store:
         """The last visible seq (0 for an empty log)."""
         return self.visible_head()
 
-    def version(self, stream_id: str) -> int:
-        """A stream's current version (0 when it has no event), as of the visible head."""
-        t = self._scan(None, stream_id, None, ["stream_version"])
-        # pc.max exists at run time only (pyarrow.compute makes its functions on import)
-        return max((pc.max(tbl.column("stream_version")).as_py() for tbl in t), default=0)  # type: ignore[attr-defined]
-
     def _scan(self, event_type, stream, as_of, columns=None) -> list[pa.Table]:
         for attempt in range(_READ_TRIES):
             try:
@@ -853,35 +871,6 @@ class Store:
             if tbl.num_rows:
                 tables.append(tbl)
         return tables
-
-    def read_table(self, event_type: str, *, stream: str | None = None, as_of: int | None = None) -> pa.Table:
-        """One type's rows (envelope + payload columns) as an Arrow table, in seq order."""
-        if event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        tables = self._scan(event_type, stream, as_of)
-        if not tables:
-            return schema_for(event_type).empty_table()
-        return pa.concat_tables(tables).sort_by("seq")
-
-    def read(
-        self, event_type: str | None = None, stream: str | None = None, as_of: int | None = None
-    ) -> list[RecordedEvent]:
-        """Events in seq order, optionally of one type, one stream, up to seq `as_of`."""
-        if event_type is not None and event_type not in EVENT_TYPES:
-            from pbd_model.events import event_type_named
-
-            event_type = event_type_named(event_type).event_type
-        out: list[RecordedEvent] = []
-        for tbl in self._scan(event_type, stream, as_of):
-            out.extend(events_from_table(tbl))
-        out.sort(key=lambda r: r.seq)
-        return out
-
-    def iter_batches(self, as_of: int | None = None) -> Iterable[RecordedEvent]:
-        """Every event up to `as_of`, in seq order (for folding into projections)."""
-        return iter(self.read(as_of=as_of))
 
     def close(self) -> None:
         if self._dir_fd is not None:
