@@ -10,6 +10,8 @@ inert."""
 
 from __future__ import annotations
 
+import os
+import tempfile
 import uuid
 from pathlib import Path
 
@@ -17,6 +19,12 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from pipelines.paths import dataset_2014_dir
+
+# The pose library's file cache (`robots.reachability.library.cache_dir`) goes to a folder of the
+# test runs' own, not the user's ~/.cache; xdist workers and the processes tests start share it
+# (entries are written atomically and keyed by everything they depend on).
+os.environ.setdefault(
+    "PBD_CACHE_DIR", str(Path(tempfile.gettempdir()) / f"crowd-pbd-test-cache-{os.getuid()}"))
 
 # Hypothesis' per-example deadline (200 ms) and its "input generation is slow" health check
 # measure the machine's load, not the code: on the shared 2-core machine

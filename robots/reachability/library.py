@@ -1,7 +1,10 @@
 """A precomputed pose library per arm: FK of random joint configurations, looked up by nearest
 neighbour to give each target a first guess of the free values (pan, roll, and Fetch's torso).
 
-The library is a pure function of the arm and a fixed seed, built on first use (~50 ms):
+The library is a pure function of the arm and a fixed seed, built on first use (~0.2 s of CPU
+per arm) and kept in a file cache (`cache_dir()`, keyed by a hash of everything it depends on),
+so that later processes (`pbd replay`, `pbd reach`, a server's start, each test process) load it
+in milliseconds instead of building it again:
 LIBRARY_SIZE configurations uniform within the joint limits (continuous joints as angles in
 [-pi, pi)), indexed by the voxel of their wrist centre [m] (see `features`, `PoseLibrary`).
 A neighbour's free values are only a guess: the closed form at those values is exact, and a
@@ -10,8 +13,12 @@ miss falls through to the grid search.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Final
 
 import numpy as np
@@ -19,7 +26,7 @@ from numpy.typing import NDArray
 
 from robots.kinematics import ArmChain, fk_matrices
 
-__all__ = ["LIBRARY_SIZE", "VOXEL_M", "PoseLibrary", "features", "pose_library"]
+__all__ = ["LIBRARY_SIZE", "VOXEL_M", "PoseLibrary", "cache_dir", "features", "pose_library"]
 
 LIBRARY_SIZE: Final = 90_000
 _SEED: Final = 20140228  # fixed: the library is the same on every run
@@ -100,6 +107,68 @@ def _fill(table: NDArray[np.int32]) -> NDArray[np.int32]:
 
 _CACHE: dict[tuple[int, tuple[int, ...]], PoseLibrary] = {}
 _LOCK = threading.Lock()
+_FORMAT: Final = 1  # bump when the library's construction changes in a way the key does not see
+
+
+def cache_dir() -> Path | None:
+    """Where built libraries are kept: `$PBD_CACHE_DIR`, else `$XDG_CACHE_HOME/crowd-pbd`, else
+    `~/.cache/crowd-pbd`. `PBD_CACHE_DIR=""` turns the file cache off (build every time)."""
+    env = os.environ.get("PBD_CACHE_DIR")
+    if env is not None:
+        return Path(env) if env else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "crowd-pbd"
+
+
+def _key(arm: ArmChain, free_columns: tuple[int, ...], d_ee: float) -> str:
+    """A hash of every input of `_build`: the arm's limits and kinematics (FK's inputs), the
+    free columns, d_ee, the construction's constants and numpy's version (its random stream)."""
+    h = hashlib.sha256()
+    for part in (
+        _FORMAT, LIBRARY_SIZE, _SEED, VOXEL_M, TABLES, _FILL_PASSES, free_columns, float(d_ee),
+        np.__version__, arm.robot, arm.name, arm.limits, arm.kinds, arm.torso,
+    ):
+        h.update(repr(part).encode() + b"\0")
+    for a in (arm.lower, arm.upper, arm.continuous, arm.placements, arm.ee_placement):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:32]
+
+
+def _build(arm: ArmChain, free_columns: tuple[int, ...], d_ee: float) -> PoseLibrary:
+    rng = np.random.default_rng(_SEED)
+    q = rng.uniform(arm.lower, arm.upper, (LIBRARY_SIZE, arm.dof))
+    R, p = fk_matrices(arm, q)
+    table, origin = _voxel_tables(features(R, p, d_ee))
+    return PoseLibrary(table, origin, q[:, list(free_columns)].copy(), d_ee)
+
+
+def _load(path: Path, d_ee: float) -> PoseLibrary | None:
+    """The library kept at `path`, or None when it is missing or unreadable (then it is built)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            table, origin, free = f["table"], f["origin"], f["free"]
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+    if table.dtype != np.int32 or table.ndim != 4 or free.shape[0] != LIBRARY_SIZE:
+        return None
+    return PoseLibrary(table, origin, free, d_ee)
+
+
+def _save(path: Path, lib: PoseLibrary) -> None:
+    """Keep `lib` at `path` atomically (a temporary file renamed into place); a cache that
+    cannot be written (read-only home, full disk) is skipped: the library is only rebuilt."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".pose-library-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as out:
+                np.savez(out, table=lib.table, origin=lib.origin, free=lib.free)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError:
+        pass
 
 
 def pose_library(arm: ArmChain, free_columns: tuple[int, ...], d_ee: float) -> PoseLibrary:
@@ -108,10 +177,12 @@ def pose_library(arm: ArmChain, free_columns: tuple[int, ...], d_ee: float) -> P
         lib = _CACHE.get((id(arm), free_columns))
         if lib is not None:
             return lib
-        rng = np.random.default_rng(_SEED)
-        q = rng.uniform(arm.lower, arm.upper, (LIBRARY_SIZE, arm.dof))
-        R, p = fk_matrices(arm, q)
-        table, origin = _voxel_tables(features(R, p, d_ee))
-        lib = PoseLibrary(table, origin, q[:, list(free_columns)].copy(), d_ee)
+        folder = cache_dir()
+        path = folder / f"pose-library-{_key(arm, free_columns, d_ee)}.npz" if folder else None
+        lib = _load(path, d_ee) if path is not None else None
+        if lib is None:
+            lib = _build(arm, free_columns, d_ee)
+            if path is not None:
+                _save(path, lib)
         _CACHE[(id(arm), free_columns)] = lib
         return lib
