@@ -32,13 +32,14 @@ from dagster import SensorEvaluationContext
 
 from assets import tables
 from assets.checks import ALL_CHECKS
-from assets.defs import ACTION_PARTITIONS, ACTION_PARTITIONS_NAME, ALL_ASSETS, EVENTS
+from assets.defs import ACTION_PARTITIONS, ALL_ASSETS, EVENTS
 from assets.lineage import lineage
+from assets.partitions import ACTION_PARTITIONS_NAME, instance_for, register_partitions, sync_partitions
 from assets.recordings import recordings_asset
 from assets.report import report
 from pbd_model.errors import PbdError, did_you_mean
 from pipelines.compute import DaskResource
-from pipelines.paths import dagster_home, resolve_data_dir
+from pipelines.paths import resolve_data_dir
 from pipelines.resources import EventStoreResource, RobotsResource
 from pipelines.store.location import S3Location
 
@@ -193,31 +194,6 @@ def _documented(spec: dg.AssetSpec) -> dg.AssetSpec:
     return spec.replace_attributes(description=tables.description(name)).merge_attributes(
         metadata={"dagster/column_schema": tables.column_schema(name)}, kinds={"parquet"}
     )
-
-
-def instance_for(data_dir: str | os.PathLike[str] | S3Location | None = None) -> dg.DagsterInstance:
-    """The persistent Dagster instance of the data directory (`pipelines.paths.dagster_home`)."""
-    home = dagster_home(data_dir)
-    home.mkdir(parents=True, exist_ok=True)
-    return dg.DagsterInstance.from_config(str(home))
-
-
-def register_partitions(instance: dg.DagsterInstance, actions: Sequence[str]) -> list[str]:
-    """Add the actions the instance does not know yet as `action` partitions; return them."""
-    known = set(instance.get_dynamic_partitions(ACTION_PARTITIONS_NAME))
-    new = [a for a in dict.fromkeys(actions) if a not in known]
-    if new:
-        instance.add_dynamic_partitions(ACTION_PARTITIONS_NAME, new)
-    return new
-
-
-def sync_partitions(data_dir: str | os.PathLike[str] | S3Location | None = None) -> list[str]:
-    """Register every action of the store at `data_dir` as a partition of its Dagster instance
-    (called when events arrive: `pbd import`, `pbd events append`, `pbd materialize`), so the UI
-    lists them before the sensor's next tick. Returns the actions added."""
-    store = EventStoreResource(data_dir=str(resolve_data_dir(data_dir).resolve()))
-    with instance_for(data_dir) as instance:
-        return register_partitions(instance, store.action_ids())
 
 
 def resolve_selection(defs: dg.Definitions, select: Sequence[str]) -> list[str]:

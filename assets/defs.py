@@ -26,6 +26,7 @@ from assets import crowd, matrix, people, projections
 from assets import reachability as reach_table
 from assets._plots import lines_markdown
 from assets.memory import release
+from assets.partitions import ACTION_PARTITIONS_NAME
 from assets.progress import notify, report_compute, tick
 from pbd_model.events.words import Provider, Purpose
 from pipelines.compute import DaskResource
@@ -34,7 +35,6 @@ from pipelines.store.location import S3Location
 
 __all__ = ["ACTION_PARTITIONS", "ACTION_PARTITIONS_NAME", "ALL_ASSETS", "EVENTS", "GROUP", "preview_markdown"]
 
-ACTION_PARTITIONS_NAME = "action"  # (the definition's `name` is typed optional)
 ACTION_PARTITIONS = dg.DynamicPartitionsDefinition(name=ACTION_PARTITIONS_NAME)
 EVENTS = dg.AssetSpec(
     "events",

@@ -101,7 +101,7 @@ def _append(args: argparse.Namespace) -> int:
 
 def _sync_partitions(data: str | None) -> None:
     """New actions become Dagster partitions at once, not on the sensor's next tick."""
-    from assets.definitions import sync_partitions
+    from assets.partitions import sync_partitions
 
     sync_partitions(data)
 

@@ -198,7 +198,7 @@ def run_crowd2014(args: argparse.Namespace) -> int:
     with open_store(data) as store:
         result = store.append(plan.envelopes)
     progress("committed" if result.appended else "nothing new to commit")
-    from assets.definitions import sync_partitions  # new actions become Dagster partitions now
+    from assets.partitions import sync_partitions  # new actions become Dagster partitions now
 
     sync_partitions(data)
     stage.close()
