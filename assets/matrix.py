@@ -90,14 +90,14 @@ def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
 
 def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCache, ids: tuple,
                    own: pl.DataFrame, seed: str | None,
-                   on_batch: Callable[[pl.DataFrame], None] | None = None
+                   on_batch: Callable[[int], None] | None = None
                    ) -> tuple[list[pl.DataFrame], list[pl.DataFrame]]:
     counts, steps = [], []
     for batch in batches:
         if not batch.height:
             continue
         ok, reasons = step_table.solve_rows(batch, cache)
-        counts.append(reach_table.pair_counts(batch, ok, ids))
+        counts.append(reach_table.pair_counts(batch, ok, ids))  # one row per pair
         # kept whole: the seed in every scenario, every other demonstration in its own scenario
         # (a lookup, not a join: the rows must stay in the order of `ok`)
         tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
@@ -106,7 +106,7 @@ def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCach
         whole = (pl.col("demo_id") == (seed or "")) | at_home
         steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
         if on_batch is not None:
-            on_batch(batch)
+            on_batch(counts[-1].height)
         del batch, ok, reasons, tagged
     return counts, steps
 
@@ -158,9 +158,9 @@ def solve_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, r
     if client is None:
         cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
 
-        def done(batch: pl.DataFrame) -> None:
+        def done(pairs: int) -> None:
             if on_pairs is not None:
-                on_pairs(batch.select("demo_id", "scenario_id").n_unique())
+                on_pairs(pairs)
 
         batches = projections.resolved_batches(d, sc, action_id, pairs="matrix")
         counts, steps = _solve_batches(batches, cache, ids, _own_scenarios(d), seed, done)

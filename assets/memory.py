@@ -20,12 +20,14 @@ what each heap retained. Three heaps are involved:
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
 import os
+from collections.abc import Iterator
 
-__all__ = ["JEMALLOC_CONF_VAR", "JEMALLOC_RETURN_AT_ONCE", "jemalloc_return_at_once", "release"]
+__all__ = ["JEMALLOC_CONF_VAR", "JEMALLOC_RETURN_AT_ONCE", "frozen_heap", "jemalloc_return_at_once", "release"]
 
 JEMALLOC_CONF_VAR = "_RJEM_MALLOC_CONF"  # polars' jemalloc is built with the `_rjem_` prefix
 JEMALLOC_RETURN_AT_ONCE = "dirty_decay_ms:0,muzzy_decay_ms:0"
@@ -51,6 +53,22 @@ def release() -> bool:
     """Collect garbage and give glibc's free pages back to the OS; True when trimmed."""
     gc.collect()
     return _malloc_trim()
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[None]:
+    """Within: the objects alive on entry (the imported modules, Dagster's definitions and
+    instance: some 300,000) are left out of every garbage collection (`gc.freeze`), so the
+    `release()` between assets and the collector's own full passes scan only what the assets
+    made. Measured: a full collection after importing the graph cost 0.2 s of CPU fresh and up
+    to ~0.6 s late in a run, ~10 ms frozen. Reference cycles among the frozen objects are not
+    collected until the exit (`gc.unfreeze`); they are the run's long-lived objects anyway."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def jemalloc_return_at_once() -> bool:

@@ -27,6 +27,7 @@ from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, FrameKind, Provider
+from pbd_model.geometry import as_pose_array, compose, identity
 from pbd_model.landmarks import Landmark
 from pbd_model.projection import DemonstrationFold, fold_demonstration_rows
 
@@ -399,6 +400,65 @@ Pairs = Literal["matrix", "figures"]
 BATCH_ROWS = 1_000_000  # resolved step rows per batch (the engine's working set follows it)
 
 
+class _SeedShare:
+    """Resolves a demonstration's steps in the action's scenarios, sharing the seed's work.
+
+    A step whose frame is the base or a landmark resolves to a pose that depends only on its
+    frame and its local pose: a fix's unmoved steps (most of them) are the seed's, and their
+    resolved poses in any scenario are the seed's in that scenario. The seed is resolved once in
+    every scenario (`pbd_model.action.resolve`); of another demonstration, a depth-0 step equal
+    to one of the seed's (same frame, same local pose, bit for bit) is gathered from it, and each
+    other step is composed from its landmark (`geometry.compose`, the product `resolve` takes,
+    on the same normalised landmark poses), row for row the same numbers as resolving the whole
+    demonstration. A demonstration with a step relative to another step (or one naming a
+    landmark the scenarios lack) is resolved by `resolve` itself.
+    """
+
+    def __init__(self, seed: Demonstration | None, landmarks: Mapping[str, np.ndarray]) -> None:
+        self.landmarks = landmarks
+        self.normalised: dict[str, np.ndarray] = {}
+        self.seed_abs: np.ndarray | None = None
+        self.column: dict[tuple, int] = {}
+        if seed is not None:
+            seed_abs = resolve_demo(seed, dict(landmarks))
+            self.seed_abs = seed_abs if seed_abs.ndim == 3 else None
+            if self.seed_abs is not None:
+                for j, step in enumerate(seed.all_steps):
+                    self.column.setdefault(self._key(step), j)
+
+    @staticmethod
+    def _key(step: Step) -> tuple:
+        return (step.frame.kind.value, step.frame.target, step.pose_array().tobytes())
+
+    def _landmark(self, lid: str) -> np.ndarray:
+        out = self.normalised.get(lid)
+        if out is None:  # as `resolve` validates and normalises them
+            out = self.normalised[lid] = as_pose_array(self.landmarks[lid], where=f"landmark_poses[{lid!r}]")
+        return out
+
+    def resolve(self, demo: Demonstration, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), n, 7): the demonstration's absolute poses in scenarios `idx`."""
+        flat = demo.all_steps
+        depth0 = (FrameKind.BASE, FrameKind.LANDMARK)
+        if (self.seed_abs is None or any(s.frame.kind not in depth0 for s in flat)
+                or any(s.frame.kind is FrameKind.LANDMARK and s.frame.target not in self.landmarks
+                       for s in flat)):
+            return resolve_demo(demo, {k: v[idx] for k, v in self.landmarks.items()})
+        cols = [self.column.get(self._key(s)) for s in flat]
+        out = np.empty((len(idx), len(flat), 7))
+        shared = [j for j, c in enumerate(cols) if c is not None]
+        if shared:
+            out[:, shared] = self.seed_abs[np.ix_(idx, [cols[j] for j in shared])]
+        base = [j for j, c in enumerate(cols) if c is None and flat[j].frame.kind is FrameKind.BASE]
+        if base:
+            out[:, base] = compose(identity(), np.stack([flat[j].pose_array() for j in base]))
+        on_lm = [j for j, c in enumerate(cols) if c is None and flat[j].frame.kind is FrameKind.LANDMARK]
+        if on_lm:
+            frames = np.stack([self._landmark(str(flat[j].frame.target))[idx] for j in on_lm], axis=1)
+            out[:, on_lm] = compose(frames, np.stack([flat[j].pose_array() for j in on_lm]))
+        return out
+
+
 def resolved_batches(
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
@@ -487,6 +547,9 @@ def resolved_batches(
     mine_only = d
     if demo_ids is not None:
         mine_only = d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
+    seed_rows = d.filter(pl.col("demo_id") == seed)
+    seed_demo = next((obj for _i, obj in iter_demonstration_objects(seed_rows)), None)
+    share = _SeedShare(seed_demo, poses_by_landmark)
     for demo_id, demo in iter_demonstration_objects(mine_only):
         # test scenarios for every demonstration ("matrix"); query scenarios for the seed
         # (difficulty) and, for a fix, the query scenario it was made in
@@ -497,7 +560,7 @@ def resolved_batches(
             idx = np.sort(np.concatenate([test_idx, np.array(mine, dtype=np.int64)]))
         if len(idx) == 0:
             continue
-        absolute = resolve_demo(demo, {k: v[idx] for k, v in poses_by_landmark.items()})  # (S', n, 7)
+        absolute = share.resolve(demo, idx)  # (S', n, 7)
         flat = demo.all_steps
         n, m = len(flat), len(idx)
         if absolute.ndim == 2:

@@ -82,6 +82,7 @@ def materialize(
         run_tags_for_actions,
     )
     from assets.defs import ACTION_PARTITIONS_NAME
+    from assets.memory import frozen_heap
     from assets.progress import listening
 
     defs = build_definitions(data_dir)
@@ -108,7 +109,7 @@ def materialize(
         # the events AssetSpec and every AssetsDefinition (the project defines no other kind)
         assets_defs = [a for a in defs.assets or [] if isinstance(a, dg.AssetsDefinition | dg.AssetSpec)]
         t0 = time.perf_counter()
-        with listening(on_done, on_tick):
+        with listening(on_done, on_tick), frozen_heap():
             result = dg.materialize(
                 [*assets_defs, *(defs.asset_checks or ())],
                 # the event log's own check runs with every run (its asset is not materialized)
