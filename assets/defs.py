@@ -133,10 +133,17 @@ def _action_inputs(store: EventStoreResource, action: str) -> tuple[pl.DataFrame
     return store.read_derived("demonstrations", where=where), store.read_derived("scenarios", where=where)
 
 
-def _spilled(paths: list[tuple[str, Path]]):
-    """(action, its rows) read back one partition at a time from the spill files."""
+def _spilled(paths: list[tuple[str, Path]], rows: int = 1_000_000):
+    """(action, its rows as chunks of at most `rows`) read back one row group at a time from the
+    spill files (one chunk alive, not the action's table)."""
+    import pyarrow.parquet as pq
+
+    def chunks(path: Path):
+        for batch in pq.ParquetFile(path).iter_batches(batch_size=rows):
+            yield pl.from_arrow(batch)
+
     for key, path in paths:
-        yield key, pl.read_parquet(path)
+        yield key, chunks(path)
 
 
 @dg.multi_asset(
@@ -169,8 +176,10 @@ def reachability_matrix(
     """`reachability` and `step_reachability` from one pass (assets.matrix): each pair's steps
     resolved once, each distinct pose solved once with its reason; per action, in this process
     or as Dask tasks of batches of whole demonstrations (`dask`, pipelines.compute). Both tables
-    stream into their files one action at a time (the step rows of an action wait in a spill
-    file until `reachability` is written), so one action's tables are held, not the study's."""
+    stream into their files: the step rows of each batch go to the action's spill file as they
+    are solved (until `reachability` is written), and `reachability` is written in slices from
+    the action's Enum-coded pair counts, so a batch's rows and one action's counts are held,
+    not an action's tables (`matrix.stream_action`)."""
     t0 = time.perf_counter()
     spill = Path(tempfile.mkdtemp(prefix="pbd-step-reachability-"))
     spilled: list[tuple[str, Path]] = []
@@ -184,20 +193,17 @@ def reachability_matrix(
                 for key in context.partition_keys:
                     demos, scen = _action_inputs(store, key)
                     robot = reach_table.robot_of_action(demos, key)
-                    m = matrix.solve_action(
-                        demos, scen, key, robots, robot, client=client,
+                    path = spill / f"{len(spilled)}.parquet"
+                    m = matrix.stream_action(
+                        demos, scen, key, robots, robot, path, client=client,
                         on_pairs=lambda n: tick("reachability", n, "pairs"))
                     del demos, scen
                     counts["tasks"] += m.tasks
                     counts["solved_poses"] += m.solved
-                    path = spill / f"{len(spilled)}.parquet"
-                    m.step_reachability.write_parquet(path, compression="lz4")
                     spilled.append((key, path))
-                    rows[key] = m.reachability.height
-                    frame = m.reachability
+                    rows[key] = m.rows
+                    yield key, m.reachability  # its slices, built as they are written
                     del m
-                    yield key, frame
-                    del frame
                     release()
 
             path, total, head = store.write_partitions("reachability", "action_id", built())

@@ -37,7 +37,16 @@ from assets import reachability as reach_table
 from assets import step_reachability as step_table
 from pbd_model.events.words import Purpose
 
-__all__ = ["TASK_ROWS", "MatrixTables", "plan_tasks", "solve_action", "solve_task", "worker_usage"]
+__all__ = [
+    "TASK_ROWS",
+    "MatrixTables",
+    "StreamedAction",
+    "plan_tasks",
+    "solve_action",
+    "solve_task",
+    "stream_action",
+    "worker_usage",
+]
 
 TASK_ROWS = projections.BATCH_ROWS  # resolved step rows per task (a task's working set follows it)
 
@@ -91,24 +100,24 @@ def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
 def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCache, ids: tuple,
                    own: pl.DataFrame, seed: str | None,
                    on_batch: Callable[[int], None] | None = None
-                   ) -> tuple[list[pl.DataFrame], list[pl.DataFrame]]:
-    counts, steps = [], []
+                   ) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+    """(pair counts, kept step rows) of each batch, as the batches come (one batch alive)."""
     for batch in batches:
         if not batch.height:
             continue
         ok, reasons = step_table.solve_rows(batch, cache)
-        counts.append(reach_table.pair_counts(batch, ok, ids))  # one row per pair
+        counts = reach_table.pair_counts(batch, ok, ids)  # one row per pair
         # kept whole: the seed in every scenario, every other demonstration in its own scenario
         # (a lookup, not a join: the rows must stay in the order of `ok`)
         tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
             own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
         at_home = (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
         whole = (pl.col("demo_id") == (seed or "")) | at_home
-        steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
-        if on_batch is not None:
-            on_batch(counts[-1].height)
+        steps = step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own")
         del batch, ok, reasons, tagged
-    return counts, steps
+        if on_batch is not None:
+            on_batch(counts.height)
+        yield counts, steps
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,54 +149,118 @@ def solve_task(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, dem
     d = demos.filter(pl.col("action_id") == action_id)
     cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
     batches = projections.resolved_batches(d, scenarios, action_id, pairs="matrix", demo_ids=demo_ids)
-    counts, steps = _solve_batches(batches, cache, ids, _own_scenarios(d), seed)
+    counts, steps = [], []
+    for c, st in _solve_batches(batches, cache, ids, _own_scenarios(d), seed):
+        counts.append(c)
+        steps.append(step_table.step_table([st], scenarios, action_id, seed))  # sorted per batch
     c = pl.concat(counts) if counts else pl.DataFrame()
-    s = pl.concat(steps, how="diagonal_relaxed") if steps else pl.DataFrame()
+    s = pl.concat(steps) if steps else pl.DataFrame()
     return c, s, cache.solved
+
+
+@dataclass(slots=True)
+class StreamedAction:
+    """One action's matrix, streamed: `reachability` as slices (`reach_table.reachability_slices`,
+    in table order) once the step rows are all written, in table order, to `steps_path` as
+    row groups of one batch each; `rows` of `reachability`, `step_rows` written."""
+
+    reachability: Iterator[pl.DataFrame]
+    rows: int
+    step_rows: int
+    solved: int
+    tasks: int
+
+
+def _results(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
+             client: Any, on_pairs: Callable[[int], None] | None, task_rows: int,
+             counter: dict[str, int]) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+    """(pair counts, step rows sorted as the table) per batch (in process) or per task (Dask),
+    in demo id order: the batches and the tasks are whole demonstrations in demo id order, so
+    their rows in this order are the table's order."""
+    ids = reach_table.action_ids(demos, scenarios, action_id)
+    seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    if client is None:
+        cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+        batches = projections.resolved_batches(demos, scenarios, action_id, pairs="matrix")
+        for counts, steps in _solve_batches(batches, cache, ids, _own_scenarios(demos), seed, on_pairs):
+            yield counts, step_table.step_table([steps], scenarios, action_id, seed)
+            counter["solved"] = cache.solved
+        counter["tasks"] = 1
+        return
+    from distributed import as_completed
+
+    plan = plan_tasks(demos, scenarios, action_id, task_rows)
+    d_f, sc_f = client.scatter([demos, scenarios], broadcast=True)
+    portable = _Portable.of(robots)
+    futures = [client.submit(solve_task, d_f, sc_f, action_id, part, portable, robot, pure=False)
+               for part in plan]
+    order = {f.key: k for k, f in enumerate(futures)}
+    waiting: dict[int, Any] = {}
+    next_k = 0
+    counter["tasks"] = len(plan)
+    for fut in as_completed(futures):
+        k = order[fut.key]
+        waiting[k] = fut.result()
+        fut.release()
+        if on_pairs is not None and waiting[k][0].height:
+            on_pairs(waiting[k][0].height)
+        while next_k in waiting:  # in plan order: a finished task waits for the ones before it
+            c, st, solved = waiting.pop(next_k)
+            counter["solved"] += solved
+            next_k += 1
+            yield c, st
+
+
+def stream_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
+                  steps_path: Any, *, client: Any = None, on_pairs: Callable[[int], None] | None = None,
+                  task_rows: int = TASK_ROWS) -> StreamedAction:
+    """Solve the action's matrix, writing its `step_reachability` rows to the Parquet file
+    `steps_path` as they come (a row group a batch: one batch's rows alive, not the action's),
+    and keep its pair counts (Enum ids and three integers a pair) for `reachability`, which is
+    built in slices when iterated (`reachability_slices`). In this process (`client=None`) or as
+    Dask tasks of `plan_tasks` on `client`; the same tables either way."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    ids = reach_table.action_ids(demos, scenarios, action_id)
+    d = demos.filter(pl.col("action_id") == action_id)
+    sc = scenarios.filter(pl.col("action_id") == action_id)
+    counter = {"solved": 0, "tasks": 0}
+    counts: list[pl.DataFrame] = []
+    schema = pl.DataFrame(schema=step_table.STEP_REACHABILITY_COLUMNS).to_arrow().schema
+    n_steps = 0
+    with pq.ParquetWriter(str(steps_path), schema, compression="lz4") as writer:
+        for c, st in _results(d, sc, action_id, robots, robot, client, on_pairs, task_rows, counter):
+            counts.append(c)
+            if st.height:
+                table = st.to_arrow()
+                writer.write_table(table if table.schema == schema else table.cast(schema))
+                n_steps += st.height
+            del c, st
+        if n_steps == 0:
+            writer.write_table(pa.Table.from_pylist([], schema=schema))
+    rows = sum(c.height for c in counts)
+    return StreamedAction(reach_table.reachability_slices(counts, d, sc, action_id, ids), rows, n_steps,
+                          counter["solved"], counter["tasks"])
 
 
 def solve_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
                  *, client: Any = None, on_pairs: Callable[[int], None] | None = None,
                  task_rows: int = TASK_ROWS) -> MatrixTables:
-    """Both tables of the action; in this process (`client=None`) or as Dask tasks of
-    `plan_tasks` on `client` (a `distributed.Client`). `on_pairs(n)`: n more pairs done."""
-    ids = reach_table.action_ids(demos, scenarios, action_id)
-    seed = reach_table.seed_of_action(demos, scenarios, action_id)
-    d = demos.filter(pl.col("action_id") == action_id)
-    sc = scenarios.filter(pl.col("action_id") == action_id)
-    if client is None:
-        cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+    """Both tables of the action, whole (`stream_action` through a temporary file); in this
+    process (`client=None`) or as Dask tasks of `plan_tasks` on `client` (a
+    `distributed.Client`). `on_pairs(n)`: n more pairs done."""
+    import tempfile
+    from pathlib import Path
 
-        def done(pairs: int) -> None:
-            if on_pairs is not None:
-                on_pairs(pairs)
-
-        batches = projections.resolved_batches(d, sc, action_id, pairs="matrix")
-        counts, steps = _solve_batches(batches, cache, ids, _own_scenarios(d), seed, done)
-        solved, tasks = cache.solved, 1
-    else:
-        from distributed import as_completed
-
-        plan = plan_tasks(d, sc, action_id, task_rows)
-        d_f, sc_f = client.scatter([d, sc], broadcast=True)
-        portable = _Portable.of(robots)
-        futures = [client.submit(solve_task, d_f, sc_f, action_id, part, portable, robot, pure=False)
-                   for part in plan]
-        order = {f.key: k for k, f in enumerate(futures)}
-        results: list[Any] = [None] * len(futures)
-        for fut in as_completed(futures):
-            k = order[fut.key]
-            results[k] = fut.result()
-            fut.release()
-            if on_pairs is not None and results[k][0].height:
-                on_pairs(results[k][0].height)
-        counts = [r[0] for r in results]
-        steps = [r[1] for r in results]
-        solved, tasks = sum(r[2] for r in results), len(plan)
-        del results
-    reach = reach_table.reachability_table(counts, d, sc, action_id, ids)
-    step = step_table.step_table(steps, sc, action_id, seed)
-    return MatrixTables(reach, step, solved, tasks)
+    with tempfile.TemporaryDirectory(prefix="pbd-matrix-") as tmp:
+        path = Path(tmp) / "steps.parquet"
+        m = stream_action(demos, scenarios, action_id, robots, robot, path, client=client,
+                          on_pairs=on_pairs, task_rows=task_rows)
+        parts = list(m.reachability)
+        reach = pl.concat(parts) if parts else pl.DataFrame(schema=reach_table.REACHABILITY_COLUMNS)
+        step = pl.read_parquet(path)
+    return MatrixTables(reach, step, m.solved, m.tasks)
 
 
 def worker_usage() -> dict[str, float]:

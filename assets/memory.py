@@ -27,7 +27,13 @@ import gc
 import os
 from collections.abc import Iterator
 
-__all__ = ["JEMALLOC_CONF_VAR", "JEMALLOC_RETURN_AT_ONCE", "frozen_heap", "jemalloc_return_at_once", "release"]
+__all__ = [
+    "JEMALLOC_CONF_VAR",
+    "JEMALLOC_RETURN_AT_ONCE",
+    "frozen_heap",
+    "jemalloc_return_at_once",
+    "release",
+]
 
 JEMALLOC_CONF_VAR = "_RJEM_MALLOC_CONF"  # polars' jemalloc is built with the `_rjem_` prefix
 JEMALLOC_RETURN_AT_ONCE = "dirty_decay_ms:0,muzzy_decay_ms:0"

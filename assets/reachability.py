@@ -24,6 +24,8 @@ where the worker made it?), see `assets.projections.resolved_batches`. Built by 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import polars as pl
 
@@ -34,6 +36,7 @@ __all__ = [
     "REACHABILITY_COLUMNS",
     "action_ids",
     "pair_counts",
+    "reachability_slices",
     "reachability_table",
     "robot_of_action",
     "seed_of_action",
@@ -116,22 +119,28 @@ def action_ids(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> 
     )
 
 
-def reachability_table(
+SLICE_PAIRS = 1_000_000  # pairs per slice of `reachability_slices` (its working set follows it)
+
+
+def reachability_slices(
     parts: list[pl.DataFrame],
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
     action_id: str,
     ids: tuple[pl.Enum, pl.Enum],
-) -> pl.DataFrame:
+    slice_pairs: int = SLICE_PAIRS,
+) -> Iterator[pl.DataFrame]:
     """The `reachability` table of the action from the pair counts of its batches (`pair_counts`,
-    ids as `action_ids`): provider, purpose, the seed's difficulty, the test stratum; sorted by
-    (demo_id, scenario_id), so the batches' order does not matter. `parts` is emptied."""
+    ids as `action_ids`), in slices of at most `slice_pairs` pairs in table order: provider,
+    purpose, the seed's difficulty, the test stratum; sorted by (demo_id, scenario_id), so the
+    batches' order does not matter. Only the Enum-coded counts are held whole (about 20 bytes a
+    pair); the string columns are made one slice at a time. `parts` is emptied."""
     d_act = demos.filter(pl.col("action_id") == action_id)
     scen = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
     parts[:] = [p for p in parts if p.height]
     if not parts:
-        return pl.DataFrame(schema=REACHABILITY_COLUMNS)
-    counts = pl.concat(parts, rechunk=True)
+        return
+    counts = pl.concat(parts, rechunk=True).sort("demo_id", "scenario_id")  # the Enums' order is the ids'
     parts.clear()
     seed = seed_of_action(demos, scenarios, action_id)
     scen = scen.with_columns(pl.col("scenario_id").cast(ids[1]))
@@ -152,17 +161,35 @@ def reachability_table(
         .select("demo_id", "provider")
         .with_columns(pl.col("demo_id").cast(ids[0]))
     )
-    out = (
-        counts.join(info, on="demo_id", how="left")
-        .join(scen.select("scenario_id", "purpose", "difficulty_recorded"), on="scenario_id", how="left")
+    lookup = (
+        scen.select("scenario_id", "purpose", "difficulty_recorded")
         .join(seed_diff, on="scenario_id", how="left")
         .join(strata, on="scenario_id", how="left")
-        .with_columns(
-            action_id=pl.lit(action_id),
-            is_seed=is_seed,
-            reachable=pl.col("unreachable_total") == 0,
-        )
-        .sort("demo_id", "scenario_id")  # the Enums' order is the ids' sorted order
     )
+    for off in range(0, counts.height, slice_pairs):
+        out = (
+            counts.slice(off, slice_pairs)
+            .join(info, on="demo_id", how="left")
+            .join(lookup, on="scenario_id", how="left")
+            .with_columns(
+                action_id=pl.lit(action_id),
+                is_seed=is_seed,
+                reachable=pl.col("unreachable_total") == 0,
+            )
+            .sort("demo_id", "scenario_id")
+        )
+        yield out.select([pl.col(c).cast(t) for c, t in REACHABILITY_COLUMNS.items()])
+        del out
     del counts
-    return out.select([pl.col(c).cast(t) for c, t in REACHABILITY_COLUMNS.items()])
+
+
+def reachability_table(
+    parts: list[pl.DataFrame],
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    ids: tuple[pl.Enum, pl.Enum],
+) -> pl.DataFrame:
+    """`reachability_slices` in one table (small studies and tests). `parts` is emptied."""
+    out = list(reachability_slices(parts, demos, scenarios, action_id, ids))
+    return pl.concat(out) if out else pl.DataFrame(schema=REACHABILITY_COLUMNS)

@@ -201,10 +201,11 @@ class EventStoreResource(dg.ConfigurableResource):
         self,
         name: str,
         column: str,
-        fresh: Mapping[str, pl.DataFrame] | Iterable[tuple[str, pl.DataFrame]],
+        fresh: Mapping[str, pl.DataFrame] | Iterable[tuple[str, pl.DataFrame | Iterable[pl.DataFrame]]],
     ) -> tuple[Path | S3Location, int, pl.DataFrame]:
         """Replace the partitions `fresh` (value of `column` -> its rows, a mapping or an
-        iterable of pairs built one at a time) of the partitioned table `derived/<name>.parquet`,
+        iterable of pairs built one at a time, a partition's rows a frame or an iterable of frames,
+        its chunks in order) of the partitioned table `derived/<name>.parquet`,
         keeping the rows of every other partition, in one atomic write (one file per table, so
         `pbd sql` has one view of it).
 
@@ -233,7 +234,7 @@ class EventStoreResource(dg.ConfigurableResource):
         tmp = temporary_for(path, _TMP_SUFFIX)
         # (key, frame) pairs; the cast: isinstance(Mapping) also admits a mapping keyed by pairs
         pairs = fresh.items() if isinstance(fresh, Mapping) else fresh
-        items = cast("Iterable[tuple[str, pl.DataFrame]]", pairs)
+        items = cast("Iterable[tuple[str, pl.DataFrame | Iterable[pl.DataFrame]]]", pairs)
         state: dict[str, Any] = {"writer": None, "schema": None, "rows": 0, "head": None}
         keys: list[str] = []
 
@@ -278,7 +279,12 @@ class EventStoreResource(dg.ConfigurableResource):
                 if key in keys:
                     raise ValidationError(f"write_partitions({name!r}): partition {key!r} given twice")
                 keys.append(key)
-                put(frame, repr(key))
+                if isinstance(frame, pl.DataFrame):
+                    put(frame, repr(key))
+                else:  # a partition given as its chunks, in order (one chunk alive at a time)
+                    for chunk in frame:
+                        put(chunk, repr(key))
+                        del chunk
                 del frame  # (the next partition is built without this one alive)
             if path.is_file():
                 kept = pl.scan_parquet(path).filter(~pl.col(column).is_in(keys)).collect()
