@@ -15,6 +15,7 @@ actions carries the whole graph in dependency order (the sensor and `pbd materia
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -138,9 +139,9 @@ def _spilled(paths: list[tuple[str, Path]], rows: int = 1_000_000):
     spill files (one chunk alive, not the action's table)."""
     import pyarrow.parquet as pq
 
-    def chunks(path: Path):
+    def chunks(path: Path) -> Iterator[pl.DataFrame]:
         for batch in pq.ParquetFile(path).iter_batches(batch_size=rows):
-            yield pl.from_arrow(batch)
+            yield pl.DataFrame(pl.from_arrow(batch))
 
     for key, path in paths:
         yield key, chunks(path)

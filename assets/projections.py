@@ -448,7 +448,8 @@ class _SeedShare:
         out = np.empty((len(idx), len(flat), 7))
         shared = [j for j, c in enumerate(cols) if c is not None]
         if shared:
-            out[:, shared] = self.seed_abs[np.ix_(idx, [cols[j] for j in shared])]
+            take = np.array([cols[j] for j in shared], dtype=np.intp)
+            out[:, shared] = self.seed_abs[np.ix_(idx, take)]
         base = [j for j, c in enumerate(cols) if c is None and flat[j].frame.kind is FrameKind.BASE]
         if base:
             out[:, base] = compose(identity(), np.stack([flat[j].pose_array() for j in base]))

@@ -89,9 +89,22 @@ class ReasonCache:
         return hit, hit & c["ok"][pos]
 
     def lookup(self, arm: str, pose: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """(the arm's cache columns, (N,) row of each pose in them), solving the new ones."""
-        c = self.arms.get(arm)
+        """(the arm's cache columns, (N,) row of each pose in them), solving the new ones.
+
+        A batch repeats most of its poses (a fix's unmoved steps are the seed's poses): they are
+        made unique first (by row hash, verified exactly), and only the unique ones are looked
+        up in the cache and solved."""
         h = pl.DataFrame(pose, schema=POSE).hash_rows(seed=0).to_numpy()
+        if len(h) > 1:
+            uh, first, inv = np.unique(h, return_index=True, return_inverse=True)
+            inv = inv.ravel()
+            if len(uh) < len(h) and bool((pose[first][inv] == pose).all()):
+                c, pos = self._lookup(arm, pose[first], uh)
+                return c, pos[inv]
+        return self._lookup(arm, pose, h)  # no repeats, or two poses sharing a hash
+
+    def _lookup(self, arm: str, pose: np.ndarray, h: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        c = self.arms.get(arm)
         if c is None:
             pos = np.zeros(len(pose), np.intp)
             hit = np.zeros(len(pose), bool)
