@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["register", "run_study_benchmark"]
+__all__ = ["compare_derived", "register", "run_study_benchmark"]
 
 TARGET_S = 60.0  # [s] import + materialize on 2 cores (issue 6)
 SCALE_TARGET_S = 600.0  # [s] simulate + materialize 3,100 workers on 2 cores (issue 7)
@@ -248,6 +248,38 @@ def _child_main(argv: list[str]) -> int:
 MATRIX_TABLES = ("reachability", "step_reachability")
 
 
+# columns a table may differ in between two runs of the same code on the same events
+VARYING_COLUMNS = {"recordings": ("bytes",)}  # rerun's file header varies
+
+
+def compare_derived(a: Path, b: Path) -> dict[str, str]:
+    """{table: "equal" or why not} for every derived Parquet table of data directories `a` and
+    `b` (either side): same schema and the same rows once both are sorted by every sortable
+    column (`VARYING_COLUMNS` left out). The check that a change kept the outputs."""
+    import polars as pl
+
+    da, db = a / "derived", b / "derived"
+    names = sorted({p.stem for p in da.glob("*.parquet")} | {p.stem for p in db.glob("*.parquet")})
+    out: dict[str, str] = {}
+    for name in names:
+        pa_, pb_ = da / f"{name}.parquet", db / f"{name}.parquet"
+        if not (pa_.is_file() and pb_.is_file()):
+            out[name] = f"missing in {a if not pa_.is_file() else b}"
+            continue
+        x, y = pl.read_parquet(pa_), pl.read_parquet(pb_)
+        drop = VARYING_COLUMNS.get(name, ())
+        x, y = x.drop(drop, strict=False), y.drop(drop, strict=False)
+        if x.schema != y.schema:
+            out[name] = f"schemas differ: {dict(x.schema)} vs {dict(y.schema)}"
+            continue
+        nested = pl.List | pl.Struct | pl.Array | pl.Object
+        keys = [c for c, t in x.schema.items() if not isinstance(t, nested)]
+        same = x.sort(keys, nulls_last=True, maintain_order=True).equals(
+            y.sort(keys, nulls_last=True, maintain_order=True))
+        out[name] = "equal" if same else f"rows differ ({x.height} vs {y.height} rows)"
+    return out
+
+
 def _same_tables(data: Path, reference: Path) -> dict[str, bool]:
     """{table: equal to the reference folder's copy, values, order and types} of the matrix."""
     import polars as pl
@@ -459,6 +491,21 @@ def _print_scale(out: dict) -> None:
 def _run(args: argparse.Namespace) -> int:
     from pipelines.paths import dataset_2014_dir
 
+    if args.compare:
+        a, b = (Path(x) for x in args.compare)
+        missing = [str(x) for x in (a, b) if not (x / "derived").is_dir()]
+        if missing:
+            print(f"pbd bench study: --compare: no derived tables in {', '.join(missing)}", file=sys.stderr)
+            return 2
+        result = compare_derived(a, b)
+        for name, verdict in result.items():
+            print(f"  {name:<26} {verdict}")
+        same = all(v == "equal" for v in result.values())
+        print(f"{len(result)} derived tables: {'all equal' if same else 'DIFFERENT'}")
+        if args.json:
+            print(json.dumps(result))
+        return 0 if same else 1
+
     if args.dask and not args.workers:
         print("pbd bench study: --dask needs --workers (the simulated crowd study)", file=sys.stderr)
         return 2
@@ -530,6 +577,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="with --workers: materialize again on a local Dask cluster of N worker processes for "
         "each N (e.g. 1 2), beside the in-process run: wall, CPU and peak memory per Dask worker, "
         "the scaling, identical tables, and the 31,000-worker projection (default: in-process only)",
+    )
+    p.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("DATA_A", "DATA_B"),
+        help="instead of timing: compare every derived table of two data directories (e.g. one "
+        "materialized by main's code, one by a branch's), sorted, the recordings without their "
+        "`bytes`; exit 1 when any differs",
     )
     p.set_defaults(func=_run)
 
