@@ -65,7 +65,13 @@ STEP_REACHABILITY_COLUMNS = {
 ReasonsFn = Callable[[str, np.ndarray], tuple[np.ndarray, list[str], list[str], np.ndarray, list]]
 
 
-CACHE_CAP = 4_000_000  # distinct poses per arm remembered across batches
+# Distinct poses per arm remembered across batches. Across batches (whole demonstrations) only
+# poses shared by demonstrations repeat: a fix's unmoved steps are the seed's poses, which the
+# first batch already holds (it is always cached whole); a moved step is one fix's, in one
+# batch. A larger cap only holds poses never asked again, at about 100 bytes an entry plus
+# the reason texts of the unreachable ones (4,000,000 an arm: an estimated 0.5-0.8 GB; the
+# 300-worker simulated study peaked at 2.2 GB with it, against 1.6 GB at 100 workers).
+CACHE_CAP = 1_000_000
 
 
 class ReasonCache:
