@@ -548,7 +548,7 @@ def resolved_batches(
     mine_only = d
     if demo_ids is not None:
         mine_only = d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
-    seed_rows = d.filter(pl.col("demo_id") == seed)
+    seed_rows = d.filter(pl.col("demo_id") == seed) if seed is not None else d.clear()  # no seed
     seed_demo = next((obj for _i, obj in iter_demonstration_objects(seed_rows)), None)
     share = _SeedShare(seed_demo, poses_by_landmark)
     for demo_id, demo in iter_demonstration_objects(mine_only):

@@ -584,7 +584,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar=("DATA_A", "DATA_B"),
         help="instead of timing: compare every derived table of two data directories (e.g. one "
         "materialized by main's code, one by a branch's), sorted, the recordings without their "
-        "`bytes`; exit 1 when any differs",
+        "`bytes`; exit 1 when any differs (default: off, time the study)",
     )
     p.set_defaults(func=_run)
 
