@@ -30,6 +30,7 @@ Decisions:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import threading
@@ -391,7 +392,7 @@ class EditorWrites(StateFields):
         """EXECUTION of the contract (`detail` is not in the event: None after a restart)."""
         from pathlib import Path
 
-        from assets.recordings import RECORDINGS_DIR, recording_file_name
+        from assets.recordings_build import RECORDINGS_DIR, recording_file_name
 
         root = getattr(self.store, "root", None)
         path = None if root is None else (Path(root) / RECORDINGS_DIR / recording_file_name(e.execution_id))
@@ -1216,15 +1217,25 @@ def _watch_parent(parent: int) -> None:
     os._exit(0)
 
 
+EXECUTOR_NICE: Final = 10  # the execution process's niceness, added to the server's
+
+
 def _start_executor(parent: int) -> None:
-    """The execution process's initializer: the parent watch, then the imports."""
+    """The execution process's initializer: a lower CPU priority, the parent watch, then the
+    imports. A simulated execution and its recording cost ~0.3 s of CPU in the background; on a
+    2-core machine, at the server's priority they delayed other users' editor operations
+    (operations overlapping an execution had p99 117 ms against 52 ms for the others)."""
+    import os
+
+    with contextlib.suppress(OSError):
+        os.nice(EXECUTOR_NICE)
     threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
     _warm_executor()
 
 
 def _warm_executor() -> None:
     """In the execution process: import what an execution needs before the first one."""
-    import assets.recordings  # noqa: F401
+    import assets.recordings_build  # noqa: F401
     import dashboards.recordings  # noqa: F401
     import robots.executor  # noqa: F401
 
@@ -1498,7 +1509,7 @@ def _write_recording(data_dir, execution_id: str, demo: Demonstration, scenario:
     """The rerun recording of one execution, where `pbd replay <execution id>` writes it."""
     from pathlib import Path
 
-    from assets.recordings import RECORDINGS_DIR, _robot_inputs, recording_file_name
+    from assets.recordings_build import RECORDINGS_DIR, _robot_inputs, recording_file_name
     from dashboards.recordings import write_recording
     from dashboards.recordings.from_domain import ReachabilityJob
 

@@ -363,10 +363,12 @@ def test_an_execution_runs_in_the_execution_process_with_the_same_answer_as_in_p
     scenario = editor.state._current_scene(rt, demo)[0]
     pool = mod._pool()
     assert pool is not None and pool.submit(os.getpid).result() != os.getpid()
+    # below the server's CPU priority: its ~0.3 s jobs must not delay other users' operations
+    assert pool.submit(os.nice, 0).result() == min(19, os.nice(0) + mod.EXECUTOR_NICE)
     there = mod._run_execution(tmp_path / "a", "x/exec/1", demo, scene, goal, scenario, rt.robot)
     here = mod._execution_job(tmp_path / "b", "x/exec/1", demo, scene, goal, scenario, rt.robot)
     assert there == here and there[0] == "success", (there, here)
-    from assets.recordings import RECORDINGS_DIR, recording_file_name
+    from assets.recordings_build import RECORDINGS_DIR, recording_file_name
 
     for d in ("a", "b"):
         assert (tmp_path / d / RECORDINGS_DIR / recording_file_name("x/exec/1")).stat().st_size > 0
