@@ -18,6 +18,8 @@ from rerun.error_utils import RerunWarning
 
 __all__ = ["RecordingContents", "read_recording"]
 
+_START_TIME = "RecordingInfo:start_time"  # the wall-clock time of the write: not content
+
 
 @dataclass(frozen=True, slots=True)
 class RecordingContents:
@@ -62,6 +64,35 @@ class RecordingContents:
                 zip(batch.column(timeline).to_pylist(), batch.column(component).to_pylist(), strict=True)
             )
         return sorted(out, key=lambda r: r[0])
+
+    def content(self) -> dict[tuple[str, str], object]:
+        """What the recording shows, independent of how the writer cut it into chunks.
+
+        (entity, component) -> the static value, or the sorted (timeline values, value) rows.
+        Left out: rerun's own columns (row ids, ...) and the recording's start time, which differ
+        between two writes of one scene. Two recordings of one scene, written at different times
+        or under different load (the batcher cuts chunks on a timer), have equal contents; their
+        byte sizes differ by the compressed random ids.
+        """
+        static: dict[tuple[str, str], object] = {}
+        temporal: dict[tuple[str, str], list[tuple[tuple[object, ...], object]]] = {}
+        for c in self.chunks:
+            batch = _plain(c.to_record_batch())
+            times = [batch.column(t).to_pylist() for t in c.timeline_names]
+            for name in batch.schema.names:
+                if name.startswith("rerun.") or name in c.timeline_names or name == _START_TIME:
+                    continue
+                values = batch.column(name).to_pylist()
+                if c.is_static:
+                    static[(c.entity_path, name)] = values[-1]
+                else:
+                    stamps = zip(*times, strict=True) if times else iter([()] * len(values))
+                    temporal.setdefault((c.entity_path, name), []).extend(
+                        (tuple(t), v) for t, v in zip(stamps, values, strict=True))
+        out: dict[tuple[str, str], object] = dict(static)
+        for key, rows in temporal.items():
+            out[key] = sorted(rows, key=lambda r: repr(r))
+        return out
 
     def property(self, name: str) -> dict[str, object]:
         """The recording property `name` (sent with `send_property`) as field -> value."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,18 @@ def test_the_motion_timeline_moves_the_arm_between_steps_and_the_gripper_on_arri
     assert path[half, 0] == pytest.approx(0.5)
     assert abs(path[half, 1]) == pytest.approx(np.pi, abs=1e-9)  # the short way round, through pi
     assert (path[:-1, 2] == 0.5).all() and path[-1, 2] == 0.0  # the gripper closes on arrival
+
+
+def test_two_writes_of_one_scene_show_the_same_content(tmp_path, scene_factory):
+    # The bytes differ (rerun's random row and chunk ids, the start time; the batcher cuts
+    # chunks on a timer); what the viewer shows must not.
+    first = read_recording(write_recording(scene_factory(robot=_pr2_posture(3)), tmp_path / "a.rrd"))
+    again = read_recording(write_recording(scene_factory(robot=_pr2_posture(3)), tmp_path / "b.rrd"))
+    assert first.content() == again.content()
+    assert (L.ROBOT_JOINTS, "Transform3D:quaternion") in first.content()
+    base = _pr2_posture(3)
+    q = base.positions.copy()
+    q[1, 1] += 0.01  # one joint of one step, by 10 mrad
+    moved = dataclasses.replace(base, positions=q)
+    other = read_recording(write_recording(scene_factory(robot=moved), tmp_path / "c.rrd"))
+    assert other.content() != first.content()

@@ -9,6 +9,7 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
+from dashboards.recordings import read_recording
 from pbd.cli import main
 from pipelines.store.location import parse_location
 
@@ -35,19 +36,32 @@ def test_the_2014_study_on_s3_gives_the_tables_of_the_local_run(
         local = pl.read_parquet(path)
         remote = pl.read_parquet((loc / rel).url, storage_options=loc.storage_options())
         if rel == "derived/recordings.parquet":
-            # An .rrd is not byte-reproducible: rerun writes its store info (recording start time,
-            # ids) into the stream, so two writes of one scene differ by a few bytes (58,822 vs
-            # 58,812 measured). The index's sizes must agree within 0.1 % + 64 bytes; every other
-            # column exactly.
-            lb, rb = local["bytes"].to_numpy(), remote["bytes"].to_numpy()
-            if len(lb) != len(rb) or (abs(lb - rb) > 64 + lb // 1000).any():
-                differing.append(f"{rel}: recording sizes differ beyond the store info's bytes")
+            # An .rrd is not byte-reproducible: rerun writes random row and chunk ids and the
+            # start time into the stream, and its batcher cuts chunks on a timer, so two writes
+            # of one scene differ by tens to hundreds of bytes, more under load. The index's
+            # sizes must be the true sizes of each side's files; what the recordings show is
+            # compared below; every other column exactly.
+            recordings = (local, remote)
             local, remote = local.drop("bytes"), remote.drop("bytes")
         try:
             assert_frame_equal(local, remote)
         except AssertionError as err:
             differing.append(f"{rel}: {str(err).splitlines()[0]}")
     assert differing == []
+    local_index, remote_index = recordings
+    written = remote_index.filter(pl.col("status") == "written")
+    for row in local_index.filter(pl.col("status") == "written").iter_rows(named=True):
+        assert (materialized_2014 / row["path"]).stat().st_size == row["bytes"], row["path"]
+    sizes = {o.relative_to(loc).as_posix(): o.stat().st_size for o in (loc / "recordings").keys(".rrd")}
+    assert all(sizes[p] == b for p, b in written.select("path", "bytes").iter_rows()), "index sizes"
+    # The first two recordings of each kind (seed, fix, execution, ...) show the same content.
+    sample = written.group_by("kind", maintain_order=True).head(2)
+    assert set(sample["kind"]) == set(written["kind"]) and sample.height >= 4
+    for rel in sample["path"]:
+        here = tmp_path / "s3-copy.rrd"
+        here.write_bytes((loc / rel).read_bytes())
+        there = read_recording(materialized_2014 / rel).content()
+        assert read_recording(here).content() == there, rel
     keys = set(object_keys(bucket))
     assert "study2014/reports/index.html" in keys
     local_rrd = {p.relative_to(materialized_2014).as_posix()
