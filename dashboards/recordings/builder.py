@@ -11,8 +11,9 @@ from __future__ import annotations
 import functools
 import os
 import uuid
+from collections import deque
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Final
@@ -101,16 +102,25 @@ def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path
     """Write `scene` to `path` (an `.rrd`), atomically: a complete file or none.
 
     The file is written beside the target with a `.partial` suffix, fsynced and renamed into
-    place, so a reader (or the asset's index) never sees a torn recording. It has no footer (the
-    chunk manifest for random access): in a recording of a few hundred kB the manifest was
-    half the bytes, and the viewer reads such a file whole anyway.
+    place (and the folder fsynced), so a reader (or the asset's index) never sees a torn
+    recording, even after a crash. It has no footer (the chunk manifest for random access): in
+    a recording of a few hundred kB the manifest was half the bytes, and the viewer reads such a
+    file whole anyway.
 
     Returns:
         The path written.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + _PARTIAL_SUFFIX)
+    write_recordings([scene], [path])
+    return Path(path)
+
+
+def _partial(path: Path) -> Path:
+    return path.with_name(path.name + _PARTIAL_SUFFIX)
+
+
+def _write_partial(scene: RecordingScene, tmp: Path) -> int:
+    """Write `scene` to `tmp` (no fsync); its size in bytes."""
+    tmp.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_uuid(scene.recording_id))
     try:
         rec.save(tmp, default_blueprint=blueprint_for(scene), write_footer=False)
@@ -118,46 +128,103 @@ def write_recording(scene: RecordingScene, path: str | os.PathLike[str]) -> Path
         rec.flush()
     finally:
         rec.disconnect()
+    return tmp.stat().st_size
+
+
+def _write_batch(args: tuple[list[RecordingScene], list[str]]) -> list[int]:
+    scenes, tmps = args
+    return [_write_partial(s, Path(t)) for s, t in zip(scenes, tmps, strict=True)]
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
     try:
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
-def _write_chunk(args: tuple[list[RecordingScene], list[str]]) -> list[int]:
-    scenes, paths = args
-    return [write_recording(s, p).stat().st_size for s, p in zip(scenes, paths, strict=True)]
+# Files a task of the writer process writes: small enough that the two processes finish
+# within ~one task of each other, big enough that a task's pickling and round trip are noise.
+_BATCH_FILES: Final = 8
+
+
+def _write_parallel(scenes: Sequence[RecordingScene], tmps: list[Path], workers: int) -> list[int]:
+    """Write `scenes` to `tmps` in this process and `workers - 1` spawned ones, which take
+    batches of `_BATCH_FILES` from one queue (this process starts at once; a spawned one first
+    imports rerun and builds its caches, ~2 s), so neither idles while the other has a tail."""
+
+    batches = deque(range(0, len(scenes), _BATCH_FILES))
+    sizes: list[int] = [0] * len(scenes)
+
+    def task(i: int) -> tuple[list[RecordingScene], list[str]]:
+        j = i + _BATCH_FILES
+        return list(scenes[i:j]), [str(t) for t in tmps[i:j]]
+
+    with ProcessPoolExecutor(max_workers=workers - 1, mp_context=get_context("spawn")) as ex:
+        inflight: dict = {}
+
+        def collect(done) -> None:
+            for f in done:
+                i = inflight.pop(f)
+                got = f.result()
+                sizes[i : i + len(got)] = got
+
+        while batches or inflight:
+            while batches and len(inflight) < 2 * (workers - 1):  # a queued task each: no idle gap
+                i = batches.pop()  # the spawned ones take from the end, this process from the front
+                inflight[ex.submit(_write_batch, task(i))] = i
+            if batches:
+                i = batches.popleft()
+                got = _write_batch(task(i))
+                sizes[i : i + len(got)] = got
+                collect([f for f in inflight if f.done()])
+            else:
+                collect(wait(inflight, return_when=FIRST_COMPLETED).done)
+    return sizes
 
 
 def write_recordings(
-    scenes: Sequence[RecordingScene], paths: Sequence[str | os.PathLike[str]], workers: int = 1
+    scenes: Sequence[RecordingScene],
+    paths: Sequence[str | os.PathLike[str]],
+    workers: int = 1,
 ) -> list[int]:
-    """Write each scene to its path (`write_recording`); `workers` > 1 splits the list over that
-    many spawned processes (they import only this package, rerun and numpy).
+    """Write each scene to its path, all or nothing: every file is written beside its target
+    (`.partial`), then each is fsynced, then all are renamed into place and their folders
+    fsynced once each. After a crash a path holds its previous file or the new complete one
+    (never a torn one); on an error no target is touched and the partial files go. (One fsync
+    pass after writing, not one per file between writes: the writers never wait on the disk.)
+
+    `workers` > 1 writes in this process and `workers - 1` spawned ones (they import only this
+    package, rerun and numpy), which share the list batch by batch.
 
     Returns:
         The size in bytes of each file, in order.
     """
     if len(scenes) != len(paths):
         raise ValidationError(f"write_recordings: {len(scenes)} scenes but {len(paths)} paths")
-    if workers <= 1 or len(scenes) < 8:
-        return _write_chunk((list(scenes), [str(p) for p in paths]))
-    k = -(-len(scenes) // workers)
-    chunks = [(list(scenes[i : i + k]), [str(p) for p in paths[i : i + k]]) for i in range(0, len(scenes), k)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
-        return [size for part in ex.map(_write_chunk, chunks) for size in part]
+    targets = [Path(p) for p in paths]
+    tmps = [_partial(p) for p in targets]
+    try:
+        if workers <= 1 or len(scenes) <= _BATCH_FILES:
+            sizes = [_write_partial(s, t) for s, t in zip(scenes, tmps, strict=True)]
+        else:
+            sizes = _write_parallel(scenes, tmps, workers)
+        for t in tmps:
+            _fsync(t)
+    except BaseException:
+        for t in tmps:
+            t.unlink(missing_ok=True)
+        raise
+    try:
+        for t, p in zip(tmps, targets, strict=True):
+            os.replace(t, p)
+    finally:
+        for t in tmps:
+            t.unlink(missing_ok=True)  # (none left unless a rename failed)
+    for folder in dict.fromkeys(p.parent for p in targets):
+        _fsync(folder)
+    return sizes
 
 
 def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
@@ -174,7 +241,7 @@ def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             outcome=scene.outcome or "not judged",
         ),
     )
-    rec.log(L.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(L.WORLD, _constant("world"), static=True)
     _log_table(rec, scene.table or TableSurface.under(scene.landmarks, scene.steps))
     _log_landmarks(rec, scene)
     _log_steps(rec, scene)
@@ -186,6 +253,21 @@ def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 
 
 # --------------------------------------------------------------------------- static geometry
+
+
+@functools.cache
+def _constant(what: str) -> rr.AsComponents:
+    """The static archetypes that are the same in every recording, converted once per process
+    (an archetype's conversion is most of a small `log` call's cost)."""
+    return {
+        "world": lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP,
+        "current_step": lambda: rr.Points3D.from_fields(
+            colors=[S.CURRENT_STEP_WHITE], radii=1.6 * S.STEP_RADIUS_M
+        ),
+        "unreachable_series": lambda: rr.SeriesLines(
+            names=["unreachable steps"], colors=[S.GREY_UNREACHABLE]
+        ),
+    }[what]()
 
 
 def _log_table(rec: rr.RecordingStream, table: TableSurface) -> None:
@@ -306,13 +388,22 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     if edit_rows is not None:
         rows.append(edit_rows)
     lm_centres = scene.landmarks.poses_base[:, :3]
+    # The geometry of both arms and every set of rows in one numpy pass (sliced below).
+    every = np.concatenate([poses_all for _i, poses_all, _r, _l in rows])  # (R_all, N, 7)
+    cuts = np.cumsum([poses_all.shape[0] for _i, poses_all, _r, _l in rows])[:-1]
+    geometry = list(
+        zip(
+            np.split(quat_to_matrix(every[..., 3:]).swapaxes(-1, -2) * S.AXIS_LENGTH_M, cuts),  # x, y, z axes
+            np.split(_gripper_outline(every, np.broadcast_to(steps.gripper_open, every.shape[:2])), cuts),
+            strict=True,
+        )
+    )
     for arm in ARMS:
         mask = steps.arm_mask(arm)
         n = int(mask.sum())
         if n == 0:
             continue
         labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
-        grip = steps.gripper_open[mask]
         # Styles that never change: static components beside the temporal geometry.
         rec.log(
             L.step_entity(arm, "markers"),
@@ -323,7 +414,9 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
         axis_colours = np.tile(
             np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
         )
-        for indexes, poses_all, reach_all, lm_all in rows:
+        for (indexes, poses_all, reach_all, lm_all), (axes_all, outline_all) in zip(
+            rows, geometry, strict=True
+        ):
             poses = poses_all[:, mask]  # (R, n, 7)
             reach = reach_all[:, mask]  # (R, n)
             r = poses.shape[0]
@@ -338,7 +431,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                     C.arrow_column(rr.Points3D, "colors", rgba, [n] * r),
                 ],
             )
-            axes = quat_to_matrix(poses[..., 3:]).swapaxes(-1, -2) * S.AXIS_LENGTH_M  # rows = x, y, z axes
+            axes = axes_all[:, mask]
             rec.send_columns(
                 L.step_entity(arm, "axes"),
                 indexes=indexes,
@@ -355,7 +448,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                     ),
                 ],
             )
-            outline = _gripper_outline(poses, np.broadcast_to(grip, (r, n)))  # (R, n, 7, 3)
+            outline = outline_all[:, mask]  # (R, n, 7, 3)
             rec.send_columns(
                 L.step_entity(arm, "grippers"),
                 indexes=indexes,
@@ -386,11 +479,7 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     if not len(steps):
         return
-    rec.log(
-        L.CURRENT_STEP,
-        rr.Points3D.from_fields(colors=[S.CURRENT_STEP_WHITE], radii=1.6 * S.STEP_RADIUS_M),
-        static=True,
-    )
+    rec.log(L.CURRENT_STEP, _constant("current_step"), static=True)
     ticks = steps.ticks
     order = np.argsort(ticks, kind="stable")
     rec.send_columns(
@@ -490,11 +579,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 
 
 def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> None:
-    rec.log(
-        L.UNREACHABLE_SERIES,
-        rr.SeriesLines(names=["unreachable steps"], colors=[S.GREY_UNREACHABLE]),
-        static=True,
-    )
+    rec.log(L.UNREACHABLE_SERIES, _constant("unreachable_series"), static=True)
     steps = scene.steps
     if len(steps):
         # Unreachable steps reached so far: those of ticks <= k, both arms.

@@ -285,18 +285,8 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         ValidationError: a joint name that the URDF does not have, or a missing URDF.
     """
     tree, _visuals = _model(posture.urdf_path, posture.package_root)
-    T_root_base = _T_root_link(tree, posture.root_link)
-    T_base_root = invert(T_root_base)
-    rec.log(
-        f"{WORLD}/robot_mount",
-        rr.Transform3D(
-            translation=T_base_root[:3],
-            quaternion=rr.Quaternion(xyzw=T_base_root[3:]),
-            parent_frame=f"tf#{WORLD}",
-            child_frame=tree.root_link().name,
-        ),
-        static=True,
-    )
+    mount = _mount(posture.urdf_path, posture.package_root, posture.root_link)
+    rec.log(f"{WORLD}/robot_mount", mount, static=True)
     n = steps.n_ticks
     columns: dict[str, NDArray[np.float64]] = {
         name: posture.positions[:, i] for i, name in enumerate(posture.joint_names)
@@ -324,11 +314,31 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
     gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
     gripper = np.array([name in gripper_names for name in names], dtype=bool)
-    _send_joints(rec, joints, mounts, values, lambda k: rr.TimeColumn(TIMELINE_STEP, sequence=k))
     path = joint_path(joints, values, gripper)
+    # The transforms of both timelines in one numpy pass (each row's arithmetic is the same).
+    T_body_parent = np.array([T for _, T in mounts]).reshape(len(joints), 7)
+    T = compose(T_body_parent, joint_transforms(joints, np.concatenate([values, path])))  # T_body_child
     dt = MOTION_SECONDS_PER_STEP / MOTION_SAMPLES_PER_STEP
-    _send_joints(rec, joints, mounts, path, lambda k: rr.TimeColumn(TIMELINE_MOTION, duration=k * dt))
+    _send_joints(rec, joints, mounts, values, T[:n], lambda k: rr.TimeColumn(TIMELINE_STEP, sequence=k))
+    _send_joints(
+        rec, joints, mounts, path, T[n:], lambda k: rr.TimeColumn(TIMELINE_MOTION, duration=k * dt)
+    )
     return tree.name
+
+
+@functools.lru_cache(maxsize=16)
+def _mount(urdf_path: str, package_root: str, root_link: str) -> rr.Transform3D:
+    """The static transform attaching the URDF's root link to the `/world` frame so that `/world`
+    is `root_link`'s frame (built once per process: an archetype's conversion is most of a small
+    log call's cost)."""
+    tree, _visuals = _model(urdf_path, package_root)
+    T_base_root = invert(_T_root_link(tree, root_link))
+    return rr.Transform3D(
+        translation=T_base_root[:3],
+        quaternion=rr.Quaternion(xyzw=T_base_root[3:]),
+        parent_frame=f"tf#{WORLD}",
+        child_frame=tree.root_link().name,
+    )
 
 
 def _send_joints(
@@ -336,15 +346,14 @@ def _send_joints(
     joints: list[rru.UrdfJoint],
     mounts: list[tuple[str, NDArray[np.float64]]],
     values: NDArray,
+    T: NDArray[np.float64],
     index: Callable[[NDArray[np.intp]], rr.TimeColumn],
 ) -> None:
     """One entity, one row per (sample, joint) where the joint moved: rerun resolves named-frame
     transforms per child frame. A joint's parent frame is the body holding its parent link
-    (`mounts`: (body, T_body_parentlink) per joint). `index` maps sample numbers to the time
-    column."""
+    (`mounts`: (body, T_body_parentlink) per joint); `T` (n, J, 7) is T_body_child of each joint
+    at each sample of `values`. `index` maps sample numbers to the time column."""
     values = np.asarray(values, dtype=np.float64)
-    T_body_parent = np.array([T for _, T in mounts]).reshape(len(joints), 7)
-    T = compose(T_body_parent, joint_transforms(joints, values))  # (n, J, 7) T_body_child
     # A joint's row is sent only where its value changes (and at the first sample): the viewer
     # holds the latest value, so a still joint costs one row, not one per sample (most of a
     # file's bytes before).

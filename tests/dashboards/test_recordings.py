@@ -180,3 +180,40 @@ def test_a_frame_change_during_the_session_moves_the_green_lines(
     assert "| 1 | right | thing0 |" in docs[0][1][0] and "| 1 | right | base |" in docs[2][1][0]
     with pytest.raises(ValidationError, match="landmark_index"):
         EditTimeline(e.clock_s, e.poses_base, e.reachable, e.descriptions, lm[:2])
+
+
+@pytest.mark.slow
+def test_two_writer_processes_write_what_one_writes(tmp_path, scene_factory):
+    from dashboards.recordings import write_recordings
+
+    scenes = [scene_factory(recording_id=f"demo-{i}", title=f"demo {i}") for i in range(11)]
+    one = [tmp_path / "one" / f"{s.recording_id}.rrd" for s in scenes]
+    two = [tmp_path / "two" / f"{s.recording_id}.rrd" for s in scenes]
+    sizes_one = write_recordings(scenes, one, workers=1)
+    sizes_two = write_recordings(scenes, two, workers=2)  # this process and a spawned one, 8 files a task
+    assert sizes_one == [p.stat().st_size for p in one] and sizes_two == [p.stat().st_size for p in two]
+    for a, b in zip(one, two, strict=True):
+        assert read_recording(a).content() == read_recording(b).content()
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == sorted(p.name for p in two)
+
+
+def test_a_failed_write_keeps_every_previous_file_and_leaves_no_partial(tmp_path, scene_factory, monkeypatch):
+    import dashboards.recordings.builder as builder
+    from dashboards.recordings import write_recordings
+
+    scenes = [scene_factory(recording_id=f"demo-{i}") for i in range(3)]
+    paths = [tmp_path / f"demo-{i}.rrd" for i in range(3)]
+    write_recordings(scenes[:2], paths[:2])
+    before = {p: p.read_bytes() for p in paths[:2]}
+    real = builder.log_scene
+
+    def log_scene(rec, scene):
+        if scene.recording_id == "demo-2":
+            raise RuntimeError("disk full")
+        real(rec, scene)
+
+    monkeypatch.setattr(builder, "log_scene", log_scene)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_recordings(scenes, paths)  # the first two are written again before the third fails
+    assert {p: p.read_bytes() for p in paths[:2]} == before  # not one file renamed into place
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo-0.rrd", "demo-1.rrd"]
