@@ -67,6 +67,14 @@ def _success_tests(store: EventStoreResource) -> pl.DataFrame | None:
         return None
 
 
+def _previous_index(store: EventStoreResource) -> pl.DataFrame | None:
+    """The index of the last materialization (its fingerprints say which files can stay)."""
+    try:
+        return store.read_derived("recordings")
+    except StoreUnavailable:  # the first materialization
+        return None
+
+
 def _materialize(
     store: EventStoreResource, config: RecordingsConfig
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
@@ -77,8 +85,10 @@ def _materialize(
     events["execution_finished"] = with_reconstructed_demos(
         events["execution_finished"], _success_tests(store)
     )
+    counts: dict[str, int] = {}
     index = build_recordings(
-        demos, scenarios, events, store.root, workers=config.workers, with_robot=config.robot_meshes
+        demos, scenarios, events, store.root, workers=config.workers, with_robot=config.robot_meshes,
+        previous=_previous_index(store), counts=counts,
     )
     path = store.write_derived("recordings", index)
     written = index.filter(pl.col("status") == "written")
@@ -87,6 +97,8 @@ def _materialize(
         "recordings_dir": str(store.root / RECORDINGS_DIR),
         "written": written.height,
         "skipped": index.height - written.height,
+        "files_rewritten": counts.get("rewritten", 0),  # the others' inputs did not change: kept
+        "files_unchanged": counts.get("unchanged", 0),
         "megabytes": round(float(written["bytes"].sum() or 0) / 1e6, 1),
         "seconds": round(time.perf_counter() - t0, 2),
     }

@@ -45,7 +45,7 @@ import numpy as np
 import polars as pl
 
 from assets.projections import DEMONSTRATION_VIEWS
-from dashboards.recordings import RecordingScene, write_recordings
+from dashboards.recordings import RecordingScene, scene_fingerprint, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, Scenario
 from pbd_model.errors import PbdError, ValidationError
@@ -103,6 +103,7 @@ INDEX_COLUMNS: Final = {
     "outcome": pl.String,
     "bytes": pl.Int64,
     "note": pl.String,
+    "fingerprint": pl.String,  # scene_fingerprint of a written file: its inputs, for the next build
 }
 _STEP_LIST_EDITS: Final = ("step_duplicated", "step_deleted", "steps_reordered")
 
@@ -470,15 +471,22 @@ def build_recordings(
     with_robot: bool = True,
     only: Collection[str] | None = None,
     target: Path | None = None,
+    previous: pl.DataFrame | None = None,
+    counts: dict[str, int] | None = None,
 ) -> pl.DataFrame:
     """Write every recording under `<data_dir>/recordings/` and return the index table.
 
     Args:
-        workers: processes writing files (1: in this process).
+        workers: processes writing files (this one and `workers - 1` spawned).
         with_robot: draw the robot model (simplified meshes, ~50 kB of each PR2 file).
         only: restrict to these recording ids (None: all, and `.rrd` files in the folder that
             belong to no recording any more are removed).
         target: with `only` naming one recording, write it to this file instead.
+        previous: the index this function returned last time (`derived/recordings.parquet`): a
+            recording whose `fingerprint` (`scene_fingerprint`: every input of its file) and
+            path are unchanged, and whose file is still there with the indexed size, is kept as
+            it is, not written again. Ignored for an object store (everything is uploaded).
+        counts: filled with "rewritten" (files written now) and "unchanged" (files kept).
 
     Raises:
         ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
@@ -497,15 +505,16 @@ def build_recordings(
         scratch = tempfile.TemporaryDirectory(prefix="pbd-recordings-")
         data_dir = Path(scratch.name)
     out_dir = Layout(Path(data_dir)).recordings
+    kept = _unchanged_files(previous, Path(data_dir)) if remote is None and target is None else {}
     to_write: list[RecordingScene] = []
-    paths: list[Path] = []
+    write_paths: list[Path] = []
+    paths: list[Path] = []  # every file of the index, written now or kept
     rows = []
     for p in planned:
         row = dict(p.row)
         if p.job is not None:
             scene = scenes_by_robot[p.job][p.pos]
             path = target if target is not None else out_dir / recording_file_name(scene.recording_id)
-            to_write.append(scene)
             paths.append(path)
             row.update(
                 status="written",
@@ -519,7 +528,14 @@ def build_recordings(
                 n_edits=0 if scene.edits is None else len(scene.edits) - 1,
                 simulated=scene.simulated,
                 outcome=scene.outcome,
+                fingerprint=scene_fingerprint(scene),
             )
+            same = kept.get(row["recording_id"])
+            if same is not None and same[:2] == (row["path"], row["fingerprint"]):
+                row["bytes"] = same[2]
+            else:
+                to_write.append(scene)
+                write_paths.append(path)
         rows.append(row)
     ids = [r["recording_id"] for r in rows]
     dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -528,10 +544,13 @@ def build_recordings(
             "recordings",
             [("recording_id", dup, "an execution id equals a demonstration id: ids must be unique")],
         )
-    sizes = iter(write_recordings(to_write, paths, workers=workers))
-    for row in rows:
-        if row.get("status") == "written":
-            row["bytes"] = next(sizes)
+    written = write_recordings(to_write, write_paths, workers=workers)
+    sizes = dict(zip(map(str, write_paths), written, strict=True))
+    for row, p in zip((r for r in rows if r.get("status") == "written"), paths, strict=True):
+        if str(p) in sizes:
+            row["bytes"] = sizes[str(p)]
+    if counts is not None:
+        counts.update(rewritten=len(to_write), unchanged=len(paths) - len(to_write))
     if remote is not None:
         _upload_recordings(remote, out_dir, paths, prune=only is None)
         scratch.cleanup()
@@ -542,6 +561,26 @@ def build_recordings(
             if stale.resolve() not in keep and stale.relative_to(out_dir).parts[0] != ADHOC_DIR:
                 stale.unlink()
     return pl.DataFrame(rows, schema=INDEX_COLUMNS) if rows else pl.DataFrame(schema=INDEX_COLUMNS)
+
+
+def _unchanged_files(previous: pl.DataFrame | None, data_dir: Path) -> dict[str, tuple[str, str, int]]:
+    """recording id -> (path, fingerprint, bytes) of the files of `previous` (an index) that are
+    still on disk with the size it gives (a file removed or replaced since is written again)."""
+    if previous is None or previous.height == 0 or "fingerprint" not in previous.columns:
+        return {}
+    out = {}
+    rows = previous.filter(pl.col("status") == "written").select(
+        "recording_id", "path", "fingerprint", "bytes"
+    )
+    for rid, path, fingerprint, size in rows.iter_rows():
+        if path is None or fingerprint is None or size is None:
+            continue
+        try:
+            if (data_dir / path).stat().st_size == size:
+                out[rid] = (path, fingerprint, size)
+        except OSError:  # gone: written again
+            continue
+    return out
 
 
 def _upload_recordings(remote: S3Location, out_dir: Path, paths: list[Path], *, prune: bool) -> None:

@@ -401,6 +401,8 @@ TABLES: Final[tuple[TableDoc, ...]] = (
             _c("outcome", "String", "", "an execution's outcome"),
             _c("bytes", "Int64", "B", "file size"),
             _c("note", "String", "", "why it was skipped, or what the recording leaves out"),
+            _c("fingerprint", "String", "", "digest of every input of the file (scene, writer and rerun "
+               "versions, robot model): a re-materialization keeps a file whose fingerprint is unchanged"),
         ),
         ("recording_id -> demonstrations.demo_id or execution_finished.execution_id",),
     ),

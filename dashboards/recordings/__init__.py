@@ -19,6 +19,7 @@ from dashboards.recordings.builder import (
     blueprint_for,
     log_scene,
     recording_uuid,
+    scene_fingerprint,
     write_recording,
     write_recordings,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "log_scene",
     "read_recording",
     "recording_uuid",
+    "scene_fingerprint",
     "write_recording",
     "write_recordings",
 ]

@@ -8,7 +8,10 @@ entities and timelines is in `dashboards.recordings.layout`.
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import functools
+import hashlib
 import os
 import uuid
 from collections import deque
@@ -26,7 +29,7 @@ from numpy.typing import NDArray
 from dashboards.recordings import columns as C
 from dashboards.recordings import layout as L
 from dashboards.recordings import style as S
-from dashboards.recordings.robot import log_robot
+from dashboards.recordings.robot import log_robot, model_digest
 from dashboards.recordings.scene import ARMS, RecordingScene, TableSurface
 from pbd_model.errors import ValidationError
 from pbd_model.geometry import quat_to_matrix, transform_points
@@ -37,11 +40,15 @@ __all__ = [
     "default_eye",
     "log_scene",
     "recording_uuid",
+    "scene_fingerprint",
     "write_recording",
     "write_recordings",
 ]
 
 APPLICATION_ID: Final = "crowd_pbd"
+# The version of what this module writes for a scene: bump it with any change to a file's
+# content or blueprint, so that `scene_fingerprint` changes and kept files are rewritten.
+WRITER_VERSION: Final = 1
 _PARTIAL_SUFFIX: Final = ".partial"  # temp file beside the target, never matched by *.rrd
 
 # Gripper outline in the step's (end-effector) frame [m]: x forward, fingers along +-y.
@@ -54,6 +61,43 @@ _FINGER_CLOSED_Y_M: Final = 0.012
 def recording_uuid(recording_id: str) -> str:
     """The rerun recording id of a crowd-pbd recording: a UUID5 of its id (stable across runs)."""
     return str(uuid.uuid5(uuid.NAMESPACE_URL, f"crowd-pbd:recording:{recording_id}"))
+
+
+def _feed(h: hashlib.blake2b, value: object) -> None:
+    """Feed `value` (scene dataclasses, arrays, tuples, plain values) into `h`, unambiguously."""
+    if isinstance(value, np.ndarray):
+        h.update(f"a{value.dtype.str}{value.shape}".encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        h.update(f"d{type(value).__name__}".encode())
+        for f in dataclasses.fields(value):
+            h.update(f.name.encode())
+            if f.name in ("urdf_path", "package_root"):
+                continue  # the model's content, not its location (fed by scene_fingerprint)
+            _feed(h, getattr(value, f.name))
+    elif isinstance(value, (tuple, list)):
+        h.update(f"t{len(value)}".encode())
+        for item in value:
+            _feed(h, item)
+    elif isinstance(value, enum.Enum):
+        _feed(h, value.value)
+    elif value is None or isinstance(value, (str, int, float, bool, np.generic)):
+        h.update(f"v{type(value).__name__}:{value!r};".encode())
+    else:
+        raise TypeError(f"scene_fingerprint: cannot fingerprint a {type(value).__name__}")
+
+
+def scene_fingerprint(scene: RecordingScene) -> str:
+    """A digest of everything the file of `scene` depends on: the scene (the builder's whole
+    input), `WRITER_VERSION`, rerun's version and the robot model's files (`model_digest`). Two
+    scenes with one fingerprint are written as files of equal `content()`, so a file whose
+    fingerprint is unchanged need not be written again."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(f"crowd-pbd recording v{WRITER_VERSION} rerun {rr.__version__};".encode())
+    _feed(h, scene)
+    if scene.robot is not None:
+        h.update(model_digest(scene.robot.urdf_path, scene.robot.package_root))
+    return h.hexdigest()
 
 
 # The default camera stands behind the robot and above its head, looking over its shoulders at

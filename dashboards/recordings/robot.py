@@ -41,6 +41,7 @@ __all__ = [
     "joint_path",
     "joint_transforms",
     "log_robot",
+    "model_digest",
     "ros_package_root",
 ]
 
@@ -84,6 +85,23 @@ def _check_meshes(urdf_path: str, package_root: str) -> None:
             "robot posture",
             [("package_root", package_root, f"{len(missing)} meshes not found there, e.g. {missing[0]}")],
         )
+
+
+@functools.lru_cache(maxsize=16)
+def model_digest(urdf_path: str, package_root: str) -> bytes:
+    """A digest of what a recording draws of the robot model: the URDF's bytes and those of every
+    mesh it names under `package_root` (not their paths: a checkout elsewhere has the same
+    digest). Computed once per process and model."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    text = Path(urdf_path).read_bytes()
+    h.update(text)
+    for m in sorted({m.groups() for m in _PACKAGE_URI.finditer(text.decode("utf-8"))}):
+        mesh = Path(package_root) / m[0] / m[1]
+        h.update("/".join(m).encode())
+        h.update(mesh.read_bytes() if mesh.is_file() else b"(missing)")
+    return h.digest()
 
 
 _BLOB: Final = "Asset3D:blob"
