@@ -175,12 +175,13 @@ def reachability_matrix(
     context: AssetExecutionContext, store: EventStoreResource, robots: RobotsResource, dask: DaskResource
 ):
     """`reachability` and `step_reachability` from one pass (assets.matrix): each pair's steps
-    resolved once, each distinct pose solved once with its reason; per action, in this process
-    or as Dask tasks of batches of whole demonstrations (`dask`, pipelines.compute). Both tables
-    stream into their files: the step rows of each batch go to the action's spill file as they
-    are solved (until `reachability` is written), and `reachability` is written in slices from
-    the action's Enum-coded pair counts, so a batch's rows and one action's counts are held,
-    not an action's tables (`matrix.stream_action`)."""
+    resolved once, each distinct pose solved once with its reason; per action, in this process,
+    on this machine's other cores (`matrix.LocalPool`: worker processes, started only for an
+    action large enough) or as Dask tasks of batches of whole demonstrations (`dask`,
+    pipelines.compute). Both tables stream into their files: the step rows of each batch go to
+    the action's spill file as they are solved (until `reachability` is written), and
+    `reachability` is written in slices from the action's Enum-coded pair counts, so a batch's
+    rows and one action's counts are held, not an action's tables (`matrix.stream_action`)."""
     t0 = time.perf_counter()
     spill = Path(tempfile.mkdtemp(prefix="pbd-step-reachability-"))
     spilled: list[tuple[str, Path]] = []
@@ -188,7 +189,7 @@ def reachability_matrix(
     compute = dask.describe()
     counts: dict[str, int] = {"tasks": 0, "solved_poses": 0}
     try:
-        with dask.client() as client:
+        with dask.client() as client, matrix.LocalPool() as pool:
 
             def built():
                 for key in context.partition_keys:
@@ -197,6 +198,7 @@ def reachability_matrix(
                     path = spill / f"{len(spilled)}.parquet"
                     m = matrix.stream_action(
                         demos, scen, key, robots, robot, path, client=client,
+                        pool=None if client is not None else pool,
                         on_pairs=lambda n: tick("reachability", n, "pairs"))
                     del demos, scen
                     counts["tasks"] += m.tasks

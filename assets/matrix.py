@@ -38,7 +38,9 @@ from assets import step_reachability as step_table
 from pbd_model.events.words import Purpose
 
 __all__ = [
+    "MATRIX_WORKERS_ENV",
     "TASK_ROWS",
+    "LocalPool",
     "MatrixTables",
     "StreamedAction",
     "plan_tasks",
@@ -67,11 +69,10 @@ def _own_scenarios(demos: pl.DataFrame) -> pl.DataFrame:
     return demos.select("demo_id", _own="task_scenario_id").unique("demo_id")
 
 
-def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
-               task_rows: int = TASK_ROWS) -> list[list[str]]:
-    """The action's demonstrations in batches of whole demonstrations, in demo id order, each of
-    about `task_rows` resolved step rows of the matrix (at least one demonstration a batch): the
-    seed's steps in every scenario, every other's in the test scenarios and its own."""
+def _demo_rows(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str) -> list[tuple[str, int]]:
+    """(demo_id, resolved step rows of the matrix) of the action's demonstrations with any, in
+    demo id order: the seed's steps in every scenario, every other's in the test scenarios and
+    its own."""
     d = demos.filter(pl.col("action_id") == action_id)
     sc = scenarios.filter(pl.col("action_id") == action_id).unique("scenario_id", keep="first")
     if d.height == 0 or sc.height == 0:
@@ -80,15 +81,29 @@ def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
     n_all, n_test = sc.height, sc.filter(pl.col("purpose") == Purpose.TEST).height
     ids = set(sc["scenario_id"].to_list())
     steps = d.group_by("demo_id").agg(n=pl.len(), own=pl.col("task_scenario_id").first()).sort("demo_id")
+    out = []
+    for demo_id, n, own in steps.iter_rows():
+        m = n_all if demo_id == seed else n_test + (1 if own in ids else 0)
+        if m:
+            out.append((demo_id, n * m))
+    return out
+
+
+def plan_tasks(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+               task_rows: int = TASK_ROWS) -> list[list[str]]:
+    """The action's demonstrations in batches of whole demonstrations, in demo id order, each of
+    about `task_rows` resolved step rows of the matrix (at least one demonstration a batch): the
+    seed's steps in every scenario, every other's in the test scenarios and its own."""
+    return _split(_demo_rows(demos, scenarios, action_id), task_rows)
+
+
+def _split(demo_rows: list[tuple[str, int]], task_rows: int) -> list[list[str]]:
     out: list[list[str]] = []
     batch: list[str] = []
     rows = 0
-    for demo_id, n, own in steps.iter_rows():
-        m = n_all if demo_id == seed else n_test + (1 if own in ids else 0)
-        if m == 0:
-            continue
+    for demo_id, n in demo_rows:
         batch.append(demo_id)
-        rows += n * m
+        rows += n
         if rows >= task_rows:
             out.append(batch)
             batch, rows = [], 0
@@ -144,10 +159,15 @@ def solve_task(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, dem
     `reasons(robot, arm, poses)` is the engine; a stand-in robot overrides it)."""
     if isinstance(robots, _Portable):
         robots = robots.make()
+    cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+    return (*_task_tables(demos, scenarios, action_id, demo_ids, cache), cache.solved)
+
+
+def _task_tables(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, demo_ids: Sequence[str],
+                 cache: step_table.ReasonCache) -> tuple[pl.DataFrame, pl.DataFrame]:
     ids = reach_table.action_ids(demos, scenarios, action_id)
     seed = reach_table.seed_of_action(demos, scenarios, action_id)
     d = demos.filter(pl.col("action_id") == action_id)
-    cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
     batches = projections.resolved_batches(d, scenarios, action_id, pairs="matrix", demo_ids=demo_ids)
     counts, steps = [], []
     for c, st in _solve_batches(batches, cache, ids, _own_scenarios(d), seed):
@@ -155,7 +175,115 @@ def solve_task(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, dem
         steps.append(step_table.step_table([st], scenarios, action_id, seed))  # sorted per batch
     c = pl.concat(counts) if counts else pl.DataFrame()
     s = pl.concat(steps) if steps else pl.DataFrame()
-    return c, s, cache.solved
+    return c, s
+
+
+# ---------------------------------------------------------------- on this machine's other cores
+
+MATRIX_WORKERS_ENV = "PBD_MATRIX_WORKERS"  # worker processes of `LocalPool` (1: in this process)
+POOL_MIN_ROWS = 300_000  # resolved step rows below which an action is solved in this process
+POOL_TASKS_PER_WORKER = 2  # tasks per worker process and action: the engine is cheaper per pose in
+# larger calls (see robots.reachability.engine), and the last task's wait is short
+
+_WORKER_CACHE: dict[tuple[str, str, str], step_table.ReasonCache] = {}  # in a pool's process
+
+
+def _pool_task(token: str, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+               demo_ids: Sequence[str], robots: _Portable, robot: str
+               ) -> tuple[pl.DataFrame, pl.DataFrame, int]:
+    """`solve_task` in a `LocalPool` process, with one `ReasonCache` per (pool, action, robot)
+    kept across the action's tasks in this process (a fix's unmoved steps are the seed's poses:
+    solved once per process, not once per task); the cache of an earlier action is dropped."""
+    key = (token, action_id, robot)
+    cache = _WORKER_CACHE.get(key)
+    if cache is None:
+        _WORKER_CACHE.clear()
+        if "workers" in robots.fields:  # one engine thread: the pool's processes use the cores
+            robots = _Portable(robots.cls, {**robots.fields, "workers": 1})
+        engine = robots.make()
+        cache = _WORKER_CACHE[key] = step_table.ReasonCache(lambda arm, p: engine.reasons(robot, arm, p))
+    before = cache.solved
+    return (*_task_tables(demos, scenarios, action_id, demo_ids, cache), cache.solved - before)
+
+
+class LocalPool:
+    """Worker processes on this machine for the matrix (`stream_action(..., pool=...)`): spawned
+    (not forked: the caller has threads) when an action first needs them, shut down by `close`.
+    The engine releases the GIL only inside its numpy calls, and the resolution, the cache and
+    the reasons' texts hold it, so threads would not use a second core; processes do. Each
+    worker gets tasks of whole demonstrations (`plan_tasks`) as Dask's do, so the tables are the
+    same bit for bit as in this process.
+
+    Args:
+        workers: processes (default `$PBD_MATRIX_WORKERS`, else min(2, CPU count)); 1: none,
+            everything in the caller's process.
+    """
+
+    def __init__(self, workers: int | None = None) -> None:
+        if workers is None:
+            env = os.environ.get(MATRIX_WORKERS_ENV, "").strip()
+            if env and (not env.isdigit() or int(env) < 1):
+                from pbd_model.errors import ValidationError
+
+                raise ValidationError.from_problems(
+                    "matrix", [(MATRIX_WORKERS_ENV, env, "must be a whole number >= 1")])
+            workers = int(env) if env else min(2, os.cpu_count() or 1)
+        self.workers = max(1, int(workers))
+        self.token = f"{os.getpid()}-{id(self)}-{time.time_ns()}"
+        self._ex: Any = None
+
+    def executor(self) -> Any:
+        """The `ProcessPoolExecutor`, started on first use."""
+        if self._ex is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._ex = ProcessPoolExecutor(max_workers=self.workers,
+                                           mp_context=multiprocessing.get_context("spawn"))
+        return self._ex
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _pool_results(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+                  robots: Any, robot: str, on_pairs: Callable[[int], None] | None,
+                  counter: dict[str, int]) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]] | None:
+    """`_results` on the pool's processes, or None when the action is too small for them."""
+    demo_rows = _demo_rows(demos, scenarios, action_id)
+    total = sum(n for _, n in demo_rows)
+    if pool.workers < 2 or total < POOL_MIN_ROWS:
+        return None
+    plan = _split(demo_rows, max(1, -(-total // (pool.workers * POOL_TASKS_PER_WORKER))))
+    if len(plan) < 2:
+        return None
+
+    def run() -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+        ex = pool.executor()
+        portable = _Portable.of(robots)
+        futures = [ex.submit(_pool_task, pool.token, demos, scenarios, action_id, part, portable, robot)
+                   for part in plan]
+        counter["tasks"] = len(plan)
+        try:
+            for fut in futures:  # in plan order: the table's order
+                c, st, solved = fut.result()
+                counter["solved"] += solved
+                if on_pairs is not None and c.height:
+                    on_pairs(c.height)
+                yield c, st
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    return run()
 
 
 @dataclass(slots=True)
@@ -173,12 +301,18 @@ class StreamedAction:
 
 def _results(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
              client: Any, on_pairs: Callable[[int], None] | None, task_rows: int,
-             counter: dict[str, int]) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+             counter: dict[str, int], pool: LocalPool | None = None
+             ) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
     """(pair counts, step rows sorted as the table) per batch (in process) or per task (Dask),
     in demo id order: the batches and the tasks are whole demonstrations in demo id order, so
     their rows in this order are the table's order."""
     ids = reach_table.action_ids(demos, scenarios, action_id)
     seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    if client is None and pool is not None:
+        pooled = _pool_results(pool, demos, scenarios, action_id, robots, robot, on_pairs, counter)
+        if pooled is not None:
+            yield from pooled
+            return
     if client is None:
         cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
         batches = projections.resolved_batches(demos, scenarios, action_id, pairs="matrix")
@@ -213,12 +347,13 @@ def _results(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robot
 
 def stream_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
                   steps_path: Any, *, client: Any = None, on_pairs: Callable[[int], None] | None = None,
-                  task_rows: int = TASK_ROWS) -> StreamedAction:
+                  task_rows: int = TASK_ROWS, pool: LocalPool | None = None) -> StreamedAction:
     """Solve the action's matrix, writing its `step_reachability` rows to the Parquet file
     `steps_path` as they come (a row group a batch: one batch's rows alive, not the action's),
     and keep its pair counts (Enum ids and three integers a pair) for `reachability`, which is
     built in slices when iterated (`reachability_slices`). In this process (`client=None`) or as
-    Dask tasks of `plan_tasks` on `client`; the same tables either way."""
+    Dask tasks of `plan_tasks` on `client`, or (no client) as tasks on the `LocalPool` `pool`
+    when the action is large enough for it; the same tables either way."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -230,7 +365,7 @@ def stream_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, 
     schema = pl.DataFrame(schema=step_table.STEP_REACHABILITY_COLUMNS).to_arrow().schema
     n_steps = 0
     with pq.ParquetWriter(str(steps_path), schema, compression="lz4") as writer:
-        for c, st in _results(d, sc, action_id, robots, robot, client, on_pairs, task_rows, counter):
+        for c, st in _results(d, sc, action_id, robots, robot, client, on_pairs, task_rows, counter, pool):
             counts.append(c)
             if st.height:
                 table = st.to_arrow()
@@ -246,7 +381,7 @@ def stream_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, 
 
 def solve_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any, robot: str,
                  *, client: Any = None, on_pairs: Callable[[int], None] | None = None,
-                 task_rows: int = TASK_ROWS) -> MatrixTables:
+                 task_rows: int = TASK_ROWS, pool: LocalPool | None = None) -> MatrixTables:
     """Both tables of the action, whole (`stream_action` through a temporary file); in this
     process (`client=None`) or as Dask tasks of `plan_tasks` on `client` (a
     `distributed.Client`). `on_pairs(n)`: n more pairs done."""
@@ -256,7 +391,7 @@ def solve_action(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, r
     with tempfile.TemporaryDirectory(prefix="pbd-matrix-") as tmp:
         path = Path(tmp) / "steps.parquet"
         m = stream_action(demos, scenarios, action_id, robots, robot, path, client=client,
-                          on_pairs=on_pairs, task_rows=task_rows)
+                          on_pairs=on_pairs, task_rows=task_rows, pool=pool)
         parts = list(m.reachability)
         reach = pl.concat(parts) if parts else pl.DataFrame(schema=reach_table.REACHABILITY_COLUMNS)
         step = pl.read_parquet(path)

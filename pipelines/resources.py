@@ -338,9 +338,12 @@ class RobotsResource(dg.ConfigurableResource):
 
     Attributes:
         chunk: poses per engine call (bounded memory for any N).
+        workers: the engine's threads per call in `reasons` (0: its default, min(2, CPU
+            count)); the matrix's worker processes use 1 (one core each already).
     """
 
     chunk: int = 200_000
+    workers: int = 0
 
     def reachability(self, robot: str) -> Reachability:
         """`robot`'s engine as a `pbd_model.protocols.Reachability` (chunks of `chunk` poses);
@@ -366,7 +369,8 @@ class RobotsResource(dg.ConfigurableResource):
         poses = np.ascontiguousarray(poses, dtype=np.float64)
         out: tuple[list, list, list, list, list] = ([], [], [], [], [])
         for i in range(0, len(poses), self.chunk):
-            ok, _q, why = robots.reachable(model.arm(arm), poses[i : i + self.chunk], reasons=True)
+            ok, _q, why = robots.reachable(model.arm(arm), poses[i : i + self.chunk], reasons=True,
+                                           workers=self.workers or None)
             blocking = why.blocking_all()
             for part, value in zip(out, (ok, why.kind_names(), why.details(blocking), why.reach_m,
                                          blocking), strict=True):

@@ -82,6 +82,36 @@ def test_on_dask_threads_the_tables_equal_the_in_process_run_bit_for_bit(study_d
     assert there.step_reachability.equals(here.step_reachability)
 
 
+def test_on_the_local_pool_the_tables_equal_the_in_process_run_bit_for_bit(study_dir, monkeypatch):
+    demos, scen = _tables(study_dir)
+    here = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2")
+    monkeypatch.setattr(matrix, "POOL_MIN_ROWS", 1)  # the study is tiny: pool it anyway
+    with matrix.LocalPool(2) as pool:
+        there = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
+        again = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)  # warm caches
+    assert there.tasks >= 2 and again.tasks == there.tasks
+    for out in (there, again):
+        assert out.reachability.equals(here.reachability)
+        assert out.step_reachability.equals(here.step_reachability)
+
+
+def test_a_small_action_or_one_worker_stays_in_this_process(study_dir):
+    demos, scen = _tables(study_dir)
+    with matrix.LocalPool(1) as one, matrix.LocalPool(2) as two:
+        for pool in (one, two):  # one worker; an action below POOL_MIN_ROWS
+            out = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
+            assert out.tasks == 1 and pool._ex is None
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1"])
+def test_a_bad_matrix_workers_setting_is_an_error_naming_it(value, monkeypatch):
+    from pbd_model.errors import ValidationError
+
+    monkeypatch.setenv(matrix.MATRIX_WORKERS_ENV, value)
+    with pytest.raises(ValidationError, match=matrix.MATRIX_WORKERS_ENV):
+        matrix.LocalPool()
+
+
 @pytest.mark.slow
 def test_on_dask_worker_processes_the_real_engine_gives_the_in_process_tables(study_dir):
     demos, scen = _tables(study_dir)
