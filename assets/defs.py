@@ -192,9 +192,16 @@ def reachability_matrix(
         with dask.client() as client, matrix.LocalPool() as pool:
 
             def built():
-                for key in context.partition_keys:
-                    demos, scen = _action_inputs(store, key)
+                keys = list(context.partition_keys)
+                ahead = _action_inputs(store, keys[0]) if keys else None
+                for k, key in enumerate(keys):
+                    assert ahead is not None
+                    demos, scen = ahead
                     robot = reach_table.robot_of_action(demos, key)
+                    ahead = _action_inputs(store, keys[k + 1]) if k + 1 < len(keys) else None
+                    if client is None and ahead is not None:  # its tasks queue behind this one's
+                        pool.next_action(*ahead, keys[k + 1], robots,
+                                         reach_table.robot_of_action(ahead[0], keys[k + 1]))
                     path = spill / f"{len(spilled)}.parquet"
                     m = matrix.stream_action(
                         demos, scen, key, robots, robot, path, client=client,

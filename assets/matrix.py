@@ -231,6 +231,15 @@ class LocalPool:
         self.workers = max(1, int(workers))
         self.token = f"{os.getpid()}-{id(self)}-{time.time_ns()}"
         self._ex: Any = None
+        self.pending: dict[str, list[Any]] = {}  # futures of actions submitted ahead
+        self.then: tuple[pl.DataFrame, pl.DataFrame, str, Any, str] | None = None
+
+    def next_action(self, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robots: Any,
+                    robot: str) -> None:
+        """Name the action the caller solves next (its inputs as for `stream_action`): its tasks
+        are submitted as soon as the current action's are, so the workers go on to it without
+        waiting for the current action's last task. The tables do not depend on it."""
+        self.then = (demos, scenarios, action_id, robots, robot)
 
     def executor(self) -> Any:
         """The `ProcessPoolExecutor`, started on first use."""
@@ -243,6 +252,8 @@ class LocalPool:
         return self._ex
 
     def close(self) -> None:
+        self.pending.clear()
+        self.then = None
         if self._ex is not None:
             self._ex.shutdown(wait=True, cancel_futures=True)
             self._ex = None
@@ -254,24 +265,51 @@ class LocalPool:
         self.close()
 
 
-def _pool_results(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
-                  robots: Any, robot: str, on_pairs: Callable[[int], None] | None,
-                  counter: dict[str, int]) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]] | None:
-    """`_results` on the pool's processes, or None when the action is too small for them."""
+def _pool_plan(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str
+               ) -> list[list[str]] | None:
+    """The action's tasks on the pool (`POOL_TASKS_PER_WORKER` a worker), or None when the action
+    is too small for the pool (or the pool has one worker)."""
     demo_rows = _demo_rows(demos, scenarios, action_id)
     total = sum(n for _, n in demo_rows)
     if pool.workers < 2 or total < POOL_MIN_ROWS:
         return None
     plan = _split(demo_rows, max(1, -(-total // (pool.workers * POOL_TASKS_PER_WORKER))))
-    if len(plan) < 2:
+    return plan if len(plan) >= 2 else None
+
+
+def _pool_submit(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+                 robots: Any, robot: str) -> list[Any] | None:
+    """The futures of the action's tasks in plan order (submitted now), or None (see `_pool_plan`).
+    `demos` and `scenarios` are the action's rows (as `stream_action` filters them)."""
+    plan = _pool_plan(pool, demos, scenarios, action_id)
+    if plan is None:
         return None
+    ex = pool.executor()
+    portable = _Portable.of(robots)
+    return [ex.submit(_pool_task, pool.token, demos, scenarios, action_id, part, portable, robot)
+            for part in plan]
+
+
+def _pool_results(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+                  robots: Any, robot: str, on_pairs: Callable[[int], None] | None,
+                  counter: dict[str, int]) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]] | None:
+    """`_results` on the pool's processes, or None when the action is too small for them. Then
+    the action `pool.then` names (the caller's next one) is submitted behind this one's tasks, so
+    the workers do not wait at the end of an action for the last task of the other one."""
+    futures = pool.pending.pop(action_id, None)
+    if futures is None:
+        futures = _pool_submit(pool, demos, scenarios, action_id, robots, robot)
+    nxt, pool.then = pool.then, None
+    if nxt is not None and nxt[2] != action_id and nxt[2] not in pool.pending:
+        d_n, sc_n = (f.filter(pl.col("action_id") == nxt[2]) for f in nxt[:2])
+        ahead = _pool_submit(pool, d_n, sc_n, nxt[2], nxt[3], nxt[4])
+        if ahead is not None:
+            pool.pending[nxt[2]] = ahead
+    if futures is None:
+        return None
+    counter["tasks"] = len(futures)
 
     def run() -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
-        ex = pool.executor()
-        portable = _Portable.of(robots)
-        futures = [ex.submit(_pool_task, pool.token, demos, scenarios, action_id, part, portable, robot)
-                   for part in plan]
-        counter["tasks"] = len(plan)
         try:
             for fut in futures:  # in plan order: the table's order
                 c, st, solved = fut.result()

@@ -95,6 +95,22 @@ def test_on_the_local_pool_the_tables_equal_the_in_process_run_bit_for_bit(study
         assert out.step_reachability.equals(here.step_reachability)
 
 
+def test_the_next_action_queued_ahead_on_the_pool_gives_its_in_process_tables(study_dir, monkeypatch):
+    demos, scen = _tables(study_dir)
+    d_b, sc_b = (f.with_columns(action_id=pl.lit("b1")) for f in (demos, scen))
+    here = matrix.solve_action(d_b, sc_b, "b1", BallRobots(), "pr2")
+    monkeypatch.setattr(matrix, "POOL_MIN_ROWS", 1)
+    with matrix.LocalPool(2) as pool:
+        pool.next_action(d_b, sc_b, "b1", BallRobots(), "pr2")
+        first = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
+        assert "b1" in pool.pending and pool.then is None  # submitted behind a1's tasks
+        there = matrix.solve_action(d_b, sc_b, "b1", BallRobots(), "pr2", pool=pool)
+        assert not pool.pending
+    assert first.tasks >= 2 and there.tasks == first.tasks
+    assert there.reachability.equals(here.reachability)
+    assert there.step_reachability.equals(here.step_reachability)
+
+
 def test_a_small_action_or_one_worker_stays_in_this_process(study_dir):
     demos, scen = _tables(study_dir)
     with matrix.LocalPool(1) as one, matrix.LocalPool(2) as two:
