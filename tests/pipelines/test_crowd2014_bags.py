@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 import shutil
 from pathlib import Path
 from typing import Any
@@ -177,3 +178,17 @@ def test_a_rewritten_but_unchanged_bag_decodes_the_same(dataset_2014: Path,
     for sa, sb in zip(a.steps, b.steps, strict=True):
         np.testing.assert_array_equal(sa.left.ee_pose, sb.left.ee_pose)
         assert sa.left.ref_frame == sb.left.ref_frame
+
+
+def test_bags_decoded_ahead_in_two_processes_equal_the_ones_read_here(dataset_2014: Path,
+                                                                      tmp_path: Path) -> None:
+    from pipelines.importers.crowd2014 import importer
+
+    bags = sorted(dataset_2014.glob("experiment1[0-9]/Action*.bag"))[: importer.PREFETCH_MIN_BAGS]
+    bad = tmp_path / "Action1.bag"
+    bad.write_bytes(b"not a bag")  # fails in the other process: left out, re-read by the caller
+    paths = [*bags, bad]
+    ahead = importer._prefetch_bags(paths)
+    assert set(ahead) == set(bags)
+    for p in bags:  # the same steps bit for bit (arrays inside: compared as their pickles)
+        assert pickle.dumps(ahead[p]) == pickle.dumps(read_action_bag(p))

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import os
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -199,6 +200,7 @@ class _Builder:
     notes: list[str] = field(default_factory=list)
     move_shifts_m: list[float] = field(default_factory=list)
     move_turns_rad: list[float] = field(default_factory=list)
+    bags: dict[Path, BagAction] = field(default_factory=dict)  # decoded ahead (`_prefetch_bags`)
 
     def emit(self, event: Event, source_id: str, when: dt.datetime, actor_kind: ActorKind,
              actor_id: str) -> None:
@@ -211,6 +213,12 @@ class _Builder:
             self.skipped.append(Skipped(path_or_name, message))
         else:
             self.problems.append((path_or_name, message, "rejected"))
+
+    def bag(self, path: Path) -> BagAction:
+        """`read_action_bag(path)`, decoded ahead by `_prefetch_bags` when it could be (a bag it
+        could not decode is read here again, for its error)."""
+        got = self.bags.pop(path, None)
+        return got if got is not None else read_action_bag(path)
 
     def attempt(self, path: Any, read: Callable[[], Any]) -> Any:
         """`read()`, or None after recording its `ValidationError` against `path`."""
@@ -409,7 +417,7 @@ def _worker(b: _Builder, e: int, seeds: dict[int, BagAction],
         scenario = b.attempt(spath, lambda p=spath, s=seed: _read_checked(p, seeds[s]))
         if scenario is None:
             continue
-        bag = b.attempt(bpath, lambda p=bpath: read_action_bag(p))
+        bag = b.attempt(bpath, lambda p=bpath: b.bag(p))
         fixes.append(_Fix(k, scenario, bag))
     saved = [f.bag.saved_at_ns for f in fixes if f.bag is not None]
     fallback = _utc(min(saved)) if saved else None
@@ -540,6 +548,39 @@ def _physical_layouts(b: _Builder, task: int) -> dict[int, str]:
 # --- the whole study -------------------------------------------------------------------------
 
 
+PREFETCH_MIN_BAGS: Final = 64  # fix bags from which a second process decodes half of them
+
+
+def _read_bags(paths: list[Path]) -> list[BagAction | None]:
+    """`read_action_bag` of each path; None for one that fails (re-read by the caller for its
+    error: the bags' errors are not all picklable)."""
+    out: list[BagAction | None] = []
+    for p in paths:
+        try:
+            out.append(read_action_bag(p))
+        except (PbdError, OSError, ValueError):
+            out.append(None)
+    return out
+
+
+def _prefetch_bags(paths: list[Path]) -> dict[Path, BagAction]:
+    """The fix bags decoded ahead, half of them in a spawned process while this one decodes the
+    other half (decoding is most of the import's CPU and holds the GIL); {} for fewer than
+    `PREFETCH_MIN_BAGS`. Each bag decodes the same in either process; the events are still made
+    in the study's order by `_worker`."""
+    if len(paths) < PREFETCH_MIN_BAGS or (os.cpu_count() or 1) < 2:
+        return {}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    half = len(paths) // 2
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        there = ex.submit(_read_bags, paths[half:])
+        here = _read_bags(paths[:half])
+        got = here + there.result()
+    return {p: a for p, a in zip(paths, got, strict=True) if a is not None}
+
+
 def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
                  progress: Progress | None = None) -> ImportPlan:
     """Read, check and convert the whole study into an `ImportPlan` (nothing is written).
@@ -600,6 +641,9 @@ def build_import(root: Any, fk: ArmFk, *, skip_bad: bool = False,
     confidences = b.attempt(study.user_confidences,
                             lambda: read_user_confidences(study.user_confidences))
 
+    b.bags = _prefetch_bags([study.fix_bag(e, k) for e in WORKER_EXPERIMENTS
+                             for k in range(1, FIXES_PER_WORKER + 1)
+                             if seed_of_fix(k) in seeds and study.fix_bag(e, k).is_file()])
     workers = fixes = queries = 0
     for i, e in enumerate(WORKER_EXPERIMENTS, start=1):
         n_fix, n_query = _worker(b, e, seeds, confidences)
