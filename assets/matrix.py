@@ -17,8 +17,16 @@ In process (`client=None`), the batches share one `ReasonCache` across the actio
 unmoved steps are the seed's exact poses: answered without the engine). On Dask, each task has
 its own cache (the seed-like poses of its demonstrations are solved once per task: some
 thousand poses, against a million rows a task), the action's tables are scattered to the
-workers once, and the driver gathers the tasks' results in order. The engine is deterministic
-per pose, so both give the same tables bit for bit (`tests/assets/test_matrix_dask.py`).
+workers once, and the driver gathers the tasks' results in order. On this machine's cores
+(`LocalPool`, the asset's default without Dask: `$PBD_MATRIX_WORKERS` processes, else min(2,
+CPU count)), an action of at least `POOL_MIN_ROWS` rows is split into `POOL_TASKS_PER_WORKER`
+tasks a worker process, each process keeping one cache for the action across its tasks, and the
+next action's tasks are queued behind the current one's (`LocalPool.next_action`). Why
+processes and not threads: the engine spreads a large call over threads, but the matrix ran on
+one core (CPU = wall) as its resolution, reason cache, reason texts and the engine's own
+per-call bookkeeping hold the GIL. The engine is deterministic per pose, so all three give the
+same tables bit for bit (`tests/assets/test_matrix_dask.py`; the 2014 study's with
+`pbd bench study --compare`).
 """
 
 from __future__ import annotations
