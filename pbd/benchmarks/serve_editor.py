@@ -153,7 +153,7 @@ def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
 
     app, _ = editor_app(root / "editor-cpu")
     st = app.state.web
-    warm_editor(st)  # as the server does at start (its lifespan), before the first request
+    warm_editor(st, executor=False)  # as the server does at start (its lifespan); no execution here
     cpu: dict[str, list[float]] = {}
 
     def timed(kind: str, f):

@@ -36,7 +36,8 @@ import re
 import threading
 import uuid
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -1166,9 +1167,17 @@ class EditorWrites(StateFields):
             source="simulated",
             study_id=rt.study_id,
         )
+        # queued under the lock, made durable without it (as an operation's append): the other
+        # users' operations do not wait behind this append's fsync
         with self.lock:
+            pending = None
             if known() is None:
-                self._append([(event, f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)])
+                pending = self._submit(
+                    [(event, f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)]
+                )
+        if pending is not None:
+            self._settle(pending)
+        with self.lock:
             ex = known()
             if ex is None:  # appended by another process (the log was folded again)
                 rt = self.editor_demos[rt.demo_id]
@@ -1183,26 +1192,29 @@ class EditorWrites(StateFields):
 # ---------------------------------------------------------------------------------------- executions
 
 _POOL: ProcessPoolExecutor | None = None
+_READY: Future | None = None  # the execution process's start (its pid once it can take a job)
 _POOL_LOCK: Final = threading.Lock()
 
 
 def _pool() -> ProcessPoolExecutor | None:
     """The process that runs simulated executions (one, spawned once per server process, its
-    modules imported at start), or None where processes cannot be made (then in-process)."""
-    global _POOL
+    modules imported at start), or None where processes cannot be made (then in-process).
+    The process is started by the first call (`_READY` says when it can take a job)."""
+    global _POOL, _READY
     with _POOL_LOCK:
         if _POOL is None:
             import multiprocessing
+            import os
 
             try:
                 ctx = multiprocessing.get_context("spawn")  # not fork: the server has threads
-                import os
-
-                _POOL = ProcessPoolExecutor(
+                pool = ProcessPoolExecutor(
                     max_workers=1, mp_context=ctx, initializer=_start_executor, initargs=(os.getpid(),)
                 )
+                _READY = pool.submit(os.getpid)  # spawns the process now, not at the first execution
             except (OSError, ValueError):
                 return None
+            _POOL = pool
         return _POOL
 
 
@@ -1217,20 +1229,70 @@ def _watch_parent(parent: int) -> None:
     os._exit(0)
 
 
-EXECUTOR_NICE: Final = 10  # the execution process's niceness, added to the server's
+EXECUTOR_NICE: Final = 10  # the execution process's niceness at start (added to the server's)
+EXECUTOR_STARVED_S: Final = 2.0  # [s] an execution not done by then runs at EXECUTOR_NICE instead
+
+
+def _threads(pid: int | None = None) -> list[int]:
+    """The thread ids of process `pid` (default this one; Linux), or [] where not listed."""
+    import os
+
+    try:
+        return sorted(int(t) for t in os.listdir(f"/proc/{pid or 'self'}/task"))
+    except (OSError, ValueError):
+        return []
+
+
+def _set_idle(pid: int | None = None) -> bool:
+    """Every thread of process `pid` (default this one) to SCHED_IDLE: it runs only on a CPU that
+    nothing else wants (nice +19 still takes ~1.5 % of a CPU from a busy nice-0 thread, +10 ~10 %;
+    an idle thread ~0.3 %). Per thread: Linux schedules threads, and numpy's BLAS threads exist
+    before the initializer runs. False where the policy is not available."""
+    import os
+
+    if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_IDLE"):
+        return False
+    ok = False
+    for tid in _threads(pid) or ([0] if pid is None else []):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+            ok = True
+    return ok
+
+
+def _set_normal(pid: int, nice: int) -> bool:
+    """Every thread of process `pid` back to SCHED_OTHER at niceness `nice` (`_run_execution`
+    when an execution starved); False where not permitted (leaving SCHED_IDLE needs
+    CAP_SYS_NICE or an RLIMIT_NICE that allows `nice`)."""
+    import os
+
+    ok = False
+    for tid in _threads(pid):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            ok = True
+        except OSError:
+            continue
+    return ok
 
 
 def _start_executor(parent: int) -> None:
-    """The execution process's initializer: a lower CPU priority, the parent watch, then the
-    imports. A simulated execution and its recording cost ~0.3 s of CPU in the background; on a
-    2-core machine, at the server's priority they delayed other users' editor operations
-    (operations overlapping an execution had p99 117 ms against 52 ms for the others)."""
+    """The execution process's initializer: the parent watch, the imports (at niceness
+    `EXECUTOR_NICE`: the server waits for them before it serves), then SCHED_IDLE for every
+    thread. A simulated execution and its recording cost ~0.3 s of CPU in the background; on a
+    2-core machine at the server's priority they delayed other users' editor operations
+    (operations overlapping an execution had p99 117 ms against 52 ms for the others), and
+    niceness +10 changed nothing measurable."""
     import os
 
-    with contextlib.suppress(OSError):
-        os.nice(EXECUTOR_NICE)
+    for tid in _threads() or [0]:
+        with contextlib.suppress(OSError):
+            nice = min(19, os.getpriority(os.PRIO_PROCESS, tid) + EXECUTOR_NICE)
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
     threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
     _warm_executor()
+    _set_idle()
 
 
 def _warm_executor() -> None:
@@ -1242,9 +1304,9 @@ def _warm_executor() -> None:
 
 def shutdown_executor() -> None:
     """Stop the execution process (the server's shutdown, `pbd.web.app`'s lifespan)."""
-    global _POOL
+    global _POOL, _READY
     with _POOL_LOCK:
-        pool, _POOL = _POOL, None
+        pool, _POOL, _READY = _POOL, None, None
     if pool is not None:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -1266,7 +1328,10 @@ def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
 
 def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
     """`_execution_job` in the execution process (the same function: the same answer), or here
-    when that process is unavailable or broke."""
+    when that process is unavailable or broke. An execution still running after
+    `EXECUTOR_STARVED_S` (its process gets no CPU: the machine is busy) finishes at niceness
+    `EXECUTOR_NICE` instead of SCHED_IDLE where the server may raise it, then the process is
+    idle again."""
     pool = _pool()
     if pool is not None:
         # the domain objects hold read-only mappings (not picklable): their parts go, the job
@@ -1278,7 +1343,21 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
         )
         try:
             job = pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot)
-            return job.result()
+            try:
+                return job.result(timeout=EXECUTOR_STARVED_S)
+            except FuturesTimeout:
+                pass
+            ready = _READY
+            pid = ready.result() if ready is not None and ready.done() and not ready.exception() else None
+            import os
+
+            nice = min(19, os.getpriority(os.PRIO_PROCESS, 0) + EXECUTOR_NICE)
+            raised = pid is not None and _set_normal(pid, nice)
+            try:
+                return job.result()
+            finally:
+                if raised:
+                    _set_idle(pid)
         except BrokenProcessPool:
             global _POOL
             with _POOL_LOCK:
@@ -1286,24 +1365,33 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
     return _execution_job(data_dir, eid, demo, scene, goal, scenario, robot)
 
 
-def warm_editor(state: EditorWrites) -> None:
+_READY_WAIT_S: Final = 60.0  # [s] at most the server's start waits for the execution process
+
+
+def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
     """Work the first editor requests would otherwise do, done at server start before it accepts
-    connections (`pbd.web.app`'s lifespan): the editor's lazy imports, the reachability checkers
-    of both robots with the engine's first solve per arm (about a second, once per process: it
-    was the first `open`'s tail), the execution process, started with its modules in the
-    background, when the log has a scene the executor can run in, and the reachability of the
-    PbD+A study's source demonstrations in their scenarios' scenes (`_warm_opens`)."""
+    connections (`pbd.web.app`'s lifespan): the execution process started first (when the log
+    has a scene the executor can run in, and `executor`), its imports running while this process
+    does the rest; the editor's lazy imports, the reachability checkers of both robots with the
+    engine's first solve per arm (about a second, once per process: it was the first `open`'s
+    tail), and the reachability of the PbD+A study's source demonstrations in their scenarios'
+    scenes (`_warm_opens`); then it waits (at most `_READY_WAIT_S`) until the execution process
+    can take a job, so the first execution does not wait for it to start."""
     import robots.executor  # noqa: F401  (register: opening in a scene)
     from pbd_model.analysis import programming_effort  # noqa: F401
 
+    runs = executor and any(state._exec_scene(sid) for sid in list(state.editor_goals))
+    pool = _pool() if runs else None
     for robot in ("fetch", "pr2"):
         checker = state.editor_checker(robot)
         for arm in checker.robot.arms:  # a pose ahead of the base (its answer is cached, correct)
             checker.check([arm], np.array([[0.6, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]]))
-    pool = _pool() if any(state._exec_scene(sid) for sid in list(state.editor_goals)) else None
-    if pool is not None:
-        pool.submit(_warm_executor)
     _warm_opens(state)
+    ready = _READY
+    if pool is not None and ready is not None:
+        # else the first execution waits for it (or runs in process: `_run_execution`)
+        with contextlib.suppress(FuturesTimeout, BrokenProcessPool):
+            ready.result(timeout=_READY_WAIT_S)
 
 
 _WARM_OPENS_S: Final = 3.0  # [s CPU] at most spent on `_warm_opens` at start

@@ -362,9 +362,9 @@ def test_an_execution_runs_in_the_execution_process_with_the_same_answer_as_in_p
     scene, goal = editor.state._exec_scene(rt.scene_id)
     scenario = editor.state._current_scene(rt, demo)[0]
     pool = mod._pool()
-    assert pool is not None and pool.submit(os.getpid).result() != os.getpid()
-    # below the server's CPU priority: its ~0.3 s jobs must not delay other users' operations
-    assert pool.submit(os.nice, 0).result() == min(19, os.nice(0) + mod.EXECUTOR_NICE)
+    assert pool is not None and mod._READY is not None
+    pid = mod._READY.result(timeout=120)
+    assert pool.submit(os.getpid).result() == pid != os.getpid()
     there = mod._run_execution(tmp_path / "a", "x/exec/1", demo, scene, goal, scenario, rt.robot)
     here = mod._execution_job(tmp_path / "b", "x/exec/1", demo, scene, goal, scenario, rt.robot)
     assert there == here and there[0] == "success", (there, here)
@@ -372,6 +372,79 @@ def test_an_execution_runs_in_the_execution_process_with_the_same_answer_as_in_p
 
     for d in ("a", "b"):
         assert (tmp_path / d / RECORDINGS_DIR / recording_file_name("x/exec/1")).stat().st_size > 0
+
+
+def _policies(pid: int) -> dict[int, tuple[int, int]]:
+    """Thread id -> (scheduling policy, niceness) of every thread of process `pid`."""
+    import os
+
+    out = {}
+    for t in os.listdir(f"/proc/{pid}/task"):
+        try:
+            out[int(t)] = (os.sched_getscheduler(int(t)), os.getpriority(os.PRIO_PROCESS, int(t)))
+        except OSError:  # ended meanwhile
+            continue
+    return out
+
+
+def test_the_execution_process_runs_every_thread_at_idle_priority(editor, tmp_path, monkeypatch):
+    """Below every other user of the CPU: SCHED_IDLE, for every thread of the execution process
+    (numpy's BLAS threads start before its initializer, rerun's with the first recording), after
+    an execution as before it. An execution starved of CPU for `EXECUTOR_STARVED_S` finishes at
+    niceness +10 instead, then the process is idle again."""
+    import os
+
+    from pbd.web import editor as mod
+
+    if not hasattr(os, "SCHED_IDLE") or not os.path.isdir("/proc/self/task"):
+        pytest.skip("SCHED_IDLE and /proc are Linux's")
+    assert mod._pool() is not None and mod._READY is not None
+    pid = mod._READY.result(timeout=120)
+    before = _policies(pid)
+    assert len(before) >= 2 and {p for p, _ in before.values()} == {os.SCHED_IDLE}, before
+    ed = editor.open(SRC, scene_id="pbda-sim/pbda/s1/source")
+    rt = editor.state.editor_demos[ed["demo_id"]]
+    demo = rt.demo()
+    scene, goal = editor.state._exec_scene(rt.scene_id)
+    scenario = editor.state._current_scene(rt, demo)[0]
+    args = (demo, scene, goal, scenario, rt.robot)
+    assert mod._run_execution(tmp_path, "x/exec/idle", *args)[0] == "success"
+    after = _policies(pid)
+    assert len(after) >= len(before) and {p for p, _ in after.values()} == {os.SCHED_IDLE}, after
+    if os.geteuid() != 0:
+        return  # leaving SCHED_IDLE needs CAP_SYS_NICE (or RLIMIT_NICE): the starved case stays idle
+    raised = []
+
+    def set_normal(p, nice):  # the policies just after the server raised them, the job running
+        ok = real(p, nice)
+        raised.append((ok, _policies(p), nice))
+        return ok
+
+    real = mod._set_normal
+    monkeypatch.setattr(mod, "_set_normal", set_normal)
+    monkeypatch.setattr(mod, "EXECUTOR_STARVED_S", 0.0)  # every execution counts as starved
+    assert mod._run_execution(tmp_path, "x/exec/starved", *args)[0] == "success"
+    [(ok, during, nice)] = raised
+    assert ok and nice == min(19, os.getpriority(os.PRIO_PROCESS, 0) + mod.EXECUTOR_NICE)
+    assert set(during.values()) == {(os.SCHED_OTHER, nice)}, during
+    assert {p for p, _ in _policies(pid).values()} == {os.SCHED_IDLE}  # idle again after it
+
+
+def test_the_servers_start_waits_for_the_execution_process(tmp_path):
+    """`warm_editor` (the server's start, before it serves) starts the execution process and
+    returns once it can take a job: the first execution does not wait for its start."""
+    from pbd.web import editor as mod
+    from pbd.web.testing import editor_app
+
+    mod.shutdown_executor()  # the session's pool: this server's start makes its own
+    app, _ = editor_app(tmp_path / "data")
+    try:
+        assert mod._READY is None
+        mod.warm_editor(app.state.web)
+        assert mod._READY is not None and mod._READY.done() and mod._READY.exception() is None
+    finally:
+        app.state.web.close()
+        mod.shutdown_executor()
 
 
 def test_the_execution_process_never_outlives_its_server(tmp_path):
