@@ -145,8 +145,8 @@ def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Hamilton product a * b of (..., 4) xyzw quaternions (rotation b first, then a)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]  # (moveaxis: 3x the time)
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -171,8 +171,16 @@ def quat_rotate(q: ArrayLike, v: ArrayLike) -> FloatArray:
     v = np.asarray(v, dtype=np.float64)
     u = q[..., :3]
     w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """`np.cross` of (..., 3) vectors, the same products and differences (the same bits) without
+    its axis handling, which cost 3x the arithmetic on the few poses of a demonstration."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def canonical(q: ArrayLike) -> FloatArray:
@@ -196,7 +204,7 @@ def angle_between(qa: ArrayLike, qb: ArrayLike) -> FloatArray:
 def quat_to_matrix(q: ArrayLike) -> FloatArray:
     """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
     q = np.asarray(q, dtype=np.float64)
-    x, y, z, w = np.moveaxis(q, -1, 0)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z

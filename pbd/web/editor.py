@@ -31,6 +31,8 @@ Decisions:
 from __future__ import annotations
 
 import contextlib
+import functools
+import gc
 import json
 import re
 import threading
@@ -254,7 +256,7 @@ class EditorRt:
     executions: list[dict[str, Any]] = field(default_factory=list)
     revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
     scene_cache: tuple | None = None  # (referenced landmark ids, EditorWrites._register_scene)
-    view_cache: tuple | None = None  # (state key, EDITOR without `op`)
+    view_cache: tuple | None = None  # (state key, EDITOR without `op` and `last_execution`)
     row_cache: dict[str, tuple] = field(default_factory=dict)  # step id -> a row's parts: `_rows`
     reach_memo: dict[str, list[tuple]] = field(default_factory=dict)  # step id -> recent answers: `_reach`
     # `programming_effort`'s inputs, one entry per event, kept as the events come (`_effort`)
@@ -599,9 +601,11 @@ class EditorWrites(StateFields):
         with self.lock:
             rt.close()
             version = self.versions.get(rt.demo_id, 0)
-            key = (version, len(rt.undo), len(rt.redo), len(rt.executions), rt.completed)
+            # an execution changes only `last_execution`: set below, not part of the cached state
+            last = rt.executions[-1] if rt.executions else None
+            key = (version, len(rt.undo), len(rt.redo), rt.completed)
             if rt.view_cache is not None and rt.view_cache[0] == key:
-                return {**rt.view_cache[1], "op": op}
+                return {**rt.view_cache[1], "last_execution": last, "op": op}
             # a consistent snapshot under the lock; resolving and reachability outside it
             demo = rt.demo()
             scene = self._current_scene(rt, demo)
@@ -610,23 +614,16 @@ class EditorWrites(StateFields):
                 undo=bool(rt.undo),
                 redo=bool(rt.redo),
                 effort_in=tuple(list(x) for x in rt.effort_in),
-                executions=list(rt.executions),
                 row_cache=rt.row_cache,
                 reach_memo=rt.reach_memo,
             )
         out = self._view(snap, version, demo, scene)
         with self.lock:
             if rt.view_cache is None or rt.view_cache[0] != key:
-                current = (
-                    self.versions.get(rt.demo_id, 0),
-                    len(rt.undo),
-                    len(rt.redo),
-                    len(rt.executions),
-                    rt.completed,
-                )
+                current = (self.versions.get(rt.demo_id, 0), len(rt.undo), len(rt.redo), rt.completed)
                 if current == key:
                     rt.view_cache = (key, out)
-        return {**out, "op": op}
+        return {**out, "last_execution": last, "op": op}
 
     def _view(self, rt, version: int, demo: Demonstration | None, scene) -> dict[str, Any]:
         scenario, _, matching, objects = scene
@@ -648,21 +645,7 @@ class EditorWrites(StateFields):
             "scene_id": rt.scene_id,
             "user": rt.user,
             "completed": rt.completed,
-            "scene": {
-                "robot": rt.robot,
-                "urdf": f"/robot/{rt.robot}/robot.urdf",
-                **_robot_table(rt.robot),
-                "landmarks": [
-                    {
-                        "landmark_id": ref,
-                        "object_id": o.id,
-                        "label": o.id if o.id == ref else f"{o.id} (as {ref})",
-                        "dims": _r(o.dims),
-                        "pose_base": _r(o.pose_array()),
-                    }
-                    for ref, o in objects
-                ],
-            },
+            "scene": _scene_json(rt.robot, objects),
             "matching": matching,
             "steps": rows,
             "unreachable": unreachable,
@@ -677,7 +660,6 @@ class EditorWrites(StateFields):
                 if rt.first_gesture_at is None
                 else round((rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
             },
-            "last_execution": rt.executions[-1] if rt.executions else None,
         }
 
     @staticmethod
@@ -1185,7 +1167,6 @@ class EditorWrites(StateFields):
                     (x for x in rt.executions if x["execution_id"] == eid), None
                 ) or self._execution_json(event, None)
             ex["detail"] = detail
-            rt.view_cache = None
         return rt, ex
 
 
@@ -1278,20 +1259,20 @@ def _set_normal(pid: int, nice: int) -> bool:
 
 
 def _start_executor(parent: int) -> None:
-    """The execution process's initializer: the parent watch, the imports (at niceness
-    `EXECUTOR_NICE`: the server waits for them before it serves), then SCHED_IDLE for every
-    thread. A simulated execution and its recording cost ~0.3 s of CPU in the background; on a
-    2-core machine at the server's priority they delayed other users' editor operations
-    (operations overlapping an execution had p99 117 ms against 52 ms for the others), and
-    niceness +10 changed nothing measurable."""
+    """The execution process's initializer: the parent watch, the imports (at the server's
+    priority: the server waits for them before it serves), then niceness `EXECUTOR_NICE` and
+    SCHED_IDLE for every thread. A simulated execution and its recording cost ~0.3 s of CPU in
+    the background; on a 2-core machine at the server's priority they delayed other users'
+    editor operations (operations overlapping an execution had p99 117 ms against 52 ms for the
+    others), and niceness +10 alone changed nothing measurable."""
     import os
 
+    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
+    _warm_executor()
     for tid in _threads() or [0]:
         with contextlib.suppress(OSError):
             nice = min(19, os.getpriority(os.PRIO_PROCESS, tid) + EXECUTOR_NICE)
             os.setpriority(os.PRIO_PROCESS, tid, nice)
-    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
-    _warm_executor()
     _set_idle()
 
 
@@ -1376,7 +1357,8 @@ def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
     engine's first solve per arm (about a second, once per process: it was the first `open`'s
     tail), and the reachability of the PbD+A study's source demonstrations in their scenarios'
     scenes (`_warm_opens`); then it waits (at most `_READY_WAIT_S`) until the execution process
-    can take a job, so the first execution does not wait for it to start."""
+    can take a job, so the first execution does not wait for it to start, and moves every object
+    made so far to the collector's permanent generation (`gc.freeze`)."""
     import robots.executor  # noqa: F401  (register: opening in a scene)
     from pbd_model.analysis import programming_effort  # noqa: F401
 
@@ -1392,6 +1374,11 @@ def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
         # else the first execution waits for it (or runs in process: `_run_execution`)
         with contextlib.suppress(FuturesTimeout, BrokenProcessPool):
             ready.result(timeout=_READY_WAIT_S)
+    # what the server holds from now on (the folded log, the engines, the modules) is kept out of
+    # the collector's full passes: one over it took ~80-680 ms (137,000 objects of the PbD+A
+    # study's log), an operation's tail whenever it struck; only what comes later is scanned
+    gc.collect()
+    gc.freeze()
 
 
 _WARM_OPENS_S: Final = 3.0  # [s CPU] at most spent on `_warm_opens` at start
@@ -1434,6 +1421,39 @@ def _warm_opens(state: EditorWrites) -> None:
 # ---------------------------------------------------------------------------------------- helpers
 
 
+_SCENE_JSON: Final[dict[tuple[str, int], tuple[Any, dict[str, Any]]]] = {}
+
+
+def _scene_json(robot: str, objects) -> dict[str, Any]:
+    """SCENE of the view: the robot, its table and the scene's objects under the demonstration's
+    landmark ids. The same for every view of one registration (`objects` is the object that
+    `_current_scene` keeps while the registration holds), so built once per registration."""
+    key = (robot, id(objects))
+    hit = _SCENE_JSON.get(key)
+    if hit is not None and hit[0] is objects:
+        return hit[1]
+    out = {
+        "robot": robot,
+        "urdf": f"/robot/{robot}/robot.urdf",
+        **_robot_table(robot),
+        "landmarks": [
+            {
+                "landmark_id": ref,
+                "object_id": o.id,
+                "label": o.id if o.id == ref else f"{o.id} (as {ref})",
+                "dims": _r(o.dims),
+                "pose_base": _r(o.pose_array()),
+            }
+            for ref, o in objects
+        ],
+    }
+    if len(_SCENE_JSON) > 1024:
+        _SCENE_JSON.clear()
+    _SCENE_JSON[key] = (objects, out)  # the object kept: its id is not reused while cached
+    return out
+
+
+@functools.cache
 def _robot_table(robot: str) -> dict[str, Any]:
     """SCENE's `table` (and PR2 `joints`) as the crowd task page's (`pbd.web.views.scene`): the
     table of the robot's study, `robots.scenes.pbda_table` for Fetch (the PbD+A setup), the 2014

@@ -107,3 +107,16 @@ def test_pose_composition_checks_that_frames_chain():
     assert (t_base_grip.inverse() @ t_base_grip.inverse().inverse()).is_close(
         Pose.identity("gripper", "gripper"), 1e-12, 1e-7
     )
+
+
+def test_the_cross_product_of_quat_rotate_is_numpys_bit_for_bit():
+    """`quat_rotate` spells out `np.cross` (its axis handling cost 3x the arithmetic): the same
+    products and differences, so the same bits, for every broadcast of shapes."""
+    from pbd_model.geometry import _cross
+
+    rng = np.random.default_rng(3)
+    shapes = [((3,), (3,)), ((5, 3), (3,)), ((3,), (5, 3)), ((2, 1, 3), (1, 4, 3)), ((1000, 3), (1000, 3))]
+    for sa, sb in shapes:
+        a, b = rng.normal(size=sa), rng.normal(size=sb)
+        got, want = _cross(a, b), np.cross(a, b)
+        assert got.shape == want.shape and np.array_equal(got, want)

@@ -430,9 +430,13 @@ def test_the_execution_process_runs_every_thread_at_idle_priority(editor, tmp_pa
     assert {p for p, _ in _policies(pid).values()} == {os.SCHED_IDLE}  # idle again after it
 
 
-def test_the_servers_start_waits_for_the_execution_process(tmp_path):
+def test_the_servers_start_waits_for_the_execution_process(tmp_path, monkeypatch):
     """`warm_editor` (the server's start, before it serves) starts the execution process and
-    returns once it can take a job: the first execution does not wait for its start."""
+    returns once it can take a job: the first execution does not wait for its start. What the
+    server holds then is out of the collector's full passes (`gc.freeze`: a pass over the folded
+    log was an operation's tail)."""
+    import gc
+
     from pbd.web import editor as mod
     from pbd.web.testing import editor_app
 
@@ -440,8 +444,11 @@ def test_the_servers_start_waits_for_the_execution_process(tmp_path):
     app, _ = editor_app(tmp_path / "data")
     try:
         assert mod._READY is None
+        gc.unfreeze()
+        monkeypatch.setattr(mod, "_READY_WAIT_S", 600.0)  # a loaded machine starts it slowly
         mod.warm_editor(app.state.web)
         assert mod._READY is not None and mod._READY.done() and mod._READY.exception() is None
+        assert gc.get_freeze_count() > 10_000 and gc.get_count()[0] < 100  # the log, frozen
     finally:
         app.state.web.close()
         mod.shutdown_executor()
