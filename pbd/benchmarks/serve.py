@@ -667,8 +667,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also time the next query with the 2014 study imported (needs the dataset)",
     )
-    p.add_argument("--editor-rounds", type=int, default=1,
-                   help="PbD+A editor: rounds of the four scenarios per user (default 1; 0 skips)")
+    p.add_argument("--editor-rounds", type=int, default=3,
+                   help="PbD+A editor: rounds of the four scenarios per user (default 3: 1,104 operations "
+                        "with 4 users, p99 between the 13th- and 12th-worst; 0 skips)")
     p.add_argument("--editor-users", type=int, default=4, help="PbD+A editor: users at once (default 4)")
     p.add_argument("--editor-think", type=float, default=0.2, help="[s] PbD+A editor: pause between requests")
     p.add_argument("--editor-only", action="store_true", help="only the PbD+A editor's operations")

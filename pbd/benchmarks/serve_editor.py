@@ -143,10 +143,11 @@ def _overlap(spans: list[tuple[str, float, float]]) -> dict[str, Any]:
     }
 
 
-def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
+def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
     """Server-side CPU [ms] per operation, in process: the thread CPU time of `editor_open` /
-    `editor_op` plus the answer (`editor_view`) for the eight scripts, one user, no HTTP (the
-    store's fsync waits are not CPU; the execution process's work is not counted)."""
+    `editor_op` plus the answer (`editor_view`) for the eight scripts, `rounds` times, one
+    user, no HTTP (the store's fsync waits are not CPU; the execution process's work is not
+    counted)."""
     from pbd.web.editor import warm_editor
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
     from pbd.web.testing import editor_app
@@ -163,7 +164,7 @@ def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
         return out
 
     try:
-        for n, system in SCENARIOS:
+        for n, system in [k for _ in range(max(1, rounds)) for k in SCENARIOS]:
             sc = script(n, system)
             body = {
                 "client_event_id": str(uuid.uuid4()),
@@ -173,7 +174,7 @@ def cpu_per_op(root: Path) -> dict[str, dict[str, float]]:
                 "robot": "fetch",
                 "provider": sc.provider,
                 "user": "cpu",
-                "demo_id": sc.demo_id(user="cpu", prefix="cpu"),
+                "demo_id": sc.demo_id(user="cpu", trial=len(cpu.get("open", [])) + 1, prefix="cpu"),
             }
             ed = timed("open", lambda b=body: st.editor_view(st.editor_open(b, None)))
             back = min(2, len(sc.ops))
@@ -246,9 +247,18 @@ def run(
                 if child.poll() is not None or time.time() > deadline:
                     raise RuntimeError("the editor server child did not start") from None
                 time.sleep(0.3)
-        lat, errors, view_ms, exec_ms, spans, wall = asyncio.run(
-            _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
-        )
+        import gc
+
+        # the client's own full collections (this process wrote the study: a large heap) would
+        # land in the round trips it times; the server does the same at its start (`warm_editor`)
+        gc.collect()
+        gc.freeze()
+        try:
+            lat, errors, view_ms, exec_ms, spans, wall = asyncio.run(
+                _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
+            )
+        finally:
+            gc.unfreeze()
     finally:
         child.terminate()
         try:
@@ -256,7 +266,7 @@ def run(
         except subprocess.TimeoutExpired:
             child.kill()
     out["load_after"] = os.getloadavg()
-    out["cpu_per_op"] = cpu_per_op(root)
+    out["cpu_per_op"] = cpu_per_op(root, rounds)
     ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
     every = [x for v in ops.values() for x in v]
     out |= {
@@ -278,6 +288,18 @@ def run(
     return out
 
 
+def _ordinal(k: int) -> str:
+    return f"{k}{'th' if 10 <= k % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(k % 10, 'th')}"
+
+
+def _rank(n: int) -> str:
+    """Where p99 of `n` values lies (numpy's linear interpolation), counted from the worst."""
+    if n < 2:
+        return "p99 is the only value"
+    worst = n - int(0.99 * (n - 1))  # p99 lies between the `worst`-th and the next worse value
+    return f"p99 lies between the {_ordinal(worst)}- and {_ordinal(worst - 1)}-worst"
+
+
 def print_figures(r: dict[str, Any]) -> None:
     b = r["baseline"]
     print(
@@ -297,8 +319,8 @@ def print_figures(r: dict[str, Any]) -> None:
     ratio = r["op_p99_ms"] / r["view_p99_ms"] if r["view_p99_ms"] else float("nan")
     print(
         f"  every operation (append + re-resolve + reachability + answer): p50 {r['op_p50_ms']:.1f} ms, "
-        f"p99 {r['op_p99_ms']:.1f} ms over {r['ops']} (target p99 <= {TARGET_P99_MS:.0f} ms; "
-        f"{ratio:.2f}x the read-only view's p99)"
+        f"p99 {r['op_p99_ms']:.1f} ms over {r['ops']} operations ({_rank(r['ops'])}; "
+        f"target p99 <= {TARGET_P99_MS:.0f} ms; {ratio:.2f}x the read-only view's p99)"
     )
     print(
         f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
