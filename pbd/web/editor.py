@@ -1346,7 +1346,7 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
     return _execution_job(data_dir, eid, demo, scene, goal, scenario, robot)
 
 
-_READY_WAIT_S: Final = 60.0  # [s] at most the server's start waits for the execution process
+_READY_WAIT_S: Final = 15.0  # [s] at most the server's start waits for the execution process (~3 s quiet)
 
 
 def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
