@@ -1,7 +1,7 @@
 """The PbD+A editor's operation round trip, part of `pbd bench serve` (`--editor-rounds`).
 
 A server (`pbd serve`'s app under uvicorn, a child process on 127.0.0.1) over a data directory
-holding the simulated PbD+A study; `--editor-concurrency` local users (SIMULATED: scripts, not
+holding the simulated PbD+A study; `--editor-users` local users (SIMULATED: scripts, not
 people) each perform the adaptation paper's four scenarios through the HTTP API, the PbD+A way
 and the baseline way (`pbd.web.editor_scenarios`), then undo and redo their last gestures, with
 `--editor-think` seconds between requests. Every operation's answer is append + re-resolve +
