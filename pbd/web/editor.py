@@ -31,12 +31,15 @@ Decisions:
 from __future__ import annotations
 
 import contextlib
+import functools
+import gc
 import json
 import re
 import threading
 import uuid
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -253,7 +256,7 @@ class EditorRt:
     executions: list[dict[str, Any]] = field(default_factory=list)
     revert_records: set[str] = field(default_factory=set)  # event ids of StepRecorded in undo batches
     scene_cache: tuple | None = None  # (referenced landmark ids, EditorWrites._register_scene)
-    view_cache: tuple | None = None  # (state key, EDITOR without `op`)
+    view_cache: tuple | None = None  # (state key, EDITOR without `op` and `last_execution`)
     row_cache: dict[str, tuple] = field(default_factory=dict)  # step id -> a row's parts: `_rows`
     reach_memo: dict[str, list[tuple]] = field(default_factory=dict)  # step id -> recent answers: `_reach`
     # `programming_effort`'s inputs, one entry per event, kept as the events come (`_effort`)
@@ -598,9 +601,11 @@ class EditorWrites(StateFields):
         with self.lock:
             rt.close()
             version = self.versions.get(rt.demo_id, 0)
-            key = (version, len(rt.undo), len(rt.redo), len(rt.executions), rt.completed)
+            # an execution changes only `last_execution`: set below, not part of the cached state
+            last = rt.executions[-1] if rt.executions else None
+            key = (version, len(rt.undo), len(rt.redo), rt.completed)
             if rt.view_cache is not None and rt.view_cache[0] == key:
-                return {**rt.view_cache[1], "op": op}
+                return {**rt.view_cache[1], "last_execution": last, "op": op}
             # a consistent snapshot under the lock; resolving and reachability outside it
             demo = rt.demo()
             scene = self._current_scene(rt, demo)
@@ -609,23 +614,16 @@ class EditorWrites(StateFields):
                 undo=bool(rt.undo),
                 redo=bool(rt.redo),
                 effort_in=tuple(list(x) for x in rt.effort_in),
-                executions=list(rt.executions),
                 row_cache=rt.row_cache,
                 reach_memo=rt.reach_memo,
             )
         out = self._view(snap, version, demo, scene)
         with self.lock:
             if rt.view_cache is None or rt.view_cache[0] != key:
-                current = (
-                    self.versions.get(rt.demo_id, 0),
-                    len(rt.undo),
-                    len(rt.redo),
-                    len(rt.executions),
-                    rt.completed,
-                )
+                current = (self.versions.get(rt.demo_id, 0), len(rt.undo), len(rt.redo), rt.completed)
                 if current == key:
                     rt.view_cache = (key, out)
-        return {**out, "op": op}
+        return {**out, "last_execution": last, "op": op}
 
     def _view(self, rt, version: int, demo: Demonstration | None, scene) -> dict[str, Any]:
         scenario, _, matching, objects = scene
@@ -647,21 +645,7 @@ class EditorWrites(StateFields):
             "scene_id": rt.scene_id,
             "user": rt.user,
             "completed": rt.completed,
-            "scene": {
-                "robot": rt.robot,
-                "urdf": f"/robot/{rt.robot}/robot.urdf",
-                **_robot_table(rt.robot),
-                "landmarks": [
-                    {
-                        "landmark_id": ref,
-                        "object_id": o.id,
-                        "label": o.id if o.id == ref else f"{o.id} (as {ref})",
-                        "dims": _r(o.dims),
-                        "pose_base": _r(o.pose_array()),
-                    }
-                    for ref, o in objects
-                ],
-            },
+            "scene": _scene_json(rt.robot, objects),
             "matching": matching,
             "steps": rows,
             "unreachable": unreachable,
@@ -676,7 +660,6 @@ class EditorWrites(StateFields):
                 if rt.first_gesture_at is None
                 else round((rt.last_gesture_at - rt.first_gesture_at).total_seconds(), 3),
             },
-            "last_execution": rt.executions[-1] if rt.executions else None,
         }
 
     @staticmethod
@@ -1166,9 +1149,17 @@ class EditorWrites(StateFields):
             source="simulated",
             study_id=rt.study_id,
         )
+        # queued under the lock, made durable without it (as an operation's append): the other
+        # users' operations do not wait behind this append's fsync
         with self.lock:
+            pending = None
             if known() is None:
-                self._append([(event, f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)])
+                pending = self._submit(
+                    [(event, f"web:c:{cid}:exec", ActorKind.ROBOT, f"{rt.robot}-simulated", None)]
+                )
+        if pending is not None:
+            self._settle(pending)
+        with self.lock:
             ex = known()
             if ex is None:  # appended by another process (the log was folded again)
                 rt = self.editor_demos[rt.demo_id]
@@ -1176,33 +1167,35 @@ class EditorWrites(StateFields):
                     (x for x in rt.executions if x["execution_id"] == eid), None
                 ) or self._execution_json(event, None)
             ex["detail"] = detail
-            rt.view_cache = None
         return rt, ex
 
 
 # ---------------------------------------------------------------------------------------- executions
 
 _POOL: ProcessPoolExecutor | None = None
+_READY: Future | None = None  # the execution process's start (its pid once it can take a job)
 _POOL_LOCK: Final = threading.Lock()
 
 
 def _pool() -> ProcessPoolExecutor | None:
     """The process that runs simulated executions (one, spawned once per server process, its
-    modules imported at start), or None where processes cannot be made (then in-process)."""
-    global _POOL
+    modules imported at start), or None where processes cannot be made (then in-process).
+    The process is started by the first call (`_READY` says when it can take a job)."""
+    global _POOL, _READY
     with _POOL_LOCK:
         if _POOL is None:
             import multiprocessing
+            import os
 
             try:
                 ctx = multiprocessing.get_context("spawn")  # not fork: the server has threads
-                import os
-
-                _POOL = ProcessPoolExecutor(
+                pool = ProcessPoolExecutor(
                     max_workers=1, mp_context=ctx, initializer=_start_executor, initargs=(os.getpid(),)
                 )
+                _READY = pool.submit(os.getpid)  # spawns the process now, not at the first execution
             except (OSError, ValueError):
                 return None
+            _POOL = pool
         return _POOL
 
 
@@ -1217,20 +1210,70 @@ def _watch_parent(parent: int) -> None:
     os._exit(0)
 
 
-EXECUTOR_NICE: Final = 10  # the execution process's niceness, added to the server's
+EXECUTOR_NICE: Final = 10  # the execution process's niceness at start (added to the server's)
+EXECUTOR_STARVED_S: Final = 2.0  # [s] an execution not done by then runs at EXECUTOR_NICE instead
+
+
+def _threads(pid: int | None = None) -> list[int]:
+    """The thread ids of process `pid` (default this one; Linux), or [] where not listed."""
+    import os
+
+    try:
+        return sorted(int(t) for t in os.listdir(f"/proc/{pid or 'self'}/task"))
+    except (OSError, ValueError):
+        return []
+
+
+def _set_idle(pid: int | None = None) -> bool:
+    """Every thread of process `pid` (default this one) to SCHED_IDLE: it runs only on a CPU that
+    nothing else wants (nice +19 still takes ~1.5 % of a CPU from a busy nice-0 thread, +10 ~10 %;
+    an idle thread ~0.3 %). Per thread: Linux schedules threads, and numpy's BLAS threads exist
+    before the initializer runs. False where the policy is not available."""
+    import os
+
+    if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_IDLE"):
+        return False
+    ok = False
+    for tid in _threads(pid) or ([0] if pid is None else []):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+            ok = True
+    return ok
+
+
+def _set_normal(pid: int, nice: int) -> bool:
+    """Every thread of process `pid` back to SCHED_OTHER at niceness `nice` (`_run_execution`
+    when an execution starved); False where not permitted (leaving SCHED_IDLE needs
+    CAP_SYS_NICE or an RLIMIT_NICE that allows `nice`)."""
+    import os
+
+    ok = False
+    for tid in _threads(pid):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            ok = True
+        except OSError:
+            continue
+    return ok
 
 
 def _start_executor(parent: int) -> None:
-    """The execution process's initializer: a lower CPU priority, the parent watch, then the
-    imports. A simulated execution and its recording cost ~0.3 s of CPU in the background; on a
-    2-core machine, at the server's priority they delayed other users' editor operations
-    (operations overlapping an execution had p99 117 ms against 52 ms for the others)."""
+    """The execution process's initializer: the parent watch, the imports (at the server's
+    priority: the server waits for them before it serves), then niceness `EXECUTOR_NICE` and
+    SCHED_IDLE for every thread. A simulated execution and its recording cost ~0.3 s of CPU in
+    the background; on a 2-core machine at the server's priority they delayed other users'
+    editor operations (operations overlapping an execution had p99 117 ms against 52 ms for the
+    others), and niceness +10 alone changed nothing measurable."""
     import os
 
-    with contextlib.suppress(OSError):
-        os.nice(EXECUTOR_NICE)
     threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
     _warm_executor()
+    for tid in _threads() or [0]:
+        with contextlib.suppress(OSError):
+            nice = min(19, os.getpriority(os.PRIO_PROCESS, tid) + EXECUTOR_NICE)
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+    _set_idle()
 
 
 def _warm_executor() -> None:
@@ -1242,9 +1285,9 @@ def _warm_executor() -> None:
 
 def shutdown_executor() -> None:
     """Stop the execution process (the server's shutdown, `pbd.web.app`'s lifespan)."""
-    global _POOL
+    global _POOL, _READY
     with _POOL_LOCK:
-        pool, _POOL = _POOL, None
+        pool, _POOL, _READY = _POOL, None, None
     if pool is not None:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -1266,7 +1309,10 @@ def _execution_job(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
 
 def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[Outcome, str | None, str]:
     """`_execution_job` in the execution process (the same function: the same answer), or here
-    when that process is unavailable or broke."""
+    when that process is unavailable or broke. An execution still running after
+    `EXECUTOR_STARVED_S` (its process gets no CPU: the machine is busy) finishes at niceness
+    `EXECUTOR_NICE` instead of SCHED_IDLE where the server may raise it, then the process is
+    idle again."""
     pool = _pool()
     if pool is not None:
         # the domain objects hold read-only mappings (not picklable): their parts go, the job
@@ -1278,7 +1324,21 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
         )
         try:
             job = pool.submit(_execution_job, data_dir, eid, parts[0], scene, parts[1], parts[2], robot)
-            return job.result()
+            try:
+                return job.result(timeout=EXECUTOR_STARVED_S)
+            except FuturesTimeout:
+                pass
+            ready = _READY
+            pid = ready.result() if ready is not None and ready.done() and not ready.exception() else None
+            import os
+
+            nice = min(19, os.getpriority(os.PRIO_PROCESS, 0) + EXECUTOR_NICE)
+            raised = pid is not None and _set_normal(pid, nice)
+            try:
+                return job.result()
+            finally:
+                if raised:
+                    _set_idle(pid)
         except BrokenProcessPool:
             global _POOL
             with _POOL_LOCK:
@@ -1286,24 +1346,39 @@ def _run_execution(data_dir, eid, demo, scene, goal, scenario, robot) -> tuple[O
     return _execution_job(data_dir, eid, demo, scene, goal, scenario, robot)
 
 
-def warm_editor(state: EditorWrites) -> None:
+_READY_WAIT_S: Final = 15.0  # [s] at most the server's start waits for the execution process (~3 s quiet)
+
+
+def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
     """Work the first editor requests would otherwise do, done at server start before it accepts
-    connections (`pbd.web.app`'s lifespan): the editor's lazy imports, the reachability checkers
-    of both robots with the engine's first solve per arm (about a second, once per process: it
-    was the first `open`'s tail), the execution process, started with its modules in the
-    background, when the log has a scene the executor can run in, and the reachability of the
-    PbD+A study's source demonstrations in their scenarios' scenes (`_warm_opens`)."""
+    connections (`pbd.web.app`'s lifespan): the execution process started first (when the log
+    has a scene the executor can run in, and `executor`), its imports running while this process
+    does the rest; the editor's lazy imports, the reachability checkers of both robots with the
+    engine's first solve per arm (about a second, once per process: it was the first `open`'s
+    tail), and the reachability of the PbD+A study's source demonstrations in their scenarios'
+    scenes (`_warm_opens`); then it waits (at most `_READY_WAIT_S`) until the execution process
+    can take a job, so the first execution does not wait for it to start, and moves every object
+    made so far to the collector's permanent generation (`gc.freeze`)."""
     import robots.executor  # noqa: F401  (register: opening in a scene)
     from pbd_model.analysis import programming_effort  # noqa: F401
 
+    runs = executor and any(state._exec_scene(sid) for sid in list(state.editor_goals))
+    pool = _pool() if runs else None
     for robot in ("fetch", "pr2"):
         checker = state.editor_checker(robot)
         for arm in checker.robot.arms:  # a pose ahead of the base (its answer is cached, correct)
             checker.check([arm], np.array([[0.6, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]]))
-    pool = _pool() if any(state._exec_scene(sid) for sid in list(state.editor_goals)) else None
-    if pool is not None:
-        pool.submit(_warm_executor)
     _warm_opens(state)
+    ready = _READY
+    if pool is not None and ready is not None:
+        # else the first execution waits for it (or runs in process: `_run_execution`)
+        with contextlib.suppress(FuturesTimeout, BrokenProcessPool):
+            ready.result(timeout=_READY_WAIT_S)
+    # what the server holds from now on (the folded log, the engines, the modules) is kept out of
+    # the collector's full passes: one over it took ~80-680 ms (137,000 objects of the PbD+A
+    # study's log), an operation's tail whenever it struck; only what comes later is scanned
+    gc.collect()
+    gc.freeze()
 
 
 _WARM_OPENS_S: Final = 3.0  # [s CPU] at most spent on `_warm_opens` at start
@@ -1346,6 +1421,39 @@ def _warm_opens(state: EditorWrites) -> None:
 # ---------------------------------------------------------------------------------------- helpers
 
 
+_SCENE_JSON: Final[dict[tuple[str, int], tuple[Any, dict[str, Any]]]] = {}
+
+
+def _scene_json(robot: str, objects) -> dict[str, Any]:
+    """SCENE of the view: the robot, its table and the scene's objects under the demonstration's
+    landmark ids. The same for every view of one registration (`objects` is the object that
+    `_current_scene` keeps while the registration holds), so built once per registration."""
+    key = (robot, id(objects))
+    hit = _SCENE_JSON.get(key)
+    if hit is not None and hit[0] is objects:
+        return hit[1]
+    out = {
+        "robot": robot,
+        "urdf": f"/robot/{robot}/robot.urdf",
+        **_robot_table(robot),
+        "landmarks": [
+            {
+                "landmark_id": ref,
+                "object_id": o.id,
+                "label": o.id if o.id == ref else f"{o.id} (as {ref})",
+                "dims": _r(o.dims),
+                "pose_base": _r(o.pose_array()),
+            }
+            for ref, o in objects
+        ],
+    }
+    if len(_SCENE_JSON) > 1024:
+        _SCENE_JSON.clear()
+    _SCENE_JSON[key] = (objects, out)  # the object kept: its id is not reused while cached
+    return out
+
+
+@functools.cache
 def _robot_table(robot: str) -> dict[str, Any]:
     """SCENE's `table` (and PR2 `joints`) as the crowd task page's (`pbd.web.views.scene`): the
     table of the robot's study, `robots.scenes.pbda_table` for Fetch (the PbD+A setup), the 2014
