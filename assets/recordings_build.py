@@ -48,7 +48,7 @@ from assets.projections import DEMONSTRATION_VIEWS
 from dashboards.recordings import RecordingScene, write_recordings
 from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, Scenario
-from pbd_model.errors import PbdError, ValidationError
+from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS
 from pbd_model.projection import DemonstrationFold
 from pipelines.store.layout import Layout
@@ -533,8 +533,11 @@ def build_recordings(
         if row.get("status") == "written":
             row["bytes"] = next(sizes)
     if remote is not None:
-        _upload_recordings(remote, out_dir, paths, prune=only is None)
-        scratch.cleanup()
+        try:
+            if target is None:  # (a `target` is a local file the caller asked for: not uploaded)
+                _upload_recordings(remote, out_dir, paths, prune=only is None)
+        finally:
+            scratch.cleanup()
     elif only is None and out_dir.is_dir():
         # The folder is this asset's output: files of recordings that no longer exist go.
         keep = {Path(p).resolve() for p in paths}
@@ -743,12 +746,15 @@ def replay_from_events(
         out = target or store.root / RECORDINGS_DIR / ADHOC_DIR / recording_file_name(
             f"{demo_id}@{scenario_id}"
         )
-        if isinstance(out, S3Location):  # rerun writes a local file; nothing uploads this one
-            raise PbdError(f"cannot write the recording to {out}: a recording in a scenario is a "
-                           "local file; give a target file (pbd replay --save FILE)")
         from dashboards.recordings import write_recording
 
-        write_recording(scene, out)
+        if isinstance(out, S3Location):  # rerun writes a local file: written, then one upload
+            with tempfile.TemporaryDirectory(prefix="pbd-recordings-") as scratch:
+                local = Path(scratch) / out.name
+                write_recording(scene, local)
+                out.upload(local)
+        else:
+            write_recording(scene, out)
         meta = own.filter(pl.col("demo_id") == demo_id).row(0, named=True)
         return {
             **dict.fromkeys(INDEX_COLUMNS),

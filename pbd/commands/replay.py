@@ -52,25 +52,31 @@ def _run(args: argparse.Namespace) -> int:
     from assets.recordings_build import replay_from_events
     from pipelines.event_frames import EventLogReader
     from pipelines.paths import resolve_data_dir
+    from pipelines.store.location import S3Location
 
     data = resolve_data_dir(args.data)
     save = Path(args.save) if args.save else None
     exe = _viewer() if args.spawn else None  # fail before writing anything
+    if exe is not None and save is None and isinstance(data, S3Location):
+        raise NoViewer(f"--spawn: the recording would be an object under {data.url}, which the "
+                       "rerun viewer cannot open; write a local file with --save FILE")
     with EventLogReader(data) as store:
         row = replay_from_events(
             store, args.id, scenario_id=args.scenario, target=save, with_robot=not args.no_robot
         )
     for message in row["warnings"]:
         print(f"pbd replay: warning: {message}", file=sys.stderr)
-    path = Path(row["path"])
+    path = row["path"]  # a local file, or `s3://...` (an object-store data directory)
     print(
         f"{row['kind']} {row['recording_id']}: {row['n_steps']} steps, {row['n_unreachable']} unreachable, "
         f"{row['n_edits']} edits"
     )
     print(f"recording: {path} ({(row['bytes'] or 0) / 1e3:.0f} kB)")
     if exe is not None:
-        subprocess.Popen([exe, str(path)], start_new_session=True)
+        subprocess.Popen([exe, path], start_new_session=True)
         print("opened in the rerun viewer")
+    elif path.startswith("s3://"):
+        print(f"open it with: aws s3 cp {path} rec.rrd && rerun rec.rrd")
     else:
         print(f"open it with: rerun {path}")
     return 0
