@@ -32,21 +32,28 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.store.location import S3Location
 
     where = resolve_data_dir(args.data)
-    if isinstance(where, S3Location):  # the web app keeps its token and state in local files
-        raise ValidationError(f"--data={where.url!r}: pbd serve needs a local data directory, "
-                              "not an object store")
-    data = Path(where)
-    if data.exists() and not data.is_dir():
-        raise ValidationError(f"--data={str(data)!r}: not a directory")
-    token = ensure_admin_token(data)
+    if isinstance(where, S3Location):
+        # several servers on several hosts may serve one study there: each folds what the others
+        # append before answering (`pbd.web.app`); fail now, naming the URL, when the bucket
+        # cannot be reached, listed or written (exit 2), not at a worker's first click
+        from pipelines.store.objectlog import ObjectStore
+
+        ObjectStore(where).probe_write()
+        hash_at = str(where / "web" / "admin_token.sha256")
+    else:
+        data = Path(where)
+        if data.exists() and not data.is_dir():
+            raise ValidationError(f"--data={str(data)!r}: not a directory")
+        hash_at = str(data / "web" / "admin_token.sha256")
+    token = ensure_admin_token(where)
     if token is not None:
         print(
-            "admin token (shown once; its hash is in "
-            f"{data / 'web' / 'admin_token.sha256'}; delete that file to make a new one):\n  {token}",
+            f"admin token (shown once; its hash is in {hash_at}; delete that file to make a new "
+            f"one):\n  {token}",
             flush=True,
         )
-    print(f"folding the event log of {data} ...", flush=True)
-    app = create_app(data)
+    print(f"folding the event log of {where} ...", flush=True)
+    app = create_app(where)
     print(f"researcher page: http://{args.host}:{args.port}/admin", flush=True)
     uvicorn.run(
         app,
@@ -63,7 +70,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "serve",
         help="the crowd task on the web: workers fix poses in the browser, researchers publish studies",
-        description="Example: pbd serve --data data --port 8000   (then open http://127.0.0.1:8000/admin)",
+        description="Example: pbd serve --data data --port 8000   (then open http://127.0.0.1:8000/admin)\n"
+        "--data s3://bucket/prefix: several servers (hosts) may serve one study from one bucket.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_data_option(p)
     p.add_argument(

@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from pathlib import Path
 
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
@@ -22,6 +21,7 @@ from pbd.web.state import WebState
 __all__ = ["create_app"]
 
 _log = logging.getLogger("pbd.web")
+_STATIC = ("/static/", "/favicon.ico", "/robot/")  # files of the package: no need to follow the log
 
 
 async def _api_error(request: Request, exc: Exception) -> Response:
@@ -46,10 +46,24 @@ async def _server_error(request: Request, exc: Exception) -> Response:
     )
 
 
+class _FollowLog:
+    """Pure ASGI: before each HTTP request, fold what other server processes appended to the
+    shared log (`WebState.follow`: one GET of the next commit record on an object store)."""
+
+    def __init__(self, app, web: WebState):
+        self.app, self.web = app, web
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http" and not scope["path"].startswith(_STATIC):
+            await asyncio.to_thread(self.web.follow)
+        await self.app(scope, receive, send)
+
+
 def create_app(
-    data_dir: str | Path,
+    data_dir,
     *,
     state: WebState | None = None,
+    follow: bool | None = None,
     rate: float = 30.0,
     burst: int = 120,
     max_body: int = MAX_BODY_BYTES,
@@ -58,16 +72,22 @@ def create_app(
     """The app over the event log of `data_dir`.
 
     Args:
-        data_dir: the data directory (the store, and `web/` for the admin token hash).
+        data_dir: the data directory (the store, and `web/` for the admin token hash): a folder,
+            or an `s3://bucket/prefix` URL / `S3Location` (`pipelines.store.location`).
         state: read models to serve (default: folded from the store of `data_dir`).
+        follow: fold, before each request, what other processes appended to the log (several
+            servers on one study); default: on for an object store, the multi-host case.
         rate, burst: requests per second and burst per session token (or client address).
         max_body: largest request body [bytes].
         state_kwargs: passed to `WebState` (e.g. `per_level` for small candidate pools in tests).
     """
-    from pipelines.store import Store
+    from pipelines.store.location import S3Location, parse_location
+    from pipelines.store.opening import open_store
 
-    data_dir = Path(data_dir)
-    web = state or WebState(Store(data_dir), **state_kwargs)
+    where = data_dir if isinstance(data_dir, S3Location) else parse_location(data_dir)
+    web = state or WebState(open_store(where), **state_kwargs)
+    if follow is None:
+        follow = isinstance(where, S3Location)
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
@@ -80,10 +100,13 @@ def create_app(
 
     app = Starlette(
         routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],
-        middleware=[Middleware(SecurityMiddleware, max_body=max_body, limiter=RateLimiter(rate, burst))],
+        middleware=[
+            Middleware(SecurityMiddleware, max_body=max_body, limiter=RateLimiter(rate, burst)),
+            *([Middleware(_FollowLog, web=web)] if follow else []),
+        ],
         exception_handlers={ApiError: _api_error, HTTPException: _http_error, Exception: _server_error},
         lifespan=lifespan,
     )
     app.state.web = web
-    app.state.data_dir = data_dir
+    app.state.data_dir = where
     return app

@@ -395,6 +395,8 @@ class EditorWrites(StateFields):
         from assets.recordings_build import RECORDINGS_DIR, recording_file_name
 
         root = getattr(self.store, "root", None)
+        if not isinstance(root, str | Path):  # none, or an object store: no local file to serve
+            root = None
         path = None if root is None else (Path(root) / RECORDINGS_DIR / recording_file_name(e.execution_id))
         if path is not None and path.is_file():
             path = path.resolve()
@@ -1527,6 +1529,16 @@ def _write_recording(data_dir, execution_id: str, demo: Demonstration, scenario:
     model, reach, dof = _robot_inputs(robot)
     job.solve(reach, dof)
     scene = job.scenes(model)[0]
+    from pipelines.store.location import S3Location
+
+    if isinstance(data_dir, S3Location):  # an object store: written locally, then one upload
+        import tempfile
+
+        obj = data_dir / RECORDINGS_DIR / recording_file_name(execution_id)
+        with tempfile.TemporaryDirectory(prefix="pbd-recording-") as scratch:
+            write_recording(scene, Path(scratch) / "execution.rrd")
+            obj.upload(Path(scratch) / "execution.rrd")
+        return obj
     path = Path(data_dir) / RECORDINGS_DIR / recording_file_name(execution_id)
     write_recording(scene, path)
     return path.resolve()

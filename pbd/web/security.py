@@ -9,7 +9,7 @@ the response headers (Content-Security-Policy) of every answer.
   HIT shows the page in an iframe on mturk.com, where only `SameSite=None; Secure` cookies are
   sent: MTurk sessions get those when the request came over HTTPS.
 - Admin: a token created on first start, printed once, stored as its SHA-256 under
-  `<data>/web/admin_token.sha256` (mode 0600). Admin requests carry it as
+  `<data>/web/admin_token.sha256` (mode 0600; on an object store, that object). Admin requests carry it as
   `Authorization: Bearer <token>` or in the HttpOnly `pbd_admin` cookie set by `/admin/login`;
   admin form posts carry a CSRF field derived from it.
 - Limits: request bodies above `max_body` bytes answer 413; a token bucket per session token
@@ -58,8 +58,14 @@ def admin_csrf(token: str) -> str:
     return hashlib.sha256(b"pbd-admin-csrf:" + token.encode()).hexdigest()[:32]
 
 
-def ensure_admin_token(data_dir: Path) -> str | None:
-    """Create the admin token if there is none; returns it (to print once), else None."""
+def ensure_admin_token(data_dir) -> str | None:
+    """Create the admin token if there is none; returns it (to print once), else None. On an
+    object store (`S3Location`) the hash is an object, created by a conditional put: of several
+    servers starting at once, one creates it (and prints the token), the others find it."""
+    from pipelines.store.location import S3Location
+
+    if isinstance(data_dir, S3Location):
+        return _ensure_admin_object(data_dir / "web" / _ADMIN_FILE)
     d = Path(data_dir) / "web"
     d.mkdir(parents=True, exist_ok=True)
     f = d / _ADMIN_FILE
@@ -72,12 +78,33 @@ def ensure_admin_token(data_dir: Path) -> str | None:
     return token
 
 
-def check_admin_token(data_dir: Path, token: str | None) -> bool:
+def _ensure_admin_object(obj) -> str | None:
+    from botocore import exceptions as bx
+
+    from pipelines.store.location import describe_failure
+
+    token = secrets.token_urlsafe(32)
+    body = (hashlib.sha256(token.encode()).hexdigest() + "\n").encode()
+    try:
+        obj.client.put_object(Bucket=obj.bucket, Key=obj.prefix, Body=body, IfNoneMatch="*")
+    except bx.ClientError as err:
+        if err.response.get("ResponseMetadata", {}).get("HTTPStatusCode") in (409, 412):
+            return None  # there is one (another server's, or an earlier start's)
+        raise describe_failure(obj, err, "write to") from None
+    except bx.BotoCoreError as err:
+        raise describe_failure(obj, err, "write to") from None
+    return token
+
+
+def check_admin_token(data_dir, token: str | None) -> bool:
+    from pipelines.store.location import ObjectStoreError, S3Location
+
     if not token or len(token) > 200:
         return False
+    root = data_dir if isinstance(data_dir, S3Location) else Path(data_dir)
     try:
-        want = (Path(data_dir) / "web" / _ADMIN_FILE).read_text().strip()
-    except OSError:
+        want = (root / "web" / _ADMIN_FILE).read_text().strip()
+    except (OSError, ObjectStoreError):
         return False
     return hmac.compare_digest(want, hashlib.sha256(token.encode()).hexdigest())
 

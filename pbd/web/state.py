@@ -53,8 +53,11 @@ from pbd_model.events import (
     Envelope,
     Event,
     EventValidationError,
+    ExecutionFinished,
     FixSubmitted,
     InstructionsViewed,
+    QuestionnaireAnswered,
+    QuestionnaireTextAnswered,
     RecordedEvent,
     ScenarioSampled,
     StepMoved,
@@ -81,6 +84,24 @@ __all__ = [
 
 
 _RECENT_IDS = 100_000  # event ids remembered as applied (a retry racing its first try is no reload)
+
+
+def _needs_load(e: Event) -> bool:
+    """Whether an event appended by another process changes what only `WebState.load` builds
+    (the projection of studies, seeds, scenes and test scenarios, an editor's demonstration)
+    rather than what `_apply` keeps current (the crowd task's sessions, tasks and fixes)."""
+    if isinstance(e, ScenarioSampled):
+        return e.purpose != "query"
+    if isinstance(e, DemonstrationStarted):
+        return e.task_id is None
+    return not isinstance(e, _FOLLOWED)
+
+
+_FOLLOWED = (
+    WorkerSessionStarted, WebSessionEntered, InstructionsViewed, TaskAssigned, TaskOpened,
+    StepMoved, EditReverted, DemonstrationCompleted, FixSubmitted, TaskSkipped,
+    WorkerSessionEnded, QuestionnaireAnswered, QuestionnaireTextAnswered, ExecutionFinished,
+)
 
 
 class _Write:
@@ -140,10 +161,10 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
 
     # ------------------------------------------------------------------ folding
 
-    def load(self) -> None:
-        """(Re)build every read model from the log."""
+    def load(self, as_of: int | None = None) -> None:
+        """(Re)build every read model from the log (up to seq `as_of`)."""
         with self.lock:
-            events = self.store.read()
+            events = self.store.read(as_of=as_of)
             self.proj: Projection = project(events)
             self.head = events[-1].seq if events else 0
             self.versions: dict[str, int] = {}
@@ -164,6 +185,32 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
                 if rec.stream_id in keep:
                     self._by_stream.setdefault(rec.stream_id, []).append(rec)
                 self._apply(rec)
+
+    def follow(self) -> None:
+        """Fold what other server processes appended since this state's head (several `pbd
+        serve` processes on one log, e.g. on an object store): their events in the log's order,
+        by `_apply` as our own, or a whole `load` when one of them changes what only the load
+        builds (a study, its seeds, scenes and test scenarios, an editor's demonstration)."""
+        if self.store.head() <= self.head:  # (one GET of the next commit record on S3)
+            return
+        with self.lock:
+            if self._writes:  # our appends in flight: `_drain` folds the others' before them
+                return
+            self._fold_others(None)
+
+    def _fold_others(self, upto: int | None) -> None:
+        """Under the lock: fold the log's events after `self.head` up to `upto` (None: the
+        head), appended by other processes: applied, or a `load` up to `upto`."""
+        read_after = getattr(self.store, "read_after", None)
+        if read_after is not None:
+            events = read_after(self.head, upto)
+        else:
+            events = [r for r in self.store.read(as_of=upto) if r.seq > self.head]
+        if any(_needs_load(rec.event) for rec in events):
+            self.load(as_of=events[-1].seq)
+            return
+        for rec in events:
+            self._apply(rec)
 
     def _seed_streams(self, events: list[RecordedEvent]) -> set[str]:
         """Streams a published study's fixes fold from: its seeds, their parents and scenes."""
@@ -473,6 +520,8 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
                 reload = True  # another process appended some of these: fold again from the log
             if res.first_seq is None or res.last_seq <= self.head:
                 continue  # nothing new, or already folded by a reload
+            if res.first_seq > self.head + 1:  # another process appended in between: theirs first
+                self._fold_others(res.first_seq - 1)
             skip = set(res.duplicates)
             seq = res.first_seq
             for env in w.envs:

@@ -44,6 +44,7 @@ AWS S3 since 2024-08, MinIO, moto's server (see `locals3` for the test server).
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import io
 import json
@@ -62,8 +63,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pbd_model.events import Envelope, Event, ReferenceIndex
-from pipelines.store.arrow import schema_for, segment_bytes, table_for
+from pbd_model.events import Envelope, Event, RecordedEvent, ReferenceIndex
+from pipelines.store.arrow import events_from_table, schema_for, segment_bytes, table_for
 from pipelines.store.errors import (
     EventValidationError,
     StoreBusy,
@@ -76,9 +77,10 @@ from pipelines.store.location import ObjectStoreError, S3Location, describe_fail
 from pipelines.store.manifest import Commit, CommitIndex
 from pipelines.store.reads import ScanReads
 
-__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "ObjectStore"]
+__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "PROBES_PREFIX", "ObjectStore"]
 
 COMMITS_PREFIX = "store/commits/"
+PROBES_PREFIX = "store/probes/"  # write probes (`probe_write`), deleted at once
 # [s] how long an append keeps losing commit races before StoreBusy. Optimistic concurrency has
 # no fairness: a writer much slower than the others (a starved CPU) can lose many races in a
 # row while the log makes progress; 60 s was too short for 4 writers on a loaded 2-core machine.
@@ -464,6 +466,20 @@ class ObjectStore(ScanReads):
 
         return [t for t in self._read_objects(rels, read) if t.num_rows]
 
+    def read_after(self, after: int, upto: int | None = None) -> list[RecordedEvent]:
+        """The events with `after` < seq <= `upto` (default: the head), in seq order; only the
+        data objects of the records holding them are read (a server following what other
+        servers append to the log reads just the new batches)."""
+        records, limit = self._visible(upto)
+        start = bisect.bisect_right(records, after, key=lambda c: c.last)
+        rels = [rel for c in records[start:] if c.first <= limit for rel in c.files]
+        flt = (pc.field("seq") > after) & (pc.field("seq") <= limit)
+        tables = self._read_objects(rels, lambda rel, data: pq.read_table(
+            io.BytesIO(data), schema=schema_for(_type_of(rel)), filters=flt))
+        out = [e for t in tables if t.num_rows for e in events_from_table(t)]
+        out.sort(key=lambda r: r.seq)
+        return out
+
     def event_counts_since(self, seq: int) -> dict[str, int]:
         """{event_type: events with seq > `seq`} over the committed objects."""
         out: dict[str, int] = {}
@@ -488,6 +504,16 @@ class ObjectStore(ScanReads):
         """Fail early with a clear `ObjectStoreError` when the bucket cannot be listed
         (unreachable endpoint, missing credentials, no such bucket, access denied)."""
         self._list(COMMITS_PREFIX, None)
+
+    def probe_write(self) -> None:
+        """Fail early with a clear `ObjectStoreError` when the bucket refuses a write (a server
+        should not start on a log it cannot append to): one small object under `store/probes/`
+        is written and deleted (a probe a failed delete leaves is no part of the log; `sweep`
+        removes it)."""
+        self.check_writable()
+        rel = f"{PROBES_PREFIX}{uuid.uuid4().hex}"
+        self._put(rel, b"probe\n")
+        self._delete([rel])
 
     def close(self) -> None:
         pass
