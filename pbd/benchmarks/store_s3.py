@@ -13,7 +13,9 @@ in `$AWS_ENDPOINT_URL` with `--s3-url`.
   appends; the next writer first re-appends the batch the kill interrupted (a client retrying an
   unacknowledged append); afterwards the same checks, plus every client batch's ids in one
   record (a half-visible batch would show as its ids split over two records) and the orphan
-  data objects a kill left (written before the claim: never visible).
+  data objects a kill left (written before the claim: never visible); then those orphans are
+  swept (`pipelines.store.objectsweep`, default grace) and the log checked again: every orphan
+  of a lost commit removed, nothing else changed (`changed_by_sweep` 0).
 The machinery is shared with tests/pipelines/test_objectlog.py.
 """
 
@@ -209,7 +211,22 @@ def s3_crash_trials(url_base: str, environ: dict, trials: int, *, seed: int = 0,
             next(itertools.islice(_crash_batches(*retry[:2]), retry[2], None)))
         if last.first_seq is not None and last.last_seq is not None:  # (some event appended)
             acknowledged.append((last.first_seq, last.last_seq))
-        totals.update(check_s3_log(url, acknowledged, sent))
+        before = check_s3_log(url, acknowledged, sent)
+        totals.update(before)
+        # the orphans the kills left, swept (default grace: only those that can never be
+        # committed go), and the log checked again: nothing named may go
+        from pipelines.store.objectlog import ObjectStore
+        from pipelines.store.objectsweep import sweep_orphans
+
+        store = open_store(url)
+        assert isinstance(store, ObjectStore)
+        swept = sweep_orphans(store)
+        after = check_s3_log(url, acknowledged, sent)
+        totals["swept_objects"] += swept.removed
+        totals["orphans_kept_by_sweep"] += len(swept.young)
+        totals["orphan_objects_after_sweep"] += after["orphan_objects"]
+        totals["changed_by_sweep"] += sum(
+            after[k] != before[k] for k in before if k != "orphan_objects")
     out = dict(totals)
     out["trials"] = trials
     return out
@@ -245,7 +262,7 @@ def run_s3(args: argparse.Namespace) -> int:
         if server is not None:
             server.stop()
     zero = ("lost", "gaps", "seq_not_1_to_n", "duplicate_seqs", "duplicate_event_ids",
-            "torn_records", "split_batches", "missing_objects")
+            "torn_records", "split_batches", "missing_objects", "changed_by_sweep")
     for k, v in results.items():
         mark = ""
         if k.split("_", 1)[1] in zero:

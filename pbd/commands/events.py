@@ -1,5 +1,6 @@
-"""`pbd events append|log|compact`: events in and out as JSON lines (envelope + payload
-fields); compaction of the segment files (`pipelines.store.compact`)."""
+"""`pbd events append|log|compact|sweep`: events in and out as JSON lines (envelope + payload
+fields); compaction of the segment files (`pipelines.store.compact`); orphan objects of an
+object-store log (`pipelines.store.objectsweep`)."""
 
 from __future__ import annotations
 
@@ -158,12 +159,38 @@ def _compact(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from pipelines.store.location import S3Location
+
+    if args.grace_s < 0:
+        raise PbdError(f"--grace {args.grace_s:g}: must be >= 0 seconds")
+    root = resolve_data_dir(args.data)
+    if not isinstance(root, S3Location):
+        raise PbdError(f"--data={str(root)!r}: sweep is for an s3:// data directory (a local "
+                       "store's next writer removes what a crash left)")
+    from pipelines.store.objectlog import ObjectStore
+    from pipelines.store.objectsweep import sweep_orphans
+
+    r = sweep_orphans(ObjectStore(root), grace_s=args.grace_s, dry_run=args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    n = len(r.dead) + len(r.pending) + len(r.probes)
+    print(f"{root.url}: head seq {r.head}, {r.named} committed data objects kept; orphans: "
+          f"{len(r.dead)} of lost commits, {len(r.pending)} past the head older than "
+          f"{args.grace_s:g} s, {len(r.probes)} stale probes; {len(r.young)} younger kept")
+    if r.foreign:
+        print(f"{len(r.foreign)} objects under events/ not named by this store's protocol were "
+              f"kept, e.g. {r.foreign[0]}")
+    print(f"{verb} {n if args.dry_run else r.removed} objects"
+          + ("" if args.dry_run else f" ({r.bytes_removed:,} bytes)"))
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "events", help="append events from JSON lines, print the log as JSON lines, compact its files",
         description="Example: pbd events append --data data --batch 10000 study.jsonl",
     )
-    sub = p.add_subparsers(dest="events_command", metavar="{append,log,compact}")
+    sub = p.add_subparsers(dest="events_command", metavar="{append,log,compact,sweep}")
     a = sub.add_parser(
         "append", help="append JSON lines (one event per line) atomically per batch",
         description=(
@@ -215,4 +242,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--max-mb", type=float, default=64.0, dest="max_mb", metavar="MB",
                    help="input MiB per merged file at most (default: 64)")
     c.set_defaults(func=_compact)
+    sw = sub.add_parser(
+        "sweep", help="remove orphan data objects of an s3:// log (batches no commit names)",
+        description=(
+            "Example: pbd events sweep --data s3://bucket/study --grace 3600 --dry-run\n"
+            "A writer killed between uploading a batch and its commit record leaves objects no "
+            "record names (readers never see them). Removes those that can never be committed "
+            "(their seq range belongs to another writer's record), and those past the head "
+            "older than --grace seconds by the server's clock; commit records and named objects "
+            "are never touched (pipelines/store/objectsweep.py says why this is safe). An "
+            "s3:// data directory only."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_data_option(sw)
+    sw.add_argument("--grace", type=float, default=3600.0, dest="grace_s", metavar="SECONDS",
+                    help="keep unnamed objects past the head younger than this (default: 3600)")
+    sw.add_argument("--dry-run", action="store_true", help="list, remove nothing")
+    sw.set_defaults(func=_sweep)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

@@ -36,7 +36,7 @@ a batch is visible whole or not at all; a writer killed at any instant leaves ei
 (its objects are orphans no reader looks at) or a record whose objects all exist. An append
 that returned is committed; one that raised `ObjectStoreError` or `StoreUnavailable` before its
 claim wrote nothing visible. What a crash can leave: orphan data objects (harmless, never read;
-`vacuum`-style cleanup is not implemented).
+`objectsweep.sweep_orphans`, `pbd events sweep`, removes them).
 
 Needs an S3 (or compatible server) that decides `If-None-Match: *` on PutObject atomically:
 AWS S3 since 2024-08, MinIO, moto's server (see `locals3` for the test server).
@@ -77,7 +77,7 @@ from pipelines.store.location import ObjectStoreError, S3Location, describe_fail
 from pipelines.store.manifest import Commit, CommitIndex
 from pipelines.store.reads import ScanReads
 
-__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "PROBES_PREFIX", "ObjectStore"]
+__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "MAX_CLAIM_DELAY_S", "PROBES_PREFIX", "ObjectStore"]
 
 COMMITS_PREFIX = "store/commits/"
 PROBES_PREFIX = "store/probes/"  # write probes (`probe_write`), deleted at once
@@ -85,6 +85,10 @@ PROBES_PREFIX = "store/probes/"  # write probes (`probe_write`), deleted at once
 # no fairness: a writer much slower than the others (a starved CPU) can lose many races in a
 # row while the log makes progress; 60 s was too short for 4 writers on a loaded 2-core machine.
 DEFAULT_TIMEOUT_S = 300.0
+# [s] a batch whose first data object was written longer ago than this (a stalled writer) is
+# not claimed but planned again: `objectsweep` may remove unnamed objects older than its grace
+# period (default 3600 s, ten times this) that lie past the head
+MAX_CLAIM_DELAY_S = 360.0
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
 _READ_THREADS = 8  # parallel GETs of data objects
 _PROBE_MAX = 8  # records fetched one GET at a time before a listing is cheaper
@@ -388,6 +392,7 @@ class ObjectStore(ScanReads):
         token = uuid.uuid4().hex[:16]
         written: list[str] = []
         record = b""
+        started = time.monotonic()
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
@@ -405,6 +410,9 @@ class ObjectStore(ScanReads):
             self._delete(written)  # no claim was sent: these objects are ours alone
             raise
         commit = Commit(first, last, tuple(written))
+        if time.monotonic() - started > MAX_CLAIM_DELAY_S:  # stalled: a sweep may take them
+            self._delete(written)
+            raise _Lost
         try:
             claimed = self._put_new(_record_key(n), record)
         except ObjectStoreError as err:
