@@ -163,8 +163,8 @@ as the Delta Lake log does (`pipelines/store/objectlog.py`):
   checked against exactly the batches before it (no id twice, versions as promised). Readers
   read only the objects a record names, and a writer puts the record after all its objects,
   so a batch is visible whole or not at all. A writer killed at any instant leaves either no
-  record (its objects are orphans no reader opens; a cleanup of them is not implemented) or a
-  record whose objects all exist. An append that returned is committed; one that failed
+  record (its objects are orphans no reader opens; `pbd events sweep` removes them, below) or
+  a record whose objects all exist. An append that returned is committed; one that failed
   before its claim wrote nothing visible; one whose claim's outcome is unknown (a timeout)
   keeps its objects and says so: the batch then is either whole or absent, and re-appending the
   same event ids is a no-op for what is committed. A raw `read_parquet` over the bucket may
@@ -173,6 +173,22 @@ as the Delta Lake log does (`pipelines/store/objectlog.py`):
   MinIO, moto's server mode (the tests start one on 127.0.0.1, `pipelines/store/locals3.py`,
   which serializes conditional requests because moto checks then stores in two steps).
   Measured (4 writer processes x 10,000 events, 100 kill -9 trials): `pbd bench store-s3`.
+- Orphans (`pbd events sweep --data s3://... [--grace 3600] [--dry-run]`,
+  `pipelines/store/objectsweep.py`). An unnamed data object whose first seq F is at most the
+  head can never be committed: its writer planned it after seq F-1, so the only record it could
+  claim is the one starting at F, which exists, names other objects and is never replaced. Those
+  go at once. One past the head may belong to a batch in flight: it goes only when older than
+  the grace period by the server's clock (LastModified against the listing's Date), and a
+  writer never claims a batch whose first object it wrote more than 360 s before (it deletes
+  them and plans again), so only a writer stopped for longer than the grace between that check
+  and its claim request could lose a batch to a sweep: choose the grace far above any stall.
+  The records are read again before deleting; records and named objects are never touched.
+- Several `pbd serve` processes on several hosts may serve one study from one bucket
+  (`pbd serve --data s3://...`): each folds, before every request, the records the others
+  committed (one GET of the next record), and before applying its own batch the batches that
+  landed before it, so every server's read models are the log's. The admin token's hash is the
+  object `web/admin_token.sha256`, created by a conditional put (one token for all servers). A
+  server checks at start that it can list and write the bucket (exit 2 naming the URL).
 
 ## Envelope (every view)
 
