@@ -36,7 +36,7 @@ a batch is visible whole or not at all; a writer killed at any instant leaves ei
 (its objects are orphans no reader looks at) or a record whose objects all exist. An append
 that returned is committed; one that raised `ObjectStoreError` or `StoreUnavailable` before its
 claim wrote nothing visible. What a crash can leave: orphan data objects (harmless, never read;
-`vacuum`-style cleanup is not implemented).
+`objectsweep.sweep_orphans`, `pbd events sweep`, removes them).
 
 Needs an S3 (or compatible server) that decides `If-None-Match: *` on PutObject atomically:
 AWS S3 since 2024-08, MinIO, moto's server (see `locals3` for the test server).
@@ -44,6 +44,7 @@ AWS S3 since 2024-08, MinIO, moto's server (see `locals3` for the test server).
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import io
 import json
@@ -62,8 +63,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pbd_model.events import Envelope, Event, ReferenceIndex
-from pipelines.store.arrow import schema_for, segment_bytes, table_for
+from pbd_model.events import Envelope, Event, RecordedEvent, ReferenceIndex
+from pipelines.store.arrow import events_from_table, schema_for, segment_bytes, table_for
 from pipelines.store.errors import (
     EventValidationError,
     StoreBusy,
@@ -76,13 +77,18 @@ from pipelines.store.location import ObjectStoreError, S3Location, describe_fail
 from pipelines.store.manifest import Commit, CommitIndex
 from pipelines.store.reads import ScanReads
 
-__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "ObjectStore"]
+__all__ = ["COMMITS_PREFIX", "DEFAULT_TIMEOUT_S", "MAX_CLAIM_DELAY_S", "PROBES_PREFIX", "ObjectStore"]
 
 COMMITS_PREFIX = "store/commits/"
+PROBES_PREFIX = "store/probes/"  # write probes (`probe_write`), deleted at once
 # [s] how long an append keeps losing commit races before StoreBusy. Optimistic concurrency has
 # no fairness: a writer much slower than the others (a starved CPU) can lose many races in a
 # row while the log makes progress; 60 s was too short for 4 writers on a loaded 2-core machine.
 DEFAULT_TIMEOUT_S = 300.0
+# [s] a batch whose first data object was written longer ago than this (a stalled writer) is
+# not claimed but planned again: `objectsweep` may remove unnamed objects older than its grace
+# period (default 3600 s, ten times this) that lie past the head
+MAX_CLAIM_DELAY_S = 360.0
 _ENV_COLS = ["seq", "event_id", "stream_id", "stream_version"]
 _READ_THREADS = 8  # parallel GETs of data objects
 _PROBE_MAX = 8  # records fetched one GET at a time before a listing is cheaper
@@ -386,6 +392,7 @@ class ObjectStore(ScanReads):
         token = uuid.uuid4().hex[:16]
         written: list[str] = []
         record = b""
+        started = time.monotonic()
         try:
             for event_type, envelopes, seqs, versions in _by_type(plan):
                 table = table_for(event_type, envelopes, seqs, versions, recorded_at)
@@ -403,6 +410,9 @@ class ObjectStore(ScanReads):
             self._delete(written)  # no claim was sent: these objects are ours alone
             raise
         commit = Commit(first, last, tuple(written))
+        if time.monotonic() - started > MAX_CLAIM_DELAY_S:  # stalled: a sweep may take them
+            self._delete(written)
+            raise _Lost
         try:
             claimed = self._put_new(_record_key(n), record)
         except ObjectStoreError as err:
@@ -464,6 +474,20 @@ class ObjectStore(ScanReads):
 
         return [t for t in self._read_objects(rels, read) if t.num_rows]
 
+    def read_after(self, after: int, upto: int | None = None) -> list[RecordedEvent]:
+        """The events with `after` < seq <= `upto` (default: the head), in seq order; only the
+        data objects of the records holding them are read (a server following what other
+        servers append to the log reads just the new batches)."""
+        records, limit = self._visible(upto)
+        start = bisect.bisect_right(records, after, key=lambda c: c.last)
+        rels = [rel for c in records[start:] if c.first <= limit for rel in c.files]
+        flt = (pc.field("seq") > after) & (pc.field("seq") <= limit)
+        tables = self._read_objects(rels, lambda rel, data: pq.read_table(
+            io.BytesIO(data), schema=schema_for(_type_of(rel)), filters=flt))
+        out = [e for t in tables if t.num_rows for e in events_from_table(t)]
+        out.sort(key=lambda r: r.seq)
+        return out
+
     def event_counts_since(self, seq: int) -> dict[str, int]:
         """{event_type: events with seq > `seq`} over the committed objects."""
         out: dict[str, int] = {}
@@ -488,6 +512,16 @@ class ObjectStore(ScanReads):
         """Fail early with a clear `ObjectStoreError` when the bucket cannot be listed
         (unreachable endpoint, missing credentials, no such bucket, access denied)."""
         self._list(COMMITS_PREFIX, None)
+
+    def probe_write(self) -> None:
+        """Fail early with a clear `ObjectStoreError` when the bucket refuses a write (a server
+        should not start on a log it cannot append to): one small object under `store/probes/`
+        is written and deleted (a probe a failed delete leaves is no part of the log; `sweep`
+        removes it)."""
+        self.check_writable()
+        rel = f"{PROBES_PREFIX}{uuid.uuid4().hex}"
+        self._put(rel, b"probe\n")
+        self._delete([rel])
 
     def close(self) -> None:
         pass
