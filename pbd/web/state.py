@@ -160,10 +160,14 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
             self._by_stream: dict[str, list[RecordedEvent]] = {}
             keep = self._seed_streams(events)
             self._editor_reset()
-            for rec in events:
-                if rec.stream_id in keep:
-                    self._by_stream.setdefault(rec.stream_id, []).append(rec)
-                self._apply(rec)
+            self._loading = True  # a fix's first fold comes from `project` (tests compare both)
+            try:
+                for rec in events:
+                    if rec.stream_id in keep:
+                        self._by_stream.setdefault(rec.stream_id, []).append(rec)
+                    self._apply(rec)
+            finally:
+                self._loading = False
 
     def _seed_streams(self, events: list[RecordedEvent]) -> set[str]:
         """Streams a published study's fixes fold from: its seeds, their parents and scenes."""
@@ -340,6 +344,8 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
                     for a, steps in d.steps.items()
                 }
             )
+        elif isinstance(e, DemonstrationStarted) and t.version == 1 and not self._loading:
+            t._demo = self._started_fix(t, e)
         elif not isinstance(e, DemonstrationCompleted | EditReverted):
             t._demo = None
         if isinstance(e, EditReverted):
@@ -366,6 +372,16 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
             t.undo.append(Gesture(e.gesture_id, e.step_id, before, after))
             t.redo.clear()
         self._set_local(t, e.step_id, after)
+
+    def _started_fix(self, t: TaskRt, e: DemonstrationStarted) -> Demonstration | None:
+        """The fold of a fix just started from its task's seed: the seed's steps and landmarks
+        under the fix's id (what `project` gives a child with no scene of its own), without
+        folding the seed's events again; None (fold it with `project`) for any other start."""
+        seed_id = self.studies[t.study_id].seed_ids[t.action - 1]
+        if e.parent_demo_id != seed_id or e.scene_id is not None:
+            return None
+        seed = self.seed_of(t)
+        return Demonstration(t.fix_id, seed.steps, seed.landmarks)
 
     def _local_pose(self, t: TaskRt, step_id: str, _seq: int) -> np.ndarray:
         if t._local is None:

@@ -375,3 +375,31 @@ def test_a_task_answer_built_from_its_reused_parts_equals_one_built_anew(web, jo
     again = WebState(state.store, checker=state.checker, oracle=state.oracle, background=False, per_level=3,
                      max_draws=1024)
     assert json.loads(json.dumps(views.task(again, again.tasks[tid]))) == fresh
+
+
+def test_a_fixs_first_edit_folds_from_the_seed_without_folding_the_log_again(web, join, fix_pose, monkeypatch):
+    """The first edit of a task starts its fix from the seed's fold (no `project` of the seed's
+    events on the request); the fix it shows equals the one `project` folds from the log."""
+    import pbd.web.state as state_mod
+    from pbd_model.projection import project
+
+    w = join("link", "worker=first-edit")
+    w.view_instructions()
+    tid = w.session()["tasks"][0]["task_id"]
+    task = w.task(tid)
+    bad, good = fix_pose(task)
+    calls = []
+    monkeypatch.setattr(state_mod, "project", lambda *a, **k: calls.append(1) or project(*a, **k))
+    r = w.move(task, bad, good)
+    assert r.status_code == 200, r.text
+    assert calls == [], "the first edit folded the seed's events again"
+    state = web.state
+    t = state.tasks[tid]
+    d = state.demo_of(t)
+    seed_id = state.studies[t.study_id].seed_ids[t.action - 1]
+    want = project([*state._seed_prefix(seed_id), *t.events]).demonstration(t.fix_id)
+    assert d.id == want.id == t.fix_id
+    assert [s.id for s in d.all_steps] == [s.id for s in want.all_steps]
+    assert [s.frame for s in d.all_steps] == [s.frame for s in want.all_steps]
+    np.testing.assert_array_equal(d.local_poses, want.local_poses)
+    assert [lm.id for lm in d.landmarks] == [lm.id for lm in want.landmarks]
