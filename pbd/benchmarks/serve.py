@@ -95,14 +95,36 @@ def _baselines(root: Path, n: int = 40) -> dict[str, float]:
 # ---------------------------------------------------------------------- the server child
 
 
-def _serve_child(data: str, port: int, per_level: int, max_draws: int) -> None:
-    """Child process: serve `data` on 127.0.0.1:`port` until killed."""
+def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: str | None = None) -> None:
+    """Child process: serve `data` on 127.0.0.1:`port` until terminated; then, with `stats`, write
+    there the garbage collector's passes while serving (generation -> count, total and longest
+    [ms]: a pass holds every request up while it runs)."""
+    import gc
+
     import uvicorn
 
     from pbd.web.app import create_app
 
-    app = create_app(data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000)
+    passes: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    started = [0.0]
+
+    def timed(phase: str, info: dict) -> None:
+        if phase == "start":
+            started[0] = time.perf_counter()
+        else:
+            passes[info["generation"]].append((time.perf_counter() - started[0]) * 1000)
+
+    app = create_app(
+        data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000, freeze_heap=True
+    )
+    if stats:
+        gc.callbacks.append(timed)
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+    if stats:
+        gc.callbacks.remove(timed)
+        Path(stats).write_text(
+            json.dumps({str(g): [len(v), sum(v), max(v, default=0.0)] for g, v in passes.items()})
+        )
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -503,13 +525,14 @@ def run(
     )
     state.store.close()
     port = _free_port()
+    gc_file = root / "server-gc.json"
     child = subprocess.Popen(
         [
             sys.executable,
             "-c",
             "import sys; from pbd.benchmarks.serve import _serve_child; "
             f"_serve_child({str(data)!r}, {port}, {SMALL_POOL['per_level']}, "
-            f"{SMALL_POOL['max_draws']})",
+            f"{SMALL_POOL['max_draws']}, {str(gc_file)!r})",
         ],
         cwd=Path(__file__).resolve().parents[2],
     )
@@ -530,10 +553,15 @@ def run(
     finally:
         child.terminate()
         try:
-            child.wait(timeout=10)
+            child.wait(timeout=30)
         except subprocess.TimeoutExpired:
             child.kill()
+    try:
+        gc_passes = json.loads(gc_file.read_text())
+    except (OSError, ValueError):  # the child did not shut down cleanly
+        gc_passes = None
     out |= {
+        "server_gc": gc_passes,
         "load_wall_s": wall,
         "workers_run": n,
         "requests": tally.requests,
@@ -576,6 +604,13 @@ def _print(r: dict[str, Any]) -> None:
             f"  server CPU during the load: {r['server_cpu_s']:.1f} s, "
             f"{1000 * r['server_cpu_s'] / r['requests']:.1f} ms per request "
             f"(load average at the end {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f})"
+        )
+    g = r.get("server_gc")
+    if g:
+        print(
+            "  server garbage collector while serving: "
+            + "; ".join(f"gen {k}: {n} passes, longest {mx:.1f} ms, {tot:.0f} ms in all"
+                        for k, (n, tot, mx) in sorted(g.items()))
         )
     print(
         f"  edit round trip: p50 {r['edit_p50_ms']:.1f} ms, p99 {r['edit_p99_ms']:.1f} ms "

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
     print(f"folding the event log of {data} ...", flush=True)
-    app = create_app(data)
+    app = create_app(data, freeze_heap=True)
     print(f"researcher page: http://{args.host}:{args.port}/admin", flush=True)
     uvicorn.run(
         app,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 from pathlib import Path
 
@@ -53,6 +54,7 @@ def create_app(
     rate: float = 30.0,
     burst: int = 120,
     max_body: int = MAX_BODY_BYTES,
+    freeze_heap: bool = False,
     **state_kwargs,
 ) -> Starlette:
     """The app over the event log of `data_dir`.
@@ -62,6 +64,11 @@ def create_app(
         state: read models to serve (default: folded from the store of `data_dir`).
         rate, burst: requests per second and burst per session token (or client address).
         max_body: largest request body [bytes].
+        freeze_heap: after start-up, leave every object alive then (the folded log, the modules,
+            the warmed caches: they live as long as the server) out of the garbage collector's
+            passes (`gc.freeze`), so a full pass scans only the requests' own objects instead of
+            pausing every request for the whole heap (`pbd serve`; not in tests, where many apps
+            share one process).
         state_kwargs: passed to `WebState` (e.g. `per_level` for small candidate pools in tests).
     """
     from pipelines.store import Store
@@ -74,9 +81,16 @@ def create_app(
         from pbd.web.editor import shutdown_executor, warm_editor
 
         await asyncio.to_thread(warm_editor, web)  # the editor's first requests' work, before serving
-        yield
-        web.close()
-        shutdown_executor()
+        if freeze_heap:
+            gc.collect()
+            gc.freeze()
+        try:
+            yield
+        finally:
+            if freeze_heap:
+                gc.unfreeze()
+            web.close()
+            shutdown_executor()
 
     app = Starlette(
         routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],

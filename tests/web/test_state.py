@@ -377,7 +377,9 @@ def test_a_task_answer_built_from_its_reused_parts_equals_one_built_anew(web, jo
     assert json.loads(json.dumps(views.task(again, again.tasks[tid]))) == fresh
 
 
-def test_a_fixs_first_edit_folds_from_the_seed_without_folding_the_log_again(web, join, fix_pose, monkeypatch):
+def test_a_fixs_first_edit_folds_from_the_seed_without_folding_the_log_again(
+    web, join, fix_pose, monkeypatch
+):
     """The first edit of a task starts its fix from the seed's fold (no `project` of the seed's
     events on the request); the fix it shows equals the one `project` folds from the log."""
     import pbd.web.state as state_mod

@@ -44,6 +44,12 @@ async def read_json(request: Request) -> dict[str, Any]:
     return body
 
 
+async def _answer(fn, *args) -> Response:
+    """`fn(*args)` and its JSON rendered in the thread pool: encoding a TASK (~1 ms) on the
+    event loop would hold up every other request's reading and writing."""
+    return await run_in_threadpool(lambda: JSONResponse(fn(*args)))
+
+
 def _session(request: Request) -> tuple[str, SessionRt]:
     token = request.cookies.get("pbd_session")
     s = _state(request).session_for(token)
@@ -103,12 +109,12 @@ async def page(request: Request) -> Response:
 
 async def get_session(request: Request) -> Response:
     _, s = _session(request)
-    return JSONResponse(await run_in_threadpool(views.session, _state(request), s))
+    return await _answer(views.session, _state(request), s)
 
 
 async def get_instructions(request: Request) -> Response:
     _, s = _session(request)
-    return JSONResponse(await run_in_threadpool(views.instructions, _state(request), s))
+    return await _answer(views.instructions, _state(request), s)
 
 
 async def post_instructions_viewed(request: Request) -> Response:
@@ -127,7 +133,7 @@ async def get_task(request: Request) -> Response:
         state.open_task(s, t)
         return views.task(state, t)
 
-    return JSONResponse(await run_in_threadpool(run))
+    return await _answer(run)
 
 
 def _task_post(action: str):
@@ -155,7 +161,7 @@ def _task_post(action: str):
                 return {"session": views.session(state, s2)}
             return views.task(state, t2)
 
-        return JSONResponse(await run_in_threadpool(run))
+        return await _answer(run)
 
     handler.__name__ = f"post_task_{action}"
     return handler
@@ -172,7 +178,7 @@ async def post_questionnaire(request: Request) -> Response:
     state = _state(request)
     await run_in_threadpool(state.answer_questionnaire, s, body)
     s2 = state.fresh(s, None)[0]
-    return JSONResponse({"session": await run_in_threadpool(views.session, state, s2)})
+    return await _answer(lambda: {"session": views.session(state, s2)})
 
 
 routes = [
