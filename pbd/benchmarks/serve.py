@@ -100,6 +100,7 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
     there the garbage collector's passes while serving (generation -> count, total and longest
     [ms]: a pass holds every request up while it runs)."""
     import gc
+    import signal
 
     import uvicorn
 
@@ -119,6 +120,9 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
     )
     if stats:
         gc.callbacks.append(timed)
+        # uvicorn re-raises the SIGTERM it shut down on once it has: ignored then, so the
+        # figures below are written
+        signal.signal(signal.SIGTERM, lambda *_: None)
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
     if stats:
         gc.callbacks.remove(timed)
