@@ -98,7 +98,7 @@ def _baselines(root: Path, n: int = 40) -> dict[str, float]:
 def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: str | None = None) -> None:
     """Child process: serve `data` on 127.0.0.1:`port` until terminated; then, with `stats`, write
     there the garbage collector's passes while serving (generation -> count, total and longest
-    [ms]: a pass holds every request up while it runs)."""
+    [ms of CPU]: a pass holds every request up while it runs)."""
     import gc
     import signal
 
@@ -109,11 +109,11 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
     passes: dict[int, list[float]] = {0: [], 1: [], 2: []}
     started = [0.0]
 
-    def timed(phase: str, info: dict) -> None:
+    def timed(phase: str, info: dict) -> None:  # CPU of the collecting thread (load-independent)
         if phase == "start":
-            started[0] = time.perf_counter()
-        else:
-            passes[info["generation"]].append((time.perf_counter() - started[0]) * 1000)
+            started[0] = time.thread_time()
+        elif gc.get_freeze_count():  # serving (the heap is thawed at shutdown)
+            passes[info["generation"]].append((time.thread_time() - started[0]) * 1000)
 
     app = create_app(
         data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000, freeze_heap=True
@@ -612,7 +612,7 @@ def _print(r: dict[str, Any]) -> None:
     g = r.get("server_gc")
     if g:
         print(
-            "  server garbage collector while serving: "
+            "  server garbage collector while serving (CPU): "
             + "; ".join(f"gen {k}: {n} passes, longest {mx:.1f} ms, {tot:.0f} ms in all"
                         for k, (n, tot, mx) in sorted(g.items()))
         )
