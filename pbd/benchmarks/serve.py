@@ -699,7 +699,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--tasks-per-action", type=int, default=1, help="tasks per action (default 1; the paper: 5)"
     )
     p.add_argument("--think", type=float, default=1.0, help="[s] mean pause between a worker's requests")
-    p.add_argument("--timeout", type=float, default=300.0, help="[s] bound of the load run (default 300 s)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=1800.0,
+        help="[s] bound of the load run (default 1800 s; the 200-worker run is 4 waves of workers "
+        "with 15 tasks of ~7 requests each at --think 1 s: 7 min at the very least)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulated workers")
     p.add_argument(
         "--with-2014",
