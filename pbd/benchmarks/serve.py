@@ -112,7 +112,7 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
     def timed(phase: str, info: dict) -> None:  # CPU of the collecting thread (load-independent)
         if phase == "start":
             started[0] = time.thread_time()
-        elif gc.get_freeze_count():  # serving (the heap is thawed at shutdown)
+        elif gc.get_freeze_count():  # serving (frozen after start-up)
             passes[info["generation"]].append((time.thread_time() - started[0]) * 1000)
 
     app = create_app(

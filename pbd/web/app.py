@@ -68,7 +68,8 @@ def create_app(
             the warmed caches: they live as long as the server) out of the garbage collector's
             passes (`gc.freeze`), so a full pass scans only the requests' own objects instead of
             pausing every request for the whole heap (`pbd serve`; not in tests, where many apps
-            share one process).
+            share one process). Not thawed at shutdown: the process ends (a thaw would make its
+            exit scan the whole heap).
         state_kwargs: passed to `WebState` (e.g. `per_level` for small candidate pools in tests).
     """
     from pipelines.store import Store
@@ -87,8 +88,6 @@ def create_app(
         try:
             yield
         finally:
-            if freeze_heap:
-                gc.unfreeze()
             web.close()
             shutdown_executor()
 
