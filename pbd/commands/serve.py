@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
     print(f"folding the event log of {where} ...", flush=True)
-    app = create_app(where)
+    app = create_app(where, freeze_heap=True)
     print(f"researcher page: http://{args.host}:{args.port}/admin", flush=True)
     uvicorn.run(
         app,

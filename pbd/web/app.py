@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 
 from starlette.applications import Starlette
@@ -67,6 +68,7 @@ def create_app(
     rate: float = 30.0,
     burst: int = 120,
     max_body: int = MAX_BODY_BYTES,
+    freeze_heap: bool = False,
     **state_kwargs,
 ) -> Starlette:
     """The app over the event log of `data_dir`.
@@ -79,6 +81,12 @@ def create_app(
             servers on one study); default: on for an object store, the multi-host case.
         rate, burst: requests per second and burst per session token (or client address).
         max_body: largest request body [bytes].
+        freeze_heap: after start-up, leave every object alive then (the folded log, the modules,
+            the warmed caches: they live as long as the server) out of the garbage collector's
+            passes (`gc.freeze`), so a full pass scans only the requests' own objects instead of
+            pausing every request for the whole heap (`pbd serve`; not in tests, where many apps
+            share one process). Not thawed at shutdown: the process ends (a thaw would make its
+            exit scan the whole heap).
         state_kwargs: passed to `WebState` (e.g. `per_level` for small candidate pools in tests).
     """
     from pipelines.store.location import S3Location, parse_location
@@ -94,9 +102,14 @@ def create_app(
         from pbd.web.editor import shutdown_executor, warm_editor
 
         await asyncio.to_thread(warm_editor, web)  # the editor's first requests' work, before serving
-        yield
-        web.close()
-        shutdown_executor()
+        if freeze_heap:
+            gc.collect()
+            gc.freeze()
+        try:
+            yield
+        finally:
+            web.close()
+            shutdown_executor()
 
     app = Starlette(
         routes=[*worker.routes, *admin.routes, *editor.routes, *assets.routes],
