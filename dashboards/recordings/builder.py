@@ -48,7 +48,7 @@ __all__ = [
 APPLICATION_ID: Final = "crowd_pbd"
 # The version of what this module writes for a scene: bump it with any change to a file's
 # content or blueprint, so that `scene_fingerprint` changes and kept files are rewritten.
-WRITER_VERSION: Final = 1
+WRITER_VERSION: Final = 2  # 2: fewer chunks (styles in rows, one pose entity, 3D-only blueprint)
 _PARTIAL_SUFFIX: Final = ".partial"  # temp file beside the target, never matched by *.rrd
 
 # Gripper outline in the step's (end-effector) frame [m]: x forward, fingers along +-y.
@@ -117,27 +117,23 @@ def default_eye(scene: RecordingScene) -> tuple[NDArray[np.float64], NDArray[np.
 
 
 def blueprint_for(scene: RecordingScene) -> rrb.Blueprint:
-    """3D view of `/world` (camera from the robot's side, `default_eye`) beside the step list
-    (text) over the unreachable-steps time series."""
+    """The 3D view of `/world` with its camera from the robot's side (`default_eye`), and the
+    time panel on the recording's main timeline (`edit` for a fix, else `step`); the viewer adds
+    its own views of the step list (text) and the unreachable-steps series beside it
+    (`auto_views`). Spelling those two views and their containers out cost ~8 kB of every file
+    (rerun frames each blueprint row with its schema), ~5 MB of the 2014 study's recordings."""
     timeline = L.TIMELINE_EDIT if scene.edits is not None else L.TIMELINE_STEP
     eye, target = default_eye(scene)
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(
-                origin=L.WORLD,
-                name=scene.title,
-                eye_controls=rrb.EyeControls3D(
-                    position=eye.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0]
-                ),
+        rrb.Spatial3DView(
+            origin=L.WORLD,
+            name=scene.title,
+            eye_controls=rrb.EyeControls3D(
+                position=eye.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0]
             ),
-            rrb.Vertical(
-                rrb.TextDocumentView(origin=L.STEP_LIST, name="steps"),
-                rrb.TimeSeriesView(origin="/metrics", name="unreachable steps"),
-                row_shares=[3, 1],
-            ),
-            column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=timeline),
+        auto_views=True,
         collapse_panels=False,
     )
 
@@ -165,7 +161,11 @@ def _partial(path: Path) -> Path:
 def _write_partial(scene: RecordingScene, tmp: Path) -> int:
     """Write `scene` to `tmp` (no fsync); its size in bytes."""
     tmp.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_uuid(scene.recording_id))
+    # No automatic properties (the write's start time: ~1 kB a file, not content); the name and
+    # the crowd_pbd property are sent by `log_scene`.
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=recording_uuid(scene.recording_id), send_properties=False
+    )
     try:
         rec.save(tmp, default_blueprint=blueprint_for(scene), write_footer=False)
         log_scene(rec, scene)
@@ -305,12 +305,6 @@ def _constant(what: str) -> rr.AsComponents:
     (an archetype's conversion is most of a small `log` call's cost)."""
     return {
         "world": lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP,
-        "current_step": lambda: rr.Points3D.from_fields(
-            colors=[S.CURRENT_STEP_WHITE], radii=1.6 * S.STEP_RADIUS_M
-        ),
-        "unreachable_series": lambda: rr.SeriesLines(
-            names=["unreachable steps"], colors=[S.GREY_UNREACHABLE]
-        ),
     }[what]()
 
 
@@ -406,25 +400,6 @@ def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     return transform_points(poses[..., None, :], local)
 
 
-@functools.cache
-def _arm_style_chunks(arm: str) -> tuple[rr.chunk.Chunk, ...]:
-    """The static styles of an arm's step entities (the same in every recording): built once
-    per process, sent to each (the rows `rr.log(..., static=True)` of the styles would log)."""
-
-    def static(entity: str, columns) -> rr.chunk.Chunk:
-        return rr.chunk.Chunk.from_columns(L.step_entity(arm, entity), indexes=[], columns=columns)
-
-    return (
-        static("path", rr.LineStrips3D.columns(colors=[S.PATH_GREY], radii=[S.PATH_RADIUS_M])),
-        static(
-            "landmark_links",
-            rr.LineStrips3D.columns(colors=[S.LANDMARK_LINK_GREEN], radii=[S.LANDMARK_LINK_RADIUS_M]),
-        ),
-        static("grippers", rr.LineStrips3D.columns(radii=[S.AXIS_RADIUS_M])),
-        static("axes", rr.Arrows3D.columns(radii=[S.AXIS_RADIUS_M])),
-    )
-
-
 def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     rows = [_step_rows(scene)]
@@ -448,13 +423,8 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
         if n == 0:
             continue
         labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
-        # Styles that never change: static components beside the temporal geometry.
-        rec.log(
-            L.step_entity(arm, "markers"),
-            rr.Points3D.from_fields(labels=labels, radii=S.STEP_RADIUS_M, show_labels=True),
-            static=True,
-        )
-        rr.send_chunks(_arm_style_chunks(arm), recording=rec)
+        # Styles that never change ride in each row (a static row would be a chunk of its own:
+        # ~0.8 kB of the file each, for a few bytes).
         axis_colours = np.tile(
             np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
         )
@@ -467,19 +437,18 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             pos = poses[..., :3]
             colours = S.step_colours(arm, reach)  # (R, n, 4)
             rgba = C.rgba32(colours)
+            axes = axes_all[:, mask]
+            outline = outline_all[:, mask]  # (R, n, 7, 3)
+            # Markers, axes and grippers: three archetypes of one entity, one chunk a timeline.
             rec.send_columns(
                 L.step_entity(arm, "markers"),
                 indexes=indexes,
                 columns=[
                     C.arrow_column(rr.Points3D, "positions", C.vectors(pos.reshape(-1, 3)), [n] * r),
                     C.arrow_column(rr.Points3D, "colors", rgba, [n] * r),
-                ],
-            )
-            axes = axes_all[:, mask]
-            rec.send_columns(
-                L.step_entity(arm, "axes"),
-                indexes=indexes,
-                columns=[
+                    C.arrow_column(rr.Points3D, "labels", C.strings(labels * r), [n] * r),
+                    C.per_row(rr.Points3D, "radii", S.STEP_RADIUS_M, r),
+                    C.per_row(rr.Points3D, "show_labels", True, r),
                     C.arrow_column(
                         rr.Arrows3D, "vectors", C.vectors(axes.reshape(-1, 3)), [3 * n] * r
                     ),
@@ -490,21 +459,20 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                     C.arrow_column(
                         rr.Arrows3D, "colors", C.rgba32(np.tile(axis_colours, (r, 1))), [3 * n] * r
                     ),
-                ],
-            )
-            outline = outline_all[:, mask]  # (R, n, 7, 3)
-            rec.send_columns(
-                L.step_entity(arm, "grippers"),
-                indexes=indexes,
-                columns=[
+                    C.per_row(rr.Arrows3D, "radii", S.AXIS_RADIUS_M, r),
                     _strips_column(outline.reshape(-1, 7, 3), [n] * r),
                     C.arrow_column(rr.LineStrips3D, "colors", rgba, [n] * r),
+                    C.per_row(rr.LineStrips3D, "radii", S.AXIS_RADIUS_M, r),
                 ],
             )
             rec.send_columns(
                 L.step_entity(arm, "path"),
                 indexes=indexes,
-                columns=[_strips_column(pos, [1] * r)],
+                columns=[
+                    _strips_column(pos, [1] * r),
+                    C.per_row(rr.LineStrips3D, "colors", S.PATH_GREY, r),
+                    C.per_row(rr.LineStrips3D, "radii", S.PATH_RADIUS_M, r),
+                ],
             )
             rel = lm_all[:, mask]  # (R, n)
             rel_mask = rel >= 0
@@ -514,7 +482,11 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                 rec.send_columns(
                     L.step_entity(arm, "landmark_links"),
                     indexes=indexes,
-                    columns=[_strips_column(links, rel_mask.sum(axis=1))],
+                    columns=[
+                        _strips_column(links, rel_mask.sum(axis=1)),
+                        C.per_row(rr.LineStrips3D, "colors", S.LANDMARK_LINK_GREEN, r),
+                        C.per_row(rr.LineStrips3D, "radii", S.LANDMARK_LINK_RADIUS_M, r),
+                    ],
                 )
 
 
@@ -523,7 +495,6 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     if not len(steps):
         return
-    rec.log(L.CURRENT_STEP, _constant("current_step"), static=True)
     ticks = steps.ticks
     order = np.argsort(ticks, kind="stable")
     rec.send_columns(
@@ -533,7 +504,9 @@ def _log_current_step(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             C.arrow_column(
                 rr.Points3D, "positions", C.vectors(steps.poses_base[order, :3]),
                 np.bincount(ticks, minlength=steps.n_ticks),
-            )
+            ),
+            C.per_row(rr.Points3D, "colors", S.CURRENT_STEP_WHITE, steps.n_ticks),
+            C.per_row(rr.Points3D, "radii", 1.6 * S.STEP_RADIUS_M, steps.n_ticks),
         ],
     )
 
@@ -622,8 +595,15 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     )
 
 
+def _series_style(rows: int) -> list[rr.ComponentColumn]:
+    """The series' name and colour on each of `rows` rows (in the rows' chunk, not a static one)."""
+    return [
+        C.per_row(rr.SeriesLines, "names", "unreachable steps", rows),
+        C.per_row(rr.SeriesLines, "colors", S.GREY_UNREACHABLE, rows),
+    ]
+
+
 def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> None:
-    rec.log(L.UNREACHABLE_SERIES, _constant("unreachable_series"), static=True)
     steps = scene.steps
     if len(steps):
         # Unreachable steps reached so far: those of ticks <= k, both arms.
@@ -631,7 +611,8 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
         rec.send_columns(
             L.UNREACHABLE_SERIES,
             indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
-            columns=rr.Scalars.columns(scalars=np.cumsum(per_tick).astype(np.float64)),
+            columns=[*rr.Scalars.columns(scalars=np.cumsum(per_tick).astype(np.float64)),
+                     *_series_style(steps.n_ticks)],
         )
     e = scene.edits
     if e is not None:
@@ -641,5 +622,6 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
                 rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
                 rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
             ],
-            columns=rr.Scalars.columns(scalars=(~e.reachable).sum(axis=1).astype(np.float64)),
+            columns=[*rr.Scalars.columns(scalars=(~e.reachable).sum(axis=1).astype(np.float64)),
+                     *_series_style(len(e))],
         )

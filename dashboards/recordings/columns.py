@@ -15,7 +15,7 @@ import pyarrow as pa
 import rerun as rr
 from numpy.typing import NDArray
 
-__all__ = ["arrow_column", "rgba32", "strings", "strips", "vectors"]
+__all__ = ["arrow_column", "per_row", "rgba32", "strings", "strips", "vectors"]
 
 # A valid one-instance value per field, to ask rerun for the field's descriptor and type.
 _SAMPLES: dict[str, Any] = {
@@ -28,6 +28,10 @@ _SAMPLES: dict[str, Any] = {
     "parent_frame": ["a"],
     "child_frame": ["a"],
     "strips": [np.zeros((2, 3), np.float32)],
+    "radii": np.zeros(1, np.float32),
+    "labels": ["a"],
+    "show_labels": [True],
+    "names": ["a"],
 }
 
 
@@ -83,6 +87,16 @@ def arrow_column(
     if offsets[-1] != len(values):
         raise ValueError(f"{field}: rows of {int(offsets[-1])} instances in all, {len(values)} given")
     return _Partitioned(descriptor, pa.ListArray.from_arrays(pa.array(offsets), values))
+
+
+def per_row(archetype: type, field: str, value: Any, rows: int) -> rr.ComponentColumn:
+    """One value of `archetype`'s `field` on each of `rows` rows (a style: a radius, a colour),
+    in the rows' own chunk. A static row would cost a chunk of its own, ~0.8 kB of a file for
+    a few bytes of data (rerun frames every chunk with its schema)."""
+    _, arrow_type = _spec(archetype, field)
+    if field == "colors":
+        value = int(rgba32(np.asarray(value))[0].as_py())
+    return arrow_column(archetype, field, pa.array([value] * rows, type=arrow_type))
 
 
 @functools.cache

@@ -4,9 +4,11 @@ Layout (everything spatial is under `/world`, whose frame is the robot's base fr
 
     /world/table                      Boxes3D, static: the table top, thin dark grey
     /world/landmarks                  Boxes3D, static: one semi-transparent green box per landmark
-    /world/steps/{arm}/markers        Points3D: one point per step of that arm, label = step index
-    /world/steps/{arm}/axes           Arrows3D: x, y, z axes (red, green, blue) of each step pose
-    /world/steps/{arm}/grippers       LineStrips3D: a small open/closed gripper outline per step
+    /world/steps/{arm}/poses          the step poses of that arm, three archetypes on one entity:
+                                      Points3D, one point per step, label = step index (markers);
+                                      Arrows3D, x, y, z axes (red, green, blue) of each pose (axes);
+                                      LineStrips3D, a small open/closed gripper outline per step
+                                      (grippers)
     /world/steps/{arm}/path           LineStrips3D: thin grey line through that arm's steps in order
     /world/steps/{arm}/landmark_links LineStrips3D: thick green line, landmark-relative step -> landmark
     /world/current_step               Points3D on `step`: the step being executed
@@ -59,6 +61,11 @@ TIMELINE_WORKER_CLOCK: Final = "worker_clock"
 TIMELINE_MOTION: Final = "motion"
 
 
+POSE_PARTS: Final = ("markers", "axes", "grippers")  # the archetypes of `/world/steps/{arm}/poses`
+
+
 def step_entity(arm: str, part: str) -> str:
-    """`/world/steps/{arm}/{part}` with part one of markers, axes, grippers, path, landmark_links."""
-    return f"{STEPS}/{arm}/{part}"
+    """The entity of `part` (markers, axes, grippers, path, landmark_links) of `arm`'s steps:
+    `/world/steps/{arm}/poses` for the first three (one entity: every entity costs each file a
+    chunk per timeline, ~1 kB each, whatever its data), `/world/steps/{arm}/{part}` else."""
+    return f"{STEPS}/{arm}/{'poses' if part in POSE_PARTS else part}"

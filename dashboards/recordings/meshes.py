@@ -10,7 +10,12 @@ PR2 instead of 1.4 MB, each link's silhouette kept (a simplified mesh's bounding
 within ~4 % of the link's size of the original's, 16 mm on the 0.63 m shoulder;
 tests/dashboards/test_recording_meshes.py). Measured on the 2014 study with
 `dashboards.recordings.robot` merging rigid bodies and files without footer: 468 recordings,
-85 MB (mean 182 kB, max 204 kB), was 635 MB.
+85 MB (mean 182 kB, max 204 kB), was 635 MB. With the 204 physical executions (672 files) it
+was 117.8 MB; past that point a file's bytes are mostly rerun's framing (each chunk carries its
+Arrow schema, ~1 kB, whatever its data), so the recordings now send fewer chunks: styles in the
+rows instead of static chunks, one entity for an arm's markers, axes and grippers, a blueprint
+of the 3D view only (the viewer adds the text and series views), fingertips riding on their
+fingers: 94.7 MB for the 672 files (mean 141 kB).
 """
 
 from __future__ import annotations

@@ -291,6 +291,19 @@ def _mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
     return table.get(driver, [])
 
 
+def _gripper_mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
+    """The mimics of `driver` that a recording animates: those hanging off a link that no joint
+    of the gripper moves. A mimic on a moved link (the PR2's fingertips, on the fingers) is left
+    at 0, so its link rides on its parent's body: 4 bodies fewer for the PR2, ~11 kB of every
+    file (each body is a chunk, ~2.7 kB with its schema), for fingertips that turn with their
+    fingers instead of staying parallel."""
+    mimics = _mimics(tree, driver)
+    moved = {j.child_link for name in (driver, *(m[0] for m in mimics))
+             if (j := tree.get_joint_by_name(name)) is not None}
+    return [m for m in mimics
+            if (j := tree.get_joint_by_name(m[0])) is None or j.parent_link not in moved]
+
+
 def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) -> str:
     """Log the model once (static), its joints at each tick of `step`, and the joint path between
     ticks on the `motion` duration timeline; return the model's name.
@@ -317,7 +330,7 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         open_now = grip[np.minimum(np.arange(n), grip.size - 1)] if grip.size else np.ones(n, dtype=bool)
         value = np.where(open_now, posture.gripper_open_rad, posture.gripper_closed_rad)
         columns[driver] = value
-        for name, mult, offset in _mimics(tree, driver):
+        for name, mult, offset in _gripper_mimics(tree, driver):
             columns[name] = mult * value + offset
     unknown = [name for name in columns if tree.get_joint_by_name(name) is None]
     if unknown:
@@ -330,7 +343,9 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
     rr.send_chunks(_mesh_chunks(posture.urdf_path, posture.package_root, frozenset(names)), recording=rec)
     mounts = [bodies.mount[name] for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
-    gripper_names = {g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _mimics(tree, d)))}
+    gripper_names = {
+        g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _gripper_mimics(tree, d)))
+    }
     gripper = np.array([name in gripper_names for name in names], dtype=bool)
     path = joint_path(joints, values, gripper)
     # The transforms of both timelines in one numpy pass (each row's arithmetic is the same).

@@ -64,5 +64,7 @@ def test_a_pr2_recording_with_the_robot_is_small(tmp_path, scene_factory):
         gripper_joints=(("right", "r_gripper_l_finger_joint"), ("left", "l_gripper_l_finger_joint")),
     )
     path = write_recording(scene_factory(robot=posture), tmp_path / "demo-1.rrd")
-    # 213 kB a file keeps the 2014 study's 468 recordings under 100 MB (measured: 85 MB).
-    assert path.stat().st_size < 213_000
+    # This 2-arm scene is 91 kB (123 kB before the styles rode in the rows, the blueprint left
+    # the text views to the viewer and the fingertips rode on the fingers); the 2014 study's
+    # 672 recordings are 94.7 MB (117.8 MB before): its test is in test_recordings_realdata.py.
+    assert path.stat().st_size < 100_000

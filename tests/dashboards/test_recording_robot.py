@@ -54,9 +54,14 @@ def test_the_pr2_meshes_are_logged_once_and_its_joints_move_per_step(tmp_path, s
     pan = _joint_rows(rec, "r_shoulder_pan_link")
     assert [t for t, _ in pan] == [0, 1, 2]  # one tick per step of each arm
     assert not np.allclose(pan[0][1], pan[-1][1])  # the joint turns from -0.5 to 0.2 rad
-    # The right gripper opens and closes with the steps; its mimic fingers follow.
-    tip = _joint_rows(rec, "r_gripper_r_finger_tip_link")
-    assert not np.allclose(tip[0][1], tip[1][1])  # right step 1 open, step 2 closed
+    # The right gripper opens and closes with the steps; its mimic finger follows.
+    finger = _joint_rows(rec, "r_gripper_r_finger_link")
+    assert not np.allclose(finger[0][1], finger[1][1])  # right step 1 open, step 2 closed
+    # The fingertips (mimics on the moving fingers) ride on their fingers: no joint rows, no
+    # body of their own.
+    assert _joint_rows(rec, "r_gripper_r_finger_tip_link") == []
+    assert not [p for p in meshes if "finger_tip" in p]
+    assert "/world/pr2/visual_geometries/r_gripper_r_finger_link" in meshes
     mount = rec.static("/world/robot_mount", "Transform3D:parent_frame")
     assert mount == ["tf#/world"]
 

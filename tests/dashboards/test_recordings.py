@@ -29,16 +29,25 @@ def test_a_seed_recording_has_every_entity_of_the_layout(tmp_path, scene_factory
     assert rec.property("crowd_pbd")["n_steps"] == 6
 
 
-def test_the_file_carries_a_blueprint_with_the_3d_view_step_list_and_series(tmp_path, scene_factory):
+def test_the_file_carries_a_blueprint_with_the_3d_view_and_the_viewer_adds_the_others(
+        tmp_path, scene_factory):
     from dashboards.recordings.builder import default_eye
     from dashboards.recordings.readback import read_blueprint
 
     scene = scene_factory()
     rows = read_blueprint(write_recording(scene, tmp_path / "demo-1.rrd"))
     text = " ".join(str(r) for _, r in rows)
-    for origin in (L.WORLD, L.STEP_LIST, "/metrics"):
-        assert origin in text
+    assert L.WORLD in text
     assert "3D" in text or "Spatial3D" in text
+    # The step list and the unreachable series get the viewer's own views (auto views: each
+    # spelled-out view cost ~4 kB of every file), on the recording's main timeline.
+    def values(field: str) -> list:
+        return [v for _, r in rows for k, v in r.items() if k.endswith(field)]
+
+    assert values("ViewportBlueprint:auto_views") == [[True]]
+    assert values("TimePanelBlueprint:timeline") == [[L.TIMELINE_STEP]]
+    entities = read_recording(tmp_path / "demo-1.rrd").entity_paths()
+    assert {L.STEP_LIST, "/metrics/unreachable_steps"} <= entities
     # The default camera stands behind the robot (x < 0) and above the table, looking at its centre.
     eye = [r for _, r in rows if any("EyeControls3D:position" in k for k in r)]
     assert eye, "no eye controls in the blueprint"
@@ -55,7 +64,7 @@ def test_each_arm_draws_one_marker_per_step_labelled_with_its_index(tmp_path, sc
     for arm, labels in (("right", ["1", "2", "3"]), ("left", ["4", "5", "6"])):
         rows = rec.rows(L.step_entity(arm, "markers"), "Points3D:positions", L.TIMELINE_STEP)
         assert len(rows) == 1 and len(rows[0][1]) == 3
-        assert rec.static(L.step_entity(arm, "markers"), "Points3D:labels") == labels
+        assert rec.rows(L.step_entity(arm, "markers"), "Points3D:labels", L.TIMELINE_STEP)[0][1] == labels
         axes = rec.rows(L.step_entity(arm, "axes"), "Arrows3D:vectors", L.TIMELINE_STEP)
         assert len(axes[0][1]) == 9  # x, y, z per step
 

@@ -63,7 +63,7 @@ def test_steps_relative_to_a_landmark_moved_out_of_reach_are_grey(tmp_path, pr2,
     rec = read_recording(write_recording(far_scene, tmp_path / "far.rrd"))
     colours = [_rgba(c) for c in rec.rows(L.step_entity("right", "markers"), "Points3D:colors", "step")[0][1]]
     assert colours[:2] == [GREY_UNREACHABLE] * 2 and colours[2] != GREY_UNREACHABLE
-    assert rec.static(L.step_entity("right", "markers"), "Points3D:labels") == ["R1", "R2", "R3"]
+    assert rec.rows(L.step_entity("right", "markers"), "Points3D:labels", "step")[0][1] == ["R1", "R2", "R3"]
     # The arm holds the last reachable configuration: before step 3, that of step 3 (the first).
     children = rec.rows(L.ROBOT_JOINTS, "Transform3D:child_frame", L.TIMELINE_STEP)
     quats = rec.rows(L.ROBOT_JOINTS, "Transform3D:quaternion", L.TIMELINE_STEP)

@@ -58,3 +58,18 @@ def test_each_fix_opens_at_the_seed_difficulty_and_ends_at_its_own_unreachable_c
             for c in colours
         )
         assert grey == fix_count, row["recording_id"]
+
+
+def test_the_whole_study_s_recordings_stay_under_100_mb_with_the_robot_in_every_file(materialized_2014):
+    # Issue 16: 635 MB for 468 files when each embedded the PR2's mesh files; the study now has
+    # 672 recordings (the 204 physical executions included). Sizes from the materialized index:
+    # the sizes of the files the asset wrote (the `study` fixture above rewrites a few of them;
+    # the S3 test checks the index against the files).
+    index = pl.read_parquet(materialized_2014 / "derived" / "recordings.parquet")
+    written = index.filter(pl.col("status") == "written")
+    assert written.height == 672
+    total = int(written["bytes"].sum())
+    assert total < 100_000_000, f"{total / 1e6:.1f} MB"
+    for path in written["path"][::97]:  # the robot is drawn in the files sampled across kinds
+        entities = read_recording(materialized_2014 / path).entity_paths()
+        assert any(p.startswith("/world/pr2/visual_geometries/") for p in entities), path
