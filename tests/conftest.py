@@ -5,12 +5,15 @@ The suite runs in parallel (`make test`: pytest-xdist, `-n auto --dist loadgroup
 its own process with its own session fixtures, so `pytest_collection_modifyitems` below puts the
 tests of every module that uses a costly session fixture (`HEAVY_SESSION`) into one xdist group per
 fixture, and every module with a module-scoped fixture into a group of its own: each such fixture
-is built on one worker only. Everything else is spread test by test. Without `-n` the groups are
-inert."""
+is built on one worker only. `materialized_2014` is also shared on disk between the workers (built
+once per run under a file lock), so the S3 run of the 2014 study can run on the other worker
+beside it (`OWN_GROUP`). The groups start longest first (`FIRST`, then the units with the most
+`slow` tests); everything else is spread test by test. Without `-n` the groups are inert."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 import uuid
 from pathlib import Path
@@ -73,19 +76,31 @@ def pbda_study():
 
 
 @pytest.fixture(scope="session")
-def materialized_2014(tmp_path_factory, import_plan_2014) -> Path:
+def materialized_2014(shared_tmp: Path, request: pytest.FixtureRequest) -> Path:
     """A data directory holding the 2014 study's events, as `pbd import` appends them (the
     session's import plan, one batch), and the whole graph materialized by `pbd materialize` (exit
-    0: every asset check passed), built once per session. Tests read it; the recordings tests add
-    `.rrd` files under `recordings/`. The import is not read a second time for it: `pbd import`
-    itself (checksums, report, the same append) is tested end to end in tests/e2e/test_import_cli.py."""
-    from pbd.cli import main
-    from pipelines.store import Store
+    0: every asset check passed), built once per run: the first xdist worker to ask builds it in
+    the run's shared folder under a file lock, the others wait for it and read the same folder
+    (the S3 run of the 2014 study, tests/e2e/test_objectstore_2014.py, runs on the other worker and
+    compares with it). Tests only read it; a test that writes recordings of it writes them into
+    its own folder. The import is not read a second time for it: `pbd import` itself (checksums,
+    report, the same append) is tested end to end in tests/e2e/test_import_cli.py."""
+    from filelock import FileLock
 
-    data = tmp_path_factory.mktemp("pbd2014")
-    with Store(data) as store:
-        assert store.append(import_plan_2014.envelopes).appended == len(import_plan_2014.envelopes)
-    assert main(["materialize", "--data", str(data)]) == 0
+    data, done = shared_tmp / "pbd2014", shared_tmp / "pbd2014.done"
+    with FileLock(shared_tmp / "pbd2014.lock"):
+        if not done.exists():
+            from pbd.cli import main
+            from pipelines.store import Store
+
+            if data.exists():  # left half-built by a worker whose build failed
+                shutil.rmtree(data)
+            data.mkdir()
+            plan = request.getfixturevalue("import_plan_2014")
+            with Store(data) as store:
+                assert store.append(plan.envelopes).appended == len(plan.envelopes)
+            assert main(["materialize", "--data", str(data)]) == 0
+            done.touch()
     return data
 
 
@@ -100,6 +115,13 @@ HEAVY_SESSION = {
     "materialized_study": "study",
     "web": "web",  # tests/web: three studies of the built-in seeds published
 }
+
+
+# Modules that build their own copy of a heavy fixture's work on purpose, so that it runs beside
+# the heavy group on the other worker: module -> xdist group. The S3 run of the 2014 study
+# imports and materializes the study itself (its point) and reads `materialized_2014` (shared on
+# disk) only afterwards, to compare.
+OWN_GROUP = {"tests/e2e/test_objectstore_2014.py": "s3_2014"}
 
 
 def _module_groups(items: list[pytest.Item]) -> dict[str, str]:
@@ -120,6 +142,9 @@ def _module_groups(items: list[pytest.Item]) -> dict[str, str]:
         if info is None:
             continue
         module = item.nodeid.split("::", 1)[0]
+        if module in OWN_GROUP:
+            needs.setdefault(module, set()).add("fixture:" + OWN_GROUP[module])
+            continue
         for name, defs in info.name2fixturedefs.items():
             if name in HEAVY_SESSION:
                 needs.setdefault(module, set()).add("fixture:" + HEAVY_SESSION[name])
@@ -136,10 +161,11 @@ def _module_groups(items: list[pytest.Item]) -> dict[str, str]:
 
 
 # The order the groups start in on xdist workers (`--no-loadscope-reorder` in the Makefile keeps
-# it): the longest first, so that no worker starts the 2014 group late. A worker is handed two
-# units at the start and keeps them, so a short unit comes between two long ones: the worker of
-# the 2014 group is not handed the web group too.
-FIRST = ("data2014", "study", None, None, "web")
+# it): the longest first, so that no worker starts the 2014 group late, and the S3 run of the 2014
+# study second, so that it starts at once on the other worker. A worker is handed two units at the
+# start and keeps them, so a short unit comes between two long ones: the worker of the 2014 group
+# is not handed the web group too.
+FIRST = ("data2014", "s3_2014", "study", None, None, "web")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -154,11 +180,21 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         unit[item.nodeid] = group or item.nodeid
     if not hasattr(config, "workerinput"):
         return  # one process: the collection's order
+    # Longest first among the rest too: the units holding `slow` tests (more of them first) start
+    # before the quick ones, which fill the end of the run on both workers; the gaps FIRST leaves
+    # (None) take the first quick units.
+    slow: dict[str, int] = {}
+    for item in items:
+        u = unit[item.nodeid]
+        slow[u] = slow.get(u, 0) + (item.get_closest_marker("slow") is not None)
+    rest = [u for u in dict.fromkeys(unit.values()) if u not in FIRST]
+    quick = iter(u for u in rest if not slow[u])
     order: dict[str, int] = {}
-    loose = iter(u for u in dict.fromkeys(unit.values()) if u not in FIRST)
     for name in FIRST:
-        order.setdefault(name or next(loose, ""), len(order))
-    items.sort(key=lambda it: order.get(unit[it.nodeid], len(order)))  # stable: the rest as collected
+        order.setdefault(name or next(quick, ""), len(order))
+    for u in sorted(rest, key=lambda u: -slow[u]):  # stable: as collected within a count
+        order.setdefault(u, len(order))
+    items.sort(key=lambda it: order[unit[it.nodeid]])
 
 
 @pytest.fixture(scope="session")

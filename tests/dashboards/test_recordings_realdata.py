@@ -15,10 +15,10 @@ _GREY = (GREY_UNREACHABLE[0] << 24) | (GREY_UNREACHABLE[1] << 16) | (GREY_UNREAC
 
 
 @pytest.fixture(scope="module")
-def study(materialized_2014):
+def study(materialized_2014, tmp_path_factory):
     from pipelines.resources import EventStoreResource
 
-    data = materialized_2014  # the 2014 import with the whole graph, once per session
+    data = materialized_2014  # the 2014 import with the whole graph, once per run (read only)
     from assets.recordings import EVENT_VIEWS, build_recordings
 
     store = EventStoreResource(data_dir=str(data))
@@ -26,8 +26,10 @@ def study(materialized_2014):
     events = {v: store.events(v) for v in EVENT_VIEWS}
     fixes = sorted(demos.filter(pl.col("provider") == "crowd_worker")["demo_id"].unique().to_list())
     seeds = sorted(demos.filter(pl.col("provider") == "local_user")["demo_id"].unique().to_list())
-    index = build_recordings(demos, scenarios, events, data, workers=1, only=[*seeds, *fixes[::40]])
-    return data, index, store.read_derived("reachability")
+    # written into a folder of this module's: the session's data directory is shared read-only
+    out = tmp_path_factory.mktemp("recordings2014")
+    index = build_recordings(demos, scenarios, events, out, workers=1, only=[*seeds, *fixes[::40]])
+    return out, index, store.read_derived("reachability")
 
 
 def test_the_three_seeds_are_recorded_with_8_11_and_14_steps_per_arm(study):

@@ -17,7 +17,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.realdata]
 
 
 def test_the_2014_study_on_s3_gives_the_tables_of_the_local_run(
-        materialized_2014, import_plan_2014, bucket, tmp_path, monkeypatch, capsys, object_keys):
+        import_plan_2014, bucket, tmp_path, monkeypatch, capsys, object_keys, request):
     from pipelines.store.opening import open_store
 
     monkeypatch.setenv("DAGSTER_HOME", str(tmp_path / "dagster"))
@@ -27,6 +27,9 @@ def test_the_2014_study_on_s3_gives_the_tables_of_the_local_run(
     with open_store(url) as store:
         assert store.append(import_plan_2014.envelopes).appended == len(import_plan_2014.envelopes)
     assert main(["materialize", "--data", url]) == 0
+    # The local run, asked for only now: under xdist this test runs on its own worker
+    # (tests/conftest.py, OWN_GROUP) while the other builds the local one (shared on disk).
+    materialized_2014 = request.getfixturevalue("materialized_2014")
     loc = parse_location(url)
     local_tables = sorted((materialized_2014 / "derived").rglob("*.parquet"))
     assert len(local_tables) >= 10
