@@ -155,6 +155,10 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
     app, _ = editor_app(root / "editor-cpu")
     st = app.state.web
     warm_editor(st, executor=False)  # as the server does at start (its lifespan); no execution here
+    import gc
+
+    gc.collect()
+    gc.freeze()  # as `pbd serve` does after it (create_app(freeze_heap=True)); undone below
     cpu: dict[str, list[float]] = {}
 
     def timed(kind: str, f):
@@ -193,6 +197,7 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
                 ed = timed(op["op"], go)
     finally:
         st.close()
+        gc.unfreeze()
     every = [x for k, v in cpu.items() if k != "open" for x in v]
     out = {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(cpu.items())}
     out["every operation"] = {"n": len(every), "p50_ms": _pct(every, 50), "p99_ms": _pct(every, 99)}
@@ -250,7 +255,7 @@ def run(
         import gc
 
         # the client's own full collections (this process wrote the study: a large heap) would
-        # land in the round trips it times; the server does the same at its start (`warm_editor`)
+        # land in the round trips it times; the server does the same at its start (freeze_heap)
         gc.collect()
         gc.freeze()
         try:

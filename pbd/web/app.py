@@ -103,6 +103,9 @@ def create_app(
 
         await asyncio.to_thread(warm_editor, web)  # the editor's first requests' work, before serving
         if freeze_heap:
+            # what the server holds from now on (the folded log, the engines, the modules) is
+            # kept out of the collector's full passes: one over the PbD+A study's log (137,000
+            # objects) took ~80-680 ms, an operation's tail whenever it struck
             gc.collect()
             gc.freeze()
         try:

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import gc
 import json
 import re
 import threading
@@ -1359,8 +1358,9 @@ def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
     engine's first solve per arm (about a second, once per process: it was the first `open`'s
     tail), and the reachability of the PbD+A study's source demonstrations in their scenarios'
     scenes (`_warm_opens`); then it waits (at most `_READY_WAIT_S`) until the execution process
-    can take a job, so the first execution does not wait for it to start, and moves every object
-    made so far to the collector's permanent generation (`gc.freeze`)."""
+    can take a job, so the first execution does not wait for it to start. (`pbd serve` then moves
+    what the server holds to the collector's permanent generation: `create_app(freeze_heap=True)`;
+    a test process, which goes on with other tests, does not.)"""
     import robots.executor  # noqa: F401  (register: opening in a scene)
     from pbd_model.analysis import programming_effort  # noqa: F401
 
@@ -1376,11 +1376,6 @@ def warm_editor(state: EditorWrites, *, executor: bool = True) -> None:
         # else the first execution waits for it (or runs in process: `_run_execution`)
         with contextlib.suppress(FuturesTimeout, BrokenProcessPool):
             ready.result(timeout=_READY_WAIT_S)
-    # what the server holds from now on (the folded log, the engines, the modules) is kept out of
-    # the collector's full passes: one over it took ~80-680 ms (137,000 objects of the PbD+A
-    # study's log), an operation's tail whenever it struck; only what comes later is scanned
-    gc.collect()
-    gc.freeze()
 
 
 _WARM_OPENS_S: Final = 3.0  # [s CPU] at most spent on `_warm_opens` at start

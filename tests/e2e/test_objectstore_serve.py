@@ -243,7 +243,7 @@ def test_two_serve_processes_on_one_bucket(bucket, s3_env, tmp_path):
     import sys
     import time
 
-    import httpx
+    import httpx2 as httpx  # the HTTP client of the dependencies (pyproject: httpx2)
 
     url = f"s3://{bucket}/served"
     ports = []

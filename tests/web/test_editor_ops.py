@@ -432,9 +432,8 @@ def test_the_execution_process_runs_every_thread_at_idle_priority(editor, tmp_pa
 
 def test_the_servers_start_waits_for_the_execution_process(tmp_path, monkeypatch):
     """`warm_editor` (the server's start, before it serves) starts the execution process and
-    returns once it can take a job: the first execution does not wait for its start. What the
-    server holds then is out of the collector's full passes (`gc.freeze`: a pass over the folded
-    log was an operation's tail)."""
+    returns once it can take a job: the first execution does not wait for its start. (It leaves
+    the collector alone: `pbd serve` freezes the heap after it, tests/web/test_serving.py.)"""
     import gc
 
     from pbd.web import editor as mod
@@ -448,7 +447,7 @@ def test_the_servers_start_waits_for_the_execution_process(tmp_path, monkeypatch
         monkeypatch.setattr(mod, "_READY_WAIT_S", 600.0)  # a loaded machine starts it slowly
         mod.warm_editor(app.state.web)
         assert mod._READY is not None and mod._READY.done() and mod._READY.exception() is None
-        assert gc.get_freeze_count() > 10_000 and gc.get_count()[0] < 100  # the log, frozen
+        assert gc.get_freeze_count() == 0  # a test process goes on: nothing frozen for good
     finally:
         app.state.web.close()
         mod.shutdown_executor()
