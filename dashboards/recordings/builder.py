@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import hashlib
 import os
 import uuid
@@ -285,7 +284,7 @@ def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             outcome=scene.outcome or "not judged",
         ),
     )
-    rec.log(L.WORLD, _constant("world"), static=True)
+    rec.log(L.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     _log_table(rec, scene.table or TableSurface.under(scene.landmarks, scene.steps))
     _log_landmarks(rec, scene)
     _log_steps(rec, scene)
@@ -297,15 +296,6 @@ def log_scene(rec: rr.RecordingStream, scene: RecordingScene) -> None:
 
 
 # --------------------------------------------------------------------------- static geometry
-
-
-@functools.cache
-def _constant(what: str) -> rr.AsComponents:
-    """The static archetypes that are the same in every recording, converted once per process
-    (an archetype's conversion is most of a small `log` call's cost)."""
-    return {
-        "world": lambda: rr.ViewCoordinates.RIGHT_HAND_Z_UP,
-    }[what]()
 
 
 def _log_table(rec: rr.RecordingStream, table: TableSurface) -> None:
