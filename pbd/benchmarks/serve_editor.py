@@ -52,6 +52,7 @@ async def _user(
     view_ms: list[float],
     exec_ms: list[float],
     spans: list[tuple[str, float, float]],
+    server: dict[str, dict[str, list[float]]],
 ) -> None:
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
 
@@ -69,6 +70,12 @@ async def _user(
             return None
         lat.setdefault(kind, []).append(ms)
         spans.append((kind, t, t + ms / 1000))
+        timing = r.headers.get("server-timing")
+        if timing:  # the server's own phases of this operation (`POST /api/e/ops`)
+            got = server.setdefault(kind, {})
+            for part in timing.split(","):
+                name, _, dur = part.strip().partition(";dur=")
+                got.setdefault(name, []).append(float(dur))
         return r.json()
 
     for rnd in range(rounds):
@@ -116,15 +123,19 @@ async def _load(base: str, token: str, users: int, rounds: int, think: float, ti
     view_ms: list[float] = []
     exec_ms: list[float] = []
     spans: list[tuple[str, float, float]] = []
+    server: dict[str, dict[str, list[float]]] = {}
     headers = {"Authorization": f"Bearer {token}"}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     async with httpx.AsyncClient(base_url=base, headers=headers, timeout=60.0) as client:
-        jobs = [_user(client, k, rounds, think, lat, errors, view_ms, exec_ms, spans) for k in range(users)]
+        jobs = [
+            _user(client, k, rounds, think, lat, errors, view_ms, exec_ms, spans, server) for k in range(users)
+        ]
         try:
             await asyncio.wait_for(asyncio.gather(*jobs), timeout)
         except TimeoutError:
             errors.append(f"timeout after {timeout:.0f} s")
-    return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0
+    client_cpu = time.process_time() - c0
+    return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0, server, client_cpu
 
 
 def _overlap(spans: list[tuple[str, float, float]]) -> dict[str, Any]:
@@ -160,12 +171,22 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
     gc.collect()
     gc.freeze()  # as `pbd serve` does after it (create_app(freeze_heap=True)); undone below
     cpu: dict[str, list[float]] = {}
+    syncs: dict[str, list[tuple[int, int]]] = {}  # kind -> per op (fsync calls, flush waits)
+    steps: list[str] = []
+    from pipelines.store import durable
 
     def timed(kind: str, f):
+        steps.clear()
         t = time.thread_time()
         out = f()
         cpu.setdefault(kind, []).append((time.thread_time() - t) * 1000)
+        calls = sum(s.endswith("fsync") for s in steps)
+        # the fsyncs of one `durable.fsync_all` / `fsync_dirs` run at once: one wait
+        waits = sum(s.endswith("fsync") and (i == 0 or steps[i - 1] != s) for i, s in enumerate(steps))
+        syncs.setdefault(kind, []).append((calls, waits))
         return out
+
+    durable.inject(steps.append)
 
     try:
         for n, system in [k for _ in range(max(1, rounds)) for k in SCENARIOS]:
@@ -196,11 +217,19 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
 
                 ed = timed(op["op"], go)
     finally:
+        durable.inject()
         st.close()
         gc.unfreeze()
     every = [x for k, v in cpu.items() if k != "open" for x in v]
-    out = {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(cpu.items())}
-    out["every operation"] = {"n": len(every), "p50_ms": _pct(every, 50), "p99_ms": _pct(every, 99)}
+    every_sync = [x for k, v in syncs.items() if k != "open" for x in v]
+
+    def row(v: list[float], sy: list[tuple[int, int]]) -> dict[str, float]:
+        return {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99),
+                "fsyncs": float(np.mean([c for c, _ in sy])) if sy else float("nan"),
+                "flush_waits": float(np.mean([w for _, w in sy])) if sy else float("nan")}
+
+    out = {k: row(v, syncs[k]) for k, v in sorted(cpu.items())}
+    out["every operation"] = row(every, every_sync)
     return out
 
 
@@ -259,7 +288,7 @@ def run(
         gc.collect()
         gc.freeze()
         try:
-            lat, errors, view_ms, exec_ms, spans, wall = asyncio.run(
+            lat, errors, view_ms, exec_ms, spans, wall, server, client_cpu = asyncio.run(
                 _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
             )
         finally:
@@ -274,6 +303,20 @@ def run(
     out["cpu_per_op"] = cpu_per_op(root, rounds)
     ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
     every = [x for v in ops.values() for x in v]
+    requests = sum(len(v) for v in lat.values()) + len(view_ms)
+    phases: dict[str, list[float]] = {}
+    for k, got in server.items():
+        if k in ops:
+            for name, xs in got.items():
+                phases.setdefault(name, []).extend(xs)
+    out["server_per_op"] = {  # the server's own clock, same operations (Server-Timing)
+        name: {"n": len(xs), "p50_ms": _pct(xs, 50), "p99_ms": _pct(xs, 99)} for name, xs in phases.items()
+    }
+    out["server_total_per_op"] = {
+        k: {"p50_ms": _pct(server[k]["total"], 50), "p99_ms": _pct(server[k]["total"], 99)}
+        for k in sorted(ops) if "total" in server.get(k, {})
+    }
+    out["client_cpu_per_request_ms"] = client_cpu * 1000 / max(requests, 1)
     out |= {
         "wall_s": wall,
         "per_op": {
@@ -331,6 +374,24 @@ def print_figures(r: dict[str, Any]) -> None:
         f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
         f"errors {r['errors']} in {r['wall_s']:.1f} s"
     )
+    sp = r.get("server_per_op", {})
+    if "total" in sp:
+        t = sp["total"]
+        print(
+            f"  the same operations by the server's clock (Server-Timing, from the request's first "
+            f"byte read to its answer encoded): p50 {t['p50_ms']:.1f} ms, p99 {t['p99_ms']:.1f} ms; "
+            "the client adds the HTTP round trip and its own scheduling"
+        )
+        print(
+            "    phases p50 / p99 [ms]: "
+            + "; ".join(f"{k} {v['p50_ms']:.1f} / {v['p99_ms']:.1f}" for k, v in sp.items() if k != "total")
+        )
+        print(
+            "    per op server p99 [ms]: "
+            + ", ".join(f"{k} {v['p99_ms']:.1f}" for k, v in r["server_total_per_op"].items())
+        )
+    print(f"  the simulated users' CPU (one client process, all users): "
+          f"{r['client_cpu_per_request_ms']:.2f} ms per request")
     o = r["executions_overlap"]
     print(
         f"  operations overlapping a simulated execution: p99 {o['during_p99_ms']:.1f} ms over "
@@ -339,8 +400,10 @@ def print_figures(r: dict[str, Any]) -> None:
     la, lb = r["load_before"], r["load_after"]
     print(f"  load average (1, 5, 15 min) before {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}, "
           f"after {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f} ({os.cpu_count()} CPUs)")
-    print("  server-side CPU per operation (in process, thread time of operation + answer, one user):")
+    print("  server-side CPU per operation (in process, thread time of operation + answer, one user; "
+          "fsync calls and flush waits per operation, mean):")
     for k, v in r["cpu_per_op"].items():
-        print(f"    {k:>15}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}")
+        print(f"    {k:>15}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}; "
+              f"fsyncs {v.get('fsyncs', float('nan')):.2f}, waits {v.get('flush_waits', float('nan')):.2f}")
     for e in r["first_errors"]:
         print(f"    error: {e}")

@@ -7,7 +7,9 @@ Each figure comes with a baseline measured in the same run on the same disk:
   `pyarrow.parquet.write_table` + fsync (no seq, no checks, no manifest);
 - single append: p50 / p99 of one-event `Store.append` (durable), its CPU (this thread's,
   user + system) and the fsyncs it makes, vs a bare write + fsync + rename + directory fsync
-  of a tiny file;
+  of a tiny file; and two-type appends (an editor's undo / redo: two segments), their fsyncs
+  and flush waits, p50 / p99 with the two files' fsyncs at once (`durable.fsync_all`) and,
+  alternating in the same run, one after the other (the protocol before);
 - crash trials (`--crash-trials`, default 1000; a fresh directory every 100): a child process
   first retries the batch the previous kill interrupted, then appends in a loop (batches of
   1..50, mixing two event types so that batches span two files) and is SIGKILLed at a random
@@ -913,11 +915,23 @@ def _bench_single(root: Path, n: int) -> dict:
             cpu.append(time.thread_time() - c)
         fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
         steps.clear()
-        mixed = 50  # two-type batches (an editor's redo writes several types): one commit each
-        for i in range(mixed):
+        mixed = max(50, n // 4)  # two-type batches (an editor's undo / redo writes two types)
+        two: dict[bool, list[float]] = {True: [], False: []}
+        calls = waits = 0
+        for i in range(2 * mixed):  # alternately: both files' fsyncs at once, one after the other
+            concurrent = durable.CONCURRENT_FSYNCS = i % 2 == 0
+            steps.clear()
+            t = time.perf_counter()
             store.append([_answer("w-mix", f"mix-{i}", i), _study(f"mix-s{i}", i)])
-        mixed_fsyncs = sum(s.endswith("fsync") for s in steps) / mixed
+            two[concurrent].append(time.perf_counter() - t)
+            if concurrent:
+                calls += sum(s.endswith("fsync") for s in steps)
+                # a run of one fsync step is one `fsync_all` (its files at once): one wait
+                waits += sum(s.endswith("fsync") and (j == 0 or steps[j - 1] != s)
+                             for j, s in enumerate(steps))
+        mixed_fsyncs = calls / mixed
     finally:
+        durable.CONCURRENT_FSYNCS = True
         durable.inject()
     store.close()
     base = []
@@ -940,6 +954,11 @@ def _bench_single(root: Path, n: int) -> dict:
             "single_append_cpu_p50_ms": _percentile(cpu, 50) * 1e3,
             "single_append_cpu_mean_ms": sum(cpu) / max(n, 1) * 1e3,
             "single_append_fsyncs": fsyncs, "two_type_append_fsyncs": mixed_fsyncs,
+            "two_type_append_flush_waits": waits / mixed,
+            "two_type_append_p50_ms": _percentile(two[True], 50) * 1e3,
+            "two_type_append_p99_ms": _percentile(two[True], 99) * 1e3,
+            "two_type_append_serial_fsyncs_p50_ms": _percentile(two[False], 50) * 1e3,
+            "two_type_append_serial_fsyncs_p99_ms": _percentile(two[False], 99) * 1e3,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 

@@ -35,6 +35,7 @@ import functools
 import json
 import re
 import threading
+import time
 import uuid
 from collections.abc import Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -93,6 +94,7 @@ __all__ = [
     "EditorRt",
     "EditorWrites",
     "diff_events",
+    "op_phases",
     "shutdown_executor",
     "warm_editor",
 ]
@@ -356,6 +358,15 @@ class EditorRt:
             self.redo.append(self.undo.pop())
         elif kind == "redo" and self.redo and self.redo[-1].gesture_id == reverted:
             self.undo.append(self.redo.pop())
+
+
+_phases = threading.local()  # this thread's last `editor_op`: seconds waiting for the lock, committing
+
+
+def op_phases() -> tuple[float, float]:
+    """(waiting for the state lock, the store's commit + applying) [s] of this thread's last
+    `EditorWrites.editor_op` (the `Server-Timing` of `POST /api/e/ops`)."""
+    return getattr(_phases, "wait", 0.0), getattr(_phases, "append", 0.0)
 
 
 class EditorWrites(StateFields):
@@ -823,6 +834,7 @@ class EditorWrites(StateFields):
 
     def editor_op(self, body: Mapping[str, Any]) -> tuple[EditorRt, dict[str, Any]]:
         """Apply one operation (contract "Operations"); returns the demo and the `op` answer."""
+        _phases.wait = _phases.append = 0.0
         cid = self._cid(body)
         rt = self.editor_rt(body.get("demo_id"))
         op = body.get("op")
@@ -839,7 +851,9 @@ class EditorWrites(StateFields):
         if gesture is not None and (not isinstance(gesture, str) or not ID_RE.match(gesture)):
             raise ApiError(400, "gesture_id", gesture, "must be 1-64 letters, digits, '_', '-' or '.'")
         when = self._worker_clock(body)
+        t = time.perf_counter()
         with self.lock:
+            _phases.wait = time.perf_counter() - t
             if cid in self.seen:
                 return rt, {"op": op, "repeated": True}
             rt = self.editor_demos[rt.demo_id]
@@ -882,12 +896,15 @@ class EditorWrites(StateFields):
             # queued under the lock (the log's order), made durable and applied without it, so
             # concurrent operations share the store's group commit (`WebState._settle`)
             pending = self._submit(items, {rt.demo_id: version})
+        t = time.perf_counter()
         try:
             self._settle(pending)
         except ApiError as err:
             if err.status == 409:
                 err.extra["current_version"] = self.versions.get(rt.demo_id, 0)
             raise
+        finally:
+            _phases.append = time.perf_counter() - t
         answer["changed"] = True
         return self.editor_demos[rt.demo_id], answer
 

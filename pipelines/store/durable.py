@@ -3,18 +3,27 @@
 Every call a commit makes goes through this module, each announced by its step name
 (`STEPS`), so tests and `pbd bench store` inject faults where a real disk fails: a short
 write, ENOSPC or EIO at any step (`inject`).
+
+`fsync_all` and `fsync_dirs` fsync several files (directories) at once, one thread each: the
+file system commits them in one journal transaction and the disk flushes once, so a commit of
+N files waits for about one flush instead of N (measured on this project's ext4 / virtio disk:
+a flush is 4-5 ms at p50, 12 ms at p99; two files fsynced in turn took twice one file's time,
+at once about one file's). Every fsync is still made and checked: what is durable, and when,
+is the same as fsyncing them in turn; only the waits overlap.
 """
 
 from __future__ import annotations
 
 import errno
 import os
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Final
 
-__all__ = ["APPEND_STEPS", "STEPS", "fsync", "fsync_dir", "inject", "rename", "write_all",
-           "write_file"]
+__all__ = ["APPEND_STEPS", "STEPS", "create_file", "fsync", "fsync_all", "fsync_dir", "fsync_dirs",
+           "inject", "rename", "write_all", "write_file"]
 
 # the steps of a commit, in order (see `log` and `compact`): a fault can be injected before
 # any of them. An append makes `APPEND_STEPS` (its durable renames are its commit point); a
@@ -67,9 +76,69 @@ def write_file(path: Path, data: bytes) -> None:
         os.close(fd)
 
 
+def create_file(path: Path, data: bytes) -> int:
+    """Create `path` (it must not exist) and write `data` completely; returns the open file
+    descriptor (the caller fsyncs it, e.g. with others by `fsync_all`, and closes it)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    try:
+        write_all(fd, data, "segment_write")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
 def fsync(fd: int, step: str) -> None:
     _step(step)
     os.fsync(fd)
+
+
+# False: `fsync_all` fsyncs one file after the other (the protocol before; `pbd bench store`
+# measures both in one run)
+CONCURRENT_FSYNCS = True
+
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def _fsync_pool() -> ThreadPoolExecutor:
+    global _pool
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="pbd-fsync")
+        return _pool
+
+
+def fsync_all(fds: Sequence[int], step: str) -> None:
+    """fsync every file of `fds` at once (module docstring); returns when all are durable.
+
+    The step is announced once per file, all before the first fsync (a fault injected at the
+    k-th fails the call before any file is fsynced).
+
+    Raises:
+        OSError: the first failure (after every fsync started has finished: no thread is left
+            touching a file the caller may roll back).
+    """
+    for _ in fds:
+        _step(step)
+    if len(fds) == 1 or not CONCURRENT_FSYNCS:
+        for fd in fds:
+            os.fsync(fd)
+        return
+    futures = [_fsync_pool().submit(os.fsync, fd) for fd in fds[1:]]
+    failure: OSError | None = None
+    try:
+        if fds:
+            os.fsync(fds[0])
+    except OSError as err:
+        failure = err
+    for f in futures:
+        try:
+            f.result()
+        except OSError as err:
+            failure = failure or err
+    if failure is not None:
+        raise failure
 
 
 def fsync_dir(path: Path, step: str = "dir_fsync") -> None:
@@ -80,6 +149,18 @@ def fsync_dir(path: Path, step: str = "dir_fsync") -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def fsync_dirs(paths: Sequence[Path], step: str = "dir_fsync") -> None:
+    """fsync several directories at once (`fsync_all`), so that renames into them are durable."""
+    fds: list[int] = []
+    try:
+        for p in paths:
+            fds.append(os.open(p, os.O_RDONLY))
+        fsync_all(fds, step)
+    finally:
+        for fd in fds:
+            os.close(fd)
 
 
 def rename(src: Path, dst: Path) -> None:

@@ -12,11 +12,15 @@ An append, under the lock:
 2. plans the batch (duplicates skipped, stream versions, references; see `ledger`) - any
    problem raises before a byte is written;
 3. writes one Parquet segment per event type of the batch to `store/tmp/`, each completely
-   (short writes looped) and fsynced;
+   (short writes looped), then fsyncs them all (at once: `durable.fsync_all`);
 4. commits: appends the batch's line to `store/manifest.log` (complete, read back, not
-   fsynced), renames each segment into `events/event_type=<T>/` and fsyncs those directories -
-   the durable renames are the commit point. Two fsyncs per event type of the batch (a
-   one-event append: two), none for `store/tmp/` or the manifest;
+   fsynced), renames each segment into `events/event_type=<T>/` and fsyncs those directories
+   (at once: `durable.fsync_dirs`) - the durable renames are the commit point. Two fsyncs per
+   event type of the batch (a one-event append: two), none for `store/tmp/` or the manifest,
+   but two flush waits whatever the number of types: the segments' fsyncs run concurrently
+   and so do the directories' (the file system commits each set in one journal transaction),
+   and the order of what becomes durable is the same as one by one (every segment before the
+   line and the renames; every rename before the acknowledgement);
 5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
 
 Group commit: appends from several threads of one process queue (`submit`, or `append`, which
@@ -448,18 +452,26 @@ class Store(ScanReads):
         rels: list[str] = []
         renamed: list[tuple[Path, Path]] = []
         line_from: int | None = None
+        fds: list[int] = []
         try:
-            for event_type, envelopes, seqs, versions in _by_type(plan, types):
-                table = table_for(event_type, envelopes, seqs, versions, recorded_at)
-                rel = f"events/event_type={event_type}/{part_name(first, last)}"
-                final = lay.root / rel
-                tmp = self._tmp_dir / _tmp_name(rel)
-                data = segment_bytes(event_type, table)
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(tmp)  # a dead writer's, for the same seqs
-                pending.append((tmp, final))
-                rels.append(rel)
-                durable.write_file(tmp, data)
+            try:
+                for event_type, envelopes, seqs, versions in _by_type(plan, types):
+                    table = table_for(event_type, envelopes, seqs, versions, recorded_at)
+                    rel = f"events/event_type={event_type}/{part_name(first, last)}"
+                    final = lay.root / rel
+                    tmp = self._tmp_dir / _tmp_name(rel)
+                    data = segment_bytes(event_type, table)
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(tmp)  # a dead writer's, for the same seqs
+                    pending.append((tmp, final))
+                    rels.append(rel)
+                    fds.append(durable.create_file(tmp, data))
+                # every segment complete and durable before the commit line (at once: one
+                # flush wait for all the batch's types, `durable.fsync_all`)
+                durable.fsync_all(fds, "segment_fsync")
+            finally:
+                for fd in fds:
+                    os.close(fd)
             commit = Commit(first, last, tuple(rels))
             line_from = self._offset
             # not fsynced: the durable renames below are the commit point (module docstring)
@@ -470,8 +482,7 @@ class Store(ScanReads):
                 durable.rename(tmp, final)
                 renamed.append((tmp, final))
                 dirs.add(final.parent)
-            for d in sorted(dirs):
-                durable.fsync_dir(d)
+            durable.fsync_dirs(sorted(dirs))  # the commit point: every rename durable
             return commit
         except OSError as err:
             rolled_back = self._roll_back(pending, renamed, line_from)
@@ -663,8 +674,7 @@ class Store(ScanReads):
             self._make_type_dir(final.parent)
             durable.rename(lay.tmp / _tmp_name(rel), final)
             dirs.add(final.parent)
-        for d in sorted(dirs):
-            durable.fsync_dir(d)
+        durable.fsync_dirs(sorted(dirs))
         return True
 
     def _merged_still_in_segments(self, c: Compaction) -> bool:

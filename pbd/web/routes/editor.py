@@ -8,6 +8,7 @@ or `Authorization: Bearer <token>` (scripts, tests; no CSRF header: a browser ne
 from __future__ import annotations
 
 import html
+import time
 from pathlib import Path
 
 from starlette.concurrency import run_in_threadpool
@@ -122,10 +123,14 @@ async def post_open(request: Request) -> Response:
 
 
 async def post_op(request: Request) -> Response:
+    t0 = time.perf_counter()
     _, body = await _post(request)
     state = _state(request)
 
-    def run():
+    def run() -> Response:
+        from pbd.web.editor import op_phases
+
+        t1, c1 = time.perf_counter(), time.thread_time()
         try:
             rt, answer = state.editor_op(body)
         except ApiError as err:
@@ -137,9 +142,26 @@ async def post_op(request: Request) -> Response:
                 err.extra.setdefault("current_version", state.versions.get(body["demo_id"], 0))
                 err.extra["demonstration"] = state.editor_view(state.editor_demos[body["demo_id"]])
             raise
-        return state.editor_view(rt, answer)
+        t2 = time.perf_counter()
+        out = state.editor_view(rt, answer)
+        t3 = time.perf_counter()
+        resp = JSONResponse(out)  # rendered here, in the worker thread: not on the event loop
+        t4 = time.perf_counter()
+        wait, append = op_phases()
+        phases = {
+            "queue": t1 - t0,  # reading the body + waiting for a worker thread
+            "lock": wait,  # waiting for the state lock (other requests' planning / applying)
+            "op": t2 - t1 - append - wait,  # checking, planning the events, applying them
+            "append": append,  # the store's durable commit (group commit, fsyncs) + applying
+            "view": t3 - t2,  # re-resolve + reachability + rows of the whole demonstration
+            "encode": t4 - t3,
+            "cpu": time.thread_time() - c1,  # this thread's CPU time of all the above
+            "total": t4 - t0,
+        }
+        resp.headers["server-timing"] = ", ".join(f"{k};dur={v * 1000:.2f}" for k, v in phases.items())
+        return resp
 
-    return JSONResponse(await run_in_threadpool(run))
+    return await run_in_threadpool(run)
 
 
 async def post_execute(request: Request) -> Response:
