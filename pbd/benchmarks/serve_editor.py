@@ -22,6 +22,7 @@ same scripts, one user), which a loaded machine changes far less than the round 
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import subprocess
 import sys
@@ -38,12 +39,93 @@ __all__ = ["TARGET_P99_MS", "print_figures", "run"]
 TARGET_P99_MS = 50.0
 
 
+class _Answer:
+    """One HTTP answer of `_Http` (what the users read of httpx's Response)."""
+
+    __slots__ = ("content", "headers", "status_code")
+
+    def __init__(self, status_code: int, headers: dict[str, str], content: bytes):
+        self.status_code, self.headers, self.content = status_code, headers, content
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", "replace")
+
+    def json(self) -> Any:
+        return json.loads(self.content)
+
+
+class _Http:
+    """The simulated users' HTTP/1.1 client: one keep-alive connection per user to the server on
+    127.0.0.1, requests written and answers parsed by hand (Content-Length bodies: what the
+    editor's JSON routes answer). The users share the 2 cores with the server, so their own
+    CPU per request lands in the server's latency; this costs a fraction of a general client's
+    (`client_cpu_per_request_ms` is printed). A connection the server closed while idle is
+    opened again (the request then was not sent)."""
+
+    def __init__(self, host: str, port: int, headers: dict[str, str], timeout: float):
+        self._host, self._port, self._timeout = host, port, timeout
+        self._head = "".join(f"{k}: {v}\r\n" for k, v in {"Host": f"{host}:{port}", **headers}.items())
+        self._conn: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    async def post(self, path: str, json: Any) -> _Answer:
+        return await self._request("POST", path, _json_dumps(json).encode())
+
+    async def get(self, path: str, params: dict[str, str] | None = None) -> _Answer:
+        from urllib.parse import urlencode
+
+        return await self._request("GET", f"{path}?{urlencode(params)}" if params else path, None)
+
+    async def _request(self, method: str, path: str, body: bytes | None) -> _Answer:
+        head = f"{method} {path} HTTP/1.1\r\n{self._head}"
+        if body is not None:
+            head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+        data = (head + "\r\n").encode() + (body or b"")
+        for attempt in (0, 1):
+            if self._conn is None:
+                self._conn = await asyncio.open_connection(self._host, self._port)
+            reader, writer = self._conn
+            try:
+                writer.write(data)
+                await writer.drain()
+                line = await asyncio.wait_for(reader.readline(), self._timeout)
+            except (ConnectionError, OSError):
+                line = b""
+            if line:
+                break
+            await self.aclose()  # closed while idle (keep-alive timeout): nothing was read
+            if attempt:
+                raise ConnectionError(f"{method} {path}: the server closed the connection")
+        status = int(line.split()[1])
+        headers: dict[str, str] = {}
+        while True:
+            h = await reader.readline()
+            if h in (b"\r\n", b""):
+                break
+            k, _, v = h.decode("latin-1").partition(":")
+            headers[k.strip().lower()] = v.strip()
+        content = await asyncio.wait_for(reader.readexactly(int(headers.get("content-length", 0))),
+                                         self._timeout)
+        if headers.get("connection", "").lower() == "close":
+            await self.aclose()
+        return _Answer(status, headers, content)
+
+    async def aclose(self) -> None:
+        if self._conn is not None:
+            self._conn[1].close()
+            self._conn = None
+
+
+def _json_dumps(v: Any) -> str:
+    return json.dumps(v, separators=(",", ":"))
+
+
 def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
 async def _user(
-    client,
+    client: _Http,
     k: int,
     rounds: int,
     think: float,
@@ -56,8 +138,10 @@ async def _user(
 ) -> None:
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
 
+    rng = np.random.default_rng(k)  # each user's think times (one generator: cheap per request)
+
     async def post(path: str, body: dict, kind: str) -> dict | None:
-        await asyncio.sleep(think * (0.5 + np.random.default_rng().random()))
+        await asyncio.sleep(think * (0.5 + rng.random()))
         t = time.perf_counter()
         try:
             r = await client.post(path, json={"client_event_id": str(uuid.uuid4()), **body})
@@ -115,9 +199,7 @@ async def _user(
                     errors.append(f"scenario {n} {system}: simulated execution {ex['execution']['outcome']}")
 
 
-async def _load(base: str, token: str, users: int, rounds: int, think: float, timeout: float):
-    import httpx2 as httpx  # the HTTP client of the dependencies (pyproject: httpx2)
-
+async def _load(port: int, token: str, users: int, rounds: int, think: float, timeout: float):
     lat: dict[str, list[float]] = {}
     errors: list[str] = []
     view_ms: list[float] = []
@@ -126,14 +208,18 @@ async def _load(base: str, token: str, users: int, rounds: int, think: float, ti
     server: dict[str, dict[str, list[float]]] = {}
     headers = {"Authorization": f"Bearer {token}"}
     t0, c0 = time.perf_counter(), time.process_time()
-    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=60.0) as client:
-        jobs = [
-            _user(client, k, rounds, think, lat, errors, view_ms, exec_ms, spans, server) for k in range(users)
-        ]
-        try:
-            await asyncio.wait_for(asyncio.gather(*jobs), timeout)
-        except TimeoutError:
-            errors.append(f"timeout after {timeout:.0f} s")
+    clients = [_Http("127.0.0.1", port, headers, 60.0) for _ in range(users)]
+    jobs = [
+        _user(c, k, rounds, think, lat, errors, view_ms, exec_ms, spans, server)
+        for k, c in enumerate(clients)
+    ]
+    try:
+        await asyncio.wait_for(asyncio.gather(*jobs), timeout)
+    except TimeoutError:
+        errors.append(f"timeout after {timeout:.0f} s")
+    finally:
+        for c in clients:
+            await c.aclose()
     client_cpu = time.process_time() - c0
     return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0, server, client_cpu
 
@@ -289,7 +375,7 @@ def run(
         gc.freeze()
         try:
             lat, errors, view_ms, exec_ms, spans, wall, server, client_cpu = asyncio.run(
-                _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
+                _load(port, str(token), users, rounds, think, timeout)
             )
         finally:
             gc.unfreeze()
