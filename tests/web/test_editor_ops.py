@@ -491,3 +491,20 @@ def test_the_execution_process_never_outlives_its_server(tmp_path):
         time.sleep(0.2)
     gone = not os.path.exists(f"/proc/{child}") or not Path(f"/proc/{child}/cmdline").read_bytes()
     assert gone, f"execution process {child} outlived its server"
+
+
+def test_an_operation_answers_its_server_side_phases(editor):
+    """`Server-Timing` of POST /api/e/ops: every phase, on the server's clock, within the total."""
+    ed = editor.open(SRC)
+    r = editor.post_op(ed, "duplicate", step_ids=["s2"])
+    assert r.status_code == 200, r.text
+    phases = {}
+    for part in r.headers["server-timing"].split(","):
+        name, _, dur = part.strip().partition(";dur=")
+        phases[name] = float(dur)
+    assert set(phases) == {"queue", "lock", "op", "append", "view", "encode", "cpu", "total"}
+    assert all(v >= 0 for k, v in phases.items() if k != "op")
+    assert phases["append"] > 0 and phases["view"] > 0  # the store's commit and the answer's rows
+    parts = sum(phases[k] for k in ("queue", "lock", "op", "append", "view", "encode"))
+    assert abs(parts - phases["total"]) < 0.05  # (rounded to 0.01 ms each)
+    assert r.json()["op"]["op"] == "duplicate"  # the body is the same EDITOR answer
