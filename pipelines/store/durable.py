@@ -101,6 +101,16 @@ _pool: ThreadPoolExecutor | None = None
 _pool_lock = threading.Lock()
 
 
+def _forget_pool() -> None:
+    """In a forked child: the parent's threads do not exist there (a pool inherited would queue
+    fsyncs no thread runs); the child makes its own on its first `fsync_all`."""
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 def _fsync_pool() -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:

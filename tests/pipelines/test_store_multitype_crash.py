@@ -116,3 +116,26 @@ def test_a_three_type_append_killed_anywhere_is_whole_or_absent_and_retries_once
     out = check_log(root, [(1, len(before))])
     assert out["lost"] == 0 and out["gaps"] == 0 and out["unreadable_files"] == 0
     assert not any(Path(root, "store", "tmp").iterdir())  # no temporary left behind
+
+
+def test_a_child_forked_after_the_parent_fsynced_at_once_commits_multi_type_batches(tmp_path):
+    """The fsync threads are the parent's: a forked child makes its own (else it would queue
+    fsyncs that no thread runs, and hang)."""
+    import multiprocessing as mp
+
+    with Store(tmp_path / "parent") as s:
+        s.append(_batch("p"))  # the parent's fsync threads exist now
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    proc = ctx.Process(target=_fork_child, args=(str(tmp_path / "child"), q))
+    proc.start()
+    proc.join(60)
+    if proc.is_alive():
+        proc.kill()
+        pytest.fail("the forked child hung in its multi-type append")
+    assert proc.exitcode == 0 and q.get(timeout=5) == len(_batch("c"))
+
+
+def _fork_child(root: str, q) -> None:
+    with Store(root) as s:
+        q.put(s.append(_batch("c")).appended)
