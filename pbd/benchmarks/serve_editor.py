@@ -383,8 +383,9 @@ def run(
         child.terminate()
         try:
             child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # (seen under load 57 and 120: a slow shutdown)
             child.kill()
+            child.wait()  # reaped: no process (nor ResourceWarning) outlives the run
     out["load_after"] = os.getloadavg()
     out["cpu_per_op"] = cpu_per_op(root, rounds)
     ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
