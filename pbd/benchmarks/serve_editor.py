@@ -358,7 +358,7 @@ def run(
     try:
         import socket
 
-        deadline = time.time() + 120
+        deadline = time.time() + 300  # (its imports and warm-up took > 120 s at load 126)
         while True:
             try:
                 with socket.create_connection(("127.0.0.1", port), timeout=0.5):
