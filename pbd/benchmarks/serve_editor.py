@@ -22,6 +22,7 @@ same scripts, one user), which a loaded machine changes far less than the round 
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import subprocess
 import sys
@@ -38,12 +39,93 @@ __all__ = ["TARGET_P99_MS", "print_figures", "run"]
 TARGET_P99_MS = 50.0
 
 
+class _Answer:
+    """One HTTP answer of `_Http` (what the users read of httpx's Response)."""
+
+    __slots__ = ("content", "headers", "status_code")
+
+    def __init__(self, status_code: int, headers: dict[str, str], content: bytes):
+        self.status_code, self.headers, self.content = status_code, headers, content
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", "replace")
+
+    def json(self) -> Any:
+        return json.loads(self.content)
+
+
+class _Http:
+    """The simulated users' HTTP/1.1 client: one keep-alive connection per user to the server on
+    127.0.0.1, requests written and answers parsed by hand (Content-Length bodies: what the
+    editor's JSON routes answer). The users share the 2 cores with the server, so their own
+    CPU per request lands in the server's latency; this costs a fraction of a general client's
+    (`client_cpu_per_request_ms` is printed). A connection the server closed while idle is
+    opened again (the request then was not sent)."""
+
+    def __init__(self, host: str, port: int, headers: dict[str, str], timeout: float):
+        self._host, self._port, self._timeout = host, port, timeout
+        self._head = "".join(f"{k}: {v}\r\n" for k, v in {"Host": f"{host}:{port}", **headers}.items())
+        self._conn: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+
+    async def post(self, path: str, json: Any) -> _Answer:
+        return await self._request("POST", path, _json_dumps(json).encode())
+
+    async def get(self, path: str, params: dict[str, str] | None = None) -> _Answer:
+        from urllib.parse import urlencode
+
+        return await self._request("GET", f"{path}?{urlencode(params)}" if params else path, None)
+
+    async def _request(self, method: str, path: str, body: bytes | None) -> _Answer:
+        head = f"{method} {path} HTTP/1.1\r\n{self._head}"
+        if body is not None:
+            head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+        data = (head + "\r\n").encode() + (body or b"")
+        for attempt in (0, 1):
+            if self._conn is None:
+                self._conn = await asyncio.open_connection(self._host, self._port)
+            reader, writer = self._conn
+            try:
+                writer.write(data)
+                await writer.drain()
+                line = await asyncio.wait_for(reader.readline(), self._timeout)
+            except (ConnectionError, OSError):
+                line = b""
+            if line:
+                break
+            await self.aclose()  # closed while idle (keep-alive timeout): nothing was read
+            if attempt:
+                raise ConnectionError(f"{method} {path}: the server closed the connection")
+        status = int(line.split()[1])
+        headers: dict[str, str] = {}
+        while True:
+            h = await reader.readline()
+            if h in (b"\r\n", b""):
+                break
+            k, _, v = h.decode("latin-1").partition(":")
+            headers[k.strip().lower()] = v.strip()
+        content = await asyncio.wait_for(reader.readexactly(int(headers.get("content-length", 0))),
+                                         self._timeout)
+        if headers.get("connection", "").lower() == "close":
+            await self.aclose()
+        return _Answer(status, headers, content)
+
+    async def aclose(self) -> None:
+        if self._conn is not None:
+            self._conn[1].close()
+            self._conn = None
+
+
+def _json_dumps(v: Any) -> str:
+    return json.dumps(v, separators=(",", ":"))
+
+
 def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
 async def _user(
-    client,
+    client: _Http,
     k: int,
     rounds: int,
     think: float,
@@ -52,11 +134,14 @@ async def _user(
     view_ms: list[float],
     exec_ms: list[float],
     spans: list[tuple[str, float, float]],
+    server: dict[str, dict[str, list[float]]],
 ) -> None:
     from pbd.web.editor_scenarios import SCENARIOS, script, to_body
 
+    rng = np.random.default_rng(k)  # each user's think times (one generator: cheap per request)
+
     async def post(path: str, body: dict, kind: str) -> dict | None:
-        await asyncio.sleep(think * (0.5 + np.random.default_rng().random()))
+        await asyncio.sleep(think * (0.5 + rng.random()))
         t = time.perf_counter()
         try:
             r = await client.post(path, json={"client_event_id": str(uuid.uuid4()), **body})
@@ -69,6 +154,12 @@ async def _user(
             return None
         lat.setdefault(kind, []).append(ms)
         spans.append((kind, t, t + ms / 1000))
+        timing = r.headers.get("server-timing")
+        if timing:  # the server's own phases of this operation (`POST /api/e/ops`)
+            got = server.setdefault(kind, {})
+            for part in timing.split(","):
+                name, _, dur = part.strip().partition(";dur=")
+                got.setdefault(name, []).append(float(dur))
         return r.json()
 
     for rnd in range(rounds):
@@ -108,23 +199,29 @@ async def _user(
                     errors.append(f"scenario {n} {system}: simulated execution {ex['execution']['outcome']}")
 
 
-async def _load(base: str, token: str, users: int, rounds: int, think: float, timeout: float):
-    import httpx2 as httpx  # the HTTP client of the dependencies (pyproject: httpx2)
-
+async def _load(port: int, token: str, users: int, rounds: int, think: float, timeout: float):
     lat: dict[str, list[float]] = {}
     errors: list[str] = []
     view_ms: list[float] = []
     exec_ms: list[float] = []
     spans: list[tuple[str, float, float]] = []
+    server: dict[str, dict[str, list[float]]] = {}
     headers = {"Authorization": f"Bearer {token}"}
-    t0 = time.perf_counter()
-    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=60.0) as client:
-        jobs = [_user(client, k, rounds, think, lat, errors, view_ms, exec_ms, spans) for k in range(users)]
-        try:
-            await asyncio.wait_for(asyncio.gather(*jobs), timeout)
-        except TimeoutError:
-            errors.append(f"timeout after {timeout:.0f} s")
-    return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    clients = [_Http("127.0.0.1", port, headers, 60.0) for _ in range(users)]
+    jobs = [
+        _user(c, k, rounds, think, lat, errors, view_ms, exec_ms, spans, server)
+        for k, c in enumerate(clients)
+    ]
+    try:
+        await asyncio.wait_for(asyncio.gather(*jobs), timeout)
+    except TimeoutError:
+        errors.append(f"timeout after {timeout:.0f} s")
+    finally:
+        for c in clients:
+            await c.aclose()
+    client_cpu = time.process_time() - c0
+    return lat, errors, view_ms, exec_ms, spans, time.perf_counter() - t0, server, client_cpu
 
 
 def _overlap(spans: list[tuple[str, float, float]]) -> dict[str, Any]:
@@ -160,12 +257,22 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
     gc.collect()
     gc.freeze()  # as `pbd serve` does after it (create_app(freeze_heap=True)); undone below
     cpu: dict[str, list[float]] = {}
+    syncs: dict[str, list[tuple[int, int]]] = {}  # kind -> per op (fsync calls, flush waits)
+    steps: list[str] = []
+    from pipelines.store import durable
 
     def timed(kind: str, f):
+        steps.clear()
         t = time.thread_time()
         out = f()
         cpu.setdefault(kind, []).append((time.thread_time() - t) * 1000)
+        calls = sum(s.endswith("fsync") for s in steps)
+        # the fsyncs of one `durable.fsync_all` / `fsync_dirs` run at once: one wait
+        waits = sum(s.endswith("fsync") and (i == 0 or steps[i - 1] != s) for i, s in enumerate(steps))
+        syncs.setdefault(kind, []).append((calls, waits))
         return out
+
+    durable.inject(steps.append)
 
     try:
         for n, system in [k for _ in range(max(1, rounds)) for k in SCENARIOS]:
@@ -196,11 +303,19 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
 
                 ed = timed(op["op"], go)
     finally:
+        durable.inject()
         st.close()
         gc.unfreeze()
     every = [x for k, v in cpu.items() if k != "open" for x in v]
-    out = {k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in sorted(cpu.items())}
-    out["every operation"] = {"n": len(every), "p50_ms": _pct(every, 50), "p99_ms": _pct(every, 99)}
+    every_sync = [x for k, v in syncs.items() if k != "open" for x in v]
+
+    def row(v: list[float], sy: list[tuple[int, int]]) -> dict[str, float]:
+        return {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99),
+                "fsyncs": float(np.mean([c for c, _ in sy])) if sy else float("nan"),
+                "flush_waits": float(np.mean([w for _, w in sy])) if sy else float("nan")}
+
+    out = {k: row(v, syncs[k]) for k, v in sorted(cpu.items())}
+    out["every operation"] = row(every, every_sync)
     return out
 
 
@@ -243,7 +358,7 @@ def run(
     try:
         import socket
 
-        deadline = time.time() + 120
+        deadline = time.time() + 300  # (its imports and warm-up took > 120 s at load 126)
         while True:
             try:
                 with socket.create_connection(("127.0.0.1", port), timeout=0.5):
@@ -259,8 +374,8 @@ def run(
         gc.collect()
         gc.freeze()
         try:
-            lat, errors, view_ms, exec_ms, spans, wall = asyncio.run(
-                _load(f"http://127.0.0.1:{port}", str(token), users, rounds, think, timeout)
+            lat, errors, view_ms, exec_ms, spans, wall, server, client_cpu = asyncio.run(
+                _load(port, str(token), users, rounds, think, timeout)
             )
         finally:
             gc.unfreeze()
@@ -268,12 +383,27 @@ def run(
         child.terminate()
         try:
             child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # (seen under load 57 and 120: a slow shutdown)
             child.kill()
+            child.wait()  # reaped: no process (nor ResourceWarning) outlives the run
     out["load_after"] = os.getloadavg()
     out["cpu_per_op"] = cpu_per_op(root, rounds)
     ops = {k: v for k, v in lat.items() if k not in ("open", "execute")}
     every = [x for v in ops.values() for x in v]
+    requests = sum(len(v) for v in lat.values()) + len(view_ms)
+    phases: dict[str, list[float]] = {}
+    for k, got in server.items():
+        if k in ops:
+            for name, xs in got.items():
+                phases.setdefault(name, []).extend(xs)
+    out["server_per_op"] = {  # the server's own clock, same operations (Server-Timing)
+        name: {"n": len(xs), "p50_ms": _pct(xs, 50), "p99_ms": _pct(xs, 99)} for name, xs in phases.items()
+    }
+    out["server_total_per_op"] = {
+        k: {"p50_ms": _pct(server[k]["total"], 50), "p99_ms": _pct(server[k]["total"], 99)}
+        for k in sorted(ops) if "total" in server.get(k, {})
+    }
+    out["client_cpu_per_request_ms"] = client_cpu * 1000 / max(requests, 1)
     out |= {
         "wall_s": wall,
         "per_op": {
@@ -331,6 +461,24 @@ def print_figures(r: dict[str, Any]) -> None:
         f"  simulated execution + recording: p50 {r['execute_p50_ms']:.0f} ms over {r['executions']}; "
         f"errors {r['errors']} in {r['wall_s']:.1f} s"
     )
+    sp = r.get("server_per_op", {})
+    if "total" in sp:
+        t = sp["total"]
+        print(
+            f"  the same operations by the server's clock (Server-Timing, from the request's first "
+            f"byte read to its answer encoded): p50 {t['p50_ms']:.1f} ms, p99 {t['p99_ms']:.1f} ms; "
+            "the client adds the HTTP round trip and its own scheduling"
+        )
+        print(
+            "    phases p50 / p99 [ms]: "
+            + "; ".join(f"{k} {v['p50_ms']:.1f} / {v['p99_ms']:.1f}" for k, v in sp.items() if k != "total")
+        )
+        print(
+            "    per op server p99 [ms]: "
+            + ", ".join(f"{k} {v['p99_ms']:.1f}" for k, v in r["server_total_per_op"].items())
+        )
+    print(f"  the simulated users' CPU (one client process, all users): "
+          f"{r['client_cpu_per_request_ms']:.2f} ms per request")
     o = r["executions_overlap"]
     print(
         f"  operations overlapping a simulated execution: p99 {o['during_p99_ms']:.1f} ms over "
@@ -339,8 +487,10 @@ def print_figures(r: dict[str, Any]) -> None:
     la, lb = r["load_before"], r["load_after"]
     print(f"  load average (1, 5, 15 min) before {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}, "
           f"after {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f} ({os.cpu_count()} CPUs)")
-    print("  server-side CPU per operation (in process, thread time of operation + answer, one user):")
+    print("  server-side CPU per operation (in process, thread time of operation + answer, one user; "
+          "fsync calls and flush waits per operation, mean):")
     for k, v in r["cpu_per_op"].items():
-        print(f"    {k:>15}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}")
+        print(f"    {k:>15}: p50 {v['p50_ms']:6.1f} ms, p99 {v['p99_ms']:6.1f} ms over {v['n']}; "
+              f"fsyncs {v.get('fsyncs', float('nan')):.2f}, waits {v.get('flush_waits', float('nan')):.2f}")
     for e in r["first_errors"]:
         print(f"    error: {e}")
