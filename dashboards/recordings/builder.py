@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
@@ -553,6 +554,15 @@ def _header(scene: RecordingScene) -> list[str]:
     return head
 
 
+def _text_columns(docs: Sequence[str]) -> list[rr.ComponentColumn]:
+    """`rr.TextDocument.columns(text=docs, media_type=markdown)`, one document a row, built
+    in Arrow (`columns.arrow_column`)."""
+    return [
+        C.arrow_column(rr.TextDocument, "text", C.strings(docs)),
+        C.per_row(rr.TextDocument, "media_type", "text/markdown", len(docs)),
+    ]
+
+
 def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     n = scene.steps.n_ticks
     head = "\n".join(_header(scene))
@@ -563,7 +573,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     rec.send_columns(
         L.STEP_LIST,
         indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(len(docs)))],
-        columns=rr.TextDocument.columns(text=docs, media_type=["text/markdown"] * len(docs)),
+        columns=_text_columns(docs),
     )
     e = scene.edits
     if e is None:
@@ -581,7 +591,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
             rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
         ],
-        columns=rr.TextDocument.columns(text=list(edit_docs), media_type=["text/markdown"] * len(e)),
+        columns=_text_columns(edit_docs),
     )
 
 
@@ -601,7 +611,7 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
         rec.send_columns(
             L.UNREACHABLE_SERIES,
             indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
-            columns=[*rr.Scalars.columns(scalars=np.cumsum(per_tick).astype(np.float64)),
+            columns=[C.arrow_column(rr.Scalars, "scalars", pa.array(np.cumsum(per_tick).astype(np.float64))),
                      *_series_style(steps.n_ticks)],
         )
     e = scene.edits
@@ -612,6 +622,7 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
                 rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
                 rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
             ],
-            columns=[*rr.Scalars.columns(scalars=(~e.reachable).sum(axis=1).astype(np.float64)),
+            columns=[C.arrow_column(rr.Scalars, "scalars",
+                                    pa.array((~e.reachable).sum(axis=1).astype(np.float64))),
                      *_series_style(len(e))],
         )

@@ -32,6 +32,9 @@ _SAMPLES: dict[str, Any] = {
     "labels": ["a"],
     "show_labels": [True],
     "names": ["a"],
+    "text": ["a"],
+    "media_type": ["text/markdown"],
+    "scalars": np.zeros(1, np.float64),
 }
 
 
@@ -92,7 +95,16 @@ def arrow_column(
 def per_row(archetype: type, field: str, value: Any, rows: int) -> rr.ComponentColumn:
     """One value of `archetype`'s `field` on each of `rows` rows (a style: a radius, a colour),
     in the rows' own chunk. A static row would cost a chunk of its own, ~0.8 kB of a file for
-    a few bytes of data (rerun frames every chunk with its schema)."""
+    a few bytes of data (rerun frames every chunk with its schema).
+
+    Built once per (archetype, field, value, rows) and process: the styles are constants and
+    the row counts repeat, and a column is immutable (its Arrow array is only read by
+    `send_columns`), so recordings share it (~5 ms of Python per file before)."""
+    return _per_row(archetype, field, value, int(rows))
+
+
+@functools.lru_cache(maxsize=4096, typed=True)
+def _per_row(archetype: type, field: str, value: Any, rows: int) -> rr.ComponentColumn:
     _, arrow_type = _spec(archetype, field)
     if field == "colors":
         value = int(rgba32(np.asarray(value))[0].as_py())

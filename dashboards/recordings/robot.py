@@ -291,6 +291,27 @@ def _mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
     return table.get(driver, [])
 
 
+_JOINTS: dict[int, dict[str, rru.UrdfJoint]] = {}
+
+
+def _joint(tree: rru.UrdfTree, name: str) -> rru.UrdfJoint | None:
+    """`tree.get_joint_by_name(name)` from a dict built once per tree (rerun's lookup walks the
+    joint list: ~90 lookups a recording)."""
+    table = _JOINTS.get(id(tree))
+    if table is None:
+        table = _JOINTS[id(tree)] = {j.name: j for j in tree.joints()}  # trees live in _model's cache
+    return table.get(name)
+
+
+@functools.lru_cache(maxsize=64)
+def _gripper_mimics_of(
+    urdf_path: str, package_root: str, driver: str
+) -> tuple[tuple[str, float, float], ...]:
+    """`_gripper_mimics` of the model's tree, computed once per process and driver joint."""
+    tree, _visuals = _model(urdf_path, package_root)
+    return tuple(_gripper_mimics(tree, driver))
+
+
 def _gripper_mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, float]]:
     """The mimics of `driver` that a recording animates: those hanging off a link that no joint
     of the gripper moves. A mimic on a moved link (the PR2's fingertips, on the fingers) is left
@@ -299,9 +320,9 @@ def _gripper_mimics(tree: rru.UrdfTree, driver: str) -> list[tuple[str, float, f
     fingers instead of staying parallel."""
     mimics = _mimics(tree, driver)
     moved = {j.child_link for name in (driver, *(m[0] for m in mimics))
-             if (j := tree.get_joint_by_name(name)) is not None}
+             if (j := _joint(tree, name)) is not None}
     return [m for m in mimics
-            if (j := tree.get_joint_by_name(m[0])) is None or j.parent_link not in moved]
+            if (j := _joint(tree, m[0])) is None or j.parent_link not in moved]
 
 
 def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) -> str:
@@ -330,21 +351,22 @@ def log_robot(rec: rr.RecordingStream, posture: RobotPosture, steps: StepTable) 
         open_now = grip[np.minimum(np.arange(n), grip.size - 1)] if grip.size else np.ones(n, dtype=bool)
         value = np.where(open_now, posture.gripper_open_rad, posture.gripper_closed_rad)
         columns[driver] = value
-        for name, mult, offset in _gripper_mimics(tree, driver):
+        for name, mult, offset in _gripper_mimics_of(posture.urdf_path, posture.package_root, driver):
             columns[name] = mult * value + offset
-    unknown = [name for name in columns if tree.get_joint_by_name(name) is None]
+    unknown = [name for name in columns if _joint(tree, name) is None]
     if unknown:
         raise ValidationError.from_problems(
             "robot posture", [("joint_names", unknown, f"not joints of the URDF {tree.name!r}")]
         )
     names = list(columns)
-    joints = [j for name in names if (j := tree.get_joint_by_name(name)) is not None]  # all (checked above)
+    joints = [j for name in names if (j := _joint(tree, name)) is not None]  # all (checked above)
     bodies = _bodies(posture.urdf_path, posture.package_root, frozenset(names))
     rr.send_chunks(_mesh_chunks(posture.urdf_path, posture.package_root, frozenset(names)), recording=rec)
     mounts = [bodies.mount[name] for name in names]
     values = np.stack([columns[name] for name in names], axis=1)  # (n, J)
     gripper_names = {
-        g for _arm, d in posture.gripper_joints for g in (d, *(m[0] for m in _gripper_mimics(tree, d)))
+        g for _arm, d in posture.gripper_joints
+        for g in (d, *(m[0] for m in _gripper_mimics_of(posture.urdf_path, posture.package_root, d)))
     }
     gripper = np.array([name in gripper_names for name in names], dtype=bool)
     path = joint_path(joints, values, gripper)
@@ -420,7 +442,7 @@ def joint_path(
     n = v.shape[0]
     if n < 2:
         return v.copy()
-    continuous = np.array([j.joint_type == "continuous" for j in joints])
+    continuous = _joint_statics(joints)[5]
     v = v.copy()
     v[:, continuous] = np.unwrap(v[:, continuous], axis=0)
     k = MOTION_SAMPLES_PER_STEP
@@ -433,18 +455,38 @@ def joint_path(
     return path
 
 
+_STATICS: dict[tuple[int, ...], tuple] = {}
+
+
+def _joint_statics(joints: list[rru.UrdfJoint]) -> tuple:
+    """(joints, origins (J, 7), unit axes (J, 3), rotates, slides, continuous) of a joint list,
+    read from the URDF objects once per list (the same joint objects every recording: `_joint`;
+    the entry holds them, so their ids stay theirs)."""
+    key = tuple(map(id, joints))
+    got = _STATICS.get(key)
+    if got is None:
+        origins = from_xyz_rpy(np.array([[*j.origin_xyz, *j.origin_rpy] for j in joints]))  # (J, 7)
+        axes = np.array([j.axis for j in joints], dtype=np.float64)
+        axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+        kind = np.array([j.joint_type for j in joints])
+        if len(_STATICS) >= 64:  # (callers passing fresh joint objects each time: tests)
+            _STATICS.clear()
+        got = _STATICS[key] = (
+            list(joints), origins, axes, np.isin(kind, ("revolute", "continuous")), kind == "prismatic",
+            kind == "continuous",
+        )
+        for a in got[1:]:
+            a.flags.writeable = False
+    return got
+
+
 def joint_transforms(joints: list[rru.UrdfJoint], values: NDArray[np.float64]) -> NDArray[np.float64]:
     """(n, J, 7) T_parent_child of J URDF joints at n values each: origin * motion, in numpy.
 
     Revolute and continuous joints rotate about their axis by the value [rad]; prismatic joints
     translate along it [m]; fixed joints ignore the value. Values are not clamped to limits.
     """
-    origins = from_xyz_rpy(np.array([[*j.origin_xyz, *j.origin_rpy] for j in joints]))  # (J, 7)
-    axes = np.array([j.axis for j in joints], dtype=np.float64)
-    axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
-    kind = np.array([j.joint_type for j in joints])
-    rotates = np.isin(kind, ("revolute", "continuous"))
-    slides = kind == "prismatic"
+    _joints, origins, axes, rotates, slides, _continuous = _joint_statics(joints)
     v = np.asarray(values, dtype=np.float64)
     half = np.where(rotates, v, 0.0) / 2.0
     motion = np.zeros((*v.shape, 7))
