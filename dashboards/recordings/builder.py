@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import os
 import uuid
@@ -391,6 +392,15 @@ def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     return transform_points(poses[..., None, :], local)
 
 
+_AXIS_RGBA: Final = np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8)  # x, y, z
+
+
+@functools.lru_cache(maxsize=256)
+def _axis_colours(steps: int) -> pa.Array:
+    """The x, y, z axis colours of `steps` step frames, packed (built once per count)."""
+    return C.rgba32(np.tile(_AXIS_RGBA, (steps, 1)))
+
+
 def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     rows = [_step_rows(scene)]
@@ -416,9 +426,6 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
         labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
         # Styles that never change ride in each row (a static row would be a chunk of its own:
         # ~0.8 kB of the file each, for a few bytes).
-        axis_colours = np.tile(
-            np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
-        )
         for (indexes, poses_all, reach_all, lm_all), (axes_all, outline_all) in zip(
             rows, geometry, strict=True
         ):
@@ -447,9 +454,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                         rr.Arrows3D, "origins", C.vectors(np.repeat(pos.reshape(-1, 3), 3, axis=0)),
                         [3 * n] * r,
                     ),
-                    C.arrow_column(
-                        rr.Arrows3D, "colors", C.rgba32(np.tile(axis_colours, (r, 1))), [3 * n] * r
-                    ),
+                    C.arrow_column(rr.Arrows3D, "colors", _axis_colours(r * n), [3 * n] * r),
                     C.per_row(rr.Arrows3D, "radii", S.AXIS_RADIUS_M, r),
                     _strips_column(outline.reshape(-1, 7, 3), [n] * r),
                     C.arrow_column(rr.LineStrips3D, "colors", rgba, [n] * r),
