@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import os
 import uuid
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
@@ -390,6 +392,15 @@ def _gripper_outline(poses: NDArray, gripper_open: NDArray) -> NDArray:
     return transform_points(poses[..., None, :], local)
 
 
+_AXIS_RGBA: Final = np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8)  # x, y, z
+
+
+@functools.lru_cache(maxsize=256)
+def _axis_colours(steps: int) -> pa.Array:
+    """The x, y, z axis colours of `steps` step frames, packed (built once per count)."""
+    return C.rgba32(np.tile(_AXIS_RGBA, (steps, 1)))
+
+
 def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     steps = scene.steps
     rows = [_step_rows(scene)]
@@ -415,9 +426,6 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
         labels = [lab for lab, m in zip(steps.labels, mask, strict=True) if m]
         # Styles that never change ride in each row (a static row would be a chunk of its own:
         # ~0.8 kB of the file each, for a few bytes).
-        axis_colours = np.tile(
-            np.array([[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]], np.uint8), (n, 1)
-        )
         for (indexes, poses_all, reach_all, lm_all), (axes_all, outline_all) in zip(
             rows, geometry, strict=True
         ):
@@ -446,9 +454,7 @@ def _log_steps(rec: rr.RecordingStream, scene: RecordingScene) -> None:
                         rr.Arrows3D, "origins", C.vectors(np.repeat(pos.reshape(-1, 3), 3, axis=0)),
                         [3 * n] * r,
                     ),
-                    C.arrow_column(
-                        rr.Arrows3D, "colors", C.rgba32(np.tile(axis_colours, (r, 1))), [3 * n] * r
-                    ),
+                    C.arrow_column(rr.Arrows3D, "colors", _axis_colours(r * n), [3 * n] * r),
                     C.per_row(rr.Arrows3D, "radii", S.AXIS_RADIUS_M, r),
                     _strips_column(outline.reshape(-1, 7, 3), [n] * r),
                     C.arrow_column(rr.LineStrips3D, "colors", rgba, [n] * r),
@@ -553,6 +559,15 @@ def _header(scene: RecordingScene) -> list[str]:
     return head
 
 
+def _text_columns(docs: Sequence[str]) -> list[rr.ComponentColumn]:
+    """`rr.TextDocument.columns(text=docs, media_type=markdown)`, one document a row, built
+    in Arrow (`columns.arrow_column`)."""
+    return [
+        C.arrow_column(rr.TextDocument, "text", C.strings(docs)),
+        C.per_row(rr.TextDocument, "media_type", "text/markdown", len(docs)),
+    ]
+
+
 def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     n = scene.steps.n_ticks
     head = "\n".join(_header(scene))
@@ -563,7 +578,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
     rec.send_columns(
         L.STEP_LIST,
         indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(len(docs)))],
-        columns=rr.TextDocument.columns(text=docs, media_type=["text/markdown"] * len(docs)),
+        columns=_text_columns(docs),
     )
     e = scene.edits
     if e is None:
@@ -581,7 +596,7 @@ def _log_step_list(rec: rr.RecordingStream, scene: RecordingScene) -> None:
             rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
             rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
         ],
-        columns=rr.TextDocument.columns(text=list(edit_docs), media_type=["text/markdown"] * len(e)),
+        columns=_text_columns(edit_docs),
     )
 
 
@@ -601,7 +616,7 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
         rec.send_columns(
             L.UNREACHABLE_SERIES,
             indexes=[rr.TimeColumn(L.TIMELINE_STEP, sequence=np.arange(steps.n_ticks))],
-            columns=[*rr.Scalars.columns(scalars=np.cumsum(per_tick).astype(np.float64)),
+            columns=[C.arrow_column(rr.Scalars, "scalars", pa.array(np.cumsum(per_tick).astype(np.float64))),
                      *_series_style(steps.n_ticks)],
         )
     e = scene.edits
@@ -612,6 +627,7 @@ def _log_unreachable_series(rec: rr.RecordingStream, scene: RecordingScene) -> N
                 rr.TimeColumn(L.TIMELINE_EDIT, sequence=np.arange(len(e))),
                 rr.TimeColumn(L.TIMELINE_WORKER_CLOCK, duration=e.clock_s),
             ],
-            columns=[*rr.Scalars.columns(scalars=(~e.reachable).sum(axis=1).astype(np.float64)),
+            columns=[C.arrow_column(rr.Scalars, "scalars",
+                                    pa.array((~e.reachable).sum(axis=1).astype(np.float64))),
                      *_series_style(len(e))],
         )
