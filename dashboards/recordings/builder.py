@@ -25,6 +25,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 from numpy.typing import NDArray
 
 from dashboards.recordings import columns as C
@@ -167,13 +168,45 @@ def _write_partial(scene: RecordingScene, tmp: Path) -> int:
     rec = rr.RecordingStream(
         APPLICATION_ID, recording_id=recording_uuid(scene.recording_id), send_properties=False
     )
+    blueprint = _blueprint_stream(blueprint_for(scene))
     try:
-        rec.save(tmp, default_blueprint=blueprint_for(scene), write_footer=False)
+        # `rec.save(tmp, default_blueprint=...)` less its leak (below): the blueprint's stream
+        # is made here so that it can be disconnected with the recording's.
+        rerun_bindings.save(path=str(tmp), default_blueprint=blueprint.memory_recording().storage,
+                            recording=rec.to_native(), write_footer=False)
         log_scene(rec, scene)
         rec.flush()
     finally:
         rec.disconnect()
+        blueprint.disconnect()
+        del rec, blueprint
+        _release_dropped_streams()
     return tmp.stat().st_size
+
+
+def _blueprint_stream(blueprint: rrb.Blueprint) -> rr.RecordingStream:
+    """A blueprint stream holding `blueprint`: what rerun's `save(default_blueprint=...)` builds
+    (`rerun.blueprint.api.create_in_memory_blueprint`), kept so that it can be disconnected."""
+    stream = rr.RecordingStream._from_native(  # rerun's own constructor path
+        rerun_bindings.new_blueprint(application_id=APPLICATION_ID, make_default=False,
+                                     make_thread_default=False, default_enabled=True)
+    )
+    stream.set_time("blueprint", sequence=0)
+    blueprint._log_to_stream(stream)  # as rerun's save does
+    return stream
+
+
+def _release_dropped_streams() -> None:
+    """Stop the threads of the recording streams no Python object refers to any more.
+
+    rerun keeps every stream alive on its Rust side after Python drops it, and its two threads
+    (`RecordingStream`, `ChunkBatcher`) keep running (rerun-io/rerun#2116); `save` with a
+    default blueprint makes a second stream that nothing can disconnect. A process writing many
+    files (a materialize: 672; a server's simulated executions, without bound) gathered four
+    threads and two streams' buffers per file. `rr.init` releases disconnected orphans with this
+    binding; streams still referred to are not touched.
+    """
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
 
 
 def _write_batch(args: tuple[list[RecordingScene], list[str]]) -> list[int]:

@@ -174,6 +174,21 @@ def test_a_written_recording_leaves_no_partial_file(tmp_path, scene_factory):
     assert sorted(p.name for p in target.parent.iterdir()) == ["demo-1.rrd"]
 
 
+def test_writing_many_recordings_leaves_no_rerun_threads_behind(tmp_path, scene_factory):
+    # rerun keeps a dropped stream's two threads running unless its orphans are released
+    # (rerun-io/rerun#2116): a materialize writes 672 files, a server one per execution.
+    import os
+
+    def threads() -> int:
+        return len(os.listdir("/proc/self/task"))
+
+    write_recording(scene_factory(), tmp_path / "warm.rrd")  # rerun's own runtime threads start
+    before = threads()
+    for i in range(12):
+        write_recording(scene_factory(), tmp_path / f"demo-{i}.rrd")
+    assert threads() <= before + 1  # 24 more without the release
+
+
 def test_a_frame_change_during_the_session_moves_the_green_lines(
     tmp_path, scene_factory, edits_for, steps_factory
 ):
