@@ -48,9 +48,12 @@ demo: $(STAMP) web
 
 # In parallel on every core (pytest-xdist); tests/conftest.py groups the tests of each costly
 # fixture onto one worker and starts the longest groups first. `pytest` alone (no -n) runs the
-# same tests in one process.
+# same tests in one process. Bytecode is cached even where the shell sets
+# PYTHONDONTWRITEBYTECODE (this machine's does): else every Python process of the suite (xdist
+# workers, `pbd` subprocesses, spawned pool and writer processes) compiles the project's modules
+# again from a clean clone, ~3.7 s of CPU for one importing the code location and the web app.
 test: $(STAMP) web
-	$(PY) -m pytest -n auto --dist loadgroup --no-loadscope-reorder
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto --dist loadgroup --no-loadscope-reorder
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

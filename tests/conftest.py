@@ -29,6 +29,13 @@ from pipelines.paths import dataset_2014_dir
 os.environ.setdefault(
     "PBD_CACHE_DIR", str(Path(tempfile.gettempdir()) / f"crowd-pbd-test-cache-{os.getuid()}"))
 
+# The matrix's local pool (`assets.matrix.LocalPool`) in this process: under `make test` the two
+# xdist workers already keep both cores busy, so its spawned processes only add their start-up
+# (imports, one reason cache each) to the suite's CPU. The pool itself is tested with the ball
+# robot (tests/assets/test_matrix_dask.py) and with the real engine on the 2014 study (the S3 run,
+# tests/e2e/test_objectstore_2014.py, sets 2 workers and compares with the local, in-process run).
+os.environ.setdefault("PBD_MATRIX_WORKERS", "1")
+
 # Hypothesis' per-example deadline (200 ms) and its "input generation is slow" health check
 # measure the machine's load, not the code: on the shared 2-core machine
 # test_compose_is_associative missed the deadline by 170 ms and test_compose_with_inverse_is_identity
@@ -59,12 +66,26 @@ def pr2_fk():
 
 
 @pytest.fixture(scope="session")
-def import_plan_2014(dataset_2014: Path, pr2_fk):
-    """The 2014 study's import plan (every envelope), built once per session: tests read it,
-    never change it."""
-    from pipelines.importers.crowd2014.importer import build_import
+def import_plan_2014(dataset_2014: Path, pr2_fk, shared_tmp: Path):
+    """The 2014 study's import plan (every envelope), built once per run: tests read it, never
+    change it. Under xdist the first worker to ask builds it and pickles it into the run's shared
+    folder under a file lock; the other loads it (~0.3 s against ~9 s of CPU for a build, which
+    decodes every bag, half of them in a spawned process)."""
+    import pickle
 
-    return build_import(dataset_2014, pr2_fk)
+    from filelock import FileLock
+
+    saved = shared_tmp / "import_plan_2014.pickle"
+    with FileLock(shared_tmp / "import_plan_2014.lock"):
+        if saved.exists():
+            return pickle.loads(saved.read_bytes())
+        from pipelines.importers.crowd2014.importer import build_import
+
+        plan = build_import(dataset_2014, pr2_fk)
+        partial = saved.with_suffix(".partial")
+        partial.write_bytes(pickle.dumps(plan, protocol=pickle.HIGHEST_PROTOCOL))
+        partial.replace(saved)
+        return plan
 
 
 @pytest.fixture(scope="session")

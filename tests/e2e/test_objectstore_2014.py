@@ -21,6 +21,11 @@ def test_the_2014_study_on_s3_gives_the_tables_of_the_local_run(
     from pipelines.store.opening import open_store
 
     monkeypatch.setenv("DAGSTER_HOME", str(tmp_path / "dagster"))
+    # the matrix on the local pool's two processes (the suite's default is one, tests/conftest.py):
+    # its tables must equal those of the in-process local run bit for bit
+    from assets.matrix import MATRIX_WORKERS_ENV
+
+    monkeypatch.setenv(MATRIX_WORKERS_ENV, "2")
     (tmp_path / "dagster").mkdir()
     url = f"s3://{bucket}/study2014"
     # the events `pbd import` appends (one batch), from the session's import plan

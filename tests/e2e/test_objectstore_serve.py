@@ -241,6 +241,7 @@ def test_two_serve_processes_on_one_bucket(bucket, s3_env, tmp_path):
     import os
     import subprocess
     import sys
+    import threading
     import time
 
     import httpx2 as httpx  # the HTTP client of the dependencies (pyproject: httpx2)
@@ -255,38 +256,37 @@ def test_two_serve_processes_on_one_bucket(bucket, s3_env, tmp_path):
     procs = [subprocess.Popen([sys.executable, "-m", "pbd.cli", "serve", "--data", url, "--port",
                                str(p), "--log-level", "warning"], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True) for p in ports]
+    # each server's output, read as it comes (a thread per pipe, so neither blocks on it)
+    outs: list[list[str]] = [[], []]
+
+    def read(proc: subprocess.Popen, out: list[str]) -> None:
+        for line in proc.stdout or ():
+            out.append(line)
+
+    readers = [threading.Thread(target=read, args=(proc, out), daemon=True)
+               for proc, out in zip(procs, outs, strict=True)]
+    for t in readers:
+        t.start()
     try:
         bases = [f"http://127.0.0.1:{p}" for p in ports]
         deadline = time.monotonic() + 240
-        for base, proc in zip(bases, procs, strict=True):
+        for base, proc, out in zip(bases, procs, outs, strict=True):
             while True:
-                assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+                assert proc.poll() is None, "".join(out)
                 assert time.monotonic() < deadline, "pbd serve did not start"
-                try:
-                    if httpx.get(f"{base}/admin", timeout=2).status_code == 200:
+                try:  # its start-up lines printed (the token's before them) and it answers
+                    if any("researcher page" in line for line in out) and \
+                            httpx.get(f"{base}/admin", timeout=2).status_code == 200:
                         break
                 except httpx.HTTPError:
-                    time.sleep(0.5)
-        for p in procs:
-            p.terminate()
-        outs = [p.communicate(timeout=30)[0] for p in procs]
-        tokens = [line.strip() for out in outs for line in out.splitlines()[1:2] if "admin token" in out]
-        assert sum("admin token" in out for out in outs) == 1, outs  # one token for both
-        token = tokens[0]
-        procs = [subprocess.Popen([sys.executable, "-m", "pbd.cli", "serve", "--data", url,
-                                   "--port", str(p), "--log-level", "warning"], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                 for p in ports]
-        for base in bases:
-            while True:
-                assert time.monotonic() < deadline + 240, "pbd serve did not restart"
-                try:
-                    if httpx.get(f"{base}/admin", timeout=2).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.5)
+                    pass
+                time.sleep(0.2)
+        texts = ["".join(out) for out in outs]
+        assert sum("admin token" in text for text in texts) == 1, texts  # one token for both
+        text = next(text for text in texts if "admin token" in text)
+        token = text.split("admin token", 1)[1].splitlines()[1].strip()
         auth = {"Authorization": f"Bearer {token}"}
-        r = httpx.post(f"{bases[0]}/api/admin/studies", headers=auth, timeout=120, json={
+        r = httpx.post(f"{bases[0]}/api/admin/studies", headers=auth, timeout=300, json={
             "seeds": "builtin", "platform": "link", "completion_code": "DONE3",
             "tasks_per_action": 1, "confidence_scale": "ordinal", "random_seed": 3})
         assert r.status_code == 201, r.text
@@ -302,3 +302,7 @@ def test_two_serve_processes_on_one_bucket(bucket, s3_env, tmp_path):
             if p.poll() is None:
                 p.terminate()
                 p.wait(timeout=30)
+        for t, p in zip(readers, procs, strict=True):
+            t.join(timeout=30)  # at the pipe's end, the server gone
+            if p.stdout is not None:
+                p.stdout.close()
