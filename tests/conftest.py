@@ -135,6 +135,7 @@ HEAVY_SESSION = {
     "import_plan_2014": "data2014",
     "materialized_study": "study",
     "web": "web",  # tests/web: three studies of the built-in seeds published
+    "editor": "web",  # tests/web: the editor app over the simulated PbD+A study, its execution process
 }
 
 
