@@ -82,30 +82,42 @@ def test_on_dask_threads_the_tables_equal_the_in_process_run_bit_for_bit(study_d
     assert there.step_reachability.equals(here.step_reachability)
 
 
-def test_on_the_local_pool_the_tables_equal_the_in_process_run_bit_for_bit(study_dir, monkeypatch):
+@pytest.fixture(scope="module")
+def pool2():
+    """One local pool of two processes for the module's pool tests (each start of a spawned
+    process imports the engine: seconds of CPU); each test leaves it with nothing pending."""
+    with matrix.LocalPool(2) as pool:
+        yield pool
+        assert not pool.pending and pool.then is None
+
+
+def test_on_the_local_pool_the_tables_equal_the_in_process_run_bit_for_bit(study_dir, monkeypatch,
+                                                                           pool2):
     demos, scen = _tables(study_dir)
     here = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2")
     monkeypatch.setattr(matrix, "POOL_MIN_ROWS", 1)  # the study is tiny: pool it anyway
-    with matrix.LocalPool(2) as pool:
-        there = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
-        again = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)  # warm caches
+    pool = pool2
+    there = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
+    again = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)  # warm caches
     assert there.tasks >= 2 and again.tasks == there.tasks
     for out in (there, again):
         assert out.reachability.equals(here.reachability)
         assert out.step_reachability.equals(here.step_reachability)
 
 
-def test_the_next_action_queued_ahead_on_the_pool_gives_its_in_process_tables(study_dir, monkeypatch):
+def test_the_next_action_queued_ahead_on_the_pool_gives_its_in_process_tables(study_dir, monkeypatch,
+                                                                             pool2):
     demos, scen = _tables(study_dir)
     d_b, sc_b = (f.with_columns(action_id=pl.lit("b1")) for f in (demos, scen))
     here = matrix.solve_action(d_b, sc_b, "b1", BallRobots(), "pr2")
     monkeypatch.setattr(matrix, "POOL_MIN_ROWS", 1)
-    with matrix.LocalPool(2) as pool:
-        pool.next_action(d_b, sc_b, "b1", BallRobots(), "pr2")
-        first = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
-        assert "b1" in pool.pending and pool.then is None  # submitted behind a1's tasks
-        there = matrix.solve_action(d_b, sc_b, "b1", BallRobots(), "pr2", pool=pool)
-        assert not pool.pending
+    pool = pool2
+    assert not pool.pending and pool.then is None
+    pool.next_action(d_b, sc_b, "b1", BallRobots(), "pr2")
+    first = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2", pool=pool)
+    assert "b1" in pool.pending and pool.then is None  # submitted behind a1's tasks
+    there = matrix.solve_action(d_b, sc_b, "b1", BallRobots(), "pr2", pool=pool)
+    assert not pool.pending
     assert first.tasks >= 2 and there.tasks == first.tasks
     assert there.reachability.equals(here.reachability)
     assert there.step_reachability.equals(here.step_reachability)
