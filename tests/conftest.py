@@ -271,3 +271,43 @@ def object_keys(local_s3):
         return out
 
     return keys
+
+
+# --------------------------------------------------------------------------- what each test costs
+
+# `PBD_TEST_COSTS=DIR make test` (or pytest): one JSON line per test in DIR/<worker>.jsonl with
+# its wall time, the CPU of this process and of its reaped children (set-up and teardown
+# included, so a fixture's build is charged to the first test that asks for it), and the main
+# thread's wait for a CPU (Linux schedstat), so that wall - CPU - wait is the time it slept or
+# waited on a subprocess, a socket or the disk. `python tests/costs.py DIR` ranks them.
+_COSTS = os.environ.get("PBD_TEST_COSTS")
+
+
+def _cost_now() -> tuple[float, float, float, float]:
+    import resource
+    import time
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    try:  # [ns] on CPU, waiting for a CPU, timeslices (of this thread)
+        delay = int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
+    except (OSError, ValueError, IndexError):
+        delay = 0.0
+    return (time.perf_counter(), me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime, delay)
+
+
+if _COSTS:
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+        import json
+
+        before = _cost_now()
+        yield
+        after = _cost_now()
+        wall, cpu, children, wait = (a - b for a, b in zip(after, before, strict=True))
+        folder = Path(_COSTS)
+        folder.mkdir(parents=True, exist_ok=True)
+        name = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with (folder / f"{name}.jsonl").open("a") as out:
+            out.write(json.dumps({"test": item.nodeid, "wall": round(wall, 3), "cpu": round(cpu, 3),
+                                  "children": round(children, 3), "cpu_wait": round(wait, 3)}) + "\n")

@@ -1,0 +1,41 @@
+"""Rank the tests of a run by cost: `PBD_TEST_COSTS=DIR make test`, then
+`python tests/costs.py DIR [N]` prints the N (default 25) costliest tests by CPU (this process and
+its children) and by idle wall (wall - CPU - the wait for a CPU: sleeps, subprocesses, sockets,
+fsync), the total per xdist worker, and the suite's CPU. (Not a test module: not collected.)"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str]) -> int:
+    folder, n = Path(argv[0]), int(argv[1]) if len(argv) > 1 else 25
+    rows = []
+    for path in sorted(folder.glob("*.jsonl")):
+        for line in path.read_text().splitlines():
+            r = json.loads(line)
+            r["worker"] = path.stem
+            r["total_cpu"] = r["cpu"] + r["children"]
+            r["idle"] = max(0.0, r["wall"] - r["cpu"] - r["cpu_wait"])
+            rows.append(r)
+    if not rows:
+        print(f"no costs in {folder}", file=sys.stderr)
+        return 2
+    for key, title in (("total_cpu", "CPU [s] (self + children)"), ("idle", "idle wall [s]")):
+        print(f"top {n} by {title}")
+        for r in sorted(rows, key=lambda r: -r[key])[:n]:
+            print(f"  {r[key]:8.1f}  wall {r['wall']:7.1f}  cpu {r['cpu']:7.1f}  children "
+                  f"{r['children']:6.1f}  wait {r['cpu_wait']:6.1f}  {r['test']}")
+    for worker in sorted({r["worker"] for r in rows}):
+        mine = [r for r in rows if r["worker"] == worker]
+        print(f"{worker}: {len(mine)} tests, wall {sum(r['wall'] for r in mine):.0f} s, CPU "
+              f"{sum(r['total_cpu'] for r in mine):.0f} s, idle {sum(r['idle'] for r in mine):.0f} s")
+    print(f"all: {len(rows)} tests, CPU {sum(r['total_cpu'] for r in rows):.0f} s "
+          "(collection and start-up not included)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
