@@ -51,7 +51,7 @@ demo: $(STAMP) web
 # same tests in one process. Bytecode is cached even where the shell sets
 # PYTHONDONTWRITEBYTECODE (this machine's does): else every Python process of the suite (xdist
 # workers, `pbd` subprocesses, spawned pool and writer processes) compiles the project's modules
-# again from a clean clone, ~3.7 s of CPU for one importing the code location and the web app.
+# again from a clean clone (all 188 of them: ~1.4 s of CPU; pytest rewrites the test modules too).
 test: $(STAMP) web
 	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n auto --dist loadgroup --no-loadscope-reorder
 
