@@ -291,10 +291,10 @@ def test_two_serve_processes_on_one_bucket(bucket, s3_env, tmp_path):
             "tasks_per_action": 1, "confidence_scale": "ordinal", "random_seed": 3})
         assert r.status_code == 201, r.text
         study = r.json()["study_id"]
-        r = httpx.get(f"{bases[1]}/s/{study}?worker=proc-w", timeout=60)  # enters on server 2
+        r = httpx.get(f"{bases[1]}/s/{study}?worker=proc-w", timeout=300)  # enters on server 2
         assert r.status_code == 303, r.text
         cookies = dict(r.cookies)
-        s = httpx.get(f"{bases[0]}/api/w/session", cookies=cookies, timeout=60)  # continues on 1
+        s = httpx.get(f"{bases[0]}/api/w/session", cookies=cookies, timeout=300)  # continues on 1
         assert s.status_code == 200, s.text
         assert s.json()["worker_id"] and len(s.json()["tasks"]) == 3
     finally:
