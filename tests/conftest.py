@@ -29,6 +29,13 @@ from pipelines.paths import dataset_2014_dir
 os.environ.setdefault(
     "PBD_CACHE_DIR", str(Path(tempfile.gettempdir()) / f"crowd-pbd-test-cache-{os.getuid()}"))
 
+# The matrix's local pool (`assets.matrix.LocalPool`) in this process: under `make test` the two
+# xdist workers already keep both cores busy, so its spawned processes only add their start-up
+# (imports, one reason cache each) to the suite's CPU. The pool itself is tested with the ball
+# robot (tests/assets/test_matrix_dask.py) and with the real engine on the 2014 study (the S3 run,
+# tests/e2e/test_objectstore_2014.py, sets 2 workers and compares with the local, in-process run).
+os.environ.setdefault("PBD_MATRIX_WORKERS", "1")
+
 # Hypothesis' per-example deadline (200 ms) and its "input generation is slow" health check
 # measure the machine's load, not the code: on the shared 2-core machine
 # test_compose_is_associative missed the deadline by 170 ms and test_compose_with_inverse_is_identity
@@ -59,12 +66,26 @@ def pr2_fk():
 
 
 @pytest.fixture(scope="session")
-def import_plan_2014(dataset_2014: Path, pr2_fk):
-    """The 2014 study's import plan (every envelope), built once per session: tests read it,
-    never change it."""
-    from pipelines.importers.crowd2014.importer import build_import
+def import_plan_2014(dataset_2014: Path, pr2_fk, shared_tmp: Path):
+    """The 2014 study's import plan (every envelope), built once per run: tests read it, never
+    change it. Under xdist the first worker to ask builds it and pickles it into the run's shared
+    folder under a file lock; the other loads it (~0.3 s against ~9 s of CPU for a build, which
+    decodes every bag, half of them in a spawned process)."""
+    import pickle
 
-    return build_import(dataset_2014, pr2_fk)
+    from filelock import FileLock
+
+    saved = shared_tmp / "import_plan_2014.pickle"
+    with FileLock(shared_tmp / "import_plan_2014.lock"):
+        if saved.exists():
+            return pickle.loads(saved.read_bytes())
+        from pipelines.importers.crowd2014.importer import build_import
+
+        plan = build_import(dataset_2014, pr2_fk)
+        partial = saved.with_suffix(".partial")
+        partial.write_bytes(pickle.dumps(plan, protocol=pickle.HIGHEST_PROTOCOL))
+        partial.replace(saved)
+        return plan
 
 
 @pytest.fixture(scope="session")
@@ -114,6 +135,7 @@ HEAVY_SESSION = {
     "import_plan_2014": "data2014",
     "materialized_study": "study",
     "web": "web",  # tests/web: three studies of the built-in seeds published
+    "editor": "web",  # tests/web: the editor app over the simulated PbD+A study, its execution process
 }
 
 
@@ -249,3 +271,43 @@ def object_keys(local_s3):
         return out
 
     return keys
+
+
+# --------------------------------------------------------------------------- what each test costs
+
+# `PBD_TEST_COSTS=DIR make test` (or pytest): one JSON line per test in DIR/<worker>.jsonl with
+# its wall time, the CPU of this process and of its reaped children (set-up and teardown
+# included, so a fixture's build is charged to the first test that asks for it), and the main
+# thread's wait for a CPU (Linux schedstat), so that wall - CPU - wait is the time it slept or
+# waited on a subprocess, a socket or the disk. `python tests/costs.py DIR` ranks them.
+_COSTS = os.environ.get("PBD_TEST_COSTS")
+
+
+def _cost_now() -> tuple[float, float, float, float]:
+    import resource
+    import time
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    try:  # [ns] on CPU, waiting for a CPU, timeslices (of this thread)
+        delay = int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
+    except (OSError, ValueError, IndexError):
+        delay = 0.0
+    return (time.perf_counter(), me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime, delay)
+
+
+if _COSTS:
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+        import json
+
+        before = _cost_now()
+        yield
+        after = _cost_now()
+        wall, cpu, children, wait = (a - b for a, b in zip(after, before, strict=True))
+        folder = Path(_COSTS)
+        folder.mkdir(parents=True, exist_ok=True)
+        name = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with (folder / f"{name}.jsonl").open("a") as out:
+            out.write(json.dumps({"test": item.nodeid, "wall": round(wall, 3), "cpu": round(cpu, 3),
+                                  "children": round(children, 3), "cpu_wait": round(wait, 3)}) + "\n")
