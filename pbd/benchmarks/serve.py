@@ -97,8 +97,15 @@ def _baselines(root: Path, n: int = 40) -> dict[str, float]:
 
 def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: str | None = None) -> None:
     """Child process: serve `data` on 127.0.0.1:`port` until terminated; then, with `stats`, write
-    there the garbage collector's passes while serving (generation -> count, total and longest
-    [ms of CPU]: a pass holds every request up while it runs)."""
+    there what it measured while serving: the garbage collector's passes (generation -> count,
+    total and longest [ms of CPU]: a pass holds every request up while it runs) and each
+    request's time in the server (`_ServerTimes`: from the request's arrival at the app to its
+    answer's last byte handed to uvicorn, wall).
+
+    The callback reads nothing but two clocks: `gc.get_freeze_count()` walks the whole frozen
+    generation's list (~140,000 objects, 4-15 ms), and calling it on each pass made every
+    gen-0 pass of earlier runs look like ~13 ms (measured: an explicit gen-0 pass in the
+    serving process costs ~0.2 ms)."""
     import gc
     import signal
 
@@ -108,27 +115,71 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
 
     passes: dict[int, list[float]] = {0: [], 1: [], 2: []}
     started = [0.0]
+    times = _ServerTimes(None)
 
     def timed(phase: str, info: dict) -> None:  # CPU of the collecting thread (load-independent)
         if phase == "start":
             started[0] = time.thread_time()
-        elif gc.get_freeze_count():  # serving (frozen after start-up)
+        elif times.serving:  # the first request came: start-up (and its gc.freeze) is over
             passes[info["generation"]].append((time.thread_time() - started[0]) * 1000)
 
     app = create_app(
         data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000, freeze_heap=True
     )
+    times.app = app
     if stats:
         gc.callbacks.append(timed)
         # uvicorn re-raises the SIGTERM it shut down on once it has: ignored then, so the
         # figures below are written
         signal.signal(signal.SIGTERM, lambda *_: None)
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+    uvicorn.run(times, host="127.0.0.1", port=port, log_level="warning", access_log=False,
+                timeout_keep_alive=_SERVER_KEEP_ALIVE_S)
     if stats:
         gc.callbacks.remove(timed)
         Path(stats).write_text(
-            json.dumps({str(g): [len(v), sum(v), max(v, default=0.0)] for g, v in passes.items()})
+            json.dumps(
+                {
+                    "gc": {str(g): [len(v), sum(v), max(v, default=0.0)] for g, v in passes.items()},
+                    "requests": times.figures(),
+                }
+            )
         )
+
+
+_SERVER_KEEP_ALIVE_S = 5.0  # uvicorn's default; the load's client lets idle connections go sooner
+_CLIENT_KEEP_ALIVE_S = 2.0  # < the server's: a request is never sent on a connection it is closing
+
+
+class _ServerTimes:
+    """Pure ASGI, the benchmark's server child only: each HTTP request's time in the app
+    (arrival -> last body byte handed to uvicorn), wall [ms], by kind: edit (POST .../edits) or
+    other. What the client sees beyond it is the loopback, uvicorn's parsing and the client's
+    own event loop."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+        self.serving = False
+        self.wall: dict[str, list[float]] = {"edit": [], "other": []}
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        self.serving = True
+        t = time.perf_counter()
+        kind = "edit" if scope["path"].endswith("/edits") else "other"
+
+        async def timed_send(message):
+            await send(message)
+            if message["type"] == "http.response.body" and not message.get("more_body"):
+                self.wall[kind].append((time.perf_counter() - t) * 1000)
+
+        await self.app(scope, receive, timed_send)
+
+    def figures(self) -> dict[str, Any]:
+        return {
+            k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in self.wall.items()
+        }
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -157,22 +208,46 @@ class _Tally:
         self.acked: set[str] = set()
         self.requests = 0
         self.completed = 0  # workers who received the completion code
+        self.plan_cpu_s = 0.0  # the crowd simulator's CPU (each wave's fixes, between the requests)
+
+
+class _Browser:
+    """One simulated worker's cookies (what a browser keeps per site) over the load's one shared
+    client: the client and its connection pool are made once for the whole run (an
+    `httpx2.AsyncClient()` costs ~130 ms of CPU, its certificate store; one per worker held the
+    load's event loop for seconds at each wave's start), so this worker's cookies are sent and
+    kept here, and the shared client's own jar is kept empty."""
+
+    __slots__ = ("client", "cookies", "tally")
+
+    def __init__(self, client, tally: _Tally) -> None:
+        self.client, self.tally = client, tally
+        self.cookies: dict[str, str] = {}
 
 
 async def _call(
-    client, tally: _Tally, method: str, path: str, body: dict | None = None, kind: str = "", ok=(200, 303)
+    b: _Browser, method: str, path: str, body: dict | None = None, kind: str = "", ok=(200, 303)
 ) -> Any:
+    tally = b.tally
     headers = {}
+    if b.cookies:
+        headers["Cookie"] = "; ".join(f"{k}={v}" for k, v in b.cookies.items())
     if method == "POST":
-        headers["X-CSRF-Token"] = client.cookies.get("pbd_csrf", "")
+        headers["X-CSRF-Token"] = b.cookies.get("pbd_csrf", "")
     t = time.perf_counter()
     try:
-        r = await client.request(method, path, json=body, headers=headers)
+        r = await b.client.request(method, path, json=body, headers=headers)
     except Exception as err:  # a refused or dropped connection is an error of the run
         tally.errors.append(f"{method} {path}: {type(err).__name__}: {err}")
         return None
     ms = (time.perf_counter() - t) * 1000
     tally.requests += 1
+    set_cookies = r.headers.get_list("set-cookie")
+    if set_cookies:
+        for c in set_cookies:
+            name, _, rest = c.partition("=")
+            b.cookies[name.strip()] = rest.split(";", 1)[0]
+        b.client.cookies.clear()
     if r.status_code not in ok:
         tally.errors.append(f"{method} {path}: {r.status_code} {r.text[:200]}")
         return None
@@ -246,7 +321,7 @@ def _plan_wave(tasks: list[dict[str, Any]], oracle, rng: np.random.Generator) ->
 
 
 async def _worker(
-    base: str,
+    client,
     study_id: str,
     name: str,
     tally: _Tally,
@@ -257,98 +332,107 @@ async def _worker(
     plans: dict,
     rng: np.random.Generator,
 ) -> None:
-    import httpx2 as httpx
-
-    async with httpx.AsyncClient(base_url=base, timeout=60.0, follow_redirects=False) as c:
-        await _call(c, tally, "GET", f"/s/{study_id}?worker={name}")
-        s = await _call(c, tally, "GET", "/api/w/session")
-        if s is None:
-            entered[0] += 1
-            return
-        await _call(c, tally, "GET", "/api/w/instructions")
-        await _call(c, tally, "POST", "/api/w/instructions/viewed", {"client_event_id": str(uuid.uuid4())})
-        tasks = []
-        for t in s["tasks"]:
-            task = await _call(c, tally, "GET", f"/api/w/tasks/{t['task_id']}")
-            if task is not None:
-                tasks.append(task)
-        wave_tasks.extend(tasks)
+    c = _Browser(client, tally)
+    await _call(c, "GET", f"/s/{study_id}?worker={name}")
+    s = await _call(c, "GET", "/api/w/session")
+    if s is None:
         entered[0] += 1
-        await ready.wait()  # the wave's fixes are simulated in one batch per action
-        for task in tasks:
-            plan = plans.get(task["task_id"], {"edits": [], "complete": False, "gave_up": True})
-            version = task["version"]
-            for step_id, pose in plan["edits"]:
-                await asyncio.sleep(think * rng.uniform(0.5, 1.5))
-                got = await _call(
-                    c,
-                    tally,
-                    "POST",
-                    f"/api/w/tasks/{task['task_id']}/edits",
-                    {
-                        "client_event_id": str(uuid.uuid4()),
-                        "expected_version": version,
-                        "step_id": step_id,
-                        "pose_base": pose,
-                        "final": True,
-                        "worker_clock_ms": int(time.time() * 1000),
-                    },
-                    kind="edit",
-                )
-                if got is not None:
-                    version = got["version"]
+        return
+    await _call(c, "GET", "/api/w/instructions")
+    await _call(c, "POST", "/api/w/instructions/viewed", {"client_event_id": str(uuid.uuid4())})
+    tasks = []
+    for t in s["tasks"]:
+        task = await _call(c, "GET", f"/api/w/tasks/{t['task_id']}")
+        if task is not None:
+            tasks.append(task)
+    wave_tasks.extend(tasks)
+    entered[0] += 1
+    await ready.wait()  # the wave's fixes are simulated in one batch per action
+    for task in tasks:
+        plan = plans.get(task["task_id"], {"edits": [], "complete": False, "gave_up": True})
+        version = task["version"]
+        for step_id, pose in plan["edits"]:
             await asyncio.sleep(think * rng.uniform(0.5, 1.5))
-            if plan["gave_up"] and not plan["edits"]:
-                await _call(
-                    c,
-                    tally,
-                    "POST",
-                    f"/api/w/tasks/{task['task_id']}/skip",
-                    {"client_event_id": str(uuid.uuid4()), "reason": "cannot be fixed"},
-                )
-            else:
-                conf = 2 if plan["complete"] else 1
-                await _call(
-                    c,
-                    tally,
-                    "POST",
-                    f"/api/w/tasks/{task['task_id']}/submit",
-                    {"client_event_id": str(uuid.uuid4()), "confidence": conf},
-                    kind="submit",
-                )
-        q = await _call(c, tally, "GET", "/api/w/questionnaire")
-        if q is None:
-            return
-        answers = {
-            i["key"]: (
-                float(rng.integers(int(i["min"]), int(i["max"]) + 1))
-                if i["kind"] != "text"
-                else "simulated worker"
+            got = await _call(
+                c,
+                "POST",
+                f"/api/w/tasks/{task['task_id']}/edits",
+                {
+                    "client_event_id": str(uuid.uuid4()),
+                    "expected_version": version,
+                    "step_id": step_id,
+                    "pose_base": pose,
+                    "final": True,
+                    "worker_clock_ms": int(time.time() * 1000),
+                },
+                kind="edit",
             )
-            for i in q["items"]
-        }
-        answers = {k: (round(v / 5) * 5 if k.startswith("tlx.") else v) for k, v in answers.items()}
-        done = await _call(
-            c,
-            tally,
-            "POST",
-            "/api/w/questionnaire",
-            {"client_event_id": str(uuid.uuid4()), "answers": answers},
+            if got is not None:
+                version = got["version"]
+        await asyncio.sleep(think * rng.uniform(0.5, 1.5))
+        if plan["gave_up"] and not plan["edits"]:
+            await _call(
+                c,
+                "POST",
+                f"/api/w/tasks/{task['task_id']}/skip",
+                {"client_event_id": str(uuid.uuid4()), "reason": "cannot be fixed"},
+            )
+        else:
+            conf = 2 if plan["complete"] else 1
+            await _call(
+                c,
+                "POST",
+                f"/api/w/tasks/{task['task_id']}/submit",
+                {"client_event_id": str(uuid.uuid4()), "confidence": conf},
+                kind="submit",
+            )
+    q = await _call(c, "GET", "/api/w/questionnaire")
+    if q is None:
+        return
+    answers = {
+        i["key"]: (
+            float(rng.integers(int(i["min"]), int(i["max"]) + 1))
+            if i["kind"] != "text"
+            else "simulated worker"
         )
-        if done is not None and done["session"]["phase"] != "done":
-            tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
-        elif done is not None and (done["session"].get("completion") or {}).get("code"):
-            tally.completed += 1
+        for i in q["items"]
+    }
+    answers = {k: (round(v / 5) * 5 if k.startswith("tlx.") else v) for k, v in answers.items()}
+    done = await _call(
+        c,
+        "POST",
+        "/api/w/questionnaire",
+        {"client_event_id": str(uuid.uuid4()), "answers": answers},
+    )
+    if done is not None and done["session"]["phase"] != "done":
+        tally.errors.append(f"{name}: phase {done['session']['phase']} after the questionnaire")
+    elif done is not None and (done["session"].get("completion") or {}).get("code"):
+        tally.completed += 1
 
 
 async def _load(
-    base: str, study_id: str, workers: int, concurrency: int, think: float, timeout: float, seed: int
+    base: str, study_id: str, workers: int, concurrency: int, think: float, timeout: float, seed: int,
+    oracle,
 ) -> tuple[_Tally, float, int]:
-    from pipelines.simulate.oracle import robot_oracle
+    import httpx2 as httpx
 
-    oracle = robot_oracle()
     tally = _Tally()
     rng = np.random.default_rng(seed)
+    limits = httpx.Limits(
+        max_connections=concurrency,
+        max_keepalive_connections=concurrency,
+        keepalive_expiry=_CLIENT_KEEP_ALIVE_S,
+    )
+    async with httpx.AsyncClient(
+        base_url=base, timeout=60.0, limits=limits, follow_redirects=False, trust_env=False
+    ) as client:
+        return await _waves(client, study_id, workers, concurrency, think, timeout, oracle, tally, rng)
+
+
+async def _waves(
+    client, study_id: str, workers: int, concurrency: int, think: float, timeout: float, oracle,
+    tally: _Tally, rng: np.random.Generator,
+) -> tuple[_Tally, float, int]:
     t0 = time.perf_counter()
     done = 0
     while done < workers and time.perf_counter() - t0 < timeout:
@@ -360,7 +444,7 @@ async def _load(
         jobs = [
             asyncio.create_task(
                 _worker(
-                    base,
+                    client,
                     study_id,
                     f"sim{done + i:05d}",
                     tally,
@@ -376,7 +460,7 @@ async def _load(
         ]
         while entered[0] < n and not all(j.done() for j in jobs):  # every worker opened its tasks
             await asyncio.sleep(0.05)
-        plans.update(await asyncio.to_thread(_plan_wave, wave_tasks, oracle, rng))
+        plans.update(await asyncio.to_thread(_timed_plan, tally, wave_tasks, oracle, rng))
         ready.set()
         left = timeout - (time.perf_counter() - t0)
         _, pending = await asyncio.wait(jobs, timeout=max(left, 1.0))
@@ -385,6 +469,14 @@ async def _load(
             tally.errors.append("a worker did not finish within --timeout")
         done += n
     return tally, time.perf_counter() - t0, done
+
+
+def _timed_plan(tally: _Tally, tasks: list, oracle, rng: np.random.Generator) -> dict[str, dict[str, Any]]:
+    t = time.thread_time()
+    try:
+        return _plan_wave(tasks, oracle, rng)
+    finally:
+        tally.plan_cpu_s += time.thread_time() - t
 
 
 def _check_log(data: Path, acked: set[str]) -> dict[str, Any]:
@@ -551,9 +643,14 @@ def run(
                 if child.poll() is not None:
                     raise RuntimeError("the server child exited") from None
                 time.sleep(0.3)
-        cpu0 = _cpu_s(child.pid)
-        tally, wall, n = asyncio.run(_load(base, study_id, workers, concurrency, think, timeout, seed))
-        cpu1 = _cpu_s(child.pid)
+        from pipelines.simulate.oracle import robot_oracle
+
+        oracle = robot_oracle()  # the crowd simulator's (loaded before the clocks start)
+        cpu0, client0 = _cpu_s(child.pid), time.process_time()
+        tally, wall, n = asyncio.run(
+            _load(base, study_id, workers, concurrency, think, timeout, seed, oracle)
+        )
+        cpu1, client1 = _cpu_s(child.pid), time.process_time()
     finally:
         child.terminate()
         try:
@@ -561,11 +658,16 @@ def run(
         except subprocess.TimeoutExpired:
             child.kill()
     try:
-        gc_passes = json.loads(gc_file.read_text())
+        stats = json.loads(gc_file.read_text())
     except (OSError, ValueError):  # the child did not shut down cleanly
-        gc_passes = None
+        stats = {}
     out |= {
-        "server_gc": gc_passes,
+        "server_gc": stats.get("gc"),
+        "server_times": stats.get("requests"),
+        "client_cpu_s": client1 - client0,
+        "client_crowd_sim_cpu_s": tally.plan_cpu_s,
+        "timeout_s": timeout,
+        "timed_out": wall >= timeout,
         "load_wall_s": wall,
         "workers_run": n,
         "requests": tally.requests,
@@ -600,7 +702,8 @@ def _print(r: dict[str, Any]) -> None:
     print(
         f"  load: {r['workers_run']} workers in waves of {r['concurrency']}, "
         f"{r['tasks_per_action']} tasks per "
-        f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s"
+        f"action, think {r['think_s']} s: {r['requests']} requests in {r['load_wall_s']:.1f} s "
+        f"(bound {r['timeout_s']:.0f} s{', REACHED' if r['timed_out'] else ''})"
     )
     if r.get("server_cpu_s") is not None and r["requests"]:
         la = r["load_average"]
@@ -608,6 +711,20 @@ def _print(r: dict[str, Any]) -> None:
             f"  server CPU during the load: {r['server_cpu_s']:.1f} s, "
             f"{1000 * r['server_cpu_s'] / r['requests']:.1f} ms per request "
             f"(load average at the end {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f})"
+        )
+    if r["requests"]:
+        http = r["client_cpu_s"] - r["client_crowd_sim_cpu_s"]
+        print(
+            f"  load generator CPU (one process, one shared HTTP client): {r['client_cpu_s']:.1f} s = "
+            f"{r['client_crowd_sim_cpu_s']:.1f} s simulating each wave's fixes (while its workers "
+            f"wait) + {http:.1f} s for the requests, {1000 * http / r['requests']:.1f} ms per request"
+        )
+    st = r.get("server_times")
+    if st:
+        print(
+            "  time in the server's app (arrival -> answer handed to uvicorn, wall): "
+            + "; ".join(f"{k} p50 {v['p50_ms']:.1f} ms, p99 {v['p99_ms']:.1f} ms (n={v['n']})"
+                        for k, v in st.items())
         )
     g = r.get("server_gc")
     if g:
