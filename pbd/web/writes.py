@@ -4,6 +4,7 @@ submit, skip and the questionnaire."""
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
@@ -57,12 +58,14 @@ class WorkerWrites(StateFields):
         cid: str | None,
         build: Callable[[SessionRt, Any], tuple[list, Mapping[str, int] | None] | None],
         version: int | None = None,
+        meanwhile: Callable[[], None] | None = None,
     ) -> None:
         """A worker's write: under the lock, the current session and task objects (`fresh`),
         nothing again for a client event id already applied, the task at the version the page
         saw (else 409 with the current version), `build(s, t)` -> (items, expected stream
         versions) or None (nothing to write), queued for the log; then, without the lock, the
-        store's acknowledgement (durable) and the events applied (`_settle`)."""
+        store's acknowledgement (durable) and the events applied (`_settle`). `meanwhile()` runs
+        between the two, without the lock, while the store writes (work the answer will need)."""
         with self.lock:
             s, t = self.fresh(s, t)
             if cid is not None and cid in self.seen:
@@ -80,6 +83,8 @@ class WorkerWrites(StateFields):
                 return
             items, expected = built
             w = self._submit(items, expected)
+        if meanwhile is not None:
+            meanwhile()
         self._settle(w)
 
     # ------------------------------------------------------------------ worker writes
@@ -194,9 +199,12 @@ class WorkerWrites(StateFields):
         if gesture is not None and (not isinstance(gesture, str) or not ID_RE.match(gesture)):
             raise ApiError(400, "gesture_id", gesture, "must be 1-64 letters, digits, '_', '-' or '.'")
         when = self._worker_clock(body)
+        ahead: list = []  # (task, demonstration, pose in the step's frame) once built
 
         def build(s: SessionRt, t: TaskRt):
-            local = self.pose_in_frame(t, self.demo_of(t), step_id, pose)
+            demo = self.demo_of(t)
+            local = self.pose_in_frame(t, demo, step_id, pose)
+            ahead[:] = [t, demo, local]
             g = gesture
             if g is None:
                 g = t.open_gesture if t.open_gesture and t.undo and t.undo[-1].step_id == step_id else None
@@ -211,7 +219,32 @@ class WorkerWrites(StateFields):
             t.open_gesture = None if final else g  # a hint for the next edit's gesture only
             return items, {t.fix_id: t.version}
 
-        self._commit_write(s, t, cid, build, version=v)
+        self._commit_write(s, t, cid, build, version=v, meanwhile=lambda: self._reach_ahead(step_id, ahead))
+
+    def _reach_ahead(self, step_id: str, ahead: list) -> None:
+        """Between queueing the edit's append and waiting for it: the reachability its answer will
+        show (the fix with the step moved, in the task's scenario) into the checker's cache (the
+        answer's `views.task` then finds every pose cached). Under concurrent edits another
+        request leads the store's group commit, ours in it, so the engine's work overlaps that
+        commit's writes and fsyncs instead of following them; alone, it comes before the commit
+        instead of after (the same total). Only a cache warm-up: a failure here is the answer's
+        to report (`views.task` asks the engine again), never the write's."""
+        if not ahead:  # nothing built (an error answered, or a retry)
+            return
+        t, demo, local = ahead
+        try:
+            step = demo.step(step_id)
+            new = step.with_pose(local)
+            d = demo.with_steps(
+                {
+                    a: tuple(new if x.id == step_id else x for x in steps) if a == step.arm else steps
+                    for a, steps in demo.steps.items()
+                }
+            )
+            steps = d.all_steps
+            self.checker.check([x.arm.value for x in steps], d.resolve(t.scenario), [x.joints for x in steps])
+        except Exception:  # (see above: the answer's views.task asks again)
+            logging.getLogger("pbd.web").debug("reachability ahead of %s failed", step_id, exc_info=True)
 
     def pose_in_frame(
         self, t: TaskRt, demo: Demonstration, step_id: str, pose_base: np.ndarray
