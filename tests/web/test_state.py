@@ -128,6 +128,32 @@ def test_reachability_is_cached_per_pose_so_an_edit_resolves_only_the_moved_step
     assert checker.solved == before + 1  # the moved step only (no step hangs off it in this seed)
 
 
+def test_an_edits_reachability_is_asked_before_its_append_is_awaited(web, join, fix_pose, monkeypatch):
+    """The engine's work for an edit's answer comes between queueing the append and waiting for
+    it (under concurrent edits, while another request's group commit writes ours), and the
+    answer finds it cached: the moved pose is solved once, before the wait."""
+    w = join("link", f"worker=ahead-{new_id()[:8]}")
+    w.view_instructions()
+    task = w.task(w.session()["tasks"][0]["task_id"])
+    checker = web.state.checker
+    before = checker.solved
+    at_wait: list[int] = []
+    settle = web.state._settle
+
+    def spy(write):
+        at_wait.append(checker.solved)
+        return settle(write)
+
+    monkeypatch.setattr(web.state, "_settle", spy)
+    step, pose = fix_pose(task)
+    pose = [pose[0] + 2e-4, *pose[1:]]  # a pose never seen
+    r = w.move(task, step, pose)
+    assert r.status_code == 200, r.text
+    assert at_wait == [before + 1]  # solved before the append was awaited
+    assert checker.solved == before + 1  # and not again for the answer
+    assert r.json()["version"] == task["version"] + 2  # the fix's start and the move
+
+
 def test_unreachable_steps_say_why():
     checker = StepChecker("pr2")
     far = np.array([[2.0, -0.2, 0.8, 0, 0, 0, 1.0]])
