@@ -13,7 +13,12 @@ What it measures (every figure from this run, on this machine, labelled SIMULATE
    mid-drag updates; a person does not click 50 times a second). Reported: edit round trip
    p50 / p99 (append + reachability of the fix + answer, as the client sees it), errors,
    acknowledged events missing from the log afterwards, and whether seq is gap-free.
-   Bounded: at most `--workers` workers and `--timeout` seconds.
+   Bounded: at most `--workers` workers and `--timeout` seconds (the wall time is reported).
+   The load generator is one process on the same cores as the server: one asyncio loop, one
+   shared `httpx2.AsyncClient` and its connection pool (each worker's cookies kept by the
+   worker), so its own CPU (reported per request) stays small and never holds its loop up; the
+   server child reports its own time per request (arrival -> answer handed to uvicorn) and its
+   garbage collector's passes, so client-observed and server-side figures can be told apart.
 3. Next query after a submission with the 2014 study in the store (`--with-2014`, when the
    dataset is present): the 2014 import (465 fixes, 1,500 test scenarios), a study published
    from its seeds, a worker's fix (every unreachable step moved 3 cm) submitted, then the time
@@ -146,7 +151,7 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
         )
 
 
-_SERVER_KEEP_ALIVE_S = 5.0  # uvicorn's default; the load's client lets idle connections go sooner
+_SERVER_KEEP_ALIVE_S = 5  # uvicorn's default; the load's client lets idle connections go sooner
 _CLIENT_KEEP_ALIVE_S = 2.0  # < the server's: a request is never sent on a connection it is closing
 
 
@@ -156,8 +161,8 @@ class _ServerTimes:
     other. What the client sees beyond it is the loopback, uvicorn's parsing and the client's
     own event loop."""
 
-    def __init__(self, app) -> None:
-        self.app = app
+    def __init__(self, app: Any) -> None:
+        self.app: Any = app
         self.serving = False
         self.wall: dict[str, list[float]] = {"edit": [], "other": []}
 
