@@ -23,11 +23,11 @@ from typing import Literal
 import numpy as np
 import polars as pl
 
-from pbd_model.action import ARM_ORDER, Arm, Demonstration, FrameRef, Step
+from pbd_model.action import Arm, Demonstration, FrameRef, Step
 from pbd_model.action import resolve as resolve_demo
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS, FrameKind, Provider
-from pbd_model.geometry import as_pose_array, compose, identity
+from pbd_model.geometry import as_pose_array, checked_pose_rows, compose, identity
 from pbd_model.landmarks import Landmark
 from pbd_model.projection import DemonstrationFold, fold_demonstration_rows
 
@@ -101,7 +101,14 @@ def _fold_rows(events: Mapping[str, pl.DataFrame]) -> Iterator[tuple[int, str, d
         frame = events.get(view)
         if frame is not None and frame.height:
             cols = [c for c in _FOLD_COLUMNS if c in frame.columns]
-            parts.append(frame.select(cols).with_columns(_view=pl.lit(view)))
+            part = frame.select(cols).with_columns(_view=pl.lit(view))
+            if view == "step_moved":  # every moved pose validated at once (the bulk of the log)
+                checked, ok = checked_pose_rows(part.select(POSE).to_numpy())
+                part = part.with_columns(
+                    *[pl.when(pl.Series(ok)).then(pl.Series(checked[:, k])).otherwise(pl.col(c)).alias(c)
+                      for k, c in enumerate(POSE)],
+                    _checked=pl.Series(ok))
+            parts.append(part)
     if not parts:
         return
     merged = pl.concat(parts, how="diagonal_relaxed").sort("seq")
@@ -170,38 +177,44 @@ def build_demonstrations(events: Mapping[str, pl.DataFrame]) -> pl.DataFrame:
     arm_order = sorted(Arm, key=lambda a: a.value)  # the table sorts arms by name
     code_of: dict[int, int] = {}
     distinct: list[Step] = []
-    codes, counts, arm_runs, poses = [], np.zeros(len(order), dtype=np.int64), [], []
+    codes, counts, arm_runs = [], np.zeros(len(order), dtype=np.int64), []
+    # A demonstration is validated by building it (`DemonstrationFold.build`), once per shape:
+    # what the validation reads is its steps' ids, arms and frames (the poses, grippers and
+    # joints are checked when a step is made), so a fix that only moved its parent's steps has
+    # the shape of a demonstration built already (46,500 fixes of 3 seeds at 3,100 workers).
+    shapes: set[tuple] = set()
     for k, demo_id in enumerate(order):
-        demo = final.pop(demo_id).build()  # validated; dropped after its rows are taken
-        offsets, start = {}, 0
-        for arm in ARM_ORDER:
-            offsets[arm] = start
-            start += len(demo.steps.get(arm, ()))
-        local = np.asarray(demo.local_poses, dtype=np.float64).reshape(-1, 7)
-        perm = []
+        fold = final.pop(demo_id)  # dropped after its rows are taken
+        shape = tuple((arm, tuple((st.id, st.arm, st.frame) for st in v))
+                      for arm, v in fold.steps.items() if v)
+        if shape not in shapes:
+            fold.build()  # validated (raises for a demonstration the domain refuses)
+            shapes.add(shape)
+        n_k = 0
         for arm in arm_order:
-            steps = demo.steps.get(arm, ())
+            steps = fold.steps.get(arm, ())
             if not steps:
                 continue
-            perm.extend(range(offsets[arm], offsets[arm] + len(steps)))
             arm_runs.append(len(steps))
+            n_k += len(steps)
             for st in steps:
                 c = code_of.get(id(st))
                 if c is None:
                     c = code_of[id(st)] = len(distinct)
                     distinct.append(st)  # (kept alive: ids stay unique)
                 codes.append(c)
-        counts[k] = len(perm)
-        poses.append(local[perm])
-    del final
+        counts[k] = n_k
+    del final, shapes
     n = int(counts.sum())
     demo_k = pl.Series(np.repeat(np.arange(len(order), dtype=np.int32), counts))
-    step_k = pl.Series(np.asarray(codes, dtype=np.int32))
+    code_arr = np.asarray(codes, dtype=np.int32)
+    step_k = pl.Series(code_arr)
     del codes
     runs = np.asarray(arm_runs, dtype=np.int64)
     step_index = np.arange(n, dtype=np.int64) - np.repeat(np.cumsum(runs) - runs, runs)
-    pose = np.concatenate(poses)
-    del poses
+    # each distinct step's pose once (a fix shares its parent's unchanged steps), gathered
+    pose = (np.stack([st.pose_array() for st in distinct]) if distinct else np.zeros((0, 7)))[code_arr]
+    del code_arr
     per_demo = {
         "demo_id": order,
         **{c: [meta[i][c] for i in order] for c in ("action_id", "robot", "provider", "parent_demo_id")},

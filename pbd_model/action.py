@@ -267,6 +267,15 @@ class Step:
         """The same step with a new pose (7,) in `frame` (default: its current frame)."""
         return Step(self.id, self.arm, pose_in_frame, frame or self.frame, self.gripper, self.joints)
 
+    def with_checked_pose(self, row: FloatArray) -> Step:
+        """`with_pose(row)` (same frame) for a (7,) row `geometry.checked_pose_rows` marked
+        valid: the same step, without validating its fields again (the fold of many moves)."""
+        out = object.__new__(Step)
+        for name in ("id", "arm", "frame", "gripper", "joints"):
+            object.__setattr__(out, name, getattr(self, name))
+        object.__setattr__(out, "pose", Pose.checked(row, self.frame.label, step_frame_label(self.id)))
+        return out
+
     def with_id(self, step_id: str) -> Step:
         return Step(step_id, self.arm, self.pose_array(), self.frame, self.gripper, self.joints)
 

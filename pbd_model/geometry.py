@@ -116,6 +116,25 @@ def as_pose_array(poses: ArrayLike, *, where: str = "poses") -> FloatArray:
     return arr
 
 
+def checked_pose_rows(poses: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """(N, 7) poses as a `Pose` built from each row stores them (`as_pose_array`'s normalised
+    quaternion, normalised once more by `Pose`), and (N,) which rows are valid (finite, unit
+    quaternion within the tolerance): a fold that makes many poses checks them in one pass and
+    builds the valid ones with `Pose.checked` (the invalid ones go through the constructor, which
+    names the problem). Row i equals `Pose.from_array(as_pose_array(poses[i])[0]).as_array()`."""
+    arr = np.array(poses, dtype=np.float64, copy=True).reshape(-1, 7)
+    if not len(arr):
+        return arr, np.zeros(0, bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        n1 = np.linalg.norm(arr[:, 3:], axis=1)
+        ok = np.isfinite(arr).all(axis=1) & np.isfinite(n1) & (np.abs(n1 - 1.0) <= QUATERNION_NORM_TOLERANCE)
+        q1 = arr[:, 3:] / n1[:, None]
+        n2 = np.linalg.norm(q1, axis=1)
+        ok &= np.isfinite(n2) & (np.abs(n2 - 1.0) <= QUATERNION_NORM_TOLERANCE)
+        arr[:, 3:] = q1 / n2[:, None]
+    return arr, ok
+
+
 def plain_value(v: object) -> object:
     """`v` as plain Python lists/numbers for an error message (repr when it is not array-like)."""
     try:
@@ -401,6 +420,16 @@ class Pose:
         if a.shape != (7,):
             raise ValidationError(f"pose array: expected shape (7,), got {a.shape}")
         return cls(a[:3], a[3:], frame, child)
+
+    @classmethod
+    def checked(cls, row: FloatArray, frame: str, child: str) -> Pose:
+        """From a (7,) row of `checked_pose_rows` marked valid, without checking it again."""
+        out = object.__new__(cls)
+        object.__setattr__(out, "position", _frozen(row[:3]))
+        object.__setattr__(out, "quaternion", _frozen(row[3:]))
+        object.__setattr__(out, "frame", frame)
+        object.__setattr__(out, "child", child)
+        return out
 
     @classmethod
     def from_matrix(cls, m: ArrayLike, frame: str = "base", child: str = "") -> Pose:

@@ -225,7 +225,9 @@ class DemonstrationFold:
     recordings' edit timelines (the states after each edit). A row is a mapping with the
     fields of the event (`step_id`, `arm`, `frame`, `frame_landmark_id`, `frame_step_id`, the
     pose columns, `gripper`, `joint_angles`, `new_step_id`, `gesture_id`, `step_ids`), keyed by
-    the event's view name (`step_recorded`, ...).
+    the event's view name (`step_recorded`, ...). A `step_moved` row with `_checked` true carries
+    its pose as `geometry.checked_pose_rows` made it (validated in one pass with the others):
+    the moved step is built without validating it again (the same step, bit for bit).
 
     Rules: `previous` is bound to the step then before it on its arm (the arm's last step for a
     new one), as a `FrameRef.step`, so it survives reorder; a `previous` frame with no step before
@@ -341,7 +343,10 @@ class DemonstrationFold:
             if view == "step_deleted":
                 self.load(Delete((r["step_id"],), r["gesture_id"]).apply(self.build()))
             elif view == "step_moved":
-                self.steps[arm][i] = self.steps[arm][i].with_pose(_row_pose(r))
+                if r.get("_checked"):  # its pose validated with the others (`checked_pose_rows`)
+                    self.steps[arm][i] = self.steps[arm][i].with_checked_pose(_row_pose(r))
+                else:
+                    self.steps[arm][i] = self.steps[arm][i].with_pose(_row_pose(r))
             else:  # the new frame and the pose in it, as the editor computed it
                 frame = self.frame(arm, r, r["step_id"])
                 self.steps[arm][i] = self.steps[arm][i].with_pose(_row_pose(r), frame)
