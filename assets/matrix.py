@@ -190,8 +190,12 @@ def _task_tables(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, d
 
 MATRIX_WORKERS_ENV = "PBD_MATRIX_WORKERS"  # worker processes of `LocalPool` (1: in this process)
 POOL_MIN_ROWS = 300_000  # resolved step rows below which an action is solved in this process
-POOL_TASKS_PER_WORKER = 2  # tasks per worker process and action: the engine is cheaper per pose in
-# larger calls (see robots.reachability.engine), and the last task's wait is short
+POOL_TASKS_PER_WORKER = 2  # tasks per worker process and action at least: the engine is cheaper
+# per pose in larger calls (see robots.reachability.engine), and the last task's wait is short
+POOL_TASK_ROWS = 2 * TASK_ROWS  # resolved step rows per pool task at most: a task's step rows
+# travel back whole (at 3,100 workers a quarter of an action's was ~300 MB, held by the caller
+# for every task of the action at once: 3.8 GB); each process keeps its cache across the
+# action's tasks, so more tasks cost little
 
 _WORKER_CACHE: dict[tuple[str, str, str], step_table.ReasonCache] = {}  # in a pool's process
 
@@ -281,7 +285,8 @@ def _pool_plan(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame, ac
     total = sum(n for _, n in demo_rows)
     if pool.workers < 2 or total < POOL_MIN_ROWS:
         return None
-    plan = _split(demo_rows, max(1, -(-total // (pool.workers * POOL_TASKS_PER_WORKER))))
+    per_task = min(POOL_TASK_ROWS, -(-total // (pool.workers * POOL_TASKS_PER_WORKER)))
+    plan = _split(demo_rows, max(1, per_task))
     return plan if len(plan) >= 2 else None
 
 
@@ -319,15 +324,19 @@ def _pool_results(pool: LocalPool, demos: pl.DataFrame, scenarios: pl.DataFrame,
 
     def run() -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
         try:
-            for fut in futures:  # in plan order: the table's order
+            for k in range(len(futures)):  # in plan order: the table's order
+                fut, futures[k] = futures[k], None  # its result is dropped once taken
                 c, st, solved = fut.result()
+                del fut
                 counter["solved"] += solved
                 if on_pairs is not None and c.height:
                     on_pairs(c.height)
                 yield c, st
+                del c, st
         finally:
             for fut in futures:
-                fut.cancel()
+                if fut is not None:
+                    fut.cancel()
 
     return run()
 

@@ -36,6 +36,9 @@ TARGET_S = 60.0  # [s] import + materialize on 2 cores (issue 6)
 SCALE_TARGET_S = 600.0  # [s] simulate + materialize 3,100 workers on 2 cores (issue 7)
 SCALE_TARGET_RSS_MB = 4096.0  # [MB] peak memory of either process (issue 7)
 SCALE_TARGET_WORKERS = 3100
+MATERIALIZE_TARGET_S = 300.0  # [s] materialize 3,100 workers on this machine (issue 17)
+MATERIALIZE_TARGET_RSS_MB = 2560.0  # [MB] peak memory of the materializing process (issue 17)
+DASK_WORKER_TARGET_RSS_MB = 2048.0  # [MB] peak memory per Dask worker (issue 18)
 BASELINE_PAIRS = 300  # (demonstration, scenario) pairs resolved one at a time for the baseline
 
 
@@ -354,21 +357,60 @@ def _matrix_figures(mat: dict) -> dict:
     }
 
 
+def simulated_study_pattern(workers: int, seed: int) -> str:
+    """The ids `pbd study simulate --study crowd --workers N --seed S` gives its study (any seed
+    demonstrations, batch mode: `CrowdStudyConfig.resolved_study_id`), as a regular expression."""
+    return rf"sim-crowd-[a-z0-9]+-w{workers}-s{seed}-batch"
+
+
+def kept_study(data: Path, workers: int, seed: int) -> bool:
+    """Whether `data` holds the events of the simulated study of `workers` and `seed` (and
+    nothing else): a `pbd bench study --workers N --data DIR` run kept them, so a later run can
+    skip the simulation. Exits 2 (naming the folder and the ids) for a folder with other events."""
+    if not (data / "events").is_dir():
+        return False
+    from pipelines.resources import EventStoreResource
+
+    defined = EventStoreResource(data_dir=str(data)).events("study_defined")
+    ids = sorted(set(defined["study_id"].to_list())) if defined.height else []
+    import re
+
+    want = simulated_study_pattern(workers, seed)
+    if len(ids) != 1 or not re.fullmatch(want, ids[0]):
+        print(f"pbd bench study: --data: {data} holds the events of {ids or 'no study'}, not of "
+              f"the simulated study of --workers {workers} --seed {seed} (an id matching {want}); "
+              "give an empty folder or the one a run with these options kept", file=sys.stderr)
+        raise SystemExit(2)
+    return True
+
+
 def run_scale_benchmark(
     workers: list[int], *, seed: int = 0, keep: Path | None = None, dask: list[int] | None = None
 ) -> dict:
     """Simulate + materialize for each crowd size in fresh folders (under `keep` when given, else
     temporary and removed), each step in a child process; the figures per size. With `dask`,
     the graph is materialized again on a local Dask cluster of each N workers, beside the
-    in-process run, and the matrix tables compared with it."""
+    in-process run, and the matrix tables compared with it.
+
+    A folder `keep/workers-N` that holds that study's events already (kept by an earlier run
+    with the same `--workers` and `--seed`) is reused: the simulation is skipped (said on
+    stderr and as `simulate.reused` in the figures; its seconds are 0), the derived tables
+    are removed and the graph is materialized again from the kept events."""
     sizes = []
     for n in workers:
         data = (keep / f"workers-{n}") if keep else Path(tempfile.mkdtemp(prefix=f"pbd-bench-{n}-"))
-        if keep and data.exists():
+        reuse = bool(keep) and kept_study(data, n, seed)
+        if keep and data.exists() and not reuse:
             shutil.rmtree(data)
         try:
-            print(f"{n} workers: simulating ...", file=sys.stderr, flush=True)
-            sim = _child(["simulate", str(data), str(n), str(seed)])
+            if reuse:
+                print(f"{n} workers: reusing the simulated events kept in {data} (simulation skipped; "
+                      "derived tables removed)", file=sys.stderr, flush=True)
+                shutil.rmtree(data / "derived", ignore_errors=True)
+                sim = {"reused": str(data), "wall_s": 0.0, "cpu_s": 0.0, "peak_rss_mb": 0.0}
+            else:
+                print(f"{n} workers: simulating ...", file=sys.stderr, flush=True)
+                sim = _child(["simulate", str(data), str(n), str(seed)])
             print(f"{n} workers: materializing ...", file=sys.stderr, flush=True)
             mat = _child(["materialize", str(data)])
             runs = _dask_runs(data, dask) if dask else []
@@ -389,8 +431,11 @@ def run_scale_benchmark(
                 "cpu_s_per_worker": round(total_cpu / n, 4),
                 "peak_rss_mb": peak,
                 "meets_target": (total_wall <= SCALE_TARGET_S and peak <= SCALE_TARGET_RSS_MB)
-                if n >= SCALE_TARGET_WORKERS
+                if n >= SCALE_TARGET_WORKERS and not sim.get("reused")
                 else None,
+                "meets_materialize_target": (mat["wall_s"] <= MATERIALIZE_TARGET_S
+                                             and mat["peak_rss_mb"] <= MATERIALIZE_TARGET_RSS_MB)
+                if n >= SCALE_TARGET_WORKERS else None,
                 "matrix_pairs": pairs,
                 "in_process": _matrix_figures(mat),
                 "dask": [{**r, **_matrix_figures(r["materialize"])} for r in runs],
@@ -433,6 +478,12 @@ def _print_dask(z: dict) -> None:
               f"{r['matrix_cpu_s']:8.2f} s cpu in all; per worker: {per}")
         print("    tables equal to the in-process run: "
               + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
+        worst = max(r["worker_peak_rss_mb"] or [0.0])
+        here = z["materialize"]["wall_s"]
+        print(f"    targets: wall no worse than in process ({mat['wall_s']:.2f} vs {here:.2f} s: "
+              f"{'met' if mat['wall_s'] <= here else 'NOT met'}), "
+              f"<= {DASK_WORKER_TARGET_RSS_MB:.0f} MB a worker ({worst:.0f} MB: "
+              f"{'met' if worst <= DASK_WORKER_TARGET_RSS_MB else 'NOT met'})")
     if len(z["dask"]) >= 2:
         a, b = z["dask"][0], z["dask"][-1]
         print(f"  scaling {a['dask_workers']} -> {b['dask_workers']} Dask workers: "
@@ -459,10 +510,14 @@ def _print_scale(out: dict) -> None:
     for z in out["sizes"]:
         sim, mat = z["simulate"], z["materialize"]
         print(f"workers {z['workers']}")
-        print(
-            f"  simulate      {sim['wall_s']:8.2f} s wall {sim['cpu_s']:8.2f} s cpu "
-            f"{sim['peak_rss_mb']:8.0f} MB peak"
-        )
+        if sim.get("reused"):
+            print(f"  simulate      skipped: the events kept in {sim['reused']} were reused "
+                  "(the totals are the materialize's)")
+        else:
+            print(
+                f"  simulate      {sim['wall_s']:8.2f} s wall {sim['cpu_s']:8.2f} s cpu "
+                f"{sim['peak_rss_mb']:8.0f} MB peak"
+            )
         print(
             f"  materialize   {mat['wall_s']:8.2f} s wall {mat['cpu_s']:8.2f} s cpu "
             f"{mat['peak_rss_mb']:8.0f} MB peak"
@@ -484,6 +539,10 @@ def _print_scale(out: dict) -> None:
             f"  total         {z['total_wall_s']:8.2f} s wall {z['total_cpu_s']:8.2f} s cpu "
             f"{z['peak_rss_mb']:8.0f} MB peak, {z['cpu_s_per_worker']:.4f} cpu s per worker{verdict}"
         )
+        if z.get("meets_materialize_target") is not None:
+            print(f"  materialize target <= {MATERIALIZE_TARGET_S:.0f} s wall and <= "
+                  f"{MATERIALIZE_TARGET_RSS_MB:.0f} MB peak: "
+                  f"{'met' if z['meets_materialize_target'] else 'NOT met'}")
         if z.get("dask"):
             _print_dask(z)
 
@@ -559,7 +618,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from pbd.commands._options import add_dataset_option
 
     add_dataset_option(p)
-    p.add_argument("--data", help="data directory to fill (default: a temporary folder, removed after)")
+    p.add_argument("--data", help="data directory to fill (default: a temporary folder, removed after); "
+                   "with --workers N, the study is kept in DATA/workers-N, and a later run with the "
+                   "same --workers and --seed reuses its events (no simulation) and materializes again")
     p.add_argument(
         "--workers",
         type=int,
