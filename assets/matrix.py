@@ -38,6 +38,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import polars as pl
 
 from assets import projections
@@ -120,27 +121,158 @@ def _split(demo_rows: list[tuple[str, int]], task_rows: int) -> list[list[str]]:
     return out
 
 
-def _solve_batches(batches: Iterator[pl.DataFrame], cache: step_table.ReasonCache, ids: tuple,
-                   own: pl.DataFrame, seed: str | None,
-                   on_batch: Callable[[int], None] | None = None
-                   ) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
-    """(pair counts, kept step rows) of each batch, as the batches come (one batch alive)."""
+_ARMS = ("left", "right")  # arm codes of `projections.ResolvedPart`
+
+
+class _SeedAnswers:
+    """The engine's answers (through the cache) for the seed's steps resolved in the action's
+    scenarios, by (scenario position, seed step column), asked as they are first needed: a
+    fix's unmoved step resolves to the seed's pose bit for bit (`ResolvedPart.seed_col`), so its
+    answer is the seed's there, taken without hashing the row again."""
+
+    def __init__(self, frame: projections.ResolvedAction, cache: step_table.ReasonCache) -> None:
+        self.frame, self.cache = frame, cache
+        shape = (0, 0) if frame.seed_abs is None else frame.seed_abs.shape[:2]
+        self.n = shape[1]
+        self.known = np.zeros(shape, bool)
+        self.ok = np.zeros(shape, bool)
+        self.kind = np.full(shape, None, dtype=object)
+        self.detail = np.full(shape, None, dtype=object)
+        self.blocking = np.full(shape, None, dtype=object)
+        self.reach_m = np.full(shape, np.nan)
+
+    def ensure(self, scen: np.ndarray, col: np.ndarray) -> None:
+        need = ~self.known[scen, col]
+        if not need.any():
+            return
+        assert self.frame.seed_abs is not None
+        flat = np.unique(scen[need] * self.n + col[need])
+        ss, cc = flat // self.n, flat % self.n
+        arms = self.frame.seed_arms[cc]
+        for a, name in enumerate(_ARMS):
+            sel = np.flatnonzero(arms == a)
+            if not sel.size:
+                continue
+            s_, c_ = ss[sel], cc[sel]
+            poses = np.ascontiguousarray(self.frame.seed_abs[s_, c_], dtype=np.float64)
+            c, pos = self.cache.lookup(name, poses)
+            self.ok[s_, c_] = c["ok"][pos]
+            self.kind[s_, c_] = c["kind"][pos]
+            self.detail[s_, c_] = c["detail"][pos]
+            self.blocking[s_, c_] = c["blocking"][pos]
+            self.reach_m[s_, c_] = c["reach_m"][pos]
+            self.known[s_, c_] = True
+
+
+def _solve_parts(frame: projections.ResolvedAction, batches: Iterator[list[projections.ResolvedPart]],
+                 cache: step_table.ReasonCache, ids: tuple, own: dict[str, str | None], seed: str | None,
+                 scenarios: pl.DataFrame, action_id: str,
+                 on_batch: Callable[[int], None] | None = None
+                 ) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+    """(pair counts, step rows sorted as the table) of each batch of resolved demonstrations, as
+    the batches come (one batch alive), on arrays: each row's answer is the seed's at its
+    (scenario, column) when the row is the seed's pose (`_SeedAnswers`), else the cache's
+    (`ReasonCache.lookup`, each distinct pose solved once); pair counts by `np.bincount`; only
+    the rows the step table keeps (the seed's and each fix's in its own scenario whole, the
+    unreachable ones of the others) are made into a frame. The same tables as resolving the
+    rows (`projections.resolved_batches`) and solving them row by row, bit for bit."""
+    seed_answers = _SeedAnswers(frame, cache)
+    scenario_series = pl.Series(frame.scenario_ids, dtype=pl.String)
+    arm_series = pl.Series(list(_ARMS), dtype=pl.String)
+    position = {sid: i for i, sid in enumerate(frame.scenario_ids)}
     for batch in batches:
-        if not batch.height:
+        if not batch:
             continue
-        ok, reasons = step_table.solve_rows(batch, cache)
-        counts = reach_table.pair_counts(batch, ok, ids)  # one row per pair
-        # kept whole: the seed in every scenario, every other demonstration in its own scenario
-        # (a lookup, not a join: the rows must stay in the order of `ok`)
-        tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
-            own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
-        at_home = (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
-        whole = (pl.col("demo_id") == (seed or "")) | at_home
-        steps = step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own")
-        del batch, ok, reasons, tagged
+        sizes = [len(b.idx) * len(b.step_ids) for b in batch]
+        pose = np.concatenate([b.absolute.reshape(-1, 7) for b in batch])
+        arm = np.concatenate([np.tile(b.arms, len(b.idx)) for b in batch])
+        col = np.concatenate([np.tile(b.seed_col, len(b.idx)) for b in batch])
+        scen = np.concatenate([np.repeat(b.idx, len(b.step_ids)) for b in batch])
+        n_rows = len(pose)
+        ok = np.zeros(n_rows, bool)
+        kind = np.full(n_rows, None, dtype=object)
+        detail = np.full(n_rows, None, dtype=object)
+        blocking = np.full(n_rows, None, dtype=object)
+        reach_m = np.full(n_rows, np.nan)
+        shared = col >= 0
+        if shared.any():
+            rows = np.flatnonzero(shared)
+            s_, c_ = scen[rows], col[rows]
+            seed_answers.ensure(s_, c_)
+            ok[rows] = seed_answers.ok[s_, c_]
+            miss = rows[~ok[rows]]
+            sm, cm = scen[miss], col[miss]
+            kind[miss] = seed_answers.kind[sm, cm]
+            detail[miss] = seed_answers.detail[sm, cm]
+            blocking[miss] = seed_answers.blocking[sm, cm]
+            reach_m[miss] = seed_answers.reach_m[sm, cm]
+        other = np.flatnonzero(~shared)
+        for a, name in enumerate(_ARMS):
+            rows = other[arm[other] == a]
+            if not rows.size:
+                continue
+            c, pos = cache.lookup(name, np.ascontiguousarray(pose[rows], dtype=np.float64))
+            hit = c["ok"][pos]
+            ok[rows] = hit
+            miss, mpos = rows[~hit], pos[~hit]
+            kind[miss] = c["kind"][mpos]
+            detail[miss] = c["detail"][mpos]
+            blocking[miss] = c["blocking"][mpos]
+            reach_m[miss] = c["reach_m"][mpos]
+        del pose
+        # pairs: demonstration k of the batch in its scenario i (rows i * n .. i * n + n - 1)
+        m_of = np.array([len(b.idx) for b in batch])
+        n_of = np.array([len(b.step_ids) for b in batch])
+        pair0 = np.r_[0, np.cumsum(m_of)[:-1]]
+        pair = np.concatenate([np.repeat(np.arange(p0, p0 + m), n) for p0, m, n in
+                               zip(pair0.tolist(), m_of.tolist(), n_of.tolist(), strict=True)])
+        n_pairs = int(m_of.sum())
+        miss_all = ~ok
+        left = np.bincount(pair, weights=miss_all & (arm == 0), minlength=n_pairs).astype(np.int64)
+        right = np.bincount(pair, weights=miss_all & (arm == 1), minlength=n_pairs).astype(np.int64)
+        demo_names = pl.Series([b.demo_id for b in batch], dtype=pl.String)
+        pair_demo = np.repeat(np.arange(len(batch)), m_of)
+        pair_scen = np.concatenate([b.idx for b in batch])
+        counts = pl.DataFrame({
+            "demo_id": demo_names.gather(pl.Series(pair_demo)).cast(ids[0]),
+            "scenario_id": scenario_series.gather(pl.Series(pair_scen)).cast(ids[1]),
+            "unreachable_left": left,
+            "unreachable_right": right,
+            "unreachable_total": left + right,
+        })
+        # kept rows: the seed's and each fix's in its own scenario whole, the others' misses
+        whole = np.concatenate([
+            np.full(size, True) if b.demo_id == seed
+            else np.repeat(b.idx == position.get(own.get(b.demo_id) or "", -1), len(b.step_ids))
+            for b, size in zip(batch, sizes, strict=True)])
+        keep = np.flatnonzero(whole | miss_all)
+        demo_k = np.repeat(np.arange(len(batch)), sizes)[keep]
+        step0 = np.r_[0, np.cumsum(n_of)[:-1]]
+        step_code = np.concatenate([np.tile(np.arange(s0, s0 + len(b.step_ids)), len(b.idx))
+                                    for s0, b in zip(step0.tolist(), batch, strict=True)])[keep]
+        index_in_arm = np.concatenate([np.tile(b.index_in_arm, len(b.idx)) for b in batch])[keep]
+        step_names = pl.Series([i for b in batch for i in b.step_ids], dtype=pl.String)
+        whole_k = whole[keep]
+        demo_col = demo_names.gather(pl.Series(demo_k))
+        steps = pl.DataFrame({
+            "action_id": pl.repeat(action_id, len(keep), dtype=pl.String, eager=True),
+            "demo_id": demo_col,
+            "scenario_id": scenario_series.gather(pl.Series(scen[keep])),
+            "arm": arm_series.gather(pl.Series(arm[keep])),
+            "step_index": pl.Series(index_in_arm, dtype=pl.Int64),
+            "step_id": step_names.gather(pl.Series(step_code)),
+            "reachable": pl.Series(ok[keep]),
+            "reason_kind": pl.Series(kind[keep].tolist(), dtype=pl.String),
+            "reason_detail": pl.Series(detail[keep].tolist(), dtype=pl.String),
+            "reach_m": pl.Series(reach_m[keep], dtype=pl.Float64).fill_nan(None),
+            "blocking_joints": pl.Series(blocking[keep].tolist(), dtype=pl.String),
+            "grain": pl.Series(np.where(~whole_k, "unreachable", np.where(
+                (demo_col == (seed or "")).to_numpy(), "seed", "own_scenario")), dtype=pl.String),
+        })
+        del ok, kind, detail, blocking, reach_m, whole, keep
         if on_batch is not None:
             on_batch(counts.height)
-        yield counts, steps
+        yield counts, step_table.step_table([steps], scenarios, action_id, seed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,17 +305,31 @@ def solve_task(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, dem
 
 def _task_tables(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, demo_ids: Sequence[str],
                  cache: step_table.ReasonCache) -> tuple[pl.DataFrame, pl.DataFrame]:
-    ids = reach_table.action_ids(demos, scenarios, action_id)
-    seed = reach_table.seed_of_action(demos, scenarios, action_id)
     d = demos.filter(pl.col("action_id") == action_id)
-    batches = projections.resolved_batches(d, scenarios, action_id, pairs="matrix", demo_ids=demo_ids)
     counts, steps = [], []
-    for c, st in _solve_batches(batches, cache, ids, _own_scenarios(d), seed):
+    for c, st in _action_batches(d, scenarios, action_id, cache, demo_ids):
         counts.append(c)
-        steps.append(step_table.step_table([st], scenarios, action_id, seed))  # sorted per batch
+        steps.append(st)  # sorted per batch
     c = pl.concat(counts) if counts else pl.DataFrame()
     s = pl.concat(steps) if steps else pl.DataFrame()
     return c, s
+
+
+def _action_batches(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str,
+                    cache: step_table.ReasonCache, demo_ids: Sequence[str] | None = None,
+                    on_batch: Callable[[int], None] | None = None
+                    ) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
+    """(pair counts, sorted step rows) per batch of the action's demonstrations (`demo_ids`, or
+    all), resolved (`projections.resolved_parts`) and solved (`_solve_parts`)."""
+    ids = reach_table.action_ids(demos, scenarios, action_id)
+    seed = reach_table.seed_of_action(demos, scenarios, action_id)
+    frame, batches = projections.resolved_parts(demos, scenarios, action_id, pairs="matrix",
+                                                demo_ids=demo_ids)
+    if frame is None:
+        return
+    d = demos.filter(pl.col("action_id") == action_id)
+    own = dict(_own_scenarios(d).iter_rows())
+    yield from _solve_parts(frame, batches, cache, ids, own, seed, scenarios, action_id, on_batch)
 
 
 # ---------------------------------------------------------------- on this machine's other cores
@@ -361,8 +507,6 @@ def _results(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robot
     """(pair counts, step rows sorted as the table) per batch (in process) or per task (Dask),
     in demo id order: the batches and the tasks are whole demonstrations in demo id order, so
     their rows in this order are the table's order."""
-    ids = reach_table.action_ids(demos, scenarios, action_id)
-    seed = reach_table.seed_of_action(demos, scenarios, action_id)
     if client is None and pool is not None:
         pooled = _pool_results(pool, demos, scenarios, action_id, robots, robot, on_pairs, counter)
         if pooled is not None:
@@ -370,9 +514,8 @@ def _results(demos: pl.DataFrame, scenarios: pl.DataFrame, action_id: str, robot
             return
     if client is None:
         cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
-        batches = projections.resolved_batches(demos, scenarios, action_id, pairs="matrix")
-        for counts, steps in _solve_batches(batches, cache, ids, _own_scenarios(demos), seed, on_pairs):
-            yield counts, step_table.step_table([steps], scenarios, action_id, seed)
+        for counts, steps in _action_batches(demos, scenarios, action_id, cache, on_batch=on_pairs):
+            yield counts, steps
             counter["solved"] = cache.solved
         counter["tasks"] = 1
         return

@@ -18,6 +18,7 @@ the 2014 study), never over poses.
 from __future__ import annotations
 
 from collections.abc import Collection, Iterator, Mapping
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -35,12 +36,15 @@ __all__ = [
     "DEMONSTRATION_COLUMNS",
     "DEMONSTRATION_VIEWS",
     "FOLD_VIEWS",
+    "ResolvedAction",
+    "ResolvedPart",
     "build_demonstrations",
     "build_resolved_poses",
     "build_scenarios",
     "demonstration_objects",
     "iter_demonstration_objects",
     "resolved_batches",
+    "resolved_parts",
 ]
 
 
@@ -451,12 +455,18 @@ class _SeedShare:
 
     def resolve(self, demo: Demonstration, idx: np.ndarray) -> np.ndarray:
         """(len(idx), n, 7): the demonstration's absolute poses in scenarios `idx`."""
+        return self.resolve_shared(demo, idx)[0]
+
+    def resolve_shared(self, demo: Demonstration, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the absolute poses of `resolve`, (n,) per step the seed's step column whose poses it
+        took bit for bit, -1 for a step composed or resolved otherwise)."""
         flat = demo.all_steps
         depth0 = (FrameKind.BASE, FrameKind.LANDMARK)
         if (self.seed_abs is None or any(s.frame.kind not in depth0 for s in flat)
                 or any(s.frame.kind is FrameKind.LANDMARK and s.frame.target not in self.landmarks
                        for s in flat)):
-            return resolve_demo(demo, {k: v[idx] for k, v in self.landmarks.items()})
+            out = resolve_demo(demo, {k: v[idx] for k, v in self.landmarks.items()})
+            return out, np.full(len(flat), -1, dtype=np.int64)
         cols = [self.column.get(self._key(s)) for s in flat]
         out = np.empty((len(idx), len(flat), 7))
         shared = [j for j, c in enumerate(cols) if c is not None]
@@ -470,7 +480,129 @@ class _SeedShare:
         if on_lm:
             frames = np.stack([self._landmark(str(flat[j].frame.target))[idx] for j in on_lm], axis=1)
             out[:, on_lm] = compose(frames, np.stack([flat[j].pose_array() for j in on_lm]))
-        return out
+        return out, np.array([-1 if c is None else c for c in cols], dtype=np.int64)
+
+
+@dataclass(slots=True)
+class ResolvedPart:
+    """One demonstration's resolved steps in the scenarios `idx` (positions in `scenario_ids`
+    of its `ResolvedAction`): `absolute` (len(idx), n, 7) base frame, per step its id, arm code
+    (0 left, 1 right), index within its arm, and `seed_col`, the seed's step column whose poses
+    it took bit for bit (-1: composed or resolved otherwise)."""
+
+    demo_id: str
+    step_ids: list[str]
+    arms: np.ndarray
+    index_in_arm: np.ndarray
+    idx: np.ndarray
+    absolute: np.ndarray
+    seed_col: np.ndarray
+
+
+@dataclass(slots=True)
+class ResolvedAction:
+    """What the parts of `resolved_parts` are relative to: the action's scenario ids (in the
+    order `ResolvedPart.idx` indexes), the seed's id and its resolution in every scenario
+    (`seed_abs` (S, n_seed, 7), None when no demonstration shares it), and the seed's steps
+    (ids, arm codes, index within the arm) by column."""
+
+    scenario_ids: list[str]
+    seed_id: str | None
+    seed_abs: np.ndarray | None
+    seed_step_ids: list[str]
+    seed_arms: np.ndarray
+    seed_index_in_arm: np.ndarray
+
+
+_ARM_CODE = {"left": 0, "right": 1}
+
+
+def _arm_codes(flat: tuple[Step, ...]) -> tuple[np.ndarray, np.ndarray]:
+    arms = np.array([_ARM_CODE[str(s.arm)] for s in flat], dtype=np.int32)
+    index_in_arm = np.zeros(len(flat), dtype=np.int64)
+    for arm in (0, 1):
+        sel = arms == arm
+        index_in_arm[sel] = np.arange(int(sel.sum()))
+    return arms, index_in_arm
+
+
+def resolved_parts(
+    demos: pl.DataFrame,
+    scenarios: pl.DataFrame,
+    action_id: str,
+    *,
+    pairs: Pairs = "matrix",
+    batch_rows: int = BATCH_ROWS,
+    demo_ids: Collection[str] | None = None,
+) -> tuple[ResolvedAction | None, Iterator[list[ResolvedPart]]]:
+    """The resolution of `resolved_batches` before it becomes rows: (the action's frame of
+    reference, None when there is nothing to resolve; the batches as lists of `ResolvedPart`).
+    The matrix (`assets.matrix`) works on these arrays; `resolved_batches` makes them rows."""
+    d = demos.filter(pl.col("action_id") == action_id)
+    sc = scenarios.filter(pl.col("action_id") == action_id)
+    if d.height == 0 or sc.height == 0:
+        return None, iter(())
+    scenario_ids = sc["scenario_id"].unique(maintain_order=True).to_list()
+    poses_by_landmark = {}
+    for (lid,), part in sc.group_by(["landmark_id"], maintain_order=True):
+        part = part.unique("scenario_id", keep="last")
+        index = dict(zip(part["scenario_id"].to_list(), range(part.height), strict=True))
+        missing = [s for s in scenario_ids if s not in index]
+        if missing:
+            raise ValidationError.from_problems(
+                f"scenarios of {action_id!r}",
+                [(f"landmark {lid!r}", missing[:5], "not placed in these scenarios")],
+            )
+        arr = part.select(POSE).to_numpy()
+        poses_by_landmark[lid] = arr[[index[s] for s in scenario_ids]]
+    n_s = len(scenario_ids)
+    purpose = sc.unique("scenario_id", keep="first").select("scenario_id", "purpose")
+    kinds = dict(purpose.iter_rows())
+    test_idx = np.array([i for i, sid in enumerate(scenario_ids) if kinds.get(sid) == "test"], dtype=np.int64)
+    if pairs == "figures":
+        test_idx = np.zeros(0, dtype=np.int64)
+    position = {sid: i for i, sid in enumerate(scenario_ids)}
+    seed = _seed_id(d, sc)
+    own = dict(d.select("demo_id", "task_scenario_id").unique("demo_id").iter_rows())
+    mine_only = d
+    if demo_ids is not None:
+        mine_only = d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
+    seed_rows = d.filter(pl.col("demo_id") == seed) if seed is not None else d.clear()  # no seed
+    seed_demo = next((obj for _i, obj in iter_demonstration_objects(seed_rows)), None)
+    share = _SeedShare(seed_demo, poses_by_landmark)
+    seed_flat = seed_demo.all_steps if seed_demo is not None else ()
+    seed_arms, seed_index = _arm_codes(seed_flat)
+    frame = ResolvedAction(scenario_ids, seed, share.seed_abs, [s.id for s in seed_flat], seed_arms,
+                           seed_index)
+
+    def batches() -> Iterator[list[ResolvedPart]]:
+        batch: list[ResolvedPart] = []
+        rows = 0
+        for demo_id, demo in iter_demonstration_objects(mine_only):
+            # test scenarios for every demonstration ("matrix"); query scenarios for the seed
+            # (difficulty) and, for a fix, the query scenario it was made in
+            if demo_id == seed:
+                idx = np.arange(n_s)
+            else:
+                mine = [position[own[demo_id]]] if own.get(demo_id) in position else []
+                idx = np.sort(np.concatenate([test_idx, np.array(mine, dtype=np.int64)]))
+            if len(idx) == 0:
+                continue
+            absolute, cols = share.resolve_shared(demo, idx)  # (S', n, 7)
+            flat = demo.all_steps
+            n, m = len(flat), len(idx)
+            if absolute.ndim == 2:
+                absolute = np.broadcast_to(absolute, (m, n, 7))
+            arms, index_in_arm = _arm_codes(flat)
+            batch.append(ResolvedPart(demo_id, [s.id for s in flat], arms, index_in_arm, idx, absolute, cols))
+            rows += m * n
+            if rows >= batch_rows:
+                yield batch
+                batch, rows = [], 0
+        if batch:
+            yield batch
+
+    return frame, batches()
 
 
 def resolved_batches(
@@ -498,54 +630,28 @@ def resolved_batches(
     Raises:
         ValidationError: a scenario lacking a landmark a demonstration's steps reference.
     """
-    d = demos.filter(pl.col("action_id") == action_id)
-    sc = scenarios.filter(pl.col("action_id") == action_id)
-    if d.height == 0 or sc.height == 0:
+    frame, parts = resolved_parts(demos, scenarios, action_id, pairs=pairs, batch_rows=batch_rows,
+                                  demo_ids=demo_ids)
+    if frame is None:
         return
-    scenario_ids = sc["scenario_id"].unique(maintain_order=True).to_list()
-    poses_by_landmark = {}
-    for (lid,), part in sc.group_by(["landmark_id"], maintain_order=True):
-        part = part.unique("scenario_id", keep="last")
-        index = dict(zip(part["scenario_id"].to_list(), range(part.height), strict=True))
-        missing = [s for s in scenario_ids if s not in index]
-        if missing:
-            raise ValidationError.from_problems(
-                f"scenarios of {action_id!r}",
-                [(f"landmark {lid!r}", missing[:5], "not placed in these scenarios")],
-            )
-        arr = part.select(POSE).to_numpy()
-        poses_by_landmark[lid] = arr[[index[s] for s in scenario_ids]]
-    n_s = len(scenario_ids)
-    purpose = sc.unique("scenario_id", keep="first").select("scenario_id", "purpose")
-    kinds = dict(purpose.iter_rows())
-    test_idx = np.array([i for i, sid in enumerate(scenario_ids) if kinds.get(sid) == "test"], dtype=np.int64)
-    if pairs == "figures":
-        test_idx = np.zeros(0, dtype=np.int64)
-    position = {sid: i for i, sid in enumerate(scenario_ids)}
-    seed = _seed_id(d, sc)
-    own = dict(d.select("demo_id", "task_scenario_id").unique("demo_id").iter_rows())
-    arm_names = {"left": 0, "right": 1}
-    scenario_series = pl.Series(scenario_ids, dtype=pl.String)
+    scenario_series = pl.Series(frame.scenario_ids, dtype=pl.String)
     arm_series = pl.Series(["left", "right"], dtype=pl.String)
-    batch: list[tuple[str, list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    rows = 0
-
-    def flush() -> pl.DataFrame:
-        demo_names = pl.Series([b[0] for b in batch], dtype=pl.String)
-        step_names = pl.Series([i for b in batch for i in b[1]], dtype=pl.String)
+    for batch in parts:
+        demo_names = pl.Series([b.demo_id for b in batch], dtype=pl.String)
+        step_names = pl.Series([i for b in batch for i in b.step_ids], dtype=pl.String)
         demo_code, step_code, arm_code, index_code, scen_code, pose_parts = [], [], [], [], [], []
         step0 = 0
-        for k, (_demo_id, step_ids, arms, index_in_arm, idx, absolute) in enumerate(batch):
-            n, m = len(step_ids), len(idx)
+        for k, b in enumerate(batch):
+            n, m = len(b.step_ids), len(b.idx)
             demo_code.append(np.full(m * n, k, dtype=np.int32))
             step_code.append(np.tile(np.arange(step0, step0 + n, dtype=np.int32), m))
-            arm_code.append(np.tile(arms, m))
-            index_code.append(np.tile(index_in_arm, m))
-            scen_code.append(np.repeat(idx.astype(np.int32), n))
-            pose_parts.append(absolute.reshape(-1, 7))
+            arm_code.append(np.tile(b.arms, m))
+            index_code.append(np.tile(b.index_in_arm, m))
+            scen_code.append(np.repeat(b.idx.astype(np.int32), n))
+            pose_parts.append(b.absolute.reshape(-1, 7))
             step0 += n
         pose = np.concatenate(pose_parts)
-        frame = pl.DataFrame(
+        out = pl.DataFrame(
             {
                 "action_id": pl.repeat(action_id, len(pose), dtype=pl.String, eager=True),
                 "demo_id": demo_names.gather(pl.Series(np.concatenate(demo_code))),
@@ -556,41 +662,7 @@ def resolved_batches(
                 **{c: pose[:, k] for k, c in enumerate(POSE)},
             }
         )
-        return frame.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
-
-    mine_only = d
-    if demo_ids is not None:
-        mine_only = d.filter(pl.col("demo_id").is_in(pl.Series(list(demo_ids), dtype=pl.String).implode()))
-    seed_rows = d.filter(pl.col("demo_id") == seed) if seed is not None else d.clear()  # no seed
-    seed_demo = next((obj for _i, obj in iter_demonstration_objects(seed_rows)), None)
-    share = _SeedShare(seed_demo, poses_by_landmark)
-    for demo_id, demo in iter_demonstration_objects(mine_only):
-        # test scenarios for every demonstration ("matrix"); query scenarios for the seed
-        # (difficulty) and, for a fix, the query scenario it was made in
-        if demo_id == seed:
-            idx = np.arange(n_s)
-        else:
-            mine = [position[own[demo_id]]] if own.get(demo_id) in position else []
-            idx = np.sort(np.concatenate([test_idx, np.array(mine, dtype=np.int64)]))
-        if len(idx) == 0:
-            continue
-        absolute = share.resolve(demo, idx)  # (S', n, 7)
-        flat = demo.all_steps
-        n, m = len(flat), len(idx)
-        if absolute.ndim == 2:
-            absolute = np.broadcast_to(absolute, (m, n, 7))
-        arms = np.array([arm_names[str(s.arm)] for s in flat], dtype=np.int32)
-        index_in_arm = np.zeros(n, dtype=np.int64)
-        for arm in (0, 1):
-            sel = arms == arm
-            index_in_arm[sel] = np.arange(int(sel.sum()))
-        batch.append((demo_id, [s.id for s in flat], arms, index_in_arm, idx, absolute))
-        rows += m * n
-        if rows >= batch_rows:
-            yield flush()
-            batch, rows = [], 0
-    if batch:
-        yield flush()
+        yield out.select([pl.col(c).cast(t) for c, t in RESOLVED_COLUMNS.items()])
 
 
 def build_resolved_poses(

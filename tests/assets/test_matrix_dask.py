@@ -195,3 +195,39 @@ def test_selecting_one_table_of_the_matrix_selects_both():
 
     assert {"reachability", "step_reachability"} <= set(resolve_selection(defs, ["reachability"]))
     assert {"reachability", "step_reachability"} <= set(resolve_selection(defs, ["step_reachability"]))
+
+
+def _row_by_row(demos, scen, action_id, robots, robot):
+    """The matrix as resolving every row (`projections.resolved_batches`) and solving the rows
+    one batch at a time (`step_reachability.solve_rows`): the reference the array path keeps."""
+    from assets import reachability as reach_table
+    from assets import step_reachability as step_table
+
+    ids = reach_table.action_ids(demos, scen, action_id)
+    seed = reach_table.seed_of_action(demos, scen, action_id)
+    own = demos.select("demo_id", _own="task_scenario_id").unique("demo_id")
+    cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
+    counts, steps = [], []
+    for batch in projections.resolved_batches(demos, scen, action_id, batch_rows=7):
+        ok, reasons = step_table.solve_rows(batch, cache)
+        counts.append(reach_table.pair_counts(batch, ok, ids))
+        tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
+            own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
+        whole = (pl.col("demo_id") == (seed or "")) | (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
+    return (reach_table.reachability_table(counts, demos, scen, action_id, ids),
+            step_table.step_table(steps, scen, action_id, seed))
+
+
+def test_the_array_path_gives_the_tables_of_solving_every_resolved_row(study_dir, monkeypatch):
+    demos, scen = _tables(study_dir)
+    reach, steps = _row_by_row(demos, scen, "a1", BallRobots(), "pr2")
+    assert steps.filter(pl.col("grain") == "unreachable").height  # misses, reasons and seed rows
+    for batch_rows in (1, 7, projections.BATCH_ROWS):  # one demonstration a batch, a few, all
+        real = projections.resolved_parts
+        monkeypatch.setattr(projections, "resolved_parts",
+                            lambda *a, _r=real, _b=batch_rows, **k: _r(*a, **{**k, "batch_rows": _b}))
+        out = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2")
+        assert out.reachability.equals(reach)
+        assert out.step_reachability.equals(steps)
+        monkeypatch.undo()

@@ -28,8 +28,8 @@ def test_step_rows_are_written_a_batch_at_a_time_in_table_order(study_dir, tmp_p
     whole = matrix.solve_action(demos, scen, "a1", BallRobots(), "pr2")
     # one demonstration a batch: as many row groups as batches with kept rows
     monkeypatch.setattr(projections, "BATCH_ROWS", 1)
-    real = projections.resolved_batches
-    monkeypatch.setattr(projections, "resolved_batches",
+    real = projections.resolved_parts
+    monkeypatch.setattr(projections, "resolved_parts",
                         lambda *a, **k: real(*a, **{**k, "batch_rows": 1}))
     path = tmp_path / "steps.parquet"
     m = matrix.stream_action(demos, scen, "a1", BallRobots(), "pr2", path)
@@ -43,13 +43,13 @@ def test_step_rows_are_written_a_batch_at_a_time_in_table_order(study_dir, tmp_p
     assert reach.equals(whole.reachability)
 
 
-def test_reachability_slices_are_the_table_in_order(study_dir):
+def test_reachability_slices_are_the_table_in_order(study_dir, monkeypatch):
     demos, scen = _tables(study_dir)
     ids = reach_table.action_ids(demos, scen, "a1")
-    counts = [c for c, _s in matrix._solve_batches(
-        projections.resolved_batches(demos, scen, "a1", batch_rows=1),
-        matrix.step_table.ReasonCache(lambda arm, p: BallRobots().reasons("pr2", arm, p)),
-        ids, matrix._own_scenarios(demos), reach_table.seed_of_action(demos, scen, "a1"))]
+    real = projections.resolved_parts
+    monkeypatch.setattr(projections, "resolved_parts", lambda *a, **k: real(*a, **{**k, "batch_rows": 1}))
+    counts = [c for c, _s in matrix._action_batches(
+        demos, scen, "a1", matrix.step_table.ReasonCache(lambda arm, p: BallRobots().reasons("pr2", arm, p)))]
     assert len(counts) > 1
     whole = reach_table.reachability_table(list(counts), demos, scen, "a1", ids)
     parts = list(reach_table.reachability_slices(list(counts), demos, scen, "a1", ids, slice_pairs=3))
