@@ -126,7 +126,7 @@ class ReasonCache:
             fresh = {"hash": h[cand], "pose": pose[cand], "ok": np.asarray(ok, bool),
                      "kind": np.array(kind, dtype=object), "detail": np.array(detail, dtype=object),
                      "reach_m": np.asarray(reach_m, float),
-                     "blocking": np.array([",".join(b) for b in blocking], dtype=object)}
+                     "blocking": np.array([",".join(b) if b else "" for b in blocking], dtype=object)}
             if c is None or len(c["hash"]) + len(cand) <= self.cap:
                 merged = fresh if c is None else {k: np.concatenate([c[k], fresh[k]]) for k in c}
                 order = np.argsort(merged["hash"], kind="stable")
