@@ -213,7 +213,8 @@ def _row_by_row(demos, scen, action_id, robots, robot):
         counts.append(reach_table.pair_counts(batch, ok, ids))
         tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
             own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
-        whole = (pl.col("demo_id") == (seed or "")) | (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        at_home = (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
+        whole = (pl.col("demo_id") == (seed or "")) | at_home
         steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
     return (reach_table.reachability_table(counts, demos, scen, action_id, ids),
             step_table.step_table(steps, scen, action_id, seed))
