@@ -3,9 +3,12 @@
 One pass over the action's (demonstration, scenario) pairs makes both tables that hold the
 engine's answer: `reachability` (pair counts, `assets.reachability`) and `step_reachability`
 (per step, with the reason, `assets.step_reachability`). Each pair's steps are resolved to base-
-frame poses once (`projections.resolved_batches`) and each distinct pose is solved once, with
-its reason (`robots.reachable(..., reasons=True)`: the yes/no answer is the same with or without
-reasons), so no asset asks the engine again for what another already asked.
+frame poses once (`projections.resolved_parts`, arrays per demonstration) and each distinct pose
+is solved once, with its reason (`robots.reachable(..., reasons=True)`: the yes/no answer is the
+same with or without reasons), so no asset asks the engine again for what another already asked.
+The batch is solved on arrays (`_solve_parts`): a fix's unmoved step is the seed's pose bit for
+bit and takes the seed's answer there; pair counts by `np.bincount`; only the rows the step table
+keeps become a frame (the same tables as solving every resolved row, tested).
 
 Partitioning: by action (the Dagster partition), and within an action by batches of whole
 demonstrations (`plan_tasks`, about `TASK_ROWS` resolved step rows each). A task resolves its
@@ -20,7 +23,9 @@ thousand poses, against a million rows a task), the action's tables are scattere
 workers once, and the driver gathers the tasks' results in order. On this machine's cores
 (`LocalPool`, the asset's default without Dask: `$PBD_MATRIX_WORKERS` processes, else min(2,
 CPU count)), an action of at least `POOL_MIN_ROWS` rows is split into `POOL_TASKS_PER_WORKER`
-tasks a worker process, each process keeping one cache for the action across its tasks, and the
+tasks a worker process or more (at most `POOL_TASK_ROWS` rows a task: a task's step rows come back
+whole, and the caller drops each task's once written), each process keeping one cache for the
+action across its tasks, and the
 next action's tasks are queued behind the current one's (`LocalPool.next_action`). Why
 processes and not threads: the engine spreads a large call over threads, but the matrix ran on
 one core (CPU = wall) as its resolution, reason cache, reason texts and the engine's own
