@@ -202,6 +202,32 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
                 return
             self._fold_others(None)
 
+    def behind(self) -> bool:
+        """Whether the log has events this state has not folded (other servers' appends)."""
+        return self.store.head() > self.head
+
+    def catch_up(self) -> None:
+        """Fold the whole log up to its head, waiting for our own appends in flight first
+        (`follow` skips while they are; a write that found another server's events on its
+        stream needs them folded before it builds again)."""
+        for _ in range(50):
+            with self.lock:
+                if not self._writes:
+                    if self.store.head() > self.head:
+                        self._fold_others(None)
+                    return
+                last = self._writes[-1]  # every append queued now: usually one group commit
+            with contextlib.suppress(BaseException):  # its writer answers its error
+                last.pending.result()
+            with self.lock:
+                self._drain()
+        raise ApiError(
+            503,
+            "store",
+            None,
+            "the server could not catch up with the shared event log: retry (nothing was saved)",
+        )
+
     def _fold_others(self, upto: int | None) -> None:
         """Under the lock: fold the log's events after `self.head` up to `upto` (None: the
         head), appended by other processes: applied, or a `load` up to `upto`."""

@@ -66,26 +66,43 @@ class WorkerWrites(StateFields):
         versions) or None (nothing to write), queued for the log; then, without the lock, the
         store's acknowledgement (durable) and the events applied (`_settle`). `meanwhile()` runs
         between the two, without the lock, while the store writes (work the answer will need)."""
-        with self.lock:
-            s, t = self.fresh(s, t)
-            if cid is not None and cid in self.seen:
-                return
-            if version is not None and t is not None and version != t.version:
-                raise ApiError(
-                    409,
-                    "expected_version",
-                    version,
-                    f"the task is at version {t.version}: reload it",
-                    current_version=t.version,
-                )
-            built = build(s, t)
-            if built is None:
-                return
-            items, expected = built
-            w = self._submit(items, expected)
-        if meanwhile is not None:
-            meanwhile()
-        self._settle(w)
+        for attempt in (0, 1):
+            with self.lock:
+                s, t = self.fresh(s, t)
+                if cid is not None and cid in self.seen:
+                    return
+                stale = version is not None and t is not None and version != t.version
+                if stale and not attempt and self.behind():
+                    w = None  # another server moved the task on: catch up, then check again
+                else:
+                    if stale:
+                        assert t is not None
+                        raise ApiError(
+                            409,
+                            "expected_version",
+                            version,
+                            f"the task is at version {t.version}: reload it",
+                            current_version=t.version,
+                        )
+                    built = build(s, t)
+                    if built is None:
+                        return
+                    items, expected = built
+                    w = self._submit(items, expected)
+            if w is not None:
+                if meanwhile is not None:
+                    meanwhile()
+                try:
+                    self._settle(w)
+                    return
+                except ApiError as err:
+                    # a stale expectation the server made from its own read models (another
+                    # server appended to the task's stream since this one last followed the
+                    # log): catch up and build again, once; the client's own stale version
+                    # was checked above
+                    if attempt or err.status != 409 or err.field != "expected_version":
+                        raise
+            self.catch_up()
 
     # ------------------------------------------------------------------ worker writes
 

@@ -206,6 +206,69 @@ def test_two_servers_on_one_bucket_share_one_gap_free_log(bucket):
     assert len(sa.tasks) == 4 * 6
 
 
+def test_a_server_behind_the_log_catches_up_instead_of_refusing(bucket):
+    """A write reaching a server that has not yet folded another server's events on the same
+    task (it skips following while its own appends are in flight; here it never follows by
+    itself): the submit, whose expected version the server makes, and an edit carrying the
+    version the other server showed, are accepted after it catches up, not answered 409."""
+    import uuid
+
+    from starlette.testclient import TestClient
+
+    from pbd.web import create_app
+    from pbd.web.security import ensure_admin_token
+    from pbd.web.testing import SMALL_POOL
+    from pipelines.store.location import parse_location
+    from pipelines.store.opening import open_store
+
+    url = f"s3://{bucket}/behind"
+    token = ensure_admin_token(parse_location(url))
+    kw = {**SMALL_POOL, "background": False}
+    a, b = create_app(url, **kw), create_app(url, follow=False, **kw)
+    r = TestClient(a).post("/api/admin/studies", headers={"Authorization": f"Bearer {token}"}, json={
+        "seeds": "builtin", "platform": "link", "completion_code": "DONE3", "tasks_per_action": 1,
+        "confidence_scale": "ordinal", "random_seed": 6})
+    assert r.status_code == 201, r.text
+    ca = TestClient(a)
+    assert ca.get(f"/s/{r.json()['study_id']}?worker=w9", follow_redirects=False).status_code == 303
+    cb = TestClient(b, cookies=dict(ca.cookies))
+    b.state.web.follow()  # b knows the session, then falls behind
+
+    def post(c, path: str, body: dict):
+        return c.post(path, json={"client_event_id": str(uuid.uuid4()), **body},
+                      headers={"X-CSRF-Token": c.cookies["pbd_csrf"]})
+
+    assert post(ca, "/api/w/instructions/viewed", {"duration_s": 3.0}).status_code == 200
+    b.state.web.follow()
+    tasks = ca.get("/api/w/session").json()["tasks"]
+    first, second = (ca.get(f"/api/w/tasks/{t['task_id']}").json() for t in tasks[:2])
+    step, pose = _fixable(first)
+    r = post(ca, f"/api/w/tasks/{first['task_id']}/edits", {
+        "expected_version": first["version"], "step_id": step, "pose_base": pose, "final": True})
+    assert r.status_code == 200, r.text
+    assert open_store(url).head() > b.state.web.head  # b is behind
+    r = post(cb, f"/api/w/tasks/{first['task_id']}/submit", {"confidence": 2})
+    assert r.status_code == 200, r.text  # was 409 "the task changed (version 2)"
+    # an edit on b with the version a showed (b had the task at an older version)
+    shown = ca.get(f"/api/w/tasks/{second['task_id']}").json()
+    step, pose = _fixable(shown)
+    r = post(ca, f"/api/w/tasks/{second['task_id']}/edits", {
+        "expected_version": shown["version"], "step_id": step, "pose_base": pose, "final": False})
+    assert r.status_code == 200, r.text
+    now = ca.get(f"/api/w/tasks/{second['task_id']}").json()
+    assert now["version"] > b.state.web.tasks[second["task_id"]].version
+    r = post(cb, f"/api/w/tasks/{second['task_id']}/edits", {
+        "expected_version": now["version"], "step_id": step, "pose_base": pose, "final": True})
+    assert r.status_code == 200, r.text
+    # a stale version from the client is still refused, naming the current one
+    r = post(cb, f"/api/w/tasks/{second['task_id']}/edits", {
+        "expected_version": now["version"], "step_id": step, "pose_base": pose, "final": True})
+    assert r.status_code == 409 and r.json()["error"]["field"] == "expected_version", r.text
+    log = open_store(url).read()
+    assert [e.seq for e in log] == list(range(1, len(log) + 1))
+    assert [e.event_type for e in log].count("FixSubmitted") == 1
+
+
 def test_serve_bad_inputs_are_exit_2_naming_the_url_before_serving(bucket, local_s3, monkeypatch,
                                                                    capsys, object_keys):
     url = f"s3://{bucket}/web"
