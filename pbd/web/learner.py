@@ -13,13 +13,15 @@ Per action of a published study (`ActionLearner`):
 - choosing: `active.next_query` on the model weighted by what is not covered yet and not
   expected from the tasks already handed out and still open (each open task q discounts the
   targets by 1 - g[q], as the simulator's rounds do); a candidate is asked once while unasked
-  candidates remain, then the least-asked ones again.
+  candidates remain, then the least-asked ones again (a candidate chosen for an entrant whose
+  tasks are not in the log yet is held: counted as asked and open).
 """
 
 from __future__ import annotations
 
 import json
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -133,6 +135,7 @@ class ActionLearner:
         self.covered = np.zeros(len(self.test_ids), dtype=bool)
         self.asked = np.zeros(self.pool.size, dtype=np.int64)
         self.open: dict[str, int] = {}  # task id -> candidate, while the task is not answered
+        self._held: dict[str, int] = {}  # task id -> candidate chosen for it, not yet in the log
         self.fixes_checked = 0
         self._lock = threading.Lock()
 
@@ -155,8 +158,15 @@ class ActionLearner:
         ids = tuple(np.asarray(self.arrays.step_ids)[~reach].tolist())
         return Candidate(index, self.pool.landmark_poses[index], int(self.pool.difficulty[index]), ids)
 
-    def choose(self, k: int, rng: np.random.Generator) -> list[int]:
-        """`k` candidates for the next worker (not marked as asked: `mark_asked` does that)."""
+    def choose(self, k: int, rng: np.random.Generator, hold: Sequence[str] | None = None) -> list[int]:
+        """`k` candidates for the next worker. Not marked as asked (`mark_asked` does that when
+        the task's events are applied), unless `hold` gives the `k` task ids they are for: then
+        each is held for its task at once, counted as asked and open, within the same lock, so
+        a second worker entering before the first's tasks are in the log is not given the same
+        candidates (the module docstring's rule: a candidate is asked once while unasked ones
+        remain); `mark_asked` of the task turns its hold into the mark, `release` drops it."""
+        if hold is not None and len(hold) != k:
+            raise ValueError(f"hold: {len(hold)} task ids for {k} candidates")
         with self._lock:
             weight = (~self.covered).astype(np.float64)
             for q in self.open.values():
@@ -171,12 +181,33 @@ class ActionLearner:
                 picks.append(q)
                 asked[q] += 1
                 weight = weight * (1.0 - self.g[q])
+            for task_id, q in zip(hold or (), picks, strict=False):
+                self._mark(task_id, q)
+                self._held[task_id] = q
             return picks
 
+    def _mark(self, task_id: str, index: int) -> None:
+        self.asked[index] += 1
+        self.open[task_id] = index
+
     def mark_asked(self, task_id: str, index: int) -> None:
+        """The task's `TaskAssigned` applied: candidate `index` asked, the task open (once: a
+        candidate `choose` held for this task is already counted)."""
         with self._lock:
-            self.asked[index] += 1
-            self.open[task_id] = index
+            held = self._held.pop(task_id, None)
+            if held == index:
+                return
+            if held is not None:  # (not the candidate held: count the one in the log)
+                self.asked[held] -= 1
+            self._mark(task_id, index)
+
+    def release(self, task_id: str) -> None:
+        """Drop the hold of a task whose events were not appended (no-op once marked)."""
+        with self._lock:
+            q = self._held.pop(task_id, None)
+            if q is not None:
+                self.asked[q] -= 1
+                self.open.pop(task_id, None)
 
     def task_closed(self, task_id: str) -> None:
         with self._lock:

@@ -156,6 +156,7 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
         self._fix_cov: dict[str, np.ndarray] = {}
         self.coverage_seconds: list[float] = []  # submission applied -> coverage and model updated
         self._writes: deque[_Write] = deque()  # queued appends, in the log's order, not yet applied
+        self._entering: dict[str, _Write] = {}  # session id -> its first entry's append in flight
         self._recent_ids: OrderedDict[str, None] = OrderedDict()  # event ids applied lately
         self.load()
 
@@ -492,8 +493,9 @@ class WebState(Publishing, Entry, WorkerWrites, EditorWrites):
         items: list[tuple[Event, str, ActorKind, str, datetime | None]],
         expected: Mapping[str, int] | None = None,
     ) -> list[RecordedEvent]:
-        """Append and apply at once (the caller holds the lock through the commit: for writes
-        whose next step needs the events applied, e.g. entering a study); see `_submit`."""
+        """Append and apply at once, holding the lock through the commit (for a rare write whose
+        next step needs the events applied, e.g. the editor's new demonstration); a worker's
+        writes queue under the lock and wait outside it (`_submit`, then `_settle`)."""
         with self.lock:
             return self._settle(self._submit(items, expected))
 
