@@ -17,8 +17,10 @@ What it measures (every figure from this run, on this machine, labelled SIMULATE
    The load generator is one process on the same cores as the server: one asyncio loop, one
    shared `httpx2.AsyncClient` and its connection pool (each worker's cookies kept by the
    worker), so its own CPU (reported per request) stays small and never holds its loop up; the
-   server child reports its own time per request (arrival -> answer handed to uvicorn) and its
-   garbage collector's passes, so client-observed and server-side figures can be told apart.
+   server child reports its own time per request (arrival -> answer handed to uvicorn), where
+   each edit's time goes (`_EditPhases`: before its thread, the state lock, the reachability
+   ahead, the commit, applying, the view, the JSON; its thread's CPU; what was in flight) and
+   its garbage collector's passes, so client-observed and server-side figures can be told apart.
 3. Next query after a submission with the 2014 study in the store (`--with-2014`, when the
    dataset is present): the 2014 import (465 fixes, 1,500 test scenarios), a study published
    from its seeds, a worker's fix (every unreachable step moved 3 cm) submitted, then the time
@@ -120,7 +122,8 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
 
     passes: dict[int, list[float]] = {0: [], 1: [], 2: []}
     started = [0.0]
-    times = _ServerTimes(None)
+    phases = _EditPhases() if stats else None
+    times = _ServerTimes(None, phases)
 
     def timed(phase: str, info: dict) -> None:  # CPU of the collecting thread (load-independent)
         if phase == "start":
@@ -132,6 +135,8 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
         data, per_level=per_level, max_draws=max_draws, rate=1000.0, burst=5000, freeze_heap=True
     )
     times.app = app
+    if phases is not None:
+        phases.install(app.state.web)
     if stats:
         gc.callbacks.append(timed)
         # uvicorn re-raises the SIGTERM it shut down on once it has: ignored then, so the
@@ -146,6 +151,7 @@ def _serve_child(data: str, port: int, per_level: int, max_draws: int, stats: st
                 {
                     "gc": {str(g): [len(v), sum(v), max(v, default=0.0)] for g, v in passes.items()},
                     "requests": times.figures(),
+                    "edit_phases": phases.figures() if phases is not None else {},
                 }
             )
         )
@@ -161,10 +167,12 @@ class _ServerTimes:
     other. What the client sees beyond it is the loopback, uvicorn's parsing and the client's
     own event loop."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: Any, phases: _EditPhases | None = None) -> None:
         self.app: Any = app
         self.serving = False
         self.wall: dict[str, list[float]] = {"edit": [], "other": []}
+        self.phases = phases
+        self.in_flight = 0
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -173,18 +181,165 @@ class _ServerTimes:
         self.serving = True
         t = time.perf_counter()
         kind = "edit" if scope["path"].endswith("/edits") else "other"
+        rec = None
+        if self.phases is not None and kind == "edit":
+            rec = self.phases.start(self.in_flight, getattr(self.app.state.web, "_busy", 0))
+        self.in_flight += 1
 
         async def timed_send(message):
             await send(message)
             if message["type"] == "http.response.body" and not message.get("more_body"):
-                self.wall[kind].append((time.perf_counter() - t) * 1000)
+                ms = (time.perf_counter() - t) * 1000
+                self.wall[kind].append(ms)
+                if rec is not None and self.phases is not None:
+                    self.phases.done(rec, ms)
 
-        await self.app(scope, receive, timed_send)
+        try:
+            await self.app(scope, receive, timed_send)
+        finally:
+            self.in_flight -= 1
 
     def figures(self) -> dict[str, Any]:
         return {
             k: {"n": len(v), "p50_ms": _pct(v, 50), "p99_ms": _pct(v, 99)} for k, v in self.wall.items()
         }
+
+
+_PHASES = ("before", "lock_wait", "reach_ahead", "commit", "drain", "view", "after", "cpu")
+_PHASE_NAMES = {
+    "before": "arrival -> the edit's thread starts (body read, a pool thread)",
+    "lock_wait": "waiting for the state lock (all acquisitions)",
+    "reach_ahead": "reachability while the append commits",
+    "commit": "waiting for the store's acknowledgement (group commit, fsyncs)",
+    "drain": "applying the acknowledged appends (under the lock)",
+    "view": "the answer (views.task)",
+    "after": "the answer's JSON and its bytes to uvicorn",
+    "cpu": "CPU of the edit's thread (edit + view)",
+    "wall": "the edit in the app, arrival -> answer handed to uvicorn",
+    "in_flight": "(count) other requests in the app when the edit arrived",
+    "covering": "(count) submitted fixes in or waiting for the coverage check then",
+}
+
+
+class _EditPhases:
+    """The benchmark's server child only: where each edit's time in the app goes, wall [ms]
+    per phase (`_PHASES`), recorded into the request's own dict through a context variable
+    (Starlette's thread pool and `asyncio.to_thread` copy it into the worker thread) by thin
+    wrappers around the state's lock, `edit`, `_reach_ahead`, `_settle`, `_drain` and
+    `views.task`. Nothing of the app's code changes; the wrappers cost ~µs per call."""
+
+    def __init__(self) -> None:
+        import contextvars
+
+        self.current: contextvars.ContextVar[dict[str, float] | None] = contextvars.ContextVar(
+            "pbd_bench_edit", default=None
+        )
+        self.records: list[dict[str, float]] = []
+
+    def install(self, state) -> None:
+        import threading
+
+        from pbd.web import views
+
+        cur = self.current
+        perf = time.perf_counter
+
+        def add(key: str, dt: float) -> None:
+            rec = cur.get()
+            if rec is not None:
+                rec[key] = rec.get(key, 0.0) + dt * 1000
+
+        class TimedLock:
+            """The state's RLock, timing every wait to acquire it."""
+
+            def __init__(self, inner) -> None:
+                self.inner = inner
+
+            def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+                t = perf()
+                ok = self.inner.acquire(blocking, timeout)
+                add("lock_wait", perf() - t)
+                return ok
+
+            def release(self) -> None:
+                self.inner.release()
+
+            def __enter__(self):
+                self.acquire()
+                return self
+
+            def __exit__(self, *exc) -> None:
+                self.inner.release()
+
+        def timed(key: str, fn):
+            def wrapper(*a, **kw):
+                t = perf()
+                try:
+                    return fn(*a, **kw)
+                finally:
+                    add(key, perf() - t)
+
+            return wrapper
+
+        state.lock = TimedLock(threading.RLock())
+        edit, view = state.edit, views.task
+
+        def timed_edit(*a, **kw):
+            rec = cur.get()
+            if rec is not None:
+                rec["t_thread"], rec["cpu0"] = perf(), time.thread_time()
+            return edit(*a, **kw)
+
+        def timed_view(*a, **kw):
+            t = perf()
+            try:
+                return view(*a, **kw)
+            finally:
+                rec = cur.get()
+                if rec is not None and "cpu0" in rec:
+                    rec["view"] = rec.get("view", 0.0) + (perf() - t) * 1000
+                    rec["cpu"] = (time.thread_time() - rec["cpu0"]) * 1000
+                    rec["t_view_end"] = perf()
+
+        state.edit = timed_edit
+        state._reach_ahead = timed("reach_ahead", state._reach_ahead)
+        state._settle = timed("commit", state._settle)
+        state._drain = timed("drain", state._drain)
+        views.task = timed_view
+
+    def start(self, in_flight: int, covering: int) -> dict[str, float]:
+        """A record for an edit that just arrived with `in_flight` other requests in the app
+        and `covering` submitted fixes waiting for (or in) the coverage check."""
+        rec = {"t0": time.perf_counter(), "in_flight": float(in_flight), "covering": float(covering)}
+        self.current.set(rec)
+        return rec
+
+    def done(self, rec: dict[str, float], wall_ms: float) -> None:
+        if "t_view_end" not in rec:  # answered without the view (an error): not an edit's round
+            return
+        out = {k: rec.get(k, 0.0) for k in _PHASES}
+        out["before"] = (rec["t_thread"] - rec["t0"]) * 1000
+        out["after"] = (rec["t0"] + wall_ms / 1000 - rec["t_view_end"]) * 1000
+        # the drain runs inside _settle (and its lock wait inside both): the commit's own wait
+        out["commit"] = max(0.0, out["commit"] - out["drain"])
+        out["wall"] = wall_ms
+        out["in_flight"], out["covering"] = rec["in_flight"], rec["covering"]
+        self.records.append(out)
+
+    def figures(self) -> dict[str, Any]:
+        """Per phase: p50 and p99 over all edits, and the mean over the slowest 1 % (server wall)."""
+        if not self.records:
+            return {}
+        walls = np.array([r["wall"] for r in self.records])
+        slow = [r for r in self.records if r["wall"] >= np.percentile(walls, 99)]
+        return {
+            k: {
+                "p50_ms": _pct([r[k] for r in self.records], 50),
+                "p99_ms": _pct([r[k] for r in self.records], 99),
+                "slowest_1pct_mean_ms": float(np.mean([r[k] for r in slow])),
+            }
+            for k in (*_PHASES, "wall", "in_flight", "covering")
+        } | {"n": len(self.records), "slowest_n": len(slow)}
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -669,6 +824,7 @@ def run(
     out |= {
         "server_gc": stats.get("gc"),
         "server_times": stats.get("requests"),
+        "server_edit_phases": stats.get("edit_phases"),
         "client_cpu_s": client1 - client0,
         "client_crowd_sim_cpu_s": tally.plan_cpu_s,
         "timeout_s": timeout,
@@ -731,6 +887,20 @@ def _print(r: dict[str, Any]) -> None:
             + "; ".join(f"{k} p50 {v['p50_ms']:.1f} ms, p99 {v['p99_ms']:.1f} ms (n={v['n']})"
                         for k, v in st.items())
         )
+    ph = r.get("server_edit_phases")
+    if ph:
+        print(
+            f"  where an edit's time in the app goes (wall, ms; p50 / p99 over {ph['n']} edits / "
+            f"mean of the slowest {ph['slowest_n']}):"
+        )
+        for k in (*_PHASES, "wall", "in_flight", "covering"):
+            v = ph.get(k)
+            if v is None:
+                continue
+            print(
+                f"    {k:<12} {v['p50_ms']:7.1f} / {v['p99_ms']:7.1f} / {v['slowest_1pct_mean_ms']:7.1f}"
+                f"  {_PHASE_NAMES[k]}"
+            )
     g = r.get("server_gc")
     if g:
         print(

@@ -8,6 +8,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
+from typing import Any
 
 import pytest
 
@@ -34,7 +35,7 @@ class _Pending:
     def __init__(self, store: GatedStore, items, expected):
         self.store, self.items, self.expected = store, list(items), expected
         self.finished = False
-        self.res = None
+        self.res: Any = None
         self.err: BaseException | None = None
 
     def done(self) -> bool:
@@ -114,7 +115,9 @@ class _Run(threading.Thread):
 
     def __init__(self, fn) -> None:
         super().__init__(daemon=True)
-        self.fn, self.value, self.error = fn, None, None
+        self.fn = fn
+        self.value: Any = None
+        self.error: BaseException | None = None
         self.start()
 
     def run(self) -> None:
@@ -123,7 +126,7 @@ class _Run(threading.Thread):
         except BaseException as err:
             self.error = err
 
-    def get(self):
+    def get(self) -> Any:
         self.join(WAIT_S)
         assert not self.is_alive(), "still waiting"
         if self.error is not None:
@@ -186,7 +189,8 @@ def test_a_racing_second_entry_of_the_same_worker_resumes_the_same_session(gated
     mine = [r for r in store.read() if r.actor_id == s1.worker_id or r.stream_id == s1.session_id]
     kinds = Counter(r.event_type for r in mine)
     assert kinds["WorkerSessionStarted"] == 1 and kinds["WebSessionEntered"] == 2
-    assigned = [r for r in store.read(event_type="TaskAssigned") if r.event.worker_id == s1.worker_id]
+    assigned = [r for r in store.read(event_type="TaskAssigned")
+                if getattr(r.event, "worker_id", None) == s1.worker_id]
     assert len(assigned) == 3 * TASKS_PER_ACTION
 
 
@@ -249,6 +253,7 @@ def test_an_entry_whose_session_another_server_made_first_resumes_it():
     tok, s2 = two.enter(sid, {"worker": "both"})
     assert s2.session_id == s1.session_id and s2.task_ids == s1.task_ids
     assert two.session_for(tok) is s2
-    assigned = [r for r in store.read(event_type="TaskAssigned") if r.event.worker_id == s1.worker_id]
+    assigned = [r for r in store.read(event_type="TaskAssigned")
+                if getattr(r.event, "worker_id", None) == s1.worker_id]
     assert len(assigned) == 3 * TASKS_PER_ACTION
     assert _folded_learners(two, sid) == _folded_learners(one, sid)
