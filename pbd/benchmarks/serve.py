@@ -226,7 +226,9 @@ class _EditPhases:
     per phase (`_PHASES`), recorded into the request's own dict through a context variable
     (Starlette's thread pool and `asyncio.to_thread` copy it into the worker thread) by thin
     wrappers around the state's lock, `edit`, `_reach_ahead`, `_settle`, `_drain` and
-    `views.task`. Nothing of the app's code changes; the wrappers cost ~µs per call."""
+    `views.task`. The phases do not overlap (a phase's figure leaves out the lock waits and the
+    applying inside it); what no phase covers is the edit's own building under the lock.
+    Nothing of the app's code changes; the wrappers cost ~µs per call."""
 
     def __init__(self) -> None:
         import contextvars
@@ -271,13 +273,20 @@ class _EditPhases:
             def __exit__(self, *exc) -> None:
                 self.inner.release()
 
+        def inner_ms(rec: dict[str, float] | None) -> float:  # already counted in other phases
+            return 0.0 if rec is None else rec.get("lock_wait", 0.0) + rec.get("drain", 0.0)
+
         def timed(key: str, fn):
+            """`fn` timed as phase `key`, less the lock waits and applying inside it (their own)."""
+
             def wrapper(*a, **kw):
-                t = perf()
+                rec = cur.get()
+                t, inside = perf(), inner_ms(rec)
                 try:
                     return fn(*a, **kw)
                 finally:
-                    add(key, perf() - t)
+                    if rec is not None:
+                        rec[key] = rec.get(key, 0.0) + (perf() - t) * 1000 - (inner_ms(rec) - inside)
 
             return wrapper
 
@@ -291,13 +300,13 @@ class _EditPhases:
             return edit(*a, **kw)
 
         def timed_view(*a, **kw):
-            t = perf()
+            rec = cur.get()
+            t, inside = perf(), inner_ms(rec)
             try:
                 return view(*a, **kw)
             finally:
-                rec = cur.get()
                 if rec is not None and "cpu0" in rec:
-                    rec["view"] = rec.get("view", 0.0) + (perf() - t) * 1000
+                    rec["view"] = rec.get("view", 0.0) + (perf() - t) * 1000 - (inner_ms(rec) - inside)
                     rec["cpu"] = (time.thread_time() - rec["cpu0"]) * 1000
                     rec["t_view_end"] = perf()
 
@@ -320,8 +329,6 @@ class _EditPhases:
         out = {k: rec.get(k, 0.0) for k in _PHASES}
         out["before"] = (rec["t_thread"] - rec["t0"]) * 1000
         out["after"] = (rec["t0"] + wall_ms / 1000 - rec["t_view_end"]) * 1000
-        # the drain runs inside _settle (and its lock wait inside both): the commit's own wait
-        out["commit"] = max(0.0, out["commit"] - out["drain"])
         out["wall"] = wall_ms
         out["in_flight"], out["covering"] = rec["in_flight"], rec["covering"]
         self.records.append(out)

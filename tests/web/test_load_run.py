@@ -20,3 +20,11 @@ def test_ten_simulated_workers_complete_the_task_and_every_acknowledged_event_is
     assert r["edits"] > 0 and r["acknowledged"] > r["edits"]
     assert r["missing"] == 0
     assert r["gap_free"]
+    # the server child's breakdown of each edit's time: every edit answered, phases within it
+    ph = r["server_edit_phases"]
+    assert ph["n"] == r["server_times"]["edit"]["n"] == r["edits"]
+    parts = ("before", "lock_wait", "reach_ahead", "commit", "drain", "view", "after")  # disjoint
+    for k in parts:
+        assert 0 <= ph[k]["p50_ms"] <= ph[k]["p99_ms"], k
+    assert sum(ph[k]["slowest_1pct_mean_ms"] for k in parts) <= ph["wall"]["slowest_1pct_mean_ms"] * 1.01
+    assert ph["cpu"]["p50_ms"] > 0 and ph["in_flight"]["p99_ms"] >= 0
