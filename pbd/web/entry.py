@@ -39,9 +39,6 @@ from pbd_model.events import (
 )
 from pbd_model.projection import landmark_of
 
-if TYPE_CHECKING:
-    from pbd.web.state import _Write
-
 __all__ = ["Entry"]
 
 
@@ -51,8 +48,9 @@ _ENTRY_ATTEMPTS = 5  # an entry's rounds: a racing first entry, a session made b
 class Entry(StateFields):
     """Mixed into `pbd.web.state.WebState` (uses its read models, lock, `_submit` / `_settle`)."""
 
-    _entering: dict[str, _Write]  # session id -> its first entry's append, queued, not yet applied
-    _writes: deque[_Write]
+    # (`pbd.web.state._Write`s: named here without importing the module that imports this one)
+    _entering: dict[str, Any]  # session id -> its first entry's append, queued, not yet applied
+    _writes: deque[Any]
 
     if TYPE_CHECKING:
 
@@ -107,7 +105,7 @@ class Entry(StateFields):
                 if racing is not None and racing.pending.done():
                     self._drain()  # the racing entry is durable (or failed): applied now
                     racing = None if racing not in self._writes else racing
-                w: _Write | None = None
+                w: Any = None  # the queued append
                 new = racing is None and session_id not in self.sessions
                 if racing is None:
                     if new and tasks is not None:
