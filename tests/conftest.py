@@ -129,10 +129,10 @@ def materialized_2014(shared_tmp: Path, request: pytest.FixtureRequest) -> Path:
 
 # Session fixtures that cost more to build twice than an uneven spread of their tests costs:
 # fixture -> xdist group. Modules that share a group (directly or through another module) run on
-# one worker, one after the other.
+# one worker, one after the other. (`import_plan_2014` is not one: it is built once per run and
+# shared on disk like `materialized_2014`, so its readers need not wait on that group's worker.)
 HEAVY_SESSION = {
     "materialized_2014": "data2014",
-    "import_plan_2014": "data2014",
     "materialized_study": "study",
     "web": "web",  # tests/web: three studies of the built-in seeds published
     "editor": "web",  # tests/web: the editor app over the simulated PbD+A study, its execution process

@@ -12,7 +12,7 @@ import pytest
 from pbd.cli import main
 from pbd_model.events import ExecutionFinished
 from pipelines.importers.crowd2014.files import StudyFileError
-from pipelines.importers.crowd2014.importer import StudyImportError, build_import
+from pipelines.importers.crowd2014.importer import ImportPlan, StudyImportError, build_import
 from pipelines.importers.crowd2014.layout import StudyLayout
 from pipelines.importers.crowd2014.physical_tests import physical_tests, read_test_notes
 
@@ -69,17 +69,10 @@ def test_every_layout_is_an_identical_copy_of_the_test_scenario_notes_names(data
             assert t.layout_path.read_bytes() == study.test_scenario(t.test_set, t.file_index).read_bytes()
 
 
-@pytest.fixture(scope="module")
-def pr2_fk():
-    from robots.kinematics import fk, load_robot
-
-    robot = load_robot("pr2")
-    return lambda arm, q: fk(robot.arm(arm), q)
-
-
 @pytest.mark.slow
-def test_the_physical_executions_carry_the_scenario_ids_notes_names(dataset_2014: Path, pr2_fk):
-    plan = build_import(dataset_2014, pr2_fk)
+def test_the_physical_executions_carry_the_scenario_ids_notes_names(dataset_2014: Path,
+                                                                     import_plan_2014: ImportPlan):
+    plan = import_plan_2014  # `build_import` of the study, once per run (tests/conftest.py)
     runs = [e.event for e in plan.envelopes if isinstance(e.event, ExecutionFinished)]
     assert len(runs) == 204
     imported = {e.event.scenario_id for e in plan.envelopes if type(e.event).__name__ == "ScenarioSampled"}
