@@ -23,6 +23,7 @@ Derivation and vectorisation are this project's own (numpy over all pairs).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
 
@@ -244,6 +245,29 @@ SOLVED: Final = 1e-7  # [rad] violation below which a branch is a solution (re-c
 POSITION_SCALE: Final = 0.3  # [m/rad] a position miss of 0.3 m counts like 1 rad of violation
 
 
+BLOCK: Final = 8192  # rows evaluated per pass of the closed form (see `_blocked`)
+
+
+def _blocked(block: Callable[..., None], g: ArmGeometry, w: FloatArray, R: FloatArray,
+             free: FloatArray, prune: float, rows: IntArray | None
+             ) -> tuple[FloatArray, FloatArray]:
+    """Run a closed form's `block` over rows [i, i + BLOCK) at a time, into one preallocated
+    output. Every operation is elementwise per row, so the answer is the same bits as one
+    pass over all rows; the blocks' arrays stay in the core's L2 cache (~70 passes over
+    (K,) temporaries: at K = 25,000, 25 MB of traffic per evaluation otherwise)."""
+    k = len(w)
+    out = _Branches(g, k, 2 * len(_signs(g, 3)), R, rows)
+    if k <= BLOCK:
+        block(g, w, free, prune, out)
+        return out.q, out.v
+    for i in range(0, k, BLOCK):
+        j = min(i + BLOCK, k)
+        part = out.block(i, j, R if rows is not None else R[i:j],
+                         None if rows is None else rows[i:j])
+        block(g, w[i:j], free[i:j], prune, part)
+    return out.q, out.v
+
+
 def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
              prune: float = np.inf, rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every closed-form branch of K (wrist centre, rotation, upper-arm roll) triples.
@@ -267,6 +291,11 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
         Where the wrist centre is out of reach for this roll, the branch is the nearest miss, so
         the violation varies continuously with the roll: a search refines where it is small.
     """
+    return _blocked(_evaluate_block, g, w, R, q2, prune, rows)
+
+
+def _evaluate_block(g: ArmGeometry, w: FloatArray, q2: FloatArray, prune: float,
+                    out: _Branches) -> None:
     a1, a2, a3 = g.a1, g.a2, g.a3
     wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
     rho2 = np.maximum(wx * wx + wy * wy, 1e-18)
@@ -280,7 +309,6 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
     C = B0 * B0 - rho2 + k2
     sq = np.sqrt(np.maximum(Bq * Bq - 4.0 * A * C, 0.0))
     rho = np.sqrt(rho2)
-    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for root in (1.0, -1.0):
         c3 = np.clip((-Bq + root * sq) / (2.0 * A), -1.0, 1.0)
         r = B0 + B1 * c3
@@ -299,7 +327,6 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
             c1, s1 = _difference(ax, ay, bx, by)
             trig = (x0 / n0, y0 / n0, c1, s1, c2, s2, c3, s3)
             out.add(trig, (q0, q1, q2, q3), v_arm, prune)
-    return out.q, out.v
 
 
 def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
@@ -312,6 +339,11 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
     q1 one atan2. This parameterisation is well conditioned exactly where the roll one is not
     (wrist centre near the pan axis, where q0 moves fast with q2), so the engine uses both.
     """
+    return _blocked(_evaluate_pan_block, g, w, R, q0, prune, rows)
+
+
+def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: float,
+                        out: _Branches) -> None:
     a1, a2, a3 = g.a1, g.a2, g.a3
     wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
     c0, s0 = np.cos(q0), np.sin(q0)
@@ -323,7 +355,6 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
     c3 = np.clip((d_in * d_in - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), -1.0, 1.0)
     sn3 = np.sqrt(np.maximum(0.0, 1.0 - c3 * c3))
     q0w, v0 = _wrap_to_limits(g, 0, q0)
-    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for sg3 in _signs(g, 3):
         s3 = sg3 * sn3
         q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
@@ -344,7 +375,6 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
             c1, s1 = _difference(vx, ay, px, wz)
             trig = (c0, s0, c1, s1, c2, s2, c3, s3)
             out.add(trig, (q0w, q1, q2, q3), v_arm, prune)
-    return out.q, out.v
 
 
 def _difference(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
@@ -370,6 +400,16 @@ class _Branches:
         self.q = self._q.transpose(2, 0, 1)
         self.v = self._v.T
         self.n = 0
+
+    def block(self, i: int, j: int, R: FloatArray, rows: IntArray | None) -> _Branches:
+        """A view of rows [i, j): its writes go to this one's arrays (R and rows as for
+        those rows: R[i:j] without rows, else the full R and rows[i:j])."""
+        part = object.__new__(_Branches)
+        part.g, part.R, part.rows, part.signs5 = self.g, R, rows, self.signs5
+        part._q, part._v = self._q[:, :, i:j], self._v[:, i:j]
+        part.q, part.v = part._q.transpose(2, 0, 1), part._v.T
+        part.n = 0
+        return part
 
     def add(self, trig: tuple[FloatArray, ...],
             q_arm: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
