@@ -136,12 +136,14 @@ def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
     return w, R
 
 
-def _mod_2pi(x: FloatArray) -> FloatArray:
+def _mod_2pi(x: FloatArray, in_range: bool = False) -> FloatArray:
     """np.mod(x, 2 pi), bit for bit, at a third of its cost: for x in [-2 pi, 4 pi) (every use
     here: angles from atan2 or within limits, shifted by a limit) the remainder is x plus or
     minus one turn, both exact (fmod is exact, and so is x - 2 pi there, by Sterbenz), and x + 0
-    is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod."""
-    if x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
+    is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod. `in_range`:
+    the caller knows x is in [-2 pi, 4 pi) or NaN (NaN stays NaN either way), so the check is
+    skipped."""
+    if not in_range and x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
         return np.mod(x, _TWO_PI)  # also NaN: min/max propagate it
     turn = (x < 0.0) * np.float64(_TWO_PI)  # (float64 either way; numpy's stubs say floating)
     turn -= (x >= _TWO_PI) * _TWO_PI
@@ -149,22 +151,26 @@ def _mod_2pi(x: FloatArray) -> FloatArray:
     return turn
 
 
-def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray, turn: bool = False
+                    ) -> tuple[FloatArray, FloatArray | None]:
     """Representative of angle q for joint k and how far [rad] it lies outside the joint's range.
 
-    Continuous joints are wrapped into [-pi, pi) and never violate. A limited joint's angle is
-    moved by whole turns into [lower, lower + 2 pi); the violation is the angular distance to the
-    nearer end of [lower, upper] (0 inside, up to the tolerance, and then clipped into it).
+    Continuous joints are wrapped into [-pi, pi) and never violate (violation None: zero). A
+    limited joint's angle is moved by whole turns into [lower, lower + 2 pi); the violation is
+    the angular distance to the nearer end of [lower, upper] (0 inside, up to the tolerance, and
+    then clipped into it). `turn`: every q is within [-2 pi, 2 pi] or NaN (atan2's, or a
+    difference of two), which puts the shifted angle in `_mod_2pi`'s range whenever the lower
+    limit is in (-2 pi, 0]: its range check is skipped then.
     """
     if g.continuous[k]:
         x = q + np.pi
-        rep = _mod_2pi(x)
+        rep = _mod_2pi(x, in_range=turn)
         rep -= np.pi
-        return rep, np.zeros(q.shape)
+        return rep, None
     lo, hi = g.lower[k], g.upper[k]
     x = q - lo
     x += LIMIT_TOLERANCE
-    rep = _mod_2pi(x)
+    rep = _mod_2pi(x, in_range=turn and -_TWO_PI + 1e-6 < lo <= LIMIT_TOLERANCE - 1e-6)
     rep += lo
     rep -= LIMIT_TOLERANCE
     over = rep - hi
@@ -172,6 +178,17 @@ def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, 
     np.copyto(viol, 0.0, where=over <= LIMIT_TOLERANCE)
     np.clip(rep, lo, hi, out=rep)
     return rep, viol
+
+
+def _vmax(*vs: FloatArray | None) -> FloatArray:
+    """Elementwise maximum of violations (None: a continuous joint's zero). Violations are >= +0
+    or NaN, and np.maximum is exact and propagates NaN, so any grouping gives the same bits and a
+    zero operand changes nothing."""
+    arrays = [v for v in vs if v is not None]
+    out = arrays[0]
+    for i, v in enumerate(arrays[1:]):
+        out = np.maximum(out, v) if i == 0 else np.maximum(out, v, out=out)
+    return out
 
 
 def _cos_range(g: ArmGeometry, k: int) -> tuple[float, float]:
@@ -317,12 +334,13 @@ def _evaluate_block(g: ArmGeometry, w: FloatArray, q2: FloatArray, prune: float,
             s3 = sg3 * sn3
             py = s2 * a3 * s3
             miss = np.abs(np.sqrt(r * r + py * py) - rho) / POSITION_SCALE
-            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), turn=True)
             x0, y0 = r * wx + py * wy, r * wy - py * wx
-            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0))
+            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0), turn=True)
             ax, ay, bx, by = a2 + a3 * c3, -c2 * a3 * s3, r - a1, wz
-            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx))
-            v_arm = np.maximum(np.maximum(miss, v0), np.maximum(v1, v3))
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx),
+                                      turn=True)
+            v_arm = _vmax(miss, v0, v1, v3)
             n0 = np.maximum(np.hypot(x0, y0), 1e-300)
             c1, s1 = _difference(ax, ay, bx, by)
             trig = (x0 / n0, y0 / n0, c1, s1, c2, s2, c3, s3)
@@ -357,7 +375,7 @@ def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: fl
     q0w, v0 = _wrap_to_limits(g, 0, q0)
     for sg3 in _signs(g, 3):
         s3 = sg3 * sn3
-        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), turn=True)
         den = a3 * s3
         safe = np.where(np.abs(den) < 1e-12, 1e-12, den)
         s2_raw = py / safe
@@ -368,10 +386,11 @@ def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: fl
         vx = a2 + a3 * c3
         vz = -a3 * s3
         for q2_raw, c2 in ((a_s2, cn2), (np.pi - a_s2, -cn2)):
-            q2, v2 = _wrap_to_limits(g, 2, q2_raw)
+            q2, v2 = _wrap_to_limits(g, 2, q2_raw, turn=True)
             ay = c2 * vz
-            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px))
-            v_arm = np.maximum(np.maximum(miss, np.maximum(v0, v1)), np.maximum(v2, v3))
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px),
+                                      turn=True)
+            v_arm = _vmax(miss, v0, v1, v2, v3)
             c1, s1 = _difference(vx, ay, px, wz)
             trig = (c0, s0, c1, s1, c2, s2, c3, s3)
             out.add(trig, (q0w, q1, q2, q3), v_arm, prune)
@@ -453,15 +472,15 @@ class _Branches:
         sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
         for b, sg5 in enumerate(signs5):
             s5 = sg5 * sn5
-            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
+            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5), turn=True)
             singular = np.abs(s5) < _SINGULAR
             safe = np.where(singular, 1.0, s5)
             q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
             q6 = np.arctan2(m01 / safe, m02 / safe)
             if singular.any():
                 q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
-            q4, v4 = _wrap_to_limits(g, 4, q4)
-            q6, v6 = _wrap_to_limits(g, 6, q6)
+            q4, v4 = _wrap_to_limits(g, 4, q4, turn=True)
+            q6, v6 = _wrap_to_limits(g, 6, q6, turn=True)
             qk = self._q[base + b]
             qk[4, live], qk[5, live], qk[6, live] = q4, q5, q6
-            self._v[base + b, live] = np.maximum(np.maximum(v_arm[live], v5), np.maximum(v4, v6))
+            self._v[base + b, live] = _vmax(v_arm[live], v5, v4, v6)

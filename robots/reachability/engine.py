@@ -339,17 +339,22 @@ class _Chunk:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
             todo = np.flatnonzero(~self.ok & self.live)
-            guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
-            # guess by guess, each tried in both searches, each only where still unsolved
-            for j in range(guess.shape[1]):
+            vox = lib.voxels(self.R[todo], self.p[todo])
+            # guess by guess, each tried in both searches, each only where still unsolved (a
+            # guess looked up only for the poses the earlier ones left)
+            for j in range(min(plan.library_k, lib.table.shape[0])):
+                rows = np.flatnonzero(~self.ok[todo])
+                if rows.size == 0:
+                    break
+                guess = lib.guess(vox, j, rows)
                 for sr in self.searches:
-                    left = ~self.ok[todo]
+                    left = ~self.ok[todo[rows]]
                     if not left.any():
                         break
                     pick = [columns.index(c) for c in sr.columns]
-                    cells = guess[left, j][:, pick]
+                    cells = guess[left][:, pick]
                     known = np.isfinite(cells).all(axis=1)
-                    self._evaluate(sr, todo[left][known], cells[known], refine_half=None)
+                    self._evaluate(sr, todo[rows][left][known], cells[known], refine_half=None)
         for sr, grid_size in zip(self.searches, (plan.grid, plan.pan_grid), strict=True):
             todo = np.flatnonzero(~self.ok & self.live)
             if sr.name == "pan":
@@ -402,9 +407,14 @@ class _Chunk:
             plan.lipschitz * float(np.max(refine_half * sr.scale))
         q, v = sr.solve(self.g, w, self.Rp, centres[:, -1], prune=max(threshold, SOLVED),
                         rows=cell_pose)
-        b = np.argmin(v, axis=1)
-        rows = np.arange(len(b))
-        vmin = v[rows, b]
+        rows = np.arange(len(v))
+        if v.shape[1] == 2:  # np.argmin's answer (the first minimum, NaN first) in 3 passes
+            v0, v1 = v[:, 0], v[:, 1]  # (contiguous rows of the branch-major storage)
+            b = (~(v0 <= v1) & ~np.isnan(v0)).astype(np.intp)
+            vmin = np.minimum(v0, v1)  # = v[rows, b]: violations are >= +0 or NaN
+        else:
+            b = np.argmin(v, axis=1)
+            vmin = v[rows, b]
         np.minimum.at(self.best, cell_pose, vmin)
         if self.track and refine_half is not None:  # the grids cover every unsolved pose
             np.minimum.at(self.grid_best, cell_pose, vmin)

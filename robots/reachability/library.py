@@ -58,15 +58,31 @@ class PoseLibrary:
         """(N, k, D) free values of k library entries in each target's voxel (from k of the
         TABLES independent tables; NaN where a voxel has none)."""
         k = min(k, self.table.shape[0])
+        vox = self.voxels(R, p)
+        out = np.full((len(p), k, self.free.shape[1]), np.nan)
+        for j in range(k):
+            out[:, j] = self.guess(vox, j)
+        return out
+
+    def voxels(self, R: FloatArray, p: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+        """Each target's voxel (N, 3) (clipped into the tables) and whether it lies inside."""
         ijk = np.floor((features(R, p, self.d_ee) - self.origin) / VOXEL_M).astype(np.intp)
         shape = np.asarray(self.table.shape[1:])
         inside = ((ijk >= 0) & (ijk < shape)).all(axis=1)
-        ijk = np.clip(ijk, 0, shape - 1)
-        out = np.full((len(p), k, self.free.shape[1]), np.nan)
-        for j in range(k):
-            entry = self.table[j, ijk[:, 0], ijk[:, 1], ijk[:, 2]]
-            hit = inside & (entry >= 0)
-            out[hit, j] = self.free[entry[hit]]
+        return np.clip(ijk, 0, shape - 1), inside
+
+    def guess(self, vox: tuple[NDArray[np.intp], NDArray[np.bool_]], j: int,
+              rows: NDArray[np.intp] | None = None) -> FloatArray:
+        """(len(rows), D) free values of table j's entry in the voxels `vox` (of `voxels`) of
+        `rows` (default all), NaN where a voxel has none: `guesses(...)[rows, j]`, asked for
+        only where a pose is still unsolved."""
+        ijk, inside = vox
+        if rows is not None:
+            ijk, inside = ijk[rows], inside[rows]
+        entry = self.table[j, ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+        hit = inside & (entry >= 0)
+        out = np.full((len(entry), self.free.shape[1]), np.nan)
+        out[hit] = self.free[entry[hit]]
         return out
 
 
