@@ -136,41 +136,53 @@ def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
     return w, R
 
 
-def _mod_2pi(x: FloatArray, in_range: bool = False) -> FloatArray:
+def _mod_2pi(x: FloatArray, in_range: bool = False, above: bool = True) -> FloatArray:
     """np.mod(x, 2 pi), bit for bit, at a third of its cost: for x in [-2 pi, 4 pi) (every use
     here: angles from atan2 or within limits, shifted by a limit) the remainder is x plus or
     minus one turn, both exact (fmod is exact, and so is x - 2 pi there, by Sterbenz), and x + 0
     is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod. `in_range`:
     the caller knows x is in [-2 pi, 4 pi) or NaN (NaN stays NaN either way), so the check is
-    skipped."""
+    skipped; `above=False`: it knows x < 2 pi, so no turn is taken off (0 + x's bits without
+    the passes that find none)."""
     if not in_range and x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
         return np.mod(x, _TWO_PI)  # also NaN: min/max propagate it
     turn = (x < 0.0) * np.float64(_TWO_PI)  # (float64 either way; numpy's stubs say floating)
-    turn -= (x >= _TWO_PI) * _TWO_PI
+    if above or not in_range:
+        turn -= (x >= _TWO_PI) * _TWO_PI
     turn += x
     return turn
 
 
-def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray, turn: bool = False
+_MARGIN: Final = 1e-6  # [rad] slack of the range proofs below (atan2 is within ulps of [-pi, pi])
+
+
+def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray, span: float | None = None
                     ) -> tuple[FloatArray, FloatArray | None]:
     """Representative of angle q for joint k and how far [rad] it lies outside the joint's range.
 
     Continuous joints are wrapped into [-pi, pi) and never violate (violation None: zero). A
     limited joint's angle is moved by whole turns into [lower, lower + 2 pi); the violation is
     the angular distance to the nearer end of [lower, upper] (0 inside, up to the tolerance, and
-    then clipped into it). `turn`: every q is within [-2 pi, 2 pi] or NaN (atan2's, or a
-    difference of two), which puts the shifted angle in `_mod_2pi`'s range whenever the lower
-    limit is in (-2 pi, 0]: its range check is skipped then.
+    then clipped into it). `span`: every q is within [-span, span] or NaN (pi: atan2's; 2 pi: a
+    difference of two), from which `_mod_2pi`'s range check (and, for a limited joint whose
+    lower limit is above -pi, the test for a turn to take off) is settled once per call, not
+    per element.
     """
     if g.continuous[k]:
         x = q + np.pi
-        rep = _mod_2pi(x, in_range=turn)
+        rep = _mod_2pi(x, in_range=span is not None and span <= _TWO_PI)
         rep -= np.pi
         return rep, None
     lo, hi = g.lower[k], g.upper[k]
     x = q - lo
     x += LIMIT_TOLERANCE
-    rep = _mod_2pi(x, in_range=turn and -_TWO_PI + 1e-6 < lo <= LIMIT_TOLERANCE - 1e-6)
+    if span is None:
+        rep = _mod_2pi(x)
+    else:
+        x_lo = -span - _MARGIN - lo + LIMIT_TOLERANCE  # x_lo <= x <= x_hi
+        x_hi = span + _MARGIN - lo + LIMIT_TOLERANCE
+        rep = _mod_2pi(x, in_range=x_lo >= -_TWO_PI and x_hi < 2.0 * _TWO_PI,
+                       above=x_hi >= _TWO_PI)
     rep += lo
     rep -= LIMIT_TOLERANCE
     over = rep - hi
@@ -334,12 +346,12 @@ def _evaluate_block(g: ArmGeometry, w: FloatArray, q2: FloatArray, prune: float,
             s3 = sg3 * sn3
             py = s2 * a3 * s3
             miss = np.abs(np.sqrt(r * r + py * py) - rho) / POSITION_SCALE
-            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), turn=True)
+            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), span=np.pi)
             x0, y0 = r * wx + py * wy, r * wy - py * wx
-            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0), turn=True)
+            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0), span=np.pi)
             ax, ay, bx, by = a2 + a3 * c3, -c2 * a3 * s3, r - a1, wz
             q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx),
-                                      turn=True)
+                                      span=_TWO_PI)
             v_arm = _vmax(miss, v0, v1, v3)
             n0 = np.maximum(np.hypot(x0, y0), 1e-300)
             c1, s1 = _difference(ax, ay, bx, by)
@@ -375,7 +387,7 @@ def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: fl
     q0w, v0 = _wrap_to_limits(g, 0, q0)
     for sg3 in _signs(g, 3):
         s3 = sg3 * sn3
-        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), turn=True)
+        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), span=np.pi)
         den = a3 * s3
         safe = np.where(np.abs(den) < 1e-12, 1e-12, den)
         s2_raw = py / safe
@@ -386,10 +398,10 @@ def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: fl
         vx = a2 + a3 * c3
         vz = -a3 * s3
         for q2_raw, c2 in ((a_s2, cn2), (np.pi - a_s2, -cn2)):
-            q2, v2 = _wrap_to_limits(g, 2, q2_raw, turn=True)
+            q2, v2 = _wrap_to_limits(g, 2, q2_raw, span=_TWO_PI)
             ay = c2 * vz
             q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px),
-                                      turn=True)
+                                      span=_TWO_PI)
             v_arm = _vmax(miss, v0, v1, v2, v3)
             c1, s1 = _difference(vx, ay, px, wz)
             trig = (c0, s0, c1, s1, c2, s2, c3, s3)
@@ -414,7 +426,7 @@ class _Branches:
         # stored branch-major, (B, 7, K) and (B, K): every write below is a contiguous (K,) row;
         # `q` and `v` are the (K, B, 7) and (K, B) views of them
         b = arm_branches * len(self.signs5)
-        self._q = np.full((b, 7, k), np.nan)
+        self._q = np.empty((b, 7, k))  # every branch is written by `add` (NaN wrists there)
         self._v = np.empty((b, k))
         self.q = self._q.transpose(2, 0, 1)
         self.v = self._v.T
@@ -444,6 +456,8 @@ class _Branches:
         for b in range(len(signs5)):
             qk = self._q[base + b]
             qk[0], qk[1], qk[2], qk[3] = q_arm
+            if live.size < len(v_arm):  # pruned rows' wrists are NaN
+                qk[4:] = np.nan
             self._v[base + b] = v_arm
         if live.size == 0:
             return
@@ -472,15 +486,15 @@ class _Branches:
         sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
         for b, sg5 in enumerate(signs5):
             s5 = sg5 * sn5
-            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5), turn=True)
+            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5), span=np.pi)
             singular = np.abs(s5) < _SINGULAR
             safe = np.where(singular, 1.0, s5)
             q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
             q6 = np.arctan2(m01 / safe, m02 / safe)
             if singular.any():
                 q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
-            q4, v4 = _wrap_to_limits(g, 4, q4, turn=True)
-            q6, v6 = _wrap_to_limits(g, 6, q6, turn=True)
+            q4, v4 = _wrap_to_limits(g, 4, q4, span=np.pi)
+            q6, v6 = _wrap_to_limits(g, 6, q6, span=np.pi)
             qk = self._q[base + b]
             qk[4, live], qk[5, live], qk[6, live] = q4, q5, q6
             self._v[base + b, live] = _vmax(v_arm[live], v5, v4, v6)
