@@ -68,7 +68,7 @@ class PoseLibrary:
         """Each target's voxel (N, 3) (clipped into the tables) and whether it lies inside."""
         ijk = np.floor((features(R, p, self.d_ee) - self.origin) / VOXEL_M).astype(np.intp)
         shape = np.asarray(self.table.shape[1:])
-        inside = ((ijk >= 0) & (ijk < shape)).all(axis=1)
+        inside: NDArray[np.bool_] = np.asarray(((ijk >= 0) & (ijk < shape)).all(axis=1))
         return np.clip(ijk, 0, shape - 1), inside
 
     def guess(self, vox: tuple[NDArray[np.intp], NDArray[np.bool_]], j: int,

@@ -22,8 +22,8 @@ from robots.reachability.closed_form import (
     evaluate_pan,
     wrist_targets,
 )
-from robots.reachability.library import pose_library
 from robots.reachability.engine import MIN_SPLIT, _unique_rows
+from robots.reachability.library import pose_library
 from robots.reachability.targets import mixed_targets
 
 TWO_PI = 2.0 * np.pi
