@@ -96,6 +96,17 @@ load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 
   fewer rows would move it by the factor 2-3 issue 17 asks for. Storing branches branch-major
   and gathering the live rotations as contiguous rows (`_Branches`) took Fetch from 3.36-3.44 to
   2.87-2.97 CPU s (PR2 unchanged within the noise), with bit-identical answers.
+- Issue 17, seventh session (same answers, bit for bit: ok, q and every reasons array on the
+  benchmark's 100k PR2 and Fetch targets, and the 2014 study's matrix tables equal to main's by
+  `pbd bench study --compare`): the closed form and the FK check run in blocks of BLOCK /
+  FK_BLOCK rows (their temporaries stay in L2), the library's 2nd and 3rd guesses are looked
+  up only for the poses the 1st left, `_mod_2pi`'s range check and its turn test are settled
+  per call from the input's span, continuous joints' zero violations are not materialised,
+  the two-branch pick is a comparison. PR2 CPU per 100k targets 1.68 -> 1.21 s in one
+  session's two runs of the benchmark (loads 13-20: noisy by ~15 %; interleaved A/B runs of
+  the engine alone at load ~17 put the blocking alone at ~2 %). Still bound by numpy passes:
+  the 3x the 300,000 target needs is not in reach of this engine (see the numba branch
+  `engine6` and issue 17's note for the compiled alternative and why it was not merged).
 - What would move it: fewer, larger numpy calls (larger chunks already: 12-15 % less CPU for the
   PR2 and 30-35 % for Fetch than 16384 / 4096), fewer rows for the poses that end unreachable
   (their level-0 grid is ~90k of the 183k grid rows), and a cheaper polish (its 12 steps of
