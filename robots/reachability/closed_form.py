@@ -23,6 +23,7 @@ Derivation and vectorisation are this project's own (numpy over all pairs).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
 
@@ -135,35 +136,53 @@ def wrist_targets(g: ArmGeometry, R_target: FloatArray, p_target: FloatArray
     return w, R
 
 
-def _mod_2pi(x: FloatArray) -> FloatArray:
+def _mod_2pi(x: FloatArray, in_range: bool = False, above: bool = True) -> FloatArray:
     """np.mod(x, 2 pi), bit for bit, at a third of its cost: for x in [-2 pi, 4 pi) (every use
     here: angles from atan2 or within limits, shifted by a limit) the remainder is x plus or
     minus one turn, both exact (fmod is exact, and so is x - 2 pi there, by Sterbenz), and x + 0
-    is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod."""
-    if x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
+    is x (-0 becomes +0, as np.mod makes it); anything else falls back to np.mod. `in_range`:
+    the caller knows x is in [-2 pi, 4 pi) or NaN (NaN stays NaN either way), so the check is
+    skipped; `above=False`: it knows x < 2 pi, so no turn is taken off (0 + x's bits without
+    the passes that find none)."""
+    if not in_range and x.size and not (x.min() >= -_TWO_PI and x.max() < 2.0 * _TWO_PI):
         return np.mod(x, _TWO_PI)  # also NaN: min/max propagate it
     turn = (x < 0.0) * np.float64(_TWO_PI)  # (float64 either way; numpy's stubs say floating)
-    turn -= (x >= _TWO_PI) * _TWO_PI
+    if above or not in_range:
+        turn -= (x >= _TWO_PI) * _TWO_PI
     turn += x
     return turn
 
 
-def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+_MARGIN: Final = 1e-6  # [rad] slack of the range proofs below (atan2 is within ulps of [-pi, pi])
+
+
+def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray, span: float | None = None
+                    ) -> tuple[FloatArray, FloatArray | None]:
     """Representative of angle q for joint k and how far [rad] it lies outside the joint's range.
 
-    Continuous joints are wrapped into [-pi, pi) and never violate. A limited joint's angle is
-    moved by whole turns into [lower, lower + 2 pi); the violation is the angular distance to the
-    nearer end of [lower, upper] (0 inside, up to the tolerance, and then clipped into it).
+    Continuous joints are wrapped into [-pi, pi) and never violate (violation None: zero). A
+    limited joint's angle is moved by whole turns into [lower, lower + 2 pi); the violation is
+    the angular distance to the nearer end of [lower, upper] (0 inside, up to the tolerance, and
+    then clipped into it). `span`: every q is within [-span, span] or NaN (pi: atan2's; 2 pi: a
+    difference of two), from which `_mod_2pi`'s range check (and, for a limited joint whose
+    lower limit is above -pi, the test for a turn to take off) is settled once per call, not
+    per element.
     """
     if g.continuous[k]:
         x = q + np.pi
-        rep = _mod_2pi(x)
+        rep = _mod_2pi(x, in_range=span is not None and span <= _TWO_PI)
         rep -= np.pi
-        return rep, np.zeros(q.shape)
+        return rep, None
     lo, hi = g.lower[k], g.upper[k]
     x = q - lo
     x += LIMIT_TOLERANCE
-    rep = _mod_2pi(x)
+    if span is None:
+        rep = _mod_2pi(x)
+    else:
+        x_lo = -span - _MARGIN - lo + LIMIT_TOLERANCE  # x_lo <= x <= x_hi
+        x_hi = span + _MARGIN - lo + LIMIT_TOLERANCE
+        rep = _mod_2pi(x, in_range=x_lo >= -_TWO_PI and x_hi < 2.0 * _TWO_PI,
+                       above=x_hi >= _TWO_PI)
     rep += lo
     rep -= LIMIT_TOLERANCE
     over = rep - hi
@@ -171,6 +190,17 @@ def _wrap_to_limits(g: ArmGeometry, k: int, q: FloatArray) -> tuple[FloatArray, 
     np.copyto(viol, 0.0, where=over <= LIMIT_TOLERANCE)
     np.clip(rep, lo, hi, out=rep)
     return rep, viol
+
+
+def _vmax(*vs: FloatArray | None) -> FloatArray:
+    """Elementwise maximum of violations (None: a continuous joint's zero). Violations are >= +0
+    or NaN, and np.maximum is exact and propagates NaN, so any grouping gives the same bits and a
+    zero operand changes nothing."""
+    arrays = [v for v in vs if v is not None]
+    out = arrays[0]
+    for i, v in enumerate(arrays[1:]):
+        out = np.maximum(out, v) if i == 0 else np.maximum(out, v, out=out)
+    return out
 
 
 def _cos_range(g: ArmGeometry, k: int) -> tuple[float, float]:
@@ -244,6 +274,29 @@ SOLVED: Final = 1e-7  # [rad] violation below which a branch is a solution (re-c
 POSITION_SCALE: Final = 0.3  # [m/rad] a position miss of 0.3 m counts like 1 rad of violation
 
 
+BLOCK: Final = 8192  # rows evaluated per pass of the closed form (see `_blocked`)
+
+
+def _blocked(block: Callable[..., None], g: ArmGeometry, w: FloatArray, R: FloatArray,
+             free: FloatArray, prune: float, rows: IntArray | None
+             ) -> tuple[FloatArray, FloatArray]:
+    """Run a closed form's `block` over rows [i, i + BLOCK) at a time, into one preallocated
+    output. Every operation is elementwise per row, so the answer is the same bits as one
+    pass over all rows; the blocks' arrays stay in the core's L2 cache (~70 passes over
+    (K,) temporaries: at K = 25,000, 25 MB of traffic per evaluation otherwise)."""
+    k = len(w)
+    out = _Branches(g, k, 2 * len(_signs(g, 3)), R, rows)
+    if k <= BLOCK:
+        block(g, w, free, prune, out)
+        return out.q, out.v
+    for i in range(0, k, BLOCK):
+        j = min(i + BLOCK, k)
+        part = out.block(i, j, R if rows is not None else R[i:j],
+                         None if rows is None else rows[i:j])
+        block(g, w[i:j], free[i:j], prune, part)
+    return out.q, out.v
+
+
 def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
              prune: float = np.inf, rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Every closed-form branch of K (wrist centre, rotation, upper-arm roll) triples.
@@ -267,6 +320,11 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
         Where the wrist centre is out of reach for this roll, the branch is the nearest miss, so
         the violation varies continuously with the roll: a search refines where it is small.
     """
+    return _blocked(_evaluate_block, g, w, R, q2, prune, rows)
+
+
+def _evaluate_block(g: ArmGeometry, w: FloatArray, q2: FloatArray, prune: float,
+                    out: _Branches) -> None:
     a1, a2, a3 = g.a1, g.a2, g.a3
     wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
     rho2 = np.maximum(wx * wx + wy * wy, 1e-18)
@@ -280,7 +338,6 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
     C = B0 * B0 - rho2 + k2
     sq = np.sqrt(np.maximum(Bq * Bq - 4.0 * A * C, 0.0))
     rho = np.sqrt(rho2)
-    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for root in (1.0, -1.0):
         c3 = np.clip((-Bq + root * sq) / (2.0 * A), -1.0, 1.0)
         r = B0 + B1 * c3
@@ -289,17 +346,17 @@ def evaluate(g: ArmGeometry, w: FloatArray, R: FloatArray, q2: FloatArray,
             s3 = sg3 * sn3
             py = s2 * a3 * s3
             miss = np.abs(np.sqrt(r * r + py * py) - rho) / POSITION_SCALE
-            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+            q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), span=np.pi)
             x0, y0 = r * wx + py * wy, r * wy - py * wx
-            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0))
+            q0, v0 = _wrap_to_limits(g, 0, np.arctan2(y0, x0), span=np.pi)
             ax, ay, bx, by = a2 + a3 * c3, -c2 * a3 * s3, r - a1, wz
-            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx))
-            v_arm = np.maximum(np.maximum(miss, v0), np.maximum(v1, v3))
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, ax) - np.arctan2(by, bx),
+                                      span=_TWO_PI)
+            v_arm = _vmax(miss, v0, v1, v3)
             n0 = np.maximum(np.hypot(x0, y0), 1e-300)
             c1, s1 = _difference(ax, ay, bx, by)
             trig = (x0 / n0, y0 / n0, c1, s1, c2, s2, c3, s3)
             out.add(trig, (q0, q1, q2, q3), v_arm, prune)
-    return out.q, out.v
 
 
 def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
@@ -312,6 +369,11 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
     q1 one atan2. This parameterisation is well conditioned exactly where the roll one is not
     (wrist centre near the pan axis, where q0 moves fast with q2), so the engine uses both.
     """
+    return _blocked(_evaluate_pan_block, g, w, R, q0, prune, rows)
+
+
+def _evaluate_pan_block(g: ArmGeometry, w: FloatArray, q0: FloatArray, prune: float,
+                        out: _Branches) -> None:
     a1, a2, a3 = g.a1, g.a2, g.a3
     wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
     c0, s0 = np.cos(q0), np.sin(q0)
@@ -323,10 +385,9 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
     c3 = np.clip((d_in * d_in - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), -1.0, 1.0)
     sn3 = np.sqrt(np.maximum(0.0, 1.0 - c3 * c3))
     q0w, v0 = _wrap_to_limits(g, 0, q0)
-    out = _Branches(g, len(w), 2 * len(_signs(g, 3)), R, rows)
     for sg3 in _signs(g, 3):
         s3 = sg3 * sn3
-        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3))
+        q3, v3 = _wrap_to_limits(g, 3, np.arctan2(s3, c3), span=np.pi)
         den = a3 * s3
         safe = np.where(np.abs(den) < 1e-12, 1e-12, den)
         s2_raw = py / safe
@@ -337,14 +398,14 @@ def evaluate_pan(g: ArmGeometry, w: FloatArray, R: FloatArray, q0: FloatArray,
         vx = a2 + a3 * c3
         vz = -a3 * s3
         for q2_raw, c2 in ((a_s2, cn2), (np.pi - a_s2, -cn2)):
-            q2, v2 = _wrap_to_limits(g, 2, q2_raw)
+            q2, v2 = _wrap_to_limits(g, 2, q2_raw, span=_TWO_PI)
             ay = c2 * vz
-            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px))
-            v_arm = np.maximum(np.maximum(miss, np.maximum(v0, v1)), np.maximum(v2, v3))
+            q1, v1 = _wrap_to_limits(g, 1, np.arctan2(ay, vx) - np.arctan2(wz, px),
+                                      span=_TWO_PI)
+            v_arm = _vmax(miss, v0, v1, v2, v3)
             c1, s1 = _difference(vx, ay, px, wz)
             trig = (c0, s0, c1, s1, c2, s2, c3, s3)
             out.add(trig, (q0w, q1, q2, q3), v_arm, prune)
-    return out.q, out.v
 
 
 def _difference(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
@@ -365,11 +426,21 @@ class _Branches:
         # stored branch-major, (B, 7, K) and (B, K): every write below is a contiguous (K,) row;
         # `q` and `v` are the (K, B, 7) and (K, B) views of them
         b = arm_branches * len(self.signs5)
-        self._q = np.full((b, 7, k), np.nan)
+        self._q = np.empty((b, 7, k))  # every branch is written by `add` (NaN wrists there)
         self._v = np.empty((b, k))
         self.q = self._q.transpose(2, 0, 1)
         self.v = self._v.T
         self.n = 0
+
+    def block(self, i: int, j: int, R: FloatArray, rows: IntArray | None) -> _Branches:
+        """A view of rows [i, j): its writes go to this one's arrays (R and rows as for
+        those rows: R[i:j] without rows, else the full R and rows[i:j])."""
+        part = object.__new__(_Branches)
+        part.g, part.R, part.rows, part.signs5 = self.g, R, rows, self.signs5
+        part._q, part._v = self._q[:, :, i:j], self._v[:, i:j]
+        part.q, part.v = part._q.transpose(2, 0, 1), part._v.T
+        part.n = 0
+        return part
 
     def add(self, trig: tuple[FloatArray, ...],
             q_arm: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
@@ -385,6 +456,8 @@ class _Branches:
         for b in range(len(signs5)):
             qk = self._q[base + b]
             qk[0], qk[1], qk[2], qk[3] = q_arm
+            if live.size < len(v_arm):  # pruned rows' wrists are NaN
+                qk[4:] = np.nan
             self._v[base + b] = v_arm
         if live.size == 0:
             return
@@ -413,15 +486,15 @@ class _Branches:
         sn5 = np.sqrt(np.maximum(0.0, 1.0 - c5 * c5))
         for b, sg5 in enumerate(signs5):
             s5 = sg5 * sn5
-            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5))
+            q5, v5 = _wrap_to_limits(g, 5, np.arctan2(s5, c5), span=np.pi)
             singular = np.abs(s5) < _SINGULAR
             safe = np.where(singular, 1.0, s5)
             q4 = np.where(singular, 0.0, np.arctan2(m10 / safe, -m20 / safe))
             q6 = np.arctan2(m01 / safe, m02 / safe)
             if singular.any():
                 q6 = np.where(singular, np.arctan2(dot(2, 1), dot(1, 1)), q6)
-            q4, v4 = _wrap_to_limits(g, 4, q4)
-            q6, v6 = _wrap_to_limits(g, 6, q6)
+            q4, v4 = _wrap_to_limits(g, 4, q4, span=np.pi)
+            q6, v6 = _wrap_to_limits(g, 6, q6, span=np.pi)
             qk = self._q[base + b]
             qk[4, live], qk[5, live], qk[6, live] = q4, q5, q6
-            self._v[base + b, live] = np.maximum(np.maximum(v_arm[live], v5), np.maximum(v4, v6))
+            self._v[base + b, live] = _vmax(v_arm[live], v5, v4, v6)

@@ -96,6 +96,17 @@ load of 15-170, so wall figures there are meaningless and CPU ones noisy by ~15 
   fewer rows would move it by the factor 2-3 issue 17 asks for. Storing branches branch-major
   and gathering the live rotations as contiguous rows (`_Branches`) took Fetch from 3.36-3.44 to
   2.87-2.97 CPU s (PR2 unchanged within the noise), with bit-identical answers.
+- Issue 17, seventh session (same answers, bit for bit: ok, q and every reasons array on the
+  benchmark's 100k PR2 and Fetch targets, and the 2014 study's matrix tables equal to main's by
+  `pbd bench study --compare`): the closed form and the FK check run in blocks of BLOCK /
+  FK_BLOCK rows (their temporaries stay in L2), the library's 2nd and 3rd guesses are looked
+  up only for the poses the 1st left, `_mod_2pi`'s range check and its turn test are settled
+  per call from the input's span, continuous joints' zero violations are not materialised,
+  the two-branch pick is a comparison. PR2 CPU per 100k targets 1.68 -> 1.21 s in one
+  session's two runs of the benchmark (loads 13-20: noisy by ~15 %; interleaved A/B runs of
+  the engine alone at load ~17 put the blocking alone at ~2 %). Still bound by numpy passes:
+  the 3x the 300,000 target needs is not in reach of this engine (see the numba branch
+  `engine6` and issue 17's note for the compiled alternative and why it was not merged).
 - What would move it: fewer, larger numpy calls (larger chunks already: 12-15 % less CPU for the
   PR2 and 30-35 % for Fetch than 16384 / 4096), fewer rows for the poses that end unreachable
   (their level-0 grid is ~90k of the 183k grid rows), and a cheaper polish (its 12 steps of
@@ -153,6 +164,7 @@ POLISH_BELOW: Final = 0.05  # [rad-eq] closest misses below this get the final D
 POLISH_STEPS: Final = 12
 POLISH_DAMPING: Final = 1e-6  # [m^2] DLS damping (the start is within a few cm and mrad)
 TORSO_SCALE: Final = 1.0 / 0.3  # [rad/m] a torso step of 0.3 m moves joints like 1 rad
+FK_BLOCK: Final = 8192  # rows FK-checked per pass (`pose_errors`)
 MIN_SPLIT: Final = 4096  # unique poses per thread below which a batch is not split over threads
 
 
@@ -259,7 +271,23 @@ def _searches(arm: ArmChain, g: ArmGeometry) -> tuple[_Search, _Search]:
 
 def pose_errors(arm: ArmChain, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
                 ) -> tuple[FloatArray, FloatArray]:
-    """Position [m] and rotation [rad] errors of FK(q) against targets (R (N,3,3), p (N,3))."""
+    """Position [m] and rotation [rad] errors of FK(q) against targets (R (N,3,3), p (N,3)).
+
+    Evaluated FK_BLOCK rows at a time (per row independent, so the same bits as one pass; the
+    FK's (3, 3, N) arrays of a block stay in the L2 cache: ~1/3 less CPU at 25,000 rows)."""
+    q = np.asarray(q, dtype=np.float64)
+    n = len(q) if q.ndim == 2 else 1
+    if n <= FK_BLOCK:
+        return _pose_errors(arm, q, R_target, p_target)
+    perr, rerr = np.empty(n), np.empty(n)
+    for i in range(0, n, FK_BLOCK):
+        j = min(i + FK_BLOCK, n)
+        perr[i:j], rerr[i:j] = _pose_errors(arm, q[i:j], R_target[i:j], p_target[i:j])
+    return perr, rerr
+
+
+def _pose_errors(arm: ArmChain, q: ArrayLike, R_target: FloatArray, p_target: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
     R, p = fk_matrices(arm, q)
     perr = np.linalg.norm(p - p_target, axis=1)
     cos = (np.einsum("nij,nij->n", R, R_target) - 1.0) * 0.5
@@ -322,17 +350,22 @@ class _Chunk:
             columns = tuple(sorted({c for sr in self.searches for c in sr.columns}))
             lib = pose_library(self.arm, columns, self.g.d_ee)
             todo = np.flatnonzero(~self.ok & self.live)
-            guess = lib.guesses(self.R[todo], self.p[todo], plan.library_k)
-            # guess by guess, each tried in both searches, each only where still unsolved
-            for j in range(guess.shape[1]):
+            vox = lib.voxels(self.R[todo], self.p[todo])
+            # guess by guess, each tried in both searches, each only where still unsolved (a
+            # guess looked up only for the poses the earlier ones left)
+            for j in range(min(plan.library_k, lib.table.shape[0])):
+                rows = np.flatnonzero(~self.ok[todo])
+                if rows.size == 0:
+                    break
+                guess = lib.guess(vox, j, rows)
                 for sr in self.searches:
-                    left = ~self.ok[todo]
+                    left = ~self.ok[todo[rows]]
                     if not left.any():
                         break
                     pick = [columns.index(c) for c in sr.columns]
-                    cells = guess[left, j][:, pick]
+                    cells = guess[left][:, pick]
                     known = np.isfinite(cells).all(axis=1)
-                    self._evaluate(sr, todo[left][known], cells[known], refine_half=None)
+                    self._evaluate(sr, todo[rows][left][known], cells[known], refine_half=None)
         for sr, grid_size in zip(self.searches, (plan.grid, plan.pan_grid), strict=True):
             todo = np.flatnonzero(~self.ok & self.live)
             if sr.name == "pan":
@@ -385,9 +418,14 @@ class _Chunk:
             plan.lipschitz * float(np.max(refine_half * sr.scale))
         q, v = sr.solve(self.g, w, self.Rp, centres[:, -1], prune=max(threshold, SOLVED),
                         rows=cell_pose)
-        b = np.argmin(v, axis=1)
-        rows = np.arange(len(b))
-        vmin = v[rows, b]
+        rows = np.arange(len(v))
+        if v.shape[1] == 2:  # np.argmin's answer (the first minimum, NaN first) in 3 passes
+            v0, v1 = v[:, 0], v[:, 1]  # (contiguous rows of the branch-major storage)
+            b = (~(v0 <= v1) & ~np.isnan(v0)).astype(np.intp)
+            vmin = np.minimum(v0, v1)  # = v[rows, b]: violations are >= +0 or NaN
+        else:
+            b = np.argmin(v, axis=1)
+            vmin = v[rows, b]
         np.minimum.at(self.best, cell_pose, vmin)
         if self.track and refine_half is not None:  # the grids cover every unsolved pose
             np.minimum.at(self.grid_best, cell_pose, vmin)
