@@ -263,12 +263,13 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
 
     def timed(kind: str, f):
         steps.clear()
+        w0 = durable.flush_waits
         t = time.thread_time()
         out = f()
         cpu.setdefault(kind, []).append((time.thread_time() - t) * 1000)
         calls = sum(s.endswith("fsync") for s in steps)
-        # the fsyncs of one `durable.fsync_all` / `fsync_dirs` run at once: one wait
-        waits = sum(s.endswith("fsync") and (i == 0 or steps[i - 1] != s) for i, s in enumerate(steps))
+        # the fsyncs made at once (`durable.fsync_all`, `fsync_commit`) are one wait
+        waits = durable.flush_waits - w0
         syncs.setdefault(kind, []).append((calls, waits))
         return out
 

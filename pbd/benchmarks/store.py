@@ -8,8 +8,10 @@ Each figure comes with a baseline measured in the same run on the same disk:
 - single append: p50 / p99 of one-event `Store.append` (durable), its CPU (this thread's,
   user + system) and the fsyncs it makes, vs a bare write + fsync + rename + directory fsync
   of a tiny file; and two-type appends (an editor's undo / redo: two segments), their fsyncs
-  and flush waits, p50 / p99 with the two files' fsyncs at once (`durable.fsync_all`) and,
-  alternating in the same run, one after the other (the protocol before);
+  and flush waits, p50 / p99 in turn in the same run: the protocol's one flush wait (segments
+  and folders fsynced at once after the renames, `durable.fsync_commit`), the protocol before
+  (`durable.ONE_FLUSH = False`: the segments at once, then the folders: two waits), and every
+  fsync one after the other;
 - crash trials (`--crash-trials`, default 1000; a fresh directory every 100): a child process
   first retries the batch the previous kill interrupted, then appends in a loop (batches of
   1..50, mixing two event types so that batches span two files) and is SIGKILLed at a random
@@ -916,22 +918,26 @@ def _bench_single(root: Path, n: int) -> dict:
         fsyncs = sum(s.endswith("fsync") for s in steps) / max(n, 1)
         steps.clear()
         mixed = max(50, n // 4)  # two-type batches (an editor's undo / redo writes two types)
-        two: dict[bool, list[float]] = {True: [], False: []}
+        two: dict[int, list[float]] = {0: [], 1: [], 2: []}
         calls = waits = 0
-        for i in range(2 * mixed):  # alternately: both files' fsyncs at once, one after the other
-            concurrent = durable.CONCURRENT_FSYNCS = i % 2 == 0
+        waits_two = 0
+        for i in range(3 * mixed):  # in turn: one flush wait (the protocol), two, serial fsyncs
+            kind = i % 3
+            durable.ONE_FLUSH = kind == 0
+            durable.CONCURRENT_FSYNCS = kind != 2
             steps.clear()
+            w0 = durable.flush_waits
             t = time.perf_counter()
             store.append([_answer("w-mix", f"mix-{i}", i), _study(f"mix-s{i}", i)])
-            two[concurrent].append(time.perf_counter() - t)
-            if concurrent:
+            two[kind].append(time.perf_counter() - t)
+            if kind == 0:
                 calls += sum(s.endswith("fsync") for s in steps)
-                # a run of one fsync step is one `fsync_all` (its files at once): one wait
-                waits += sum(s.endswith("fsync") and (j == 0 or steps[j - 1] != s)
-                             for j, s in enumerate(steps))
+                waits += durable.flush_waits - w0  # the fsyncs made at once are one wait
+            elif kind == 1:
+                waits_two += durable.flush_waits - w0
         mixed_fsyncs = calls / mixed
     finally:
-        durable.CONCURRENT_FSYNCS = True
+        durable.CONCURRENT_FSYNCS = durable.ONE_FLUSH = True
         durable.inject()
     store.close()
     base = []
@@ -955,10 +961,13 @@ def _bench_single(root: Path, n: int) -> dict:
             "single_append_cpu_mean_ms": sum(cpu) / max(n, 1) * 1e3,
             "single_append_fsyncs": fsyncs, "two_type_append_fsyncs": mixed_fsyncs,
             "two_type_append_flush_waits": waits / mixed,
-            "two_type_append_p50_ms": _percentile(two[True], 50) * 1e3,
-            "two_type_append_p99_ms": _percentile(two[True], 99) * 1e3,
-            "two_type_append_serial_fsyncs_p50_ms": _percentile(two[False], 50) * 1e3,
-            "two_type_append_serial_fsyncs_p99_ms": _percentile(two[False], 99) * 1e3,
+            "two_type_append_p50_ms": _percentile(two[0], 50) * 1e3,
+            "two_type_append_p99_ms": _percentile(two[0], 99) * 1e3,
+            "two_type_append_two_waits_flush_waits": waits_two / mixed,
+            "two_type_append_two_waits_p50_ms": _percentile(two[1], 50) * 1e3,
+            "two_type_append_two_waits_p99_ms": _percentile(two[1], 99) * 1e3,
+            "two_type_append_serial_fsyncs_p50_ms": _percentile(two[2], 50) * 1e3,
+            "two_type_append_serial_fsyncs_p99_ms": _percentile(two[2], 99) * 1e3,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 

@@ -10,6 +10,10 @@ N files waits for about one flush instead of N (measured on this project's ext4 
 a flush is 4-5 ms at p50, 12 ms at p99; two files fsynced in turn took twice one file's time,
 at once about one file's). Every fsync is still made and checked: what is durable, and when,
 is the same as fsyncing them in turn; only the waits overlap.
+
+`fsync_commit` is an append's one flush wait (`log`, `ONE_FLUSH`): its segments and the
+directories they were renamed into, all at once. `flush_waits` counts the waits every call
+of this module made (a call that fsyncs several files at once is one wait), for the benchmarks.
 """
 
 from __future__ import annotations
@@ -22,15 +26,25 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Final
 
-__all__ = ["APPEND_STEPS", "STEPS", "create_file", "fsync", "fsync_all", "fsync_dir", "fsync_dirs",
-           "inject", "rename", "write_all", "write_file"]
+__all__ = ["APPEND_STEPS", "STEPS", "create_file", "fsync", "fsync_all", "fsync_commit", "fsync_dir",
+           "fsync_dirs", "inject", "rename", "write_all", "write_file"]
 
-# the steps of a commit, in order (see `log` and `compact`): a fault can be injected before
-# any of them. An append makes `APPEND_STEPS` (its durable renames are its commit point); a
-# compaction all of them (its fsynced manifest record is).
+# the steps of a commit (see `log` and `compact`): a fault can be injected before any of them.
+# A compaction makes all of `STEPS`, in this order (its fsynced manifest record is its commit
+# point); an append makes `APPEND_STEPS`, in this order (`log`: the segments and the renames
+# fsynced at once, one flush wait, are its commit point; with `ONE_FLUSH` False, the protocol
+# before: segment_write, segment_fsync, manifest_write, rename, dir_fsync).
 STEPS: Final = ("segment_write", "segment_fsync", "tmp_dir_fsync", "manifest_write",
                 "manifest_fsync", "rename", "dir_fsync")
-APPEND_STEPS: Final = tuple(s for s in STEPS if s not in ("tmp_dir_fsync", "manifest_fsync"))
+APPEND_STEPS: Final = ("segment_write", "manifest_write", "rename", "segment_fsync", "dir_fsync")
+
+# True: an append fsyncs its segments and its directories at once after the renames, one flush
+# wait (`log` module docstring); False: the segments first, then the directories (two waits; the
+# protocol before, kept for `pbd bench store`'s A/B)
+ONE_FLUSH = True
+
+# the flush waits made so far by this process's calls of this module (benchmarks read the delta)
+flush_waits = 0
 
 # the hook: called with the step name before each step (raise OSError to fail it); and the
 # write call itself, so a test can make it write fewer bytes than asked
@@ -89,7 +103,9 @@ def create_file(path: Path, data: bytes) -> int:
 
 
 def fsync(fd: int, step: str) -> None:
+    global flush_waits
     _step(step)
+    flush_waits += 1
     os.fsync(fd)
 
 
@@ -115,7 +131,7 @@ def _fsync_pool() -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:
         if _pool is None:
-            _pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="pbd-fsync")
+            _pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="pbd-fsync")
         return _pool
 
 
@@ -131,6 +147,14 @@ def fsync_all(fds: Sequence[int], step: str) -> None:
     """
     for _ in fds:
         _step(step)
+    _fsync_at_once(fds)
+
+
+def _fsync_at_once(fds: Sequence[int]) -> None:
+    global flush_waits
+    if not fds:
+        return
+    flush_waits += 1 if CONCURRENT_FSYNCS else len(fds)
     if len(fds) == 1 or not CONCURRENT_FSYNCS:
         for fd in fds:
             os.fsync(fd)
@@ -151,9 +175,36 @@ def fsync_all(fds: Sequence[int], step: str) -> None:
         raise failure
 
 
+def fsync_commit(fds: Sequence[int], dirs: Sequence[Path], *, recovery: bool = False) -> None:
+    """An append's one flush wait: fsync the segments `fds` and the directories `dirs` (that
+    they were renamed into) all at once (`fsync_all`); returns when every one is durable.
+
+    Announces `segment_fsync` once per file, then `dir_fsync` once per directory, all before
+    the first fsync (`recovery`: `recovery_fsync` for each, a writer making a dead writer's
+    batch durable, no step of its own commit).
+
+    Raises:
+        OSError: the first failure (every fsync started has finished).
+    """
+    for _ in fds:
+        _step("recovery_fsync" if recovery else "segment_fsync")
+    for _ in dirs:
+        _step("recovery_fsync" if recovery else "dir_fsync")
+    dfds: list[int] = []
+    try:
+        for p in dirs:
+            dfds.append(os.open(p, os.O_RDONLY))
+        _fsync_at_once([*fds, *dfds])
+    finally:
+        for fd in dfds:
+            os.close(fd)
+
+
 def fsync_dir(path: Path, step: str = "dir_fsync") -> None:
     """fsync a directory so that renames and creations inside it are durable."""
+    global flush_waits
     _step(step)
+    flush_waits += 1
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)

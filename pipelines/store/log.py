@@ -12,15 +12,20 @@ An append, under the lock:
 2. plans the batch (duplicates skipped, stream versions, references; see `ledger`) - any
    problem raises before a byte is written;
 3. writes one Parquet segment per event type of the batch to `store/tmp/`, each completely
-   (short writes looped), then fsyncs them all (at once: `durable.fsync_all`);
+   (short writes looped), not fsynced yet;
 4. commits: appends the batch's line to `store/manifest.log` (complete, read back, not
-   fsynced), renames each segment into `events/event_type=<T>/` and fsyncs those directories
-   (at once: `durable.fsync_dirs`) - the durable renames are the commit point. Two fsyncs per
-   event type of the batch (a one-event append: two), none for `store/tmp/` or the manifest,
-   but two flush waits whatever the number of types: the segments' fsyncs run concurrently
-   and so do the directories' (the file system commits each set in one journal transaction),
-   and the order of what becomes durable is the same as one by one (every segment before the
-   line and the renames; every rename before the acknowledgement);
+   fsynced; with each file's size and crc32), renames each segment into
+   `events/event_type=<T>/`, then fsyncs the segments AND those directories all at once
+   (`durable.fsync_commit`): one flush wait whatever the number of event types - the commit
+   point. What is durable at the acknowledgement is what the protocol before made durable (every
+   segment, every rename); only the order before it changed: a power loss inside the flush may
+   keep a rename whose data did not reach the disk. Such a batch was never acknowledged and is
+   the last: readers skip it (a file not of its recorded size is not in place, `visible_head`),
+   and the first writer after a restart checks the last batch's sizes and crc32 and drops it
+   whole (`_roll_forward`). A batch left by a killed writer is fsynced by the next writer before
+   it builds on it. `durable.ONE_FLUSH = False` runs the protocol before (segments fsynced
+   before the line, directories after the renames: two waits) for `pbd bench store`'s A/B.
+   docs/events.md states why this is safe;
 5. returns (the acknowledgement): every step above succeeded, so a returned append is durable.
 
 Group commit: appends from several threads of one process queue (`submit`, or `append`, which
@@ -70,6 +75,7 @@ import gc
 import os
 import threading
 import time
+import zlib
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from datetime import datetime
@@ -168,6 +174,25 @@ def _note_holder(lock: Path) -> None:
             os.ftruncate(fd, len(want))
     finally:
         os.close(fd)
+
+
+def _holds(path: Path, size: int, crc: int) -> bool:
+    """Whether the file at `path` is exactly the one written (its recorded size and crc32)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return False
+    return len(data) == size and zlib.crc32(data) == crc
+
+
+def _in_place(path: Path, size: int | None) -> bool:
+    """Whether a batch's file is in place: it exists, with its recorded size when known (a
+    file whose rename became durable before its data, after a power loss, is short)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return False
+    return size is None or st.st_size == size
 
 
 class _InTheWay(Exception):
@@ -453,6 +478,9 @@ class Store(ScanReads):
         renamed: list[tuple[Path, Path]] = []
         line_from: int | None = None
         fds: list[int] = []
+        sizes: list[int] = []
+        crcs: list[int] = []
+        one_flush = durable.ONE_FLUSH
         try:
             try:
                 for event_type, envelopes, seqs, versions in _by_type(plan, types):
@@ -465,24 +493,31 @@ class Store(ScanReads):
                         os.unlink(tmp)  # a dead writer's, for the same seqs
                     pending.append((tmp, final))
                     rels.append(rel)
+                    sizes.append(len(data))
+                    crcs.append(zlib.crc32(data))
                     fds.append(durable.create_file(tmp, data))
-                # every segment complete and durable before the commit line (at once: one
-                # flush wait for all the batch's types, `durable.fsync_all`)
-                durable.fsync_all(fds, "segment_fsync")
+                if not one_flush:
+                    # the protocol before: every segment durable before the commit line
+                    durable.fsync_all(fds, "segment_fsync")
+                commit = Commit(first, last, tuple(rels), tuple(sizes), tuple(crcs))
+                line_from = self._offset
+                # not fsynced: the durable renames below are the commit point (module docstring)
+                self._offset = append_commit(self._manifest, commit, durable_line=False)
+                dirs: set[Path] = set()
+                for tmp, final in pending:
+                    self._make_type_dir(final.parent)
+                    durable.rename(tmp, final)
+                    renamed.append((tmp, final))
+                    dirs.add(final.parent)
+                if one_flush:
+                    # the commit point: every segment and every rename durable, in ONE flush
+                    # wait (the segments' data and the directories at once, `fsync_commit`)
+                    durable.fsync_commit(fds, sorted(dirs))
+                else:
+                    durable.fsync_dirs(sorted(dirs))
             finally:
                 for fd in fds:
                     os.close(fd)
-            commit = Commit(first, last, tuple(rels))
-            line_from = self._offset
-            # not fsynced: the durable renames below are the commit point (module docstring)
-            self._offset = append_commit(self._manifest, commit, durable_line=False)
-            dirs: set[Path] = set()
-            for tmp, final in pending:
-                self._make_type_dir(final.parent)
-                durable.rename(tmp, final)
-                renamed.append((tmp, final))
-                dirs.add(final.parent)
-            durable.fsync_dirs(sorted(dirs))  # the commit point: every rename durable
             return commit
         except OSError as err:
             rolled_back = self._roll_back(pending, renamed, line_from)
@@ -623,7 +658,7 @@ class Store(ScanReads):
             with open(lay.manifest, "rb+") as f:
                 f.truncate(end)
                 os.fsync(f.fileno())
-        if commits and not self._roll_forward(commits[-1]):
+        if commits and not self._roll_forward(commits[-1], verify=first_look):
             # a batch with a segment that exists nowhere: its rename never became durable, so
             # it was never acknowledged; its line goes
             end = starts[-1]
@@ -649,32 +684,52 @@ class Store(ScanReads):
                 os.unlink(leftover.path)
         return ledger
 
-    def _roll_forward(self, commit: Record) -> bool:
-        """Move a committed batch's segments into place (idempotent). False for a batch with a
-        segment that is nowhere (its segments in place quarantined; see `_sync`), or a
-        compaction whose merged file is
-        nowhere (it was never in place, so nothing was removed: the segments still hold it)."""
+    def _roll_forward(self, commit: Record, verify: bool = False) -> bool:
+        """Move a committed batch's segments into place and make it durable (idempotent): its
+        files and their folders fsynced at once, since its writer may have died before its own
+        flush (a batch of another process; ours are durable already and never come here).
+        False for a batch with a segment that is nowhere, or (`verify`: the first look of a
+        store, the only one after a power loss) whose recorded size or crc32 a file does not
+        have - a rename that became durable before its data: never acknowledged (its segments
+        in place quarantined; see `_sync`) -, or a compaction whose merged file is nowhere (it
+        was never in place, so nothing was removed: the segments still hold it)."""
         lay = self.layout
         if isinstance(commit, Compaction) and not (lay.root / commit.file).exists() \
                 and not (lay.tmp / _tmp_name(commit.file)).exists():
             return self._merged_still_in_segments(commit)
-        missing = [rel for rel in commit.files
-                   if not (lay.root / rel).exists() and not (lay.tmp / _tmp_name(rel)).exists()]
-        if missing:  # a rename that never became durable: the batch was never acknowledged
+        where = {rel: lay.root / rel if (lay.root / rel).exists() else lay.tmp / _tmp_name(rel)
+                 for rel in commit.files}
+        missing = [rel for rel, p in where.items() if not p.exists()]
+        if not missing and verify and isinstance(commit, Commit) and commit.sizes:
+            missing = [rel for rel, size, crc in zip(commit.files, commit.sizes, commit.crcs,
+                                                     strict=True)
+                       if not _holds(where[rel], size, crc)]
+        if missing:  # a rename or data that never became durable: never acknowledged
             present = [lay.root / rel for rel in commit.files if (lay.root / rel).exists()]
             if present:
                 self._quarantine(present, f"batch seq {commit.first}..{commit.last}: "
-                                 f"{', '.join(missing)} never became durable; never acknowledged")
+                                 f"{', '.join(missing)} never became durable whole; never "
+                                 "acknowledged")
             return False
         dirs: set[Path] = set()
         for rel in commit.files:
             final = lay.root / rel
             if final.exists():
+                dirs.add(final.parent)
                 continue
             self._make_type_dir(final.parent)
             durable.rename(lay.tmp / _tmp_name(rel), final)
             dirs.add(final.parent)
-        durable.fsync_dirs(sorted(dirs))
+        if isinstance(commit, Compaction):  # its file was durable before its line (`compact`)
+            return True
+        fds: list[int] = []
+        try:
+            for rel in commit.files:
+                fds.append(os.open(lay.root / rel, os.O_RDONLY))
+            durable.fsync_commit(fds, sorted(dirs), recovery=True)
+        finally:
+            for fd in fds:
+                os.close(fd)
         return True
 
     def _merged_still_in_segments(self, c: Compaction) -> bool:
@@ -721,7 +776,9 @@ class Store(ScanReads):
             if t not in EVENT_TYPES:
                 return f"{p}: unknown event type {t!r}"
             try:
-                tbl = pq.read_table(p, schema=schema_for(t), columns=[*_ENV_COLS, "event_type"])
+                # every column decoded (not only the envelope's): a power loss may keep a
+                # rename whose data never became durable (`_write`), a file torn anywhere
+                tbl = pq.read_table(p, schema=schema_for(t)).select([*_ENV_COLS, "event_type"])
             except (OSError, pa.ArrowException) as err:
                 return f"{p}: unreadable or not the schema of {t} ({err})"
             frames.append(pl.from_arrow(tbl))
@@ -817,8 +874,11 @@ class Store(ScanReads):
             last = batches[-1]
             merged = [c for c in tail[tail.index(last) + 1:] if isinstance(c, Compaction)]
 
-            def in_place(rel: str, last: Commit = last, merged: list[Compaction] = merged) -> bool:
-                return (self.root / rel).exists() or any(
+            sizes = dict(zip(last.files, last.sizes, strict=True)) if last.sizes else {}
+
+            def in_place(rel: str, last: Commit = last, merged: list[Compaction] = merged,
+                         sizes: dict[str, int] = sizes) -> bool:
+                return _in_place(self.root / rel, sizes.get(rel)) or any(
                     c.event_type == _type_of(rel) and c.first <= last.first and last.last <= c.last
                     and (self.root / c.file).exists() for c in merged)
 

@@ -9,7 +9,11 @@ by other lines is not a torn write but damage: `read_commits` raises `StoreCorru
 nothing is truncated.
 
 Line format: `<json>\\t<crc32 of the json, 8 hex digits>\\n`, the json being
-`{"first": <seq>, "last": <seq>, "files": [<path relative to the data dir>, ...]}` for a batch,
+`{"first": <seq>, "last": <seq>, "files": [<path relative to the data dir>, ...],
+"sizes": [<bytes>, ...], "crc32": [<crc32 of the file>, ...]}` for a batch (sizes and crc32, one
+per file, since the one-flush append (`log`): how recovery and readers tell a segment whose
+rename became durable before its data, after a power loss, from the file written; lines
+without them are read as before),
 or `{"compact": <event type>, "first": <seq>, "last": <seq>, "events": <n>}` for a compaction
 (`compact`): the type's segments whose seq ranges lie in first..last were merged into the one
 file `events/event_type=<type>/part-<first>-<last>.parquet` holding their `n` events. A
@@ -43,6 +47,8 @@ class Commit:
     first: int
     last: int
     files: tuple[str, ...]
+    sizes: tuple[int, ...] = ()  # each file's size in bytes (empty: an older line)
+    crcs: tuple[int, ...] = ()  # each file's crc32 (empty: an older line)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +78,8 @@ def _encode(c: Record) -> bytes:
         d: dict = {"compact": c.event_type, "first": c.first, "last": c.last, "events": c.events}
     else:
         d = {"first": c.first, "last": c.last, "files": list(c.files)}
+        if c.sizes:
+            d["sizes"], d["crc32"] = list(c.sizes), list(c.crcs)
     body = json.dumps(d, separators=(",", ":")).encode()
     return body + b"\t" + f"{zlib.crc32(body):08x}".encode() + b"\n"
 
@@ -97,7 +105,12 @@ def _decode(line: bytes) -> Record | None:
         first, last = d["first"], d["last"]
         if not (isinstance(first, int) and isinstance(last, int) and 1 <= first <= last):
             return None
-        return Commit(first, last, tuple(files))
+        sizes, crcs = d.get("sizes", []), d.get("crc32", [])
+        if not (isinstance(sizes, list) and isinstance(crcs, list)
+                and len(sizes) == len(crcs) and len(sizes) in (0, len(files))
+                and all(isinstance(v, int) and v >= 0 for v in sizes + crcs)):
+            return None
+        return Commit(first, last, tuple(files), tuple(sizes), tuple(crcs))
     except (ValueError, KeyError, TypeError, RecursionError):
         return None
 

@@ -377,3 +377,85 @@ def test_a_power_loss_that_kept_a_two_file_batchs_line_but_not_all_its_renames_d
         assert s.append([answer("a2"), study("s3")]).first_seq == 2
     check(root, ["a1", "a2", "s3"])
     assert "never acknowledged" in (root / "store" / "quarantine" / "README.txt").read_text()
+
+
+class _Death(BaseException):
+    """Not an OSError: the writer stops where it is, nothing rolled back (as under SIGKILL)."""
+
+
+@pytest.mark.parametrize("damage", ["empty", "short", "same_size"])
+def test_a_power_loss_that_kept_a_batchs_renames_but_not_a_segments_data_drops_it_whole(
+        tmp_path, damage):
+    """The one flush wait (`durable.fsync_commit`: segments and folders fsynced at once after
+    the renames) lets a power loss keep a rename, and the line, whose segment's data never
+    reached the disk: an empty file (ext4's delayed allocation), a short one, or (another file
+    system) garbage of the right size. That batch was never acknowledged: a reader does not see
+    a file of the wrong size, the next writer checks the last batch's recorded sizes and crc32,
+    drops the line, quarantines the files, and the retry appends the batch once."""
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+        s.append([answer("a2"), study("s3")])
+    seg = Layout(root).part("StudyDefined", 2, 3)
+    data = seg.read_bytes()
+    torn = {"empty": b"", "short": data[: len(data) // 2],
+            "same_size": data[:100] + bytes(len(data) - 200) + data[-100:]}[damage]
+    seg.write_bytes(torn)
+    with Store(root) as s:
+        if damage != "same_size":
+            assert s.head() == 1  # a reader never sees a file of the wrong size
+        r = s.append([answer("a2"), study("s3")])
+        assert (r.first_seq, r.appended, r.duplicates) == (2, 2, ())
+    check(root, ["a1", "a2", "s3"])
+    readme = (root / "store" / "quarantine" / "README.txt").read_text()
+    assert "StudyDefined" in readme and "never became durable whole" in readme
+
+
+def test_a_batch_whose_writer_died_before_its_flush_is_made_durable_by_the_next_writer(tmp_path):
+    """A writer killed after its renames and before its one flush wait leaves a whole batch
+    (its line, its files in place) that is not durable: the next writer fsyncs its files and
+    folders (`recovery_fsync`) before it builds on it."""
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1")])
+
+    def die(name: str) -> None:
+        if name == "segment_fsync":
+            raise _Death(name)
+
+    durable.inject(die)
+    try:
+        with Store(root) as s, pytest.raises(_Death):
+            s.append([answer("a2"), study("s3")])
+    finally:
+        durable.inject()
+    steps: list[str] = []
+    durable.inject(steps.append)
+    try:
+        with Store(root) as s:
+            s.append([answer("a4")])
+    finally:
+        durable.inject()
+    assert steps.count("recovery_fsync") == 4  # its two segments and their two folders
+    assert steps.index("recovery_fsync") < steps.index("segment_write")  # before our own batch
+    check(root, ["a1", "a2", "s3", "a4"])
+
+
+def test_manifest_lines_carry_sizes_and_crcs_and_older_lines_still_read(tmp_path):
+    from pipelines.store.manifest import read_commits
+
+    root = tmp_path / "d"
+    with Store(root) as s:
+        s.append([answer("a1"), study("s2")])
+    (c,), _, torn = read_commits(Layout(root).manifest)
+    assert isinstance(c, Commit)
+    assert not torn and len(c.sizes) == len(c.crcs) == len(c.files) == 2
+    assert [(root / f).stat().st_size for f in c.files] == list(c.sizes)
+    old = tmp_path / "old.log"
+    append_commit(old, Commit(1, 1, ("events/event_type=StudyDefined/x.parquet",)))
+    (o,), _, torn = read_commits(old)
+    assert isinstance(o, Commit)
+    assert not torn and o.sizes == () and o.crcs == ()
+    bad = tmp_path / "bad.log"  # sizes for two files, one file: not a valid line (torn)
+    append_commit(bad, Commit(1, 1, ("events/event_type=StudyDefined/x.parquet",), (1, 2), (3, 4)))
+    assert read_commits(bad)[0] == [] and read_commits(bad)[2]

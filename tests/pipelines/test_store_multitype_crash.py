@@ -1,7 +1,9 @@
-"""A batch of three event types (three segments, fsynced at once) killed by SIGKILL at every
-instant of its commit: before each step of each file, and while the concurrent fsyncs of the
-segments (then of the directories) are in flight. After each kill the batch is whole or
-absent, nothing unreadable is visible, and re-appending it commits each event exactly once."""
+"""A batch of three event types (three segments and three folders, fsynced at once after the
+renames: the append's one flush wait) killed by SIGKILL at every instant of its commit: before
+each step of each file, and while the concurrent fsyncs are in flight. After each kill the batch
+is whole or absent, nothing unreadable is visible, and re-appending it commits each event
+exactly once. Then the power loss the one flush wait allows: a rename (and the line) durable
+before the segment's data."""
 
 from __future__ import annotations
 
@@ -39,8 +41,8 @@ def _batch(tag: str) -> list[Envelope]:
 
 def _child(root: str, step: str, nth: int, conn) -> None:
     """Commit one batch, then append the next and die by SIGKILL at the `nth` call of `step`
-    (`in_flight_*`: inside an fsync thread, after its own fsync returned, while the others of the
-    same `fsync_all` may still be running)."""
+    (`in_flight`: inside an fsync thread, after its own fsync returned, while the others of the
+    same `fsync_commit` may still be running)."""
     store = Store(root)
     store.append(_batch("before"))
     seen = 0
@@ -52,13 +54,12 @@ def _child(root: str, step: str, nth: int, conn) -> None:
             if seen == nth:
                 os.kill(os.getpid(), signal.SIGKILL)
 
-    if step.startswith("in_flight_"):
+    if step == "in_flight":
         real = os.fsync
-        which = step.removeprefix("in_flight_")
         armed = {"on": False}
 
         def hook(name: str) -> None:
-            armed["on"] = name == which
+            armed["on"] = armed["on"] or name in ("segment_fsync", "dir_fsync")
 
         def fsync(fd: int) -> None:
             real(fd)
@@ -74,8 +75,10 @@ def _child(root: str, step: str, nth: int, conn) -> None:
     conn.send("no crash")
 
 
-KILLS = [(s, n) for s in ("segment_write", "segment_fsync", "rename", "dir_fsync") for n in (1, 2, 3)]
-KILLS += [("manifest_write", 1), ("in_flight_segment_fsync", 1), ("in_flight_dir_fsync", 1)]
+# in the order of the protocol (`durable.APPEND_STEPS`): segment_fsync and dir_fsync are announced
+# after the renames, before the one `fsync_commit`; in_flight: inside it
+KILLS = [(s, n) for s in ("segment_write", "rename", "segment_fsync", "dir_fsync") for n in (1, 2, 3)]
+KILLS += [("manifest_write", 1), ("in_flight", 1)]
 
 
 @pytest.mark.parametrize("step, nth", KILLS, ids=[f"{s}-{n}" for s, n in KILLS])

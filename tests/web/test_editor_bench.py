@@ -38,10 +38,10 @@ def test_the_editor_benchmark_runs_every_scenario_without_errors(tmp_path, capsy
     assert 0 < sp["append"]["p50_ms"] <= sp["total"]["p50_ms"] <= r["op_p50_ms"]
     assert r["client_cpu_per_request_ms"] > 0
     # fsyncs counted per operation: a one-type edit makes two, an undo (two or three types) four
-    # or six, each set fsynced at once: two flush waits (one more where the append makes a new
-    # type's folder: its parent's fsync)
-    assert cpu["move"]["fsyncs"] == 2 and cpu["move"]["flush_waits"] == 2
-    assert cpu["undo"]["fsyncs"] >= 4 and 2 <= cpu["undo"]["flush_waits"] <= 2.5
+    # or six, all fsynced at once after the renames: one flush wait (one more where the append
+    # makes a new type's folder: its parent's fsync)
+    assert cpu["move"]["fsyncs"] == 2 and cpu["move"]["flush_waits"] == 1  # the one flush wait
+    assert cpu["undo"]["fsyncs"] >= 4 and 1 <= cpu["undo"]["flush_waits"] <= 1.5
     assert set(r["executions_overlap"]) >= {"during_n", "apart_n"}
     assert r["executions_overlap"]["during_n"] + r["executions_overlap"]["apart_n"] == expected
     serve_editor.print_figures(r)
