@@ -90,15 +90,51 @@ def write_file(path: Path, data: bytes) -> None:
         os.close(fd)
 
 
+def _load_sync_file_range() -> Callable[[int], None] | None:
+    """libc's `sync_file_range(fd, 0, 0, SYNC_FILE_RANGE_WRITE)` (Linux; None elsewhere)."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        f = libc.sync_file_range
+    except (OSError, AttributeError):
+        return None
+    f.argtypes = [ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_uint]
+    f.restype = ctypes.c_int
+
+    def start(fd: int) -> None:
+        f(fd, 0, 0, 2)  # SYNC_FILE_RANGE_WRITE; a failure is harmless (the fsync does it all)
+
+    return start
+
+
+# start a file's writeback (the disk writes, and ext4's block allocation, now: in the journal
+# transaction that also holds the batch's renames) without waiting for it, so the one
+# `fsync_commit` after the renames waits for one journal commit; only a hint, never relied on
+START_WRITEBACK = True
+_start_writeback: Callable[[int], None] | bool | None = False  # False: not looked up yet
+
+
 def create_file(path: Path, data: bytes) -> int:
-    """Create `path` (it must not exist) and write `data` completely; returns the open file
-    descriptor (the caller fsyncs it, e.g. with others by `fsync_all`, and closes it)."""
+    """Create `path` (it must not exist) and write `data` completely, starting its writeback
+    (`START_WRITEBACK`); returns the open file descriptor (the caller fsyncs it, e.g. with
+    others by `fsync_commit`, and closes it)."""
+    global _start_writeback
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     try:
         write_all(fd, data, "segment_write")
     except BaseException:
         os.close(fd)
         raise
+    if START_WRITEBACK:
+        if _start_writeback is False:
+            _start_writeback = _load_sync_file_range()
+        if callable(_start_writeback):
+            _start_writeback(fd)
     return fd
 
 
