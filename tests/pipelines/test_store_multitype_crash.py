@@ -2,8 +2,8 @@
 renames: the append's one flush wait) killed by SIGKILL at every instant of its commit: before
 each step of each file, and while the concurrent fsyncs are in flight. After each kill the batch
 is whole or absent, nothing unreadable is visible, and re-appending it commits each event
-exactly once. Then the power loss the one flush wait allows: a rename (and the line) durable
-before the segment's data."""
+exactly once. (The power loss the one flush wait allows, a rename and the line durable before
+the segment's data, is simulated in `test_store_faults.py`.)"""
 
 from __future__ import annotations
 
