@@ -36,8 +36,6 @@ __all__ = [
     "STEP_REACHABILITY_COLUMNS",
     "ReasonCache",
     "ReasonsFn",
-    "solve_rows",
-    "step_rows",
     "step_table",
 ]
 
@@ -146,56 +144,9 @@ class ReasonCache:
         return c, pos
 
 
-def solve_rows(frame: pl.DataFrame, cache: ReasonCache) -> tuple[np.ndarray, pl.DataFrame]:
-    """(ok (N,) of the frame's rows, the reason columns of its unreachable rows with their row
-    number `_row`), each distinct pose not cached solved once by the cache's engine."""
-    n = frame.height
-    ok = np.zeros(n, bool)
-    pose = np.ascontiguousarray(frame.select(POSE).to_numpy(), dtype=np.float64)
-    arm_col = frame["arm"]
-    miss_rows, miss_parts = [], []
-    for name in arm_col.unique().sort().to_list():
-        sel = np.flatnonzero((arm_col == name).to_numpy())
-        c, pos = cache.lookup(str(name), pose[sel])
-        hit = c["ok"][pos]
-        ok[sel] = hit
-        mpos = pos[~hit]
-        miss_rows.append(sel[~hit])
-        miss_parts.append(pl.DataFrame({
-            "reason_kind": pl.Series(c["kind"][mpos].tolist(), dtype=pl.String),
-            "reason_detail": pl.Series(c["detail"][mpos].tolist(), dtype=pl.String),
-            "reach_m": pl.Series(c["reach_m"][mpos], dtype=pl.Float64).fill_nan(None),
-            "blocking_joints": pl.Series(c["blocking"][mpos].tolist(), dtype=pl.String),
-        }))
-    rows = np.concatenate(miss_rows) if miss_rows else np.zeros(0, np.int64)
-    reasons = (pl.concat(miss_parts) if miss_parts else pl.DataFrame(
-        schema={"reason_kind": pl.String, "reason_detail": pl.String, "reach_m": pl.Float64,
-                "blocking_joints": pl.String})).with_columns(_row=pl.Series(rows, dtype=pl.Int64))
-    return ok, reasons
-
-
-def step_rows(frame: pl.DataFrame, ok: np.ndarray, reasons: pl.DataFrame, keep_all: pl.Expr | None,
-              seed_id: str | None) -> pl.DataFrame:
-    """The rows of `frame` the table keeps, with `reachable`, the reasons and `grain`: every
-    row where `keep_all` holds (grain "seed" for the seed's, else "own_scenario"; None: no row
-    kept whole), and the unreachable rows of the others (grain "unreachable")."""
-    base = frame.drop(POSE).with_columns(reachable=pl.Series(ok),
-                                         _row=pl.int_range(frame.height, dtype=pl.Int64))
-    whole = pl.lit(False) if keep_all is None else keep_all
-    kept = base.with_columns(_whole=whole).filter(pl.col("_whole") | ~pl.col("reachable"))
-    return (
-        kept.join(reasons, on="_row", how="left")
-        .with_columns(
-            grain=pl.when(~pl.col("_whole")).then(pl.lit("unreachable"))
-            .when(pl.col("demo_id") == (seed_id or "")).then(pl.lit("seed"))
-            .otherwise(pl.lit("own_scenario")))
-        .drop("_row", "_whole")
-    )
-
-
 def step_table(parts: list[pl.DataFrame], scenarios: pl.DataFrame, action_id: str,
                seed_id: str | None) -> pl.DataFrame:
-    """The `step_reachability` rows of an action from its batches' `step_rows`, sorted by
+    """The `step_reachability` rows of an action from its batches' kept step rows, sorted by
     (demo_id, scenario_id, arm, step_index): the batches' order does not matter. `parts` is
     emptied."""
     parts[:] = [p for p in parts if p.height]

@@ -8,7 +8,9 @@ import polars as pl
 import pytest
 
 from assets import matrix, projections
+from assets import step_reachability as step_table
 from assets.defs import _DEMO_VIEWS
+from pbd_model.events.words import POSE_COLUMNS
 from pipelines.compute import DaskResource, parse_dask
 from pipelines.resources import EventStoreResource, RobotsResource
 
@@ -209,11 +211,61 @@ def test_selecting_one_table_of_the_matrix_selects_both():
     assert {"reachability", "step_reachability"} <= set(resolve_selection(defs, ["step_reachability"]))
 
 
+# The row-by-row reference of the matrix (the array path of `assets.matrix._solve_parts` must
+# give its tables): solve a resolved frame's rows through the cache, keep the step table's rows.
+
+
+def _solve_rows(frame: pl.DataFrame, cache: step_table.ReasonCache) -> tuple[np.ndarray, pl.DataFrame]:
+    """(ok (N,) of the frame's rows, the reason columns of its unreachable rows with their row
+    number `_row`), each distinct pose not cached solved once by the cache's engine."""
+    n = frame.height
+    ok = np.zeros(n, bool)
+    pose = np.ascontiguousarray(frame.select(list(POSE_COLUMNS)).to_numpy(), dtype=np.float64)
+    arm_col = frame["arm"]
+    miss_rows, miss_parts = [], []
+    for name in arm_col.unique().sort().to_list():
+        sel = np.flatnonzero((arm_col == name).to_numpy())
+        c, pos = cache.lookup(str(name), pose[sel])
+        hit = c["ok"][pos]
+        ok[sel] = hit
+        mpos = pos[~hit]
+        miss_rows.append(sel[~hit])
+        miss_parts.append(pl.DataFrame({
+            "reason_kind": pl.Series(c["kind"][mpos].tolist(), dtype=pl.String),
+            "reason_detail": pl.Series(c["detail"][mpos].tolist(), dtype=pl.String),
+            "reach_m": pl.Series(c["reach_m"][mpos], dtype=pl.Float64).fill_nan(None),
+            "blocking_joints": pl.Series(c["blocking"][mpos].tolist(), dtype=pl.String),
+        }))
+    rows = np.concatenate(miss_rows) if miss_rows else np.zeros(0, np.int64)
+    reasons = (pl.concat(miss_parts) if miss_parts else pl.DataFrame(
+        schema={"reason_kind": pl.String, "reason_detail": pl.String, "reach_m": pl.Float64,
+                "blocking_joints": pl.String})).with_columns(_row=pl.Series(rows, dtype=pl.Int64))
+    return ok, reasons
+
+
+def _step_rows(frame: pl.DataFrame, ok: np.ndarray, reasons: pl.DataFrame, keep_all: pl.Expr | None,
+               seed_id: str | None) -> pl.DataFrame:
+    """The rows of `frame` the table keeps, with `reachable`, the reasons and `grain`: every
+    row where `keep_all` holds (grain "seed" for the seed's, else "own_scenario"; None: no row
+    kept whole), and the unreachable rows of the others (grain "unreachable")."""
+    base = frame.drop(list(POSE_COLUMNS)).with_columns(reachable=pl.Series(ok),
+                                                 _row=pl.int_range(frame.height, dtype=pl.Int64))
+    whole = pl.lit(False) if keep_all is None else keep_all
+    kept = base.with_columns(_whole=whole).filter(pl.col("_whole") | ~pl.col("reachable"))
+    return (
+        kept.join(reasons, on="_row", how="left")
+        .with_columns(
+            grain=pl.when(~pl.col("_whole")).then(pl.lit("unreachable"))
+            .when(pl.col("demo_id") == (seed_id or "")).then(pl.lit("seed"))
+            .otherwise(pl.lit("own_scenario")))
+        .drop("_row", "_whole")
+    )
+
+
 def _row_by_row(demos, scen, action_id, robots, robot):
     """The matrix as resolving every row (`projections.resolved_batches`) and solving the rows
-    one batch at a time (`step_reachability.solve_rows`): the reference the array path keeps."""
+    one batch at a time (`_solve_rows`, `_step_rows`): the reference the array path keeps."""
     from assets import reachability as reach_table
-    from assets import step_reachability as step_table
 
     ids = reach_table.action_ids(demos, scen, action_id)
     seed = reach_table.seed_of_action(demos, scen, action_id)
@@ -221,13 +273,13 @@ def _row_by_row(demos, scen, action_id, robots, robot):
     cache = step_table.ReasonCache(lambda arm, p: robots.reasons(robot, arm, p))
     counts, steps = [], []
     for batch in projections.resolved_batches(demos, scen, action_id, batch_rows=7):
-        ok, reasons = step_table.solve_rows(batch, cache)
+        ok, reasons = _solve_rows(batch, cache)
         counts.append(reach_table.pair_counts(batch, ok, ids))
         tagged = batch.with_columns(_own=pl.col("demo_id").replace_strict(
             own["demo_id"], own["_own"], default=None, return_dtype=pl.String))
         at_home = (pl.col("scenario_id") == pl.col("_own")).fill_null(False)
         whole = (pl.col("demo_id") == (seed or "")) | at_home
-        steps.append(step_table.step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
+        steps.append(_step_rows(tagged, ok, reasons, whole, seed).drop("_own"))
     return (reach_table.reachability_table(counts, demos, scen, action_id, ids),
             step_table.step_table(steps, scen, action_id, seed))
 
