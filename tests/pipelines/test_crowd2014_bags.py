@@ -125,6 +125,23 @@ def test_a_file_that_is_not_a_bag_and_a_missing_file_are_errors(tmp_path: Path) 
         read_action_bag(tmp_path / "missing.bag")
 
 
+def test_the_study_s_definition_texts_share_one_typestore(dataset_2014: Path) -> None:
+    """The bags embed one definition in several texts (trailing blank lines differ): each text
+    parses to the types of its stripped text, so they share one cached store."""
+    from pipelines.importers.crowd2014.bags import _typestore
+
+    texts = {}
+    for bag in [*sorted(dataset_2014.glob("experiment*/Action*.bag")), _seed(dataset_2014, 1)]:
+        with Reader(bag) as reader:
+            for conn in reader.connections:
+                texts.setdefault(conn.msgdef.data, conn.msgtype)
+    assert len(texts) > 1  # the case the shared store is for
+    for text, msgtype in texts.items():
+        assert get_types_from_msg(text, msgtype) == get_types_from_msg(text.rstrip(), msgtype)
+    stores = {id(_typestore(msgtype, text)) for text, msgtype in texts.items()}
+    assert len(stores) == len({(m, t.rstrip()) for t, m in texts.items()}) == 1
+
+
 def _rewrite(src: Path, dst: Path, edit: Any) -> None:
     """Copy bag `src` to `dst` with `edit(message)` applied to its one action message."""
     with Reader(src) as reader:

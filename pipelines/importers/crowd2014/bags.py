@@ -286,9 +286,18 @@ def _natural_key(name: str) -> tuple[str, int]:
     return (stem, int(digits) if digits else -1)
 
 
-@functools.lru_cache(maxsize=16)
 def _typestore(msgtype: str, msgdef: str) -> Any:
-    """An empty typestore with the bag's embedded definition registered (cached per definition)."""
+    """An empty typestore with the bag's embedded definition registered (cached per definition).
+
+    The study's bags embed seven texts of one definition that differ only in how many blank
+    lines end them (blank lines mean nothing in a ROS message definition: each text parses to
+    the same types), so the cache keys on the text without its trailing whitespace: one store
+    (one parse, one set of generated decoders, ~0.17 s CPU) instead of seven per process."""
+    return _typestore_of(msgtype, msgdef.rstrip())
+
+
+@functools.lru_cache(maxsize=16)
+def _typestore_of(msgtype: str, msgdef: str) -> Any:
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(msgdef, msgtype))
     return store
