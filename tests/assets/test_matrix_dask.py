@@ -61,7 +61,7 @@ def test_grain_seed_everywhere_fixes_at_home_and_only_misses_elsewhere(study_dir
     assert grains["seed"] == 10 and grains["own_scenario"] == 6
     other = out.filter(pl.col("grain") == "unreachable")
     assert other.height and not other["reachable"].any() and (other["purpose"] == "test").all()
-    assert (other["reason_kind"] == "reach").all() and other["reach_m"].min() > 0
+    assert (other["reason_kind"] == "reach").all() and (other["reach_m"] > 0).all()
     ok_rows = out.filter(pl.col("reachable"))
     assert ok_rows["reason_kind"].null_count() == ok_rows.height
 
