@@ -16,6 +16,7 @@ from assets.recordings_build import (
     EVENT_VIEWS,
     INDEX_COLUMNS,
     RECORDINGS_DIR,
+    SIMULATED_SAMPLE,
     ReplayWarning,
     UnknownRecording,
     _robot_inputs,
@@ -33,6 +34,7 @@ __all__ = [
     "EVENT_VIEWS",
     "INDEX_COLUMNS",
     "RECORDINGS_DIR",
+    "SIMULATED_SAMPLE",
     "RecordingsConfig",
     "ReplayWarning",
     "UnknownRecording",
@@ -53,10 +55,14 @@ class RecordingsConfig(dg.Config):
     Attributes:
         robot_meshes: draw the robot model (URDF meshes, ~1.1 MB of every PR2 file).
         workers: processes writing the files.
+        simulated_sample: recordings written per action of a simulated study's fixes (half
+            the top-scored, half a seeded random sample); the others are indexed `on_demand`
+            and written by `pbd replay ID`. Negative: every fix.
     """
 
     robot_meshes: bool = True
     workers: int = 2
+    simulated_sample: int = SIMULATED_SAMPLE
 
 
 def _success_tests(store: EventStoreResource) -> pl.DataFrame | None:
@@ -64,6 +70,19 @@ def _success_tests(store: EventStoreResource) -> pl.DataFrame | None:
         return store.read_derived("success_tests", columns=["scenario_id", "score", "rank", "demo_id",
                                                              "demo_source", "tied", "source"])
     except StoreUnavailable:  # not materialized yet: executions without a demonstration are skipped
+        return None
+
+
+def _ranking(store: EventStoreResource) -> pl.DataFrame | None:
+    """The first-ranked rows of `score_ranking` (the top-scored part of a simulated study's
+    sample of recordings)."""
+    try:
+        ranks = ["rank_s_o", "rank_s_d", "rank_s_c"]
+        return store.read_derived(
+            "score_ranking", columns=["demo_id", *ranks],
+            rows=pl.any_horizontal(*[pl.col(c) == 1 for c in ranks]),
+        )
+    except StoreUnavailable:  # not materialized: the sample is the seeded random part only
         return None
 
 
@@ -88,7 +107,8 @@ def _materialize(
     counts: dict[str, int] = {}
     index = build_recordings(
         demos, scenarios, events, store.root, workers=config.workers, with_robot=config.robot_meshes,
-        previous=_previous_index(store), counts=counts,
+        previous=_previous_index(store), counts=counts, ranking=_ranking(store),
+        simulated_sample=None if config.simulated_sample < 0 else config.simulated_sample,
     )
     path = store.write_derived("recordings", index)
     written = index.filter(pl.col("status") == "written")
@@ -96,7 +116,9 @@ def _materialize(
         "path": str(path),
         "recordings_dir": str(store.root / RECORDINGS_DIR),
         "written": written.height,
-        "skipped": index.height - written.height,
+        "skipped": index.filter(pl.col("status") == "skipped").height,
+        # simulated fixes outside the sample: listed in the index, written by `pbd replay ID`
+        "on_demand": index.filter(pl.col("status") == "on_demand").height,
         "files_rewritten": counts.get("rewritten", 0),  # the others' inputs did not change: kept
         "files_unchanged": counts.get("unchanged", 0),
         "megabytes": round(float(written["bytes"].sum() or 0) / 1e6, 1),
@@ -107,7 +129,8 @@ def _materialize(
 
 @dg.asset(
     name="recordings",
-    deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios"), dg.AssetKey("success_tests")],
+    deps=[dg.AssetKey("demonstrations"), dg.AssetKey("scenarios"), dg.AssetKey("success_tests"),
+          dg.AssetKey("score_ranking")],
     group_name="recordings",
     kinds={"rerun"},
 )

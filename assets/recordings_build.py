@@ -46,10 +46,11 @@ import polars as pl
 
 from assets.projections import DEMONSTRATION_VIEWS
 from dashboards.recordings import RecordingScene, scene_fingerprint, write_recordings
-from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
+from dashboards.recordings.from_domain import EditSegment, ReachabilityJob, RobotModel
 from pbd_model.action import Demonstration, Scenario
 from pbd_model.errors import ValidationError
 from pbd_model.events.words import POSE_COLUMNS
+from pbd_model.geometry import checked_pose_rows
 from pbd_model.projection import DemonstrationFold
 from pipelines.store.layout import Layout
 from pipelines.store.location import S3Location
@@ -85,11 +86,12 @@ EVENT_VIEWS: Final = (
     "step_deleted",
     "steps_reordered",
     "execution_finished",
+    "study_defined",
 )
 INDEX_COLUMNS: Final = {
     "recording_id": pl.String,
     "kind": pl.String,
-    "status": pl.String,  # written | skipped
+    "status": pl.String,  # written | skipped | on_demand (a simulated fix outside the sample)
     "path": pl.String,  # relative to the data directory; null when skipped
     "demo_id": pl.String,
     "scenario_id": pl.String,
@@ -106,6 +108,9 @@ INDEX_COLUMNS: Final = {
     "fingerprint": pl.String,  # scene_fingerprint of a written file: its inputs, for the next build
 }
 _STEP_LIST_EDITS: Final = ("step_duplicated", "step_deleted", "steps_reordered")
+# Recordings written per action of the fixes of a simulated study (`sample_fixes`): half the
+# top-scored, half a seeded random sample; every other fix is `on_demand` (`pbd replay ID`).
+SIMULATED_SAMPLE: Final = 20
 
 
 _PLAIN: Final = re.compile(r"[A-Za-z0-9._+=@-]+")
@@ -227,9 +232,16 @@ def _scenes(observed: pl.DataFrame) -> _Scenarios:
 
 def _edit_states(
     fix: Demonstration, parent: Demonstration | None, fix_events: list[tuple[int, str, dict]]
-) -> tuple[list[Demonstration], list[int], list[str]] | str:
-    """The fix's states (as opened, then after each pose edit), their seq numbers and
-    descriptions; or the reason there is no edit timeline."""
+) -> tuple[list[EditSegment], list[int], list[str]] | str:
+    """The fix's states (as opened, then after each pose edit) as `EditSegment`s, their seq
+    numbers and descriptions; or the reason there is no edit timeline.
+
+    One pass of the fold (`DemonstrationFold`, the one fold) over the edits: after each edit
+    only the edited step's local pose is read into the state's row (a copy of the row before);
+    a `Demonstration` is built (and validated) only where the frame structure changes (the
+    opening state and after a frame change). Linear in edits: building a `Demonstration` after
+    every edit (what this did before) cost O(steps^2) per edit in its validation, and holding
+    every state of every fix was the 4.27 GB of the 3,100-worker study."""
     if parent is None:
         return "no parent demonstration to start the edit timeline from"
     if parent.step_ids != fix.step_ids or any(v in _STEP_LIST_EDITS for _, v, _ in fix_events):
@@ -242,25 +254,33 @@ def _edit_states(
     # Intermediate states may reference landmarks of the parent that the fix no longer does.
     known = {lm.id: lm for lm in (*parent.landmarks, *fix.landmarks)}
     fold = DemonstrationFold(fix.id, parent.steps, tuple(known.values()))  # the one fold
-    states = [fold.build()]
+    where = {sid: (arm, i) for arm, steps in fold.steps.items() for i, sid in enumerate(s.id for s in steps)}
+    # The opening state is the parent's steps as they are: its frames are the parent's.
+    segments: list[tuple[Demonstration, list[np.ndarray]]] = [(parent, [np.array(parent.local_poses)])]
     seqs: list[int] = []
     descriptions = ["task opened (the demonstration to fix)"]
+    flat = parent.index_of
     for seq, view, r in fix_events:
         sid = r["step_id"]
         try:
             fold.apply(view, r)
+            arm, i = where[sid]
         except KeyError as err:  # an unknown step, a `previous` frame with nothing before it
             raise ValidationError.from_problems(
                 f"edits of {fix.id!r}", [(f"{view}.step_id", sid, str(err.args[0]))]
             ) from None
+        step = fold.steps[arm][i]
+        seqs.append(seq)
         if view == "step_moved":
             descriptions.append(f"moved {labels[sid]}")
+            row = segments[-1][1][-1].copy()
+            row[flat(sid)] = step.pose_array()
+            segments[-1][1].append(row)
         else:
-            arm, i = fold.find(sid)
-            descriptions.append(f"changed the frame of {labels[sid]} to {fold.steps[arm][i].frame.label}")
-        seqs.append(seq)
-        states.append(fold.build())
-    return states, seqs, descriptions
+            descriptions.append(f"changed the frame of {labels[sid]} to {step.frame.label}")
+            demo = fold.build()  # a new frame structure: validated once
+            segments.append((demo, [np.array(demo.local_poses)]))
+    return [EditSegment(d, np.stack(rows)) for d, rows in segments], seqs, descriptions
 
 
 def _clock(edit_times: Sequence, opened_at) -> list[float]:
@@ -273,27 +293,107 @@ def _clock(edit_times: Sequence, opened_at) -> list[float]:
     return np.maximum.accumulate(np.maximum(secs, 0.0)).tolist()
 
 
+def simulated_studies(events: Mapping[str, pl.DataFrame]) -> set[str]:
+    """Ids of the studies whose `StudyDefined` says `simulated` (the simulator's mark)."""
+    defined = _get(events, "study_defined")
+    if defined.height == 0 or "simulated" not in defined.columns:
+        return set()
+    return set(defined.filter(pl.col("simulated"))["study_id"].to_list())
+
+
+def top_fix_counts(ranking: pl.DataFrame | None) -> dict[str, int]:
+    """demo id -> in how many (test scenario, score) of `score_ranking` it ranks first (ties
+    included): the fixes a researcher would execute."""
+    if ranking is None or ranking.height == 0:
+        return {}
+    ranks = [c for c in ranking.columns if c.startswith("rank_")]
+    if not ranks:
+        return {}
+    tops = ranking.select("demo_id", n=pl.sum_horizontal(*[(pl.col(c) == 1).cast(pl.Int64) for c in ranks]))
+    tops = tops.group_by("demo_id").agg(pl.col("n").sum()).filter(pl.col("n") > 0)
+    return dict(zip(tops["demo_id"].to_list(), tops["n"].to_list(), strict=True))
+
+
+def sample_fixes(
+    fixes_by_action: Mapping[str, Sequence[str]], tops: Mapping[str, int], per_action: int, seed: int = 0
+) -> set[str]:
+    """The fixes of a simulated study whose recordings are written (see `SIMULATED_SAMPLE`):
+    per action, the `per_action // 2` (rounded up) fixes ranking first most often (`tops`;
+    ties by id), then a seeded random sample of the rest up to `per_action` (the fixes of
+    least blake2b(seed, id): deterministic, and stable when a study grows)."""
+    import hashlib
+
+    def draw(fix: str) -> bytes:
+        return hashlib.blake2b(f"{seed}:{fix}".encode(), digest_size=8).digest()
+
+    chosen: set[str] = set()
+    for fixes in fixes_by_action.values():
+        top = sorted((f for f in fixes if tops.get(f, 0) > 0), key=lambda f: (-tops[f], f))
+        top = top[: (per_action + 1) // 2]
+        rest = sorted((f for f in fixes if f not in set(top)), key=draw)
+        chosen.update(top, rest[: max(per_action - len(top), 0)])
+    return chosen
+
+
 def plan_recordings(
     demos: pl.DataFrame,
     scenarios: pl.DataFrame,
     events: Mapping[str, pl.DataFrame],
     *,
     only: Collection[str] | None = None,
+    ranking: pl.DataFrame | None = None,
+    simulated_sample: int | None = SIMULATED_SAMPLE,
+    sample_seed: int = 0,
 ) -> tuple[dict[str, ReachabilityJob], list[_Planned]]:
     """Every recording to write, queued on one `ReachabilityJob` per robot.
+
+    Args:
+        only: these recording ids only (`pbd replay`: no sampling).
+        ranking: `score_ranking` rows (demo_id, rank_*), for the top-scored part of the sample.
+        simulated_sample: recordings written per action of the fixes of a simulated study
+            (`sample_fixes`); the others are listed `on_demand`. None: every fix.
+        sample_seed: the random part of the sample's seed.
 
     Returns:
         (jobs by robot name, planned index rows in a stable order: seeds, fixes, executions,
         each sorted by id).
     """
-    objects = _demonstration_objects(demos) if demos.height else {}
     meta = (
         demos.unique("demo_id", keep="first", maintain_order=True)
-        .select("demo_id", "action_id", "robot", "provider", "parent_demo_id", "task_id", "worker_id")
+        .select("demo_id", "action_id", "robot", "provider", "parent_demo_id", "task_id", "worker_id",
+                *(["study_id"] if "study_id" in demos.columns else []))
         .rows_by_key("demo_id", named=True, unique=True)
         if demos.height
         else {}
     )
+    sim_studies = simulated_studies(events)
+    simulated_fix = {
+        d for d, m in meta.items() if m["provider"] == "crowd_worker" and m.get("study_id") in sim_studies
+    }
+    on_demand: set[str] = set()
+    if only is None and simulated_sample is not None and simulated_fix:
+        by_action: dict[str, list[str]] = {}
+        for d in sorted(simulated_fix):
+            by_action.setdefault(meta[d]["action_id"], []).append(d)
+        on_demand = simulated_fix - sample_fixes(by_action, top_fix_counts(ranking), simulated_sample,
+                                                 sample_seed)
+    sizes: dict[str, tuple[int, int]] = {}  # on-demand fix -> (steps, edits), for its index row
+    if on_demand:
+        ids = sorted(on_demand)
+        steps_of = demos.filter(pl.col("demo_id").is_in(ids)).group_by("demo_id").len()
+        n_edits: dict[str, int] = {}
+        for view in ("step_moved", "step_frame_changed", *_STEP_LIST_EDITS):
+            frame = _get(events, view)
+            if frame.height:
+                got = frame.filter(pl.col("demo_id").is_in(ids)).group_by("demo_id").len()
+                for d, n in got.iter_rows():
+                    n_edits[d] = n_edits.get(d, 0) + n
+        sizes = {d: (n, n_edits.get(d, 0)) for d, n in steps_of.iter_rows()}
+    if on_demand:  # the domain objects of what is written only (and the parents of its fixes)
+        keep = set(meta) - on_demand
+        keep |= {meta[d]["parent_demo_id"] for d in keep if meta[d]["parent_demo_id"]}
+        demos = demos.filter(pl.col("demo_id").is_in(sorted(keep)))
+    objects = _demonstration_objects(demos) if demos.height else {}
     scen = _scenarios(scenarios)
     scenes = _scenes(_get(events, "landmarks_observed"))
     started = _get(events, "demonstration_started")
@@ -322,6 +422,14 @@ def plan_recordings(
     edits: dict[str, list[tuple[int, str, dict]]] = {}
     for view in ("step_moved", "step_frame_changed", *_STEP_LIST_EDITS):
         frame = _get(events, view)
+        if frame.height and on_demand:
+            frame = frame.filter(~pl.col("demo_id").is_in(sorted(on_demand)))
+        if frame.height and view == "step_moved":  # moved poses validated in one pass (as the fold's
+            checked, ok = checked_pose_rows(frame.select(POSE).to_numpy())  # table does)
+            frame = frame.with_columns(
+                *[pl.when(pl.Series(ok)).then(pl.Series(checked[:, k])).otherwise(pl.col(c)).alias(c)
+                  for k, c in enumerate(POSE)],
+                _checked=pl.Series(ok))
         if frame.height:
             for r in frame.iter_rows(named=True):
                 edits.setdefault(r["demo_id"], []).append((r["seq"], view, r))
@@ -378,9 +486,20 @@ def plan_recordings(
         )
 
     for demo_id in sorted(d for d, m in meta.items() if m["provider"] == "crowd_worker"):
+        if wanted is not None and demo_id not in wanted:
+            continue
         m = meta[demo_id]
         scenario_id = task_scenario.get(m["task_id"])
         row = base_row(demo_id, "fix", demo_id, scenario_id)
+        row["simulated"] = demo_id in simulated_fix
+        if demo_id in on_demand:
+            n_steps, n_edits_ = sizes.get(demo_id, (None, None))
+            note = (f"simulated study: not among the {simulated_sample} fixes per action written "
+                    f"(top-scored and seeded random); `pbd replay {demo_id}` writes it")
+            planned.append(_Planned(
+                row | {"status": "on_demand", "n_steps": n_steps, "n_edits": n_edits_, "note": note}
+            ))
+            continue
         if scenario_id not in scen:
             skip(
                 row, f"the task's query scenario is unknown (task {m['task_id']!r}, scenario {scenario_id!r})"
@@ -414,7 +533,7 @@ def plan_recordings(
             demo=fix,
             scenario=scenario,
             landmark_dims=dims,
-            simulated=False,
+            simulated=row["simulated"],
             notes=notes,
             **kwargs,
         )
@@ -473,6 +592,8 @@ def build_recordings(
     target: Path | None = None,
     previous: pl.DataFrame | None = None,
     counts: dict[str, int] | None = None,
+    ranking: pl.DataFrame | None = None,
+    simulated_sample: int | None = SIMULATED_SAMPLE,
 ) -> pl.DataFrame:
     """Write every recording under `<data_dir>/recordings/` and return the index table.
 
@@ -487,13 +608,17 @@ def build_recordings(
             path are unchanged, and whose file is still there with the indexed size, is kept as
             it is, not written again. Ignored for an object store (everything is uploaded).
         counts: filled with "rewritten" (files written now) and "unchanged" (files kept).
+        ranking, simulated_sample: which fixes of a simulated study are written
+            (`plan_recordings`); the others are indexed `on_demand`.
 
     Raises:
         ValidationError: inconsistent inputs (an edit naming an unknown step, ...).
     """
     if target is not None and (only is None or len(set(only)) != 1):
         raise ValueError("build_recordings: `target` needs `only` naming one recording")
-    jobs, planned = plan_recordings(demos, scenarios, events, only=only)
+    jobs, planned = plan_recordings(
+        demos, scenarios, events, only=only, ranking=ranking, simulated_sample=simulated_sample
+    )
     scenes_by_robot: dict[str, list[RecordingScene]] = {}
     for name, job in jobs.items():
         model, reach, dof = _robot_inputs(name)
@@ -652,6 +777,7 @@ _REPLAY_VIEWS: Final = (
     "fix_submitted",
     "execution_finished",
     "scenario_sampled",
+    "study_defined",
 )
 
 

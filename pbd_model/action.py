@@ -751,7 +751,9 @@ def stack_scenarios(scenarios: Sequence[Scenario]) -> dict[str, FloatArray]:
 # --------------------------------------------------------------------------- resolution
 
 
-def resolve(demo: Demonstration, landmark_poses: Scenario | Mapping[str, ArrayLike]) -> FloatArray:
+def resolve(
+    demo: Demonstration, landmark_poses: Scenario | Mapping[str, ArrayLike], *, local: ArrayLike | None = None
+) -> FloatArray:
     """Absolute poses T_base_step of every step of `demo`, in the flattened step order.
 
     Args:
@@ -759,9 +761,13 @@ def resolve(demo: Demonstration, landmark_poses: Scenario | Mapping[str, ArrayLi
         landmark_poses: a `Scenario`, or landmark id -> T_base_landmark as (7,) for one scenario
             or (S, 7) for S scenarios at once (all batched entries share S; (7,) entries are
             broadcast). Landmarks the demonstration does not reference are ignored.
+        local: (K, n, 7) local poses T_frame_step to resolve instead of the demonstration's
+            own, K variants of it with its frames (a fix's states edit by edit; each row's
+            result is the same bits as resolving a demonstration with those poses); needs
+            unbatched landmark poses or S == K.
 
     Returns:
-        (n, 7) for one scenario, (S, n, 7) when any entry is (S, 7).
+        (n, 7) for one scenario, (S, n, 7) when any entry is (S, 7), (K, n, 7) with `local`.
 
     Raises:
         UnknownLandmark: a landmark a step frame names is missing (every missing id named).
@@ -798,16 +804,24 @@ def resolve(demo: Demonstration, landmark_poses: Scenario | Mapping[str, ArrayLi
     arrays = [
         as_pose_array(given[lid], where=f"{where}: landmark_poses[{lid!r}]") for lid in plan.landmark_ids
     ]
+    n = plan.local.shape[0]
+    loc = plan.local
+    if local is not None:
+        loc = np.asarray(local, dtype=np.float64)
+        if loc.ndim != 3 or loc.shape[1:] != (n, 7) or (batch is not None and batch != loc.shape[0]):
+            raise ValidationError.from_problems(
+                where, [("local", loc.shape, f"expected (K, {n}, 7) with K = {batch or 'any'}")]
+            )
+        batch = loc.shape[0]
     s = 1 if batch is None else batch
     n_lm = len(plan.landmark_ids)
-    n = plan.local.shape[0]
     table = np.empty((s, n_lm + 1 + n, 7))
     for k, arr in enumerate(arrays):
         table[:, k] = arr  # (S, 7) or (1, 7) broadcast
     table[:, n_lm] = identity()
     offset = n_lm + 1
     for idx, parent in plan.levels:
-        table[:, offset + idx] = compose(table[:, parent], plan.local[idx])
+        table[:, offset + idx] = compose(table[:, parent], loc[..., idx, :])
     out = table[:, offset:]
     return out if batch is not None else out[0]
 

@@ -23,7 +23,7 @@ from dashboards.recordings.builder import (
     write_recording,
     write_recordings,
 )
-from dashboards.recordings.from_domain import ReachabilityJob, RobotModel
+from dashboards.recordings.from_domain import EditSegment, ReachabilityJob, RobotModel
 from dashboards.recordings.readback import RecordingContents, read_recording
 from dashboards.recordings.scene import (
     ARMS,
@@ -43,6 +43,7 @@ __all__ = [
     "ARMS",
     "RECORDING_KINDS",
     "Arm",
+    "EditSegment",
     "EditTimeline",
     "LandmarkBoxes",
     "ReachabilityJob",

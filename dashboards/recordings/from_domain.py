@@ -41,7 +41,7 @@ from pbd_model.protocols import Reachability
 if TYPE_CHECKING:
     from robots.kinematics import Robot
 
-__all__ = ["ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
+__all__ = ["EditSegment", "ReachabilityJob", "RobotModel", "landmark_boxes", "step_table"]
 
 # (arm name, (N, 7) base-frame poses) -> (ok (N,), q (N, dof) with NaN rows where not ok)
 
@@ -178,6 +178,26 @@ def step_table(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class EditSegment:
+    """Consecutive states of a fix's edit timeline that share one frame structure (only poses
+    differ between them): `demo`, the first of them (built, so validated, once), and `local`,
+    (K, n, 7) the local poses T_frame_step of each of the K states, in `demo`'s flattened step
+    order. A timeline is a new segment only where an edit changes a frame: a fix's states cost
+    one (n, 7) row each, not a `Demonstration` each."""
+
+    demo: Demonstration
+    local: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, demo: Demonstration) -> EditSegment:
+        """The one state `demo`."""
+        return cls(demo, demo.local_poses[None])
+
+    def __len__(self) -> int:
+        return int(self.local.shape[0])
+
+
 @dataclass(slots=True)
 class _Item:
     recording_id: str
@@ -185,7 +205,7 @@ class _Item:
     title: str
     demo: Demonstration
     scenario: Scenario
-    states: tuple[Demonstration, ...]
+    states: tuple[EditSegment, ...]
     clock_s: NDArray | None
     descriptions: tuple[str, ...]
     simulated: bool
@@ -217,7 +237,7 @@ class ReachabilityJob:
         demo: Demonstration,
         scenario: Scenario,
         *,
-        edit_states: Sequence[Demonstration] = (),
+        edit_states: Sequence[Demonstration | EditSegment] = (),
         clock_s: Sequence[float] | None = None,
         descriptions: Sequence[str] = (),
         simulated: bool = False,
@@ -229,20 +249,24 @@ class ReachabilityJob:
 
         Args:
             edit_states: the demonstration as the task opened it, then after each edit (E+1
-                states, the last normally equal to `demo`); empty for no edit timeline. Every
-                state must have the same step ids in the same order as `demo`.
+                states, the last normally equal to `demo`), each a `Demonstration` or several
+                at once as an `EditSegment`; empty for no edit timeline. Every state must have
+                the same step ids in the same order as `demo`.
             clock_s: (E+1,) seconds since the task opened, one per state.
             descriptions: (E+1,) what each state's edit did.
 
         Raises:
             ValidationError: states whose steps differ from `demo`'s, or lengths that disagree.
         """
-        states = tuple(edit_states)
+        states = tuple(st if isinstance(st, EditSegment) else EditSegment.of(st) for st in edit_states)
         problems: list[tuple[str, object, str]] = []
+        n_states = sum(len(st) for st in states)
         for i, st in enumerate(states):
-            if st.step_ids != demo.step_ids:
-                problems.append((f"edit_states[{i}]", st.id, "steps differ from the demonstration's"))
-        if states and (clock_s is None or len(clock_s) != len(states) or len(descriptions) != len(states)):
+            if st.demo.step_ids != demo.step_ids:
+                problems.append((f"edit_states[{i}]", st.demo.id, "steps differ from the demonstration's"))
+            elif st.local.shape[1:] != (len(demo.step_ids), 7):
+                problems.append((f"edit_states[{i}].local", st.local.shape, "expected (K, steps, 7)"))
+        if states and (clock_s is None or len(clock_s) != n_states or len(descriptions) != n_states):
             problems.append(("clock_s/descriptions", len(states), "need one per edit state"))
         if problems:
             raise ValidationError.from_problems(f"recording {recording_id!r}", problems)
@@ -260,9 +284,11 @@ class ReachabilityJob:
             tuple(notes),
             dict(landmark_dims or {}),
         )
-        poses = [resolve(demo, scenario)] + [resolve(st, scenario) for st in states]
+        poses = [resolve(demo, scenario)] + [
+            resolve(st.demo, scenario, local=st.local).reshape(-1, 7) for st in states
+        ]
         block = np.concatenate(poses, axis=0)
-        arms = np.tile(np.array([str(s.arm) for s in demo.all_steps], dtype=object), len(poses))
+        arms = np.tile(np.array([str(s.arm) for s in demo.all_steps], dtype=object), 1 + n_states)
         item.rows = slice(self._n, self._n + block.shape[0])
         self._n += block.shape[0]
         self._poses.append(block)
@@ -303,7 +329,10 @@ class ReachabilityJob:
             steps = step_table(it.demo, poses[0], ok[0], boxes)
             edits = None
             if it.states and it.clock_s is not None:  # (add() gives states a clock)
-                lm = np.stack([_landmark_indices(st, boxes.names) for st in it.states])
+                lm = np.concatenate([
+                    np.repeat(_landmark_indices(st.demo, boxes.names)[None], len(st), axis=0)
+                    for st in it.states
+                ])
                 edits = EditTimeline(it.clock_s, poses[1:], ok[1:], it.descriptions, lm)
             posture = robot.posture(steps, ok[0], q[0]) if robot is not None else None
             out.append(
