@@ -391,7 +391,10 @@ def plan_recordings(
         sizes = {d: (n, n_edits.get(d, 0)) for d, n in steps_of.iter_rows()}
     if on_demand:  # the domain objects of what is written only (and the parents of its fixes)
         keep = set(meta) - on_demand
-        keep |= {meta[d]["parent_demo_id"] for d in keep if meta[d]["parent_demo_id"]}
+        executed = _get(events, "execution_finished")
+        if executed.height and "demo_id" in executed.columns:  # an execution shows its demonstration
+            keep |= set(executed["demo_id"].drop_nulls().to_list())
+        keep |= {meta[d]["parent_demo_id"] for d in keep if d in meta and meta[d]["parent_demo_id"]}
         demos = demos.filter(pl.col("demo_id").is_in(sorted(keep)))
     objects = _demonstration_objects(demos) if demos.height else {}
     scen = _scenarios(scenarios)
