@@ -1,6 +1,8 @@
 """The `recordings` asset: the Dagster wrapper around `assets.recordings_build.build_recordings`
 (a rerun recording `<data>/recordings/<id>.rrd` of every seed, crowd fix and execution, and the
-index table `derived/recordings.parquet`; what is recorded is documented there). The names of
+index table `derived/recordings.parquet`; what is recorded is documented there). A simulated
+study's fixes are sampled (`RecordingsConfig.simulated_sample` per action, top-scored and seeded
+random); the others are indexed `on_demand` and written by `pbd replay ID`. The names of
 `assets.recordings_build` are re-exported here for the callers that used them from this module.
 """
 
@@ -136,7 +138,8 @@ def _materialize(
 )
 def recordings_asset(config: RecordingsConfig, store: EventStoreResource) -> dg.MaterializeResult:
     """A rerun recording (<data>/recordings/<id>.rrd) of every seed in its scene, every crowd
-    fix in its query scenario (with its edit timeline) and every execution whose demonstration
+    fix in its query scenario (with its edit timeline; of a simulated study, a sample per action,
+    the others indexed `on_demand` for `pbd replay ID`) and every execution whose demonstration
     and scenario are known; the index is `derived/recordings.parquet` (`recordings` in
     `pbd sql`). Open one with `pbd replay ID --spawn` or `rerun FILE`."""
     index, meta = _materialize(store, config)

@@ -11,6 +11,19 @@ What is recorded (decisions the issue left open):
   worker clock is `occurred_at` minus the task's first `TaskOpened` (else the first edit), made
   non-decreasing. A fix whose edits change the step list (duplicate, delete, reorder) is recorded
   without an edit timeline (the index says so in `note`).
+- Which fixes are written: every fix of a real study; of a simulated study (its
+  `StudyDefined.simulated`, the simulator's mark; not a worker count), `SIMULATED_SAMPLE` per
+  action, half the top-scored (`score_ranking`: first most often), half a seeded random sample
+  (`sample_fixes`). The others are indexed `on_demand` (their steps, edit count and a note naming
+  `pbd replay ID`, which writes any of them). Reason: the 3,100-worker study has 46,500 fixes;
+  writing each (~50 ms of CPU a file, ~40 CPU-minutes, 46,500 files) is not what a researcher
+  needs of a simulated study, and its planning held every state of every fix (4.27 GB). Seeds
+  and executions are always written. The domain objects and edit rows of on-demand fixes are
+  never built.
+- The edit timeline is one pass of the fold (`_edit_states`): after each edit the edited step's
+  local pose is read into a copy of the previous state's row; a `Demonstration` is built only
+  where a frame changes (`EditSegment`); the states are resolved at once by
+  `pbd_model.action.resolve(..., local=)`, the same bits as resolving each state built alone.
 - An execution is recorded when its `demo_id` and `scenario_id` are known. The 2014 physical
   success tests carry their test scenario but not the demonstration: they are recorded with the
   one `success_tests` reconstructs (the r-th reachable by that score; the note says so, and
@@ -60,6 +73,7 @@ __all__ = [
     "EVENT_VIEWS",
     "INDEX_COLUMNS",
     "RECORDINGS_DIR",
+    "SIMULATED_SAMPLE",
     "EventSource",
     "ReplayWarning",
     "UnknownRecording",
@@ -68,7 +82,10 @@ __all__ = [
     "plan_recordings",
     "recording_file_name",
     "replay_from_events",
+    "sample_fixes",
     "scene_for",
+    "simulated_studies",
+    "top_fix_counts",
     "with_reconstructed_demos",
 ]
 

@@ -387,7 +387,7 @@ TABLES: Final[tuple[TableDoc, ...]] = (
         (
             _c("recording_id", "String", "", "the demonstration id (seed, fix) or the execution id"),
             _c("kind", "String", "", "seed | fix | execution"),
-            _c("status", "String", "", "written | skipped"),
+            _c("status", "String", "", "written | skipped | on_demand (a simulated fix outside the sample)"),
             _c("path", "String", "", "the file relative to the data directory; null when skipped"),
             _c("demo_id", "String", "", "the demonstration shown"),
             _c("scenario_id", "String", "", "the scene it is shown in"),
