@@ -682,8 +682,8 @@ def build_recordings(
                 to_write.append(scene)
                 write_paths.append(path)
         rows.append(row)
-    ids = [r["recording_id"] for r in rows]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
+    seen: set[str] = set()
+    dup = sorted({i for i in (r["recording_id"] for r in rows) if i in seen or seen.add(i)})  # O(n)
     if dup:
         raise ValidationError.from_problems(
             "recordings",
