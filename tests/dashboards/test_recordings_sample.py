@@ -193,3 +193,14 @@ def test_resolve_with_local_poses_of_the_wrong_shape_names_the_field():
     seed = demonstration_objects(demos)["seed-1"]
     with pytest.raises(ValidationError, match="local"):
         resolve(seed, {"thing0": study_factory.T_BASE_BOX}, local=np.zeros((2, 5, 7)))
+
+
+def test_an_execution_id_equal_to_a_demonstration_id_is_refused_naming_it(tmp_path):
+    demos, scenarios, events = study_factory.study_tables()
+    events = dict(events)
+    events["execution_finished"] = events["execution_finished"].with_columns(
+        execution_id=pl.Series(["fix-1", "exec-2"])
+    )
+    with pytest.raises(ValidationError, match=r"recording_id.*fix-1"):
+        build_recordings(demos, scenarios, events, tmp_path, workers=1, with_robot=False)
+    assert not list(tmp_path.rglob("*.rrd"))  # nothing half written
