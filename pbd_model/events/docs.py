@@ -75,6 +75,55 @@ Rules (decisions the issue left open):
   hive_partitioning = true, union_by_name = true)` also works but may, for a moment, show part of
   a batch that is being committed.
 
+### An append's commit: one flush wait
+
+What is fsynced before an append returns (its acknowledgement): **every segment file of the
+batch (its data and its inode) and every folder it was renamed into**, all issued at once
+(`durable.fsync_commit`, one thread per file: the file system commits them in one journal
+transaction, so the append waits for about one disk flush, whatever the number of event types).
+The manifest line and `store/tmp/` are not fsynced, as before. The steps, in order
+(`durable.APPEND_STEPS`):
+
+1. `segment_write`: each type's segment written completely to `store/tmp/` (not fsynced yet;
+   its writeback started at once, `sync_file_range(SYNC_FILE_RANGE_WRITE)`, a hint only: ext4
+   then allocates its blocks in the same journal transaction as the renames below, so the one
+   flush wait is one journal commit, not the folders' commit followed by the allocation's);
+2. `manifest_write`: the batch's line appended to `store/manifest.log`, now with each file's
+   size and crc32 (`"sizes"`, `"crc32"`; older lines without them read as before);
+3. `rename`: each segment linked into `events/event_type=<T>/` (a new name: never replacing);
+4. `segment_fsync` + `dir_fsync`: the one flush wait (the commit point) - then the return.
+
+Until this session the segments were fsynced before step 2 and the folders after step 3: two
+flush waits per append. The set fsynced before the acknowledgement is the same, so an
+acknowledged append is exactly as durable as before. What changes is the order in which things
+may reach the disk *before* the acknowledgement: a power loss during step 4 may keep a rename
+(and the line) whose segment's data did not reach the disk - on ext4 with delayed allocation an
+empty or short file, on another file system possibly the right size with wrong bytes. Such a
+batch was never acknowledged, and is only ever the last one (each append returns only after its
+flush, under the writers' lock, so the batch before it is durable whole). Why that is safe:
+
+- a reader (`Store.read`, `pbd sql`) sees the last batch only when each of its files has its
+  recorded size (`visible_head`), so an empty or short segment is never read;
+- the first writer after a restart (a new `Store`'s first append: the only one that can follow a
+  power loss) reads the last batch's files and checks their sizes and crc32; a mismatch drops
+  the batch whole, as a missing file did before: its line is truncated, its files in place go
+  to `store/quarantine/` (with the reason in its `README.txt`), so seq stays gap-free and the
+  retry appends it once; segments past the manifest (a rename kept, its line not) are adopted
+  only when every column of every file decodes and the seqs, ids and versions continue the log;
+- a writer killed (SIGKILL) after its renames and before its flush leaves a whole batch that may
+  not be durable: the next writer fsyncs that batch's files and folders (`recovery_fsync`; ~0.2
+  ms when they are clean) before planning its own, so no acknowledged batch ever follows a batch
+  that is not durable.
+
+Kill trials (`tests/pipelines/test_store_multitype_crash.py`): a three-type append SIGKILLed
+before each step of each file and inside the concurrent fsyncs: whole or absent, the retry
+commits it once, no gap, `store/tmp/` empty. The power loss the one flush allows is simulated
+by emptying, shortening or zeroing a committed segment
+(`tests/pipelines/test_store_faults.py`): dropped whole and retried once. `pbd bench store`
+times two-type appends with one flush wait, two, serial fsyncs, and one flush wait without the
+early writeback, in turn in one run (`durable.ONE_FLUSH`, `durable.CONCURRENT_FSYNCS`,
+`durable.START_WRITEBACK`).
+
 ## Compaction (`pbd events compact`)
 
 Every append writes one file per event type it touches, so a log of small appends becomes
