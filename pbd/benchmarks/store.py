@@ -921,12 +921,12 @@ def _bench_single(root: Path, n: int) -> dict:
         two: dict[int, list[float]] = {0: [], 1: [], 2: [], 3: []}
         calls = waits = 0
         waits_two = 0
-        # in turn: one flush wait (the protocol), two, serial fsyncs, one flush wait without
-        # starting the segments' writeback at their write (`durable.START_WRITEBACK`)
+        # in turn: one flush wait (the protocol), two, serial fsyncs, one flush wait WITH the
+        # segments' writeback started at their write (`durable.START_WRITEBACK`, off by default)
         for i in range(4 * mixed):
             kind = i % 4
             durable.ONE_FLUSH = kind in (0, 3)
-            durable.START_WRITEBACK = kind != 3
+            durable.START_WRITEBACK = kind == 3
             durable.CONCURRENT_FSYNCS = kind != 2
             steps.clear()
             w0 = durable.flush_waits
@@ -940,7 +940,8 @@ def _bench_single(root: Path, n: int) -> dict:
                 waits_two += durable.flush_waits - w0
         mixed_fsyncs = calls / mixed
     finally:
-        durable.CONCURRENT_FSYNCS = durable.ONE_FLUSH = durable.START_WRITEBACK = True
+        durable.CONCURRENT_FSYNCS = durable.ONE_FLUSH = True
+        durable.START_WRITEBACK = False
         durable.inject()
     store.close()
     base = []
@@ -971,8 +972,8 @@ def _bench_single(root: Path, n: int) -> dict:
             "two_type_append_two_waits_p99_ms": _percentile(two[1], 99) * 1e3,
             "two_type_append_serial_fsyncs_p50_ms": _percentile(two[2], 50) * 1e3,
             "two_type_append_serial_fsyncs_p99_ms": _percentile(two[2], 99) * 1e3,
-            "two_type_append_no_early_writeback_p50_ms": _percentile(two[3], 50) * 1e3,
-            "two_type_append_no_early_writeback_p99_ms": _percentile(two[3], 99) * 1e3,
+            "two_type_append_early_writeback_p50_ms": _percentile(two[3], 50) * 1e3,
+            "two_type_append_early_writeback_p99_ms": _percentile(two[3], 99) * 1e3,
             "baseline_fsync_rename_p50_ms": _percentile(base, 50) * 1e3,
             "baseline_fsync_rename_p99_ms": _percentile(base, 99) * 1e3}
 

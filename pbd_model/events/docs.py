@@ -85,9 +85,10 @@ The manifest line and `store/tmp/` are not fsynced, as before. The steps, in ord
 (`durable.APPEND_STEPS`):
 
 1. `segment_write`: each type's segment written completely to `store/tmp/` (not fsynced yet;
-   its writeback started at once, `sync_file_range(SYNC_FILE_RANGE_WRITE)`, a hint only: ext4
-   then allocates its blocks in the same journal transaction as the renames below, so the one
-   flush wait is one journal commit, not the folders' commit followed by the allocation's);
+   `durable.START_WRITEBACK` would start its writeback at once, `sync_file_range`, a hint meant
+   to put its block allocation in the renames' journal transaction; off by default: under 50
+   concurrent crowd writers it made the commit wait ~4x longer, as the call blocks while the
+   device's queue is busy);
 2. `manifest_write`: the batch's line appended to `store/manifest.log`, now with each file's
    size and crc32 (`"sizes"`, `"crc32"`; older lines without them read as before);
 3. `rename`: each segment linked into `events/event_type=<T>/` (a new name: never replacing);
@@ -120,7 +121,7 @@ before each step of each file and inside the concurrent fsyncs: whole or absent,
 commits it once, no gap, `store/tmp/` empty. The power loss the one flush allows is simulated
 by emptying, shortening or zeroing a committed segment
 (`tests/pipelines/test_store_faults.py`): dropped whole and retried once. `pbd bench store`
-times two-type appends with one flush wait, two, serial fsyncs, and one flush wait without the
+times two-type appends with one flush wait, two, serial fsyncs, and one flush wait with the
 early writeback, in turn in one run (`durable.ONE_FLUSH`, `durable.CONCURRENT_FSYNCS`,
 `durable.START_WRITEBACK`).
 

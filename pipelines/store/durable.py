@@ -114,8 +114,12 @@ def _load_sync_file_range() -> Callable[[int], None] | None:
 
 # start a file's writeback (the disk writes, and ext4's block allocation, now: in the journal
 # transaction that also holds the batch's renames) without waiting for it, so the one
-# `fsync_commit` after the renames waits for one journal commit; only a hint, never relied on
-START_WRITEBACK = True
+# `fsync_commit` after the renames waits for one journal commit; only a hint, never relied on.
+# Off: measured quietly (`pbd bench serve`, 50 concurrent crowd workers, 2 cores), it made the
+# crowd app's edits wait far longer for their commit (edit p50 148.8 / p99 799.9 ms with it,
+# 37.3 / 196.0 without; commit wait p50 61.2 against 14.3 ms): `sync_file_range` blocks while
+# the device's queue is busy, and it is called by the writer holding the store's lock.
+START_WRITEBACK = False
 _start_writeback: Callable[[int], None] | bool | None = False  # False: not looked up yet
 
 
