@@ -116,6 +116,15 @@ class _Http:
             self._conn = None
 
 
+def bench_ops(sc: Any) -> tuple[dict[str, Any], ...]:
+    """The operations a simulated user makes for one scenario: the paper's (its script), the
+    last two undone and redone, then a delete of the last step undone again (no scenario of
+    Table I deletes, but every operation is measured; the execution sees the script's result)."""
+    back = min(2, len(sc.ops))
+    return (*sc.ops, *[{"op": "undo"}] * back, *[{"op": "redo"}] * back, {"op": "delete", "rows": [-1]},
+            {"op": "undo"})
+
+
 def _json_dumps(v: Any) -> str:
     return json.dumps(v, separators=(",", ":"))
 
@@ -180,8 +189,7 @@ async def _user(
             )
             if ed is None:
                 return
-            back = min(2, len(sc.ops))
-            for op in (*sc.ops, *[{"op": "undo"}] * back, *[{"op": "redo"}] * back):
+            for op in bench_ops(sc):
                 body = {"demo_id": ed["demo_id"], "expected_version": ed["version"], **to_body(op, ed)}
                 out = await post("/api/e/ops", body, op["op"])
                 if out is None:
@@ -289,8 +297,7 @@ def cpu_per_op(root: Path, rounds: int = 1) -> dict[str, dict[str, float]]:
                 "demo_id": sc.demo_id(user="cpu", trial=len(cpu.get("open", [])) + 1, prefix="cpu"),
             }
             ed = timed("open", lambda b=body: st.editor_view(st.editor_open(b, None)))
-            back = min(2, len(sc.ops))
-            for op in (*sc.ops, *[{"op": "undo"}] * back, *[{"op": "redo"}] * back):
+            for op in bench_ops(sc):
                 b = {
                     "client_event_id": str(uuid.uuid4()),
                     "demo_id": ed["demo_id"],

@@ -23,10 +23,13 @@ def test_the_editor_benchmark_runs_every_scenario_without_errors(tmp_path, capsy
     )
     assert r["errors"] == 0, r["first_errors"]
     scripts = [script(*k) for k in SCENARIOS]
-    expected = sum(len(s.ops) + 2 * min(2, len(s.ops)) for s in scripts)
+    expected = sum(len(serve_editor.bench_ops(s)) for s in scripts)  # the script, undo/redo, a delete
+    assert expected == sum(len(s.ops) + 2 * min(2, len(s.ops)) + 2 for s in scripts)
     assert r["ops"] == expected
     assert r["executions"] == len(scripts)  # every adapted action reached its goal (else an error)
-    assert r["per_op"]["undo"]["n"] == r["per_op"]["redo"]["n"] == sum(min(2, len(s.ops)) for s in scripts)
+    assert r["per_op"]["redo"]["n"] == sum(min(2, len(s.ops)) for s in scripts)
+    assert r["per_op"]["undo"]["n"] == r["per_op"]["redo"]["n"] + len(scripts)  # (the delete's undo)
+    assert r["per_op"]["delete"]["n"] == r["cpu_per_op"]["delete"]["n"] == len(scripts)
     assert math.isfinite(r["op_p99_ms"]) and r["op_p99_ms"] >= r["op_p50_ms"] > 0
     assert math.isfinite(r["baseline"]["append_p99_ms"]) and math.isfinite(r["view_p99_ms"])
     cpu = r["cpu_per_op"]  # the server-side CPU per operation, in process
