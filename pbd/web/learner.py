@@ -174,7 +174,13 @@ class ActionLearner:
             asked = self.asked.copy()
             picks: list[int] = []
             for _ in range(k):
-                free = asked == asked.min()
+                # the least-asked candidates, never one already picked for this worker while
+                # the pool has others (a worker sees each of its scenarios once)
+                other = np.ones(asked.size, dtype=bool)
+                other[picks] = False
+                if not other.any():
+                    other[:] = True
+                free = other & (asked == asked[other].min())
                 q = active.next_query(self.g * weight[None, :], np.zeros_like(self.covered), free, rng)
                 if q is None:  # no target at all: the least-asked candidates, uniformly
                     q = int(rng.choice(np.flatnonzero(free)))

@@ -200,6 +200,21 @@ def test_queries_go_to_unasked_candidates_first_and_follow_the_model(web):
     assert gain[picks[0]] == pytest.approx(gain[free].max())
 
 
+def test_a_worker_is_never_given_one_candidate_twice_while_the_pool_has_others(web):
+    """Two least-asked candidates and three tasks: the third is the next least-asked, not a
+    repeat of the first two (the CI run at 6f8065e drew [7, 11, 7] from a shared learner)."""
+    learner = web.state.studies[web.studies["link"]].learners[1]
+    saved = learner.asked.copy()
+    try:
+        learner.asked[:] = 2  # (without the rule, 0 and 1, still the least asked, come again)
+        learner.asked[[0, 1]] = 0
+        for seed in range(20):
+            picks = learner.choose(3, np.random.default_rng(seed))
+            assert len(set(picks)) == 3 and set(picks[:2]) == {0, 1}, picks
+    finally:
+        learner.asked[:] = saved
+
+
 def test_the_sensor_requests_the_assets_of_the_webs_event_types():
     from assets.definitions import AFFECTED_BY_EVENT_TYPE, affected_assets
     from pbd_model.events.web import __all__ as web_types
